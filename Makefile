@@ -1,0 +1,50 @@
+# Walker testbed: `make run` (simulated walking trial) and `make test` on a fresh clone.
+# Everything lives in .venv (pip-only ROS 2 Kilted); `make setup` is fast when nothing changed.
+
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := help
+
+WALKER_VENV ?= $(CURDIR)/.venv
+export WALKER_VENV
+ENV_FILE := $(WALKER_VENV)/walker_env.sh
+
+.PHONY: help setup run test bench colcon clean distclean
+
+help:
+	@echo "make setup      create/update .venv, build walker_msgs, install walker_testbed (editable)"
+	@echo "make run        setup, then one simulated trial: walker-sim + walker-monitor (tools/run_trial.sh)"
+	@echo "                  WALKER_DURATION=30 WALKER_PARAMS=table5_1 WALKER_MODEL=hunt_crossley ROS_DOMAIN_ID=17"
+	@echo "make test       setup, then the test suite (tools/run_tests.sh; WALKER_PYTEST_ARGS='-n auto')"
+	@echo "make bench      setup, then python bench/bench_simulate.py"
+	@echo "make colcon     build the repository as a colcon workspace into install/ (needs requirements-dev.txt)"
+	@echo "make clean      remove build/, install/, log/ and the set-up stamps; make distclean also removes .venv"
+	@echo "Use the nodes by hand: source $(ENV_FILE)"
+
+setup:
+	@tools/setup_env.sh
+
+run: setup
+	@tools/run_trial.sh
+
+test: setup
+	@tools/run_tests.sh
+
+bench: setup
+	@set +u; . "$(ENV_FILE)"; set -u; python bench/bench_simulate.py
+
+# Lab-style build: colcon workspace = this repository (walker_testbed) + msg_defs (walker_msgs),
+# with the venv as underlay. colcon does not look for packages below a package folder, hence
+# the explicit msg_defs base path.
+colcon: setup
+	@"$(WALKER_VENV)/bin/python" -m pip install -q -r requirements-dev.txt -c constraints.txt
+	@set +u; . "$(ENV_FILE)"; set -u; \
+	  colcon build --merge-install --base-paths . msg_defs \
+	    --build-base build/colcon --install-base install --cmake-args -DBUILD_TESTING=OFF
+	@echo "source install/setup.bash (after $(ENV_FILE)) to use the colcon install"
+
+clean:
+	rm -rf build install log walker_testbed.egg-info "$(WALKER_VENV)/.walker_stamps"
+
+distclean: clean
+	rm -rf "$(WALKER_VENV)"

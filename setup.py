@@ -1,0 +1,62 @@
+"""walker_testbed: one Python distribution, four ament packages.
+
+The Python packages walker_sim, walker_daq and walker_analysis are installed
+as one distribution. The data_files below additionally register
+walker_testbed, walker_sim, walker_daq and walker_analysis in the ament index
+(share/ament_index/resource_index/packages/<pkg> and share/<pkg>/package.xml)
+and install the `ros2 run` executables lib/walker_sim/sim and
+lib/walker_analysis/monitor, so that in a colcon/ament install
+`ros2 run walker_sim sim` and `ros2 run walker_analysis monitor` work.
+The console scripts (walker, walker-sim, walker-monitor) go to bin/ as usual.
+"""
+from setuptools import find_packages, setup
+
+DISTRIBUTION = 'walker_testbed'
+
+# Ament packages provided by this distribution, with their `ros2 run` executables
+# (installed into lib/<package>/ from scripts/).
+AMENT_PACKAGES = {
+    'walker_sim': ['scripts/sim'],
+    'walker_daq': [],
+    'walker_analysis': ['scripts/monitor'],
+}
+
+
+def _data_files():
+    files = [
+        ('share/ament_index/resource_index/packages', ['resource/' + DISTRIBUTION]),
+        ('share/' + DISTRIBUTION, ['package.xml']),
+    ]
+    for pkg, executables in AMENT_PACKAGES.items():
+        files.append(('share/ament_index/resource_index/packages', ['resource/' + pkg]))
+        files.append(('share/' + pkg, ['resource/manifests/%s/package.xml' % pkg]))
+        if executables:
+            files.append(('lib/' + pkg, list(executables)))
+    return files
+
+
+setup(
+    name=DISTRIBUTION,
+    version='0.1.0',
+    description='Passive dynamic walker testbed: simulator, data acquisition and gait analysis',
+    license='Apache-2.0',
+    python_requires='>=3.10',
+    packages=find_packages(
+        include=['walker_sim', 'walker_sim.*', 'walker_daq', 'walker_daq.*',
+                 'walker_analysis', 'walker_analysis.*'],
+        exclude=['test', 'test.*', '*.test', '*.test.*', '*.tests', '*.tests.*'],
+    ),
+    package_data={'walker_sim': ['params/*.yaml']},
+    include_package_data=False,
+    data_files=_data_files(),
+    install_requires=['numpy', 'scipy', 'numba', 'rosbags', 'matplotlib', 'pyyaml'],
+    extras_require={'test': ['pytest', 'pytest-timeout', 'pytest-xdist']},
+    zip_safe=False,
+    entry_points={
+        'console_scripts': [
+            'walker = walker_sim.cli:main',
+            'walker-sim = walker_sim.sim_node:main',
+            'walker-monitor = walker_analysis.console_monitor:main',
+        ],
+    },
+)

@@ -1,0 +1,162 @@
+"""Helpers for tests that run ROS 2 nodes in subprocesses.
+
+Every node process gets the test's environment (os.environ, where the
+``ros_domain_id`` fixture of conftest.py has set ROS_DOMAIN_ID and conftest
+has set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), runs in its own process
+group, and writes stdout/stderr to temporary files so that a failing test can
+show what the node printed. ``stop()`` sends SIGINT (the way a user stops a
+node with Ctrl-C), waits, and only then kills.
+"""
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TEST_DIR = Path(__file__).resolve().parent
+REPO_ROOT = TEST_DIR.parent
+NODES_DIR = TEST_DIR / 'nodes'
+
+#: Variables a node process needs from the environment (for failure messages).
+ROS_ENV_VARS = (
+    'ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS', 'RMW_IMPLEMENTATION',
+    'AMENT_PREFIX_PATH', 'LD_LIBRARY_PATH', 'PYTHONPATH',
+)
+
+
+def node_env(extra=None):
+    """Environment for a node subprocess: os.environ plus ``extra``.
+
+    Discovery is always kept on localhost. PYTHONUNBUFFERED makes the output of
+    Python nodes visible in the capture files without delay.
+    """
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    env['PYTHONUNBUFFERED'] = '1'
+    if extra:
+        env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+class NodeProcess:
+    """A node running in a subprocess, with captured stdout and stderr."""
+
+    def __init__(self, cmd, *, name=None, env=None, cwd=None):
+        self.cmd = [str(c) for c in cmd]
+        self.name = name or Path(self.cmd[0]).name
+        self.env = node_env() if env is None else env
+        self._out = tempfile.TemporaryFile(mode='w+b', prefix='node-out-')
+        self._err = tempfile.TemporaryFile(mode='w+b', prefix='node-err-')
+        self.returncode = None
+        self.killed = False
+        self.proc = subprocess.Popen(
+            self.cmd, env=self.env, cwd=str(cwd or REPO_ROOT),
+            stdin=subprocess.DEVNULL, stdout=self._out, stderr=self._err,
+            start_new_session=True)
+
+    @property
+    def pid(self):
+        return self.proc.pid
+
+    def running(self):
+        return self.proc.poll() is None
+
+    @staticmethod
+    def _read(f):
+        f.flush()
+        f.seek(0)
+        return f.read().decode('utf-8', 'replace')
+
+    def stdout_text(self):
+        return self._read(self._out)
+
+    def stderr_text(self):
+        return self._read(self._err)
+
+    def wait_for_output(self, text, timeout=20.0, stream='stdout'):
+        """Wait until ``text`` appears in the node's stdout (or stderr); fail if it exits."""
+        reader = self.stdout_text if stream == 'stdout' else self.stderr_text
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in reader():
+                return True
+            if not self.running():
+                if text in reader():
+                    return True
+                raise AssertionError('%s exited (rc=%s) before printing %r\n%s'
+                                     % (self.name, self.proc.returncode, text, self.describe()))
+            time.sleep(0.05)
+        raise AssertionError('%s did not print %r within %.0f s\n%s'
+                             % (self.name, text, timeout, self.describe()))
+
+    def stop(self, timeout=10.0):
+        """SIGINT, wait ``timeout`` s, then SIGTERM/SIGKILL the group. Returns the exit code."""
+        if self.proc.poll() is None:
+            self._signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self._signal(signal.SIGTERM, group=True)
+                try:
+                    self.proc.wait(timeout=3.0)
+                except subprocess.TimeoutExpired:
+                    self._signal(signal.SIGKILL, group=True)
+                    self.proc.wait(timeout=5.0)
+                self.killed = True
+        self.returncode = self.proc.returncode
+        return self.returncode
+
+    def _signal(self, sig, group=False):
+        try:
+            if group:
+                os.killpg(self.proc.pid, sig)
+            else:
+                self.proc.send_signal(sig)
+        except ProcessLookupError:
+            pass
+
+    def describe(self, tail=4000):
+        """Text for failure messages: command, exit code, ROS env, stdout/stderr tails."""
+        rc = self.proc.poll()
+        env = ' '.join('%s=%s' % (k, self.env[k]) for k in ROS_ENV_VARS[:4] if k in self.env)
+        return ('--- node %s (pid %s, rc=%s%s)\n    cmd: %s\n    env: %s\n'
+                '--- stdout (tail)\n%s\n--- stderr (tail)\n%s'
+                % (self.name, self.proc.pid, rc, ', killed after SIGINT timeout' if self.killed else '',
+                   ' '.join(self.cmd), env, self.stdout_text()[-tail:], self.stderr_text()[-tail:]))
+
+    def close(self):
+        self.stop()
+        self._out.close()
+        self._err.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def start_node(cmd, *, name=None, env=None, extra_env=None, cwd=None):
+    """Start ``cmd`` (list) as a node subprocess with the test's ROS environment.
+
+    Returns a :class:`NodeProcess`; call ``stop()``/``close()`` or use it as a
+    context manager (the ``ros_node`` fixture of conftest.py does that for you).
+    """
+    if env is None:
+        env = node_env(extra_env)
+    elif extra_env:
+        env = dict(env, **{k: str(v) for k, v in extra_env.items()})
+    return NodeProcess(cmd, name=name, env=env, cwd=cwd)
+
+
+def python_node(script, *args, **kwargs):
+    """Start a Python script (path, or a file name in test/nodes/) with this interpreter."""
+    script = Path(script)
+    if not script.is_absolute() and not script.exists():
+        script = NODES_DIR / script
+    kwargs.setdefault('name', script.stem)
+    return start_node([sys.executable, str(script), *map(str, args)], **kwargs)

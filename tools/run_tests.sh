@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Run the test suite in the pip-only ROS 2 environment (normally via `make test`).
+#   tools/run_tests.sh [extra pytest arguments]      e.g. tools/run_tests.sh -n 4 -k interfaces
+# WALKER_PYTEST_ARGS adds arguments too (e.g. `make test WALKER_PYTEST_ARGS="-n auto"`).
+# Exit status: pytest's, except that "no tests collected" (5) counts as a failure.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ENV_FILE="${WALKER_VENV:-$ROOT/.venv}/walker_env.sh"
+[[ -f "$ENV_FILE" ]] || { echo "run_tests.sh: $ENV_FILE missing: run 'make setup' first" >&2; exit 1; }
+set +u
+# shellcheck source=/dev/null
+. "$ENV_FILE"
+set -u
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST   # tests never use DDS beyond this host
+unset ROS_STATIC_PEERS
+export MPLBACKEND=Agg
+export PYTHONDONTWRITEBYTECODE=1
+
+cd "$ROOT"
+# shellcheck disable=SC2086
+set +e
+python -m pytest -q test -p no:cacheprovider ${WALKER_PYTEST_ARGS:-} "$@"
+rc=$?
+set -e
+if [[ $rc -eq 5 ]]; then
+  echo "run_tests.sh: no tests were collected: failing" >&2
+  exit 1
+fi
+exit $rc

@@ -1,0 +1,93 @@
+#!/usr/bin/env bash
+# Run one simulated walking trial (normally via `make run`):
+#   walker-sim in the background, walker-monitor in the foreground; when the monitor
+#   ends, the simulator is stopped with SIGINT. Exit status: the monitor's.
+#
+# Environment (defaults):
+#   WALKER_DURATION=30          seconds of walking (sim `duration`, monitor `duration`; passed as double)
+#   WALKER_PARAMS=table5_1      parameter set of the simulator (sim `params`)
+#   WALKER_MODEL=hunt_crossley  contact model: hunt_crossley | impact (sim `model`)
+#   ROS_DOMAIN_ID=17            ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (both only if unset)
+#   WALKER_SIM_CMD="walker-sim"  WALKER_MONITOR_CMD="walker-monitor"   commands to run
+#     (e.g. WALKER_SIM_CMD="ros2 run walker_sim sim" in a colcon workspace)
+#   WALKER_SIM_ARGS, WALKER_MONITOR_ARGS  extra --ros-args arguments, e.g. "-p rate:=200.0"
+#   WALKER_STOP_TIMEOUT=10      seconds to wait for the simulator after SIGINT
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ENV_FILE="${WALKER_VENV:-$ROOT/.venv}/walker_env.sh"
+if [[ -f "$ENV_FILE" ]]; then
+  set +u
+  # shellcheck source=/dev/null
+  . "$ENV_FILE"
+  set -u
+elif [[ -z "${AMENT_PREFIX_PATH:-}" ]]; then
+  echo "run_trial.sh: $ENV_FILE missing: run 'make setup' (or source a ROS 2 workspace)" >&2
+  exit 1
+fi
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-17}"
+
+DURATION="${WALKER_DURATION:-30}"
+PARAMS="${WALKER_PARAMS:-table5_1}"
+MODEL="${WALKER_MODEL:-hunt_crossley}"
+STOP_TIMEOUT="${WALKER_STOP_TIMEOUT:-10}"
+read -r -a SIM_CMD <<<"${WALKER_SIM_CMD:-walker-sim}"
+read -r -a MONITOR_CMD <<<"${WALKER_MONITOR_CMD:-walker-monitor}"
+read -r -a SIM_EXTRA <<<"${WALKER_SIM_ARGS:-}"
+read -r -a MONITOR_EXTRA <<<"${WALKER_MONITOR_ARGS:-}"
+
+# `duration` is a double parameter: an integer literal would be rejected by rclpy.
+if [[ "$DURATION" =~ ^[0-9]+$ ]]; then
+  DURATION="$DURATION.0"
+elif [[ "$DURATION" =~ ^[0-9]+\.$ ]]; then
+  DURATION="${DURATION}0"
+elif ! [[ "$DURATION" =~ ^[0-9]*\.[0-9]+$ ]]; then
+  echo "run_trial.sh: WALKER_DURATION must be a number of seconds, got '$DURATION'" >&2
+  exit 2
+fi
+
+echo "[run_trial] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE" \
+     "params=$PARAMS model=$MODEL duration=${DURATION}s" >&2
+
+# Background jobs of a non-interactive shell ignore SIGINT; `trap - INT` in the
+# subshell restores the default so that the simulator can be stopped with SIGINT.
+(
+  trap - INT
+  exec "${SIM_CMD[@]}" --ros-args -p params:="$PARAMS" -p model:="$MODEL" -p duration:="$DURATION" \
+    ${SIM_EXTRA[@]+"${SIM_EXTRA[@]}"}
+) &
+SIM_PID=$!
+
+stop_sim() {
+  local rc=0 waited=0
+  if kill -0 "$SIM_PID" 2>/dev/null; then
+    kill -INT "$SIM_PID" 2>/dev/null || true
+    while kill -0 "$SIM_PID" 2>/dev/null && (( waited < STOP_TIMEOUT * 10 )); do
+      sleep 0.1
+      waited=$((waited + 1))
+    done
+    if kill -0 "$SIM_PID" 2>/dev/null; then
+      echo "[run_trial] simulator did not stop ${STOP_TIMEOUT}s after SIGINT: killing it" >&2
+      kill -KILL "$SIM_PID" 2>/dev/null || true
+    fi
+  fi
+  wait "$SIM_PID" 2>/dev/null || rc=$?
+  SIM_PID=""
+  return "$rc"
+}
+cleanup() { [[ -n "${SIM_PID:-}" ]] && stop_sim || true; }
+trap cleanup EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+
+set +e
+"${MONITOR_CMD[@]}" --ros-args -p duration:="$DURATION" ${MONITOR_EXTRA[@]+"${MONITOR_EXTRA[@]}"}
+MONITOR_RC=$?
+stop_sim
+SIM_RC=$?
+set -e
+
+echo "[run_trial] monitor exit status $MONITOR_RC, simulator exit status $SIM_RC" >&2
+exit "$MONITOR_RC"

@@ -1,0 +1,1 @@
+"""Gait analysis of walker trials (step detection, statistics, monitoring)."""

@@ -1,0 +1,1 @@
+"""Data acquisition for the passive dynamic walker testbed (sensors, recording)."""

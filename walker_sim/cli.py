@@ -1,0 +1,91 @@
+"""``walker``: the project's command line without ROS.
+
+    walker simulate --params table5_1 --model hunt_crossley --duration 30 --json
+    walker params            # list the bundled parameter sets
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Sequence
+
+from .params import ParameterError, bundled_names, load_params
+from .simulation import MODELS, simulate
+
+
+def _parse_state(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise ParameterError("initial-state", f"must be comma-separated numbers, got {text!r}") from None
+
+
+def _json_number(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    params = load_params(args.params)
+    state = _parse_state(args.initial_state) if args.initial_state else None
+    result = simulate(params, args.model, args.duration, state, impact_variant=args.impact_variant,
+                      integrator=args.integrator)
+    if args.json:
+        out = result.to_dict()
+        out["steps"] = [{k: (_json_number(v) if isinstance(v, float) else v) for k, v in s.items()} for s in out["steps"]]
+        json.dump(out, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    print(f"model {result.model}" + (f" ({result.impact_variant} impact map)" if result.impact_variant else "")
+          + f", parameters {params.name}, {result.duration:.3f} s simulated in {result.wall_time:.2f} s")
+    print(f"{'step':>5} {'strike [s]':>11} {'leg':>3} {'period [s]':>11} {'length [m]':>11} "
+          f"{'v_hip [m/s]':>11} {'lead [rad]':>11} {'trail [rad]':>11}")
+    for s in result.steps:
+        print(f"{s.index:5d} {s.heel_strike_time:11.4f} {s.stance_leg:3d} {s.step_period:11.5f} {s.step_length:11.5f} "
+              f"{s.hip_velocity:11.5f} {s.lead_angle:11.5f} {s.trail_angle:11.5f}")
+    print(f"{len(result.steps)} steps; " + (f"ended: {result.fell}" if result.fell else "walking at the end"))
+    return 0
+
+
+def _cmd_params(args: argparse.Namespace) -> int:
+    for name in bundled_names():
+        p = load_params(name)
+        print(f"{name:12s} {p.label:10s} l={p.leg_length:.4f} m  b={p.com_distance:.4f} m  r_g={p.radius_of_gyration:.4f} m  "
+              f"m={p.leg_mass:.4f} kg  M={p.hip_mass:.4f} kg  gamma={math.degrees(p.ramp_angle):.2f} deg")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="walker", description="Passive dynamic walker testbed tools (no ROS needed).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sim = sub.add_parser("simulate", help="simulate a walking trial and print its steps")
+    sim.add_argument("--params", default="table5_1", help="bundled parameter set name or a YAML path (default table5_1)")
+    sim.add_argument("--model", default="hunt_crossley", choices=MODELS)
+    sim.add_argument("--duration", type=float, default=30.0, help="simulated time, s (default 30)")
+    sim.add_argument("--initial-state", default=None,
+                     help="comma-separated state: 10 values for hunt_crossley (2.26), 4 for impact; default the thesis's (5.1)/(5.2)")
+    sim.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived"),
+                     help="impact map of the impact model: printed (2.57)-(2.63) or derived from angular momentum")
+    sim.add_argument("--integrator", default="fast", choices=("fast", "reference"),
+                     help="fast compiled Rodas4 or the scipy BDF reference (hunt_crossley only)")
+    sim.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    sim.set_defaults(func=_cmd_simulate)
+    par = sub.add_parser("params", help="list the bundled parameter sets")
+    par.set_defaults(func=_cmd_params)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ParameterError as exc:
+        print(f"walker: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
