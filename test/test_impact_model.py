@@ -109,3 +109,24 @@ def test_point_foot_limit_is_the_compass_gait_map():
         Qm, Qp = variant(np.array([st, sw]), pa)
         np.testing.assert_allclose(Qm, Qm_ref, rtol=1e-6, atol=1e-8)
         np.testing.assert_allclose(Qp, Qp_ref, rtol=1e-6, atol=1e-8)
+
+
+def test_impact_model_hip_travels_as_a_rolling_foot():
+    """No slip in the impact model: the measured hip velocity equals the rolling estimate (3.4) exactly, and the
+    hip path is continuous across heel strikes."""
+    from walker_sim import gait
+    from walker_sim.simulation import simulate
+    p = load_params("table5_1")
+    r = simulate(p, "impact", 6.0, sample_rate=1000)
+    for prev, step in zip(r.steps, r.steps[1:]):
+        v34 = gait.hip_velocity_rolling(prev.lead_angle, step.trail_angle, step.step_period, p.leg_length,
+                                        p.foot_radius, p.foot_offset)
+        assert step.hip_velocity == pytest.approx(v34, rel=1e-9)
+    x = r.samples[:, 1]
+    assert np.abs(np.diff(x)).max() < 1e-3            # < 1 mm per ms: no jump at the strikes
+    t = r.samples[:, 0]
+    away = np.ones(t.size, dtype=bool)
+    for h in r.heel_strikes:                          # the hip velocity jumps at an impact
+        away &= np.abs(t - h.time) > 0.002
+    slope = np.gradient(x, t)
+    np.testing.assert_allclose(slope[away][2:-2], r.samples[away, 5][2:-2], atol=5e-3)

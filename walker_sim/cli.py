@@ -57,6 +57,63 @@ def _cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
+def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20) -> dict[str, dict]:
+    """Settled gait of each validation trial L#1-L#6, reached by continuation from L#4 (= Table 5.1 with its
+    thesis initial condition), as the thesis did by hand (5.2). Returns label -> summary dict."""
+    from .continuation import continue_gait
+    from .gait import relative_step_change
+    out: dict[str, dict] = {}
+    l4 = load_params("trial_L4")
+    for chain in (("L4", "L5", "L6"), ("L4", "L3", "L2", "L1")):
+        start, state, support = l4, None, None
+        for label in chain[1:]:
+            target = load_params(f"trial_{label}")
+            result = continue_gait(start, target, model, initial_state=state, initial_support=support,
+                                   stages=8 if label in ("L1", "L6") else 4, steps_per_stage=steps,
+                                   impact_variant=impact_variant)
+            out[label] = _summarise(target, result.simulator.steps if result.simulator else [], result.fell)
+            if result.fell:
+                break
+            start, state, support = target, result.state, result.support
+    direct = simulate(l4, model, steps * 0.6, impact_variant=impact_variant)
+    out["L4"] = _summarise(l4, direct.steps, direct.fell)
+    return dict(sorted(out.items()))
+
+
+def _summarise(params, steps, fell) -> dict:
+    from .gait import relative_step_change
+    tail = steps[-min(len(steps), 10):]
+    row = {"b_over_l": params.com_distance / params.leg_length, "fell": fell, "steps": len(steps)}
+    for name in ("step_period", "step_length", "hip_velocity"):
+        values = [getattr(s, name) for s in tail]
+        row[name] = float(sum(values) / len(values)) if values else math.nan
+        row[name + "_std"] = float((sum((v - row[name]) ** 2 for v in values) / len(values)) ** 0.5) if values else math.nan
+    change = relative_step_change(steps)
+    row["last_relative_change"] = float(change[-1]) if len(change) else math.nan
+    return row
+
+
+def _cmd_trials(args: argparse.Namespace) -> int:
+    models = [("hunt_crossley", "thesis"), ("impact", "thesis"), ("impact", "derived")] if args.model == "all" else \
+        [(args.model, args.impact_variant)]
+    table = {}
+    for model, variant in models:
+        key = model if model == "hunt_crossley" else f"impact/{variant}"
+        table[key] = trial_gaits(model, variant)
+    if args.json:
+        json.dump(table, sys.stdout, default=_json_number)
+        sys.stdout.write("\n")
+        return 0
+    for key, rows in table.items():
+        print(f"{key}: gait of each trial (mean over the last 10 steps, after continuation from L#4)")
+        print(f"  {'trial':5s} {'b/l':>6s} {'period [s]':>11s} {'length [m]':>11s} {'v_hip [m/s]':>11s} {'last change':>11s}  status")
+        for label, r in rows.items():
+            status = r["fell"] or "walking"
+            print(f"  {label:5s} {r['b_over_l']:6.3f} {r['step_period']:11.4f} {r['step_length']:11.4f} "
+                  f"{r['hip_velocity']:11.4f} {r['last_relative_change']:11.1e}  {status}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="walker", description="Passive dynamic walker testbed tools (no ROS needed).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -72,6 +129,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="fast compiled Rodas4 or the scipy BDF reference (hunt_crossley only)")
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     sim.set_defaults(func=_cmd_simulate)
+    tri = sub.add_parser("trials", help="gait of the validation trials L#1-L#6 (thesis 5.4) for both models")
+    tri.add_argument("--model", default="all", choices=("all", *MODELS))
+    tri.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived"))
+    tri.add_argument("--json", action="store_true")
+    tri.set_defaults(func=_cmd_trials)
     par = sub.add_parser("params", help="list the bundled parameter sets")
     par.set_defaults(func=_cmd_params)
     return parser

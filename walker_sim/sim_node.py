@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .params import ParameterError, WalkerParams, check_state, load_params
+from .params import ARRAY_FIELDS, ParameterError, WalkerParams, check_state, load_params, parameter_ranges
 from .sensors import STANDARD_GRAVITY, SensorConfig, SensorModel
 from .simulation import MODELS, Simulator
 
@@ -26,7 +26,8 @@ try:  # ROS is optional for the rest of the package; this module needs it.
     from builtin_interfaces.msg import Time as TimeMsg
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-    from rclpy.exceptions import ParameterUninitializedException
+    from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                                  ParameterUninitializedException)
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -122,6 +123,13 @@ class SimNode(Node):
                                                                  floating_point_range=_float_range(0.0, 90.0)))
         d("seed", 0, ParameterDescriptor(description="sensor-noise random seed (-1 = random)",
                                          integer_range=[IntegerRange(from_value=-1, to_value=2**31 - 1, step=1)]))
+        # every walker parameter can be overridden by hand, e.g. -p walker.com_distance:=0.2 (SI units, rad)
+        ranges = parameter_ranges()
+        for name in ARRAY_FIELDS:
+            low, high, _ = ranges.get(name, (-math.inf, math.inf, True))
+            d(f"walker.{name}", Parameter.Type.DOUBLE, ParameterDescriptor(
+                description=f"override of the parameter set's {name} (SI units; unset = the file's value); "
+                            f"allowed {low:g} .. {high:g}"))
         d("heel_strike_timeout", 3.0, ParameterDescriptor(description="no heel strike for this long = the walker stopped, s",
                                                           floating_point_range=_float_range(0.1, 1000.0)))
 
@@ -135,7 +143,12 @@ class SimNode(Node):
 
     def _read_config(self, overrides: dict[str, Any] | None = None) -> _Config:
         v = lambda name: self._value(name, overrides)  # noqa: E731
-        params = load_params(v("params"))
+        overrides_si = {}
+        for name in ARRAY_FIELDS:
+            value = v(f"walker.{name}")
+            if value is not None:
+                overrides_si[name] = float(value)
+        params = load_params(v("params"), **overrides_si)
         model = v("model")
         if model not in MODELS:
             raise ParameterError("model", f"must be one of {', '.join(MODELS)}, got {model!r}")
@@ -161,7 +174,8 @@ class SimNode(Node):
             config = self._read_config(overrides)
         except (ParameterError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        structural = {"params", "model", "impact_variant", "initial_state", "sample_rate"} & overrides.keys()
+        structural = ({"params", "model", "impact_variant", "initial_state", "sample_rate"}
+                      | {f"walker.{n}" for n in ARRAY_FIELDS}) & overrides.keys()
         if structural:
             self.get_logger().info(f"{', '.join(sorted(structural))} changed: takes effect at the next reset "
                                    f"(service walker/reset)")
@@ -349,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=argv if argv is not None else sys.argv)
     try:
         node = SimNode()
-    except ParameterError as exc:
+    except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
         rclpy.logging.get_logger("walker_sim").fatal(f"refusing to start: {exc}")
         rclpy.try_shutdown()
         return 2

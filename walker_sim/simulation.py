@@ -142,8 +142,9 @@ class _ImpactStepper:
         self.rtol = float(rtol)
         self.t = 0.0
         self.stance = 0          # physical leg of x[0]: leg 1 starts as the stance leg
-        self.contact_x = float(gait.foot_contact_offset(self.x[0], params.leg_length, params.foot_radius,
-                                                        params.foot_offset))   # hip starts at x = 0
+        # the stance foot rolls: its contact point is at roll_origin - rho theta_st (hip starts at x = 0)
+        self.roll_origin = float(gait.foot_contact_offset(self.x[0], params.leg_length, params.foot_radius,
+                                                          params.foot_offset)) + params.foot_radius * self.x[0]
         self.steps = 0
         self._map = im.impact_map_thesis if variant == "thesis" else im.impact_map_derived
 
@@ -155,9 +156,10 @@ class _ImpactStepper:
     def integrator_steps(self) -> int:
         return self.steps
 
-    def _to_sample(self, t: float, x: np.ndarray, stance: int, contact_x: float) -> np.ndarray:
+    def _to_sample(self, t: float, x: np.ndarray, stance: int, roll_origin: float) -> np.ndarray:
         p = self.p
         cx, cy = hc.foot_geometry(p, x[0])
+        contact_x = roll_origin - p[hc._RHO] * x[0]
         th = np.empty(2)
         om = np.empty(2)
         th[stance], th[1 - stance] = x[0], x[1]
@@ -166,7 +168,7 @@ class _ImpactStepper:
                          stance, 0.0])
 
     def sample_now(self) -> np.ndarray:
-        return self._to_sample(self.t, self.x, self.stance, self.contact_x)
+        return self._to_sample(self.t, self.x, self.stance, self.roll_origin)
 
     def forces(self, sample: np.ndarray) -> tuple[float, float, float, float]:
         return (math.nan, math.nan, math.nan, math.nan)
@@ -178,7 +180,7 @@ class _ImpactStepper:
         strikes: list[HeelStrike] = []
         i_sample = 0
         while i_sample < sample_times.size and sample_times[i_sample] <= self.t:
-            rows.append(self._to_sample(sample_times[i_sample], self.x, self.stance, self.contact_x))
+            rows.append(self._to_sample(sample_times[i_sample], self.x, self.stance, self.roll_origin))
             i_sample += 1
 
         def fun(t: float, x: np.ndarray) -> np.ndarray:
@@ -206,7 +208,7 @@ class _ImpactStepper:
             t_end = float(sol.t[-1])
             while i_sample < sample_times.size and sample_times[i_sample] <= t_end:
                 rows.append(self._to_sample(sample_times[i_sample], sol.sol(sample_times[i_sample]),
-                                            self.stance, self.contact_x))
+                                            self.stance, self.roll_origin))
                 i_sample += 1
             x_end = sol.y[:, -1].copy()
             if sol.status == 1 and sol.t_events[1].size:
@@ -216,16 +218,17 @@ class _ImpactStepper:
             if sol.status == 1 and sol.t_events[0].size:
                 self.t = t_end
                 if x_end[1] - x_end[0] > alpha0:
-                    pre = self._to_sample(t_end, x_end, self.stance, self.contact_x)
+                    pre = self._to_sample(t_end, x_end, self.stance, self.roll_origin)
                     strikes.append(HeelStrike(t_end, 1 - self.stance, pre))
-                    new_contact = self.contact_x + float(
+                    old_contact = self.roll_origin - self.params.foot_radius * x_end[0]
+                    new_contact = old_contact + float(
                         gait.foot_contact_offset(x_end[1], self.params.leg_length, self.params.foot_radius,
                                                  self.params.foot_offset)
                         - gait.foot_contact_offset(x_end[0], self.params.leg_length, self.params.foot_radius,
                                                    self.params.foot_offset))
                     self.x = self._map(x_end, p)
                     self.stance = 1 - self.stance
-                    self.contact_x = new_contact
+                    self.roll_origin = new_contact + self.params.foot_radius * self.x[0]
                     if not np.all(np.isfinite(self.x)):
                         fell = "solver failure: non-finite post-impact state"
                 else:
