@@ -1,14 +1,19 @@
 #!/usr/bin/env bash
 # Run one simulated walking trial (normally via `make run`):
-#   walker-sim in the background, walker-monitor in the foreground; when the monitor
-#   ends, the simulator is stopped with SIGINT. Exit status: the monitor's.
+#   walker-sim and walker-analysis (live gait analysis) in the background, walker-monitor in
+#   the foreground (terminal view; a live plot window when a display is available; the figure
+#   is saved as PNG at the end); when the monitor ends, the nodes are stopped with SIGINT.
+#   Exit status: the monitor's.
 #
 # Environment (defaults):
 #   WALKER_DURATION=30          seconds of walking (sim `duration`, monitor `duration`; passed as double)
 #   WALKER_PARAMS=table5_1      parameter set of the simulator (sim `params`)
 #   WALKER_MODEL=hunt_crossley  contact model: hunt_crossley | impact (sim `model`)
 #   ROS_DOMAIN_ID=17            ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (both only if unset)
+#   WALKER_PNG=walker_monitor.png   where the monitor saves its figure at the end
+#   WALKER_PLOT=auto            live plot window: auto (when DISPLAY is set), true, false
 #   WALKER_SIM_CMD="walker-sim"  WALKER_MONITOR_CMD="walker-monitor"   commands to run
+#   WALKER_ANALYSIS_CMD="walker-analysis"
 #     (e.g. WALKER_SIM_CMD="ros2 run walker_sim sim" in a colcon workspace)
 #   WALKER_SIM_ARGS, WALKER_MONITOR_ARGS  extra --ros-args arguments, e.g. "-p rate:=200.0"
 #   WALKER_STOP_TIMEOUT=10      seconds to wait for the simulator after SIGINT
@@ -35,6 +40,13 @@ MODEL="${WALKER_MODEL:-hunt_crossley}"
 STOP_TIMEOUT="${WALKER_STOP_TIMEOUT:-10}"
 read -r -a SIM_CMD <<<"${WALKER_SIM_CMD:-walker-sim}"
 read -r -a MONITOR_CMD <<<"${WALKER_MONITOR_CMD:-walker-monitor}"
+read -r -a ANALYSIS_CMD <<<"${WALKER_ANALYSIS_CMD:-walker-analysis}"
+PNG="${WALKER_PNG:-walker_monitor.png}"
+case "${WALKER_PLOT:-auto}" in
+  auto) if [[ -n "${DISPLAY:-}" ]]; then PLOT=true; else PLOT=false; fi ;;
+  true|false) PLOT="$WALKER_PLOT" ;;
+  *) echo "run_trial.sh: WALKER_PLOT must be auto, true or false" >&2; exit 2 ;;
+esac
 read -r -a SIM_EXTRA <<<"${WALKER_SIM_ARGS:-}"
 read -r -a MONITOR_EXTRA <<<"${WALKER_MONITOR_ARGS:-}"
 
@@ -59,6 +71,11 @@ echo "[run_trial] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$RO
     ${SIM_EXTRA[@]+"${SIM_EXTRA[@]}"}
 ) &
 SIM_PID=$!
+(
+  trap - INT
+  exec "${ANALYSIS_CMD[@]}" --ros-args -p params:="$PARAMS"
+) &
+ANALYSIS_PID=$!
 
 stop_sim() {
   local rc=0 waited=0
@@ -77,14 +94,25 @@ stop_sim() {
   SIM_PID=""
   return "$rc"
 }
-cleanup() { [[ -n "${SIM_PID:-}" ]] && stop_sim || true; }
+stop_analysis() {
+  if [[ -n "${ANALYSIS_PID:-}" ]] && kill -0 "$ANALYSIS_PID" 2>/dev/null; then
+    kill -INT "$ANALYSIS_PID" 2>/dev/null || true
+    for _ in $(seq 1 $((STOP_TIMEOUT * 10))); do kill -0 "$ANALYSIS_PID" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$ANALYSIS_PID" 2>/dev/null || true
+  fi
+  wait "$ANALYSIS_PID" 2>/dev/null || true
+  ANALYSIS_PID=""
+}
+cleanup() { stop_analysis; [[ -n "${SIM_PID:-}" ]] && stop_sim || true; }
 trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
 set +e
-"${MONITOR_CMD[@]}" --ros-args -p duration:="$DURATION" ${MONITOR_EXTRA[@]+"${MONITOR_EXTRA[@]}"}
+"${MONITOR_CMD[@]}" --ros-args -p duration:="$DURATION" -p plot:="$PLOT" -p save_png_at_end:=true \
+  -p png_path:="$PNG" ${MONITOR_EXTRA[@]+"${MONITOR_EXTRA[@]}"}
 MONITOR_RC=$?
+stop_analysis
 stop_sim
 SIM_RC=$?
 set -e

@@ -1,19 +1,30 @@
-"""``walker-monitor`` / ``ros2 run walker_analysis monitor``: a live console view of a trial.
+"""``walker-monitor`` / ``ros2 run walker_analysis monitor``: what a researcher watches during a trial.
 
-Shows what the rig (or the simulator) publishes: sample rate, inner-leg angle alpha = encoder1 - encoder2,
-acceleration magnitude, inclinometer, the step count and the last step's metrics (from the simulator's
-ground truth until the live analysis node publishes its own), and trial events ("walker fell").
-Bounded: it exits after ``duration`` seconds of trial time (0 = until a "finished" or "fell" event), then
-prints a summary. Exit status 0 when steps were seen and the walker did not fall, 1 otherwise.
+* Terminal view, a status line every ``print_period`` s: trial time, sample rate, alpha, |a|, inclinometer,
+  steps counted and the last step's period/length/hip velocity from the live analysis node
+  (walker/gait/steps), running means +- std and cadence (walker/gait/summary), the heel-strike rate, the health
+  of every node on /diagnostics, and "WALKER FELL" when it happens. With the simulator running, the ground-truth
+  step is shown beside the measured one.
+* Live plot window (``plot:=true``, needs a display): alpha(t) and |a|(t) over the last ``window`` s with the
+  heel-strike markers, and the step metrics against step index, redrawn at ``plot_rate`` Hz
+  (:mod:`walker_analysis.monitor_plot`).
+* Headless: the same figure saved as PNG at the end (``png_path``; ``save_png_at_end:=true``) or on demand
+  (service walker/monitor/save_png, std_srvs/Trigger).
+Bounded: it exits after ``duration`` s of trial time (0 = until a "finished" or "fell" event) and prints a
+summary. Exit status 0 when steps were seen and the walker did not fall, 1 otherwise.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import sys
+import threading
 import time
 from collections import deque
 from typing import Any
+
+import numpy as np
 
 try:
     import rclpy
@@ -23,7 +34,8 @@ try:
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
-    from walker_msgs.msg import GaitStep, Inclination, TrialEvent
+    from std_srvs.srv import Trigger
+    from walker_msgs.msg import GaitStep, GaitSummary, Inclination, TrialEvent
 except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-monitor needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` and "
                      "`source .venv/walker_env.sh`, or source your ROS 2 workspace.")
@@ -31,31 +43,70 @@ except ImportError as exc:  # pragma: no cover
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LEVELS = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR",
+          DiagnosticStatus.STALE: "STALE"}
 
 
 def _seconds(stamp: Any) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+class _Ring:
+    """Fixed-size ring of (t, alpha, |a|) samples for the plot; O(1) append."""
+
+    def __init__(self, size: int):
+        self.t = np.zeros(size)
+        self.v = np.zeros(size)
+        self.n = 0
+
+    def append(self, t: float, v: float) -> None:
+        i = self.n % self.t.size
+        self.t[i] = t
+        self.v[i] = v
+        self.n += 1
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.n <= self.t.size:
+            return self.t[:self.n].copy(), self.v[:self.n].copy()
+        i = self.n % self.t.size
+        return np.concatenate((self.t[i:], self.t[:i])), np.concatenate((self.v[i:], self.v[:i]))
+
+
 class ConsoleMonitor(Node):
     def __init__(self) -> None:
         super().__init__("walker_monitor")
         rng = lambda lo, hi: [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]  # noqa: E731
-        self.declare_parameter("duration", 0.0, ParameterDescriptor(
-            description="trial time to watch, s (0 = until the trial's finished/fell event)", floating_point_range=rng(0.0, 1e7)))
-        self.declare_parameter("print_period", 0.5, ParameterDescriptor(
-            description="wall time between status lines, s", floating_point_range=rng(0.05, 60.0)))
-        self.declare_parameter("startup_timeout", 30.0, ParameterDescriptor(
-            description="give up when no sensor data arrives for this long, s", floating_point_range=rng(1.0, 3600.0)))
-        self.declare_parameter("steps_topic", "walker/ground_truth/steps", ParameterDescriptor(
-            description="per-step gait metrics to show (walker_msgs/GaitStep)"))
+        d = self.declare_parameter
+        d("duration", 0.0, ParameterDescriptor(description="trial time to watch, s (0 = until the trial's "
+                                                            "finished/fell event)", floating_point_range=rng(0.0, 1e7)))
+        d("print_period", 0.5, ParameterDescriptor(description="wall time between status lines, s",
+                                                   floating_point_range=rng(0.05, 60.0)))
+        d("startup_timeout", 30.0, ParameterDescriptor(description="give up when no sensor data arrives for this "
+                                                                   "long, s", floating_point_range=rng(1.0, 3600.0)))
+        d("data_timeout", 5.0, ParameterDescriptor(description="stop when sensor data stops for this long after it "
+                                                               "started, s", floating_point_range=rng(0.5, 3600.0)))
+        d("steps_topic", "walker/gait/steps", ParameterDescriptor(description="measured steps (walker_msgs/GaitStep)"))
+        d("truth_topic", "walker/ground_truth/steps", ParameterDescriptor(description="simulator's true steps"))
+        d("plot", False, ParameterDescriptor(description="open a live matplotlib window (needs a display)"))
+        d("plot_rate", 10.0, ParameterDescriptor(description="plot redraws per second",
+                                                 floating_point_range=rng(0.5, 60.0)))
+        d("window", 5.0, ParameterDescriptor(description="seconds of signal in the plot",
+                                             floating_point_range=rng(0.5, 120.0)))
+        d("png_path", "walker_monitor.png", ParameterDescriptor(description="where the figure is saved"))
+        d("save_png_at_end", False, ParameterDescriptor(description="save the figure as PNG when the monitor ends"))
         self.duration = float(self.get_parameter("duration").value)
         self.create_subscription(JointState, "walker/encoders", self._on_encoders, SENSOR_QOS)
         self.create_subscription(Imu, "walker/accelerometer", self._on_accel, SENSOR_QOS)
         self.create_subscription(Inclination, "walker/inclinometer", self._on_incl, SENSOR_QOS)
         self.create_subscription(GaitStep, str(self.get_parameter("steps_topic").value), self._on_step, EVENT_QOS)
+        self.create_subscription(GaitStep, str(self.get_parameter("truth_topic").value), self._on_truth, EVENT_QOS)
+        self.create_subscription(GaitSummary, "walker/gait/summary", self._on_summary, EVENT_QOS)
         self.create_subscription(TrialEvent, "walker/events", self._on_event, EVENT_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.create_service(Trigger, "walker/monitor/save_png", self._on_save_png)
+        size = int(float(self.get_parameter("window").value) * 2000) + 10
+        self.alpha_ring = _Ring(size)
+        self.accel_ring = _Ring(size)
         self.samples = 0
         self.first_stamp: float | None = None
         self.last_stamp: float | None = None
@@ -65,22 +116,29 @@ class ConsoleMonitor(Node):
         self.peak_accel = 0.0
         self.incl = math.nan
         self.steps: list[GaitStep] = []
+        self.truth: dict[int, GaitStep] = {}
+        self.summary_msg: GaitSummary | None = None
         self.fell: str | None = None
         self.finished: str | None = None
-        self.health = "no diagnostics yet"
+        self.health: dict[str, str] = {}
         self.started_wall = time.monotonic()
+        self.last_arrival: float | None = None
         self.done = False
+        self.figure = None
         self.create_timer(float(self.get_parameter("print_period").value), self._print_status)
 
+    # --- callbacks --------------------------------------------------------------------------
     def _on_encoders(self, msg: JointState) -> None:
         t = _seconds(msg.header.stamp)
         if self.first_stamp is None:
             self.first_stamp = t
         self.last_stamp = t
         self.samples += 1
-        self.arrivals.append(time.monotonic())
+        self.last_arrival = time.monotonic()
+        self.arrivals.append(self.last_arrival)
         if len(msg.position) >= 2:
             self.alpha = msg.position[0] - msg.position[1]
+            self.alpha_ring.append(t, self.alpha)
         if self.duration > 0 and t - self.first_stamp >= self.duration - 1e-9:
             self.done = True
 
@@ -88,6 +146,7 @@ class ConsoleMonitor(Node):
         a = msg.linear_acceleration
         self.accel = math.sqrt(a.x * a.x + a.y * a.y + a.z * a.z)
         self.peak_accel = max(self.peak_accel, self.accel)
+        self.accel_ring.append(_seconds(msg.header.stamp), self.accel)
 
     def _on_incl(self, msg: Inclination) -> None:
         self.incl = msg.angle
@@ -95,53 +154,142 @@ class ConsoleMonitor(Node):
     def _on_step(self, msg: GaitStep) -> None:
         self.steps.append(msg)
 
+    def _on_truth(self, msg: GaitStep) -> None:
+        self.truth[msg.step_index] = msg
+
+    def _on_summary(self, msg: GaitSummary) -> None:
+        self.summary_msg = msg
+
     def _on_event(self, msg: TrialEvent) -> None:
         if msg.event == "fell":
             self.fell = msg.detail or "fell"
             print(f"*** WALKER FELL: {self.fell}", flush=True)
             self.done = True
         elif msg.event == "finished":
+            # the trial is over: stop even if fewer samples than `duration` arrived (a lossy link, a short trial)
             self.finished = msg.detail
-            if self.duration == 0:
-                self.done = True
+            self.done = True
         elif msg.event in ("started", "reset"):
             print(f"[event] {msg.event}: {msg.detail}", flush=True)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            level = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR",
-                     DiagnosticStatus.STALE: "STALE"}.get(status.level, str(status.level))
-            self.health = f"{level} {status.message}"
+            self.health[status.name] = f"{LEVELS.get(status.level, status.level)} {status.message}"
+            if "fell" in status.message and status.level >= DiagnosticStatus.WARN and self.fell is None \
+                    and status.name.startswith("walker_analysis"):
+                print(f"*** WALKER STOPPED/FELL (analysis): {status.message}", flush=True)
 
+    def _on_save_png(self, request: Any, response: Any) -> Any:
+        try:
+            path = self.save_png()
+            response.success, response.message = True, f"saved {path}"
+        except Exception as exc:  # disk full, bad path: answer, don't die
+            response.success, response.message = False, f"could not save the figure: {exc}"
+        return response
+
+    # --- views ------------------------------------------------------------------------------
     def _rate(self) -> float:
         if len(self.arrivals) < 2 or self.arrivals[-1] - self.arrivals[0] <= 0:
             return 0.0
         return (len(self.arrivals) - 1) / (self.arrivals[-1] - self.arrivals[0])
 
+    def _health_text(self) -> str:
+        if not self.health:
+            return "no diagnostics yet"
+        return "; ".join(f"{name.split(':')[0]}: {text}" for name, text in sorted(self.health.items()))
+
+    def _strike_rate(self) -> float:
+        if len(self.steps) < 2:
+            return 0.0
+        recent = self.steps[-min(len(self.steps), 10):]
+        span = _seconds(recent[-1].heel_strike_time) - _seconds(recent[0].heel_strike_time)
+        return (len(recent) - 1) / span if span > 0 else 0.0
+
     def _print_status(self) -> None:
+        if self.last_arrival is not None and \
+                time.monotonic() - self.last_arrival > float(self.get_parameter("data_timeout").value):
+            print("sensor data stopped: ending the monitor", flush=True)
+            self.done = True
         if self.samples == 0:
             if time.monotonic() - self.started_wall > float(self.get_parameter("startup_timeout").value):
                 print("no sensor data received: is the simulator or the DAQ running on this ROS_DOMAIN_ID?", flush=True)
                 self.done = True
             return
         t = (self.last_stamp or 0.0) - (self.first_stamp or 0.0)
-        line = (f"t={t:7.2f} s  rate={self._rate():7.1f} Hz  alpha={math.degrees(self.alpha):7.2f} deg  "
-                f"|a|={self.accel:6.1f} m/s^2  incl={math.degrees(self.incl):6.2f} deg  steps={len(self.steps):4d}")
+        line = (f"t={t:7.2f} s {self._rate():6.0f} Hz  alpha={math.degrees(self.alpha):6.1f} deg  "
+                f"|a|={self.accel:5.1f} m/s2  incl={math.degrees(self.incl):5.1f} deg  steps={len(self.steps):3d} "
+                f"strikes/s={self._strike_rate():4.2f}")
         if self.steps:
             s = self.steps[-1]
-            line += f"  last: T={s.step_period:.4f} s L={s.step_length:.4f} m v={s.hip_velocity:.4f} m/s"
-        print(line + f"  [{self.health}]", flush=True)
+            line += f" | last T={s.step_period:.4f} s L={s.step_length:.4f} m v={s.hip_velocity:.4f} m/s"
+            truth = self._truth_for(s)
+            if truth is not None:
+                line += f" (true {truth.step_period:.4f} {truth.step_length:.4f} {truth.hip_velocity:.4f})"
+        if self.summary_msg is not None:
+            m = self.summary_msg
+            line += (f" | mean T={m.step_period_mean:.4f}+-{m.step_period_std:.4f} L={m.step_length_mean:.4f}"
+                     f"+-{m.step_length_std:.4f} v={m.hip_velocity_mean:.4f}+-{m.hip_velocity_std:.4f} "
+                     f"cadence={m.cadence:.1f}/min")
+        print(line + f" | {self._health_text()}", flush=True)
+
+    def _truth_for(self, step: GaitStep) -> GaitStep | None:
+        t = _seconds(step.heel_strike_time)
+        best = None
+        for truth in list(self.truth.values())[-8:]:
+            if abs(_seconds(truth.heel_strike_time) - t) < 0.02:
+                best = truth
+        return best
+
+    def plot_data(self):
+        from .monitor_plot import MonitorData, status_line
+        t_a, alpha = self.alpha_ring.arrays()
+        t_acc, accel = self.accel_ring.arrays()
+        n = min(t_a.size, t_acc.size)
+        steps = self.steps
+        t0 = self.first_stamp or 0.0          # plot trial time, not the epoch
+        return MonitorData(times=(t_acc[-n:] if n else t_acc) - t0,
+                           alpha=np.interp(t_acc[-n:], t_a, alpha) if n else alpha,
+                           accel=accel[-n:] if n else accel,
+                           strike_times=[_seconds(s.heel_strike_time) - t0 for s in steps],
+                           step_index=[s.step_index for s in steps], step_period=[s.step_period for s in steps],
+                           step_length=[s.step_length for s in steps], hip_velocity=[s.hip_velocity for s in steps],
+                           title="walker trial" + (" - WALKER FELL" if self.fell else ""),
+                           status=status_line(len(steps), [s.step_period for s in steps],
+                                              [s.step_length for s in steps], [s.hip_velocity for s in steps],
+                                              self._health_text()))
+
+    def ensure_figure(self, interactive: bool):
+        if self.figure is None:
+            import matplotlib
+            if not interactive:
+                matplotlib.use("Agg")
+            from .monitor_plot import MonitorFigure
+            self.figure = MonitorFigure(window=float(self.get_parameter("window").value))
+            if interactive:
+                import matplotlib.pyplot as plt
+                plt.ion()
+                plt.show(block=False)
+        return self.figure
+
+    def redraw(self) -> None:
+        fig = self.ensure_figure(interactive=True)
+        fig.update(self.plot_data())
+        fig.draw()
+        fig.fig.canvas.flush_events()
+
+    def save_png(self, path: str | None = None) -> str:
+        fig = self.ensure_figure(interactive=bool(self.get_parameter("plot").value))
+        fig.update(self.plot_data())
+        return str(fig.save_png(path or str(self.get_parameter("png_path").value)))
 
     def summary(self) -> str:
         n = len(self.steps)
-        lines = [f"summary: {self.samples} sensor samples, {n} steps"]
+        lines = [f"summary: {self.samples} sensor samples, {n} measured steps"]
         if n:
             tail = self.steps[-min(n, 10):]
-            mean = lambda xs: sum(xs) / len(xs)  # noqa: E731
-            std = lambda xs: math.sqrt(sum((x - mean(xs)) ** 2 for x in xs) / len(xs))  # noqa: E731
             for name, unit in (("step_period", "s"), ("step_length", "m"), ("hip_velocity", "m/s")):
-                values = [getattr(s, name) for s in tail]
-                lines.append(f"  {name:13s} {mean(values):.5f} +- {std(values):.5f} {unit} (last {len(tail)} steps)")
+                values = np.array([getattr(s, name) for s in tail])
+                lines.append(f"  {name:13s} {values.mean():.5f} +- {values.std():.5f} {unit} (last {len(tail)} steps)")
         lines.append(f"  peak |acceleration| {self.peak_accel:.1f} m/s^2 (heel strikes)")
         lines.append("  walker FELL: " + self.fell if self.fell else "  walker did not fall")
         return "\n".join(lines)
@@ -150,13 +298,32 @@ class ConsoleMonitor(Node):
 def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = ConsoleMonitor()
+    plot = bool(node.get_parameter("plot").value)
+    if plot and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        print("plot:=true but no display: drawing headless (use save_png_at_end or the save_png service)",
+              flush=True)
+        plot = False
+    period = 1.0 / float(node.get_parameter("plot_rate").value)
+    # callbacks run in their own thread (walker_sim.ros_spin), the main thread draws
+    from walker_sim.ros_spin import spin
+    spinner = threading.Thread(target=spin, args=(node, lambda: node.done), name="monitor_spin", daemon=True)
+    spinner.start()
     try:
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
+        while rclpy.ok() and not node.done and spinner.is_alive():
+            if plot:
+                node.redraw()
+            time.sleep(period if plot else 0.05)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
+    node.done = True
+    spinner.join(timeout=2.0)
     node._print_status()
     print(node.summary(), flush=True)
+    if bool(node.get_parameter("save_png_at_end").value):
+        try:
+            print(f"figure saved: {node.save_png()}", flush=True)
+        except Exception as exc:
+            print(f"could not save the figure: {exc}", flush=True)
     ok = bool(node.steps) and node.fell is None
     node.destroy_node()
     rclpy.try_shutdown()
