@@ -160,3 +160,92 @@ def python_node(script, *args, **kwargs):
         script = NODES_DIR / script
     kwargs.setdefault('name', script.stem)
     return start_node([sys.executable, str(script), *map(str, args)], **kwargs)
+
+
+# --------------------------------------------------------------------------- in-process subscribers
+
+def spin_until(executor, predicate, timeout, process=None, what='condition'):
+    """Spin ``executor`` until ``predicate()`` is true; fail after ``timeout`` s or when ``process`` exits."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError('timed out after %.1f s waiting for %s%s'
+                                 % (timeout, what, '\n' + process.describe() if process is not None else ''))
+        if process is not None and not process.running():
+            raise AssertionError('%s exited (rc=%s) while waiting for %s\n%s'
+                                 % (process.name, process.proc.returncode, what, process.describe()))
+        executor.spin_once(timeout_sec=0.02)
+
+
+def make_executor(context):
+    """An executor for ``context``: rclpy's EventsExecutor (about half the CPU per message of
+    SingleThreadedExecutor, which matters for 1 kHz topics on a small machine) where it exists;
+    WALKER_TEST_EXECUTOR=single picks the SingleThreadedExecutor. With these Kilted wheels the
+    EventsExecutor fails (SystemError) on subscription callbacks that take a MessageInfo."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # pragma: no cover - older rclpy
+        EventsExecutor = None
+    if EventsExecutor is not None and os.environ.get('WALKER_TEST_EXECUTOR', 'events') == 'events':
+        return EventsExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor(context=context)
+
+
+class TopicCollector:
+    """An rclpy node of the test's own that records what arrives on some topics.
+
+    ``subscribe(key, type, topic, qos)`` keeps every message under ``key`` as a
+    (monotonic arrival time, message) pair; ``spin_for``/``spin_until`` spin the
+    node (and anything else added to ``executor``) while watching a node process.
+    """
+
+    def __init__(self, context, name, parameter_overrides=None, remaps=()):
+        import rclpy
+
+        self.context = context
+        cli_args = ['--ros-args'] + [a for r in remaps for a in ('-r', r)] if remaps else None
+        self.node = rclpy.create_node(name, context=context, parameter_overrides=parameter_overrides or [],
+                                      cli_args=cli_args)
+        self.executor = make_executor(context)
+        self.executor.add_node(self.node)
+        self.records = {}
+
+    def subscribe(self, key, msg_type, topic, qos, raw=False):
+        records = self.records.setdefault(key, [])
+
+        def callback(msg):
+            records.append((time.monotonic(), msg))
+
+        return self.node.create_subscription(msg_type, topic, callback, qos, raw=raw)
+
+    def messages(self, key):
+        return [m for _, m in self.records.get(key, [])]
+
+    def arrivals(self, key):
+        return [t for t, _ in self.records.get(key, [])]
+
+    def count(self, key):
+        return len(self.records.get(key, []))
+
+    def spin_until(self, predicate, timeout, process=None, what='condition'):
+        spin_until(self.executor, predicate, timeout, process, what)
+
+    def spin_for(self, seconds, process=None):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if process is not None and not process.running():
+                raise AssertionError('%s exited (rc=%s)\n%s' % (process.name, process.proc.returncode,
+                                                                process.describe()))
+            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
+
+    def wait_future(self, future, timeout, process=None, what='a response'):
+        self.spin_until(future.done, timeout, process, what)
+        return future.result()
+
+    def close(self):
+        try:
+            self.executor.shutdown()
+        finally:
+            self.node.destroy_node()

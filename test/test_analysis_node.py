@@ -33,8 +33,8 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
     collector.subscribe("events", TrialEvent, "walker/events", latched)
     collector.subscribe("diag", DiagnosticArray, "/diagnostics", 10)
     analysis = ros_node(ANALYSIS + ["--ros-args", "-p", "params:=table5_1"], name="analysis")
-    time.sleep(1.0)                       # the analysis node must see the trial from its first sample
-    sim = ros_node(SIM + ["--ros-args", "-p", "duration:=9.0"], name="sim")
+    # the sim waits for the analysis node's subscriptions: it must see the trial from its first sample
+    sim = ros_node(SIM + ["--ros-args", "-p", "duration:=9.0", "-p", "wait_for_subscribers:=1"], name="sim")
     try:
         collector.spin_until(lambda: any(m.event == "finished" for m in collector.messages("events")), 40.0,
                              sim, "the trial to finish")
@@ -73,8 +73,7 @@ def test_data_stopping_is_reported(ros_node, rclpy_context, unique_name):
     collector.subscribe("steps", GaitStep, "walker/gait/steps", latched)
     collector.subscribe("diag", DiagnosticArray, "/diagnostics", 10)
     analysis = ros_node(ANALYSIS + ["--ros-args", "-p", "params:=table5_1"], name="analysis")
-    time.sleep(1.0)
-    ros_node(SIM + ["--ros-args", "-p", "duration:=2.5"], name="sim")
+    ros_node(SIM + ["--ros-args", "-p", "duration:=3.0", "-p", "wait_for_subscribers:=1"], name="sim")
     try:
         def missing():
             return any(st.level == DiagnosticStatus.ERROR and "missing" in st.message

@@ -24,10 +24,21 @@ REPO = ros_helpers.REPO_ROOT
 MSG_PKG = REPO / 'msg_defs' / 'walker_msgs'
 AMENT_PACKAGES = ('walker_testbed', 'walker_sim', 'walker_daq', 'walker_analysis')
 EXECUTABLES = {('walker_sim', 'sim'): 'walker_sim.sim_node',
-               ('walker_analysis', 'monitor'): 'walker_analysis.console_monitor'}
+               ('walker_daq', 'daq'): 'walker_daq.daq_node',
+               ('walker_analysis', 'monitor'): 'walker_analysis.console_monitor',
+               ('walker_analysis', 'analysis'): 'walker_analysis.analysis_node',
+               ('walker_analysis', 'record'): 'walker_analysis.recorder_node',
+               ('walker_analysis', 'replay'): 'walker_analysis.bags.replay_node',
+               ('walker_analysis', 'bag'): 'walker_analysis.bags.cli'}
 CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-sim': 'walker_sim.sim_node:main',
-                   'walker-monitor': 'walker_analysis.console_monitor:main'}
+                   'walker-monitor': 'walker_analysis.console_monitor:main',
+                   'walker-daq': 'walker_daq.daq_node:main',
+                   'walker-calibrate': 'walker_daq.calibrate_cli:main',
+                   'walker-analysis': 'walker_analysis.analysis_node:main',
+                   'walker-record': 'walker_analysis.recorder_node:main',
+                   'walker-replay': 'walker_analysis.bags.replay_node:main',
+                   'walker-bag': 'walker_analysis.bags.cli:main'}
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {

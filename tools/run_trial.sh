@@ -67,7 +67,9 @@ echo "[run_trial] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$RO
 # subshell restores the default so that the simulator can be stopped with SIGINT.
 (
   trap - INT
+  # the trial starts once the analysis node and the monitor have subscribed (both see it from its first sample)
   exec "${SIM_CMD[@]}" --ros-args -p params:="$PARAMS" -p model:="$MODEL" -p duration:="$DURATION" \
+    -p wait_for_subscribers:=2 \
     ${SIM_EXTRA[@]+"${SIM_EXTRA[@]}"}
 ) &
 SIM_PID=$!

@@ -130,6 +130,12 @@ class SimNode(Node):
             d(f"walker.{name}", Parameter.Type.DOUBLE, ParameterDescriptor(
                 description=f"override of the parameter set's {name} (SI units; unset = the file's value); "
                             f"allowed {low:g} .. {high:g}"))
+        d("wait_for_subscribers", 0, ParameterDescriptor(
+            description="before the trial starts, wait until this many nodes subscribe to the encoders and the "
+                        "accelerometer (0 = start at once), so they see the trial from its first sample",
+            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        d("wait_timeout", 30.0, ParameterDescriptor(description="longest wait for those subscribers, s",
+                                                    floating_point_range=_float_range(0.0, 3600.0)))
         d("heel_strike_timeout", 3.0, ParameterDescriptor(description="no heel strike for this long = the walker stopped, s",
                                                           floating_point_range=_float_range(0.1, 1000.0)))
 
@@ -205,16 +211,21 @@ class SimNode(Node):
         msg.header.stamp = stamp(self._to_stamp(t_sim))
         msg.header.frame_id = "ramp"
         self.pub_events.publish(msg)
-        log = self.get_logger().error if name == "fell" else self.get_logger().info
-        log(f"{name}: {detail}")
+        # (rclpy refuses one call site logging at two severities: keep the two calls on separate lines)
+        if name == "fell":
+            self.get_logger().error(f"{name}: {detail}")
+        else:
+            self.get_logger().info(f"{name}: {detail}")
 
     def _to_stamp(self, t_sim: float) -> float:
         return self._trial_stamp + t_sim
 
     def _on_reset(self, request: Any, response: Any) -> Any:
-        overrides: dict[str, Any] = {"initial_state": list(request.initial_state)}
-        if request.model:
-            overrides["model"] = request.model
+        # empty initial_state: the node's initial_state parameter (if set), else the parameter set's default;
+        # empty model: keep the model running now
+        overrides: dict[str, Any] = {"model": request.model or self._config.model}
+        if len(request.initial_state):
+            overrides["initial_state"] = list(request.initial_state)
         try:
             config = self._read_config(overrides)
         except (ParameterError, ValueError) as exc:
@@ -235,7 +246,25 @@ class SimNode(Node):
             self._status, self._status_level = f"internal error: {exc}", DiagnosticStatus.ERROR
             self.get_logger().error(f"simulation worker failed: {exc!r}")
 
+    def _wait_for_subscribers(self) -> None:
+        wanted = int(self.get_parameter("wait_for_subscribers").value)
+        if wanted <= 0:
+            return
+        deadline = time.monotonic() + float(self.get_parameter("wait_timeout").value)
+        while not self._stop.is_set() and time.monotonic() < deadline:
+            if min(self.pub_encoders.get_subscription_count(), self.pub_accel.get_subscription_count()) >= wanted:
+                time.sleep(0.3)           # let the matching finish in both directions
+                break
+            time.sleep(0.05)
+        else:
+            if not self._stop.is_set():
+                self.get_logger().warning(f"starting without the {wanted} subscriber(s) waited for")
+        # the trial's clock starts now
+        self._trial_wall = time.monotonic()
+        self._trial_stamp = self.get_clock().now().nanoseconds * 1e-9 if self.get_parameter("real_time").value else 0.0
+
     def _loop(self) -> None:
+        self._wait_for_subscribers()
         while not self._stop.is_set():
             with self._lock:
                 request, self._reset_request = self._reset_request, None

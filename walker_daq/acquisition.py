@@ -1,0 +1,527 @@
+"""The acquisition engine: board -> reader task -> converted samples, with the fault policy (no ROS).
+
+:class:`DaqEngine` runs in a worker thread (``run()``). It opens the board through a
+:class:`walker_daq.hil_api.HilApi` (Quanser's or the emulated board's), configures the channels, zeroes the
+encoders at the first open when ``encoders.zero_at_start`` (the thesis starts the DAQ with the feet locked
+together), runs a hardware-timed reader task and hands every converted chunk to a :class:`Listener`.
+
+Faults (each: a log line, a ``fault`` event, /diagnostics ERROR at once and for ``fault_hold_s``; what was
+already published stays as it was; the next published sample after a gap comes with a ``data_gap`` event
+that gives the gap's start, end and samples lost — never a silent gap):
+
+* board not found at start: retried with exponential back-off, ``reconnect.max_attempts`` times, then stop;
+* buffer overflow: the task is stopped, deleted and re-created (the board stays open, so the encoder
+  counters keep their zero) -> a gap;
+* board lost mid-trial (any other HIL error of a running task): ``fault_policy`` ``stop`` closes and stops
+  cleanly; ``recover`` re-opens with back-off. The counters of a re-opened board no longer hold the zero
+  (a re-plugged Q8-USB reads 0 wherever the legs are), so nothing is published until the encoders are
+  zeroed again (feet locked together, ``calibrate_encoders``); the diagnostics say so;
+* a channel stuck (encoder, accelerometer rail, inclinometer line): reported by :mod:`walker_daq.health`;
+  the samples keep flowing (a stuck inclinometer line publishes NaN).
+
+Channel numbers, the board type, the sample rate or the analog range that the board refuses at start raise
+:class:`ConfigurationRefused` naming the configuration key.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from . import hil_api as q
+from .calibration import (Calibration, CalibrationError, EncoderZero, InclinometerZero, encoder_record, encoder_zero,
+                          inclinometer_record, inclinometer_zero)
+from .config import DaqConfig
+from .converter import Converter, Samples
+from .health import ERROR, OK, WARN, DiagItem, Health
+
+POLICIES = ("recover", "stop")
+
+
+class ConfigurationRefused(Exception):
+    """The board refused a configured value: ``key`` names the configuration key."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(f"{key}: {message}")
+        self.key = key
+
+
+class Listener(Protocol):
+    def on_samples(self, samples: Samples, base: float, mask: np.ndarray) -> None:
+        """Publish ``samples`` where ``mask``; stamp = base + samples.offsets (s)."""
+
+    def on_event(self, name: str, detail: str, stamp: float) -> None:
+        """A trial event (started, fault, data_gap, resumed, calibrated, stopped, finished, ...)."""
+
+    def on_fault(self) -> None:
+        """Something went wrong (or the acquisition ended): publish the diagnostics now."""
+
+
+@dataclass
+class _Collector:
+    samples: int                         # published-rate samples wanted
+    counts: list
+    raw: list
+    alpha: list
+    done: threading.Event
+    failed: str | None = None
+
+    @property
+    def have(self) -> int:
+        return sum(len(c) for c in self.counts)
+
+
+class DaqEngine:
+    def __init__(self, api: q.HilApi, config: DaqConfig, calibration: Calibration, listener: Listener, *,
+                 policy: str = "recover", duration: float = 0.0, now: Callable[[], float] = time.time,
+                 log: Callable[[str, str], None] | None = None, source: str = "hardware",
+                 sleep: Callable[[float], None] | None = None):
+        if policy not in POLICIES:
+            raise ValueError(f"fault_policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+        self.api = api
+        self.config = config
+        self.calibration = calibration
+        self.listener = listener
+        self.policy = policy
+        self.duration = float(duration)
+        self.now = now
+        self.source = source
+        self._log = log or (lambda level, msg: None)
+        self.stop_event = threading.Event()
+        self._sleep = sleep or self.stop_event.wait      # back-off waits (a virtual clock's advance in tests)
+        self.lock = threading.RLock()
+        self.converter = Converter(config, calibration)
+        self.health = Health(config)
+        self.board: Any = None
+        self.task: Any = None
+        self.state = "starting"
+        self.message = "starting"
+        self.exit_code = 0
+        self.opens = 0
+        self.tasks = 0
+        self.open_failures = 0
+        self.overflows = 0
+        self.board_losses = 0
+        self.gaps = 0
+        self.samples_lost = 0
+        self.published = 0
+        self.last_fault = ""
+        self.last_fault_time = -math.inf
+        self.first_stamp: float | None = None
+        self.last_stamp: float | None = None
+        self.first_task_wall: float | None = None
+        self._gap_reason: str | None = None
+        self._base = 0.0
+        self._collectors: list[_Collector] = []
+        c = config.board
+        self._a_ch = np.array(config.accelerometer.channels, dtype=np.uint32)
+        self._e_ch = np.array(config.encoders.channels, dtype=np.uint32)
+        self._d_ch = np.array([config.inclinometer.channel], dtype=np.uint32)
+        self._abuf = np.zeros(c.read_chunk * 3, dtype=np.float64)
+        self._ebuf = np.zeros(c.read_chunk * 2, dtype=np.int32)
+        self._dbuf = np.zeros(c.read_chunk, dtype=np.int8)
+
+    # --- logging / faults -----------------------------------------------------------------------
+    def log(self, level: str, message: str) -> None:
+        self._log(level, message)
+
+    def _fault(self, kind: str, message: str) -> None:
+        with self.lock:
+            self.last_fault = f"{kind}: {message}"
+            self.last_fault_time = time.monotonic()
+        self.log("error", message)
+        self.listener.on_event("fault", f"{kind}: {message}", self.now())
+        self.listener.on_fault()
+
+    def _stop(self, message: str, code: int = 1) -> None:
+        with self.lock:
+            self.state, self.message, self.exit_code = "stopped", message, code
+        detail = f"{message}; {self.accounting()}"
+        self.log("error", f"stopped: {detail}")
+        self.listener.on_event("stopped", detail, self.now())
+        self.listener.on_fault()
+        self.stop_event.set()
+
+    def _set_state(self, state: str, message: str) -> None:
+        with self.lock:
+            self.state, self.message = state, message
+
+    # --- board --------------------------------------------------------------------------------
+    def _configure(self, board: Any) -> None:
+        cfg = self.config
+        try:
+            board.set_encoder_quadrature_mode(self._e_ch, 2, np.array([self.api.quadrature(cfg.encoders.quadrature)] * 2,
+                                                                      dtype=np.int32))
+        except q_errors(self.api) as exc:
+            self._refuse_if_config(exc, "encoders.quadrature")
+            raise
+        lo, hi = cfg.accelerometer.input_range
+        try:
+            board.set_analog_input_ranges(self._a_ch, 3, np.full(3, lo), np.full(3, hi))
+        except q_errors(self.api) as exc:
+            self._refuse_if_config(exc, "accelerometer.input_range_v")
+            raise
+        try:
+            board.set_digital_directions(self._d_ch, 1, None, 0)
+        except q_errors(self.api) as exc:
+            self._refuse_if_config(exc, "inclinometer.digital_channel")
+            raise
+
+    def _refuse_if_config(self, exc: BaseException, default_key: str) -> None:
+        number = q.error_number(exc)
+        if number in q.CHANNEL_ERRORS:
+            raise ConfigurationRefused(q.CHANNEL_ERRORS.get(number, default_key),
+                                       f"refused by the board ({self.config.board.type} "
+                                       f"{self.config.board.identifier}): {q.error_text(exc)}") from exc
+
+    def _open(self) -> None:
+        cfg = self.config
+        board = self.api.HIL(cfg.board.type, cfg.board.identifier)
+        try:
+            self._configure(board)
+            first = self.opens == 0
+            if first and cfg.encoders.zero_at_start:
+                board.set_encoder_counts(self._e_ch, 2, np.zeros(2, dtype=np.int32))
+                zero = EncoderZero((0, 0), (0, 0), 0)
+                self.calibration.encoder_zero_counts = zero.zero_counts
+                rec = encoder_record(zero, cfg.encoders.counts_per_rev, f"{cfg.board.type} {cfg.board.identifier}")
+                rec["method"] = "counters set to 0 at the first board open (encoders.zero_at_start: feet locked)"
+                self.calibration.encoder_record = rec
+            elif not first and self.calibration.encoders_referenced:
+                self.calibration.encoder_zero_counts = None
+                self.log("error", "the re-opened board's encoder counters no longer hold the zero: lock the feet "
+                                  "together and call walker/calibrate_encoders (nothing is published until then)")
+        except BaseException:
+            try:
+                board.close()
+            except Exception:  # noqa: BLE001 - best effort
+                pass
+            raise
+        self.board = board
+        self.opens += 1
+
+    def _open_with_backoff(self) -> bool:
+        r = self.config.reconnect
+        delay = r.initial_backoff
+        attempts = 0
+        reopening = self.opens > 0
+        while not self.stop_event.is_set():
+            try:
+                self._open()
+                if attempts or reopening:
+                    self.log("info", f"board {self.config.board.type} {self.config.board.identifier} opened "
+                                     f"after {attempts + 1} attempt(s)")
+                    self.listener.on_event("recovered", f"board opened after {attempts + 1} attempt(s)", self.now())
+                return True
+            except ConfigurationRefused:
+                raise
+            except q_errors(self.api) as exc:
+                number = q.error_number(exc)
+                if number == q.QERR_UNRECOGNIZED_BOARD_TYPE:
+                    raise ConfigurationRefused("board.type", f"{self.config.board.type!r}: {q.error_text(exc)}") from exc
+                attempts += 1
+                self.open_failures += 1
+                self._set_state("reopening" if reopening else "opening",
+                                f"cannot open board {self.config.board.type} {self.config.board.identifier}: "
+                                f"{q.error_text(exc)}")
+                self._fault("board_not_found", f"cannot open board {self.config.board.type} "
+                                               f"{self.config.board.identifier}: {q.error_text(exc)} (attempt "
+                                               f"{attempts}{'/' + str(r.max_attempts) if r.max_attempts else ''})")
+                if r.max_attempts and attempts >= r.max_attempts:
+                    self._stop(f"board {self.config.board.type} {self.config.board.identifier} not found after "
+                               f"{attempts} attempts")
+                    return False
+                self._sleep(delay)
+                delay = min(2.0 * delay, r.max_backoff)
+        return False
+
+    def _close(self) -> None:
+        board, task = self.board, self.task
+        self.board, self.task = None, None
+        if board is None:
+            return
+        if task is not None:
+            for call in (board.task_stop, board.task_delete):
+                try:
+                    call(task)
+                except Exception:  # noqa: BLE001 - the board may be gone
+                    pass
+        try:
+            board.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def _start_task(self) -> None:
+        cfg = self.config
+        b = cfg.board
+        board = self.board
+        try:
+            task = board.task_create_reader(b.samples_in_buffer, self._a_ch, 3, self._e_ch, 2, self._d_ch, 1, None, 0)
+        except q_errors(self.api) as exc:
+            self._refuse_if_config(exc, "board")
+            raise
+        try:
+            board.task_start(task, self.api.clock(b.hardware_clock), b.sample_rate, self.api.INFINITE)
+        except q_errors(self.api) as exc:
+            try:
+                board.task_delete(task)
+            except Exception:  # noqa: BLE001
+                pass
+            self._refuse_if_config(exc, "board.sample_rate_hz")
+            raise
+        self._base = self.now()
+        self.task = task
+        self.tasks += 1
+        if self.first_task_wall is None:
+            self.first_task_wall = time.monotonic()
+        self.converter.reset()
+        self.health.reset_task()
+        name = "started" if self.tasks == 1 else "resumed"
+        detail = (f"source {self.source}, board {b.type} {b.identifier}, {b.sample_rate:g} Hz sampled, "
+                  f"{b.publish_rate:g} Hz published, task {self.tasks}")
+        self.listener.on_event(name, detail, self._base)
+        referenced = self.calibration.encoders_referenced
+        self._set_state("running" if referenced else "waiting_for_zero",
+                        "acquiring" if referenced else "acquiring; encoders not referenced")
+
+    # --- the loop -----------------------------------------------------------------------------
+    def run(self) -> None:
+        try:
+            self._loop()
+        except ConfigurationRefused as exc:
+            self._stop(f"refused at start: {exc}", code=2)
+            raise
+        except Exception as exc:  # noqa: BLE001 - a bug must not leave a silent zombie node
+            self._stop(f"internal error: {exc!r}", code=1)
+            raise
+        finally:
+            self._close()
+            for c in list(self._collectors):
+                c.failed = c.failed or "acquisition stopped"
+                c.done.set()
+
+    def _loop(self) -> None:
+        while not self.stop_event.is_set():
+            if self.board is None and not self._open_with_backoff():
+                return
+            if self.task is None:
+                try:
+                    self._start_task()
+                except ConfigurationRefused:
+                    raise
+                except q_errors(self.api) as exc:
+                    if not self._board_lost(exc):
+                        return
+                    continue
+            try:
+                self._read_chunk()
+            except q_errors(self.api) as exc:
+                if q.is_overflow(exc):
+                    self._overflowed(exc)
+                elif not self._board_lost(exc):
+                    return
+                continue
+            if self.duration > 0 and self.first_task_wall is not None and \
+                    time.monotonic() - self.first_task_wall >= self.duration:
+                self._finish()
+                return
+
+    def _read_chunk(self) -> None:
+        n = self.config.board.read_chunk
+        got = self.board.task_read(self.task, n, self._abuf, self._ebuf, self._dbuf, None)
+        if got != n:
+            raise RuntimeError(f"task_read returned {got} of {n} samples")
+        volts = self._abuf.reshape(n, 3)
+        counts = self._ebuf.reshape(n, 2)
+        samples = self.converter.convert(volts, counts, self._dbuf)
+        mask = np.full(len(samples), samples.referenced)
+        k = int(mask.sum())
+        self.health.update(samples, volts, self.converter.decoder, k)
+        self._feed_collectors(samples)
+        if not k:
+            return
+        stamps = self._base + samples.offsets[mask]
+        if self._gap_reason is not None and self.last_stamp is not None:
+            period = 1.0 / self.config.board.publish_rate
+            lost = max(0, int(round((stamps[0] - self.last_stamp) / period)) - 1)
+            self.samples_lost += lost
+            self.gaps += 1
+            detail = (f"no samples from {self.last_stamp + period:.6f} s to {stamps[0] - period:.6f} s "
+                      f"({lost} samples lost): {self._gap_reason}")
+            self.log("warn", f"data gap: {detail}")
+            self.listener.on_event("data_gap", detail, float(stamps[0]))
+        self._gap_reason = None
+        self.listener.on_samples(samples, self._base, mask)
+        self.published += k
+        if self.first_stamp is None:
+            self.first_stamp = float(stamps[0])
+        self.last_stamp = float(stamps[-1])
+        if self.state == "waiting_for_zero":
+            self._set_state("running", "acquiring")
+
+    def _overflowed(self, exc: BaseException) -> None:
+        count = -1
+        try:
+            count = int(self.board.task_get_buffer_overflows(self.task))
+        except Exception:  # noqa: BLE001
+            pass
+        self.overflows += max(1, count)
+        for call in (self.board.task_stop, self.board.task_delete):
+            try:
+                call(self.task)
+            except Exception:  # noqa: BLE001
+                pass
+        self.task = None
+        self._gap_reason = self._gap_reason or "task buffer overflow"
+        self._fail_collectors("task buffer overflow")
+        self._fault("overflow", f"reader task buffer overflow ({q.error_text(exc)}; task_get_buffer_overflows = "
+                                f"{count}): restarting the task")
+
+    def _board_lost(self, exc: BaseException) -> bool:
+        """Handle a lost board; True to go on (re-open), False when the engine stopped."""
+        self.board_losses += 1
+        self._close()
+        self._gap_reason = self._gap_reason or "board lost"
+        self._fail_collectors("board lost")
+        self._fault("board_lost", f"board {self.config.board.type} {self.config.board.identifier} lost: "
+                                  f"{q.error_text(exc)}")
+        if self.policy == "stop":
+            self._stop(f"board lost ({q.error_text(exc)}); fault_policy is 'stop'")
+            return False
+        self._set_state("reopening", f"board lost ({q.error_text(exc)}): re-opening with back-off")
+        return True
+
+    def accounting(self) -> str:
+        """What was published and lost: published + lost samples cover first..last at the publish rate."""
+        if self.first_stamp is None:
+            return "nothing published"
+        return (f"{self.published} samples published from {self.first_stamp:.6f} s to {self.last_stamp:.6f} s, "
+                f"{self.samples_lost} lost in {self.gaps} reported gaps")
+
+    def _finish(self) -> None:
+        self._close()
+        elapsed = time.monotonic() - self.first_task_wall if self.first_task_wall is not None else 0.0
+        detail = f"{elapsed:.1f} s acquired (duration {self.duration:g} s); {self.accounting()}"
+        self._set_state("finished", "finished: " + detail)
+        self.log("info", "finished: " + detail)
+        self.listener.on_event("finished", detail, self.now())
+        self.listener.on_fault()                 # (publish the final diagnostics now)
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    @property
+    def heel_strikes(self) -> int:
+        return self.health.heel_strikes
+
+    # --- calibration ---------------------------------------------------------------------------
+    def _feed_collectors(self, samples: Samples) -> None:
+        if not self._collectors:
+            return
+        alpha = samples.angles[:, 0] - samples.angles[:, 1]
+        for c in list(self._collectors):
+            c.counts.append(samples.counts)
+            sel = samples.ready
+            c.raw.append(samples.incl_raw[sel])
+            c.alpha.append(alpha[sel])
+            if c.have >= c.samples:
+                c.done.set()
+
+    def _fail_collectors(self, reason: str) -> None:
+        for c in list(self._collectors):
+            c.failed = f"acquisition interrupted ({reason})"
+            c.done.set()
+
+    def _collect(self, duration: float) -> _Collector:
+        if self.state in ("stopped", "finished") or self.stop_event.is_set():
+            raise CalibrationError(f"acquisition is {self.state}: nothing to calibrate from")
+        c = _Collector(int(math.ceil(duration * self.config.board.publish_rate)), [], [], [], threading.Event())
+        self._collectors.append(c)
+        try:
+            if not c.done.wait(duration + 10.0):
+                raise CalibrationError(f"no data within {duration + 10.0:g} s (acquisition {self.state})")
+        finally:
+            self._collectors.remove(c)
+        if c.failed:
+            raise CalibrationError(c.failed)
+        return c
+
+    def calibrate_encoders(self) -> EncoderZero:
+        """Thesis 3.5, step 1: the feet are locked together; zero both encoders (blocks
+        ``calibration.encoder_zero_duration_s``)."""
+        cal = self.config.calibration
+        c = self._collect(cal.encoder_zero_duration)
+        zero = encoder_zero(np.vstack(c.counts), cal.encoder_zero_max_spread)
+        b = self.config.board
+        with self.lock:
+            self.calibration.encoder_zero_counts = zero.zero_counts
+            self.calibration.encoder_record = encoder_record(zero, self.config.encoders.counts_per_rev,
+                                                             f"{b.type} {b.identifier}")
+        self.log("info", f"encoders zeroed at counts {list(zero.zero_counts)} (spread {list(zero.spread_counts)})")
+        return zero
+
+    def calibrate_inclinometer(self) -> InclinometerZero:
+        """Thesis 3.5, step 4: the walker stands on the ramp (delta = 0) for ``calibration.stand_duration_s``;
+        the inclinometer is zeroed so that it reads alpha/2."""
+        if not self.calibration.encoders_referenced:
+            raise CalibrationError("the encoders are not referenced: zero them first (walker/calibrate_encoders)")
+        cal = self.config.calibration
+        c = self._collect(cal.stand_duration)
+        zero = inclinometer_zero(np.concatenate(c.raw), np.concatenate(c.alpha), cal.stand_max_alpha_spread)
+        with self.lock:
+            self.calibration.inclinometer_offset = zero.offset
+            self.calibration.inclinometer_record = inclinometer_record(zero, cal.stand_duration)
+        d = math.degrees
+        self.log("info", f"inclinometer zeroed: offset {d(zero.offset):.4f} deg (raw mean {d(zero.mean_raw):.4f} deg, "
+                         f"std {d(zero.std_raw):.4f} deg; alpha/2 = {d(zero.expected):.4f} deg)")
+        return zero
+
+    # --- diagnostics ---------------------------------------------------------------------------
+    def board_item(self) -> DiagItem:
+        b = self.config.board
+        with self.lock:
+            state, message = self.state, self.message
+            age = time.monotonic() - self.last_fault_time
+        hold = self.config.diagnostics.fault_hold
+        board_rate = self.health.board_rate.rate()
+        publish_rate = self.health.publish_rate.rate()
+        values = [("source", self.source), ("board", f"{b.type} {b.identifier}"), ("state", state),
+                  ("sample_rate_hz", f"{b.sample_rate:g}"), ("board_samples_per_s", f"{board_rate:.1f}"),
+                  ("publish_rate_hz", f"{b.publish_rate:g}"), ("published_per_s", f"{publish_rate:.1f}"),
+                  ("samples_published", str(self.published)), ("buffer_overflows", str(self.overflows)),
+                  ("board_losses", str(self.board_losses)), ("open_failures", str(self.open_failures)),
+                  ("gaps", str(self.gaps)), ("samples_lost", str(self.samples_lost)),
+                  ("tasks_started", str(self.tasks)), ("fault_policy", self.policy),
+                  ("last_fault", self.last_fault or "none"),
+                  ("last_fault_age_s", f"{age:.1f}" if math.isfinite(age) else "none")]
+        if state in ("stopped", "opening", "reopening", "waiting_for_zero"):
+            level = ERROR
+        elif age < hold:
+            level = ERROR
+            message = f"{message} (fault {age:.1f} s ago: {self.last_fault})"
+        elif state == "running" and publish_rate and publish_rate < 0.95 * b.publish_rate and \
+                self.first_task_wall is not None and time.monotonic() - self.first_task_wall > 3.0:
+            level = WARN
+            message = f"publishing {publish_rate:.1f} samples/s of {b.publish_rate:g}"
+        else:
+            level = OK
+        return DiagItem("walker_daq: board", level, message, values)
+
+    def items(self) -> list[DiagItem]:
+        with self.lock:
+            referenced = self.calibration.encoders_referenced
+            zero = self.calibration.encoder_zero_counts
+        items = [self.board_item()]
+        if self.opens:
+            items.extend(self.health.items(referenced, zero))
+        return items
+
+
+def q_errors(api: q.HilApi) -> tuple[type, ...]:
+    """The exception classes that mean a HIL error for ``api``."""
+    return (api.HILError,)

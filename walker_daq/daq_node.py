@@ -1,0 +1,497 @@
+"""ROS 2 node ``daq`` (``ros2 run walker_daq daq`` / ``walker-daq``): the HM2L rig on the simulator's topics.
+
+A thin node around :class:`walker_daq.acquisition.DaqEngine`: the rig's Quanser Q8 (``source:=hardware``,
+Quanser's HIL Python API, imported only then), the emulated board driven by the walker model
+(``source:=emulated``) or, later, a recorded bag (``source:=bag``). It publishes exactly what
+``walker_sim.sim_node`` publishes for the sensors:
+
+* ``walker/encoders`` sensor_msgs/JointState, names ``leg1``, ``leg2``, positions rad, frame ``hip``;
+* ``walker/accelerometer`` sensor_msgs/Imu, specific force m/s^2 in the sensor frame ``accelerometer``,
+  covariance diag(noise^2), orientation_covariance[0] = angular_velocity_covariance[0] = -1;
+* ``walker/inclinometer`` walker_msgs/Inclination, rad, frame ``inclinometer`` (NaN with infinite variance
+  where the PWM line cannot be decoded: the first decode window after a task start, a stuck line);
+
+all RELIABLE, KEEP_LAST 1000, at ``board.publish_rate_hz`` (1 kHz); ``walker/events`` walker_msgs/TrialEvent
+(started, resumed, fault, data_gap, recovered, calibrated, stopped, finished; RELIABLE, TRANSIENT_LOCAL,
+depth 100); ``/diagnostics`` (board state and rates, faults, encoders, accelerometer, inclinometer,
+calibration) every ``diagnostics.period_s`` and at once on a fault.
+
+Services (std_srvs/Trigger): ``walker/calibrate_encoders`` (feet locked together: zero the encoders) and
+``walker/calibrate_inclinometer`` (walker standing for ``calibration.stand_duration_s``: inclinometer =
+alpha/2); each writes ``calibration_file`` and publishes a ``calibrated`` event with its content.
+
+Exit status: 0 when stopped with SIGINT (or after ``duration`` and SIGINT), 1 when a fault stopped the
+acquisition (``fault_policy:=stop``, board never found), 2 when it refused to start (bad parameter,
+configuration key, channel refused by the board, Quanser API missing, bag replay not available).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from . import hil_api
+from .acquisition import POLICIES, ConfigurationRefused, DaqEngine
+from .calibration import (Calibration, CalibrationError, calibration_to_dict, inclinometer_offset_from,
+                          load_calibration, save_calibration)
+from .config import ConfigError, DaqConfig, default_config_path, load_config
+from .converter import Samples
+from .health import DiagItem
+
+try:  # ROS is optional for the rest of the package; this module needs it.
+    import rclpy
+    import rclpy.executors
+    from builtin_interfaces.msg import Time as TimeMsg
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+    from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                                  ParameterUninitializedException)
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, JointState
+    from std_srvs.srv import Trigger
+    from walker_msgs.msg import Inclination, TrialEvent
+except ImportError as exc:  # pragma: no cover - exercised only without the ROS set-up
+    raise SystemExit(f"walker_daq.daq_node needs ROS 2 (rclpy), std_srvs and walker_msgs: {exc}. Run `make setup` "
+                     "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
+
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SOURCES = ("hardware", "emulated", "bag")
+# parameters read once at start
+STRUCTURAL = {"source", "config", "fault_policy", "bag", "bag_rate_factor", "bag_loop", "bag_restamp",
+              "bag_wait_for_subscribers",
+              "calibration_file", "load_calibration"}
+
+
+class StartupRefused(Exception):
+    """The node refuses to start; the message names the parameter (or configuration key)."""
+
+
+def stamp(seconds: float) -> TimeMsg:
+    sec = math.floor(seconds)
+    return TimeMsg(sec=int(sec), nanosec=min(999_999_999, int(round((seconds - sec) * 1e9))))
+
+
+def _range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+
+
+class DaqNode(Node):
+    def __init__(self) -> None:
+        super().__init__("walker_daq")
+        self._declare()
+        self.source = self._choice("source", SOURCES)
+        self.policy = self._choice("fault_policy", POLICIES)
+        config_path = str(self.get_parameter("config").value) or str(default_config_path())
+        try:
+            self.config: DaqConfig = load_config(config_path)
+        except ConfigError as exc:
+            raise StartupRefused(f"parameter 'config' ({config_path}): {exc}") from exc
+        self.rig: Any = None
+        self.api = self._api()
+        self.calibration = Calibration(inclinometer_offset=self.config.inclinometer.zero_offset)
+        self.calibration_file = str(self.get_parameter("calibration_file").value)
+        self._load_calibration()
+        self.pub_encoders = self.create_publisher(JointState, "walker/encoders", SENSOR_QOS)
+        self.pub_accel = self.create_publisher(Imu, "walker/accelerometer", SENSOR_QOS)
+        self.pub_incl = self.create_publisher(Inclination, "walker/inclinometer", SENSOR_QOS)
+        self.pub_events = self.create_publisher(TrialEvent, "walker/events", EVENT_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._pub_lock = threading.Lock()
+        services = ReentrantCallbackGroup()
+        self.create_service(Trigger, "walker/calibrate_encoders", self._on_calibrate_encoders, callback_group=services)
+        self.create_service(Trigger, "walker/calibrate_inclinometer", self._on_calibrate_inclinometer,
+                            callback_group=services)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        ac = self.config.accelerometer
+        self._accel_var = ac.noise_std ** 2
+        self._incl_var = self.config.inclinometer.noise_std ** 2
+        self._msgs = self._messages()
+        duration = float(self.get_parameter("duration").value)
+        if self.source == "bag":
+            self.engine: Any = self._bag_source(duration)
+        else:
+            self.engine = DaqEngine(self.api, self.config, self.calibration, self, policy=self.policy,
+                                    duration=duration, now=self._now, log=self._log, source=self.source)
+        self.create_timer(self.config.diagnostics.period, self.publish_diagnostics,
+                          callback_group=MutuallyExclusiveCallbackGroup())
+        self.done = threading.Event()
+        self._worker = threading.Thread(target=self._run, name="walker_daq_worker", daemon=True)
+        self._worker.start()
+
+    # --- parameters -------------------------------------------------------------------------
+    def _declare(self) -> None:
+        d = self.declare_parameter
+        d("source", "hardware", ParameterDescriptor(description="hardware (Quanser HIL API), emulated (emulated Q8 "
+                                                                "driven by the walker model) or bag (recorded trial)"))
+        d("config", "", ParameterDescriptor(description="rig configuration YAML (empty: the bundled HM2L/Q8 file "
+                                                        "walker_daq/config/hm2l_q8.yaml)"))
+        d("calibration_file", "walker_daq_calibration.yaml",
+          ParameterDescriptor(description="calibration YAML written by the calibration services (store it with the "
+                                          "trial); read at start for the inclinometer offset"))
+        d("load_calibration", True, ParameterDescriptor(description="start with the inclinometer offset of "
+                                                                    "calibration_file when it exists"))
+        d("fault_policy", "recover", ParameterDescriptor(description="board lost mid-trial: recover (re-open with "
+                                                                     "back-off) or stop (close and exit 1)"))
+        d("duration", 0.0, ParameterDescriptor(description="acquisition time, s (0 = until stopped)",
+                                               floating_point_range=_range(0.0, 1e7)))
+        d("bag", "", ParameterDescriptor(description="bag to replay (source bag): directory or .mcap/.db3 file"))
+        d("bag_rate_factor", 1.0, ParameterDescriptor(description="source bag: bag seconds per wall second "
+                                                                  "(0 = as fast as possible)",
+                                                      floating_point_range=_range(0.0, 1000.0)))
+        d("bag_loop", False, ParameterDescriptor(description="source bag: start again at the end"))
+        d("bag_restamp", True, ParameterDescriptor(description="source bag: shift the header stamps so that "
+                                                               "the trial plays as if live (false: recorded bytes)"))
+        d("bag_wait_for_subscribers", 0.0, ParameterDescriptor(
+            description="source bag: hold playback until every topic has a subscriber, at most this long, s "
+                        "(0 = start at once)", floating_point_range=_range(0.0, 3600.0)))
+        d("emulated.scenario", "locked:0.5,walk",
+          ParameterDescriptor(description="emulated walker: phases kind[:seconds],... (from the first board open) "
+                                          "with kind walk, stand (double support at +-stand_alpha/2) or locked "
+                                          "(feet together)"))
+        d("emulated.params", "table5_1", ParameterDescriptor(description="walker_sim parameter set of the walking "
+                                                                         "walker (name or YAML path)"))
+        d("emulated.model", "hunt_crossley", ParameterDescriptor(description="walker model: hunt_crossley or impact"))
+        d("emulated.seed", 0, ParameterDescriptor(description="noise seed (-1 = random)"))
+        d("emulated.faults", Parameter.Type.STRING_ARRAY,
+          ParameterDescriptor(description="fault schedule (times in s since the first board open), e.g. "
+                                          "-p 'emulated.faults:=[\"absent+1.0\", \"unplug@2.0+0.5\", "
+                                          "\"overflow@1.5\", \"stuck_encoder:1@1.0\", \"stuck_analog:2=10@1.0\", "
+                                          "\"stuck_digital:0=1@1.0\"]' (quote the items: YAML)"))
+        d("emulated.x3m_mount_offset_deg", 1.5, ParameterDescriptor(
+            description="X3M axis vs leg 1, deg (what the inclinometer calibration removes)",
+            floating_point_range=_range(-90.0, 90.0)))
+        d("emulated.x3m_period_error_ppm", 37.0, ParameterDescriptor(
+            description="the X3M's PWM period vs inclinometer.pwm_period_s, ppm",
+            floating_point_range=_range(-1e5, 1e5)))
+        d("emulated.stand_alpha_deg", 16.0, ParameterDescriptor(
+            description="inner-leg angle of the standing walker, deg", floating_point_range=_range(0.0, 90.0)))
+        d("emulated.truth_log", "", ParameterDescriptor(description="write the emulated sensors' ground truth "
+                                                                    "(npz) here at shutdown (empty: none)"))
+
+    def _value(self, name: str) -> Any:
+        try:
+            return self.get_parameter(name).value
+        except ParameterUninitializedException:
+            return None
+
+    def _choice(self, name: str, allowed: tuple[str, ...]) -> str:
+        value = self._value(name)
+        if value not in allowed:
+            raise StartupRefused(f"parameter '{name}': must be one of {', '.join(allowed)}, got {value!r}")
+        return str(value)
+
+    def _on_set_parameters(self, changes: list[Any]) -> SetParametersResult:
+        for p in changes:
+            if p.name in STRUCTURAL or p.name.startswith("emulated."):
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter '{p.name}' is read at start only: restart the node")
+            if p.name == "duration":
+                try:
+                    value = float(p.value)
+                except (TypeError, ValueError):
+                    return SetParametersResult(successful=False, reason="parameter 'duration': must be a number")
+                if not (math.isfinite(value) and value >= 0):
+                    return SetParametersResult(successful=False,
+                                               reason=f"parameter 'duration': must be >= 0 s, got {value}")
+                self.engine.duration = value
+        return SetParametersResult(successful=True)
+
+    # --- sources ----------------------------------------------------------------------------
+    def _api(self) -> hil_api.HilApi:
+        if self.source == "hardware":
+            try:
+                return hil_api.load_quanser_api()
+            except hil_api.QuanserApiMissing as exc:
+                raise StartupRefused(f"parameter 'source': {exc}") from exc
+        if self.source == "bag":
+            return None
+        return self._emulated_api()
+
+    def _bag_source(self, duration: float) -> Any:
+        from .bag_source import BagSource, ReplayUnavailable
+
+        bag = str(self._value("bag") or "")
+        if not bag:
+            raise StartupRefused("parameter 'bag': source:=bag needs -p bag:=<bag directory or file>")
+        pubs = {"/walker/encoders": self.pub_encoders, "/walker/accelerometer": self.pub_accel,
+                "/walker/inclinometer": self.pub_incl}
+        types = {"/walker/encoders": JointState, "/walker/accelerometer": Imu, "/walker/inclinometer": Inclination}
+        try:
+            return BagSource(bag, pubs, types, now=self._now, on_event=self.on_event, log=self._log,
+                             rate_factor=float(self._value("bag_rate_factor")), loop=bool(self._value("bag_loop")),
+                             restamp=bool(self._value("bag_restamp")), duration=duration,
+                             wait_for_subscribers=float(self._value("bag_wait_for_subscribers")))
+        except ReplayUnavailable as exc:
+            raise StartupRefused(f"parameter 'source': 'bag' is {exc}; use source:=hardware or "
+                                 "source:=emulated") from exc
+        except ValueError as exc:
+            raise StartupRefused(f"parameter 'bag': {exc}") from exc
+
+    def _emulated_api(self) -> hil_api.HilApi:
+        from .emulated_board import EmulatedRig, EmulatorSettings, make_api, parse_faults, parse_scenario
+        from walker_sim.params import ParameterError
+        from walker_sim.simulation import MODELS
+
+        scenario = str(self._value("emulated.scenario"))
+        try:
+            parse_scenario(scenario)
+        except ValueError as exc:
+            raise StartupRefused(f"parameter 'emulated.scenario': {exc}") from exc
+        try:
+            faults = parse_faults(list(self._value("emulated.faults") or []))
+        except ValueError as exc:
+            raise StartupRefused(f"parameter 'emulated.faults': {exc}") from exc
+        model = str(self._value("emulated.model"))
+        if model not in MODELS:
+            raise StartupRefused(f"parameter 'emulated.model': must be one of {', '.join(MODELS)}, got {model!r}")
+        seed = int(self._value("emulated.seed"))
+        self.truth_log = str(self._value("emulated.truth_log") or "")
+        settings = EmulatorSettings(scenario=scenario, params=str(self._value("emulated.params")), model=model,
+                                    seed=None if seed < 0 else seed,
+                                    stand_alpha=math.radians(float(self._value("emulated.stand_alpha_deg"))),
+                                    x3m_mount_offset=math.radians(float(self._value("emulated.x3m_mount_offset_deg"))),
+                                    x3m_period_error_ppm=float(self._value("emulated.x3m_period_error_ppm")),
+                                    faults=faults, record_truth=bool(self.truth_log))
+        try:
+            self.rig = EmulatedRig(self.config, settings)
+        except (ParameterError, ValueError) as exc:
+            raise StartupRefused(f"parameter 'emulated.params': {exc}") from exc
+        return make_api(self.rig)
+
+    def _load_calibration(self) -> None:
+        path = Path(self.calibration_file)
+        if not (self.get_parameter("load_calibration").value and self.calibration_file and path.is_file()):
+            return
+        try:
+            offset = inclinometer_offset_from(load_calibration(path))
+        except CalibrationError as exc:
+            raise StartupRefused(f"parameter 'calibration_file': {exc}") from exc
+        if offset is not None:
+            self.calibration.inclinometer_offset = offset
+            self.get_logger().info(f"inclinometer offset {math.degrees(offset):.4f} deg from {path}")
+
+    # --- engine callbacks (worker thread) ---------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _log(self, level: str, message: str) -> None:
+        # one call site per severity: rclpy refuses a call site whose severity changes between calls
+        logger = self.get_logger()
+        if level == "error":
+            logger.error(message)
+        elif level == "warn":
+            logger.warning(message)
+        else:
+            logger.info(message)
+
+    def on_samples(self, samples: Samples, base: float, mask: np.ndarray) -> None:
+        try:
+            self._publish_samples(samples, base, mask)
+        except Exception:  # noqa: BLE001
+            if not self.context.ok():           # SIGINT shut the context down under the worker: just stop
+                self.engine.stop()
+                return
+            raise
+
+    def _messages(self) -> tuple[Any, Any, Any]:
+        """One message object per sensor topic, re-used for every sample (half the CPU of new ones)."""
+        enc = JointState(name=["leg1", "leg2"], position=[0.0, 0.0])
+        enc.header.frame_id = "hip"
+        imu = Imu()
+        imu.header.frame_id = "accelerometer"
+        var = self._accel_var
+        imu.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
+        imu.orientation_covariance[0] = -1.0        # REP 145: not measured
+        imu.angular_velocity_covariance[0] = -1.0
+        incl = Inclination()
+        incl.header.frame_id = "inclinometer"
+        return enc, imu, incl
+
+    def _publish_samples(self, samples: Samples, base: float, mask: np.ndarray) -> None:
+        if not self.context.ok():
+            self.engine.stop()
+            return
+        idx = np.nonzero(mask)[0]
+        # integer nanoseconds: the base to the float's precision, the offsets exact (multiples of 1 / sample rate)
+        stamps_ns = int(round(base * 1e9)) + np.round(samples.offsets * 1e9).astype(np.int64)
+        angles, accel, inclination = samples.angles.tolist(), samples.accel.tolist(), samples.incl.tolist()
+        with self._pub_lock:
+            enc, imu, incl = self._msgs
+            la = imu.linear_acceleration
+            for i in idx.tolist():
+                sec, nsec = divmod(int(stamps_ns[i]), 1_000_000_000)
+                for m in (enc, imu, incl):
+                    m.header.stamp.sec = sec
+                    m.header.stamp.nanosec = nsec
+                enc.position = angles[i]
+                la.x, la.y, la.z = accel[i]
+                angle = inclination[i]
+                incl.angle = angle
+                incl.angle_variance = self._incl_var if math.isfinite(angle) else math.inf
+                self.pub_encoders.publish(enc)
+                self.pub_accel.publish(imu)
+                self.pub_incl.publish(incl)
+
+    def on_event(self, name: str, detail: str, stamp_s: float) -> None:
+        if not self.context.ok():
+            return
+        engine = getattr(self, "engine", None)
+        msg = TrialEvent(event=name, detail=detail, step_index=int(engine.heel_strikes) if engine is not None else 0)
+        msg.header.stamp = stamp(stamp_s)
+        msg.header.frame_id = "ramp"
+        self.pub_events.publish(msg)
+
+    def on_fault(self) -> None:
+        self.publish_diagnostics()
+
+    def _run(self) -> None:
+        try:
+            self.engine.run()
+        except ConfigurationRefused as exc:
+            self.get_logger().fatal(f"refusing to start: {exc}")
+        except Exception as exc:  # noqa: BLE001 - reported by the engine as 'stopped'
+            self.get_logger().error(f"acquisition failed: {exc!r}")
+        finally:
+            if self.engine.exit_code:
+                self.done.set()
+
+    # --- diagnostics ------------------------------------------------------------------------
+    def _calibration_item(self) -> DiagItem:
+        cal = self.calibration
+        values = [("file", self.calibration_file or "none"),
+                  ("encoder_zero_counts", str(list(cal.encoder_zero_counts)) if cal.encoder_zero_counts else "none"),
+                  ("inclinometer_offset_deg", f"{math.degrees(cal.inclinometer_offset):.4f}")]
+        for k in ("mean_raw_deg", "std_raw_deg", "mean_alpha_deg", "expected_deg", "stand_duration_s"):
+            if k in cal.inclinometer_record:
+                values.append((f"inclinometer_{k}", f"{cal.inclinometer_record[k]:.4f}"))
+        return DiagItem("walker_daq: calibration", 0, "ok" if cal.inclinometer_record else
+                        "inclinometer offset as configured (not calibrated in this run)", values)
+
+    def publish_diagnostics(self) -> None:
+        if not self.context.ok():
+            return
+        b = self.config.board
+        items = self.engine.items() + [self._calibration_item()]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        for item in items:
+            st = DiagnosticStatus(level=bytes([item.level]), name=item.name, message=item.message,
+                                  hardware_id=f"{self.source}:{b.type}:{b.identifier}")
+            st.values = [KeyValue(key=k, value=v) for k, v in item.values]
+            msg.status.append(st)
+        self.pub_diag.publish(msg)
+
+    # --- calibration services ---------------------------------------------------------------
+    def _store(self, what: str) -> str:
+        extra = {"board": {"type": self.config.board.type, "identifier": self.config.board.identifier},
+                 "source": self.source, "config": self.config.source, "updated": what}
+        text = yaml.safe_dump(calibration_to_dict(self.calibration, extra), sort_keys=False)
+        where = ""
+        if self.calibration_file:
+            try:
+                save_calibration(self.calibration_file, self.calibration, extra)
+                where = f"; written to {self.calibration_file}"
+            except OSError as exc:
+                where = f"; could not write {self.calibration_file}: {exc}"
+                self.get_logger().error(f"calibration not stored: {exc}")
+        self.on_event("calibrated", text, self._now())
+        return where
+
+    def _on_calibrate_encoders(self, request: Any, response: Any) -> Any:
+        try:
+            zero = self.engine.calibrate_encoders()
+        except CalibrationError as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"calibrate_encoders refused: {exc}")
+            return response
+        where = self._store("encoders")
+        response.success = True
+        response.message = (f"encoders zeroed (feet locked, alpha = 0): zero counts {list(zero.zero_counts)}, spread "
+                            f"{list(zero.spread_counts)} counts over {zero.samples} samples{where}")
+        return response
+
+    def _on_calibrate_inclinometer(self, request: Any, response: Any) -> Any:
+        try:
+            zero = self.engine.calibrate_inclinometer()
+        except CalibrationError as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"calibrate_inclinometer refused: {exc}")
+            return response
+        where = self._store("inclinometer")
+        d = math.degrees
+        response.success = True
+        response.message = (f"inclinometer zeroed to the ramp normal: offset {d(zero.offset):.4f} deg; over "
+                            f"{self.config.calibration.stand_duration:g} s standing the raw reading was "
+                            f"{d(zero.mean_raw):.4f} +- {d(zero.std_raw):.4f} deg (mean +- std, {zero.samples} "
+                            f"samples), alpha/2 = {d(zero.expected):.4f} deg{where}")
+        return response
+
+    # --- shutdown ---------------------------------------------------------------------------
+    def shutdown(self) -> None:
+        self.engine.stop()
+        self._worker.join(timeout=5.0)
+        if self.rig is not None and getattr(self, "truth_log", ""):
+            try:
+                self.rig.save_truth(self.truth_log, self.config.board.decimation)
+            except OSError as exc:
+                self.get_logger().error(f"could not write the truth log {self.truth_log}: {exc}")
+
+
+def _parameter_message(exc: Exception) -> str:
+    """rclpy's parameter exceptions end with ': <parameter name>'; put the name first."""
+    text = str(exc)
+    message, sep, name = text.rpartition(": ")
+    if sep and name and " " not in name:
+        return f"parameter '{name}': {message}"
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    logger = rclpy.logging.get_logger("walker_daq")
+    try:
+        node = DaqNode()
+    except StartupRefused as exc:
+        logger.fatal(f"refusing to start: {exc}")
+        rclpy.try_shutdown()
+        return 2
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        logger.fatal(f"refusing to start: {_parameter_message(exc)}")
+        rclpy.try_shutdown()
+        return 2
+    executor = rclpy.executors.MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    code = 0
+    try:
+        while rclpy.ok() and not node.done.is_set():
+            executor.spin_once(timeout_sec=0.1)
+        if node.done.is_set():
+            code = node.engine.exit_code
+            node.publish_diagnostics()
+            end = time.monotonic() + 0.5        # let the last diagnostics and events go out
+            while time.monotonic() < end and rclpy.ok():
+                executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.shutdown()
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
