@@ -17,8 +17,8 @@ DISTRIBUTION = 'walker_testbed'
 # (installed into lib/<package>/ from scripts/).
 AMENT_PACKAGES = {
     'walker_sim': ['scripts/sim'],
-    'walker_daq': [],
-    'walker_analysis': ['scripts/monitor'],
+    'walker_daq': ['scripts/daq'],
+    'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/record', 'scripts/replay', 'scripts/bag'],
 }
 
 
@@ -46,7 +46,7 @@ setup(
                  'walker_analysis', 'walker_analysis.*'],
         exclude=['test', 'test.*', '*.test', '*.test.*', '*.tests', '*.tests.*'],
     ),
-    package_data={'walker_sim': ['params/*.yaml']},
+    package_data={'walker_sim': ['params/*.yaml'], 'walker_daq': ['config/*.yaml']},
     include_package_data=False,
     data_files=_data_files(),
     install_requires=['numpy', 'scipy', 'numba', 'rosbags', 'matplotlib', 'pyyaml'],
@@ -57,6 +57,12 @@ setup(
             'walker = walker_sim.cli:main',
             'walker-sim = walker_sim.sim_node:main',
             'walker-monitor = walker_analysis.console_monitor:main',
+            'walker-daq = walker_daq.daq_node:main',
+            'walker-calibrate = walker_daq.calibrate_cli:main',
+            'walker-analysis = walker_analysis.analysis_node:main',
+            'walker-record = walker_analysis.recorder_node:main',
+            'walker-replay = walker_analysis.bags.replay_node:main',
+            'walker-bag = walker_analysis.bags.cli:main',
         ],
     },
 )

@@ -1,0 +1,186 @@
+"""Helpers of the bag tests (test_bag_*.py); no tests here.
+
+Synthetic sensor messages (serialized with the walker typestore), bags written with BagWriter, the
+recorder / replay node command lines, and an in-process rclpy node spinning in a thread (on the test's
+own context and domain id).
+"""
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SENSOR_TOPICS = ['/walker/encoders', '/walker/accelerometer', '/walker/inclinometer', '/walker/ground_truth/state']
+TYPES = {
+    '/walker/encoders': 'sensor_msgs/msg/JointState',
+    '/walker/accelerometer': 'sensor_msgs/msg/Imu',
+    '/walker/inclinometer': 'walker_msgs/msg/Inclination',
+    '/walker/ground_truth/state': 'walker_msgs/msg/ModelState',
+    '/walker/events': 'walker_msgs/msg/TrialEvent',
+    '/walker/ground_truth/steps': 'walker_msgs/msg/GaitStep',
+}
+
+
+def store():
+    from walker_analysis.bags.typestore import walker_typestore
+    return walker_typestore()
+
+
+def sensor_message(ts, topic, k, stamp_ns):
+    """Message k of a sensor topic (rosbags object) with header.stamp = stamp_ns; values depend on k."""
+    T = ts.types
+    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
+                                                                          nanosec=stamp_ns % 10**9),
+                                      frame_id={'/walker/encoders': 'hip', '/walker/accelerometer': 'accelerometer',
+                                                '/walker/inclinometer': 'inclinometer'}.get(topic, 'ramp'))
+    x = math.sin(k * 0.01)
+    if topic == '/walker/encoders':
+        return T['sensor_msgs/msg/JointState'](header=header, name=['leg1', 'leg2'], position=np.array([x, -x]),
+                                               velocity=np.zeros(0), effort=np.zeros(0))
+    if topic == '/walker/accelerometer':
+        V, Q = T['geometry_msgs/msg/Vector3'], T['geometry_msgs/msg/Quaternion']
+        cov = np.array([-1.0] + [0.0] * 8)
+        return T['sensor_msgs/msg/Imu'](header=header, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+                                        orientation_covariance=cov, angular_velocity=V(x=0.0, y=0.0, z=0.0),
+                                        angular_velocity_covariance=cov,
+                                        linear_acceleration=V(x=x, y=9.81, z=0.5 * x),
+                                        linear_acceleration_covariance=np.eye(3).ravel() * 0.0025)
+    if topic == '/walker/inclinometer':
+        return T['walker_msgs/msg/Inclination'](header=header, angle=0.1 * x, angle_variance=3e-6)
+    if topic == '/walker/ground_truth/state':
+        return T['walker_msgs/msg/ModelState'](header=header, model='hunt_crossley', x_hip=0.001 * k, y_hip=0.41,
+                                               theta1=x, theta2=-x, x_hip_dot=0.4, y_hip_dot=0.0, theta1_dot=0.0,
+                                               theta2_dot=0.0, z1=0.0, z2=0.0, normal_force=np.array([60.0, 0.0]),
+                                               friction_force=np.array([1.0, 0.0]), stance_leg=1,
+                                               double_support=False)
+    raise KeyError(topic)
+
+
+def sensor_stream(n, t0_ns=1_700_000_000 * 10**9, rate=1000.0, topics=SENSOR_TOPICS, ts=None):
+    """[(topic, msgtype, stamp_ns, cdr bytes)] for n samples of each topic, in time order."""
+    ts = ts or store()
+    out = []
+    period = int(round(1e9 / rate))
+    for k in range(n):
+        stamp = t0_ns + k * period
+        for topic in topics:
+            msg = sensor_message(ts, topic, k, stamp)
+            out.append((topic, TYPES[topic], stamp, bytes(ts.serialize_cdr(msg, TYPES[topic]))))
+    return out
+
+
+def to_plain(obj):
+    """A rosbags message as nested dicts/lists (what mcap_ros2's writer takes)."""
+    if hasattr(obj, '__dataclass_fields__'):
+        return {k: to_plain(getattr(obj, k)) for k in obj.__dataclass_fields__ if not k.startswith('_')}
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(x) for x in obj]
+    return obj
+
+
+def write_bag(path, messages, storage='mcap', close=True, metadata=None, **kwargs):
+    """Write [(topic, msgtype, stamp, data)] with BagWriter; close=False leaves it as a crash would (flushed)."""
+    from walker_analysis.bags.metadata import CUSTOM_DATA_KEY
+    from walker_analysis.bags.writer import BagWriter, default_qos
+    custom = {CUSTOM_DATA_KEY: metadata.to_json()} if metadata is not None else None
+    w = BagWriter(path, storage=storage, custom_data=custom, **kwargs)
+    for topic, msgtype, stamp, data in messages:
+        if topic not in w.topics:
+            w.add_topic(topic, msgtype, qos=default_qos(transient_local=topic == '/walker/events'))
+        w.write(topic, stamp, data)
+    if close:
+        w.close()
+    else:
+        w.flush()
+    return w
+
+
+def read_all(path, topics=None):
+    from walker_analysis.bags.reader import open_bag
+    with open_bag(path) as bag:
+        return [(m.topic, m.timestamp, m.data) for m in bag.messages(topics)]
+
+
+def node_cmd(module, *params, ns=None, ros_args=()):
+    """Command line of a node module; ``ns``: its namespace (tests run their nodes in a namespace of their
+    own, so that another test run that happens to share the domain id cannot interfere)."""
+    cmd = [sys.executable, '-m', module, '--ros-args']
+    for p in params:
+        cmd += ['-p', p]
+    if ns:
+        cmd += ['-r', '__ns:=%s' % ns]
+    return cmd + list(ros_args)
+
+
+def recorder_cmd(output, *params, ns=None):
+    return node_cmd('walker_analysis.recorder_node', 'output:=%s' % output, "sim_node:=''", *params, ns=ns)
+
+
+def replay_cmd(bag, *params, ns=None):
+    return node_cmd('walker_analysis.bags.replay_node', 'bag:=%s' % bag, *params, ns=ns)
+
+
+class SpinningNode:
+    """An rclpy node on ``context``, spun by a SingleThreadedExecutor in a daemon thread."""
+
+    def __init__(self, context, name, **kwargs):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.node = rclpy.create_node(name, context=context, **kwargs)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while not self._stop and self.executor.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - context shut down under us
+                break
+
+    def close(self):
+        self._stop = True
+        self.thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=1)
+        self.node.destroy_node()
+
+
+def wait_for(predicate, timeout, what, interval=0.05):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(interval)
+    raise AssertionError('timed out after %.0f s waiting for %s' % (timeout, what))
+
+
+def wait_matched(publishers, timeout=15.0):
+    wait_for(lambda: all(p.get_subscription_count() >= 1 for p in publishers), timeout, 'subscribers to match')
+
+
+class DiagnosticsWatch:
+    """Collects the recorder's DiagnosticStatus messages."""
+
+    def __init__(self, node, ns=None):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.name = ('%s/walker_record: recorder' % ns.strip('/')) if ns else 'walker_record: recorder'
+        self.statuses = []
+        self.stamps = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on, 50)
+
+    def _on(self, msg):
+        for s in msg.status:
+            if s.name == self.name:
+                level = s.level if isinstance(s.level, int) else ord(s.level)
+                self.statuses.append((level, s.message, {kv.key: kv.value for kv in s.values}))
+                self.stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+
+    def last(self):
+        return self.statuses[-1] if self.statuses else (None, '', {})

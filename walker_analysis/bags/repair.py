@@ -1,0 +1,350 @@
+"""``walker-bag repair``: make a bag that was not closed (SIGKILL, power loss, disk full) well-formed again.
+
+* **mcap**: the file is scanned from the start (:mod:`walker_analysis.bags.mcap_scan`); an incomplete
+  last record is cut off, the message indexes of the last chunk are regenerated if they are missing,
+  and a data-end record, the rosbag2 metadata record, the summary and the footer are appended
+  (the equivalent of ``ros2 bag reindex`` plus mcap's ``recover``).
+* **sqlite3**: the database is opened read-write, so SQLite rolls back a half-written transaction
+  from its hot journal; an integrity check follows (a malformed database is copied row by row into a
+  new file as far as it is readable, the original kept as ``*.db3.corrupt``).
+* Then ``metadata.yaml`` is rebuilt from the storage: topics, types, QoS, RIHS01 type hashes, counts,
+  times, and ``custom_data`` (the trial metadata of the ``walker/trial_metadata`` topic).
+
+An intact bag is left untouched (``RepairReport.actions`` is empty).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+from dataclasses import dataclass, field
+from io import StringIO
+from pathlib import Path
+from typing import Any, Callable
+
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
+from ruamel.yaml import YAML
+
+from . import mcap_scan
+from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC
+from .reader import BagError
+from .typestore import register_bag_types, walker_typestore
+from .writer import RESERVE_NAME
+
+
+@dataclass
+class RepairReport:
+    path: Path
+    storage: str = ""
+    actions: list[str] = field(default_factory=list)
+    message_count: int = 0
+    bytes_cut: int = 0
+
+    @property
+    def repaired(self) -> bool:
+        return bool(self.actions)
+
+    def __str__(self) -> str:
+        if not self.actions:
+            return f"{self.path}: intact ({self.storage}, {self.message_count} messages): nothing to repair"
+        return f"{self.path}: repaired ({self.storage}, {self.message_count} messages): " + "; ".join(self.actions)
+
+
+def _yaml_text(data: Any) -> str:
+    yaml = YAML(typ="safe")
+    yaml.default_flow_style = False
+    out = StringIO()
+    yaml.dump(data, out)
+    return out.getvalue()
+
+
+@dataclass
+class _Topic:
+    name: str
+    msgtype: str
+    fmt: str
+    qos: list[Qos]
+    digest: str
+    count: int
+    msgdef: str = ""
+
+
+def _bag_info(storage: str, file_name: str, topics: list[_Topic], start: int, end: int,
+              custom: dict[str, str]) -> dict[str, Any]:
+    count = sum(t.count for t in topics)
+    duration = max(0, end - start) if count else 0
+    return {
+        "version": 9, "storage_identifier": storage, "relative_file_paths": [file_name],
+        "duration": {"nanoseconds": duration}, "starting_time": {"nanoseconds_since_epoch": start if count else 0},
+        "message_count": count,
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": t.name, "type": t.msgtype, "serialization_format": t.fmt,
+                                "offered_qos_profiles": dump_qos_v9(t.qos), "type_description_hash": t.digest},
+             "message_count": t.count} for t in topics],
+        "compression_format": "", "compression_mode": "",
+        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start if count else 0},
+                   "duration": {"nanoseconds": duration}, "message_count": count}],
+        "custom_data": custom or None, "ros_distro": "rosbags",
+    }
+
+
+def _digests(topics: list[_Topic]) -> None:
+    store = walker_typestore()
+
+    class _C:
+        def __init__(self, t: _Topic):
+            self.msgtype = t.msgtype
+            self.msgdef = type("D", (), {"data": t.msgdef, "format": type("F", (), {"name": "MSG"})()})()
+
+    register_bag_types(store, [_C(t) for t in topics if t.msgdef])
+    for t in topics:
+        if not t.digest and t.msgtype in store.fielddefs:
+            try:
+                t.digest = store.hash_rihs01(t.msgtype)
+            except Exception:  # noqa: BLE001
+                pass
+
+
+def _trial_json(messages: list[bytes]) -> str | None:
+    if not messages:
+        return None
+    store = walker_typestore()
+    try:
+        return store.deserialize_cdr(messages[-1], "std_msgs/msg/String").data
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def _intact(path: Path) -> bool:
+    try:
+        with Reader(path) as r:
+            _ = r.message_count
+        return True
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int, int], None] | None = None,
+               dry_run: bool = False) -> RepairReport:
+    """Repair the bag at ``path`` (bag directory, or a single .mcap/.db3 file). See the module docstring."""
+    path = Path(path)
+    report = RepairReport(path)
+    if not path.exists():
+        raise BagError(path, "does not exist")
+    if path.is_dir():
+        reserve = path / RESERVE_NAME
+        files = sorted(f for f in path.iterdir() if f.is_file() and f.suffix in (".mcap", ".db3"))
+        if not files:
+            raise BagError(path, "not a rosbag2 bag (no .mcap or .db3 file)")
+        if len(files) > 1:
+            raise BagError(path, f"{len(files)} storage files ({', '.join(f.name for f in files)}): "
+                                 "repair handles single-file bags only")
+        storage_file = files[0]
+        meta_ok = (path / "metadata.yaml").is_file() and _intact(path)
+        if meta_ok and not reserve.exists():
+            report.storage = "mcap" if storage_file.suffix == ".mcap" else "sqlite3"
+            with Reader(path) as r:
+                report.message_count = r.message_count
+            return report
+        if reserve.exists() and not dry_run:
+            reserve.unlink()
+            report.actions.append(f"removed the stale {RESERVE_NAME}")
+    else:
+        if path.suffix not in (".mcap", ".db3"):
+            raise BagError(path, "not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 file)")
+        storage_file = path
+    if storage_file.suffix == ".mcap":
+        _repair_mcap(storage_file, report, progress, dry_run, write_yaml=path.is_dir())
+    else:
+        _repair_sqlite(storage_file, report, dry_run, write_yaml=path.is_dir())
+    return report
+
+
+def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], None] | None, dry_run: bool,
+                 write_yaml: bool) -> None:
+    report.storage = "mcap"
+    size = f.stat().st_size
+    try:
+        s = mcap_scan.scan(f, (lambda pos: progress(pos, size)) if progress else None)
+    except mcap_scan.McapError as exc:
+        raise BagError(f, str(exc).split(": ", 1)[-1]) from None
+    if s.profile != "ros2":
+        raise BagError(f, f"mcap profile {s.profile!r} is not ros2")
+    topics: list[_Topic] = []
+    counts = s.counts
+    rosbag2_meta: dict[str, Any] = {}
+    text = s.metadata.get("rosbag2", {}).get("serialized_metadata")
+    if text:
+        try:
+            rosbag2_meta = YAML(typ="safe").load(text) or {}
+        except Exception:  # noqa: BLE001
+            rosbag2_meta = {}
+    hashes = {e.get("topic_metadata", {}).get("name"): e.get("topic_metadata", {}).get("type_description_hash", "")
+              for e in rosbag2_meta.get("topics_with_message_count") or []}
+    for cid, (sid, topic, enc, meta) in sorted(s.channels.items()):
+        name, _senc, data = s.schemas.get(sid, ("", "", b""))
+        try:
+            qos = parse_qos(meta.get("offered_qos_profiles", "")) if meta.get("offered_qos_profiles") else []
+        except Exception:  # noqa: BLE001
+            qos = []
+        topics.append(_Topic(topic, name, enc, qos, hashes.get(topic, "") or "", counts.get(cid, 0),
+                             data.decode("utf-8", "replace")))
+    _digests(topics)
+    custom = dict(rosbag2_meta.get("custom_data") or {})
+    meta_cids = [cid for cid, c in s.channels.items() if c[1] == "/" + METADATA_TOPIC]
+    if meta_cids:
+        trial = _trial_json([d for _, _, d in mcap_scan.iter_messages(s, meta_cids)])
+        if trial:
+            custom[CUSTOM_DATA_KEY] = trial
+    report.message_count = s.message_count
+    bag_dir = f.parent
+    info = _bag_info("mcap", f.name, topics, s.start_time, s.end_time, custom)
+    needs_summary = not s.complete or bool(s.problem) or not _intact(f)
+    if needs_summary:
+        lost = s.size - s.good_end
+        if s.problem:
+            report.actions.append(f"{s.problem}: cut {lost} bytes")
+        if not dry_run:
+            report.bytes_cut = mcap_scan.write_summary(
+                s, {**{k: v for k, v in s.metadata.items() if k != "rosbag2"},
+                    "rosbag2": {"serialized_metadata": _yaml_text(info).strip()}})
+        else:
+            report.bytes_cut = lost
+        report.actions.append(f"rebuilt the mcap summary of {f.name} ({len(s.chunks)} chunks, {s.message_count} messages)")
+    if write_yaml:
+        if not dry_run:
+            _write_yaml(bag_dir, info)
+        report.actions.append("rebuilt metadata.yaml")
+
+
+def _write_yaml(bag_dir: Path, info: dict[str, Any]) -> None:
+    tmp = bag_dir / "metadata.yaml.tmp"
+    tmp.write_text(_yaml_text({"rosbag2_bagfile_information": info}), encoding="utf-8")
+    os.replace(tmp, bag_dir / "metadata.yaml")
+
+
+def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: bool) -> None:
+    report.storage = "sqlite3"
+    journal = f.with_name(f.name + "-journal")
+    if journal.exists():
+        report.actions.append("rolled back the unfinished transaction (hot journal)")
+    try:
+        con = sqlite3.connect(str(f) if not dry_run else f"file:{f}?mode=ro", uri=dry_run)
+        con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()     # (rolls back a hot journal)
+    except sqlite3.DatabaseError as exc:
+        raise BagError(f, f"not a readable sqlite3 database ({exc})") from None
+    try:
+        ok = con.execute("PRAGMA quick_check").fetchone()[0] == "ok"
+    except sqlite3.DatabaseError:
+        ok = False
+    if not ok:
+        con.close()
+        if dry_run:
+            report.actions.append("the database is malformed: would copy the readable rows into a new file")
+            return
+        _salvage_sqlite(f, report)
+        con = sqlite3.connect(str(f))
+    try:
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if not {"topics", "messages"} <= tables:
+            raise BagError(f, "not a rosbag2 sqlite3 file (no topics/messages tables)")
+        cols = [r[1] for r in con.execute("PRAGMA table_info(topics)")]
+        defs = {}
+        if "message_definitions" in tables:
+            defs = {typ: (text, digest) for typ, text, digest in con.execute(
+                "SELECT topic_type, encoded_message_definition, type_description_hash FROM message_definitions")}
+        stats = {tid: (n, t0, t1) for tid, n, t0, t1 in con.execute(
+            "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages GROUP BY topic_id")}
+        topics = []
+        ids = {}
+        for row in con.execute("SELECT * FROM topics ORDER BY id"):
+            r = dict(zip(cols, row))
+            text, digest = defs.get(r["type"], ("", ""))
+            try:
+                qos = parse_qos(r.get("offered_qos_profiles") or "")
+            except Exception:  # noqa: BLE001
+                qos = []
+            topics.append(_Topic(r["name"], r["type"], r.get("serialization_format") or "cdr", qos,
+                                 r.get("type_description_hash") or digest or "", stats.get(r["id"], (0,))[0], text))
+            ids[r["name"]] = r["id"]
+        _digests(topics)
+        starts = [v[1] for v in stats.values() if v[0]]
+        ends = [v[2] for v in stats.values() if v[0]]
+        custom: dict[str, str] = {}
+        if "metadata" in tables:
+            for (text,) in con.execute("SELECT metadata FROM metadata"):
+                try:
+                    custom.update((YAML(typ="safe").load(text) or {}).get("custom_data") or {})
+                except Exception:  # noqa: BLE001
+                    pass
+        if "/" + METADATA_TOPIC in ids:
+            rows = con.execute("SELECT data FROM messages WHERE topic_id = ? ORDER BY timestamp DESC, id DESC LIMIT 1",
+                               (ids["/" + METADATA_TOPIC],)).fetchall()
+            trial = _trial_json([bytes(r[0]) for r in rows])
+            if trial:
+                custom[CUSTOM_DATA_KEY] = trial
+    finally:
+        con.close()
+    report.message_count = sum(t.count for t in topics)
+    if write_yaml:
+        info = _bag_info("sqlite3", f.name, topics, min(starts) if starts else 0, max(ends) if ends else 0, custom)
+        if not dry_run:
+            _write_yaml(f.parent, info)
+        report.actions.append("rebuilt metadata.yaml")
+
+
+def _salvage_sqlite(f: Path, report: RepairReport) -> None:
+    """Copy what can be read of a malformed database into a fresh one; keep the original."""
+    corrupt = f.with_name(f.name + ".corrupt")
+    shutil.move(str(f), str(corrupt))
+    src = sqlite3.connect(str(corrupt))
+    dst = sqlite3.connect(str(f))
+    copied = 0
+    try:
+        for (sql,) in src.execute("SELECT sql FROM sqlite_master WHERE type IN ('table','index') AND sql IS NOT NULL"):
+            dst.execute(sql)
+        for table in ("schema", "metadata", "topics", "message_definitions"):
+            try:
+                rows = src.execute(f"SELECT * FROM {table}").fetchall()
+            except sqlite3.DatabaseError:
+                continue
+            if rows:
+                dst.executemany(f"INSERT INTO {table} VALUES ({','.join('?' * len(rows[0]))})", rows)
+        # the rows of the messages table, as far as they can be read: rowid ranges (one row at a time
+        # where a range fails), then a pass through the timestamp index for rows the table pages lost
+        ins = "INSERT OR IGNORE INTO messages (id, topic_id, timestamp, data) VALUES (?,?,?,?)"
+        top = 0
+        for q in ("SELECT MAX(id) FROM messages", "SELECT id FROM messages ORDER BY timestamp DESC LIMIT 1"):
+            try:
+                top = max(top, src.execute(q).fetchone()[0] or 0)
+            except sqlite3.DatabaseError:
+                pass
+        batch = 2000
+        for lo in range(1, top + 1, batch):
+            try:
+                rows = src.execute("SELECT id, topic_id, timestamp, data FROM messages WHERE id BETWEEN ? AND ?",
+                                   (lo, lo + batch - 1)).fetchall()
+            except sqlite3.DatabaseError:
+                rows = []
+                for i in range(lo, lo + batch):
+                    try:
+                        rows += src.execute("SELECT id, topic_id, timestamp, data FROM messages WHERE id = ?",
+                                            (i,)).fetchall()
+                    except sqlite3.DatabaseError:
+                        continue
+            dst.executemany(ins, rows)
+        try:
+            for row in src.execute("SELECT id, topic_id, timestamp, data FROM messages ORDER BY timestamp"):
+                dst.execute(ins, row)
+        except sqlite3.DatabaseError:
+            pass
+        copied = dst.execute("SELECT COUNT(*) FROM messages").fetchone()[0]
+        dst.commit()
+    finally:
+        src.close()
+        dst.close()
+    report.actions.append(f"malformed database: copied {copied} readable messages into a new {f.name} "
+                          f"(original kept as {corrupt.name})")

@@ -1,0 +1,316 @@
+"""Crash-safe rosbag2 writer (mcap or sqlite3) on top of ``rosbags``.
+
+:class:`BagWriter` wraps :class:`rosbags.rosbag2.Writer` and adds what a long recording needs:
+
+* **Periodic flush.** The rosbags mcap storage keeps a chunk in memory until it exceeds 1 MiB and its
+  sqlite3 storage commits only at close, so a killed process would lose seconds (mcap) or everything
+  (sqlite3). Here the pending mcap chunk is closed and written through to the OS, and the sqlite3
+  transaction committed, every ``flush_period`` seconds (default 0.5 s) and at every
+  :meth:`BagWriter.flush`. After a SIGKILL the file holds everything up to the last flush; the mcap
+  file then lacks its summary/footer and the bag its ``metadata.yaml``: ``walker-bag repair`` (or
+  :func:`walker_analysis.bags.repair.repair_bag`) rebuilds both, and the readers of this package read
+  such a bag without repair (with a warning).
+* **Write-through, bounded memory.** Nothing but the current chunk (< 1 MiB + one flush period) and
+  one chunk-index entry per closed chunk is held in memory.
+* **Storage errors** (disk full, I/O error, path not writable) raise :class:`BagWriteError` with the
+  path and the reason; after a failed write the writer closes what it has as well as it can
+  (a space reserve file kept in the bag directory is released to make room for the summary), so the
+  data written before the failure stays readable.
+
+Message definitions and RIHS01 type hashes of every topic go into the bag (mcap schemas, sqlite3
+``message_definitions``, ``metadata.yaml``), from a typestore (:mod:`walker_analysis.bags.typestore`).
+Trial metadata goes into ``metadata.yaml`` ``custom_data`` (via ``Writer.set_custom_data``, rosbags
+>= 0.10) -- see :mod:`walker_analysis.bags.metadata` for the latched-topic copy.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import Writer, WriterError
+from rosbags.rosbag2.enums import StoragePlugin
+from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+
+from .typestore import walker_typestore
+
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+RESERVE_NAME = ".space_reserve"
+RESERVE_BYTES = 4 << 20
+
+
+class BagWriteError(RuntimeError):
+    """Writing the bag failed (disk full, I/O error, unwritable path, ...). ``str()`` names the file."""
+
+    def __init__(self, path: Path | str, reason: str, errno_: int | None = None):
+        super().__init__(f"{path}: {reason}")
+        self.path = Path(path)
+        self.reason = reason
+        self.errno = errno_
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, OSError):
+        if exc.errno == errno.ENOSPC:
+            return "no space left on device"
+        return exc.strerror or str(exc)
+    return str(exc)
+
+
+class _FlushingMcap(McapWriter):
+    """rosbags' mcap storage with an explicit flush (close the pending chunk, write it to the OS)."""
+
+    def flush(self) -> None:
+        if self.chunk.msgs:   # (schema/channel records alone stay pending until the first message)
+            self.close_chunk()
+        self.bio.flush()
+
+    def abort(self) -> None:
+        try:
+            self.bio.close()
+        except OSError:   # the buffer could not be written: drop it, the fd is closed anyway
+            pass
+
+
+class _FlushingSqlite(Sqlite3Writer):
+    """rosbags' sqlite3 storage with a periodic commit (the original commits only at close)."""
+
+    def flush(self) -> None:
+        self.conn.commit()
+
+
+# The subclasses use rosbags 0.11.x internals (McapWriter.close_chunk/.chunk/.bio, Sqlite3Writer.conn):
+# fail loudly at import time if a rosbags upgrade removed them, instead of silently losing crash safety.
+if not callable(getattr(McapWriter, "close_chunk", None)):  # pragma: no cover
+    raise ImportError("walker_analysis.bags.writer: the installed rosbags lacks McapWriter.close_chunk "
+                      "(tested with rosbags 0.11.9); pin rosbags as in requirements.txt")
+
+
+class _Writer(Writer):
+    STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _FlushingSqlite, StoragePlugin.MCAP: _FlushingMcap}
+
+
+def qos_from_profile(profile: Any) -> Qos:
+    """rosbags Qos from an rclpy QoSProfile (or a Qos, returned unchanged)."""
+    if isinstance(profile, Qos):
+        return profile
+    never = QosTime(0, 0)
+
+    def dur(d: Any) -> QosTime:
+        ns = int(getattr(d, "nanoseconds", 0) or 0)
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000) if ns else never
+
+    hist = int(getattr(profile.history, "value", profile.history))
+    rel = int(getattr(profile.reliability, "value", profile.reliability))
+    durab = int(getattr(profile.durability, "value", profile.durability))
+    live = int(getattr(profile.liveliness, "value", profile.liveliness))
+    return Qos(QosHistory(hist), int(profile.depth), QosReliability(rel), QosDurability(durab),
+               dur(profile.deadline), dur(profile.lifespan), QosLiveliness(live), dur(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
+
+
+def default_qos(reliable: bool = True, transient_local: bool = False, depth: int = 1000) -> Qos:
+    never = QosTime(0, 0)
+    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+               never, never, QosLiveliness.AUTOMATIC, never, False)
+
+
+class BagWriter:
+    """Write a rosbag2 bag (directory ``path``, which must not exist) message by message.
+
+    >>> w = BagWriter("trial_L4", storage="mcap", custom_data={"walker_trial": "{...}"})
+    >>> w.add_topic("walker/encoders", "sensor_msgs/msg/JointState", qos=SENSOR_QOS)
+    >>> w.write("walker/encoders", stamp_ns, cdr_bytes)
+    >>> w.close()
+
+    Thread-safe (one lock). ``flush_period``: seconds between automatic flushes (checked on every
+    write and by :meth:`flush_if_due`; call that from a timer when messages may stop arriving).
+    """
+
+    def __init__(self, path: Path | str, *, storage: str = "mcap", typestore: Any = None, flush_period: float = 0.5,
+                 custom_data: Mapping[str, str] | None = None, version: int = 9, reserve_bytes: int = RESERVE_BYTES):
+        if storage not in STORAGES:
+            raise ValueError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+        self.path = Path(path)
+        self.storage = storage
+        self.typestore = typestore if typestore is not None else walker_typestore()
+        self.flush_period = float(flush_period)
+        self._lock = threading.RLock()
+        self._conns: dict[str, Connection] = {}
+        self._writer = _Writer(self.path, version=version, storage_plugin=STORAGES[storage]) \
+            if not self.path.exists() else None
+        if self._writer is None:
+            raise BagWriteError(self.path, "exists already (a bag is never overwritten)", errno.EEXIST)
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(key, value)
+        try:
+            self._writer.open()
+        except (OSError, WriterError) as exc:
+            raise BagWriteError(self.path, f"cannot create the bag: {_reason(exc)}",
+                                getattr(exc, "errno", None)) from exc
+        self._reserve = self.path / RESERVE_NAME
+        if reserve_bytes > 0:
+            try:   # room to close the bag cleanly when the disk fills up
+                with open(self._reserve, "wb") as f:
+                    f.truncate(0)
+                    f.write(b"\0" * reserve_bytes)
+            except OSError:
+                self._remove_reserve()
+        self.failed: BagWriteError | None = None
+        self.closed = False
+        self.messages_written = 0
+        self.bytes_written = 0
+        self._last_flush = time.monotonic()
+        self.last_timestamp = -1
+        self.out_of_order = 0
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def storage_file(self) -> Path:
+        return self.path / f"{self.path.name}.{'mcap' if self.storage == 'mcap' else 'db3'}"
+
+    @property
+    def topics(self) -> dict[str, str]:
+        return {t: c.msgtype for t, c in self._conns.items()}
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Set ``metadata.yaml`` custom_data[key] (written at close)."""
+        with self._lock:
+            self._writer.set_custom_data(key, value)
+
+    def add_topic(self, topic: str, msgtype: str, qos: Any = None, *, msgdef: str | None = None,
+                  rihs01: str | None = None) -> Connection:
+        """Register ``topic`` of ``msgtype`` (e.g. ``sensor_msgs/msg/Imu``); idempotent for the same type."""
+        with self._lock:
+            self._check()
+            if topic in self._conns:
+                if self._conns[topic].msgtype != msgtype:
+                    raise ValueError(f"{self.path}: topic {topic} already has type {self._conns[topic].msgtype}, "
+                                     f"not {msgtype}")
+                return self._conns[topic]
+            profiles: Sequence[Qos] = [qos_from_profile(qos)] if qos is not None else []
+            kwargs: dict[str, Any] = {"offered_qos_profiles": profiles}
+            if msgdef is not None and rihs01 is not None:
+                kwargs.update(msgdef=msgdef, rihs01=rihs01)
+            else:
+                if msgtype not in self.typestore.fielddefs:
+                    raise ValueError(f"{self.path}: unknown message type {msgtype!r} for topic {topic} "
+                                     "(not in the ROS 2 Kilted + walker_msgs typestore)")
+                kwargs["typestore"] = self.typestore
+            try:
+                conn = self._writer.add_connection(topic, msgtype, **kwargs)
+            except OSError as exc:
+                self._fail(exc)
+            self._conns[topic] = conn
+            return conn
+
+    def write(self, topic: str | Connection, timestamp: int, data: bytes | memoryview) -> None:
+        """Append one serialized (CDR) message with bag timestamp ``timestamp`` (ns)."""
+        with self._lock:
+            self._check()
+            conn = topic if isinstance(topic, Connection) else self._conns[topic]
+            if timestamp < self.last_timestamp:
+                self.out_of_order += 1
+            else:
+                self.last_timestamp = timestamp
+            try:
+                self._writer.write(conn, int(timestamp), data)
+                self.messages_written += 1
+                self.bytes_written += len(data)
+                if time.monotonic() - self._last_flush >= self.flush_period:
+                    self._flush_locked()
+            except OSError as exc:
+                self._fail(exc)
+
+    def flush(self) -> None:
+        """Write everything received so far through to the OS (survives a SIGKILL of this process)."""
+        with self._lock:
+            self._check()
+            try:
+                self._flush_locked()
+            except OSError as exc:
+                self._fail(exc)
+
+    def flush_if_due(self) -> None:
+        with self._lock:
+            if not self.closed and self.failed is None and time.monotonic() - self._last_flush >= self.flush_period:
+                self.flush()
+
+    def _flush_locked(self) -> None:
+        self._writer.storage.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Finish the bag: mcap summary/footer or sqlite3 commit, then ``metadata.yaml``."""
+        with self._lock:
+            if self.closed:
+                return
+            if self.failed is not None:
+                self.closed = True
+                return
+            self._remove_reserve()
+            try:
+                self._writer.close()
+            except OSError as exc:
+                self._fail(exc)
+            finally:
+                self.closed = True
+
+    def abort(self) -> None:
+        """Stop without finishing (the bag then needs ``repair``)."""
+        with self._lock:
+            if not self.closed:
+                self._writer.abort()
+                self.closed = True
+            self._remove_reserve()
+
+    # ------------------------------------------------------------------------------------------
+    def _check(self) -> None:
+        if self.failed is not None:
+            raise self.failed
+        if self.closed:
+            raise BagWriteError(self.path, "the bag is closed")
+
+    def _remove_reserve(self) -> None:
+        try:
+            os.unlink(self._reserve)
+        except OSError:
+            pass
+
+    def _fail(self, exc: BaseException) -> None:
+        """A storage error: keep what was written readable, then raise BagWriteError."""
+        error = BagWriteError(self.path, f"writing {self.storage_file.name} failed: {_reason(exc)}; recording stopped, "
+                                         "the data written before stays readable", getattr(exc, "errno", None))
+        self.failed = error
+        try:
+            self._writer.abort()
+        except Exception:  # noqa: BLE001 - already failing: the repair below works from the file
+            pass
+        self.closed = True
+        self._remove_reserve()
+        try:   # truncate the half-written tail, write the summary and metadata.yaml
+            from .repair import repair_bag
+            repair_bag(self.path, quiet=True)
+        except Exception as repair_exc:  # noqa: BLE001
+            error.reason += f" (closing it failed too: {repair_exc}; run `walker-bag repair {self.path}` later)"
+            error.args = (f"{self.path}: {error.reason}",)
+        raise error from exc
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            try:
+                self.close()
+            except Exception:  # noqa: BLE001
+                pass
