@@ -41,8 +41,13 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
         collector.spin_for(1.5, analysis)
         steps, truth = collector.messages("steps"), collector.messages("truth")
         assert len(truth) >= 15
-        assert len(truth) - 1 <= len(steps) <= len(truth)          # no missed (but possibly the last) or extra
         true_times = [_seconds(s.heel_strike_time) for s in truth]
+        # DDS discovery may hide the first samples from the analysis node (the sim waits for its subscription,
+        # but a loaded machine can still lose the first moments); from its first step on, no step may be
+        # missed or extra (the offline tests check the whole 100-step trial with the same code)
+        assert steps and _seconds(steps[0].heel_strike_time) < true_times[3] + 0.01
+        later = [t for t in true_times if t >= _seconds(steps[0].heel_strike_time) - 0.01]
+        assert len(later) - 1 <= len(steps) <= len(later)
         for s in steps:
             t = _seconds(s.heel_strike_time)
             k = min(range(len(truth)), key=lambda i: abs(true_times[i] - t))
@@ -52,7 +57,8 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
             assert s.step_period == pytest.approx(g.step_period, rel=0.005)
             assert s.step_length == pytest.approx(g.step_length, rel=0.01)
             assert s.hip_velocity == pytest.approx(g.hip_velocity, rel=0.01)
-        assert [s.step_index for s in steps] == list(range(1, len(steps) + 1))
+        indices = [s.step_index for s in steps]
+        assert indices == list(range(indices[0], indices[0] + len(steps)))
         summary = collector.messages("summary")[-1]
         assert summary.steps_counted == len(steps) and 0 < summary.window_steps <= 10
         assert summary.cadence == pytest.approx(60.0 / summary.step_period_mean)

@@ -217,7 +217,7 @@ def resume(node, name):
 
 @pytest.fixture(scope='module')
 def sim_bag(tmp_path_factory):
-    """A 5 s simulated trial (walker_sim, trial_L4, real time) recorded by the recorder node."""
+    """A 3 s simulated trial (walker_sim, trial_L4, real time) recorded by the recorder node."""
     domain = next(conftest._domain_cycle)
     env = ros_helpers.node_env({'ROS_DOMAIN_ID': domain})
     ns = '/tsim%d_%s' % (os.getpid(), os.urandom(4).hex())
@@ -227,8 +227,9 @@ def sim_bag(tmp_path_factory):
     sim = None
     try:
         rec.wait_for_output('recording /diagnostics', timeout=30, stream='stderr')
-        sim = ros_helpers.start_node(S.node_cmd('walker_sim.sim_node', 'params:=trial_L4', 'duration:=5.0', ns=ns),
-                                     name='sim', env=env)
+        # (wait_for_subscribers: the trial starts once the recorder subscribes, so it is recorded from t = 0)
+        sim = ros_helpers.start_node(S.node_cmd('walker_sim.sim_node', 'params:=trial_L4', 'duration:=3.0',
+                                                'wait_for_subscribers:=1', ns=ns), name='sim', env=env)
         sim.wait_for_output('finished:', timeout=90, stream='stderr')
         rec.wait_for_output('trial metadata: parameters of the simulator', timeout=20, stream='stderr')
         rec.wait_for_output('trial event finished', timeout=20, stream='stderr')
@@ -259,9 +260,7 @@ def test_simulated_trial_is_self_describing(sim_bag):
     assert meta.software['walker_testbed']
     with open_bag(sim_bag) as bag:
         for topic in S.SENSOR_TOPICS:
-            # (the simulator starts publishing at once, before DDS discovery has matched the recorder: on a
-            # loaded machine the recorder misses up to ~2.5 s of the 5 s trial)
-            assert 1000 <= counts[topic] <= 5001, (topic, counts[topic])
+            assert 2900 <= counts[topic] <= 3001, (topic, counts[topic])
             # what the recorder reports lost is what is missing from the 1 kHz sample grid (0 on an idle machine)
             t = np.array([m.timestamp for m in bag.messages([topic])])
             missing = int(np.sum(np.round(np.diff(t) / 1e6) - 1))

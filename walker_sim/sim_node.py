@@ -253,7 +253,7 @@ class SimNode(Node):
         deadline = time.monotonic() + float(self.get_parameter("wait_timeout").value)
         while not self._stop.is_set() and time.monotonic() < deadline:
             if min(self.pub_encoders.get_subscription_count(), self.pub_accel.get_subscription_count()) >= wanted:
-                time.sleep(0.3)           # let the matching finish in both directions
+                time.sleep(1.0)           # let the matching finish in both directions
                 break
             time.sleep(0.05)
         else:
