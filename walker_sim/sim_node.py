@@ -243,6 +243,8 @@ class SimNode(Node):
         try:
             self._loop()
         except Exception as exc:  # a bug must not leave a silent zombie node
+            if self._stop.is_set() or not rclpy.ok():
+                return                # shutting down (SIGINT): publishers die with the context, not an error
             self._status, self._status_level = f"internal error: {exc}", DiagnosticStatus.ERROR
             self.get_logger().error(f"simulation worker failed: {exc!r}")
 
