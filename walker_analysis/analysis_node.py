@@ -141,7 +141,7 @@ class GaitAnalysisNode(Node):
         import json
         try:
             meta = json.loads(msg.data)
-            walker = meta.get("walker") or meta.get("params") or {}
+            walker = meta.get("walker_params") or meta.get("walker") or {}   # the recorder's walker_trial/1 key
             if isinstance(walker, dict) and "leg_length" in walker:
                 self.geometry = WalkerGeometry(float(walker["leg_length"]), float(walker["foot_radius"]),
                                                float(walker.get("foot_offset", 0.0)))
