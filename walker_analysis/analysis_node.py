@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from walker_sim.ros_spin import spin
+from walker_sim.ros_time import to_seconds, to_stamp
 
 from .gait_estimation import StepEstimator, WalkerGeometry
 from .heel_strike import DetectorConfig, HeelStrikeDetector
@@ -26,7 +27,6 @@ from .heel_strike import DetectorConfig, HeelStrikeDetector
 try:
     import rclpy
     import rclpy.executors
-    from builtin_interfaces.msg import Time as TimeMsg
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
     from rclpy.node import Node
@@ -45,13 +45,8 @@ STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=Re
 ALPHA_BUFFER = 4000           # encoder samples kept (4 s at 1 kHz) to read alpha at a strike's time
 
 
-def _seconds(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def _stamp(seconds: float) -> TimeMsg:
-    sec = math.floor(seconds)
-    return TimeMsg(sec=int(sec), nanosec=min(999_999_999, int(round((seconds - sec) * 1e9))))
+_seconds = to_seconds
+_stamp = to_stamp
 
 
 def _positive(low: float, high: float) -> list[FloatingPointRange]:

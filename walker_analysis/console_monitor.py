@@ -47,8 +47,7 @@ LEVELS = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticSt
           DiagnosticStatus.STALE: "STALE"}
 
 
-def _seconds(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+from walker_sim.ros_time import to_seconds as _seconds  # noqa: E402
 
 
 class _Ring:

@@ -48,7 +48,6 @@ from .health import DiagItem
 try:  # ROS is optional for the rest of the package; this module needs it.
     import rclpy
     import rclpy.executors
-    from builtin_interfaces.msg import Time as TimeMsg
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
     from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -78,9 +77,7 @@ class StartupRefused(Exception):
     """The node refuses to start; the message names the parameter (or configuration key)."""
 
 
-def stamp(seconds: float) -> TimeMsg:
-    sec = math.floor(seconds)
-    return TimeMsg(sec=int(sec), nanosec=min(999_999_999, int(round((seconds - sec) * 1e9))))
+from walker_sim.ros_time import to_stamp as stamp  # noqa: E402
 
 
 def _range(low: float, high: float) -> list[FloatingPointRange]:

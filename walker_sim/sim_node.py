@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .ros_time import to_stamp
 from .params import ARRAY_FIELDS, ParameterError, WalkerParams, check_state, load_params, parameter_ranges
 from .sensors import STANDARD_GRAVITY, SensorConfig, SensorModel
 from .simulation import MODELS, Simulator
@@ -23,7 +24,6 @@ from .simulation import MODELS, Simulator
 try:  # ROS is optional for the rest of the package; this module needs it.
     import rclpy
     import rclpy.executors
-    from builtin_interfaces.msg import Time as TimeMsg
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
@@ -45,9 +45,7 @@ EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=R
 CHUNK_PERIOD = 0.01  # s of simulated time integrated per worker iteration
 
 
-def stamp(seconds: float) -> TimeMsg:
-    sec = math.floor(seconds)
-    return TimeMsg(sec=int(sec), nanosec=min(999_999_999, int(round((seconds - sec) * 1e9))))
+stamp = to_stamp   # kept: other modules import walker_sim.sim_node.stamp
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
