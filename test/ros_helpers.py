@@ -92,6 +92,24 @@ class NodeProcess:
         raise AssertionError('%s did not print %r within %.0f s\n%s'
                              % (self.name, text, timeout, self.describe()))
 
+    def dump_stacks(self, settle=1.0):
+        """Ask a running node for its threads' Python stacks (SIGUSR1, walker_sim.ros_spin.enable_stack_dumps).
+
+        They land in the node's stderr, so describe() shows where a node that did not exit was stuck.
+        """
+        if self.proc.poll() is None:
+            self._signal(signal.SIGUSR1)
+            time.sleep(settle)
+
+    def wait(self, timeout):
+        """Wait for the node to exit; on timeout dump its stacks, stop it and fail with what it printed."""
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.dump_stacks()
+            self.stop(timeout=5.0)
+            raise AssertionError('%s did not exit within %.0f s\n%s' % (self.name, timeout, self.describe()))
+
     def stop(self, timeout=10.0):
         """SIGINT, wait ``timeout`` s, then SIGTERM/SIGKILL the group. Returns the exit code."""
         if self.proc.poll() is None:
@@ -99,6 +117,7 @@ class NodeProcess:
             try:
                 self.proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
+                self.dump_stacks()
                 self._signal(signal.SIGTERM, group=True)
                 try:
                     self.proc.wait(timeout=3.0)

@@ -76,7 +76,7 @@ def test_recorder_records_exact_bytes_and_closes_cleanly(tmp_path, ros_node, rcl
     finally:
         host.close()
     rec._signal(sig)
-    rec.proc.wait(timeout=20)
+    rec.wait(timeout=20)
     assert rec.proc.returncode == 0, rec.describe()
     assert (bag / 'metadata.yaml').exists() and not (bag / '.space_reserve').exists()
     with open_bag(bag) as reader:
@@ -150,7 +150,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path, ros_node, rclpy_context
         time.sleep(1.2)
         kill_ns = time.time_ns()
         os.kill(rec.pid, signal.SIGKILL)
-        rec.proc.wait(timeout=10)
+        rec.wait(timeout=10)
         streamer.stop.set()
         streamer.join(5)
     finally:

@@ -290,7 +290,7 @@ def test_record_replay_record_gives_identical_bytes_and_timestamps(sim_bag, tmp_
             raise AssertionError('recorder reports %s' % (diag.last(),)) from None
         resume(host.node, ns + '/walker_replay')
         play.wait_for_output('replay finished', timeout=60, stream='stderr')
-        assert play.proc.wait(timeout=20) == 0, play.describe()
+        assert play.wait(timeout=20) == 0, play.describe()
         # (the recorder may still be working through its queues on a loaded machine)
         try:
             S.wait_for(lambda: all(int(diag.last()[2].get('%s%s: messages' % (ns, t), -1)) >= n
@@ -402,7 +402,7 @@ def test_replay_node_pause_resume_services(tmp_path, ros_node, rclpy_context, on
         S.wait_for(lambda: len(got) == 1000, 10, 'all messages')
     finally:
         host.close()
-    assert play.proc.wait(timeout=10) == 0
+    assert play.wait(timeout=10) == 0
 
 
 def test_bags_of_other_tools_replay(tmp_path, ros_node, rclpy_context, ns):

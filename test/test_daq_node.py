@@ -559,13 +559,16 @@ def test_bad_parameters_are_refused_at_start(ros_node, tmp_path):
         (['source:=bag'], "parameter 'bag'"),
     ]
     cases = [c if len(c) == 3 else (*c, 2) for c in cases]
-    nodes = [(daq(ros_node, f'calibration_file:={tmp_path / "c.yaml"}', *params, name='daq%d' % i), words, code)
-             for i, (params, words, code) in enumerate(cases)]
-    for node, words, code in nodes:
-        rc = node.proc.wait(timeout=START_TIMEOUT * 2)
-        text = node.stderr_text() + node.stdout_text()
-        assert rc == code and words in text, node.describe()
-        assert ('refusing to start' in text) == (code == 2), node.describe()
+    # three at a time: nine DDS participants starting at once on a loaded 2-core CI machine once left
+    # one of them stuck before its first log line (CI run of 2026-12-13)
+    for first in range(0, len(cases), 3):
+        nodes = [(daq(ros_node, f'calibration_file:={tmp_path / "c.yaml"}', *params, name='daq%d' % i), words, code)
+                 for i, (params, words, code) in enumerate(cases[first:first + 3], start=first)]
+        for node, words, code in nodes:
+            rc = node.wait(timeout=START_TIMEOUT * 2)
+            text = node.stderr_text() + node.stdout_text()
+            assert rc == code and words in text, node.describe()
+            assert ('refusing to start' in text) == (code == 2), node.describe()
 
 
 # --------------------------------------------------------------------------- bag source

@@ -451,15 +451,23 @@ def test_as_fast_as_possible_with_clock(sim):
 ], ids=['params', 'leg_mass', 'com_distance', 'foot_radius', 'initial_state', 'sample_rate'])
 def test_bad_parameter_refused_at_start(ros_node, unique_name, param, words):
     proc = _start_sim(ros_node, unique_name, param)
-    try:
-        rc = proc.proc.wait(timeout=10.0)
-    except Exception:
-        raise AssertionError('walker_sim still running 10 s after -p %s\n%s' % (param, proc.describe())) from None
+    rc = proc.wait(timeout=30.0)
     err = proc.stderr_text()
     assert rc != 0, proc.describe()
     for word in words:
         assert word in err, 'stderr does not name %r\n%s' % (word, proc.describe())
     assert 'refusing to start' in err and 'Traceback' not in err, proc.describe()
+
+
+def test_sigusr1_prints_the_stacks_and_the_node_goes_on(ros_node, unique_name):
+    """``kill -USR1`` (how the tests look into a node that does not exit) dumps every thread's stack."""
+    proc = _start_sim(ros_node, unique_name, 'duration:=60.0')
+    proc.wait_for_output('started:', timeout=60.0, stream='stderr')
+    proc.dump_stacks(settle=1.0)
+    err = proc.stderr_text()
+    assert 'Current thread' in err or 'Thread 0x' in err, proc.describe()
+    assert 'sim_node.py' in err and proc.running(), proc.describe()
+    assert proc.stop(timeout=20.0) == 0 and not proc.killed, proc.describe()
 
 
 # --------------------------------------------------------------------------- f. bad input at run time

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from walker_sim.ros_spin import spin
+from walker_sim.ros_spin import enable_stack_dumps, spin
 from walker_sim.ros_time import to_seconds, to_stamp
 
 from .gait_estimation import StepEstimator, WalkerGeometry
@@ -255,6 +255,7 @@ class GaitAnalysisNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_stack_dumps()
     rclpy.init(args=argv if argv is not None else sys.argv)
     try:
         node = GaitAnalysisNode()

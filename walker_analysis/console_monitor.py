@@ -295,6 +295,8 @@ class ConsoleMonitor(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    from walker_sim.ros_spin import enable_stack_dumps
+    enable_stack_dumps()
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = ConsoleMonitor()
     plot = bool(node.get_parameter("plot").value)

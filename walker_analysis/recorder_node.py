@@ -88,6 +88,7 @@ from walker_analysis.bags.metadata import (CUSTOM_DATA_KEY, METADATA_TOPIC, META
                                            parse_calibration, parse_started_detail, software_info)
 from walker_analysis.bags.typestore import walker_typestore
 from walker_analysis.bags.writer import BagWriteError, BagWriter
+from walker_sim.ros_spin import enable_stack_dumps
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -800,6 +801,7 @@ class RecorderNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_stack_dumps()
     rclpy.init(args=argv if argv is not None else sys.argv)
     try:
         node = RecorderNode()

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from walker_sim.ros_spin import enable_stack_dumps
 from . import hil_api
 from .acquisition import POLICIES, ConfigurationRefused, DaqEngine
 from .calibration import (Calibration, CalibrationError, calibration_to_dict, inclinometer_offset_from,
@@ -456,6 +457,7 @@ def _parameter_message(exc: Exception) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_stack_dumps()
     rclpy.init(args=argv if argv is not None else sys.argv)
     logger = rclpy.logging.get_logger("walker_daq")
     try:

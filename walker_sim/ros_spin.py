@@ -31,3 +31,16 @@ def spin(node, until: Callable[[], bool] | None = None, executor=None, period: f
             executor.spin_once(timeout_sec=period)
     finally:
         executor.remove_node(node)
+
+
+def enable_stack_dumps() -> None:
+    """``kill -USR1 <pid>`` prints every thread's Python stack to stderr: where a stuck node is stuck.
+
+    The tests send it before killing a node that did not exit in time, so a CI failure shows the hang.
+    """
+    import faulthandler
+    import signal
+    try:
+        faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
+    except (AttributeError, ValueError, RuntimeError):  # pragma: no cover - no SIGUSR1 (Windows) / no stderr
+        pass

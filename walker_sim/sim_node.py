@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .ros_spin import enable_stack_dumps
 from .ros_time import to_stamp
 from .params import ARRAY_FIELDS, ParameterError, WalkerParams, check_state, load_params, parameter_ranges
 from .sensors import STANDARD_GRAVITY, SensorConfig, SensorModel
@@ -389,6 +390,7 @@ class SimNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_stack_dumps()
     rclpy.init(args=argv if argv is not None else sys.argv)
     try:
         node = SimNode()

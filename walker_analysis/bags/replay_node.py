@@ -44,6 +44,7 @@ try:
 except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-replay needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`.")
 
+from walker_sim.ros_spin import enable_stack_dumps
 from .reader import BagError, TopicInfo
 from .replay import BagReplayer, ReplayStats
 
@@ -211,6 +212,7 @@ class ReplayNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_stack_dumps()
     rclpy.init(args=argv if argv is not None else sys.argv)
     try:
         node = ReplayNode()
