@@ -1,0 +1,40 @@
+"""``walker-stability``: the stability studies as one command with a subcommand per study.
+
+Each study module ``<name>_cli`` registers its subcommand with ``register(subparsers)``
+and sets ``func`` (called with the parsed arguments, returning the exit code).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: The study subcommand modules, in the order ``--help`` lists them.
+SUBCOMMAND_MODULES = ("cycle_cli", "continuation_cli", "lyapunov_cli", "basin_cli", "momentum_cli",
+                      "measured_cli")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="walker-stability",
+        description="Stability studies of the passive walker (thesis ch. 4, 5.5-5.6) from a trial bag "
+                    "or a parameter file + initial condition.")
+    sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"{__package__}.{name}")
+        except ModuleNotFoundError as exc:    # TODO(issue 8): strict once every study module exists
+            if exc.name != f"{__package__}.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
