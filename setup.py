@@ -18,7 +18,8 @@ DISTRIBUTION = 'walker_testbed'
 AMENT_PACKAGES = {
     'walker_sim': ['scripts/sim'],
     'walker_daq': ['scripts/daq'],
-    'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/record', 'scripts/replay', 'scripts/bag'],
+    'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/record', 'scripts/replay', 'scripts/bag',
+                        'scripts/postprocess', 'scripts/stability'],
 }
 
 
@@ -49,7 +50,7 @@ setup(
     package_data={'walker_sim': ['params/*.yaml'], 'walker_daq': ['config/*.yaml']},
     include_package_data=False,
     data_files=_data_files(),
-    install_requires=['numpy', 'scipy', 'numba', 'rosbags', 'matplotlib', 'pyyaml'],
+    install_requires=['numpy', 'scipy', 'numba', 'rosbags', 'matplotlib', 'pyyaml', 'dask', 'distributed'],
     extras_require={'test': ['pytest', 'pytest-timeout', 'pytest-xdist']},
     zip_safe=False,
     entry_points={
@@ -63,6 +64,8 @@ setup(
             'walker-record = walker_analysis.recorder_node:main',
             'walker-replay = walker_analysis.bags.replay_node:main',
             'walker-bag = walker_analysis.bags.cli:main',
+            'walker-postprocess = walker_analysis.postprocess.cli:main',
+            'walker-stability = walker_analysis.stability.cli:main',
         ],
     },
 )

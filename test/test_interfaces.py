@@ -29,7 +29,9 @@ EXECUTABLES = {('walker_sim', 'sim'): 'walker_sim.sim_node',
                ('walker_analysis', 'analysis'): 'walker_analysis.analysis_node',
                ('walker_analysis', 'record'): 'walker_analysis.recorder_node',
                ('walker_analysis', 'replay'): 'walker_analysis.bags.replay_node',
-               ('walker_analysis', 'bag'): 'walker_analysis.bags.cli'}
+               ('walker_analysis', 'bag'): 'walker_analysis.bags.cli',
+               ('walker_analysis', 'postprocess'): 'walker_analysis.postprocess.cli',
+               ('walker_analysis', 'stability'): 'walker_analysis.stability.cli'}
 CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-sim': 'walker_sim.sim_node:main',
                    'walker-monitor': 'walker_analysis.console_monitor:main',
@@ -38,7 +40,9 @@ CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-analysis': 'walker_analysis.analysis_node:main',
                    'walker-record': 'walker_analysis.recorder_node:main',
                    'walker-replay': 'walker_analysis.bags.replay_node:main',
-                   'walker-bag': 'walker_analysis.bags.cli:main'}
+                   'walker-bag': 'walker_analysis.bags.cli:main',
+                   'walker-postprocess': 'walker_analysis.postprocess.cli:main',
+                   'walker-stability': 'walker_analysis.stability.cli:main'}
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {

@@ -1,0 +1,82 @@
+"""A batch of trials: each processed and saved on its own; a bad trial is reported and skipped."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+from ..bags.reader import BagError
+from .process import TrialResult, process_trial
+from .sections import SectionCriteria
+from .selection import TrialSelection, save_selection
+from .settling import SettlingRule
+from .tables import trial_summary, write_csv, write_trial_tables
+from .trial import TrialError
+
+
+@dataclass
+class BatchResult:
+    results: list[TrialResult] = field(default_factory=list)   # trials with usable data
+    failures: list[tuple[str, str]] = field(default_factory=list)   # (trial or bag, message)
+    outputs: dict[str, Path] = field(default_factory=dict)     # trial -> its output directory
+
+
+def safe_name(name: str) -> str:
+    """A directory name for a trial label ("L#4" -> "L4")."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "", name) or "trial"
+
+
+def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str, TrialSelection] | None = None, *,
+                  criteria: SectionCriteria | None = None, rule: SettlingRule | None = None,
+                  progress: Callable[[str], None] | None = None, figures: bool = True) -> BatchResult:
+    """Process every bag into ``out/<trial>/`` (tables, selection figure); ``out/trials.csv`` summarises them
+    and ``out/selection.yaml`` holds the selection used (edit it and pass it back with ``--selection``)."""
+    from .figures import selection_figure
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    selections = dict(selections or {})
+    batch = BatchResult()
+    used: dict[str, TrialSelection] = {}
+    seen: set[str] = set()
+    for k, bag in enumerate(bags, start=1):
+        bag = Path(bag)
+        if progress:
+            progress(f"[{k}/{len(bags)}] {bag}")
+        try:
+            from .trial import load_trial
+            trial = load_trial(bag, progress)
+            sel = selections.get(trial.name, selections.get(bag.name))
+            result = process_trial(trial, sel, criteria=criteria, rule=rule, progress=progress)
+        except TrialError as exc:
+            batch.failures.append((exc.trial, str(exc)))
+            if progress:
+                progress(f"  skipped: {exc}")
+            continue
+        except (BagError, OSError) as exc:
+            batch.failures.append((bag.name, f"trial {bag.name}: {exc}"))
+            if progress:
+                progress(f"  skipped: trial {bag.name}: {exc}")
+            continue
+        name = safe_name(result.name)
+        if name in seen:                  # two bags of the same trial label
+            name = f"{name}_{safe_name(bag.name)}"
+        seen.add(name)
+        trial_out = out / name
+        write_trial_tables(result, trial_out)
+        if figures:
+            selection_figure(result, trial_out / "selection.png")
+        batch.outputs[result.name] = trial_out
+        used[result.name] = result.selection
+        if result.usable:
+            batch.results.append(result)
+        else:
+            message = f"trial {result.name}: {result.problem()}"
+            batch.failures.append((result.name, message))
+            if progress:
+                progress(f"  skipped: {message}")
+    write_csv(out / "trials.csv", [trial_summary(r) for r in batch.results])
+    if used:
+        save_selection(out / "selection.yaml", used)
+    return batch
