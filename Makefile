@@ -13,7 +13,8 @@ ENV_FILE := $(WALKER_VENV)/walker_env.sh
 
 help:
 	@echo "make setup      create/update .venv, build walker_msgs, install walker_testbed (editable)"
-	@echo "make run        setup, then one simulated trial: walker-sim + walker-monitor (tools/run_trial.sh)"
+	@echo "make run        setup, then one simulated trial: walker-sim + walker-analysis + walker-monitor, recorded"
+	@echo "                  to trials/ (tools/run_trial.sh; WALKER_BAG=none: not recorded)"
 	@echo "                  WALKER_DURATION=30 WALKER_PARAMS=table5_1 WALKER_MODEL=hunt_crossley ROS_DOMAIN_ID=17"
 	@echo "make test       setup, then the test suite (tools/run_tests.sh; WALKER_PYTEST_ARGS='-n auto')"
 	@echo "make bench      setup, then python bench/bench_simulate.py"

@@ -108,7 +108,8 @@ def test_bad_parameters_are_refused(ros_node, args, fragment):
 def test_main_command_runs_a_monitored_trial(ros_domain_id, tmp_path):
     """`make run`'s trial script: sim + analysis + monitor over DDS, bounded, summary and figure at the end."""
     png = tmp_path / "monitor.png"
-    env = dict(os.environ, WALKER_DURATION="4", WALKER_PNG=str(png), WALKER_PLOT="false",
+    bag = tmp_path / "trials" / "trial"
+    env = dict(os.environ, WALKER_DURATION="6", WALKER_PNG=str(png), WALKER_PLOT="false", WALKER_BAG=str(bag),
                ROS_DOMAIN_ID=str(ros_domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.Popen(["bash", str(REPO_ROOT / "tools" / "run_trial.sh")], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=REPO_ROOT, start_new_session=True)
@@ -122,3 +123,13 @@ def test_main_command_runs_a_monitored_trial(ros_domain_id, tmp_path):
     assert "summary:" in stdout and "walker did not fall" in stdout
     assert "measured steps" in stdout
     assert png.read_bytes()[:4] == b"\x89PNG"
+    # the trial was recorded, and the offline post-processing reads it as it is
+    assert f"trial recorded: {bag}" in stdout, stdout[-3000:] + stderr[-3000:]
+    from walker_analysis.postprocess.cli import main as postprocess
+    assert postprocess(["process", str(bag), "--out", str(tmp_path / "pp"), "-q"]) == 0
+    import csv
+    (row,) = list(csv.DictReader((tmp_path / "pp" / "trials.csv").open()))
+    assert row["trial"] == "Table 5.1" and int(row["runs"]) == 1 and int(row["steps"]) >= 4, row
+    # the Table 5.1 gait (docs/physics.md: period 0.49075 s, length 0.16613 m) within 0.5 %
+    assert float(row["step_period"]) == pytest.approx(0.49075, rel=5e-3)
+    assert float(row["step_length"]) == pytest.approx(0.16613, rel=5e-3)

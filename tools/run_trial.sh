@@ -17,6 +17,9 @@
 #     (e.g. WALKER_SIM_CMD="ros2 run walker_sim sim" in a colcon workspace)
 #   WALKER_SIM_ARGS, WALKER_MONITOR_ARGS  extra --ros-args arguments, e.g. "-p rate:=200.0"
 #   WALKER_STOP_TIMEOUT=10      seconds to wait for the simulator after SIGINT
+#   WALKER_BAG=trials/sim_<params>_<YYYYmmdd-HHMMSS>   the trial is recorded there (walker-record, mcap);
+#                               WALKER_BAG=none: not recorded. Post-process it with walker-postprocess.
+#   WALKER_RECORD_CMD="walker-record"
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -41,6 +44,13 @@ STOP_TIMEOUT="${WALKER_STOP_TIMEOUT:-10}"
 read -r -a SIM_CMD <<<"${WALKER_SIM_CMD:-walker-sim}"
 read -r -a MONITOR_CMD <<<"${WALKER_MONITOR_CMD:-walker-monitor}"
 read -r -a ANALYSIS_CMD <<<"${WALKER_ANALYSIS_CMD:-walker-analysis}"
+read -r -a RECORD_CMD <<<"${WALKER_RECORD_CMD:-walker-record}"
+BAG="${WALKER_BAG:-trials/sim_${PARAMS//[^A-Za-z0-9_]/_}_$(date +%Y%m%d-%H%M%S)}"
+if [[ "$BAG" == none ]]; then BAG=""; fi
+if [[ -n "$BAG" && -e "$BAG" ]]; then
+  echo "run_trial.sh: WALKER_BAG=$BAG exists: give a new path (or WALKER_BAG=none)" >&2
+  exit 2
+fi
 PNG="${WALKER_PNG:-walker_monitor.png}"
 case "${WALKER_PLOT:-auto}" in
   auto) if [[ -n "${DISPLAY:-}" ]]; then PLOT=true; else PLOT=false; fi ;;
@@ -61,15 +71,16 @@ elif ! [[ "$DURATION" =~ ^[0-9]*\.[0-9]+$ ]]; then
 fi
 
 echo "[run_trial] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE" \
-     "params=$PARAMS model=$MODEL duration=${DURATION}s" >&2
+     "params=$PARAMS model=$MODEL duration=${DURATION}s bag=${BAG:-none}" >&2
 
 # Background jobs of a non-interactive shell ignore SIGINT; `trap - INT` in the
 # subshell restores the default so that the simulator can be stopped with SIGINT.
 (
   trap - INT
-  # the trial starts once the analysis node and the monitor have subscribed (both see it from its first sample)
+  # the trial starts once the analysis node, the monitor (and the recorder) have subscribed: all of them
+  # see it from its first sample
   exec "${SIM_CMD[@]}" --ros-args -p params:="$PARAMS" -p model:="$MODEL" -p duration:="$DURATION" \
-    -p wait_for_subscribers:=2 \
+    -p wait_for_subscribers:="$([[ -n "$BAG" ]] && echo 3 || echo 2)" \
     ${SIM_EXTRA[@]+"${SIM_EXTRA[@]}"}
 ) &
 SIM_PID=$!
@@ -78,6 +89,15 @@ SIM_PID=$!
   exec "${ANALYSIS_CMD[@]}" --ros-args -p params:="$PARAMS"
 ) &
 ANALYSIS_PID=$!
+RECORD_PID=""
+if [[ -n "$BAG" ]]; then
+  mkdir -p "$(dirname "$BAG")"
+  (
+    trap - INT
+    exec "${RECORD_CMD[@]}" --ros-args -p output:="$BAG" -p params:="$PARAMS"
+  ) &
+  RECORD_PID=$!
+fi
 
 stop_sim() {
   local rc=0 waited=0
@@ -105,7 +125,19 @@ stop_analysis() {
   wait "$ANALYSIS_PID" 2>/dev/null || true
   ANALYSIS_PID=""
 }
-cleanup() { stop_analysis; [[ -n "${SIM_PID:-}" ]] && stop_sim || true; }
+stop_recorder() {   # SIGINT closes the bag cleanly; returns the recorder's exit status
+  local rc=0
+  [[ -n "${RECORD_PID:-}" ]] || return 0
+  if kill -0 "$RECORD_PID" 2>/dev/null; then
+    kill -INT "$RECORD_PID" 2>/dev/null || true
+    for _ in $(seq 1 $((STOP_TIMEOUT * 10))); do kill -0 "$RECORD_PID" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$RECORD_PID" 2>/dev/null || true
+  fi
+  wait "$RECORD_PID" 2>/dev/null || rc=$?
+  RECORD_PID=""
+  return "$rc"
+}
+cleanup() { stop_analysis; [[ -n "${SIM_PID:-}" ]] && stop_sim || true; stop_recorder || true; }
 trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
@@ -117,7 +149,17 @@ MONITOR_RC=$?
 stop_analysis
 stop_sim
 SIM_RC=$?
+sleep 0.5          # the last messages reach the recorder
+stop_recorder
+RECORD_RC=$?
 set -e
 
 echo "[run_trial] monitor exit status $MONITOR_RC, simulator exit status $SIM_RC" >&2
+if [[ -n "$BAG" ]]; then
+  if (( RECORD_RC == 0 )) && [[ -f "$BAG/metadata.yaml" ]]; then
+    echo "trial recorded: $BAG  (inspect: walker-bag info $BAG; post-process: walker-postprocess process $BAG --out ${BAG}_pp)"
+  else
+    echo "[run_trial] recorder exit status $RECORD_RC: the bag $BAG may need 'walker-bag repair'" >&2
+  fi
+fi
 exit "$MONITOR_RC"
