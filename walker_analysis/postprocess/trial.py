@@ -228,7 +228,9 @@ def calibrate_inclinometer(trial: TrialData) -> InclinometerCalibration:
     g = trial.geometry
     lead, trail = lead_trail_angles(abs(alpha), g.leg_length, g.foot_radius, g.foot_offset)
     leg1 = lead if alpha >= 0 else trail
-    inc = (trial.incl_times >= t0) & (trial.incl_times <= t1)
+    # finite readings only: the DAQ publishes NaN where the PWM line cannot be decoded (the first decode
+    # window after a task start, a stuck line), and one NaN would make the median, the offset, NaN
+    inc = (trial.incl_times >= t0) & (trial.incl_times <= t1) & np.isfinite(trial.incl_raw)
     if not inc.any():
         return InclinometerCalibration(0.0, (t0, t1), "no inclinometer samples in the standing section")
     return InclinometerCalibration(float(np.median(trial.incl_raw[inc]) - leg1), (t0, t1))
