@@ -1,0 +1,80 @@
+"""Benchmark: wall time of the Lyapunov spectrum (Benettin, thesis 4.2) per simulated second, extrapolated to
+the thesis's 8450 s run (table 5.4; the thesis needed about a month), and the limit-cycle route.
+
+In one run, on the Table 5.1 gait:
+(a) Benettin, adaptive Gram-Schmidt pieces (the default: resolves every exponent);
+(b) baseline: Benettin with the thesis's fixed re-orthonormalisation interval (5 ms), cheaper but capped;
+(c) Floquet: fixed point by Newton shooting + all multipliers (variational monodromy + product QR);
+(d) baseline: the one-step monodromy by central finite differences of the Poincare map (18 maps).
+Ends with one line: lyapunov_s_per_sim_s=<x> extrapolated_8450s_min=<y> cycle_s=<z>.
+
+    python bench/bench_lyapunov.py [--duration 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from walker_analysis.stability import limit_cycle as lc
+from walker_analysis.stability import lyapunov as ly
+from walker_sim.params import load_params
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated s per Benettin run")
+    args = ap.parse_args()
+    params = load_params("table5_1")
+    print(f"machine: {os.cpu_count()} cores, one used; params {params.name}; Benettin over {args.duration:g} s")
+    ic = np.array(params.initial_state_hunt_crossley)
+    lc.find_limit_cycle(params, ic)                                   # compile (cached on disk afterwards)
+    ly.lyapunov_spectrum(params, ic, 0.5)
+
+    t0 = time.perf_counter()
+    outcome = lc.find_limit_cycle(params, ic)
+    cycle_s = time.perf_counter() - t0
+    c = outcome.cycle
+    print(f"(c) cycle + all multipliers: {cycle_s:.2f} s wall ({len(c.newton) - 1} Newton steps); "
+          f"exponents " + ", ".join(f"{v:.5g}" for v in c.floquet_exponents))
+
+    settings = lc.CycleSettings()
+    t0 = time.perf_counter()
+    m = lc.step_map(params, c.fixed_point, settings)
+    var_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fd = np.zeros((10, 10))
+    for j in range(1, 10):
+        e = np.zeros(10)
+        e[j] = 1e-4 * lc.STATE_SCALE[j]
+        fd[:, j] = (lc.step_map(params, c.fixed_point + e, settings, with_variational=False).end
+                    - lc.step_map(params, c.fixed_point - e, settings, with_variational=False).end) / (2 * e[j])
+    fd_s = time.perf_counter() - t0
+    mu_fd = np.sort(np.abs(np.linalg.eigvals(fd[1:, 1:])))[::-1]
+    print(f"(d) one-step Jacobian: variational {var_s:.3f} s, finite differences {fd_s:.3f} s "
+          f"({fd_s / var_s:.1f}x); FD resolves |mu| down to ~{mu_fd[4]:.1e} only "
+          f"(variational + product QR: exp({c.floquet_exponents[-1] * c.period:.3g}))")
+
+    t0 = time.perf_counter()
+    run = ly.lyapunov_spectrum(params, c.fixed_point, args.duration, (0, True))
+    a_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    capped = ly.lyapunov_spectrum(params, c.fixed_point, args.duration, (0, True),
+                                  ly.LyapunovSettings(reorth_interval=0.005))
+    b_s = time.perf_counter() - t0
+    per = a_s / args.duration
+    print(f"(a) Benettin adaptive: {per * 1e3:.1f} ms per simulated s -> 8450 s in {per * 8450 / 60:.1f} min; "
+          f"{run.reorthonormalisations / args.duration:.0f} Gram-Schmidt per s; λ9, λ10 = "
+          f"{run.exponents[8]:.4g}, {run.exponents[9]:.4g}")
+    print(f"(b) Benettin fixed 5 ms: {b_s / args.duration * 1e3:.1f} ms per simulated s -> 8450 s in "
+          f"{b_s / args.duration * 8450 / 60:.1f} min; λ9, λ10 = {capped.exponents[8]:.4g}, "
+          f"{capped.exponents[9]:.4g} (capped near ln(eps)/5 ms = {np.log(np.finfo(float).eps) / 0.005:.0f})")
+    print(f"lyapunov_s_per_sim_s={per:.4f} extrapolated_8450s_min={per * 8450 / 60:.2f} cycle_s={cycle_s:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,97 @@
+"""``walker-stability continuation``: follow the gait while one parameter moves (thesis 5.2; issue 8, 2).
+
+From the seed's parameter value to --to in steps of --step (SI units: m, kg, rad for gamma),
+each cycle started from the previous ones; stops where the gait loses stability (a multiplier leaves the
+unit circle) or disappears, unless --past-instability. --both-ways also sweeps from the seed to --from.
+Writes ``continuation.json``, ``continuation.csv`` and ``continuation.png/.pdf`` to --out.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from walker_sim.params import ParameterError
+
+from .cycle_cli import add_seed_arguments, save_figure, seed_from_args, write_json
+from .seed import SeedError
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("continuation", help="follow the gait while one parameter moves (5.2)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_seed_arguments(p)
+    p.add_argument("--parameter", required=True, help="b, r_g, gamma, M, m, mu_s, ... or a WalkerParams field")
+    p.add_argument("--to", type=float, required=True, help="end value (SI)")
+    p.add_argument("--from", dest="from_", type=float, help="with --both-ways: the other end (SI)")
+    p.add_argument("--step", type=float, required=True, help="parameter step (SI)")
+    p.add_argument("--past-instability", action="store_true", help="keep going after stability is lost")
+    p.add_argument("--wall-time-limit", type=float, default=30.0, help="per point, s")
+    p.set_defaults(func=run)
+
+
+def plot(results: list[Any], out: Any, parameter: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    for res in results:
+        pts = [p for p in res.points if p.found]
+        v = np.array([p.value for p in pts])
+        for ax, key, label in ((axes[0, 0], "period", "step period [s]"),
+                               (axes[0, 1], "step_length", "step length [m]"),
+                               (axes[1, 0], "hip_velocity", "hip velocity [m/s]"),
+                               (axes[1, 1], "max_multiplier", "max |μ| (nontrivial)")):
+            ax.plot(v, [getattr(p, key) for p in pts], "o-", ms=3, color="C0")
+            ax.set_ylabel(label)
+        for p in res.points:
+            if not p.found:
+                for ax in axes.flat:
+                    ax.axvline(p.value, color="C3", ls=":", lw=1)
+    axes[1, 1].axhline(1.0, color="k", lw=0.8)
+    for ax in axes[1]:
+        ax.set_xlabel(parameter)
+    fig.suptitle(" | ".join(r.summary.split("; ")[1] if "; " in r.summary else r.summary for r in results),
+                 fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, out, "continuation")
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .continuation import continue_cycle, parameter_field
+    from .limit_cycle import CycleSettings
+    try:
+        seed = seed_from_args(args)
+        name = parameter_field(args.parameter)
+        if not (args.step > 0 and math.isfinite(args.step)):
+            raise ValueError(f"--step must be positive, got {args.step}")
+    except (SeedError, ParameterError, ValueError) as exc:
+        print(f"walker-stability continuation: {exc}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    settings = CycleSettings(rtol_monodromy=1e-10, wall_time_limit=args.wall_time_limit)
+
+    def say(pt: Any) -> None:
+        print(f"  {args.parameter} = {pt.value:.6g}: {pt.status}"
+              + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),
+              file=sys.stderr)
+    ends = [args.to] + ([args.from_] if args.from_ is not None else [])
+    results = [continue_cycle(seed.params, args.parameter, end, seed.state, seed.support, step=args.step,
+                              settings=settings, stop_when_lost=not args.past_instability, progress=say)
+               for end in ends]
+    write_json(args.out / "continuation.json", {"format": "walker_continuation/1", "seed": seed.describe(),
+                                                "field": name, "sweeps": [r.to_dict() for r in results]})
+    with open(args.out / "continuation.csv", "w", newline="") as fh:
+        rows = [dict(p.to_row(), sweep=i) for i, r in enumerate(results) for p in r.points]
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    plot(results, args.out, args.parameter)
+    for r in results:
+        print(r.summary)
+    return 0
