@@ -17,7 +17,7 @@ import numpy as np
 
 from walker_sim.params import ParameterError
 
-from .cycle_cli import add_seed_arguments, save_figure, seed_from_args, write_json
+from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
 from .seed import SeedError
 
 
@@ -35,9 +35,7 @@ def register(subparsers: Any) -> None:
 
 
 def plot(results: list[Any], out: Any, parameter: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for res in results:
         pts = [p for p in res.points if p.found]
@@ -59,7 +57,6 @@ def plot(results: list[Any], out: Any, parameter: str) -> None:
                  fontsize=8)
     fig.tight_layout()
     save_figure(fig, out, "continuation")
-    plt.close(fig)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,55 +18,8 @@ import numpy as np
 
 from walker_sim.params import ParameterError
 
-from .seed import SeedError, StudySeed, seed_from_bag, seed_from_params
-
-
-# --- shared by the cycle, continuation and lyapunov subcommands ---------------------------------
-def add_seed_arguments(p: argparse.ArgumentParser) -> None:
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--bag", help="a trial bag: its trial metadata seeds the study")
-    src.add_argument("--params", help="parameter set: bundled name (e.g. table5_1) or a YAML file")
-    p.add_argument("--state", help="initial state, 10 comma-separated SI values (x,y,th1,th2,xd,yd,w1,w2,z1,z2); "
-                                   "default: the trial's or parameter set's initial condition")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
-
-
-def seed_from_args(args: argparse.Namespace) -> StudySeed:
-    """The study's seed; only the proposed (Hunt-Crossley) model has the variational equations here."""
-    if args.bag:
-        if args.state:
-            raise SeedError("--state goes with --params (a bag brings its own state)")
-        seed = seed_from_bag(args.bag, model="hunt_crossley")
-    else:
-        state = None
-        if args.state:
-            try:
-                state = [float(v) for v in args.state.split(",")]
-            except ValueError as exc:
-                raise SeedError(f"--state: {exc}") from exc
-        seed = seed_from_params(args.params, "hunt_crossley", state)
-    return seed
-
-
-def write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(data, indent=1, default=_json_default) + "\n")
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
-
-
-def save_figure(fig: Any, out: Path, stem: str) -> list[Path]:
-    paths = [out / f"{stem}.png", out / f"{stem}.pdf"]
-    for path in paths:
-        fig.savefig(path, dpi=150 if path.suffix == ".png" else None, bbox_inches="tight")
-    return paths
+from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
+from .seed import SeedError
 
 
 # --- the cycle subcommand -------------------------------------------------------------------------
@@ -98,10 +50,8 @@ def multiplier_rows(cycle: Any) -> list[dict[str, Any]]:
 
 
 def plot_cycle(cycle: Any, out: Path) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from .limit_cycle import nontrivial_multipliers
+    plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4.2))
     th = np.linspace(0, 2 * np.pi, 400)
     ax1.plot(np.cos(th), np.sin(th), "k-", lw=0.8)
@@ -120,9 +70,7 @@ def plot_cycle(cycle: Any, out: Path) -> list[Path]:
     ax2.set_ylabel("−λ [1/s] (blue: dense eig, orange: product QR)")
     ax2.set_title("Floquet exponents λ = ln|μ|/T")
     fig.tight_layout()
-    paths = save_figure(fig, out, "cycle_multipliers")
-    plt.close(fig)
-    return paths
+    return save_figure(fig, out, "cycle_multipliers")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -19,7 +19,7 @@ import numpy as np
 
 from walker_sim.params import ParameterError
 
-from .cycle_cli import add_seed_arguments, save_figure, seed_from_args, write_json
+from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
 from .seed import SeedError
 
 
@@ -40,9 +40,7 @@ def register(subparsers: Any) -> None:
 
 
 def plot(run: Any, out: Any, reference: np.ndarray) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     t, lam = run.times, run.running
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for i in range(lam.shape[1]):
@@ -60,7 +58,6 @@ def plot(run: Any, out: Any, reference: np.ndarray) -> None:
     a2.legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, out, "fig5_6_lyapunov")
-    plt.close(fig)
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for i in range(lam.shape[1]):
         if abs(reference[i]) > 1e-2:
@@ -71,7 +68,6 @@ def plot(run: Any, out: Any, reference: np.ndarray) -> None:
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     save_figure(fig, out, "fig5_7_lyapunov_relative_error")
-    plt.close(fig)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ from typing import Any, Mapping
 
 from walker_sim.params import ParameterError, load_params
 
+from .cli_common import pyplot, save_figure
 from .runner import StudyRunError, StudyStoreError, Task, run_study, write_results
 
 STUDY = "measured"
@@ -109,18 +110,13 @@ def run(args: argparse.Namespace) -> int:
 
 def write_figures(results: Mapping[str, Mapping[str, Any]], out: Path) -> list[Path]:
     """Per trial: the stride return map of phi and |alpha'|, the Rosenstein divergence curve, the step periods."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     import numpy as np
 
     written: list[Path] = []
 
     def save(fig: Any, stem: str) -> None:
-        for ext in ("png", "pdf"):
-            fig.savefig(out / f"{stem}.{ext}", dpi=110)
-            written.append(out / f"{stem}.{ext}")
-        plt.close(fig)
+        written.extend(save_figure(fig, out, stem, dpi=110))
 
     for key, r in results.items():
         if r.get("outcome") != "ok":

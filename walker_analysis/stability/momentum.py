@@ -119,7 +119,7 @@ def angular_momentum_rate_about_com(Q: np.ndarray, params: WalkerParams, stance:
     Q = np.asarray(Q, dtype=float)
     d = hc.rhs(Q, params.as_array(), int(stance), bool(double_support), smooth)
     b = params.com_distance
-    x, y, th1, th2 = Q[0], Q[1], Q[2], Q[3]
+    th1, th2 = Q[2], Q[3]
     acc = []
     for th, w, wd in ((th1, Q[6], d[6]), (th2, Q[7], d[7])):
         # leg CoM acceleration: hip + b (cos th th'' - sin th th'^2, sin th th'' + cos th th'^2)

@@ -15,6 +15,7 @@ from typing import Any, Mapping
 
 from walker_sim.params import ParameterError, basin_com_distances, load_params
 
+from .cli_common import pyplot, save_figure
 from .runner import StudyRunError, StudyStoreError, Task, run_study, write_results
 
 STUDY = "momentum"
@@ -95,17 +96,12 @@ def run(args: argparse.Namespace) -> int:
 
 def write_figures(results: Mapping[str, Mapping[str, Any]], out: Path) -> list[Path]:
     """Figures 5.20-5.23 as PNG and PDF (matplotlib Agg); returns the files written."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     written: list[Path] = []
 
     def save(fig: Any, stem: str) -> None:
-        for ext in ("png", "pdf"):
-            fig.savefig(out / f"{stem}.{ext}", dpi=120)
-            written.append(out / f"{stem}.{ext}")
-        plt.close(fig)
+        written.extend(save_figure(fig, out, stem, dpi=120))
 
     sweep = sorted((r for k, r in results.items() if k.startswith("com/") and r.get("outcome") == "ok"),
                    key=lambda r: r["com_fraction"])
