@@ -21,13 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "or a parameter file + initial condition.")
     sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
     for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"{__package__}.{name}")
-        except ModuleNotFoundError as exc:    # TODO(issue 8): strict once every study module exists
-            if exc.name != f"{__package__}.{name}":
-                raise
-            continue
-        module.register(sub)
+        importlib.import_module(f"{__package__}.{name}").register(sub)
     return parser
 
 

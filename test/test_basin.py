@@ -1,0 +1,282 @@
+"""Basins of attraction (thesis 4.3, 5.5.2): the edge algorithm on the test curve, the stance-leg state
+adjustment (4.15)-(4.19), the stability oracle on the Poincare section and the basin/sweep commands."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from walker_analysis.stability import basin as B
+from walker_analysis.stability import poi as P
+from walker_sim import hunt_crossley as hc
+from walker_sim.params import load_params
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Algorithm 1 and the edge algorithm, model-free
+
+@pytest.mark.parametrize("edge_at, first", [(0.37, 0.1), (0.37, 1.0), (5.0, 0.1)])
+def test_binary_edge_search_brackets_the_edge(edge_at, first):
+    calls = []
+
+    def stable_at(r):
+        calls.append(r)
+        return r < edge_at
+    br = B.binary_edge_search(stable_at, first, 1e-4)
+    assert br.stable < edge_at <= br.unstable
+    assert 0.5 * (br.unstable - br.stable) <= 1e-4
+    assert br.evaluations == len(calls)
+    # before the crossover the offsets double (stable) or halve (unstable): Algorithm 1
+    if first < edge_at:
+        assert calls[1] == pytest.approx(2 * calls[0])
+    else:
+        assert calls[1] == pytest.approx(0.5 * calls[0])
+
+
+def test_binary_edge_search_without_an_edge_returns_none():
+    assert B.binary_edge_search(lambda r: True, 0.1, 1e-3, max_step=10.0) is None
+
+
+@pytest.fixture(scope="module")
+def test_curve_edge():
+    curve = B.test_curve(0.77, 15.0)
+    return curve, B.find_edge(B.InsideCurve(curve), (0.0, 0.0), B.EdgeSettings(resolution=1e-2))
+
+
+def test_edge_algorithm_traces_the_thesis_test_curve(test_curve_edge):
+    curve, edge = test_curve_edge
+    assert edge.closed, edge.message
+    # every edge point on the curve: within 1 % of the curve's size (x spans 2, y spans ~25)
+    scaled = (edge.edge - 0) / np.array([2.0, 25.0])
+    assert np.max(B.curve_distance(scaled, curve / np.array([2.0, 25.0]))) < 1e-2
+    assert edge.area() == pytest.approx(B.polygon_area(curve), rel=2e-3)
+    # the curve's acute tip needs the reverse protocol (the reason the test curve was made, 4.3.1)
+    assert edge.reverse_events >= 1
+    # same order of effort as the thesis's 872 evaluations at 1e-2 (measured here: 863 with the default arm)
+    assert abs(edge.evaluations - 872) < 0.5 * 872
+
+
+def test_edge_agrees_with_a_900_cell_map(test_curve_edge):
+    curve, edge = test_curve_edge
+    grid = B.grid_search(B.InsideCurve(curve), np.linspace(-1.05, 1.05, 30), np.linspace(-17.0, 10.0, 30))
+    assert grid.evaluations == 900
+    assert B.grid_agreement(edge, grid) >= 0.995
+
+
+def test_edge_is_clockwise_from_the_positive_axis_2():
+    edge = B.find_edge(lambda p: math.hypot(p[0] - 1.0, (p[1] - 2.0) / 3.0) < 0.5, (1.0, 2.0),
+                       B.EdgeSettings(resolution=1e-3))
+    assert edge.closed
+    first = edge.edge[0]
+    assert first[0] == pytest.approx(1.0, abs=1e-9) and first[1] == pytest.approx(3.5, rel=2e-3)
+    x, y = edge.edge[:, 0] - 1.0, edge.edge[:, 1] - 2.0
+    signed = 0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    assert signed < 0                                    # clockwise
+    assert abs(signed) == pytest.approx(math.pi * 0.5 * 1.5, rel=2e-3)
+
+
+def test_unstable_centre_and_budget_are_typed_results():
+    no_basin = B.find_edge(lambda p: False, (0.0, 0.0))
+    assert not no_basin.closed and "centre" in no_basin.message and no_basin.evaluations == 1
+    small = B.find_edge(lambda p: math.hypot(*p) < 1.0, (0.0, 0.0), B.EdgeSettings(max_evaluations=50))
+    assert not small.closed and "budget" in small.message and small.evaluations == 50
+
+
+def test_next_angle_guess_extrapolates_a_circle():
+    a = np.linspace(0.0, 0.5, 10)
+    pts = [np.array([math.cos(t), math.sin(t)]) for t in a]
+    arm = 0.5 / 9
+    guess = B.next_angle_guess(pts, arm, previous_angle=a[-1] + 0.5 * math.pi)
+    # the chord one arm further along the circle points at angle a_last + pi/2 + arm/2; the curve fit
+    # is 10x closer to it than the previous line's angle
+    exact = a[-1] + 0.5 * math.pi + 0.5 * arm
+    assert abs(guess - exact) < 0.1 * 0.5 * arm
+    assert B.next_angle_guess(pts[:1], arm, 0.3) == 0.3
+
+
+def test_segments_cross():
+    o = np.zeros(2)
+    assert B._segments_cross(o, np.array([1.0, 1.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0]))
+    assert not B._segments_cross(o, np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([1.0, 1.0]))
+
+
+def test_area_only_within_half_pi_of_the_centre():
+    square = np.array([[-2.0, -1.0], [2.0, -1.0], [2.0, 1.0], [-2.0, 1.0]])
+    assert B.polygon_area(square) == pytest.approx(8.0)
+    assert B.polygon_area(square, (0.0, 0.0), 0.5 * math.pi) == pytest.approx(2 * math.pi)
+    assert B.polygon_area(square, (1.0, 0.0), 0.5 * math.pi) == pytest.approx(2 * (1.0 + 0.5 * math.pi))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the walker: state adjustment, cycle on the section, the oracle
+
+@pytest.fixture(scope="module")
+def walker():
+    return load_params("table5_5")
+
+
+@pytest.fixture(scope="module")
+def gait(walker):
+    return P.gait_state(walker)
+
+
+@pytest.fixture(scope="module")
+def cycles(walker, gait):
+    return {k: P.cycle_at_poi(walker, P.point_of_interest(k), *gait) for k in (1, 3, 5)}
+
+
+def test_points_of_interest():
+    assert [P.point_of_interest(k).perturbed_leg for k in range(1, 9)] == ["swing"] * 4 + ["stance"] * 4
+    assert P.point_of_interest(6).event == 2
+    with pytest.raises(P.POIError, match="1..8"):
+        P.point_of_interest(9)
+
+
+def test_section_crossings_are_interpolated():
+    t = np.arange(0.01, 1.6, 5e-3)
+    samples = np.zeros((t.size, 13))
+    samples[:, 0] = t
+    samples[:, 3] = np.sin(2 * np.pi * t)                 # theta1: the swing leg (stance column = 1)
+    samples[:, 7] = 2 * np.pi * np.cos(2 * np.pi * t)     # theta1_dot
+    samples[:, 11] = 1.0
+    rising = P.find_crossings(samples, 2)                 # E2: theta_sw = 0 rising
+    assert [round(c.time, 9) for c in rising] == [1.0]
+    assert rising[0].row[7] == pytest.approx(2 * np.pi, rel=1e-5) and rising[0].stance == 1
+    foremost = P.find_crossings(samples, 4)               # E4: theta_dot_sw = 0 falling, at t = 0.25, 1.25
+    assert [c.time for c in foremost] == pytest.approx([0.25, 1.25], abs=1e-7)
+    assert P.find_crossings(samples, 3) == []             # no stance-leg motion: the section is not crossed
+    samples[:, 11] = 0.0                                  # now leg 1 is the stance leg: its angle falls at 0.5, 1.5
+    assert [c.time for c in P.find_crossings(samples, 3)] == pytest.approx([0.5, 1.5], abs=1e-7)
+
+
+def test_stance_adjustment_keeps_the_contact_forces(walker, cycles):
+    cyc = cycles[5]
+    p = walker.as_array()
+    q0 = cyc.state
+    for d_angle, d_rate in ((0.05, 0.0), (0.0, 0.4), (-0.2, -1.0), (0.3, 2.0)):
+        q = P.stance_adjusted_state(q0, walker, cyc.stance, d_angle, d_rate)
+        st = cyc.stance
+        assert q[2 + st] == pytest.approx(q0[2 + st] + d_angle)                # (4.15)
+        assert q[6 + st] == pytest.approx(q0[6 + st] + d_rate)                 # (4.16)
+        for f in (hc.contact_height, hc.contact_height_rate, hc.slip_velocity):
+            assert f(q, p, st) == pytest.approx(f(q0, p, st), abs=1e-12)
+        assert hc.contact_forces(q, p, st, cyc.double_support, False) == pytest.approx(
+            hc.contact_forces(q0, p, st, cyc.double_support, False), abs=1e-9)
+        # (4.17)-(4.19) change only y, x_dot, y_dot besides the leg; the other leg and z are untouched
+        untouched = [0, 2 + (1 - st), 6 + (1 - st), 8, 9]
+        assert np.array_equal(q[untouched], q0[untouched])
+
+
+def test_cycle_on_the_section(cycles):
+    for k, cyc in cycles.items():
+        q, role, direction = P.EVENTS[cyc.poi.event]
+        leg = cyc.stance if role == "stance" else 1 - cyc.stance
+        value = cyc.state[(2 if q == "angle" else 6) + leg]
+        assert abs(value) < 1e-6, (k, value)
+        assert cyc.drift < 1e-5                                     # on the gait
+        # the gait is leg-symmetric: the section state is the same whichever leg swings
+        assert np.max(np.abs(cyc.section_states[0] - cyc.section_states[1])) < 1e-5
+        assert cyc.step_period == pytest.approx(0.4927, abs=2e-3)
+
+
+def test_oracle_outcomes(cycles):
+    cyc = cycles[1]
+    on_cycle = P.evaluate_offset(cyc, 0.0, 0.0)
+    assert on_cycle.outcome == "stable" and on_cycle.step == 1 and on_cycle.distance < 1e-6
+    small = P.evaluate_offset(cyc, 0.02, 0.1)
+    assert small.stable and small.step > 1 and small.distance <= 1e-3
+    fell = P.evaluate_offset(cyc, 0.3, 2.0)
+    assert fell.outcome == "fell" and fell.message.startswith(f"fell at step {fell.step}")
+    assert P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(sim_time=0.3)).outcome == "sim_time"
+    assert P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(wall_time=0.0)).outcome == "wall_time"
+    assert P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(max_steps=1)).outcome == "not_converged"
+    never = dataclasses.replace(cyc, step_period=0.01)       # a section "never crossed" for 3 periods
+    out = P.evaluate_offset(never, 0.0, 0.0)
+    assert out.outcome == "no_crossing" and "not crossed" in out.message
+
+
+def test_first_edge_point_on_the_model(cycles):
+    # step 1 of the edge algorithm on the walker: just inside stable, just outside unstable
+    oracle = P.SectionOracle(cycles[3])
+    c = oracle.centre
+    br = B.binary_edge_search(lambda r: oracle(c + np.array([0.0, r])), 0.2, 5e-3)
+    assert br is not None and 0.05 < br.stable < 20.0
+    assert oracle(c + np.array([0.0, br.stable])) and not oracle(c + np.array([0.0, br.unstable]))
+    assert set(oracle.outcomes) <= {"stable", "fell", "not_converged", "no_crossing"}
+
+
+def test_no_gait_is_a_clear_error(walker):
+    with pytest.raises(P.POIError, match="heel strike|fell"):
+        P.gait_state(walker.replace(ramp_angle=0.0), settle_steps=5)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# commands
+
+def test_cli_registers_basin_and_sweep(tmp_path, capsys):
+    from walker_analysis.stability.cli import build_parser, main
+    parser = build_parser()
+    args = parser.parse_args(["basin", "--poi", "3", "--resolution", "1e-4", "--grid", "20", "--out", str(tmp_path)])
+    assert args.poi == 3 and args.grid == 20 and args.func.__name__ == "run_basin"
+    args = parser.parse_args(["sweep", "--poi", "1", "5", "--com", "0.12", "--scheduler", "tcp://h:8786",
+                              "--out", str(tmp_path)])
+    assert args.poi == [1, 5] and args.scheduler == "tcp://h:8786"
+    assert main(["basin", "--poi", "9", "--out", str(tmp_path)]) == 2
+    assert "1..8" in capsys.readouterr().err
+
+
+def test_sweep_figures_from_results(tmp_path):
+    from walker_analysis.stability.basin_cli import write_sweep_figures
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    results = {}
+    for k in (1, 5):
+        for frac in (0.3, 0.4):
+            edge = np.column_stack([frac * np.cos(-t), np.sin(-t)])
+            results[f"poi{k}/b{frac}"] = {"poi": k, "com_fraction": frac, "outcome": "ok", "edge": edge.tolist(),
+                                          "centre": [0.0, 0.0], "area_half_pi": B.polygon_area(edge)}
+    results["poi1/b0.16"] = {"poi": 1, "com_fraction": 0.16, "outcome": "no_gait", "error": "fell"}
+    files = {p.name for p in write_sweep_figures(results, tmp_path)}
+    assert {"fig5_9_boa_poi1.png", "fig5_13_boa_poi5.pdf", "fig5_18_boa_area_swing.png",
+            "fig5_19_boa_area_stance.png"} <= files
+
+
+def test_evaluate_basin_reports_no_gait_as_a_typed_result():
+    from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
+    spec = {k: v for k, v in load_params("table5_5").to_dict().items() if k not in ("provenance", "name")}
+    spec["ramp_angle"] = 0.0
+    out = evaluate_basin(basin_payload(spec, 0.1422, 1))
+    assert out["outcome"] == "no_gait" and out["poi"] == 1 and out["error"]
+    json.dumps(out)
+
+
+def test_sweep_runs_through_the_runner_and_resumes(tmp_path, capsys):
+    from walker_analysis.stability.cli import main
+    argv = ["sweep", "--poi", "2", "--com", "0.0813", "--resolution", "1e-2", "--arm-radius", "0.3",
+            "--workers", "1", "--no-progress", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    store = tmp_path / "basin_store.jsonl"
+    lines = store.read_text().splitlines()
+    assert len(lines) == 2 and json.loads(lines[0])["study"] == "basin"
+    result = json.loads(lines[1])["result"]
+    assert result["outcome"] == "ok" and result["poi"] == 2 and result["area_half_pi"] > 0
+    assert (tmp_path / "fig5_10_boa_poi2.png").exists() and (tmp_path / "fig5_18_boa_area_swing.pdf").exists()
+    assert "poi2/b0.0813: ok" in capsys.readouterr().out
+    assert main(argv) == 0                                   # resumes: nothing recomputed
+    assert store.read_text().splitlines() == lines
+    changed = argv[:5] + ["--resolution", "1e-3"] + argv[7:]
+    assert main(changed) == 2                                # same key, other settings: a clear error
+    assert "payload" in capsys.readouterr().err
+
+
+def test_grid_comparison_of_the_basin_command(cycles):
+    from walker_analysis.stability.basin_cli import basin_payload, run_grid
+    c = P.SectionOracle(cycles[1]).centre
+    square = c + np.array([[-0.01, 0.05], [0.01, 0.05], [0.01, -0.05], [-0.01, -0.05]])
+    grid = run_grid(basin_payload("table5_5", 0.1422, 1), square, 4)
+    assert grid["evaluations"] == 16 and np.all(np.array(grid["stable"]) == 1)   # small offsets all converge
+    assert grid["axis1"][0] == pytest.approx(c[0] - 0.012) and grid["axis2"][-1] == pytest.approx(c[1] + 0.06)
+    assert grid["agreement"] == pytest.approx(4 / 16)          # only the 4 inner grid points lie inside
