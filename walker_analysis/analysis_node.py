@@ -22,7 +22,7 @@ from walker_sim.ros_spin import enable_stack_dumps, spin
 from walker_sim.ros_time import to_seconds, to_stamp
 
 from .gait_estimation import StepEstimator, WalkerGeometry
-from .heel_strike import DetectorConfig, HeelStrikeDetector
+from .heel_strike import DetectorConfig, HeelStrikeDetector, warm_up
 
 try:
     import rclpy
@@ -90,6 +90,7 @@ class GaitAnalysisNode(Node):
         self.pub_steps = self.create_publisher(GaitStep, "walker/gait/steps", STEP_QOS)
         self.pub_summary = self.create_publisher(GaitSummary, "walker/gait/summary", STEP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        warm_up(self.detector.config)      # compiled before subscribing: the first sample is processed at once
         self.create_subscription(JointState, "walker/encoders", self._on_encoders, SENSOR_QOS)
         self.create_subscription(Imu, "walker/accelerometer", self._on_accel, SENSOR_QOS)
         self.create_subscription(String, "walker/trial_metadata", self._on_metadata, STEP_QOS)

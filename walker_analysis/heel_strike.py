@@ -228,3 +228,13 @@ class HeelStrikeDetector:
             self._events = np.zeros((times.shape[0] // 50 + 64, EV_SIZE))
         n = detect(times, signal, self.state, self._cfg, self.ring_t, self.ring_s, self._events)
         return self._events[:n].copy()
+
+
+def warm_up(config: DetectorConfig | None = None) -> None:
+    """Load (or compile, on a fresh checkout: seconds) the detector's machine code now.
+
+    The live node calls it before it subscribes, so that a publisher waiting for its subscription
+    (walker-sim's ``wait_for_subscribers``) never streams into a node that is still compiling.
+    """
+    times = np.arange(64) * 1e-3
+    HeelStrikeDetector(config).feed(times, np.full(64, 9.81))
