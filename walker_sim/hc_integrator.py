@@ -189,6 +189,58 @@ def _locate_touchdown(y0, f0, y1, f1, h, p, leg, tmp):
 
 
 @njit(cache=True)
+def rodas4_attempt(y, f, p, stance, double, smooth, h, rtol, atol, J, jwork, Wr, piv, work6, K, ystage, fstage,
+                   rhs_v, ynew):
+    """One Rodas4 step of size h from (y, f) under a fixed support mode: ``ynew`` and its error norm.
+
+    Returns the RMS of the embedded error scaled by atol + rtol |y| (accept when <= 1), -1.0 when the
+    iteration matrix I - h gamma J is singular, inf when the step is not finite. Shared by :func:`advance`
+    and the variational integrator of the stability studies, so both take exactly the same steps.
+    """
+    hc.jacobian_into(y, p, stance, double, smooth, f[4:8], J, jwork)
+    hg = h * _GAMMA
+    _reduce_w(J, hg, Wr)
+    if not _lu_factor(Wr, piv):
+        return -1.0
+    for s in range(6):
+        if s == 0:
+            for i in range(N):
+                fstage[i] = f[i]
+        else:
+            for i in range(N):
+                acc = y[i]
+                for j in range(s):
+                    acc += _A[s, j] * K[j, i]
+                ystage[i] = acc
+            hc.rhs_into(ystage, p, stance, double, smooth, fstage)
+        for i in range(N):
+            acc = fstage[i]
+            for j in range(s):
+                acc += _C[s, j] * K[j, i] / h
+            rhs_v[i] = acc
+        _reduced_solve(J, hg, Wr, piv, rhs_v, work6)
+        for i in range(N):
+            K[s, i] = rhs_v[i]
+    finite = True
+    err = 0.0
+    for i in range(N):
+        acc = y[i]
+        e = 0.0
+        for s in range(6):
+            acc += _M[s] * K[s, i]
+            e += _E[s] * K[s, i]
+        ynew[i] = acc
+        if not math.isfinite(acc):
+            finite = False
+        sc = atol[i] + rtol * max(abs(y[i]), abs(acc))
+        err += (e / sc) ** 2
+    err = math.sqrt(err / N)
+    if not finite or not math.isfinite(err):
+        return math.inf
+    return err
+
+
+@njit(cache=True)
 def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
             sample_times, samples, events, max_events):
     """Integrate from ctrl[CTRL_T] to t_target in place.
@@ -237,46 +289,12 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
         if h < 1e-14 * max(1.0, abs(t)):
             status = STATUS_STEP_UNDERFLOW
             break
-        hc.jacobian_into(y, p, stance, double, smooth, f[4:8], J, jwork)
-        hg = h * _GAMMA
-        _reduce_w(J, hg, Wr)
-        if not _lu_factor(Wr, piv):
+        err = rodas4_attempt(y, f, p, stance, double, smooth, h, rtol, atol, J, jwork, Wr, piv, work6, K,
+                             ystage, fstage, rhs_v, ynew)
+        if err < 0.0:                 # singular iteration matrix
             h *= 0.25
             continue
-        finite = True
-        for s in range(6):
-            if s == 0:
-                for i in range(N):
-                    fstage[i] = f[i]
-            else:
-                for i in range(N):
-                    acc = y[i]
-                    for j in range(s):
-                        acc += _A[s, j] * K[j, i]
-                    ystage[i] = acc
-                hc.rhs_into(ystage, p, stance, double, smooth, fstage)
-            for i in range(N):
-                acc = fstage[i]
-                for j in range(s):
-                    acc += _C[s, j] * K[j, i] / h
-                rhs_v[i] = acc
-            _reduced_solve(J, hg, Wr, piv, rhs_v, work6)
-            for i in range(N):
-                K[s, i] = rhs_v[i]
-        err = 0.0
-        for i in range(N):
-            acc = y[i]
-            e = 0.0
-            for s in range(6):
-                acc += _M[s] * K[s, i]
-                e += _E[s] * K[s, i]
-            ynew[i] = acc
-            if not math.isfinite(acc):
-                finite = False
-            sc = atol[i] + rtol * max(abs(y[i]), abs(acc))
-            err += (e / sc) ** 2
-        err = math.sqrt(err / N)
-        if not finite or not math.isfinite(err):
+        if not math.isfinite(err):
             h *= 0.25
             if h < 1e-14:
                 status = STATUS_NOT_FINITE

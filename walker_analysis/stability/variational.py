@@ -287,47 +287,14 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
         if h < 1e-14 * max(1.0, abs(t)):
             status = integ.STATUS_STEP_UNDERFLOW
             break
-        hc.jacobian_into(y, p, stance, double, smooth, f[4:8], J, jwork)
-        hg = h * integ._GAMMA
-        integ._reduce_w(J, hg, Wr)
-        if not integ._lu_factor(Wr, piv):
+        # the simulator's own Rodas4 step (walker_sim.hc_integrator): the same trajectory, step for step
+        err = integ.rodas4_attempt(y, f, p, stance, double, smooth, h, rtol, atol, J, jwork, Wr, piv, work6, K,
+                                   ystage, fstage, rhs_v, ynew)
+        if err < 0.0:                 # singular iteration matrix
             h *= 0.25
             landing = False
             continue
-        finite = True
-        for s in range(6):
-            if s == 0:
-                for i in range(N):
-                    fstage[i] = f[i]
-            else:
-                for i in range(N):
-                    a = y[i]
-                    for j in range(s):
-                        a += integ._A[s, j] * K[j, i]
-                    ystage[i] = a
-                hc.rhs_into(ystage, p, stance, double, smooth, fstage)
-            for i in range(N):
-                a = fstage[i]
-                for j in range(s):
-                    a += integ._C[s, j] * K[j, i] / h
-                rhs_v[i] = a
-            integ._reduced_solve(J, hg, Wr, piv, rhs_v, work6)
-            for i in range(N):
-                K[s, i] = rhs_v[i]
-        err = 0.0
-        for i in range(N):
-            a = y[i]
-            e = 0.0
-            for s in range(6):
-                a += integ._M[s] * K[s, i]
-                e += integ._E[s] * K[s, i]
-            ynew[i] = a
-            if not math.isfinite(a):
-                finite = False
-            sc = atol[i] + rtol * max(abs(y[i]), abs(a))
-            err += (e / sc) ** 2
-        err = math.sqrt(err / N)
-        if not finite or not math.isfinite(err):
+        if not math.isfinite(err):
             h *= 0.25
             landing = False
             if h < 1e-14:
