@@ -30,7 +30,7 @@ from walker_sim.params import load_params
 from walker_sim.simulation import simulate
 
 # live node accuracy on simulated trials with noise (heel strike s, relative period/length/hip velocity)
-STRIKE_TOL, PERIOD_TOL, LENGTH_TOL, VELOCITY_TOL = 0.63e-3, 0.0006, 0.0013, 0.0087
+from gait_truth import LENGTH_TOL, PERIOD_TOL, VELOCITY_TOL, match_steps_to_truth  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -83,20 +83,9 @@ def test_finds_exactly_the_usable_runs_and_rejects_the_rest_with_a_reason(bags, 
 
 def test_recovers_the_simulated_gait_within_the_live_node_accuracy(bags, l4_result):
     truth = bags[1].truth_steps
-    times = np.array([s.heel_strike_time for s in truth])
     used = [s for r in l4_result.used_runs for s in r.used]
     assert len(used) >= 15
-    matched = []
-    for e in used:
-        k = int(np.argmin(np.abs(times - e.heel_strike_time)))
-        g = truth[k]
-        assert abs(e.heel_strike_time - g.heel_strike_time) <= STRIKE_TOL
-        assert e.step_period == pytest.approx(g.step_period, rel=PERIOD_TOL)
-        assert e.step_length == pytest.approx(g.step_length, rel=LENGTH_TOL)
-        assert e.hip_velocity == pytest.approx(g.hip_velocity, rel=VELOCITY_TOL)
-        assert e.stance_leg == g.stance_leg
-        matched.append(g)
-    assert len({id(g) for g in matched}) == len(matched)      # no true step used twice
+    matched = [truth[k] for k in match_steps_to_truth(used, truth)]
     # no used step spans a fall, a carry or a trip: every used step is a true step of a walk segment
     summary = trial_summary(l4_result)
     for m, tol in (("step_period", PERIOD_TOL), ("step_length", LENGTH_TOL), ("hip_velocity", VELOCITY_TOL)):

@@ -23,7 +23,7 @@ from walker_analysis.postprocess.trial import load_trial
 
 # live node accuracy on simulated trials with noise (heel strike s, relative period/length/hip velocity),
 # the same bounds as test_postprocess.py
-STRIKE_TOL, PERIOD_TOL, LENGTH_TOL, VELOCITY_TOL = 0.63e-3, 0.0006, 0.0013, 0.0087
+from gait_truth import match_steps_to_truth  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -100,17 +100,7 @@ def test_recovers_the_rig_gait_within_the_live_node_accuracy(rig_trial, result):
     times = np.array([s.heel_strike_time for s in truth])
     used = [s for r in result.used_runs for s in r.used]
     assert len(used) >= 20
-    matched = []
-    for e in used:
-        k = int(np.argmin(np.abs(times - e.heel_strike_time)))
-        g = truth[k]
-        assert abs(e.heel_strike_time - g.heel_strike_time) <= STRIKE_TOL
-        assert e.step_period == pytest.approx(g.step_period, rel=PERIOD_TOL)
-        assert e.step_length == pytest.approx(g.step_length, rel=LENGTH_TOL)
-        assert e.hip_velocity == pytest.approx(g.hip_velocity, rel=VELOCITY_TOL)
-        assert e.stance_leg == g.stance_leg
-        matched.append(k)
-    assert len(set(matched)) == len(matched)                  # no true step used twice
+    matched = match_steps_to_truth(used, truth)
     # every used step is a step of one of the two long walks, never of the short one
     short = {id(s) for s in rig_trial.walks[1].steps}
     assert not any(id(truth[k]) in short for k in matched)
