@@ -189,6 +189,18 @@ def _locate_touchdown(y0, f0, y1, f1, h, p, leg, tmp):
 
 
 @njit(cache=True)
+def step_factor(err):
+    """Next step size over this one after an accepted step of error norm ``err`` (order-4 controller)."""
+    return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.25))
+
+
+@njit(cache=True)
+def has_fallen(y, leg_length):
+    """The walker is down: the hip below half the leg length, or a leg past 90 deg from the ramp normal."""
+    return y[1] < 0.5 * leg_length or abs(y[2]) > 0.5 * math.pi or abs(y[3]) > 0.5 * math.pi
+
+
+@njit(cache=True)
 def rodas4_attempt(y, f, p, stance, double, smooth, h, rtol, atol, J, jwork, Wr, piv, work6, K, ystage, fstage,
                    rhs_v, ynew):
     """One Rodas4 step of size h from (y, f) under a fixed support mode: ``ynew`` and its error norm.
@@ -338,9 +350,8 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
             stance = new_stance
             double = new_double
             hc.rhs_into(y, p, stance, double, smooth, f)
-        fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.25))
-        h = h * fac
-        if y[1] < 0.5 * l or abs(y[2]) > 0.5 * math.pi or abs(y[3]) > 0.5 * math.pi:
+        h = h * step_factor(err)
+        if has_fallen(y, l):
             status = STATUS_FELL
             break
         if n_events >= max_events:

@@ -230,13 +230,16 @@ class BagReader:
         except Exception:  # noqa: BLE001 - best effort
             pass
 
-    def _open_salvage(self, files: list[Path]) -> None:
+    def _close_reader(self) -> None:
         if self._reader is not None:
             try:
                 self._reader.close()
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - best effort: the storage may be damaged
                 pass
             self._reader = None
+
+    def _open_salvage(self, files: list[Path]) -> None:
+        self._close_reader()
         mcaps = [f for f in files if f.suffix == ".mcap"]
         if mcaps:
             if len(mcaps) > 1:
@@ -501,12 +504,7 @@ class BagReader:
         return {t: (a, b, n) for t, (a, b, n) in spans.items()}
 
     def close(self) -> None:
-        if self._reader is not None:
-            try:
-                self._reader.close()
-            except Exception:  # noqa: BLE001
-                pass
-            self._reader = None
+        self._close_reader()
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None

@@ -365,9 +365,8 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
             stance = new_stance
             double = new_double
             hc.rhs_into(y, p, stance, double, smooth, f)
-        fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.25))
-        h = h * fac
-        if y[1] < 0.5 * l or abs(y[2]) > 0.5 * math.pi or abs(y[3]) > 0.5 * math.pi:
+        h = h * integ.step_factor(err)
+        if integ.has_fallen(y, l):
             status = integ.STATUS_FELL
             break
     ctrl[integ.CTRL_T] = t
