@@ -25,6 +25,7 @@ import test_bag_support as S  # noqa: E402
 
 from walker_analysis.bags import mcap_scan  # noqa: E402
 from walker_analysis.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata, parse_started_detail  # noqa: E402
+from walker_daq.contract import event_detail  # noqa: E402
 from walker_analysis.bags.reader import BagError, open_bag  # noqa: E402
 from walker_analysis.bags.repair import repair_bag  # noqa: E402
 from walker_analysis.bags.writer import BagWriteError, BagWriter  # noqa: E402
@@ -114,12 +115,14 @@ def test_trial_metadata_topic_wins_over_custom_data(tmp_path):
 
 
 def test_started_event_detail_of_the_simulator_is_parsed():
-    detail = ('model hunt_crossley, parameters trial_L4, initial state '
-              '[0, 0.4114, -0.1399, 0.0512, 0.1708, 0.0048, 2.8056, -0.4126, 3e-06, 4.93e-07]')
+    state = [0, 0.4114, -0.1399, 0.0512, 0.1708, 0.0048, 2.8056, -0.4126, 3e-06, 4.93e-07]
+    detail = event_detail('model hunt_crossley, parameters trial_L4', model='hunt_crossley', params='trial_L4',
+                          initial_state=state)
     got = parse_started_detail(detail)
-    assert got['model'] == 'hunt_crossley' and got['params'] == 'trial_L4'
-    assert got['initial_state'][1] == 0.4114 and len(got['initial_state']) == 10
-    assert parse_started_detail('trial restarted') == {}
+    assert got == {'model': 'hunt_crossley', 'params': 'trial_L4', 'initial_state': [float(v) for v in state]}
+    # free text is never parsed back: no fields, no metadata
+    assert parse_started_detail('model hunt_crossley, parameters trial_L4, initial state [0, 1]') == {}
+    assert parse_started_detail(event_detail('trial restarted')) == {}
 
 
 def test_bags_of_other_writers_are_read(tmp_path, stream):

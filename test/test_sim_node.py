@@ -14,6 +14,7 @@ import time
 import pytest
 
 import ros_helpers
+from walker_daq.contract import parse_event_detail
 
 ENCODER_STEP = 2.0 * math.pi / 7200   # rad per count at the default encoder_counts_per_rev
 DIAG_NAME = 'walker_sim: simulation'
@@ -527,7 +528,7 @@ def test_fall_idle_and_reset(sim):
             diagnostics=True, private_globals=True)
     s.until(lambda: 'fell' in s.events(), 30.0, 'the "fell" event')
     fell = s.event('fell')
-    assert fell.detail.startswith('fell') and fell.step_index == 0 and s.count('steps') == 0
+    assert parse_event_detail(fell.detail)['reason'].startswith('fell') and fell.step_index == 0 and s.count('steps') == 0
     n_diag = s.count('diag')
     s.until(lambda: any(st.level == DiagnosticStatus.ERROR for st in s.sim_status()[n_diag:]), 5.0,
             'diagnostics level ERROR')

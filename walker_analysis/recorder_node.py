@@ -87,6 +87,7 @@ from walker_analysis.bags.metadata import (CUSTOM_DATA_KEY, METADATA_TOPIC, META
                                            TrialMetadata, now_iso,
                                            parse_calibration, parse_started_detail, software_info)
 from walker_analysis.bags.typestore import walker_typestore
+from walker_daq.contract import parse_event_detail
 from walker_analysis.bags.writer import BagWriteError, BagWriter
 from walker_sim.ros_spin import enable_stack_dumps
 
@@ -561,7 +562,7 @@ class RecorderNode(Node):
         except Exception:  # noqa: BLE001
             return
         if msg.event in ("started", "reset", "finished", "fell"):
-            self.get_logger().info(f"trial event {msg.event}: {msg.detail}")
+            self.get_logger().info(f"trial event {msg.event}: {parse_event_detail(msg.detail)['message']}")
         if msg.event not in ("started", "reset"):
             return
         info = parse_started_detail(msg.detail)

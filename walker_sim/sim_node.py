@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from walker_daq.contract import event_detail
+
 from .ros_spin import enable_stack_dumps
 from .ros_time import to_stamp
 from .params import ARRAY_FIELDS, ParameterError, WalkerParams, check_state, load_params, parameter_ranges
@@ -203,10 +205,13 @@ class SimNode(Node):
         self._status = "walking"
         self._status_level = DiagnosticStatus.OK
         self._event("started", f"model {config.model}, parameters {config.params.name}, "
-                               "initial state [" + ", ".join(f"{v:.6g}" for v in self.sim.initial_state) + "]", 0.0)
+                               "initial state [" + ", ".join(f"{v:.6g}" for v in self.sim.initial_state) + "]", 0.0,
+                    model=config.model, params=config.params.name, impact_variant=config.impact_variant,
+                    initial_state=[float(v) for v in self.sim.initial_state], sample_rate_hz=config.sample_rate)
 
-    def _event(self, name: str, detail: str, t_sim: float) -> None:
-        msg = TrialEvent(event=name, detail=detail, step_index=len(self.sim.steps))
+    def _event(self, name: str, detail: str, t_sim: float, **fields: Any) -> None:
+        # detail on the wire: JSON {"message": detail, **fields} (walker_daq.contract), never text to parse back
+        msg = TrialEvent(event=name, detail=event_detail(detail, **fields), step_index=len(self.sim.steps))
         msg.header.stamp = stamp(self._to_stamp(t_sim))
         msg.header.frame_id = "ramp"
         self.pub_events.publish(msg)
@@ -299,7 +304,7 @@ class SimNode(Node):
                 self._publish_step(step)
             if advance.fell is not None:
                 self._status, self._status_level = advance.fell, DiagnosticStatus.ERROR
-                self._event("fell", advance.fell, self.sim.time)
+                self._event("fell", advance.fell, self.sim.time, reason=advance.fell)
             elif duration > 0 and self.sim.time >= duration - 1e-12:
                 self._finish()
 
@@ -315,7 +320,7 @@ class SimNode(Node):
                        f"length {np.mean([s.step_length for s in tail]):.4f} m, "
                        f"hip velocity {np.mean([s.hip_velocity for s in tail]):.4f} m/s")
         self._status = "finished: " + detail
-        self._event("finished", detail, self.sim.time)
+        self._event("finished", detail, self.sim.time, steps=len(steps), duration_s=self.sim.time)
 
     def _pace(self, t_sim: float) -> None:
         if not self.get_parameter("real_time").value:

@@ -33,18 +33,19 @@ import datetime as _dt
 import functools
 import json
 import platform
-import re
 import subprocess
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as _im
 from pathlib import Path
 from typing import Any, Mapping
 
+from walker_daq.contract import TRIAL_METADATA, parse_event_detail
+
 FORMAT = "walker_trial/1"
 CUSTOM_DATA_KEY = "walker_trial"
 TOPIC_STATS_KEY = "walker_topic_stats"   # {topic: {first_ns, last_ns, count, lost}} written by the recorder
-METADATA_TOPIC = "walker/trial_metadata"
-METADATA_TYPE = "std_msgs/msg/String"
+METADATA_TOPIC = TRIAL_METADATA.name
+METADATA_TYPE = TRIAL_METADATA.msgtype
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -135,23 +136,20 @@ def now_iso() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
-_STARTED = re.compile(r"model\s+(?P<model>\S+?),\s*parameters\s+(?P<params>.+?),\s*initial state\s*\[(?P<state>[^\]]*)\]")
-
-
 def parse_started_detail(detail: str) -> dict[str, Any]:
     """Model, parameter set and initial state from the simulator's ``started`` TrialEvent detail.
 
-    The sim writes ``"model hunt_crossley, parameters table5_1, initial state [0, 0.41, ...]"``
-    (6 significant digits). Returns {} when the text does not match.
+    The detail is the contract's JSON object (:func:`walker_daq.contract.event_detail`) with the fields
+    ``model``, ``params`` and ``initial_state`` (rad, m, rad/s, m/s; full precision). Returns {} when the
+    event does not carry them (another publisher, a bag recorded before the details were structured).
     """
-    m = _STARTED.search(detail or "")
-    if not m:
+    fields = parse_event_detail(detail)
+    if not isinstance(fields.get("model"), str) or not isinstance(fields.get("params"), str):
         return {}
-    out: dict[str, Any] = {"model": m["model"], "params": m["params"].strip()}
-    try:
-        out["initial_state"] = [float(v) for v in m["state"].split(",") if v.strip()]
-    except ValueError:
-        pass
+    out: dict[str, Any] = {"model": fields["model"], "params": fields["params"]}
+    state = fields.get("initial_state")
+    if isinstance(state, list) and all(isinstance(v, (int, float)) for v in state):
+        out["initial_state"] = [float(v) for v in state]
     return out
 
 
