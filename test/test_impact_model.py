@@ -1,5 +1,5 @@
-"""The standard impact model (thesis 2.4): swing dynamics against the printed (2.46)-(2.54), the two impact
-maps, conservation laws."""
+"""The standard impact model (thesis 2.4): swing dynamics against the printed (2.46)-(2.54), the three impact
+maps (thesis: point-mass legs; derived; printed as first read), conservation laws, (5.2) on the thesis map."""
 
 import math
 
@@ -80,18 +80,84 @@ def test_derived_map_conserves_angular_momentum_about_the_new_contact():
     assert post[0] == pre[1] and post[1] == pre[0]
 
 
-def test_printed_pre_impact_matrix_is_the_point_mass_momentum():
-    """With r_g = 0 the printed Q- (2.57)-(2.59) equals the derived one: the printed form leaves out the legs'
-    rotational inertia, which is where the two maps part (plus the rho terms of Q+11)."""
-    p = load_params("table5_1")
+@pytest.mark.parametrize("offset_deg", [0.0, 7.0])
+def test_thesis_matrices_are_the_point_mass_momentum_balance(offset_deg):
+    """(2.57)-(2.63) as the thesis variant reads them equal the momentum balances formed from the kinematics
+    with r_g = 0, for any angles and foot offset (Q+ in the post-impact angles)."""
+    p = load_params("table5_1", foot_offset=math.radians(offset_deg)).replace(radius_of_gyration=0.0)
+    pa = p.as_array()
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        q = rng.uniform(-0.4, 0.4, 2)
+        Qm_t, Qp_t = im.impact_matrices_thesis(q, pa)
+        Qm_d, Qp_d = im.impact_matrices_derived(q, pa)
+        np.testing.assert_allclose(Qm_t, Qm_d, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(Qp_t, Qp_d, rtol=1e-12, atol=1e-14)
+    # the thesis map ignores r_g: the legs are point masses inside the impact only
     q = np.array([-0.24, 0.24])
-    Qm_t, Qp_t = im.impact_matrices_thesis(q, p.replace(radius_of_gyration=0.0).as_array())
-    Qm_d, Qp_d = im.impact_matrices_derived(q, p.replace(radius_of_gyration=0.0).as_array())
-    np.testing.assert_allclose(Qm_t, Qm_d, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(Qp_t[1], Qp_d[1], rtol=1e-12, atol=1e-14)
-    Qm_t, _ = im.impact_matrices_thesis(q, p.as_array())
-    Qm_d, _ = im.impact_matrices_derived(q, p.as_array())
-    assert not np.allclose(Qm_t, Qm_d, rtol=1e-3)
+    full = load_params("table5_1", foot_offset=math.radians(offset_deg)).as_array()
+    np.testing.assert_array_equal(np.array(im.impact_matrices_thesis(q, full)), np.array(im.impact_matrices_thesis(q, pa)))
+
+
+def test_printed_as_read_map_differs_in_the_rho_sign_of_q_plus_11():
+    """The printed map as first read differs from the thesis map only in Q+: its r_g^2 terms (not printed)
+    and the sign of Q+11's rho-linear bracket (printed '-'). With r_g = 0 and delta = 0 the difference is
+    exactly -2 rho [2((m+M) l + m c)(cos A - cos d) + m b (cos(A - S - d) - cos S)]."""
+    p = load_params("table5_1").replace(radius_of_gyration=0.0)
+    pa = p.as_array()
+    m, M, l, b, rho, d = p.leg_mass, p.hip_mass, p.leg_length, p.com_distance, p.foot_radius, p.foot_offset
+    k = (m + M) * l + m * (l - b)
+    for st in (-0.3, -0.24, -0.1):
+        q = np.array([st, -st])
+        Qm_p, Qp_p = im.impact_matrices_printed(q, pa)
+        Qm_t, Qp_t = im.impact_matrices_thesis(q, pa)
+        np.testing.assert_allclose(Qm_p, Qm_t, rtol=1e-12, atol=1e-14)
+        A, S = q[1], q[0]
+        bracket = 2 * k * (math.cos(A) - math.cos(d)) + m * b * (math.cos(A - S - d) - math.cos(S))
+        assert Qp_p[0, 0] - Qp_t[0, 0] == pytest.approx(-2 * rho * bracket, rel=1e-10)
+        np.testing.assert_allclose(Qp_p.flat[1:], Qp_t.flat[1:], rtol=1e-12, atol=1e-14)
+    # with the walker's r_g the printed-as-read Q- is not the derived (rotational inertia left out)
+    Qm_p, _ = im.impact_matrices_printed(q, load_params("table5_1").as_array())
+    Qm_d, _ = im.impact_matrices_derived(q, load_params("table5_1").as_array())
+    assert not np.allclose(Qm_p, Qm_d, rtol=1e-3)
+
+
+def test_thesis_map_returns_5_2_from_its_first_heel_strike():
+    """Issue 11's independent implementation: (5.2) -> first impact [0.24137, -1.73123, -0.73194]; (5.2) reads
+    [0.2414, -1.7314, -0.7318]."""
+    p = load_params("table5_1")
+    pa = p.as_array()
+    t, pre = im.swing_to_heel_strike(np.array(p.initial_state_impact), pa, p.min_inner_leg_angle)
+    post = im.impact_map(pre, pa, "thesis")
+    np.testing.assert_allclose(post[[0, 2, 3]], [0.24137, -1.73123, -0.73194], atol=2e-5)
+    np.testing.assert_allclose(post, p.initial_state_impact, atol=1e-3)
+    assert t == pytest.approx(0.4614, abs=1e-4)
+    for variant in ("derived", "printed"):       # neither other map has (5.2) on its cycle
+        assert np.max(np.abs(im.impact_map(pre, pa, variant) - p.initial_state_impact)) > 0.1
+
+
+def test_swing_to_heel_strike_is_the_simulators_strike():
+    from walker_sim.simulation import simulate
+    p = load_params("table5_1")
+    r = simulate(p, "impact", 0.6, rtol=1e-12)
+    t, pre = im.swing_to_heel_strike(np.array(p.initial_state_impact), p.as_array(), p.min_inner_leg_angle)
+    s, leg = r.heel_strikes[0].sample, r.heel_strikes[0].leg
+    assert t == pytest.approx(r.heel_strikes[0].time, abs=1e-9)
+    np.testing.assert_allclose(pre, [s[3 + 1 - leg], s[3 + leg], s[7 + 1 - leg], s[7 + leg]], atol=1e-8)
+    with pytest.raises(im.NoHeelStrike, match="fell"):
+        im.swing_to_heel_strike(np.array([0.1, -0.1, 3.0, 0.0]), p.as_array(), p.min_inner_leg_angle)
+
+
+@pytest.mark.parametrize("offset_deg", [0.0, 7.0, -5.0])
+def test_contact_partner_angle_puts_both_feet_on_the_ramp(offset_deg):
+    p = load_params("table5_1", foot_offset=math.radians(offset_deg))
+    pa = p.as_array()
+    for lead in (0.1, 0.24, 0.35):
+        trail = im.contact_partner_angle(lead, pa)
+        assert trail < lead
+        assert im.swing_foot_height(np.array([trail, lead, 0.0, 0.0]), pa) == pytest.approx(0.0, abs=1e-13)
+    if offset_deg == 0.0:
+        assert im.contact_partner_angle(0.24, pa) == -0.24
 
 
 def test_point_foot_limit_is_the_compass_gait_map():
@@ -105,7 +171,7 @@ def test_point_foot_limit_is_the_compass_gait_map():
     Qm_ref = np.array([[(M * l * l + 2 * m * a * l) * cos2 - m * a * b, -m * a * b], [-m * a * b, 0.0]])
     Qp_ref = np.array([[(m + M) * l * l + m * a * a - m * b * l * cos2, m * b * b - m * b * l * cos2],
                        [-m * b * l * cos2, m * b * b]])
-    for variant in (im.impact_matrices_thesis, im.impact_matrices_derived):
+    for variant in (im.impact_matrices_thesis, im.impact_matrices_derived, im.impact_matrices_printed):
         Qm, Qp = variant(np.array([st, sw]), pa)
         np.testing.assert_allclose(Qm, Qm_ref, rtol=1e-6, atol=1e-8)
         np.testing.assert_allclose(Qp, Qp_ref, rtol=1e-6, atol=1e-8)

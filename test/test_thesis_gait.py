@@ -62,7 +62,7 @@ def test_fast_path_matches_the_reference_path(table5_1):
             assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-4)
 
 
-@pytest.mark.parametrize("variant", ["thesis", "derived"])
+@pytest.mark.parametrize("variant", ["thesis", "derived", "printed"])
 def test_impact_model_from_5_2_settles(table5_1, variant):
     result = simulate(table5_1, "impact", 30.0, impact_variant=variant)
     assert result.fell is None and len(result.steps) >= 50
@@ -72,18 +72,25 @@ def test_impact_model_from_5_2_settles(table5_1, variant):
     change = relative_step_change(result.steps)
     if variant == "derived":
         assert _settled(result.steps)
+    elif variant == "thesis":
+        # (5.2) is on this gait to its 4 printed digits: the steps agree to ~1e-4 from the first one, and the
+        # rest decays slowly (multipliers |0.959|, a complex pair)
+        assert change.max() < 2e-4 and change[-10:].max() < 2e-5
     else:
-        # the printed map converges more slowly: 1.9e-4 at step 15, below 1e-6 by step 30
+        # the printed-as-read map converges more slowly: 1.9e-4 at step 15, below 1e-6 by step 30
         assert change[13] < 1e-3 and change[28:].max() < 1e-6
 
 
 def test_impact_variants_settle_on_different_gaits(table5_1):
-    thesis = simulate(table5_1, "impact", 40.0, impact_variant="thesis").steps[-1]
-    derived = simulate(table5_1, "impact", 40.0, impact_variant="derived").steps[-1]
-    assert thesis.lead_angle == pytest.approx(0.1867, abs=1e-3)
-    assert derived.lead_angle == pytest.approx(0.2668, abs=1e-3)
-    # (5.2) starts at 0.2414 rad: between the two, nearer the derived map's gait
-    assert abs(derived.lead_angle - 0.2414) < abs(thesis.lead_angle - 0.2414)
+    """Only the thesis map (point-mass legs in the impact) has (5.2) on its gait: T 0.4614 s, L 0.1569 m,
+    v 0.4301 m/s (issue 11's independent numbers)."""
+    last = {v: simulate(table5_1, "impact", 40.0, impact_variant=v).steps[-1] for v in ("thesis", "derived", "printed")}
+    assert last["thesis"].lead_angle == pytest.approx(0.2414, abs=1e-4)
+    assert last["thesis"].step_period == pytest.approx(0.4614, abs=1e-4)
+    assert last["thesis"].step_length == pytest.approx(0.1569, abs=1e-4)
+    assert last["thesis"].hip_velocity == pytest.approx(0.4301, abs=1e-4)
+    assert last["derived"].lead_angle == pytest.approx(0.2668, abs=1e-3)
+    assert last["printed"].lead_angle == pytest.approx(0.1867, abs=1e-3)
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ import sys
 from typing import Sequence
 
 from .params import ParameterError, bundled_names, load_params
+from .impact_model import IMPACT_VARIANTS
 from .simulation import MODELS, simulate
 
 
@@ -94,7 +95,7 @@ def _summarise(params, steps, fell) -> dict:
 
 
 def _cmd_trials(args: argparse.Namespace) -> int:
-    models = [("hunt_crossley", "thesis"), ("impact", "thesis"), ("impact", "derived")] if args.model == "all" else \
+    models = [("hunt_crossley", "thesis")] + [("impact", v) for v in IMPACT_VARIANTS] if args.model == "all" else \
         [(args.model, args.impact_variant)]
     table = {}
     for model, variant in models:
@@ -123,15 +124,16 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, default=30.0, help="simulated time, s (default 30)")
     sim.add_argument("--initial-state", default=None,
                      help="comma-separated state: 10 values for hunt_crossley (2.26), 4 for impact; default the thesis's (5.1)/(5.2)")
-    sim.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived"),
-                     help="impact map of the impact model: printed (2.57)-(2.63) or derived from angular momentum")
+    sim.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
+                     help="impact map of the impact model: thesis (2.57)-(2.63) with point-mass legs (default), "
+                          "derived (with the legs' inertia) or printed (as first read); docs/physics.md")
     sim.add_argument("--integrator", default="fast", choices=("fast", "reference"),
                      help="fast compiled Rodas4 or the scipy BDF reference (hunt_crossley only)")
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     sim.set_defaults(func=_cmd_simulate)
     tri = sub.add_parser("trials", help="gait of the validation trials L#1-L#6 (thesis 5.4) for both models")
     tri.add_argument("--model", default="all", choices=("all", *MODELS))
-    tri.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived"))
+    tri.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS)
     tri.add_argument("--json", action="store_true")
     tri.set_defaults(func=_cmd_trials)
     par = sub.add_parser("params", help="list the bundled parameter sets")

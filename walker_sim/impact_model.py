@@ -7,13 +7,19 @@ stance foot (the hip moves with velocity -theta_st_dot (cy(theta_st), cx(theta_s
 (2.14)) — test_impact_model.py checks them against the printed (2.46)-(2.54) as read.
 
 Impact (2.55)-(2.63): Q+(q) qdot+ = Q-(q) qdot-, angular momentum of the whole walker about the new
-contact point and of the old stance leg about the hip, then the leg swap (2.56). Two variants:
+contact point and of the trailing (old stance) leg about the hip, the new stance foot rolling without slip;
+then the leg swap (2.56). Three variants:
 
-* ``thesis``: the printed matrices (2.57)-(2.63) as read from the OCR'd text. The printed Q- has no
-  r_g terms (the legs' own rotational inertia is missing from the pre-impact momentum) while Q+ is read
-  with them; see :func:`impact_matrices_thesis`.
-* ``derived``: both sides formed from the same kinematics as the swing dynamics, so angular momentum
-  about the contact point is conserved exactly (:func:`impact_matrices_derived`).
+* ``thesis`` (default): the momentum balances with point-mass legs, i.e. r_g = 0 inside the impact map only
+  (the swing phase keeps r_g). This is (2.57)-(2.63) as printed — no r_g term on either side (the OCR shows
+  'mc', 'MLF', 'ml' for m c^2, m b^2, m b^2 in Q+) — with two readings fixed: Q+ is in the post-impact
+  angles (invisible with delta = 0), and the rho-linear bracket of Q+11 has the sign of (2.46)'s (the text
+  prints '- rho(2((m+M)l + mc)(cos st - cos d) + mb(...))'). With it (5.2) is the gait's post-impact state
+  to 4 digits (docs/physics.md); :func:`impact_matrices_thesis`.
+* ``derived``: both sides formed from the same kinematics as the swing dynamics, with the legs' rotational
+  inertia, so angular momentum about the contact point is conserved exactly (:func:`impact_matrices_derived`).
+* ``printed``: the printed matrices as first read (r_g inserted into Q+, pre-impact angles, the printed
+  minus sign): kept for comparison with the earlier results, not physical (:func:`impact_matrices_printed`).
 """
 
 from __future__ import annotations
@@ -25,7 +31,8 @@ from numba import njit
 
 from .hunt_crossley import _B, _DELTA, _G, _GAMMA, _L, _M_HIP, _M_LEG, _RG, _RHO, foot_geometry
 
-IMPACT_VARIANTS = ("thesis", "derived")
+#: impact maps of the impact model; ``thesis`` is the default
+IMPACT_VARIANTS = ("thesis", "derived", "printed")
 
 
 @njit(cache=True)
@@ -148,8 +155,67 @@ def impact_matrices_derived(q, p):
 
 
 @njit(cache=True)
+def _printed_constants(p):
+    """m, M, l, b, rho, delta, c = l - b, 2m + M, (m + M) l + m c: the groups of (2.46)-(2.63)."""
+    m, M, l, b = p[_M_LEG], p[_M_HIP], p[_L], p[_B]
+    c = l - b
+    return m, M, l, b, p[_RHO], p[_DELTA], c, 2.0 * m + M, (m + M) * l + m * c
+
+
+@njit(cache=True)
+def _q_minus_printed(q, p):
+    """Q- of (2.57)-(2.59) at the pre-impact angles st, sw (c = l - b); no r_g term (point-mass legs)."""
+    st, sw = q[0], q[1]
+    m, M, l, b, rho, d, c, mt, k = _printed_constants(p)
+    Qm = np.zeros((2, 2))
+    Qm[0, 0] = (rho * rho * mt * (1.0 - math.cos(st - d) - math.cos(sw - d) + math.cos(st - sw))
+                + rho * (k * (math.cos(st) + math.cos(sw) - math.cos(st - sw - d) - math.cos(st - sw + d))
+                         + m * b * (math.cos(d) - math.cos(st)))
+                + (2.0 * m * l * c + M * l * l) * math.cos(st - sw) - m * b * c)
+    Qm[0, 1] = m * rho * b * (math.cos(d) - math.cos(sw)) - m * b * c
+    Qm[1, 0] = m * rho * b * (math.cos(d) - math.cos(st)) - m * b * c
+    Qm[1, 1] = 0.0
+    return Qm
+
+
+@njit(cache=True)
 def impact_matrices_thesis(q, p):
-    """Q- and Q+ as printed in (2.57)-(2.63), read from the OCR'd text (c = l - b).
+    """Q- and Q+ of (2.57)-(2.63) with point-mass legs (r_g = 0 in the impact only), c = l - b: ``thesis``.
+
+    With st, sw the pre-impact angles (Q-, (2.57)-(2.59)) and A = sw, S = st the post-impact stance and
+    swing angles (Q+, (2.60)-(2.63)):
+      Q-11 = rho^2 (2m+M)(1 - cos(st-d) - cos(sw-d) + cos(st-sw))
+             + rho[((m+M) l + m c)(cos st + cos sw - cos(st-sw-d) - cos(st-sw+d)) + m b (cos d - cos st)]
+             + (2 m l c + M l^2) cos(st-sw) - m b c                                       (2.57)
+      Q-12 = m rho b (cos d - cos sw) - m b c                                             (2.58)
+      Q-21 = m rho b (cos d - cos st) - m b c,   Q-22 = 0                                 (2.59)
+      Q+11 = 2 rho^2 (2m+M)(1 - cos(A-d)) + rho[2((m+M) l + m c)(cos A - cos d)
+             + m b (cos(A-S-d) - cos S)] + (m+M) l^2 + m c^2 - m l b cos(A-S)               (2.60)
+      Q+12 = m rho b (cos(A-S-d) - cos S) + m b^2 - m l b cos(A-S)                        (2.61)
+      Q+21 = m rho b (cos(A-S-d) - cos S) - m l b cos(A-S)                                (2.62)
+      Q+22 = m b^2                                                                        (2.63)
+    Where this differs from the text: the rho-linear bracket of Q+11 is printed with '-' (the momentum
+    balance, and the same bracket in M11 (2.46), have '+'); the text does not say which angles Q+ takes
+    (with delta = 0 the strike is symmetric, sw = -st, and both readings agree). Equal to
+    :func:`impact_matrices_derived` with r_g = 0 (test_impact_model.py).
+    """
+    st, sw = q[0], q[1]
+    m, M, l, b, rho, d, c, mt, k = _printed_constants(p)
+    Qm = _q_minus_printed(q, p)
+    Qp = np.zeros((2, 2))
+    A, S = sw, st                      # post-impact stance and swing angles (2.56)
+    cross = m * rho * b * (math.cos(A - S - d) - math.cos(S))
+    Qp[0, 0] = (2.0 * rho * rho * mt * (1.0 - math.cos(A - d)) + 2.0 * rho * k * (math.cos(A) - math.cos(d))
+                + cross + (m + M) * l * l + m * c * c - m * l * b * math.cos(A - S))
+    Qp[0, 1] = cross + m * b * b - m * l * b * math.cos(A - S)
+    Qp[1, 0] = cross - m * l * b * math.cos(A - S)
+    Qp[1, 1] = m * b * b
+    return Qm, Qp
+
+
+@njit(cache=True)
+def impact_matrices_printed(q, p):
+    """Q- and Q+ of (2.57)-(2.63) as first read from the OCR'd text (c = l - b): the ``printed`` variant.
 
     Read as:
       Q-11 = rho^2 (2m+M)(1 - cos(st-d) - cos(sw-d) + cos(st-sw))
@@ -162,29 +228,17 @@ def impact_matrices_thesis(q, p):
       Q+12 = m rho b (cos(st-sw-d) - cos sw) + m (b^2 + r_g^2) - m l b cos(st-sw)          (2.61)
       Q+21 = m rho b (cos(st-sw-d) - cos sw) - m l b cos(st-sw)                            (2.62)
       Q+22 = m (b^2 + r_g^2)                                                               (2.63)
-    where st, sw are the pre-impact angles. The OCR shows 'mc' and 'ml'/'MLF' where the r_g terms of
-    Q+ would stand; Q- shows none (a point-mass impact for the pre-impact side).
+    where st, sw are the pre-impact angles. The OCR shows 'mc' and 'ml'/'MLF' where this reading puts the
+    r_g terms of Q+; Q- shows none. It differs from :func:`impact_matrices_thesis` in three places: the r_g^2
+    terms of Q+11, Q+12, Q+22 (not printed), the sign of Q+11's rho-linear bracket (printed '-', the
+    momentum balance needs '+', as in (2.46)) and Q+ taken at the pre- instead of the post-impact angles.
+    Not a momentum balance of this walker; kept to compare with results obtained with it.
     """
     st, sw = q[0], q[1]
-    m = p[_M_LEG]
-    M = p[_M_HIP]
-    l = p[_L]
-    b = p[_B]
-    rho = p[_RHO]
-    d = p[_DELTA]
-    c = l - b
+    m, M, l, b, rho, d, c, mt, k = _printed_constants(p)
     rg2 = p[_RG] ** 2
-    mt = 2.0 * m + M
-    k = (m + M) * l + m * c
-    Qm = np.zeros((2, 2))
+    Qm = _q_minus_printed(q, p)
     Qp = np.zeros((2, 2))
-    Qm[0, 0] = (rho * rho * mt * (1.0 - math.cos(st - d) - math.cos(sw - d) + math.cos(st - sw))
-                + rho * (k * (math.cos(st) + math.cos(sw) - math.cos(st - sw - d) - math.cos(st - sw + d))
-                         + m * b * (math.cos(d) - math.cos(st)))
-                + (2.0 * m * l * c + M * l * l) * math.cos(st - sw) - m * b * c)
-    Qm[0, 1] = m * rho * b * (math.cos(d) - math.cos(sw)) - m * b * c
-    Qm[1, 0] = m * rho * b * (math.cos(d) - math.cos(st)) - m * b * c
-    Qm[1, 1] = 0.0
     Qp[0, 0] = (2.0 * rho * rho * mt * (1.0 - math.cos(st - d))
                 - rho * (2.0 * k * (math.cos(st) - math.cos(d)) + m * b * (math.cos(st - sw - d) - math.cos(sw)))
                 + (m + M) * l * l + m * (c * c + rg2) - m * l * b * math.cos(st - sw))
@@ -214,13 +268,21 @@ def impact_map_thesis(x, p):
     return _apply_impact(x, Qm, Qp)
 
 
+@njit(cache=True)
+def impact_map_printed(x, p):
+    Qm, Qp = impact_matrices_printed(x[:2], p)
+    return _apply_impact(x, Qm, Qp)
+
+
+#: variant name -> compiled map (pre-impact state, parameter array) -> post-impact state
+IMPACT_MAPS = {"thesis": impact_map_thesis, "derived": impact_map_derived, "printed": impact_map_printed}
+
+
 def impact_map(x: np.ndarray, p: np.ndarray, variant: str = "thesis") -> np.ndarray:
     """Post-impact state (legs swapped) from the pre-impact state, for the named variant."""
-    if variant == "thesis":
-        return impact_map_thesis(np.asarray(x, dtype=np.float64), p)
-    if variant == "derived":
-        return impact_map_derived(np.asarray(x, dtype=np.float64), p)
-    raise ValueError(f"impact variant must be one of {IMPACT_VARIANTS}, got {variant!r}")
+    if variant not in IMPACT_MAPS:
+        raise ValueError(f"impact variant must be one of {IMPACT_VARIANTS}, got {variant!r}")
+    return IMPACT_MAPS[variant](np.asarray(x, dtype=np.float64), p)
 
 
 @njit(cache=True)
@@ -264,3 +326,72 @@ def mechanical_energy(x, p):
         yc = yh - b * math.cos(th)
         pot += m * g * (yc * math.cos(gamma) - xc * math.sin(gamma))
     return kinetic + pot
+
+
+# --- one step of the impact model, for the Poincare map of the stability studies ------------------
+class NoHeelStrike(RuntimeError):
+    """A swing phase that ends without a heel strike; ``status`` is "fell" or "no_heel_strike"."""
+
+    def __init__(self, status: str, message: str):
+        super().__init__(message)
+        self.status = status
+
+
+def swing_to_heel_strike(x: np.ndarray, p: np.ndarray, min_inner_leg_angle: float, *, rtol: float = 1e-12,
+                         t_max: float = 3.0) -> tuple[float, np.ndarray]:
+    """Integrate the swing phase (2.45) from ``x`` to the next heel strike: (time [s], pre-impact state).
+
+    The strike is the swing foot reaching the ramp (:func:`swing_foot_height` falling through 0) once the
+    inner-leg angle theta_sw - theta_st exceeds alpha_0 (2.3.2's clearance rule, as the simulator applies
+    it: earlier crossings are scuffing at mid-stance). Raises :class:`NoHeelStrike` when the stance leg
+    passes 90 deg or no strike comes within ``t_max`` s.
+    """
+    from scipy.integrate import solve_ivp
+
+    def fun(t: float, y: np.ndarray) -> np.ndarray:
+        return rhs(y, p)
+
+    def fall(t: float, y: np.ndarray) -> float:
+        return 0.5 * math.pi - abs(y[0])
+    fall.terminal = True
+
+    def clearance(t: float, y: np.ndarray) -> float:
+        return y[1] - y[0] - min_inner_leg_angle
+    clearance.terminal = True
+    clearance.direction = 1.0
+
+    def touchdown(t: float, y: np.ndarray) -> float:
+        return swing_foot_height(y, p)
+    touchdown.terminal = True
+    touchdown.direction = -1.0
+
+    y = np.array(x, dtype=np.float64)
+    t = 0.0
+    for event in ((clearance,) if y[1] - y[0] <= min_inner_leg_angle else ()) + (touchdown,):
+        sol = solve_ivp(fun, (t, t_max), y, method="DOP853", rtol=rtol, atol=rtol * 1e-2, events=(event, fall))
+        if sol.status < 0:
+            raise NoHeelStrike("solver", f"solver failure in the swing phase: {sol.message}")
+        t, y = float(sol.t[-1]), sol.y[:, -1].copy()
+        if sol.t_events[1].size:
+            raise NoHeelStrike("fell", f"fell: the stance leg passed 90 deg at t = {t:.4f} s")
+        if not sol.t_events[0].size:
+            raise NoHeelStrike("no_heel_strike", f"no heel strike within {t_max:g} s of swing")
+    return t, y
+
+
+def contact_partner_angle(theta: float, p: np.ndarray) -> float:
+    """The other leg angle whose foot touches the ramp with the one at ``theta`` (both at the same depth
+    below the hip, (3.1)/(3.2)): -theta for delta = 0, rad. ``theta`` must lie beyond the apex of cy."""
+    from scipy.optimize import brentq
+    rho, l, d = p[_RHO], p[_L], p[_DELTA]
+    apex = math.atan2(-rho * math.sin(d), l - rho * math.cos(d))   # cx(apex) = 0, the deepest foot point
+    if abs(d) == 0.0:
+        return -theta
+    depth = foot_geometry(p, theta)[1]
+    mirror = 2.0 * apex - theta                  # the partner of a symmetric foot; cy is monotonic on each side
+    reach = 0.5 * abs(theta - apex) + 1e-9
+    if theta > apex:
+        lo, hi = mirror - reach, apex
+    else:
+        lo, hi = apex, mirror + reach
+    return float(brentq(lambda a: foot_geometry(p, a)[1] - depth, lo, hi, xtol=1e-15))

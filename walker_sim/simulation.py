@@ -146,7 +146,7 @@ class _ImpactStepper:
         self.roll_origin = float(gait.foot_contact_offset(self.x[0], params.leg_length, params.foot_radius,
                                                           params.foot_offset)) + params.foot_radius * self.x[0]
         self.steps = 0
-        self._map = im.impact_map_thesis if variant == "thesis" else im.impact_map_derived
+        self._map = im.IMPACT_MAPS[variant]
 
     @property
     def time(self) -> float:

@@ -31,6 +31,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--step", type=float, required=True, help="parameter step (SI)")
     p.add_argument("--past-instability", action="store_true", help="keep going after stability is lost")
     p.add_argument("--wall-time-limit", type=float, default=30.0, help="per point, s")
+    from .impact_cycle_cli import add_model_arguments
+    add_model_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -61,6 +63,9 @@ def plot(results: list[Any], out: Any, parameter: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .continuation import continue_cycle, parameter_field
+    if args.model == "impact":      # the impact model's 3-D post-impact map
+        from .impact_cycle_cli import run_continuation
+        return run_continuation(args)
     from .limit_cycle import CycleSettings
     try:
         seed = seed_from_args(args)
@@ -73,22 +78,33 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     settings = CycleSettings(rtol_monodromy=1e-10, wall_time_limit=args.wall_time_limit)
 
-    def say(pt: Any) -> None:
-        print(f"  {args.parameter} = {pt.value:.6g}: {pt.status}"
-              + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),
-              file=sys.stderr)
+    say = point_printer(args.parameter)
     ends = [args.to] + ([args.from_] if args.from_ is not None else [])
     results = [continue_cycle(seed.params, args.parameter, end, seed.state, seed.support, step=args.step,
                               settings=settings, stop_when_lost=not args.past_instability, progress=say)
                for end in ends]
-    write_json(args.out / "continuation.json", {"format": "walker_continuation/1", "seed": seed.describe(),
-                                                "field": name, "sweeps": [r.to_dict() for r in results]})
-    with open(args.out / "continuation.csv", "w", newline="") as fh:
+    write_sweeps(args.out, {"format": "walker_continuation/1", "seed": seed.describe(), "field": name},
+                 results, args.parameter)
+    return 0
+
+
+def point_printer(parameter: str) -> Any:
+    """A progress callback printing each continuation point on stderr."""
+    def say(pt: Any) -> None:
+        print(f"  {parameter} = {pt.value:.6g}: {pt.status}"
+              + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),
+              file=sys.stderr)
+    return say
+
+
+def write_sweeps(out: Any, header: dict[str, Any], results: list[Any], parameter: str) -> None:
+    """continuation.json (``header`` + the sweeps), continuation.csv and the figure; the summaries on stdout."""
+    write_json(out / "continuation.json", dict(header, sweeps=[r.to_dict() for r in results]))
+    with open(out / "continuation.csv", "w", newline="") as fh:
         rows = [dict(p.to_row(), sweep=i) for i, r in enumerate(results) for p in r.points]
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot(results, args.out, args.parameter)
+    plot(results, out, parameter)
     for r in results:
         print(r.summary)
-    return 0

@@ -34,6 +34,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--section", default="heel_strike",
                    help="Poincare section: heel_strike (default) or poi1..poi8 (table 4.1, as poi.py reads it)")
     p.add_argument("--wall-time-limit", type=float, default=60.0, help="s")
+    from .impact_cycle_cli import add_model_arguments
+    add_model_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -75,6 +77,9 @@ def plot_cycle(cycle: Any, out: Path) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     from .limit_cycle import CycleSettings, find_limit_cycle
+    if args.model == "impact":      # the impact model's 3-D post-impact map
+        from .impact_cycle_cli import run_cycle
+        return run_cycle(args)
     try:
         seed = seed_from_args(args)
         from .limit_cycle import section_code
