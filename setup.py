@@ -56,11 +56,11 @@ setup(
     entry_points={
         'console_scripts': [
             'walker = walker_sim.cli:main',
-            'walker-sim = walker_sim.sim_node:main',
-            'walker-monitor = walker_analysis.console_monitor:main',
-            'walker-daq = walker_daq.daq_node:main',
+            'walker-sim = walker_sim.nodes.sim_node:main',
+            'walker-monitor = walker_analysis.nodes.console_monitor:main',
+            'walker-daq = walker_daq.nodes.daq_node:main',
             'walker-calibrate = walker_daq.calibrate_cli:main',
-            'walker-analysis = walker_analysis.analysis_node:main',
+            'walker-analysis = walker_analysis.nodes.analysis_node:main',
             'walker-record = walker_analysis.recorder_node:main',
             'walker-replay = walker_analysis.bags.replay_node:main',
             'walker-bag = walker_analysis.bags.cli:main',

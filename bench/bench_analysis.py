@@ -23,8 +23,8 @@ import time
 
 import numpy as np
 
-from walker_analysis.gait_estimation import WalkerGeometry, acceleration_magnitude, analyze_arrays
-from walker_analysis.heel_strike import DetectorConfig
+from walker_analysis.gait import WalkerGeometry, acceleration_magnitude, analyze_arrays
+from walker_analysis.gait import DetectorConfig
 from walker_sim.params import load_params
 from walker_sim.sensors import SensorConfig, SensorModel
 from walker_sim.simulation import simulate
@@ -97,7 +97,7 @@ def live(seconds: float) -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", "93")
     p, r, t, enc, acc = sensor_trial(seconds + 2.0)
-    node_proc = subprocess.Popen([sys.executable, "-m", "walker_analysis.analysis_node", "--ros-args", "-p",
+    node_proc = subprocess.Popen([sys.executable, "-m", "walker_analysis.nodes.analysis_node", "--ros-args", "-p",
                                   "params:=table5_1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rclpy.init()
     node = rclpy.create_node("bench_feeder")
@@ -147,7 +147,7 @@ def live(seconds: float) -> None:
 def figure() -> None:
     import matplotlib
     matplotlib.use("Agg")
-    from walker_analysis.monitor_plot import MonitorData, MonitorFigure
+    from walker_analysis.nodes.monitor_plot import MonitorData, MonitorFigure
     p, r, t, enc, acc = sensor_trial(8.0)
     fig = MonitorFigure(window=5.0)
     data = MonitorData(times=t, alpha=enc[:, 0] - enc[:, 1], accel=acceleration_magnitude(acc),

@@ -1,10 +1,14 @@
-"""Comparing measured steps with the simulator's ground truth, within the live node's accuracy.
+"""Simulated sensor trials, and comparing measured steps with the simulator's ground truth within the live
+node's accuracy (a helpers module shared by the gait tests; no tests here).
 
 The accuracy of walker_analysis's live step estimation, measured on simulated trials with noise
 (docs/physics.md, issue 6): heel strike 0.63 ms, step period 0.06 %, step length 0.13 %, hip velocity 0.87 %.
 """
 import numpy as np
 import pytest
+
+from walker_sim.sensors import SensorConfig, SensorModel
+from walker_sim.simulation import simulate
 
 STRIKE_TOL, PERIOD_TOL, LENGTH_TOL, VELOCITY_TOL = 0.63e-3, 0.0006, 0.0013, 0.0087
 
@@ -25,3 +29,11 @@ def match_steps_to_truth(measured, truth):
         matched.append(k)
     assert len(set(matched)) == len(matched)                  # no true step used twice
     return matched
+
+
+def sensor_trial(params, model, duration, seed=0, t_offset=0.0, sample_rate=1000):
+    """A simulated trial read by the sensors at ``sample_rate``: (result, times s, encoder angles (n, 2) rad,
+    specific force (n, 3) m/s^2), times shifted by ``t_offset``."""
+    r = simulate(params, model, duration, sample_rate=sample_rate)
+    out = SensorModel(SensorConfig(seed=seed), params.ramp_angle, params.gravity, 1.0 / sample_rate).read(r.samples)
+    return r, r.samples[:, 0] + t_offset, out["encoder_angles"], out["specific_force"]

@@ -93,7 +93,7 @@ class NodeProcess:
                              % (self.name, text, timeout, self.describe()))
 
     def dump_stacks(self, settle=1.0):
-        """Ask a running node for its threads' Python stacks (SIGUSR1, walker_sim.ros_spin.enable_stack_dumps).
+        """Ask a running node for its threads' Python stacks (SIGUSR1, walker_sim.ros.node.enable_stack_dumps).
 
         They land in the node's stderr, so describe() shows where a node that did not exit was stuck.
         """

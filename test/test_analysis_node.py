@@ -12,8 +12,8 @@ import pytest
 
 from ros_helpers import REPO_ROOT, TopicCollector
 
-SIM = [sys.executable, "-m", "walker_sim.sim_node"]
-ANALYSIS = [sys.executable, "-m", "walker_analysis.analysis_node"]
+SIM = [sys.executable, "-m", "walker_sim.nodes.sim_node"]
+ANALYSIS = [sys.executable, "-m", "walker_analysis.nodes.analysis_node"]
 
 
 def _seconds(stamp):
@@ -61,7 +61,9 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
         assert indices == list(range(indices[0], indices[0] + len(steps)))
         summary = collector.messages("summary")[-1]
         assert summary.steps_counted == len(steps) and 0 < summary.window_steps <= 10
-        assert summary.cadence == pytest.approx(60.0 / summary.step_period_mean)
+        # the Table 5.1 gait's period is 0.49075 s (docs/physics.md), i.e. 122.26 steps per minute
+        assert summary.cadence == pytest.approx(122.26, rel=0.01)
+        assert summary.step_period_mean == pytest.approx(0.49075, rel=0.005)
         statuses = [st for m in collector.messages("diag") for st in m.status if st.name == "walker_analysis: gait"]
         assert statuses, "the analysis node publishes its health"
     finally:
@@ -133,3 +135,75 @@ def test_main_command_runs_a_monitored_trial(ros_domain_id, tmp_path):
     # the Table 5.1 gait (docs/physics.md: period 0.49075 s, length 0.16613 m) within 0.5 %
     assert float(row["step_period"]) == pytest.approx(0.49075, rel=5e-3)
     assert float(row["step_length"]) == pytest.approx(0.16613, rel=5e-3)
+
+
+def _trial_with_gap_and_fall():
+    """Sensor samples (stamps rounded to ns as on the wire): a walk with a 0.35 s pause in the data, the walker
+    lying still for 3 s (no strike for longer than fall_timeout), a second walk; plus one NaN accelerometer
+    sample, one duplicated encoder stamp."""
+    import numpy as np
+    from gait_truth import sensor_trial
+    from walker_sim.params import load_params
+
+    p = load_params("table5_1")
+    r1, t1, e1, a1 = sensor_trial(p, "hunt_crossley", 6.0, seed=3, t_offset=100.0)
+    still_t = t1[-1] + np.arange(1, 3001) * 1e-3
+    still_e = np.repeat(e1[-1:], still_t.size, axis=0)
+    still_a = np.tile([0.0, 9.81, 0.0], (still_t.size, 1)) + np.random.default_rng(0).normal(0, 0.05, (still_t.size, 3))
+    r2, t2, e2, a2 = sensor_trial(p, "hunt_crossley", 6.0, seed=4, t_offset=still_t[-1] + 1e-3)
+    t = np.concatenate([t1, still_t, t2])
+    enc, acc = np.vstack([e1, still_e, e2]), np.vstack([a1, still_a, a2])
+    keep = (t < 103.0) | (t > 103.35)                                       # the pause
+    ns = np.round(t[keep] * 1e9).astype(np.int64)
+    t, enc, acc = ns // 10**9 + (ns % 10**9) * 1e-9, enc[keep], acc[keep].copy()   # as walker_sim.ros.stamps reads them
+    acc[500, 1] = float("nan")
+    enc_t = t.copy()
+    enc_t[700] = enc_t[699]                                                 # a duplicated stamp
+    return p, enc_t, enc, t, acc, len(r1.steps) + len(r2.steps)
+
+
+def test_node_callbacks_and_analyze_arrays_give_identical_steps(rclpy_context):
+    """The same samples, including a pause, a fall and bad samples, through the node's subscription callbacks
+    (one message at a time, encoders first as the simulator publishes) and through analyze_arrays (whole arrays):
+    the same steps, field by field, and the same rejections."""
+    import numpy as np
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import Imu, JointState
+    from walker_analysis.gait import WalkerGeometry, analyze_arrays
+    from walker_analysis.nodes.analysis_node import GaitAnalysisNode
+    from rclpy.parameter import Parameter
+
+    p, enc_t, enc, acc_t, acc, n_true = _trial_with_gap_and_fall()
+    offline = analyze_arrays(enc_t, enc, acc_t, acc, WalkerGeometry.from_params(p))
+    node = GaitAnalysisNode(context=rclpy_context, parameter_overrides=[Parameter("params", value="table5_1")])
+    published, logged = [], []
+    try:
+        node.pub_steps.publish = published.append        # the callbacks' output, without DDS
+        node.pub_summary.publish = lambda msg: None
+        node.pipeline.log = lambda level, message: logged.append(message)
+        for k in range(acc_t.size):
+            sec, ns = divmod(int(round(enc_t[k] * 1e9)), 10**9)
+            m = JointState(name=["leg1", "leg2"], position=[float(enc[k, 0]), float(enc[k, 1])])
+            m.header.stamp = Time(sec=sec, nanosec=ns)
+            node._on_encoders(m)
+            sec, ns = divmod(int(round(acc_t[k] * 1e9)), 10**9)
+            a = Imu()
+            a.header.stamp = Time(sec=sec, nanosec=ns)
+            a.linear_acceleration.x, a.linear_acceleration.y, a.linear_acceleration.z = (float(v) for v in acc[k])
+            node._on_accel(a)
+        rejected = dict(node.pipeline.rejected)
+    finally:
+        node.destroy_node()
+    assert any("stopped or fell" in text for text in logged)            # the fall rule fired
+    assert rejected == dict(offline.rejected) == {"accelerometer: non-finite": 1, "encoders: stamp not increasing": 1}
+    live = [(s.heel_strike_time.sec + s.heel_strike_time.nanosec * 1e-9, s.step_index, s.stance_leg, s.step_period,
+             s.step_length, s.hip_velocity, s.lead_angle, s.trail_angle) for s in published]
+    off = [(s.heel_strike_time, s.index, s.stance_leg, s.step_period, s.step_length, s.hip_velocity, s.lead_angle,
+            s.trail_angle) for s in offline.steps]
+    assert len(live) == len(off) and n_true - 8 <= len(off) < n_true     # the pause and the fall cost some steps
+    for a, b in zip(live, off):
+        assert abs(a[0] - b[0]) < 1e-9 and a[1:] == b[1:]
+    times = np.array([s.heel_strike_time for s in offline.steps])
+    spans = times - np.array([s.step_period for s in offline.steps])
+    assert not np.any((spans < 103.0) & (times > 103.35))                # no step spans the pause
+    assert not np.any((spans < 106.0) & (times > 109.0))                 # nor the still period

@@ -228,7 +228,7 @@ def sim_bag(tmp_path_factory):
     try:
         rec.wait_for_output('recording /diagnostics', timeout=30, stream='stderr')
         # (wait_for_subscribers: the trial starts once the recorder subscribes, so it is recorded from t = 0)
-        sim = ros_helpers.start_node(S.node_cmd('walker_sim.sim_node', 'params:=trial_L4', 'duration:=3.0',
+        sim = ros_helpers.start_node(S.node_cmd('walker_sim.nodes.sim_node', 'params:=trial_L4', 'duration:=3.0',
                                                 'wait_for_subscribers:=1', ns=ns), name='sim', env=env)
         sim.wait_for_output('finished:', timeout=90, stream='stderr')
         rec.wait_for_output('trial metadata: parameters of the simulator', timeout=20, stream='stderr')
@@ -316,7 +316,7 @@ def test_record_replay_record_gives_identical_bytes_and_timestamps(sim_bag, tmp_
 
 def test_replay_gives_a_sim_time_consumer_the_offline_data(sim_bag, ros_node, rclpy_context, ns):
     """Replayed with /clock at 4x: a use_sim_time node receives exactly the bag's data, so any analysis of it
-    (here the gait analysis of walker_analysis.gait_estimation) equals the offline analysis of the bag."""
+    (here the gait analysis of walker_analysis.gait.pipeline) equals the offline analysis of the bag."""
     from rclpy.parameter import Parameter
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
@@ -362,7 +362,7 @@ def test_replay_gives_a_sim_time_consumer_the_offline_data(sim_bag, ros_node, rc
     # (a message may be handled before or after the /clock update sent just before it: separate topics)
     assert at_receive == sorted(at_receive) and at_receive[-1] <= end_ns
     try:
-        from walker_analysis.gait_estimation import WalkerGeometry, analyze_arrays
+        from walker_analysis.gait import WalkerGeometry, analyze_arrays
         from walker_sim.params import load_params
     except ImportError:   # the offline analysis lives in another module: the data equality above is the contract
         return

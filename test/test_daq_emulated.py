@@ -726,7 +726,7 @@ def test_inclinometer_calibration_refuses_a_walking_walker_and_unreferenced_enco
 # =========================================================================== the hardware path's plumbing
 
 def test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install():
-    code = ("import sys, walker_daq.daq_node, walker_daq.acquisition, walker_daq.emulated_board; "
+    code = ("import sys, walker_daq.nodes.daq_node, walker_daq.acquisition, walker_daq.emulated_board; "
             "print('quanser' in sys.modules)")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == 'False', out.stderr

@@ -1,4 +1,4 @@
-"""The DAQ node (walker_daq.daq_node) over real DDS against the emulated board (``source:=emulated``).
+"""The DAQ node (walker_daq.nodes.daq_node) over real DDS against the emulated board (``source:=emulated``).
 
 * the same topic names, types, QoS, frames, units and rates as the simulation node (both are run);
 * accuracy against the emulated board's ground truth (``emulated.truth_log``): encoders within one count,
@@ -134,7 +134,7 @@ class Watch:
 def daq(ros_node, *params, console=False, name='walker_daq', ns=''):
     """The DAQ node, in namespace /ns with its /diagnostics remapped to /ns/diagnostics (so that another node
     on the same domain id cannot mix in)."""
-    cmd = (['walker-daq'] if console else [sys.executable, '-m', 'walker_daq.daq_node']) + ['--ros-args']
+    cmd = (['walker-daq'] if console else [sys.executable, '-m', 'walker_daq.nodes.daq_node']) + ['--ros-args']
     if ns:
         cmd += ['-r', '__ns:=/' + ns, '-r', '/diagnostics:=/%s/diagnostics' % ns]
     for p in params:
@@ -211,7 +211,7 @@ def trial(ros_node, rclpy_context, tmp_path, unique_name):
     per worker process so that several tests look at the same two trials."""
     if 'sim' not in _TRIAL:
         truth_path = tmp_path / 'truth.npz'
-        runs = (('sim', 'walker_sim', lambda ns: ros_node([sys.executable, '-m', 'walker_sim.sim_node', '--ros-args',
+        runs = (('sim', 'walker_sim', lambda ns: ros_node([sys.executable, '-m', 'walker_sim.nodes.sim_node', '--ros-args',
                                                            '-r', '__ns:=/' + ns, '-r', '/diagnostics:=/%s/diagnostics' % ns,
                                                            '-p', 'publish_ground_truth:=false'],
                                                           name='walker_sim'), 1.5),

@@ -7,17 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from walker_analysis.gait_estimation import StepEstimator, WalkerGeometry, analyze_arrays
-from walker_analysis.heel_strike import DetectorConfig, HeelStrikeDetector
+from walker_analysis.gait import DetectorConfig, HeelStrikeDetector, StepEstimator, WalkerGeometry, analyze_arrays
+from gait_truth import sensor_trial
 from walker_sim.params import load_params
-from walker_sim.sensors import SensorConfig, SensorModel
-from walker_sim.simulation import simulate
-
-
-def sensor_trial(params, model, duration, seed=0, t_offset=0.0):
-    r = simulate(params, model, duration, sample_rate=1000)
-    out = SensorModel(SensorConfig(seed=seed), params.ramp_angle, params.gravity, 1e-3).read(r.samples)
-    return r, r.samples[:, 0] + t_offset, out["encoder_angles"], out["specific_force"]
 
 
 def match(estimated, truth, t_offset=0.0):
@@ -144,3 +136,69 @@ def test_step_estimator_geometry():
         WalkerGeometry(0.4, -0.1, 0.0)
     with pytest.raises(ValueError, match="threshold_ratio"):
         DetectorConfig(threshold_ratio=0.5)
+
+
+def test_pipeline_steps_do_not_depend_on_chunking_or_interleaving():
+    """Whole arrays in chunks of 37 or 5000 samples, or one message at a time with the encoders lagging the
+    accelerometer by 5 ms: the same steps (a strike waits for the encoder sample of its instant)."""
+    from walker_analysis.gait import GaitPipeline
+
+    p = load_params("table5_1")
+    r, t, enc, acc = sensor_trial(p, "hunt_crossley", 8.0, seed=6)
+    g = WalkerGeometry.from_params(p)
+    a = analyze_arrays(t, enc, t, acc, g, chunk=37).steps
+    b = analyze_arrays(t, enc, t, acc, g, chunk=5000).steps
+    pipeline = GaitPipeline(g)
+    c = []
+    lag = 5
+    for k in range(t.size + lag):
+        if k < t.size:
+            c += pipeline.add_accel_sample(float(t[k]), *(float(v) for v in acc[k]))
+        if k >= lag:
+            c += pipeline.add_encoder_sample(float(t[k - lag]), [float(v) for v in enc[k - lag]], ["leg1", "leg2"])
+    assert len(a) >= len(r.steps) - 1
+    assert a == b == c
+
+
+def test_pipeline_rejects_bad_samples_and_counts_them():
+    """NaN values, a wrong joint count or names, stamps going back, a burst 10 us apart: rejected, counted per
+    reason; no NaN reaches a step."""
+    from walker_analysis.gait import GaitPipeline
+
+    p = load_params("table5_1")
+    r, t, enc, acc = sensor_trial(p, "hunt_crossley", 6.0, seed=8)
+    pipeline = GaitPipeline(WalkerGeometry.from_params(p))
+    steps = []
+    for k in range(t.size):
+        e = [float(v) for v in enc[k]]
+        if k % 500 == 7:
+            e[0] = math.nan
+        steps += pipeline.add_encoder_sample(float(t[k]), e, ["leg1", "leg2"])
+        if k == 900:
+            pipeline.add_encoder_sample(float(t[k]) + 1e-4, e[:1], ["leg1"])              # one joint
+            pipeline.add_encoder_sample(float(t[k]) + 2e-4, e, ["hip", "knee"])          # other joints
+        x, y, z = (float(v) for v in acc[k])
+        steps += pipeline.add_accel_sample(float(t[k]), x, y if k != 1200 else math.inf, z)
+        if k == 2000:
+            pipeline.add_accel_sample(float(t[k]) - 0.5, x, y, z)                        # back in time
+            pipeline.add_accel_sample(float(t[k]) + 1e-5, x, y, z)                       # 10 us later
+    assert dict(pipeline.rejected) == {"encoders: non-finite": len(range(7, t.size, 500)),
+                                       "encoders: joint count": 1, "encoders: joint names": 1,
+                                       "accelerometer: non-finite": 1, "accelerometer: stamp not increasing": 1,
+                                       "accelerometer: rate implausible": 1}
+    assert steps and all(math.isfinite(v) for s in steps for v in (s.step_length, s.hip_velocity, s.step_period))
+    assert len(steps) >= len(r.steps) - 2
+
+
+def test_a_jump_back_in_time_restarts_the_analysis():
+    """The same trial twice with stamps from 0 again (a looped bag): two chains of steps, none spanning the jump."""
+    p = load_params("table5_1")
+    r, t, enc, acc = sensor_trial(p, "hunt_crossley", 5.0, seed=9)
+    analysis = analyze_arrays(np.concatenate([t, t]), np.vstack([enc, enc]), np.concatenate([t, t]),
+                              np.vstack([acc, acc]), WalkerGeometry.from_params(p))
+    half = len(analysis.steps) // 2
+    assert len(analysis.steps) == 2 * half and half >= len(r.steps) - 1
+    first, second = analysis.steps[:half], analysis.steps[half:]
+    assert [s.heel_strike_time for s in first] == [s.heel_strike_time for s in second]
+    assert [s.step_length for s in first] == [s.step_length for s in second]
+    assert second[0].index == half + 1                      # the step count goes on

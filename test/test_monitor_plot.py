@@ -7,8 +7,8 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from walker_analysis.gait_estimation import WalkerGeometry, acceleration_magnitude, analyze_arrays  # noqa: E402
-from walker_analysis.monitor_plot import MonitorData, MonitorFigure  # noqa: E402
+from walker_analysis.gait import WalkerGeometry, acceleration_magnitude, analyze_arrays  # noqa: E402
+from walker_analysis.nodes.monitor_plot import MonitorData, MonitorFigure  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 from walker_sim.sensors import SensorConfig, SensorModel  # noqa: E402
 from walker_sim.simulation import simulate  # noqa: E402

@@ -1,6 +1,6 @@
-"""The simulator node (walker_sim.sim_node) over real DDS, the way the rig's consumers see it.
+"""The simulator node (walker_sim.nodes.sim_node) over real DDS, the way the rig's consumers see it.
 
-Every test starts the node as a subprocess (``python -m walker_sim.sim_node``) on the
+Every test starts the node as a subprocess (``python -m walker_sim.nodes.sim_node``) on the
 test's own ROS_DOMAIN_ID, in a namespace of its own (``-r __ns:=/<unique>``, so the
 relative topic names of the contract are checked too), and watches its topics from an
 rclpy Context of this process (``rclpy_context``; ``ros_helpers.TopicCollector``).
@@ -42,8 +42,8 @@ def _t(stamp):
 
 
 def _start_sim(ros_node, ns, *params, remaps=()):
-    """walker_sim.sim_node in namespace /ns with ``-p name:=value`` for each of ``params``."""
-    cmd = [sys.executable, '-m', 'walker_sim.sim_node', '--ros-args', '-r', '__ns:=/' + ns]
+    """walker_sim.nodes.sim_node in namespace /ns with ``-p name:=value`` for each of ``params``."""
+    cmd = [sys.executable, '-m', 'walker_sim.nodes.sim_node', '--ros-args', '-r', '__ns:=/' + ns]
     for remap in remaps:
         cmd += ['-r', remap]
     for p in params:

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..gait_estimation import acceleration_magnitude  # noqa: E402
+from ..gait import acceleration_magnitude  # noqa: E402
 from .process import TrialResult  # noqa: E402
 from .tables import UNITS  # noqa: E402
 

@@ -12,8 +12,8 @@ import numpy as np
 
 from walker_sim.gait import StepRecord
 
-from ..gait_estimation import OfflineAnalysis, analyze_arrays
-from ..heel_strike import DetectorConfig
+from ..gait import OfflineAnalysis, analyze_arrays
+from ..gait import DetectorConfig
 from .fourier import fourier_derivatives
 from .sections import Section, SectionCriteria, find_sections
 from .selection import TrialSelection

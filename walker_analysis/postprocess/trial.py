@@ -20,7 +20,7 @@ from walker_sim.params import ParameterError, WalkerParams, params_from_mapping,
 
 from ..bags.metadata import TrialMetadata
 from ..bags.reader import BagError, open_bag
-from ..gait_estimation import WalkerGeometry, inner_leg_angle
+from ..gait import WalkerGeometry, inner_leg_angle
 
 ENCODERS, ACCELEROMETER, INCLINOMETER = "/walker/encoders", "/walker/accelerometer", "/walker/inclinometer"
 REQUIRED_TOPICS = {ENCODERS: "sensor_msgs/msg/JointState", ACCELEROMETER: "sensor_msgs/msg/Imu"}

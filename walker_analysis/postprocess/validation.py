@@ -147,8 +147,8 @@ def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[st
     """Process the trials, simulate both models at each trial's parameters, write figures 5.4/5.5/3.5 (PNG,
     PDF, CSV) and relative_errors.csv into ``out``."""
     from .figures import figure_3_5, figure_5_4, figure_5_5
-    from ..gait_estimation import acceleration_magnitude
-    from ..heel_strike import EV_PEAK, EV_PEAK_TIME
+    from ..gait import acceleration_magnitude
+    from ..gait import EV_PEAK, EV_PEAK_TIME
     out = Path(out)
     batch = process_batch(bags, out, selections, rule=rule, progress=progress)
     report = ValidationReport(batch)

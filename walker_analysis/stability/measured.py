@@ -36,7 +36,7 @@ from walker_sim.params import WalkerParams
 from walker_sim.sensors import SensorConfig, SensorModel
 from walker_sim.simulation import Simulator
 
-from ..gait_estimation import analyze_arrays
+from ..gait import analyze_arrays
 
 
 class MeasuredTrialError(ValueError):

@@ -4,13 +4,14 @@ Inputs: the sensor topics of the topic contract only (walker/encoders, walker/ac
 is not used, the thesis found it unusable while walking), so a simulated trial, the rig and a replayed bag look
 the same. Honours use_sim_time.
 Outputs: walker/gait/steps (walker_msgs/GaitStep, one per step), walker/gait/summary (walker_msgs/GaitSummary,
-after each step), /diagnostics. The computation is :mod:`walker_analysis.heel_strike` and
-:mod:`walker_analysis.gait_estimation`, the same code the offline tools run.
+after each step), /diagnostics. A thin node: the computation (validation, heel strikes, the alpha buffer, the
+gap/fall/time-jump rules, steps, summary) is :class:`walker_analysis.gait.pipeline.GaitPipeline`, the same
+object the offline tools run through :func:`walker_analysis.gait.pipeline.analyze_arrays`.
 """
 
 from __future__ import annotations
 
-import math
+import json
 import sys
 import time
 from collections import deque
@@ -18,19 +19,22 @@ from typing import Any
 
 import numpy as np
 
-from walker_sim.ros_spin import enable_stack_dumps, spin
-from walker_sim.ros_time import to_seconds, to_stamp
+from walker_daq import contract
+from walker_sim.ros.node import run_node
+from walker_sim.ros.qos import to_profile
+from walker_sim.ros.stamps import to_seconds, to_stamp
 
-from .gait_estimation import StepEstimator, WalkerGeometry
-from .heel_strike import DetectorConfig, HeelStrikeDetector, warm_up
+from ..gait.gait_estimation import WalkerGeometry
+from ..gait.heel_strike import DetectorConfig, warm_up
+from ..gait.pipeline import GaitPipeline, GaitStats, PipelineConfig
 
 try:
     import rclpy
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+    from rclpy.exceptions import InvalidParameterValueException
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
     from walker_msgs.msg import GaitStep, GaitSummary
@@ -39,14 +43,7 @@ except ImportError as exc:  # pragma: no cover
                      "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
 
 # 5 s of samples queue on the reader side, so a node starved of CPU for a moment catches up instead of losing data
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-ALPHA_BUFFER = 4000           # encoder samples kept (4 s at 1 kHz) to read alpha at a strike's time
-
-
-_seconds = to_seconds
-_stamp = to_stamp
+SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.ANALYSIS_QUEUE_DEPTH)
 
 
 def _positive(low: float, high: float) -> list[FloatingPointRange]:
@@ -54,8 +51,8 @@ def _positive(low: float, high: float) -> list[FloatingPointRange]:
 
 
 class GaitAnalysisNode(Node):
-    def __init__(self) -> None:
-        super().__init__("gait_analysis")
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__("gait_analysis", **node_kwargs)     # node_kwargs: e.g. context, parameter_overrides
         d = self.declare_parameter
         d("params", "", ParameterDescriptor(description="walker parameter set for the geometry (e.g. table5_1); "
                                                          "empty = use leg_length/foot_radius/foot_offset"))
@@ -84,23 +81,18 @@ class GaitAnalysisNode(Node):
             description="no sensor message for this long (node clock) = signal missing, s", floating_point_range=_positive(0.01, 100.0)))
         d("summary_window", 10, ParameterDescriptor(description="steps in the running summary"))
         self.geometry = self._geometry()
-        self.detector = HeelStrikeDetector(self._detector_config())
-        self.estimator = StepEstimator(self.geometry, float(self.get_parameter("max_step_period").value))
+        self.pipeline = GaitPipeline(self.geometry, self._pipeline_config(), log=self._log)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.pub_steps = self.create_publisher(GaitStep, "walker/gait/steps", STEP_QOS)
-        self.pub_summary = self.create_publisher(GaitSummary, "walker/gait/summary", STEP_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        warm_up(self.detector.config)      # compiled before subscribing: the first sample is processed at once
-        self.create_subscription(JointState, "walker/encoders", self._on_encoders, SENSOR_QOS)
-        self.create_subscription(Imu, "walker/accelerometer", self._on_accel, SENSOR_QOS)
-        self.create_subscription(String, "walker/trial_metadata", self._on_metadata, STEP_QOS)
-        self.alpha_t: deque[float] = deque(maxlen=ALPHA_BUFFER)
-        self.alpha_v: deque[float] = deque(maxlen=ALPHA_BUFFER)
-        self.recent_steps: deque[Any] = deque(maxlen=max(1, int(self.get_parameter("summary_window").value)))
-        self.last_accel_t: float | None = None
-        self.last_strike_t: float | None = None
+        latched = to_profile(contract.GAIT_STEPS)
+        self.pub_steps = self.create_publisher(GaitStep, contract.GAIT_STEPS.name, latched)
+        self.pub_summary = self.create_publisher(GaitSummary, contract.GAIT_SUMMARY.name, to_profile(contract.GAIT_SUMMARY))
+        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name, to_profile(contract.DIAGNOSTICS))
+        warm_up(self.pipeline.config.detector)   # compiled before subscribing: the first sample is processed at once
+        self.create_subscription(JointState, contract.ENCODERS.name, self._on_encoders, SENSOR_QOS)
+        self.create_subscription(Imu, contract.ACCELEROMETER.name, self._on_accel, SENSOR_QOS)
+        self.create_subscription(String, contract.TRIAL_METADATA.name, self._on_metadata,
+                                 to_profile(contract.TRIAL_METADATA))
         self.last_msg_wall = {"encoders": None, "accelerometer": None}
-        self.fell_reported = False
         self.latencies: deque[float] = deque(maxlen=10000)   # s, confirming sample received -> step published
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -113,117 +105,85 @@ class GaitAnalysisNode(Node):
             return WalkerGeometry.from_params(load_params(name))
         return WalkerGeometry(float(v("leg_length")), float(v("foot_radius")), float(v("foot_offset")))
 
-    def _detector_config(self, overrides: dict[str, Any] | None = None) -> DetectorConfig:
-        v = lambda n: float((overrides or {}).get(n, self.get_parameter(n).value))  # noqa: E731
-        return DetectorConfig(threshold_ratio=v("threshold_ratio"), level_time_constant=v("level_time_constant"),
-                              refractory_fraction=v("refractory_fraction"), expected_step_period=v("expected_step_period"),
-                              confirm_window=v("confirm_window"), max_gap=v("max_gap"))
+    def _pipeline_config(self, overrides: dict[str, Any] | None = None) -> PipelineConfig:
+        v = lambda n: (overrides or {}).get(n, self.get_parameter(n).value)  # noqa: E731
+        f = lambda n: float(v(n))  # noqa: E731
+        detector = DetectorConfig(threshold_ratio=f("threshold_ratio"), level_time_constant=f("level_time_constant"),
+                                  refractory_fraction=f("refractory_fraction"),
+                                  expected_step_period=f("expected_step_period"),
+                                  confirm_window=f("confirm_window"), max_gap=f("max_gap"))
+        return PipelineConfig(detector=detector, max_step_period=f("max_step_period"), fall_timeout=f("fall_timeout"),
+                              summary_window=max(1, int(v("summary_window"))))
 
     def _on_set_parameters(self, changes: list[Any]) -> SetParametersResult:
         overrides = {p.name: p.value for p in changes}
         try:
             geometry = self._geometry(overrides)
-            config = self._detector_config(overrides)
+            config = self._pipeline_config(overrides)
         except (ValueError, Exception) as exc:  # ParameterError is a ValueError
             return SetParametersResult(successful=False, reason=str(exc))
         self.geometry = geometry
-        self.estimator.geometry = geometry
-        self.detector.config = config
-        self.detector._cfg = config.as_array()
+        self.pipeline.reconfigure(config, geometry)
         return SetParametersResult(successful=True)
 
     def _on_metadata(self, msg: String) -> None:
         """A replayed trial carries its walker: take the geometry from the bag's trial metadata."""
-        import json
         try:
             meta = json.loads(msg.data)
             walker = meta.get("walker_params") or meta.get("walker") or {}   # the recorder's walker_trial/1 key
             if isinstance(walker, dict) and "leg_length" in walker:
                 self.geometry = WalkerGeometry(float(walker["leg_length"]), float(walker["foot_radius"]),
                                                float(walker.get("foot_offset", 0.0)))
-                self.estimator.geometry = self.geometry
+                self.pipeline.reconfigure(geometry=self.geometry)
                 self.get_logger().info(f"geometry from trial metadata: {self.geometry}")
-        except (ValueError, TypeError, KeyError) as exc:
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
             self.get_logger().warning(f"ignoring unreadable trial metadata: {exc}")
+
+    def _log(self, level: str, message: str) -> None:
+        # one call site per severity: rclpy refuses a call site whose severity changes between calls
+        if level == "warn":
+            self.get_logger().warning(message)
+        else:
+            self.get_logger().info(message)
 
     # --- inputs -----------------------------------------------------------------------------
     def _on_encoders(self, msg: JointState) -> None:
-        self.last_msg_wall["encoders"] = time.monotonic()
-        if len(msg.position) >= 2:
-            self.alpha_t.append(_seconds(msg.header.stamp))
-            self.alpha_v.append(msg.position[0] - msg.position[1])
+        received = time.perf_counter()
+        accepted = self.pipeline.validator.accepted["encoders"]
+        steps = self.pipeline.add_encoder_sample(to_seconds(msg.header.stamp), msg.position, msg.name)
+        if self.pipeline.validator.accepted["encoders"] != accepted:
+            self.last_msg_wall["encoders"] = time.monotonic()
+        self._publish(steps, received)
 
     def _on_accel(self, msg: Imu) -> None:
         received = time.perf_counter()
-        self.last_msg_wall["accelerometer"] = time.monotonic()
-        t = _seconds(msg.header.stamp)
         a = msg.linear_acceleration
-        if self.last_accel_t is not None and t - self.last_accel_t > self.detector.config.max_gap:
-            self.estimator.break_chain()        # a pause: no step spans it
-        if self.last_accel_t is not None and t < self.last_accel_t - 1.0:
-            self._restart("time jumped back (bag looped or trial restarted)")
-        self.last_accel_t = t
-        events = self.detector.feed(np.array([t]), np.array([math.sqrt(a.x * a.x + a.y * a.y + a.z * a.z)]))
-        for row in events:
-            self._on_strike(float(row[0]), received)
-        if self.last_strike_t is not None and t - self.last_strike_t > float(self.get_parameter("fall_timeout").value):
-            if not self.fell_reported:
-                self.fell_reported = True
-                self.get_logger().warning(f"walker stopped or fell: no heel strike for "
-                                          f"{t - self.last_strike_t:.2f} s")
-                self.estimator.break_chain()
-                self.detector.restart_timing()
+        accepted = self.pipeline.validator.accepted["accelerometer"]
+        steps = self.pipeline.add_accel_sample(to_seconds(msg.header.stamp), a.x, a.y, a.z)
+        if self.pipeline.validator.accepted["accelerometer"] != accepted:
+            self.last_msg_wall["accelerometer"] = time.monotonic()
+        self._publish(steps, received)
 
-    def _restart(self, why: str) -> None:
-        self.get_logger().info(f"restarting the analysis: {why}")
-        self.detector.reset()
-        self.estimator.break_chain()
-        self.alpha_t.clear()
-        self.alpha_v.clear()
-        self.last_strike_t = None
+    # --- outputs ----------------------------------------------------------------------------
+    def _publish(self, steps: list[Any], received: float) -> None:
+        for step in steps:
+            msg = GaitStep(heel_strike_time=to_stamp(step.heel_strike_time), step_index=step.index,
+                           stance_leg=step.stance_leg, step_period=step.step_period, step_length=step.step_length,
+                           hip_velocity=step.hip_velocity, lead_angle=step.lead_angle, trail_angle=step.trail_angle)
+            msg.header.stamp = msg.heel_strike_time
+            msg.header.frame_id = contract.GAIT_STEPS.frame_id
+            self.pub_steps.publish(msg)
+            self.latencies.append(time.perf_counter() - received)
+            self._publish_summary(self.pipeline.summary(step.index), msg.header.stamp)
 
-    def _alpha_at(self, t: float) -> float | None:
-        if len(self.alpha_t) < 2 or t < self.alpha_t[0] or t > self.alpha_t[-1] + 0.005:
-            return None
-        times = np.fromiter(self.alpha_t, dtype=np.float64, count=len(self.alpha_t))
-        k = int(np.searchsorted(times, t))
-        k = min(max(k, 1), times.size - 1)
-        t0, t1 = times[k - 1], times[k]
-        a0, a1 = self.alpha_v[k - 1], self.alpha_v[k]
-        return a0 if t1 == t0 else a0 + (a1 - a0) * (t - t0) / (t1 - t0)
-
-    def _on_strike(self, t0: float, received: float) -> None:
-        self.last_strike_t = t0
-        self.fell_reported = False
-        alpha = self._alpha_at(t0)
-        if alpha is None:
-            self.estimator.break_chain()
-            return
-        step = self.estimator.on_heel_strike(t0, alpha)
-        if step is None:
-            return
-        msg = GaitStep(heel_strike_time=_stamp(step.heel_strike_time), step_index=step.index,
-                       stance_leg=step.stance_leg, step_period=step.step_period, step_length=step.step_length,
-                       hip_velocity=step.hip_velocity, lead_angle=step.lead_angle, trail_angle=step.trail_angle)
-        msg.header.stamp = msg.heel_strike_time
-        msg.header.frame_id = "ramp"
-        self.pub_steps.publish(msg)
-        self.latencies.append(time.perf_counter() - received)
-        self.recent_steps.append(step)
-        self._publish_summary(msg.header.stamp)
-
-    def _publish_summary(self, stamp: Any) -> None:
-        steps = list(self.recent_steps)
-        periods = np.array([s.step_period for s in steps])
-        lengths = np.array([s.step_length for s in steps])
-        velocities = np.array([s.hip_velocity for s in steps])
-        msg = GaitSummary(steps_counted=self.estimator.steps_counted, window_steps=len(steps),
-                          step_period_mean=float(periods.mean()), step_period_std=float(periods.std()),
-                          step_length_mean=float(lengths.mean()), step_length_std=float(lengths.std()),
-                          hip_velocity_mean=float(velocities.mean()), hip_velocity_std=float(velocities.std()),
-                          cadence=float(60.0 / periods.mean()))
+    def _publish_summary(self, stats: GaitStats, stamp: Any) -> None:
+        msg = GaitSummary(steps_counted=stats.steps_counted, window_steps=stats.window_steps,
+                          step_period_mean=stats.step_period_mean, step_period_std=stats.step_period_std,
+                          step_length_mean=stats.step_length_mean, step_length_std=stats.step_length_std,
+                          hip_velocity_mean=stats.hip_velocity_mean, hip_velocity_std=stats.hip_velocity_std,
+                          cadence=stats.cadence)
         msg.header.stamp = stamp
-        msg.header.frame_id = "ramp"
+        msg.header.frame_id = contract.GAIT_SUMMARY.frame_id
         self.pub_summary.publish(msg)
 
     # --- health -----------------------------------------------------------------------------
@@ -233,48 +193,37 @@ class GaitAnalysisNode(Node):
         level, message = DiagnosticStatus.OK, "walking"
         ages = {k: (None if v is None else now - v) for k, v in self.last_msg_wall.items()}
         missing = [k for k in ("encoders", "accelerometer") if ages[k] is None or ages[k] > stale]
+        rejected = self.pipeline.rejected
         if all(ages[k] is None for k in ages):
             level, message = DiagnosticStatus.WARN, "waiting for sensor data"
         elif missing:
             level, message = DiagnosticStatus.ERROR, "signal missing or stale: " + ", ".join(missing)
-        elif self.fell_reported:
+        elif self.pipeline.fell:
             level, message = DiagnosticStatus.WARN, "walker stopped or fell: no heel strike"
-        elif self.last_strike_t is None:
+        elif rejected:
+            level, message = DiagnosticStatus.WARN, "rejected samples: " + ", ".join(
+                f"{reason} x{n}" for reason, n in sorted(rejected.items()))
+        elif self.pipeline.last_strike_time is None:
             message = "no heel strike yet"
         lat = np.array(self.latencies) * 1e3 if self.latencies else np.zeros(1)
         status = DiagnosticStatus(level=level, name="walker_analysis: gait", hardware_id="gait_analysis",
                                   message=message)
-        status.values = [KeyValue(key="steps", value=str(self.estimator.steps_counted)),
-                         KeyValue(key="signal_level_m_s2", value=f"{self.detector.level:.3f}"),
+        status.values = [KeyValue(key="steps", value=str(self.pipeline.steps_counted)),
+                         KeyValue(key="signal_level_m_s2", value=f"{self.pipeline.signal_level:.3f}"),
                          KeyValue(key="latency_p50_ms", value=f"{np.percentile(lat, 50):.3f}"),
                          KeyValue(key="latency_p99_ms", value=f"{np.percentile(lat, 99):.3f}")]
         for k, age in ages.items():
             status.values.append(KeyValue(key=f"{k}_age_s", value="never" if age is None else f"{age:.3f}"))
+        for reason, n in sorted(rejected.items()):
+            status.values.append(KeyValue(key="rejected: " + reason, value=str(n)))
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)
 
 
 def main(argv: list[str] | None = None) -> int:
-    enable_stack_dumps()
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    try:
-        node = GaitAnalysisNode()
-    except Exception as exc:  # bad geometry or parameter file: refuse with the reason
-        from rclpy.exceptions import InvalidParameterValueException
-        if not isinstance(exc, (ValueError, InvalidParameterValueException)):
-            raise
-        rclpy.logging.get_logger("gait_analysis").fatal(f"refusing to start: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    try:
-        spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # bad geometry or parameter file: refuse with the reason (ParameterError is a ValueError)
+    return run_node(GaitAnalysisNode, "gait_analysis", argv, refuse=(ValueError, InvalidParameterValueException))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Conversions between seconds (float) and builtin_interfaces/Time, shared by the project's nodes."""
+"""Stamps: seconds (float) <-> builtin_interfaces/Time, shared by the project's nodes."""
 
 from __future__ import annotations
 

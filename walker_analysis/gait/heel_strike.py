@@ -198,9 +198,13 @@ class HeelStrikeDetector:
     """Stateful wrapper: ``feed(times, accel_magnitude)`` returns the confirmed strikes as event rows."""
 
     def __init__(self, config: DetectorConfig | None = None):
-        self.config = config or DetectorConfig()
-        self._cfg = self.config.as_array()
+        self.configure(config or DetectorConfig())
         self.reset()
+
+    def configure(self, config: DetectorConfig) -> None:
+        """New settings, effective from the next sample (the state, e.g. the running level, is kept)."""
+        self.config = config
+        self._cfg = config.as_array()
 
     def reset(self) -> None:
         self.state = np.zeros(STATE_SIZE)
@@ -220,6 +224,21 @@ class HeelStrikeDetector:
     @property
     def level(self) -> float:
         return float(self.state[_LEVEL])
+
+    @property
+    def samples_seen(self) -> int:
+        """Samples fed since the last reset: the global index of the next sample (event column EV_SAMPLE)."""
+        return int(self.state[_COUNT])
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A copy of the detector's state, for :meth:`restore` (re-feeding part of a chunk)."""
+        return self.state.copy(), self.ring_t.copy(), self.ring_s.copy()
+
+    def restore(self, snapshot: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        state, ring_t, ring_s = snapshot
+        self.state[:] = state
+        self.ring_t[:] = ring_t
+        self.ring_s[:] = ring_s
 
     def feed(self, times: np.ndarray, signal: np.ndarray) -> np.ndarray:
         times = np.ascontiguousarray(times, dtype=np.float64)

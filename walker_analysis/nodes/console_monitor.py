@@ -7,7 +7,7 @@
   step is shown beside the measured one.
 * Live plot window (``plot:=true``, needs a display): alpha(t) and |a|(t) over the last ``window`` s with the
   heel-strike markers, and the step metrics against step index, redrawn at ``plot_rate`` Hz
-  (:mod:`walker_analysis.monitor_plot`).
+  (:mod:`walker_analysis.nodes.monitor_plot`).
 * Headless: the same figure saved as PNG at the end (``png_path``; ``save_png_at_end:=true``) or on demand
   (service walker/monitor/save_png, std_srvs/Trigger).
 Bounded: it exits after ``duration`` s of trial time (0 = until a "finished" or "fell" event) and prints a
@@ -19,12 +19,16 @@ from __future__ import annotations
 import math
 import os
 import sys
-import threading
 import time
 from collections import deque
 from typing import Any
 
 import numpy as np
+
+from walker_daq import contract
+from walker_sim.ros.node import run_node
+from walker_sim.ros.qos import to_profile
+from walker_sim.ros.stamps import to_seconds as _seconds
 
 try:
     import rclpy
@@ -32,7 +36,6 @@ try:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import Trigger
     from walker_msgs.msg import GaitStep, GaitSummary, Inclination, TrialEvent
@@ -40,14 +43,10 @@ except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-monitor needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` and "
                      "`source .venv/walker_env.sh`, or source your ROS 2 workspace.")
 
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SENSOR_QOS = to_profile(contract.SENSOR_QOS)
+EVENT_QOS = to_profile(contract.EVENT_QOS)
 LEVELS = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR",
           DiagnosticStatus.STALE: "STALE"}
-
-
-from walker_sim.ros_time import to_seconds as _seconds  # noqa: E402
 
 
 class _Ring:
@@ -84,8 +83,8 @@ class ConsoleMonitor(Node):
                                                                    "long, s", floating_point_range=rng(1.0, 3600.0)))
         d("data_timeout", 5.0, ParameterDescriptor(description="stop when sensor data stops for this long after it "
                                                                "started, s", floating_point_range=rng(0.5, 3600.0)))
-        d("steps_topic", "walker/gait/steps", ParameterDescriptor(description="measured steps (walker_msgs/GaitStep)"))
-        d("truth_topic", "walker/ground_truth/steps", ParameterDescriptor(description="simulator's true steps"))
+        d("steps_topic", contract.GAIT_STEPS.name, ParameterDescriptor(description="measured steps (walker_msgs/GaitStep)"))
+        d("truth_topic", contract.GROUND_TRUTH_STEPS.name, ParameterDescriptor(description="simulator's true steps"))
         d("plot", False, ParameterDescriptor(description="open a live matplotlib window (needs a display)"))
         d("plot_rate", 10.0, ParameterDescriptor(description="plot redraws per second",
                                                  floating_point_range=rng(0.5, 60.0)))
@@ -94,15 +93,16 @@ class ConsoleMonitor(Node):
         d("png_path", "walker_monitor.png", ParameterDescriptor(description="where the figure is saved"))
         d("save_png_at_end", False, ParameterDescriptor(description="save the figure as PNG when the monitor ends"))
         self.duration = float(self.get_parameter("duration").value)
-        self.create_subscription(JointState, "walker/encoders", self._on_encoders, SENSOR_QOS)
-        self.create_subscription(Imu, "walker/accelerometer", self._on_accel, SENSOR_QOS)
-        self.create_subscription(Inclination, "walker/inclinometer", self._on_incl, SENSOR_QOS)
+        self.create_subscription(JointState, contract.ENCODERS.name, self._on_encoders, SENSOR_QOS)
+        self.create_subscription(Imu, contract.ACCELEROMETER.name, self._on_accel, SENSOR_QOS)
+        self.create_subscription(Inclination, contract.INCLINOMETER.name, self._on_incl, SENSOR_QOS)
         self.create_subscription(GaitStep, str(self.get_parameter("steps_topic").value), self._on_step, EVENT_QOS)
         self.create_subscription(GaitStep, str(self.get_parameter("truth_topic").value), self._on_truth, EVENT_QOS)
-        self.create_subscription(GaitSummary, "walker/gait/summary", self._on_summary, EVENT_QOS)
-        self.create_subscription(TrialEvent, "walker/events", self._on_event, EVENT_QOS)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
-        self.create_service(Trigger, "walker/monitor/save_png", self._on_save_png)
+        self.create_subscription(GaitSummary, contract.GAIT_SUMMARY.name, self._on_summary, EVENT_QOS)
+        self.create_subscription(TrialEvent, contract.EVENTS.name, self._on_event, EVENT_QOS)
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self._on_diag,
+                                 to_profile(contract.DIAGNOSTICS))
+        self.create_service(Trigger, contract.MONITOR_SAVE_PNG.name, self._on_save_png)
         size = int(float(self.get_parameter("window").value) * 2000) + 10
         self.alpha_ring = _Ring(size)
         self.accel_ring = _Ring(size)
@@ -160,16 +160,17 @@ class ConsoleMonitor(Node):
         self.summary_msg = msg
 
     def _on_event(self, msg: TrialEvent) -> None:
+        text = contract.parse_event_detail(msg.detail).get("message", "")   # detail: JSON (message + fields)
         if msg.event == "fell":
-            self.fell = msg.detail or "fell"
+            self.fell = text or "fell"
             print(f"*** WALKER FELL: {self.fell}", flush=True)
             self.done = True
         elif msg.event == "finished":
             # the trial is over: stop even if fewer samples than `duration` arrived (a lossy link, a short trial)
-            self.finished = msg.detail
+            self.finished = text
             self.done = True
         elif msg.event in ("started", "reset"):
-            print(f"[event] {msg.event}: {msg.detail}", flush=True)
+            print(f"[event] {msg.event}: {text}", flush=True)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -294,30 +295,26 @@ class ConsoleMonitor(Node):
         return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    from walker_sim.ros_spin import enable_stack_dumps
-    enable_stack_dumps()
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    node = ConsoleMonitor()
+def _watch(node: ConsoleMonitor) -> None:
+    """The main thread's part (callbacks spin in their own thread): the live plot, until the monitor is done."""
     plot = bool(node.get_parameter("plot").value)
     if plot and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         print("plot:=true but no display: drawing headless (use save_png_at_end or the save_png service)",
               flush=True)
         plot = False
     period = 1.0 / float(node.get_parameter("plot_rate").value)
-    # callbacks run in their own thread (walker_sim.ros_spin), the main thread draws
-    from walker_sim.ros_spin import spin
-    spinner = threading.Thread(target=spin, args=(node, lambda: node.done), name="monitor_spin", daemon=True)
-    spinner.start()
     try:
-        while rclpy.ok() and not node.done and spinner.is_alive():
+        while rclpy.ok() and not node.done:
             if plot:
                 node.redraw()
             time.sleep(period if plot else 0.05)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     node.done = True
-    spinner.join(timeout=2.0)
+
+
+def _report(node: ConsoleMonitor) -> int:
+    """The summary at the end; status 0 when steps were seen and the walker did not fall."""
     node._print_status()
     print(node.summary(), flush=True)
     if bool(node.get_parameter("save_png_at_end").value):
@@ -325,10 +322,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"figure saved: {node.save_png()}", flush=True)
         except Exception as exc:
             print(f"could not save the figure: {exc}", flush=True)
-    ok = bool(node.steps) and node.fell is None
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0 if ok else 1
+    return 0 if node.steps and node.fell is None else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(ConsoleMonitor, "walker_monitor", argv, refuse=(), foreground=_watch, finish=_report)
 
 
 if __name__ == "__main__":

@@ -2,8 +2,9 @@
 
 A thin node around :class:`walker_daq.acquisition.DaqEngine`: the rig's Quanser Q8 (``source:=hardware``,
 Quanser's HIL Python API, imported only then), the emulated board driven by the walker model
-(``source:=emulated``) or, later, a recorded bag (``source:=bag``). It publishes exactly what
-``walker_sim.sim_node`` publishes for the sensors:
+(``source:=emulated``) or a recorded trial bag (``source:=bag``, :mod:`walker_daq.bag_source`). It publishes
+exactly what the simulator node (:mod:`walker_sim.nodes.sim_node`) publishes for the sensors, as the topic
+contract (:mod:`walker_daq.contract`) defines them:
 
 * ``walker/encoders`` sensor_msgs/JointState, names ``leg1``, ``leg2``, positions rad, frame ``hip``;
 * ``walker/accelerometer`` sensor_msgs/Imu, specific force m/s^2 in the sensor frame ``accelerometer``,
@@ -37,36 +38,35 @@ from typing import Any
 import numpy as np
 import yaml
 
-from walker_sim.ros_spin import enable_stack_dumps
-from . import hil_api
-from .acquisition import POLICIES, ConfigurationRefused, DaqEngine
-from .calibration import (Calibration, CalibrationError, calibration_to_dict, inclinometer_offset_from,
-                          load_calibration, save_calibration)
-from .config import ConfigError, DaqConfig, default_config_path, load_config
-from .converter import Samples
-from .health import DiagItem
+from walker_daq import contract, hil_api
+from walker_daq.acquisition import POLICIES, ConfigurationRefused, DaqEngine
+from walker_daq.calibration import (Calibration, CalibrationError, calibration_to_dict, inclinometer_offset_from,
+                                    load_calibration, save_calibration)
+from walker_daq.config import ConfigError, DaqConfig, default_config_path, load_config
+from walker_daq.converter import Samples
+from walker_daq.health import DiagItem
+from walker_sim.ros.node import run_node
+from walker_sim.ros.qos import to_profile
+from walker_sim.ros.stamps import to_stamp as stamp
 
 try:  # ROS is optional for the rest of the package; this module needs it.
     import rclpy
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                                   ParameterUninitializedException)
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import Trigger
     from walker_msgs.msg import Inclination, TrialEvent
 except ImportError as exc:  # pragma: no cover - exercised only without the ROS set-up
-    raise SystemExit(f"walker_daq.daq_node needs ROS 2 (rclpy), std_srvs and walker_msgs: {exc}. Run `make setup` "
+    raise SystemExit(f"walker_daq.nodes.daq_node needs ROS 2 (rclpy), std_srvs and walker_msgs: {exc}. Run `make setup` "
                      "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
 
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SENSOR_QOS = to_profile(contract.SENSOR_QOS)
+EVENT_QOS = to_profile(contract.EVENT_QOS)
 SOURCES = ("hardware", "emulated", "bag")
 # parameters read once at start
 STRUCTURAL = {"source", "config", "fault_policy", "bag", "bag_rate_factor", "bag_loop", "bag_restamp",
@@ -76,9 +76,6 @@ STRUCTURAL = {"source", "config", "fault_policy", "bag", "bag_rate_factor", "bag
 
 class StartupRefused(Exception):
     """The node refuses to start; the message names the parameter (or configuration key)."""
-
-
-from walker_sim.ros_time import to_stamp as stamp  # noqa: E402
 
 
 def _range(low: float, high: float) -> list[FloatingPointRange]:
@@ -101,16 +98,17 @@ class DaqNode(Node):
         self.calibration = Calibration(inclinometer_offset=self.config.inclinometer.zero_offset)
         self.calibration_file = str(self.get_parameter("calibration_file").value)
         self._load_calibration()
-        self.pub_encoders = self.create_publisher(JointState, "walker/encoders", SENSOR_QOS)
-        self.pub_accel = self.create_publisher(Imu, "walker/accelerometer", SENSOR_QOS)
-        self.pub_incl = self.create_publisher(Inclination, "walker/inclinometer", SENSOR_QOS)
-        self.pub_events = self.create_publisher(TrialEvent, "walker/events", EVENT_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_encoders = self.create_publisher(JointState, contract.ENCODERS.name, SENSOR_QOS)
+        self.pub_accel = self.create_publisher(Imu, contract.ACCELEROMETER.name, SENSOR_QOS)
+        self.pub_incl = self.create_publisher(Inclination, contract.INCLINOMETER.name, SENSOR_QOS)
+        self.pub_events = self.create_publisher(TrialEvent, contract.EVENTS.name, EVENT_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
+                                              to_profile(contract.DIAGNOSTICS))
         self._pub_lock = threading.Lock()
-        services = ReentrantCallbackGroup()
-        self.create_service(Trigger, "walker/calibrate_encoders", self._on_calibrate_encoders, callback_group=services)
-        self.create_service(Trigger, "walker/calibrate_inclinometer", self._on_calibrate_inclinometer,
-                            callback_group=services)
+        # (a calibration holds the node's one executor thread while it collects samples; the acquisition runs on
+        # in the worker thread, and a fault is published from there at once)
+        self.create_service(Trigger, contract.CALIBRATE_ENCODERS.name, self._on_calibrate_encoders)
+        self.create_service(Trigger, contract.CALIBRATE_INCLINOMETER.name, self._on_calibrate_inclinometer)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         ac = self.config.accelerometer
         self._accel_var = ac.noise_std ** 2
@@ -122,8 +120,7 @@ class DaqNode(Node):
         else:
             self.engine = DaqEngine(self.api, self.config, self.calibration, self, policy=self.policy,
                                     duration=duration, now=self._now, log=self._log, source=self.source)
-        self.create_timer(self.config.diagnostics.period, self.publish_diagnostics,
-                          callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_timer(self.config.diagnostics.period, self.publish_diagnostics)
         self.done = threading.Event()
         self._worker = threading.Thread(target=self._run, name="walker_daq_worker", daemon=True)
         self._worker.start()
@@ -218,14 +215,15 @@ class DaqNode(Node):
         return self._emulated_api()
 
     def _bag_source(self, duration: float) -> Any:
-        from .bag_source import BagSource, ReplayUnavailable
+        from walker_daq.bag_source import BagSource, ReplayUnavailable
 
         bag = str(self._value("bag") or "")
         if not bag:
             raise StartupRefused("parameter 'bag': source:=bag needs -p bag:=<bag directory or file>")
-        pubs = {"/walker/encoders": self.pub_encoders, "/walker/accelerometer": self.pub_accel,
-                "/walker/inclinometer": self.pub_incl}
-        types = {"/walker/encoders": JointState, "/walker/accelerometer": Imu, "/walker/inclinometer": Inclination}
+        pubs = {contract.ENCODERS.bag_name: self.pub_encoders, contract.ACCELEROMETER.bag_name: self.pub_accel,
+                contract.INCLINOMETER.bag_name: self.pub_incl}
+        types = {contract.ENCODERS.bag_name: JointState, contract.ACCELEROMETER.bag_name: Imu,
+                 contract.INCLINOMETER.bag_name: Inclination}
         try:
             return BagSource(bag, pubs, types, now=self._now, on_event=self.on_event, log=self._log,
                              rate_factor=float(self._value("bag_rate_factor")), loop=bool(self._value("bag_loop")),
@@ -238,7 +236,7 @@ class DaqNode(Node):
             raise StartupRefused(f"parameter 'bag': {exc}") from exc
 
     def _emulated_api(self) -> hil_api.HilApi:
-        from .emulated_board import EmulatedRig, EmulatorSettings, make_api, parse_faults, parse_scenario
+        from walker_daq.emulated_board import EmulatedRig, EmulatorSettings, make_api, parse_faults, parse_scenario
         from walker_sim.params import ParameterError
         from walker_sim.simulation import MODELS
 
@@ -306,15 +304,15 @@ class DaqNode(Node):
     def _messages(self) -> tuple[Any, Any, Any]:
         """One message object per sensor topic, re-used for every sample (half the CPU of new ones)."""
         enc = JointState(name=["leg1", "leg2"], position=[0.0, 0.0])
-        enc.header.frame_id = "hip"
+        enc.header.frame_id = contract.ENCODERS.frame_id
         imu = Imu()
-        imu.header.frame_id = "accelerometer"
+        imu.header.frame_id = contract.ACCELEROMETER.frame_id
         var = self._accel_var
         imu.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
         imu.orientation_covariance[0] = -1.0        # REP 145: not measured
         imu.angular_velocity_covariance[0] = -1.0
         incl = Inclination()
-        incl.header.frame_id = "inclinometer"
+        incl.header.frame_id = contract.INCLINOMETER.frame_id
         return enc, imu, incl
 
     def _publish_samples(self, samples: Samples, base: float, mask: np.ndarray) -> None:
@@ -348,7 +346,7 @@ class DaqNode(Node):
         engine = getattr(self, "engine", None)
         msg = TrialEvent(event=name, detail=detail, step_index=int(engine.heel_strikes) if engine is not None else 0)
         msg.header.stamp = stamp(stamp_s)
-        msg.header.frame_id = "ramp"
+        msg.header.frame_id = contract.EVENTS.frame_id
         self.pub_events.publish(msg)
 
     def on_fault(self) -> None:
@@ -456,40 +454,25 @@ def _parameter_message(exc: Exception) -> str:
     return text
 
 
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, (InvalidParameterValueException, InvalidParameterTypeException)):
+        return _parameter_message(exc)
+    return str(exc)
+
+
+def _finish(node: DaqNode) -> int:
+    """After the acquisition stopped by itself (fault policy stop, duration): its status, the last diagnostics."""
+    if not node.done.is_set():
+        return 0                      # stopped with SIGINT
+    node.publish_diagnostics()
+    time.sleep(0.5)                   # let the last diagnostics and events go out
+    return int(node.engine.exit_code)
+
+
 def main(argv: list[str] | None = None) -> int:
-    enable_stack_dumps()
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    logger = rclpy.logging.get_logger("walker_daq")
-    try:
-        node = DaqNode()
-    except StartupRefused as exc:
-        logger.fatal(f"refusing to start: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        logger.fatal(f"refusing to start: {_parameter_message(exc)}")
-        rclpy.try_shutdown()
-        return 2
-    executor = rclpy.executors.MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    code = 0
-    try:
-        while rclpy.ok() and not node.done.is_set():
-            executor.spin_once(timeout_sec=0.1)
-        if node.done.is_set():
-            code = node.engine.exit_code
-            node.publish_diagnostics()
-            end = time.monotonic() + 0.5        # let the last diagnostics and events go out
-            while time.monotonic() < end and rclpy.ok():
-                executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.shutdown()
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(DaqNode, "walker_daq", argv,
+                    refuse=(StartupRefused, InvalidParameterValueException, InvalidParameterTypeException),
+                    describe=_describe, until=lambda node: node.done.is_set(), finish=_finish)
 
 
 if __name__ == "__main__":

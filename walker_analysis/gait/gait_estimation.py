@@ -5,7 +5,8 @@ lead and trail angles from |alpha| and the foot geometry (3.1, 3.2), step length
 the previous strike), average hip velocity (3.4) from the leading leg's angle at the previous strike and the
 same leg's (now trailing) angle at this one. The first strike of a chain only starts it: no step is reported
 without a previous strike (no bogus first step), and a chain breaks at a data pause, a fall, or a period longer
-than ``max_step_period``.
+than ``max_step_period``. The rules that break the chain, and the whole path from samples to steps shared by
+the live node and the offline tools, are :class:`walker_analysis.gait.pipeline.GaitPipeline`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from walker_sim.gait import StepRecord, hip_velocity_rolling, lead_trail_angles, step_length
-from .heel_strike import DetectorConfig, HeelStrikeDetector
 
 
 @dataclass(frozen=True)
@@ -76,43 +76,3 @@ def acceleration_magnitude(accel_xyz: np.ndarray) -> np.ndarray:
 def inner_leg_angle(encoder_positions: np.ndarray) -> np.ndarray:
     """alpha = leg 1 - leg 2, rad, from (n, 2) encoder angles."""
     return encoder_positions[:, 0] - encoder_positions[:, 1]
-
-
-@dataclass
-class OfflineAnalysis:
-    steps: list[StepRecord]
-    strikes: np.ndarray          # detector event rows (see heel_strike.EV_*)
-
-
-def analyze_arrays(encoder_times: np.ndarray, encoder_positions: np.ndarray, accel_times: np.ndarray,
-                   accel_xyz: np.ndarray, geometry: WalkerGeometry, config: DetectorConfig | None = None,
-                   max_step_period: float = 1.5, chunk: int = 1_000_000) -> OfflineAnalysis:
-    """The live node's computation over whole recorded arrays (same detector, same estimator).
-
-    Chain breaks: a pause in the accelerometer data longer than the detector's ``max_gap``.
-    """
-    config = config or DetectorConfig()
-    detector = HeelStrikeDetector(config)
-    estimator = StepEstimator(geometry, max_step_period)
-    magnitude = acceleration_magnitude(np.asarray(accel_xyz, dtype=np.float64))
-    alpha = inner_leg_angle(np.asarray(encoder_positions, dtype=np.float64))
-    encoder_times = np.asarray(encoder_times, dtype=np.float64)
-    accel_times = np.asarray(accel_times, dtype=np.float64)
-    gaps = np.nonzero(np.diff(accel_times) > config.max_gap)[0]
-    gap_times = accel_times[gaps + 1]
-    strikes = []
-    steps = []
-    g_index = 0
-    for start in range(0, accel_times.size, chunk):
-        events = detector.feed(accel_times[start:start + chunk], magnitude[start:start + chunk])
-        alphas = np.interp(events[:, 0], encoder_times, alpha)      # one vectorised lookup per chunk
-        for row, a in zip(events, alphas.tolist()):
-            t0 = float(row[0])
-            while g_index < gap_times.size and gap_times[g_index] <= t0:
-                estimator.break_chain()
-                g_index += 1
-            strikes.append(row)
-            step = estimator.on_heel_strike(t0, a)
-            if step is not None:
-                steps.append(step)
-    return OfflineAnalysis(steps, np.array(strikes) if strikes else np.zeros((0, 5)))

@@ -1,0 +1,111 @@
+"""How every node of the project runs: :func:`run_node` (init, refusal, spin, signals, shutdown, stack dumps).
+
+One executor style for all nodes: rclpy's ``EventsExecutor`` driven by ``spin_once`` in a loop (see
+docs/architecture.md, "Nodes", and ``bench/bench_executors.py`` for the measurement behind the choice: it
+costs the least CPU per received message at 1 kHz, and with these Kilted wheels ``EventsExecutor.spin()``
+never runs timer callbacks and hangs on shutdown, while ``spin_once`` loops work). Work that blocks (a
+calibration that collects samples for seconds, the simulation loop, the acquisition loop) runs in the node's
+own worker thread, never in a callback, so the single executor thread stays free for timers and services.
+
+Signals: rclpy's own SIGINT/SIGTERM handlers shut the context down; the loop then ends, the node's
+``shutdown()`` (when it has one) stops its worker, and the node is destroyed. ``kill -USR1 <pid>`` prints
+every thread's Python stack (:func:`enable_stack_dumps`).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from typing import Any, Callable, Sequence
+
+import rclpy
+import rclpy.executors
+import rclpy.logging
+
+SPIN_PERIOD = 0.05          # s: spin_once timeout, how soon the loop notices `until` or a shutdown
+
+
+def make_executor() -> Any:
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except ImportError:  # pragma: no cover - older rclpy
+        return rclpy.executors.SingleThreadedExecutor()
+
+
+def spin(node: Any, until: Callable[[], bool] | None = None, executor: Any = None,
+         period: float = SPIN_PERIOD) -> None:
+    """Spin ``node`` until rclpy shuts down (SIGINT/SIGTERM) or ``until()`` is true."""
+    executor = executor or make_executor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context) and not (until is not None and until()):
+            executor.spin_once(timeout_sec=period)
+    finally:
+        executor.remove_node(node)
+
+
+def enable_stack_dumps() -> None:
+    """``kill -USR1 <pid>`` prints every thread's Python stack to stderr: where a stuck node is stuck.
+
+    The tests send it before killing a node that did not exit in time, so a CI failure shows the hang.
+    """
+    import faulthandler
+    import signal
+    try:
+        faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
+    except (AttributeError, ValueError, RuntimeError):  # pragma: no cover - no SIGUSR1 (Windows) / no stderr
+        pass
+
+
+def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None = None, *,
+             refuse: tuple[type[BaseException], ...] = (ValueError,),
+             describe: Callable[[BaseException], str] = str,
+             until: Callable[[Any], bool] | None = None,
+             foreground: Callable[[Any], None] | None = None,
+             finish: Callable[[Any], int | None] | None = None) -> int:
+    """Run one node process; returns its exit status (for ``sys.exit``).
+
+    * ``factory()`` builds the node after ``rclpy.init``; an exception of a ``refuse`` type is bad input:
+      ``refusing to start: <describe(exc)>`` (fatal, on the logger ``name``) and status 2.
+    * The node spins on :func:`make_executor` until SIGINT/SIGTERM or ``until(node)``.
+    * ``foreground(node)``: the main thread's own work (e.g. the monitor's plot) while the node spins in a
+      background thread; spinning stops when it returns.
+    * ``finish(node)`` runs after spinning, before the node is destroyed; its result is the exit status
+      (None: 0). Without it the status is ``node.exit_code`` when the node has one, else 0.
+    * ``node.shutdown()`` (when defined) runs before ``destroy_node`` in every case.
+    """
+    enable_stack_dumps()
+    rclpy.init(args=list(argv) if argv is not None else sys.argv)
+    try:
+        node = factory()
+    except refuse as exc:
+        rclpy.logging.get_logger(name).fatal(f"refusing to start: {describe(exc)}")
+        rclpy.try_shutdown()
+        return 2
+    code: int | None = 0
+    stop = threading.Event()
+    done = (lambda: stop.is_set() or until(node)) if until is not None else stop.is_set
+    try:
+        try:
+            if foreground is None:
+                spin(node, done)
+            else:
+                spinner = threading.Thread(target=spin, args=(node, done), name=f"{name}_spin", daemon=True)
+                spinner.start()
+                try:
+                    foreground(node)
+                finally:
+                    stop.set()
+                    spinner.join(timeout=2.0)
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            pass
+        stop.set()
+        code = finish(node) if finish is not None else getattr(node, "exit_code", 0)
+    finally:
+        stop.set()
+        if callable(getattr(node, "shutdown", None)):
+            node.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return int(code or 0)
