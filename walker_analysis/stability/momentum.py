@@ -216,6 +216,41 @@ def walk_onto_gait(target: WalkerParams, start: WalkerParams | None = None,
     return GaitState(target, q, sup, stages, abs(periods[-1] - periods[-2]) / periods[-1])
 
 
+def onto_gait_from_neighbour(target: WalkerParams, base: WalkerParams, *, settle_steps: int = 30,
+                             wall_time_limit: float = 120.0) -> tuple[GaitState, str]:
+    """A heel-strike state on ``target``'s gait when it differs from ``base`` in one parameter (a CoM position
+    of Table 5.6): the limit cycle by Newton continuation from the nearest gait already found in this process,
+    else from ``base``'s gait (:func:`walk_onto_gait`), then ``settle_steps`` steps walked on it. Falls back to
+    :func:`walk_onto_gait` of the target; raises GaitNotReached with every reason. Returns (state, method).
+    """
+    from . import continuation as C
+    from .limit_cycle import nontrivial_multipliers
+    try:
+        name = C.differing_field(base, target)
+        state = support = None
+        if C.nearest_gait(target, name or "com_distance") is None:
+            g = walk_onto_gait(base, settle_steps=10, wall_time_limit=wall_time_limit)
+            state, support = g.state, g.support
+        cycle = C.gait_by_continuation(target, base, state, support, wall_time_limit=wall_time_limit)
+    except (C.GaitNotFound, GaitNotReached, ValueError) as exc:
+        reason = f"Newton continuation from {base.name}: {exc}"
+    else:
+        sim = _walk(target, cycle.fixed_point, (0, True), settle_steps, max(120.0, 3.0 * settle_steps))
+        if sim.fell is None and len(sim.steps) >= settle_steps:
+            periods = [s.step_period for s in sim.steps[-3:]]
+            q, sup = sim.handoff()
+            return (GaitState(target, q, sup, 0, abs(periods[-1] - periods[-2]) / periods[-1]),
+                    f"Newton continuation in {name} from the nearest gait found (period {cycle.period:.5f} s, "
+                    f"max |mu| {float(np.max(np.abs(nontrivial_multipliers(cycle.poincare_multipliers)))):.4f})")
+        reason = (f"{target.name}: the continued cycle (period {cycle.period:.5f} s) fell while settling: "
+                  f"{sim.fell or f'only {len(sim.steps)} steps'}")
+    try:
+        g = walk_onto_gait(target, settle_steps=settle_steps, wall_time_limit=wall_time_limit)
+    except GaitNotReached as exc:
+        raise GaitNotReached(f"{reason}; walking from table5_1: {exc}") from exc
+    return g, f"walked by continuation from table5_1 in {g.stages} stages ({reason})"
+
+
 # ---------------------------------------------------------------------------------------------------------
 # one step
 
@@ -304,15 +339,22 @@ def evaluate_momentum(payload: dict) -> dict:
         params = params_from_payload(payload)
     except (KeyError, TypeError, ValueError, FileNotFoundError) as exc:
         return {"outcome": "bad_input", "error": f"{type(exc).__name__}: {exc}"}
+    settle_steps = int(payload.get("settle_steps", 30))
+    wall_time_limit = float(payload.get("wall_time_limit", 120.0))
+    base = params_from_payload({"params": payload["params"]}) if payload.get("overrides") else None
     try:
-        gait_state = walk_onto_gait(params, settle_steps=int(payload.get("settle_steps", 30)),
-                                    wall_time_limit=float(payload.get("wall_time_limit", 120.0)))
+        if base is not None and not np.array_equal(base.as_array(), params.as_array()):
+            gait_state, method = onto_gait_from_neighbour(params, base, settle_steps=settle_steps,
+                                                          wall_time_limit=wall_time_limit)
+        else:
+            gait_state = walk_onto_gait(params, settle_steps=settle_steps, wall_time_limit=wall_time_limit)
+            method = f"walked by continuation from table5_1 in {gait_state.stages} stages"
     except GaitNotReached as exc:
         return {"outcome": "fell", "error": str(exc), "wall_s": time.perf_counter() - start}
     step = step_momentum(gait_state, float(payload.get("sample_rate", 20000.0)))
     n = int(payload.get("trace_points", 400))
     idx = _trace_indices(step, n)
-    return {"outcome": "ok", **step.summary(), "continuation_stages": gait_state.stages,
+    return {"outcome": "ok", **step.summary(), "continuation_stages": gait_state.stages, "gait_method": method,
             "step_change": gait_state.step_change, "wall_s": time.perf_counter() - start,
             "trace": {"t": step.time[idx].tolist(), "angular_momentum": step.angular_momentum[idx].tolist(),
                       "torque": step.torque[idx].tolist()}}

@@ -299,16 +299,55 @@ class SectionOracle:
 def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_state: np.ndarray | None = None,
                start_support: tuple[int, bool] | None = None, *, settle_steps: int = 30,
                stages: int = 8) -> tuple[np.ndarray, tuple[int, bool]]:
-    """A heel-strike state on ``target``'s gait (Simulator.handoff). Walks ``start`` (default: the target
-    itself) from ``start_state`` (default: its own initial condition, else Table 5.1's (5.1)) for
-    ``settle_steps``, then, if the target differs, by continuation (5.2) in ``stages`` stages.
-    Raises POIError when the walker falls (the Table 5.5 walker has no gait reached this way at b/l = 16 %).
+    """A heel-strike state on ``target``'s gait (as Simulator.handoff gives it).
+
+    The target itself (no ``start``, or an equal one): walked from ``start_state`` (default: its own initial
+    condition, else Table 5.1's (5.1)) for ``settle_steps``. A ``start`` differing in one parameter (a CoM
+    position of Table 5.6): the limit cycle by Newton continuation in that parameter
+    (:func:`.continuation.gait_by_continuation`) from the nearest gait already found in this process, else
+    from ``start``'s gait walked as above; the returned state is the cycle's fixed point on the heel-strike
+    section, support (leg 1, double). Only if that fails, continuation (5.2) by walking in ``stages`` stages.
+    Raises POIError (with every reason) when no gait is reached.
     """
     from walker_sim.continuation import continue_gait
+
+    from . import continuation as C
+
+    base = start or target
+    if base is target or np.array_equal(base.as_array(), target.as_array()):
+        return _settled(base, start_state, start_support, settle_steps)
+    reasons = []
+    state: np.ndarray | None = None
+    support: tuple[int, bool] | None = None
+    try:
+        name = C.differing_field(base, target)
+    except ValueError as exc:
+        name = None
+        reasons.append(str(exc))
+    if name is not None:
+        if C.nearest_gait(target, name) is None:
+            state, support = _settled(base, start_state, start_support, settle_steps)
+        try:
+            cycle = C.gait_by_continuation(target, base, state, support)
+            return cycle.fixed_point.copy(), (0, True)
+        except C.GaitNotFound as exc:
+            reasons.append(f"Newton continuation: {exc}")
+    if state is None:
+        state, support = _settled(base, start_state, start_support, settle_steps)
+    result = continue_gait(base, target, initial_state=state, initial_support=support,
+                           stages=stages, steps_per_stage=settle_steps)
+    if result.fell is not None or result.support is None:
+        reasons.append(f"walking in {stages} stages: {result.fell}")
+        raise POIError(f"no gait at {target.name} (b = {target.com_distance:g} m) by continuation from "
+                       f"b = {base.com_distance:g} m: " + "; ".join(reasons))
+    return result.state, result.support
+
+
+def _settled(base: WalkerParams, start_state: np.ndarray | None, start_support: tuple[int, bool] | None,
+             settle_steps: int) -> tuple[np.ndarray, tuple[int, bool]]:
     from walker_sim.params import load_params
 
     from .seed import SeedError, seed_from_params, settle
-    base = start or target
     if start_state is None:
         start_state = (base.initial_state_hunt_crossley if base.initial_state_hunt_crossley is not None
                        else load_params("table5_1").initial_state_hunt_crossley)
@@ -316,11 +355,5 @@ def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_st
         seed = settle(seed_from_params(base, state=start_state, support=start_support), steps=settle_steps)
     except SeedError as exc:
         raise POIError(str(exc)) from exc
-    if base is target or np.array_equal(base.as_array(), target.as_array()):
-        return seed.state, seed.support
-    result = continue_gait(base, target, initial_state=seed.state, initial_support=seed.support,
-                           stages=stages, steps_per_stage=settle_steps)
-    if result.fell is not None or result.support is None:
-        raise POIError(f"no gait at {target.name} (b = {target.com_distance:g} m) by continuation from "
-                       f"b = {base.com_distance:g} m: {result.fell}")
-    return result.state, result.support
+    assert seed.support is not None
+    return seed.state, seed.support
