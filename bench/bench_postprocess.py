@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from walker_analysis.bags import open_bag
+from walker_daq.bags import open_bag
 from walker_analysis.postprocess.process import process_trial
 from walker_analysis.postprocess.synthetic import Segment, make_messy_trial
 from walker_analysis.postprocess.tables import write_trial_tables

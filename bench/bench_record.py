@@ -2,7 +2,7 @@
 
 A publisher process publishes walker/encoders, walker/accelerometer, walker/inclinometer and
 walker/ground_truth/state at ``--rate`` Hz each (header.stamp = start + k/rate exactly, so every
-missing message is found), the recorder (walker_analysis.recorder_node, a separate process) records
+missing message is found), the recorder (walker_daq.nodes.recorder_node, a separate process) records
 them, and this script samples the recorder's RSS and CPU time. At the end it reads the bag back and
 prints, per topic, published / recorded / missing, the recorder's own ``messages_lost`` report, RSS
 (first sample after warm-up, max, last, slope of a linear fit over the second half), bag size and
@@ -144,7 +144,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_record_"))
     bag = Path(args.out) if args.out else tmp / "bag"
     rec_log = open(tmp / "recorder.log", "w+")
-    recorder = subprocess.Popen([sys.executable, "-m", "walker_analysis.recorder_node", "--ros-args",
+    recorder = subprocess.Popen([sys.executable, "-m", "walker_daq.nodes.recorder_node", "--ros-args",
                                  "-p", f"output:={bag}", "-p", f"storage:={args.storage}",
                                  "-p", "topics:=[" + ",".join(TOPICS) + "]", "-p", "record_walker_types:=false",
                                  "-p", "sim_node:=''", "-p", "trial_label:=bench"],

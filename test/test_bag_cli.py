@@ -16,10 +16,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import test_bag_support as S  # noqa: E402
 
-from walker_analysis.bags.cli import main as cli  # noqa: E402
-from walker_analysis.bags.metadata import TrialMetadata  # noqa: E402
-from walker_analysis.bags.progress import Progress  # noqa: E402
-from walker_analysis.bags.reader import open_bag  # noqa: E402
+from walker_daq.bag_cli import main as cli  # noqa: E402
+from walker_daq.bags.metadata import TrialMetadata  # noqa: E402
+from walker_daq.bags.progress import Progress  # noqa: E402
+from walker_daq.bags.reader import open_bag  # noqa: E402
 
 T0 = 1_700_000_000 * 10**9
 
@@ -211,8 +211,8 @@ def test_console_scripts_and_ros2_run_executables_are_declared():
     from install_ament_files import setup_kwargs
     kwargs = setup_kwargs(S.ROOT)
     scripts = kwargs['entry_points']['console_scripts']
-    for entry in ('walker-record = walker_analysis.recorder_node:main', 'walker-replay = walker_analysis.bags.replay_node:main',
-                  'walker-bag = walker_analysis.bags.cli:main'):
+    for entry in ('walker-record = walker_daq.nodes.recorder_node:main', 'walker-replay = walker_daq.nodes.replay_node:main',
+                  'walker-bag = walker_daq.bag_cli:main'):
         assert entry in scripts
     lib = dict(kwargs['data_files'])['lib/walker_analysis']
     for name in ('scripts/record', 'scripts/replay', 'scripts/bag'):

@@ -23,12 +23,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import test_bag_support as S  # noqa: E402
 
-from walker_analysis.bags import mcap_scan  # noqa: E402
-from walker_analysis.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata, parse_started_detail  # noqa: E402
+from walker_daq.bags import mcap_scan  # noqa: E402
+from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata, parse_started_detail  # noqa: E402
 from walker_daq.contract import event_detail  # noqa: E402
-from walker_analysis.bags.reader import BagError, open_bag  # noqa: E402
-from walker_analysis.bags.repair import repair_bag  # noqa: E402
-from walker_analysis.bags.writer import BagWriteError, BagWriter  # noqa: E402
+from walker_daq.bags.reader import BagError, open_bag  # noqa: E402
+from walker_daq.bags.repair import repair_bag  # noqa: E402
+from walker_daq.bags.writer import BagWriteError, BagWriter  # noqa: E402
 
 VENV_SHARE = Path(sys.prefix) / 'share'
 
@@ -367,7 +367,7 @@ def test_existing_and_unwritable_paths(tmp_path):
 
 
 def test_disk_full_stops_with_a_clear_error_and_keeps_the_bag(tmp_path, stream, monkeypatch):
-    from walker_analysis.bags import writer as writer_mod
+    from walker_daq.bags import writer as writer_mod
     w = BagWriter(tmp_path / 'bag', flush_period=1e9)
     for topic, typ, stamp, data in stream[:400]:
         if topic not in w.topics:
@@ -402,7 +402,7 @@ def test_file_size_limit_in_a_real_process(tmp_path):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (1_500_000, 1_500_000))
         import test_bag_support as S
-        from walker_analysis.bags.writer import BagWriter, BagWriteError
+        from walker_daq.bags.writer import BagWriter, BagWriteError
         w = BagWriter(sys.argv[1], flush_period=0.0)
         n = 0
         try:

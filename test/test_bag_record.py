@@ -1,6 +1,6 @@
 """The recorder node over real DDS: clean stops, SIGKILL, disk full, unwritable output, wrong types.
 
-The recorder runs as a subprocess (walker_analysis.recorder_node) on the test's domain id; the test
+The recorder runs as a subprocess (walker_daq.nodes.recorder_node) on the test's domain id; the test
 publishes from an in-process rclpy node: the CDR bytes serialized here are published raw, so the bag
 must hold exactly them (plus the padding to a multiple of 4 bytes that DDS adds on the wire), with
 header.stamp as the bag timestamp.
@@ -19,18 +19,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import test_bag_support as S  # noqa: E402
 
-from walker_analysis.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata  # noqa: E402
-from walker_analysis.bags.reader import open_bag  # noqa: E402
-from walker_analysis.bags.repair import repair_bag  # noqa: E402
+from walker_daq import contract  # noqa: E402
+from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata  # noqa: E402
+from walker_daq.bags.reader import open_bag  # noqa: E402
+from walker_daq.bags.repair import repair_bag  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
 
 def make_publishers(node, topics):
     """Publishers of the (bag) topics, relative: in the node's namespace."""
-    from walker_analysis.recorder_node import EVENT_QOS, SENSOR_QOS, msg_class
-    return {t: node.create_publisher(msg_class(S.TYPES[t]), t.lstrip('/'), EVENT_QOS if t.endswith(('events', 'steps'))
-                                     else SENSOR_QOS) for t in topics}
+    from walker_sim.ros.messages import msg_class
+    from walker_sim.ros.qos import to_profile
+    return {t: node.create_publisher(msg_class(S.TYPES[t]), t.lstrip('/'), to_profile(contract.by_name(t)))
+            for t in topics}
 
 
 @pytest.fixture
@@ -44,7 +46,8 @@ def started_event(ts, stamp):
         header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=stamp // 10**9,
                                                                             nanosec=stamp % 10**9), frame_id='ramp'),
         event='started', step_index=0,
-        detail='model impact, parameters trial_L2, initial state [0.2, -0.2, -1.7, -0.7]')
+        detail=contract.event_detail('model impact, parameters trial_L2', model='impact', params='trial_L2',
+                                     initial_state=[0.2, -0.2, -1.7, -0.7]))
     return bytes(ts.serialize_cdr(msg, 'walker_msgs/msg/TrialEvent'))
 
 
@@ -191,7 +194,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path, ros_node, rclpy_context
 
 RLIMIT_WRAPPER = ('import resource, runpy, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); '
                   'resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv.pop(1)),) * 2); '
-                  'sys.argv[0] = "walker-record"; runpy.run_module("walker_analysis.recorder_node", run_name="__main__")')
+                  'sys.argv[0] = "walker-record"; runpy.run_module("walker_daq.nodes.recorder_node", run_name="__main__")')
 
 
 def test_disk_full_stops_recording_but_not_the_node(tmp_path, ros_node, rclpy_context, ns):
@@ -274,16 +277,18 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
     """A step-metric topic of the analysis node (any walker_msgs type) is found and recorded; the same names
     outside the recorder's namespace (another rig, another test run on the domain) are not mixed in."""
     from walker_msgs.msg import GaitStep, Inclination
-    from walker_analysis.recorder_node import EVENT_QOS, SENSOR_QOS
+    from walker_sim.ros.qos import to_profile
     bag = tmp_path / 'bag'
     rec = ros_node(S.recorder_cmd(bag, ns=ns), name='recorder')
     rec.wait_for_output('recording /diagnostics', timeout=30, stream='stderr')
     ts = S.store()
     host = S.SpinningNode(rclpy_context, 'test_pub', namespace=ns)
     try:
-        ours = host.node.create_publisher(Inclination, 'walker/inclinometer', SENSOR_QOS)
-        foreign = host.node.create_publisher(Inclination, '/walker/inclinometer', SENSOR_QOS)
-        steps = host.node.create_publisher(GaitStep, 'walker/gait/steps', EVENT_QOS)
+        diag = S.DiagnosticsWatch(host.node, ns)
+        ours = host.node.create_publisher(Inclination, contract.INCLINOMETER.name, to_profile(contract.INCLINOMETER))
+        foreign = host.node.create_publisher(Inclination, contract.INCLINOMETER.bag_name,
+                                             to_profile(contract.INCLINOMETER))
+        steps = host.node.create_publisher(GaitStep, contract.GAIT_STEPS.name, to_profile(contract.GAIT_STEPS))
         S.wait_for(lambda: ('recording %s/walker/gait/steps' % ns) in rec.stderr_text(), 20, 'the step topic')
         S.wait_matched([ours, steps])
         mine = [d for _, _, _, d in S.sensor_stream(5, topics=['/walker/inclinometer'], ts=ts)]
@@ -292,7 +297,10 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
             ours.publish(a)
             foreign.publish(b)
         steps.publish(GaitStep(step_index=7, step_period=0.49))
-        time.sleep(1.5)
+        # the recorder's own count of what it took (its diagnostics), not a guess of how long that takes
+        counts = lambda: diag.last()[2]  # noqa: E731
+        S.wait_for(lambda: counts().get('%s/walker/inclinometer: messages' % ns) == str(len(mine))
+                   and counts().get('%s/walker/gait/steps: messages' % ns) == '1', 20, 'the recorder to take them')
     finally:
         host.close()
     assert rec.stop() == 0

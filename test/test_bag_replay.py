@@ -18,8 +18,8 @@ import conftest  # noqa: E402
 import ros_helpers  # noqa: E402
 import test_bag_support as S  # noqa: E402
 
-from walker_analysis.bags.reader import BagError, open_bag  # noqa: E402
-from walker_analysis.bags.replay import BagReplayer, replay_to_list  # noqa: E402
+from walker_daq.bags.reader import BagError, open_bag  # noqa: E402
+from walker_daq.bags.replay import BagReplayer, replay_to_list  # noqa: E402
 
 T0 = 1_700_000_000 * 10**9
 
@@ -222,7 +222,7 @@ def sim_bag(tmp_path_factory):
     env = ros_helpers.node_env({'ROS_DOMAIN_ID': domain})
     ns = '/tsim%d_%s' % (os.getpid(), os.urandom(4).hex())
     bag = tmp_path_factory.mktemp('sim') / 'trial'
-    rec = ros_helpers.start_node(S.node_cmd('walker_analysis.recorder_node', 'output:=%s' % bag,
+    rec = ros_helpers.start_node(S.node_cmd('walker_daq.nodes.recorder_node', 'output:=%s' % bag,
                                             'flush_period:=0.25', ns=ns), name='recorder', env=env)
     sim = None
     try:

@@ -25,7 +25,7 @@ TYPES = {
 
 
 def store():
-    from walker_analysis.bags.typestore import walker_typestore
+    from walker_daq.bags.typestore import walker_typestore
     return walker_typestore()
 
 
@@ -85,8 +85,8 @@ def to_plain(obj):
 
 def write_bag(path, messages, storage='mcap', close=True, metadata=None, **kwargs):
     """Write [(topic, msgtype, stamp, data)] with BagWriter; close=False leaves it as a crash would (flushed)."""
-    from walker_analysis.bags.metadata import CUSTOM_DATA_KEY
-    from walker_analysis.bags.writer import BagWriter, default_qos
+    from walker_daq.bags.metadata import CUSTOM_DATA_KEY
+    from walker_daq.bags.writer import BagWriter, default_qos
     custom = {CUSTOM_DATA_KEY: metadata.to_json()} if metadata is not None else None
     w = BagWriter(path, storage=storage, custom_data=custom, **kwargs)
     for topic, msgtype, stamp, data in messages:
@@ -101,7 +101,7 @@ def write_bag(path, messages, storage='mcap', close=True, metadata=None, **kwarg
 
 
 def read_all(path, topics=None):
-    from walker_analysis.bags.reader import open_bag
+    from walker_daq.bags.reader import open_bag
     with open_bag(path) as bag:
         return [(m.topic, m.timestamp, m.data) for m in bag.messages(topics)]
 
@@ -118,11 +118,11 @@ def node_cmd(module, *params, ns=None, ros_args=()):
 
 
 def recorder_cmd(output, *params, ns=None):
-    return node_cmd('walker_analysis.recorder_node', 'output:=%s' % output, "sim_node:=''", *params, ns=ns)
+    return node_cmd('walker_daq.nodes.recorder_node', 'output:=%s' % output, "sim_node:=''", *params, ns=ns)
 
 
 def replay_cmd(bag, *params, ns=None):
-    return node_cmd('walker_analysis.bags.replay_node', 'bag:=%s' % bag, *params, ns=ns)
+    return node_cmd('walker_daq.nodes.replay_node', 'bag:=%s' % bag, *params, ns=ns)
 
 
 class SpinningNode:

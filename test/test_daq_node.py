@@ -27,7 +27,7 @@ import pytest
 import yaml
 
 import ros_helpers
-from walker_daq.config import load_config, load_config_dict
+from walker_daq.rig.config import load_config, load_config_dict
 
 CFG = load_config()
 FS = CFG.board.sample_rate
@@ -575,10 +575,10 @@ def test_bad_parameters_are_refused_at_start(ros_node, tmp_path):
 
 def test_bag_source_plays_a_recorded_trial_as_if_live(ros_node, rclpy_context, tmp_path, unique_name):
     """``-p source:=bag -p bag:=<path>``: the bag's sensor topics at the recorded spacing, restamped to now."""
-    pytest.importorskip('walker_analysis.bags.replay', reason='the bag issue has not built its replay engine')
+    pytest.importorskip('walker_daq.bags.replay', reason='the bag issue has not built its replay engine')
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu, JointState
-    from walker_analysis.bags.writer import BagWriter
+    from walker_daq.bags.writer import BagWriter
     from walker_msgs.msg import Inclination
 
     bag = tmp_path / 'trial_bag'

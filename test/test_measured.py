@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from walker_analysis.bags.reader import open_bag
+from walker_daq.bags.reader import open_bag
 from walker_analysis.stability import cli
 from walker_analysis.stability.measured import (ROSENSTEIN_RELATIVE_TOLERANCE, Sections, evaluate_measured,
                                                 heel_strike_map, model_floquet_multipliers, multiplier_tolerance,

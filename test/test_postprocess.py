@@ -24,7 +24,7 @@ from walker_analysis.postprocess.synthetic import ENCODERS, INCLINOMETER, Segmen
 from walker_analysis.postprocess.tables import trial_summary
 from walker_analysis.postprocess.trial import TrialError, load_trial
 from walker_analysis.postprocess.sections import Section
-from walker_analysis.bags.metadata import TrialMetadata
+from walker_daq.bags.metadata import TrialMetadata
 from walker_sim.gait import StepRecord
 from walker_sim.params import load_params
 from walker_sim.simulation import simulate

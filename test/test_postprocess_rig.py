@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from walker_analysis.bags.reader import open_bag
+from walker_daq.bags.reader import open_bag
 from walker_analysis.postprocess.process import process_trial
 from walker_analysis.postprocess.rig_synthetic import (ACCELEROMETER, DEFAULT_SCENARIO, ENCODERS, INCLINOMETER,
                                                        write_rig_trial)

@@ -208,8 +208,8 @@ def test_cycle_cli_writes_results_and_types_failures(tmp_path):
 
 def test_cycle_from_a_recorded_trial_bag(tmp_path):
     # "I recorded this trial" -> "how stable is this gait" in one command
-    from walker_analysis.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata
-    from walker_analysis.bags.writer import BagWriter
+    from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata
+    from walker_daq.bags.writer import BagWriter
     from walker_analysis.stability.cli import main
     meta = TrialMetadata(trial_label="L#4", source="simulation")
     meta.set_params("trial_L4")

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from walker_analysis.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata
-from walker_analysis.bags.writer import BagWriter
+from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata
+from walker_daq.bags.writer import BagWriter
 from walker_analysis.stability.seed import SeedError, seed_from_bag, seed_from_params, settle
 from walker_sim.params import load_params
 

@@ -151,9 +151,10 @@ CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", CLOCK_QOS, "", "sim time, s",
 TOPICS: tuple[Topic, ...] = (ENCODERS, ACCELEROMETER, INCLINOMETER, GROUND_TRUTH_STATE, GROUND_TRUTH_STEPS,
                              EVENTS, GAIT_STEPS, GAIT_SUMMARY, TRIAL_METADATA, DIAGNOSTICS, CLOCK)
 SENSOR_TOPICS: tuple[Topic, ...] = (ENCODERS, ACCELEROMETER, INCLINOMETER)   # the rig's and the sim's alike
-# topics whose messages carry a header.stamp (the recorder stores that stamp, not the arrival time)
+# topics whose header.stamp is the sample / event time of the trial (the recorder stores that stamp as the bag
+# timestamp, not the arrival time: its default header_stamp_topics); the analysis outputs are stamped on receipt
 HEADER_STAMPED: tuple[Topic, ...] = (ENCODERS, ACCELEROMETER, INCLINOMETER, GROUND_TRUTH_STATE,
-                                     GROUND_TRUTH_STEPS, EVENTS, GAIT_STEPS, GAIT_SUMMARY)
+                                     GROUND_TRUTH_STEPS, EVENTS)
 
 RESET = Service("walker/reset", "walker_msgs/srv/ResetSimulation", "sim")
 CALIBRATE_ENCODERS = Service("walker/calibrate_encoders", "std_srvs/srv/Trigger", "daq")

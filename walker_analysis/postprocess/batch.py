@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
-from ..bags.reader import BagError
+from walker_daq.bags.reader import BagError
 from .process import TrialResult, process_trial
 from .sections import SectionCriteria
 from .selection import TrialSelection, save_selection

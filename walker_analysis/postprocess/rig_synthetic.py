@@ -36,9 +36,9 @@ from walker_daq.emulated_board import EmulatedRig, EmulatorSettings, VirtualCloc
 from walker_sim.gait import StepRecord
 from walker_sim.params import WalkerParams
 
-from ..bags.metadata import METADATA_TOPIC, TrialMetadata, software_info
-from ..bags.typestore import walker_typestore
-from ..bags.writer import BagWriter, default_qos
+from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata, software_info
+from walker_daq.bags.typestore import walker_typestore
+from walker_daq.bags.writer import BagWriter, default_qos
 
 ENCODERS, ACCELEROMETER, INCLINOMETER = "/walker/encoders", "/walker/accelerometer", "/walker/inclinometer"
 EVENTS = "/walker/events"

@@ -11,7 +11,7 @@ A trial is a list of segments, as an operator makes them on the ramp (thesis 3.5
 
 The samples go through :class:`walker_sim.sensors.SensorModel` (encoder quantisation, accelerometer noise and
 ADC steps, X3M inclinometer) at ``sample_rate``, the X3M gets an uncalibrated mounting offset, and the
-topics of the README's contract are written with the project's :class:`~walker_analysis.bags.BagWriter`,
+topics of the README's contract are written with the project's :class:`~walker_daq.bags.BagWriter`,
 with the trial metadata (walker parameters, ``source: simulation``). The ground truth (every simulated step,
 with trial times) is returned, not stored in the bag.
 """
@@ -30,8 +30,8 @@ from walker_sim.params import WalkerParams, load_params
 from walker_sim.sensors import SensorConfig, SensorModel
 from walker_sim.simulation import SAMPLE_WIDTH, Simulator
 
-from ..bags.metadata import METADATA_TOPIC, TrialMetadata, software_info
-from ..bags.writer import BagWriter, default_qos
+from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata, software_info
+from walker_daq.bags.writer import BagWriter, default_qos
 
 ENCODERS, ACCELEROMETER, INCLINOMETER = "/walker/encoders", "/walker/accelerometer", "/walker/inclinometer"
 EPOCH_S = 1_700_000_000          # bag start, s since the epoch (any fixed value)
@@ -169,7 +169,7 @@ def write_trial_bag(path: Path | str, times: np.ndarray, encoder_angles: np.ndar
                     inclination: np.ndarray, metadata: TrialMetadata | None,
                     topics: Sequence[str] = (ENCODERS, ACCELEROMETER, INCLINOMETER)) -> Path:
     """Write sensor arrays (times in s from the bag start, SI units) as a trial bag with the contract's topics."""
-    from ..bags.typestore import walker_typestore
+    from walker_daq.bags.typestore import walker_typestore
     store = walker_typestore()
     T = store.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]

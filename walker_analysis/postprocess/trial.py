@@ -18,8 +18,8 @@ import numpy as np
 from walker_sim.gait import lead_trail_angles
 from walker_sim.params import ParameterError, WalkerParams, params_from_mapping, validate
 
-from ..bags.metadata import TrialMetadata
-from ..bags.reader import BagError, open_bag
+from walker_daq.bags.metadata import TrialMetadata
+from walker_daq.bags.reader import BagError, open_bag
 from ..gait import WalkerGeometry, inner_leg_angle
 
 ENCODERS, ACCELEROMETER, INCLINOMETER = "/walker/encoders", "/walker/accelerometer", "/walker/inclinometer"

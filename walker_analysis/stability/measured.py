@@ -330,7 +330,7 @@ def write_disturbed_trial_bag(path: str | Path, trial: DisturbedTrial, params: W
                               sensor_config: SensorConfig | None = None, label: str = "disturbed",
                               simulation: dict[str, Any] | None = None) -> Path:
     """The trial's sensor readings as a trial bag with trial metadata (source: simulation)."""
-    from ..bags.metadata import TrialMetadata, software_info
+    from walker_daq.bags.metadata import TrialMetadata, software_info
     from ..postprocess.synthetic import write_trial_bag
     out = sensor_readings(trial.rows, params, sample_rate, sensor_config)
     meta = TrialMetadata(trial_label=label, source="simulation", software=software_info(),

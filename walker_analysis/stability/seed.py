@@ -66,7 +66,7 @@ def seed_from_bag(path: str | Path, model: str | None = None) -> StudySeed:
 
     A rig trial has no model state: its parameter set's thesis initial condition is used, noted in ``notes``.
     """
-    from walker_analysis.bags.reader import BagError, open_bag
+    from walker_daq.bags.reader import BagError, open_bag
     try:
         with open_bag(path) as reader:
             meta = reader.trial_metadata()

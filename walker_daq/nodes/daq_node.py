@@ -2,7 +2,7 @@
 
 A thin node around :class:`walker_daq.acquisition.DaqEngine`: the rig's Quanser Q8 (``source:=hardware``,
 Quanser's HIL Python API, imported only then), the emulated board driven by the walker model
-(``source:=emulated``) or a recorded trial bag (``source:=bag``, :mod:`walker_daq.bag_source`). It publishes
+(``source:=emulated``) or a recorded trial bag (``source:=bag``, :mod:`walker_daq.nodes.bag_source`). It publishes
 exactly what the simulator node (:mod:`walker_sim.nodes.sim_node`) publishes for the sensors, as the topic
 contract (:mod:`walker_daq.contract`) defines them:
 
@@ -215,7 +215,7 @@ class DaqNode(Node):
         return self._emulated_api()
 
     def _bag_source(self, duration: float) -> Any:
-        from walker_daq.bag_source import BagSource, ReplayUnavailable
+        from walker_daq.nodes.bag_source import BagSource, ReplayUnavailable
 
         bag = str(self._value("bag") or "")
         if not bag:

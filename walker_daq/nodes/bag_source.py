@@ -1,13 +1,13 @@
 """The DAQ node's second source: a recorded trial bag, its sensor topics published as if live.
 
-Playback is walker_analysis' replay engine (:class:`walker_analysis.bags.replay.BagReplayer`, the bag
-issue's), imported lazily: without it :func:`replay_engine` raises :class:`ReplayUnavailable`. The three
-sensor topics of the bag (``walker/encoders``, ``walker/accelerometer``, ``walker/inclinometer``; those it
-has) are published on the DAQ node's own publishers with the recorded spacing (``rate_factor`` bag
-seconds per wall second). "As if live": with ``restamp`` (default) every header stamp is shifted by the
-same amount so that the first message carries the time playback started (the relative timing, and
-everything else in the messages, is exactly as recorded); without it the recorded bytes are published
-unchanged. ``wait_for_subscribers`` (s) holds playback until every played topic has a subscriber.
+Playback is the replay engine of the bags package (:class:`walker_daq.bags.replay.BagReplayer`), imported
+when a bag source is made: without rosbags :func:`replay_engine` raises :class:`ReplayUnavailable`. The three
+sensor topics of the contract (:data:`walker_daq.contract.SENSOR_TOPICS`; those the bag has) are published
+on the DAQ node's own publishers with the recorded spacing (``rate_factor`` bag seconds per wall second).
+"As if live": with ``restamp`` (default) every header stamp is shifted by the same amount so that the first
+message carries the time playback started (the relative timing, and everything else in the messages, is
+exactly as recorded); without it the recorded bytes are published unchanged. ``wait_for_subscribers`` (s)
+holds playback until every played topic has a subscriber.
 """
 
 from __future__ import annotations
@@ -16,11 +16,12 @@ import threading
 import time
 from typing import Any, Callable
 
-from .calibration import CalibrationError
-from .health import ERROR, OK, DiagItem
+from walker_daq import contract
+from walker_daq.rig.calibration import CalibrationError
+from walker_daq.rig.health import ERROR, OK, DiagItem
 
-SENSOR_TOPICS = ("/walker/encoders", "/walker/accelerometer", "/walker/inclinometer")
-NOT_AVAILABLE = "not yet available: the bag replay engine (issue 5) is not built yet"
+SENSOR_TOPICS = tuple(t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
+NOT_AVAILABLE = "not available: the bag reader (walker_daq.bags, rosbags) cannot be imported"
 
 
 class ReplayUnavailable(RuntimeError):
@@ -28,10 +29,10 @@ class ReplayUnavailable(RuntimeError):
 
 
 def replay_engine() -> tuple[Any, Any, type]:
-    """(open_bag, BagReplayer, BagError) of walker_analysis.bags, or ReplayUnavailable."""
+    """(open_bag, BagReplayer, BagError) of walker_daq.bags, or ReplayUnavailable."""
     try:
-        from walker_analysis.bags.reader import BagError, open_bag
-        from walker_analysis.bags.replay import BagReplayer
+        from walker_daq.bags.reader import BagError, open_bag
+        from walker_daq.bags.replay import BagReplayer
     except ImportError as exc:
         raise ReplayUnavailable(f"{NOT_AVAILABLE} ({exc})") from exc
     return open_bag, BagReplayer, BagError

@@ -1,9 +1,9 @@
 """Replay engine: paced playback of a bag's messages through callbacks (no ROS needed here).
 
-Used by the replay node (:mod:`walker_analysis.bags.replay_node`, ``walker-replay``) and meant for the
+Used by the replay node (:mod:`walker_daq.nodes.replay_node`, ``walker-replay``) and meant for the
 DAQ node's ``source:=bag``. API::
 
-    from walker_analysis.bags.replay import BagReplayer
+    from walker_daq.bags.replay import BagReplayer
 
     replayer = BagReplayer(path, topics=None, rate_factor=1.0, loop=False, start_offset=0.0, duration=None)
     replayer.topics            # {"/walker/encoders": TopicInfo(msgtype, count, qos, ...), ...} (the selection)
@@ -14,9 +14,9 @@ DAQ node's ``source:=bag``. API::
     replayer.stats                           # ReplayStats: published (per topic), loops, max_late_s, ...
 
 * ``path``: bag directory or ``.mcap``/``.db3`` file (recorded here or by any rosbag2 tool), or an open
-  :class:`~walker_analysis.bags.reader.BagReader`. Damaged bags play up to their damage (with a warning).
+  :class:`~walker_daq.bags.reader.BagReader`. Damaged bags play up to their damage (with a warning).
 * ``topics``: names to play (``"walker/encoders"`` or ``"/walker/encoders"``); None = all topics.
-  A name the bag lacks raises :class:`~walker_analysis.bags.reader.BagError` (naming the bag and its topics).
+  A name the bag lacks raises :class:`~walker_daq.bags.reader.BagError` (naming the bag and its topics).
 * ``expected_types``: ``{topic: "sensor_msgs/msg/JointState", ...}``: raise BagError when the bag has
   one of these topics with another type (a DAQ source expecting the contract's types should pass them).
 * ``rate_factor``: bag seconds per wall second (0.1 = ten times slower); ``0`` or ``math.inf`` = as fast

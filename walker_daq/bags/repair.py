@@ -1,6 +1,6 @@
 """``walker-bag repair``: make a bag that was not closed (SIGKILL, power loss, disk full) well-formed again.
 
-* **mcap**: the file is scanned from the start (:mod:`walker_analysis.bags.mcap_scan`); an incomplete
+* **mcap**: the file is scanned from the start (:mod:`walker_daq.bags.mcap_scan`); an incomplete
   last record is cut off, the message indexes of the last chunk are regenerated if they are missing,
   and a data-end record, the rosbag2 metadata record, the summary and the footer are appended
   (the equivalent of ``ros2 bag reindex`` plus mcap's ``recover``).
@@ -30,9 +30,12 @@ from ruamel.yaml import YAML
 
 from . import mcap_scan
 from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC
-from .reader import BagError
+from .storage import BagError
 from .typestore import register_bag_types, walker_typestore
-from .writer import RESERVE_NAME
+
+# The writer's disk-space reserve (BagWriter, released when the disk fills up); a bag that was not closed
+# may still hold it, and repair removes it. Defined here, below the writer (writer -> repair, never back).
+RESERVE_NAME = ".space_reserve"
 
 
 @dataclass

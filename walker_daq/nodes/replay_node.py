@@ -18,7 +18,7 @@ Bag topics are published relative to the node's namespace (``/walker/encoders`` 
 ``/replay/walker/encoders`` with ``-r __ns:=/replay``; unchanged in the root namespace); ``/clock`` stays
 global.
 
-The node is a thin wrapper around :class:`walker_analysis.bags.replay.BagReplayer`; other nodes
+The node is a thin wrapper around :class:`walker_daq.bags.replay.BagReplayer`; other nodes
 (the DAQ node's bag source) can use that engine directly, or :func:`make_publishers` + the engine.
 """
 
@@ -38,34 +38,35 @@ try:
     from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
     from rclpy.clock import Clock as RosClock, ClockType
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import SetBool, Trigger
 except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-replay needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`.")
 
-from walker_sim.ros_spin import enable_stack_dumps
-from .reader import BagError, TopicInfo
-from .replay import BagReplayer, ReplayStats
+from walker_daq import contract as C
+from walker_daq.bags.reader import BagError, TopicInfo
+from walker_daq.bags.replay import BagReplayer, ReplayStats
+from walker_sim.ros.messages import msg_class
+from walker_sim.ros.node import enable_stack_dumps
+from walker_sim.ros.qos import to_profile
 
 
-def qos_for(info: TopicInfo) -> QoSProfile:
-    """The QoS to publish a recorded topic with: its first offered profile (rosbag2 play does the same)."""
+def qos_for(info: TopicInfo) -> C.QosSpec:
+    """The QoS to publish a recorded topic with: its first offered profile (rosbag2 play does the same);
+    the contract's profile when the bag has none (depth at least 10)."""
     if not info.qos:
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        known = C.by_name(info.name)
+        return known.qos if known else C.SENSOR_QOS
     q = info.qos[0]
     durab = getattr(q.durability, "name", "VOLATILE").upper()
     rel = getattr(q.reliability, "name", "RELIABLE").upper()
-    depth = int(q.depth) if int(q.depth) > 0 else 1000
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(depth, 10),
-                      reliability=ReliabilityPolicy.BEST_EFFORT if rel == "BEST_EFFORT" else ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durab == "TRANSIENT_LOCAL"
-                      else DurabilityPolicy.VOLATILE)
+    depth = int(q.depth) if int(q.depth) > 0 else C.SENSOR_QOS.depth
+    return C.QosSpec(C.BEST_EFFORT if rel == "BEST_EFFORT" else C.RELIABLE, max(depth, 10),
+                     C.TRANSIENT_LOCAL if durab == "TRANSIENT_LOCAL" else C.VOLATILE)
 
 
 def make_publishers(node: Node, topics: dict[str, TopicInfo], logger: Any = None) -> dict[str, Any]:
     """rclpy publishers for the recorded topics (those whose message type is installed)."""
-    from walker_analysis.recorder_node import msg_class
     pubs = {}
     for topic, info in topics.items():
         try:
@@ -75,7 +76,7 @@ def make_publishers(node: Node, topics: dict[str, TopicInfo], logger: Any = None
                 logger.warning(f"not replaying {topic}: message type {info.msgtype} is not installed")
             continue
         # relative: in the node's namespace (the recorder stores names relative to its own namespace)
-        pubs[topic] = node.create_publisher(cls, topic.lstrip("/"), qos_for(info))
+        pubs[topic] = node.create_publisher(cls, topic.lstrip("/"), to_profile(qos_for(info)))
     return pubs
 
 
@@ -115,8 +116,8 @@ class ReplayNode(Node):
         if p("paused"):
             self.replayer.pause()      # now: a resume that comes before playback starts must not be lost
         self.pubs = make_publishers(self, self.replayer.topics, self.get_logger())
-        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if p("clock") else None
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_clock = self.create_publisher(Clock, C.CLOCK.name, to_profile(C.CLOCK)) if p("clock") else None
+        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS.name, to_profile(C.DIAGNOSTICS))
         self.create_service(Trigger, "~/pause", self._srv_pause)
         self.create_service(Trigger, "~/resume", self._srv_resume)
         self.create_service(SetBool, "~/set_paused", self._srv_set_paused)

@@ -8,7 +8,7 @@
   transaction committed, every ``flush_period`` seconds (default 0.5 s) and at every
   :meth:`BagWriter.flush`. After a SIGKILL the file holds everything up to the last flush; the mcap
   file then lacks its summary/footer and the bag its ``metadata.yaml``: ``walker-bag repair`` (or
-  :func:`walker_analysis.bags.repair.repair_bag`) rebuilds both, and the readers of this package read
+  :func:`walker_daq.bags.repair.repair_bag`) rebuilds both, and the readers of this package read
   such a bag without repair (with a warning).
 * **Write-through, bounded memory.** Nothing but the current chunk (< 1 MiB + one flush period) and
   one chunk-index entry per closed chunk is held in memory.
@@ -18,9 +18,9 @@
   data written before the failure stays readable.
 
 Message definitions and RIHS01 type hashes of every topic go into the bag (mcap schemas, sqlite3
-``message_definitions``, ``metadata.yaml``), from a typestore (:mod:`walker_analysis.bags.typestore`).
+``message_definitions``, ``metadata.yaml``), from a typestore (:mod:`walker_daq.bags.typestore`).
 Trial metadata goes into ``metadata.yaml`` ``custom_data`` (via ``Writer.set_custom_data``, rosbags
->= 0.10) -- see :mod:`walker_analysis.bags.metadata` for the latched-topic copy.
+>= 0.10) -- see :mod:`walker_daq.bags.metadata` for the latched-topic copy.
 """
 
 from __future__ import annotations
@@ -38,10 +38,12 @@ from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
+from walker_daq.contract import QosSpec
+
+from .repair import RESERVE_NAME, repair_bag
 from .typestore import walker_typestore
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-RESERVE_NAME = ".space_reserve"
 RESERVE_BYTES = 4 << 20
 
 
@@ -88,7 +90,7 @@ class _FlushingSqlite(Sqlite3Writer):
 # The subclasses use rosbags 0.11.x internals (McapWriter.close_chunk/.chunk/.bio, Sqlite3Writer.conn):
 # fail loudly at import time if a rosbags upgrade removed them, instead of silently losing crash safety.
 if not callable(getattr(McapWriter, "close_chunk", None)):  # pragma: no cover
-    raise ImportError("walker_analysis.bags.writer: the installed rosbags lacks McapWriter.close_chunk "
+    raise ImportError("walker_daq.bags.writer: the installed rosbags lacks McapWriter.close_chunk "
                       "(tested with rosbags 0.11.9); pin rosbags as in requirements.txt")
 
 
@@ -97,10 +99,16 @@ class _Writer(Writer):
 
 
 def qos_from_profile(profile: Any) -> Qos:
-    """rosbags Qos from an rclpy QoSProfile (or a Qos, returned unchanged)."""
+    """rosbags Qos from a contract QosSpec, an rclpy QoSProfile, or a Qos (returned unchanged)."""
     if isinstance(profile, Qos):
         return profile
     never = QosTime(0, 0)
+    if isinstance(profile, QosSpec):
+        # as rclpy's QoSProfile of the same spec: deadline/lifespan/lease "never", liveliness system default
+        return Qos(QosHistory.KEEP_LAST if profile.history == "keep_last" else QosHistory.KEEP_ALL, profile.depth,
+                   QosReliability.RELIABLE if profile.reliability == "reliable" else QosReliability.BEST_EFFORT,
+                   QosDurability.TRANSIENT_LOCAL if profile.latched else QosDurability.VOLATILE,
+                   never, never, QosLiveliness.SYSTEM_DEFAULT, never, False)
 
     def dur(d: Any) -> QosTime:
         ns = int(getattr(d, "nanoseconds", 0) or 0)
@@ -296,7 +304,6 @@ class BagWriter:
         self.closed = True
         self._remove_reserve()
         try:   # truncate the half-written tail, write the summary and metadata.yaml
-            from .repair import repair_bag
             repair_bag(self.path, quiet=True)
         except Exception as repair_exc:  # noqa: BLE001
             error.reason += f" (closing it failed too: {repair_exc}; run `walker-bag repair {self.path}` later)"

@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .reader import BagError, open_bag
+from .bags.reader import BagError, open_bag
 
 
 def _fmt_time(ns: int) -> str:
@@ -41,7 +41,7 @@ def _size(paths: list[Path]) -> int:
 
 def _open(args: argparse.Namespace) -> Any:
     """open_bag with a progress bar for the scan of a damaged (unindexed) file."""
-    from .progress import Progress
+    from .bags.progress import Progress
     bar = Progress("scanning", 1.0, enabled=getattr(args, "progress", None), force=bool(getattr(args, "progress", None)))
     try:
         return open_bag(args.bag, progress=lambda done, total: bar.update(done / max(total, 1)))
@@ -88,7 +88,7 @@ def cmd_info(args: argparse.Namespace) -> int:
                     print(f"  {k + ':':15s}{v}")
         else:
             print("trial:     (no trial metadata)")
-        from .progress import Progress
+        from .bags.progress import Progress
         with Progress("reading timestamps", bag.message_count, enabled=args.progress, force=bool(args.progress)) as bar:
             spans = bag.topic_spans(bar.update)
         print("topics:    (rate: messages per second between the topic's first and last message)")
@@ -106,7 +106,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from .convert import export_bag
+    from .bags.convert import export_bag
     with _open(args) as bag:
         files = export_bag(bag, args.output, args.format, args.topics or None, progress=args.progress)
     for f in files:
@@ -115,7 +115,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from .convert import import_legacy
+    from .bags.convert import import_legacy
     mapping = {}
     for item in args.map or []:
         column, sep, target = item.rpartition("=")
@@ -145,8 +145,8 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_repair(args: argparse.Namespace) -> int:
-    from .progress import Progress
-    from .repair import repair_bag
+    from .bags.progress import Progress
+    from .bags.repair import repair_bag
     bar = Progress("scan", 1.0, enabled=args.progress, force=bool(args.progress))
     report = repair_bag(args.bag, progress=lambda pos, size: bar.update(pos / max(size, 1)), dry_run=args.dry_run)
     bar.close()
@@ -155,7 +155,7 @@ def cmd_repair(args: argparse.Namespace) -> int:
 
 
 def cmd_play(args: argparse.Namespace, ros_args: list[str]) -> int:
-    from .replay_node import main as replay_main
+    from .nodes.replay_node import main as replay_main
     p = ["-p", f"bag:={args.bag}", "-p", f"rate_factor:={float(args.rate)}", "-p", f"loop:={str(args.loop).lower()}",
          "-p", f"start_offset:={float(args.start)}", "-p", f"duration:={float(args.duration)}",
          "-p", f"paused:={str(args.paused).lower()}", "-p", f"clock:={str(not args.no_clock).lower()}"]
@@ -165,7 +165,7 @@ def cmd_play(args: argparse.Namespace, ros_args: list[str]) -> int:
 
 
 def cmd_record(args: argparse.Namespace, ros_args: list[str]) -> int:
-    from walker_analysis.recorder_node import main as record_main
+    from walker_daq.nodes.recorder_node import main as record_main
     p = ["-p", f"storage:={args.storage}"]
     if args.output:
         p += ["-p", f"output:={args.output}"]

@@ -1,16 +1,20 @@
-"""Trials as rosbag2 bags: record, replay, inspect, convert, repair (written with ``rosbags``).
+"""Trials as rosbag2 bags: record, replay, inspect, convert, repair (written with ``rosbags``; no ROS here).
 
 * :mod:`.writer` -- :class:`BagWriter`: crash-safe mcap/sqlite3 writer (periodic flush, disk-full handling)
-* :mod:`.reader` -- :func:`open_bag` / :class:`BagReader`: any rosbag2 bag, damaged ones up to the damage
+* :mod:`.reader` -- :func:`open_bag` / :class:`BagReader`: any rosbag2 bag, damaged ones up to the damage;
+  one back-end per storage: :mod:`.storage_rosbags` (well-formed bags), :mod:`.storage_mcap` (unclosed or
+  truncated mcap, through :mod:`.mcap_scan`), :mod:`.storage_sqlite3` (sqlite3 read directly); the common
+  types in :mod:`.storage`
+* :mod:`.recording` -- :class:`RecordingSession`: what the recorder does with each message (stamps, time
+  base, loss counting, spans, metadata adoption), without ROS
 * :mod:`.replay` -- :class:`BagReplayer`: paced playback engine (rate, loop, offset, duration, pause, /clock)
-* :mod:`.replay_node` -- ``walker-replay``: a node publishing a bag
 * :mod:`.repair` -- :func:`repair_bag`: rebuild the mcap summary / metadata.yaml of an unclosed bag
 * :mod:`.convert` -- export to CSV/npz/mat, import of legacy CSV/mat logs
 * :mod:`.metadata` -- :class:`TrialMetadata`, the self-description of a trial
 * :mod:`.typestore` -- ROS 2 Kilted + walker_msgs rosbags typestore
-* :mod:`.cli` -- ``walker-bag info|export|import|repair|play|record``
 
-The recorder node is :mod:`walker_analysis.recorder_node` (``walker-record``).
+The nodes are :mod:`walker_daq.nodes.recorder_node` (``walker-record``) and
+:mod:`walker_daq.nodes.replay_node` (``walker-replay``); the CLI is :mod:`walker_daq.bag_cli` (``walker-bag``).
 """
 
 from .metadata import TrialMetadata

@@ -1,0 +1,259 @@
+"""Reading trial bags: rosbag2 directories (mcap or sqlite3), single ``.mcap``/``.db3`` files, damaged bags.
+
+>>> with open_bag("walker_L4_20250101-120000") as bag:
+...     bag.topics["/walker/encoders"].count, bag.duration_ns, bag.trial_metadata()
+...     for m in bag.messages(["walker/encoders"]):          # time order; raw CDR bytes
+...         js = bag.decode(m)                                 # rosbags message object
+
+Well-formed bags are read with ``rosbags`` (every rosbag2 variant it supports: mcap, sqlite3, split
+files, compression; :mod:`.storage_rosbags`). A bag that ``rosbags`` refuses because its writer never
+closed it (no ``metadata.yaml``, an mcap file without summary/footer, a truncated tail) is read with the
+tolerant scanner of :mod:`walker_daq.bags.mcap_scan` (:mod:`.storage_mcap`; sqlite3: directly,
+:mod:`.storage_sqlite3`): everything up to the damage is read, and :attr:`BagReader.warnings` (also
+logged) says what was skipped. ``walker-bag repair`` makes such a bag well-formed for every tool. This
+module picks the back-end and holds what is the same for all of them (selection, decoding, the trial
+metadata, spans, the summary).
+
+Errors are :class:`BagError` with the file and the problem in the message.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, TOPIC_STATS_KEY, TrialMetadata
+from .storage import (BagError, BagMessage, Storage, TopicInfo, normalize_topic, normalize_type,  # noqa: F401
+                      storage_files_in)
+from .storage_mcap import McapScanStorage
+from .storage_rosbags import OPEN_ERRORS, RosbagsStorage
+from .storage_sqlite3 import Sqlite3Storage
+from .typestore import register_bag_types, walker_typestore
+
+__all__ = ["BagError", "BagMessage", "BagReader", "TopicInfo", "dumps_summary", "normalize_topic", "normalize_type",
+           "open_bag"]
+
+log = logging.getLogger("walker_daq.bags")
+
+
+@dataclass
+class _Conn:        # connection-like object for register_bag_types
+    msgtype: str
+    msgdef: Any
+
+
+@dataclass
+class _Def:
+    data: str
+    format: Any
+
+
+class _Fmt:
+    def __init__(self, name: str):
+        self.name = name
+
+
+class BagReader:
+    """An open bag. See the module docstring. ``typestore``: default ROS 2 Kilted + walker_msgs."""
+
+    def __init__(self, path: Path | str, typestore: Any = None, progress: Any = None):
+        self.path = Path(path)
+        self._progress = progress          # callable(bytes_scanned, file_size) while scanning a damaged mcap
+        self.typestore = typestore if typestore is not None else walker_typestore()
+        self.warnings: list[str] = []
+        self.damaged = False
+        self.decode_errors = 0
+        if not self.path.exists():
+            raise BagError(self.path, "does not exist")
+        self._storage: Storage = self._open()
+        st = self._storage
+        self.storage, self.storage_files, self.topics = st.storage, st.storage_files, st.topics
+        self.custom_data, self.ros_distro = st.custom_data, st.ros_distro
+        self.start_ns, self.end_ns, self.message_count = st.start_ns, st.end_ns, st.message_count
+        self.unknown_types = register_bag_types(
+            self.typestore, [_Conn(t.msgtype, _Def(t.msgdef, _Fmt("MSG" if t.msgdef_format == "ros2msg" else "IDL")))
+                             for t in self.topics.values()])
+        for w in self.warnings:
+            log.warning(w)
+
+    # --- opening: which back-end ---------------------------------------------------------------------
+    def _open(self) -> Storage:
+        p = self.path
+        if p.is_dir():
+            if (p / "metadata.yaml").is_file():
+                try:
+                    return RosbagsStorage(p, self.warnings)
+                except OPEN_ERRORS as exc:
+                    problem = str(exc).strip() or type(exc).__name__
+                    files = storage_files_in(p)
+                    if not files:
+                        raise BagError(p, f"unreadable bag: {problem}") from None
+                    self._damaged(f"{p}: cannot be read as a complete bag ({problem})")
+                    return self._open_salvage(files)
+            files = storage_files_in(p)
+            if not files:
+                raise BagError(p, "not a rosbag2 bag (no metadata.yaml, no .mcap or .db3 file)")
+            self._damaged(f"{p}: metadata.yaml is missing (the recorder was not stopped cleanly?)")
+            return self._open_salvage(files)
+        if p.suffix not in (".mcap", ".db3"):
+            raise BagError(p, "not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 file)")
+        try:
+            return RosbagsStorage(p, self.warnings)
+        except OPEN_ERRORS as exc:
+            self._damaged(f"{p}: cannot be read as a complete file ({str(exc).strip() or type(exc).__name__})")
+            return self._open_salvage([p])
+
+    def _damaged(self, text: str) -> None:
+        self.damaged = True
+        self.warnings.append(text)
+
+    def _open_salvage(self, files: list[Path]) -> Storage:
+        mcaps = [f for f in files if f.suffix == ".mcap"]
+        if not mcaps:
+            return Sqlite3Storage(files[0], self.warnings)
+        if len(mcaps) > 1:
+            self.warnings.append(f"{self.path}: {len(mcaps)} mcap files without metadata.yaml: reading "
+                                 f"{mcaps[0].name} only (repair the bag to read all)")
+        return McapScanStorage(mcaps[0], self.warnings, self.typestore, self._progress)
+
+    # --- reading ---------------------------------------------------------------------------------
+    @property
+    def duration_ns(self) -> int:
+        return max(0, self.end_ns - self.start_ns) if self.message_count else 0
+
+    def _select(self, topics: Iterable[str] | None) -> list[str]:
+        if topics is None:
+            return list(self.topics)
+        chosen = []
+        for t in topics:
+            name = normalize_topic(t)
+            if name not in self.topics:
+                if t in self.topics:
+                    name = t
+                else:
+                    raise BagError(self.path, f"no topic {t} in the bag (topics: {', '.join(sorted(self.topics))})")
+            chosen.append(name)
+        return chosen
+
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                 stop_ns: int | None = None) -> Iterator[BagMessage]:
+        """Messages of ``topics`` (None = all) with start_ns <= timestamp < stop_ns, in timestamp order."""
+        chosen = self._select(topics)
+        yield from self._storage.messages({t: self.topics[t].msgtype for t in chosen}, start_ns, stop_ns)
+
+    def decode(self, message: BagMessage | bytes, msgtype: str | None = None) -> Any:
+        """Deserialize a message (a rosbags message object). Raises BagError when that is impossible."""
+        data = message.data if isinstance(message, BagMessage) else message
+        typ = msgtype or (message.msgtype if isinstance(message, BagMessage) else "")
+        if typ not in self.typestore.fielddefs:
+            raise BagError(self.path, f"unknown message type {typ} (no definition in the bag or the typestore)")
+        try:
+            return self.typestore.deserialize_cdr(data, typ)
+        except Exception as exc:  # noqa: BLE001
+            where = f" on {message.topic} at {message.timestamp} ns" if isinstance(message, BagMessage) else ""
+            raise BagError(self.path, f"cannot decode a {typ} message{where}: {exc}") from None
+
+    def decoded(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                stop_ns: int | None = None) -> Iterator[tuple[BagMessage, Any]]:
+        """(message, decoded) in time order; undecodable messages are skipped (counted, warned once per topic)."""
+        warned: set[str] = set()
+        for m in self.messages(topics, start_ns, stop_ns):
+            try:
+                yield m, self.decode(m)
+            except BagError as exc:
+                self.decode_errors += 1
+                if m.topic not in warned:
+                    warned.add(m.topic)
+                    self.warnings.append(str(exc))
+                    log.warning("%s (further errors on this topic are counted, not shown)", exc)
+
+    def trial_metadata(self) -> TrialMetadata | None:
+        """The trial metadata: the last walker/trial_metadata message, else metadata.yaml custom_data."""
+        topic = "/" + METADATA_TOPIC
+        text = None
+        if topic in self.topics and self.topics[topic].count:
+            try:
+                for m in self.messages([topic]):
+                    text = self.decode(m).data
+            except BagError:
+                text = None
+        if text is None:
+            text = self.custom_data.get(CUSTOM_DATA_KEY)
+        if not text:
+            return None
+        try:
+            return TrialMetadata.from_json(text)
+        except (ValueError, TypeError):
+            self.warnings.append(f"{self.path}: trial metadata is not valid JSON")
+            return None
+
+    def topic_spans(self, progress: Any = None) -> dict[str, tuple[int, int, int]]:
+        """topic -> (first, last timestamp ns, count): from the recorder's stats when they match the bag,
+        else from one pass over the timestamps (``progress``: a callable(n_messages_seen))."""
+        stats_text = self.custom_data.get(TOPIC_STATS_KEY)
+        if stats_text:
+            try:
+                stats = json.loads(stats_text)
+                spans = {t: (int(v["first_ns"]), int(v["last_ns"]), int(v["count"])) for t, v in stats.items()}
+                if all(spans.get(t, (0, 0, 0))[2] == info.count for t, info in self.topics.items() if info.count):
+                    return spans
+            except (ValueError, KeyError, TypeError):
+                pass
+        spans: dict[str, list[int]] = {}
+        for i, m in enumerate(self.messages()):
+            s = spans.get(m.topic)
+            if s is None:
+                spans[m.topic] = [m.timestamp, m.timestamp, 1]
+            else:
+                s[0], s[1], s[2] = min(s[0], m.timestamp), max(s[1], m.timestamp), s[2] + 1
+            if progress is not None and i % 10000 == 0:
+                progress(i)
+        return {t: (a, b, n) for t, (a, b, n) in spans.items()}
+
+    def close(self) -> None:
+        self._storage.close()
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-friendly description (``walker-bag info --json``)."""
+        dur = self.duration_ns * 1e-9
+        meta = self.trial_metadata()
+        spans = self.topic_spans()
+
+        def rate(t: str, n: int) -> float:
+            a, b, k = spans.get(t, (0, 0, n))
+            return (k - 1) / ((b - a) * 1e-9) if k > 2 and b > a else 0.0
+
+        return {
+            "path": str(self.path), "storage": self.storage, "files": [str(f) for f in self.storage_files],
+            "damaged": self.damaged, "warnings": list(self.warnings),
+            "start_ns": self.start_ns, "end_ns": self.end_ns, "duration_s": dur, "message_count": self.message_count,
+            "topics": {t.name: {"type": t.msgtype, "count": t.count,
+                                "rate_hz": rate(t.name, t.count),
+                                "first_ns": spans.get(t.name, (0, 0, 0))[0], "last_ns": spans.get(t.name, (0, 0, 0))[1],
+                                "type_hash": t.digest, "qos": [q.durability.name.lower() for q in t.qos]}
+                       for t in self.topics.values()},
+            "trial_metadata": meta.to_dict() if meta else None,
+            "unknown_types": list(self.unknown_types),
+        }
+
+
+def open_bag(path: Path | str, typestore: Any = None, progress: Any = None) -> BagReader:
+    """Open a bag for reading (see :class:`BagReader`); ``progress(done, total)``: while scanning a damaged file."""
+    return BagReader(path, typestore, progress)
+
+
+def _json_default(o: Any) -> Any:  # pragma: no cover
+    return str(o)
+
+
+def dumps_summary(reader: BagReader) -> str:
+    return json.dumps(reader.summary(), indent=2, sort_keys=True, default=_json_default)
