@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 import yaml
 
-from walker_daq import conversions as cv
-from walker_daq.calibration import (Calibration, CalibrationError, encoder_zero, inclinometer_offset_from,
-                                    inclinometer_zero, load_calibration, save_calibration)
-from walker_daq.config import ConfigError, config_from_dict, load_config, load_config_dict
-from walker_daq.health import commensurability
-from walker_daq.monitors import (EncoderStaleMonitor, HeelStrikeDetector, RailMonitor, StepNoiseMonitor,
-                                 step_noise)
-from walker_daq.pwm import PwmDecoder, edges, pwm_levels, window_duty
+from walker_daq.rig import conversions as cv
+from walker_daq.rig.calibration import (Calibration, CalibrationError, encoder_zero, inclinometer_offset_from,
+                                        inclinometer_zero, load_calibration, save_calibration)
+from walker_daq.rig.config import ConfigError, config_from_dict, load_config, load_config_dict
+from walker_daq.rig.health import commensurability
+from walker_daq.rig.monitors import (EncoderStaleMonitor, RailMonitor, StepNoiseMonitor, ThresholdPeakCounter,
+                                     step_noise)
+from walker_daq.rig.pwm import PwmDecoder, edges, pwm_levels, window_duty
 
 CFG = load_config()
 RAW = load_config_dict()
@@ -323,7 +323,7 @@ def test_heel_strike_detector_and_step_noise():
     for k in (500, 1100, 1700, 2300):
         mag[k:k + 6] = [20, 40, 55, 40, 20, 12]
     mag[1105] = 60.0                                 # ringing inside the refractory time: same strike
-    det = HeelStrikeDetector(threshold=24.5, refractory=200)
+    det = ThresholdPeakCounter(threshold=24.5, refractory=200)
     found = det.update(mag[:1200], 0) + det.update(mag[1200:], 1200)
     assert found == [502, 1102, 1702, 2302] and det.count == 4
     rng = np.random.default_rng(1)

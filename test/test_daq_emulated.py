@@ -1,6 +1,6 @@
-"""The emulated Q8 (walker_daq.emulated_board): HIL API semantics and error codes, the sensor physics it
+"""The emulated Q8 (walker_daq.rig: emulated_rig, emulated_hil, scenario, clocks): HIL API semantics and error codes, the sensor physics it
 produces for a simulated gait, fault injection, and the full raw -> published-sample path through the
-acquisition engine (walker_daq.acquisition) with its fault policy and the calibration procedure -- all
+acquisition engine (walker_daq.rig.acquisition) with its fault policy and the calibration procedure -- all
 without ROS, on a virtual clock (fast and deterministic) unless a test is about real-time pacing."""
 
 import copy
@@ -14,14 +14,17 @@ import types
 import numpy as np
 import pytest
 
-from walker_daq import conversions as cv
-from walker_daq import hil_api as q
-from walker_daq.acquisition import ConfigurationRefused, DaqEngine
-from walker_daq.calibration import Calibration, CalibrationError
-from walker_daq.config import config_from_dict, load_config, load_config_dict
-from walker_daq.emulated_board import (BufferOverflowMode, EmulatedRig, EmulatorSettings, HILError, RealClock,
-                                       VirtualClock, first_order_lowpass, make_api, parse_faults, parse_scenario)
-from walker_daq.health import ERROR, OK
+from walker_daq.rig import conversions as cv
+from walker_daq.rig import hil_api as q
+from walker_daq.rig.acquisition import ConfigurationRefused, DaqEngine
+from walker_daq.rig.calibration import Calibration, CalibrationError
+from walker_daq.rig.clocks import RealClock, VirtualClock
+from walker_daq.rig.config import config_from_dict, load_config, load_config_dict
+from walker_daq.rig.emulated_hil import make_api
+from walker_daq.rig.emulated_rig import EmulatedRig, EmulatorSettings, first_order_lowpass
+from walker_daq.rig.health import ERROR, OK
+from walker_daq.rig.q8 import BufferOverflowMode, HILError
+from walker_daq.rig.scenario import parse_faults, parse_scenario
 
 CFG = load_config()
 RAW = load_config_dict()
@@ -290,15 +293,27 @@ def test_raw_signals_are_what_the_sensors_would_give_for_the_gait():
     # encoders: within one count of the leg angles (relative to where they were zeroed)
     ang = cv.counts_to_angle(counts, 0, CFG.encoders.counts_per_rev, np.array(CFG.encoders.signs))
     assert np.abs(ang - (truth["theta"][:n] - theta0)).max() <= COUNT + 1e-12
-    # accelerometer: offset + sensitivity * force / g + noise, per board sample
-    ac = CFG.accelerometer
-    expected = cv.specific_force_to_volts(np.clip(truth["force"][:n], -ac.range_g * 9.80665, ac.range_g * 9.80665),
-                                          np.array(ac.offsets), np.array(ac.sensitivity))
-    resid = volts - expected
-    sigma_v = 0.1 * rig.accel_noise / 9.80665
-    assert np.abs(resid.mean(axis=0)).max() < 5 * sigma_v / math.sqrt(n) + cv.adc_lsb(-10, 10, 14)
-    assert resid.std(axis=0) == pytest.approx(np.full(3, math.hypot(sigma_v, cv.adc_lsb(-10, 10, 14) / math.sqrt(12))),
-                                              rel=0.05)
+    # accelerometer: a straight line in the true specific force (in g) per axis, with the sensor sheet's slope,
+    # 0.1 V/g, and offset, 0 V (config/hm2l_q8.yaml), plus white noise and the ADC's quantisation
+    force_g = truth["force"][:n] / 9.80665
+    sigma_v = 0.1 * rig.accel_noise / 9.80665                # V of noise per board sample
+    lsb = 20.0 / 2 ** 14                                     # V, a 14-bit ADC over +-10 V
+    over = np.abs(force_g) >= 50.0                           # beyond the +-50 g full scale (the start transient)
+    assert over.any(axis=1).sum() < 10
+    assert np.abs(np.abs(volts[over]) - 5.0).max() < 5 * sigma_v + lsb     # there the sensor reads 0.1 V/g x 50 g
+    inside = ~over.any(axis=1)
+    force_g, v_in = force_g[inside], volts[inside]
+    m = force_g.shape[0]
+    assert np.ptp(force_g[:, 0]) > 1.0 and np.ptp(force_g[:, 1]) > 1.0 and not force_g[:, 2].any()   # planar model
+    for axis in range(3):
+        if axis < 2:
+            slope, offset = np.polyfit(force_g[:, axis], v_in[:, axis], 1)
+            assert slope == pytest.approx(0.1, abs=10 * sigma_v / (np.std(force_g[:, axis]) * math.sqrt(m)) + 1e-4)
+        else:                                              # z: the offset and noise only
+            slope, offset = 0.0, float(v_in[:, axis].mean())
+        assert abs(offset) < 10 * sigma_v / math.sqrt(m) + lsb
+        resid = v_in[:, axis] - (slope * force_g[:, axis] + offset)
+        assert resid.std() == pytest.approx(math.hypot(sigma_v, lsb / math.sqrt(12)), rel=0.05)
     # PWM line: each complete period's high time is the latched duty cycle, to one sample
     rising = np.nonzero(np.diff(dig.astype(int)) == 1)[0] + 1
     falling = np.nonzero(np.diff(dig.astype(int)) == -1)[0] + 1
@@ -726,7 +741,7 @@ def test_inclinometer_calibration_refuses_a_walking_walker_and_unreferenced_enco
 # =========================================================================== the hardware path's plumbing
 
 def test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install():
-    code = ("import sys, walker_daq.nodes.daq_node, walker_daq.acquisition, walker_daq.emulated_board; "
+    code = ("import sys, walker_daq.nodes.daq_node, walker_daq.rig.acquisition, walker_daq.rig.emulated_hil; "
             "print('quanser' in sys.modules)")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == 'False', out.stderr

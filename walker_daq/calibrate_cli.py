@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     if args.command == "show":
-        from .calibration import CalibrationError, load_calibration
+        from .rig.calibration import CalibrationError, load_calibration
         try:
             load_calibration(args.file)
         except CalibrationError as exc:

@@ -16,6 +16,7 @@ from scipy.integrate import BDF, LSODA
 
 from . import hunt_crossley as hc
 from .params import WalkerParams
+from .samples import SAMPLE_WIDTH, HeelStrike
 
 
 def _foot(p: WalkerParams, theta: float) -> tuple[float, float]:
@@ -106,7 +107,6 @@ class ReferenceStepper:
         return hc.contact_forces(sample[1:11], self.pa, int(sample[11]), bool(sample[12] > 0.5), False)
 
     def advance(self, t_target: float, sample_times: np.ndarray):
-        from .simulation import HeelStrike, SAMPLE_WIDTH  # local: simulation imports this module lazily
         if self._solver is None or self._solver.t_bound < t_target:
             jac = self._jac if self.compiled_rhs else None
             self._solver = self.method(self._fun, self._t, self._y, t_bound=1e9, rtol=self.rtol, atol=self.atol,

@@ -20,19 +20,12 @@ from . import hc_integrator as integ
 from . import hunt_crossley as hc
 from . import impact_model as im
 from .params import ParameterError, WalkerParams, check_state
+from .samples import SAMPLE_COLUMNS, SAMPLE_WIDTH, HeelStrike
+
+__all__ = ["MODELS", "SAMPLE_COLUMNS", "SAMPLE_WIDTH", "HeelStrike", "Advance", "SimulationResult", "Simulator",
+           "simulate"]
 
 MODELS = ("hunt_crossley", "impact")
-
-SAMPLE_COLUMNS = ("t", "x_hip", "y_hip", "theta1", "theta2", "x_hip_dot", "y_hip_dot", "theta1_dot",
-                  "theta2_dot", "z1", "z2", "stance", "double_support")
-SAMPLE_WIDTH = len(SAMPLE_COLUMNS)
-
-
-@dataclass
-class HeelStrike:
-    time: float                 # s
-    leg: int                    # 0 or 1: the striking leg
-    sample: np.ndarray          # a SAMPLE_COLUMNS row at the strike (pre-impact for the impact model)
 
 
 @dataclass

@@ -29,8 +29,6 @@ from ..gait.heel_strike import DetectorConfig, warm_up
 from ..gait.pipeline import GaitPipeline, GaitStats, PipelineConfig
 
 try:
-    import rclpy
-    import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
     from rclpy.exceptions import InvalidParameterValueException
@@ -39,7 +37,7 @@ try:
     from std_msgs.msg import String
     from walker_msgs.msg import GaitStep, GaitSummary
 except ImportError as exc:  # pragma: no cover
-    raise SystemExit(f"walker_analysis.analysis_node needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` "
+    raise SystemExit(f"walker_analysis.nodes.analysis_node needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` "
                      "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
 
 # 5 s of samples queue on the reader side, so a node starved of CPU for a moment catches up instead of losing data

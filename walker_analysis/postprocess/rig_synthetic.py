@@ -3,14 +3,14 @@
 Unlike :mod:`.synthetic` (the sensor model sampled straight into a bag), this goes the real rig's path, all
 in-process, without DDS and on a virtual clock (deterministic, faster than real time):
 
-* :class:`walker_daq.emulated_board.EmulatedRig` is the world: the walker model phase by phase (``locked``,
+* :class:`walker_daq.rig.emulated_rig.EmulatedRig` is the world: the walker model phase by phase (``locked``,
   ``stand``, ``walk``: each walk phase a fresh simulated run from the parameter set's initial state), the
   sensors as wired to the board (7200-count encoders, accelerometer volts with noise through the 14-bit ADC,
   the X3M's PWM line with its 1.5 deg mounting offset), at the board's 40 kHz;
-* :class:`walker_daq.acquisition.DaqEngine` is the DAQ node's acquisition: it zeroes the encoders at the
+* :class:`walker_daq.rig.acquisition.DaqEngine` is the DAQ node's acquisition: it zeroes the encoders at the
   first open (the scenario starts with the feet locked together), reads the task and converts counts to rad,
   volt block means to m/s^2 and the PWM decode window to rad, published at 1 kHz;
-* :class:`_BagRecorder` (the engine's Listener) builds exactly the messages ``walker_daq.daq_node`` publishes
+* :class:`_BagRecorder` (the engine's Listener) builds exactly the messages ``walker_daq.nodes.daq_node`` publishes
   and writes them as a recorder does (bag time = header stamp), with the trial metadata of a rig recording:
   ``source: rig``, label, walker parameters, the DAQ's calibration mapping, the recorder; no simulation
   block and no ground-truth topic. ``walker/events`` carries the engine's trial events.
@@ -28,11 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from walker_daq.acquisition import DaqEngine
-from walker_daq.calibration import Calibration, calibration_to_dict
-from walker_daq.config import DaqConfig, load_config
-from walker_daq.converter import Samples
-from walker_daq.emulated_board import EmulatedRig, EmulatorSettings, VirtualClock, make_api, parse_scenario
+from walker_daq.rig.acquisition import DaqEngine
+from walker_daq.rig.calibration import Calibration, calibration_to_dict
+from walker_daq.rig.config import DaqConfig, load_config
+from walker_daq.rig.converter import Samples
+from walker_daq.rig.clocks import VirtualClock
+from walker_daq.rig.emulated_hil import make_api
+from walker_daq.rig.emulated_rig import EmulatedRig, EmulatorSettings
+from walker_daq.rig.scenario import parse_scenario
 from walker_sim.gait import StepRecord
 from walker_sim.params import WalkerParams
 
@@ -223,7 +226,7 @@ def write_rig_trial(path: Path | str, scenario: str = DEFAULT_SCENARIO, params: 
                                             x3m_mount_offset=x3m_mount_offset), clock=clock)
     p = rig.params
     meta = TrialMetadata(trial_label=label or p.label, source="rig", software=software_info(),
-                         operator_notes=f"recorded through the emulated Q8 (walker_daq.emulated_board), scenario "
+                         operator_notes=f"recorded through the emulated Q8 (walker_daq.rig), scenario "
                                         f"{scenario}")
     meta.set_params(params)
     if label:

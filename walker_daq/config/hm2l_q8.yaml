@@ -1,5 +1,5 @@
 # HM2L rig on a Quanser Q8 data acquisition board (thesis 3.3-3.5, 3.4.1): the DAQ node's configuration.
-# Every key is required (walker_daq.config refuses a file with a missing or unknown key, naming it).
+# Every key is required (walker_daq.rig.config refuses a file with a missing or unknown key, naming it).
 # Units are in the key names. "ASSUMED" marks numbers the thesis does not give: check them on the rig.
 board:
   type: q8                    # HIL board type: q8 (PCI) or q8_usb

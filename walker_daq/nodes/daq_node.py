@@ -1,6 +1,6 @@
 """ROS 2 node ``daq`` (``ros2 run walker_daq daq`` / ``walker-daq``): the HM2L rig on the simulator's topics.
 
-A thin node around :class:`walker_daq.acquisition.DaqEngine`: the rig's Quanser Q8 (``source:=hardware``,
+A thin node around :class:`walker_daq.rig.acquisition.DaqEngine`: the rig's Quanser Q8 (``source:=hardware``,
 Quanser's HIL Python API, imported only then), the emulated board driven by the walker model
 (``source:=emulated``) or a recorded trial bag (``source:=bag``, :mod:`walker_daq.nodes.bag_source`). It publishes
 exactly what the simulator node (:mod:`walker_sim.nodes.sim_node`) publishes for the sensors, as the topic
@@ -38,20 +38,19 @@ from typing import Any
 import numpy as np
 import yaml
 
-from walker_daq import contract, hil_api
-from walker_daq.acquisition import POLICIES, ConfigurationRefused, DaqEngine
-from walker_daq.calibration import (Calibration, CalibrationError, calibration_to_dict, inclinometer_offset_from,
-                                    load_calibration, save_calibration)
-from walker_daq.config import ConfigError, DaqConfig, default_config_path, load_config
-from walker_daq.converter import Samples
-from walker_daq.health import DiagItem
+from walker_daq import contract
+from walker_daq.rig import hil_api
+from walker_daq.rig.acquisition import POLICIES, ConfigurationRefused, DaqEngine
+from walker_daq.rig.calibration import (Calibration, CalibrationError, calibration_to_dict, inclinometer_offset_from,
+                                        load_calibration, save_calibration)
+from walker_daq.rig.config import ConfigError, DaqConfig, default_config_path, load_config
+from walker_daq.rig.converter import Samples
+from walker_daq.rig.health import DiagItem
 from walker_sim.ros.node import run_node
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_stamp as stamp
 
 try:  # ROS is optional for the rest of the package; this module needs it.
-    import rclpy
-    import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
@@ -236,7 +235,9 @@ class DaqNode(Node):
             raise StartupRefused(f"parameter 'bag': {exc}") from exc
 
     def _emulated_api(self) -> hil_api.HilApi:
-        from walker_daq.emulated_board import EmulatedRig, EmulatorSettings, make_api, parse_faults, parse_scenario
+        from walker_daq.rig.emulated_hil import make_api
+        from walker_daq.rig.emulated_rig import EmulatedRig, EmulatorSettings
+        from walker_daq.rig.scenario import parse_faults, parse_scenario
         from walker_sim.params import ParameterError
         from walker_sim.simulation import MODELS
 

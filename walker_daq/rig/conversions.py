@@ -6,7 +6,7 @@
 * X3M PWM duty cycle <-> inclination angle, rad (linear map between two calibration points)
 * decimation of board samples to published samples (block last / block mean)
 
-No state, no ROS; numpy in, numpy out. The PWM line decoder (run lengths) is in :mod:`walker_daq.pwm`.
+No state, no ROS; numpy in, numpy out. The PWM line decoder (run lengths) is in :mod:`walker_daq.rig.pwm`.
 """
 
 from __future__ import annotations

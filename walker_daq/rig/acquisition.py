@@ -1,7 +1,7 @@
 """The acquisition engine: board -> reader task -> converted samples, with the fault policy (no ROS).
 
 :class:`DaqEngine` runs in a worker thread (``run()``). It opens the board through a
-:class:`walker_daq.hil_api.HilApi` (Quanser's or the emulated board's), configures the channels, zeroes the
+:class:`walker_daq.rig.hil_api.HilApi` (Quanser's or the emulated board's), configures the channels, zeroes the
 encoders at the first open when ``encoders.zero_at_start`` (the thesis starts the DAQ with the feet locked
 together), runs a hardware-timed reader task and hands every converted chunk to a :class:`Listener`.
 
@@ -16,7 +16,7 @@ that gives the gap's start, end and samples lost — never a silent gap):
   cleanly; ``recover`` re-opens with back-off. The counters of a re-opened board no longer hold the zero
   (a re-plugged Q8-USB reads 0 wherever the legs are), so nothing is published until the encoders are
   zeroed again (feet locked together, ``calibrate_encoders``); the diagnostics say so;
-* a channel stuck (encoder, accelerometer rail, inclinometer line): reported by :mod:`walker_daq.health`;
+* a channel stuck (encoder, accelerometer rail, inclinometer line): reported by :mod:`walker_daq.rig.health`;
   the samples keep flowing (a stuck inclinometer line publishes NaN).
 
 Channel numbers, the board type, the sample rate or the analog range that the board refuses at start raise

@@ -1,8 +1,8 @@
 """Channel health of the running DAQ, as diagnostic items (no ROS; the node turns them into /diagnostics).
 
 Fed with every converted chunk (:meth:`Health.update`), it keeps the channel monitors of
-:mod:`walker_daq.monitors` and the rates achieved, and reports one :class:`DiagItem` per sensor.
-The board's own state (open, running, faults) is reported by :mod:`walker_daq.acquisition`.
+:mod:`walker_daq.rig.monitors` and the rates achieved, and reports one :class:`DiagItem` per sensor.
+The board's own state (open, running, faults) is reported by :mod:`walker_daq.rig.acquisition`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from .config import DaqConfig
 from .converter import Samples
-from .monitors import EncoderStaleMonitor, HeelStrikeDetector, RailMonitor, RateMonitor, StepNoiseMonitor
+from .monitors import EncoderStaleMonitor, RailMonitor, RateMonitor, StepNoiseMonitor, ThresholdPeakCounter
 from .pwm import PwmDecoder
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3       # diagnostic_msgs/DiagnosticStatus levels
@@ -46,7 +46,7 @@ class Health:
                                             d.stale_encoder_min_counts)
         lo, hi = config.accelerometer.input_range
         self.rails = RailMonitor(lo, hi, d.rail_margin, int(round(d.rail_hold * b.sample_rate)), 3)
-        self.heel = HeelStrikeDetector(d.heel_strike_threshold, int(round(d.heel_strike_refractory * b.publish_rate)))
+        self.heel = ThresholdPeakCounter(d.heel_strike_threshold, int(round(d.heel_strike_refractory * b.publish_rate)))
         self.noise = StepNoiseMonitor(d.inclinometer_usable_noise)
         self.board_rate = RateMonitor()
         self.publish_rate = RateMonitor()

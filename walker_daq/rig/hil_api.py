@@ -1,7 +1,7 @@
 """The subset of Quanser's HIL Python API (``quanser.hardware``) that the DAQ uses, and how to load it.
 
 The real API ships with Quanser's HIL SDK / QUARC (it is not on PyPI), so it is imported lazily by
-:func:`load_quanser_api`; the rest of the project works without it. :mod:`walker_daq.emulated_board`
+:func:`load_quanser_api`; the rest of the project works without it. :mod:`walker_daq.rig.emulated_hil`
 implements the same subset for tests and for running the node without a board.
 
 What the DAQ relies on (as documented by Quanser for ``quanser.hardware``; the parts marked ASSUMED are

@@ -2,7 +2,12 @@
 
 * :class:`EncoderStaleMonitor`: an encoder that never changes while the other one moves.
 * :class:`RailMonitor`: an analog input (accelerometer axis) that stays at a rail of its input range.
-* :class:`HeelStrikeDetector`: heel strikes as peaks of the acceleration magnitude (thesis 3.4).
+* :class:`ThresholdPeakCounter`: heel strikes counted as peaks of the acceleration magnitude above a fixed
+  threshold, by sample index: the step boundaries of :class:`StepNoiseMonitor` and the heel-strike count of
+  the DAQ's events. Not the gait measurement: that is :mod:`walker_analysis.gait.heel_strike`, a layer
+  above (it must not be imported here), which adapts its threshold to the signal level, confirms peaks and
+  dates each strike at touchdown from the rising edge. This one only needs "a strike happened about here",
+  cheaply, inside the acquisition loop.
 * :class:`StepNoiseMonitor`: the inclinometer's noise over each step (between heel strikes), from the
   per-PWM-period readings; the thesis (5.3) found the X3M unusable under heel-strike vibration.
 * :class:`RateMonitor`: samples per second achieved.
@@ -79,9 +84,10 @@ class RailMonitor:
         return self.stuck
 
 
-class HeelStrikeDetector:
-    """Heel strikes as peaks of the acceleration magnitude above ``threshold`` m/s^2, at most one per
-    ``refractory`` samples. ``update`` returns the sample indices of the peaks completed in the chunk."""
+class ThresholdPeakCounter:
+    """Peaks of the acceleration magnitude above a fixed ``threshold`` m/s^2, at most one per ``refractory``
+    samples: the DAQ's own heel-strike marks (see the module docstring for why this is not the gait
+    pipeline's detector). ``update`` returns the sample indices of the peaks completed in the chunk."""
 
     def __init__(self, threshold: float, refractory: int):
         self.threshold = float(threshold)
