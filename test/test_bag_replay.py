@@ -88,33 +88,33 @@ def test_loop_starts_again(one_second):
 
 def test_pause_holds_playback_and_resume_continues(one_second):
     path, _ = one_second
+    pause_s = 0.4                                        # how long the test keeps playback paused
     r = BagReplayer(path, topics=['walker/encoders'], rate_factor=1.0, duration=0.6)
     times = []
     r.start(lambda topic, data: times.append(time.monotonic()))
-    time.sleep(0.2)
+    S.wait_for(lambda: len(times) > 50, 10, 'playback to run')
     r.pause()
-    time.sleep(0.05)
+    S.wait_for(lambda: r.pause_held, 5, 'the replay thread to hold')
     n = len(times)
     paused_at = time.monotonic()
-    time.sleep(0.4)
-    assert len(times) == n and r.paused and n > 50
+    time.sleep(pause_s)
+    assert len(times) == n and r.paused and r.pause_held
     r.resume()
     assert r.wait(5)
     assert len(times) == 600 and r.stats.error is None
-    assert times[n] - paused_at >= 0.35                  # nothing during the pause
-    assert times[-1] - times[0] >= 0.6 + 0.35 - 0.05       # the pause is not made up by playing faster
+    assert times[n] - paused_at >= pause_s                 # nothing during the pause
+    assert times[-1] - times[0] >= 0.6 + pause_s - 0.05    # the pause is not made up by playing faster
 
 
 def test_rate_change_and_stop_take_effect_at_once(one_second):
     path, _ = one_second
     r = BagReplayer(path, topics=['walker/encoders'], rate_factor=0.1)
-    count = []
-    r.start(lambda topic, data: count.append(1))
-    time.sleep(0.3)
-    slow = len(count)
-    assert slow < 60                                      # 0.1x: ~30 messages in 0.3 s
+    walls = []
+    r.start(lambda topic, data: walls.append(time.monotonic()))
+    S.wait_for(lambda: len(walls) > 20, 10, '21 messages at 0.1x')
+    assert walls[20] - walls[0] >= 20 * 0.010 - 0.004     # 0.1x: 1 ms of the bag in 10 ms, never early
     r.set_rate_factor(0)                                 # as fast as possible
-    assert r.wait(5) and len(count) == 1000
+    assert r.wait(5) and len(walls) == 1000
     r2 = BagReplayer(path, rate_factor=0.01)
     r2.start(lambda topic, data: None)
     t = time.monotonic()

@@ -13,15 +13,13 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-SENSOR_TOPICS = ['/walker/encoders', '/walker/accelerometer', '/walker/inclinometer', '/walker/ground_truth/state']
-TYPES = {
-    '/walker/encoders': 'sensor_msgs/msg/JointState',
-    '/walker/accelerometer': 'sensor_msgs/msg/Imu',
-    '/walker/inclinometer': 'walker_msgs/msg/Inclination',
-    '/walker/ground_truth/state': 'walker_msgs/msg/ModelState',
-    '/walker/events': 'walker_msgs/msg/TrialEvent',
-    '/walker/ground_truth/steps': 'walker_msgs/msg/GaitStep',
-}
+sys.path.insert(0, str(ROOT))
+from walker_daq import contract as C  # noqa: E402
+
+# the 1 kHz topics of a simulated trial (bag names) and the types of the topics the bag tests write
+SENSOR_TOPICS = [t.bag_name for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE)]
+TYPES = {t.bag_name: t.msgtype for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE,
+                                         C.EVENTS, C.GROUND_TRUTH_STEPS)}
 
 
 def store():
@@ -34,13 +32,12 @@ def sensor_message(ts, topic, k, stamp_ns):
     T = ts.types
     header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
                                                                           nanosec=stamp_ns % 10**9),
-                                      frame_id={'/walker/encoders': 'hip', '/walker/accelerometer': 'accelerometer',
-                                                '/walker/inclinometer': 'inclinometer'}.get(topic, 'ramp'))
+                                      frame_id=C.by_name(topic).frame_id)
     x = math.sin(k * 0.01)
-    if topic == '/walker/encoders':
+    if topic == C.ENCODERS.bag_name:
         return T['sensor_msgs/msg/JointState'](header=header, name=['leg1', 'leg2'], position=np.array([x, -x]),
                                                velocity=np.zeros(0), effort=np.zeros(0))
-    if topic == '/walker/accelerometer':
+    if topic == C.ACCELEROMETER.bag_name:
         V, Q = T['geometry_msgs/msg/Vector3'], T['geometry_msgs/msg/Quaternion']
         cov = np.array([-1.0] + [0.0] * 8)
         return T['sensor_msgs/msg/Imu'](header=header, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
@@ -48,9 +45,9 @@ def sensor_message(ts, topic, k, stamp_ns):
                                         angular_velocity_covariance=cov,
                                         linear_acceleration=V(x=x, y=9.81, z=0.5 * x),
                                         linear_acceleration_covariance=np.eye(3).ravel() * 0.0025)
-    if topic == '/walker/inclinometer':
+    if topic == C.INCLINOMETER.bag_name:
         return T['walker_msgs/msg/Inclination'](header=header, angle=0.1 * x, angle_variance=3e-6)
-    if topic == '/walker/ground_truth/state':
+    if topic == C.GROUND_TRUTH_STATE.bag_name:
         return T['walker_msgs/msg/ModelState'](header=header, model='hunt_crossley', x_hip=0.001 * k, y_hip=0.41,
                                                theta1=x, theta2=-x, x_hip_dot=0.4, y_hip_dot=0.0, theta1_dot=0.0,
                                                theta2_dot=0.0, z1=0.0, z2=0.0, normal_force=np.array([60.0, 0.0]),
@@ -91,7 +88,7 @@ def write_bag(path, messages, storage='mcap', close=True, metadata=None, **kwarg
     w = BagWriter(path, storage=storage, custom_data=custom, **kwargs)
     for topic, msgtype, stamp, data in messages:
         if topic not in w.topics:
-            w.add_topic(topic, msgtype, qos=default_qos(transient_local=topic == '/walker/events'))
+            w.add_topic(topic, msgtype, qos=default_qos(transient_local=topic == C.EVENTS.bag_name))
         w.write(topic, stamp, data)
     if close:
         w.close()
@@ -173,7 +170,7 @@ class DiagnosticsWatch:
         self.name = ('%s/walker_record: recorder' % ns.strip('/')) if ns else 'walker_record: recorder'
         self.statuses = []
         self.stamps = []
-        node.create_subscription(DiagnosticArray, '/diagnostics', self._on, 50)
+        node.create_subscription(DiagnosticArray, C.DIAGNOSTICS.name, self._on, 50)
 
     def _on(self, msg):
         for s in msg.status:

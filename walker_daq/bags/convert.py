@@ -30,7 +30,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .metadata import METADATA_TOPIC, TrialMetadata, now_iso, software_info
+from walker_daq import contract as C
+
+from .metadata import TrialMetadata, now_iso, software_info
 from .progress import Progress
 from .reader import BagError, BagReader, open_bag
 
@@ -394,7 +396,7 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
 
     ``start_time``: epoch seconds of the log's t = 0 (bag timestamps = start_time + t).
     """
-    from .writer import BagWriter, default_qos
+    from .writer import BagWriter
     source = Path(source)
     cols = read_legacy(source)
     try:
@@ -436,23 +438,20 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
     store = walker_typestore()
     T = store.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    sensor_qos = default_qos()
     writer = BagWriter(out, storage=storage, typestore=store, custom_data={"walker_trial": meta.to_json()})
     n = len(t)
-    counts = {"/walker/encoders": 0, "/walker/accelerometer": 0, "/walker/inclinometer": 0}
+    enc, acc, inc, meta_topic = (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.TRIAL_METADATA)
+    counts = {enc.bag_name: 0, acc.bag_name: 0, inc.bag_name: 0}
     has_enc = "encoder1" in value or "encoder2" in value
     has_acc = any(k.startswith("accel_") for k in value)
     has_incl = "inclination" in value
     try:
-        writer.add_topic("/" + METADATA_TOPIC, "std_msgs/msg/String", qos=default_qos(transient_local=True, depth=1))
-        writer.write("/" + METADATA_TOPIC, int(stamps[0]),
-                     bytes(store.serialize_cdr(T["std_msgs/msg/String"](data=meta.to_json()), "std_msgs/msg/String")))
-        if has_enc:
-            writer.add_topic("/walker/encoders", "sensor_msgs/msg/JointState", qos=sensor_qos)
-        if has_acc:
-            writer.add_topic("/walker/accelerometer", "sensor_msgs/msg/Imu", qos=sensor_qos)
-        if has_incl:
-            writer.add_topic("/walker/inclinometer", "walker_msgs/msg/Inclination", qos=sensor_qos)
+        writer.add_topic(meta_topic.bag_name, meta_topic.msgtype, qos=meta_topic.qos)
+        writer.write(meta_topic.bag_name, int(stamps[0]),
+                     bytes(store.serialize_cdr(T[meta_topic.msgtype](data=meta.to_json()), meta_topic.msgtype)))
+        for topic, present in ((enc, has_enc), (acc, has_acc), (inc, has_incl)):
+            if present:
+                writer.add_topic(topic.bag_name, topic.msgtype, qos=topic.qos)
         nan2 = np.full(n, math.nan)
         e1, e2 = value.get("encoder1", nan2), value.get("encoder2", nan2)
         ax, ay, az = (value.get(k, nan2) for k in ("accel_x", "accel_y", "accel_z"))
@@ -466,26 +465,25 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
                 st = int(stamps[i])
                 stamp = Time(sec=st // 1_000_000_000, nanosec=st % 1_000_000_000)
                 if has_enc and not (math.isnan(e1[i]) and math.isnan(e2[i])):
-                    msg = T["sensor_msgs/msg/JointState"](header=Header(stamp=stamp, frame_id="hip"),
+                    msg = T[enc.msgtype](header=Header(stamp=stamp, frame_id=enc.frame_id),
                                                           name=["leg1", "leg2"], position=np.array([e1[i], e2[i]]),
                                                           velocity=empty, effort=empty)
-                    writer.write("/walker/encoders", st, bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState")))
-                    counts["/walker/encoders"] += 1
+                    writer.write(enc.bag_name, st, bytes(store.serialize_cdr(msg, enc.msgtype)))
+                    counts[enc.bag_name] += 1
                 if has_acc and not (math.isnan(ax[i]) and math.isnan(ay[i]) and math.isnan(az[i])):
-                    msg = T["sensor_msgs/msg/Imu"](
-                        header=Header(stamp=stamp, frame_id="accelerometer"),
+                    msg = T[acc.msgtype](
+                        header=Header(stamp=stamp, frame_id=acc.frame_id),
                         orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=not_measured,
                         angular_velocity=Vec3(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=not_measured,
                         linear_acceleration=Vec3(x=float(ax[i]), y=float(ay[i]), z=float(az[i])),
                         linear_acceleration_covariance=zeros9)
-                    writer.write("/walker/accelerometer", st, bytes(store.serialize_cdr(msg, "sensor_msgs/msg/Imu")))
-                    counts["/walker/accelerometer"] += 1
+                    writer.write(acc.bag_name, st, bytes(store.serialize_cdr(msg, acc.msgtype)))
+                    counts[acc.bag_name] += 1
                 if has_incl and not math.isnan(incl[i]):
-                    msg = T["walker_msgs/msg/Inclination"](header=Header(stamp=stamp, frame_id="inclinometer"),
-                                                           angle=float(incl[i]), angle_variance=0.0)
-                    writer.write("/walker/inclinometer", st,
-                                 bytes(store.serialize_cdr(msg, "walker_msgs/msg/Inclination")))
-                    counts["/walker/inclinometer"] += 1
+                    msg = T[inc.msgtype](header=Header(stamp=stamp, frame_id=inc.frame_id),
+                                         angle=float(incl[i]), angle_variance=0.0)
+                    writer.write(inc.bag_name, st, bytes(store.serialize_cdr(msg, inc.msgtype)))
+                    counts[inc.bag_name] += 1
                 if i % 1000 == 0:
                     bar.update(i)
             bar.update(n)

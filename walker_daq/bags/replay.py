@@ -8,7 +8,7 @@ DAQ node's ``source:=bag``. API::
     replayer = BagReplayer(path, topics=None, rate_factor=1.0, loop=False, start_offset=0.0, duration=None)
     replayer.topics            # {"/walker/encoders": TopicInfo(msgtype, count, qos, ...), ...} (the selection)
     replayer.start(publish, clock=None, on_finished=None)
-    replayer.pause(); replayer.resume(); replayer.set_rate_factor(2.0)
+    replayer.pause(); replayer.resume(); replayer.set_rate_factor(2.0); replayer.pause_held
     replayer.wait(timeout=None) -> bool     # True once playback ended (end of bag, duration, stop())
     replayer.stop()                          # stops and joins the thread (also: ``with BagReplayer(...) as r:``)
     replayer.stats                           # ReplayStats: published (per topic), loops, max_late_s, ...
@@ -114,6 +114,7 @@ class BagReplayer:
         self._stop = False
         self._thread: threading.Thread | None = None
         self._done = threading.Event()
+        self._held = False
         self._pause_started: float | None = None
         self._rebase = False
 
@@ -136,6 +137,11 @@ class BagReplayer:
     @property
     def paused(self) -> bool:
         return self._paused
+
+    @property
+    def pause_held(self) -> bool:
+        """True while the replay thread is held by a pause (it publishes nothing until :meth:`resume`)."""
+        return self._held
 
     @property
     def running(self) -> bool:
@@ -223,8 +229,12 @@ class BagReplayer:
             if not self._paused:
                 return 0.0
             t0 = time.monotonic()
-            while self._paused and not self._stop:
-                self._cond.wait(0.1)
+            self._held = True
+            try:
+                while self._paused and not self._stop:
+                    self._cond.wait(0.1)
+            finally:
+                self._held = False
             return time.monotonic() - t0
 
     def _run(self, publish: PublishFn, clock: Callable[[int], None] | None,
