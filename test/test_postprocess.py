@@ -259,8 +259,10 @@ def test_validate_cli_figures_tables_and_model_errors(bags, tmp_path, capsys):
         # the "experiment" is the proposed model itself: it must agree to the measurement accuracy
         assert abs(float(e["proposed_relative_error"])) < 0.01
     length = [float(e["impact_relative_error"]) for e in errors if e["measure"] == "step_length"]
-    # docs/physics.md: the impact model's (printed map) steps are ~27 % shorter than the proposed model's
-    assert all(-0.35 < v < -0.20 for v in length)
+    # docs/physics.md: with the thesis impact map the impact model's steps are 5.5 % (L#4) and 4.6 % (L#5)
+    # shorter than the proposed model's (the printed-as-read map's were 27-28 % shorter)
+    assert all(-0.08 < v < -0.03 for v in length)
+    assert {r["impact_variant"] for r in rows} == {"thesis"}
     k = _read_csv(out / "fig5_5.csv")
     exp = np.array([[float(r["t_s"]), float(r["alpha_rad"])] for r in k if r["source"] == "experiment"])
     mod = np.array([[float(r["t_s"]), float(r["alpha_rad"])] for r in k if r["source"] == "proposed model"])

@@ -83,7 +83,7 @@ def test_continuation_past_the_parameter_range_keeps_the_last_good_cycle(cycle_l
     assert good and all(p.stable for p in good)
     assert 0.30 <= good[-1].value < 0.31
     assert res.points[-1].status == "invalid" and res.gait_lost_at is not None
-    assert "last good cycle at mu_s = 0.30" in res.summary and "out of range" in res.summary
+    assert "last cycle found at mu_s = 0.30" in res.summary and "out of range" in res.summary
     assert "coulomb_friction" in res.summary
 
 
@@ -131,3 +131,11 @@ def test_continuation_cli_with_the_impact_model(tmp_path, capsys):
                          "--parameter", "b", "--to", "0.2", "--step", "0.01", "--out", str(tmp_path)], capsys)
     assert code == 2 and "--state" in err and "got 10" in err
     assert math.isfinite(sweep["points"][-1]["period_s"])
+
+
+def test_continuation_in_b_loses_stability_by_period_doubling(cycle_l4):
+    res = continue_impact_cycle(load_params("trial_L4"), "b", 0.36, cycle_l4.fixed_point, step=0.02, on_section=True)
+    assert res.stability_lost_at is not None and 0.29 < res.stability_lost_at < 0.33
+    lost = res.points[-1]
+    assert not lost.stable and lost.critical_multiplier.real < -1.0 and lost.critical_multiplier.imag == 0.0
+    assert "period doubling" in res.summary and all(p.stable for p in res.points[:-1])

@@ -11,6 +11,8 @@ Model gait of a trial (its walker_params from the metadata; only b and r_g diffe
   same :func:`walker_sim.cli._summarise`.
 
 Where the impact model does not settle (thesis: L#6) the figure shows its mean +- step std, as the thesis did.
+The impact map is ``impact_variant`` (default ``thesis``: point-mass legs in the impact, with which (5.2) is on
+the gait; the fig5_4.csv column ``impact_variant`` records it).
 """
 
 from __future__ import annotations
@@ -175,13 +177,15 @@ def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[st
                 row[f"{name}_{m}_std"] = g[m + "_std"]
             row[f"{name}_status"] = g["fell"] or "walking"
             row[f"{name}_source"] = g.get("source", "")
+        row["impact_variant"] = impact_variant          # which impact map (docs/physics.md)
         rows54.append(row)
     report.files["fig5_4_csv"] = write_csv(out / "fig5_4.csv", rows54)
     x = np.array([r["b_over_l"] for r in rows54])
     exp = {k[len("experiment_"):]: np.array([r[k] for r in rows54], dtype=float)
            for k in rows54[0] if k.startswith("experiment_")}
     models = {name: {k[len(name) + 1:]: np.array([r[k] for r in rows54], dtype=float) for k in rows54[0]
-                     if k.startswith(name + "_") and not k.endswith(("_status", "_source"))} for name, _ in MODELS}
+                     if k.startswith(name + "_") and not k.endswith(("_status", "_source", "_variant"))}
+              for name, _ in MODELS}
     report.files["fig5_4"] = figure_5_4(x, exp, models, out / "fig5_4.png")
     report.files["relative_errors"] = write_csv(out / "relative_errors.csv",
                                                 relative_error_rows(results, report.gaits))

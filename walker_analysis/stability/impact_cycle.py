@@ -238,6 +238,15 @@ def find_impact_cycle(params: WalkerParams, state: np.ndarray, settings: ImpactC
 
 
 # --- natural continuation ----------------------------------------------------------------------------
+def _crossing(mu: complex) -> str:
+    """How the largest multiplier left the unit circle."""
+    if abs(mu.imag) > 1e-9:
+        how = "a complex pair (Neimark-Sacker)"
+    else:
+        how = "through -1 (period doubling)" if mu.real < 0 else "through +1 (fold)"
+    return f"multiplier {mu.real:.4f}{mu.imag:+.4f}i, {how}"
+
+
 def _point(value: float, outcome: ImpactCycleOutcome) -> ContinuationPoint:
     c = outcome.cycle
     if c is None:
@@ -308,7 +317,7 @@ def continue_impact_cycle(params: WalkerParams, parameter: str, stop: float, sta
         if not point.stable and stability_lost is None:
             stability_lost = value
             if stop_when_lost:
-                why = f"stability lost at {parameter} = {value:g} (max |mu| {point.max_multiplier:.4f})"
+                why = f"stability lost at {parameter} = {value:g} ({_crossing(point.critical_multiplier)})"
                 break
         h = min(step, 2.0 * h)
         if direction * (stop - value) <= 1e-12 * max(1.0, abs(stop)):
@@ -324,11 +333,11 @@ def continue_impact_cycle(params: WalkerParams, parameter: str, stop: float, sta
         parts.append(f"stable gait for {parameter} in [{min(stable):g}, {max(stable):g}]")
     if good:
         last = good[-1]
-        parts.append(f"last good cycle at {parameter} = {last.value:g} (T = {last.period:.5f} s, "
-                     f"max |mu| = {last.max_multiplier:.4f})")
+        parts.append(f"last cycle found at {parameter} = {last.value:g} ({'stable' if last.stable else 'unstable'}, "
+                     f"T = {last.period:.5f} s, max |mu| = {last.max_multiplier:.4f})")
     if stability_lost is not None and not stop_when_lost:
         lost = next(pt for pt in points if pt.value == stability_lost)
-        parts.append(f"stability lost at {parameter} = {stability_lost:g} (max |mu| {lost.max_multiplier:.4f})")
+        parts.append(f"stability lost at {parameter} = {stability_lost:g} ({_crossing(lost.critical_multiplier)})")
     parts.append(f"stopped: {why}")
     result = ContinuationResult(parameter, points, stability_lost, gait_lost, "; ".join(parts))
     if hasattr(result, "stop_reason"):      # the field the proposed model's continuation reports it in

@@ -51,7 +51,10 @@ provenance:
     and lifts it at -theta2dot (l - rho) sin(theta2) = +0.0069 m/s only if theta2 > 0; leg 2 is then the stance leg (the leg
     with the larger angle, 2.3.2) penetrating 2.47 mm (the static deflection), leg 1 is the trailing leg just lifted off
     (its foot 0.3 mm above the ramp with theta1 = -0.1399) swinging forward at 2.8 rad/s, its bristle saturated at mu_c/sigma_0.
-  initial_state_impact: "printed '[0.2414 -0.2414 -1.7314 -0.7318]'; used as printed (both legs on the ramp at heel strike)."
+  initial_state_impact: >-
+    printed '[0.2414 -0.2414 -1.7314 -0.7318]'; used as printed (both legs on the ramp at heel strike). It is the
+    post-impact state of the impact model's gait with the 'thesis' impact map (point-mass legs in the impact):
+    fixed point [0.24136, -1.73142, -0.73271] on the post-impact section (docs/physics.md, docs/results/impact_model.md).
   sign_smoothing: "printed 'k_v = 108' in 4.2.2: read as 10^8 (must be >> 1/v_s = 10^4 for a negligible effect)."
   stribeck_velocity: "printed '1074 [m/s]': read as 10^-4 m/s."
   min_inner_leg_angle: "printed 'a° = 10': alpha_0 = 10 deg."
