@@ -1,0 +1,1 @@
+"""Visualisation helpers (ROS-free): the Foxglove 3-D scene and layout of the walker."""
