@@ -1,7 +1,7 @@
 """``walker-postprocess``: post-processing of trial bags (thesis 3.6) and model validation (5.4).
 
     walker-postprocess process BAG... --out DIR [--selection FILE]
-    walker-postprocess validate BAG... --out DIR [--selection FILE] [--impact-variant thesis|derived]
+    walker-postprocess validate BAG... --out DIR [--selection FILE] [--impact-variant thesis|derived|printed]
 
 Exit status: 0 every trial processed, 1 some trials skipped (reported; the others are saved), 2 no trial
 usable or bad arguments.
@@ -77,8 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--no-figures", action="store_true", help="tables only")
     va = sub.add_parser("validate", help="trials vs both models: figures 5.4, 5.5, 3.5, relative errors (5.4)")
     _common(va)
-    va.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived"),
-                    help="impact map of the impact model (default: the thesis's printed one)")
+    va.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived", "printed"),
+                    help="impact map of the impact model (default thesis: point-mass legs in the impact, "
+                         "docs/physics.md)")
     va.add_argument("--kinematics-trial", default=None, help="trial label for figures 5.5/3.5 (default L#4)")
     return parser
 
