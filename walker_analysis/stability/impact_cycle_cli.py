@@ -29,7 +29,8 @@ from .seed import SeedError, StudySeed, seed_from_bag, seed_from_params
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """``--model`` and ``--impact-variant`` (for the cycle and continuation subcommands)."""
     p.add_argument("--model", default="hunt_crossley", choices=("hunt_crossley", "impact"),
-                   help="proposed model (default) or the impact model of 2.4 (3-D post-impact Poincare map)")
+                   help="proposed model (default) or the impact model of 2.4 (3-D post-impact Poincare map; "
+                        "--state then takes its 4 values, or 3 on the post-impact section)")
     p.add_argument("--impact-variant", default="thesis", choices=im.IMPACT_VARIANTS,
                    help="impact map of the impact model (default thesis: point-mass legs in the impact)")
 
