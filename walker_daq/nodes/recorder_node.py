@@ -88,7 +88,7 @@ from walker_daq.bags.recording import (RecordingSession, TopicStats, default_out
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriteError, BagWriter
 from walker_sim.ros.messages import msg_class
-from walker_sim.ros.node import enable_stack_dumps
+from walker_sim.ros.node import run_node
 from walker_sim.ros.qos import from_profile, to_profile
 
 DEFAULT_TOPICS = [t.name for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE,
@@ -97,7 +97,7 @@ HEADER_STAMP_TOPICS = [t.name for t in C.HEADER_STAMPED]
 SIM_PARAMETERS = ["params", "model", "impact_variant", "initial_state", "sample_rate", "real_time", "rate_factor",
                   "duration", "seed", "publish_ground_truth", "encoder_counts_per_rev", "accel_noise_std",
                   "accel_range_g", "accel_mount_distance", "inclinometer_noise_std_deg", "heel_strike_timeout"]
-BATCH_WAIT = 0.004   # s to let messages queue up after a busy executor pass (see main)
+BATCH_WAIT = 0.004   # s to let messages queue up after a callback that recorded (see _subscribe)
 
 
 def _float_param(value: Any) -> float:
@@ -284,6 +284,10 @@ class RecorderNode(Node):
                 self._drain_all()
             except Exception as exc:  # noqa: BLE001 - a bug must not stop the recording of the other topics
                 self._record_error(topic, stats, exc)
+            # Batching: let the next messages queue up for a moment (the subscriptions hold them), so that one
+            # callback takes a few ms of messages instead of one: most of the recorder's CPU time at
+            # 4 x 1 kHz is the per-callback cost. Costs at most BATCH_WAIT of latency.
+            time.sleep(BATCH_WAIT)
 
         def lost(event: Any) -> None:
             stats.event_lost += int(getattr(event, "total_count_change", 0))
@@ -523,6 +527,10 @@ class RecorderNode(Node):
         if not self.done.done():
             self.done.set_result(True)
 
+    def shutdown(self) -> None:
+        """(run_node, before the node is destroyed) close the bag, whatever ended the spinning."""
+        self.close()
+
     def close(self) -> None:
         if self.session is None:
             return
@@ -538,37 +546,17 @@ class RecorderNode(Node):
                      f"{self.messages_lost} lost")
 
 
+def _finish(node: RecorderNode) -> int:
+    node.close()
+    return 1 if node.state == "error" else 0        # exit status 1 after a recording error
+
+
 def main(argv: list[str] | None = None) -> int:
-    enable_stack_dumps()
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    try:
-        node = RecorderNode()
-    except (ValueError, OSError) as exc:
-        rclpy.logging.get_logger("walker_record").fatal(f"refusing to start: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    executor = rclpy.executors.SingleThreadedExecutor()
-    executor.add_node(node)
-    rc = 0
-    try:
-        # Batching: after a pass that recorded messages, let the next ones queue up for a moment (the
-        # subscriptions hold them): one executor pass per few ms instead of one per message, which is
-        # most of the recorder's CPU time at 4 x 1 kHz. Costs at most BATCH_WAIT of latency.
-        while rclpy.ok() and not node.done.done():
-            before = node.messages_recorded
-            executor.spin_once(timeout_sec=0.1)
-            if node.messages_recorded != before:
-                time.sleep(BATCH_WAIT)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.close()
-        if node.state == "error":
-            rc = 1
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    # SingleThreadedExecutor, not run_node's default EventsExecutor: the callbacks take the MessageInfo (loss
+    # counting by sequence number, the upstream metadata's publisher), which that executor cannot pass here
+    return run_node(RecorderNode, "walker_record", argv, refuse=(ValueError, OSError),
+                    until=lambda node: node.done.done(), finish=_finish,
+                    executor=rclpy.executors.SingleThreadedExecutor)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,6 @@ from typing import Any
 
 try:
     import rclpy
-    import rclpy.executors
     import rclpy.task
     from rclpy.duration import Duration
     from builtin_interfaces.msg import Time as TimeMsg
@@ -47,7 +46,7 @@ from walker_daq import contract as C
 from walker_daq.bags.reader import BagError, TopicInfo
 from walker_daq.bags.replay import BagReplayer, ReplayStats
 from walker_sim.ros.messages import msg_class
-from walker_sim.ros.node import enable_stack_dumps
+from walker_sim.ros.node import run_node
 from walker_sim.ros.qos import to_profile
 
 
@@ -212,33 +211,21 @@ class ReplayNode(Node):
         self.replayer.stop()
 
 
+def _finish(node: ReplayNode) -> int:
+    """After the end of playback (exit_on_end): let reliable subscribers get the last messages; 1 after an error."""
+    if not node.finished.done() or not node.get_parameter("exit_on_end").value:
+        return 0                      # stopped by SIGINT/SIGTERM
+    stats = node.finished.result()
+    for pub in [*node.pubs.values(), *([node.pub_clock] if node.pub_clock else [])]:
+        pub.wait_for_all_acked(Duration(seconds=2.0))   # reliable subscribers get the last messages
+    time.sleep(0.1)                                      # (best-effort ones, e.g. /clock of TimeSource)
+    return 1 if stats is not None and stats.error is not None else 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    enable_stack_dumps()
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    try:
-        node = ReplayNode()
-    except (ValueError, BagError) as exc:
-        rclpy.logging.get_logger("walker_replay").fatal(f"refusing to start: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    rc = 0
-    try:
-        if node.get_parameter("exit_on_end").value:
-            rclpy.spin_until_future_complete(node, node.finished)
-            stats = node.finished.result() if node.finished.done() else None
-            rc = 1 if stats is not None and stats.error is not None else 0
-            for pub in [*node.pubs.values(), *([node.pub_clock] if node.pub_clock else [])]:
-                pub.wait_for_all_acked(Duration(seconds=2.0))   # reliable subscribers get the last messages
-            time.sleep(0.1)                                      # (best-effort ones, e.g. /clock of TimeSource)
-        else:
-            rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    return run_node(ReplayNode, "walker_replay", argv, refuse=(ValueError, BagError),
+                    until=lambda node: bool(node.get_parameter("exit_on_end").value) and node.finished.done(),
+                    finish=_finish)
 
 
 if __name__ == "__main__":

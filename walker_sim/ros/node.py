@@ -63,12 +63,16 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
              describe: Callable[[BaseException], str] = str,
              until: Callable[[Any], bool] | None = None,
              foreground: Callable[[Any], None] | None = None,
-             finish: Callable[[Any], int | None] | None = None) -> int:
+             finish: Callable[[Any], int | None] | None = None,
+             executor: Callable[[], Any] = make_executor) -> int:
     """Run one node process; returns its exit status (for ``sys.exit``).
 
     * ``factory()`` builds the node after ``rclpy.init``; an exception of a ``refuse`` type is bad input:
       ``refusing to start: <describe(exc)>`` (fatal, on the logger ``name``) and status 2.
-    * The node spins on :func:`make_executor` until SIGINT/SIGTERM or ``until(node)``.
+    * The node spins on :func:`make_executor` until SIGINT/SIGTERM or ``until(node)``. ``executor``: another
+      executor factory, for a node whose callbacks take the MessageInfo (the recorder: publication sequence
+      numbers and publisher gids), which these Kilted wheels' EventsExecutor cannot pass (SystemError
+      "null argument to internal routine"): ``rclpy.executors.SingleThreadedExecutor``.
     * ``foreground(node)``: the main thread's own work (e.g. the monitor's plot) while the node spins in a
       background thread; spinning stops when it returns.
     * ``finish(node)`` runs after spinning, before the node is destroyed; its result is the exit status
@@ -89,9 +93,10 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
     try:
         try:
             if foreground is None:
-                spin(node, done)
+                spin(node, done, executor())
             else:
-                spinner = threading.Thread(target=spin, args=(node, done), name=f"{name}_spin", daemon=True)
+                spinner = threading.Thread(target=spin, args=(node, done, executor()), name=f"{name}_spin",
+                                           daemon=True)
                 spinner.start()
                 try:
                     foreground(node)
