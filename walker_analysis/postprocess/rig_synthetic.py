@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from walker_daq import contract
 from walker_daq.rig.acquisition import DaqEngine
 from walker_daq.rig.calibration import Calibration, calibration_to_dict
 from walker_daq.rig.config import DaqConfig, load_config
@@ -43,8 +44,8 @@ from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata, software_inf
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriter, default_qos
 
-ENCODERS, ACCELEROMETER, INCLINOMETER = "/walker/encoders", "/walker/accelerometer", "/walker/inclinometer"
-EVENTS = "/walker/events"
+ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
+EVENTS = contract.EVENTS.bag_name
 EPOCH_NS = 1_700_000_000 * 1_000_000_000     # rig time 0 as a wall-clock stamp (any fixed value)
 
 # Placed with the feet locked (the encoders' zero), standing (the inclinometer calibration), a good run, put

@@ -30,10 +30,11 @@ from walker_sim.params import WalkerParams, load_params
 from walker_sim.sensors import SensorConfig, SensorModel
 from walker_sim.simulation import SAMPLE_WIDTH, Simulator
 
+from walker_daq import contract
 from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata, software_info
 from walker_daq.bags.writer import BagWriter, default_qos
 
-ENCODERS, ACCELEROMETER, INCLINOMETER = "/walker/encoders", "/walker/accelerometer", "/walker/inclinometer"
+ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
 EPOCH_S = 1_700_000_000          # bag start, s since the epoch (any fixed value)
 
 

@@ -18,11 +18,12 @@ import numpy as np
 from walker_sim.gait import lead_trail_angles
 from walker_sim.params import ParameterError, WalkerParams, params_from_mapping, validate
 
+from walker_daq import contract
 from walker_daq.bags.metadata import TrialMetadata
 from walker_daq.bags.reader import BagError, open_bag
 from ..gait import WalkerGeometry, inner_leg_angle
 
-ENCODERS, ACCELEROMETER, INCLINOMETER = "/walker/encoders", "/walker/accelerometer", "/walker/inclinometer"
+ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
 REQUIRED_TOPICS = {ENCODERS: "sensor_msgs/msg/JointState", ACCELEROMETER: "sensor_msgs/msg/Imu"}
 OPTIONAL_TOPICS = {INCLINOMETER: "walker_msgs/msg/Inclination"}
 MIN_SAMPLES = 100
