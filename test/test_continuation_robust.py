@@ -124,3 +124,12 @@ def test_continuation_down_in_b_grows_its_step_and_stays_on_the_gait(walker16):
     assert all(p.stable for p in res.points) and res.stop_reason == "reached b = 0.075"
     periods = [p.period for p in res.points]
     assert periods == sorted(periods, reverse=True)        # the period falls as b grows (0.602 s -> 0.594 s at 0.067)
+
+
+def test_basin_sweep_task_at_16_percent_has_a_gait():
+    # the sweeps reported no_gait for all 8 POIs at 16 %; a task now gets onto the gait and starts tracing
+    from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
+    r = evaluate_basin(basin_payload("table5_5", 0.065, 2, max_evaluations=12, wall_time_limit=60.0))
+    assert r["outcome"] in ("ok", "edge_open"), r.get("error")
+    assert r["cycle"]["step_period"] == pytest.approx(0.60216, abs=2e-4) and r["cycle"]["drift"] < 1e-5
+    assert r["com_fraction"] == pytest.approx(0.16, abs=0.001)
