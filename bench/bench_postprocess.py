@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from walker_daq import contract
 from walker_daq.bags import open_bag
 from walker_analysis.postprocess.process import process_trial
 from walker_analysis.postprocess.synthetic import Segment, make_messy_trial
@@ -42,7 +43,7 @@ def main() -> int:
         t = time.perf_counter()
         n = 0
         with open_bag(bag) as b:
-            for _ in b.decoded(["walker/encoders", "walker/accelerometer", "walker/inclinometer"]):
+            for _ in b.decoded([t.name for t in contract.SENSOR_TOPICS]):
                 n += 1
         decode = time.perf_counter() - t
         print(f"baseline: decoding {n:,} messages: {decode:.1f} s", flush=True)

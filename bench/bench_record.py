@@ -28,23 +28,25 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-TOPICS = ["/walker/encoders", "/walker/accelerometer", "/walker/inclinometer", "/walker/ground_truth/state"]
+sys.path.insert(0, str(ROOT))
+from walker_daq import contract as C  # noqa: E402
+
+BENCH_TOPICS = (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE)   # 1 kHz each
+TOPICS = [t.bag_name for t in BENCH_TOPICS]
 
 
 # --- publisher process -----------------------------------------------------------------------------
 def run_publisher(args: argparse.Namespace) -> int:
     import rclpy
     from builtin_interfaces.msg import Time
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
     from walker_msgs.msg import Inclination, ModelState
+    from walker_sim.ros.messages import msg_class
+    from walker_sim.ros.qos import to_profile
 
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     rclpy.init()
     node = rclpy.create_node("bench_publisher")
-    pubs = [node.create_publisher(JointState, "walker/encoders", qos), node.create_publisher(Imu, "walker/accelerometer", qos),
-            node.create_publisher(Inclination, "walker/inclinometer", qos),
-            node.create_publisher(ModelState, "walker/ground_truth/state", qos)]
+    pubs = [node.create_publisher(msg_class(t.msgtype), t.name, to_profile(t)) for t in BENCH_TOPICS]
     deadline = time.monotonic() + 30.0
     while any(p.get_subscription_count() < 1 for p in pubs):
         if time.monotonic() > deadline:
@@ -53,16 +55,16 @@ def run_publisher(args: argparse.Namespace) -> int:
         time.sleep(0.05)
     time.sleep(0.5)
     enc = JointState(name=["leg1", "leg2"], position=[0.0, 0.0])
-    enc.header.frame_id = "hip"
+    enc.header.frame_id = C.ENCODERS.frame_id
     imu = Imu()
-    imu.header.frame_id = "accelerometer"
+    imu.header.frame_id = C.ACCELEROMETER.frame_id
     imu.linear_acceleration_covariance = [0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 0.0025]
     imu.orientation_covariance[0] = -1.0
     imu.angular_velocity_covariance[0] = -1.0
     incl = Inclination(angle=0.0, angle_variance=3e-6)
-    incl.header.frame_id = "inclinometer"
+    incl.header.frame_id = C.INCLINOMETER.frame_id
     ms = ModelState(model="hunt_crossley", normal_force=[0.0, 0.0], friction_force=[0.0, 0.0], stance_leg=1)
-    ms.header.frame_id = "ramp"
+    ms.header.frame_id = C.GROUND_TRUTH_STATE.frame_id
     msgs = [enc, imu, incl, ms]
     period_ns = int(round(1e9 / args.rate))
     n = int(round(args.duration * args.rate))

@@ -19,7 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-SERVICES = {"encoders": "walker/calibrate_encoders", "inclinometer": "walker/calibrate_inclinometer"}
+from walker_daq import contract
+
+SERVICES = {"encoders": contract.CALIBRATE_ENCODERS.name, "inclinometer": contract.CALIBRATE_INCLINOMETER.name}
 
 
 def _call(service: str, timeout: float, wait: float) -> tuple[bool, str]:
