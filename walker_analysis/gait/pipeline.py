@@ -17,7 +17,15 @@ from the same samples:
     its step timing then);
   - time jump: a stamp more than ``time_jump`` s before the previous one (a bag looped, the trial restarted)
     restarts the whole analysis;
-  - no alpha: no encoder samples around a strike (within ``max_gap`` of each other).
+  - no alpha: no encoder samples around a strike (within ``max_gap`` of each other);
+  - time base: a sample of either stream rejected as ``rate implausible`` (closer than ``min_sample_interval``
+    to the one before: a burst, samples stamped at reading instead of sampling time) -- the stamps around it
+    cannot be trusted, so no step spans its stamp.
+
+A step the walker's geometry makes impossible (:class:`~walker_analysis.gait.gait_estimation.StepBounds`:
+inner-leg angle, step length, Froude-limit hip velocity) is rejected and counted as ``steps: <reason>``,
+never published. The counters are the same live and offline (:attr:`GaitPipeline.rejected`,
+:attr:`OfflineAnalysis.rejected`).
 
 Order independence. A strike is confirmed ``confirm_window`` after its peak, so its touchdown time is normally
 already covered by the encoder samples; when it is not yet (the encoder message of that instant has not
@@ -29,6 +37,7 @@ buffer's capacity of encoder samples ahead of the accelerometer).
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -110,9 +119,12 @@ class SampleValidator:
         self.rejected: Counter[str] = Counter()
         self.accepted: Counter[str] = Counter()
         self.last: dict[str, float | None] = {ENCODERS: None, ACCELEROMETER: None}
+        self.suspect: list[float] = []      # heap of the stamps rejected as "rate implausible" (time base faults)
 
-    def _reject(self, stream: str, reason: str, n: int = 1) -> None:
+    def reject(self, stream: str, reason: str, n: int = 1, t: float | None = None) -> None:
         self.rejected[f"{stream}: {reason}"] += n
+        if reason == RATE and t is not None:
+            heapq.heappush(self.suspect, t)
 
     def check_names(self, names: Sequence[str] | None, count: int) -> str | None:
         """Reason to reject an encoder message with ``count`` positions and joint ``names`` (None: not given)."""
@@ -126,11 +138,11 @@ class SampleValidator:
     def accept(self, stream: str, t: float, values: Sequence[float]) -> bool:
         """One sample (the live path: no arrays); updates the counters and the last stamp."""
         if not (math.isfinite(t) and all(math.isfinite(v) for v in values)):
-            self._reject(stream, NON_FINITE)
+            self.reject(stream, NON_FINITE)
             return False
         last = self.last[stream]
         if last is not None and t - last < self.config.min_sample_interval and not t < last - self.config.time_jump:
-            self._reject(stream, STAMP_ORDER if t <= last else RATE)
+            self.reject(stream, STAMP_ORDER if t <= last else RATE, t=t)
             return False
         self.last[stream] = t
         self.accepted[stream] += 1
@@ -152,11 +164,11 @@ class SampleValidator:
         keep = np.zeros(n, dtype=bool)
         for i in range(n):
             if not finite[i]:
-                self._reject(stream, NON_FINITE)
+                self.reject(stream, NON_FINITE)
                 continue
             t = float(times[i])
             if last is not None and t - last < gap and not t < last - jump:
-                self._reject(stream, STAMP_ORDER if t <= last else RATE)
+                self.reject(stream, STAMP_ORDER if t <= last else RATE, t=t)
                 continue
             keep[i] = True
             last = t
@@ -183,6 +195,16 @@ class _AlphaBuffer:
     @property
     def last_time(self) -> float | None:
         return float(self.t[self.end - 1]) if self.end > self.start else None
+
+    def append(self, t: float, alpha: float) -> None:
+        if self.end == self.t.shape[0]:
+            self.extend(np.array([t]), np.array([alpha]))
+            return
+        self.t[self.end] = t
+        self.v[self.end] = alpha
+        self.end += 1
+        if self.end - self.start > self.capacity:
+            self.start += 1
 
     def extend(self, times: np.ndarray, alpha: np.ndarray) -> None:
         m = times.shape[0]
@@ -217,7 +239,8 @@ class GaitPipeline:
     """Validated samples in, steps out (see the module docstring for the rules).
 
     ``log(level, message)`` (level ``info`` or ``warn``) receives the restarts and falls. With
-    ``keep_strikes`` every confirmed strike's detector event row is kept in :attr:`strikes`.
+    ``keep_strikes`` (offline) every confirmed strike's detector event row is kept in :attr:`strikes`, and the
+    accepted-sample masks of the array inputs in :attr:`keep`.
     """
 
     def __init__(self, geometry: WalkerGeometry, config: PipelineConfig | None = None, *,
@@ -229,7 +252,8 @@ class GaitPipeline:
         self.strikes: list[np.ndarray] = []
         self.validator = SampleValidator(self.config)
         self.detector = HeelStrikeDetector(self.config.detector)
-        self.estimator = StepEstimator(geometry, self.config.max_step_period)
+        self.estimator = StepEstimator(geometry, self.config.max_step_period, rejected=self.validator.rejected)
+        self.keep: dict[str, list[np.ndarray]] | None = {ENCODERS: [], ACCELEROMETER: []} if keep_strikes else None
         self.alpha = _AlphaBuffer(self.config.alpha_capacity)
         self.recent: deque[StepRecord] = deque(maxlen=int(self.config.summary_window))
         self._queue: deque[tuple[float, np.ndarray | None]] = deque()   # (strike t0, event row) / (nan, None) = break
@@ -271,14 +295,17 @@ class GaitPipeline:
         steps = [s for s in self.recent if upto_index is None or s.index <= upto_index]
         return gait_stats(steps, self.steps_counted) if steps else None
 
-    def restart(self, why: str) -> None:
+    def restart(self, why: str) -> list[StepRecord]:
+        """Start again (a new trial's stamps): the strikes still queued are resolved first; their steps."""
         self.log("info", f"restarting the analysis: {why}")
-        self._drain(final=True)
+        steps = self._drain(final=True)
         self.detector.reset()
         self.estimator.break_chain()
         self._queue.clear()
+        self.validator.suspect.clear()
         self.last_strike_time = None
         self.fell = False
+        return steps
 
     # --- inputs -------------------------------------------------------------------------------------------------
     def add_encoder_sample(self, t: float, positions: Sequence[float],
@@ -286,20 +313,29 @@ class GaitPipeline:
         """One encoder message (stamp s, positions rad, joint names); the steps it completes."""
         reason = self.validator.check_names(names, len(positions))
         if reason is not None:
-            self.validator._reject(ENCODERS, reason)
+            self.validator.reject(ENCODERS, reason)
             return []
         if not self.validator.accept(ENCODERS, t, positions):
             return []
-        return self._encoders(np.array([t]), np.array([positions[0] - positions[1]]))
+        steps = []                          # the live path, without array temporaries
+        last = self.alpha.last_time
+        if last is not None and t < last - self.config.time_jump:
+            steps = self._encoder_restart()
+        self.alpha.append(t, positions[0] - positions[1])
+        return steps + self._drain() if self._queue else steps
 
     def add_encoders(self, times: np.ndarray, positions: np.ndarray) -> list[StepRecord]:
         """Encoder samples: times (n,) s, positions (n, 2) rad (leg 1, leg 2)."""
         times = np.asarray(times, dtype=np.float64)
         positions = np.asarray(positions, dtype=np.float64).reshape(times.shape[0], -1)
         if positions.shape[1] != len(self.config.joint_names):
-            self.validator._reject(ENCODERS, JOINT_COUNT, times.shape[0])
+            self.validator.reject(ENCODERS, JOINT_COUNT, times.shape[0])
+            if self.keep is not None:
+                self.keep[ENCODERS].append(np.zeros(times.shape[0], dtype=bool))
             return []
         keep = self.validator.mask(ENCODERS, times, positions)
+        if self.keep is not None:
+            self.keep[ENCODERS].append(keep)
         if not keep.all():
             times, positions = times[keep], positions[keep]
         return self._encoders(times, positions[:, 0] - positions[:, 1])
@@ -317,11 +353,16 @@ class GaitPipeline:
             if j > start:
                 self.alpha.extend(times[start:j], alpha[start:j])
                 steps += self._drain()
-            if j < times.size:              # the encoder stream restarted: the old samples belong to the old trial
-                steps += self._drain(final=True)
-                self._encoder_restarts += 1
-                self.alpha.clear()
+            if j < times.size:
+                steps += self._encoder_restart()
             start = j
+        return steps
+
+    def _encoder_restart(self) -> list[StepRecord]:
+        """The encoder stream jumped back: the buffered samples belong to the old trial."""
+        steps = self._drain(final=True)
+        self._encoder_restarts += 1
+        self.alpha.clear()
         return steps
 
     def add_accel_sample(self, t: float, x: float, y: float, z: float) -> list[StepRecord]:
@@ -335,6 +376,8 @@ class GaitPipeline:
         times = np.asarray(times, dtype=np.float64)
         xyz = np.asarray(xyz, dtype=np.float64).reshape(times.shape[0], -1)
         keep = self.validator.mask(ACCELEROMETER, times, xyz)
+        if self.keep is not None:
+            self.keep[ACCELEROMETER].append(keep)
         if not keep.all():
             times, xyz = times[keep], xyz[keep]
         return self._accel(times, np.sqrt(np.einsum("ij,ij->i", xyz, xyz)))
@@ -359,7 +402,7 @@ class GaitPipeline:
                 steps += self._feed(times[start:c], magnitude[start:c])
             if c < times.size:
                 if times[c] < (self.last_accel_time if c == 0 else times[c - 1]) - self.config.time_jump:
-                    self.restart("time jumped back (bag looped or trial restarted)")
+                    steps += self.restart("time jumped back (bag looped or trial restarted)")
                     self._accel_restarts += 1
                     if self._encoder_restarts < self._accel_restarts:
                         self.alpha.clear()      # the encoders still hold the old trial: drop it now
@@ -393,6 +436,11 @@ class GaitPipeline:
         """Index of the first sample (>= i) at which the fall rule fires, given the strikes ``events``."""
         timeout = self.config.fall_timeout
         last, fell, pos = self.last_strike_time, self.fell, i
+        if not events.shape[0]:                         # the common case, one sample in the live path
+            if last is None or fell:
+                return None
+            if t.size - i == 1:
+                return i if t[i] > last + timeout else None
         for row in events:
             c = int(row[EV_SAMPLE]) - base                 # the confirming sample (its events come first)
             if last is not None and not fell:
@@ -420,6 +468,17 @@ class GaitPipeline:
         self._queue.append((math.nan, None))
         self.detector.restart_timing()
 
+    def _time_base_check(self, t0: float) -> None:
+        """Break the chain when a rate-implausible stamp lies between the previous strike and ``t0``."""
+        suspect = self.validator.suspect
+        previous = self.estimator.previous_strike_time
+        spans = False
+        while suspect and suspect[0] <= t0:
+            stamp = heapq.heappop(suspect)
+            spans = spans or (previous is not None and stamp > previous)
+        if spans:
+            self.estimator.break_chain()
+
     def _drain(self, final: bool = False) -> list[StepRecord]:
         """Resolve the queued strikes and breaks in order, as far as the encoder samples allow."""
         steps = []
@@ -435,6 +494,8 @@ class GaitPipeline:
             if waiting and not final and (self.last_accel_time is None or self.last_accel_time <= t0 + max_gap):
                 break                                   # the encoder sample of that instant may still come
             self._queue.popleft()
+            if self.validator.suspect:
+                self._time_base_check(t0)
             alpha = None if waiting else self.alpha.at(t0, max_gap)
             if alpha is None:
                 self.estimator.break_chain()
@@ -450,7 +511,9 @@ class GaitPipeline:
 class OfflineAnalysis:
     steps: list[StepRecord]
     strikes: np.ndarray          # detector event rows (see heel_strike.EV_*)
-    rejected: Counter[str]       # rejected samples per "<stream>: <reason>"
+    rejected: Counter[str]       # rejected samples per "<stream>: <reason>", impossible steps per "steps: <reason>"
+    encoder_ok: np.ndarray | None = None   # (n,) bool: the encoder samples the pipeline accepted
+    accel_ok: np.ndarray | None = None     # (n,) bool: the accelerometer samples it accepted
 
 
 def _segments(times: np.ndarray, time_jump: float) -> np.ndarray:
@@ -492,4 +555,5 @@ def analyze_arrays(encoder_times: np.ndarray, encoder_positions: np.ndarray, acc
             steps += pipeline.add_encoders(et[fed:end], eq[fed:end])
             fed = end
     strikes = np.array(pipeline.strikes) if pipeline.strikes else np.zeros((0, EV_SIZE))
-    return OfflineAnalysis(steps, strikes, Counter(pipeline.rejected))
+    ok = {k: np.concatenate(v) if v else np.zeros(0, dtype=bool) for k, v in pipeline.keep.items()}
+    return OfflineAnalysis(steps, strikes, Counter(pipeline.rejected), ok[ENCODERS], ok[ACCELEROMETER])

@@ -345,7 +345,9 @@ class DaqNode(Node):
         if not self.context.ok():
             return
         engine = getattr(self, "engine", None)
-        msg = TrialEvent(event=name, detail=detail, step_index=int(engine.heel_strikes) if engine is not None else 0)
+        # detail on the wire: JSON {"message": detail} (walker_daq.contract), as every node's events
+        msg = TrialEvent(event=name, detail=contract.event_detail(detail),
+                         step_index=int(engine.heel_strikes) if engine is not None else 0)
         msg.header.stamp = stamp(stamp_s)
         msg.header.frame_id = contract.EVENTS.frame_id
         self.pub_events.publish(msg)
