@@ -19,7 +19,12 @@ AMENT_PACKAGES = {
     'walker_sim': ['scripts/sim'],
     'walker_daq': ['scripts/daq'],
     'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/record', 'scripts/replay', 'scripts/bag',
-                        'scripts/postprocess', 'scripts/stability'],
+                        'scripts/postprocess', 'scripts/stability', 'scripts/foxglove'],
+}
+
+# Other files of each ament package, installed to share/<pkg>/<folder>/ (the Foxglove layout).
+SHARE_FILES = {
+    'walker_analysis': {'foxglove': ['walker_analysis/foxglove/walker_layout.json']},
 }
 
 
@@ -33,6 +38,8 @@ def _data_files():
         files.append(('share/' + pkg, ['resource/manifests/%s/package.xml' % pkg]))
         if executables:
             files.append(('lib/' + pkg, list(executables)))
+        for folder, paths in SHARE_FILES.get(pkg, {}).items():
+            files.append(('share/%s/%s' % (pkg, folder), list(paths)))
     return files
 
 
@@ -50,7 +57,8 @@ setup(
     package_data={'walker_sim': ['params/*.yaml'], 'walker_daq': ['config/*.yaml']},
     include_package_data=False,
     data_files=_data_files(),
-    install_requires=['numpy', 'scipy', 'numba', 'rosbags', 'matplotlib', 'pyyaml', 'dask', 'distributed'],
+    install_requires=['numpy', 'scipy', 'numba', 'rosbags', 'matplotlib', 'pyyaml', 'dask', 'distributed',
+                      'foxglove-sdk'],
     extras_require={'test': ['pytest', 'pytest-timeout', 'pytest-xdist']},
     zip_safe=False,
     entry_points={
@@ -66,6 +74,7 @@ setup(
             'walker-bag = walker_daq.bag_cli:main',
             'walker-postprocess = walker_analysis.postprocess.cli:main',
             'walker-stability = walker_analysis.stability.cli:main',
+            'walker-foxglove = walker_analysis.nodes.foxglove_node:main',
         ],
     },
 )

@@ -97,17 +97,22 @@ def _ramp_angle_of_leg(points, ramp_angle):
     return math.atan2(along, -normal)
 
 
-def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node):
+def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     from rosbags.typesys import Stores, get_typestore  # noqa: F401 - rosbags is what decodes the CDR here
     from walker_daq.bags.typestore import walker_typestore
     from walker_sim.params import load_params
 
     store = walker_typestore()
     ramp_angle = load_params("table5_1").ramp_angle
-    fox = ros_node(FOXGLOVE + ["--ros-args", "-p", "port:=0", "-p", "params:=table5_1", "-p", "scene_rate:=20.0"],
-                   name="foxglove")
+    mcap_path = tmp_path / "view.mcap"
+    fox = ros_node(FOXGLOVE + ["--ros-args", "-p", "port:=0", "-p", "params:=table5_1", "-p", "scene_rate:=20.0",
+                               "-p", f"mcap_output:={mcap_path}"], name="foxglove")
     url = _server_url(fox)
-    sim = ros_node(SIM + ["--ros-args", "-p", "params:=table5_1", "-p", "duration:=8.0", "-p", "rate_factor:=1.5",
+    # a second view as on the rig: encoders + inclinometer only (what a replayed rig bag carries)
+    rig = ros_node(FOXGLOVE + ["--ros-args", "-p", "port:=0", "-p", "params:=table5_1", "-p", "scene_rate:=20.0",
+                               "-p", "topics:=[walker/encoders,walker/inclinometer]"], name="foxglove_rig")
+    rig_url = _server_url(rig)
+    sim = ros_node(SIM + ["--ros-args", "-p", "params:=table5_1", "-p", "duration:=10.0", "-p", "rate_factor:=1.5",
                           "-p", "wait_for_subscribers:=1"], name="sim")
 
     async def run():
@@ -115,7 +120,8 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node):
         dropped = await FoxgloveClient.connect(url)
         await dropped.pump(3.0, until=lambda: "/walker/foxglove/scene" in dropped.channels)
         await dropped.subscribe("/walker/ground_truth/state", "/walker/foxglove/scene")
-        await dropped.pump(10.0, until=lambda: dropped.count("/walker/ground_truth/state") > 50)
+        # (the simulator starts its trial once it has subscribers; a loaded machine can take a while)
+        await dropped.pump(45.0, until=lambda: dropped.count("/walker/ground_truth/state") > 50)
         assert dropped.count("/walker/ground_truth/state") > 50, "no ground truth before the drop"
         dropped.ws.transport.abort()
 
@@ -129,11 +135,17 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node):
             assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", schema, "ros2msg")
         assert "MSG: std_msgs/Header" in client.channels[steps]["schema"]
         await client.subscribe(steps, "/walker/ground_truth/state", "/walker/foxglove/scene")
-        await client.pump(25.0, until=lambda: client.count(steps) >= 8 and client.count("/walker/foxglove/scene") >= 20)
+        rig_client = await FoxgloveClient.connect(rig_url)
+        await rig_client.pump(3.0, until=lambda: "/walker/foxglove/scene" in rig_client.channels)
+        assert "/walker/ground_truth/state" not in rig_client.channels
+        await rig_client.subscribe("/walker/foxglove/scene")
+        await client.pump(40.0, until=lambda: client.count(steps) >= 8 and client.count("/walker/foxglove/scene") >= 20)
+        await rig_client.pump(2.0, until=lambda: rig_client.count("/walker/foxglove/scene") >= 10)
         await client.ws.close()
-        return client
+        await rig_client.ws.close()
+        return client, rig_client
 
-    client = asyncio.run(run())
+    client, rig_client = asyncio.run(run())
     assert fox.running(), fox.describe()
     assert re.search(r"client \d+ left", fox.stderr_text()), "the vanished client is logged"
 
@@ -173,7 +185,37 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node):
         assert _ramp_angle_of_leg(legs[1].points, ramp_angle) == pytest.approx(state.theta2, abs=1e-5)
         assert {e.id for e in update.entities} == {"ramp", "walker", "heel_strikes"}
     assert matched >= 10
+
+    # the rig's view: leg 1 from the inclinometer, leg 2 = leg 1 - alpha; alpha is the encoders' (7200 counts/rev)
+    # and the inclinometer is corrupted by the leg's own acceleration while walking (thesis 3.4)
+    matched = 0
+    for _, payload in rig_client.messages["/walker/foxglove/scene"]:
+        walker = next(e for e in SceneUpdate.FromString(payload).entities if e.id == "walker")
+        meta = {kv.key: kv.value for kv in walker.metadata}
+        assert meta["source"] == "sensors"
+        state = truth.get(int(meta["stamp_ns"]))
+        if state is None:
+            continue
+        matched += 1
+        alpha = float(meta["theta1"]) - float(meta["theta2"])
+        assert alpha == pytest.approx(state.theta1 - state.theta2, abs=2 * 2 * math.pi / 7200)
+        assert abs(float(meta["theta1"]) - state.theta1) < math.radians(30)
+    assert matched >= 3
     sim.stop()
+
+    # the same served channels in the mcap file (what the layout reads on a recorded trial)
+    assert fox.stop() == 0
+    from mcap.reader import make_reader
+    with open(mcap_path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    channels = {c.topic: c for c in summary.channels.values()}
+    schemas = summary.schemas
+    assert schemas[channels["/walker/ground_truth/steps"].schema_id].encoding == "ros2msg"
+    assert schemas[channels["/walker/foxglove/scene"].schema_id].name == "foxglove.SceneUpdate"
+    counts = summary.statistics.channel_message_counts
+    for topic in ("/walker/ground_truth/steps", "/walker/foxglove/scene", "/walker/foxglove/signals",
+                  "/walker/encoders"):
+        assert counts.get(channels[topic].id, 0) > 0, topic
 
 
 def test_port_in_use_is_logged_and_retried(ros_node):

@@ -20,6 +20,9 @@
 #   WALKER_BAG=trials/sim_<params>_<YYYYmmdd-HHMMSS>   the trial is recorded there (walker-record, mcap);
 #                               WALKER_BAG=none: not recorded. Post-process it with walker-postprocess.
 #   WALKER_RECORD_CMD="walker-record"
+#   WALKER_FOXGLOVE=0           1: also run the Foxglove view (walker-foxglove) and print its address
+#   WALKER_FOXGLOVE_HOST=127.0.0.1  WALKER_FOXGLOVE_PORT=8765   where it listens (another host: ask for it here)
+#   WALKER_FOXGLOVE_CMD="walker-foxglove"
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -45,6 +48,18 @@ read -r -a SIM_CMD <<<"${WALKER_SIM_CMD:-walker-sim}"
 read -r -a MONITOR_CMD <<<"${WALKER_MONITOR_CMD:-walker-monitor}"
 read -r -a ANALYSIS_CMD <<<"${WALKER_ANALYSIS_CMD:-walker-analysis}"
 read -r -a RECORD_CMD <<<"${WALKER_RECORD_CMD:-walker-record}"
+read -r -a FOXGLOVE_CMD <<<"${WALKER_FOXGLOVE_CMD:-walker-foxglove}"
+case "${WALKER_FOXGLOVE:-0}" in
+  1|true) FOXGLOVE=1 ;;
+  0|false|"") FOXGLOVE=0 ;;
+  *) echo "run_trial.sh: WALKER_FOXGLOVE must be 0 or 1" >&2; exit 2 ;;
+esac
+FOXGLOVE_HOST="${WALKER_FOXGLOVE_HOST:-127.0.0.1}"
+FOXGLOVE_PORT="${WALKER_FOXGLOVE_PORT:-8765}"
+if ! [[ "$FOXGLOVE_PORT" =~ ^[0-9]+$ ]] || (( FOXGLOVE_PORT > 65535 )); then
+  echo "run_trial.sh: WALKER_FOXGLOVE_PORT must be a port number, got '$FOXGLOVE_PORT'" >&2
+  exit 2
+fi
 BAG="${WALKER_BAG:-trials/sim_${PARAMS//[^A-Za-z0-9_]/_}_$(date +%Y%m%d-%H%M%S)}"
 if [[ "$BAG" == none ]]; then BAG=""; fi
 if [[ -n "$BAG" && -e "$BAG" ]]; then
@@ -73,6 +88,21 @@ fi
 echo "[run_trial] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE" \
      "params=$PARAMS model=$MODEL duration=${DURATION}s bag=${BAG:-none}" >&2
 
+# subscribers the trial waits for: analysis + monitor (+ recorder) (+ Foxglove view)
+WAIT_FOR=$(( 2 + FOXGLOVE ))
+if [[ -n "$BAG" ]]; then WAIT_FOR=$(( WAIT_FOR + 1 )); fi
+FOXGLOVE_PID=""
+if (( FOXGLOVE )); then
+  (
+    trap - INT
+    exec "${FOXGLOVE_CMD[@]}" --ros-args -p host:="$FOXGLOVE_HOST" -p port:="$FOXGLOVE_PORT" -p params:="$PARAMS"
+  ) &
+  FOXGLOVE_PID=$!
+  url_host="$FOXGLOVE_HOST"; [[ "$url_host" == *:* ]] && url_host="[$url_host]"
+  echo "[run_trial] Foxglove: ws://$url_host:$FOXGLOVE_PORT  (Foxglove app: Open connection -> Foxglove WebSocket;" \
+       "layout: $ROOT/walker_analysis/foxglove/walker_layout.json)" >&2
+fi
+
 # Background jobs of a non-interactive shell ignore SIGINT; `trap - INT` in the
 # subshell restores the default so that the simulator can be stopped with SIGINT.
 (
@@ -80,7 +110,7 @@ echo "[run_trial] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$RO
   # the trial starts once the analysis node, the monitor (and the recorder) have subscribed: all of them
   # see it from its first sample
   exec "${SIM_CMD[@]}" --ros-args -p params:="$PARAMS" -p model:="$MODEL" -p duration:="$DURATION" \
-    -p wait_for_subscribers:="$([[ -n "$BAG" ]] && echo 3 || echo 2)" \
+    -p wait_for_subscribers:="$WAIT_FOR" \
     ${SIM_EXTRA[@]+"${SIM_EXTRA[@]}"}
 ) &
 SIM_PID=$!
@@ -137,7 +167,16 @@ stop_recorder() {   # SIGINT closes the bag cleanly; returns the recorder's exit
   RECORD_PID=""
   return "$rc"
 }
-cleanup() { stop_analysis; [[ -n "${SIM_PID:-}" ]] && stop_sim || true; stop_recorder || true; }
+stop_foxglove() {
+  if [[ -n "${FOXGLOVE_PID:-}" ]] && kill -0 "$FOXGLOVE_PID" 2>/dev/null; then
+    kill -INT "$FOXGLOVE_PID" 2>/dev/null || true
+    for _ in $(seq 1 $((STOP_TIMEOUT * 10))); do kill -0 "$FOXGLOVE_PID" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$FOXGLOVE_PID" 2>/dev/null || true
+  fi
+  [[ -z "${FOXGLOVE_PID:-}" ]] || wait "$FOXGLOVE_PID" 2>/dev/null || true
+  FOXGLOVE_PID=""
+}
+cleanup() { stop_foxglove; stop_analysis; [[ -n "${SIM_PID:-}" ]] && stop_sim || true; stop_recorder || true; }
 trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
@@ -152,6 +191,7 @@ SIM_RC=$?
 sleep 0.5          # the last messages reach the recorder
 stop_recorder
 RECORD_RC=$?
+stop_foxglove
 set -e
 
 echo "[run_trial] monitor exit status $MONITOR_RC, simulator exit status $SIM_RC" >&2

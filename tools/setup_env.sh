@@ -140,7 +140,10 @@ if ! stamp_ok walker_testbed "$PKG_KEY"; then
 fi
 
 # --- 5. ament index markers, package.xml files, ros2-run executables ----------
-mapfile -t DATA_FILES < <(list_files resource scripts)
+# (every source of setup.py's data_files: also the share/<pkg>/ files such as the Foxglove layout)
+mapfile -t DATA_FILES < <({ list_files resource scripts
+                            "$VPY" "$ROOT/tools/install_ament_files.py" --prefix "$VENV" --list | sed 's/ -> .*//'
+                          } | LC_ALL=C sort -u)
 DATA_KEY="$(hash_files setup.py tools/install_ament_files.py "${DATA_FILES[@]}")-$VENV"
 if ! stamp_ok ament_files "$DATA_KEY"; then
   log "installing ament index markers and lib/<pkg>/ executables into $VENV"

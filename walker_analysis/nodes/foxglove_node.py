@@ -22,7 +22,9 @@ Parameters: ``host`` (``127.0.0.1``: other machines must be asked for, e.g. ``-p
 ``port`` (8765; 0 = any free port), ``topics`` (bridged topics, [] = the contract's but /clock),
 ``params`` (geometry; "" = the trial metadata's or the simulator's ``started`` event's, table5_1 until then),
 ``scene_source`` (``auto`` | ``ground_truth`` | ``sensors``), ``scene_rate`` (Hz, wall), ``signal_rate``
-(Hz of samples), ``max_heel_strikes``, ``retry_period`` (s between bind attempts while the port is taken).
+(Hz of samples), ``max_heel_strikes``, ``retry_period`` (s between bind attempts while the port is taken), ``mcap_output`` (also
+write everything served to a new .mcap: run it next to ``walker-replay`` to turn a trial bag into an mcap that
+the layout shows in full, scene included).
 
 A port in use is logged (``port 8765 on 127.0.0.1 is in use ...``) and retried every ``retry_period``; the
 node keeps running. A client that goes away is logged when its last subscription ends; the others go on.
@@ -38,6 +40,7 @@ import sys
 import threading
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 try:
@@ -173,6 +176,8 @@ class FoxgloveNode(Node):
                                                     floating_point_range=[FloatingPointRange(from_value=1.0, to_value=10000.0, step=0.0)]))
         d("max_heel_strikes", 20, ParameterDescriptor(description="heel strikes kept as markers in the scene",
                                                       integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)]))
+        d("mcap_output", "", ParameterDescriptor(description="also write everything served (contract topics, scene, "
+                                                              "signals) to this new .mcap file; empty = no file"))
         d("retry_period", 2.0, ParameterDescriptor(description="s between attempts to bind a port that is in use",
                                                    floating_point_range=[FloatingPointRange(from_value=0.1, to_value=600.0, step=0.0)]))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
@@ -192,6 +197,16 @@ class FoxgloveNode(Node):
         self.estimator = SensorPoseEstimator(self.walker)
 
         self.fg_context = Context()
+        self.mcap = None
+        mcap_output = str(g("mcap_output")).strip()
+        if mcap_output:
+            if Path(mcap_output).exists():
+                raise ValueError(f"mcap_output: {mcap_output} exists (give a new file)")
+            try:
+                self.mcap = foxglove.open_mcap(mcap_output, context=self.fg_context)
+            except (OSError, RuntimeError) as exc:
+                raise ValueError(f"mcap_output: cannot write {mcap_output}: {exc}") from None
+            self.get_logger().info(f"writing what is served to {mcap_output}")
         self.listener = _Listener(self)
         self.server: Any = None
         self.bind_error = ""
@@ -218,6 +233,7 @@ class FoxgloveNode(Node):
         self.ch_true_strikes = Channel(TRUE_HEEL_STRIKES_TOPIC, schema=STRIKE_SCHEMA, context=self.fg_context)
 
         self.channels: dict[str, Any] = {}
+        self.gt_topic: str | None = None     # the ground-truth state topic, when it is bridged
         wanted = [t for t in g("topics") if str(t).strip()] or DEFAULT_TOPICS
         for name in wanted:
             self._bridge(str(name).strip())
@@ -271,6 +287,8 @@ class FoxgloveNode(Node):
             self.get_logger().error(f"{topic}: type {spec.msgtype} not available ({exc}); not served")
             return
         channel = Channel(topic, schema=schema, message_encoding="cdr", context=self.fg_context)
+        if spec is contract.GROUND_TRUTH_STATE:
+            self.gt_topic = topic
         self.channels[topic] = channel
         handler = {contract.ENCODERS.name: self._on_encoders, contract.ACCELEROMETER.name: self._on_accel,
                    contract.INCLINOMETER.name: self._on_inclination,
@@ -382,8 +400,15 @@ class FoxgloveNode(Node):
 
     # -- scene -------------------------------------------------------------------------------------------------
     def _pose(self):
-        fresh_gt = self.gt_pose is not None and time.monotonic() - self.gt_wall < GROUND_TRUTH_FRESH_S
-        if self.scene_source == "ground_truth" or (self.scene_source == "auto" and fresh_gt):
+        if self.scene_source == "ground_truth":
+            return self.gt_pose
+        if self.scene_source == "sensors":
+            return self.sensor_pose
+        # auto: the ground truth while a simulator publishes it (or it is fresh: a replayed simulated trial),
+        # else the sensors; never the sensors while a ground truth is on its way (the scene would jump)
+        if self.gt_pose is not None and time.monotonic() - self.gt_wall < GROUND_TRUTH_FRESH_S:
+            return self.gt_pose
+        if self.gt_topic is not None and self.count_publishers(self.gt_topic) > 0:
             return self.gt_pose
         return self.sensor_pose
 
@@ -415,6 +440,9 @@ class FoxgloveNode(Node):
         if self.server is not None:
             self.server.stop()
             self.server = None
+        if self.mcap is not None:
+            self.mcap.close()
+            self.mcap = None
 
 
 def main(argv: list[str] | None = None) -> int:
