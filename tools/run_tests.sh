@@ -19,6 +19,8 @@ export MPLBACKEND=Agg
 export PYTHONDONTWRITEBYTECODE=1
 
 cd "$ROOT"
+# the report's browser test needs Chromium (Debian package); fast when it is there
+"$ROOT/tools/setup_browser.sh"
 # shellcheck disable=SC2086
 set +e
 python -m pytest -q test -p no:cacheprovider ${WALKER_PYTEST_ARGS:-} "$@"

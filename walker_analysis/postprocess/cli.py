@@ -2,6 +2,7 @@
 
     walker-postprocess process BAG... --out DIR [--selection FILE]
     walker-postprocess validate BAG... --out DIR [--selection FILE] [--impact-variant thesis|derived|printed]
+    walker-postprocess report BAG... --out DIR [--selection FILE] [--stability]
 
 Exit status: 0 every trial processed, 1 some trials skipped (reported; the others are saved), 2 no trial
 usable or bad arguments.
@@ -81,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="impact map of the impact model (default thesis: point-mass legs in the impact, "
                          "docs/physics.md)")
     va.add_argument("--kinematics-trial", default=None, help="trial label for figures 5.5/3.5 (default L#4)")
+    rp = sub.add_parser("report", help="one self-contained HTML page per trial and index.html (report.py)")
+    _common(rp)
+    rp.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived", "printed"))
+    rp.add_argument("--stability", action="store_true", help="add the limit cycle's multipliers and the "
+                                                             "data-driven stability of each trial")
     return parser
 
 
@@ -104,6 +110,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"outputs in {args.out}/ (trials.csv, selection.yaml, <trial>/steps.csv, sections.csv, summary.*, "
               f"kinematics.csv, selection.png)")
         return _status(batch)
+    if args.command == "report":
+        from .report import write_reports
+        pages = write_reports(args.bags, args.out, selections, stability=args.stability, rule=rule,
+                              impact_variant=args.impact_variant, progress=progress)
+        for t in pages.trials:
+            print(f"{t.name}: {t.page}" if t.page else f"{t.name}: SKIPPED: {t.problem}")
+        print(f"index: {pages.index}")
+        return 2 if not pages.pages else (1 if len(pages.pages) < len(pages.trials) else 0)
     from .validation import run_validation
     report = run_validation(args.bags, args.out, selections, impact_variant=args.impact_variant,
                             kinematics_trial=args.kinematics_trial, rule=rule, progress=progress)

@@ -5,7 +5,7 @@ as CSV by the caller (validation.py / cli.py)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Mapping
 
 import matplotlib
 
@@ -112,19 +112,23 @@ def figure_5_4(b_over_l: np.ndarray, experiment: Mapping[str, np.ndarray],
     return _save(fig, path_png)
 
 
-def figure_5_5(exp: Mapping[str, np.ndarray], model: Mapping[str, np.ndarray], trial: str, path_png: Path) -> Path:
+def figure_5_5(exp: Mapping[str, np.ndarray], model: Mapping[str, Any], trial: str, path_png: Path) -> Path:
     """Figure 5.5 a-c: alpha, alpha_dot, alpha_ddot of the experiment (Fourier fit) and the proposed model,
-    against the time since a heel strike of the same leg (phase-aligned)."""
+    against the time since a heel strike of the same leg (phase-aligned). ``model`` is the proposed model's
+    data, or a mapping label -> data of several models (e.g. the proposed and the impact model)."""
+    models = {"proposed model": model} if "t" in model else dict(model)
+    styles = [("tab:blue", "--"), ("tab:orange", ":"), ("tab:green", "-.")]
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     keys = (("alpha", "α [deg]"), ("alpha_dot", "α̇ [deg/s]"), ("alpha_ddot", "α̈ [deg/s²]"))
     for ax, (k, label), letter in zip(axes, keys, "abc"):
         ax.plot(exp["t"], np.degrees(exp[k]), color="k", lw=1.2, label="experiment (Fourier fit)")
-        ax.plot(model["t"], np.degrees(model[k]), color="tab:blue", lw=1.0, ls="--", label="proposed model")
+        for (name, data), (colour, ls) in zip(models.items(), styles):
+            ax.plot(data["t"], np.degrees(data[k]), color=colour, lw=1.0, ls=ls, label=name)
         ax.set_ylabel(label)
         ax.set_title(f"5.5{letter})", loc="left", fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
-    axes[0].set_title(f"trial {trial}: inner-leg angle kinematics, experiment vs proposed model")
+    fig.suptitle(f"trial {trial}: inner-leg angle kinematics, experiment vs " + " and ".join(models), fontsize=11)
     axes[-1].set_xlabel("time since a heel strike of leg 1 [s]")
     fig.tight_layout()
     return _save(fig, path_png)

@@ -1,0 +1,304 @@
+"""``walker-postprocess report``: one self-contained HTML page per trial and an index page for the batch.
+
+Each trial goes through :func:`walker_analysis.postprocess.validation.run_validation` on its own (the
+post-processing of 3.6 and the model gaits of 5.4; its figures and CSV land in ``DIR/data/<trial>/``), then
+the page shows: the trial metadata; figure 3.5 (alpha and |a| with the heel strikes); the selection figure;
+the step table (every step of every run, used or dropped); mean +- Steps Stdv and Trial Stdv (5.4) next to
+both models' gaits; figure 5.5 (alpha, alpha_dot, alpha_ddot of the experiment against the proposed and the
+impact model); with ``--stability`` the limit cycle's multipliers (Newton shooting from the trial metadata,
+:func:`walker_analysis.stability.limit_cycle.find_limit_cycle`) and the data-driven stability of the
+recorded trial (:func:`walker_analysis.stability.measured.analyse_trial`).
+
+Figures are PNG embedded as base64 ``data:`` URIs and the style sheet is inline: a page opens from anywhere,
+without network or neighbouring files.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from walker_sim.params import WalkerParams
+from walker_sim.simulation import simulate
+
+from .batch import safe_name
+from .figures import figure_5_5
+from .selection import TrialSelection
+from .settling import SettlingRule
+from .tables import MEASURES, UNITS, step_rows, trial_summary
+from .validation import MODELS, experiment_kinematics, model_kinematics, run_validation
+
+LABELS = {"step_period": "step period", "step_length": "step length", "hip_velocity": "hip velocity"}
+
+CSS = """
+body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:1.5em auto;max-width:1100px;color:#222}
+h1{font-size:1.5em}h2{font-size:1.15em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
+table{border-collapse:collapse;font-size:.85em;margin:.5em 0}th,td{border:1px solid #ccc;padding:.2em .5em;text-align:right}
+th{background:#f3f3f3}td.l,th.l{text-align:left}tr.dropped td{color:#999}
+img{max-width:100%;height:auto;border:1px solid #eee}.note{color:#666;font-size:.85em}.bad{color:#b00}
+"""
+
+
+@dataclass
+class TrialReport:
+    name: str
+    bag: Path
+    page: Path | None
+    summary: dict[str, Any] = field(default_factory=dict)
+    gaits: dict[str, dict] = field(default_factory=dict)
+    problem: str = ""
+    stability: dict[str, Any] | None = None
+
+
+@dataclass
+class ReportBatch:
+    index: Path
+    trials: list[TrialReport] = field(default_factory=list)
+
+    @property
+    def pages(self) -> list[Path]:
+        return [t.page for t in self.trials if t.page is not None]
+
+
+def _png(path: Path) -> str:
+    return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
+
+
+def _num(v: Any, digits: int = 4) -> str:
+    if isinstance(v, (float, np.floating)):
+        return "–" if not math.isfinite(float(v)) else f"{float(v):.{digits}f}"
+    return html.escape(str(v))
+
+
+def _table(head: Sequence[str], rows: Sequence[Sequence[Any]], *, left: int = 1, row_class: Sequence[str] = (),
+           table_id: str = "") -> str:
+    ths = "".join(f'<th class="l">{html.escape(h)}</th>' if i < left else f"<th>{html.escape(h)}</th>"
+                  for i, h in enumerate(head))
+    body = []
+    for k, row in enumerate(rows):
+        cls = f' class="{row_class[k]}"' if k < len(row_class) and row_class[k] else ""
+        tds = "".join(f'<td class="l">{c}</td>' if i < left else f"<td>{c}</td>" for i, c in enumerate(row))
+        body.append(f"<tr{cls}>{tds}</tr>")
+    ident = f' id="{table_id}"' if table_id else ""
+    return f"<table{ident}><thead><tr>{ths}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _figure(path: Path, alt: str, caption: str) -> str:
+    return (f'<figure><img class="figure" src="{_png(path)}" alt="{html.escape(alt)}">'
+            f"<figcaption class=note>{html.escape(caption)}</figcaption></figure>")
+
+
+def impact_kinematics(params: WalkerParams, steps: int, impact_variant: str = "thesis",
+                      sample_rate: float = 1000.0) -> dict[str, np.ndarray] | None:
+    """alpha, alpha_dot, alpha_ddot of the impact model from (5.2) over ``steps`` steps from a late heel strike of
+    leg 1 (t from it; rad, rad/s, rad/s^2), the counterpart of :func:`validation.model_kinematics`; None when
+    the impact model falls before that."""
+    run = simulate(params, "impact", 14.0, sample_rate=sample_rate, impact_variant=impact_variant)
+    if run.samples is None or len(run.heel_strikes) < steps + 2:
+        return None
+    s = run.samples
+    times = [h.time for h in run.heel_strikes]
+    period = float(np.median(np.diff(times)))
+    starts = [h.time for h in run.heel_strikes if h.leg == 0 and h.time + steps * period < s[-1, 0] - 0.05]
+    if not starts:
+        return None
+    sel = (s[:, 0] >= starts[-1]) & (s[:, 0] <= starts[-1] + steps * period)
+    t = s[sel, 0]
+    alpha_dot = s[sel, 7] - s[sel, 8]
+    alpha_ddot = np.gradient(alpha_dot, t)
+    for ts in times:           # alpha_dot jumps at an impact: no derivative across it
+        alpha_ddot[np.abs(t - ts) < 1.5 / sample_rate] = np.nan
+    return {"t": t - starts[-1], "alpha": s[sel, 3] - s[sel, 4], "alpha_dot": alpha_dot, "alpha_ddot": alpha_ddot}
+
+
+def trial_stability(bag: Path) -> dict[str, Any]:
+    """The limit cycle's multipliers (seeded from the bag's metadata) and the data-driven measures of the trial."""
+    from walker_analysis.stability.limit_cycle import CycleSettings, find_limit_cycle, nontrivial_multipliers
+    from walker_analysis.stability.measured import MeasuredTrialError, analyse_trial, load_measured_trial
+    from walker_analysis.stability.seed import SeedError, seed_from_bag
+    out: dict[str, Any] = {}
+    try:
+        seed = seed_from_bag(bag)
+        outcome = find_limit_cycle(seed.params, seed.state, seed.support, CycleSettings())
+        out["cycle_message"] = outcome.message
+        if outcome.cycle is not None:
+            c = outcome.cycle
+            out["cycle"] = {"period": c.period, "stable": bool(c.stable),
+                            "multipliers": [complex(m) for m in nontrivial_multipliers(c.poincare_multipliers)]}
+    except SeedError as exc:
+        out["cycle_message"] = f"not seeded from the bag: {exc}"
+    try:
+        measured = analyse_trial(load_measured_trial(bag))
+        out["measured"] = {"variability": measured["variability"], "return_map": measured["return_map"],
+                           "rosenstein": measured["rosenstein"], "sections": measured["sections"]}
+    except MeasuredTrialError as exc:
+        out["measured_message"] = str(exc)
+    return out
+
+
+def _metadata_rows(result: Any) -> list[tuple[str, str]]:
+    meta = result.trial.metadata
+    p = result.trial.params
+    rows = [("trial", result.name), ("bag", str(result.trial.path)), ("source", meta.source or "–"),
+            ("parameter set", meta.params_name or "–"), ("duration", f"{result.trial.duration:.2f} s"),
+            ("recorded", _dt.datetime.fromtimestamp(result.trial.start_ns / 1e9, _dt.timezone.utc).isoformat(
+                timespec="seconds") if result.trial.start_ns else "–"),
+            ("b/l, r_g/l", f"{p.com_distance / p.leg_length:.4f}, {p.radius_of_gyration / p.leg_length:.4f}"),
+            ("l, rho, delta, ramp", f"{p.leg_length:g} m, {p.foot_radius:g} m, {p.foot_offset:g} rad, "
+                                    f"{math.degrees(p.ramp_angle):.3f} deg"),
+            ("operator notes", meta.operator_notes or "–")]
+    if meta.simulation:
+        rows.append(("simulation", json.dumps(meta.simulation, default=str)[:300]))
+    rows += [("note", n) for n in result.notes] + [("warning", w) for w in result.trial.warnings]
+    return rows
+
+
+def _summary_table(summary: Mapping[str, Any], gaits: Mapping[str, Mapping[str, Any]]) -> str:
+    rows = []
+    for m in MEASURES:
+        row = [f"{LABELS[m]} [{UNITS[m]}]", _num(summary[m]), _num(summary[m + "_steps_std"]),
+               _num(summary[m + "_trial_std"])]
+        for name, _ in MODELS:
+            g = gaits.get(name, {})
+            row.append(_num(g.get(m, math.nan)) + (f" ± {_num(g.get(m + '_std', math.nan))}" if g else ""))
+            row.append(_num(100 * (g[m] - summary[m]) / summary[m], 2) if g and summary[m] else "–")
+        rows.append(row)
+    head = ["measure", "mean", "Steps Stdv", "Trial Stdv"]
+    for name, _ in MODELS:
+        head += [f"{name} model", f"{name} error %"]
+    return _table(head, rows, table_id="summary")
+
+
+def _stability_html(st: Mapping[str, Any]) -> str:
+    parts = ["<h2>Stability</h2>"]
+    cycle = st.get("cycle")
+    if cycle:
+        rows = [[str(k + 1), _num(m.real, 5), _num(m.imag, 5), _num(abs(m), 5)] for k, m in enumerate(cycle["multipliers"])]
+        parts.append(f"<p>Limit cycle of the proposed model at the trial's parameters: period "
+                     f"{cycle['period']:.5f} s, {'stable' if cycle['stable'] else '<span class=bad>unstable</span>'} "
+                     f"(all |μ| &lt; 1). {html.escape(st['cycle_message'])}</p>")
+        parts.append(_table(["multiplier", "Re μ", "Im μ", "|μ|"], rows, table_id="multipliers"))
+    else:
+        parts.append(f"<p class=bad>No limit cycle: {html.escape(st.get('cycle_message', ''))}</p>")
+    if "measured" not in st:
+        parts.append(f"<p class=bad>No data-driven stability: {html.escape(st.get('measured_message', ''))}</p>")
+        return "".join(parts)
+    m = st["measured"]
+    rm, ros, var = m["return_map"], m["rosenstein"], m["variability"]
+    rows = [(html.escape(k), _num(v, 5) if isinstance(v, float) else html.escape(str(v)))
+            for k, v in list(var.items()) + [(f"return map: {k}", v) for k, v in rm.items() if not isinstance(v, (list, dict))]
+            + [(f"Rosenstein: {k}", v) for k, v in ros.items() if not isinstance(v, (list, dict))]]
+    parts.append("<p>Data-driven stability of the recorded trial (no model): step variability, the return map "
+                 "of the mid-swing states, the Rosenstein exponent of alpha.</p>")
+    parts.append(_table(["measure", "value"], rows, table_id="measured"))
+    return "".join(parts)
+
+
+def _page(title: str, body: str) -> str:
+    return (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
+            f"<style>{CSS}</style></head><body>{body}</body></html>\n")
+
+
+def trial_page(result: Any, data_dir: Path, fig55: Path, gaits: Mapping[str, Mapping[str, Any]],
+               stability: Mapping[str, Any] | None, notes: Sequence[str]) -> str:
+    summary = trial_summary(result)
+    steps = step_rows(result)
+    body = [f"<h1>Trial {html.escape(result.name)}</h1><p class=note><a href=index.html>all trials</a></p>",
+            "<h2>Metadata</h2>", _table(["field", "value"], [(html.escape(k), html.escape(v)) for k, v in
+                                                              _metadata_rows(result)], left=2, table_id="metadata"),
+            "<h2>Steps: mean ± Steps Stdv, Trial Stdv (5.4), and the models</h2>",
+            f"<p>{summary['runs']} run(s), {summary['steps']} used step(s); Steps Stdv over every used step, "
+            f"Trial Stdv over the runs' averages (sample standard deviations).</p>",
+            _summary_table(summary, gaits),
+            "<h2>Figure 3.5: α and |a| with the heel strikes</h2>",
+            _figure(data_dir / "fig3_5.png", "figure 3.5", "raw α and |a| over 3 s of the longest run; squares: "
+                                                             "the detected heel-strike peaks"),
+            "<h2>Selection</h2>",
+            _figure(next(data_dir.glob("*/selection.png")), "selection figure",
+                    "green: runs and used steps; orange: dropped steps; grey: rejected sections"),
+            "<h2>Figure 5.5: α, α̇, α̈ against both models</h2>",
+            _figure(fig55, "figure 5.5", "experiment (Fourier fit) against the proposed and the impact model, "
+                                         "from a heel strike of leg 1"),
+            ]
+    body += [f"<p class=note>{html.escape(n)}</p>" for n in notes]
+    body.append(f"<h2>Step table ({len(steps)} steps)</h2>")
+    body.append(_table(["run", "step", "used", "heel strike [s]", "stance leg", "period [s]", "length [m]",
+                        "hip velocity [m/s]", "lead angle [rad]", "trail angle [rad]"],
+                       [[str(r["run"]), str(r["step"]), "yes" if r["used"] else "no", _num(r["heel_strike_time_s"]),
+                         str(r["stance_leg"]), _num(r["step_period_s"]), _num(r["step_length_m"]),
+                         _num(r["hip_velocity_mps"]), _num(r["lead_angle_rad"]), _num(r["trail_angle_rad"])]
+                        for r in steps], left=0, row_class=["" if r["used"] else "dropped" for r in steps],
+                       table_id="steps"))
+    if stability is not None:
+        body.append(_stability_html(stability))
+    return _page(f"walker trial {result.name}", "".join(body))
+
+
+def index_page(trials: Sequence[TrialReport]) -> str:
+    rows = []
+    for t in trials:
+        link = f'<a href="{html.escape(t.page.name)}">{html.escape(t.name)}</a>' if t.page else html.escape(t.name)
+        if t.problem:
+            rows.append([link, html.escape(str(t.bag)), f'<span class=bad>{html.escape(t.problem)}</span>', "", "", "", ""])
+            continue
+        s = t.summary
+        rows.append([link, html.escape(str(t.bag)), f"{s['b_over_l']:.4f}", str(s["steps"])] +
+                    [f"{_num(s[m])} ± {_num(s[m + '_steps_std'])}" for m in MEASURES])
+    body = ("<h1>Walker trials</h1>" + f"<p class=note>{len(trials)} trial(s), written "
+            f"{_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds')}</p>" +
+            _table(["trial", "bag", "b/l", "used steps"] + [f"{LABELS[m]} [{UNITS[m]}] mean ± Steps Stdv"
+                                                             for m in MEASURES], rows, left=2, table_id="trials"))
+    return _page("walker trials", body)
+
+
+def write_reports(bags: Sequence[Path | str], out: Path, selections: Mapping[str, TrialSelection] | None = None, *,
+                  stability: bool = False, impact_variant: str = "thesis", rule: SettlingRule | None = None,
+                  progress: Callable[[str], None] | None = None) -> ReportBatch:
+    """``out/<trial>.html`` for each bag and ``out/index.html``; the figures and CSV behind them in
+    ``out/data/<trial>/``. A trial that cannot be processed is listed in the index with the reason."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    batch = ReportBatch(out / "index.html")
+    used_names: set[str] = set()
+    for bag in map(Path, bags):
+        name = safe_name(bag.name)
+        while name in used_names:
+            name += "_"
+        used_names.add(name)
+        data_dir = out / "data" / name
+        val = run_validation([bag], data_dir, selections, impact_variant=impact_variant, rule=rule, progress=progress)
+        if not val.batch.results:
+            problem = "; ".join(msg for _, msg in val.batch.failures) or "not usable"
+            batch.trials.append(TrialReport(bag.name, bag, None, problem=problem))
+            continue
+        result = val.batch.results[0]
+        gaits = val.gaits.get(result.name, {})
+        if progress:
+            progress(f"{result.name}: figure 5.5 against both models")
+        ek = experiment_kinematics(result)
+        models = {"proposed model": model_kinematics(result.trial.params, steps=int(ek["steps"]))}
+        notes = []
+        ik = impact_kinematics(result.trial.params, int(ek["steps"]), impact_variant)
+        if ik is None:
+            notes.append("the impact model falls from (5.2) at these parameters: figure 5.5 shows the proposed model only")
+        else:
+            models["impact model"] = ik
+        fig55 = figure_5_5(ek, models, result.name, data_dir / "fig5_5_models.png")
+        st = None
+        if stability:
+            if progress:
+                progress(f"{result.name}: limit cycle and data-driven stability")
+            st = trial_stability(bag)
+        page = out / f"{name}.html"
+        page.write_text(trial_page(result, data_dir, fig55, gaits, st, notes), encoding="utf-8")
+        batch.trials.append(TrialReport(result.name, bag, page, trial_summary(result), dict(gaits), stability=st))
+    batch.index.write_text(index_page(batch.trials), encoding="utf-8")
+    return batch
