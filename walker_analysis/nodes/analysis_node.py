@@ -12,6 +12,7 @@ object the offline tools run through :func:`walker_analysis.gait.pipeline.analyz
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from collections import deque
@@ -42,6 +43,11 @@ except ImportError as exc:  # pragma: no cover
 
 # 5 s of samples queue on the reader side, so a node starved of CPU for a moment catches up instead of losing data
 SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.ANALYSIS_QUEUE_DEPTH)
+REJECT_HOLD = 10.0    # s (node clock): diagnostics stay WARN this long after the last rejected sample or step
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
 
 
 def _positive(low: float, high: float) -> list[FloatingPointRange]:
@@ -92,6 +98,8 @@ class GaitAnalysisNode(Node):
                                  to_profile(contract.TRIAL_METADATA))
         self.last_msg_wall = {"encoders": None, "accelerometer": None}
         self.latencies: deque[float] = deque(maxlen=10000)   # s, confirming sample received -> step published
+        self._rejected_total = 0                 # rejections counted at the last diagnostics
+        self._rejected_wall: float | None = None  # node clock when the count last grew
         self.create_timer(1.0, self._publish_diagnostics)
 
     # --- configuration ----------------------------------------------------------------------
@@ -165,6 +173,10 @@ class GaitAnalysisNode(Node):
     # --- outputs ----------------------------------------------------------------------------
     def _publish(self, steps: list[Any], received: float) -> None:
         for step in steps:
+            # the pipeline rejects non-finite steps (StepBounds); this is the last guard before the wire
+            if not _finite(step.step_period, step.step_length, step.hip_velocity, step.lead_angle, step.trail_angle):
+                self.pipeline.rejected["steps: non-finite"] += 1
+                continue
             msg = GaitStep(heel_strike_time=to_stamp(step.heel_strike_time), step_index=step.index,
                            stance_leg=step.stance_leg, step_period=step.step_period, step_length=step.step_length,
                            hip_velocity=step.hip_velocity, lead_angle=step.lead_angle, trail_angle=step.trail_angle)
@@ -175,6 +187,9 @@ class GaitAnalysisNode(Node):
             self._publish_summary(self.pipeline.summary(step.index), msg.header.stamp)
 
     def _publish_summary(self, stats: GaitStats, stamp: Any) -> None:
+        if not _finite(stats.step_period_mean, stats.step_period_std, stats.step_length_mean, stats.step_length_std,
+                       stats.hip_velocity_mean, stats.hip_velocity_std, stats.cadence):
+            return
         msg = GaitSummary(steps_counted=stats.steps_counted, window_steps=stats.window_steps,
                           step_period_mean=stats.step_period_mean, step_period_std=stats.step_period_std,
                           step_length_mean=stats.step_length_mean, step_length_std=stats.step_length_std,
@@ -192,17 +207,22 @@ class GaitAnalysisNode(Node):
         ages = {k: (None if v is None else now - v) for k, v in self.last_msg_wall.items()}
         missing = [k for k in ("encoders", "accelerometer") if ages[k] is None or ages[k] > stale]
         rejected = self.pipeline.rejected
+        total = sum(rejected.values())
+        if total != self._rejected_total:
+            self._rejected_total, self._rejected_wall = total, now
+        recent = self._rejected_wall is not None and now - self._rejected_wall <= REJECT_HOLD
         if all(ages[k] is None for k in ages):
             level, message = DiagnosticStatus.WARN, "waiting for sensor data"
         elif missing:
             level, message = DiagnosticStatus.ERROR, "signal missing or stale: " + ", ".join(missing)
         elif self.pipeline.fell:
             level, message = DiagnosticStatus.WARN, "walker stopped or fell: no heel strike"
-        elif rejected:
-            level, message = DiagnosticStatus.WARN, "rejected samples: " + ", ".join(
-                f"{reason} x{n}" for reason, n in sorted(rejected.items()))
+        elif recent:
+            level, message = DiagnosticStatus.WARN, "rejected input"
         elif self.pipeline.last_strike_time is None:
             message = "no heel strike yet"
+        if recent:      # whatever else is wrong, name every rejection reason with its count (totals)
+            message += "; rejected: " + ", ".join(f"{reason} x{n}" for reason, n in sorted(rejected.items()))
         lat = np.array(self.latencies) * 1e3 if self.latencies else np.zeros(1)
         status = DiagnosticStatus(level=level, name="walker_analysis: gait", hardware_id="gait_analysis",
                                   message=message)

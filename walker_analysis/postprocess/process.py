@@ -3,6 +3,7 @@ measure the steps with the live node's code, fit alpha's derivatives."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -122,6 +123,17 @@ def run_kinematics(trial: TrialData, runs: list[Run]) -> Kinematics:
     return Kinematics(*(np.concatenate([p[i] for p in parts]) for i in range(5)))
 
 
+def accepted_samples(trial: TrialData, analysis: OfflineAnalysis) -> TrialData:
+    """The trial with only the sensor samples the gait pipeline accepted (non-finite values, stamps out of
+    order or implausibly close removed), so nothing downstream sees a sample the steps were not made from."""
+    enc, acc = analysis.encoder_ok, analysis.accel_ok
+    if enc is None or acc is None or (enc.all() and acc.all()):
+        return trial
+    return dataclasses.replace(trial, encoder_times=trial.encoder_times[enc],
+                               encoder_positions=trial.encoder_positions[enc], accel_times=trial.accel_times[acc],
+                               accel_xyz=trial.accel_xyz[acc])
+
+
 def process_trial(trial: TrialData | Path | str, selection: TrialSelection | None = None, *,
                   criteria: SectionCriteria | None = None, rule: SettlingRule | None = None,
                   detector: DetectorConfig | None = None,
@@ -134,12 +146,17 @@ def process_trial(trial: TrialData | Path | str, selection: TrialSelection | Non
     rule = rule or SettlingRule()
     if progress:
         progress(f"{trial.name}: {trial.duration:.1f} s; finding runs and heel strikes")
-    sections = find_sections(trial.encoder_times, trial.alpha, criteria)
     analysis = analyze_arrays(trial.encoder_times, trial.encoder_positions, trial.accel_times, trial.accel_xyz,
                               trial.geometry, detector)
+    notes = []
+    if analysis.rejected:
+        # the live node's validation (one pipeline): the sections and the alpha fits use the accepted samples only
+        trial = accepted_samples(trial, analysis)
+        notes.append("rejected (gait pipeline): " + ", ".join(f"{reason} x{n}"
+                                                             for reason, n in sorted(analysis.rejected.items())))
+    sections = find_sections(trial.encoder_times, trial.alpha, criteria)
     runs, used = select_runs(trial, sections, analysis.steps, selection, rule, criteria)
     kin = run_kinematics(trial, runs)
-    notes = []
     if trial.calibration is not None and math.isfinite(trial.calibration.window[0]):
         notes.append(f"inclinometer offset {math.degrees(trial.calibration.offset):+.2f} deg (standing "
                      f"{trial.calibration.window[0]:.1f}-{trial.calibration.window[1]:.1f} s)")
