@@ -56,7 +56,7 @@ def test_edge_algorithm_traces_the_thesis_test_curve(test_curve_edge):
     assert edge.area() == pytest.approx(B.polygon_area(curve), rel=2e-3)
     # the curve's acute tip needs the reverse protocol (the reason the test curve was made, 4.3.1)
     assert edge.reverse_events >= 1
-    # same order of effort as the thesis's 872 evaluations at 1e-2 (measured here: 863 with the default arm)
+    # same order of effort as the thesis's 872 evaluations at 1e-2 (measured here: 664 with the default arm)
     assert abs(edge.evaluations - 872) < 0.5 * 872
 
 
@@ -65,6 +65,77 @@ def test_edge_agrees_with_a_900_cell_map(test_curve_edge):
     grid = B.grid_search(B.InsideCurve(curve), np.linspace(-1.05, 1.05, 30), np.linspace(-17.0, 10.0, 30))
     assert grid.evaluations == 900
     assert B.grid_agreement(edge, grid) >= 0.995
+
+
+# The tongue curves of issue 11: closed, simple curves round the origin, x = -cos(phi + c) r, y = sin(phi) r,
+# with narrow outward spikes along the upper half and inward notches along the lower half, of width ~ arm and
+# ~ arm / 2 at half depth (depth 0.3), at several angles, sheared differently by c.
+def tongue_curve(arm: float, c: float) -> B.TongueCurve:
+    spikes = [(0.45, arm, 1), (1.15, arm / 2, 1), (1.9, arm, 1), (2.6, arm / 2, 1)]
+    notches = [(3.5, arm, -1), (4.2, arm / 2, -1), (4.95, arm, -1), (5.7, arm / 2, -1)]
+    return B.TongueCurve(c, spikes + notches)
+
+
+WIDE = (0, 2, 4, 6)          # the tongues as wide as the arm
+
+
+@pytest.mark.parametrize("resolution", [1e-2, 1e-4])
+@pytest.mark.parametrize("arm", [0.08, 0.04])
+@pytest.mark.parametrize("c", [0.0, 0.5, 0.77])
+def test_edge_keeps_every_tongue_as_wide_as_the_arm(resolution, arm, c):
+    shape = tongue_curve(arm, c)
+    edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=resolution, arm_radius=arm), scale=(1.0, 1.0))
+    assert edge.closed, edge.message
+    # every edge point within 2 x resolution x arm of the true edge (the arm angle is bisected to +-resolution)
+    curve = shape.curve()
+    assert np.max(B.curve_distance(edge.edge, curve)) <= 2 * resolution * arm
+    # no tongue as wide as the arm is skipped: all of it lies within one arm of the trace (the tracer before
+    # issue 11 left parts of them up to 1.8 arms away on these curves); the narrower ones may be cut at their base
+    for k in WIDE:
+        assert B.trace_gap(shape.tongue_points(k), edge.edge) < arm, (k, shape.phi_k[k])
+    # the tips and the notches' bottoms turn more than a right angle: the reverse protocol's finer arm
+    assert edge.reverse_events >= 4
+    # next to the grid baseline: a grid just fine enough to see each tongue once (spacing arm / 2 over the
+    # curve's bounding box, edge located to +-arm / 4) needs more evaluations than the edge at 1e-4
+    lo, hi = curve.min(axis=0), curve.max(axis=0)
+    grid_points = np.prod(np.ceil((hi - lo) / (0.5 * arm)) + 1)
+    assert edge.evaluations < 0.7 * grid_points
+    assert edge.area() == pytest.approx(B.polygon_area(curve), rel=2e-2)
+
+
+def test_backtracking_protocol_on_a_comb_of_notches():
+    # a comb of notches 1/8 arm wide, 1/2 arm apart all round: the arm jumps between the teeth and its path
+    # crosses itself; the backtracking protocol drops points and shortens the arm, and the edge still closes
+    # with every point on the true edge
+    arm = 0.08
+    shape = B.TongueCurve(0.5, [(p, arm / 8, -1) for p in np.arange(0.0, 2 * math.pi - 1e-9, 0.5 * arm)], depth=0.2)
+    edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=1e-2, arm_radius=arm), scale=(1.0, 1.0))
+    assert edge.backtrack_events >= 1
+    assert edge.closed, edge.message
+    assert np.max(B.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
+    # the comb's teeth are narrower than the arm: the trace may cut across them, but not deeper than the comb
+    base = (np.column_stack([-np.cos(np.linspace(0, 2 * math.pi, 2000)), np.sin(np.linspace(0, 2 * math.pi, 2000))])
+            @ shape.shear.T)
+    assert B.trace_gap(base, edge.edge) < 0.2
+
+
+def test_tongue_curve_is_what_it_says():
+    arm = 0.08
+    shape = tongue_curve(arm, 0.77)
+    assert shape(np.zeros(2)) and not shape(np.array([2.0, 0.0]))
+    for k, (phi, width, sign) in enumerate(zip(shape.phi_k, shape.width_k, shape.sign_k)):
+        # the width across the tongue at half depth is the stated one, after the shear
+        w = shape._angular_width[k]
+        grid = phi + np.linspace(-w, w, 20001)
+        half = np.flatnonzero(np.diff(np.sign(np.abs(shape.radius(grid) - 1.0) - 0.15)))
+        p1, p2 = shape.points(grid[half[[0, -1]]])
+        tip, base = shape.points(np.array([phi]))[0], np.array([-math.cos(phi), math.sin(phi)]) @ shape.shear.T
+        axis = (tip - base) / np.hypot(*(tip - base))
+        assert abs(np.dot(p2 - p1, [-axis[1], axis[0]])) == pytest.approx(width, rel=5e-3)
+        assert np.hypot(*(tip - base)) == pytest.approx(0.3 * np.hypot(*(base - 0)), rel=1e-6)
+        assert shape(base + 0.5 * (tip - base)) == (sign > 0)       # half way up: inside a spike, not a notch
+    with pytest.raises(ValueError, match="c="):
+        B.TongueCurve(2.0, [])
 
 
 def test_edge_is_clockwise_from_the_positive_axis_2():
@@ -87,15 +158,18 @@ def test_unstable_centre_and_budget_are_typed_results():
 
 
 def test_next_angle_guess_extrapolates_a_circle():
-    a = np.linspace(0.0, 0.5, 10)
+    arm = 0.08
+    a = math.pi / 2 - arm * np.arange(10)                 # clockwise on the unit circle, one arm apart
     pts = [np.array([math.cos(t), math.sin(t)]) for t in a]
-    arm = 0.5 / 9
-    guess = B.next_angle_guess(pts, arm, previous_angle=a[-1] + 0.5 * math.pi)
-    # the chord one arm further along the circle points at angle a_last + pi/2 + arm/2; the curve fit
-    # is 10x closer to it than the previous line's angle
-    exact = a[-1] + 0.5 * math.pi + 0.5 * arm
-    assert abs(guess - exact) < 0.1 * 0.5 * arm
+    exact = a[-1] - 0.5 * math.pi - 0.5 * arm             # the chord to the next point one arm further
+    previous = math.atan2(*(pts[-1] - pts[-2])[::-1])
+    for n in (3, 4, 10):                                  # a circle arc through the last points: exact
+        assert B.next_angle_guess(pts[-n:], arm, previous) == pytest.approx(exact, abs=1e-4)
+    assert B.next_angle_guess(pts[-2:], arm, previous) == pytest.approx(previous)   # two points: a line
     assert B.next_angle_guess(pts[:1], arm, 0.3) == 0.3
+    # a corner among the last points (turns of both signs): the straight line, not the corner's turn again
+    corner = [np.array([0.0, 0.0]), np.array([arm, 0.0]), np.array([arm, -arm]), np.array([2 * arm, -arm])]
+    assert B.next_angle_guess(corner, arm, 0.0) == pytest.approx(0.0)
 
 
 def test_segments_cross():

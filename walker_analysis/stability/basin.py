@@ -1,7 +1,9 @@
 """The BoA edge algorithm of thesis 4.3.1, a grid search to check it, and the basin's area (5.5.2).
 
 Everything here is a pure function of a ``stable(point) -> bool`` oracle on a plane (axis 1, axis 2) with
-the attractor at ``centre``: nothing is model-specific, so the test curve (4.21)-(4.22) checks it exactly.
+the attractor at ``centre``: nothing is model-specific, so the test curve (4.21)-(4.22) and the tongue curves
+(:class:`TongueCurve`) check it exactly. Every evaluation goes through one call, ``stable(point)``, in
+``_CountingOracle``: a faster oracle (or a batched one) replaces only that.
 The walker's oracle (a leg-angle / leg-velocity offset on a Poincare section) is in :mod:`.poi`.
 
 How the text of 4.3.1 was read (see docs/stability_basins.md):
@@ -13,15 +15,21 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
 * Step 1: the first edge point along the positive direction of axis 2 from the centre.
 * Step 2: a search arm of set radius from the last edge point; its angle is found by the same binary
   search, rotating clockwise after an unstable point and counterclockwise after a stable one, so the edge
-  is traced clockwise with the basin on the right of the path.
-* Reverse protocol: if no edge is found while the arm stays within an obtuse angle (``max_turn``) of the
-  previous line, search again with a finer resolution (half the arm radius, repeatedly), so that a sharp
-  part of the basin is not skipped (figure 4.7). The radius grows back once the edge is followed again.
-* Backtracking protocol: if a new segment crosses the path already traced, drop the last points and halve
-  the arm radius; every further crossing in a row drops more points and halves again.
-* Next-angle guess: a curve through the last 2..20 edge points (a straight line with two points, then a
-  quadratic, then cubic in arc length) extrapolated by one arm radius; if its direction turns more than 90 degrees
-  from the previous line it is not a reasonable guess and the previous line's angle is used.
+  is traced clockwise with the basin on the right of the path. The "relative angular error" ``resolution``
+  is the half-width of the final angle bracket in radians, so every edge point lies within
+  resolution x arm of the edge (the radial first point is located to the same distance). Algorithm 1's
+  first angular offset is twice the last guess's error (at least 2 x resolution, at most pi/16).
+* Reverse protocol: if the arm finds no edge within the widest turn searched (``max_turn``), or only one
+  turning more than a right angle from the previous line ("cannot find the edge within an obtuse angle":
+  a tongue's tip, a notch's bottom, or a jump across a tongue narrower than the arm), the step is searched
+  again with half the arm radius, down to ``min_arm_fraction``, so that the thin part is followed and not
+  skipped (figure 4.7). At the finest arm the turn is taken; with no edge at all there, the arm is swept
+  clockwise from the outside in pi/32 steps (the outermost edge). The radius doubles back after 2 clean steps.
+* Backtracking protocol: if a new segment crosses the path already traced, drop the last 2^n points and
+  divide the arm radius by 2^n, n counting the crossings in a row (reset after 8 clean steps).
+* Next-angle guess: a straight line through the last two points, or a circle arc with the smallest
+  curvature of the last three points when they all turn the same way (:func:`next_angle_guess`; the
+  thesis's polynomial fit through up to 20 points extrapolated worse, see there).
 
 The search runs in a plane scaled so that the first edge distances along +axis 2 and +axis 1 are 1: the
 two axes of the walker's basin (rad and rad/s) differ in size by ~10x and one arm radius must fit both.
@@ -109,13 +117,15 @@ def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, 
 
 @dataclass(frozen=True)
 class EdgeSettings:
-    resolution: float = 1e-2          # relative angular error of the arm search (the thesis's 1e-2, 1e-4)
+    resolution: float = 1e-2          # relative angular error of the arm search (the thesis's 1e-2, 1e-4):
+    #                                   the arm angle to +-resolution rad, so each edge point lies within
+    #                                   resolution x arm of the edge
     arm_radius: float = 0.1           # search arm radius, in units of the first edge distances
     first_step: float = 0.1           # Algorithm 1's first offset for step 1, in units of `scale`
-    max_turn_deg: float = 135.0       # "an obtuse angle": the widest turn from the previous line searched
-    min_arm_fraction: float = 1.0 / 64.0   # finest arm radius of the backtracking protocol
-    reverse_levels: int = 3           # reverse protocol: sweeps at pi/32, pi/64, ... with arm, arm/2, ...
-    fit_points: int = 20              # at most this many previous points in the next-angle curve fit
+    max_turn_deg: float = 135.0       # the widest turn from the previous line the arm search looks at
+    sharp_turn_deg: float = 90.0      # "an obtuse angle": a turn beyond it starts the reverse protocol
+    min_arm_fraction: float = 1.0 / 16.0   # finest arm radius of the reverse and backtracking protocols
+    fit_points: int = 3               # previous points in the next-angle guess's curvature fit
     max_evaluations: int = 20000
     max_points: int = 5000
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
@@ -130,8 +140,9 @@ class EdgeResult:
     closed: bool
     stable_points: list[tuple[float, float]] = field(default_factory=list)
     unstable_points: list[tuple[float, float]] = field(default_factory=list)
-    reverse_events: int = 0
-    backtrack_events: int = 0
+    reverse_events: int = 0                # reverse protocol: steps searched again with a finer arm
+    sweep_events: int = 0                  # ... of which the finest arm needed the full arm sweep
+    backtrack_events: int = 0              # backtracking protocol: the path crossed itself
     message: str = ""
 
     def area(self, max_axis1_offset: float | None = None) -> float:
@@ -144,8 +155,9 @@ class EdgeResult:
     def to_dict(self) -> dict:
         return {"centre": self.centre.tolist(), "edge": self.edge.tolist(), "scale": self.scale.tolist(),
                 "evaluations": self.evaluations, "closed": self.closed, "reverse_events": self.reverse_events,
-                "backtrack_events": self.backtrack_events, "message": self.message,
-                "stable_points": self.stable_points, "unstable_points": self.unstable_points}
+                "sweep_events": self.sweep_events, "backtrack_events": self.backtrack_events,
+                "message": self.message, "stable_points": self.stable_points,
+                "unstable_points": self.unstable_points}
 
 
 def _closed_path(vertices: np.ndarray) -> MplPath:
@@ -155,7 +167,9 @@ def _closed_path(vertices: np.ndarray) -> MplPath:
 
 
 class _CountingOracle:
-    """Wraps the oracle: counts evaluations, keeps the points tried, maps the scaled plane to the oracle's."""
+    """Wraps the oracle: counts evaluations, keeps the points tried, maps the scaled plane to the oracle's.
+
+    The only place the tracer calls ``stable``: one point in, one bool out (a faster oracle drops in here)."""
 
     def __init__(self, stable: StableOracle, centre: np.ndarray, budget: int, wall_time_limit: float = math.inf):
         self.deadline = time.monotonic() + wall_time_limit
@@ -192,30 +206,38 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def next_angle_guess(points: Sequence[np.ndarray], arm: float, previous_angle: float, max_points: int = 20) -> float:
-    """The thesis's next-angle guess: extrapolate a curve fit of the last 2..``max_points`` edge points.
+def _direction(angle: float) -> np.ndarray:
+    return np.array([math.cos(angle), math.sin(angle)])
 
-    A straight line through two points, then a quadratic, a cubic in arc length from four on; the guess is the direction
-    from the last point to the curve one arm radius further. An unreasonable guess (turning > 90 degrees
+
+def next_angle_guess(points: Sequence[np.ndarray], arm: float, previous_angle: float, max_points: int = 3) -> float:
+    """The next-angle guess: the direction from the last edge point to the curve through the previous ones, one
+    arm radius further.
+
+    A straight line through two points; from three on, a circle arc: the path's curvature (its turn at a point
+    over the mean of the two segments there) at the last ``max_points`` points, the smallest of them if they all
+    turn the same way, else a straight line (a corner or a tongue's tip among them says nothing about the next
+    turn). The thesis's polynomial "curve fit up to 20 points" was tried first: in arc length it extrapolates a
+    circle worse the more points it fits (0.055 rad off with 20 points 0.08 apart on the unit circle), and its
+    guesses after a tongue's corners were off by more than a radian. An unreasonable guess (turning > 90 degrees
     from ``previous_angle``, or not finite) falls back to ``previous_angle``.
     """
-    pts = np.asarray(points[-max_points:], dtype=float)
+    pts = np.asarray(points[-(max_points + 2):], dtype=float)
     if len(pts) < 2:
         return previous_angle
-    s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))))
-    if s[-1] <= 0:
+    d = np.diff(pts, axis=0)
+    length = np.hypot(d[:, 0], d[:, 1])
+    if np.any(length <= 0):
         return previous_angle
-    degree = min(3, len(pts) - 1)
-    try:
-        fx = np.polynomial.Polynomial.fit(s, pts[:, 0], degree)
-        fy = np.polynomial.Polynomial.fit(s, pts[:, 1], degree)
-    except (np.linalg.LinAlgError, ValueError):
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    guess = float(heading[-1])
+    if len(pts) >= 3:
+        turn = (np.diff(heading) + math.pi) % (2.0 * math.pi) - math.pi
+        kappa = turn / (0.5 * (length[:-1] + length[1:]))
+        if np.all(kappa > 0) or np.all(kappa < 0):
+            guess += float(kappa[np.argmin(np.abs(kappa))]) * 0.5 * (length[-1] + arm)
+    if not math.isfinite(guess):
         return previous_angle
-    target = np.array([fx(s[-1] + arm), fy(s[-1] + arm)])
-    step = target - pts[-1]
-    if not np.all(np.isfinite(step)) or np.hypot(*step) == 0:
-        return previous_angle
-    guess = math.atan2(step[1], step[0])
     return guess if abs(_wrap(guess - previous_angle)) < 0.5 * math.pi else previous_angle
 
 
@@ -241,15 +263,17 @@ def find_edge(stable: StableOracle, centre: Sequence[float], settings: EdgeSetti
 
 
 def _radial_edge(oracle: _CountingOracle, direction: np.ndarray, settings: EdgeSettings) -> float:
-    # Algorithm 1 along a ray from the centre, to a relative error `resolution` of the edge distance
+    # Algorithm 1 along a ray from the centre, to a relative error resolution x arm of the edge distance (in
+    # the scaled plane the first edge point is then as accurate as the arm's: resolution x arm)
     def at(r: float) -> bool:
         return oracle(r * direction)
-    bracket = binary_edge_search(at, settings.first_step, settings.first_step * settings.resolution, max_step=1e6,
-                                 max_evaluations=60)
+    tol = settings.resolution * settings.arm_radius
+    bracket = binary_edge_search(at, settings.first_step, settings.first_step * tol, max_step=1e6,
+                                 max_evaluations=80)
     if bracket is None:
         raise BasinSearchError(f"no basin edge along {direction.tolist()} from the centre")
     s, u = bracket.stable, bracket.unstable
-    while 0.5 * abs(u - s) > settings.resolution * max(s, 0.5 * u):
+    while 0.5 * abs(u - s) > tol * max(s, 0.5 * u):
         mid = 0.5 * (s + u)
         if at(mid):
             s = mid
@@ -260,8 +284,8 @@ def _radial_edge(oracle: _CountingOracle, direction: np.ndarray, settings: EdgeS
 
 def _sweep_clockwise(stable_at: Callable[[float], bool], previous: float, step: float,
                      tol: float) -> EdgeBracket | None:
-    """The reverse protocol's sweep: from previous + (pi - step) clockwise to previous - (pi - step) in
-    ``step`` increments; the first unstable -> stable change is refined by bisection to ``tol``."""
+    """The arm swept from previous + (pi - step) clockwise to previous - (pi - step) in ``step`` increments;
+    the first unstable -> stable change (the outermost edge) is refined by bisection to ``tol``."""
     n = int(math.floor(2.0 * (math.pi - step) / step)) + 1
     last_unstable = None
     count = 0
@@ -293,6 +317,25 @@ def _trace(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequence[floa
             result.edge = oracle.centre + oracle.scale * np.array(points)
 
 
+def _arm_search(oracle: _CountingOracle, p: np.ndarray, arm: float, guess: float, previous: float,
+                first_step: float, settings: EdgeSettings) -> EdgeBracket | None:
+    """Step 2's binary search in the arm angle (Algorithm 1 in angle) from ``guess``: an unstable guess turns the
+    arm clockwise (towards the basin), a stable one counterclockwise, the offset doubling from ``first_step``
+    until the kind changes, then bisection to +-resolution rad. None: no edge within ``max_turn`` of the
+    previous line."""
+    max_turn = math.radians(settings.max_turn_deg)
+
+    def stable_at(angle: float) -> bool:
+        return oracle(p + arm * _direction(angle))
+    guess_stable = stable_at(guess)
+    bracket = binary_edge_search(stable_at, first_step if guess_stable else -first_step, settings.resolution,
+                                 start=guess, start_is_stable=guess_stable,
+                                 max_step=max_turn + abs(_wrap(guess - previous)), max_evaluations=200)
+    if bracket is None or abs(_wrap(bracket.edge - previous)) > max_turn:
+        return None
+    return bracket
+
+
 def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequence[float] | None,
                   result: EdgeResult, points: list) -> None:
     if not oracle(np.zeros(2)):
@@ -311,50 +354,45 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
     arm0 = settings.arm_radius
     arm = arm0
     arm_min = arm0 * settings.min_arm_fraction
-    tol = settings.resolution * 2.0 * math.pi      # relative angular error -> radians
-    max_turn = math.radians(settings.max_turn_deg)
+    sharp = math.radians(settings.sharp_turn_deg)
+    coarsest_step = math.pi / 16.0
+    step0 = coarsest_step                            # Algorithm 1's first angular offset, adapted below
     previous = 0.0                                   # clockwise along the top of the basin: towards +axis 1
     winding = 0.0                                    # clockwise angle swept about the centre
     backtrack_level = 0
-    good_since_trouble = 0
+    clean = 0                                        # steps since the last reverse/backtracking event
     while len(points) < settings.max_points:
         p = points[-1]
         guess = next_angle_guess(points, arm, previous, settings.fit_points)
-
-        def stable_at(angle: float, p=p, arm=arm) -> bool:
-            return oracle(p + arm * np.array([math.cos(angle), math.sin(angle)]))
-
-        # the binary search in angle: unstable -> turn clockwise (towards the basin), stable -> counterclockwise
-        guess_stable = stable_at(guess)
-        bracket = binary_edge_search(stable_at, (1.0 if guess_stable else -1.0) * math.pi / 16.0, 0.5 * tol,
-                                     start=guess, start_is_stable=guess_stable,
-                                     max_step=max_turn + abs(_wrap(guess - previous)),
-                                     max_evaluations=200)
-        if bracket is not None and abs(_wrap(bracket.edge - previous)) > max_turn:
-            bracket = None
-        if bracket is None:
-            # reverse protocol: no edge within the obtuse angle -> sweep the arm with a finer angular
-            # resolution over every direction but straight back, from the counterclockwise-most one, so the
-            # first edge met is the outermost (a thin part of the basin is followed, not skipped, fig. 4.7);
-            # then with half the arm, and so on
-            result.reverse_events += 1
-            for level in range(settings.reverse_levels):
-                arm_l = max(arm_min, arm * 0.5 ** level)
-                bracket = _sweep_clockwise(
-                    lambda a, arm_l=arm_l: oracle(p + arm_l * np.array([math.cos(a), math.sin(a)])),
-                    previous, math.pi / (32.0 * 2 ** level), 0.5 * tol)
-                if bracket is not None:
-                    arm = arm_l
-                    break
-            else:
-                raise BasinSearchError(f"edge lost at point {len(points)}: no edge in any direction "
-                                       f"down to arm radius {arm * 0.5 ** (settings.reverse_levels - 1):.3g}")
-            good_since_trouble = 0
+        bracket = _arm_search(oracle, p, arm, guess, previous, step0, settings)
+        if bracket is None or abs(_wrap(bracket.edge - previous)) > sharp:
+            # reverse protocol: no edge within the obtuse angle, or one turning beyond it (a tip, a notch's
+            # bottom, or a jump across a tongue narrower than the arm, fig. 4.7): the same step again with half
+            # the arm, down to the finest arm; there the turn is taken, and a lost edge is found by sweeping
+            # the arm clockwise from the outside (the outermost edge first)
+            if arm > arm_min:
+                result.reverse_events += 1
+                arm = max(arm_min, 0.5 * arm)
+                step0 = coarsest_step
+                clean = 0
+                continue
+            if bracket is None:
+                result.sweep_events += 1
+                bracket = _sweep_clockwise(lambda a: oracle(p + arm * _direction(a)), previous, math.pi / 32.0,
+                                           settings.resolution)
+                if bracket is None:
+                    raise BasinSearchError(f"edge lost at point {len(points)}: no edge in any direction "
+                                           f"at arm radius {arm:.3g}")
         angle = bracket.edge
-        new = p + arm * np.array([math.cos(angle), math.sin(angle)])
+        # the next search starts with an offset matched to how far this guess was off (Algorithm 1 doubles it
+        # back when that was too optimistic): few evaluations where the edge is smooth
+        step0 = min(coarsest_step, max(2.0 * settings.resolution, 2.0 * abs(_wrap(angle - guess))))
+        new = p + arm * _direction(angle)
         # closing: the path has gone round the centre and reaches the first point again
         step_winding = _wrap(math.atan2(p[1], p[0]) - math.atan2(new[1], new[0]))
-        if winding + step_winding > 1.5 * math.pi and np.hypot(*(new - first)) <= arm * 1.5:
+        if winding + step_winding > 1.5 * math.pi and (
+                np.hypot(*(new - first)) <= 1.5 * arm
+                or (len(points) > 2 and _segments_cross(p, new, points[0], points[1]))):
             points.append(new)
             result.closed = True
             break
@@ -368,21 +406,21 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                 winding -= _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
             arm = max(arm_min, arm * 0.5 ** backtrack_level)
             previous = (math.atan2(*(points[-1] - points[-2])[::-1]) if len(points) > 1 else 0.0)
-            good_since_trouble = 0
+            step0 = coarsest_step
+            clean = 0
             continue
         winding += step_winding
         points.append(new)
         previous = angle
-        good_since_trouble += 1
-        if good_since_trouble >= 4 and arm < arm0:      # the edge is followed again: coarser steps back
+        clean += 1
+        if clean >= 2 and arm < arm0:          # the edge is followed again: coarser steps back
             arm = min(arm0, arm * 2.0)
-            good_since_trouble = 0
-        if good_since_trouble >= 8:
+            clean = 0
+        if clean >= 8:
             backtrack_level = 0
     else:
         raise BasinSearchError(f"{settings.max_points} edge points without closing the edge")
     result.message = "closed"
-
 
 # ---------------------------------------------------------------------------------------------------------
 # grid search and areas
@@ -468,7 +506,100 @@ class InsideCurve:
         return bool(self.path.contains_point(tuple(point)))
 
 
+class TongueCurve:
+    """A test basin with tongues: x = -cos(phi + c) r(phi), y = sin(phi) r(phi), 0 <= phi <= 2 pi, round the origin.
+
+    r = 1 + the tongues: ``(phi_k, width_k, sign_k)``, an outward spike (sign +1) or an inward notch (-1) of
+    depth ``depth`` with the flat-topped profile exp(-ln 2 (2 d / w)^4), so ``width_k`` is its width at half depth
+    (measured across the tongue in the x, y plane). The curve is the image of a star-shaped curve (r > 0) under
+    the shear x = u cos c + v sin c, y = v, hence closed and simple for |c| < pi/2; the oracle is exact and cheap:
+    inside <=> the sheared point's radius is below r(phi).
+    """
+
+    def __init__(self, c: float, tongues: Sequence[tuple[float, float, int]], depth: float = 0.3):
+        if not abs(c) < 0.5 * math.pi or not 0.0 < depth < 1.0:
+            raise ValueError(f"need |c| < pi/2 and 0 < depth < 1, got c={c}, depth={depth}")
+        self.c, self.depth = float(c), float(depth)
+        self.shear = np.array([[math.cos(c), math.sin(c)], [0.0, 1.0]])
+        self.unshear = np.linalg.inv(self.shear)
+        self.phi_k = np.array([float(t[0]) for t in tongues])
+        self.width_k = np.array([float(t[1]) for t in tongues])
+        self.sign_k = np.array([float(np.sign(t[2])) for t in tongues])
+        # a tongue along direction e (star plane) is stretched |S e| long and det S / |S e| wide by the shear; its
+        # angular width at the half-depth radius follows
+        e = np.column_stack([-np.cos(self.phi_k), np.sin(self.phi_k)])
+        stretch = np.hypot(*(e @ self.shear.T).T) if len(e) else np.zeros(0)
+        self._angular_width = self.width_k * stretch / math.cos(c) / (1.0 + 0.5 * self.sign_k * depth)
+
+    def radius(self, phi: np.ndarray | float) -> np.ndarray:
+        phi = np.asarray(phi, dtype=float)
+        flat = phi.reshape(-1)
+        if flat.size <= 64:        # the oracle's single points: all tongues at once
+            d = (flat[:, None] - self.phi_k + math.pi) % (2.0 * math.pi) - math.pi
+            bumps = self.sign_k * self.depth * np.exp(-math.log(2.0) * (2.0 * d / self._angular_width) ** 4)
+            return (1.0 + bumps.sum(axis=1)).reshape(phi.shape)
+        r = np.ones_like(flat)
+        order = np.argsort(flat, kind="stable")
+        sorted_phi = flat[order]
+        for phi_k, w, sign in zip(self.phi_k, self._angular_width, self.sign_k):
+            # only the points within 2 widths (the profile is < 1e-77 beyond), wrapped
+            idx = np.concatenate([order[np.searchsorted(sorted_phi, centre - 2 * w):
+                                        np.searchsorted(sorted_phi, centre + 2 * w)]
+                                  for centre in (phi_k - 2 * math.pi, phi_k, phi_k + 2 * math.pi)])
+            d = (flat[idx] - phi_k + math.pi) % (2.0 * math.pi) - math.pi
+            r[idx] += sign * self.depth * np.exp(-math.log(2.0) * (2.0 * d / w) ** 4)
+        return r.reshape(phi.shape)
+
+    def points(self, phi: np.ndarray) -> np.ndarray:
+        r = self.radius(phi)
+        return np.column_stack([-np.cos(phi) * r, np.sin(phi) * r]) @ self.shear.T
+
+    def __call__(self, point: np.ndarray) -> bool:
+        u, v = self.unshear @ np.asarray(point, dtype=float)
+        return bool(math.hypot(u, v) < self.radius(math.atan2(v, -u)))
+
+    def curve(self, n: int = 100001) -> np.ndarray:
+        """The curve as an (n, 2) polyline of nearly equal segments (dense in the tongues too)."""
+        phi = np.linspace(0.0, 2.0 * math.pi, 10 * n)
+        pts = self.points(phi)
+        s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))))
+        return self.points(np.interp(np.linspace(0.0, s[-1], n), s, phi))
+
+    def tongue_points(self, k: int, n: int = 1001) -> np.ndarray:
+        """Points of tongue k's curve where it is off the base curve by more than 2 % of its depth."""
+        w = self._angular_width[k]
+        phi = self.phi_k[k] + np.linspace(-w, w, n)
+        r = self.radius(phi)
+        return self.points(phi[np.abs(r - 1.0) > 0.02 * self.depth])
+
+
 def curve_distance(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
-    """Distance of each point to the nearest vertex of a densely sampled curve (same units)."""
+    """Distance of each point to a densely sampled curve (a polyline, same units): to the segments next to the
+    nearest vertex."""
     from scipy.spatial import cKDTree
-    return cKDTree(np.asarray(curve)).query(np.atleast_2d(points))[0]
+    curve = np.asarray(curve, dtype=float)
+    q = np.atleast_2d(points)
+    _, i = cKDTree(curve).query(q)
+    best = np.full(len(q), np.inf)
+    for j in (i - 1, i):
+        a = curve[np.clip(j, 0, len(curve) - 1)]
+        b = curve[np.clip(j + 1, 0, len(curve) - 1)]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", q - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0.0, 1.0)
+        best = np.minimum(best, np.hypot(*(q - a - t[:, None] * ab).T))
+    return best
+
+
+def trace_gap(points: np.ndarray, edge: np.ndarray) -> float:
+    """The largest distance of ``points`` (e.g. a true curve) to the closed polygon ``edge``: how far the
+    trace cuts across the part of the curve farthest from it (a skipped tongue shows as a gap ~ its length)."""
+    q = np.atleast_2d(np.asarray(points, dtype=float))
+    a = np.asarray(edge, dtype=float)
+    ab = np.roll(a, -1, axis=0) - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    gap = 0.0
+    for k in range(0, len(q), 256):
+        d = q[k:k + 256, None, :] - a
+        t = np.clip(np.einsum("kij,ij->ki", d, ab) / length2, 0.0, 1.0)
+        gap = max(gap, float(np.sqrt(((d - t[..., None] * ab) ** 2).sum(axis=2)).min(axis=1).max()))
+    return gap

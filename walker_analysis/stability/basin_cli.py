@@ -25,7 +25,7 @@ from . import poi as P
 from .cli_common import pyplot, save_figure
 
 STUDY = "basin"
-VERSION = 1
+VERSION = 2          # 2: the edge tracer of issue 11 (reverse protocol on sharp turns, arm angle to +-resolution rad)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -78,7 +78,8 @@ def evaluate_basin(payload: dict) -> dict:
             "evaluations": edge.evaluations, "edge_points": len(edge.edge),
             "area": edge.area() if edge.closed else math.nan,
             "area_half_pi": edge.area(0.5 * math.pi) if edge.closed else math.nan,
-            "reverse_events": edge.reverse_events, "backtrack_events": edge.backtrack_events,
+            "reverse_events": edge.reverse_events, "sweep_events": edge.sweep_events,
+            "backtrack_events": edge.backtrack_events,
             "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
             "wall_s": time.perf_counter() - wall0}
 
@@ -166,8 +167,9 @@ def run_basin(args: argparse.Namespace) -> int:
     if args.grid and result.get("outcome") == "ok":
         grid = run_grid(payload, np.array(result["edge"]), args.grid)
         result["grid"] = grid
-        print(f"grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations, {grid['wall_s']:.1f} s; agrees "
-              f"with the edge on {100 * grid['agreement']:.2f} % of the points")
+        print(f"grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations (edge: {result['evaluations']}), "
+              f"{grid['wall_s']:.1f} s (edge: {result['wall_s']:.1f} s); agrees with the edge on "
+              f"{100 * grid['agreement']:.2f} % of the points")
     write_results({f"poi{args.poi}/b{com:.4f}": result}, args.out / "basin.json", args.out / "basin.csv",
                   extra={"study": STUDY, "version": VERSION, "payload": payload})
     if result.get("outcome") in ("ok", "edge_open"):
