@@ -14,7 +14,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import test_bag_support as S  # noqa: E402
+import bag_helpers as S  # noqa: E402
+
+from walker_daq import contract as C  # noqa: E402
 
 from walker_daq.bag_cli import main as cli  # noqa: E402
 from walker_daq.bags.metadata import TrialMetadata  # noqa: E402
@@ -45,19 +47,19 @@ def test_info_shows_topics_rates_duration_and_trial(trial, capsys):
     assert 'duration:  0.499 s' in out and 'messages:  2000' in out
     assert 'label:         L#4' in out and 'parameters:    trial_L4' in out and 'notes:         cli test' in out
     assert 'ramp angle:    0.0357792 rad (2.05 deg)' in out
-    line = next(x for x in out.splitlines() if x.strip().startswith('/walker/encoders'))
+    line = next(x for x in out.splitlines() if x.strip().startswith(C.ENCODERS.bag_name))
     assert 'sensor_msgs/msg/JointState' in line and '500 msgs' in line and '1000.0 Hz' in line
     rc, out, _ = run(capsys, 'info', trial, '--json')
     info = json.loads(out)
-    assert info['topics']['/walker/inclinometer']['count'] == 500
-    assert info['topics']['/walker/inclinometer']['rate_hz'] == pytest.approx(1000.0)
-    assert info['topics']['/walker/encoders']['type_hash'].startswith('RIHS01_')
+    assert info['topics'][C.INCLINOMETER.bag_name]['count'] == 500
+    assert info['topics'][C.INCLINOMETER.bag_name]['rate_hz'] == pytest.approx(1000.0)
+    assert info['topics'][C.ENCODERS.bag_name]['type_hash'].startswith('RIHS01_')
     assert info['trial_metadata']['calibration'] == {'enc1_offset': 0.002}
     assert not info['damaged']
 
 
 def test_export_csv(trial, tmp_path, capsys):
-    rc, out, err = run(capsys, 'export', trial, '-o', tmp_path / 'csv', '--topics', 'walker/encoders', 'walker/accelerometer')
+    rc, out, err = run(capsys, 'export', trial, '-o', tmp_path / 'csv', '--topics', C.ENCODERS.name, C.ACCELEROMETER.name)
     assert rc == 0, err
     with open(tmp_path / 'csv' / 'walker_encoders.csv') as f:
         rows = list(csv.DictReader(f))
@@ -109,10 +111,10 @@ def test_import_legacy_csv_with_unit_suffixes(tmp_path, capsys):
     assert 'ignored columns: motor_temp' in out
     with open_bag(tmp_path / 'bag') as bag:
         assert {t: i.count for t, i in bag.topics.items()} == {
-            '/walker/encoders': 4, '/walker/accelerometer': 4, '/walker/inclinometer': 3, '/walker/trial_metadata': 1}
-        enc = [(m.timestamp, bag.decode(m)) for m in bag.messages(['walker/encoders'])]
-        acc = [bag.decode(m) for m in bag.messages(['walker/accelerometer'])]
-        incl = [bag.decode(m) for m in bag.messages(['walker/inclinometer'])]
+            C.ENCODERS.bag_name: 4, C.ACCELEROMETER.bag_name: 4, C.INCLINOMETER.bag_name: 3, C.TRIAL_METADATA.bag_name: 1}
+        enc = [(m.timestamp, bag.decode(m)) for m in bag.messages([C.ENCODERS.name])]
+        acc = [bag.decode(m) for m in bag.messages([C.ACCELEROMETER.name])]
+        incl = [bag.decode(m) for m in bag.messages([C.INCLINOMETER.name])]
         meta = bag.trial_metadata()
     assert enc[2][0] == 1_600_000_000_002_000_000
     assert enc[2][1].header.stamp.sec == 1_600_000_000 and enc[2][1].header.stamp.nanosec == 2_000_000
@@ -137,12 +139,12 @@ def test_import_legacy_mat_both_layouts(tmp_path, capsys):
     assert rc == 0, err
     for name in ('v', 'm'):
         with open_bag(tmp_path / name) as bag:
-            enc = [bag.decode(m) for m in bag.messages(['walker/encoders'])]
+            enc = [bag.decode(m) for m in bag.messages([C.ENCODERS.name])]
             assert len(enc) == 50
             assert list(enc[20].position) == pytest.approx([math.sin(0.02), -math.sin(0.02)])
             assert enc[20].header.stamp.nanosec == 20_000_000
     with open_bag(tmp_path / 'v') as bag:
-        assert bag.topics['/walker/inclinometer'].count == 50
+        assert bag.topics[C.INCLINOMETER.bag_name].count == 50
 
 
 @pytest.mark.parametrize('content, problem', [

@@ -21,7 +21,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import test_bag_support as S  # noqa: E402
+import bag_helpers as S  # noqa: E402
+
+from walker_daq import contract as C  # noqa: E402
 
 from walker_daq.bags import mcap_scan  # noqa: E402
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata, parse_started_detail  # noqa: E402
@@ -81,7 +83,7 @@ def test_round_trip_is_byte_identical_in_every_reader(tmp_path, stream, storage)
         summary, decoded = mcap_decode_all(tmp_path / 'bag' / 'bag.mcap')
         assert summary.statistics.message_count == len(stream) == len(decoded)
         assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
-        enc = [obj for topic, _, obj in decoded if topic == '/walker/encoders']
+        enc = [obj for topic, _, obj in decoded if topic == C.ENCODERS.bag_name]
         assert list(enc[5].position) == pytest.approx([0.049979169, -0.049979169])
         assert enc[5].header.stamp.nanosec == 5_000_000
 
@@ -105,7 +107,7 @@ def test_trial_metadata_topic_wins_over_custom_data(tmp_path):
     ts = S.store()
     first = TrialMetadata(trial_label='first')
     last = TrialMetadata(trial_label='updated', operator_notes='after the started event')
-    msgs = [('/walker/trial_metadata', 'std_msgs/msg/String', 10 + i,
+    msgs = [(C.TRIAL_METADATA.bag_name, 'std_msgs/msg/String', 10 + i,
              bytes(ts.serialize_cdr(ts.types['std_msgs/msg/String'](data=m.to_json()), 'std_msgs/msg/String')))
             for i, m in enumerate([first, last])]
     S.write_bag(tmp_path / 'bag', msgs, metadata=first)
@@ -141,7 +143,7 @@ def test_bags_of_other_writers_are_read(tmp_path, stream):
                             publish_time=stamp)
         w.finish()
     with open_bag(tmp_path / 'foxglove.mcap') as bag:
-        assert bag.topics['/walker/encoders'].msgtype == 'sensor_msgs/msg/JointState'
+        assert bag.topics[C.ENCODERS.bag_name].msgtype == 'sensor_msgs/msg/JointState'
         assert [(m.topic, m.timestamp, m.data) for m in bag.messages()] == expected(part)
     with Writer(tmp_path / 'stock', version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
         conns = {}
@@ -156,7 +158,7 @@ def test_bags_of_other_writers_are_read(tmp_path, stream):
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_unclosed_bag_keeps_everything_flushed_and_repairs(tmp_path, stream, storage):
     w = S.write_bag(tmp_path / 'live', stream, storage=storage, close=False)
-    w.write('/walker/encoders', stream[-1][2] + 10**6, stream[0][3])   # after the flush: may be lost
+    w.write(C.ENCODERS.bag_name, stream[-1][2] + 10**6, stream[0][3])   # after the flush: may be lost
     crashed = tmp_path / 'crashed'
     shutil.copytree(tmp_path / 'live', crashed)   # the files as a SIGKILL would leave them
     w.abort()
@@ -178,8 +180,8 @@ def test_unclosed_bag_keeps_everything_flushed_and_repairs(tmp_path, stream, sto
 
 def test_flush_period_bounds_what_a_crash_loses(tmp_path, stream):
     w = BagWriter(tmp_path / 'b', flush_period=0.0)     # flush after every message
-    w.add_topic('/walker/encoders', 'sensor_msgs/msg/JointState')
-    enc = [m for m in stream if m[0] == '/walker/encoders'][:50]
+    w.add_topic(C.ENCODERS.bag_name, 'sensor_msgs/msg/JointState')
+    enc = [m for m in stream if m[0] == C.ENCODERS.bag_name][:50]
     for topic, _, stamp, data in enc:
         w.write(topic, stamp, data)
     shutil.copytree(tmp_path / 'b', tmp_path / 'copy')
@@ -342,14 +344,14 @@ def test_unknown_message_types(tmp_path):
 
 
 def test_undecodable_bytes_name_topic_and_time(tmp_path):
-    S.write_bag(tmp_path / 'bag', [('/walker/encoders', 'sensor_msgs/msg/JointState', 42, b'\x00\x01\x00\x00\x01')])
+    S.write_bag(tmp_path / 'bag', [(C.ENCODERS.bag_name, 'sensor_msgs/msg/JointState', 42, b'\x00\x01\x00\x00\x01')])
     with open_bag(tmp_path / 'bag') as bag:
         with pytest.raises(BagError, match='cannot decode a sensor_msgs/msg/JointState message on /walker/encoders at 42'):
             bag.decode(next(bag.messages()))
 
 
 def test_out_of_order_timestamps_are_read_in_time_order(tmp_path):
-    msgs = S.sensor_stream(30, topics=['/walker/encoders'])
+    msgs = S.sensor_stream(30, topics=[C.ENCODERS.bag_name])
     shuffled = msgs[10:] + msgs[:10]
     w = S.write_bag(tmp_path / 'bag', shuffled)
     assert w.out_of_order == 10
@@ -401,7 +403,7 @@ def test_file_size_limit_in_a_real_process(tmp_path):
         sys.path.insert(0, %r)
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (1_500_000, 1_500_000))
-        import test_bag_support as S
+        import bag_helpers as S
         from walker_daq.bags.writer import BagWriter, BagWriteError
         w = BagWriter(sys.argv[1], flush_period=0.0)
         n = 0

@@ -17,9 +17,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import test_bag_support as S  # noqa: E402
+import bag_helpers as S  # noqa: E402
 
-from walker_daq import contract  # noqa: E402
+from walker_daq import contract as C  # noqa: E402
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata  # noqa: E402
 from walker_daq.bags.reader import open_bag  # noqa: E402
 from walker_daq.bags.repair import repair_bag  # noqa: E402
@@ -31,7 +31,7 @@ def make_publishers(node, topics):
     """Publishers of the (bag) topics, relative: in the node's namespace."""
     from walker_sim.ros.messages import msg_class
     from walker_sim.ros.qos import to_profile
-    return {t: node.create_publisher(msg_class(S.TYPES[t]), t.lstrip('/'), to_profile(contract.by_name(t)))
+    return {t: node.create_publisher(msg_class(S.TYPES[t]), t.lstrip('/'), to_profile(C.by_name(t)))
             for t in topics}
 
 
@@ -46,7 +46,7 @@ def started_event(ts, stamp):
         header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=stamp // 10**9,
                                                                             nanosec=stamp % 10**9), frame_id='ramp'),
         event='started', step_index=0,
-        detail=contract.event_detail('model impact, parameters trial_L2', model='impact', params='trial_L2',
+        detail=C.event_detail('model impact, parameters trial_L2', model='impact', params='trial_L2',
                                      initial_state=[0.2, -0.2, -1.7, -0.7]))
     return bytes(ts.serialize_cdr(msg, 'walker_msgs/msg/TrialEvent'))
 
@@ -61,13 +61,13 @@ def test_recorder_records_exact_bytes_and_closes_cleanly(tmp_path, ros_node, rcl
     ts = S.store()
     host = S.SpinningNode(rclpy_context, 'test_publisher', namespace=ns)
     try:
-        topics = S.SENSOR_TOPICS + ['/walker/events']
+        topics = S.SENSOR_TOPICS + [C.EVENTS.bag_name]
         pubs = make_publishers(host.node, topics)
         diag = S.DiagnosticsWatch(host.node, ns)
         S.wait_matched(pubs.values())
         stream = S.sensor_stream(400, t0_ns=time.time_ns())
         event = started_event(ts, stream[0][2])
-        pubs['/walker/events'].publish(event)
+        pubs[C.EVENTS.bag_name].publish(event)
         for i, (topic, _, _, data) in enumerate(stream):
             pubs[topic].publish(data)
             if i % 40 == 39:
@@ -89,7 +89,7 @@ def test_recorder_records_exact_bytes_and_closes_cleanly(tmp_path, ros_node, rcl
             got = [(m.timestamp, m.data) for m in reader.messages([topic])]
             # DDS pads every serialized payload to a multiple of 4 bytes (RTPS alignment)
             assert got == [(s, d + b'\0' * (-len(d) % 4)) for t, _, s, d in stream if t == topic], topic
-        events = [reader.decode(m) for m in reader.messages(['/walker/events'])]
+        events = [reader.decode(m) for m in reader.messages([C.EVENTS.bag_name])]
         assert [e.event for e in events] == ['started']
         meta = reader.trial_metadata()
         assert meta.trial_label == 'L#4' and meta.params_name == 'trial_L4' and meta.source == 'simulation'
@@ -99,8 +99,8 @@ def test_recorder_records_exact_bytes_and_closes_cleanly(tmp_path, ros_node, rcl
         assert meta.software['rosbags'] and meta.software['walker_testbed']
         assert TrialMetadata.from_json(reader.custom_data[CUSTOM_DATA_KEY]).to_dict() == meta.to_dict()
         spans = json.loads(reader.custom_data['walker_topic_stats'])
-        assert spans['/walker/encoders']['count'] == 400 and spans['/walker/encoders']['lost'] == 0
-        diags = [reader.decode(m) for m in reader.messages(['/diagnostics'])]
+        assert spans[C.ENCODERS.bag_name]['count'] == 400 and spans[C.ENCODERS.bag_name]['lost'] == 0
+        diags = [reader.decode(m) for m in reader.messages([C.DIAGNOSTICS.name])]
         assert any(s.name == '%s/walker_record: recorder' % ns.strip('/') for d in diags for s in d.status)
 
 
@@ -178,7 +178,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path, ros_node, rclpy_context
             assert stamps[topic][:received] == sent[:received], topic      # in order, no gaps
     lag = (report_ns - sent[min(int(report['%s/walker/encoders: messages' % ns]), len(sent)) - 1]) * 1e-9
     if lag < 0.2:   # the recorder kept up: every message published 1.2 s before the kill is there
-        assert len(stamps['/walker/encoders']) >= len([s for s in sent if s <= kill_ns - 1.2e9])
+        assert len(stamps[C.ENCODERS.bag_name]) >= len([s for s in sent if s <= kill_ns - 1.2e9])
     repaired = repair_bag(bag)
     assert repaired.repaired and (bag / 'metadata.yaml').exists()
     from rosbags.rosbag2 import Reader
@@ -227,7 +227,7 @@ def test_disk_full_stops_recording_but_not_the_node(tmp_path, ros_node, rclpy_co
     assert rec.stop() == 1                              # exit status 1 after a recording error, on SIGINT
     with open_bag(bag) as reader:
         n = reader.message_count
-        stamps = [m.timestamp for m in reader.messages(['/walker/encoders'])]
+        stamps = [m.timestamp for m in reader.messages([C.ENCODERS.bag_name])]
     assert n > 500
     assert stamps == sorted(stamps) and set(stamps) <= set(streamer.sent)
 
@@ -259,7 +259,7 @@ def test_wrong_topic_type_is_reported(tmp_path, ros_node, rclpy_context, ns):
     rec.wait_for_output('recording %s/walker/inclinometer' % ns, timeout=30, stream='stderr')
     host = S.SpinningNode(rclpy_context, 'test_wrong', namespace=ns)
     try:
-        wrong = host.node.create_publisher(String, 'walker/encoders', 10)
+        wrong = host.node.create_publisher(String, C.ENCODERS.name, 10)
         diag = S.DiagnosticsWatch(host.node, ns)
         S.wait_for(lambda: 'is published as std_msgs/msg/String' in rec.stderr_text(), 15, 'the type error')
         S.wait_for(lambda: diag.last()[0] == 1, 10, 'diagnostics level WARN')
@@ -269,8 +269,8 @@ def test_wrong_topic_type_is_reported(tmp_path, ros_node, rclpy_context, ns):
     assert 'recorded as sensor_msgs/msg/JointState' in rec.stderr_text() and ns + '/walker/encoders is' in rec.stderr_text()
     assert rec.stop() == 0
     with open_bag(bag) as reader:
-        assert reader.topics['/walker/encoders'].msgtype == 'sensor_msgs/msg/JointState'
-        assert reader.topics['/walker/encoders'].count == 0
+        assert reader.topics[C.ENCODERS.bag_name].msgtype == 'sensor_msgs/msg/JointState'
+        assert reader.topics[C.ENCODERS.bag_name].count == 0
 
 
 def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, ros_node, rclpy_context, ns):
@@ -285,14 +285,14 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
     host = S.SpinningNode(rclpy_context, 'test_pub', namespace=ns)
     try:
         diag = S.DiagnosticsWatch(host.node, ns)
-        ours = host.node.create_publisher(Inclination, contract.INCLINOMETER.name, to_profile(contract.INCLINOMETER))
-        foreign = host.node.create_publisher(Inclination, contract.INCLINOMETER.bag_name,
-                                             to_profile(contract.INCLINOMETER))
-        steps = host.node.create_publisher(GaitStep, contract.GAIT_STEPS.name, to_profile(contract.GAIT_STEPS))
+        ours = host.node.create_publisher(Inclination, C.INCLINOMETER.name, to_profile(C.INCLINOMETER))
+        foreign = host.node.create_publisher(Inclination, C.INCLINOMETER.bag_name,
+                                             to_profile(C.INCLINOMETER))
+        steps = host.node.create_publisher(GaitStep, C.GAIT_STEPS.name, to_profile(C.GAIT_STEPS))
         S.wait_for(lambda: ('recording %s/walker/gait/steps' % ns) in rec.stderr_text(), 20, 'the step topic')
         S.wait_matched([ours, steps])
-        mine = [d for _, _, _, d in S.sensor_stream(5, topics=['/walker/inclinometer'], ts=ts)]
-        other = [d for _, _, _, d in S.sensor_stream(5, t0_ns=10**18, topics=['/walker/inclinometer'], ts=ts)]
+        mine = [d for _, _, _, d in S.sensor_stream(5, topics=[C.INCLINOMETER.bag_name], ts=ts)]
+        other = [d for _, _, _, d in S.sensor_stream(5, t0_ns=10**18, topics=[C.INCLINOMETER.bag_name], ts=ts)]
         for a, b in zip(mine, other):
             ours.publish(a)
             foreign.publish(b)
@@ -305,6 +305,6 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
         host.close()
     assert rec.stop() == 0
     with open_bag(bag) as reader:
-        assert [m.data for m in reader.messages(['/walker/inclinometer'])] == mine
-        assert [reader.decode(m).step_index for m in reader.messages(['/walker/gait/steps'])] == [7]
-        assert not any(t.startswith('/walker/inclinometer') and t != '/walker/inclinometer' for t in reader.topics)
+        assert [m.data for m in reader.messages([C.INCLINOMETER.bag_name])] == mine
+        assert [reader.decode(m).step_index for m in reader.messages([C.GAIT_STEPS.bag_name])] == [7]
+        assert not any(t.startswith(C.INCLINOMETER.bag_name) and t != C.INCLINOMETER.bag_name for t in reader.topics)

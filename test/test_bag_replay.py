@@ -16,7 +16,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import conftest  # noqa: E402
 import ros_helpers  # noqa: E402
-import test_bag_support as S  # noqa: E402
+import bag_helpers as S  # noqa: E402
+
+from walker_daq import contract as C  # noqa: E402
 
 from walker_daq.bags.reader import BagError, open_bag  # noqa: E402
 from walker_daq.bags.replay import BagReplayer, replay_to_list  # noqa: E402
@@ -54,7 +56,7 @@ def test_rate_factor_scales_the_recorded_timing(one_second, rate, duration):
         walls.append(time.monotonic())
         bags.append(r.stats.position_ns)
 
-    with BagReplayer(path, topics=['walker/encoders'], rate_factor=rate, duration=duration) as r:
+    with BagReplayer(path, topics=[C.ENCODERS.name], rate_factor=rate, duration=duration) as r:
         t0 = time.monotonic()
         r.run(publish)
         wall = time.monotonic() - t0
@@ -77,11 +79,11 @@ def test_start_offset_and_duration_select_a_window(one_second):
 def test_loop_starts_again(one_second):
     path, msgs = one_second
     seen = []
-    r = BagReplayer(path, topics=['/walker/inclinometer'], rate_factor=0, loop=True, duration=0.05)
+    r = BagReplayer(path, topics=[C.INCLINOMETER.bag_name], rate_factor=0, loop=True, duration=0.05)
     r.start(lambda topic, data: seen.append(data))
     S.wait_for(lambda: r.stats.loops >= 3, 10, 'three passes')
     r.stop()
-    one_pass = [d for t, _, s, d in msgs if t == '/walker/inclinometer' and s < T0 + 50_000_000]
+    one_pass = [d for t, _, s, d in msgs if t == C.INCLINOMETER.bag_name and s < T0 + 50_000_000]
     assert seen[:3 * len(one_pass)] == one_pass * 3
     assert r.stats.finished and not r.running
 
@@ -89,7 +91,7 @@ def test_loop_starts_again(one_second):
 def test_pause_holds_playback_and_resume_continues(one_second):
     path, _ = one_second
     pause_s = 0.4                                        # how long the test keeps playback paused
-    r = BagReplayer(path, topics=['walker/encoders'], rate_factor=1.0, duration=0.6)
+    r = BagReplayer(path, topics=[C.ENCODERS.name], rate_factor=1.0, duration=0.6)
     times = []
     r.start(lambda topic, data: times.append(time.monotonic()))
     S.wait_for(lambda: len(times) > 50, 10, 'playback to run')
@@ -108,7 +110,7 @@ def test_pause_holds_playback_and_resume_continues(one_second):
 
 def test_rate_change_and_stop_take_effect_at_once(one_second):
     path, _ = one_second
-    r = BagReplayer(path, topics=['walker/encoders'], rate_factor=0.1)
+    r = BagReplayer(path, topics=[C.ENCODERS.name], rate_factor=0.1)
     walls = []
     r.start(lambda topic, data: walls.append(time.monotonic()))
     S.wait_for(lambda: len(walls) > 20, 10, '21 messages at 0.1x')
@@ -139,7 +141,7 @@ def test_clock_follows_the_recorded_time(one_second):
 
 
 def test_clock_ticks_during_gaps(tmp_path):
-    msgs = S.sensor_stream(2, t0_ns=T0, rate=5.0, topics=['/walker/encoders'])   # 200 ms apart
+    msgs = S.sensor_stream(2, t0_ns=T0, rate=5.0, topics=[C.ENCODERS.bag_name])   # 200 ms apart
     S.write_bag(tmp_path / 'bag', msgs)
     clocks = []
     with BagReplayer(tmp_path / 'bag', rate_factor=1.0, clock_period=0.02) as r:
@@ -152,14 +154,14 @@ def test_publish_table_and_errors(one_second):
     path, msgs = one_second
     got = []
     with BagReplayer(path) as r:
-        r.run({'walker/accelerometer': got.append})
-        assert set(r.stats.published) == {'/walker/accelerometer'}
-    assert got == [d for t, _, _, d in msgs if t == '/walker/accelerometer']
+        r.run({C.ACCELEROMETER.name: got.append})
+        assert set(r.stats.published) == {C.ACCELEROMETER.bag_name}
+    assert got == [d for t, _, _, d in msgs if t == C.ACCELEROMETER.bag_name]
     with pytest.raises(BagError, match='no topic walker/nothing in the bag'):
         BagReplayer(path, topics=['walker/nothing'])
     with pytest.raises(BagError, match='topic /walker/encoders has type sensor_msgs/msg/JointState in the bag, '
                                        'expected std_msgs/msg/String'):
-        BagReplayer(path, expected_types={'walker/encoders': 'std_msgs/String'})
+        BagReplayer(path, expected_types={C.ENCODERS.name: 'std_msgs/String'})
     with pytest.raises(ValueError, match='rate_factor'):
         BagReplayer(path, rate_factor=-1)
     with pytest.raises(ValueError, match='start_offset'):
@@ -248,7 +250,7 @@ def test_simulated_trial_is_self_describing(sim_bag):
         assert not bag.damaged
         meta = bag.trial_metadata()
         counts = {t: i.count for t, i in bag.topics.items()}
-        events = [bag.decode(m).event for m in bag.messages(['walker/events'])]
+        events = [bag.decode(m).event for m in bag.messages([C.EVENTS.name])]
         spans = json.loads(bag.custom_data['walker_topic_stats'])
     assert meta.source == 'simulation' and meta.params_name == 'trial_L4' and meta.trial_label == 'L#4'
     assert meta.ramp_angle == pytest.approx(math.radians(2.05))
@@ -266,11 +268,11 @@ def test_simulated_trial_is_self_describing(sim_bag):
             missing = int(np.sum(np.round(np.diff(t) / 1e6) - 1))
             assert spans[topic]['lost'] == missing, topic
     assert events[0] == 'started' and events[-1] == 'finished'
-    assert counts['/walker/ground_truth/steps'] >= 2
+    assert counts[C.GROUND_TRUTH_STEPS.bag_name] >= 2
 
 
 def test_record_replay_record_gives_identical_bytes_and_timestamps(sim_bag, tmp_path, ros_node, rclpy_context, ns):
-    topics = S.SENSOR_TOPICS + ['/walker/events', '/walker/ground_truth/steps']
+    topics = S.SENSOR_TOPICS + [C.EVENTS.bag_name, C.GROUND_TRUTH_STEPS.bag_name]
     with open_bag(sim_bag) as a:
         counts = {t: a.topics[t].count for t in topics}
     copy = tmp_path / 'again'
@@ -280,7 +282,7 @@ def test_record_replay_record_gives_identical_bytes_and_timestamps(sim_bag, tmp_
     try:
         diag = S.DiagnosticsWatch(host.node, ns)
         play = ros_node(S.replay_cmd(sim_bag, 'paused:=true', 'rate_factor:=2.0',
-                                     'topics:=[%s]' % ','.join(topics + ['/walker/trial_metadata']), ns=ns),
+                                     'topics:=[%s]' % ','.join(topics + [C.TRIAL_METADATA.bag_name]), ns=ns),
                         name='replay')
         # start once the recorder's readers have matched the replay's writers (not merely the other way round)
         try:
@@ -327,22 +329,22 @@ def test_replay_gives_a_sim_time_consumer_the_offline_data(sim_bag, ros_node, rc
     enc, acc, clocks, at_receive = [], [], [], []
     try:
         node = host.node
-        node.create_subscription(JointState, 'walker/encoders',
+        node.create_subscription(JointState, C.ENCODERS.name,
                                  lambda m: (enc.append(m), at_receive.append(node.get_clock().now().nanoseconds)), qos)
-        node.create_subscription(Imu, 'walker/accelerometer', acc.append, qos)
-        node.create_subscription(Clock, '/clock', lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
+        node.create_subscription(Imu, C.ACCELEROMETER.name, acc.append, qos)
+        node.create_subscription(Clock, C.CLOCK.name, lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
         play = ros_node(S.replay_cmd(sim_bag, 'rate_factor:=4.0', 'paused:=true',
                                      'topics:=[/walker/encoders,/walker/accelerometer]', ns=ns), name='replay')
         S.wait_for(lambda: all(sub.get_publisher_count() >= 1 for sub in node.subscriptions), 30, 'replay publishers')
         resume(node, ns + '/walker_replay')
         play.wait_for_output('replay finished', timeout=60, stream='stderr')
         with open_bag(sim_bag) as bag:
-            n_enc = bag.topics['/walker/encoders'].count
-            n_acc = bag.topics['/walker/accelerometer'].count
+            n_enc = bag.topics[C.ENCODERS.bag_name].count
+            n_acc = bag.topics[C.ACCELEROMETER.bag_name].count
             S.wait_for(lambda: len(enc) >= n_enc and len(acc) >= n_acc, 20, 'all replayed messages')
-            off_enc = [bag.decode(m) for m in bag.messages(['/walker/encoders'])]
-            off_acc = [bag.decode(m) for m in bag.messages(['/walker/accelerometer'])]
-            end_ns = max(m.timestamp for m in bag.messages(['/walker/encoders', '/walker/accelerometer']))
+            off_enc = [bag.decode(m) for m in bag.messages([C.ENCODERS.bag_name])]
+            off_acc = [bag.decode(m) for m in bag.messages([C.ACCELEROMETER.bag_name])]
+            end_ns = max(m.timestamp for m in bag.messages([C.ENCODERS.bag_name, C.ACCELEROMETER.bag_name]))
         sim_now = node.get_clock().now().nanoseconds
     finally:
         host.close()
@@ -381,7 +383,7 @@ def test_replay_node_pause_resume_services(tmp_path, ros_node, rclpy_context, on
     got = []
     try:
         node = host.node
-        node.create_subscription(JointState, 'walker/encoders', got.append, 2000)
+        node.create_subscription(JointState, C.ENCODERS.name, got.append, 2000)
         play = ros_node(S.replay_cmd(path, 'paused:=true', 'rate_factor:=0.5', 'topics:=[walker/encoders]',
                                      'wait_for_subscribers:=20.0', ns=ns), name='replay')
         play.wait_for_output('replaying', timeout=30, stream='stderr')

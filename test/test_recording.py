@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip('rosbags')
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import test_bag_support as S  # noqa: E402
+import bag_helpers as S  # noqa: E402
 
 from walker_daq import contract as C  # noqa: E402
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TOPIC_STATS_KEY, TrialMetadata  # noqa: E402

@@ -1,4 +1,4 @@
-"""Helpers of the bag tests (test_bag_*.py); no tests here.
+"""Helpers of the bag tests (test_bag_*.py, test_recording.py); no tests here (hence not a test_*.py module).
 
 Synthetic sensor messages (serialized with the walker typestore), bags written with BagWriter, the
 recorder / replay node command lines, and an in-process rclpy node spinning in a thread (on the test's
