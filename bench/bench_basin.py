@@ -5,9 +5,14 @@
 (b) the baseline measured in the same run: an N x N grid search over the edge's bounding box (the thesis's
     figure 5.8 grid had 6282 points; default N = 80, 6400 points), its wall time and agreement with (a);
 (c) a small sweep (--sweep-pois at b/l = 0.35, coarse) through the study runner on 1 and on 2 local workers:
-    the speed-up.
+    the speed-up;
+(d) model-free, seconds: the edge algorithm on the test curves of test/test_basin.py (the thesis's (4.21)-(4.22)
+    and the tongue curves of issue 11: spikes/notches as wide as the arm and half of it) at 1e-2 and 1e-4, next
+    to the grid baseline: a grid of spacing arm/2 over the curve's bounding box (just fine enough to see each
+    tongue once), its evaluations and agreement with the edge; the edge's largest distance to the curve (in
+    units of resolution x arm) and the largest distance of a tongue as wide as the arm from the trace.
 
-    python bench/bench_basin.py [--resolution 1e-4] [--grid 80] [--skip-grid] [--skip-sweep]
+    python bench/bench_basin.py [--resolution 1e-4] [--grid 80] [--skip-grid] [--skip-sweep] [--curves-only]
 
 Ends with one line: basin_wall_s=<a> evaluations=<n> grid_wall_s=<b> speedup_2_workers=<c>.
 """
@@ -25,7 +30,32 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from walker_analysis.stability import basin as B  # noqa: E402
 from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin, run_grid  # noqa: E402
+
+
+def bench_curves() -> None:
+    print("(d) test curves: edge evaluations next to a grid of spacing arm/2 (oracle: exact, model-free)")
+    cases = [("thesis (4.21)-(4.22), default scale", B.InsideCurve(B.test_curve()), B.test_curve(n=200001), 0.1,
+              None, ())]
+    for arm in (0.08, 0.04):
+        for c in (0.0, 0.77):
+            shape = B.TongueCurve.spikes_and_notches(arm, c)
+            cases.append((f"tongues c={c:g}", shape, shape.curve(), arm, (1.0, 1.0), (0, 2, 4, 6)))
+    for name, oracle, curve, arm, scale, wide in cases:
+        for res in (1e-2, 1e-4):
+            edge = B.find_edge(oracle, (0.0, 0.0), B.EdgeSettings(resolution=res, arm_radius=arm), scale=scale)
+            sc = edge.scale
+            lo, hi = curve.min(axis=0), curve.max(axis=0)
+            axes = [np.arange(lo[i], hi[i] + 0.5 * arm * sc[i], 0.5 * arm * sc[i]) for i in (0, 1)]
+            grid = B.grid_search(oracle, *axes)
+            err = np.max(B.curve_distance(edge.edge / sc, curve / sc)) / (res * arm)
+            gap = max((B.trace_gap(oracle.tongue_points(k), edge.edge) / arm for k in wide), default=float("nan"))
+            print(f"    {name:36s} arm={arm:<5g} res={res:<6g} edge {edge.evaluations:5d} evaluations "
+                  f"(reverse {edge.reverse_events}, backtrack {edge.backtrack_events}); grid {grid.evaluations:6d} "
+                  f"evaluations, agreement {100 * B.grid_agreement(edge, grid):.2f} %; max edge distance "
+                  f"{err:.2f} x res x arm; widest tongue's gap to the trace {gap:.2f} arm; area error "
+                  f"{edge.area() / B.polygon_area(curve) - 1:+.1e}")
 
 
 def main() -> int:
@@ -39,7 +69,11 @@ def main() -> int:
     ap.add_argument("--sweep-pois", type=int, nargs="*", default=[5, 6, 7, 8])
     ap.add_argument("--sweep-resolution", type=float, default=1e-2)
     ap.add_argument("--sweep-arm-radius", type=float, default=0.2)
+    ap.add_argument("--curves-only", action="store_true", help="only (d), the model-free test curves")
     args = ap.parse_args()
+    bench_curves()
+    if args.curves_only:
+        return 0
 
     payload = basin_payload("table5_5", 0.1422, args.poi, resolution=args.resolution, arm_radius=args.arm_radius,
                             max_evaluations=30000)
@@ -56,7 +90,7 @@ def main() -> int:
     if not args.skip_grid and basin["outcome"] == "ok":
         grid = run_grid(payload, np.array(basin["edge"]), args.grid)
         grid_wall = grid["wall_s"]
-        print(f"(b) grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations, {grid_wall:.1f} s "
+        print(f"(b) grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations (edge: {n_eval}), {grid_wall:.1f} s "
               f"({1e3 * grid_wall / grid['evaluations']:.1f} ms/evaluation); agrees with the edge on "
               f"{100 * grid['agreement']:.2f} % of the points; grid area {grid['area_cells']:.4g} rad^2/s "
               f"(thesis grid: 6282 points)")

@@ -70,12 +70,6 @@ def test_edge_agrees_with_a_900_cell_map(test_curve_edge):
 # The tongue curves of issue 11: closed, simple curves round the origin, x = -cos(phi + c) r, y = sin(phi) r,
 # with narrow outward spikes along the upper half and inward notches along the lower half, of width ~ arm and
 # ~ arm / 2 at half depth (depth 0.3), at several angles, sheared differently by c.
-def tongue_curve(arm: float, c: float) -> B.TongueCurve:
-    spikes = [(0.45, arm, 1), (1.15, arm / 2, 1), (1.9, arm, 1), (2.6, arm / 2, 1)]
-    notches = [(3.5, arm, -1), (4.2, arm / 2, -1), (4.95, arm, -1), (5.7, arm / 2, -1)]
-    return B.TongueCurve(c, spikes + notches)
-
-
 WIDE = (0, 2, 4, 6)          # the tongues as wide as the arm
 
 
@@ -83,7 +77,7 @@ WIDE = (0, 2, 4, 6)          # the tongues as wide as the arm
 @pytest.mark.parametrize("arm", [0.08, 0.04])
 @pytest.mark.parametrize("c", [0.0, 0.5, 0.77])
 def test_edge_keeps_every_tongue_as_wide_as_the_arm(resolution, arm, c):
-    shape = tongue_curve(arm, c)
+    shape = B.TongueCurve.spikes_and_notches(arm, c)
     edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=resolution, arm_radius=arm), scale=(1.0, 1.0))
     assert edge.closed, edge.message
     # every edge point within 2 x resolution x arm of the true edge (the arm angle is bisected to +-resolution)
@@ -121,7 +115,7 @@ def test_backtracking_protocol_on_a_comb_of_notches():
 
 def test_tongue_curve_is_what_it_says():
     arm = 0.08
-    shape = tongue_curve(arm, 0.77)
+    shape = B.TongueCurve.spikes_and_notches(arm, 0.77)
     assert shape(np.zeros(2)) and not shape(np.array([2.0, 0.0]))
     for k, (phi, width, sign) in enumerate(zip(shape.phi_k, shape.width_k, shape.sign_k)):
         # the width across the tongue at half depth is the stated one, after the shear

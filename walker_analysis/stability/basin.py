@@ -531,6 +531,14 @@ class TongueCurve:
         stretch = np.hypot(*(e @ self.shear.T).T) if len(e) else np.zeros(0)
         self._angular_width = self.width_k * stretch / math.cos(c) / (1.0 + 0.5 * self.sign_k * depth)
 
+    @classmethod
+    def spikes_and_notches(cls, arm: float, c: float) -> "TongueCurve":
+        """The tests' curve: 4 spikes on the upper half and 4 notches on the lower, alternately ``arm`` and
+        ``arm / 2`` wide (tongues 0, 2, 4, 6 are the ``arm``-wide ones), depth 0.3."""
+        spikes = [(0.45, arm, 1), (1.15, arm / 2, 1), (1.9, arm, 1), (2.6, arm / 2, 1)]
+        notches = [(3.5, arm, -1), (4.2, arm / 2, -1), (4.95, arm, -1), (5.7, arm / 2, -1)]
+        return cls(c, spikes + notches)
+
     def radius(self, phi: np.ndarray | float) -> np.ndarray:
         phi = np.asarray(phi, dtype=float)
         flat = phi.reshape(-1)
