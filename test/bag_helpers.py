@@ -163,11 +163,11 @@ def wait_matched(publishers, timeout=15.0):
 
 
 class DiagnosticsWatch:
-    """Collects the recorder's DiagnosticStatus messages."""
+    """Collects the DiagnosticStatus messages of one node (default: the recorder) in namespace ``ns``."""
 
-    def __init__(self, node, ns=None):
+    def __init__(self, node, ns=None, name='walker_record: recorder'):
         from diagnostic_msgs.msg import DiagnosticArray
-        self.name = ('%s/walker_record: recorder' % ns.strip('/')) if ns else 'walker_record: recorder'
+        self.name = ('%s/%s' % (ns.strip('/'), name)) if ns else name
         self.statuses = []
         self.stamps = []
         node.create_subscription(DiagnosticArray, C.DIAGNOSTICS.name, self._on, 50)

@@ -384,21 +384,25 @@ def test_replay_node_pause_resume_services(tmp_path, ros_node, rclpy_context, on
     try:
         node = host.node
         node.create_subscription(JointState, C.ENCODERS.name, got.append, 2000)
+        replay = S.DiagnosticsWatch(node, ns, name='walker_replay: replay')
         play = ros_node(S.replay_cmd(path, 'paused:=true', 'rate_factor:=0.5', 'topics:=[walker/encoders]',
                                      'wait_for_subscribers:=20.0', ns=ns), name='replay')
         play.wait_for_output('replaying', timeout=30, stream='stderr')
         resume = node.create_client(Trigger, 'walker_replay/resume')
         pause = node.create_client(Trigger, 'walker_replay/pause')
         assert resume.wait_for_service(timeout_sec=20) and pause.wait_for_service(timeout_sec=20)
-        time.sleep(0.5)
-        assert got == []                                     # starts paused
+        # the node's own count (its diagnostics, 1 Hz): nothing published while it starts paused
+        S.wait_for(lambda: replay.last()[2].get('state') == 'paused', 10, 'the replay to report paused')
+        assert replay.last()[2]['messages_published'] == '0' and got == []
         assert resume.call(Trigger.Request(), timeout_sec=10).message == 'playing'
         S.wait_for(lambda: len(got) > 50, 10, 'messages after resume')
-        pause.call(Trigger.Request(), timeout_sec=10)
-        time.sleep(0.2)
-        n = len(got)
-        time.sleep(0.4)
-        assert len(got) == n < 1000                          # paused again
+        assert pause.call(Trigger.Request(), timeout_sec=10).message == 'paused'   # answered once it holds
+        reports = len(replay.statuses)
+        S.wait_for(lambda: len(replay.statuses) > reports, 10, 'a report after the pause')
+        n = int(replay.last()[2]['messages_published'])
+        S.wait_for(lambda: len(got) == n, 10, 'the messages published before the pause')
+        time.sleep(0.4)                                      # stay paused: nothing more may come
+        assert len(got) == n < 1000 and replay.last()[2]['messages_published'] == str(n)
         resume.call(Trigger.Request(), timeout_sec=10)
         play.wait_for_output('replay finished', timeout=30, stream='stderr')
         S.wait_for(lambda: len(got) == 1000, 10, 'all messages')

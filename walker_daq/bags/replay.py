@@ -8,7 +8,7 @@ DAQ node's ``source:=bag``. API::
     replayer = BagReplayer(path, topics=None, rate_factor=1.0, loop=False, start_offset=0.0, duration=None)
     replayer.topics            # {"/walker/encoders": TopicInfo(msgtype, count, qos, ...), ...} (the selection)
     replayer.start(publish, clock=None, on_finished=None)
-    replayer.pause(); replayer.resume(); replayer.set_rate_factor(2.0); replayer.pause_held
+    replayer.pause(wait=0.0); replayer.resume(); replayer.set_rate_factor(2.0); replayer.pause_held
     replayer.wait(timeout=None) -> bool     # True once playback ended (end of bag, duration, stop())
     replayer.stop()                          # stops and joins the thread (also: ``with BagReplayer(...) as r:``)
     replayer.stats                           # ReplayStats: published (per topic), loops, max_late_s, ...
@@ -147,12 +147,20 @@ class BagReplayer:
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
-    def pause(self) -> None:
+    def pause(self, wait: float = 0.0) -> bool:
+        """Pause; with ``wait`` > 0 return once the replay thread holds (at most ``wait`` s): after that nothing
+        more is published until :meth:`resume`. Returns whether it holds (or is not running)."""
         with self._cond:
             if not self._paused:
                 self._paused = True
                 self._pause_started = time.monotonic()
             self._cond.notify_all()
+        deadline = time.monotonic() + wait
+        while wait > 0 and self.running and not self._held and self._thread is not threading.current_thread():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.001)
+        return self._held or not self.running or self._thread is threading.current_thread()
 
     def resume(self) -> None:
         with self._cond:

@@ -50,6 +50,9 @@ from walker_sim.ros.node import run_node
 from walker_sim.ros.qos import to_profile
 
 
+PAUSE_WAIT = 0.5    # s a pause service waits for playback to hold
+
+
 def qos_for(info: TopicInfo) -> C.QosSpec:
     """The QoS to publish a recorded topic with: its first offered profile (rosbag2 play does the same);
     the contract's profile when the bag has none (depth at least 10)."""
@@ -176,7 +179,8 @@ class ReplayNode(Node):
         return SetParametersResult(successful=True)
 
     def _srv_pause(self, _req: Any, resp: Any) -> Any:
-        self.replayer.pause()
+        # answered once playback holds: after the answer nothing more is published (a few ms at most)
+        self.replayer.pause(wait=PAUSE_WAIT)
         resp.success, resp.message = True, "paused"
         return resp
 
@@ -186,7 +190,10 @@ class ReplayNode(Node):
         return resp
 
     def _srv_set_paused(self, req: Any, resp: Any) -> Any:
-        (self.replayer.pause if req.data else self.replayer.resume)()
+        if req.data:
+            self.replayer.pause(wait=PAUSE_WAIT)
+        else:
+            self.replayer.resume()
         resp.success, resp.message = True, "paused" if req.data else "playing"
         return resp
 
