@@ -62,12 +62,12 @@ def test_report_in_a_browser(report, tmp_path):
             page.goto((out / "trial_L4.html").as_uri())
             page.wait_for_load_state("load")
             images = page.evaluate("Array.from(document.images).map(i => [i.alt, i.complete, i.naturalWidth])")
-            assert {alt for alt, _, _ in images} == {"figure 3.5", "selection figure", "figure 5.5"}
+            assert {alt for alt, _, _ in images} == {"figure 3.5", "selection figure", "figure 5.5", "cycle multipliers"}
             assert all(done and width > 0 for _, done, width in images), images
             assert page.locator("#steps tbody tr").count() == len(steps)
             assert page.locator("#steps tbody tr.dropped").count() == sum(1 for s in steps if s["used"] == "0")
             assert page.locator("#summary tbody tr").count() == 3
-            assert page.locator("#multipliers tbody tr").count() >= 1
+            assert page.locator("#multipliers tbody tr").count() == 10   # the heel-strike map of the 10 states
             assert all(u.startswith(("file:", "data:")) for u in requests), requests
             page.screenshot(path=str(shot))
             page.goto((out / "index.html").as_uri())

@@ -5,9 +5,9 @@ post-processing of 3.6 and the model gaits of 5.4; its figures and CSV land in `
 the page shows: the trial metadata; figure 3.5 (alpha and |a| with the heel strikes); the selection figure;
 the step table (every step of every run, used or dropped); mean +- Steps Stdv and Trial Stdv (5.4) next to
 both models' gaits; figure 5.5 (alpha, alpha_dot, alpha_ddot of the experiment against the proposed and the
-impact model); with ``--stability`` the limit cycle's multipliers (Newton shooting from the trial metadata,
-:func:`walker_analysis.stability.limit_cycle.find_limit_cycle`) and the data-driven stability of the
-recorded trial (:func:`walker_analysis.stability.measured.analyse_trial`).
+impact model); with ``--stability`` the limit cycle's multipliers and the data-driven stability of the
+recorded trial, from ``walker-stability cycle`` and ``walker-stability measured`` run on the bag (their outputs
+in ``DIR/data/<trial>/stability/``).
 
 Figures are PNG embedded as base64 ``data:`` URIs and the style sheet is inline: a page opens from anywhere,
 without network or neighbouring files.
@@ -20,6 +20,8 @@ import datetime as _dt
 import html
 import json
 import math
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -119,29 +121,21 @@ def impact_kinematics(params: WalkerParams, steps: int, impact_variant: str = "t
     return {"t": t - starts[-1], "alpha": s[sel, 3] - s[sel, 4], "alpha_dot": alpha_dot, "alpha_ddot": alpha_ddot}
 
 
-def trial_stability(bag: Path) -> dict[str, Any]:
-    """The limit cycle's multipliers (seeded from the bag's metadata) and the data-driven measures of the trial."""
-    from walker_analysis.stability.limit_cycle import CycleSettings, find_limit_cycle, nontrivial_multipliers
-    from walker_analysis.stability.measured import MeasuredTrialError, analyse_trial, load_measured_trial
-    from walker_analysis.stability.seed import SeedError, seed_from_bag
-    out: dict[str, Any] = {}
-    try:
-        seed = seed_from_bag(bag)
-        outcome = find_limit_cycle(seed.params, seed.state, seed.support, CycleSettings())
-        out["cycle_message"] = outcome.message
-        if outcome.cycle is not None:
-            c = outcome.cycle
-            out["cycle"] = {"period": c.period, "stable": bool(c.stable),
-                            "multipliers": [complex(m) for m in nontrivial_multipliers(c.poincare_multipliers)]}
-    except SeedError as exc:
-        out["cycle_message"] = f"not seeded from the bag: {exc}"
-    try:
-        measured = analyse_trial(load_measured_trial(bag))
-        out["measured"] = {"variability": measured["variability"], "return_map": measured["return_map"],
-                           "rosenstein": measured["rosenstein"], "sections": measured["sections"]}
-    except MeasuredTrialError as exc:
-        out["measured_message"] = str(exc)
-    return out
+def trial_stability(bag: Path, out: Path) -> dict[str, Any]:
+    """``walker-stability cycle`` and ``walker-stability measured`` on the bag, as the lab runs them (their
+    outputs in ``out/cycle`` and ``out/measured``): the limit cycle seeded from the trial metadata and the
+    data-driven measures of the recorded trial. Run as processes: the stability package reads trials through
+    this package, so importing it here would make the two depend on each other."""
+    result: dict[str, Any] = {}
+    for study, extra in (("cycle", []), ("measured", ["--workers", "1", "--no-progress"])):
+        run = subprocess.run([sys.executable, "-m", "walker_analysis.stability.cli", study, "--bag", str(bag),
+                              "--out", str(out / study), *extra], capture_output=True, text=True)
+        data_file = out / study / f"{study}.json"
+        data = json.loads(data_file.read_text(encoding="utf-8")) if data_file.is_file() else {}
+        last = (run.stderr.strip().splitlines() or [""])[-1]
+        result[study] = {"exit_status": run.returncode, "data": data, "message": last,
+                         "figure": out / study / "cycle_multipliers.png" if study == "cycle" else None}
+    return result
 
 
 def _metadata_rows(result: Any) -> list[tuple[str, str]]:
@@ -177,28 +171,44 @@ def _summary_table(summary: Mapping[str, Any], gaits: Mapping[str, Mapping[str, 
     return _table(head, rows, table_id="summary")
 
 
+def _scalars(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    rows: list[tuple[str, Any]] = []
+    for k, v in data.items():
+        if isinstance(v, Mapping):
+            rows += _scalars(v, f"{prefix}{k}: ")
+        elif isinstance(v, (int, float, str, bool)):
+            rows.append((f"{prefix}{k}", v))
+    return rows
+
+
 def _stability_html(st: Mapping[str, Any]) -> str:
     parts = ["<h2>Stability</h2>"]
-    cycle = st.get("cycle")
-    if cycle:
-        rows = [[str(k + 1), _num(m.real, 5), _num(m.imag, 5), _num(abs(m), 5)] for k, m in enumerate(cycle["multipliers"])]
-        parts.append(f"<p>Limit cycle of the proposed model at the trial's parameters: period "
-                     f"{cycle['period']:.5f} s, {'stable' if cycle['stable'] else '<span class=bad>unstable</span>'} "
-                     f"(all |μ| &lt; 1). {html.escape(st['cycle_message'])}</p>")
+    cycle = st["cycle"]
+    c = cycle["data"]
+    if c.get("poincare_multipliers_re_im"):
+        mu = [complex(re, im) for re, im in c["poincare_multipliers_re_im"]]
+        rows = [[str(k + 1), _num(m.real, 5), _num(m.imag, 5), _num(abs(m), 5)] for k, m in enumerate(mu)]
+        verdict = "stable" if c.get("stable") else "<span class=bad>unstable</span>"
+        parts.append(f"<p>Limit cycle of the proposed model at the trial's parameters (<code>walker-stability "
+                     f"cycle</code>, Newton shooting from the trial metadata): period {c['step_period_s']:.5f} s, "
+                     f"{verdict}. {html.escape(str(c.get('message', '')))}. Multipliers of the heel-strike map "
+                     f"(one is the trivial 1 of the translation along the ramp, one the 0 of the flow).</p>")
         parts.append(_table(["multiplier", "Re μ", "Im μ", "|μ|"], rows, table_id="multipliers"))
+        if cycle["figure"] is not None and Path(cycle["figure"]).is_file():
+            parts.append(_figure(cycle["figure"], "cycle multipliers", "multipliers against the unit circle; "
+                                                                      "Floquet exponents"))
     else:
-        parts.append(f"<p class=bad>No limit cycle: {html.escape(st.get('cycle_message', ''))}</p>")
-    if "measured" not in st:
-        parts.append(f"<p class=bad>No data-driven stability: {html.escape(st.get('measured_message', ''))}</p>")
-        return "".join(parts)
-    m = st["measured"]
-    rm, ros, var = m["return_map"], m["rosenstein"], m["variability"]
-    rows = [(html.escape(k), _num(v, 5) if isinstance(v, float) else html.escape(str(v)))
-            for k, v in list(var.items()) + [(f"return map: {k}", v) for k, v in rm.items() if not isinstance(v, (list, dict))]
-            + [(f"Rosenstein: {k}", v) for k, v in ros.items() if not isinstance(v, (list, dict))]]
-    parts.append("<p>Data-driven stability of the recorded trial (no model): step variability, the return map "
-                 "of the mid-swing states, the Rosenstein exponent of alpha.</p>")
-    parts.append(_table(["measure", "value"], rows, table_id="measured"))
+        parts.append(f"<p class=bad>No limit cycle: {html.escape(str(c.get('message') or cycle['message']))}</p>")
+    results = list((st["measured"]["data"].get("results") or {}).values())
+    parts.append("<p>Data-driven stability of the recorded trial (<code>walker-stability measured</code>, no "
+                 "model): step variability, the return map of the mid-swing states, the Rosenstein exponent "
+                 "of α.</p>")
+    if results:
+        rows = [(html.escape(k), _num(v, 5) if isinstance(v, float) else html.escape(str(v)))
+                for k, v in _scalars(results[0])]
+        parts.append(_table(["measure", "value"], rows, table_id="measured"))
+    else:
+        parts.append(f"<p class=bad>{html.escape(st['measured']['message'])}</p>")
     return "".join(parts)
 
 
@@ -296,7 +306,7 @@ def write_reports(bags: Sequence[Path | str], out: Path, selections: Mapping[str
         if stability:
             if progress:
                 progress(f"{result.name}: limit cycle and data-driven stability")
-            st = trial_stability(bag)
+            st = trial_stability(bag, data_dir / "stability")
         page = out / f"{name}.html"
         page.write_text(trial_page(result, data_dir, fig55, gaits, st, notes), encoding="utf-8")
         batch.trials.append(TrialReport(result.name, bag, page, trial_summary(result), dict(gaits), stability=st))
