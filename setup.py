@@ -9,6 +9,8 @@ lib/walker_analysis/monitor, so that in a colcon/ament install
 `ros2 run walker_sim sim` and `ros2 run walker_analysis monitor` work.
 The console scripts (walker, walker-sim, walker-monitor) go to bin/ as usual.
 """
+import glob
+
 from setuptools import find_packages, setup
 
 DISTRIBUTION = 'walker_testbed'
@@ -22,9 +24,14 @@ AMENT_PACKAGES = {
                         'scripts/postprocess', 'scripts/stability', 'scripts/foxglove'],
 }
 
-# Other files of each ament package, installed to share/<pkg>/<folder>/ (the Foxglove layout).
+# Other files of each ament package, installed to share/<pkg>/<folder>/: launch files, ROS parameter files
+# (ros__parameters, for --params-file), the Foxglove layout.
 SHARE_FILES = {
-    'walker_analysis': {'foxglove': ['walker_analysis/foxglove/walker_layout.json']},
+    'walker_sim': {'config': sorted(glob.glob('walker_sim/config/sim_*.yaml'))},
+    'walker_daq': {'config': ['walker_daq/config/daq_hm2l_q8.yaml']},
+    'walker_analysis': {'foxglove': ['walker_analysis/foxglove/walker_layout.json'],
+                        'launch': sorted(glob.glob('walker_analysis/launch/*.launch.xml')),
+                        'config': sorted(glob.glob('walker_analysis/config/*.yaml'))},
 }
 
 

@@ -1,4 +1,4 @@
-"""ROS 2 node ``gait_analysis`` (``ros2 run walker_analysis analysis`` / ``walker-analysis``): live gait measures.
+"""ROS 2 node ``walker_analysis`` (``ros2 run walker_analysis analysis`` / ``walker-analysis``): live gait measures.
 
 Inputs: the sensor topics of the topic contract only (walker/encoders, walker/accelerometer: the inclinometer
 is not used, the thesis found it unusable while walking), so a simulated trial, the rig and a replayed bag look
@@ -56,7 +56,7 @@ def _positive(low: float, high: float) -> list[FloatingPointRange]:
 
 class GaitAnalysisNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("gait_analysis", **node_kwargs)     # node_kwargs: e.g. context, parameter_overrides
+        super().__init__("walker_analysis", **node_kwargs)     # node_kwargs: e.g. context, parameter_overrides
         d = self.declare_parameter
         d("params", "", ParameterDescriptor(description="walker parameter set for the geometry (e.g. table5_1); "
                                                          "empty = use leg_length/foot_radius/foot_offset"))
@@ -224,7 +224,7 @@ class GaitAnalysisNode(Node):
         if recent:      # whatever else is wrong, name every rejection reason with its count (totals)
             message += "; rejected: " + ", ".join(f"{reason} x{n}" for reason, n in sorted(rejected.items()))
         lat = np.array(self.latencies) * 1e3 if self.latencies else np.zeros(1)
-        status = DiagnosticStatus(level=level, name="walker_analysis: gait", hardware_id="gait_analysis",
+        status = DiagnosticStatus(level=level, name="walker_analysis: gait", hardware_id="walker_analysis",
                                   message=message)
         status.values = [KeyValue(key="steps", value=str(self.pipeline.steps_counted)),
                          KeyValue(key="signal_level_m_s2", value=f"{self.pipeline.signal_level:.3f}"),
@@ -241,7 +241,7 @@ class GaitAnalysisNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     # bad geometry or parameter file: refuse with the reason (ParameterError is a ValueError)
-    return run_node(GaitAnalysisNode, "gait_analysis", argv, refuse=(ValueError, InvalidParameterValueException))
+    return run_node(GaitAnalysisNode, "walker_analysis", argv, refuse=(ValueError, InvalidParameterValueException))
 
 
 if __name__ == "__main__":

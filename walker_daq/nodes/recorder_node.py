@@ -535,7 +535,7 @@ class RecorderNode(Node):
         if self.session is None:
             return
         # (not the node's logger: after SIGINT the context is gone and /rosout with it)
-        log = rclpy.logging.get_logger("walker-record")
+        log = rclpy.logging.get_logger("walker_record")
         try:
             closed = self.session.close()
         except BagWriteError as exc:
