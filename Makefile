@@ -9,7 +9,7 @@ WALKER_VENV ?= $(CURDIR)/.venv
 export WALKER_VENV
 ENV_FILE := $(WALKER_VENV)/walker_env.sh
 
-.PHONY: help setup run test bench colcon clean distclean
+.PHONY: help setup run test test-unit bench colcon clean distclean
 
 help:
 	@echo "make setup      create/update .venv, build walker_msgs, install walker_testbed (editable)"
@@ -17,6 +17,7 @@ help:
 	@echo "                  to trials/ (tools/run_trial.sh; WALKER_BAG=none: not recorded)"
 	@echo "                  WALKER_DURATION=30 WALKER_PARAMS=table5_1 WALKER_MODEL=hunt_crossley ROS_DOMAIN_ID=17"
 	@echo "make test       setup, then the test suite (tools/run_tests.sh; WALKER_PYTEST_ARGS='-n auto')"
+	@echo "make test-unit  setup, then the fast unit layer only (pytest -m unit: no DDS, nothing slow; < 1 min)"
 	@echo "make bench      setup, then python bench/bench_simulate.py"
 	@echo "make colcon     build the repository as a colcon workspace into install/ (needs requirements-dev.txt)"
 	@echo "make clean      remove build/, install/, log/ and the set-up stamps; make distclean also removes .venv"
@@ -30,6 +31,10 @@ run: setup
 
 test: setup
 	@tools/run_tests.sh
+
+# the fast layer: tests marked unit by test/conftest.py (no DDS, none of the slow ones)
+test-unit: setup
+	@tools/run_tests.sh -m unit
 
 bench: setup
 	@set +u; . "$(ENV_FILE)"; set -u; python bench/bench_simulate.py

@@ -11,8 +11,6 @@ from walker_sim.params import load_params
 from walker_sim.sensors import SensorConfig
 from walker_sim.trial_runner import CHUNK_PERIOD, TrialRunner, TrialSettings, finish_summary
 
-pytestmark = pytest.mark.unit
-
 
 class Sink:
     def __init__(self, clock=None):
