@@ -24,6 +24,7 @@ import conftest  # noqa: E402
 import ros_helpers  # noqa: E402
 from launch_check import check_launch_file, node_name_rule, params_file_entries  # noqa: E402
 
+pytestmark = pytest.mark.dds   # starts every node (its own DDS domain)
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / "walker_analysis" / "launch").glob("*.launch.xml"))
 CONFIG_SOURCES = {"walker_sim": REPO / "walker_sim" / "config", "walker_daq": REPO / "walker_daq" / "config",
