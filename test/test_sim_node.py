@@ -493,8 +493,9 @@ def test_bad_input_refused_at_run_time(sim):
     result = set_parameter('walker.leg_mass', -1.0)
     assert result.successful is False and 'leg_mass' in result.reason, result
     got = s.col.wait_future(client.get_parameters(['walker.leg_mass']), 10.0, s.proc, 'get_parameters')
-    # still unset (rclpy answers no value, or PARAMETER_NOT_SET, for a declared parameter without a value)
-    assert all(v.type == 0 for v in got.values), 'the refused value was stored: %s' % got.values
+    # still unset: NaN, the empty value of a double (walker_sim.ros.params.fill_unset, so that a dump round-trips)
+    assert [(v.type, math.isnan(v.double_value)) for v in got.values] == [(3, True)], \
+        'the refused value was stored: %s' % got.values
     before = s.count('encoders')
     s.until(lambda: s.count('encoders') > before + 300, 10.0, 'samples after the refused parameter')
 

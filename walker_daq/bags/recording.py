@@ -334,7 +334,10 @@ class RecordingSession:
 
     def adopt_sim_parameters(self, params: Mapping[str, Any]) -> bool:
         """The simulator's parameters (name -> value; ``walker.<field>`` = parameter-set overrides)."""
-        params = {n: v for n, v in params.items() if v is not None}
+        # unset on the simulator: no answer (None), or its empty value (NaN, [] -- walker_sim.ros.params.fill_unset)
+        params = {n: v for n, v in params.items()
+                  if v is not None and not (isinstance(v, float) and math.isnan(v))
+                  and not (hasattr(v, "__len__") and not isinstance(v, str) and len(v) == 0)}
         if not params:
             return False
         overrides = {n[7:]: float(v) for n, v in params.items() if n.startswith("walker.")}

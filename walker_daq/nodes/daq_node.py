@@ -47,6 +47,7 @@ from walker_daq.rig.config import ConfigError, DaqConfig, default_config_path, l
 from walker_daq.rig.converter import Samples
 from walker_daq.rig.health import DiagItem
 from walker_sim.ros.node import run_node
+from walker_sim.ros.params import ParameterProblem, declared
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_stamp as stamp
 
@@ -85,6 +86,7 @@ class DaqNode(Node):
     def __init__(self) -> None:
         super().__init__("walker_daq")
         self._declare()
+        declared(self)                   # unset -> [] ; an unknown parameter refuses the start
         self.source = self._choice("source", SOURCES)
         self.policy = self._choice("fault_policy", POLICIES)
         config_path = str(self.get_parameter("config").value) or str(default_config_path())
@@ -474,7 +476,8 @@ def _finish(node: DaqNode) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     return run_node(DaqNode, "walker_daq", argv,
-                    refuse=(StartupRefused, InvalidParameterValueException, InvalidParameterTypeException),
+                    refuse=(StartupRefused, ParameterProblem, InvalidParameterValueException,
+                            InvalidParameterTypeException),
                     describe=_describe, until=lambda node: node.done.is_set(), finish=_finish)
 
 

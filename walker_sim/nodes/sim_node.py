@@ -21,6 +21,7 @@ from walker_daq.contract import event_detail
 from walker_sim.impact_model import IMPACT_VARIANTS
 from walker_sim.params import ARRAY_FIELDS, ParameterError, check_state, load_params, parameter_ranges
 from walker_sim.ros.node import run_node
+from walker_sim.ros.params import ParameterProblem, declared, is_unset
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_stamp
 from walker_sim.sensors import STANDARD_GRAVITY, SensorConfig
@@ -56,6 +57,7 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("walker_sim")
         self._declare()
+        declared(self)                              # unset -> NaN / []; an unknown parameter refuses the start
         settings = self._read_config()              # raises ParameterError on bad input
         self.pub_encoders = self.create_publisher(JointState, contract.ENCODERS.name, SENSOR_QOS)
         self.pub_accel = self.create_publisher(Imu, contract.ACCELEROMETER.name, SENSOR_QOS)
@@ -115,7 +117,7 @@ class SimNode(Node):
         for name in ARRAY_FIELDS:
             low, high, _ = ranges.get(name, (-math.inf, math.inf, True))
             d(f"walker.{name}", Parameter.Type.DOUBLE, ParameterDescriptor(
-                description=f"override of the parameter set's {name} (SI units; unset = the file's value); "
+                description=f"override of the parameter set's {name} (SI units; unset/NaN = the file's value); "
                             f"allowed {low:g} .. {high:g}"))
         d("wait_for_subscribers", 0, ParameterDescriptor(
             description="before the trial starts, wait until this many nodes subscribe to the encoders and the "
@@ -139,7 +141,7 @@ class SimNode(Node):
         overrides_si = {}
         for name in ARRAY_FIELDS:
             value = v(f"walker.{name}")
-            if value is not None:
+            if not is_unset(value):                 # NaN: unset, the parameter set's value
                 overrides_si[name] = float(value)
         params = load_params(v("params"), **overrides_si)
         model = v("model")
@@ -318,7 +320,8 @@ class SimNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     return run_node(SimNode, "walker_sim", argv,
-                    refuse=(ParameterError, InvalidParameterValueException, InvalidParameterTypeException))
+                    refuse=(ParameterError, ParameterProblem, InvalidParameterValueException,
+                            InvalidParameterTypeException))
 
 
 if __name__ == "__main__":

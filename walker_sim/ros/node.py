@@ -22,6 +22,8 @@ import rclpy
 import rclpy.executors
 import rclpy.logging
 
+from .params import ParameterProblem, check_overrides, check_params_files, fill_unset, guard_undeclared
+
 SPIN_PERIOD = 0.05          # s: spin_once timeout, how soon the loop notices `until` or a shutdown
 
 
@@ -68,7 +70,11 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
     """Run one node process; returns its exit status (for ``sys.exit``).
 
     * ``factory()`` builds the node after ``rclpy.init``; an exception of a ``refuse`` type is bad input:
-      ``refusing to start: <describe(exc)>`` (fatal, on the logger ``name``) and status 2.
+      ``refusing to start: <describe(exc)>`` (fatal, on the logger ``name``) and status 2. So is, for every
+      node, a ``--params-file`` that is missing or not a parameter file, and a parameter the node does not
+      declare (named with the closest declared name; :mod:`walker_sim.ros.params`). Setting an undeclared
+      parameter at run time is refused the same way, and parameters declared without a value get the empty
+      value of their type, so that ``ros2 param dump`` -> ``--params-file`` round-trips.
     * The node spins on :func:`make_executor` until SIGINT/SIGTERM or ``until(node)``. ``executor``: another
       executor factory, for a node whose callbacks take the MessageInfo (the recorder: publication sequence
       numbers and publisher gids), which these Kilted wheels' EventsExecutor cannot pass (SystemError
@@ -80,9 +86,28 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
     * ``node.shutdown()`` (when defined) runs before ``destroy_node`` in every case.
     """
     enable_stack_dumps()
-    rclpy.init(args=list(argv) if argv is not None else sys.argv)
+    args = list(argv) if argv is not None else list(sys.argv)
+    try:
+        check_params_files(args)
+        rclpy.init(args=args)
+    except (ParameterProblem, RuntimeError) as exc:       # rclpy's RCLError is a RuntimeError
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        rclpy.logging.get_logger(name).fatal(f"refusing to start: {text}")
+        rclpy.try_shutdown()
+        return 2
     try:
         node = factory()
+        try:
+            fill_unset(node)
+            check_overrides(node)
+            guard_undeclared(node)
+        except ParameterProblem:
+            node.destroy_node()
+            raise
+    except ParameterProblem as exc:
+        rclpy.logging.get_logger(name).fatal(f"refusing to start: {exc}")
+        rclpy.try_shutdown()
+        return 2
     except refuse as exc:
         rclpy.logging.get_logger(name).fatal(f"refusing to start: {describe(exc)}")
         rclpy.try_shutdown()
