@@ -25,6 +25,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from walker_sim.longrun import INTERRUPTED
+
 from .bags.reader import BagError, open_bag
 
 
@@ -258,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"walker-bag {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        return 130
+        print(f"walker-bag {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -10,11 +10,14 @@ import argparse
 import json
 import math
 import sys
-from typing import Sequence
+from typing import Callable, Sequence
 
 from .params import ParameterError, bundled_names, load_params
 from .impact_model import IMPACT_VARIANTS
+from .longrun import Interrupt, Progress, bounded_float, run_cli
 from .simulation import MODELS, simulate
+
+MAX_DURATION = 1e7      # s of simulated time: the simulation node's bound on its duration parameter
 
 
 def _parse_state(text: str) -> list[float]:
@@ -28,11 +31,12 @@ def _json_number(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _cmd_simulate(args: argparse.Namespace) -> int:
+def _cmd_simulate(args: argparse.Namespace, interrupt: Interrupt) -> int:
     params = load_params(args.params)
     state = _parse_state(args.initial_state) if args.initial_state else None
-    result = simulate(params, args.model, args.duration, state, impact_variant=args.impact_variant,
-                      integrator=args.integrator)
+    with Progress("walker simulate", args.duration, enabled=not args.quiet, force=True, delay=3.0) as bar:
+        result = simulate(params, args.model, args.duration, state, impact_variant=args.impact_variant,
+                          integrator=args.integrator, progress=bar.update, stop=interrupt)
     if args.json:
         out = result.to_dict()
         out["steps"] = [{k: (_json_number(v) if isinstance(v, float) else v) for k, v in s.items()} for s in out["steps"]]
@@ -50,7 +54,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_params(args: argparse.Namespace) -> int:
+def _cmd_params(args: argparse.Namespace, interrupt: Interrupt) -> int:
     for name in bundled_names():
         p = load_params(name)
         print(f"{name:12s} {p.label:10s} l={p.leg_length:.4f} m  b={p.com_distance:.4f} m  r_g={p.radius_of_gyration:.4f} m  "
@@ -58,26 +62,36 @@ def _cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
-def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20) -> dict[str, dict]:
+def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20,
+                stop: Callable[[], bool] | None = None,
+                done: Callable[[str], None] | None = None) -> dict[str, dict]:
     """Settled gait of each validation trial L#1-L#6, reached by continuation from L#4 (= Table 5.1 with its
-    thesis initial condition), as the thesis did by hand (5.2). Returns label -> summary dict."""
+    thesis initial condition), as the thesis did by hand (5.2). Returns label -> summary dict; ``stop()``
+    true: the trials done so far; ``done(label)`` after each trial (progress)."""
     from .continuation import continue_gait
-    from .gait import relative_step_change
     out: dict[str, dict] = {}
     l4 = load_params("trial_L4")
     for chain in (("L4", "L5", "L6"), ("L4", "L3", "L2", "L1")):
         start, state, support = l4, None, None
         for label in chain[1:]:
+            if stop is not None and stop():
+                return dict(sorted(out.items()))
             target = load_params(f"trial_{label}")
             result = continue_gait(start, target, model, initial_state=state, initial_support=support,
                                    stages=8 if label in ("L1", "L6") else 4, steps_per_stage=steps,
                                    impact_variant=impact_variant)
             out[label] = _summarise(target, result.simulator.steps if result.simulator else [], result.fell)
+            if done is not None:
+                done(label)
             if result.fell:
                 break
             start, state, support = target, result.state, result.support
+    if stop is not None and stop():
+        return dict(sorted(out.items()))
     direct = simulate(l4, model, steps * 0.6, impact_variant=impact_variant)
     out["L4"] = _summarise(l4, direct.steps, direct.fell)
+    if done is not None:
+        done("L4")
     return dict(sorted(out.items()))
 
 
@@ -94,13 +108,16 @@ def _summarise(params, steps, fell) -> dict:
     return row
 
 
-def _cmd_trials(args: argparse.Namespace) -> int:
+def _cmd_trials(args: argparse.Namespace, interrupt: Interrupt) -> int:
     models = [("hunt_crossley", "thesis")] + [("impact", v) for v in IMPACT_VARIANTS] if args.model == "all" else \
         [(args.model, args.impact_variant)]
     table = {}
-    for model, variant in models:
-        key = model if model == "hunt_crossley" else f"impact/{variant}"
-        table[key] = trial_gaits(model, variant)
+    with Progress("walker trials", 6 * len(models), force=True, delay=3.0) as bar:
+        for model, variant in models:
+            if interrupt.requested:
+                break
+            key = model if model == "hunt_crossley" else f"impact/{variant}"
+            table[key] = trial_gaits(model, variant, stop=interrupt, done=lambda label: bar.advance())
     if args.json:
         json.dump(table, sys.stdout, default=_json_number)
         sys.stdout.write("\n")
@@ -121,7 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="simulate a walking trial and print its steps")
     sim.add_argument("--params", default="table5_1", help="bundled parameter set name or a YAML path (default table5_1)")
     sim.add_argument("--model", default="hunt_crossley", choices=MODELS)
-    sim.add_argument("--duration", type=float, default=30.0, help="simulated time, s (default 30)")
+    sim.add_argument("--duration", type=bounded_float(0.0, MAX_DURATION, "s"), default=30.0,
+                     help=f"simulated time, s (default 30; at most {MAX_DURATION:g}, as the simulation node); "
+                          "progress on stderr after 3 s, Ctrl-C prints the steps so far and exits 130")
     sim.add_argument("--initial-state", default=None,
                      help="comma-separated state: 10 values for hunt_crossley (2.26), 4 for impact; default the thesis's (5.1)/(5.2)")
     sim.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
@@ -130,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--integrator", default="fast", choices=("fast", "reference"),
                      help="fast compiled Rodas4 or the scipy BDF reference (hunt_crossley only)")
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    sim.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     sim.set_defaults(func=_cmd_simulate)
     tri = sub.add_parser("trials", help="gait of the validation trials L#1-L#6 (thesis 5.4) for both models")
     tri.add_argument("--model", default="all", choices=("all", *MODELS))
@@ -145,7 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        return run_cli(f"walker {args.command}", lambda interrupt: args.func(args, interrupt))
     except ParameterError as exc:
         print(f"walker: error: {exc}", file=sys.stderr)
         return 2

@@ -364,11 +364,13 @@ def simulate(params: WalkerParams, model: str = "hunt_crossley", duration: float
              initial_state: Sequence[float] | np.ndarray | None = None, *, sample_rate: float | None = None,
              impact_variant: str = "thesis", smooth: bool = False, rtol: float | None = None,
              max_steps: int | None = None, wall_time_limit: float | None = None,
-             progress: Callable[[float], None] | None = None, **kwargs: Any) -> SimulationResult:
+             progress: Callable[[float], None] | None = None, stop: Callable[[], bool] | None = None,
+             **kwargs: Any) -> SimulationResult:
     """Simulate a walking trial of ``duration`` s; optionally sample the kinematics at ``sample_rate`` Hz.
 
-    Stops early when the walker falls, after ``max_steps`` steps, or past ``wall_time_limit`` s of wall time
-    (then ``fell`` says so).
+    Stops early when the walker falls, after ``max_steps`` steps, past ``wall_time_limit`` s of wall time,
+    or when ``stop()`` is true after a 1 s chunk (e.g. Ctrl-C, :class:`walker_sim.longrun.Interrupt`); then
+    ``fell`` says why and the result holds the steps so far.
     """
     if not (duration > 0 and math.isfinite(duration)):
         raise ParameterError("duration", f"must be a positive number of seconds, got {duration}")
@@ -400,6 +402,9 @@ def simulate(params: WalkerParams, model: str = "hunt_crossley", duration: float
             break
         if wall_time_limit is not None and time.perf_counter() - start > wall_time_limit:
             reason = f"wall-time limit of {wall_time_limit:g} s reached at t = {sim.time:.3f} s"
+            break
+        if stop is not None and t < duration and stop():
+            reason = f"interrupted at t = {sim.time:.3f} s"
             break
     samples = np.vstack(chunks) if chunks else None
     return SimulationResult(model=model, params=params, initial_state=sim.initial_state, duration=sim.time,

@@ -30,9 +30,12 @@ def safe_name(name: str) -> str:
 
 def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str, TrialSelection] | None = None, *,
                   criteria: SectionCriteria | None = None, rule: SettlingRule | None = None,
-                  progress: Callable[[str], None] | None = None, figures: bool = True) -> BatchResult:
+                  progress: Callable[[str], None] | None = None, figures: bool = True,
+                  stop: Callable[[], bool] | None = None) -> BatchResult:
     """Process every bag into ``out/<trial>/`` (tables, selection figure); ``out/trials.csv`` summarises them
-    and ``out/selection.yaml`` holds the selection used (edit it and pass it back with ``--selection``)."""
+    and ``out/selection.yaml`` holds the selection used (edit it and pass it back with ``--selection``).
+    ``stop()`` true before a trial (Ctrl-C): the rest are skipped as "interrupted", the tables written for
+    the trials done."""
     from .figures import selection_figure
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -42,6 +45,9 @@ def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str
     seen: set[str] = set()
     for k, bag in enumerate(bags, start=1):
         bag = Path(bag)
+        if stop is not None and stop():
+            batch.failures.append((bag.name, f"trial {bag.name}: not processed: interrupted (Ctrl-C)"))
+            continue
         if progress:
             progress(f"[{k}/{len(bags)}] {bag}")
         try:

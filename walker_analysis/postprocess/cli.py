@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from walker_sim.longrun import Interrupt, run_cli
+
 from .batch import BatchResult
 from .sections import SectionCriteria
 from .selection import SelectionError, load_selection
@@ -92,6 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # Ctrl-C: `process` finishes the trial at hand and writes the tables of those done; the others stop at once
+    return run_cli(f"walker-postprocess {args.command}", lambda interrupt: _main(args, interrupt),
+                   polls=args.command == "process")
+
+
+def _main(args: argparse.Namespace, interrupt: Interrupt) -> int:
     if not (0 < args.settle_tolerance < 1) or args.min_drop < 0:
         print("walker-postprocess: error: --settle-tolerance must be in (0, 1) and --min-drop >= 0", file=sys.stderr)
         return 2
@@ -105,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "process":
         from .batch import process_batch
         batch = process_batch(args.bags, args.out, selections, rule=rule, criteria=SectionCriteria(),
-                              progress=progress, figures=not args.no_figures)
+                              progress=progress, figures=not args.no_figures, stop=interrupt)
         print(_table(batch))
         print(f"outputs in {args.out}/ (trials.csv, selection.yaml, <trial>/steps.csv, sections.csv, summary.*, "
               f"kinematics.csv, selection.png)")

@@ -9,6 +9,8 @@ import argparse
 import importlib
 import sys
 
+from walker_sim.longrun import run_cli
+
 #: The study subcommand modules, in the order ``--help`` lists them.
 SUBCOMMAND_MODULES = ("cycle_cli", "continuation_cli", "lyapunov_cli", "basin_cli", "momentum_cli",
                       "measured_cli")
@@ -27,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    # Ctrl-C: one line and exit 130, no traceback (the long studies resume with --resume)
+    return run_cli(f"walker-stability {args.study}", lambda interrupt: args.func(args), polls=False)
 
 
 if __name__ == "__main__":
