@@ -16,8 +16,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -8,7 +8,7 @@ the live monitor, the headless PNG export and the tests draw the same figure.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
