@@ -236,7 +236,9 @@ def test_port_in_use_is_logged_and_retried(ros_node):
     assert fox.stop() == 0
 
 
-def test_bad_host_refuses_to_start(ros_node):
-    fox = ros_node(FOXGLOVE + ["--ros-args", "-p", "host:=not-an-address"], name="foxglove")
+@pytest.mark.parametrize("arg, field", [("host:=not-an-address", "host"), ("topics:=[walker/encoderz]", "topics"),
+                                        ("scene_source:=truth", "scene_source"), ("params:=no_such_set", "params")])
+def test_bad_input_refuses_to_start(ros_node, arg, field):
+    fox = ros_node(FOXGLOVE + ["--ros-args", "-p", arg, "-p", "port:=0"], name="foxglove")
     assert fox.wait(20.0) == 2
-    assert "refusing to start: host:" in fox.stderr_text()
+    assert f"refusing to start: {field}:" in fox.stderr_text()

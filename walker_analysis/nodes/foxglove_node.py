@@ -276,9 +276,8 @@ class FoxgloveNode(Node):
     def _bridge(self, name: str) -> None:
         spec = contract.by_name(name)
         if spec is None:
-            self.get_logger().error(f"topics: {name} is not a contract topic (known: "
-                                    f"{', '.join(t.name for t in contract.TOPICS)}); not served")
-            return
+            raise ValueError(f"topics: {name} is not a contract topic (known: "
+                             f"{', '.join(t.name for t in contract.TOPICS)})")
         topic = self.resolve_topic_name(spec.name)
         try:
             cls = msg_class(spec.msgtype)
