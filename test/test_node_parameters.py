@@ -21,7 +21,8 @@ from ros_helpers import node_env
 NODES = {   # module, node name, arguments that make it start without hardware or data
     "sim": ("walker_sim.nodes.sim_node", "walker_sim", ["-p", "walker.com_distance:=0.2", "-p", "duration:=1000.0"]),
     "daq": ("walker_daq.nodes.daq_node", "walker_daq", ["-p", "source:=emulated"]),
-    "analysis": ("walker_analysis.nodes.analysis_node", None, ["-p", "params:=table5_1", "-p", "max_gap:=0.2"]),
+    "analysis": ("walker_analysis.nodes.analysis_node", "walker_analysis",
+                 ["-r", "__node:=walker_analysis", "-p", "params:=table5_1", "-p", "max_gap:=0.2"]),
     "monitor": ("walker_analysis.nodes.console_monitor", "walker_monitor", ["-p", "data_timeout:=1000.0"]),
     "record": ("walker_daq.nodes.recorder_node", "walker_record", []),
     "foxglove": ("walker_analysis.nodes.foxglove_node", "walker_foxglove", ["-p", "port:=0"]),
@@ -116,7 +117,6 @@ def _same(a, b):
 @pytest.mark.parametrize("which", sorted(NODES))
 def test_parameters_dump_and_load_round_trip(which, ros_node, rclpy_context, tmp_path):
     module, target, args = NODES[which]
-    target = target or "walker_analysis"
     extra = ["-p", f"output:={tmp_path / 'bag1'}"] if which == "record" else []
     first = ros_node([sys.executable, "-m", module, "--ros-args", *args, *extra], name=which + "_1")
     probe = _client(rclpy_context)
@@ -130,7 +130,8 @@ def test_parameters_dump_and_load_round_trip(which, ros_node, rclpy_context, tmp
         dump = tmp_path / "dump.yaml"
         dump.write_text(_dump(target, {n: v for n, v in before.items() if n != "output"}))
         extra = ["-p", f"output:={tmp_path / 'bag2'}"] if which == "record" else []
-        second = ros_node([sys.executable, "-m", module, "--ros-args", "--params-file", str(dump), *extra],
+        rename = ["-r", f"__node:={target}"]
+        second = ros_node([sys.executable, "-m", module, "--ros-args", *rename, "--params-file", str(dump), *extra],
                           name=which + "_2")
         after = _parameters(probe, rclpy_context, target)
         second.stop()
