@@ -83,8 +83,9 @@ def main() -> int:
     n_eval = basin.get("evaluations", 0)
     print(f"(a) edge algorithm POI {args.poi} b/l=0.35 res={args.resolution:g} arm={args.arm_radius:g}: "
           f"{basin['outcome']} {n_eval} evaluations, {basin.get('edge_points')} edge points, {basin_wall:.1f} s "
-          f"({1e3 * basin_wall / max(n_eval, 1):.1f} ms/evaluation), area {basin.get('area', float('nan')):.4g}, "
-          f"area(|dtheta|<pi/2) {basin.get('area_half_pi', float('nan')):.4g} rad^2/s; "
+          f"({1e3 * basin_wall / max(n_eval, 1):.1f} ms/evaluation), area {basin.get('area', float('nan')):.5g}, "
+          f"area(|dtheta|<pi/2) {basin.get('area_half_pi', float('nan')):.5g} rad^2/s; reverse "
+          f"{basin.get('reverse_events')}, sweep {basin.get('sweep_events')}, backtrack {basin.get('backtrack_events')}; "
           f"thesis: 8043 evaluations; goal <= 300 s: {'met' if basin_wall <= 300 else 'MISSED'}")
     grid_wall = float("nan")
     if not args.skip_grid and basin["outcome"] == "ok":

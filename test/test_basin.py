@@ -97,6 +97,21 @@ def test_edge_keeps_every_tongue_as_wide_as_the_arm(resolution, arm, c):
     assert edge.area() == pytest.approx(B.polygon_area(curve), rel=2e-2)
 
 
+@pytest.mark.parametrize("arm", [0.08, 0.04])
+@pytest.mark.parametrize("c", [0.0, 0.77])
+def test_edge_keeps_tongues_wider_than_the_arm(arm, c):
+    # like the issue's independent test curve: spikes and notches 0.1-0.3 wide at half depth (1.25-7.5 arms); the
+    # tracer before issue 11 left the 0.1-wide notch 1.09 arms from its trace at c = 0, arm 0.08, and put edge
+    # points 2.45 x resolution x arm off the edge
+    shape = B.TongueCurve(c, [(0.5, 0.1, 1), (1.5, 0.2, 1), (2.5, 0.3, 1),
+                                 (3.6, 0.1, -1), (4.6, 0.2, -1), (5.6, 0.3, -1)])
+    edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=1e-2, arm_radius=arm), scale=(1.0, 1.0))
+    assert edge.closed, edge.message
+    assert np.max(B.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
+    for k in range(6):
+        assert B.trace_gap(shape.tongue_points(k), edge.edge) < arm, k
+
+
 def test_backtracking_protocol_on_a_comb_of_notches():
     # a comb of notches 1/8 arm wide, 1/2 arm apart all round: the arm jumps between the teeth and its path
     # crosses itself; the backtracking protocol drops points and shortens the arm, and the edge still closes

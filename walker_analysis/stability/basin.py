@@ -360,7 +360,8 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
     previous = 0.0                                   # clockwise along the top of the basin: towards +axis 1
     winding = 0.0                                    # clockwise angle swept about the centre
     backtrack_level = 0
-    clean = 0                                        # steps since the last reverse/backtracking event
+    since_backtrack = 0                              # steps since the last backtracking
+    clean = 0                                        # steps since the last reverse/backtracking event or growth
     while len(points) < settings.max_points:
         p = points[-1]
         guess = next_angle_guess(points, arm, previous, settings.fit_points)
@@ -407,20 +408,22 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
             arm = max(arm_min, arm * 0.5 ** backtrack_level)
             previous = (math.atan2(*(points[-1] - points[-2])[::-1]) if len(points) > 1 else 0.0)
             step0 = coarsest_step
-            clean = 0
+            clean = since_backtrack = 0
             continue
         winding += step_winding
         points.append(new)
         previous = angle
         clean += 1
+        since_backtrack += 1
         if clean >= 2 and arm < arm0:          # the edge is followed again: coarser steps back
             arm = min(arm0, arm * 2.0)
             clean = 0
-        if clean >= 8:
+        if since_backtrack >= 8:
             backtrack_level = 0
     else:
         raise BasinSearchError(f"{settings.max_points} edge points without closing the edge")
     result.message = "closed"
+
 
 # ---------------------------------------------------------------------------------------------------------
 # grid search and areas
