@@ -43,6 +43,13 @@ from .health import ERROR, OK, WARN, DiagItem, Health
 POLICIES = ("recover", "stop")
 
 
+def slot_index(elapsed: float, period: float) -> int:
+    """The publish-grid slot of a sample ``elapsed`` s after the first published one: round half up, robust to
+    the float error of the stamps (so the slot of the last sample is the first one's plus the samples between).
+    Expected samples from the first to the last stamp: ``slot_index(last - first, period) + 1``."""
+    return math.floor(elapsed / period + 0.5 + 1e-6)
+
+
 class ConfigurationRefused(Exception):
     """The board refused a configured value: ``key`` names the configuration key."""
 
@@ -348,7 +355,13 @@ class DaqEngine:
         stamps = self._base + samples.offsets[mask]
         if self._gap_reason is not None and self.last_stamp is not None:
             period = 1.0 / self.config.board.publish_rate
-            lost = max(0, int(round((stamps[0] - self.last_stamp) / period)) - 1)
+            # Lost = this sample's place on the publish grid since the first published sample, minus the samples
+            # accounted for so far: rounding the whole span once (not each gap) keeps published + lost equal to
+            # the samples a 1 kHz stream has between the first and the last stamp, exactly, however many gaps
+            # (a restarted task's samples lie at an arbitrary fraction of a period from the old grid; half a period
+            # off counts as the later slot, with a tolerance for the stamps' rounding: slot_index()).
+            index = slot_index(stamps[0] - self.first_stamp, period)
+            lost = max(0, index - self.published - self.samples_lost)
             self.samples_lost += lost
             self.gaps += 1
             detail = (f"no samples from {self.last_stamp + period:.6f} s to {stamps[0] - period:.6f} s "
