@@ -248,7 +248,8 @@ def _without_summary(bag):
 
 
 @pytest.mark.parametrize('damage', ['opcode', 'length'])
-def test_corrupted_record_skips_the_tail_with_a_warning(tmp_path, closed_mcap, damage):
+def test_corrupted_record_skips_that_chunk_with_a_warning(tmp_path, closed_mcap, damage):
+    """The scanner resynchronises on the next well-formed chunk: only the damaged chunk is lost (issue 13)."""
     bag, msgs = closed_mcap
     data, scan = _without_summary(bag)
     victim = scan.chunks[12]
@@ -263,8 +264,9 @@ def test_corrupted_record_skips_the_tail_with_a_warning(tmp_path, closed_mcap, d
         text = ' '.join(reader.warnings)
         assert 'bag.mcap' in text and ('invalid record at byte %d' % victim.offset) in text and 'skipped' in text
         got = [(m.topic, m.timestamp, m.data) for m in reader.messages()]
-    assert got == expected(msgs)[:12 * 40]
-    assert repair_bag(d).message_count == 12 * 40
+    assert got == expected(msgs)[:12 * 40] + expected(msgs)[13 * 40:]
+    report = repair_bag(d)
+    assert report.message_count == 19 * 40 and report.backup is not None and report.backup.is_file()
     assert rosbags_read(d)[0] == got
 
 

@@ -63,6 +63,7 @@ class TrialData:
     incl_raw: np.ndarray               # rad, as recorded
     calibration: InclinometerCalibration | None = None
     warnings: list[str] = field(default_factory=list)
+    damage: list[str] = field(default_factory=list)   # the bag's damaged spans that were skipped (messages lost)
 
     @property
     def alpha(self) -> np.ndarray:
@@ -162,6 +163,7 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
                 inc_t.append(ns)
                 inc_v.append(msg.angle)
         warnings = list(bag.warnings) + warnings_meta
+        damage = bag.describe_losses()
     if len(enc_t) < MIN_SAMPLES or len(acc_t) < MIN_SAMPLES:
         raise TrialError(name, f"too little data: {len(enc_t)} encoder and {len(acc_t)} accelerometer samples "
                                f"with two leg angles / three axes (need >= {MIN_SAMPLES})")
@@ -178,7 +180,7 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
     trial = TrialData(name, path, meta, params, WalkerGeometry.from_params(params), start_ns, enc_times,
                       np.asarray(enc_p, dtype=np.float64), acc_times, np.asarray(acc_v, dtype=np.float64),
                       seconds(inc_t),
-                      np.asarray(inc_v, dtype=np.float64), warnings=warnings)
+                      np.asarray(inc_v, dtype=np.float64), warnings=warnings, damage=damage)
     if not inc_t:
         trial.warnings.append(f"trial {name}: no walker/inclinometer data: inclinometer not calibrated")
     else:

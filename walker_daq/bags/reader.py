@@ -26,9 +26,9 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, TOPIC_STATS_KEY, TrialMetadata
-from .storage import (BagError, BagMessage, Storage, TopicInfo, normalize_topic, normalize_type,  # noqa: F401
-                      storage_files_in)
-from .storage_mcap import McapScanStorage
+from .storage import (BagError, BagMessage, Storage, TopicInfo, load_yaml, normalize_topic,  # noqa: F401
+                      normalize_type, storage_files_in)
+from .storage_mcap import McapStorage
 from .storage_rosbags import OPEN_ERRORS, RosbagsStorage
 from .storage_sqlite3 import Sqlite3Storage
 from .typestore import register_bag_types, walker_typestore
@@ -68,8 +68,13 @@ class BagReader:
         self.decode_errors = 0
         if not self.path.exists():
             raise BagError(self.path, "does not exist")
+        self._verified_spans: dict[str, tuple[int, int, int]] | None = None
+        self.on_loss: Any = None           # callable(text) for each damaged span met while reading
         self._storage: Storage = self._open()
         st = self._storage
+        self.damaged = self.damaged or bool(getattr(st, "damaged", False))
+        if isinstance(st, McapStorage):
+            st.on_loss = self._on_loss
         self.storage, self.storage_files, self.topics = st.storage, st.storage_files, st.topics
         self.custom_data, self.ros_distro = st.custom_data, st.ros_distro
         self.start_ns, self.end_ns, self.message_count = st.start_ns, st.end_ns, st.message_count
@@ -83,23 +88,46 @@ class BagReader:
     def _open(self) -> Storage:
         p = self.path
         if p.is_dir():
+            files = storage_files_in(p)
+            mcaps = [f for f in files if f.suffix == ".mcap"]
             if (p / "metadata.yaml").is_file():
+                info_text, info, problem = None, {}, ""
+                try:
+                    info_text = (p / "metadata.yaml").read_text(encoding="utf-8")
+                    info = (load_yaml(info_text) or {}).get("rosbag2_bagfile_information", {})
+                    if not isinstance(info, dict):
+                        raise ValueError("no rosbag2_bagfile_information")
+                except Exception as exc:  # noqa: BLE001 - any YAML problem: the storage files may still be read
+                    problem = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                    info_text = None
+                if problem and not files:
+                    raise BagError(p, f"unreadable bag: metadata.yaml: {problem}")
+                storage_id = str(info.get("storage_identifier", "")) or ("mcap" if mcaps else "sqlite3")
+                if storage_id == "mcap" and mcaps and info.get("compression_mode", "") != "file":
+                    if problem:
+                        self._damaged(f"{p}: metadata.yaml unreadable ({problem}): reading the mcap files")
+                    listed = [p / Path(f).name for f in info.get("relative_file_paths", []) or []]
+                    present = [f for f in listed if f.is_file()] or mcaps
+                    missing = [f.name for f in listed if not f.is_file()]
+                    if missing:
+                        self._damaged(f"{p}: storage file(s) {', '.join(missing)} of metadata.yaml missing")
+                    return McapStorage(present, self.warnings, self.typestore, self._progress, info_text)
                 try:
                     return RosbagsStorage(p, self.warnings)
                 except OPEN_ERRORS as exc:
                     problem = str(exc).strip() or type(exc).__name__
-                    files = storage_files_in(p)
                     if not files:
                         raise BagError(p, f"unreadable bag: {problem}") from None
                     self._damaged(f"{p}: cannot be read as a complete bag ({problem})")
                     return self._open_salvage(files)
-            files = storage_files_in(p)
             if not files:
                 raise BagError(p, "not a rosbag2 bag (no metadata.yaml, no .mcap or .db3 file)")
             self._damaged(f"{p}: metadata.yaml is missing (the recorder was not stopped cleanly?)")
             return self._open_salvage(files)
         if p.suffix not in (".mcap", ".db3"):
             raise BagError(p, "not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 file)")
+        if p.suffix == ".mcap":
+            return McapStorage([p], self.warnings, self.typestore, self._progress)
         try:
             return RosbagsStorage(p, self.warnings)
         except OPEN_ERRORS as exc:
@@ -114,10 +142,40 @@ class BagReader:
         mcaps = [f for f in files if f.suffix == ".mcap"]
         if not mcaps:
             return Sqlite3Storage(files[0], self.warnings)
-        if len(mcaps) > 1:
-            self.warnings.append(f"{self.path}: {len(mcaps)} mcap files without metadata.yaml: reading "
-                                 f"{mcaps[0].name} only (repair the bag to read all)")
-        return McapScanStorage(mcaps[0], self.warnings, self.typestore, self._progress)
+        return McapStorage(mcaps, self.warnings, self.typestore, self._progress)
+
+    # --- integrity ---------------------------------------------------------------------------------
+    @property
+    def losses(self) -> list[Any]:
+        """What was skipped as damaged so far (:class:`walker_daq.bags.mcap_scan.Loss`: file, byte range,
+        reason, messages per channel, time span); grows while messages are read, complete after :meth:`verify`."""
+        return list(getattr(self._storage, "losses", []))
+
+    @property
+    def messages_lost(self) -> int | None:
+        """Messages known lost in the damage found so far (None: some damage of unknown extent)."""
+        counts = [loss.message_count for loss in self.losses]
+        return None if any(c is None for c in counts) else sum(counts)
+
+    def verify(self, progress: Any = None) -> "BagReader":
+        """Read and verify every chunk once (CRCs, structure, indexes). Afterwards ``topics[*].count``,
+        ``message_count``, ``start_ns``/``end_ns`` are what :meth:`messages` delivers, ``losses``/``warnings``
+        say what was skipped, and ``damaged`` is set when anything was. ``progress(done, total)``: bytes.
+        (sqlite3 bags: nothing to verify beyond what opening checked.)"""
+        st = self._storage
+        if isinstance(st, McapStorage) and not st.verified:
+            self._verified_spans = st.verify(progress)
+            self.start_ns, self.end_ns, self.message_count = st.start_ns, st.end_ns, st.message_count
+        self.damaged = self.damaged or bool(getattr(st, "damaged", False))
+        return self
+
+    def _on_loss(self, loss: Any, text: str) -> None:
+        """A damaged chunk met while reading: logged once (the storage has added it to ``warnings``) and passed
+        to :attr:`on_loss` (e.g. a node's logger)."""
+        self.damaged = True
+        log.warning(text)
+        if self.on_loss is not None:
+            self.on_loss(text)
 
     # --- reading ---------------------------------------------------------------------------------
     @property
@@ -193,8 +251,10 @@ class BagReader:
     def topic_spans(self, progress: Any = None) -> dict[str, tuple[int, int, int]]:
         """topic -> (first, last timestamp ns, count): from the recorder's stats when they match the bag,
         else from one pass over the timestamps (``progress``: a callable(n_messages_seen))."""
+        if self._verified_spans is not None:
+            return dict(self._verified_spans)
         stats_text = self.custom_data.get(TOPIC_STATS_KEY)
-        if stats_text:
+        if stats_text and not self.damaged:
             try:
                 stats = json.loads(stats_text)
                 spans = {t: (int(v["first_ns"]), int(v["last_ns"]), int(v["count"])) for t, v in stats.items()}
@@ -212,6 +272,23 @@ class BagReader:
             if progress is not None and i % 10000 == 0:
                 progress(i)
         return {t: (a, b, n) for t, (a, b, n) in spans.items()}
+
+    def describe_losses(self) -> list[str]:
+        """One line per damaged span skipped so far: file, byte range, reason, messages per topic, time span."""
+        st = self._storage
+        out = []
+        for loss in self.losses:
+            k = next((i for i, sc in enumerate(st.scans) if sc.path == loss.file), 0)
+            out.append(loss.describe({cid: ch[1] for cid, ch in st.scans[k].channels.items()}))
+        return out
+
+    def _loss_topics(self, loss: Any) -> dict[str, int] | None:
+        st = self._storage
+        if loss.counts is None or not isinstance(st, McapStorage):
+            return None
+        k = next((i for i, sc in enumerate(st.scans) if sc.path == loss.file), 0)
+        names = {cid: ch[1] for cid, ch in st.scans[k].channels.items()}
+        return {names.get(c, f"channel {c}"): n for c, n in loss.counts.items() if n}
 
     def close(self) -> None:
         self._storage.close()
@@ -235,6 +312,10 @@ class BagReader:
         return {
             "path": str(self.path), "storage": self.storage, "files": [str(f) for f in self.storage_files],
             "damaged": self.damaged, "warnings": list(self.warnings),
+            "losses": [{"file": str(x.file), "bytes": [x.start, x.end], "reason": x.reason,
+                        "messages": x.message_count, "start_ns": x.start_time, "end_ns": x.end_time,
+                        "topics": self._loss_topics(x)} for x in self.losses],
+            "messages_lost": self.messages_lost,
             "start_ns": self.start_ns, "end_ns": self.end_ns, "duration_s": dur, "message_count": self.message_count,
             "topics": {t.name: {"type": t.msgtype, "count": t.count,
                                 "rate_hz": rate(t.name, t.count),

@@ -45,6 +45,9 @@ class RepairReport:
     actions: list[str] = field(default_factory=list)
     message_count: int = 0
     bytes_cut: int = 0
+    lost: list[str] = field(default_factory=list)        # one line per damaged span (file, bytes, topics, time)
+    messages_lost: int | None = 0                         # None: damage of unknown extent
+    backup: Path | None = None                            # the original file, kept when it was rewritten
 
     @property
     def repaired(self) -> bool:
@@ -53,7 +56,13 @@ class RepairReport:
     def __str__(self) -> str:
         if not self.actions:
             return f"{self.path}: intact ({self.storage}, {self.message_count} messages): nothing to repair"
-        return f"{self.path}: repaired ({self.storage}, {self.message_count} messages): " + "; ".join(self.actions)
+        text = f"{self.path}: repaired ({self.storage}, {self.message_count} messages): " + "; ".join(self.actions)
+        if self.lost:
+            n = "an unknown number of" if self.messages_lost is None else str(self.messages_lost)
+            text += f"\nlost {n} messages:\n" + "\n".join(f"  {line}" for line in self.lost)
+        if self.backup is not None:
+            text += f"\nthe original is kept as {self.backup}"
+        return text
 
 
 def _yaml_text(data: Any) -> str:
@@ -122,21 +131,36 @@ def _trial_json(messages: list[bytes]) -> str | None:
 
 
 def _intact(path: Path) -> bool:
+    """metadata.yaml readable by rosbags, every mcap file with a usable summary (see _repair_mcap for the rest)."""
     try:
         with Reader(path) as r:
             _ = r.message_count
-        return True
     except Exception:  # noqa: BLE001
         return False
+    return all(mcap_scan.read_summary(f)[0] is not None for f in path.glob("*.mcap"))
 
 
 def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int, int], None] | None = None,
-               dry_run: bool = False) -> RepairReport:
-    """Repair the bag at ``path`` (bag directory, or a single .mcap/.db3 file). See the module docstring."""
+               dry_run: bool = False, output: Path | str | None = None) -> RepairReport:
+    """Repair the bag at ``path`` (bag directory, or a single .mcap/.db3 file). See the module docstring.
+
+    ``output``: repair a copy at this new path and leave ``path`` as it is."""
     path = Path(path)
-    report = RepairReport(path)
     if not path.exists():
         raise BagError(path, "does not exist")
+    if output is not None and not dry_run:
+        output = Path(output)
+        if output.exists():
+            raise BagError(output, "exists already (repair --output writes a new bag)")
+        if path.is_dir():
+            shutil.copytree(path, output)
+            for f in output.iterdir():           # a rosbag2 bag's files are named after its directory
+                if f.suffix in (".mcap", ".db3") and f.stem == path.name:
+                    f.rename(output / f"{output.name}{f.suffix}")
+        else:
+            shutil.copy2(path, output)
+        path = output
+    report = RepairReport(path)
     if path.is_dir():
         reserve = path / RESERVE_NAME
         files = sorted(f for f in path.iterdir() if f.is_file() and f.suffix in (".mcap", ".db3"))
@@ -147,8 +171,8 @@ def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int
                                  "repair handles single-file bags only")
         storage_file = files[0]
         meta_ok = (path / "metadata.yaml").is_file() and _intact(path)
-        if meta_ok and not reserve.exists():
-            report.storage = "mcap" if storage_file.suffix == ".mcap" else "sqlite3"
+        if meta_ok and not reserve.exists() and storage_file.suffix != ".mcap":
+            report.storage = "sqlite3"
             with Reader(path) as r:
                 report.message_count = r.message_count
             return report
@@ -160,24 +184,56 @@ def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int
             raise BagError(path, "not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 file)")
         storage_file = path
     if storage_file.suffix == ".mcap":
-        _repair_mcap(storage_file, report, progress, dry_run, write_yaml=path.is_dir())
+        _repair_mcap(storage_file, report, progress, dry_run, write_yaml=path.is_dir(),
+                     yaml_ok=path.is_dir() and meta_ok)
     else:
         _repair_sqlite(storage_file, report, dry_run, write_yaml=path.is_dir())
     return report
 
 
 def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], None] | None, dry_run: bool,
-                 write_yaml: bool) -> None:
+                 write_yaml: bool, yaml_ok: bool = False) -> None:
+    """Verify every chunk (as the readers do); then, as needed: rewrite the file around damage (original kept),
+    or cut a crash's incomplete tail and append the summary, or only rebuild metadata.yaml."""
     report.storage = "mcap"
     size = f.stat().st_size
     try:
-        s = mcap_scan.scan(f, (lambda pos: progress(pos, size)) if progress else None)
+        s, _why = mcap_scan.read_summary(f)
+        if s is None:
+            s = mcap_scan.scan(f, (lambda pos: progress(pos, size)) if progress else None)
     except mcap_scan.McapError as exc:
         raise BagError(f, str(exc).split(": ", 1)[-1]) from None
     if s.profile != "ros2":
         raise BagError(f, f"mcap profile {s.profile!r} is not ros2")
+    names = {cid: ch[1] for cid, ch in s.channels.items()}
+    # the same verification as the readers' (mcap_scan.load_chunk): what fails here is what they skip
+    damaged: list[tuple[mcap_scan.Chunk, str]] = []
+    delivered: dict[int, int] = {}
+    t0, t1 = 2**63 - 1, 0
+    with open(f, "rb") as fh:
+        for chunk in s.chunks:
+            if progress:
+                progress(chunk.offset, size)
+            try:
+                msgs = mcap_scan.load_chunk(fh, chunk, s.channels)
+            except mcap_scan.ChunkDamage as exc:
+                damaged.append((chunk, str(exc)))
+                continue
+            for t, cid, _ in msgs:
+                delivered[cid] = delivered.get(cid, 0) + 1
+                t0, t1 = min(t0, t), max(t1, t)
+        losses = list(s.losses) + [mcap_scan.damaged_chunk_loss(fh, f, c, why) for c, why in damaged]
+    for t, _off, _len, cid in s.loose:
+        delivered[cid] = delivered.get(cid, 0) + 1
+        t0, t1 = min(t0, t), max(t1, t)
+    tail_only = all(x.end >= size and x is s.losses[-1] for x in s.losses)
+    crc_bad = mcap_scan.data_crc_matches(s) is False
+    rewrite = bool(damaged) or not tail_only or bool(s.duplicates) or crc_bad
+    for x in losses if rewrite else []:
+        report.lost.append(x.describe(names))
+    counted = [x.message_count for x in losses] if rewrite else []
+    report.messages_lost = None if any(c is None for c in counted) else sum(counted)
     topics: list[_Topic] = []
-    counts = s.counts
     rosbag2_meta: dict[str, Any] = {}
     text = s.metadata.get("rosbag2", {}).get("serialized_metadata")
     if text:
@@ -185,15 +241,17 @@ def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], N
             rosbag2_meta = YAML(typ="safe").load(text) or {}
         except Exception:  # noqa: BLE001
             rosbag2_meta = {}
+    if not isinstance(rosbag2_meta, dict):
+        rosbag2_meta = {}
     hashes = {e.get("topic_metadata", {}).get("name"): e.get("topic_metadata", {}).get("type_description_hash", "")
-              for e in rosbag2_meta.get("topics_with_message_count") or []}
+              for e in rosbag2_meta.get("topics_with_message_count") or [] if isinstance(e, dict)}
     for cid, (sid, topic, enc, meta) in sorted(s.channels.items()):
         name, _senc, data = s.schemas.get(sid, ("", "", b""))
         try:
             qos = parse_qos(meta.get("offered_qos_profiles", "")) if meta.get("offered_qos_profiles") else []
         except Exception:  # noqa: BLE001
             qos = []
-        topics.append(_Topic(topic, name, enc, qos, hashes.get(topic, "") or "", counts.get(cid, 0),
+        topics.append(_Topic(topic, name, enc, qos, hashes.get(topic, "") or "", delivered.get(cid, 0),
                              data.decode("utf-8", "replace")))
     _digests(topics)
     custom = dict(rosbag2_meta.get("custom_data") or {})
@@ -202,24 +260,51 @@ def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], N
         trial = _trial_json([d for _, _, d in mcap_scan.iter_messages(s, meta_cids)])
         if trial:
             custom[CUSTOM_DATA_KEY] = trial
-    report.message_count = s.message_count
-    bag_dir = f.parent
-    info = _bag_info("mcap", f.name, topics, s.start_time, s.end_time, custom)
-    needs_summary = not s.complete or bool(s.problem) or not _intact(f)
-    if needs_summary:
+    report.message_count = sum(delivered.values())
+    info = _bag_info("mcap", f.name, topics, t0 if report.message_count else 0, t1 if report.message_count else 0,
+                     custom)
+    meta_records = {**{k: v for k, v in s.metadata.items() if k != "rosbag2"},
+                    "rosbag2": {"serialized_metadata": _yaml_text(info).strip()}}
+    if rewrite:
+        what = [f"{len(damaged)} damaged chunk(s)" if damaged else "",
+                f"{len([x for x in s.losses if x.end < size or x is not s.losses[-1]])} unreadable span(s)"
+                if not tail_only else "",
+                f"{len(s.duplicates)} repeated chunk(s)" if s.duplicates else "",
+                "a data section CRC mismatch" if crc_bad else ""]
+        found = ", ".join(w for w in what if w)
+        backup = f.with_name(f.name + ".damaged")
+        if not dry_run:
+            tmp = f.with_name(f.name + ".salvage")
+            if tmp.exists():
+                tmp.unlink()
+            written, _dropped = mcap_scan.write_salvaged(s, tmp, meta_records,
+                                                         (lambda pos: progress(pos, size)) if progress else None)
+            report.message_count = written
+            n = 1
+            while backup.exists():
+                backup, n = f.with_name(f"{f.name}.damaged.{n}"), n + 1
+            os.replace(f, backup)
+            os.replace(tmp, f)
+            report.backup = backup
+        report.actions.append(f"found {found}: wrote {f.name} anew from the {len(s.chunks) - len(damaged)} good "
+                              f"chunks ({report.message_count} messages)")
+    elif not s.complete or s.problem or not yaml_ok and mcap_scan.read_summary(f)[0] is None:
         lost = s.size - s.good_end
         if s.problem:
             report.actions.append(f"{s.problem}: cut {lost} bytes")
+            if lost and not dry_run:      # keep the bytes cut (a half-written record) next to the bag
+                with open(f, "rb") as src, open(f.with_name(f.name + ".cut"), "wb") as dst:
+                    src.seek(s.good_end)
+                    shutil.copyfileobj(src, dst)
+                report.backup = f.with_name(f.name + ".cut")
         if not dry_run:
-            report.bytes_cut = mcap_scan.write_summary(
-                s, {**{k: v for k, v in s.metadata.items() if k != "rosbag2"},
-                    "rosbag2": {"serialized_metadata": _yaml_text(info).strip()}})
+            report.bytes_cut = mcap_scan.write_summary(s, meta_records)
         else:
             report.bytes_cut = lost
         report.actions.append(f"rebuilt the mcap summary of {f.name} ({len(s.chunks)} chunks, {s.message_count} messages)")
-    if write_yaml:
+    if write_yaml and (report.actions or not yaml_ok):
         if not dry_run:
-            _write_yaml(bag_dir, info)
+            _write_yaml(f.parent, info)
         report.actions.append("rebuilt metadata.yaml")
 
 

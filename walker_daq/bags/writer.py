@@ -27,23 +27,33 @@ from __future__ import annotations
 
 import errno
 import os
+import struct
 import threading
 import time
+import zlib
+from collections import defaultdict
+from io import BytesIO
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Writer, WriterError
 from rosbags.rosbag2.enums import StoragePlugin
-from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
 from walker_daq.contract import QosSpec
 
+from . import mcap_scan
 from .repair import RESERVE_NAME, repair_bag
 from .typestore import walker_typestore
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+# mcap chunk compression (rosbag2's mcap plugin: none by default; Foxglove's writers: zstd). The default and
+# its measured cost: README.md of this package, bench/bench_record.py --compression.
+COMPRESSIONS = ("none", "zstd", "lz4")
+DEFAULT_COMPRESSION = "zstd"
+ZSTD_LEVEL = 1       # zstd's fastest regular level: most of the size gain at the least CPU
 RESERVE_BYTES = 4 << 20
 
 
@@ -65,8 +75,107 @@ def _reason(exc: BaseException) -> str:
     return str(exc)
 
 
+class _CrcFile:
+    """The mcap file being written, with a running CRC32 of every byte (the data section CRC)."""
+
+    def __init__(self, raw: Any, crc: int):
+        self.raw = raw
+        self.crc = crc
+
+    def write(self, data: Any) -> int:
+        self.crc = zlib.crc32(data, self.crc)
+        return self.raw.write(data)
+
+    def tell(self) -> int:
+        return self.raw.tell()
+
+    def flush(self) -> None:
+        self.raw.flush()
+
+    def close(self) -> None:
+        self.raw.close()
+
+
+def _compressor(name: str) -> Callable[[bytes], bytes]:
+    if name == "zstd":
+        try:
+            from compression import zstd  # type: ignore[import-not-found]  # Python >= 3.14
+        except ImportError:
+            from backports import zstd  # type: ignore[no-redef]
+        return lambda data: zstd.compress(data, ZSTD_LEVEL)
+    if name == "lz4":
+        import lz4.frame
+        return lz4.frame.compress
+    return lambda data: data
+
+
 class _FlushingMcap(McapWriter):
-    """rosbags' mcap storage with an explicit flush (close the pending chunk, write it to the OS)."""
+    """rosbags' mcap storage with chunk CRCs, the data section and summary CRCs, chunk compression
+    (:data:`COMPRESSIONS`), and an explicit flush (close the pending chunk, write it to the OS).
+
+    rosbags writes CRC 0 ("none") everywhere and compresses only with zstd (its STORAGE mode): the chunk
+    record, the summary and the footer are written here instead (:func:`mcap_scan.write_tail`)."""
+
+    def __init__(self, path: Path, compression: Any) -> None:
+        super().__init__(path, compression)
+        self.bio.flush()
+        self.bio = _CrcFile(self.bio, zlib.crc32(self.path.read_bytes()))   # magic + header, written by rosbags
+        self.set_compression("none")
+        self._chunk_index: list[mcap_scan.Chunk] = []
+        self._channel_meta: dict[int, dict[str, str]] = {}
+
+    def set_compression(self, name: str) -> None:
+        if name not in COMPRESSIONS:
+            raise ValueError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {name!r}")
+        self.compression = "" if name == "none" else name
+        self.compressor = _compressor(self.compression)
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        super().add_connection(connection, offered_qos_profiles)
+        self._channel_meta[connection.id] = {"offered_qos_profiles": offered_qos_profiles}
+
+    def close_chunk(self) -> None:
+        raw = self.chunk.bio.getvalue()
+        comp = self.compression
+        data = self.compressor(raw) if comp else raw
+        if comp and len(data) >= len(raw):     # as mcap's writers: no gain, stored uncompressed
+            comp, data = "", raw
+        crc = zlib.crc32(raw)
+        start_t, end_t = self.chunk.message_start_time, self.chunk.message_end_time
+        header = struct.pack("<QQQI", start_t, end_t, len(raw), crc) + struct.pack("<I", len(comp)) \
+            + comp.encode() + struct.pack("<Q", len(data))
+        offset = self.bio.tell()
+        self.bio.write(struct.pack("<BQ", 0x06, len(header) + len(data)))
+        self.bio.write(header)
+        self.bio.write(data)
+        end = self.bio.tell()
+        chunk = mcap_scan.Chunk(offset, end - offset, start_t, end_t, len(raw), crc, comp, len(data),
+                                offset + 9 + len(header))
+        for cid, msgs in self.chunk.msgs.items():
+            chunk.index_offsets[cid] = self.bio.tell()
+            chunk.counts[cid] = len(msgs)
+            body = struct.pack("<HI", cid, len(msgs) * 16) + b"".join(struct.pack("<QQ", t, o) for t, o in msgs)
+            self.bio.write(struct.pack("<BQ", 0x07, len(body)))
+            self.bio.write(body)
+        chunk.index_length = self.bio.tell() - end
+        self._chunk_index.append(chunk)
+        self.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
+    def close(self, version: int, metadata: str) -> None:
+        _ = version
+        if self.chunk.bio.tell():
+            self.close_chunk()
+        sids = {sc.name: sc.id for sc in self.schemas}
+        schemas = {sc.id: (sc.name, sc.encoding, sc.data.encode() if isinstance(sc.data, str) else bytes(sc.data))
+                   for sc in self.schemas}
+        channels = {ch.id: (sids[ch.schema], ch.topic, ch.message_encoding, self._channel_meta.get(ch.id, {}))
+                    for ch in self.channels}
+        count = sum(self.channel_stats.values())
+        mcap_scan.write_tail(self.bio, schemas=schemas, channels=channels, chunks=self._chunk_index,
+                             counts=dict(self.channel_stats), start_time=self.message_start_time if count else 0,
+                             end_time=self.message_end_time if count else 0,
+                             metadata={"rosbag2": {"serialized_metadata": metadata}}, data_crc=self.bio.crc)
+        self.bio.close()
 
     def flush(self) -> None:
         if self.chunk.msgs:   # (schema/channel records alone stay pending until the first message)
@@ -89,7 +198,7 @@ class _FlushingSqlite(Sqlite3Writer):
 
 # The subclasses use rosbags 0.11.x internals (McapWriter.close_chunk/.chunk/.bio, Sqlite3Writer.conn):
 # fail loudly at import time if a rosbags upgrade removed them, instead of silently losing crash safety.
-if not callable(getattr(McapWriter, "close_chunk", None)):  # pragma: no cover
+if not callable(getattr(McapWriter, "close_chunk", None)) or not hasattr(McapWriter, "add_connection"):  # pragma: no cover
     raise ImportError("walker_daq.bags.writer: the installed rosbags lacks McapWriter.close_chunk "
                       "(tested with rosbags 0.11.9); pin rosbags as in requirements.txt")
 
@@ -143,9 +252,13 @@ class BagWriter:
     """
 
     def __init__(self, path: Path | str, *, storage: str = "mcap", typestore: Any = None, flush_period: float = 0.5,
-                 custom_data: Mapping[str, str] | None = None, version: int = 9, reserve_bytes: int = RESERVE_BYTES):
+                 custom_data: Mapping[str, str] | None = None, version: int = 9, reserve_bytes: int = RESERVE_BYTES,
+                 compression: str = DEFAULT_COMPRESSION):
         if storage not in STORAGES:
             raise ValueError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
+        self.compression = compression if storage == "mcap" else "none"
         self.path = Path(path)
         self.storage = storage
         self.typestore = typestore if typestore is not None else walker_typestore()
@@ -163,6 +276,8 @@ class BagWriter:
         except (OSError, WriterError) as exc:
             raise BagWriteError(self.path, f"cannot create the bag: {_reason(exc)}",
                                 getattr(exc, "errno", None)) from exc
+        if storage == "mcap":
+            self._writer.storage.set_compression(self.compression)
         self._reserve = self.path / RESERVE_NAME
         if reserve_bytes > 0:
             try:   # room to close the bag cleanly when the disk fills up

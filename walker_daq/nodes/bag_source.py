@@ -65,6 +65,9 @@ class BagSource:
             self.reader = open_bag(path)
         except BagError as exc:
             raise ValueError(str(exc)) from exc
+        for text in self.reader.warnings:
+            log("warn", text)
+        self.reader.on_loss = lambda text: log("warn", text)    # a damaged chunk met during playback: skipped
         self.topics = [t for t in SENSOR_TOPICS if t in self.reader.topics]
         if not self.topics:
             self.reader.close()
