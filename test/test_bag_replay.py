@@ -150,6 +150,21 @@ def test_clock_ticks_during_gaps(tmp_path):
     assert clocks[0] == T0 and clocks[-1] == T0 + 200_000_000
 
 
+def test_replay_offers_the_recorded_qos():
+    """What the replay node publishes with: the first recorded profile (latched stays latched, best effort
+    stays best effort); a bag without QoS (another tool's) gets the contract's profile of the topic."""
+    pytest.importorskip('rclpy')
+    from walker_daq.bags.reader import TopicInfo
+    from walker_daq.bags.writer import default_qos
+    from walker_daq.nodes.replay_node import qos_for
+    latched = TopicInfo(C.EVENTS.bag_name, C.EVENTS.msgtype, qos=[default_qos(transient_local=True, depth=100)])
+    assert qos_for(latched) == C.QosSpec(C.RELIABLE, 100, C.TRANSIENT_LOCAL)
+    lossy = TopicInfo(C.ENCODERS.bag_name, C.ENCODERS.msgtype, qos=[default_qos(reliable=False, depth=3)])
+    assert qos_for(lossy) == C.QosSpec(C.BEST_EFFORT, 10, C.VOLATILE)          # depth at least 10
+    assert qos_for(TopicInfo(C.EVENTS.bag_name, C.EVENTS.msgtype)) == C.EVENTS.qos
+    assert qos_for(TopicInfo('/other', 'std_msgs/msg/String')) == C.SENSOR_QOS
+
+
 def test_publish_table_and_errors(one_second):
     path, msgs = one_second
     got = []
