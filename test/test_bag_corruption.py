@@ -231,3 +231,35 @@ def test_fuzz_damage_is_reported_and_counts_equal_delivered(tmp_path, stream, cr
         _, after, _ = _read_verified(d)
         assert report.message_count == len(after), name
         assert set(after) >= set(got) or len(after) >= len(got), name
+
+
+# --- batch post-processing past a bad trial ------------------------------------------------------------------
+def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys):
+    """`walker-postprocess process GOOD CORRUPT BROKEN --out pp`: the tables are written for the trials that can
+    be read, the damaged one is processed without its lost chunk and named, exit status 1 (some skipped)."""
+    from walker_analysis.postprocess import cli
+    from walker_analysis.postprocess.synthetic import Segment, make_messy_trial
+    good = make_messy_trial(tmp_path / "good", "trial_L4", seed=0,
+                            segments=[Segment("stand", 1.5), Segment("walk", 8.0)]).path
+    s = mcap_scan.read_summary(good / "good.mcap")[0]
+    victim = s.chunks[len(s.chunks) // 2]
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(good, corrupt)
+    data = bytearray((corrupt / "good.mcap").read_bytes())
+    off = victim.data_offset + victim.compressed_size // 2
+    data[off:off + 4096] = random.Random(3).randbytes(4096)
+    (corrupt / "good.mcap").write_bytes(bytes(data))
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "broken.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\xff" * 100)
+    rc = cli.main(["process", str(broken), str(corrupt), str(good), "--out", str(tmp_path / "pp"), "--no-figures",
+                   "-q"])
+    out = capsys.readouterr().out
+    assert rc == 1
+    assert "broken" in out and "SKIPPED" in out
+    assert "DAMAGED" in out and f"bytes {victim.offset}..{victim.offset + victim.length} skipped" in out
+    import csv
+    with open(tmp_path / "pp" / "trials.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2
+    assert (tmp_path / "pp" / "selection.yaml").is_file()

@@ -4,7 +4,7 @@
     walker-bag export BAG -o OUT [--format csv|npz|mat] [--topics T ...]
     walker-bag import LOG.csv|LOG.mat -o BAG [--map COLUMN=TARGET[:UNIT] ...] [--start-time S]
                       [--label L#4] [--params trial_L4] [--notes TEXT] [--storage mcap|sqlite3]
-    walker-bag repair BAG [--dry-run]                    rebuild the index / metadata.yaml of an unclosed bag
+    walker-bag repair BAG [--dry-run] [-o NEW]           salvage around damage, rebuild the index / metadata.yaml
     walker-bag play BAG [--rate R] [--loop] [--start S] [--duration D] [--topics T ...] [--paused] [--no-clock]
     walker-bag record [-o BAG] [--storage ...] [--topics T ...] [--label ...] [--params ...] [--notes ...]
 
@@ -51,8 +51,16 @@ def _open(args: argparse.Namespace) -> Any:
         bar.close()
 
 
+def _verify(bag: Any, args: argparse.Namespace) -> None:
+    """Every chunk verified before anything is printed: the counts shown are those the readers deliver."""
+    from .bags.progress import Progress
+    with Progress("verifying", 1.0, enabled=args.progress, force=bool(args.progress)) as bar:
+        bag.verify(lambda done, total: bar.update(done / max(total, 1)))
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     with _open(args) as bag:
+        _verify(bag, args)
         if args.json:
             print(json.dumps(bag.summary(), indent=2, sort_keys=True, default=str))
             return 0
@@ -64,7 +72,9 @@ def cmd_info(args: argparse.Namespace) -> int:
             print(f"duration:  {dur:.3f} s   ({_fmt_time(bag.start_ns)} .. {_fmt_time(bag.end_ns)})")
         else:
             print("duration:  0 s (no messages)")
-        print(f"messages:  {bag.message_count}")
+        print(f"messages:  {bag.message_count}" + ("" if not bag.losses else
+                                                    f"   (lost: {bag.messages_lost if bag.messages_lost is not None else 'an unknown number'}"
+                                                    f" in {len(bag.losses)} damaged span(s), listed below)"))
         meta = bag.trial_metadata()
         if meta is not None:
             print("trial:")
@@ -111,6 +121,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     from .bags.convert import export_bag
     with _open(args) as bag:
         files = export_bag(bag, args.output, args.format, args.topics or None, progress=args.progress)
+        if bag.losses:       # each damaged span was logged when it was met; the total once more at the end
+            n = bag.messages_lost
+            print(f"walker-bag export: warning: {bag.path} is damaged: {'an unknown number of' if n is None else n} "
+                  f"messages in {len(bag.losses)} span(s) were skipped, everything else exported", file=sys.stderr)
     for f in files:
         print(f)
     return 0
@@ -150,7 +164,8 @@ def cmd_repair(args: argparse.Namespace) -> int:
     from .bags.progress import Progress
     from .bags.repair import repair_bag
     bar = Progress("scan", 1.0, enabled=args.progress, force=bool(args.progress))
-    report = repair_bag(args.bag, progress=lambda pos, size: bar.update(pos / max(size, 1)), dry_run=args.dry_run)
+    report = repair_bag(args.bag, progress=lambda pos, size: bar.update(pos / max(size, 1)), dry_run=args.dry_run,
+                        output=args.output)
     bar.close()
     print(("(dry run) " if args.dry_run else "") + str(report))
     return 0
@@ -216,6 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("repair", help="rebuild the index and metadata.yaml of a bag that was not closed")
     p.add_argument("bag")
     p.add_argument("--dry-run", action="store_true", help="only say what would be done")
+    p.add_argument("-o", "--output", default=None, help="repair a copy at this new path (BAG is left as it is; "
+                                                        "else a rewritten file is kept as FILE.damaged)")
     progress_opts(p)
     p = sub.add_parser("play", help="replay a bag (walker-replay)")
     p.add_argument("bag")

@@ -20,6 +20,8 @@ from .trial import TrialError
 class BatchResult:
     results: list[TrialResult] = field(default_factory=list)   # trials with usable data
     failures: list[tuple[str, str]] = field(default_factory=list)   # (trial or bag, message)
+    damaged: list[tuple[str, str]] = field(default_factory=list)    # (trial, message): processed without the
+    # messages of its bag's damaged spans (file, bytes, topics, time span, count in the message)
     outputs: dict[str, Path] = field(default_factory=dict)     # trial -> its output directory
 
 
@@ -65,6 +67,17 @@ def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str
             if progress:
                 progress(f"  skipped: trial {bag.name}: {exc}")
             continue
+        except Exception as exc:  # noqa: BLE001 - one bad trial must not cost the batch its tables
+            batch.failures.append((bag.name, f"trial {bag.name}: cannot be processed ({type(exc).__name__}: {exc})"))
+            if progress:
+                progress(f"  skipped: trial {bag.name}: {type(exc).__name__}: {exc}")
+            continue
+        if trial.damage:
+            message = (f"trial {trial.name}: its bag is damaged, processed without what was lost: "
+                       + "; ".join(trial.damage))
+            batch.damaged.append((trial.name, message))
+            if progress:
+                progress(f"  damaged: {message}")
         name = safe_name(result.name)
         if name in seen:                  # two bags of the same trial label
             name = f"{name}_{safe_name(bag.name)}"

@@ -4,7 +4,9 @@
     walker-postprocess validate BAG... --out DIR [--selection FILE] [--impact-variant thesis|derived|printed]
     walker-postprocess report BAG... --out DIR [--selection FILE] [--stability]
 
-Exit status: 0 every trial processed, 1 some trials skipped (reported; the others are saved), 2 no trial
+Exit status: 0 every trial processed in full; 1 some trials skipped (a bag that cannot be read, a trial without
+usable runs; reported, the others are saved with trials.csv and selection.yaml) or read from a damaged bag
+(processed without the damaged spans, each listed: file, bytes, topics, time span, messages lost); 2 no trial
 usable or bad arguments.
 """
 
@@ -50,13 +52,15 @@ def _table(batch: BatchResult) -> str:
                      f"{cell('step_length'):>17s} {cell('hip_velocity'):>17s}")
     for name, message in batch.failures:
         lines.append(f"{name:8s} SKIPPED: {message}")
+    for name, message in batch.damaged:
+        lines.append(f"{name:8s} DAMAGED: {message}")
     return "\n".join(lines)
 
 
 def _status(batch: BatchResult) -> int:
     if not batch.results:
         return 2
-    return 1 if batch.failures else 0
+    return 1 if batch.failures or batch.damaged else 0
 
 
 def _common(p: argparse.ArgumentParser) -> None:
