@@ -114,9 +114,20 @@ def _same(a, b):
     return a == b
 
 
-@pytest.mark.parametrize("which", sorted(NODES))
+def _replay_bag(tmp_path):
+    from bag_helpers import sensor_stream, write_bag
+    path = tmp_path / "replayed"
+    write_bag(path, sensor_stream(300))
+    return path
+
+
+@pytest.mark.parametrize("which", sorted(NODES) + ["replay"])
 def test_parameters_dump_and_load_round_trip(which, ros_node, rclpy_context, tmp_path):
-    module, target, args = NODES[which]
+    if which == "replay":
+        module, target, args = ("walker_daq.nodes.replay_node", "walker_replay",
+                                ["-p", f"bag:={_replay_bag(tmp_path)}", "-p", "loop:=true", "-p", "rate_factor:=0.5"])
+    else:
+        module, target, args = NODES[which]
     extra = ["-p", f"output:={tmp_path / 'bag1'}"] if which == "record" else []
     first = ros_node([sys.executable, "-m", module, "--ros-args", *args, *extra], name=which + "_1")
     probe = _client(rclpy_context)
