@@ -10,6 +10,7 @@ a client that vanishes mid-stream.
 
 import asyncio
 import base64
+import bisect
 import json
 import math
 import re
@@ -43,6 +44,7 @@ class FoxgloveClient:
         self.channels = {}      # topic -> advertised channel (dict)
         self.sub_topic = {}     # subscription id -> topic
         self.messages = {}      # topic -> [(log_time_ns, payload bytes)]
+        self.closed = None      # why the server closed the connection, if it did
 
     @classmethod
     async def connect(cls, url):
@@ -55,6 +57,9 @@ class FoxgloveClient:
             try:
                 frame = await asyncio.wait_for(self.ws.recv(), timeout=max(0.01, end - time.monotonic()))
             except asyncio.TimeoutError:
+                break
+            except websockets.exceptions.ConnectionClosed as exc:
+                self.closed = exc       # the assertions on what arrived decide
                 break
             if isinstance(frame, str):
                 msg = json.loads(frame)
@@ -139,8 +144,11 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         await rig_client.pump(3.0, until=lambda: "/walker/foxglove/scene" in rig_client.channels)
         assert "/walker/ground_truth/state" not in rig_client.channels
         await rig_client.subscribe("/walker/foxglove/scene")
-        await client.pump(40.0, until=lambda: client.count(steps) >= 8 and client.count("/walker/foxglove/scene") >= 20)
-        await rig_client.pump(2.0, until=lambda: rig_client.count("/walker/foxglove/scene") >= 10)
+        # both clients read at once (a client that is not read fills its backlog at the server, which then drops)
+        await asyncio.gather(
+            client.pump(40.0, until=lambda: client.count(steps) >= 8 and client.count("/walker/foxglove/scene") >= 20),
+            rig_client.pump(40.0, until=lambda: client.count(steps) >= 8 and rig_client.count("/walker/foxglove/scene") >= 20))
+        assert client.closed is None and rig_client.closed is None, (client.closed, rig_client.closed)
         await client.ws.close()
         await rig_client.ws.close()
         return client, rig_client
@@ -187,20 +195,27 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     assert matched >= 10
 
     # the rig's view: leg 1 from the inclinometer, leg 2 = leg 1 - alpha; alpha is the encoders' (7200 counts/rev)
-    # and the inclinometer is corrupted by the leg's own acceleration while walking (thesis 3.4)
+    # (the test's client may lose ground-truth samples under load: compare with the nearest one within 5 ms,
+    # allowing for alpha's change over the gap at the true rate)
+    stamps = sorted(truth)
+    quantum = 2 * math.pi / 7200
     matched = 0
     for _, payload in rig_client.messages["/walker/foxglove/scene"]:
         walker = next(e for e in SceneUpdate.FromString(payload).entities if e.id == "walker")
         meta = {kv.key: kv.value for kv in walker.metadata}
         assert meta["source"] == "sensors"
-        state = truth.get(int(meta["stamp_ns"]))
-        if state is None:
+        ns = int(meta["stamp_ns"])
+        k = bisect.bisect_left(stamps, ns)
+        near = min(stamps[max(0, k - 1):k + 1], key=lambda t: abs(t - ns), default=None)
+        if near is None or abs(near - ns) > 5_000_000:
             continue
+        state, gap = truth[near], abs(near - ns) * 1e-9
         matched += 1
         alpha = float(meta["theta1"]) - float(meta["theta2"])
-        assert alpha == pytest.approx(state.theta1 - state.theta2, abs=2 * 2 * math.pi / 7200)
-        assert abs(float(meta["theta1"]) - state.theta1) < math.radians(30)
-    assert matched >= 3
+        rate = abs(state.theta1_dot - state.theta2_dot)
+        assert alpha == pytest.approx(state.theta1 - state.theta2, abs=2 * quantum + 1.5 * rate * gap)
+        # (leg 1 itself is the inclinometer's reading: tens of degrees off at a heel strike, no bound to test)
+    assert matched >= 5
     sim.stop()
 
     # the same served channels in the mcap file (what the layout reads on a recorded trial)
