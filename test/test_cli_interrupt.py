@@ -88,3 +88,8 @@ def test_postprocess_batch_stops_between_trials(tmp_path):
     batch = process_batch([tmp_path / "a", tmp_path / "b"], tmp_path / "out", stop=lambda: True)
     assert not batch.results and [n for n, _ in batch.failures] == ["a", "b"]
     assert all("interrupted" in m for _, m in batch.failures)
+
+
+def test_trials_stop_between_trials():
+    from walker_sim.cli import trial_gaits
+    assert trial_gaits("hunt_crossley", stop=lambda: True) == {}
