@@ -143,23 +143,24 @@ def test_launch_files_name_installed_nodes_and_declared_parameters(running):
         assert check_launch_file(path, _declared(found), share_dir, lib_dir) == [], path
 
 
-@pytest.mark.parametrize("typo, expected", [
-    ('name="duration" value="$(var duration)"/>\n    <param name="wait_for', 'name="duraton" value="$(var duration)"/>\n    <param name="wait_for'),
-    ('exec="analysis"', 'exec="analysys"'),
-    ('$(var source) sim', '$(var sourc) sim'),
-    ('name="walker_record"', 'name="gait_record"'),
+@pytest.mark.parametrize("typo, expected, token", [
+    ('<param name="duration"', '<param name="duraton"', "duraton"),
+    ('exec="analysis"', 'exec="analysys"', "analysys"),
+    ('$(var source) sim', '$(var sourc) sim', "sourc"),
+    ('name="walker_record"', 'name="gait_record"', "gait_record"),
     ('pkg="walker_daq" exec="daq" name="walker_daq" if="$(equals $(var source) rig)"',
-     'pkg="walker_dac" exec="daq" name="walker_daq" if="$(equals $(var source) rig)"'),
-    ('config/analysis.yaml', 'config/analysis_typo.yaml'),
+     'pkg="walker_dac" exec="daq" name="walker_daq" if="$(equals $(var source) rig)"', "walker_dac"),
+    ('config/analysis.yaml', 'config/analysis_typo.yaml', "analysis_typo.yaml"),
+    ('$(var monitor)\' == \'true\')', '$(var monitr)\' == \'true\')', "monitr"),
 ])
-def test_a_typo_in_a_launch_file_fails(running, tmp_path, typo, expected):
+def test_a_typo_in_a_launch_file_fails(running, tmp_path, typo, expected, token):
     found, _ = running
     text = (REPO / "walker_analysis" / "launch" / "trial.launch.xml").read_text(encoding="utf-8")
     assert typo in text
     bad = tmp_path / "trial.launch.xml"
     bad.write_text(text.replace(typo, expected, 1), encoding="utf-8")
     problems = check_launch_file(bad, _declared(found), share_dir, lib_dir)
-    assert problems, f"{typo!r} -> {expected!r} not caught"
+    assert any(token in p for p in problems), f"{typo!r} -> {expected!r} not caught: {problems}"
 
 
 def test_a_typo_in_a_parameter_file_fails(running, tmp_path):

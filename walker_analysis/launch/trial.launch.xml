@@ -24,7 +24,9 @@
   <node pkg="walker_sim" exec="sim" name="walker_sim" if="$(equals $(var source) sim)">
     <param from="$(find-pkg-share walker_sim)/config/sim_$(var params).yaml"/>
     <param name="duration" value="$(var duration)"/>
-    <param name="wait_for_subscribers" value="2"/>
+    <!-- the trial starts once every consumer has subscribed: the analysis, and the monitor, recorder, view if run -->
+    <param name="wait_for_subscribers"
+           value="$(eval &quot;1 + ('$(var monitor)' == 'true') + ('$(var record)' == 'true') + ('$(var foxglove)' == 'true')&quot;)"/>
   </node>
   <node pkg="walker_daq" exec="daq" name="walker_daq" if="$(equals $(var source) rig)">
     <param from="$(find-pkg-share walker_daq)/config/daq_hm2l_q8.yaml"/>
