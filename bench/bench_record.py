@@ -8,7 +8,8 @@ prints, per topic, published / recorded / missing, the recorder's own ``messages
 (first sample after warm-up, max, last, slope of a linear fit over the second half), bag size and
 rates. DDS stays on localhost (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), domain ``--domain`` (85).
 
-    python bench/bench_record.py [--duration 60] [--rate 1000] [--storage mcap] [--out DIR] [--keep]
+    python bench/bench_record.py [--duration 60] [--rate 1000] [--storage mcap] [--compression zstd] [--out DIR] [--keep]
+    python bench/bench_record.py --writer-only [--duration 60]     # CPU of BagWriter alone, per compression
 
 Last line: ``published=<n> recorded=<n> missing=<n> reported_lost=<n> rss_start_mib=<x> rss_max_mib=<x>
 rss_end_mib=<x> rss_slope_mib_per_h=<x>``.
@@ -126,17 +127,51 @@ def slope_per_hour(samples: list[tuple[float, float]]) -> float:
     return float(np.polyfit(t, r, 1)[0] * 3600.0)
 
 
+def writer_only(args: argparse.Namespace) -> int:
+    """CPU time of the writer alone (serialised messages given), per compression: what compression costs."""
+    sys.path.insert(0, str(ROOT / "test"))
+    import bag_helpers as S
+    from walker_daq.bags.writer import BagWriter
+    n = int(args.duration * args.rate)
+    block = S.sensor_stream(min(n, 2000), rate=args.rate)       # one block of real messages, written repeatedly
+    period = int(round(1e9 / args.rate))
+    for comp in ("none", "lz4", "zstd"):
+        d = Path(tempfile.mkdtemp(prefix="bench_writer_")) / "bag"
+        w = BagWriter(d, compression=comp)
+        for topic, typ, _, _ in block[:len(TOPICS)]:
+            w.add_topic(topic, typ)
+        cpu0 = time.process_time()
+        for k in range(0, n, len(block) // len(TOPICS)):
+            shift = k * period
+            for topic, _typ, stamp, data in block:
+                w.write(topic, stamp + shift, data)
+        w.close()
+        cpu = time.process_time() - cpu0
+        size = (d / "bag.mcap").stat().st_size
+        msgs = w.messages_written
+        print(f"compression={comp} messages={msgs} cpu_s={cpu:.2f} cpu_us_per_msg={1e6 * cpu / msgs:.2f} "
+              f"core_fraction_at_{len(TOPICS)}x{args.rate:g}Hz={cpu / args.duration:.4f} bag_mib={size / 2**20:.1f} "
+              f"mib_per_h={size / 2**20 * 3600 / args.duration:.0f}", flush=True)
+        shutil.rmtree(d.parent)
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of publishing (60)")
     ap.add_argument("--rate", type=float, default=1000.0, help="Hz per topic (1000)")
     ap.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"])
+    ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"], help="mcap chunks (zstd)")
+    ap.add_argument("--writer-only", action="store_true",
+                    help="no DDS: CPU seconds of BagWriter for --duration s of the four topics, per compression")
     ap.add_argument("--domain", type=int, default=85, help="ROS_DOMAIN_ID (85)")
     ap.add_argument("--out", default="", help="bag directory (default: a temporary one, removed unless --keep)")
     ap.add_argument("--keep", action="store_true", help="keep the bag")
     ap.add_argument("--sample-period", type=float, default=0.0, help="s between RSS samples (default duration/60, >=1)")
     ap.add_argument("--publisher", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.writer_only:
+        return writer_only(args)
     if args.publisher:
         return run_publisher(args)
 
@@ -148,6 +183,7 @@ def main() -> int:
     rec_log = open(tmp / "recorder.log", "w+")
     recorder = subprocess.Popen([sys.executable, "-m", "walker_daq.nodes.recorder_node", "--ros-args",
                                  "-p", f"output:={bag}", "-p", f"storage:={args.storage}",
+                                 "-p", f"compression:={args.compression}",
                                  "-p", "topics:=[" + ",".join(TOPICS) + "]", "-p", "record_walker_types:=false",
                                  "-p", "sim_node:=''", "-p", "trial_label:=bench"],
                                 env=env, stdout=rec_log, stderr=subprocess.STDOUT, cwd=ROOT)

@@ -5,6 +5,7 @@
   ros__parameters:
     output: ""                       # bag directory, must not exist ("" = walker_<label>_<time> here)
     storage: mcap                    # mcap | sqlite3
+    compression: zstd                # mcap chunks: zstd (level 1) | lz4 | none; chunk/data/summary CRCs always
     record_walker_types: true        # also every discovered walker_msgs topic of the namespace
     timestamps: header               # header (header.stamp of the stamped topics) | receive
     flush_period: 0.5                # s between writes through to the OS (a SIGKILL loses at most this)

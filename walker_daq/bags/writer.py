@@ -10,6 +10,10 @@
   file then lacks its summary/footer and the bag its ``metadata.yaml``: ``walker-bag repair`` (or
   :func:`walker_daq.bags.repair.repair_bag`) rebuilds both, and the readers of this package read
   such a bag without repair (with a warning).
+* **Integrity.** Every mcap chunk carries the CRC32 of its records, the data-end record the CRC of the
+  data section, the footer the CRC of the summary (rosbags writes 0, "none", everywhere); chunks are
+  compressed with ``compression`` (:data:`COMPRESSIONS`, default zstd level 1: README.md of this package
+  says why, with the measured cost). The readers verify them (:mod:`walker_daq.bags.storage_mcap`).
 * **Write-through, bounded memory.** Nothing but the current chunk (< 1 MiB + one flush period) and
   one chunk-index entry per closed chunk is held in memory.
 * **Storage errors** (disk full, I/O error, path not writable) raise :class:`BagWriteError` with the

@@ -11,6 +11,7 @@ Parameters (``--ros-args -p name:=value``):
 =========================  ===============================================================================
 ``output``                 bag directory (must not exist); "" = ``walker_<label>_<YYYYmmdd-HHMMSS>`` here
 ``storage``                ``mcap`` (default) or ``sqlite3``
+``compression``            mcap chunks: ``zstd`` (default, level 1), ``lz4`` or ``none``; CRCs are always written
 ``topics``                 topics to record ("name" or "name:pkg/msg/Type"); [] = the default set below
 ``record_walker_types``    also record any discovered topic of a ``walker_msgs`` type (true)
 ``timestamps``             bag timestamp of each message: ``header`` (default: header.stamp for the
@@ -141,7 +142,8 @@ class RecorderNode(Node):
         self.pub_meta = self.create_publisher(String, C.TRIAL_METADATA.name, to_profile(C.TRIAL_METADATA))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS.name, to_profile(C.DIAGNOSTICS))
         try:
-            writer = BagWriter(self.output, storage=str(p("storage")), typestore=self.typestore,
+            writer = BagWriter(self.output, storage=str(p("storage")), compression=str(p("compression")),
+                               typestore=self.typestore,
                                flush_period=float(p("flush_period")),
                                custom_data={CUSTOM_DATA_KEY: self.meta.to_json()})
         except (BagWriteError, ValueError) as exc:
@@ -206,6 +208,7 @@ class RecorderNode(Node):
         d = lambda name, value, text: self.declare_parameter(name, value, ParameterDescriptor(description=text))  # noqa
         d("output", "", "bag directory (must not exist); empty = walker_<label>_<time> in the working directory")
         d("storage", "mcap", "mcap or sqlite3")
+        d("compression", "zstd", "mcap chunk compression: zstd (default), lz4 or none; chunk CRCs always")
         d("topics", [""], "topics to record, 'name' or 'name:pkg/msg/Type'; empty = the default set")
         d("record_walker_types", True, "also record every discovered topic of a walker_msgs type")
         d("timestamps", "header", "bag timestamps: header (header.stamp of the header_stamp_topics) or receive")
