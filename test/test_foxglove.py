@@ -193,6 +193,9 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         assert _ramp_angle_of_leg(legs[1].points, ramp_angle) == pytest.approx(state.theta2, abs=1e-5)
         assert {e.id for e in update.entities} == {"ramp", "walker", "heel_strikes"}
     assert matched >= 10
+    last = SceneUpdate.FromString(client.messages["/walker/foxglove/scene"][-1][1])
+    strikes = next(e for e in last.entities if e.id == "heel_strikes")
+    assert len(strikes.cubes) >= 3, "the true heel strikes are marked on the ramp"
 
     # the rig's view: leg 1 from the inclinometer, leg 2 = leg 1 - alpha; alpha is the encoders' (7200 counts/rev)
     # (the test's client may lose ground-truth samples under load: compare with the nearest one within 5 ms,

@@ -291,8 +291,8 @@ class FoxgloveNode(Node):
         self.channels[topic] = channel
         handler = {contract.ENCODERS.name: self._on_encoders, contract.ACCELEROMETER.name: self._on_accel,
                    contract.INCLINOMETER.name: self._on_inclination,
-                   contract.GROUND_TRUTH_STATE.name: self._on_state, contract.GAIT_STEPS.name: self._on_step,
-                   contract.GROUND_TRUTH_STEPS.name: self._on_true_step,
+                   contract.GROUND_TRUTH_STATE.name: self._on_state, contract.GAIT_STEPS.name: lambda m: self._on_strike(m, "measured"),
+                   contract.GROUND_TRUTH_STEPS.name: lambda m: self._on_strike(m, "true"),
                    contract.TRIAL_METADATA.name: self._on_metadata, contract.EVENTS.name: self._on_event,
                    }.get(spec.name)
         decode_cls = cls
@@ -383,19 +383,14 @@ class FoxgloveNode(Node):
         return {"header": {"stamp": _stamp_json(ns)}, "step_index": int(msg.step_index),
                 "stance_leg": int(msg.stance_leg), "alpha": alpha, "accel_norm": max(near) if near else math.nan}
 
-    def _on_step(self, msg: Any) -> None:
+    def _on_strike(self, msg: Any, kind: str) -> None:
+        """A measured (walker/gait/steps) or true (walker/ground_truth/steps) heel strike: scene marker, JSON."""
         pose = self._pose()
         if pose is not None:
-            self.scene.add_heel_strike(pose, int(msg.stance_leg) or 1, "measured")
-        if self.ch_strikes.has_sinks():
-            self.ch_strikes.log(self._strike_json(msg), log_time=self._now_ns())
-
-    def _on_true_step(self, msg: Any) -> None:
-        pose = self._pose()
-        if pose is not None:
-            self.scene.add_heel_strike(pose, int(msg.stance_leg) or 1, "true")
-        if self.ch_true_strikes.has_sinks():
-            self.ch_true_strikes.log(self._strike_json(msg), log_time=self._now_ns())
+            self.scene.add_heel_strike(pose, int(msg.stance_leg) or 1, kind)
+        channel = self.ch_strikes if kind == "measured" else self.ch_true_strikes
+        if channel.has_sinks():
+            channel.log(self._strike_json(msg), log_time=self._now_ns())
 
     # -- scene -------------------------------------------------------------------------------------------------
     def _pose(self):
