@@ -151,7 +151,7 @@ def test_expm_matches_scipy():
     rng = np.random.default_rng(3)
     A = rng.normal(size=(10, 10)) * 3.0
     out = np.empty((10, 10))
-    var.expm_into(A, out, np.empty((10, 10)), np.empty((10, 10)))
+    var.expm_into(A, out, var.expm_workspace())
     assert np.allclose(out, expm(A), rtol=1e-10, atol=1e-10 * np.abs(expm(A)).max())
 
 

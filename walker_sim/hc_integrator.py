@@ -1,255 +1,30 @@
-"""Compiled integrator for the Hunt-Crossley/LuGre walker: Rodas4 with the support state machine inside.
+"""Compiled simulator loop of the Hunt-Crossley/LuGre walker: heel-strike events and output sampling.
 
-Why this integrator: the model is stiff (bristle modes of ~1e5 1/s, contact modes of ~1e2-1e3 1/s,
-thesis 2.3.1 used ode15s) and its support phase changes with the state (2.3.2). A Rosenbrock method
-needs no Newton iteration, one LU per step and, being one-step, restarts for free after a mode switch.
-Rodas4 (Hairer & Wanner, Solving ODEs II, 1996, order 4 with an embedded order-3 estimate, L-stable,
-stiffly accurate) with the analytic Jacobian of :mod:`walker_sim.hunt_crossley`.  The whole loop —
-steps, error control, the support state machine (checked after every accepted step, as the thesis
-does), heel-strike location and output sampling — runs compiled with no Python per step.
-
-Dense output between accepted steps is a cubic Hermite interpolant of (y, f) at both ends.
+The steps, error control, support state machine (2.3.2, checked after every accepted step, as the thesis
+does) and heel-strike location are the Rodas4 driver of :mod:`walker_sim.rodas4`, shared with the
+variational integrator of the stability studies. This loop adds what the simulator needs: heel-strike
+event rows and samples at given times (dense output of the driver). The whole loop runs compiled with
+no Python per step.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from numba import njit
 
 from . import hunt_crossley as hc
+from . import rodas4 as r4
+# the driver's status codes, control-vector layout and tolerances are this module's interface too
+from .rodas4 import (CTRL_DOUBLE, CTRL_H, CTRL_NREJECT, CTRL_NSTEPS, CTRL_SIZE, CTRL_STANCE, CTRL_T,  # noqa: F401
+                     STATUS_FELL, STATUS_NOT_FINITE, STATUS_OK, STATUS_STEP_UNDERFLOW, default_atol)
 
 N = hc.N_STATES
-
-# Rodas4 coefficients in the "K-form" used by many Rosenbrock codes:
-#   (I/(h gamma) - J) K_i = f(y + sum_j A_ij K_j) + sum_j C_ij K_j / h,  y1 = y + sum M_i K_i, err = sum E_i K_i
-_GAMMA = 0.25
-_A = np.zeros((6, 6))
-_C = np.zeros((6, 6))
-_A[1, 0] = 1.544
-_A[2, 0] = 0.9466785280815826
-_A[2, 1] = 0.2557011698983284
-_A[3, 0] = 3.314825187068521
-_A[3, 1] = 2.896124015972201
-_A[3, 2] = 0.9986419139977817
-_A[4, 0] = 1.221224509226641
-_A[4, 1] = 6.019134481288629
-_A[4, 2] = 12.53708332932087
-_A[4, 3] = -0.687886036105895
-_A[5, 0:4] = _A[4, 0:4]
-_A[5, 4] = 1.0
-_C[1, 0] = -5.6688
-_C[2, 0] = -2.430093356833875
-_C[2, 1] = -0.2063599157091915
-_C[3, 0] = -0.1073529058151375
-_C[3, 1] = -9.594562251023355
-_C[3, 2] = -20.47028614809616
-_C[4, 0] = 7.496443313967647
-_C[4, 1] = -10.24680431464352
-_C[4, 2] = -33.99990352819905
-_C[4, 3] = 11.7089089320616
-_C[5, 0] = 8.083246795921522
-_C[5, 1] = -7.981132988064893
-_C[5, 2] = -31.52159432874371
-_C[5, 3] = 16.31930543123136
-_C[5, 4] = -6.058818238834054
-_M = np.array([_A[4, 0], _A[4, 1], _A[4, 2], _A[4, 3], 1.0, 1.0])
-_E = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
-
-# Status codes of :func:`advance`
-STATUS_OK = 0
-STATUS_FELL = 1          # hip below half the leg length or a leg beyond +-90 deg
-STATUS_STEP_UNDERFLOW = 2
-STATUS_NOT_FINITE = 3
-
-# Layout of the integrator's control vector (persistent between calls)
-CTRL_T = 0           # current time, s
-CTRL_H = 1           # next step size, s
-CTRL_STANCE = 2      # 0 = leg 1, 1 = leg 2
-CTRL_DOUBLE = 3      # 1.0 when both feet may carry load
-CTRL_NSTEPS = 4      # accepted steps so far
-CTRL_NREJECT = 5     # rejected steps so far
-CTRL_SIZE = 6
 
 # Layout of a heel-strike event row
 EV_TIME = 0
 EV_LEG = 1           # the leg that struck (0 or 1): it becomes the stance leg
 EV_STATE = 2         # 10 states at the strike follow
 EV_SIZE = 2 + N
-
-
-@njit(cache=True)
-def _lu_factor(W, piv):
-    n = W.shape[0]
-    for k in range(n):
-        imax = k
-        vmax = abs(W[k, k])
-        for i in range(k + 1, n):
-            if abs(W[i, k]) > vmax:
-                vmax = abs(W[i, k])
-                imax = i
-        piv[k] = imax
-        if vmax == 0.0:
-            return False
-        if imax != k:
-            for j in range(n):
-                tmp = W[k, j]
-                W[k, j] = W[imax, j]
-                W[imax, j] = tmp
-        inv = 1.0 / W[k, k]
-        for i in range(k + 1, n):
-            W[i, k] *= inv
-            lik = W[i, k]
-            if lik != 0.0:
-                for j in range(k + 1, n):
-                    W[i, j] -= lik * W[k, j]
-    return True
-
-
-@njit(cache=True)
-def _lu_solve(W, piv, b):
-    n = W.shape[0]
-    for k in range(n):
-        i = piv[k]
-        if i != k:
-            tmp = b[k]
-            b[k] = b[i]
-            b[i] = tmp
-    for i in range(n):
-        s = b[i]
-        for j in range(i):
-            s -= W[i, j] * b[j]
-        b[i] = s
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= W[i, j] * b[j]
-        b[i] = s / W[i, i]
-
-
-@njit(cache=True)
-def _reduce_w(J, hg, Wr):
-    """Reduced 6x6 iteration matrix for unknowns K[4:10].
-
-    W = I/(h gamma) - J with J[0:4] = [0 I 0] (qdot = v): rows 0-3 give K_q = h gamma (r_q + K_v), which
-    substituted into rows 4-9 leaves Wr K[4:10] = r[4:10] + J[4:10, 0:4] h gamma r_q.
-    """
-    for r in range(6):
-        for c in range(6):
-            Wr[r, c] = -J[4 + r, 4 + c]
-        for c in range(4):
-            Wr[r, c] -= hg * J[4 + r, c]
-        Wr[r, r] += 1.0 / hg
-
-
-@njit(cache=True)
-def _reduced_solve(J, hg, Wr, piv, rhs, work6):
-    """Solve (I/(h gamma) - J) K = rhs in place using the reduced factorised matrix."""
-    for r in range(6):
-        acc = rhs[4 + r]
-        for c in range(4):
-            acc += J[4 + r, c] * hg * rhs[c]
-        work6[r] = acc
-    _lu_solve(Wr, piv, work6)
-    for r in range(6):
-        rhs[4 + r] = work6[r]
-    for c in range(4):
-        rhs[c] = hg * (rhs[c] + rhs[4 + c])
-
-
-@njit(cache=True)
-def hermite(y0, f0, y1, f1, h, s, out):
-    """Cubic Hermite interpolant at fraction s in [0, 1] of a step of size h."""
-    s2 = s * s
-    s3 = s2 * s
-    h00 = 2.0 * s3 - 3.0 * s2 + 1.0
-    h10 = s3 - 2.0 * s2 + s
-    h01 = -2.0 * s3 + 3.0 * s2
-    h11 = s3 - s2
-    for i in range(y0.shape[0]):
-        out[i] = h00 * y0[i] + h10 * h * f0[i] + h01 * y1[i] + h11 * h * f1[i]
-
-
-@njit(cache=True)
-def _locate_touchdown(y0, f0, y1, f1, h, p, leg, tmp):
-    """Fraction s of the step where the foot of ``leg`` reaches the ramp (c_y = 0), by bisection."""
-    lo = 0.0
-    hi = 1.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        hermite(y0, f0, y1, f1, h, mid, tmp)
-        if hc.contact_height(tmp, p, leg) > 0.0:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-13:
-            break
-    return hi
-
-
-@njit(cache=True)
-def step_factor(err):
-    """Next step size over this one after an accepted step of error norm ``err`` (order-4 controller)."""
-    return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.25))
-
-
-@njit(cache=True)
-def has_fallen(y, leg_length):
-    """The walker is down: the hip below half the leg length, or a leg past 90 deg from the ramp normal."""
-    return y[1] < 0.5 * leg_length or abs(y[2]) > 0.5 * math.pi or abs(y[3]) > 0.5 * math.pi
-
-
-@njit(cache=True)
-def rodas4_attempt(y, f, p, stance, double, smooth, h, rtol, atol, J, jwork, Wr, piv, work6, K, ystage, fstage,
-                   rhs_v, ynew):
-    """One Rodas4 step of size h from (y, f) under a fixed support mode: ``ynew`` and its error norm.
-
-    Returns the RMS of the embedded error scaled by atol + rtol |y| (accept when <= 1), -1.0 when the
-    iteration matrix I - h gamma J is singular, inf when the step is not finite. Shared by :func:`advance`
-    and the variational integrator of the stability studies, so both take exactly the same steps.
-    """
-    hc.jacobian_into(y, p, stance, double, smooth, f[4:8], J, jwork)
-    hg = h * _GAMMA
-    _reduce_w(J, hg, Wr)
-    if not _lu_factor(Wr, piv):
-        return -1.0
-    for s in range(6):
-        if s == 0:
-            for i in range(N):
-                fstage[i] = f[i]
-        else:
-            for i in range(N):
-                acc = y[i]
-                for j in range(s):
-                    acc += _A[s, j] * K[j, i]
-                ystage[i] = acc
-            hc.rhs_into(ystage, p, stance, double, smooth, fstage)
-        for i in range(N):
-            acc = fstage[i]
-            for j in range(s):
-                acc += _C[s, j] * K[j, i] / h
-            rhs_v[i] = acc
-        _reduced_solve(J, hg, Wr, piv, rhs_v, work6)
-        for i in range(N):
-            K[s, i] = rhs_v[i]
-    finite = True
-    err = 0.0
-    for i in range(N):
-        acc = y[i]
-        e = 0.0
-        for s in range(6):
-            acc += _M[s] * K[s, i]
-            e += _E[s] * K[s, i]
-        ynew[i] = acc
-        if not math.isfinite(acc):
-            finite = False
-        sc = atol[i] + rtol * max(abs(y[i]), abs(acc))
-        err += (e / sc) ** 2
-    err = math.sqrt(err / N)
-    if not finite or not math.isfinite(err):
-        return math.inf
-    return err
 
 
 @njit(cache=True)
@@ -262,26 +37,11 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
     events: heel strikes found, rows of EV_SIZE. Stops early when ``max_events`` strikes are found.
     Returns (status, number of samples written, number of events written).
     """
-    t = ctrl[CTRL_T]
-    h = ctrl[CTRL_H]
-    stance = int(ctrl[CTRL_STANCE])
-    double = ctrl[CTRL_DOUBLE] > 0.5
+    J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
+    t, h, stance, double = r4.load_control(ctrl)
     n_samples = sample_times.shape[0]
     i_sample = 0
     n_events = 0
-    J = np.empty((N, N))
-    jwork = np.empty((10, N))
-    Wr = np.empty((6, 6))
-    piv = np.empty(6, dtype=np.int64)
-    work6 = np.empty(6)
-    K = np.empty((6, N))
-    ystage = np.empty(N)
-    fstage = np.empty(N)
-    ynew = np.empty(N)
-    fnew = np.empty(N)
-    tmp = np.empty(N)
-    rhs_v = np.empty(N)
-    l = p[hc._L]
     status = STATUS_OK
     # samples at or before the current time (e.g. t itself at the very start)
     while i_sample < n_samples and sample_times[i_sample] <= t:
@@ -292,48 +52,26 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
         samples[i_sample, 2 + N] = 1.0 if double else 0.0
         i_sample += 1
     while t < t_target:
-        if h > hmax:
-            h = hmax
-        last = False
-        if t + h >= t_target:
-            h = t_target - t
-            last = True
-        if h < 1e-14 * max(1.0, abs(t)):
-            status = STATUS_STEP_UNDERFLOW
+        outcome, h, err, last = r4.try_step(y, f, t, h, t_target, True, hmax, p, stance, double, smooth, rtol,
+                                            atol, J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
+        if outcome == r4.STEP_REJECTED:
+            continue
+        if outcome != r4.STEP_ACCEPTED:
+            status = outcome
             break
-        err = rodas4_attempt(y, f, p, stance, double, smooth, h, rtol, atol, J, jwork, Wr, piv, work6, K,
-                             ystage, fstage, rhs_v, ynew)
-        if err < 0.0:                 # singular iteration matrix
-            h *= 0.25
-            continue
-        if not math.isfinite(err):
-            h *= 0.25
-            if h < 1e-14:
-                status = STATUS_NOT_FINITE
-                break
-            continue
-        if err > 1.0:
-            h *= max(0.2, 0.9 * err ** -0.25)
-            continue
-        # accepted
         t_new = t + h if not last else t_target
-        hc.rhs_into(ynew, p, stance, double, smooth, fnew)
-        # heel strike: with double support enabled, the swing foot reaches the ramp during this step
-        if double:
-            swing = 1 - stance
-            if hc.contact_height(y, p, swing) > 0.0 and hc.contact_height(ynew, p, swing) <= 0.0:
-                frac = _locate_touchdown(y, f, ynew, fnew, h, p, swing, tmp)
-                if n_events < events.shape[0]:
-                    hermite(y, f, ynew, fnew, h, frac, tmp)
-                    events[n_events, EV_TIME] = t + frac * h
-                    events[n_events, EV_LEG] = swing
-                    for i in range(N):
-                        events[n_events, EV_STATE + i] = tmp[i]
-                    n_events += 1
+        # heel strike: the swing foot reaches the ramp during this step
+        frac = r4.touchdown_fraction(y, f, ynew, fnew, h, p, stance, double, -1, tmp)
+        if frac >= 0.0 and n_events < events.shape[0]:
+            r4.hermite(y, f, ynew, fnew, h, frac, tmp)
+            events[n_events, EV_TIME] = t + frac * h
+            events[n_events, EV_LEG] = 1 - stance
+            for i in range(N):
+                events[n_events, EV_STATE + i] = tmp[i]
+            n_events += 1
         # samples inside (t, t_new]
         while i_sample < n_samples and sample_times[i_sample] <= t_new:
-            frac = (sample_times[i_sample] - t) / h
-            hermite(y, f, ynew, fnew, h, frac, tmp)
+            r4.hermite(y, f, ynew, fnew, h, (sample_times[i_sample] - t) / h, tmp)
             samples[i_sample, 0] = sample_times[i_sample]
             for i in range(N):
                 samples[i_sample, 1 + i] = tmp[i]
@@ -341,28 +79,12 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
             samples[i_sample, 2 + N] = 1.0 if double else 0.0
             i_sample += 1
         t = t_new
-        for i in range(N):
-            y[i] = ynew[i]
-            f[i] = fnew[i]
-        ctrl[CTRL_NSTEPS] += 1.0
-        new_stance, new_double = hc.update_support(y, p, stance, double)
-        if new_stance != stance or new_double != double:
-            stance = new_stance
-            double = new_double
-            hc.rhs_into(y, p, stance, double, smooth, f)
-        h = h * step_factor(err)
-        if has_fallen(y, l):
+        r4.commit_step(y, f, ynew, fnew, ctrl)
+        stance, double, h, fell = r4.next_step(y, f, p, stance, double, smooth, h, err)
+        if fell:
             status = STATUS_FELL
             break
         if n_events >= max_events:
             break
-    ctrl[CTRL_T] = t
-    ctrl[CTRL_H] = h
-    ctrl[CTRL_STANCE] = stance
-    ctrl[CTRL_DOUBLE] = 1.0 if double else 0.0
+    r4.store_control(ctrl, t, h, stance, double)
     return status, i_sample, n_events
-
-
-def default_atol(scale: float = 1.0) -> np.ndarray:
-    """Absolute tolerances per state: m and rad 1e-9, velocities 1e-8, bristles 1e-13 (they are ~1e-6 m)."""
-    return scale * np.array([1e-9, 1e-9, 1e-9, 1e-9, 1e-8, 1e-8, 1e-8, 1e-8, 1e-13, 1e-13])

@@ -1,7 +1,7 @@
 """State + variational equations of the Hunt-Crossley walker along a trajectory, compiled.
 
-The state is integrated by the same Rodas4 step, error control and support state machine as
-:mod:`walker_sim.hc_integrator` (so the trajectory is the simulator's). After each accepted step the
+The state is integrated by the simulator's Rodas4 driver (:mod:`walker_sim.rodas4`: the same step, error
+control, touchdown and support state machine, so the trajectory is the simulator's). After each accepted step the
 variational equation Phi' = J(y(t)) Phi (thesis 4.2, the linearised equations of 4.2.1 with the
 analytic Jacobian of A.2) is advanced over that step by the fourth-order Magnus integrator
 
@@ -32,7 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
-from walker_sim import hc_integrator as integ
+from walker_sim import rodas4 as r4
 from walker_sim import hunt_crossley as hc
 
 N = hc.N_STATES
@@ -50,6 +50,8 @@ ACC_SIZE = 4
 
 #: e-folds by which one piece may spread its columns before Gram-Schmidt (precision ~ eps e^spread)
 PIECE_SPREAD = 20.0
+#: spread (e-folds) per piece aimed at when the next step's number of pieces is chosen (< PIECE_SPREAD: margin)
+PIECE_TARGET = 18.0
 
 _SQ3 = math.sqrt(3.0)
 _G1 = 0.5 - _SQ3 / 6.0
@@ -78,155 +80,239 @@ def section_index(section, stance):
 
 
 @njit(cache=True)
-def _locate_event(y0, f0, y1, f1, h, section, stance, tmp):
+def _locate_event(y0, f0, y1, f1, h, p, section, stance, tmp):
     """Fraction of the step where the POI section is crossed in its direction (bisection), or -1."""
     k, direction = section_index(section, stance)
     if not (direction * y0[k] < 0.0 and direction * y1[k] >= 0.0):
         return -1.0
-    lo = 0.0
-    hi = 1.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        integ.hermite(y0, f0, y1, f1, h, mid, tmp)
-        if direction * tmp[k] < 0.0:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-13:
-            break
-    return hi
+    return r4.bisect_crossing(y0, f0, y1, f1, h, p, -1, k, -direction, tmp)
 
 
 @njit(cache=True)
 def _matmul(A, B, out):
-    n = A.shape[0]
-    m = B.shape[1]
-    for i in range(n):
-        for j in range(m):
-            s = 0.0
-            for k in range(A.shape[1]):
-                s += A[i, k] * B[k, j]
-            out[i, j] = s
+    """out = A B for N x N matrices (N a compile-time constant, so the loops unroll; i-k-j order)."""
+    for i in range(N):
+        for j in range(N):
+            out[i, j] = 0.0
+        for k in range(N):
+            a = A[i, k]
+            for j in range(N):
+                out[i, j] += a * B[k, j]
 
 
 @njit(cache=True)
-def expm_into(A, out, work1, work2):
-    """Matrix exponential by scaling and squaring of a degree-14 Taylor polynomial (|A/2^s|_1 <= 0.5)."""
-    n = A.shape[0]
+def _even_odd_part(out, c6, c4, c2, c0, A6, A4, A2, add):
+    """out = c6 A6 + c4 A4 + c2 A2 + c0 I, added to out when ``add``."""
+    for i in range(N):
+        for j in range(N):
+            v = c6 * A6[i, j] + c4 * A4[i, j] + c2 * A2[i, j]
+            out[i, j] = out[i, j] + v if add else v
+        out[i, i] += c0
+
+
+#: Pade [13/13] coefficients and the 1-norm up to which it is accurate to double precision without scaling
+#: (Higham, "The scaling and squaring method for the matrix exponential revisited", SIAM J. Matrix Anal.
+#: Appl. 26, 2005, table 2.3 and algorithm 2.3; scipy.linalg.expm and MATLAB's expm use the same)
+_PADE13 = np.array([64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+                    129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+                    40840800.0, 960960.0, 16380.0, 182.0, 1.0])
+_THETA13 = 5.371920351148152
+
+
+def expm_workspace(n: int = N) -> np.ndarray:
+    """Scratch for :func:`expm_into`: seven n x n matrices."""
+    return np.empty((7, n, n))
+
+
+@njit(cache=True)
+def expm_into(A, out, work):
+    """Exponential of an N x N matrix by scaling and squaring of the [13/13] Pade approximant (Higham 2005).
+
+    ``work``: :func:`expm_workspace`. 6 products, one LU solve and ceil(log2(|A|_1 / 5.37)) squarings; the
+    Taylor polynomial of degree 14 it replaces needed 14 products and 3.4 more squarings at the same precision.
+    """
+    n = N
     norm = 0.0
     for j in range(n):
         c = 0.0
         for i in range(n):
             c += abs(A[i, j])
-        if c > norm:
-            norm = c
+        norm = max(norm, c)
     s = 0
-    if norm > 0.5:
-        s = int(math.ceil(math.log2(norm / 0.5)))
-    scale = 2.0 ** (-s)
-    # Horner: out = I + X (I + X/2 (I + X/3 (...)))
+    if norm > _THETA13:
+        s = int(math.ceil(math.log2(norm / _THETA13)))
+    sc = 2.0 ** (-s)
+    As = work[0]
+    A2 = work[1]
+    A4 = work[2]
+    A6 = work[3]
+    U = work[4]
+    V = work[5]
+    T = work[6]
     for i in range(n):
         for j in range(n):
-            out[i, j] = 1.0 if i == j else 0.0
-    for k in range(14, 0, -1):
-        _matmul(A, out, work1)
-        f = scale / k
+            As[i, j] = A[i, j] * sc
+    _matmul(As, As, A2)
+    _matmul(A2, A2, A4)
+    _matmul(A2, A4, A6)
+    b = _PADE13
+    _even_odd_part(T, b[13], b[11], b[9], 0.0, A6, A4, A2, False)
+    _matmul(A6, T, U)
+    _even_odd_part(U, b[7], b[5], b[3], b[1], A6, A4, A2, True)
+    _matmul(As, U, T)                     # T = U, the odd part
+    _even_odd_part(U, b[12], b[10], b[8], 0.0, A6, A4, A2, False)
+    _matmul(A6, U, V)
+    _even_odd_part(V, b[6], b[4], b[2], b[0], A6, A4, A2, True)
+    # the approximant X solves (V - U) X = V + U (U is in T); the substitutions run on whole rows of X
+    for i in range(n):
+        for j in range(n):
+            u = T[i, j]
+            v = V[i, j]
+            As[i, j] = v - u
+            out[i, j] = v + u
+    piv = np.empty(n, dtype=np.int64)
+    r4.lu_factor(As, piv)
+    for k in range(n):
+        i = piv[k]
+        if i != k:
+            for j in range(n):
+                tmp = out[k, j]
+                out[k, j] = out[i, j]
+                out[i, j] = tmp
+    for i in range(n):
+        for k in range(i):
+            lik = As[i, k]
+            for j in range(n):
+                out[i, j] -= lik * out[k, j]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            uik = As[i, k]
+            for j in range(n):
+                out[i, j] -= uik * out[k, j]
+        d = As[i, i]                  # divide, not times 1/d: e_x (J's zero column 0) must stay exact
+        for j in range(n):
+            out[i, j] /= d
+    for q in range(s):           # ping-pong between out and T; an odd count ends with one copy
+        if q % 2 == 0:
+            _matmul(out, out, T)
+        else:
+            _matmul(T, T, out)
+    if s % 2 == 1:
         for i in range(n):
             for j in range(n):
-                out[i, j] = work1[i, j] * f + (1.0 if i == j else 0.0)
-    for _ in range(s):
-        _matmul(out, out, work1)
-        for i in range(n):
-            for j in range(n):
-                out[i, j] = work1[i, j]
+                out[i, j] = T[i, j]
+
+
+@njit(cache=True)
+def _gram_schmidt_rows(W, log_norms):
+    """Modified Gram-Schmidt (4.4)-(4.8) of the N rows of W in place (rows: contiguous); log ||z_i|| out."""
+    for j in range(N):
+        for k in range(j):
+            d = 0.0
+            for i in range(N):
+                d += W[k, i] * W[j, i]
+            for i in range(N):
+                W[j, i] -= d * W[k, i]
+        nrm = 0.0
+        for i in range(N):
+            nrm += W[j, i] * W[j, i]
+        nrm = math.sqrt(nrm)
+        log_norms[j] = math.log(nrm) if nrm > 0.0 else -1e300
+        if nrm > 0.0:
+            for i in range(N):
+                W[j, i] /= nrm
 
 
 @njit(cache=True)
 def gram_schmidt(V, Q, log_norms):
-    """Re-orthonormalise the columns of V into Q (4.4)-(4.8), modified Gram-Schmidt; log ||z_i|| out."""
-    n = V.shape[0]
-    m = V.shape[1]
-    for i in range(n):
-        for j in range(m):
-            Q[i, j] = V[i, j]
-    for j in range(m):
-        for k in range(j):
-            d = 0.0
-            for i in range(n):
-                d += Q[i, k] * Q[i, j]
-            for i in range(n):
-                Q[i, j] -= d * Q[i, k]
-        nrm = 0.0
-        for i in range(n):
-            nrm += Q[i, j] * Q[i, j]
-        nrm = math.sqrt(nrm)
-        log_norms[j] = math.log(nrm) if nrm > 0.0 else -1e300
-        if nrm > 0.0:
-            for i in range(n):
-                Q[i, j] /= nrm
+    """Re-orthonormalise the N columns of V (N x N) into Q (4.4)-(4.8), modified Gram-Schmidt; log ||z_i|| out."""
+    W = V.T.copy()
+    _gram_schmidt_rows(W, log_norms)
+    for i in range(N):
+        for j in range(N):
+            Q[i, j] = W[j, i]
 
 
 @njit(cache=True)
-def magnus_omega(y, f, ynew, fnew, h, p, stance, double, smooth, Om, J1, J2, jwork, tmp, ftmp):
-    """Fourth-order Magnus exponent of one step (Gauss points on the step's Hermite interpolant)."""
-    integ.hermite(y, f, ynew, fnew, h, _G1, tmp)
+def magnus_omega(y, f, ynew, fnew, h, p, stance, double, smooth, Om, J1, J2, jwork, tmp, ftmp, C):
+    """Fourth-order Magnus exponent of one step (Gauss points on the step's Hermite interpolant); C: scratch N x N."""
+    r4.hermite(y, f, ynew, fnew, h, _G1, tmp)
     hc.rhs_into(tmp, p, stance, double, smooth, ftmp)
     hc.jacobian_into(tmp, p, stance, double, smooth, ftmp[4:8], J1, jwork)
-    integ.hermite(y, f, ynew, fnew, h, _G2, tmp)
+    r4.hermite(y, f, ynew, fnew, h, _G2, tmp)
     hc.rhs_into(tmp, p, stance, double, smooth, ftmp)
     hc.jacobian_into(tmp, p, stance, double, smooth, ftmp[4:8], J2, jwork)
     c = _SQ3 / 12.0 * h * h
+    _matmul(J2, J1, Om)
+    _matmul(J1, J2, C)
     tr = 0.0
     for i in range(N):
         tr += 0.5 * h * (J1[i, i] + J2[i, i])
         for j in range(N):
-            comm = 0.0
-            for k in range(N):
-                comm += J2[i, k] * J1[k, j] - J1[i, k] * J2[k, j]
-            Om[i, j] = 0.5 * h * (J1[i, j] + J2[i, j]) + c * comm
+            Om[i, j] = 0.5 * h * (J1[i, j] + J2[i, j]) + c * (Om[i, j] - C[i, j])
     return tr
 
 
 @njit(cache=True)
-def apply_in_pieces(Om, Q, logsum, k_hint, E, V, w1, w2, lognorm, Ow):
+def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, acc):
     """Q <- expm(Om) Q as k pieces expm(Om/k), Gram-Schmidt after each; adds log||z_i|| to logsum.
 
-    k starts at ``k_hint`` and doubles until no piece spreads the columns by more than PIECE_SPREAD
-    e-folds. Returns the k used (the caller's next hint).
+    k starts at ``k_hint``; a try in which a piece spreads the columns by more than PIECE_SPREAD e-folds
+    restarts from ``Qsave`` with twice as many pieces. Returns (k used, the next step's hint): as many
+    pieces as this step's summed spread needs at PIECE_TARGET e-folds each (a piece's spread is about
+    proportional to its length and consecutive steps are alike, so a retry is rare, and fewer pieces are
+    done than with powers of two).
     """
+    # worked on transposed (basis vectors as rows, so Gram-Schmidt runs along contiguous memory):
+    # rows of Q^T E^T are (E q_j)^T, the same products summed in the same order as E Q
     k = max(1, k_hint)
-    Qsave = V.copy()
     for i in range(N):
         for j in range(N):
-            Qsave[i, j] = Q[i, j]
+            Qsave[j, i] = Q[i, j]
     while True:
         for i in range(N):
             for j in range(N):
                 Ow[i, j] = Om[i, j] / k
-        expm_into(Ow, E, w1, w2)
-        ok = True
+        expm_into(Ow, E, expm_work)
         for i in range(N):
-            lognorm[i] = 0.0
-        acc = np.zeros(N)
-        for _ in range(k):
-            _matmul(E, Q, V)
-            gram_schmidt(V, Q, lognorm)
+            for j in range(N):
+                Ow[j, i] = E[i, j]
+                Q[i, j] = Qsave[i, j]
+        ok = True
+        total = 0.0
+        for i in range(N):
+            acc[i] = 0.0
+        for piece in range(k):
+            if piece % 2 == 0:            # ping-pong between Q and V
+                _matmul(Q, Ow, V)
+                _gram_schmidt_rows(V, lognorm)
+            else:
+                _matmul(V, Ow, Q)
+                _gram_schmidt_rows(Q, lognorm)
             lo = 1e300
             hi = -1e300
             for i in range(N):
                 acc[i] += lognorm[i]
                 lo = min(lo, lognorm[i])
                 hi = max(hi, lognorm[i])
+            total += hi - lo
             if hi - lo > PIECE_SPREAD and k < (1 << 20):
                 ok = False
                 break
         if ok:
             for i in range(N):
                 logsum[i] += acc[i]
-            return k
-        for i in range(N):
-            for j in range(N):
-                Q[i, j] = Qsave[i, j]
+            if k % 2 == 1:                # the rows ended in V
+                for i in range(N):
+                    for j in range(N):
+                        Q[i, j] = V[j, i]
+            else:                         # in Q: transpose in place
+                for i in range(N):
+                    for j in range(i + 1, N):
+                        tmp = Q[i, j]
+                        Q[i, j] = Q[j, i]
+                        Q[j, i] = tmp
+            return k, max(1, int(math.ceil(total / PIECE_TARGET)))
         k *= 2
 
 
@@ -246,86 +332,51 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
     ``require_stance`` is the stance leg count; -1: any).
     Returns (status, struck) with struck = 1 when it stopped at a heel strike.
     """
-    t = ctrl[integ.CTRL_T]
-    h = ctrl[integ.CTRL_H]
-    stance = int(ctrl[integ.CTRL_STANCE])
-    double = ctrl[integ.CTRL_DOUBLE] > 0.5
-    J = np.empty((N, N))
+    J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
+    t, h, stance, double = r4.load_control(ctrl)
     J1 = np.empty((N, N))
     J2 = np.empty((N, N))
     Om = np.empty((N, N))
     E = np.empty((N, N))
     V = np.empty((N, N))
-    w1 = np.empty((N, N))
-    w2 = np.empty((N, N))
+    ew = np.empty((7, N, N))            # expm_workspace()
     Ow = np.empty((N, N))
+    Qsave = np.empty((N, N))
+    accp = np.empty(N)
     lognorm = np.empty(N)
-    jwork = np.empty((10, N))
-    Wr = np.empty((6, 6))
-    piv = np.empty(6, dtype=np.int64)
-    work6 = np.empty(6)
-    K = np.empty((6, N))
-    ystage = np.empty(N)
-    fstage = np.empty(N)
-    ynew = np.empty(N)
-    fnew = np.empty(N)
-    tmp = np.empty(N)
     ftmp = np.empty(N)
-    rhs_v = np.empty(N)
-    l = p[hc._L]
-    status = integ.STATUS_OK
+    status = r4.STATUS_OK
     struck = 0
     landing = False
     k_hint = 1
     while t < t_target:
-        if h > hmax:
-            h = hmax
-        last = landing
-        if not landing and t + h >= t_target:
-            h = t_target - t
-            last = True
-        if h < 1e-14 * max(1.0, abs(t)):
-            status = integ.STATUS_STEP_UNDERFLOW
+        # landing: retaking a step shortened to end on the section, so no clamp to t_target
+        outcome, h, err, last = r4.try_step(y, f, t, h, t_target, not landing, hmax, p, stance, double, smooth,
+                                            rtol, atol, J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew,
+                                            fnew)
+        if outcome == r4.STEP_REJECTED:
+            landing = False
+            continue
+        if outcome != r4.STEP_ACCEPTED:
+            status = outcome
             break
-        # the simulator's own Rodas4 step (walker_sim.hc_integrator): the same trajectory, step for step
-        err = integ.rodas4_attempt(y, f, p, stance, double, smooth, h, rtol, atol, J, jwork, Wr, piv, work6, K,
-                                   ystage, fstage, rhs_v, ynew)
-        if err < 0.0:                 # singular iteration matrix
-            h *= 0.25
-            landing = False
-            continue
-        if not math.isfinite(err):
-            h *= 0.25
-            landing = False
-            if h < 1e-14:
-                status = integ.STATUS_NOT_FINITE
-                break
-            continue
-        if err > 1.0:
-            h *= max(0.2, 0.9 * err ** -0.25)
-            landing = False
-            continue
-        hc.rhs_into(ynew, p, stance, double, smooth, fnew)
         if stop_at_strike and not landing:
             frac = -1.0
             if section == SECTION_HEEL_STRIKE:
-                if double and (1 - stance) != ignore_strike_leg:
-                    swing = 1 - stance
-                    if hc.contact_height(y, p, swing) > 0.0 and hc.contact_height(ynew, p, swing) <= 0.0:
-                        frac = integ._locate_touchdown(y, f, ynew, fnew, h, p, swing, tmp)
+                frac = r4.touchdown_fraction(y, f, ynew, fnew, h, p, stance, double, ignore_strike_leg, tmp)
             elif require_stance < 0 or stance == require_stance:
-                frac = _locate_event(y, f, ynew, fnew, h, section, stance, tmp)
+                frac = _locate_event(y, f, ynew, fnew, h, p, section, stance, tmp)
             if frac >= 0.0:
                 # retake the step to end on the section of the Poincare map
                 h = frac * h
                 landing = True
                 continue
-        t_new = t_target if (last and not landing) else t + h
+        t_new = t_target if last else t + h
         if mode != MODE_STATE:
             acc[ACC_TRACE] += magnus_omega(y, f, ynew, fnew, h, p, stance, double, smooth, Om, J1, J2,
-                                           jwork, tmp, ftmp)
+                                           jwork, tmp, ftmp, E)
             if mode == MODE_PHI:
-                expm_into(Om, E, w1, w2)
+                expm_into(Om, E, ew)
                 _matmul(E, Phi, V)
                 for i in range(N):
                     for j in range(N):
@@ -337,11 +388,10 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
                             omegas[n_om, i, j] = Om[i, j]
                     acc[ACC_OMEGAS] += 1.0
             elif reorth_interval <= 0.0:
-                k_hint = apply_in_pieces(Om, Phi, logsum, k_hint, E, V, w1, w2, lognorm, Ow)
-                acc[ACC_PIECES] += k_hint
-                k_hint = max(1, k_hint // 2)
+                k_used, k_hint = apply_in_pieces(Om, Phi, logsum, k_hint, E, V, ew, lognorm, Ow, Qsave, accp)
+                acc[ACC_PIECES] += k_used
             else:
-                expm_into(Om, E, w1, w2)
+                expm_into(Om, E, ew)
                 _matmul(E, Phi, V)
                 for i in range(N):
                     for j in range(N):
@@ -353,26 +403,15 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
                     acc[ACC_PIECES] += 1.0
                     acc[ACC_T_REORTH] = t_new
         t = t_new
-        for i in range(N):
-            y[i] = ynew[i]
-            f[i] = fnew[i]
-        ctrl[integ.CTRL_NSTEPS] += 1.0
+        r4.commit_step(y, f, ynew, fnew, ctrl)
         if landing:
             struck = 1
             break
-        new_stance, new_double = hc.update_support(y, p, stance, double)
-        if new_stance != stance or new_double != double:
-            stance = new_stance
-            double = new_double
-            hc.rhs_into(y, p, stance, double, smooth, f)
-        h = h * integ.step_factor(err)
-        if integ.has_fallen(y, l):
-            status = integ.STATUS_FELL
+        stance, double, h, fell = r4.next_step(y, f, p, stance, double, smooth, h, err)
+        if fell:
+            status = r4.STATUS_FELL
             break
-    ctrl[integ.CTRL_T] = t
-    ctrl[integ.CTRL_H] = h
-    ctrl[integ.CTRL_STANCE] = stance
-    ctrl[integ.CTRL_DOUBLE] = 1.0 if double else 0.0
+    r4.store_control(ctrl, t, h, stance, double)
     return status, struck
 
 
@@ -387,9 +426,10 @@ def product_qr_cycles(omegas, n_omegas, permutation, Q, cycles, per_cycle_logs):
     """
     E = np.empty((N, N))
     V = np.empty((N, N))
-    w1 = np.empty((N, N))
-    w2 = np.empty((N, N))
+    ew = np.empty((7, N, N))            # expm_workspace()
     Ow = np.empty((N, N))
+    Qsave = np.empty((N, N))
+    accp = np.empty(N)
     lognorm = np.empty(N)
     logsum = np.empty(N)
     k_hint = 1
@@ -397,8 +437,7 @@ def product_qr_cycles(omegas, n_omegas, permutation, Q, cycles, per_cycle_logs):
         for i in range(N):
             logsum[i] = 0.0
         for n in range(n_omegas):
-            k_hint = apply_in_pieces(omegas[n], Q, logsum, k_hint, E, V, w1, w2, lognorm, Ow)
-            k_hint = max(1, k_hint // 2)
+            _, k_hint = apply_in_pieces(omegas[n], Q, logsum, k_hint, E, V, ew, lognorm, Ow, Qsave, accp)
         for i in range(N):
             for j in range(N):
                 V[i, j] = Q[permutation[i], j]
