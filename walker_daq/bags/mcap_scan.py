@@ -698,13 +698,22 @@ def iter_messages(scan_: Scan, wanted: Iterable[int] | None = None, start: int |
                     yield t, 1, seq, cid, data
 
         sources: list[Iterator[Any]] = []
+        selected: list[Chunk] = []
         for seq, chunk in enumerate(scan_.chunks):
             present = set(chunk.counts) if chunk.counts else set(chunk.index_offsets)
             if wanted_set is not None and present and not present & wanted_set:
                 continue
             if (start is not None and chunk.end_time < start) or (stop is not None and chunk.start_time >= stop):
                 continue
+            selected.append(chunk)
             sources.append(chunk_source(seq, chunk))
+        spans = sorted((c.start_time, c.end_time) for c in selected if c.start_time <= c.end_time)
+        if not scan_.loose and all(a[1] < b[0] for a, b in zip(spans, spans[1:])):
+            # the usual case, chunks one after the other in time: no merge per message
+            for source in sorted(sources, key=lambda src: next(src)[0]):
+                for t, _kind, _seq, cid, data in source:
+                    yield t, cid, data
+            return
         if scan_.loose:
             def loose_source() -> Iterator[tuple[int, int, int, int, bytes]]:
                 for t, off, length, cid in sorted(scan_.loose):
