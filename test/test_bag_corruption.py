@@ -263,3 +263,35 @@ def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys
         rows = list(csv.DictReader(f))
     assert len(rows) == 2
     assert (tmp_path / "pp" / "selection.yaml").is_file()
+
+
+def test_daq_bag_source_plays_a_damaged_bag_and_says_what_was_lost(tmp_path, crc_bag):
+    """walker-daq -p source:=bag: a damaged chunk is skipped and logged, the rest published, diagnostics WARN."""
+    from walker_daq.nodes.bag_source import BagSource
+    from walker_daq.rig.health import WARN
+    s = mcap_scan.read_summary(crc_bag / "bag.mcap")[0]
+    victim = s.chunks[4]
+    bag = _damaged_copy(crc_bag, tmp_path / "bag", lambda d: d.__setitem__(victim.data_offset + 40,
+                                                                            d[victim.data_offset + 40] ^ 0x10))
+    published, logs, events = {}, [], []
+
+    class Pub:
+        def __init__(self, topic):
+            self.topic = topic
+
+        def publish(self, data):
+            published[self.topic] = published.get(self.topic, 0) + 1
+
+    topics = ["/" + t.lstrip("/") for t in S.SENSOR_TOPICS]
+    source = BagSource(str(bag), {t: Pub(t) for t in topics}, {}, now=lambda: 0.0,
+                       on_event=lambda kind, text, t: events.append((kind, text)),
+                       log=lambda level, text: logs.append((level, text)), rate_factor=0.0, restamp=False)
+    source.run()
+    counts, got, _ = _read_verified(bag)
+    played = set(source.topics)
+    assert published == {t: n for t, n in counts.items() if t in played}
+    assert sum(published.values()) == sum(1 for m in got if m[0] in played) < N_SAMPLES * len(played)
+    assert any(level == "warn" and f"bytes {victim.offset}..{victim.offset + victim.length} skipped" in text
+               and "chunk CRC mismatch" in text for level, text in logs)
+    assert events[-1][0] == "finished" and "the bag is damaged" in events[-1][1]
+    assert source.items()[0].level == WARN

@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 from walker_daq import contract
 from walker_daq.rig.calibration import CalibrationError
-from walker_daq.rig.health import ERROR, OK, DiagItem
+from walker_daq.rig.health import ERROR, OK, WARN, DiagItem
 
 SENSOR_TOPICS = tuple(t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
 NOT_AVAILABLE = "not available: the bag reader (walker_daq.bags, rosbags) cannot be imported"
@@ -132,16 +132,25 @@ class BagSource:
             self.on_event("stopped", self.message, self.now())
         elif not self.stop_event.is_set():
             self.state = "finished"
-            self.message = f"finished: {stats.total} messages of {self.path} published"
+            self.message = f"finished: {stats.total} messages of {self.path} published" + self._damage()
             self.log("info", self.message)
             self.on_event("finished", self.message, self.now())
+
+    def _damage(self) -> str:
+        """What the bag's damage cost (each span was logged when playback met it), or ""."""
+        losses = self.reader.losses
+        if not losses:
+            return ""
+        n = self.reader.messages_lost
+        return (f"; the bag is damaged: {'an unknown number of' if n is None else n} messages in {len(losses)} "
+                f"span(s) skipped (logged)")
 
     def stop(self) -> None:
         self.stop_event.set()
 
     def items(self) -> list[DiagItem]:
         stats = self.replayer.stats
-        level = ERROR if self.state == "stopped" else OK
+        level = ERROR if self.state == "stopped" else (WARN if self.reader.losses else OK)
         values = [("source", "bag"), ("bag", str(self.path)), ("state", self.state),
                   ("published", str(stats.total)), ("loops", str(stats.loops)),
                   ("max_late_s", f"{stats.max_late_s:.4f}"), ("late_messages", str(stats.late_messages)),
