@@ -1,6 +1,6 @@
 """``walker-bag``: inspect, convert and repair trial bags; record and play them.
 
-    walker-bag info BAG [--json]                         topics, counts, rates, duration, trial metadata
+    walker-bag info BAG [--json] [--no-verify]           topics, counts, rates, duration, trial metadata, damage
     walker-bag export BAG -o OUT [--format csv|npz|mat] [--topics T ...]
     walker-bag import LOG.csv|LOG.mat -o BAG [--map COLUMN=TARGET[:UNIT] ...] [--start-time S]
                       [--label L#4] [--params trial_L4] [--notes TEXT] [--storage mcap|sqlite3]
@@ -25,9 +25,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from walker_sim.longrun import INTERRUPTED
+from walker_sim.longrun import run_cli
 
-from .bags.reader import BagError, open_bag
+# the bag readers (numpy, mcap, sqlite back-ends) are imported where they are used: --help stays cheap
 
 
 def _fmt_time(ns: int) -> str:
@@ -44,6 +44,7 @@ def _size(paths: list[Path]) -> int:
 def _open(args: argparse.Namespace) -> Any:
     """open_bag with a progress bar for the scan of a damaged (unindexed) file."""
     from .bags.progress import Progress
+    from .bags.reader import open_bag
     bar = Progress("scanning", 1.0, enabled=getattr(args, "progress", None), force=bool(getattr(args, "progress", None)))
     try:
         return open_bag(args.bag, progress=lambda done, total: bar.update(done / max(total, 1)))
@@ -60,7 +61,8 @@ def _verify(bag: Any, args: argparse.Namespace) -> None:
 
 def cmd_info(args: argparse.Namespace) -> int:
     with _open(args) as bag:
-        _verify(bag, args)
+        if not args.no_verify:
+            _verify(bag, args)
         if args.json:
             print(json.dumps(bag.summary(), indent=2, sort_keys=True, default=str))
             return 0
@@ -72,7 +74,8 @@ def cmd_info(args: argparse.Namespace) -> int:
             print(f"duration:  {dur:.3f} s   ({_fmt_time(bag.start_ns)} .. {_fmt_time(bag.end_ns)})")
         else:
             print("duration:  0 s (no messages)")
-        print(f"messages:  {bag.message_count}" + ("" if not bag.losses else
+        print(f"messages:  {bag.message_count}" + ("   (--no-verify: as the summary claims)" if args.no_verify else "")
+              + ("" if not bag.losses else
                                                     f"   (lost: {bag.messages_lost if bag.messages_lost is not None else 'an unknown number'}"
                                                     f" in {len(bag.losses)} damaged span(s), listed below)"))
         meta = bag.trial_metadata()
@@ -209,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="topics, counts, rates, duration, trial metadata")
     p.add_argument("bag")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--no-verify", action="store_true",
+                   help="do not read every chunk first (fast on long bags; the counts are then the summary's, "
+                        "damage inside chunks is not found)")
     progress_opts(p)
     p = sub.add_parser("export", help="topics to CSV, .npz or MATLAB .mat")
     p.add_argument("bag")
@@ -264,6 +270,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING,
                         format="walker-bag: warning: %(message)s")
+    # Ctrl-C: one line and exit 130, no traceback (walker_sim.longrun, as every long command)
+    return run_cli(f"walker-bag {args.command}", lambda interrupt: _run(args, ros_args), polls=False)
+
+
+def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
+    from .bags.reader import BagError
     try:
         if args.command == "play":
             return cmd_play(args, ros_args)
@@ -276,9 +288,6 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError) as exc:
         print(f"walker-bag {args.command}: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"walker-bag {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
-        return INTERRUPTED
 
 
 if __name__ == "__main__":
