@@ -90,12 +90,10 @@ def contact_forces_of(samples: np.ndarray, params: WalkerParams, smooth: bool = 
 def contact_points(samples: np.ndarray, params: WalkerParams) -> np.ndarray:
     """Contact points of both feet (n, 2, 2) [m], ramp frame: hip + (c_x, -c_y) of (2.14)."""
     Q = _states(samples)
-    l, rho, delta = params.leg_length, params.foot_radius, params.foot_offset
+    p = params.as_array()
     pts = []
     for leg in range(2):
-        th = Q[:, 2 + leg]
-        cx = l * np.sin(th) - rho * np.sin(th - delta)
-        cy = l * np.cos(th) - rho * (np.cos(th - delta) - 1.0)
+        cx, cy = np.array([hc.foot_geometry(p, th) for th in Q[:, 2 + leg]]).reshape(-1, 2).T
         pts.append(np.stack([Q[:, 0] + cx, Q[:, 1] - cy], -1))
     return np.stack(pts, axis=1)
 
@@ -146,8 +144,8 @@ def rescale_state(state: np.ndarray, old: WalkerParams, new: WalkerParams, stanc
     velocities scaled by sqrt(l_new/l_old) (Froude similarity), angular rates by its inverse."""
     q = np.array(state, dtype=float)
     th = q[2 + stance]
-    depth_old = old.leg_length * math.cos(th) - old.foot_radius * (math.cos(th - old.foot_offset) - 1.0)
-    depth_new = new.leg_length * math.cos(th) - new.foot_radius * (math.cos(th - new.foot_offset) - 1.0)
+    depth_old = hc.foot_geometry(old.as_array(), th)[1]      # c_y of (2.14)
+    depth_new = hc.foot_geometry(new.as_array(), th)[1]
     q[1] += depth_new - depth_old
     s = math.sqrt(new.leg_length / old.leg_length)
     q[4:6] *= s

@@ -3,10 +3,9 @@ heel-strike Poincare map."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 from walker_sim.simulation import Simulator
 
@@ -37,8 +36,7 @@ def _mirror(q: np.ndarray) -> np.ndarray:
 
 def _foot_depth(params: WalkerParams, theta: float) -> float:
     # c_y of (2.14): depth of a foot's lowest point below the hip
-    return (params.leg_length * math.cos(theta)
-            - params.foot_radius * (math.cos(theta - params.foot_offset) - 1.0))
+    return float(hc.foot_geometry(params.as_array(), float(theta))[1])
 
 
 def model_floquet_multipliers(params: WalkerParams, state: np.ndarray, support: tuple[int, bool],
