@@ -207,6 +207,7 @@ def _cases(data, chunks, rng):
     yield "reordered chunks", lambda d: d[:a.offset] + rb + d[a.offset + len(ra):b.offset] + ra + d[b.offset + len(rb):]
 
 
+@pytest.mark.slow            # 4-7 s each on the 2-core machine (make test runs them; make test-unit does not)
 @pytest.mark.parametrize("seed", [1, 2])
 def test_fuzz_damage_is_reported_and_counts_equal_delivered(tmp_path, stream, crc_bag, seed):
     data = bytes((crc_bag / "bag.mcap").read_bytes())
@@ -234,6 +235,7 @@ def test_fuzz_damage_is_reported_and_counts_equal_delivered(tmp_path, stream, cr
 
 
 # --- batch post-processing past a bad trial ------------------------------------------------------------------
+@pytest.mark.slow            # ~10 s: a simulated trial is built
 def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys):
     """`walker-postprocess process GOOD CORRUPT BROKEN --out pp`: the tables are written for the trials that can
     be read, the damaged one is processed without its lost chunk and named, exit status 1 (some skipped)."""
@@ -263,6 +265,8 @@ def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys
         rows = list(csv.DictReader(f))
     assert len(rows) == 2
     assert (tmp_path / "pp" / "selection.yaml").is_file()
+    from walker_analysis.stability.seed import seed_from_bag     # stability seeding reads the damaged bag too
+    assert seed_from_bag(corrupt).params.name == seed_from_bag(good).params.name
 
 
 def test_daq_bag_source_plays_a_damaged_bag_and_says_what_was_lost(tmp_path, crc_bag):
