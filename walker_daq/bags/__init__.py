@@ -1,14 +1,14 @@
 """Trials as rosbag2 bags: record, replay, inspect, convert, repair (written with ``rosbags``; no ROS here).
 
 * :mod:`.writer` -- :class:`BagWriter`: crash-safe mcap/sqlite3 writer (periodic flush, disk-full handling)
-* :mod:`.reader` -- :func:`open_bag` / :class:`BagReader`: any rosbag2 bag, damaged ones up to the damage;
-  one back-end per storage: :mod:`.storage_rosbags` (well-formed bags), :mod:`.storage_mcap` (unclosed or
-  truncated mcap, through :mod:`.mcap_scan`), :mod:`.storage_sqlite3` (sqlite3 read directly); the common
-  types in :mod:`.storage`
+* :mod:`.reader` -- :func:`open_bag` / :class:`BagReader`: any rosbag2 bag; damage is skipped and reported;
+  one back-end per storage: :mod:`.storage_mcap` (every mcap file, closed or not: verified chunks through
+  :mod:`.mcap_scan`), :mod:`.storage_rosbags` (well-formed sqlite3 bags), :mod:`.storage_sqlite3` (sqlite3
+  read directly); the common types in :mod:`.storage`
 * :mod:`.recording` -- :class:`RecordingSession`: what the recorder does with each message (stamps, time
   base, loss counting, spans, metadata adoption), without ROS
 * :mod:`.replay` -- :class:`BagReplayer`: paced playback engine (rate, loop, offset, duration, pause, /clock)
-* :mod:`.repair` -- :func:`repair_bag`: rebuild the mcap summary / metadata.yaml of an unclosed bag
+* :mod:`.repair` -- :func:`repair_bag`: salvage around damage, rebuild the mcap summary / metadata.yaml
 * :mod:`.convert` -- export to CSV/npz/mat, import of legacy CSV/mat logs
 * :mod:`.metadata` -- :class:`TrialMetadata`, the self-description of a trial
 * :mod:`.typestore` -- ROS 2 Kilted + walker_msgs rosbags typestore

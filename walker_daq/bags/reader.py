@@ -5,14 +5,15 @@
 ...     for m in bag.messages(["walker/encoders"]):          # time order; raw CDR bytes
 ...         js = bag.decode(m)                                 # rosbags message object
 
-Well-formed bags are read with ``rosbags`` (every rosbag2 variant it supports: mcap, sqlite3, split
-files, compression; :mod:`.storage_rosbags`). A bag that ``rosbags`` refuses because its writer never
-closed it (no ``metadata.yaml``, an mcap file without summary/footer, a truncated tail) is read with the
-tolerant scanner of :mod:`walker_daq.bags.mcap_scan` (:mod:`.storage_mcap`; sqlite3: directly,
-:mod:`.storage_sqlite3`): everything up to the damage is read, and :attr:`BagReader.warnings` (also
-logged) says what was skipped. ``walker-bag repair`` makes such a bag well-formed for every tool. This
-module picks the back-end and holds what is the same for all of them (selection, decoding, the trial
-metadata, spans, the summary).
+Every mcap file, closed or not, is read by :mod:`.storage_mcap`: through its summary when that is usable,
+else by scanning its data section; each chunk is verified when it is read (CRC, framing, index), a damaged
+one is skipped and reported (:attr:`BagReader.losses`, :attr:`BagReader.warnings`, the log,
+:attr:`BagReader.on_loss`) and the rest read. :meth:`BagReader.verify` reads every chunk once: afterwards
+the counts are what :meth:`BagReader.messages` delivers. sqlite3 bags are read with ``rosbags``
+(:mod:`.storage_rosbags`) or, without a usable ``metadata.yaml``, directly (:mod:`.storage_sqlite3`).
+``walker-bag repair`` makes a damaged or unclosed bag well-formed for every tool. This module picks the
+back-end and holds what is the same for all of them (selection, decoding, the trial metadata, spans, the
+summary, integrity).
 
 Errors are :class:`BagError` with the file and the problem in the message.
 """
