@@ -270,7 +270,7 @@ def test_oracle_outcomes(cycles):
     cyc = cycles[1]
     on_cycle = P.evaluate_offset(cyc, 0.0, 0.0)
     assert on_cycle.outcome == "stable" and on_cycle.step == 1 and on_cycle.distance < 1e-6
-    small = P.evaluate_offset(cyc, 0.02, 0.1)
+    small = P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(early_decision=False))   # full length
     assert small.stable and small.step > 1 and small.distance <= 1e-3
     fell = P.evaluate_offset(cyc, 0.3, 2.0)
     assert fell.outcome == "fell" and fell.message.startswith(f"fell at step {fell.step}")

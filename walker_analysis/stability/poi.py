@@ -124,8 +124,23 @@ class Crossing:
     row: np.ndarray             # SAMPLE_COLUMNS row interpolated onto the section
 
 
+def _lagrange_weights(t: np.ndarray, tc: float) -> np.ndarray:
+    """Weights w with p(tc) = w @ values for the polynomial through (t_j, values_j) (degree len(t) - 1)."""
+    w = np.ones(len(t))
+    for j in range(len(t)):
+        for m in range(len(t)):
+            if m != j:
+                w[j] *= (tc - t[m]) / (t[j] - t[m])
+    return w
+
+
 def find_crossings(samples: np.ndarray, event: int, after: float = -math.inf) -> list[Crossing]:
-    """Crossings of event E_k, located by cubic (4-sample Lagrange) interpolation of the samples."""
+    """Crossings of event E_k, located by cubic (4-sample Lagrange) interpolation of the samples.
+
+    The event function's interpolating cubic is solved on the sample interval where it changes sign (Brent's
+    method to 1e-15 s), then every column is interpolated there with the same Lagrange weights (one small
+    matrix product instead of a polynomial fit per column: the evaluation's hot path, issue 14)."""
+    from scipy.optimize import brentq
     if len(samples) < 4:
         return []
     _, _, direction = EVENTS[event]
@@ -140,21 +155,18 @@ def find_crossings(samples: np.ndarray, event: int, after: float = -math.inf) ->
         window = samples[j0:j0 + 4]
         if np.any(window[:, _STANCE] != samples[i, _STANCE]) or np.any(window[:, _DOUBLE] != window[0, _DOUBLE]):
             j0, window = i, samples[i:i + 2]          # next to a support change: linear
-        t = window[:, _T]
+        t = window[:, _T] - window[0, _T]
         gw = g[j0:j0 + len(window)]
-        # root of the interpolated event function on [t_i, t_i+1], then every column at that time
-        poly = np.polynomial.Polynomial.fit(t - t[0], gw, len(window) - 1)
-        roots = [r.real for r in poly.roots() if abs(r.imag) < 1e-12
-                 and samples[i, _T] - t[0] - 1e-12 <= r.real <= samples[i + 1, _T] - t[0] + 1e-12]
-        dt = samples[i + 1, _T] - samples[i, _T]
-        tc = (roots[0] + t[0]) if roots else samples[i, _T] - g[i] * dt / (g[i + 1] - g[i])
-        if tc <= after:
+        a, b = samples[i, _T] - window[0, _T], samples[i + 1, _T] - window[0, _T]
+        if g[i + 1] == 0.0:
+            tc = float(b)
+        else:
+            tc = float(brentq(lambda s: float(_lagrange_weights(t, s) @ gw), a, b, xtol=1e-15))
+        if tc + window[0, _T] <= after:
             continue
-        row = np.empty(samples.shape[1])
-        for col in range(samples.shape[1]):
-            row[col] = np.polynomial.Polynomial.fit(t - t[0], window[:, col], len(window) - 1)(tc - t[0])
-        row[_T], row[_STANCE], row[_DOUBLE] = tc, samples[i, _STANCE], samples[i, _DOUBLE]
-        out.append(Crossing(float(tc), int(samples[i, _STANCE]), row))
+        row = _lagrange_weights(t, tc) @ window
+        row[_T], row[_STANCE], row[_DOUBLE] = tc + window[0, _T], samples[i, _STANCE], samples[i, _DOUBLE]
+        out.append(Crossing(float(row[_T]), int(samples[i, _STANCE]), row))
     return out
 
 
@@ -171,6 +183,7 @@ class CycleAtPOI:
     section_states: dict[int, np.ndarray]   # swing leg (0/1) -> role state (9,) on the section
     step_period: float                      # s
     drift: float                            # max change of the section state over the last two strides
+    contraction: "ContractionRegion | None" = None   # early stable decision (issue 14), see contraction_region
 
     def to_dict(self) -> dict[str, Any]:
         return {"poi": self.poi.index, "state": self.state.tolist(), "stance": self.stance,
@@ -216,6 +229,8 @@ class EvaluationLimits:
     wall_time: float = 10.0          # wall-time limit, s
     sample_dt: float = 5e-4          # sampling for the section crossings, s
     no_crossing_steps: float = 3.0   # no crossing within this many cycle periods -> "no_crossing"
+    early_decision: bool = True      # stable as soon as the section state is inside the cycle's contraction
+    #                                  region and provably reaches `tolerance` within `max_steps` (issue 14)
 
 
 @dataclass(frozen=True)
@@ -231,6 +246,150 @@ class Outcome:
 
     def to_dict(self) -> dict[str, Any]:
         return {"outcome": self.outcome, "step": self.step, "distance": self.distance, "message": self.message}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# early decision: the contraction region of the cycle's linearised Poincare map (issue 14)
+
+#: role-state index of the quantity each event holds at 0 on its section (it is ~0 at every crossing)
+_SECTION_COORDINATE = {1: 5, 2: 1, 3: 2, 4: 5}
+
+
+@dataclass(frozen=True)
+class ContractionRegion:
+    """A neighbourhood of the cycle's section state in which the step map contracts (measured margin).
+
+    J: the one-step Poincare map's Jacobian on the section (d: the 8 free role-state deviations, the event's own
+    quantity is 0 there), J = V diag(mu) V^-1; the modal norm |d|_V = |V^-1 d|_2, in which the linear map
+    contracts by rho = max |mu| and |d|_inf <= |V|_2 |d|_V. The full map is F(d) = J d + R(d); instead of a
+    bound on R, its contraction is measured: over the consecutive section states (d_k, d_k+1) of calibration
+    trajectories, rate(e) = ``safety`` x the largest |d_k+1|_V / |d_k|_V with floor <= |d_k|_V <= e (floor: the
+    states already 10x inside the tolerance, where the ratio is the crossings' noise). ``radius``: the largest
+    sampled e with rate(e) < 1 and |V|_2 e <= ``tolerances`` x tolerance (the rates are known only along the
+    calibration trajectories; close to the cycle the linear part dominates in every direction). From |d|_V = e <= radius the deviation shrinks at least as
+    e -> rate(e) e each step (rate is nondecreasing in e and the trajectory stays in the ball), so the steps to
+    |d|_inf <= tolerance are bounded by iterating that (:meth:`steps_to_tolerance`).
+    """
+
+    free: tuple[int, ...]                  # role-state indices on the section (all but the event's quantity)
+    inverse_modes: np.ndarray              # V^-1, (8, 8) complex
+    mode_norm: float                       # |V|_2
+    multipliers: np.ndarray                # eigenvalues of J (complex)
+    levels: np.ndarray                     # e_j: sampled |d_k|_V, increasing, up to radius
+    rates: np.ndarray                      # rate(e_j), nondecreasing, < 1
+    samples: int                           # section pairs measured
+
+    @property
+    def radius(self) -> float:
+        return float(self.levels[-1]) if len(self.levels) else 0.0
+
+    def modal_norm(self, deviation: np.ndarray) -> float:
+        return float(np.linalg.norm(self.inverse_modes @ np.asarray(deviation)[list(self.free)]))
+
+    def steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int = 1000) -> int:
+        """Steps after which |d|_inf <= tolerance is guaranteed by the measured rates; > limit outside the region."""
+        e = self.modal_norm(deviation)
+        if not e <= self.radius:
+            return limit + 1
+        n = 0
+        while self.mode_norm * e > tolerance:
+            j = min(int(np.searchsorted(self.levels, e)), len(self.levels) - 1)
+            e *= float(self.rates[j])
+            n += 1
+            if n > limit:
+                return limit + 1
+        return n
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"max_multiplier": float(np.max(np.abs(self.multipliers))), "radius": self.radius,
+                "rate_at_radius": float(self.rates[-1]) if len(self.rates) else math.nan,
+                "mode_norm": self.mode_norm, "samples": self.samples}
+
+
+def _state_from_role(cycle: CycleAtPOI, deviation: np.ndarray) -> np.ndarray:
+    """The cycle's section state with a role-state deviation (y, th_sw, th_st, xd, yd, om_sw, om_st, z_sw, z_st)."""
+    q = cycle.state.copy()
+    st, sw = cycle.stance, 1 - cycle.stance
+    for k, i in enumerate((1, 2 + sw, 2 + st, 4, 5, 6 + sw, 6 + st, 8 + sw, 8 + st)):
+        q[i] += deviation[k]
+    return q
+
+
+def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int, sample_dt: float) -> list[np.ndarray]:
+    """Role-state deviations from the cycle at the first ``steps`` section crossings from ``start`` (x = 0)."""
+    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support))
+    out: list[np.ndarray] = []
+    samples = np.zeros((0, 13))
+    t, last = 0.0, 0.5 * cycle.step_period         # a crossing at the start itself is not a step
+    while len(out) < steps and sim.fell is None and t < (steps + 2) * cycle.step_period:
+        adv = sim.advance(t + 0.5 * cycle.step_period, np.arange(t, t + 0.5 * cycle.step_period, sample_dt) + sample_dt)
+        samples = np.vstack([samples[-4:], adv.samples])
+        for c in find_crossings(samples, cycle.poi.event, after=last):
+            last = c.time + 1e-9
+            ref = cycle.section_states.get(1 - c.stance, next(iter(cycle.section_states.values())))
+            out.append(_role_state(c.row, c.stance) - ref)
+        t = sim.time
+    return out[:steps]
+
+
+def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimits(), *,
+                       fd_step: float = 1e-6, calibration: int = 16, safety: float = 1.25,
+                       tolerances: float = 10.0) -> ContractionRegion | None:
+    """The cycle's contraction region (see :class:`ContractionRegion`), or None where none is established.
+
+    J by central differences of the one-step map (16 one-step simulations); the rates from the consecutive
+    section states of ``calibration`` trajectories (12 steps each) started at the POI with leg offsets from
+    (3e-4 rad, 3e-3 rad/s) to (0.095 rad, 0.95 rad/s) in directions spread round the circle. None when the gait is not
+    the same on both legs (a period-2 gait: the one-step map is not the return map), the cycle is not
+    stable (rho >= 1), or the calibration gives no usable pair.
+    """
+    states = list(cycle.section_states.values())
+    if len(states) == 2 and np.max(np.abs(states[0] - states[1])) > 1e-5:
+        return None
+    free = tuple(i for i in range(9) if i != _SECTION_COORDINATE[cycle.poi.event])
+    n = len(free)
+    jac = np.zeros((n, n))
+    for col, i in enumerate(free):
+        d = np.zeros(9)
+        d[i] = fd_step
+        plus = _section_deviations(cycle, _state_from_role(cycle, d), 1, limits.sample_dt)
+        minus = _section_deviations(cycle, _state_from_role(cycle, -d), 1, limits.sample_dt)
+        if not plus or not minus:
+            return None
+        jac[:, col] = (plus[0] - minus[0])[list(free)] / (2.0 * fd_step)
+    mu, modes = np.linalg.eig(jac)
+    rho = float(np.max(np.abs(mu)))
+    if not rho < 1.0 or np.linalg.cond(modes) > 1e8:
+        return None
+    inverse = np.linalg.inv(modes)
+
+    def modal(d: np.ndarray) -> float:
+        return float(np.linalg.norm(inverse @ d[list(free)]))
+
+    floor = 0.1 * limits.tolerance / float(np.linalg.norm(modes, 2))
+    pairs = []
+    for k in range(calibration):
+        size = 10.0 ** (-3.0 + 2.5 * k / max(1, calibration - 1))
+        phi = 2.0 * math.pi * k * 0.618034
+        start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi,
+                                size * 0.3 * math.cos(phi), size * 3.0 * math.sin(phi))
+        devs = [modal(d) for d in _section_deviations(cycle, start, 12, limits.sample_dt)]
+        pairs += [(a, b / a) for a, b in zip(devs[:-1], devs[1:]) if a >= floor]
+    if not pairs:
+        return None
+    pairs.sort()
+    levels = np.array([a for a, _ in pairs])
+    rates = safety * np.maximum.accumulate(np.array([r for _, r in pairs]))
+    inside = int(np.searchsorted(rates, 1.0))          # rates nondecreasing: the first >= 1 ends the region
+    # the rates are measured along the calibration trajectories only: the region is used only where every
+    # direction is close to the cycle too, |d|_inf <= |V|_2 |d|_V <= `tolerances` x tolerance (with the measured
+    # radius itself, up to 0.12, points that fall at step 2-3 were called stable: docs/stability_basins.md)
+    inside = min(inside, int(np.searchsorted(levels, tolerances * limits.tolerance / float(np.linalg.norm(modes, 2)),
+                                             side="right")))
+    if inside == 0:
+        return None
+    return ContractionRegion(free, inverse, float(np.linalg.norm(modes, 2)), mu, levels[:inside], rates[:inside],
+                             len(pairs))
 
 
 def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: float,
@@ -257,6 +416,14 @@ def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: flo
             distance = float(np.max(np.abs(_role_state(c.row, c.stance) - ref)))
             if distance <= limits.tolerance:
                 return Outcome("stable", steps, distance)
+            region = cycle.contraction if limits.early_decision else None
+            if region is not None:
+                more = region.steps_to_tolerance(_role_state(c.row, c.stance) - ref, limits.tolerance,
+                                                  limit=limits.max_steps - steps)
+                if steps + more <= limits.max_steps and (c.time + more * cycle.step_period) < limits.sim_time:
+                    return Outcome("stable", steps, distance,
+                                   f"inside the contraction region: within {limits.tolerance:g} by step "
+                                   f"{steps + more} at the latest")
             if steps >= limits.max_steps:
                 return Outcome("not_converged", steps, distance,
                                f"still {distance:.2e} from the cycle after {steps} steps")
@@ -280,6 +447,10 @@ class SectionOracle:
     cycle: CycleAtPOI
     limits: EvaluationLimits = EvaluationLimits()
     outcomes: Counter = field(default_factory=Counter)
+
+    def __post_init__(self) -> None:
+        if self.limits.early_decision and self.cycle.contraction is None:
+            self.cycle.contraction = contraction_region(self.cycle, self.limits)
 
     @property
     def centre(self) -> np.ndarray:
