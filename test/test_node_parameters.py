@@ -134,10 +134,9 @@ def test_parameters_dump_and_load_round_trip(which, ros_node, rclpy_context, tmp
     try:
         before = _parameters(probe, rclpy_context, target)
         first.stop()
-        for name, value in (("walker.com_distance", 0.2), ("source", "emulated"), ("max_gap", 0.2),
-                            ("data_timeout", 1000.0)):
-            if name in before:
-                assert before[name] == value                    # the configuration given is what is dumped
+        given = dict(a.split(":=", 1) for a in args[1::2] if ":=" in a and not a.startswith("__"))
+        for name, text in given.items():                    # the configuration given is what is dumped
+            assert before[name] == yaml.safe_load(text), (name, before[name], text)
         dump = tmp_path / "dump.yaml"
         dump.write_text(_dump(target, {n: v for n, v in before.items() if n != "output"}))
         extra = ["-p", f"output:={tmp_path / 'bag2'}"] if which == "record" else []
