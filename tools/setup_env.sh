@@ -14,6 +14,7 @@
 #      lib/walker_sim/sim, lib/walker_analysis/monitor) into the venv, because
 #      editable installs skip data_files
 #   6. write .venv/walker_env.sh, the file to source to use the nodes by hand
+#   7. warm the numba cache (tools/warm_numba_cache.py): compile every cache=True entry point once
 #
 # Environment: WALKER_PYTHON (interpreter for a new venv, default: python3.11, else
 # python3 if it is 3.11), WALKER_VENV (default: <repo>/.venv), WALKER_JOBS (build jobs).
@@ -32,7 +33,7 @@ FORCE=0
 for arg in "$@"; do
   case "$arg" in
     --force) FORCE=1 ;;
-    -h|--help) sed -n '2,22p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,23p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "setup_env.sh: unknown argument '$arg'" >&2; exit 2 ;;
   esac
 done
@@ -184,5 +185,18 @@ if [[ ! -f "$ENV_FILE" || "$(cat "$ENV_FILE")" != "$ENV_CONTENT" ]]; then
   printf '%s\n' "$ENV_CONTENT" >"$ENV_FILE.tmp"
   mv "$ENV_FILE.tmp" "$ENV_FILE"
   log "wrote $ENV_FILE"
+fi
+# --- 7. numba cache ------------------------------------------------------------
+# Compile every cache=True entry point once (tools/warm_numba_cache.py), so that the first trial or study
+# after setup loads machine code instead of compiling (~20 s of CPU). Skipped when the compiled sources,
+# numba and the interpreter are unchanged and the cache is there; the script itself only loads it then.
+mapfile -t NUMBA_FILES < <(cd "$ROOT" && grep -rl --include='*.py' 'njit' walker_sim walker_analysis walker_daq \
+                             | LC_ALL=C sort)
+NUMBA_KEY="$(hash_files tools/warm_numba_cache.py "${NUMBA_FILES[@]}")-$REQ_KEY"
+numba_cache_present() { [[ -n "${NUMBA_CACHE_DIR:-}" ]] || compgen -G "$ROOT/walker_sim/__pycache__/*.nbi" >/dev/null; }
+if ! stamp_ok numba_cache "$NUMBA_KEY" || ! numba_cache_present; then
+  log "warming the numba cache (compiles the simulator and the stability studies once; ~1-2 min)"
+  "$VPY" "$ROOT/tools/warm_numba_cache.py" || die "warming the numba cache failed (see above)"
+  stamp_write numba_cache "$NUMBA_KEY"
 fi
 log "ready: source $ENV_FILE"

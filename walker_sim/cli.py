@@ -12,15 +12,16 @@ import math
 import sys
 from typing import Callable, Sequence
 
-from .params import ParameterError, bundled_names, load_params
-from .impact_model import IMPACT_VARIANTS
 from .longrun import Interrupt, Progress, bounded_float, run_cli
-from .simulation import MODELS, simulate
+from .names import IMPACT_VARIANTS, MODELS
+
+# .params (numpy, yaml) and .simulation (numba, scipy) are imported where they are used: --help stays cheap
 
 MAX_DURATION = 1e7      # s of simulated time: the simulation node's bound on its duration parameter
 
 
 def _parse_state(text: str) -> list[float]:
+    from .params import ParameterError
     try:
         return [float(v) for v in text.replace(" ", "").split(",") if v != ""]
     except ValueError:
@@ -32,6 +33,8 @@ def _json_number(value: float) -> float | None:
 
 
 def _cmd_simulate(args: argparse.Namespace, interrupt: Interrupt) -> int:
+    from .params import load_params
+    from .simulation import simulate      # the physics core (numba) only when a command runs
     params = load_params(args.params)
     state = _parse_state(args.initial_state) if args.initial_state else None
     with Progress("walker simulate", args.duration, enabled=not args.quiet, force=True, delay=3.0) as bar:
@@ -55,6 +58,7 @@ def _cmd_simulate(args: argparse.Namespace, interrupt: Interrupt) -> int:
 
 
 def _cmd_params(args: argparse.Namespace, interrupt: Interrupt) -> int:
+    from .params import bundled_names, load_params
     for name in bundled_names():
         p = load_params(name)
         print(f"{name:12s} {p.label:10s} l={p.leg_length:.4f} m  b={p.com_distance:.4f} m  r_g={p.radius_of_gyration:.4f} m  "
@@ -69,6 +73,8 @@ def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20,
     thesis initial condition), as the thesis did by hand (5.2). Returns label -> summary dict; ``stop()``
     true: the trials done so far; ``done(label)`` after each trial (progress)."""
     from .continuation import continue_gait
+    from .params import load_params
+    from .simulation import simulate
     out: dict[str, dict] = {}
     l4 = load_params("trial_L4")
     for chain in (("L4", "L5", "L6"), ("L4", "L3", "L2", "L1")):
@@ -164,6 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .params import ParameterError    # after parsing: --help never loads numpy
     try:
         return run_cli(f"walker {args.command}", lambda interrupt: args.func(args, interrupt))
     except ParameterError as exc:

@@ -31,8 +31,7 @@ from numba import njit
 
 from .hunt_crossley import _B, _DELTA, _G, _GAMMA, _L, _M_HIP, _M_LEG, _RG, _RHO, foot_geometry
 
-#: impact maps of the impact model; ``thesis`` is the default
-IMPACT_VARIANTS = ("thesis", "derived", "printed")
+from .names import IMPACT_VARIANTS  # noqa: E402,F401  (impact maps; the CLIs read them without numba)
 
 
 @njit(cache=True)

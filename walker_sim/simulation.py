@@ -25,7 +25,7 @@ from .samples import SAMPLE_COLUMNS, SAMPLE_WIDTH, HeelStrike
 __all__ = ["MODELS", "SAMPLE_COLUMNS", "SAMPLE_WIDTH", "HeelStrike", "Advance", "SimulationResult", "Simulator",
            "simulate"]
 
-MODELS = ("hunt_crossley", "impact")
+from .names import MODELS  # noqa: E402  (the CLIs read it without numba)
 
 
 @dataclass

@@ -17,15 +17,14 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 from walker_sim.longrun import Interrupt, run_cli
 
-from .batch import BatchResult
-from .sections import SectionCriteria
-from .selection import SelectionError, load_selection
-from .settling import SettlingRule
-from .tables import trial_summary
+if TYPE_CHECKING:
+    from .batch import BatchResult
+# the processing modules (scipy, numba, matplotlib) are imported where they are used: building the
+# parser stays cheap (walker-postprocess --help)
 
 
 def _progress(quiet: bool):
@@ -38,6 +37,7 @@ def _progress(quiet: bool):
 
 
 def _table(batch: BatchResult) -> str:
+    from .tables import trial_summary
     lines = [f"{'trial':8s} {'b/l':>6s} {'runs':>4s} {'steps':>5s} {'period [s]':>17s} {'length [m]':>17s} "
              f"{'v_hip [m/s]':>17s}",
              f"{'':8s} {'':6s} {'':4s} {'':5s} {'mean (steps std)':>17s} {'mean (steps std)':>17s} "
@@ -69,9 +69,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--selection", type=Path, default=None,
                    help="selection file (YAML/JSON) overriding the automatic runs / dropped steps; "
                         "DIR/selection.yaml of a previous run is one")
-    p.add_argument("--settle-tolerance", type=float, default=SettlingRule.tolerance,
+    p.add_argument("--settle-tolerance", type=float, default=None,         # None: SettlingRule's
                    help="settling rule: largest step-to-step change of period and length, fraction (default 0.01)")
-    p.add_argument("--min-drop", type=int, default=SettlingRule.min_drop,
+    p.add_argument("--min-drop", type=int, default=None,
                    help="steps always dropped at each end of a run (default 2, as the thesis)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
 
@@ -104,6 +104,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace, interrupt: Interrupt) -> int:
+    from .sections import SectionCriteria
+    from .selection import SelectionError, load_selection
+    from .settling import SettlingRule
+    from .tables import trial_summary
+    if args.settle_tolerance is None:
+        args.settle_tolerance = SettlingRule.tolerance
+    if args.min_drop is None:
+        args.min_drop = SettlingRule.min_drop
     if not (0 < args.settle_tolerance < 1) or args.min_drop < 0:
         print("walker-postprocess: error: --settle-tolerance must be in (0, 1) and --min-drop >= 0", file=sys.stderr)
         return 2

@@ -20,9 +20,10 @@ import numpy as np
 
 from walker_sim.params import ParameterError, WalkerParams, basin_com_distances, load_params, params_from_mapping
 
-from . import basin as B
-from . import poi as P
 from .cli_common import pyplot, save_figure
+
+# .basin (matplotlib) and .poi (the physics core: numba) are imported where they are used, as B and P:
+# building the walker-stability parser must stay cheap
 
 STUDY = "basin"
 VERSION = 2          # 2: the edge tracer of issue 11 (reverse protocol on sharp turns, arm angle to +-resolution rad)
@@ -40,8 +41,11 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
 
 def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
                   arm_radius: float = 0.15, max_evaluations: int = 20000, wall_time_limit: float = 1800.0,
-                  limits: P.EvaluationLimits = P.EvaluationLimits()) -> dict[str, Any]:
-    """The JSON-able arguments of :func:`evaluate_basin`."""
+                  limits: P.EvaluationLimits | None = None) -> dict[str, Any]:
+    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits())."""
+    from . import poi as P
+    if limits is None:
+        limits = P.EvaluationLimits()
     return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
             "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
             "wall_time_limit": float(wall_time_limit), "limits": dataclasses.asdict(limits)}
@@ -53,6 +57,8 @@ def evaluate_basin(payload: dict) -> dict:
     cross, or an edge that is lost or runs out of evaluations/time is a typed outcome ("no_gait",
     "no_section", "edge_open" with the points found), never an exception.
     """
+    from . import basin as B
+    from . import poi as P
     wall0 = time.perf_counter()
     base = params_of(payload)
     target = base.replace(com_distance=float(payload["com_distance"]))
@@ -132,6 +138,7 @@ def _params_spec(args: argparse.Namespace) -> tuple[Any, WalkerParams]:
 
 
 def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
+    from . import poi as P
     return P.EvaluationLimits(tolerance=args.tolerance, max_steps=args.max_steps, sim_time=args.eval_sim_time,
                               wall_time=args.eval_wall_time)
 
@@ -151,6 +158,7 @@ def _summary(key: str, r: Mapping[str, Any]) -> str:
 
 
 def run_basin(args: argparse.Namespace) -> int:
+    from . import poi as P
     from .runner import write_results
     try:
         spec, params = _params_spec(args)
@@ -179,6 +187,8 @@ def run_basin(args: argparse.Namespace) -> int:
 
 def run_grid(payload: Mapping[str, Any], edge: np.ndarray, n: int) -> dict[str, Any]:
     """An n x n grid search over the edge's bounding box (+10 %), compared with the edge (figure 5.8)."""
+    from . import basin as B
+    from . import poi as P
     base = params_of(payload)
     target = base.replace(com_distance=float(payload["com_distance"]))
     poi = P.point_of_interest(int(payload["poi"]))
@@ -206,6 +216,7 @@ def sweep_tasks(spec: Any, coms: list[float], pois: list[int], args: argparse.Na
 
 
 def run_sweep(args: argparse.Namespace) -> int:
+    from . import poi as P
     from .runner import StudyRunError, StudyStoreError, run_study, write_results
     try:
         spec, params = _params_spec(args)

@@ -4,11 +4,13 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .seed import SeedError, StudySeed, seed_from_bag, seed_from_params
+if TYPE_CHECKING:
+    from .seed import StudySeed
+# .seed (the physics core: numba, scipy) is imported where it is used: building the parsers stays cheap
 
 
 def add_seed_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,6 +25,7 @@ def add_seed_arguments(p: argparse.ArgumentParser) -> None:
 
 def seed_from_args(args: argparse.Namespace) -> StudySeed:
     """The study's seed (proposed Hunt-Crossley model: the one with variational equations and contact forces)."""
+    from .seed import SeedError, seed_from_bag, seed_from_params
     if args.bag:
         if args.state:
             raise SeedError("--state goes with --params (a bag brings its own state)")

@@ -18,7 +18,6 @@ import numpy as np
 from walker_sim.params import ParameterError
 
 from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
-from .seed import SeedError
 
 
 def register(subparsers: Any) -> None:
@@ -62,6 +61,7 @@ def plot(results: list[Any], out: Any, parameter: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .seed import SeedError
     from .continuation import continue_cycle, parameter_field
     if args.model == "impact":      # the impact model's 3-D post-impact map
         from .impact_cycle_cli import run_continuation

@@ -19,7 +19,6 @@ import numpy as np
 from walker_sim.params import ParameterError
 
 from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
-from .seed import SeedError
 
 
 # --- the cycle subcommand -------------------------------------------------------------------------
@@ -76,6 +75,7 @@ def plot_cycle(cycle: Any, out: Path) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .seed import SeedError
     from .limit_cycle import CycleSettings, find_limit_cycle
     if args.model == "impact":      # the impact model's 3-D post-impact map
         from .impact_cycle_cli import run_cycle

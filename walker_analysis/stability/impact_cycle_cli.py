@@ -13,17 +13,19 @@ import csv
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from walker_sim import impact_model as im
+from walker_sim.names import IMPACT_VARIANTS
 from walker_sim.params import ParameterError
 
 from .cli_common import pyplot, save_figure, write_json
-from .seed import SeedError, StudySeed, seed_from_bag, seed_from_params
 
-# .impact_cycle is imported where it is used: registering the options must not load the studies
+if TYPE_CHECKING:
+    from .seed import StudySeed
+# .impact_cycle, .seed and walker_sim.impact_model are imported where they are used: registering the options
+# must not load the studies (numba)
 
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,13 +33,16 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="hunt_crossley", choices=("hunt_crossley", "impact"),
                    help="proposed model (default) or the impact model of 2.4 (3-D post-impact Poincare map; "
                         "--state then takes its 4 values, or 3 on the post-impact section)")
-    p.add_argument("--impact-variant", default="thesis", choices=im.IMPACT_VARIANTS,
+    p.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
                    help="impact map of the impact model (default thesis: point-mass legs in the impact)")
 
 
 def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarray]:
     """The seed and its post-impact section state z; SeedError naming the field on bad input."""
+    from walker_sim import impact_model as im
+
     from .impact_cycle import SECTION_NAMES, to_section
+    from .seed import SeedError, seed_from_bag, seed_from_params
     if args.bag:
         if args.state:
             raise SeedError("--state goes with --params (a bag brings its own state)")
@@ -84,6 +89,7 @@ def plot_multipliers(mu: np.ndarray, period: float, out: Path) -> list[Path]:
 
 
 def run_cycle(args: argparse.Namespace) -> int:
+    from .seed import SeedError
     from .impact_cycle import ImpactCycleSettings, find_impact_cycle
     settings = ImpactCycleSettings(variant=args.impact_variant, wall_time_limit=args.wall_time_limit)
     try:
@@ -119,6 +125,7 @@ def run_cycle(args: argparse.Namespace) -> int:
 
 
 def run_continuation(args: argparse.Namespace) -> int:
+    from .seed import SeedError
     from .continuation import parameter_field
     from .continuation_cli import point_printer, write_sweeps
     from .impact_cycle import ImpactCycleSettings, continue_impact_cycle

@@ -20,7 +20,6 @@ import numpy as np
 from walker_sim.params import ParameterError
 
 from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
-from .seed import SeedError
 
 
 def register(subparsers: Any) -> None:
@@ -71,6 +70,7 @@ def plot(run: Any, out: Any, reference: np.ndarray) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .seed import SeedError
     from .limit_cycle import CycleError, CycleSettings, find_limit_cycle, to_section
     from .lyapunov import THESIS_TABLE_5_4, LyapunovSettings, lyapunov_spectrum
     try:
