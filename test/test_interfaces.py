@@ -42,7 +42,8 @@ CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-replay': 'walker_daq.nodes.replay_node:main',
                    'walker-bag': 'walker_daq.bag_cli:main',
                    'walker-postprocess': 'walker_analysis.postprocess.cli:main',
-                   'walker-stability': 'walker_analysis.stability.cli:main'}
+                   'walker-stability': 'walker_analysis.stability.cli:main',
+                   'walker-foxglove': 'walker_analysis.nodes.foxglove_node:main'}
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {
