@@ -91,5 +91,5 @@ def test_postprocess_batch_stops_between_trials(tmp_path):
 
 
 def test_trials_stop_between_trials():
-    from walker_sim.cli import trial_gaits
+    from walker_sim.continuation import trial_gaits
     assert trial_gaits("hunt_crossley", stop=lambda: True) == {}

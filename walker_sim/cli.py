@@ -10,7 +10,7 @@ import argparse
 import json
 import math
 import sys
-from typing import Callable, Sequence
+from typing import Sequence
 
 from .longrun import Interrupt, Progress, bounded_float, run_cli
 from .names import IMPACT_VARIANTS, MODELS
@@ -66,55 +66,8 @@ def _cmd_params(args: argparse.Namespace, interrupt: Interrupt) -> int:
     return 0
 
 
-def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20,
-                stop: Callable[[], bool] | None = None,
-                done: Callable[[str], None] | None = None) -> dict[str, dict]:
-    """Settled gait of each validation trial L#1-L#6, reached by continuation from L#4 (= Table 5.1 with its
-    thesis initial condition), as the thesis did by hand (5.2). Returns label -> summary dict; ``stop()``
-    true: the trials done so far; ``done(label)`` after each trial (progress)."""
-    from .continuation import continue_gait
-    from .params import load_params
-    from .simulation import simulate
-    out: dict[str, dict] = {}
-    l4 = load_params("trial_L4")
-    for chain in (("L4", "L5", "L6"), ("L4", "L3", "L2", "L1")):
-        start, state, support = l4, None, None
-        for label in chain[1:]:
-            if stop is not None and stop():
-                return dict(sorted(out.items()))
-            target = load_params(f"trial_{label}")
-            result = continue_gait(start, target, model, initial_state=state, initial_support=support,
-                                   stages=8 if label in ("L1", "L6") else 4, steps_per_stage=steps,
-                                   impact_variant=impact_variant)
-            out[label] = _summarise(target, result.simulator.steps if result.simulator else [], result.fell)
-            if done is not None:
-                done(label)
-            if result.fell:
-                break
-            start, state, support = target, result.state, result.support
-    if stop is not None and stop():
-        return dict(sorted(out.items()))
-    direct = simulate(l4, model, steps * 0.6, impact_variant=impact_variant)
-    out["L4"] = _summarise(l4, direct.steps, direct.fell)
-    if done is not None:
-        done("L4")
-    return dict(sorted(out.items()))
-
-
-def _summarise(params, steps, fell) -> dict:
-    from .gait import relative_step_change
-    tail = steps[-min(len(steps), 10):]
-    row = {"b_over_l": params.com_distance / params.leg_length, "fell": fell, "steps": len(steps)}
-    for name in ("step_period", "step_length", "hip_velocity"):
-        values = [getattr(s, name) for s in tail]
-        row[name] = float(sum(values) / len(values)) if values else math.nan
-        row[name + "_std"] = float((sum((v - row[name]) ** 2 for v in values) / len(values)) ** 0.5) if values else math.nan
-    change = relative_step_change(steps)
-    row["last_relative_change"] = float(change[-1]) if len(change) else math.nan
-    return row
-
-
 def _cmd_trials(args: argparse.Namespace, interrupt: Interrupt) -> int:
+    from .continuation import trial_gaits
     models = [("hunt_crossley", "thesis")] + [("impact", v) for v in IMPACT_VARIANTS] if args.model == "all" else \
         [(args.model, args.impact_variant)]
     table = {}

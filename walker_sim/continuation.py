@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from .params import ARRAY_FIELDS, WalkerParams
-from .simulation import Simulator
+from .gait import gait_summary
+from .params import ARRAY_FIELDS, WalkerParams, load_params
+from .simulation import Simulator, simulate
 
 
 @dataclass
@@ -52,3 +54,35 @@ def continue_gait(start: WalkerParams, end: WalkerParams, model: str = "hunt_cro
                                       None, stage, f"stage {stage}/{stages}: {sim.fell}", sim)
         state, support = sim.handoff()
     return ContinuationResult(params, state, support, stages, None, sim)
+
+
+def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20,
+                stop: Callable[[], bool] | None = None,
+                done: Callable[[str], None] | None = None) -> dict[str, dict]:
+    """Settled gait of each validation trial L#1-L#6, reached by continuation from L#4 (= Table 5.1 with its
+    thesis initial condition), as the thesis did by hand (5.2). Returns label -> :func:`walker_sim.gait.gait_summary`;
+    ``stop()`` true: the trials done so far; ``done(label)`` after each trial (progress). ``walker trials``."""
+    out: dict[str, dict] = {}
+    l4 = load_params("trial_L4")
+    for chain in (("L4", "L5", "L6"), ("L4", "L3", "L2", "L1")):
+        start, state, support = l4, None, None
+        for label in chain[1:]:
+            if stop is not None and stop():
+                return dict(sorted(out.items()))
+            target = load_params(f"trial_{label}")
+            result = continue_gait(start, target, model, initial_state=state, initial_support=support,
+                                   stages=8 if label in ("L1", "L6") else 4, steps_per_stage=steps,
+                                   impact_variant=impact_variant)
+            out[label] = gait_summary(target, result.simulator.steps if result.simulator else [], result.fell)
+            if done is not None:
+                done(label)
+            if result.fell:
+                break
+            start, state, support = target, result.state, result.support
+    if stop is not None and stop():
+        return dict(sorted(out.items()))
+    direct = simulate(l4, model, steps * 0.6, impact_variant=impact_variant)
+    out["L4"] = gait_summary(l4, direct.steps, direct.fell)
+    if done is not None:
+        done("L4")
+    return dict(sorted(out.items()))

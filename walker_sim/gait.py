@@ -93,3 +93,22 @@ def relative_step_change(steps: list[StepRecord]) -> np.ndarray:
         return np.zeros(0)
     values = np.array([[s.step_period, s.step_length, s.hip_velocity] for s in steps])
     return np.max(np.abs(np.diff(values, axis=0)) / np.abs(values[1:]), axis=1)
+
+
+SUMMARY_STEPS = 10      # the settled gait is summarised over the last 10 steps
+
+
+def gait_summary(params: Any, steps: list[StepRecord], fell: str | None) -> dict[str, Any]:
+    """Settled gait of a run of ``steps`` of the walker ``params`` (a WalkerParams): b_over_l, fell, steps, and
+    step_period/_std [s], step_length/_std [m], hip_velocity/_std [m/s] as mean and (population) standard
+    deviation over the last :data:`SUMMARY_STEPS` steps (NaN without steps), last_relative_change
+    (:func:`relative_step_change` of the last step, NaN with fewer than 2 steps)."""
+    tail = steps[-min(len(steps), SUMMARY_STEPS):]
+    row: dict[str, Any] = {"b_over_l": params.com_distance / params.leg_length, "fell": fell, "steps": len(steps)}
+    for name in ("step_period", "step_length", "hip_velocity"):
+        values = [getattr(s, name) for s in tail]
+        row[name] = float(sum(values) / len(values)) if values else math.nan
+        row[name + "_std"] = float((sum((v - row[name]) ** 2 for v in values) / len(values)) ** 0.5) if values else math.nan
+    change = relative_step_change(steps)
+    row["last_relative_change"] = float(change[-1]) if len(change) else math.nan
+    return row

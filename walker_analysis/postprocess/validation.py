@@ -4,11 +4,11 @@ relative errors, each with its data as CSV.
 Model gait of a trial (its walker_params from the metadata; only b and r_g differ between L#1-L#6, Table 5.3):
 
 * a bundled validation set (trial_L1 ... trial_L6, same numbers): the gait of ``walker trials``
-  (:func:`walker_sim.cli.trial_gaits`: continuation from L#4 as the thesis did, mean and std of the last 10
+  (:func:`walker_sim.continuation.trial_gaits`: continuation from L#4 as the thesis did, mean and std of the last 10
   steps);
 * any other parameters: a direct simulation from the thesis initial condition (5.1)/(5.2); when the walker
   falls, continuation from L#4 (:func:`walker_sim.continuation.continue_gait`, 8 stages); summarised by the
-  same :func:`walker_sim.cli._summarise`.
+  same :func:`walker_sim.gait.gait_summary`.
 
 Where the impact model does not settle (thesis: L#6) the figure shows its mean +- step std, as the thesis did.
 The impact map is ``impact_variant`` (default ``thesis``: point-mass legs in the impact, with which (5.2) is on
@@ -25,6 +25,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from walker_sim.continuation import continue_gait, trial_gaits
+from walker_sim.gait import gait_summary
 from walker_sim.params import WalkerParams, load_params
 from walker_sim.simulation import Simulator, simulate
 
@@ -40,7 +42,6 @@ SETTLE_STEPS = 20
 
 @functools.lru_cache(maxsize=4)
 def _bundled_trial_gaits(model: str, impact_variant: str) -> dict[str, dict]:
-    from walker_sim.cli import trial_gaits
     return trial_gaits(model, impact_variant)
 
 
@@ -56,7 +57,6 @@ def bundled_trial_label(params: WalkerParams) -> str | None:
 def model_gait(params: WalkerParams, model: str, impact_variant: str = "thesis") -> dict[str, Any]:
     """Settled gait of ``model`` at ``params``: b_over_l, fell, steps, step_period/_std, step_length/_std,
     hip_velocity/_std (s, m, m/s; mean and std of the last 10 steps), how it was reached."""
-    from walker_sim.cli import _summarise
     label = bundled_trial_label(params)
     if label is not None:
         row = dict(_bundled_trial_gaits(model, impact_variant)[label])
@@ -64,13 +64,12 @@ def model_gait(params: WalkerParams, model: str, impact_variant: str = "thesis")
         return row
     direct = simulate(params, model, SETTLE_STEPS * 0.6, impact_variant=impact_variant)
     if direct.fell is None:
-        row = _summarise(params, direct.steps, None)
+        row = gait_summary(params, direct.steps, None)
         row["source"] = "direct simulation from (5.1)/(5.2)"
         return row
-    from walker_sim.continuation import continue_gait
     result = continue_gait(load_params("trial_L4"), params, model, stages=8, steps_per_stage=SETTLE_STEPS,
                            impact_variant=impact_variant)
-    row = _summarise(params, result.simulator.steps if result.simulator else [], result.fell)
+    row = gait_summary(params, result.simulator.steps if result.simulator else [], result.fell)
     row["source"] = "continuation from L#4 (a direct start fell)"
     return row
 
@@ -83,7 +82,6 @@ def model_kinematics(params: WalkerParams, steps: int = 4, sample_rate: float = 
     if direct.fell is None:
         samples, strikes = direct.samples, direct.heel_strikes
     else:
-        from walker_sim.continuation import continue_gait
         cont = continue_gait(load_params("trial_L4"), params, "hunt_crossley", stages=8, steps_per_stage=SETTLE_STEPS)
         if cont.fell is not None:
             raise RuntimeError(f"the proposed model does not walk at {params.name}: {cont.fell}")
