@@ -1,8 +1,11 @@
-"""What the ``walker-stability`` subcommands share: the seed options, JSON output and figure files."""
+"""What the ``walker-stability`` subcommands share: the seed options, JSON output, figure files and the
+continuation sweeps' output (both models)."""
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -68,3 +71,53 @@ def save_figure(fig: Any, out: Path, stem: str, dpi: int = 150) -> list[Path]:
         fig.savefig(path, dpi=dpi if path.suffix == ".png" else None, bbox_inches="tight")
     pyplot().close(fig)
     return paths
+
+
+# continuation sweeps: written by `continuation` for both models (impact_cycle_cli for the impact model)
+
+def point_printer(parameter: str) -> Any:
+    """A progress callback printing each continuation point on stderr."""
+    def say(pt: Any) -> None:
+        print(f"  {parameter} = {pt.value:.6g}: {pt.status}"
+              + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),
+              file=sys.stderr)
+    return say
+
+
+def write_sweeps(out: Any, header: dict[str, Any], results: list[Any], parameter: str) -> None:
+    """continuation.json (``header`` + the sweeps), continuation.csv and the figure; the summaries on stdout."""
+    write_json(out / "continuation.json", dict(header, sweeps=[r.to_dict() for r in results]))
+    with open(out / "continuation.csv", "w", newline="") as fh:
+        rows = [dict(p.to_row(), sweep=i) for i, r in enumerate(results) for p in r.points]
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    plot_continuation(results, out, parameter)
+    for r in results:
+        print(r.summary)
+
+
+def plot_continuation(results: list[Any], out: Any, parameter: str) -> None:
+    """continuation.png/.pdf: period, step length, hip velocity and max |mu| along the sweeps."""
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    for res in results:
+        pts = [p for p in res.points if p.found]
+        v = np.array([p.value for p in pts])
+        for ax, key, label in ((axes[0, 0], "period", "step period [s]"),
+                               (axes[0, 1], "step_length", "step length [m]"),
+                               (axes[1, 0], "hip_velocity", "hip velocity [m/s]"),
+                               (axes[1, 1], "max_multiplier", "max |μ| (nontrivial)")):
+            ax.plot(v, [getattr(p, key) for p in pts], "o-", ms=3, color="C0")
+            ax.set_ylabel(label)
+        for p in res.points:
+            if not p.found:
+                for ax in axes.flat:
+                    ax.axvline(p.value, color="C3", ls=":", lw=1)
+    axes[1, 1].axhline(1.0, color="k", lw=0.8)
+    for ax in axes[1]:
+        ax.set_xlabel(parameter)
+    fig.suptitle(" | ".join(r.summary.split("; ")[1] if "; " in r.summary else r.summary for r in results),
+                 fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, out, "continuation")

@@ -8,16 +8,13 @@ Writes ``continuation.json``, ``continuation.csv`` and ``continuation.png/.pdf``
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import sys
 from typing import Any
 
-import numpy as np
-
 from walker_sim.params import ParameterError
 
-from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
+from .cli_common import add_seed_arguments, point_printer, seed_from_args, write_sweeps
 
 
 def register(subparsers: Any) -> None:
@@ -33,31 +30,6 @@ def register(subparsers: Any) -> None:
     from .impact_cycle_cli import add_model_arguments
     add_model_arguments(p)
     p.set_defaults(func=run)
-
-
-def plot(results: list[Any], out: Any, parameter: str) -> None:
-    plt = pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
-    for res in results:
-        pts = [p for p in res.points if p.found]
-        v = np.array([p.value for p in pts])
-        for ax, key, label in ((axes[0, 0], "period", "step period [s]"),
-                               (axes[0, 1], "step_length", "step length [m]"),
-                               (axes[1, 0], "hip_velocity", "hip velocity [m/s]"),
-                               (axes[1, 1], "max_multiplier", "max |μ| (nontrivial)")):
-            ax.plot(v, [getattr(p, key) for p in pts], "o-", ms=3, color="C0")
-            ax.set_ylabel(label)
-        for p in res.points:
-            if not p.found:
-                for ax in axes.flat:
-                    ax.axvline(p.value, color="C3", ls=":", lw=1)
-    axes[1, 1].axhline(1.0, color="k", lw=0.8)
-    for ax in axes[1]:
-        ax.set_xlabel(parameter)
-    fig.suptitle(" | ".join(r.summary.split("; ")[1] if "; " in r.summary else r.summary for r in results),
-                 fontsize=8)
-    fig.tight_layout()
-    save_figure(fig, out, "continuation")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,25 +58,3 @@ def run(args: argparse.Namespace) -> int:
     write_sweeps(args.out, {"format": "walker_continuation/1", "seed": seed.describe(), "field": name},
                  results, args.parameter)
     return 0
-
-
-def point_printer(parameter: str) -> Any:
-    """A progress callback printing each continuation point on stderr."""
-    def say(pt: Any) -> None:
-        print(f"  {parameter} = {pt.value:.6g}: {pt.status}"
-              + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),
-              file=sys.stderr)
-    return say
-
-
-def write_sweeps(out: Any, header: dict[str, Any], results: list[Any], parameter: str) -> None:
-    """continuation.json (``header`` + the sweeps), continuation.csv and the figure; the summaries on stdout."""
-    write_json(out / "continuation.json", dict(header, sweeps=[r.to_dict() for r in results]))
-    with open(out / "continuation.csv", "w", newline="") as fh:
-        rows = [dict(p.to_row(), sweep=i) for i, r in enumerate(results) for p in r.points]
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    plot(results, out, parameter)
-    for r in results:
-        print(r.summary)

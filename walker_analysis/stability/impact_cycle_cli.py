@@ -20,7 +20,7 @@ import numpy as np
 from walker_sim.names import IMPACT_VARIANTS
 from walker_sim.params import ParameterError
 
-from .cli_common import pyplot, save_figure, write_json
+from .cli_common import point_printer, pyplot, save_figure, write_json, write_sweeps
 
 if TYPE_CHECKING:
     from .seed import StudySeed
@@ -127,7 +127,6 @@ def run_cycle(args: argparse.Namespace) -> int:
 def run_continuation(args: argparse.Namespace) -> int:
     from .seed import SeedError
     from .continuation import parameter_field
-    from .continuation_cli import point_printer, write_sweeps
     from .impact_cycle import ImpactCycleSettings, continue_impact_cycle
     settings = ImpactCycleSettings(variant=args.impact_variant, wall_time_limit=args.wall_time_limit)
     args.settle_steps = 1
