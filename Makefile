@@ -18,7 +18,7 @@ help:
 	@echo "                  WALKER_DURATION=30 WALKER_PARAMS=table5_1 WALKER_MODEL=hunt_crossley ROS_DOMAIN_ID=17"
 	@echo "make test       setup, then the test suite (tools/run_tests.sh; WALKER_PYTEST_ARGS='-n auto')"
 	@echo "make test-unit  setup, then the fast unit layer only (pytest -m unit: no DDS, nothing slow; < 1 min)"
-	@echo "make bench      setup, then python bench/bench_simulate.py"
+	@echo "make bench      setup, then bench/summary.py: one table of every bench (BENCH_ARGS=--quick: minutes)"
 	@echo "make colcon     build the repository as a colcon workspace into install/ (needs requirements-dev.txt)"
 	@echo "make clean      remove build/, install/, log/ and the set-up stamps; make distclean also removes .venv"
 	@echo "Use the nodes by hand: source $(ENV_FILE)"
@@ -37,7 +37,7 @@ test-unit: setup
 	@tools/run_tests.sh -m unit
 
 bench: setup
-	@set +u; . "$(ENV_FILE)"; set -u; python bench/bench_simulate.py
+	@set +u; . "$(ENV_FILE)"; set -u; python bench/summary.py $(BENCH_ARGS)
 
 # Lab-style build: colcon workspace = this repository (walker_testbed) + msg_defs (walker_msgs),
 # with the venv as underlay. colcon does not look for packages below a package folder, hence
