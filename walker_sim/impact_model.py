@@ -29,7 +29,13 @@ import math
 import numpy as np
 from numba import njit
 
-from .hunt_crossley import _B, _DELTA, _G, _GAMMA, _L, _M_HIP, _M_LEG, _RG, _RHO, foot_geometry
+from .hunt_crossley import foot_geometry
+from .params import P
+
+# packed parameter indices (params.P) as module constants: numba compiles them in
+_L, _RHO, _DELTA, _GAMMA, _M_LEG, _M_HIP, _B, _RG, _G = (P[name] for name in (
+    "leg_length", "foot_radius", "foot_offset", "ramp_angle", "leg_mass", "hip_mass", "com_distance",
+    "radius_of_gyration", "gravity"))
 
 from .names import IMPACT_VARIANTS  # noqa: E402,F401  (impact maps; the CLIs read them without numba)
 

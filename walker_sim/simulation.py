@@ -152,7 +152,7 @@ class _ImpactStepper:
     def _to_sample(self, t: float, x: np.ndarray, stance: int, roll_origin: float) -> np.ndarray:
         p = self.p
         cx, cy = hc.foot_geometry(p, x[0])
-        contact_x = roll_origin - p[hc._RHO] * x[0]
+        contact_x = roll_origin - self.params.foot_radius * x[0]
         th = np.empty(2)
         om = np.empty(2)
         th[stance], th[1 - stance] = x[0], x[1]
