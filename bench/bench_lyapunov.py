@@ -9,7 +9,7 @@ In one run, on the Table 5.1 gait:
 Goal (issue 14, goal 4): the 8450 s run in <= 8 min. Wall time is what a researcher waits; on a shared machine
 the CPU time of the process is printed next to it (what the run costs when it has a core to itself).
 Ends with one line: lyapunov_s_per_sim_s=<x> extrapolated_8450s_min=<y> cpu_extrapolated_8450s_min=<c>
-baseline_fixed_5ms_min=<b> goal_min=8 cycle_s=<z>.
+baseline_8450s_min=<b> goal_min=8 cycle_s=<z>.
 
     python bench/bench_lyapunov.py [--duration 20]
 """
@@ -81,7 +81,7 @@ def main() -> int:
           f"{capped.exponents[9]:.4g} (capped near ln(eps)/5 ms = {np.log(np.finfo(float).eps) / 0.005:.0f})")
     print(f"load average {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "load average unknown")
     print(f"lyapunov_s_per_sim_s={per:.4f} extrapolated_8450s_min={per * 8450 / 60:.2f} "
-          f"cpu_extrapolated_8450s_min={per_cpu * 8450 / 60:.2f} baseline_fixed_5ms_min={b_s / args.duration * 8450 / 60:.2f} "
+          f"cpu_extrapolated_8450s_min={per_cpu * 8450 / 60:.2f} baseline_8450s_min={b_s / args.duration * 8450 / 60:.2f} "
           f"goal_min={GOAL_MIN:g} cycle_s={cycle_s:.2f}")
     return 0
 
