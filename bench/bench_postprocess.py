@@ -2,7 +2,7 @@
 
     python bench/bench_postprocess.py [--duration 3600] [--keep DIR]
 
-Builds a trial of runs (30 s walking, 3 s carried back) with walker_analysis.postprocess.synthetic, then
+Builds a trial of runs (30 s walking, 3 s carried back) with walker_analysis.testing.synthetic, then
 measures, in the same run: the baseline = decoding every sensor message of the bag (the I/O floor), the
 loading (decode into arrays), and the whole `process` (load + sections + heel strikes + steps + Fourier fit +
 tables). Last line: ``duration_s=... decode_s=... process_s=... realtime_factor=...``.
@@ -20,7 +20,7 @@ from pathlib import Path
 from walker_daq import contract
 from walker_daq.bags import open_bag
 from walker_analysis.postprocess.process import process_trial
-from walker_analysis.postprocess.synthetic import Segment, make_messy_trial
+from walker_analysis.testing.synthetic import Segment, make_messy_trial
 from walker_analysis.postprocess.tables import write_trial_tables
 from walker_analysis.postprocess.trial import load_trial
 

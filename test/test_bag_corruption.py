@@ -240,7 +240,7 @@ def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys
     """`walker-postprocess process GOOD CORRUPT BROKEN --out pp`: the tables are written for the trials that can
     be read, the damaged one is processed without its lost chunk and named, exit status 1 (some skipped)."""
     from walker_analysis.postprocess import cli
-    from walker_analysis.postprocess.synthetic import Segment, make_messy_trial
+    from walker_analysis.testing.synthetic import Segment, make_messy_trial
     good = make_messy_trial(tmp_path / "good", "trial_L4", seed=0,
                             segments=[Segment("stand", 1.5), Segment("walk", 8.0)]).path
     s = mcap_scan.read_summary(good / "good.mcap")[0]

@@ -1,6 +1,6 @@
 """Offline post-processing (thesis 3.6) and model validation (5.4) on messy simulated trials with known truth.
 
-The trial bags are made by walker_analysis.postprocess.synthetic: the proposed model through the sensor model
+The trial bags are made by walker_analysis.testing.synthetic: the proposed model through the sensor model
 (encoder quantisation, accelerometer noise/ADC, X3M with a 1.5 deg mounting offset), with the walker placed
 standing, good runs, a run that trips and falls, a bad push that falls after one step (a run shorter than four
 steps), carried back up the ramp between runs, placed standing again.
@@ -20,7 +20,7 @@ from walker_analysis.postprocess.fourier import fourier_derivatives
 from walker_analysis.postprocess.process import process_trial
 from walker_analysis.postprocess.selection import SelectionError, TrialSelection, load_selection
 from walker_analysis.postprocess.settling import Run, SettlingRule, settle
-from walker_analysis.postprocess.synthetic import ENCODERS, INCLINOMETER, Segment, make_messy_trial
+from walker_analysis.testing.synthetic import ENCODERS, INCLINOMETER, Segment, make_messy_trial
 from walker_analysis.postprocess.tables import trial_summary
 from walker_analysis.postprocess.trial import TrialError, load_trial
 from walker_analysis.postprocess.sections import Section

@@ -1,6 +1,6 @@
 """Post-processing (thesis 3.6) of a trial recorded through the emulated rig (issue 7 test data).
 
-The bag is made by walker_analysis.postprocess.rig_synthetic: the walker model through the emulated Q8
+The bag is made by walker_analysis.testing.rig_synthetic: the walker model through the emulated Q8
 (7200-count encoders, accelerometer volts with noise through the 14-bit ADC at 40 kHz, the X3M's PWM line
 with a 1.5 deg mounting offset), the DAQ engine's conversions (counts -> rad, volt block means -> m/s^2,
 PWM decode -> rad, 1 kHz) and the DAQ node's messages, with a rig recording's metadata. Scenario: feet
@@ -17,7 +17,7 @@ import pytest
 
 from walker_daq.bags.reader import open_bag
 from walker_analysis.postprocess.process import process_trial
-from walker_analysis.postprocess.rig_synthetic import (ACCELEROMETER, DEFAULT_SCENARIO, ENCODERS, INCLINOMETER,
+from walker_analysis.testing.rig_synthetic import (ACCELEROMETER, DEFAULT_SCENARIO, ENCODERS, INCLINOMETER,
                                                        write_rig_trial)
 from walker_analysis.postprocess.trial import load_trial
 

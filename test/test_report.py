@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from walker_analysis.postprocess import cli
-from walker_analysis.postprocess.synthetic import Segment, make_messy_trial
+from walker_analysis.testing.synthetic import Segment, make_messy_trial
 
 pytestmark = pytest.mark.slow   # one validate run per trial (~25 s) and a browser
 CHROMIUM = os.environ.get("WALKER_CHROMIUM", "/usr/bin/chromium")

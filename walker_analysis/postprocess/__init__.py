@@ -8,6 +8,5 @@
 * :mod:`.process`    -- one trial end to end; :mod:`.tables` -- CSV/JSON outputs, Steps/Trial Stdv (5.4)
 * :mod:`.figures`    -- selection figure, figures 3.5, 5.4, 5.5 (matplotlib, Agg)
 * :mod:`.validation` -- both models at each trial's parameters, relative errors (5.4)
-* :mod:`.synthetic`  -- messy simulated trial bags with ground truth (tests, benchmark)
 * :mod:`.cli`        -- ``walker-postprocess process|validate``
 """

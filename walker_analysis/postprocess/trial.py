@@ -1,5 +1,5 @@
 """Loading a trial bag for post-processing (thesis 3.6 steps 1-2): sensor arrays, metadata, geometry, and the
-inclinometer calibration to the ramp normal (3.5).
+inclinometer calibration to the ramp normal (3.5); :func:`write_trial_bag` writes simulated sensor arrays as one.
 
 Times are seconds since the first sensor sample, from ``header.stamp`` (the acquisition time; the bag
 timestamp when a header stamp is zero). Every problem is a :class:`TrialError` naming the trial and what is
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -19,14 +19,17 @@ from walker_sim.gait import lead_trail_angles
 from walker_sim.params import ParameterError, WalkerParams, params_from_mapping, validate
 
 from walker_daq import contract
-from walker_daq.bags.metadata import TrialMetadata
+from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata
 from walker_daq.bags.reader import BagError, open_bag
+from walker_daq.bags.typestore import walker_typestore
+from walker_daq.bags.writer import BagWriter, default_qos
 from ..gait import WalkerGeometry, inner_leg_angle
 
 ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
 REQUIRED_TOPICS = {ENCODERS: "sensor_msgs/msg/JointState", ACCELEROMETER: "sensor_msgs/msg/Imu"}
 OPTIONAL_TOPICS = {INCLINOMETER: "walker_msgs/msg/Inclination"}
 MIN_SAMPLES = 100
+EPOCH_S = 1_700_000_000          # start of a written trial bag, s since the epoch (any fixed value)
 
 
 class TrialError(Exception):
@@ -237,3 +240,54 @@ def calibrate_inclinometer(trial: TrialData) -> InclinometerCalibration:
     if not inc.any():
         return InclinometerCalibration(0.0, (t0, t1), "no inclinometer samples in the standing section")
     return InclinometerCalibration(float(np.median(trial.incl_raw[inc]) - leg1), (t0, t1))
+
+
+def write_trial_bag(path: Path | str, times: np.ndarray, encoder_angles: np.ndarray, specific_force: np.ndarray,
+                    inclination: np.ndarray, metadata: TrialMetadata | None,
+                    topics: Sequence[str] = (ENCODERS, ACCELEROMETER, INCLINOMETER)) -> Path:
+    """Write sensor arrays (times in s from the bag start at :data:`EPOCH_S`, SI units) as a trial bag with the
+    contract's topics and ``metadata`` (none when None): what :func:`load_trial` reads. For simulated trials
+    (the measured-stability study's disturbed trials, the test data of :mod:`walker_analysis.testing`)."""
+    store = walker_typestore()
+    T = store.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    Vec3, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    JointState, Imu, Incl = T["sensor_msgs/msg/JointState"], T["sensor_msgs/msg/Imu"], T["walker_msgs/msg/Inclination"]
+    custom = {"walker_trial": metadata.to_json()} if metadata is not None else {}
+    writer = BagWriter(path, typestore=store, custom_data=custom)
+    stamps = EPOCH_S * 1_000_000_000 + np.round(np.asarray(times) * 1e9).astype(np.int64)
+    empty, not_measured, zeros9 = np.zeros(0), np.array([-1.0] + [0.0] * 8), np.zeros(9)
+    try:
+        if metadata is not None:
+            latched = default_qos(transient_local=True, depth=1)
+            writer.add_topic("/" + METADATA_TOPIC, "std_msgs/msg/String", qos=latched)
+            writer.write("/" + METADATA_TOPIC, int(stamps[0]),
+                         bytes(store.serialize_cdr(T["std_msgs/msg/String"](data=metadata.to_json()),
+                                                   "std_msgs/msg/String")))
+        types = {ENCODERS: "sensor_msgs/msg/JointState", ACCELEROMETER: "sensor_msgs/msg/Imu",
+                 INCLINOMETER: "walker_msgs/msg/Inclination"}
+        for topic in topics:
+            writer.add_topic(topic, types[topic], qos=default_qos())
+        for i, st in enumerate(stamps.tolist()):
+            stamp = Time(sec=st // 1_000_000_000, nanosec=st % 1_000_000_000)
+            if ENCODERS in topics:
+                msg = JointState(header=Header(stamp=stamp, frame_id="hip"), name=["leg1", "leg2"],
+                                 position=encoder_angles[i], velocity=empty, effort=empty)
+                writer.write(ENCODERS, st, bytes(store.serialize_cdr(msg, types[ENCODERS])))
+            if ACCELEROMETER in topics:
+                f = specific_force[i]
+                msg = Imu(header=Header(stamp=stamp, frame_id="accelerometer"),
+                          orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=not_measured,
+                          angular_velocity=Vec3(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=not_measured,
+                          linear_acceleration=Vec3(x=float(f[0]), y=float(f[1]), z=float(f[2])),
+                          linear_acceleration_covariance=zeros9)
+                writer.write(ACCELEROMETER, st, bytes(store.serialize_cdr(msg, types[ACCELEROMETER])))
+            if INCLINOMETER in topics:
+                msg = Incl(header=Header(stamp=stamp, frame_id="inclinometer"), angle=float(inclination[i]),
+                           angle_variance=0.0)
+                writer.write(INCLINOMETER, st, bytes(store.serialize_cdr(msg, types[INCLINOMETER])))
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    return Path(path)

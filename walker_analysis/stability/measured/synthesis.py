@@ -85,7 +85,7 @@ def write_disturbed_trial_bag(path: str | Path, trial: DisturbedTrial, params: W
                               simulation: dict[str, Any] | None = None) -> Path:
     """The trial's sensor readings as a trial bag with trial metadata (source: simulation)."""
     from walker_daq.bags.metadata import TrialMetadata, software_info
-    from ...postprocess.synthetic import write_trial_bag
+    from ...postprocess.trial import write_trial_bag
     out = sensor_readings(trial.rows, params, sample_rate, sensor_config)
     meta = TrialMetadata(trial_label=label, source="simulation", software=software_info(),
                          params_name=params.name, walker_params=params.to_dict(), ramp_angle=float(params.ramp_angle),

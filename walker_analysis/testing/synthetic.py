@@ -1,4 +1,6 @@
-"""Messy simulated trial bags with known ground truth, for tests and benchmarks of the post-processing.
+"""Messy simulated trial bags with known ground truth: test data for the tests and benchmarks of the
+post-processing (not used by the production code; the bags are written by
+:func:`walker_analysis.postprocess.trial.write_trial_bag`).
 
 A trial is a list of segments, as an operator makes them on the ramp (thesis 3.5):
 
@@ -31,11 +33,11 @@ from walker_sim.sensors import SensorConfig, SensorModel
 from walker_sim.simulation import SAMPLE_WIDTH, Simulator
 
 from walker_daq import contract
-from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata, software_info
-from walker_daq.bags.writer import BagWriter, default_qos
+from walker_daq.bags.metadata import TrialMetadata, software_info
+
+from ..postprocess.trial import write_trial_bag
 
 ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
-EPOCH_S = 1_700_000_000          # bag start, s since the epoch (any fixed value)
 
 
 @dataclass(frozen=True)
@@ -166,56 +168,6 @@ def build_trial_rows(params: WalkerParams, segments: Sequence[Segment], sample_r
     return rows_all, truth, spans, walk_steps
 
 
-def write_trial_bag(path: Path | str, times: np.ndarray, encoder_angles: np.ndarray, specific_force: np.ndarray,
-                    inclination: np.ndarray, metadata: TrialMetadata | None,
-                    topics: Sequence[str] = (ENCODERS, ACCELEROMETER, INCLINOMETER)) -> Path:
-    """Write sensor arrays (times in s from the bag start, SI units) as a trial bag with the contract's topics."""
-    from walker_daq.bags.typestore import walker_typestore
-    store = walker_typestore()
-    T = store.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    Vec3, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
-    JointState, Imu, Incl = T["sensor_msgs/msg/JointState"], T["sensor_msgs/msg/Imu"], T["walker_msgs/msg/Inclination"]
-    custom = {"walker_trial": metadata.to_json()} if metadata is not None else {}
-    writer = BagWriter(path, typestore=store, custom_data=custom)
-    stamps = EPOCH_S * 1_000_000_000 + np.round(np.asarray(times) * 1e9).astype(np.int64)
-    empty, not_measured, zeros9 = np.zeros(0), np.array([-1.0] + [0.0] * 8), np.zeros(9)
-    try:
-        if metadata is not None:
-            latched = default_qos(transient_local=True, depth=1)
-            writer.add_topic("/" + METADATA_TOPIC, "std_msgs/msg/String", qos=latched)
-            writer.write("/" + METADATA_TOPIC, int(stamps[0]),
-                         bytes(store.serialize_cdr(T["std_msgs/msg/String"](data=metadata.to_json()),
-                                                   "std_msgs/msg/String")))
-        types = {ENCODERS: "sensor_msgs/msg/JointState", ACCELEROMETER: "sensor_msgs/msg/Imu",
-                 INCLINOMETER: "walker_msgs/msg/Inclination"}
-        for topic in topics:
-            writer.add_topic(topic, types[topic], qos=default_qos())
-        for i, st in enumerate(stamps.tolist()):
-            stamp = Time(sec=st // 1_000_000_000, nanosec=st % 1_000_000_000)
-            if ENCODERS in topics:
-                msg = JointState(header=Header(stamp=stamp, frame_id="hip"), name=["leg1", "leg2"],
-                                 position=encoder_angles[i], velocity=empty, effort=empty)
-                writer.write(ENCODERS, st, bytes(store.serialize_cdr(msg, types[ENCODERS])))
-            if ACCELEROMETER in topics:
-                f = specific_force[i]
-                msg = Imu(header=Header(stamp=stamp, frame_id="accelerometer"),
-                          orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=not_measured,
-                          angular_velocity=Vec3(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=not_measured,
-                          linear_acceleration=Vec3(x=float(f[0]), y=float(f[1]), z=float(f[2])),
-                          linear_acceleration_covariance=zeros9)
-                writer.write(ACCELEROMETER, st, bytes(store.serialize_cdr(msg, types[ACCELEROMETER])))
-            if INCLINOMETER in topics:
-                msg = Incl(header=Header(stamp=stamp, frame_id="inclinometer"), angle=float(inclination[i]),
-                           angle_variance=0.0)
-                writer.write(INCLINOMETER, st, bytes(store.serialize_cdr(msg, types[INCLINOMETER])))
-        writer.close()
-    except BaseException:
-        writer.abort()
-        raise
-    return Path(path)
-
-
 def make_messy_trial(path: Path | str, params: str | WalkerParams = "trial_L4", *,
                      segments: Sequence[Segment] | None = None, sample_rate: float = 1000.0, seed: int = 0,
                      stand_alpha: float = math.radians(16.0), inclinometer_offset: float = math.radians(1.5),
@@ -240,7 +192,7 @@ def make_messy_trial(path: Path | str, params: str | WalkerParams = "trial_L4", 
     times = np.concatenate([r[:, 0] for r in rows_all])
     if metadata is True:
         meta = TrialMetadata(trial_label=label or p.label, source="simulation", software=software_info(),
-                             operator_notes="synthetic messy trial (walker_analysis.postprocess.synthetic)",
+                             operator_notes="synthetic messy trial (walker_analysis.testing.synthetic)",
                              simulation={"model": "hunt_crossley", "sample_rate": sample_rate, "seed": seed,
                                          "segments": [[s.kind, s.duration, s.push, s.trip_at] for s in segments]})
         meta.params_name = p.name
