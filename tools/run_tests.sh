@@ -2,7 +2,8 @@
 # Run the test suite in the pip-only ROS 2 environment (normally via `make test`).
 #   tools/run_tests.sh [extra pytest arguments]      e.g. tools/run_tests.sh -n 4 -k interfaces
 # WALKER_PYTEST_ARGS adds arguments too (e.g. `make test WALKER_PYTEST_ARGS="-n auto"`).
-# Exit status: pytest's, except that "no tests collected" (5) counts as a failure.
+# Exit status: pytest's, except that "no tests collected" (5) counts as a failure, and a broken import
+# contract (lint-imports, .importlinter) fails a run that pytest passed.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -29,5 +30,14 @@ set -e
 if [[ $rc -eq 5 ]]; then
   echo "run_tests.sh: no tests were collected: failing" >&2
   exit 1
+fi
+# The layer and no-cycle contracts of .importlinter (docs/architecture.md); a broken contract fails the run.
+set +e
+lint-imports --no-cache --config "$ROOT/.importlinter"
+lint_rc=$?
+set -e
+if [[ $lint_rc -ne 0 ]]; then
+  echo "run_tests.sh: import contracts broken (lint-imports, .importlinter): failing" >&2
+  [[ $rc -ne 0 ]] || rc=1
 fi
 exit $rc
