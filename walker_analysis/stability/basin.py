@@ -379,11 +379,18 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                 continue
             if bracket is None:
                 result.sweep_events += 1
-                bracket = _sweep_clockwise(lambda a: oracle(p + arm * _direction(a)), previous, math.pi / 32.0,
-                                           settings.resolution)
+                # no edge on the finest arm's circle: the band or tip here is narrower than the circle's pi/32
+                # steps or lies inside it (issue 14: 2 of 7 stance-leg basins at 1e-4 were lost so); the sweep
+                # again with 1/2 and 1/4 of that arm before giving up, the step taken at the arm that found it
+                for _ in range(3):
+                    bracket = _sweep_clockwise(lambda a, r=arm: oracle(p + r * _direction(a)), previous,
+                                               math.pi / 32.0, settings.resolution)
+                    if bracket is not None:
+                        break
+                    arm *= 0.5
                 if bracket is None:
                     raise BasinSearchError(f"edge lost at point {len(points)}: no edge in any direction "
-                                           f"at arm radius {arm:.3g}")
+                                           f"at arm radius {2.0 * arm:.3g} and above")
         angle = bracket.edge
         # the next search starts with an offset matched to how far this guess was off (Algorithm 1 doubles it
         # back when that was too optimistic): few evaluations where the edge is smooth
