@@ -9,14 +9,17 @@ no Python per step.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from . import hunt_crossley as hc
 from . import rodas4 as r4
 # the driver's status codes, control-vector layout and tolerances are this module's interface too
-from .rodas4 import (CTRL_DOUBLE, CTRL_H, CTRL_NREJECT, CTRL_NSTEPS, CTRL_SIZE, CTRL_STANCE, CTRL_T,  # noqa: F401
+from .rodas4 import (CTRL_DOUBLE, CTRL_H, CTRL_NREJECT, CTRL_NSTEPS, CTRL_SIZE, CTRL_STANCE, CTRL_T,
                      STATUS_FELL, STATUS_NOT_FINITE, STATUS_OK, STATUS_STEP_UNDERFLOW, default_atol)
+
+__all__ = ["advance", "default_atol", "EV_TIME", "EV_LEG", "EV_STATE", "EV_SIZE", "CTRL_T", "CTRL_H", "CTRL_STANCE",
+           "CTRL_DOUBLE", "CTRL_NSTEPS", "CTRL_NREJECT", "CTRL_SIZE", "STATUS_OK", "STATUS_FELL",
+           "STATUS_STEP_UNDERFLOW", "STATUS_NOT_FINITE"]
 
 N = hc.N_STATES
 

@@ -14,11 +14,15 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
+    from walker_sim.params import WalkerParams
 
-from walker_sim.params import ParameterError, WalkerParams, basin_com_distances, load_params, params_from_mapping
+    from . import poi as P
+# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
+# --help then costs little more than the interpreter's start-up
 
 from .cli_common import pyplot, save_figure
 
@@ -32,9 +36,11 @@ VERSION = 2          # 2: the edge tracer of issue 11 (reverse protocol on sharp
 # ---------------------------------------------------------------------------------------------------------
 # the evaluation (one basin), a module-level function for the runner
 
+
 def params_of(payload: Mapping[str, Any]) -> WalkerParams:
     """The walker the continuation starts from: ``payload["params"]``, a bundled name / YAML path or a mapping
     (the basin itself is at ``payload["com_distance"]``, see :func:`evaluate_basin`)."""
+    from walker_sim.params import load_params, params_from_mapping
     spec = payload["params"]
     return params_from_mapping(spec, spec.get("name", "custom")) if isinstance(spec, Mapping) else load_params(spec)
 
@@ -93,6 +99,7 @@ def evaluate_basin(payload: dict) -> dict:
 # ---------------------------------------------------------------------------------------------------------
 # command line
 
+
 def _common(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--params", default="table5_5", help="parameter set (bundled name or YAML; default table5_5)")
@@ -130,6 +137,7 @@ def register(subparsers: Any) -> None:
 
 
 def _params_spec(args: argparse.Namespace) -> tuple[Any, WalkerParams]:
+    from walker_sim.params import load_params
     if args.bag:
         from .seed import seed_from_bag
         params = seed_from_bag(args.bag).params
@@ -158,6 +166,8 @@ def _summary(key: str, r: Mapping[str, Any]) -> str:
 
 
 def run_basin(args: argparse.Namespace) -> int:
+    import numpy as np
+    from walker_sim.params import ParameterError
     from . import poi as P
     from .runner import write_results
     try:
@@ -187,6 +197,7 @@ def run_basin(args: argparse.Namespace) -> int:
 
 def run_grid(payload: Mapping[str, Any], edge: np.ndarray, n: int) -> dict[str, Any]:
     """An n x n grid search over the edge's bounding box (+10 %), compared with the edge (figure 5.8)."""
+    import numpy as np
     from . import basin as B
     from . import poi as P
     base = params_of(payload)
@@ -216,6 +227,7 @@ def sweep_tasks(spec: Any, coms: list[float], pois: list[int], args: argparse.Na
 
 
 def run_sweep(args: argparse.Namespace) -> int:
+    from walker_sim.params import ParameterError, basin_com_distances
     from . import poi as P
     from .runner import StudyRunError, StudyStoreError, run_study, write_results
     try:
@@ -248,12 +260,14 @@ def run_sweep(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------------------
 # figures
 
+
 def _save(fig: Any, stem: Path) -> list[Path]:
     return save_figure(fig, stem.parent, stem.name, dpi=120)
 
 
 def write_basin_figure(result: Mapping[str, Any], stem: Path, grid: Mapping[str, Any] | None = None) -> list[Path]:
     """One basin: the edge, the equilibrium point and (figure 5.8) the grid's stable/unstable points."""
+    import numpy as np
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.5))
     if grid is not None:
@@ -275,6 +289,7 @@ def write_basin_figure(result: Mapping[str, Any], stem: Path, grid: Mapping[str,
 
 def write_sweep_figures(results: Mapping[str, Mapping[str, Any]], out: Path) -> list[Path]:
     """Figures 5.9-5.16 (the BoA of each POI for every CoM) and 5.18/5.19 (areas, |offset| < pi/2)."""
+    import numpy as np
     plt = pyplot()
     written: list[Path] = []
     ok = [r for r in results.values() if r.get("outcome") in ("ok", "edge_open")]

@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
+# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
+# --help then costs little more than the interpreter's start-up
 
 if TYPE_CHECKING:
     from .seed import StudySeed
@@ -47,6 +48,7 @@ def write_json(path: Path, data: Any) -> None:
 
 
 def _json_default(obj: Any) -> Any:
+    import numpy as np
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, (np.floating, np.integer)):
@@ -75,6 +77,7 @@ def save_figure(fig: Any, out: Path, stem: str, dpi: int = 150) -> list[Path]:
 
 # continuation sweeps: written by `continuation` for both models (impact_cycle_cli for the impact model)
 
+
 def point_printer(parameter: str) -> Any:
     """A progress callback printing each continuation point on stderr."""
     def say(pt: Any) -> None:
@@ -99,6 +102,7 @@ def write_sweeps(out: Any, header: dict[str, Any], results: list[Any], parameter
 
 def plot_continuation(results: list[Any], out: Any, parameter: str) -> None:
     """continuation.png/.pdf: period, step length, hip velocity and max |mu| along the sweeps."""
+    import numpy as np
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for res in results:

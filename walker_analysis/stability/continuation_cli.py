@@ -12,7 +12,8 @@ import math
 import sys
 from typing import Any
 
-from walker_sim.params import ParameterError
+# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
+# --help then costs little more than the interpreter's start-up
 
 from .cli_common import add_seed_arguments, point_printer, seed_from_args, write_sweeps
 
@@ -33,6 +34,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from walker_sim.params import ParameterError
     from .seed import SeedError
     from .continuation import continue_cycle, parameter_field
     if args.model == "impact":      # the impact model's 3-D post-impact map

@@ -14,14 +14,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from walker_sim.params import ParameterError
+# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
+# --help then costs little more than the interpreter's start-up
 
 from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
 
-
 # --- the cycle subcommand -------------------------------------------------------------------------
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("cycle", help="limit cycle by Newton shooting + Floquet multipliers",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -39,6 +39,7 @@ def register(subparsers: Any) -> None:
 
 
 def multiplier_rows(cycle: Any) -> list[dict[str, Any]]:
+    import numpy as np
     rows = []
     for i in range(10):
         mu = cycle.floquet_multipliers[i]
@@ -51,6 +52,7 @@ def multiplier_rows(cycle: Any) -> list[dict[str, Any]]:
 
 
 def plot_cycle(cycle: Any, out: Path) -> list[Path]:
+    import numpy as np
     from .limit_cycle import nontrivial_multipliers
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4.2))
@@ -75,6 +77,7 @@ def plot_cycle(cycle: Any, out: Path) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from walker_sim.params import ParameterError
     from .seed import SeedError
     from .limit_cycle import CycleSettings, find_limit_cycle
     if args.model == "impact":      # the impact model's 3-D post-impact map

@@ -15,10 +15,12 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
+# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
+# --help then costs little more than the interpreter's start-up
 
 from walker_sim.names import IMPACT_VARIANTS
-from walker_sim.params import ParameterError
 
 from .cli_common import point_printer, pyplot, save_figure, write_json, write_sweeps
 
@@ -39,6 +41,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
 
 def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarray]:
     """The seed and its post-impact section state z; SeedError naming the field on bad input."""
+    import numpy as np
     from walker_sim import impact_model as im
 
     from .impact_cycle import SECTION_NAMES, to_section
@@ -74,6 +77,7 @@ def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarra
 
 
 def plot_multipliers(mu: np.ndarray, period: float, out: Path) -> list[Path]:
+    import numpy as np
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.6, 4.4))
     th = np.linspace(0, 2 * np.pi, 400)
@@ -89,6 +93,7 @@ def plot_multipliers(mu: np.ndarray, period: float, out: Path) -> list[Path]:
 
 
 def run_cycle(args: argparse.Namespace) -> int:
+    from walker_sim.params import ParameterError
     from .seed import SeedError
     from .impact_cycle import ImpactCycleSettings, find_impact_cycle
     settings = ImpactCycleSettings(variant=args.impact_variant, wall_time_limit=args.wall_time_limit)
@@ -125,6 +130,7 @@ def run_cycle(args: argparse.Namespace) -> int:
 
 
 def run_continuation(args: argparse.Namespace) -> int:
+    from walker_sim.params import ParameterError
     from .seed import SeedError
     from .continuation import parameter_field
     from .impact_cycle import ImpactCycleSettings, continue_impact_cycle

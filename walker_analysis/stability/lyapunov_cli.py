@@ -13,11 +13,12 @@ import argparse
 import csv
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from walker_sim.params import ParameterError
+if TYPE_CHECKING:
+    import numpy as np
+# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
+# --help then costs little more than the interpreter's start-up
 
 from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
 
@@ -39,6 +40,7 @@ def register(subparsers: Any) -> None:
 
 
 def plot(run: Any, out: Any, reference: np.ndarray) -> None:
+    import numpy as np
     plt = pyplot()
     t, lam = run.times, run.running
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -70,6 +72,8 @@ def plot(run: Any, out: Any, reference: np.ndarray) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    from walker_sim.params import ParameterError
     from .seed import SeedError
     from .limit_cycle import CycleError, CycleSettings, find_limit_cycle, to_section
     from .lyapunov import THESIS_TABLE_5_4, LyapunovSettings, lyapunov_spectrum

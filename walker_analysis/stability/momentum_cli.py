@@ -11,12 +11,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
-from walker_sim.params import ParameterError, basin_com_distances, load_params
+if TYPE_CHECKING:
+    from .runner import Task
+# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
+# --help then costs little more than the interpreter's start-up
 
 from .cli_common import pyplot, save_figure
-from .runner import StudyRunError, StudyStoreError, Task, run_study, write_results
 
 STUDY = "momentum"
 VERSION = 1
@@ -45,6 +47,8 @@ def register(subparsers: Any) -> None:
 
 
 def _tasks(args: argparse.Namespace) -> list[Task]:
+    from walker_sim.params import basin_com_distances, load_params
+    from .runner import Task
     common = {"sample_rate": args.sample_rate, "settle_steps": args.settle_steps,
               "wall_time_limit": args.wall_time_limit}
     if args.bag:
@@ -65,6 +69,8 @@ def _tasks(args: argparse.Namespace) -> list[Task]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from walker_sim.params import ParameterError
+    from .runner import StudyRunError, StudyStoreError, run_study, write_results
     from .momentum import evaluate_momentum
     from .seed import SeedError
     try:
