@@ -68,7 +68,7 @@ ROWS = (
     Row("lyapunov", "Lyapunov, 8450 s extrapolated [min]", _f("extrapolated_8450s_min", "{:.1f}", " min"),
         _f("baseline_8450s_min", "{:.1f}", " min"), "<= 8 min, Floquet within 0.5 %"),
     Row("evaluation", "one basin, figure 5.8 [s]", _f("basin_wall_s", "{:.1f}", " s"),
-        lambda v: (f"{v['evaluations']:.0f} evaluations (thesis 8043); full length "
+        lambda v: (f"{float(v['evaluations']):.0f} evaluations (thesis 8043); full length "
                    f"~{float(v['evaluations']) * float(v['full_mean_ms']) / 1e3:.0f} s (est.)"
                    if "full_mean_ms" in v else f"{v.get('evaluations', '—')} evaluations (thesis 8043)"),
         "<= 20 s at 1e-4, <= 8043 evaluations"),
@@ -141,9 +141,10 @@ def main() -> int:
         v = values[row.bench]
         try:
             fig, base = row.figure(v), row.baseline(v)
-        except (KeyError, ValueError):
+        except (KeyError, ValueError, TypeError):
             fig, base = "—", "—"
-        rows.append((row.what, fig, base, row.goal, f"{row.bench}: {status[row.bench]}"))
+        what = row.what + (" (--quick: 1e-2)" if args.quick and row.what.startswith("one basin") else "")
+        rows.append((what, fig, base, row.goal, f"{row.bench}: {status[row.bench]}"))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     print(f"load average {load0:.1f} before, {os.getloadavg()[0]:.1f} after, {os.cpu_count()} cores"
           f"{' (--quick)' if args.quick else ''}")
