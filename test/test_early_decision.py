@@ -70,3 +70,13 @@ def test_early_decision_gives_the_full_length_verdicts(cycle):
                 decided_early += early.message.startswith("inside the contraction region")
     assert decided_early > 0 and early_steps < full_steps
     assert oracle.limits.early_decision
+
+
+def test_full_length_payload_is_the_one_stored_before_the_early_decision():
+    from walker_analysis.stability.basin_cli import basin_payload, limits_of
+    full = basin_payload("table5_5", 0.1422, 1, limits=P.EvaluationLimits(early_decision=False))
+    # the pre-issue-14 payload had exactly these limit keys: its stores keep their payload hashes
+    assert set(full["limits"]) == {"tolerance", "max_steps", "sim_time", "wall_time", "sample_dt", "no_crossing_steps"}
+    assert limits_of(full).early_decision is False
+    early = basin_payload("table5_5", 0.1422, 1)
+    assert early["limits"]["early_decision"] is True and limits_of(early).early_decision is True

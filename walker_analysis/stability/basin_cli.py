@@ -48,13 +48,25 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
 def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
                   arm_radius: float = 0.15, max_evaluations: int = 20000, wall_time_limit: float = 1800.0,
                   limits: P.EvaluationLimits | None = None) -> dict[str, Any]:
-    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits())."""
+    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). A full-length
+    evaluation (``early_decision`` off) leaves that key out: its payload is the one stored before issue 14, so
+    those stores resume with ``--full-length``."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
+    limits_spec = dataclasses.asdict(limits)
+    if not limits.early_decision:
+        del limits_spec["early_decision"]
     return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
             "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
-            "wall_time_limit": float(wall_time_limit), "limits": dataclasses.asdict(limits)}
+            "wall_time_limit": float(wall_time_limit), "limits": limits_spec}
+
+
+def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
+    """The payload's evaluation limits; without an ``early_decision`` key (a payload from before issue 14) the
+    evaluation is full length, as it was then."""
+    from . import poi as P
+    return P.EvaluationLimits(**{"early_decision": False, **payload.get("limits", {})})
 
 
 def evaluate_basin(payload: dict) -> dict:
@@ -69,7 +81,7 @@ def evaluate_basin(payload: dict) -> dict:
     base = params_of(payload)
     target = base.replace(com_distance=float(payload["com_distance"]))
     poi = P.point_of_interest(int(payload["poi"]))
-    limits = P.EvaluationLimits(**payload.get("limits", {}))
+    limits = limits_of(payload)
     head = {"poi": poi.index, "com_distance": target.com_distance,
             "com_fraction": target.com_distance / target.leg_length, "poi_description": poi.description}
     try:
@@ -93,6 +105,7 @@ def evaluate_basin(payload: dict) -> dict:
             "reverse_events": edge.reverse_events, "sweep_events": edge.sweep_events,
             "backtrack_events": edge.backtrack_events,
             "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
+            "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
             "wall_s": time.perf_counter() - wall0}
 
 
@@ -113,6 +126,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-steps", type=int, default=40, help="steps before a non-converged point is unstable")
     p.add_argument("--eval-wall-time", type=float, default=10.0, help="wall-time limit of one evaluation [s]")
     p.add_argument("--eval-sim-time", type=float, default=30.0, help="simulated-time limit of one evaluation [s]")
+    p.add_argument("--full-length", action="store_true",
+                   help="no early decision: a stable verdict waits for the tolerance (as the stores before issue 14)")
     p.add_argument("--wall-time-limit", type=float, default=1800.0, help="per basin [s]")
     p.add_argument("--out", required=True, type=Path, help="output directory")
 
@@ -148,7 +163,7 @@ def _params_spec(args: argparse.Namespace) -> tuple[Any, WalkerParams]:
 def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
     from . import poi as P
     return P.EvaluationLimits(tolerance=args.tolerance, max_steps=args.max_steps, sim_time=args.eval_sim_time,
-                              wall_time=args.eval_wall_time)
+                              wall_time=args.eval_wall_time, early_decision=not args.full_length)
 
 
 def _payload(args: argparse.Namespace, spec: Any, com: float, poi: int) -> dict[str, Any]:
@@ -203,7 +218,7 @@ def run_grid(payload: Mapping[str, Any], edge: np.ndarray, n: int) -> dict[str, 
     base = params_of(payload)
     target = base.replace(com_distance=float(payload["com_distance"]))
     poi = P.point_of_interest(int(payload["poi"]))
-    limits = P.EvaluationLimits(**payload.get("limits", {}))
+    limits = limits_of(payload)
     state, support = P.gait_state(target, start=base)
     oracle = P.SectionOracle(P.cycle_at_poi(target, poi, state, support, sample_dt=limits.sample_dt), limits)
     lo, hi = edge.min(axis=0), edge.max(axis=0)
