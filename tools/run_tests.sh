@@ -22,6 +22,15 @@ export PYTHONDONTWRITEBYTECODE=1
 cd "$ROOT"
 # the report's browser test needs Chromium (Debian package); fast when it is there
 "$ROOT/tools/setup_browser.sh"
+# The layer and no-cycle contracts of .importlinter (docs/architecture.md) first, so that pytest's summary is
+# the run's last line; a broken contract fails the run.
+set +e
+lint-imports --no-cache --config "$ROOT/.importlinter"
+lint_rc=$?
+set -e
+if [[ $lint_rc -ne 0 ]]; then
+  echo "run_tests.sh: import contracts broken (lint-imports, .importlinter): failing" >&2
+fi
 # shellcheck disable=SC2086
 set +e
 python -m pytest -q test -p no:cacheprovider ${WALKER_PYTEST_ARGS:-} "$@"
@@ -31,13 +40,5 @@ if [[ $rc -eq 5 ]]; then
   echo "run_tests.sh: no tests were collected: failing" >&2
   exit 1
 fi
-# The layer and no-cycle contracts of .importlinter (docs/architecture.md); a broken contract fails the run.
-set +e
-lint-imports --no-cache --config "$ROOT/.importlinter"
-lint_rc=$?
-set -e
-if [[ $lint_rc -ne 0 ]]; then
-  echo "run_tests.sh: import contracts broken (lint-imports, .importlinter): failing" >&2
-  [[ $rc -ne 0 ]] || rc=1
-fi
+[[ $rc -ne 0 || $lint_rc -eq 0 ]] || rc=1
 exit $rc
