@@ -25,6 +25,7 @@ import numpy as np
 
 from walker_analysis.gait import WalkerGeometry, acceleration_magnitude, analyze_arrays
 from walker_analysis.gait import DetectorConfig
+from walker_daq import contract as C
 from walker_sim.params import load_params
 from walker_sim.sensors import SensorConfig, SensorModel
 from walker_sim.simulation import simulate
@@ -102,11 +103,11 @@ def live(seconds: float) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_feeder")
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    pub_enc = node.create_publisher(JointState, "walker/encoders", qos)
-    pub_acc = node.create_publisher(Imu, "walker/accelerometer", qos)
+    pub_enc = node.create_publisher(JointState, C.ENCODERS.name, qos)
+    pub_acc = node.create_publisher(Imu, C.ACCELEROMETER.name, qos)
     steps, diags = [], []
-    node.create_subscription(GaitStep, "walker/gait/steps", lambda m: steps.append(m), 100)
-    node.create_subscription(DiagnosticArray, "/diagnostics",
+    node.create_subscription(GaitStep, C.GAIT_STEPS.name, lambda m: steps.append(m), 100)
+    node.create_subscription(DiagnosticArray, C.DIAGNOSTICS.name,
                              lambda m: diags.extend(s for s in m.status if s.name == "walker_analysis: gait"), 10)
     deadline = time.monotonic() + 15
     while (pub_acc.get_subscription_count() == 0 or pub_enc.get_subscription_count() == 0) and time.monotonic() < deadline:

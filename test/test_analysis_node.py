@@ -10,6 +10,7 @@ import time
 import pytest
 
 from ros_helpers import REPO_ROOT, TopicCollector
+from walker_daq import contract as C
 
 SIM = [sys.executable, "-m", "walker_sim.nodes.sim_node"]
 ANALYSIS = [sys.executable, "-m", "walker_analysis.nodes.analysis_node"]
@@ -26,11 +27,11 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
 
     latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     collector = TopicCollector(rclpy_context, "collector_" + unique_name)
-    collector.subscribe("steps", GaitStep, "walker/gait/steps", latched)
-    collector.subscribe("summary", GaitSummary, "walker/gait/summary", latched)
-    collector.subscribe("truth", GaitStep, "walker/ground_truth/steps", latched)
-    collector.subscribe("events", TrialEvent, "walker/events", latched)
-    collector.subscribe("diag", DiagnosticArray, "/diagnostics", 10)
+    collector.subscribe("steps", GaitStep, C.GAIT_STEPS.name, latched)
+    collector.subscribe("summary", GaitSummary, C.GAIT_SUMMARY.name, latched)
+    collector.subscribe("truth", GaitStep, C.GROUND_TRUTH_STEPS.name, latched)
+    collector.subscribe("events", TrialEvent, C.EVENTS.name, latched)
+    collector.subscribe("diag", DiagnosticArray, C.DIAGNOSTICS.name, 10)
     analysis = ros_node(ANALYSIS + ["--ros-args", "-p", "params:=table5_1"], name="analysis")
     # the sim waits for the analysis node's subscriptions: it must see the trial from its first sample
     sim = ros_node(SIM + ["--ros-args", "-p", "duration:=9.0", "-p", "wait_for_subscribers:=1"], name="sim")
@@ -77,8 +78,8 @@ def test_data_stopping_is_reported(ros_node, rclpy_context, unique_name):
 
     latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     collector = TopicCollector(rclpy_context, "collector_" + unique_name)
-    collector.subscribe("steps", GaitStep, "walker/gait/steps", latched)
-    collector.subscribe("diag", DiagnosticArray, "/diagnostics", 10)
+    collector.subscribe("steps", GaitStep, C.GAIT_STEPS.name, latched)
+    collector.subscribe("diag", DiagnosticArray, C.DIAGNOSTICS.name, 10)
     analysis = ros_node(ANALYSIS + ["--ros-args", "-p", "params:=table5_1"], name="analysis")
     ros_node(SIM + ["--ros-args", "-p", "duration:=3.0", "-p", "wait_for_subscribers:=1"], name="sim")
     try:

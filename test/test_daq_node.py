@@ -27,14 +27,15 @@ import pytest
 import yaml
 
 import ros_helpers
+from walker_daq import contract as C
 from walker_daq.rig.config import load_config, load_config_dict
 
 CFG = load_config()
 FS = CFG.board.sample_rate
 D = CFG.board.decimation
 COUNT = 2 * math.pi / CFG.encoders.counts_per_rev
-SENSOR_TOPICS = {'/walker/encoders': 'sensor_msgs/msg/JointState', '/walker/accelerometer': 'sensor_msgs/msg/Imu',
-                 '/walker/inclinometer': 'walker_msgs/msg/Inclination'}
+SENSOR_TOPICS = {C.ENCODERS.bag_name: 'sensor_msgs/msg/JointState', C.ACCELEROMETER.bag_name: 'sensor_msgs/msg/Imu',
+                 C.INCLINOMETER.bag_name: 'walker_msgs/msg/Inclination'}
 START_TIMEOUT = 60.0          # s: node start-up (imports, numba cache) on a loaded 2-core machine
 
 
@@ -76,11 +77,11 @@ class Watch:
         self.executor.add_node(self.node)
         self.got = {k: [] for k in ('enc', 'imu', 'incl', 'events', 'diag')}
         prefix = '/' + ns + '/' if ns else ''
-        for key, cls, topic, qos in (('enc', JointState, prefix + 'walker/encoders', _qos()),
-                                     ('imu', Imu, prefix + 'walker/accelerometer', _qos()),
-                                     ('incl', Inclination, prefix + 'walker/inclinometer', _qos()),
-                                     ('events', TrialEvent, prefix + 'walker/events', _qos(events=True)),
-                                     ('diag', DiagnosticArray, prefix + 'diagnostics' if ns else '/diagnostics', 50)):
+        for key, cls, topic, qos in (('enc', JointState, prefix + C.ENCODERS.name, _qos()),
+                                     ('imu', Imu, prefix + C.ACCELEROMETER.name, _qos()),
+                                     ('incl', Inclination, prefix + C.INCLINOMETER.name, _qos()),
+                                     ('events', TrialEvent, prefix + C.EVENTS.name, _qos(events=True)),
+                                     ('diag', DiagnosticArray, (prefix + C.DIAGNOSTICS.name.lstrip('/')) if ns else C.DIAGNOSTICS.name, 50)):
             if key not in topics and key not in ('events', 'diag'):
                 continue                   # (fewer 1 kHz topics: this process keeps up on a loaded machine)
             self.node.create_subscription(cls, topic, lambda m, k=key: self.got[k].append((time.monotonic(), m)), qos)
@@ -136,7 +137,7 @@ def daq(ros_node, *params, console=False, name='walker_daq', ns=''):
     on the same domain id cannot mix in)."""
     cmd = (['walker-daq'] if console else [sys.executable, '-m', 'walker_daq.nodes.daq_node']) + ['--ros-args']
     if ns:
-        cmd += ['-r', '__ns:=/' + ns, '-r', '/diagnostics:=/%s/diagnostics' % ns]
+        cmd += ['-r', '__ns:=/' + ns, '-r', '%s:=/%s%s' % (C.DIAGNOSTICS.name, ns, C.DIAGNOSTICS.name)]
     for p in params:
         cmd += ['-p', p]
     return ros_node(cmd, name=name)
@@ -192,14 +193,14 @@ def test_console_scripts_and_ros2_run_executable_are_installed():
 # --------------------------------------------------------------------------- one simulated and one emulated trial
 
 _TRIAL = {}
-RELATIVE = [t.lstrip('/') for t in SENSOR_TOPICS] + ['walker/events']
+RELATIVE = [t.lstrip('/') for t in SENSOR_TOPICS] + [C.EVENTS.name]
 
 
 def _collect(watch, process, node_name, ns):
     """Graph information about a node in namespace /ns: publishers' types and QoS of the contract topics."""
     pubs = watch.publishers(node_name, '/' + ns)
     types = {t: pubs.get('/%s/%s' % (ns, t)) for t in RELATIVE}
-    types['/diagnostics'] = pubs.get('/%s/diagnostics' % ns)
+    types[C.DIAGNOSTICS.name] = pubs.get('/%s%s' % (ns, C.DIAGNOSTICS.name))
     qos = {t: watch.qos_of('/%s/%s' % (ns, t), node_name) for t in RELATIVE}
     return {'types': types, 'qos': qos, 'from': len(watch.got['enc']), 'process': process}
 
@@ -212,7 +213,7 @@ def trial(ros_node, rclpy_context, tmp_path, unique_name):
     if 'sim' not in _TRIAL:
         truth_path = tmp_path / 'truth.npz'
         runs = (('sim', 'walker_sim', lambda ns: ros_node([sys.executable, '-m', 'walker_sim.nodes.sim_node', '--ros-args',
-                                                           '-r', '__ns:=/' + ns, '-r', '/diagnostics:=/%s/diagnostics' % ns,
+                                                           '-r', '__ns:=/' + ns, '-r', '%s:=/%s%s' % (C.DIAGNOSTICS.name, ns, C.DIAGNOSTICS.name),
                                                            '-p', 'publish_ground_truth:=false'],
                                                           name='walker_sim'), 1.5),
                 ('daq', 'walker_daq', lambda ns: daq(ros_node, 'source:=emulated', f'emulated.truth_log:={truth_path}',
@@ -225,7 +226,7 @@ def trial(ros_node, rclpy_context, tmp_path, unique_name):
             process = start(ns)
             w.spin_until(lambda: len(w.got['enc']) > 50 and name in w.node.get_node_names(), START_TIMEOUT, process,
                          key + ' data')
-            w.spin_until(lambda: '/%s/walker/inclinometer' % ns in w.publishers(name, '/' + ns), 30, process,
+            w.spin_until(lambda: '/%s/%s' % (ns, C.INCLINOMETER.name) in w.publishers(name, '/' + ns), 30, process,
                          key + ' publishers')
             info = _collect(w, process, name, ns)
             w.spin_for(seconds)
@@ -257,9 +258,9 @@ def test_same_topics_types_qos_frames_and_units_as_the_simulator(trial):
         rel = topic.lstrip('/')                                       # both publish relative names
         assert sim['types'][rel] == [type_name] == dq['types'][rel], topic
         assert sim['qos'][rel] == dq['qos'][rel], topic              # reliable, volatile
-    assert sim['types']['walker/events'] == dq['types']['walker/events'] == ['walker_msgs/msg/TrialEvent']
-    assert sim['qos']['walker/events'] == dq['qos']['walker/events']     # reliable, transient local
-    assert sim['types']['/diagnostics'] == dq['types']['/diagnostics'] == ['diagnostic_msgs/msg/DiagnosticArray']
+    assert sim['types'][C.EVENTS.name] == dq['types'][C.EVENTS.name] == ['walker_msgs/msg/TrialEvent']
+    assert sim['qos'][C.EVENTS.name] == dq['qos'][C.EVENTS.name]     # reliable, transient local
+    assert sim['types'][C.DIAGNOSTICS.name] == dq['types'][C.DIAGNOSTICS.name] == ['diagnostic_msgs/msg/DiagnosticArray']
     for info in (sim, dq):
         enc, imu, incl = _sensor(info, 'enc'), _sensor(info, 'imu'), _sensor(info, 'incl')
         assert {tuple(m.name) for m in enc} == {('leg1', 'leg2')}
@@ -585,8 +586,8 @@ def test_bag_source_plays_a_recorded_trial_as_if_live(ros_node, rclpy_context, t
     recorded0 = 1_700_000_000.0
     n = 1500
     with BagWriter(bag, storage='mcap') as writer:
-        for topic, cls in (('/walker/encoders', JointState), ('/walker/accelerometer', Imu),
-                           ('/walker/inclinometer', Inclination)):
+        for topic, cls in ((C.ENCODERS.bag_name, JointState), (C.ACCELEROMETER.bag_name, Imu),
+                           (C.INCLINOMETER.bag_name, Inclination)):
             writer.add_topic(topic, cls.__module__.split('.')[0] + '/msg/' + cls.__name__)
         for k in range(n):
             t = recorded0 + k * 1e-3
@@ -598,9 +599,9 @@ def test_bag_source_plays_a_recorded_trial_as_if_live(ros_node, rclpy_context, t
             for msg in (enc, imu, incl):
                 msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
             stamp_ns = int(round(t * 1e9))
-            writer.write('/walker/encoders', stamp_ns, serialize_message(enc))
-            writer.write('/walker/accelerometer', stamp_ns, serialize_message(imu))
-            writer.write('/walker/inclinometer', stamp_ns, serialize_message(incl))
+            writer.write(C.ENCODERS.bag_name, stamp_ns, serialize_message(enc))
+            writer.write(C.ACCELEROMETER.bag_name, stamp_ns, serialize_message(imu))
+            writer.write(C.INCLINOMETER.bag_name, stamp_ns, serialize_message(incl))
     watch = Watch(rclpy_context, 'watch_bag', unique_name)
     node = daq(ros_node, 'source:=bag', f'bag:={bag}', f'calibration_file:={tmp_path / "c.yaml"}',
                'bag_wait_for_subscribers:=30.0', ns=unique_name)

@@ -23,7 +23,7 @@ def test_committed_layout_is_the_generated_one():
 def test_layout_reads_only_served_topics():
     data = json.loads(layout.LAYOUT_PATH.read_text(encoding="utf-8"))
     topics = layout.plotted_topics(data)
-    served = {layout.SCENE, layout.TF, layout.SIGNALS, layout.HEEL_STRIKES, layout.TRUE_HEEL_STRIKES}
+    served = set(contract.FOXGLOVE_CHANNELS)
     served |= {t.bag_name for t in contract.TOPICS}
     assert topics <= served, topics - served
     # the panels the issue asks for
@@ -32,7 +32,7 @@ def test_layout_reads_only_served_topics():
     per_step = [p for p in _panels(data["content"]) if p.get("config", {}).get("xAxisVal") == "custom"]
     fields = {s["value"] for p in per_step for s in p["config"]["paths"]}
     for f in ("step_period", "step_length", "hip_velocity"):
-        assert {f"/walker/gait/steps.{f}", f"/walker/ground_truth/steps.{f}"} <= fields
+        assert {f"{contract.GAIT_STEPS.bag_name}.{f}", f"{contract.GROUND_TRUTH_STEPS.bag_name}.{f}"} <= fields
 
 
 def _panels(node):

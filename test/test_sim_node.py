@@ -14,6 +14,7 @@ import time
 import pytest
 
 import ros_helpers
+from walker_daq import contract as C
 from walker_daq.contract import parse_event_detail
 
 ENCODER_STEP = 2.0 * math.pi / 7200   # rad per count at the default encoder_counts_per_rev
@@ -62,12 +63,12 @@ class _Sim:
     """
 
     TOPICS = {
-        'encoders': ('sensor_msgs.msg', 'JointState', 'walker/encoders', True),
-        'accel': ('sensor_msgs.msg', 'Imu', 'walker/accelerometer', True),
-        'incl': ('walker_msgs.msg', 'Inclination', 'walker/inclinometer', True),
-        'state': ('walker_msgs.msg', 'ModelState', 'walker/ground_truth/state', True),
-        'steps': ('walker_msgs.msg', 'GaitStep', 'walker/ground_truth/steps', False),
-        'events': ('walker_msgs.msg', 'TrialEvent', 'walker/events', False),
+        'encoders': ('sensor_msgs.msg', 'JointState', C.ENCODERS.name, True),
+        'accel': ('sensor_msgs.msg', 'Imu', C.ACCELEROMETER.name, True),
+        'incl': ('walker_msgs.msg', 'Inclination', C.INCLINOMETER.name, True),
+        'state': ('walker_msgs.msg', 'ModelState', C.GROUND_TRUTH_STATE.name, True),
+        'steps': ('walker_msgs.msg', 'GaitStep', C.GROUND_TRUTH_STEPS.name, False),
+        'events': ('walker_msgs.msg', 'TrialEvent', C.EVENTS.name, False),
     }
 
     def __init__(self, ros_node, context, ns, topics, params=(), diagnostics=False, clock=False,
@@ -77,7 +78,7 @@ class _Sim:
         from rclpy.parameter import Parameter
 
         self.ns = ns
-        remaps = ['/diagnostics:=/%s/diagnostics' % ns, '/clock:=/%s/clock' % ns] if private_globals else []
+        remaps = ['%s:=/%s%s' % (t.name, ns, t.name) for t in (C.DIAGNOSTICS, C.CLOCK)] if private_globals else []
         overrides = [Parameter('use_sim_time', Parameter.Type.BOOL, True)] if use_sim_time else None
         self.col = ros_helpers.TopicCollector(context, 'probe_' + ns, overrides, remaps)
         for key in topics:
@@ -86,10 +87,10 @@ class _Sim:
                                _qos(sensor, best_effort))
         if diagnostics:
             from diagnostic_msgs.msg import DiagnosticArray
-            self.col.subscribe('diag', DiagnosticArray, '/diagnostics', 10)
+            self.col.subscribe('diag', DiagnosticArray, C.DIAGNOSTICS.name, 10)
         if clock:
             from rosgraph_msgs.msg import Clock
-            self.col.subscribe('clock', Clock, '/clock', _qos(True, best_effort))
+            self.col.subscribe('clock', Clock, C.CLOCK.name, _qos(True, best_effort))
         self.proc = _start_sim(ros_node, ns, *params, remaps=remaps)
 
     def topic(self, rel):
@@ -219,14 +220,14 @@ def test_topics_types_frames_and_units(sim):
     # the graph: every topic of the contract, published by this node, with its type and QoS
     types = dict(s.col.node.get_topic_names_and_types())
     expected = {
-        s.topic('walker/encoders'): ('sensor_msgs/msg/JointState', DurabilityPolicy.VOLATILE),
-        s.topic('walker/accelerometer'): ('sensor_msgs/msg/Imu', DurabilityPolicy.VOLATILE),
-        s.topic('walker/inclinometer'): ('walker_msgs/msg/Inclination', DurabilityPolicy.VOLATILE),
-        s.topic('walker/ground_truth/state'): ('walker_msgs/msg/ModelState', DurabilityPolicy.VOLATILE),
-        s.topic('walker/ground_truth/steps'): ('walker_msgs/msg/GaitStep', DurabilityPolicy.TRANSIENT_LOCAL),
-        s.topic('walker/events'): ('walker_msgs/msg/TrialEvent', DurabilityPolicy.TRANSIENT_LOCAL),
-        '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', DurabilityPolicy.VOLATILE),
-        '/clock': ('rosgraph_msgs/msg/Clock', DurabilityPolicy.VOLATILE),
+        s.topic(C.ENCODERS.name): ('sensor_msgs/msg/JointState', DurabilityPolicy.VOLATILE),
+        s.topic(C.ACCELEROMETER.name): ('sensor_msgs/msg/Imu', DurabilityPolicy.VOLATILE),
+        s.topic(C.INCLINOMETER.name): ('walker_msgs/msg/Inclination', DurabilityPolicy.VOLATILE),
+        s.topic(C.GROUND_TRUTH_STATE.name): ('walker_msgs/msg/ModelState', DurabilityPolicy.VOLATILE),
+        s.topic(C.GROUND_TRUTH_STEPS.name): ('walker_msgs/msg/GaitStep', DurabilityPolicy.TRANSIENT_LOCAL),
+        s.topic(C.EVENTS.name): ('walker_msgs/msg/TrialEvent', DurabilityPolicy.TRANSIENT_LOCAL),
+        C.DIAGNOSTICS.name: ('diagnostic_msgs/msg/DiagnosticArray', DurabilityPolicy.VOLATILE),
+        C.CLOCK.name: ('rosgraph_msgs/msg/Clock', DurabilityPolicy.VOLATILE),
     }
     for topic, (type_name, durability) in expected.items():
         assert types.get(topic) == [type_name], (topic, types.get(topic))
@@ -236,7 +237,7 @@ def test_topics_types_frames_and_units(sim):
         assert pubs[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE, topic
         assert pubs[0].qos_profile.durability == durability, topic
     services = dict(s.col.node.get_service_names_and_types())
-    assert services.get(s.topic('walker/reset')) == ['walker_msgs/srv/ResetSimulation']
+    assert services.get(s.topic(C.RESET.name)) == ['walker_msgs/srv/ResetSimulation']
     assert services.get(s.topic('walker_sim/set_parameters')) == ['rcl_interfaces/srv/SetParameters']
 
     enc = _by_stamp(s.msgs('encoders'))
@@ -304,7 +305,7 @@ def test_topics_types_frames_and_units(sim):
     assert any({kv.key: kv.value for kv in st.values}.get('model') == 'hunt_crossley' for st in s.sim_status())
 
     # walker/events is transient_local: a subscriber created now still gets "started"
-    s.col.subscribe('events', TrialEvent, s.topic('walker/events'), _qos(sensor=False))
+    s.col.subscribe('events', TrialEvent, s.topic(C.EVENTS.name), _qos(sensor=False))
     s.until(lambda: 'started' in s.events(), 10.0, 'the "started" event for a late subscriber')
     started = s.event('started')
     assert started.header.frame_id == 'ramp' and 'model hunt_crossley, parameters table5_1' in started.detail
@@ -402,7 +403,7 @@ def test_as_fast_as_possible_with_clock(sim):
     # best effort: the burst of the sensor topics is not slowed down by acknowledgements
     s = sim(['encoders', 'events'], ['real_time:=false', 'duration:=%r' % duration, 'publish_ground_truth:=false'],
             clock=True, private_globals=True, use_sim_time=True, best_effort=True)
-    client = s.col.node.create_client(ResetSimulation, s.topic('walker/reset'))
+    client = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
     # The first trial (~0.3 s of wall time) may well be over before discovery has matched the
     # sensor topics; the events are transient_local. Then a reset runs the trial again, now in
     # full view.
@@ -481,7 +482,7 @@ def test_bad_input_refused_at_run_time(sim):
 
     s = sim(['encoders', 'accel', 'events'], ['duration:=60.0', 'publish_ground_truth:=false'])
     client = AsyncParameterClient(s.col.node, '/%s/walker_sim' % s.ns)
-    reset = s.col.node.create_client(ResetSimulation, s.topic('walker/reset'))
+    reset = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
     s.until(lambda: client.services_are_ready() and reset.service_is_ready() and s.count('accel') > 0, 30.0,
             'the parameter and reset services and the first samples')
 
@@ -541,7 +542,7 @@ def test_fall_idle_and_reset(sim):
     assert all(_header_t(m) <= t_fell + 1e-9 for m in s.msgs('encoders')), 'sensor data after the fall'
     assert s.proc.running()
 
-    client = s.col.node.create_client(ResetSimulation, s.topic('walker/reset'))
+    client = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
     s.until(client.service_is_ready, 10.0, 'the reset service')
     bad = s.col.wait_future(client.call_async(ResetSimulation.Request(initial_state=[1.0, 2.0, 3.0])),
                             10.0, s.proc, 'the reset response')

@@ -31,7 +31,8 @@ __all__ = [
     "GAIT_STEPS", "GAIT_SUMMARY", "TRIAL_METADATA", "DIAGNOSTICS", "CLOCK", "TOPICS", "SENSOR_TOPICS",
     "HEADER_STAMPED", "RESET", "CALIBRATE_ENCODERS", "CALIBRATE_INCLINOMETER", "MONITOR_SAVE_PNG", "SERVICES",
     "ANALYSIS_QUEUE_DEPTH", "RECORDER_QUEUE_DEPTH", "EVENT_NAMES", "by_name", "bag_name", "event_detail",
-    "parse_event_detail",
+    "parse_event_detail", "FOXGLOVE_SCENE", "FOXGLOVE_TF", "FOXGLOVE_SIGNALS", "FOXGLOVE_HEEL_STRIKES",
+    "FOXGLOVE_TRUE_HEEL_STRIKES", "FOXGLOVE_CHANNELS",
 ]
 
 RELIABLE, BEST_EFFORT = "reliable", "best_effort"
@@ -161,6 +162,16 @@ CALIBRATE_ENCODERS = Service("walker/calibrate_encoders", "std_srvs/srv/Trigger"
 CALIBRATE_INCLINOMETER = Service("walker/calibrate_inclinometer", "std_srvs/srv/Trigger", "daq")
 MONITOR_SAVE_PNG = Service("walker/monitor/save_png", "std_srvs/srv/Trigger", "monitor")
 SERVICES: tuple[Service, ...] = (RESET, CALIBRATE_ENCODERS, CALIBRATE_INCLINOMETER, MONITOR_SAVE_PNG)
+
+# Foxglove-side channel names: NOT ROS topics. The Foxglove node serves them over its WebSocket only (foxglove-sdk
+# channels, never on DDS, never in a bag); the Foxglove layout (walker_analysis.visual.layout) plots them.
+FOXGLOVE_SCENE = "/walker/foxglove/scene"                            # foxglove.SceneUpdate
+FOXGLOVE_TF = "/walker/foxglove/tf"                                  # foxglove.FrameTransforms
+FOXGLOVE_SIGNALS = "/walker/foxglove/signals"                        # JSON: alpha rad, |a| m/s^2, inclination rad
+FOXGLOVE_HEEL_STRIKES = "/walker/foxglove/heel_strikes"              # JSON, measured heel strikes
+FOXGLOVE_TRUE_HEEL_STRIKES = "/walker/foxglove/true_heel_strikes"    # JSON, true (ground-truth) heel strikes
+FOXGLOVE_CHANNELS: tuple[str, ...] = (FOXGLOVE_SCENE, FOXGLOVE_TF, FOXGLOVE_SIGNALS, FOXGLOVE_HEEL_STRIKES,
+                                      FOXGLOVE_TRUE_HEEL_STRIKES)
 
 # Trial event names (walker/events ``event``)
 EVENT_NAMES = ("started", "reset", "fell", "finished", "fault", "data_gap", "recovered", "resumed",

@@ -20,16 +20,19 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
+from walker_daq import contract as C
+
 LAYOUT_PATH = Path(__file__).resolve().parents[1] / "foxglove" / "walker_layout.json"
 
-SIGNALS = "/walker/foxglove/signals"
-HEEL_STRIKES = "/walker/foxglove/heel_strikes"
-TRUE_HEEL_STRIKES = "/walker/foxglove/true_heel_strikes"
-SCENE = "/walker/foxglove/scene"
-TF = "/walker/foxglove/tf"
-STEPS = "/walker/gait/steps"
-TRUE_STEPS = "/walker/ground_truth/steps"
-DIAGNOSTICS = "/diagnostics"
+# the Foxglove node's own channels (not ROS topics) and the contract topics the layout plots, by bag name
+SIGNALS = C.FOXGLOVE_SIGNALS
+HEEL_STRIKES = C.FOXGLOVE_HEEL_STRIKES
+TRUE_HEEL_STRIKES = C.FOXGLOVE_TRUE_HEEL_STRIKES
+SCENE = C.FOXGLOVE_SCENE
+TF = C.FOXGLOVE_TF
+STEPS = C.GAIT_STEPS.bag_name
+TRUE_STEPS = C.GROUND_TRUTH_STEPS.bag_name
+DIAGNOSTICS = C.DIAGNOSTICS.bag_name
 
 MEASURED, TRUE = "#1f77b4", "#7f3fbf"
 
