@@ -348,7 +348,7 @@ def test_unknown_message_types(tmp_path):
 def test_undecodable_bytes_name_topic_and_time(tmp_path):
     S.write_bag(tmp_path / 'bag', [(C.ENCODERS.bag_name, 'sensor_msgs/msg/JointState', 42, b'\x00\x01\x00\x00\x01')])
     with open_bag(tmp_path / 'bag') as bag:
-        with pytest.raises(BagError, match='cannot decode a sensor_msgs/msg/JointState message on /walker/encoders at 42'):
+        with pytest.raises(BagError, match='cannot decode a sensor_msgs/msg/JointState message on %s at 42' % C.ENCODERS.bag_name):
             bag.decode(next(bag.messages()))
 
 

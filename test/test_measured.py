@@ -7,6 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from walker_daq.bags.reader import open_bag
+from walker_daq import contract as C
 from walker_analysis.stability import cli
 from walker_analysis.stability.measured import (ROSENSTEIN_RELATIVE_TOLERANCE, Sections, evaluate_measured,
                                                 heel_strike_map, model_floquet_multipliers, multiplier_tolerance,
@@ -83,7 +84,7 @@ def test_simulated_trial_from_its_bag_agrees_with_the_model(simulated):
     assert r["outcome"] == "ok", r
     with open_bag(bag) as reader:                # the study really started from a bag
         meta = reader.trial_metadata()
-        assert meta.source == "simulation" and "/walker/encoders" in reader.topics
+        assert meta.source == "simulation" and C.ENCODERS.bag_name in reader.topics
     assert r["variability"]["n_steps"] >= STEPS - 3          # the live node's gait code found the steps
     m, a = r["model"], r["agreement"]
     lam, lam_measured = m["max_floquet_multiplier"], r["return_map"]["max_multiplier"]

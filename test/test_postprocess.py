@@ -21,6 +21,7 @@ from walker_analysis.postprocess.process import process_trial
 from walker_analysis.postprocess.selection import SelectionError, TrialSelection, load_selection
 from walker_analysis.postprocess.settling import Run, SettlingRule, settle
 from walker_analysis.testing.synthetic import ENCODERS, INCLINOMETER, Segment, make_messy_trial
+from walker_daq import contract as C
 from walker_analysis.postprocess.tables import trial_summary
 from walker_analysis.postprocess.trial import TrialError, load_trial
 from walker_analysis.postprocess.sections import Section
@@ -217,7 +218,7 @@ def test_process_cli_reports_bad_trials_and_keeps_the_good_ones(bags, tmp_path, 
     assert rc == 1
     lines = {line.split()[0]: line for line in text.splitlines() if line.strip()}
     assert "L#4" in lines and "SKIPPED" not in lines["L#4"]
-    assert "walker/accelerometer" in lines["NOACC"] and "missing topic" in lines["NOACC"]
+    assert C.ACCELEROMETER.name in lines["NOACC"] and "missing topic" in lines["NOACC"]
     assert "no trial metadata" in lines["no_meta"]
     assert "inconsistent" in lines["BADMETA"] and "ramp_angle" in lines["BADMETA"]
     assert "no usable section" in lines["STAND"] and "still" in lines["STAND"]
@@ -237,7 +238,7 @@ def test_process_cli_reports_bad_trials_and_keeps_the_good_ones(bags, tmp_path, 
 
 def test_load_errors_name_the_trial_and_what_is_missing(tmp_path):
     make_messy_trial(tmp_path / "enc_only", segments=[Segment("stand", 1.0)], topics=(ENCODERS,), label="ENC")
-    with pytest.raises(TrialError, match=r"trial ENC \(.*enc_only\): missing topic\(s\) walker/accelerometer"):
+    with pytest.raises(TrialError, match=r"trial ENC \(.*enc_only\): missing topic\(s\) " + C.ACCELEROMETER.name):
         load_trial(tmp_path / "enc_only")
     with pytest.raises(TrialError, match="trial nothing_here: cannot read the bag"):
         load_trial(tmp_path / "nothing_here")

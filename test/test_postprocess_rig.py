@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from walker_daq.bags.reader import open_bag
+from walker_daq import contract as C
 from walker_analysis.postprocess.process import process_trial
 from walker_analysis.testing.rig_synthetic import (ACCELEROMETER, DEFAULT_SCENARIO, ENCODERS, INCLINOMETER,
                                                        write_rig_trial)
@@ -53,7 +54,7 @@ def test_the_bag_is_a_rig_recording(rig_trial):
     assert meta.ramp_angle == pytest.approx(rig_trial.params.ramp_angle)
     assert meta.calibration["encoders"]["zero_counts"] == [0, 0]          # zeroed with the feet locked
     assert meta.calibration["inclinometer"]["method"] == "configured"     # not calibrated live
-    assert set(topics) == {ENCODERS, ACCELEROMETER, INCLINOMETER, "/walker/events", "/walker/trial_metadata"}
+    assert set(topics) == {ENCODERS, ACCELEROMETER, INCLINOMETER, C.EVENTS.bag_name, C.TRIAL_METADATA.bag_name}
     n = rig_trial.samples
     assert topics[ENCODERS] == topics[ACCELEROMETER] == topics[INCLINOMETER] == n
     assert n == pytest.approx(1000 * 28.3, abs=2)                          # 1 kHz over the whole scenario

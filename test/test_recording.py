@@ -81,7 +81,7 @@ def session(tmp_path, clock, **kwargs):
 
 def test_header_stamp_is_read_from_the_cdr_bytes():
     ts = S.store()
-    (_, _, stamp, data), = S.sensor_stream(1, t0_ns=T0 + 123_456_789, topics=['/walker/encoders'], ts=ts)
+    (_, _, stamp, data), = S.sensor_stream(1, t0_ns=T0 + 123_456_789, topics=[C.ENCODERS.bag_name], ts=ts)
     assert header_stamp_ns(data) == T0 + 123_456_789
     assert header_stamp_ns(b'\x00\x01') is None
 
@@ -94,7 +94,7 @@ def test_header_stamps_and_the_time_base_of_receive_stamped_topics(tmp_path):
     clock = FakeClock(T0 + 5 * 10**8)
     s, log, _, _ = session(tmp_path, clock)
     s.on_message(C.DIAGNOSTICS.bag_name, diag_bytes(ts))            # before the time base: pending
-    stream = S.sensor_stream(3, t0_ns=T0, topics=['/walker/encoders'], ts=ts)
+    stream = S.sensor_stream(3, t0_ns=T0, topics=[C.ENCODERS.bag_name], ts=ts)
     for topic, _, _, data in stream:
         s.on_message(topic, data)
     clock.ns += 10**9
@@ -117,7 +117,7 @@ def test_other_time_base_shifts_receive_stamped_topics(tmp_path):
     wall = T0
     clock = FakeClock(wall)
     s, log, _, _ = session(tmp_path, clock)
-    (topic, _, stamp, data), = S.sensor_stream(1, t0_ns=2 * 10**9, topics=['/walker/encoders'], ts=ts)
+    (topic, _, stamp, data), = S.sensor_stream(1, t0_ns=2 * 10**9, topics=[C.ENCODERS.bag_name], ts=ts)
     assert abs(stamp - wall) > CLOCK_SKEW_LIMIT_NS
     s.on_message(topic, data)
     clock.ns = wall + 250 * 10**6
@@ -147,7 +147,7 @@ def test_receive_mode_stamps_everything_with_the_clock(tmp_path):
     ts = S.store()
     clock = FakeClock(42 * 10**9)
     s, _, _, _ = session(tmp_path, clock, header_time_base=False)
-    (topic, _, stamp, data), = S.sensor_stream(1, t0_ns=T0, topics=['/walker/encoders'], ts=ts)
+    (topic, _, stamp, data), = S.sensor_stream(1, t0_ns=T0, topics=[C.ENCODERS.bag_name], ts=ts)
     s.on_message(topic, data)
     assert s.spans[C.ENCODERS.bag_name][:2] == [42 * 10**9, 42 * 10**9] != [stamp, stamp]
 
@@ -155,7 +155,7 @@ def test_receive_mode_stamps_everything_with_the_clock(tmp_path):
 def test_lost_messages_are_the_gaps_in_each_publishers_sequence(tmp_path):
     ts = S.store()
     s, _, _, _ = session(tmp_path, FakeClock(T0))
-    stream = S.sensor_stream(6, t0_ns=T0, topics=['/walker/encoders'], ts=ts)
+    stream = S.sensor_stream(6, t0_ns=T0, topics=[C.ENCODERS.bag_name], ts=ts)
     a, b = {'data': [1] * 16}, {'data': [2] * 16}
     # publisher a: 1 2 _ _ 5 (2 lost); publisher b: 1 2 (none lost); sequence numbers are per publisher
     for (topic, _, _, data), (gid, seq) in zip(stream, [(a, 1), (b, 1), (a, 2), (b, 2), (a, 5)]):
@@ -209,7 +209,7 @@ def test_sim_parameters_and_upstream_metadata_respect_the_operator(tmp_path):
 def test_a_storage_error_stops_recording_and_keeps_the_bag(tmp_path, monkeypatch):
     ts = S.store()
     s, log, _, failed = session(tmp_path, FakeClock(T0))
-    stream = S.sensor_stream(4, t0_ns=T0, topics=['/walker/encoders'], ts=ts)
+    stream = S.sensor_stream(4, t0_ns=T0, topics=[C.ENCODERS.bag_name], ts=ts)
     s.on_message(stream[0][0], stream[0][3])
 
     def full(*args, **kwargs):

@@ -11,6 +11,7 @@ import pytest
 
 from walker_analysis.stability import limit_cycle as lc
 from walker_analysis.stability import variational as var
+from walker_daq import contract as C
 from walker_sim import hunt_crossley as hc
 from walker_sim.params import load_params
 from walker_sim.simulation import Simulator
@@ -216,7 +217,7 @@ def test_cycle_from_a_recorded_trial_bag(tmp_path):
     meta.simulation = {"model": "hunt_crossley",
                        "initial_state": list(load_params("trial_L4").initial_state_hunt_crossley)}
     with BagWriter(tmp_path / "trial") as writer:
-        writer.add_topic("/walker/encoders", "sensor_msgs/msg/JointState")
+        writer.add_topic(C.ENCODERS.bag_name, "sensor_msgs/msg/JointState")
         writer.set_custom_data(CUSTOM_DATA_KEY, meta.to_json())
     assert main(["cycle", "--bag", str(tmp_path / "trial"), "--rtol", "1e-8", "--out", str(tmp_path / "out")]) == 0
     data = json.loads((tmp_path / "out" / "cycle.json").read_text())

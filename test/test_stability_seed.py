@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from walker_daq import contract as C
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata
 from walker_daq.bags.writer import BagWriter
 from walker_analysis.stability.seed import SeedError, seed_from_bag, seed_from_params, settle
@@ -12,7 +13,7 @@ from walker_sim.params import load_params
 
 def _trial_bag(path, meta: TrialMetadata | None):
     with BagWriter(path) as writer:
-        writer.add_topic('/walker/encoders', 'sensor_msgs/msg/JointState')
+        writer.add_topic(C.ENCODERS.bag_name, 'sensor_msgs/msg/JointState')
         if meta is not None:
             writer.set_custom_data(CUSTOM_DATA_KEY, meta.to_json())
     return path
