@@ -25,6 +25,8 @@ import pytest
 websockets = pytest.importorskip("websockets")
 pytest.importorskip("foxglove")
 
+from walker_daq import contract as C  # noqa: E402
+
 FOXGLOVE = [sys.executable, "-m", "walker_analysis.nodes.foxglove_node"]
 SIM = [str(Path(sys.executable).with_name("walker-sim"))]
 SETTLED_PERIOD = 0.49075     # s, settled gait of table5_1 from (5.1) (docs/physics.md)
@@ -115,7 +117,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     url = _server_url(fox)
     # a second view as on the rig: encoders + inclinometer only (what a replayed rig bag carries)
     rig = ros_node(FOXGLOVE + ["--ros-args", "-p", "port:=0", "-p", "params:=table5_1", "-p", "scene_rate:=20.0",
-                               "-p", "topics:=[walker/encoders,walker/inclinometer]"], name="foxglove_rig")
+                               "-p", f"topics:=[{C.ENCODERS.name},{C.INCLINOMETER.name}]"], name="foxglove_rig")
     rig_url = _server_url(rig)
     sim = ros_node(SIM + ["--ros-args", "-p", "params:=table5_1", "-p", "duration:=10.0", "-p", "rate_factor:=1.5",
                           "-p", "wait_for_subscribers:=1"], name="sim")
@@ -123,31 +125,31 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     async def run():
         # a first client that vanishes mid-stream (no close frame): the server must go on
         dropped = await FoxgloveClient.connect(url)
-        await dropped.pump(3.0, until=lambda: "/walker/foxglove/scene" in dropped.channels)
-        await dropped.subscribe("/walker/ground_truth/state", "/walker/foxglove/scene")
+        await dropped.pump(3.0, until=lambda: C.FOXGLOVE_SCENE in dropped.channels)
+        await dropped.subscribe(C.GROUND_TRUTH_STATE.bag_name, C.FOXGLOVE_SCENE)
         # (the simulator starts its trial once it has subscribers; a loaded machine can take a while)
-        await dropped.pump(45.0, until=lambda: dropped.count("/walker/ground_truth/state") > 50)
-        assert dropped.count("/walker/ground_truth/state") > 50, "no ground truth before the drop"
+        await dropped.pump(45.0, until=lambda: dropped.count(C.GROUND_TRUTH_STATE.bag_name) > 50)
+        assert dropped.count(C.GROUND_TRUTH_STATE.bag_name) > 50, "no ground truth before the drop"
         dropped.ws.transport.abort()
 
         client = await FoxgloveClient.connect(url)
-        await client.pump(3.0, until=lambda: "/walker/foxglove/scene" in client.channels)
-        steps = "/walker/ground_truth/steps"
-        for topic, schema in (("/walker/ground_truth/steps", "walker_msgs/msg/GaitStep"),
-                              ("/walker/encoders", "sensor_msgs/msg/JointState"),
-                              ("/walker/ground_truth/state", "walker_msgs/msg/ModelState")):
+        await client.pump(3.0, until=lambda: C.FOXGLOVE_SCENE in client.channels)
+        steps = C.GROUND_TRUTH_STEPS.bag_name
+        for topic, schema in ((C.GROUND_TRUTH_STEPS.bag_name, "walker_msgs/msg/GaitStep"),
+                              (C.ENCODERS.bag_name, "sensor_msgs/msg/JointState"),
+                              (C.GROUND_TRUTH_STATE.bag_name, "walker_msgs/msg/ModelState")):
             ch = client.channels[topic]
             assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", schema, "ros2msg")
         assert "MSG: std_msgs/Header" in client.channels[steps]["schema"]
-        await client.subscribe(steps, "/walker/ground_truth/state", "/walker/foxglove/scene")
+        await client.subscribe(steps, C.GROUND_TRUTH_STATE.bag_name, C.FOXGLOVE_SCENE)
         rig_client = await FoxgloveClient.connect(rig_url)
-        await rig_client.pump(3.0, until=lambda: "/walker/foxglove/scene" in rig_client.channels)
-        assert "/walker/ground_truth/state" not in rig_client.channels
-        await rig_client.subscribe("/walker/foxglove/scene")
+        await rig_client.pump(3.0, until=lambda: C.FOXGLOVE_SCENE in rig_client.channels)
+        assert C.GROUND_TRUTH_STATE.bag_name not in rig_client.channels
+        await rig_client.subscribe(C.FOXGLOVE_SCENE)
         # both clients read at once (a client that is not read fills its backlog at the server, which then drops)
         await asyncio.gather(
-            client.pump(40.0, until=lambda: client.count(steps) >= 8 and client.count("/walker/foxglove/scene") >= 20),
-            rig_client.pump(40.0, until=lambda: client.count(steps) >= 8 and rig_client.count("/walker/foxglove/scene") >= 20))
+            client.pump(40.0, until=lambda: client.count(steps) >= 8 and client.count(C.FOXGLOVE_SCENE) >= 20),
+            rig_client.pump(40.0, until=lambda: client.count(steps) >= 8 and rig_client.count(C.FOXGLOVE_SCENE) >= 20))
         assert client.closed is None and rig_client.closed is None, (client.closed, rig_client.closed)
         await client.ws.close()
         await rig_client.ws.close()
@@ -159,7 +161,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
 
     # steps: CDR GaitStep with the right period
     gait_steps = [store.deserialize_cdr(p, "walker_msgs/msg/GaitStep") for _, p in client.messages[
-        "/walker/ground_truth/steps"]]
+        C.GROUND_TRUTH_STEPS.bag_name]]
     assert len(gait_steps) >= 8
     times = [s.heel_strike_time.sec + s.heel_strike_time.nanosec * 1e-9 for s in gait_steps]
     pairs = [(b, tb - ta) for a, b, ta, tb in zip(gait_steps, gait_steps[1:], times, times[1:])
@@ -172,12 +174,12 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
 
     # scene: leg angles of the drawn legs and of the metadata = the ground truth at the scene's stamp
     truth = {}
-    for _, payload in client.messages["/walker/ground_truth/state"]:
+    for _, payload in client.messages[C.GROUND_TRUTH_STATE.bag_name]:
         state = store.deserialize_cdr(payload, "walker_msgs/msg/ModelState")
         truth[state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec] = state
-    SceneUpdate = _protobuf_class(client.channels["/walker/foxglove/scene"], "foxglove.SceneUpdate")
+    SceneUpdate = _protobuf_class(client.channels[C.FOXGLOVE_SCENE], "foxglove.SceneUpdate")
     matched = 0
-    for _, payload in client.messages["/walker/foxglove/scene"]:
+    for _, payload in client.messages[C.FOXGLOVE_SCENE]:
         update = SceneUpdate.FromString(payload)
         walker = next(e for e in update.entities if e.id == "walker")
         meta = {kv.key: kv.value for kv in walker.metadata}
@@ -193,7 +195,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         assert _ramp_angle_of_leg(legs[1].points, ramp_angle) == pytest.approx(state.theta2, abs=1e-5)
         assert {e.id for e in update.entities} == {"ramp", "walker", "heel_strikes"}
     assert matched >= 10
-    last = SceneUpdate.FromString(client.messages["/walker/foxglove/scene"][-1][1])
+    last = SceneUpdate.FromString(client.messages[C.FOXGLOVE_SCENE][-1][1])
     strikes = next(e for e in last.entities if e.id == "heel_strikes")
     assert len(strikes.cubes) >= 3, "the true heel strikes are marked on the ramp"
 
@@ -203,7 +205,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     stamps = sorted(truth)
     quantum = 2 * math.pi / 7200
     matched = 0
-    for _, payload in rig_client.messages["/walker/foxglove/scene"]:
+    for _, payload in rig_client.messages[C.FOXGLOVE_SCENE]:
         walker = next(e for e in SceneUpdate.FromString(payload).entities if e.id == "walker")
         meta = {kv.key: kv.value for kv in walker.metadata}
         assert meta["source"] == "sensors"
@@ -228,11 +230,11 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         summary = make_reader(f).get_summary()
     channels = {c.topic: c for c in summary.channels.values()}
     schemas = summary.schemas
-    assert schemas[channels["/walker/ground_truth/steps"].schema_id].encoding == "ros2msg"
-    assert schemas[channels["/walker/foxglove/scene"].schema_id].name == "foxglove.SceneUpdate"
+    assert schemas[channels[C.GROUND_TRUTH_STEPS.bag_name].schema_id].encoding == "ros2msg"
+    assert schemas[channels[C.FOXGLOVE_SCENE].schema_id].name == "foxglove.SceneUpdate"
     counts = summary.statistics.channel_message_counts
-    for topic in ("/walker/ground_truth/steps", "/walker/foxglove/scene", "/walker/foxglove/signals",
-                  "/walker/encoders"):
+    for topic in (C.GROUND_TRUTH_STEPS.bag_name, C.FOXGLOVE_SCENE, C.FOXGLOVE_SIGNALS,
+                  C.ENCODERS.bag_name):
         assert counts.get(channels[topic].id, 0) > 0, topic
 
 
