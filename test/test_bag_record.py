@@ -176,7 +176,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path, ros_node, rclpy_context
         assert set(stamps[topic]) <= set(sent) and stamps[topic] == sorted(stamps[topic]), topic
         if report['%s%s: lost' % (ns, topic)] == '0':
             assert stamps[topic][:received] == sent[:received], topic      # in order, no gaps
-    lag = (report_ns - sent[min(int(report['%s/walker/encoders: messages' % ns]), len(sent)) - 1]) * 1e-9
+    lag = (report_ns - sent[min(int(report['%s%s: messages' % (ns, C.ENCODERS.bag_name)]), len(sent)) - 1]) * 1e-9
     if lag < 0.2:   # the recorder kept up: every message published 1.2 s before the kill is there
         assert len(stamps[C.ENCODERS.bag_name]) >= len([s for s in sent if s <= kill_ns - 1.2e9])
     repaired = repair_bag(bag)
@@ -255,8 +255,8 @@ def test_wrong_topic_type_is_reported(tmp_path, ros_node, rclpy_context, ns):
     """walker/encoders published as std_msgs/String: not recorded, and the recorder says why."""
     from std_msgs.msg import String
     bag = tmp_path / 'bag'
-    rec = ros_node(S.recorder_cmd(bag, 'topics:=[walker/encoders, walker/inclinometer]', ns=ns), name='recorder')
-    rec.wait_for_output('recording %s/walker/inclinometer' % ns, timeout=30, stream='stderr')
+    rec = ros_node(S.recorder_cmd(bag, 'topics:=[%s, %s]' % (C.ENCODERS.name, C.INCLINOMETER.name), ns=ns), name='recorder')
+    rec.wait_for_output('recording %s%s' % (ns, C.INCLINOMETER.bag_name), timeout=30, stream='stderr')
     host = S.SpinningNode(rclpy_context, 'test_wrong', namespace=ns)
     try:
         wrong = host.node.create_publisher(String, C.ENCODERS.name, 10)
@@ -266,7 +266,7 @@ def test_wrong_topic_type_is_reported(tmp_path, ros_node, rclpy_context, ns):
         wrong.publish(String(data='x'))
     finally:
         host.close()
-    assert 'recorded as sensor_msgs/msg/JointState' in rec.stderr_text() and ns + '/walker/encoders is' in rec.stderr_text()
+    assert 'recorded as sensor_msgs/msg/JointState' in rec.stderr_text() and ns + C.ENCODERS.bag_name + ' is' in rec.stderr_text()
     assert rec.stop() == 0
     with open_bag(bag) as reader:
         assert reader.topics[C.ENCODERS.bag_name].msgtype == 'sensor_msgs/msg/JointState'
@@ -289,7 +289,7 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
         foreign = host.node.create_publisher(Inclination, C.INCLINOMETER.bag_name,
                                              to_profile(C.INCLINOMETER))
         steps = host.node.create_publisher(GaitStep, C.GAIT_STEPS.name, to_profile(C.GAIT_STEPS))
-        S.wait_for(lambda: ('recording %s/walker/gait/steps' % ns) in rec.stderr_text(), 20, 'the step topic')
+        S.wait_for(lambda: ('recording %s%s' % (ns, C.GAIT_STEPS.bag_name)) in rec.stderr_text(), 20, 'the step topic')
         S.wait_matched([ours, steps])
         mine = [d for _, _, _, d in S.sensor_stream(5, topics=[C.INCLINOMETER.bag_name], ts=ts)]
         other = [d for _, _, _, d in S.sensor_stream(5, t0_ns=10**18, topics=[C.INCLINOMETER.bag_name], ts=ts)]
@@ -299,8 +299,8 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
         steps.publish(GaitStep(step_index=7, step_period=0.49))
         # the recorder's own count of what it took (its diagnostics), not a guess of how long that takes
         counts = lambda: diag.last()[2]  # noqa: E731
-        S.wait_for(lambda: counts().get('%s/walker/inclinometer: messages' % ns) == str(len(mine))
-                   and counts().get('%s/walker/gait/steps: messages' % ns) == '1', 20, 'the recorder to take them')
+        S.wait_for(lambda: counts().get('%s%s: messages' % (ns, C.INCLINOMETER.bag_name)) == str(len(mine))
+                   and counts().get('%s%s: messages' % (ns, C.GAIT_STEPS.bag_name)) == '1', 20, 'the recorder to take them')
     finally:
         host.close()
     assert rec.stop() == 0

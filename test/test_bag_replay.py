@@ -174,8 +174,8 @@ def test_publish_table_and_errors(one_second):
     assert got == [d for t, _, _, d in msgs if t == C.ACCELEROMETER.bag_name]
     with pytest.raises(BagError, match='no topic walker/nothing in the bag'):
         BagReplayer(path, topics=['walker/nothing'])
-    with pytest.raises(BagError, match='topic /walker/encoders has type sensor_msgs/msg/JointState in the bag, '
-                                       'expected std_msgs/msg/String'):
+    with pytest.raises(BagError, match=('topic %s has type sensor_msgs/msg/JointState in the bag, '
+                                        'expected std_msgs/msg/String' % C.ENCODERS.bag_name)):
         BagReplayer(path, expected_types={C.ENCODERS.name: 'std_msgs/String'})
     with pytest.raises(ValueError, match='rate_factor'):
         BagReplayer(path, rate_factor=-1)
@@ -349,7 +349,7 @@ def test_replay_gives_a_sim_time_consumer_the_offline_data(sim_bag, ros_node, rc
         node.create_subscription(Imu, C.ACCELEROMETER.name, acc.append, qos)
         node.create_subscription(Clock, C.CLOCK.name, lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
         play = ros_node(S.replay_cmd(sim_bag, 'rate_factor:=4.0', 'paused:=true',
-                                     'topics:=[/walker/encoders,/walker/accelerometer]', ns=ns), name='replay')
+                                     'topics:=[%s,%s]' % (C.ENCODERS.bag_name, C.ACCELEROMETER.bag_name), ns=ns), name='replay')
         S.wait_for(lambda: all(sub.get_publisher_count() >= 1 for sub in node.subscriptions), 30, 'replay publishers')
         resume(node, ns + '/walker_replay')
         play.wait_for_output('replay finished', timeout=60, stream='stderr')
@@ -400,7 +400,7 @@ def test_replay_node_pause_resume_services(tmp_path, ros_node, rclpy_context, on
         node = host.node
         node.create_subscription(JointState, C.ENCODERS.name, got.append, 2000)
         replay = S.DiagnosticsWatch(node, ns, name='walker_replay: replay')
-        play = ros_node(S.replay_cmd(path, 'paused:=true', 'rate_factor:=0.5', 'topics:=[walker/encoders]',
+        play = ros_node(S.replay_cmd(path, 'paused:=true', 'rate_factor:=0.5', 'topics:=[%s]' % C.ENCODERS.name,
                                      'wait_for_subscribers:=20.0', ns=ns), name='replay')
         play.wait_for_output('replaying', timeout=30, stream='stderr')
         resume = node.create_client(Trigger, 'walker_replay/resume')
