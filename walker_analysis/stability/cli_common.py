@@ -47,6 +47,19 @@ def write_json(path: Path, data: Any) -> None:
     path.write_text(json.dumps(data, indent=1, default=_json_default) + "\n")
 
 
+def write_cycle_outcome(out: Path, data: dict[str, Any], outcome: Any) -> Any:
+    """Write ``cycle.json`` for a cycle search (``data`` plus the cycle's fields when one was found).
+
+    Returns the cycle, or None after printing why none was found (the command then exits 1)."""
+    if outcome.cycle is None:
+        write_json(out / "cycle.json", data)
+        print(f"walker-stability cycle: {outcome.message}", file=sys.stderr)
+        return None
+    data.update(outcome.cycle.to_dict())
+    write_json(out / "cycle.json", data)
+    return outcome.cycle
+
+
 def _json_default(obj: Any) -> Any:
     import numpy as np
     if isinstance(obj, np.ndarray):

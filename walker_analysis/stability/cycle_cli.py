@@ -17,7 +17,7 @@ from typing import Any
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
+from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_cycle_outcome
 
 # --- the cycle subcommand -------------------------------------------------------------------------
 
@@ -98,13 +98,9 @@ def run(args: argparse.Namespace) -> int:
                                progress=lambda msg: print(f"  {msg}", file=sys.stderr))
     data: dict[str, Any] = {"format": "walker_cycle/1", "seed": seed.describe(), "seed_notes": list(seed.notes),
                             "status": outcome.status, "message": outcome.message}
-    if outcome.cycle is None:
-        write_json(args.out / "cycle.json", data)
-        print(f"walker-stability cycle: {outcome.message}", file=sys.stderr)
+    c = write_cycle_outcome(args.out, data, outcome)
+    if c is None:
         return 1
-    c = outcome.cycle
-    data.update(c.to_dict())
-    write_json(args.out / "cycle.json", data)
     rows = multiplier_rows(c)
     with open(args.out / "cycle_multipliers.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))

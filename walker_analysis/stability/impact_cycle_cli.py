@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 from walker_sim.names import IMPACT_VARIANTS
 
-from .cli_common import point_printer, pyplot, save_figure, write_json, write_sweeps
+from .cli_common import point_printer, pyplot, save_figure, write_cycle_outcome, write_sweeps
 
 if TYPE_CHECKING:
     from .seed import StudySeed
@@ -110,13 +110,9 @@ def run_cycle(args: argparse.Namespace) -> int:
                                 progress=lambda msg: print(f"  {msg}", file=sys.stderr))
     data: dict[str, Any] = {"format": "walker_impact_cycle/1", "seed": seed.describe(),
                             "seed_notes": list(seed.notes), "status": outcome.status, "message": outcome.message}
-    if outcome.cycle is None:
-        write_json(args.out / "cycle.json", data)
-        print(f"walker-stability cycle: {outcome.message}", file=sys.stderr)
+    c = write_cycle_outcome(args.out, data, outcome)
+    if c is None:
         return 1
-    c = outcome.cycle
-    data.update(c.to_dict())
-    write_json(args.out / "cycle.json", data)
     with open(args.out / "cycle_multipliers.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["index", "poincare_re", "poincare_im", "abs", "exponent_per_s"])
