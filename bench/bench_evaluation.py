@@ -2,23 +2,30 @@
 
 On the figure 5.8 case (POI 1, b/l = 0.35, Table 5.5, resolution 1e-4, arm 0.15):
 
-(a) the basin traced with the early decision (the default oracle): wall time, evaluations (next to the
-    thesis's 8043), median / mean wall time per evaluation;
-(b) the same-run baseline: ``--points`` (default 2000) of the points (a) evaluated, drawn at random, judged
-    again at full length (``EvaluationLimits(early_decision=False)``, the verdict of docs/results/figure_5_8.md):
-    their median wall time per evaluation, and the agreement of the verdicts: the fraction that agree and,
-    for each disagreement, its distance from the traced edge in units of the resolution cell (resolution x arm
-    in the scaled plane) -- the issue's check: >= 99.9 % and every disagreement within one cell.
+(a) the basin traced with the default oracle (crossings in the compiled loop, early decision): wall time,
+    evaluations (next to the thesis's 8043), median / mean wall time per evaluation;
+(b) the same-run baseline: ``--points`` (default 2000) of the points (a) evaluated, drawn at random, judged again
+    by the reference evaluation (``poi.REFERENCE_LIMITS``: full length, crossings from samples, rtol 1e-6 -- the
+    verdict of docs/results/figure_5_8.md and of every store before issue 14): its median / mean wall time, and
+    the agreement of the verdicts, with each disagreement's distance from the traced edge in resolution cells
+    (resolution x arm in the scaled plane);
+(c) how well the reference itself is defined on those points: ``--converged`` of them (default 1000) judged by
+    the reference integrated at rtol 1e-8 (the same agreement figures). The tracer's points all lie within a few
+    cells of the edge, where a verdict depends on the integration error;
+(d) ``--grid`` points (default 2000) uniform over the basin's bounding box (the figure 5.8 grid check): default
+    oracle against the reference, the agreement and the disagreements' distances.
 
-    nice -n 10 python bench/bench_evaluation.py [--points 2000] [--resolution 1e-4] [--quick]
+    python bench/bench_evaluation.py [--points 2000] [--converged 1000] [--grid 2000] [--resolution 1e-4] [--quick]
 
-``--quick``: resolution 1e-2 and 300 points (about a minute). Ends with one line:
-evaluation_median_ms=<a> full_median_ms=<b> evaluation_mean_ms, full_mean_ms, basin_wall_s=<c> evaluations=<n> agreement=<f> max_disagreement_cells=<d>.
+``--quick``: resolution 1e-2, 300 / 200 / 300 points (about a minute). Ends with one line:
+evaluation_median_ms=<a> full_median_ms=<b> evaluation_mean_ms, full_mean_ms, basin_wall_s=<c> evaluations=<n>
+agreement=<f> max_disagreement_cells=<d> converged_agreement, grid_agreement, grid_max_disagreement_cells.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
@@ -49,23 +56,62 @@ class TimedOracle:
         return ok
 
 
+def judge(cycle: P.CycleAtPOI, centre: np.ndarray, points: np.ndarray,
+          limits: P.EvaluationLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Verdicts and wall times [ms] of ``points`` (absolute) under ``limits``."""
+    verdicts, wall = [], []
+    for n, p in enumerate(points):
+        t0 = time.perf_counter()
+        verdicts.append(P.evaluate_offset(cycle, float(p[0] - centre[0]), float(p[1] - centre[1]), limits).stable)
+        wall.append(1e3 * (time.perf_counter() - t0))
+        if (n + 1) % 500 == 0:
+            print(f"    {n + 1}/{len(points)}", file=sys.stderr, flush=True)
+    return np.array(verdicts), np.array(wall)
+
+
+def disagreement_cells(edge: B.EdgeResult, points: np.ndarray, a: np.ndarray, b: np.ndarray,
+                       cell: float) -> np.ndarray:
+    """Distances from the traced edge, in cells, of the points where verdicts a and b differ."""
+    bad = points[a != b]
+    if not len(bad):
+        return np.zeros(0)
+    closed = (np.vstack([edge.edge, edge.edge[:1]]) - edge.centre) / edge.scale
+    return B.curve_distance((bad - edge.centre) / edge.scale, closed) / cell
+
+
+def report(name: str, a: np.ndarray, b: np.ndarray, cells: np.ndarray) -> float:
+    frac = float(np.mean(a == b))
+    print(f"{name}: verdicts agree on {100 * frac:.2f} % of {len(a)} (goal >= 99.9 %), {len(cells)} disagreements"
+          + (f": {int(np.sum(cells <= 1.0))} within one cell of the edge, median {np.median(cells):.2f}, farthest "
+             f"{cells.max():.2f} cells" if len(cells) else ""), flush=True)
+    return frac
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--points", type=int, default=2000)
+    ap.add_argument("--converged", type=int, default=1000)
+    ap.add_argument("--grid", type=int, default=2000)
     ap.add_argument("--resolution", type=float, default=1e-4)
     ap.add_argument("--arm-radius", type=float, default=0.15)
-    ap.add_argument("--quick", action="store_true", help="resolution 1e-2, 300 points")
+    ap.add_argument("--quick", action="store_true", help="resolution 1e-2, 300 / 200 / 300 points")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rtol", type=float, default=P.EvaluationLimits().rtol, help="the oracle's integrator rtol")
+    ap.add_argument("--method", choices=P.EVALUATION_METHODS, default=P.EvaluationLimits().method)
+    ap.add_argument("--full-length", action="store_true", help="the oracle without the early decision")
     args = ap.parse_args()
     if args.quick:
-        args.resolution, args.points = 1e-2, min(args.points, 300)
+        args.resolution = 1e-2
+        args.points, args.converged, args.grid = min(args.points, 300), min(args.converged, 200), min(args.grid, 300)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
     base = load_params("table5_5")
     target = base.replace(com_distance=0.1422)
     state, support = P.gait_state(target, start=base)
     cycle = P.cycle_at_poi(target, P.point_of_interest(1), state, support)
+    limits = P.EvaluationLimits(rtol=args.rtol, method=args.method, early_decision=not args.full_length)
+    print(f"oracle: {limits}", flush=True)
     t0 = time.perf_counter()
-    oracle = P.SectionOracle(cycle)                  # computes the contraction region
+    oracle = P.SectionOracle(cycle, limits)          # computes the contraction region
     setup = time.perf_counter() - t0
     region = cycle.contraction
     print(f"contraction region: {region.to_dict() if region else None} ({setup:.2f} s)", flush=True)
@@ -75,42 +121,44 @@ def main() -> int:
                                                             max_evaluations=30000))
     wall = time.perf_counter() - t0
     early_ms = 1e3 * np.array(timed.wall)
-    print(f"(a) basin, early decision: {edge.evaluations} evaluations (thesis: {THESIS_EVALUATIONS}), "
-          f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s, per evaluation median "
-          f"{np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms; area {edge.area():.4f}, "
+    print(f"(a) basin, default oracle: {edge.evaluations} evaluations (thesis: {THESIS_EVALUATIONS}), "
+          f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s (+ {setup:.1f} s region), per "
+          f"evaluation median {np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms; area {edge.area():.4f}, "
           f"|dtheta| < pi/2: {edge.area(0.5 * math.pi):.4f} rad^2/s; outcomes {dict(oracle.outcomes)}", flush=True)
 
+    c = oracle.centre
+    cell = args.resolution * args.arm_radius
     points = np.array(edge.stable_points + edge.unstable_points)
     verdict = np.array([True] * len(edge.stable_points) + [False] * len(edge.unstable_points))
     rng = np.random.default_rng(args.seed)
     pick = rng.choice(len(points), min(args.points, len(points)), replace=False)
-    full = P.EvaluationLimits(early_decision=False)
-    c = oracle.centre
-    full_ms, agree, cells = [], 0, []
-    for n, i in enumerate(pick):
-        t1 = time.perf_counter()
-        out = P.evaluate_offset(cycle, float(points[i, 0] - c[0]), float(points[i, 1] - c[1]), full)
-        full_ms.append(1e3 * (time.perf_counter() - t1))
-        if out.stable == verdict[i]:
-            agree += 1
-        else:
-            d = B.curve_distance(((points[i] - c) / edge.scale)[None, :],
-                                 (np.vstack([edge.edge, edge.edge[:1]]) - c) / edge.scale)[0]
-            cells.append(d / (args.resolution * args.arm_radius))
-            print(f"    disagreement at {points[i].tolist()}: early {verdict[i]}, full {out.outcome} "
-                  f"({out.message}); {cells[-1]:.2f} cells from the edge", flush=True)
-        if (n + 1) % 250 == 0:
-            print(f"    (b) {n + 1}/{len(pick)} full-length evaluations", file=sys.stderr, flush=True)
-    frac = agree / len(pick)
-    worst = max(cells, default=0.0)
-    print(f"(b) same-run baseline, full length on {len(pick)} of those points: per evaluation median "
-          f"{np.median(full_ms):.2f} ms, mean {np.mean(full_ms):.2f} ms (early on all points: median "
-          f"{np.median(early_ms):.2f} ms); verdicts agree on {100 * frac:.2f} % (goal >= 99.9 %), "
-          f"{len(cells)} disagreements, the farthest {worst:.2f} resolution cells from the edge (goal <= 1)")
+    ref, ref_ms = judge(cycle, c, points[pick], P.REFERENCE_LIMITS)
+    print(f"(b) same-run baseline, the reference evaluation on {len(pick)} of those points: per evaluation median "
+          f"{np.median(ref_ms):.2f} ms, mean {np.mean(ref_ms):.2f} ms (default oracle on all: median "
+          f"{np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms)", flush=True)
+    cells = disagreement_cells(edge, points[pick], verdict[pick], ref, cell)
+    agreement = report("(b) default oracle vs the reference, the tracer's points", verdict[pick], ref, cells)
+
+    sub = pick[:min(args.converged, len(pick))]
+    conv, _ = judge(cycle, c, points[sub], dataclasses.replace(P.REFERENCE_LIMITS, rtol=1e-8))
+    conv_cells = disagreement_cells(edge, points[sub], conv, ref[:len(sub)], cell)
+    converged = report("(c) the reference at rtol 1e-8 vs at 1e-6, the same points", conv, ref[:len(sub)], conv_cells)
+    oracle_conv = disagreement_cells(edge, points[sub], verdict[sub], conv, cell)
+    report("(c) default oracle vs the reference at rtol 1e-8", verdict[sub], conv, oracle_conv)
+
+    lo, hi = edge.edge.min(axis=0), edge.edge.max(axis=0)
+    grid_points = lo + (hi - lo) * rng.random((args.grid, 2))
+    grid_ref, _ = judge(cycle, c, grid_points, P.REFERENCE_LIMITS)
+    grid_new, _ = judge(cycle, c, grid_points, limits)
+    grid_cells = disagreement_cells(edge, grid_points, grid_new, grid_ref, cell)
+    grid = report(f"(d) default oracle vs the reference, {args.grid} points uniform over the bounding box "
+                  f"({100 * np.mean(grid_ref):.1f} % stable)", grid_new, grid_ref, grid_cells)
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(f"evaluation_median_ms={np.median(early_ms):.3f} full_median_ms={np.median(full_ms):.3f} "
-          f"evaluation_mean_ms={np.mean(early_ms):.3f} full_mean_ms={np.mean(full_ms):.3f} basin_wall_s={wall:.2f} evaluations={edge.evaluations} agreement={frac:.5f} "
-          f"max_disagreement_cells={worst:.3f}")
+    print(f"evaluation_median_ms={np.median(early_ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
+          f"evaluation_mean_ms={np.mean(early_ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} "
+          f"evaluations={edge.evaluations} agreement={agreement:.5f} "
+          f"max_disagreement_cells={cells.max() if len(cells) else 0.0:.3f} converged_agreement={converged:.5f} "
+          f"grid_agreement={grid:.5f} grid_max_disagreement_cells={grid_cells.max() if len(grid_cells) else 0.0:.3f}")
     return 0
 
 

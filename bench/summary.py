@@ -74,9 +74,13 @@ ROWS = (
         "<= 20 s at 1e-4, <= 8043 evaluations"),
     Row("evaluation", "per-evaluation cost, median [ms]", _f("evaluation_median_ms", "{:.2f}", " ms"),
         _f("full_median_ms", "{:.2f}", " ms (full length)"), "<= 3 ms, same verdicts"),
-    Row("evaluation", "early verdicts = full-length verdicts", _f("agreement", "{:.4f}"),
-        lambda v: f"farthest disagreement {float(v['max_disagreement_cells']):.2f} cells"
-        if "max_disagreement_cells" in v else "—", ">= 0.999, within 1 cell of the edge"),
+    Row("evaluation", "verdicts = reference, the tracer's points", _f("agreement", "{:.4f}"),
+        lambda v: (f"farthest {float(v['max_disagreement_cells']):.2f} cells; reference at rtol 1e-8 vs 1e-6: "
+                   f"{float(v['converged_agreement']):.4f}") if "converged_agreement" in v else "—",
+        ">= 0.999, within 1 cell of the edge"),
+    Row("evaluation", "verdicts = reference, uniform over the box", _f("grid_agreement", "{:.4f}"),
+        lambda v: f"farthest {float(v['grid_max_disagreement_cells']):.2f} cells"
+        if "grid_max_disagreement_cells" in v else "—", ">= 0.999, within 1 cell of the edge"),
     Row("sweep", "sweep throughput, 2 workers [basins/min]", _f("basins_per_min_2_workers", "{:.2f}"),
         lambda v: (f"1 worker {float(v['sweep_1_worker_s']):.0f} s vs 2: {float(v['sweep_2_workers_s']):.0f} s "
                    f"({float(v['speedup_2_workers']):.2f}x); Dask {float(v['dask_2_workers_s']):.0f} s, identical "

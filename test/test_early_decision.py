@@ -1,5 +1,6 @@
-"""The stability oracle's cheaper evaluation (issue 14): crossings interpolated with one set of Lagrange weights,
-and the early decision inside the cycle's contraction region (same verdicts as the full-length evaluation)."""
+"""The stability oracle's cheaper evaluation (issue 14): section crossings located inside the compiled integrator
+loop (and, for the reference method, interpolated from samples with one set of Lagrange weights), and the early
+decision inside the cycle's contraction region (same verdicts as the full-length evaluation)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 
 from walker_analysis.stability import poi as P
 from walker_sim.params import load_params
+from walker_sim.simulation import Simulator
 
 
 def _synthetic_samples(dt: float = 0.01, t_end: float = 13.0) -> np.ndarray:
@@ -74,9 +76,104 @@ def test_early_decision_gives_the_full_length_verdicts(cycle):
 
 def test_full_length_payload_is_the_one_stored_before_the_early_decision():
     from walker_analysis.stability.basin_cli import basin_payload, limits_of
-    full = basin_payload("table5_5", 0.1422, 1, limits=P.EvaluationLimits(early_decision=False))
+    full = basin_payload("table5_5", 0.1422, 1, limits=P.REFERENCE_LIMITS)
     # the pre-issue-14 payload had exactly these limit keys: its stores keep their payload hashes
     assert set(full["limits"]) == {"tolerance", "max_steps", "sim_time", "wall_time", "sample_dt", "no_crossing_steps"}
-    assert limits_of(full).early_decision is False
+    assert limits_of(full) == P.REFERENCE_LIMITS
+    assert (P.REFERENCE_LIMITS.early_decision, P.REFERENCE_LIMITS.method, P.REFERENCE_LIMITS.rtol) == (False, "sampled", 1e-6)
+    # the default: early decision on compiled crossings; an issue-14 store with the early decision on sampled
+    # crossings (no "method" key) resumes as it was made
     early = basin_payload("table5_5", 0.1422, 1)
-    assert early["limits"]["early_decision"] is True and limits_of(early).early_decision is True
+    assert early["limits"]["early_decision"] is True and early["limits"]["method"] == "section"
+    assert limits_of(early) == P.EvaluationLimits()
+    older = basin_payload("table5_5", 0.1422, 1, limits=P.EvaluationLimits(method="sampled"))
+    assert "method" not in older["limits"] and limits_of(older).method == "sampled"
+
+
+def test_compiled_section_crossings_are_the_sampled_ones(cycle):
+    # the same trajectory (an offset start) through both: every crossing of E1 found by the compiled loop is a
+    # crossing of the densely sampled trajectory, at the same time and state, with the event quantity ~0
+    start = P.perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.05, 0.3)
+    sampled = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
+                        rtol=1e-10)
+    reference = P.find_crossings(sampled.advance(4.0, np.arange(0.0, 4.0, 2e-4) + 2e-4).samples, 1)
+    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
+                    rtol=1e-10)
+    rows = []
+    while (row := sim.next_section_crossing(1, 4.0)) is not None:
+        rows.append(row)
+    assert sim.fell is None and sim.time == pytest.approx(4.0)
+    assert len(rows) == len(reference) >= 7
+    for row, ref in zip(rows, reference):
+        stance = int(row[11])
+        assert stance == ref.stance and row[12] == ref.row[12]
+        assert row[7 + (1 - stance)] == pytest.approx(0.0, abs=1e-9)         # theta_dot_sw = 0 on the section
+        assert row[0] == pytest.approx(ref.time, abs=1e-7)
+        assert np.max(np.abs(row[1:11] - ref.row[1:11])) < 1e-6
+    # a fall ends the search with the reason set, as Simulator.advance does
+    falling = Simulator(cycle.params, "hunt_crossley",
+                        P.perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.3, 2.0),
+                        initial_support=(cycle.stance, cycle.double_support))
+    while falling.next_section_crossing(1, 10.0) is not None:
+        pass
+    assert falling.fell is not None and falling.time < 10.0
+
+
+def test_section_and_sampled_evaluations_agree_away_from_the_edge(cycle):
+    for d_angle, d_rate in ((-0.05, -0.2), (0.03, 0.4), (0.15, -1.2), (0.3, 2.0), (-0.6, 3.0)):
+        section = P.evaluate_offset(cycle, d_angle, d_rate, P.EvaluationLimits(early_decision=False))
+        sampled = P.evaluate_offset(cycle, d_angle, d_rate, P.REFERENCE_LIMITS)
+        assert (section.outcome, section.step) == (sampled.outcome, sampled.step), (d_angle, d_rate)
+        if section.stable:
+            assert section.distance == pytest.approx(sampled.distance, abs=1e-5)
+
+
+def test_no_falling_trajectory_enters_the_contraction_region(cycle):
+    # the region is a measured margin: trajectories started beyond the basin's edge (they fall) must never have a
+    # section state inside it, or the early decision would call them stable
+    region = cycle.contraction or P.contraction_region(cycle)
+    assert region is not None
+    # the measured region reaches beyond the old cap of 10 tolerances (|d|_inf <= 1e-2)
+    assert region.radius * region.mode_norm > 1e-2
+    fell = 0
+    for k in range(24):
+        phi = 2.0 * math.pi * k / 24.0
+        start = P.perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.45 * math.cos(phi),
+                                  3.0 * math.sin(phi))
+        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support))
+        norms = []
+        while (row := sim.next_section_crossing(1, 6.0)) is not None:
+            if row[0] > 0.25 * cycle.step_period:
+                norms.append(region.modal_norm(P.section_deviation(cycle, row, int(row[11]))))
+        if sim.fell is not None:
+            fell += 1
+            assert min(norms, default=math.inf) > region.radius, (k, min(norms))
+    assert fell >= 8
+
+
+def _diagonal_region(rho: float = 0.9, remainder: float = 0.0) -> P.ContractionRegion:
+    # a linear map with modes e1 (mu = rho, the dominant one) and e2..e8 (mu = 0.1): V = I, |d|_V = |d|_2
+    mu = np.array([rho] + [0.1] * 7, dtype=complex)
+    levels = np.array([1e-3, 1e-2, 0.1])
+    return P.ContractionRegion(free=(0, 1, 2, 3, 4, 6, 7, 8), inverse_modes=np.eye(8, dtype=complex), mode_norm=1.0,
+                               multipliers=mu, levels=levels, rates=np.full(3, rho + 0.01), samples=3,
+                               dominant=(0,), dominant_bound=1.0, remainders=np.full(3, remainder))
+
+
+def test_the_slowest_mode_bounds_convergence_from_below():
+    region = _diagonal_region()
+    d = np.zeros(9)
+    d[0] = 0.05                      # the dominant mode only: 0.05 x 0.9^n > 1e-3 for n <= 37, not for n = 38
+    assert region.cannot_converge(d, 1e-3, 37)
+    assert not region.cannot_converge(d, 1e-3, 38)
+    d[0] = 0.2                       # outside the region: no decision
+    assert not region.cannot_converge(d, 1e-3, 5)
+    d = np.zeros(9)
+    d[1] = 0.05                      # all in a fast mode: it may reach the tolerance
+    assert not region.cannot_converge(d, 1e-3, 5)
+    # a measured remainder weakens the bound: 0.05 x 0.9^n - remainder terms
+    d = np.zeros(9)
+    d[0] = 0.05
+    assert not _diagonal_region(remainder=2e-3).cannot_converge(d, 1e-3, 20)
+    # and the upper bound, for the stable verdict: 0.05 x 0.91^n <= 1e-3 from n = 42
+    assert region.steps_to_tolerance(d, 1e-3) == 42

@@ -17,7 +17,7 @@ from . import rodas4 as r4
 from .rodas4 import (CTRL_DOUBLE, CTRL_H, CTRL_NREJECT, CTRL_NSTEPS, CTRL_SIZE, CTRL_STANCE, CTRL_T,
                      STATUS_FELL, STATUS_NOT_FINITE, STATUS_OK, STATUS_STEP_UNDERFLOW, default_atol)
 
-__all__ = ["advance", "default_atol", "EV_TIME", "EV_LEG", "EV_STATE", "EV_SIZE", "CTRL_T", "CTRL_H", "CTRL_STANCE",
+__all__ = ["advance", "advance_to_section", "SECTION_ROW_SIZE", "default_atol", "EV_TIME", "EV_LEG", "EV_STATE", "EV_SIZE", "CTRL_T", "CTRL_H", "CTRL_STANCE",
            "CTRL_DOUBLE", "CTRL_NSTEPS", "CTRL_NREJECT", "CTRL_SIZE", "STATUS_OK", "STATUS_FELL",
            "STATUS_STEP_UNDERFLOW", "STATUS_NOT_FINITE"]
 
@@ -91,3 +91,58 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
             break
     r4.store_control(ctrl, t, h, stance, double)
     return status, i_sample, n_events
+
+
+# Layout of a section-crossing row: the same columns as a sample (t, Q(10), stance, double)
+SECTION_ROW_SIZE = 3 + N
+
+
+@njit(cache=True)
+def advance_to_section(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax, section, row, last_strike):
+    """Integrate from ctrl[CTRL_T] until the next crossing of the Poincare section of event ``section`` (1..4,
+    :func:`walker_sim.rodas4.section_index`), a fall, or t_target, in place.
+
+    The crossing is looked for on every accepted step under that step's support (the event's leg is a role,
+    swing or stance, so a support switch is never a crossing) and located on the dense output by bisection;
+    ``row`` (SECTION_ROW_SIZE) gets [t, Q(10), stance, double] there. The loop stops at the end of the step
+    that holds it. This is the basin oracle's hot path (issue 14): no samples, no Python per crossing search.
+    ``last_strike`` (1,): time of the last heel strike, updated (the caller's heel-strike timeout).
+    Returns (status, found).
+    """
+    J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
+    t, h, stance, double = r4.load_control(ctrl)
+    status = STATUS_OK
+    found = False
+    while t < t_target:
+        outcome, h, err, last = r4.try_step(y, f, t, h, t_target, True, hmax, p, stance, double, smooth, rtol,
+                                            atol, J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
+        if outcome == r4.STEP_REJECTED:
+            continue
+        if outcome != r4.STEP_ACCEPTED:
+            status = outcome
+            break
+        t_new = t + h if not last else t_target
+        k, direction = r4.section_index(section, stance)
+        if direction * y[k] < 0.0 and direction * ynew[k] >= 0.0:
+            frac = 1.0 if direction * ynew[k] == 0.0 else r4.bisect_crossing(y, f, ynew, fnew, h, p, -1, k,
+                                                                              -direction, tmp)
+            r4.hermite(y, f, ynew, fnew, h, frac, tmp)
+            row[0] = t + frac * h
+            for i in range(N):
+                row[1 + i] = tmp[i]
+            row[1 + N] = stance
+            row[2 + N] = 1.0 if double else 0.0
+            found = True
+        strike = r4.touchdown_fraction(y, f, ynew, fnew, h, p, stance, double, -1, tmp)
+        if strike >= 0.0:
+            last_strike[0] = t + strike * h
+        t = t_new
+        r4.commit_step(y, f, ynew, fnew, ctrl)
+        stance, double, h, fell = r4.next_step(y, f, p, stance, double, smooth, h, err)
+        if fell:
+            status = STATUS_FELL
+            break
+        if found:
+            break
+    r4.store_control(ctrl, t, h, stance, double)
+    return status, found

@@ -207,6 +207,22 @@ def bisect_crossing(y0, f0, y1, f1, h, p, leg, k, sign, tmp):
 
 
 @njit(cache=True)
+def section_index(section, stance):
+    """State index whose zero is the Poincare section of event E1..E4 (walker_analysis.stability.poi, Table 4.1
+    as read there) under ``stance``, and the crossing direction: E1 swing leg rearmost (theta_dot_sw = 0
+    rising), E2 swing leg vertical (theta_sw = 0 rising), E3 stance leg vertical (theta_st = 0 falling), E4
+    swing leg foremost (theta_dot_sw = 0 falling)."""
+    swing = 1 - stance
+    if section == 1:
+        return 6 + swing, 1.0
+    if section == 2:
+        return 2 + swing, 1.0
+    if section == 3:
+        return 2 + stance, -1.0
+    return 6 + swing, -1.0
+
+
+@njit(cache=True)
 def step_factor(err):
     """Next step size over this one after an accepted step of error norm ``err`` (order-4 controller)."""
     return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.25))

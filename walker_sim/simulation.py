@@ -105,15 +105,29 @@ class _HuntCrossleyStepper:
                 leg = int(row[integ.EV_LEG])
                 sample = np.concatenate(([row[integ.EV_TIME]], row[integ.EV_STATE:], [leg, 1.0]))
                 strikes.append(HeelStrike(float(row[integ.EV_TIME]), leg, sample))
-            if status == integ.STATUS_FELL:
-                fell = "fell: the hip dropped below half the leg length or a leg passed 90 deg"
-            elif status == integ.STATUS_STEP_UNDERFLOW:
-                fell = f"solver failure: step size underflow at t = {self.time:.6f} s"
-            elif status == integ.STATUS_NOT_FINITE:
-                fell = f"solver failure: non-finite state at t = {self.time:.6f} s"
+            fell = self._fell_message(status)
             if fell is not None or self.time >= t_target:
                 break
         return samples[:written], strikes, fell
+
+    def _fell_message(self, status: int) -> str | None:
+        if status == integ.STATUS_FELL:
+            return "fell: the hip dropped below half the leg length or a leg passed 90 deg"
+        if status == integ.STATUS_STEP_UNDERFLOW:
+            return f"solver failure: step size underflow at t = {self.time:.6f} s"
+        if status == integ.STATUS_NOT_FINITE:
+            return f"solver failure: non-finite state at t = {self.time:.6f} s"
+        return None
+
+    def advance_to_section(self, t_target: float, section: int,
+                           last_strike: float) -> tuple[np.ndarray | None, float, str | None]:
+        """To the next crossing of POI event ``section``'s Poincare section (or t_target, or a fall): (its
+        SAMPLE_COLUMNS row or None, the time of the last heel strike, the fall's reason or None)."""
+        row = np.zeros(integ.SECTION_ROW_SIZE)
+        strike = np.array([last_strike])
+        status, found = integ.advance_to_section(self.y, self.f, self.ctrl, self.p, self.smooth, t_target,
+                                                 self.rtol, self.atol, self.max_step, int(section), row, strike)
+        return (row if found else None), float(strike[0]), self._fell_message(status)
 
     def sample_now(self) -> np.ndarray:
         return np.concatenate(([self.time], self.y, [self.ctrl[integ.CTRL_STANCE], self.ctrl[integ.CTRL_DOUBLE]]))
@@ -332,6 +346,24 @@ class Simulator:
                                step_period=period, step_length=length, hip_velocity=float(hip_velocity),
                                lead_angle=lead, trail_angle=trail, normal_force=(forces[0], forces[1]),
                                state=tuple(float(v) for v in s[1:11]))
+
+    def next_section_crossing(self, section: int, t_target: float) -> np.ndarray | None:
+        """Integrate to the next crossing of the Poincare section of POI event ``section`` (1..4, the events of
+        :mod:`walker_analysis.stability.poi`) and return its SAMPLE_COLUMNS row, or None when ``t_target`` (s)
+        comes first or the walker falls (``fell`` is then set; the heel-strike timeout applies as in
+        :meth:`advance`). The stability oracle's fast path: no samples, no step records (``steps`` is not
+        extended). Proposed model on the fast integrator only."""
+        if not isinstance(self._stepper, _HuntCrossleyStepper):
+            raise ParameterError("model", "section crossings need the hunt_crossley model on the fast integrator")
+        row = None
+        while self.fell is None and row is None and self.time < t_target:
+            deadline = self._last_strike_time + self.heel_strike_timeout
+            row, self._last_strike_time, fell = self._stepper.advance_to_section(
+                min(t_target, deadline), section, self._last_strike_time)
+            if fell is None and row is None and self.time >= self._last_strike_time + self.heel_strike_timeout - 1e-12:
+                fell = f"stopped: no heel strike within {self.heel_strike_timeout:g} s"
+            self.fell = fell
+        return row
 
     def advance(self, t_target: float, sample_times: Sequence[float] | np.ndarray | None = None) -> Advance:
         """Integrate to ``t_target`` (s). After a fall, nothing more happens (fell stays set)."""

@@ -48,25 +48,25 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
 def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
                   arm_radius: float = 0.15, max_evaluations: int = 20000, wall_time_limit: float = 1800.0,
                   limits: P.EvaluationLimits | None = None) -> dict[str, Any]:
-    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). A full-length
-    evaluation (``early_decision`` off) leaves that key out: its payload is the one stored before issue 14, so
-    those stores resume with ``--full-length``."""
+    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). A limit that
+    holds its value from before issue 14 (P.LEGACY_LIMITS: no early decision, sampled crossings, rtol 1e-6) is
+    left out, so the reference evaluation (``--full-length``) has the payload stored before issue 14 and those
+    stores resume with it."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
-    limits_spec = dataclasses.asdict(limits)
-    if not limits.early_decision:
-        del limits_spec["early_decision"]
+    limits_spec = {k: v for k, v in dataclasses.asdict(limits).items()
+                   if not (k in P.LEGACY_LIMITS and v == P.LEGACY_LIMITS[k])}
     return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
             "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
             "wall_time_limit": float(wall_time_limit), "limits": limits_spec}
 
 
 def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
-    """The payload's evaluation limits; without an ``early_decision`` key (a payload from before issue 14) the
-    evaluation is full length, as it was then."""
+    """The payload's evaluation limits; a key it lacks (a payload from before issue 14) holds its value from then
+    (P.LEGACY_LIMITS)."""
     from . import poi as P
-    return P.EvaluationLimits(**{"early_decision": False, **payload.get("limits", {})})
+    return P.EvaluationLimits(**{**P.LEGACY_LIMITS, **payload.get("limits", {})})
 
 
 def evaluate_basin(payload: dict) -> dict:
@@ -127,7 +127,11 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-wall-time", type=float, default=10.0, help="wall-time limit of one evaluation [s]")
     p.add_argument("--eval-sim-time", type=float, default=30.0, help="simulated-time limit of one evaluation [s]")
     p.add_argument("--full-length", action="store_true",
-                   help="no early decision: a stable verdict waits for the tolerance (as the stores before issue 14)")
+                   help="the reference evaluation of the stores before issue 14: no early decision, crossings from "
+                        "samples every 0.5 ms, rtol 1e-6 (about 2x slower)")
+    p.add_argument("--method", choices=("section", "sampled"), default="section",
+                   help="how section crossings are found: in the compiled integrator loop (default) or from samples "
+                        "every 0.5 ms (the stores of issue 14 before the compiled crossings)")
     p.add_argument("--wall-time-limit", type=float, default=1800.0, help="per basin [s]")
     p.add_argument("--out", required=True, type=Path, help="output directory")
 
@@ -162,8 +166,9 @@ def _params_spec(args: argparse.Namespace) -> tuple[Any, WalkerParams]:
 
 def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
     from . import poi as P
-    return P.EvaluationLimits(tolerance=args.tolerance, max_steps=args.max_steps, sim_time=args.eval_sim_time,
-                              wall_time=args.eval_wall_time, early_decision=not args.full_length)
+    base = P.REFERENCE_LIMITS if args.full_length else P.EvaluationLimits(method=args.method)
+    return dataclasses.replace(base, tolerance=args.tolerance, max_steps=args.max_steps, sim_time=args.eval_sim_time,
+                               wall_time=args.eval_wall_time)
 
 
 def _payload(args: argparse.Namespace, spec: Any, com: float, poi: int) -> dict[str, Any]:

@@ -20,6 +20,7 @@ by role (swing/stance leg) and per physical swing leg, so a period-2 gait is com
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import Counter
@@ -227,10 +228,27 @@ class EvaluationLimits:
     max_steps: int = 40              # section crossings before "not converged" counts as unstable
     sim_time: float = 30.0           # simulated-time limit, s
     wall_time: float = 10.0          # wall-time limit, s
-    sample_dt: float = 5e-4          # sampling for the section crossings, s
+    sample_dt: float = 5e-4          # sampling for the section crossings, s ("sampled" method)
     no_crossing_steps: float = 3.0   # no crossing within this many cycle periods -> "no_crossing"
     early_decision: bool = True      # stable as soon as the section state is inside the cycle's contraction
     #                                  region and provably reaches `tolerance` within `max_steps` (issue 14)
+    method: str = "section"          # "section": crossings located inside the compiled integrator loop;
+    #                                  "sampled": samples every sample_dt, crossings by cubic interpolation of
+    #                                  them (the method before issue 14)
+    rtol: float = 1e-6               # the integrator's relative tolerance (the simulator's default)
+
+    def __post_init__(self) -> None:
+        if self.method not in EVALUATION_METHODS:
+            raise ValueError(f"evaluation method must be one of {', '.join(EVALUATION_METHODS)}, got {self.method!r}")
+        if not 0.0 < self.rtol < 1e-2:
+            raise ValueError(f"rtol must be in (0, 1e-2), got {self.rtol!r}")
+
+
+EVALUATION_METHODS = ("section", "sampled")
+#: the limits' values before issue 14 (a stored payload without these keys was evaluated so)
+LEGACY_LIMITS = {"early_decision": False, "method": "sampled", "rtol": 1e-6}
+#: the reference verdict (docs/results/figure_5_8.md): full length, sampled crossings, rtol 1e-6
+REFERENCE_LIMITS = EvaluationLimits(**LEGACY_LIMITS)
 
 
 @dataclass(frozen=True)
@@ -257,18 +275,26 @@ _SECTION_COORDINATE = {1: 5, 2: 1, 3: 2, 4: 5}
 
 @dataclass(frozen=True)
 class ContractionRegion:
-    """A neighbourhood of the cycle's section state in which the step map contracts (measured margin).
+    """A neighbourhood of the cycle's section state in which the step map contracts (a measured margin).
 
-    J: the one-step Poincare map's Jacobian on the section (d: the 8 free role-state deviations, the event's own
+    J: the one-step Poincare map's Jacobian on the section (d: the 8 free role-state deviations; the event's own
     quantity is 0 there), J = V diag(mu) V^-1; the modal norm |d|_V = |V^-1 d|_2, in which the linear map
-    contracts by rho = max |mu| and |d|_inf <= |V|_2 |d|_V. The full map is F(d) = J d + R(d); instead of a
-    bound on R, its contraction is measured: over the consecutive section states (d_k, d_k+1) of calibration
-    trajectories, rate(e) = ``safety`` x the largest |d_k+1|_V / |d_k|_V with floor <= |d_k|_V <= e (floor: the
-    states already 10x inside the tolerance, where the ratio is the crossings' noise). ``radius``: the largest
-    sampled e with rate(e) < 1 and |V|_2 e <= ``tolerances`` x tolerance (the rates are known only along the
-    calibration trajectories; close to the cycle the linear part dominates in every direction). From |d|_V = e <= radius the deviation shrinks at least as
-    e -> rate(e) e each step (rate is nondecreasing in e and the trajectory stays in the ball), so the steps to
-    |d|_inf <= tolerance are bounded by iterating that (:meth:`steps_to_tolerance`).
+    contracts by exactly rho = max |mu| per step, and |d|_inf <= |V|_2 |d|_V. The full map is F(d) = J d + R(d);
+    R is measured, not bounded analytically: over consecutive section states (d_k, d_k+1) of probe trajectories
+    (:func:`contraction_region`), with the largest measured ratio q(e) = max |d_k+1|_V / |d_k|_V over
+    floor <= |d_k|_V <= e (floor: 10x inside the tolerance, where the ratio is the crossings' noise),
+
+        rate(e) = rho + safety x max(0, q(e) - rho) + margin,
+
+    the linear part exact, the safety factor on the measured nonlinear excess only. ``radius``: the largest
+    level with rate < 1, below any level from which a probe fell. From |d|_V = e <= radius the deviation shrinks
+    at least as e -> rate(e) e per step (rate is nondecreasing and the state stays inside), which bounds the
+    steps to |d|_inf <= tolerance (:meth:`steps_to_tolerance`): the early stable verdict.
+
+    The other way round (:meth:`cannot_converge`): z_D = the dominant modes' coordinates (|mu| = rho) shrink by
+    rho per step up to the measured remainder |z_D(d_k+1) - mu_D z_D(d_k)| <= rem(e) (safety x the largest over
+    levels <= e), and |d|_inf >= |z_D| / ``dominant_bound``; while the lower bound of |z_D| stays above
+    dominant_bound x tolerance the tolerance cannot be reached: the early "not converged" verdict for slow cycles.
     """
 
     free: tuple[int, ...]                  # role-state indices on the section (all but the event's quantity)
@@ -278,13 +304,24 @@ class ContractionRegion:
     levels: np.ndarray                     # e_j: sampled |d_k|_V, increasing, up to radius
     rates: np.ndarray                      # rate(e_j), nondecreasing, < 1
     samples: int                           # section pairs measured
+    dominant: tuple[int, ...] = ()         # the modes with |mu| = rho
+    dominant_bound: float = math.inf       # |V^-1 [dominant rows]| as a map from the inf-norm to the 2-norm
+    remainders: np.ndarray = field(default_factory=lambda: np.zeros(0))   # rem(e_j), nondecreasing
 
     @property
     def radius(self) -> float:
         return float(self.levels[-1]) if len(self.levels) else 0.0
 
+    @property
+    def rho(self) -> float:
+        return float(np.max(np.abs(self.multipliers)))
+
     def modal_norm(self, deviation: np.ndarray) -> float:
         return float(np.linalg.norm(self.inverse_modes @ np.asarray(deviation)[list(self.free)]))
+
+    def _rate_at(self, e: float) -> tuple[float, int]:
+        j = min(int(np.searchsorted(self.levels, e)), len(self.levels) - 1)
+        return float(self.rates[j]), j
 
     def steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int = 1000) -> int:
         """Steps after which |d|_inf <= tolerance is guaranteed by the measured rates; > limit outside the region."""
@@ -293,15 +330,30 @@ class ContractionRegion:
             return limit + 1
         n = 0
         while self.mode_norm * e > tolerance:
-            j = min(int(np.searchsorted(self.levels, e)), len(self.levels) - 1)
-            e *= float(self.rates[j])
+            e *= self._rate_at(e)[0]
             n += 1
             if n > limit:
                 return limit + 1
         return n
 
+    def cannot_converge(self, deviation: np.ndarray, tolerance: float, steps: int) -> bool:
+        """True when |d|_inf > tolerance is guaranteed at each of the next ``steps`` crossings (inside the region)."""
+        e = self.modal_norm(deviation)
+        if not (e <= self.radius and len(self.dominant) and len(self.remainders) == len(self.levels)):
+            return False
+        z = float(np.linalg.norm((self.inverse_modes @ np.asarray(deviation)[list(self.free)])[list(self.dominant)]))
+        threshold = self.dominant_bound * tolerance
+        rho = self.rho
+        for _ in range(steps):
+            rate, j = self._rate_at(e)
+            z = rho * z - float(self.remainders[j])
+            e *= rate
+            if not z > threshold:
+                return False
+        return True
+
     def to_dict(self) -> dict[str, Any]:
-        return {"max_multiplier": float(np.max(np.abs(self.multipliers))), "radius": self.radius,
+        return {"max_multiplier": self.rho, "radius": self.radius,
                 "rate_at_radius": float(self.rates[-1]) if len(self.rates) else math.nan,
                 "mode_norm": self.mode_norm, "samples": self.samples}
 
@@ -315,33 +367,57 @@ def _state_from_role(cycle: CycleAtPOI, deviation: np.ndarray) -> np.ndarray:
     return q
 
 
-def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int, sample_dt: float) -> list[np.ndarray]:
-    """Role-state deviations from the cycle at the first ``steps`` section crossings from ``start`` (x = 0)."""
-    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support))
+def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int,
+                        limits: EvaluationLimits) -> list[np.ndarray]:
+    """Role-state deviations from the cycle at the first ``steps`` section crossings from ``start`` (x = 0),
+    integrated as the evaluation is (``limits.rtol``, compiled crossings)."""
+    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
+                    rtol=limits.rtol)
     out: list[np.ndarray] = []
-    samples = np.zeros((0, 13))
-    t, last = 0.0, 0.5 * cycle.step_period         # a crossing at the start itself is not a step
-    while len(out) < steps and sim.fell is None and t < (steps + 2) * cycle.step_period:
-        adv = sim.advance(t + 0.5 * cycle.step_period, np.arange(t, t + 0.5 * cycle.step_period, sample_dt) + sample_dt)
-        samples = np.vstack([samples[-4:], adv.samples])
-        for c in find_crossings(samples, cycle.poi.event, after=last):
-            last = c.time + 1e-9
-            ref = cycle.section_states.get(1 - c.stance, next(iter(cycle.section_states.values())))
-            out.append(_role_state(c.row, c.stance) - ref)
-        t = sim.time
-    return out[:steps]
+    t_end = (steps + 2) * cycle.step_period
+    while len(out) < steps:
+        row = sim.next_section_crossing(cycle.poi.event, t_end)
+        if row is None:
+            break
+        if row[_T] < 0.5 * cycle.step_period:          # a crossing at the start itself is not a step
+            continue
+        out.append(section_deviation(cycle, row, int(row[_STANCE])))
+    return out
+
+
+def _slow_basis(mu: np.ndarray, modes: np.ndarray, cut: float) -> np.ndarray:
+    """Real basis (columns) of the invariant subspace of the modes with |mu| >= cut: Re and Im of each complex
+    pair, the real modes as they are."""
+    cols = []
+    for j in np.argsort(-np.abs(mu)):
+        if abs(mu[j]) < cut or mu[j].imag < -1e-12:
+            continue
+        cols.append(modes[:, j].real)
+        if mu[j].imag > 1e-12:
+            cols.append(modes[:, j].imag)
+    return np.array(cols).T if cols else np.zeros((len(mu), 0))
 
 
 def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimits(), *,
-                       fd_step: float = 1e-6, calibration: int = 16, safety: float = 1.25,
-                       tolerances: float = 10.0) -> ContractionRegion | None:
+                       fd_step: float = 1e-5, calibration: int = 16, directions: int = 48,
+                       radii: tuple[float, ...] = tuple(np.geomspace(1e-3, 0.3, 10)), slow_cut: float = 0.05,
+                       safety: float = 1.25, margin: float = 0.01) -> ContractionRegion | None:
     """The cycle's contraction region (see :class:`ContractionRegion`), or None where none is established.
 
-    J by central differences of the one-step map (16 one-step simulations); the rates from the consecutive
-    section states of ``calibration`` trajectories (12 steps each) started at the POI with leg offsets from
-    (3e-4 rad, 3e-3 rad/s) to (0.095 rad, 0.95 rad/s) in directions spread round the circle. None when the gait is not
-    the same on both legs (a period-2 gait: the one-step map is not the return map), the cycle is not
-    stable (rho >= 1), or the calibration gives no usable pair.
+    J by central differences of the one-step map (16 one-step simulations at rtol <= 1e-9). The rates come from
+    consecutive section states |d_k|_V -> |d_k+1|_V of two sets of trajectories, integrated as the evaluation is:
+
+    * the slow subspace probed in every direction: ``directions`` directions (seeded, spread over the sphere)
+      of the real invariant subspace of the modes with |mu| >= ``slow_cut`` (the others die within a step:
+      after one step every trajectory lies close to that subspace), at each modal radius of ``radii``, two
+      steps each;
+    * ``calibration`` trajectories (12 steps each) started at the POI with leg offsets from (3e-4 rad,
+      3e-3 rad/s) to (0.095 rad, 0.95 rad/s) in directions spread round the circle.
+
+    A probe that falls or stops crossing the section counts as rate infinity at its level, so the region ends
+    below the smallest radius from which anything was seen to fail (the measured margin). None when the gait
+    is not the same on both legs (a period-2 gait: the one-step map is not the return map), the cycle is not
+    stable (rho >= 1), or nothing inside the region was measured.
     """
     states = list(cycle.section_states.values())
     if len(states) == 2 and np.max(np.abs(states[0] - states[1])) > 1e-5:
@@ -349,11 +425,14 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     free = tuple(i for i in range(9) if i != _SECTION_COORDINATE[cycle.poi.event])
     n = len(free)
     jac = np.zeros((n, n))
+    # the Jacobian at a tight tolerance whatever the evaluation's: central differences of size fd_step need
+    # integration errors well below fd_step x the derivatives
+    tight = dataclasses.replace(limits, rtol=min(limits.rtol, 1e-9))
     for col, i in enumerate(free):
         d = np.zeros(9)
         d[i] = fd_step
-        plus = _section_deviations(cycle, _state_from_role(cycle, d), 1, limits.sample_dt)
-        minus = _section_deviations(cycle, _state_from_role(cycle, -d), 1, limits.sample_dt)
+        plus = _section_deviations(cycle, _state_from_role(cycle, d), 1, tight)
+        minus = _section_deviations(cycle, _state_from_role(cycle, -d), 1, tight)
         if not plus or not minus:
             return None
         jac[:, col] = (plus[0] - minus[0])[list(free)] / (2.0 * fd_step)
@@ -367,29 +446,90 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
         return float(np.linalg.norm(inverse @ d[list(free)]))
 
     floor = 0.1 * limits.tolerance / float(np.linalg.norm(modes, 2))
-    pairs = []
+    dominant = tuple(int(j) for j in np.nonzero(np.abs(mu) >= rho * (1.0 - 1e-6))[0])
+    mu_d = mu[list(dominant)]
+    pairs: list[tuple[float, float, float]] = []          # (|d_k|_V, ratio, dominant-mode remainder)
+
+    def measure(start: np.ndarray, steps: int, first: np.ndarray | None = None) -> None:
+        devs = _section_deviations(cycle, start, steps, limits)
+        if first is not None:
+            devs = [first] + devs
+            steps += 1
+        zs = [inverse @ d[list(free)] for d in devs]
+        for za, zb in zip(zs[:-1], zs[1:]):
+            a = float(np.linalg.norm(za))
+            if a >= floor:
+                pairs.append((a, float(np.linalg.norm(zb)) / a,
+                              float(np.linalg.norm(zb[list(dominant)] - mu_d * za[list(dominant)]))))
+        if len(devs) < steps and devs:
+            pairs.append((float(np.linalg.norm(zs[-1])), math.inf, math.inf))   # fell or stopped crossing
+
+    basis = _slow_basis(mu, modes, slow_cut)
+    if basis.shape[1]:
+        rng = np.random.default_rng(20261217)
+        units = rng.standard_normal((directions, basis.shape[1]))
+        units /= np.linalg.norm(units, axis=1)[:, None]
+        for u in units:
+            d_free = basis @ u
+            d_free = d_free / modal(_role_from_free(free, d_free))
+            for e in radii:
+                d0 = _role_from_free(free, e * d_free)
+                measure(_state_from_role(cycle, d0), 2, d0)
     for k in range(calibration):
         size = 10.0 ** (-3.0 + 2.5 * k / max(1, calibration - 1))
         phi = 2.0 * math.pi * k * 0.618034
-        start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi,
-                                size * 0.3 * math.cos(phi), size * 3.0 * math.sin(phi))
-        devs = [modal(d) for d in _section_deviations(cycle, start, 12, limits.sample_dt)]
-        pairs += [(a, b / a) for a, b in zip(devs[:-1], devs[1:]) if a >= floor]
+        measure(perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi,
+                                size * 0.3 * math.cos(phi), size * 3.0 * math.sin(phi)), 12)
     if not pairs:
         return None
     pairs.sort()
-    levels = np.array([a for a, _ in pairs])
-    rates = safety * np.maximum.accumulate(np.array([r for _, r in pairs]))
+    levels = np.array([a for a, _, _ in pairs])
+    excess = np.maximum.accumulate(np.array([r for _, r, _ in pairs])) - rho
+    rates = rho + safety * np.maximum(excess, 0.0) + margin
+    remainders = safety * np.maximum.accumulate(np.array([m for _, _, m in pairs]))
     inside = int(np.searchsorted(rates, 1.0))          # rates nondecreasing: the first >= 1 ends the region
-    # the rates are measured along the calibration trajectories only: the region is used only where every
-    # direction is close to the cycle too, |d|_inf <= |V|_2 |d|_V <= `tolerances` x tolerance (with the measured
-    # radius itself, up to 0.12, points that fall at step 2-3 were called stable: docs/stability_basins.md)
-    inside = min(inside, int(np.searchsorted(levels, tolerances * limits.tolerance / float(np.linalg.norm(modes, 2)),
-                                             side="right")))
     if inside == 0:
         return None
+    rows = np.abs(inverse[list(dominant)])
     return ContractionRegion(free, inverse, float(np.linalg.norm(modes, 2)), mu, levels[:inside], rates[:inside],
-                             len(pairs))
+                             len(pairs), dominant, float(np.sqrt(np.sum(np.sum(rows, axis=1) ** 2))),
+                             remainders[:inside])
+
+
+def _role_from_free(free: tuple[int, ...], d_free: np.ndarray) -> np.ndarray:
+    d = np.zeros(9)
+    d[list(free)] = np.real(d_free)
+    return d
+
+
+def section_deviation(cycle: CycleAtPOI, row: np.ndarray, stance: int) -> np.ndarray:
+    """Role-state deviation (y, th_sw, th_st, xd, yd, om_sw, om_st, z_sw, z_st) of a section crossing (a
+    SAMPLE_COLUMNS row with stance leg ``stance``) from the cycle's state there, compared per swing leg."""
+    ref = cycle.section_states.get(1 - stance, next(iter(cycle.section_states.values())))
+    return _role_state(row, stance) - ref
+
+
+def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray, stance: int,
+                    steps: int) -> tuple[Outcome | None, float]:
+    """The verdict at the ``steps``-th section crossing (SAMPLE_COLUMNS row), or None to go on; and the distance."""
+    deviation = section_deviation(cycle, row, stance)
+    distance = float(np.max(np.abs(deviation)))
+    if distance <= limits.tolerance:
+        return Outcome("stable", steps, distance), distance
+    region = cycle.contraction if limits.early_decision else None
+    if region is not None:
+        more = region.steps_to_tolerance(deviation, limits.tolerance, limit=limits.max_steps - steps)
+        if steps + more <= limits.max_steps and (row[_T] + more * cycle.step_period) < limits.sim_time:
+            return Outcome("stable", steps, distance, f"inside the contraction region: within {limits.tolerance:g} "
+                                                      f"by step {steps + more} at the latest"), distance
+        if steps < limits.max_steps and region.cannot_converge(deviation, limits.tolerance, limits.max_steps - steps):
+            return Outcome("not_converged", steps, distance,
+                           f"inside the contraction region but the slowest mode (|mu| {region.rho:.3f}) cannot reach "
+                           f"{limits.tolerance:g} by step {limits.max_steps}"), distance
+    if steps >= limits.max_steps:
+        return Outcome("not_converged", steps, distance,
+                       f"still {distance:.2e} from the cycle after {steps} steps"), distance
+    return None, distance
 
 
 def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: float,
@@ -398,9 +538,42 @@ def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: flo
     start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, angle_offset, velocity_offset)
     wall0 = time.perf_counter()
     try:
-        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support))
+        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
+                        rtol=limits.rtol)
     except ValueError as exc:
         return Outcome("fell", 0, math.nan, f"bad initial state: {exc}")
+    if limits.method == "sampled":
+        return _evaluate_sampled(cycle, sim, limits, wall0)
+    steps, distance, last_cross_t = 0, math.nan, 0.0
+    no_crossing = limits.no_crossing_steps * cycle.step_period
+    while True:
+        row = sim.next_section_crossing(cycle.poi.event, min(last_cross_t + no_crossing, limits.sim_time))
+        if row is not None:
+            if row[_T] <= last_cross_t + 1e-9:          # on the section at the start: not a step
+                continue
+            last_cross_t = float(row[_T])
+            steps += 1
+            verdict, distance = _judge_crossing(cycle, limits, row, int(row[_STANCE]), steps)
+            if verdict is not None:
+                return verdict
+            if time.perf_counter() - wall0 > limits.wall_time:
+                return Outcome("wall_time", steps, distance, f"wall-time limit {limits.wall_time:g} s reached")
+            continue
+        t = sim.time
+        if sim.fell is not None:
+            return Outcome("fell", steps, distance, f"fell at step {steps}: {sim.fell}")
+        if t >= limits.sim_time:
+            return Outcome("sim_time", steps, distance, f"simulated-time limit {limits.sim_time:g} s reached")
+        if t - last_cross_t >= no_crossing - 1e-12:
+            return Outcome("no_crossing", steps, distance,
+                           f"the section was not crossed for {t - last_cross_t:.2f} s (after step {steps})")
+        if time.perf_counter() - wall0 > limits.wall_time:
+            return Outcome("wall_time", steps, distance, f"wall-time limit {limits.wall_time:g} s reached")
+
+
+def _evaluate_sampled(cycle: CycleAtPOI, sim: Simulator, limits: EvaluationLimits, wall0: float) -> Outcome:
+    """The evaluation before issue 14: sampled every sample_dt in chunks of half a period, crossings from the
+    samples (:func:`find_crossings`)."""
     samples = np.zeros((0, 13))
     chunk = max(0.05, 0.5 * cycle.step_period)
     t, last_cross_t, steps, distance = 0.0, 0.0, 0, math.nan
@@ -412,21 +585,9 @@ def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: flo
         for c in find_crossings(samples, cycle.poi.event, after=last_cross_t + 1e-9):
             last_cross_t = c.time
             steps += 1
-            ref = cycle.section_states.get(1 - c.stance, next(iter(cycle.section_states.values())))
-            distance = float(np.max(np.abs(_role_state(c.row, c.stance) - ref)))
-            if distance <= limits.tolerance:
-                return Outcome("stable", steps, distance)
-            region = cycle.contraction if limits.early_decision else None
-            if region is not None:
-                more = region.steps_to_tolerance(_role_state(c.row, c.stance) - ref, limits.tolerance,
-                                                  limit=limits.max_steps - steps)
-                if steps + more <= limits.max_steps and (c.time + more * cycle.step_period) < limits.sim_time:
-                    return Outcome("stable", steps, distance,
-                                   f"inside the contraction region: within {limits.tolerance:g} by step "
-                                   f"{steps + more} at the latest")
-            if steps >= limits.max_steps:
-                return Outcome("not_converged", steps, distance,
-                               f"still {distance:.2e} from the cycle after {steps} steps")
+            verdict, distance = _judge_crossing(cycle, limits, c.row, c.stance, steps)
+            if verdict is not None:
+                return verdict
         t = sim.time
         if sim.fell is not None:
             return Outcome("fell", steps, distance, f"fell at step {steps}: {sim.fell}")

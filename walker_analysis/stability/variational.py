@@ -67,22 +67,9 @@ SECTION_EVENTS = {1: ("swing", 6, +1.0), 2: ("swing", 2, +1.0), 3: ("stance", 2,
 
 
 @njit(cache=True)
-def section_index(section, stance):
-    """State index whose zero is the POI section E1..E4, and the crossing direction."""
-    swing = 1 - stance
-    if section == 1:
-        return 6 + swing, 1.0
-    if section == 2:
-        return 2 + swing, 1.0
-    if section == 3:
-        return 2 + stance, -1.0
-    return 6 + swing, -1.0
-
-
-@njit(cache=True)
 def _locate_event(y0, f0, y1, f1, h, p, section, stance, tmp):
     """Fraction of the step where the POI section is crossed in its direction (bisection), or -1."""
-    k, direction = section_index(section, stance)
+    k, direction = r4.section_index(section, stance)
     if not (direction * y0[k] < 0.0 and direction * y1[k] >= 0.0):
         return -1.0
     return r4.bisect_crossing(y0, f0, y1, f1, h, p, -1, k, -direction, tmp)
@@ -473,7 +460,7 @@ def project_onto_section(state: np.ndarray, field: np.ndarray, phi: np.ndarray, 
         g = float(hc.contact_height(state, p, swing_leg))
         direction = -1.0
     else:
-        k, direction = section_index(section, 1 - swing_leg)
+        k, direction = r4.section_index(section, 1 - swing_leg)
         grad = np.zeros(N)
         grad[k] = 1.0
         g = float(state[k])
