@@ -37,6 +37,45 @@ def test_binary_edge_search_brackets_the_edge(edge_at, first):
         assert calls[1] == pytest.approx(0.5 * calls[0])
 
 
+@pytest.mark.parametrize("edge_at", [0.37, 0.1234567, 5.0])
+def test_binary_edge_search_two_points_per_round(edge_at):
+    rounds = []
+
+    def stable_many(values):
+        rounds.append(list(values))
+        return [v < edge_at for v in values]
+    br = B.binary_edge_search(lambda r: r < edge_at, 0.1, 1e-4, stable_many=stable_many)
+    assert br.stable < edge_at <= br.unstable and 0.5 * (br.unstable - br.stable) <= 1e-4
+    sequential = B.binary_edge_search(lambda r: r < edge_at, 0.1, 1e-4)
+    # the bracket cut in three per round: fewer rounds than the bisection's evaluations, each of two points
+    assert rounds and all(len(r) == 2 for r in rounds)
+    assert len(rounds) < sequential.evaluations - 3
+
+
+class _TwoAtATime(B.InsideCurve):
+    """The test curve's oracle with ``many``: the tracer's parallel path, judged in this process."""
+
+    def __init__(self, curve):
+        super().__init__(curve)
+        self.batches = 0
+
+    def many(self, points):
+        self.batches += 1
+        return [self(p) for p in points]
+
+
+def test_edge_with_two_points_per_round_traces_the_test_curve(test_curve_edge):
+    curve, sequential = test_curve_edge
+    oracle = _TwoAtATime(curve)
+    edge = B.find_edge(oracle, (0.0, 0.0), B.EdgeSettings(resolution=1e-2))
+    assert edge.closed, edge.message
+    assert oracle.batches > 50
+    scaled = edge.edge / np.array([2.0, 25.0])
+    assert np.max(B.curve_distance(scaled, curve / np.array([2.0, 25.0]))) < 1e-2
+    assert edge.area() == pytest.approx(sequential.area(), rel=2e-3)
+    assert edge.evaluations == len(edge.stable_points) + len(edge.unstable_points)
+
+
 def test_binary_edge_search_without_an_edge_returns_none():
     assert B.binary_edge_search(lambda r: True, 0.1, 1e-3, max_step=10.0) is None
 

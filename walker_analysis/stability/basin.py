@@ -27,6 +27,9 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
   clockwise from the outside in pi/32 steps (the outermost edge). The radius doubles back after 2 clean steps.
 * Backtracking protocol: if a new segment crosses the path already traced, drop the last 2^n points and
   divide the arm radius by 2^n, n counting the crossings in a row (reset after 8 clean steps).
+* Lost edge (not in the thesis; issue 14): when the finest arm's sweeps find no edge round the last point, it
+  sits on a sliver thinner than the sweep's steps: drop it (2^(k-1) points at the k-th loss in a row, up to
+  ``max_recoveries``) and go on from the point before with the finest arm.
 * Next-angle guess: a straight line through the last two points, or a circle arc with the smallest
   curvature of the last three points when they all turn the same way (:func:`next_angle_guess`; the
   thesis's polynomial fit through up to 20 points extrapolated worse, see there).
@@ -70,7 +73,8 @@ class EdgeBracket:
 
 def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, step_min: float, *,
                        start: float = 0.0, start_is_stable: bool = True, max_step: float = math.inf,
-                       max_evaluations: int = 200) -> EdgeBracket | None:
+                       max_evaluations: int = 200,
+                       stable_many: Callable[[list[float]], list[bool]] | None = None) -> EdgeBracket | None:
     """Algorithm 1 (thesis 4.3.1): the edge between ``start`` and ``start + s`` along a 1-D parameter.
 
     The first guess is ``start + initial_step`` (its sign is the search direction). Until a crossover the
@@ -78,6 +82,8 @@ def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, 
     doubles while stable, halves while unstable); after the crossover each guess is half way between the
     closest stable and unstable values. Stops when half the bracket is below ``step_min``. Returns None when no crossover is found
     before the step leaves ``max_step`` (or underflows below ``step_min``) or the evaluations run out.
+    ``stable_many`` (two values in, two verdicts out, evaluated at the same time): the bracket is cut in three
+    per round instead of halved (the same final bracket width; fewer rounds, about 26 % more evaluations).
     """
     if not (initial_step != 0 and step_min > 0):
         raise ValueError(f"initial_step must be non-zero and step_min > 0, got {initial_step}, {step_min}")
@@ -103,6 +109,18 @@ def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, 
         return None
     s, u = float(last_stable_value), float(last_unstable_value)
     while 0.5 * abs(u - s) > step_min and n < max_evaluations:
+        if stable_many is not None and 0.25 * abs(u - s) > step_min:
+            # two points per round: the bracket's thirds; the edge nearest the stable end is kept
+            p1, p2 = s + (u - s) / 3.0, s + 2.0 * (u - s) / 3.0
+            first, second = stable_many([p1, p2])
+            n += 2
+            if not first:
+                u = p1
+            elif not second:
+                s, u = p1, p2
+            else:
+                s = p2
+            continue
         mid = 0.5 * (s + u)
         if stable_at(mid):
             s = mid
@@ -128,6 +146,7 @@ class EdgeSettings:
     fit_points: int = 3               # previous points in the next-angle guess's curvature fit
     max_evaluations: int = 20000
     max_points: int = 5000
+    max_recoveries: int = 4           # lost-edge recoveries in a row (stepping back 1, 2, 4, 8 points) before giving up
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
 
 
@@ -143,6 +162,7 @@ class EdgeResult:
     reverse_events: int = 0                # reverse protocol: steps searched again with a finer arm
     sweep_events: int = 0                  # ... of which the finest arm needed the full arm sweep
     backtrack_events: int = 0              # backtracking protocol: the path crossed itself
+    recovery_events: int = 0               # a lost edge (no edge round the last point) recovered by stepping back
     message: str = ""
 
     def area(self, max_axis1_offset: float | None = None) -> float:
@@ -169,7 +189,9 @@ def _closed_path(vertices: np.ndarray) -> MplPath:
 class _CountingOracle:
     """Wraps the oracle: counts evaluations, keeps the points tried, maps the scaled plane to the oracle's.
 
-    The only place the tracer calls ``stable``: one point in, one bool out (a faster oracle drops in here)."""
+    The only place the tracer calls ``stable``: one point in, one bool out (a faster oracle drops in here); an
+    oracle with ``many(points) -> verdicts`` (e.g. :class:`walker_analysis.stability.poi.ParallelSectionOracle`)
+    gets the arm searches' bisection two points at a time."""
 
     def __init__(self, stable: StableOracle, centre: np.ndarray, budget: int, wall_time_limit: float = math.inf):
         self.deadline = time.monotonic() + wall_time_limit
@@ -192,6 +214,23 @@ class _CountingOracle:
         ok = bool(self.stable(p))
         (self.stable_points if ok else self.unstable_points).append((float(p[0]), float(p[1])))
         return ok
+
+    @property
+    def parallel(self) -> bool:
+        """The oracle judges several points at once (it has ``many(points) -> verdicts``)."""
+        return callable(getattr(self.stable, "many", None))
+
+    def many(self, us: Sequence[np.ndarray]) -> list[bool]:
+        if self.n + len(us) > self.budget:
+            raise BasinSearchError(f"evaluation budget of {self.budget} spent")
+        if time.monotonic() > self.deadline:
+            raise BasinSearchError(f"wall-time limit of {self.wall_time_limit:g} s reached")
+        points = [self.centre + self.scale * np.asarray(u, dtype=float) for u in us]
+        verdicts = [bool(v) for v in self.stable.many(points)]        # type: ignore[attr-defined]
+        self.n += len(points)
+        for p, ok in zip(points, verdicts):
+            (self.stable_points if ok else self.unstable_points).append((float(p[0]), float(p[1])))
+        return verdicts
 
 
 def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
@@ -327,10 +366,14 @@ def _arm_search(oracle: _CountingOracle, p: np.ndarray, arm: float, guess: float
 
     def stable_at(angle: float) -> bool:
         return oracle(p + arm * _direction(angle))
+
+    def stable_many(angles: list[float]) -> list[bool]:
+        return oracle.many([p + arm * _direction(a) for a in angles])
     guess_stable = stable_at(guess)
     bracket = binary_edge_search(stable_at, first_step if guess_stable else -first_step, settings.resolution,
                                  start=guess, start_is_stable=guess_stable,
-                                 max_step=max_turn + abs(_wrap(guess - previous)), max_evaluations=200)
+                                 max_step=max_turn + abs(_wrap(guess - previous)), max_evaluations=200,
+                                 stable_many=stable_many if oracle.parallel else None)
     if bracket is None or abs(_wrap(bracket.edge - previous)) > max_turn:
         return None
     return bracket
@@ -361,6 +404,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
     winding = 0.0                                    # clockwise angle swept about the centre
     backtrack_level = 0
     since_backtrack = 0                              # steps since the last backtracking
+    lost_in_a_row = 0                                # lost-edge recoveries since the last 8 clean steps
     clean = 0                                        # steps since the last reverse/backtracking event or growth
     while len(points) < settings.max_points:
         p = points[-1]
@@ -389,6 +433,19 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                         break
                     arm *= 0.5
                 if bracket is None:
+                    # the last point is on a sliver narrower than the sweep's steps (or is one): step back over
+                    # it (2^(k-1) points at the k-th recovery in a row) and go on with the finest arm
+                    if len(points) > 2 and lost_in_a_row < settings.max_recoveries:
+                        lost_in_a_row += 1
+                        result.recovery_events += 1
+                        for _ in range(min(len(points) - 2, 2 ** (lost_in_a_row - 1))):
+                            q = points.pop()
+                            winding -= _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+                        arm = arm_min
+                        previous = math.atan2(*(points[-1] - points[-2])[::-1])
+                        step0 = coarsest_step
+                        clean = since_backtrack = 0
+                        continue
                     raise BasinSearchError(f"edge lost at point {len(points)}: no edge in any direction "
                                            f"at arm radius {2.0 * arm:.3g} and above")
         angle = bracket.edge
@@ -427,6 +484,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
             clean = 0
         if since_backtrack >= 8:
             backtrack_level = 0
+            lost_in_a_row = 0
     else:
         raise BasinSearchError(f"{settings.max_points} edge points without closing the edge")
     result.message = "closed"
