@@ -37,45 +37,6 @@ def test_binary_edge_search_brackets_the_edge(edge_at, first):
         assert calls[1] == pytest.approx(0.5 * calls[0])
 
 
-@pytest.mark.parametrize("edge_at", [0.37, 0.1234567, 5.0])
-def test_binary_edge_search_two_points_per_round(edge_at):
-    rounds = []
-
-    def stable_many(values):
-        rounds.append(list(values))
-        return [v < edge_at for v in values]
-    br = B.binary_edge_search(lambda r: r < edge_at, 0.1, 1e-4, stable_many=stable_many)
-    assert br.stable < edge_at <= br.unstable and 0.5 * (br.unstable - br.stable) <= 1e-4
-    sequential = B.binary_edge_search(lambda r: r < edge_at, 0.1, 1e-4)
-    # the bracket cut in three per round: fewer rounds than the bisection's evaluations, each of two points
-    assert rounds and all(len(r) == 2 for r in rounds)
-    assert len(rounds) < sequential.evaluations - 3
-
-
-class _TwoAtATime(B.InsideCurve):
-    """The test curve's oracle with ``many``: the tracer's parallel path, judged in this process."""
-
-    def __init__(self, curve):
-        super().__init__(curve)
-        self.batches = 0
-
-    def many(self, points):
-        self.batches += 1
-        return [self(p) for p in points]
-
-
-def test_edge_with_two_points_per_round_traces_the_test_curve(test_curve_edge):
-    curve, sequential = test_curve_edge
-    oracle = _TwoAtATime(curve)
-    edge = B.find_edge(oracle, (0.0, 0.0), B.EdgeSettings(resolution=1e-2))
-    assert edge.closed, edge.message
-    assert oracle.batches > 50
-    scaled = edge.edge / np.array([2.0, 25.0])
-    assert np.max(B.curve_distance(scaled, curve / np.array([2.0, 25.0]))) < 1e-2
-    assert edge.area() == pytest.approx(sequential.area(), rel=2e-3)
-    assert edge.evaluations == len(edge.stable_points) + len(edge.unstable_points)
-
-
 def test_binary_edge_search_without_an_edge_returns_none():
     assert B.binary_edge_search(lambda r: True, 0.1, 1e-3, max_step=10.0) is None
 
@@ -402,3 +363,16 @@ def test_grid_comparison_of_the_basin_command(cycles):
     assert grid["evaluations"] == 16 and np.all(np.array(grid["stable"]) == 1)   # small offsets all converge
     assert grid["axis1"][0] == pytest.approx(c[0] - 0.012) and grid["axis2"][-1] == pytest.approx(c[1] + 0.06)
     assert grid["agreement"] == pytest.approx(4 / 16)          # only the 4 inner grid points lie inside
+
+
+def test_a_basin_does_not_depend_on_the_basins_before_it():
+    # the sweep's workers run basins one after another: the gait of one must not be seeded by a neighbour the
+    # worker found before (issue 14: POI 5 at b/l 30 %, 1e-2, closed after 2709 evaluations alone and ran out of
+    # 20000 after the 25 % basin, from a seed 3e-12 different)
+    from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
+    payload = basin_payload("table5_5", 0.1219, 5, resolution=1e-2, max_evaluations=60)
+    alone = evaluate_basin(payload)
+    evaluate_basin(basin_payload("table5_5", 0.1016, 1, resolution=1e-2, max_evaluations=10))
+    again = evaluate_basin(payload)
+    for key in ("cycle", "scale", "edge", "evaluations", "outcomes", "contraction"):
+        assert again[key] == alone[key], key

@@ -178,15 +178,3 @@ def test_the_slowest_mode_bounds_convergence_from_below():
     # and the upper bound, for the stable verdict: 0.05 x 0.91^n <= 1e-3 from n = 42
     assert region.steps_to_tolerance(d, 1e-3) == 42
 
-
-def test_parallel_oracle_gives_the_sequential_verdicts(cycle):
-    # two worker processes judge the points of many() at once: the same verdicts as one by one here
-    sequential = P.SectionOracle(cycle)
-    points = [sequential.centre + np.array(o) for o in ((-0.05, -0.2), (0.3, 2.0), (0.03, 0.4), (-0.6, 3.0))]
-    with P.ParallelSectionOracle(cycle, workers=2) as parallel:
-        verdicts = parallel.many(points)
-        assert sum(parallel.outcomes.values()) == len(points)
-    assert verdicts == [sequential(p) for p in points]
-    assert True in verdicts and False in verdicts
-    with pytest.raises(ValueError, match="2 workers"):
-        P.ParallelSectionOracle(cycle, workers=1)

@@ -73,8 +73,7 @@ class EdgeBracket:
 
 def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, step_min: float, *,
                        start: float = 0.0, start_is_stable: bool = True, max_step: float = math.inf,
-                       max_evaluations: int = 200,
-                       stable_many: Callable[[list[float]], list[bool]] | None = None) -> EdgeBracket | None:
+                       max_evaluations: int = 200) -> EdgeBracket | None:
     """Algorithm 1 (thesis 4.3.1): the edge between ``start`` and ``start + s`` along a 1-D parameter.
 
     The first guess is ``start + initial_step`` (its sign is the search direction). Until a crossover the
@@ -82,8 +81,6 @@ def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, 
     doubles while stable, halves while unstable); after the crossover each guess is half way between the
     closest stable and unstable values. Stops when half the bracket is below ``step_min``. Returns None when no crossover is found
     before the step leaves ``max_step`` (or underflows below ``step_min``) or the evaluations run out.
-    ``stable_many`` (two values in, two verdicts out, evaluated at the same time): the bracket is cut in three
-    per round instead of halved (the same final bracket width; fewer rounds, about 26 % more evaluations).
     """
     if not (initial_step != 0 and step_min > 0):
         raise ValueError(f"initial_step must be non-zero and step_min > 0, got {initial_step}, {step_min}")
@@ -109,18 +106,6 @@ def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, 
         return None
     s, u = float(last_stable_value), float(last_unstable_value)
     while 0.5 * abs(u - s) > step_min and n < max_evaluations:
-        if stable_many is not None and 0.25 * abs(u - s) > step_min:
-            # two points per round: the bracket's thirds; the edge nearest the stable end is kept
-            p1, p2 = s + (u - s) / 3.0, s + 2.0 * (u - s) / 3.0
-            first, second = stable_many([p1, p2])
-            n += 2
-            if not first:
-                u = p1
-            elif not second:
-                s, u = p1, p2
-            else:
-                s = p2
-            continue
         mid = 0.5 * (s + u)
         if stable_at(mid):
             s = mid
@@ -189,9 +174,7 @@ def _closed_path(vertices: np.ndarray) -> MplPath:
 class _CountingOracle:
     """Wraps the oracle: counts evaluations, keeps the points tried, maps the scaled plane to the oracle's.
 
-    The only place the tracer calls ``stable``: one point in, one bool out (a faster oracle drops in here); an
-    oracle with ``many(points) -> verdicts`` (e.g. :class:`walker_analysis.stability.poi.ParallelSectionOracle`)
-    gets the arm searches' bisection two points at a time."""
+    The only place the tracer calls ``stable``: one point in, one bool out (a faster oracle drops in here)."""
 
     def __init__(self, stable: StableOracle, centre: np.ndarray, budget: int, wall_time_limit: float = math.inf):
         self.deadline = time.monotonic() + wall_time_limit
@@ -214,23 +197,6 @@ class _CountingOracle:
         ok = bool(self.stable(p))
         (self.stable_points if ok else self.unstable_points).append((float(p[0]), float(p[1])))
         return ok
-
-    @property
-    def parallel(self) -> bool:
-        """The oracle judges several points at once (it has ``many(points) -> verdicts``)."""
-        return callable(getattr(self.stable, "many", None))
-
-    def many(self, us: Sequence[np.ndarray]) -> list[bool]:
-        if self.n + len(us) > self.budget:
-            raise BasinSearchError(f"evaluation budget of {self.budget} spent")
-        if time.monotonic() > self.deadline:
-            raise BasinSearchError(f"wall-time limit of {self.wall_time_limit:g} s reached")
-        points = [self.centre + self.scale * np.asarray(u, dtype=float) for u in us]
-        verdicts = [bool(v) for v in self.stable.many(points)]        # type: ignore[attr-defined]
-        self.n += len(points)
-        for p, ok in zip(points, verdicts):
-            (self.stable_points if ok else self.unstable_points).append((float(p[0]), float(p[1])))
-        return verdicts
 
 
 def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
@@ -366,14 +332,10 @@ def _arm_search(oracle: _CountingOracle, p: np.ndarray, arm: float, guess: float
 
     def stable_at(angle: float) -> bool:
         return oracle(p + arm * _direction(angle))
-
-    def stable_many(angles: list[float]) -> list[bool]:
-        return oracle.many([p + arm * _direction(a) for a in angles])
     guess_stable = stable_at(guess)
     bracket = binary_edge_search(stable_at, first_step if guess_stable else -first_step, settings.resolution,
                                  start=guess, start_is_stable=guess_stable,
-                                 max_step=max_turn + abs(_wrap(guess - previous)), max_evaluations=200,
-                                 stable_many=stable_many if oracle.parallel else None)
+                                 max_step=max_turn + abs(_wrap(guess - previous)), max_evaluations=200)
     if bracket is None or abs(_wrap(bracket.edge - previous)) > max_turn:
         return None
     return bracket

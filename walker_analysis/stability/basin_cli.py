@@ -47,23 +47,19 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
 
 def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
                   arm_radius: float = 0.15, max_evaluations: int = 20000, wall_time_limit: float = 1800.0,
-                  limits: P.EvaluationLimits | None = None, points_per_round: int = 1) -> dict[str, Any]:
+                  limits: P.EvaluationLimits | None = None) -> dict[str, Any]:
     """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). A limit that
     holds its value from before issue 14 (P.LEGACY_LIMITS: no early decision, sampled crossings, rtol 1e-6) is
     left out, so the reference evaluation (``--full-length``) has the payload stored before issue 14 and those
-    stores resume with it. ``points_per_round`` 2: the arm bisections judge two points at a time in two worker
-    processes (another sequence of points, hence in the payload; 1, the default, is left out)."""
+    stores resume with it."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
-    if points_per_round not in (1, 2):
-        raise ValueError(f"points_per_round must be 1 or 2, got {points_per_round}")
     limits_spec = {k: v for k, v in dataclasses.asdict(limits).items()
                    if not (k in P.LEGACY_LIMITS and v == P.LEGACY_LIMITS[k])}
     return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
             "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
-            "wall_time_limit": float(wall_time_limit), "limits": limits_spec,
-            **({"points_per_round": 2} if points_per_round == 2 else {})}
+            "wall_time_limit": float(wall_time_limit), "limits": limits_spec}
 
 
 def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
@@ -101,17 +97,11 @@ def evaluate_basin(payload: dict) -> dict:
         cycle = P.cycle_at_poi(target, poi, state, support, sample_dt=limits.sample_dt)
     except P.POIError as exc:
         return {**head, "outcome": "no_section", "error": str(exc), "wall_s": time.perf_counter() - wall0}
-    points_per_round = int(payload.get("points_per_round", 1))
-    oracle = (P.ParallelSectionOracle(cycle, limits, workers=points_per_round) if points_per_round > 1
-              else P.SectionOracle(cycle, limits))
+    oracle = P.SectionOracle(cycle, limits)
     time_left = float(payload["wall_time_limit"]) - (time.perf_counter() - wall0)
     settings = B.EdgeSettings(resolution=float(payload["resolution"]), arm_radius=float(payload["arm_radius"]),
                               max_evaluations=int(payload["max_evaluations"]), wall_time_limit=max(1.0, time_left))
-    try:
-        edge = B.find_edge(oracle, oracle.centre, settings)
-    finally:
-        if isinstance(oracle, P.ParallelSectionOracle):
-            oracle.close()
+    edge = B.find_edge(oracle, oracle.centre, settings)
     return {**head, "outcome": "ok" if edge.closed else "edge_open", "message": edge.message,
             "centre": oracle.centre.tolist(), "edge": edge.edge.tolist(), "scale": edge.scale.tolist(),
             "evaluations": edge.evaluations, "edge_points": len(edge.edge),
@@ -158,9 +148,6 @@ def register(subparsers: Any) -> None:
     b.add_argument("--poi", type=int, default=1, help="point of interest 1..8 (Table 4.1; default 1)")
     b.add_argument("--com", type=float, help="CoM distance b [m] (default: the parameter set's)")
     b.add_argument("--grid", type=int, metavar="N", help="also an N x N grid search over the edge's bounding box")
-    b.add_argument("--points-per-round", type=int, choices=(1, 2), default=1,
-                   help="2: the arm bisections judge two points at a time in two worker processes (one basin on a "
-                        "2-core machine; the sweep runs basins in parallel instead)")
     b.set_defaults(func=run_basin)
     s = subparsers.add_parser("sweep", help="basins at the 8 POIs x CoM positions of Table 5.6 (5.5.2)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -192,7 +179,7 @@ def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
 def _payload(args: argparse.Namespace, spec: Any, com: float, poi: int) -> dict[str, Any]:
     return basin_payload(spec, com, poi, resolution=args.resolution, arm_radius=args.arm_radius,
                          max_evaluations=args.max_evaluations, wall_time_limit=args.wall_time_limit,
-                         limits=_limits(args), points_per_round=getattr(args, "points_per_round", 1))
+                         limits=_limits(args))
 
 
 def _summary(key: str, r: Mapping[str, Any]) -> str:

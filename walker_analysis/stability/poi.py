@@ -625,52 +625,6 @@ class SectionOracle:
         return out.stable
 
 
-_WORKER_STATE: dict[str, Any] = {}
-
-
-def _init_evaluation_worker(cycle: CycleAtPOI, limits: EvaluationLimits) -> None:
-    _WORKER_STATE.update(cycle=cycle, limits=limits)
-
-
-def _evaluate_in_worker(offset: tuple[float, float]) -> str:
-    return evaluate_offset(_WORKER_STATE["cycle"], offset[0], offset[1], _WORKER_STATE["limits"]).outcome
-
-
-@dataclass
-class ParallelSectionOracle(SectionOracle):
-    """The section oracle with ``many(points)``: ``workers`` processes (forkserver) judge the points at the same
-    time, so the edge tracer cuts its arm bisection brackets in three per round (:func:`.basin.binary_edge_search`).
-    The same verdicts as :class:`SectionOracle` point by point; single points are judged in this process.
-    Close it (or use it in a ``with`` block) to stop the workers."""
-
-    workers: int = 2
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.workers < 2:
-            raise ValueError(f"a parallel oracle needs >= 2 workers, got {self.workers}")
-        import concurrent.futures as cf
-        import multiprocessing
-        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("forkserver"),
-                                            initializer=_init_evaluation_worker, initargs=(self.cycle, self.limits))
-
-    def many(self, points: list[np.ndarray]) -> list[bool]:
-        c = self.centre
-        offsets = [(float(p[0] - c[0]), float(p[1] - c[1])) for p in points]
-        outcomes = list(self._pool.map(_evaluate_in_worker, offsets))
-        self.outcomes.update(outcomes)
-        return [o == "stable" for o in outcomes]
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
-
-    def __enter__(self) -> "ParallelSectionOracle":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
 # ---------------------------------------------------------------------------------------------------------
 # onto the gait of a walker
 
