@@ -352,7 +352,16 @@ class DaqNode(Node):
                          step_index=int(engine.heel_strikes) if engine is not None else 0)
         msg.header.stamp = stamp(stamp_s)
         msg.header.frame_id = contract.EVENTS.frame_id
-        self.pub_events.publish(msg)
+        self._publish(self.pub_events, msg)
+
+    def _publish(self, publisher: Any, msg: Any) -> None:
+        """Publish, unless SIGINT shut the context down in the meantime: the check before and the publish race
+        (a 'finished' event published as the context went down once made a clean stop exit 1)."""
+        try:
+            publisher.publish(msg)
+        except Exception:  # noqa: BLE001 - rclpy raises RCLError for an invalid context
+            if self.context.ok():
+                raise
 
     def on_fault(self) -> None:
         self.publish_diagnostics()
@@ -392,7 +401,7 @@ class DaqNode(Node):
                                   hardware_id=f"{self.source}:{b.type}:{b.identifier}")
             st.values = [KeyValue(key=k, value=v) for k, v in item.values]
             msg.status.append(st)
-        self.pub_diag.publish(msg)
+        self._publish(self.pub_diag, msg)
 
     # --- calibration services ---------------------------------------------------------------
     def _store(self, what: str) -> str:
