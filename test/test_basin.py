@@ -112,6 +112,37 @@ def test_edge_keeps_tongues_wider_than_the_arm(arm, c):
         assert B.trace_gap(shape.tongue_points(k), edge.edge) < arm, k
 
 
+class TaperedTongue:
+    """The unit disc with one tongue along ``angle``, half-width 0.03 (1 - (r - 1))^3 out to r = 2: its tip
+    tapers below any sweep's angular steps (the 20 % basins' filaments, issue 14)."""
+
+    def __init__(self, angle: float):
+        self.angle = angle
+
+    def __call__(self, q) -> bool:
+        r = float(np.hypot(*q))
+        if r < 1.0:
+            return True
+        if r >= 2.0:
+            return False
+        off = abs((math.atan2(q[1], q[0]) - self.angle + math.pi) % (2.0 * math.pi) - math.pi) * r
+        return off < 0.03 * (2.0 - r) ** 3
+
+
+def test_a_lost_edge_is_recovered_or_typed_within_a_bounded_effort():
+    settings = B.EdgeSettings(resolution=1e-2, arm_radius=0.1)
+    without = dataclasses.replace(settings, max_recoveries=0)
+    # along 1 rad the trace loses the edge on the tongue's tip; stepping back over the lost points closes it
+    assert not B.find_edge(TaperedTongue(1.0), (0.0, 0.0), without, scale=(1.0, 1.0)).closed
+    edge = B.find_edge(TaperedTongue(1.0), (0.0, 0.0), settings, scale=(1.0, 1.0))
+    assert edge.closed and 1 <= edge.recovery_events <= settings.max_recoveries
+    assert edge.area() == pytest.approx(math.pi + 0.015, abs=5e-3)       # the disc + the tongue's 0.06 / 4
+    # along 0.3 rad it is lost again each time: a typed "edge lost" after max_recoveries, not the whole budget
+    lost = B.find_edge(TaperedTongue(0.3), (0.0, 0.0), settings, scale=(1.0, 1.0))
+    assert not lost.closed and lost.message.startswith("edge lost")
+    assert lost.recovery_events == settings.max_recoveries and lost.evaluations < 0.25 * settings.max_evaluations
+
+
 def test_backtracking_protocol_on_a_comb_of_notches():
     # a comb of notches 1/8 arm wide, 1/2 arm apart all round: the arm jumps between the teeth and its path
     # crosses itself; the backtracking protocol drops points and shortens the arm, and the edge still closes

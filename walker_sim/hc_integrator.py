@@ -17,8 +17,8 @@ from . import rodas4 as r4
 from .rodas4 import (CTRL_DOUBLE, CTRL_H, CTRL_NREJECT, CTRL_NSTEPS, CTRL_SIZE, CTRL_STANCE, CTRL_T,
                      STATUS_FELL, STATUS_NOT_FINITE, STATUS_OK, STATUS_STEP_UNDERFLOW, default_atol)
 
-__all__ = ["advance", "advance_to_section", "SECTION_ROW_SIZE", "default_atol", "EV_TIME", "EV_LEG", "EV_STATE", "EV_SIZE", "CTRL_T", "CTRL_H", "CTRL_STANCE",
-           "CTRL_DOUBLE", "CTRL_NSTEPS", "CTRL_NREJECT", "CTRL_SIZE", "STATUS_OK", "STATUS_FELL",
+__all__ = ["advance", "advance_to_section", "SECTION_ROW_SIZE", "default_atol", "EV_TIME", "EV_LEG", "EV_STATE",
+           "EV_SIZE", "CTRL_T", "CTRL_H", "CTRL_STANCE", "CTRL_DOUBLE", "CTRL_NSTEPS", "CTRL_NREJECT", "CTRL_SIZE", "STATUS_OK", "STATUS_FELL",
            "STATUS_STEP_UNDERFLOW", "STATUS_NOT_FINITE"]
 
 N = hc.N_STATES

@@ -347,6 +347,12 @@ class Simulator:
                                lead_angle=lead, trail_angle=trail, normal_force=(forces[0], forces[1]),
                                state=tuple(float(v) for v in s[1:11]))
 
+    def _strike_overdue(self) -> bool:
+        return self.time >= self._last_strike_time + self.heel_strike_timeout - 1e-12
+
+    def _no_strike_message(self) -> str:
+        return f"stopped: no heel strike within {self.heel_strike_timeout:g} s"
+
     def next_section_crossing(self, section: int, t_target: float) -> np.ndarray | None:
         """Integrate to the next crossing of the Poincare section of POI event ``section`` (1..4, the events of
         :mod:`walker_analysis.stability.poi`) and return its SAMPLE_COLUMNS row, or None when ``t_target`` (s)
@@ -360,8 +366,8 @@ class Simulator:
             deadline = self._last_strike_time + self.heel_strike_timeout
             row, self._last_strike_time, fell = self._stepper.advance_to_section(
                 min(t_target, deadline), section, self._last_strike_time)
-            if fell is None and row is None and self.time >= self._last_strike_time + self.heel_strike_timeout - 1e-12:
-                fell = f"stopped: no heel strike within {self.heel_strike_timeout:g} s"
+            if fell is None and row is None and self._strike_overdue():
+                fell = self._no_strike_message()
             self.fell = fell
         return row
 
@@ -382,8 +388,8 @@ class Simulator:
             self._previous_strike = strike
             self._last_strike_time = strike.time
             self.heel_strikes.append(strike)
-        if fell is None and self.time >= self._last_strike_time + self.heel_strike_timeout - 1e-12:
-            fell = f"stopped: no heel strike within {self.heel_strike_timeout:g} s"
+        if fell is None and self._strike_overdue():
+            fell = self._no_strike_message()
         if fell is None and end < t_target:
             more = self.advance(t_target, times[times > end])
             return Advance(np.vstack([samples, more.samples]), new_steps + more.steps,

@@ -28,8 +28,9 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
 * Backtracking protocol: if a new segment crosses the path already traced, drop the last 2^n points and
   divide the arm radius by 2^n, n counting the crossings in a row (reset after 8 clean steps).
 * Lost edge (not in the thesis; issue 14): when the finest arm's sweeps find no edge round the last point, it
-  sits on a sliver thinner than the sweep's steps: drop it (2^(k-1) points at the k-th loss in a row, up to
-  ``max_recoveries``) and go on from the point before with the finest arm.
+  sits on a sliver thinner than the sweep's steps: drop it (2^(k-1) points at the k-th loss in a row) and go on
+  from the point before with the finest arm, at most ``max_recoveries`` times per edge (a tongue that tapers
+  below the sweep's steps is lost again each time: without the cap it spent the evaluation budget).
 * Next-angle guess: a straight line through the last two points, or a circle arc with the smallest
   curvature of the last three points when they all turn the same way (:func:`next_angle_guess`; the
   thesis's polynomial fit through up to 20 points extrapolated worse, see there).
@@ -131,7 +132,7 @@ class EdgeSettings:
     fit_points: int = 3               # previous points in the next-angle guess's curvature fit
     max_evaluations: int = 20000
     max_points: int = 5000
-    max_recoveries: int = 4           # lost-edge recoveries in a row (stepping back 1, 2, 4, 8 points) before giving up
+    max_recoveries: int = 8           # lost-edge recoveries per edge (stepping back 1, 2, 4, ... points) before giving up
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
 
 
@@ -397,7 +398,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                 if bracket is None:
                     # the last point is on a sliver narrower than the sweep's steps (or is one): step back over
                     # it (2^(k-1) points at the k-th recovery in a row) and go on with the finest arm
-                    if len(points) > 2 and lost_in_a_row < settings.max_recoveries:
+                    if len(points) > 2 and result.recovery_events < settings.max_recoveries:
                         lost_in_a_row += 1
                         result.recovery_events += 1
                         for _ in range(min(len(points) - 2, 2 ** (lost_in_a_row - 1))):

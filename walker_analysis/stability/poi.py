@@ -532,6 +532,27 @@ def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray
     return None, distance
 
 
+def _wall_time(limits: EvaluationLimits, steps: int, distance: float) -> Outcome:
+    return Outcome("wall_time", steps, distance, f"wall-time limit {limits.wall_time:g} s reached")
+
+
+def _stopped(cycle: CycleAtPOI, sim: Simulator, limits: EvaluationLimits, steps: int, distance: float,
+             last_cross_t: float, wall0: float) -> Outcome | None:
+    """The unstable verdict when the simulation cannot go on to another crossing (both methods), else None:
+    a fall, no crossing for ``no_crossing_steps`` periods, the simulated- or the wall-time limit."""
+    t = sim.time
+    if sim.fell is not None:
+        return Outcome("fell", steps, distance, f"fell at step {steps}: {sim.fell}")
+    if t - last_cross_t >= limits.no_crossing_steps * cycle.step_period - 1e-12:
+        return Outcome("no_crossing", steps, distance,
+                       f"the section was not crossed for {t - last_cross_t:.2f} s (after step {steps})")
+    if t >= limits.sim_time:
+        return Outcome("sim_time", steps, distance, f"simulated-time limit {limits.sim_time:g} s reached")
+    if time.perf_counter() - wall0 > limits.wall_time:
+        return _wall_time(limits, steps, distance)
+    return None
+
+
 def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: float,
                     limits: EvaluationLimits = EvaluationLimits()) -> Outcome:
     """Simulate from the cycle's POI state with the leg offset by (rad, rad/s) and judge it on the section."""
@@ -557,18 +578,11 @@ def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: flo
             if verdict is not None:
                 return verdict
             if time.perf_counter() - wall0 > limits.wall_time:
-                return Outcome("wall_time", steps, distance, f"wall-time limit {limits.wall_time:g} s reached")
+                return _wall_time(limits, steps, distance)
             continue
-        t = sim.time
-        if sim.fell is not None:
-            return Outcome("fell", steps, distance, f"fell at step {steps}: {sim.fell}")
-        if t >= limits.sim_time:
-            return Outcome("sim_time", steps, distance, f"simulated-time limit {limits.sim_time:g} s reached")
-        if t - last_cross_t >= no_crossing - 1e-12:
-            return Outcome("no_crossing", steps, distance,
-                           f"the section was not crossed for {t - last_cross_t:.2f} s (after step {steps})")
-        if time.perf_counter() - wall0 > limits.wall_time:
-            return Outcome("wall_time", steps, distance, f"wall-time limit {limits.wall_time:g} s reached")
+        verdict = _stopped(cycle, sim, limits, steps, distance, last_cross_t, wall0)
+        if verdict is not None:
+            return verdict
 
 
 def _evaluate_sampled(cycle: CycleAtPOI, sim: Simulator, limits: EvaluationLimits, wall0: float) -> Outcome:
@@ -589,15 +603,9 @@ def _evaluate_sampled(cycle: CycleAtPOI, sim: Simulator, limits: EvaluationLimit
             if verdict is not None:
                 return verdict
         t = sim.time
-        if sim.fell is not None:
-            return Outcome("fell", steps, distance, f"fell at step {steps}: {sim.fell}")
-        if t - last_cross_t > limits.no_crossing_steps * cycle.step_period:
-            return Outcome("no_crossing", steps, distance,
-                           f"the section was not crossed for {t - last_cross_t:.2f} s (after step {steps})")
-        if t >= limits.sim_time:
-            return Outcome("sim_time", steps, distance, f"simulated-time limit {limits.sim_time:g} s reached")
-        if time.perf_counter() - wall0 > limits.wall_time:
-            return Outcome("wall_time", steps, distance, f"wall-time limit {limits.wall_time:g} s reached")
+        verdict = _stopped(cycle, sim, limits, steps, distance, last_cross_t, wall0)
+        if verdict is not None:
+            return verdict
 
 
 @dataclass
@@ -639,7 +647,10 @@ def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_st
     (:func:`.continuation.gait_by_continuation`) from the nearest gait already found in this process, else
     from ``start``'s gait walked as above; the returned state is the cycle's fixed point on the heel-strike
     section, support (leg 1, double). Only if that fails, continuation (5.2) by walking in ``stages`` stages.
-    Raises POIError (with every reason) when no gait is reached.
+    Raises POIError (with every reason) when no gait is reached. The result depends on the gaits this process
+    found before (to ~1e-12, enough to move verdicts at a basin's edge): call
+    :func:`.continuation.forget_gaits` first for a result that depends on the arguments only (as
+    ``basin_cli.evaluate_basin`` does).
     """
     from walker_sim.continuation import continue_gait
 
