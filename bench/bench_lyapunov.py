@@ -2,14 +2,15 @@
 the thesis's 8450 s run (table 5.4; the thesis needed about a month), and the limit-cycle route.
 
 In one run, on the Table 5.1 gait:
-(a) Benettin, adaptive Gram-Schmidt pieces (the default: resolves every exponent);
-(b) baseline: Benettin with the thesis's fixed re-orthonormalisation interval (5 ms), cheaper but capped;
+(a) Benettin, adaptive Gram-Schmidt pieces on nine columns, the tenth exponent by Liouville (the default);
+(b) baseline: the same with all ten columns by Gram-Schmidt pieces (the default before issue 14's third round);
+(b') Benettin with the thesis's fixed re-orthonormalisation interval (5 ms), cheaper but capped;
 (c) Floquet: fixed point by Newton shooting + all multipliers (variational monodromy + product QR);
 (d) baseline: the one-step monodromy by central finite differences of the Poincare map (18 maps).
 Goal (issue 14, goal 4): the 8450 s run in <= 8 min. Wall time is what a researcher waits; on a shared machine
 the CPU time of the process is printed next to it (what the run costs when it has a core to itself).
 Ends with one line: lyapunov_s_per_sim_s=<x> extrapolated_8450s_min=<y> cpu_extrapolated_8450s_min=<c>
-baseline_8450s_min=<b> goal_min=8 cycle_s=<z>.
+baseline_8450s_min=<b> speedup=<a vs b> goal_min=8 cycle_s=<z>.
 
     python bench/bench_lyapunov.py [--duration 20]
 """
@@ -66,22 +67,32 @@ def main() -> int:
     t0, c0 = time.perf_counter(), time.process_time()
     run = ly.lyapunov_spectrum(params, c.fixed_point, args.duration, (0, True))
     a_s, a_cpu = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
+    full = ly.lyapunov_spectrum(params, c.fixed_point, args.duration, (0, True),
+                                ly.LyapunovSettings(liouville_last=False))
+    f_s, f_cpu = time.perf_counter() - t0, time.process_time() - c0
     t0 = time.perf_counter()
     capped = ly.lyapunov_spectrum(params, c.fixed_point, args.duration, (0, True),
                                   ly.LyapunovSettings(reorth_interval=0.005))
-    b_s = time.perf_counter() - t0
+    cap_s = time.perf_counter() - t0
     per = a_s / args.duration
     per_cpu = a_cpu / args.duration
     print(f"(a) Benettin adaptive: {per * 1e3:.1f} ms per simulated s -> 8450 s in {per * 8450 / 60:.1f} min "
           f"(CPU {per_cpu * 1e3:.1f} ms -> {per_cpu * 8450 / 60:.1f} min; goal <= {GOAL_MIN:g} min); "
           f"{run.reorthonormalisations / args.duration:.0f} Gram-Schmidt per s; λ9, λ10 = "
           f"{run.exponents[8]:.4g}, {run.exponents[9]:.4g}")
-    print(f"(b) Benettin fixed 5 ms: {b_s / args.duration * 1e3:.1f} ms per simulated s -> 8450 s in "
-          f"{b_s / args.duration * 8450 / 60:.1f} min; λ9, λ10 = {capped.exponents[8]:.4g}, "
+    deviation = np.max(np.abs(run.exponents[1:] - full.exponents[1:]) / np.maximum(np.abs(full.exponents[1:]), 1e-3))
+    print(f"(b) baseline, all ten by Gram-Schmidt: {f_s / args.duration * 1e3:.1f} ms per simulated s -> 8450 s in "
+          f"{f_s / args.duration * 8450 / 60:.1f} min (CPU {f_cpu / args.duration * 8450 / 60:.1f} min), "
+          f"{full.reorthonormalisations / args.duration:.0f} Gram-Schmidt per s; (a) is {f_s / a_s:.2f}x faster; "
+          f"largest relative difference of λ2..λ10 between (a) and (b) {deviation:.1e} (their 1/t start transient)")
+    print(f"(b') Benettin fixed 5 ms: {cap_s / args.duration * 1e3:.1f} ms per simulated s -> 8450 s in "
+          f"{cap_s / args.duration * 8450 / 60:.1f} min; λ9, λ10 = {capped.exponents[8]:.4g}, "
           f"{capped.exponents[9]:.4g} (capped near ln(eps)/5 ms = {np.log(np.finfo(float).eps) / 0.005:.0f})")
     print(f"load average {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "load average unknown")
     print(f"lyapunov_s_per_sim_s={per:.4f} extrapolated_8450s_min={per * 8450 / 60:.2f} "
-          f"cpu_extrapolated_8450s_min={per_cpu * 8450 / 60:.2f} baseline_8450s_min={b_s / args.duration * 8450 / 60:.2f} "
+          f"cpu_extrapolated_8450s_min={per_cpu * 8450 / 60:.2f} baseline_8450s_min={f_s / args.duration * 8450 / 60:.2f} "
+          f"speedup={f_s / a_s:.2f} "
           f"goal_min={GOAL_MIN:g} cycle_s={cycle_s:.2f}")
     return 0
 

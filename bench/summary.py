@@ -66,7 +66,7 @@ ROWS = (
     Row("simulate", "simulation, fast path [x real time]", _f("rtf_fast", "{:.0f}", "x"),
         _f("rtf_reference", "{:.2f}", "x (reference BDF)"), "fast vs reference <= 1e-4 (the bench checks)"),
     Row("lyapunov", "Lyapunov, 8450 s extrapolated [min]", _f("extrapolated_8450s_min", "{:.1f}", " min"),
-        _f("baseline_8450s_min", "{:.1f}", " min"), "<= 8 min, Floquet within 0.5 %"),
+        _f("baseline_8450s_min", "{:.1f}", " min (all ten by Gram-Schmidt)"), "<= 8 min, Floquet within 0.5 %"),
     Row("evaluation", "one basin, figure 5.8 [s]", _f("basin_wall_s", "{:.1f}", " s"),
         lambda v: (f"{float(v['evaluations']):.0f} evaluations (thesis 8043); full length "
                    f"~{float(v['evaluations']) * float(v['full_mean_ms']) / 1e3:.0f} s (est.)"

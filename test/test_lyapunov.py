@@ -38,10 +38,40 @@ def test_running_exponents_are_saved(run30):
     assert np.all(np.diff(run30.exponents[1:]) <= 1e-9)
 
 
-def test_sum_of_exponents_is_the_mean_trace(run30, cycle):
+@pytest.fixture(scope="module")
+def all_ten(params, cycle, tmp_path_factory):
+    """5 s both ways: every exponent by Gram-Schmidt pieces, and the last one by Liouville (the default)."""
+    ck = tmp_path_factory.mktemp("lyap") / "liouville.npz"
+    full = ly.lyapunov_spectrum(params, cycle.fixed_point, 5.0, (0, True), ly.LyapunovSettings(liouville_last=False))
+    liouville = ly.lyapunov_spectrum(params, cycle.fixed_point, 5.0, (0, True), checkpoint=ck)
+    with np.load(ck) as d:
+        basis = d["basis"].copy()
+    return full, liouville, basis
+
+
+def test_sum_of_exponents_is_the_mean_trace(run30, cycle, all_ten):
+    full, _, _ = all_ten
+    # Liouville: with all ten resolved by Gram-Schmidt, their sum is the mean divergence independently
+    assert full.exponents.sum() == pytest.approx(full.trace_mean, rel=1e-6)
     assert run30.exponents.sum() == pytest.approx(run30.trace_mean, rel=1e-6)
     # on the cycle, the trajectory's time average is the cycle's
     assert run30.trace_mean == pytest.approx(cycle.trace_mean, rel=1e-3)
+
+
+def test_the_last_exponent_from_liouville_is_the_resolved_one(all_ten):
+    full, liouville, basis = all_ten
+    assert liouville.status == full.status == "done"
+    # nine columns propagated instead of ten: ~1/4 of the Gram-Schmidt pieces
+    assert liouville.reorthonormalisations < 0.4 * full.reorthonormalisations
+    assert liouville.exponents[0] == full.exponents[0] == 0.0
+    assert np.allclose(liouville.exponents[1:], full.exponents[1:], rtol=1e-4, atol=1e-6)
+    # ... from the first second on (the start differs by a few e-folds in the bristle pair, decaying like 1/t)
+    assert np.allclose(liouville.running, full.running, rtol=2e-4, atol=1e-6)
+    assert np.allclose(liouville.running[:, :8], full.running[:, :8], rtol=1e-9, atol=1e-9)
+    # the unpropagated column is kept as the complement: the basis stays orthonormal (a piece's columns are
+    # orthogonal to ~eps e^PIECE_SPREAD = 1e-7; the complement to the others to rounding)
+    assert np.allclose(basis.T @ basis, np.eye(10), atol=1e-7)
+    assert np.abs(basis[:, :9].T @ basis[:, 9]).max() < 1e-13
 
 
 def test_benettin_agrees_with_floquet(run30, cycle):

@@ -11,6 +11,12 @@ that many seconds, like the thesis's fixed t_step; then the most negative expone
 ln(eps)/t_step (a column's component along a direction contracted below eps relative to the others is
 lost in rounding).
 
+Liouville (default, adaptive pieces): only the first nine columns are propagated; the tenth exponent is the
+time average of tr J minus the other nine (the sum of all exponents is the mean divergence, exactly for each
+Magnus factor), and its column is kept as the orthogonal complement. The stance bristle's -2.9e5 1/s sets most
+of a step's spread, so this needs about 1/5 of the pieces; ``liouville_last=False`` resolves all ten by
+Gram-Schmidt (the baseline of ``bench/bench_lyapunov.py``; both agree to the tail's noise, tested).
+
 A long run is checkpointed (``.npz``: state, basis, sums, running exponents) and resumed from it.
 """
 
@@ -42,6 +48,7 @@ class LyapunovSettings:
     atol_scale: float = 1e-2
     max_step: float = 0.01            # s
     reorth_interval: float = 0.0      # s; 0 = adaptive pieces (see module doc)
+    liouville_last: bool = True       # adaptive pieces: lambda_10 = <tr J> - (lambda_1 + ... + lambda_9)
     record_interval: float = 1.0      # simulated s between saved running exponents
     checkpoint_every: float = 60.0    # wall s between checkpoint writes
     wall_time_limit: float = math.inf
@@ -142,6 +149,7 @@ def lyapunov_spectrum(params: WalkerParams, state: np.ndarray, duration: float,
     p = params.as_array()
     atol = integ.default_atol(settings.atol_scale)
     dummy = np.zeros((1, N, N))
+    columns = var.LIOUVILLE_COLUMNS if settings.liouville_last and settings.reorth_interval <= 0 else N
     start = time.perf_counter()
     last_save = start
     status, message = "done", f"integrated {duration:g} s"
@@ -149,7 +157,7 @@ def lyapunov_spectrum(params: WalkerParams, state: np.ndarray, duration: float,
         t_next = min(duration, float(st.ctrl[integ.CTRL_T]) + settings.record_interval)
         code, _ = var.advance_variational(st.y, st.f, st.ctrl, st.acc, p, settings.smooth, t_next, settings.rtol,
                                           atol, settings.max_step, False, var.MODE_BENETTIN, st.basis, dummy,
-                                          st.logsum, settings.reorth_interval, -1)
+                                          st.logsum, settings.reorth_interval, -1, 0, -1, columns)
         t = float(st.ctrl[integ.CTRL_T])
         if code != integ.STATUS_OK:
             status = "fell" if code == integ.STATUS_FELL else "solver"

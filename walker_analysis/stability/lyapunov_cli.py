@@ -30,6 +30,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--duration", type=float, default=8450.0, help="simulated s (default 8450, table 5.4)")
     p.add_argument("--reorth-interval", type=float, default=0.0,
                    help="fixed Gram-Schmidt interval [s] like the thesis's t_step (default 0: adaptive)")
+    p.add_argument("--all-by-gram-schmidt", action="store_true",
+                   help="resolve all ten exponents by Gram-Schmidt pieces (slower); default: the tenth by "
+                        "Liouville's formula, mean tr J minus the other nine")
     p.add_argument("--rtol", type=float, default=1e-8)
     p.add_argument("--record-interval", type=float, default=1.0, help="s between saved running exponents")
     p.add_argument("--settle-steps", type=int, default=20)
@@ -80,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         seed = seed_from_args(args)
         settings = LyapunovSettings(rtol=args.rtol, reorth_interval=args.reorth_interval,
+                                    liouville_last=not args.all_by_gram_schmidt,
                                     record_interval=args.record_interval, wall_time_limit=args.wall_time_limit)
         if not args.duration > 0:
             raise ValueError(f"--duration must be positive, got {args.duration}")

@@ -52,6 +52,12 @@ ACC_SIZE = 4
 PIECE_SPREAD = 20.0
 #: spread (e-folds) per piece aimed at when the next step's number of pieces is chosen (< PIECE_SPREAD: margin)
 PIECE_TARGET = 18.0
+#: Columns of the Benettin basis propagated by default (adaptive pieces): all but the last. The pieces are
+#: needed because one step spreads the columns by (lambda_1 - lambda_last) h e-folds; the last column (the
+#: stance bristle, -2.9e5 1/s) alone sets 5/6 of that spread. Its exponent follows from Liouville's formula
+#: instead: sum_i lambda_i = <tr J> (4.9 summed; exact per step for the Magnus factor, det expm(Omega) =
+#: e^{tr Omega}, and tr Omega is the Gauss quadrature of tr J since the commutator is traceless).
+LIOUVILLE_COLUMNS = N - 1
 
 _SQ3 = math.sqrt(3.0)
 _G1 = 0.5 - _SQ3 / 6.0
@@ -76,9 +82,11 @@ def _locate_event(y0, f0, y1, f1, h, p, section, stance, tmp):
 
 
 @njit(cache=True)
-def _matmul(A, B, out):
-    """out = A B for N x N matrices (N a compile-time constant, so the loops unroll; i-k-j order)."""
-    for i in range(N):
+def _matmul(A, B, out, rows=N):
+    """out = A B for N x N matrices (N a compile-time constant, so the loops unroll; i-k-j order).
+
+    ``rows`` < N: only out's first rows (A's first rows times B)."""
+    for i in range(rows):
         for j in range(N):
             out[i, j] = 0.0
         for k in range(N):
@@ -191,9 +199,50 @@ def expm_into(A, out, work):
 
 
 @njit(cache=True)
-def _gram_schmidt_rows(W, log_norms):
-    """Modified Gram-Schmidt (4.4)-(4.8) of the N rows of W in place (rows: contiguous); log ||z_i|| out."""
-    for j in range(N):
+def balance_in_place(A, d, sweeps=3):
+    """Parlett-Reinsch balancing by powers of two (LAPACK gebal without permutations): A <- D^-1 A D, D = diag(d).
+
+    Exact in floating point (the scalings are powers of 2). A step's Omega mixes positions (m), velocities and
+    stiff contact terms, so its 1-norm is ~1e4-1e5 and scaling and squaring needs ~12 squarings; balanced, the
+    norm is near the spectral radius and ~3 are left. expm(A) = D expm(D^-1 A D) D^-1.
+    """
+    for i in range(N):
+        d[i] = 1.0
+    for _ in range(sweeps):
+        done = True
+        for i in range(N):
+            c = 0.0
+            r = 0.0
+            for j in range(N):
+                if j != i:
+                    c += abs(A[j, i])
+                    r += abs(A[i, j])
+            if c == 0.0 or r == 0.0:
+                continue
+            total = c + r
+            g = r / 2.0
+            fac = 1.0
+            while c < g:
+                fac *= 2.0
+                c *= 4.0
+            g = r * 2.0
+            while c >= g:
+                fac /= 2.0
+                c /= 4.0
+            if (c + r) / fac < 0.95 * total:
+                done = False
+                d[i] *= fac
+                for j in range(N):
+                    A[j, i] *= fac
+                    A[i, j] /= fac
+        if done:
+            break
+
+
+@njit(cache=True)
+def _gram_schmidt_rows(W, log_norms, rows=N):
+    """Modified Gram-Schmidt (4.4)-(4.8) of the first ``rows`` rows of W in place (contiguous); log ||z_i|| out."""
+    for j in range(rows):
         for k in range(j):
             d = 0.0
             for i in range(N):
@@ -241,7 +290,7 @@ def magnus_omega(y, f, ynew, fnew, h, p, stance, double, smooth, Om, J1, J2, jwo
 
 
 @njit(cache=True)
-def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, acc):
+def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, acc, rows=N, trace=0.0):
     """Q <- expm(Om) Q as k pieces expm(Om/k), Gram-Schmidt after each; adds log||z_i|| to logsum.
 
     k starts at ``k_hint``; a try in which a piece spreads the columns by more than PIECE_SPREAD e-folds
@@ -249,10 +298,15 @@ def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, 
     pieces as this step's summed spread needs at PIECE_TARGET e-folds each (a piece's spread is about
     proportional to its length and consecutive steps are alike, so a retry is rare, and fewer pieces are
     done than with powers of two).
+
+    ``rows`` = N - 1: only the first N - 1 columns are propagated; the last column's log is Liouville's
+    ``trace`` (= tr Omega = ln det expm(Omega)) minus theirs, and the column itself is the orthogonal
+    complement of the others (see :data:`LIOUVILLE_COLUMNS`).
     """
     # worked on transposed (basis vectors as rows, so Gram-Schmidt runs along contiguous memory):
     # rows of Q^T E^T are (E q_j)^T, the same products summed in the same order as E Q
     k = max(1, k_hint)
+    dscale = np.empty(N)
     for i in range(N):
         for j in range(N):
             Qsave[j, i] = Q[i, j]
@@ -260,10 +314,11 @@ def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, 
         for i in range(N):
             for j in range(N):
                 Ow[i, j] = Om[i, j] / k
+        balance_in_place(Ow, dscale)
         expm_into(Ow, E, expm_work)
         for i in range(N):
             for j in range(N):
-                Ow[j, i] = E[i, j]
+                Ow[j, i] = E[i, j] * dscale[i] / dscale[j]
                 Q[i, j] = Qsave[i, j]
         ok = True
         total = 0.0
@@ -271,14 +326,14 @@ def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, 
             acc[i] = 0.0
         for piece in range(k):
             if piece % 2 == 0:            # ping-pong between Q and V
-                _matmul(Q, Ow, V)
-                _gram_schmidt_rows(V, lognorm)
+                _matmul(Q, Ow, V, rows)
+                _gram_schmidt_rows(V, lognorm, rows)
             else:
-                _matmul(V, Ow, Q)
-                _gram_schmidt_rows(Q, lognorm)
+                _matmul(V, Ow, Q, rows)
+                _gram_schmidt_rows(Q, lognorm, rows)
             lo = 1e300
             hi = -1e300
-            for i in range(N):
+            for i in range(rows):
                 acc[i] += lognorm[i]
                 lo = min(lo, lognorm[i])
                 hi = max(hi, lognorm[i])
@@ -287,32 +342,51 @@ def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, 
                 ok = False
                 break
         if ok:
-            for i in range(N):
-                logsum[i] += acc[i]
-            if k % 2 == 1:                # the rows ended in V
-                for i in range(N):
+            if k % 2 == 0:                # the rows ended in Q: gather them in V
+                for i in range(rows):
                     for j in range(N):
-                        Q[i, j] = V[j, i]
-            else:                         # in Q: transpose in place
-                for i in range(N):
-                    for j in range(i + 1, N):
-                        tmp = Q[i, j]
-                        Q[i, j] = Q[j, i]
-                        Q[j, i] = tmp
+                        V[i, j] = Q[i, j]
+            last = 0.0
+            for i in range(rows):
+                logsum[i] += acc[i]
+                last += acc[i]
+            if rows < N:
+                logsum[N - 1] += trace - last
+                # the complement: the previous one, orthogonalised twice against the new rows
+                for j in range(N):
+                    V[N - 1, j] = Qsave[N - 1, j]
+                for _ in range(2):
+                    for r in range(N - 1):
+                        d = 0.0
+                        for j in range(N):
+                            d += V[r, j] * V[N - 1, j]
+                        for j in range(N):
+                            V[N - 1, j] -= d * V[r, j]
+                    nrm = 0.0
+                    for j in range(N):
+                        nrm += V[N - 1, j] * V[N - 1, j]
+                    nrm = math.sqrt(nrm)
+                    for j in range(N):
+                        V[N - 1, j] /= nrm
+            for i in range(N):
+                for j in range(N):
+                    Q[i, j] = V[j, i]
             return k, max(1, int(math.ceil(total / PIECE_TARGET)))
         k *= 2
 
 
 @njit(cache=True)
 def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, stop_at_strike, mode,
-                        Phi, omegas, logsum, reorth_interval, ignore_strike_leg, section=0, require_stance=-1):
+                        Phi, omegas, logsum, reorth_interval, ignore_strike_leg, section=0, require_stance=-1,
+                        columns=N):
     """Integrate state (and Phi / the Benettin basis) from ctrl[CTRL_T] to t_target, in place.
 
     mode MODE_PHI: Phi <- expm(Omega_n) Phi each accepted step, Omega_n stored in ``omegas`` rows
     while there is room (acc[ACC_OMEGAS] counts them). mode MODE_BENETTIN: Phi holds the orthonormal
     basis; with reorth_interval <= 0 it is re-orthonormalised in pieces (see module doc), else Phi is
     propagated unnormalised and re-orthonormalised once reorth_interval s have passed (the thesis's
-    fixed t_step of 4.2.1); log ||z_i|| is accumulated in ``logsum``.
+    fixed t_step of 4.2.1); log ||z_i|| is accumulated in ``logsum``. ``columns`` = LIOUVILLE_COLUMNS (adaptive
+    pieces only): the last column's log from tr Omega (see :func:`apply_in_pieces`).
     stop_at_strike: end exactly at the first heel strike (the step is retaken to land on it), not counting
     strikes by ``ignore_strike_leg`` (the leg that struck at the start, still at the section; -1: none).
     ``section`` SECTION_HEEL_STRIKE or an event E1..E4 of :data:`SECTION_EVENTS` (then only crossings while
@@ -360,8 +434,8 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
                 continue
         t_new = t_target if last else t + h
         if mode != MODE_STATE:
-            acc[ACC_TRACE] += magnus_omega(y, f, ynew, fnew, h, p, stance, double, smooth, Om, J1, J2,
-                                           jwork, tmp, ftmp, E)
+            tr = magnus_omega(y, f, ynew, fnew, h, p, stance, double, smooth, Om, J1, J2, jwork, tmp, ftmp, E)
+            acc[ACC_TRACE] += tr
             if mode == MODE_PHI:
                 expm_into(Om, E, ew)
                 _matmul(E, Phi, V)
@@ -375,7 +449,8 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
                             omegas[n_om, i, j] = Om[i, j]
                     acc[ACC_OMEGAS] += 1.0
             elif reorth_interval <= 0.0:
-                k_used, k_hint = apply_in_pieces(Om, Phi, logsum, k_hint, E, V, ew, lognorm, Ow, Qsave, accp)
+                k_used, k_hint = apply_in_pieces(Om, Phi, logsum, k_hint, E, V, ew, lognorm, Ow, Qsave, accp,
+                                                 columns, tr)
                 acc[ACC_PIECES] += k_used
             else:
                 expm_into(Om, E, ew)
