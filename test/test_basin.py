@@ -131,16 +131,36 @@ class TaperedTongue:
 
 def test_a_lost_edge_is_recovered_or_typed_within_a_bounded_effort():
     settings = B.EdgeSettings(resolution=1e-2, arm_radius=0.1)
-    without = dataclasses.replace(settings, max_recoveries=0)
+    without = dataclasses.replace(settings, max_recoveries=0, cut_filaments=False)
     # along 1 rad the trace loses the edge on the tongue's tip; stepping back over the lost points closes it
     assert not B.find_edge(TaperedTongue(1.0), (0.0, 0.0), without, scale=(1.0, 1.0)).closed
     edge = B.find_edge(TaperedTongue(1.0), (0.0, 0.0), settings, scale=(1.0, 1.0))
     assert edge.closed and 1 <= edge.recovery_events <= settings.max_recoveries
     assert edge.area() == pytest.approx(math.pi + 0.015, abs=5e-3)       # the disc + the tongue's 0.06 / 4
-    # along 0.3 rad it is lost again each time: a typed "edge lost" after max_recoveries, not the whole budget
-    lost = B.find_edge(TaperedTongue(0.3), (0.0, 0.0), settings, scale=(1.0, 1.0))
+    # along 0.3 rad it is lost again each time: without the filament cut, a typed "edge lost" after max_recoveries,
+    # not the whole budget
+    uncut = dataclasses.replace(settings, cut_filaments=False)
+    lost = B.find_edge(TaperedTongue(0.3), (0.0, 0.0), uncut, scale=(1.0, 1.0))
     assert not lost.closed and lost.message.startswith("edge lost")
     assert lost.recovery_events == settings.max_recoveries and lost.evaluations < 0.25 * settings.max_evaluations
+    assert lost.cuts == []
+
+
+def test_a_filament_thinner_than_the_sweep_is_cut_and_the_edge_closes():
+    settings = B.EdgeSettings(resolution=1e-2, arm_radius=0.1)
+    edge = B.find_edge(TaperedTongue(0.3), (0.0, 0.0), settings, scale=(1.0, 1.0))
+    assert edge.closed and edge.message == "closed", edge.message
+    assert edge.recovery_events == settings.max_recoveries and 1 <= len(edge.cuts) <= 2
+    assert edge.evaluations < 0.3 * settings.max_evaluations
+    # the cut is on the tongue (angle 0.3 rad, between the disc and the tip at r = 2), and the area lies between
+    # the disc's without the cut-off part of the tongue and the whole shape's plus the cut's bound
+    for start, end, arm in edge.cuts:
+        assert abs(math.atan2(start[1], start[0]) - 0.3) < 0.05 and 1.0 <= np.hypot(*start) < 2.0
+        assert np.hypot(end[0] - start[0], end[1] - start[1]) <= arm * (1 + 1e-9)
+    assert math.pi - 0.02 < edge.area() < math.pi + 0.015 + edge.cut_area_bound()
+    # every edge point lies on the shape's edge or on a cut's chord
+    ok = [TaperedTongue(0.3)(q * (1 - 0.02)) and not TaperedTongue(0.3)(q * 1.02) for q in edge.edge]
+    assert np.mean(ok) > 0.9
 
 
 def test_backtracking_protocol_on_a_comb_of_notches():

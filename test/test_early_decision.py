@@ -88,6 +88,9 @@ def test_full_length_payload_is_the_one_stored_before_the_early_decision():
     assert limits_of(early) == P.EvaluationLimits()
     older = basin_payload("table5_5", 0.1422, 1, limits=P.EvaluationLimits(method="sampled"))
     assert "method" not in older["limits"] and limits_of(older).method == "sampled"
+    # the filament cut (issue 14, third round) is stored only when on: without it, the payload of before
+    assert early["cut_filaments"] is True
+    assert "cut_filaments" not in basin_payload("table5_5", 0.1422, 1, limits=P.REFERENCE_LIMITS, cut_filaments=False)
 
 
 def test_compiled_section_crossings_are_the_sampled_ones(cycle):

@@ -31,6 +31,12 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
   sits on a sliver thinner than the sweep's steps: drop it (2^(k-1) points at the k-th loss in a row) and go on
   from the point before with the finest arm, at most ``max_recoveries`` times per edge (a tongue that tapers
   below the sweep's steps is lost again each time: without the cap it spent the evaluation budget).
+* Filament cut (not in the thesis; issue 14, third round; ``cut_filaments``): once the recoveries are spent, a
+  lost edge is a filament the sweep cannot resolve. It is cut where it is wide enough: from the lost point or
+  one 1, 2, 4, ... points back, an arm (finest first, doubling up to the first arm) is swept clockwise from the
+  line into the filament over half a turn, and the first unstable -> stable change, the edge on the filament's
+  right, is the next point. The chord leaves out the filament beyond it and takes in at most the half disc of that arm
+  (``EdgeResult.cuts`` keeps each chord and its arm, so the area's uncertainty is bounded and reported).
 * Next-angle guess: a straight line through the last two points, or a circle arc with the smallest
   curvature of the last three points when they all turn the same way (:func:`next_angle_guess`; the
   thesis's polynomial fit through up to 20 points extrapolated worse, see there).
@@ -133,6 +139,7 @@ class EdgeSettings:
     max_evaluations: int = 20000
     max_points: int = 5000
     max_recoveries: int = 8           # lost-edge recoveries per edge (stepping back 1, 2, 4, ... points) before giving up
+    cut_filaments: bool = True        # after max_recoveries, cut a lost edge's filament at its base (see module doc)
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
 
 
@@ -149,11 +156,18 @@ class EdgeResult:
     sweep_events: int = 0                  # ... of which the finest arm needed the full arm sweep
     backtrack_events: int = 0              # backtracking protocol: the path crossed itself
     recovery_events: int = 0               # a lost edge (no edge round the last point) recovered by stepping back
+    cuts: list[tuple[list[float], list[float], float]] = field(default_factory=list)   # filament cuts: chord
+    #                                        from, to (oracle units) and the arm (scaled units) that found it
     message: str = ""
 
     def area(self, max_axis1_offset: float | None = None) -> float:
         """Area inside the edge (units axis1 x axis2); optionally only where |axis 1 - centre| < max_axis1_offset."""
         return polygon_area(self.edge, self.centre, max_axis1_offset)
+
+    def cut_area_bound(self) -> float:
+        """Upper bound of the area the filament cuts put inside the edge (units axis1 x axis2): a half disc of
+        each cut's arm; the filaments cut off (thinner than the finest sweep) are outside it."""
+        return float(sum(0.5 * math.pi * arm ** 2 for _, _, arm in self.cuts) * np.prod(self.scale))
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         return _closed_path(self.edge).contains_points(np.atleast_2d(points))
@@ -161,7 +175,7 @@ class EdgeResult:
     def to_dict(self) -> dict:
         return {"centre": self.centre.tolist(), "edge": self.edge.tolist(), "scale": self.scale.tolist(),
                 "evaluations": self.evaluations, "closed": self.closed, "reverse_events": self.reverse_events,
-                "sweep_events": self.sweep_events, "backtrack_events": self.backtrack_events,
+                "sweep_events": self.sweep_events, "backtrack_events": self.backtrack_events, "cuts": self.cuts,
                 "message": self.message, "stable_points": self.stable_points,
                 "unstable_points": self.unstable_points}
 
@@ -289,14 +303,19 @@ def _radial_edge(oracle: _CountingOracle, direction: np.ndarray, settings: EdgeS
 
 
 def _sweep_clockwise(stable_at: Callable[[float], bool], previous: float, step: float,
-                     tol: float) -> EdgeBracket | None:
-    """The arm swept from previous + (pi - step) clockwise to previous - (pi - step) in ``step`` increments;
-    the first unstable -> stable change (the outermost edge) is refined by bisection to ``tol``."""
-    n = int(math.floor(2.0 * (math.pi - step) / step)) + 1
+                     tol: float, start: float | None = None, span: float | None = None) -> EdgeBracket | None:
+    """The arm swept from previous + (pi - step) clockwise to previous - (pi - step) in ``step`` increments
+    (or from ``start`` over ``span`` rad); the first unstable -> stable change (the outermost edge) is refined
+    by bisection to ``tol``."""
+    if start is None:
+        start = previous + math.pi - step
+    if span is None:
+        span = 2.0 * (math.pi - step)
+    n = int(math.floor(span / step + 1e-9)) + 1      # + 1e-9: a span of whole steps ends on its last step
     last_unstable = None
     count = 0
     for j in range(n):
-        a = previous + math.pi - step - j * step
+        a = start - j * step
         count += 1
         if not stable_at(a):
             last_unstable = a
@@ -313,6 +332,35 @@ def _sweep_clockwise(stable_at: Callable[[float], bool], previous: float, step: 
     return None
 
 
+def _cut_filament(oracle: _CountingOracle, points: list, arm_min: float, arm_max: float,
+                  settings: EdgeSettings) -> tuple[int, float, EdgeBracket] | None:
+    """A lost edge's filament cut at its base (module doc): (points to drop, arm, bracket of the next point's
+    angle from the new last point), or None when no base on the path has an edge on its right."""
+    step = math.pi / 32.0
+    back = 0
+    while back <= len(points) - 2:
+        base = points[-1 - back]
+        line = math.atan2(*(base - points[-2 - back])[::-1])
+        arm = arm_min
+        while arm <= arm_max * (1.0 + 1e-12):
+            bracket = _sweep_clockwise(lambda a, r=arm, q=base: oracle(q + r * _direction(a)), line, step,
+                                       settings.resolution, start=line - step, span=math.pi - 2.0 * step)
+            if bracket is not None:
+                return back, arm, bracket
+            arm *= 2.0
+        back = max(1, 2 * back)
+    return None
+
+
+def _drop_points(points: list, count: int) -> float:
+    """Pop ``count`` points; returns the clockwise winding about the centre they had added."""
+    winding = 0.0
+    for _ in range(count):
+        q = points.pop()
+        winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+    return winding
+
+
 def _trace(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequence[float] | None,
            result: EdgeResult) -> None:
     points: list[np.ndarray] = []
@@ -321,6 +369,9 @@ def _trace(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequence[floa
     finally:
         if points:
             result.edge = oracle.centre + oracle.scale * np.array(points)
+            # a cut whose point a later backtracking or recovery dropped is not part of the edge
+            result.cuts = [c for c in result.cuts
+                           if np.any(np.all(np.isclose(result.edge, c[1], rtol=0.0, atol=1e-15), axis=1))]
 
 
 def _arm_search(oracle: _CountingOracle, p: np.ndarray, arm: float, guess: float, previous: float,
@@ -371,6 +422,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
     clean = 0                                        # steps since the last reverse/backtracking event or growth
     while len(points) < settings.max_points:
         p = points[-1]
+        pending_cut = 0.0                            # the arm of a filament cut taken this step
         guess = next_angle_guess(points, arm, previous, settings.fit_points)
         bracket = _arm_search(oracle, p, arm, guess, previous, step0, settings)
         if bracket is None or abs(_wrap(bracket.edge - previous)) > sharp:
@@ -401,21 +453,31 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                     if len(points) > 2 and result.recovery_events < settings.max_recoveries:
                         lost_in_a_row += 1
                         result.recovery_events += 1
-                        for _ in range(min(len(points) - 2, 2 ** (lost_in_a_row - 1))):
-                            q = points.pop()
-                            winding -= _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+                        winding -= _drop_points(points, min(len(points) - 2, 2 ** (lost_in_a_row - 1)))
                         arm = arm_min
                         previous = math.atan2(*(points[-1] - points[-2])[::-1])
                         step0 = coarsest_step
                         clean = since_backtrack = 0
                         continue
-                    raise BasinSearchError(f"edge lost at point {len(points)}: no edge in any direction "
-                                           f"at arm radius {2.0 * arm:.3g} and above")
+                    cut = (_cut_filament(oracle, points, arm_min, arm0, settings)
+                           if settings.cut_filaments and len(points) > 2 else None)
+                    if cut is None:
+                        raise BasinSearchError(f"edge lost at point {len(points)}: no edge in any direction "
+                                               f"at arm radius {2.0 * arm:.3g} and above")
+                    back, arm, bracket = cut
+                    winding -= _drop_points(points, back)
+                    p = points[-1]
+                    pending_cut = arm
+                    clean = since_backtrack = 0
         angle = bracket.edge
         # the next search starts with an offset matched to how far this guess was off (Algorithm 1 doubles it
         # back when that was too optimistic): few evaluations where the edge is smooth
-        step0 = min(coarsest_step, max(2.0 * settings.resolution, 2.0 * abs(_wrap(angle - guess))))
+        step0 = (coarsest_step if pending_cut else
+                 min(coarsest_step, max(2.0 * settings.resolution, 2.0 * abs(_wrap(angle - guess)))))
         new = p + arm * _direction(angle)
+        if pending_cut:             # kept only if its point survives (see _trace)
+            result.cuts.append(((oracle.centre + oracle.scale * p).tolist(),
+                                (oracle.centre + oracle.scale * new).tolist(), pending_cut))
         # closing: the path has gone round the centre and reaches the first point again
         step_winding = _wrap(math.atan2(p[1], p[0]) - math.atan2(new[1], new[0]))
         if winding + step_winding > 1.5 * math.pi and (
