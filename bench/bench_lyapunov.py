@@ -91,8 +91,8 @@ def main() -> int:
           f"{capped.exponents[9]:.4g} (capped near ln(eps)/5 ms = {np.log(np.finfo(float).eps) / 0.005:.0f})")
     print(f"load average {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "load average unknown")
     print(f"lyapunov_s_per_sim_s={per:.4f} extrapolated_8450s_min={per * 8450 / 60:.2f} "
-          f"cpu_extrapolated_8450s_min={per_cpu * 8450 / 60:.2f} baseline_8450s_min={f_s / args.duration * 8450 / 60:.2f} "
-          f"speedup={f_s / a_s:.2f} "
+          f"cpu_extrapolated_8450s_min={per_cpu * 8450 / 60:.2f} "
+          f"baseline_8450s_min={f_s / args.duration * 8450 / 60:.2f} speedup={f_s / a_s:.2f} "
           f"goal_min={GOAL_MIN:g} cycle_s={cycle_s:.2f}")
     return 0
 

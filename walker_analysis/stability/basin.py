@@ -35,8 +35,8 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
   lost edge is a filament the sweep cannot resolve. It is cut where it is wide enough: from the lost point or
   one 1, 2, 4, ... points back, an arm (finest first, doubling up to the first arm) is swept clockwise from the
   line into the filament over half a turn, and the first unstable -> stable change, the edge on the filament's
-  right, is the next point. The chord leaves out the filament beyond it and takes in at most the half disc of that arm
-  (``EdgeResult.cuts`` keeps each chord and its arm, so the area's uncertainty is bounded and reported).
+  right, is the next point. The chord leaves out the filament beyond it and takes in at most the half disc of
+  that arm (``EdgeResult.cuts`` keeps each chord and its arm, so the area's uncertainty is bounded and reported).
 * Next-angle guess: a straight line through the last two points, or a circle arc with the smallest
   curvature of the last three points when they all turn the same way (:func:`next_angle_guess`; the
   thesis's polynomial fit through up to 20 points extrapolated worse, see there).
@@ -138,7 +138,7 @@ class EdgeSettings:
     fit_points: int = 3               # previous points in the next-angle guess's curvature fit
     max_evaluations: int = 20000
     max_points: int = 5000
-    max_recoveries: int = 8           # lost-edge recoveries per edge (stepping back 1, 2, 4, ... points) before giving up
+    max_recoveries: int = 8           # lost-edge recoveries per edge (stepping back 1, 2, 4, ... points)
     cut_filaments: bool = True        # after max_recoveries, cut a lost edge's filament at its base (see module doc)
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
 
@@ -490,10 +490,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
         if any(_segments_cross(p, new, points[i], points[i + 1]) for i in range(len(points) - 2)):
             result.backtrack_events += 1
             backtrack_level += 1
-            drop = min(len(points) - 1, 2 ** backtrack_level)
-            for _ in range(drop):
-                q = points.pop()
-                winding -= _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+            winding -= _drop_points(points, min(len(points) - 1, 2 ** backtrack_level))
             arm = max(arm_min, arm * 0.5 ** backtrack_level)
             previous = (math.atan2(*(points[-1] - points[-2])[::-1]) if len(points) > 1 else 0.0)
             step0 = coarsest_step
