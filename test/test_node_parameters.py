@@ -75,11 +75,17 @@ def _call(node, context, srv_type, name, request, timeout=20.0):
     deadline = time.monotonic() + timeout
     while not client.wait_for_service(timeout_sec=0.2):
         assert time.monotonic() < deadline, f"service {name} not available"
-    future = client.call_async(request)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:
-        executor.spin_until_future_complete(future, timeout_sec=max(1.0, deadline - time.monotonic()))
+        # a request sent just after discovery can be lost while the service's reply writer is still matching
+        # (seen once in CI: no answer in 20 s); the parameter services are idempotent, so ask again every 3 s
+        while True:
+            future = client.call_async(request)
+            executor.spin_until_future_complete(future, timeout_sec=3.0)
+            if future.done() or time.monotonic() > deadline:
+                break
+            client.remove_pending_request(future)
     finally:
         executor.remove_node(node)
     assert future.done(), f"no answer from {name}"
