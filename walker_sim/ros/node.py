@@ -47,17 +47,67 @@ def spin(node: Any, until: Callable[[], bool] | None = None, executor: Any = Non
         executor.remove_node(node)
 
 
+_STACK_SIGNAL_THREAD: threading.Thread | None = None
+
+
+def format_stacks() -> str:
+    """Every thread's Python stack, most recent call last, as ``traceback`` prints it (under the GIL)."""
+    import traceback
+    names = {thread.ident: thread.name for thread in threading.enumerate()}
+    current = threading.get_ident()
+    parts = []
+    for ident, frame in sys._current_frames().items():
+        label = 'Current thread' if ident == current else 'Thread'
+        parts.append('%s 0x%016x (%s), most recent call last:\n%s'
+                     % (label, ident, names.get(ident, '?'), ''.join(traceback.format_stack(frame))))
+    return '\n'.join(parts)
+
+
+def _dump_stacks_to_stderr(*_: Any) -> None:
+    try:
+        sys.stderr.write(format_stacks() + '\n')
+        sys.stderr.flush()
+    except (OSError, ValueError):  # pragma: no cover - stderr closed
+        pass
+
+
 def enable_stack_dumps() -> None:
     """``kill -USR1 <pid>`` prints every thread's Python stack to stderr: where a stuck node is stuck.
 
     The tests send it before killing a node that did not exit in time, so a CI failure shows the hang.
+    Not ``faulthandler.register(all_threads=True)``: its handler walks the other threads' frames from the
+    signal handler without the GIL, and a thread that changes its stack meanwhile (numba compiling in the
+    sim's warm-up thread) made it segfault the node. Here Python's C-level handler, in whichever thread the
+    kernel picks (OpenBLAS's threads too), writes the signal number to the ``signal.set_wakeup_fd`` pipe; a
+    daemon thread blocked on that pipe formats ``sys._current_frames()`` holding the GIL. That works while
+    the main thread is stuck in C code that released the GIL. The Python-level handler itself does nothing
+    (it only has to exist for the C handler to run). A later ``set_wakeup_fd`` (asyncio's, a Qt plot window's) replaces the pipe while it holds.
     """
-    import faulthandler
+    global _STACK_SIGNAL_THREAD
+    import os
     import signal
+    if _STACK_SIGNAL_THREAD is not None or not hasattr(signal, 'SIGUSR1'):
+        return                                      # pragma: no cover - Windows has no SIGUSR1
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)               # set_wakeup_fd wants a write that never blocks
     try:
-        faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
-    except (AttributeError, ValueError, RuntimeError):  # pragma: no cover - no SIGUSR1 (Windows) / no stderr
-        pass
+        signal.signal(signal.SIGUSR1, lambda *_: None)
+        signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
+    except ValueError:                              # pragma: no cover - not the main thread
+        os.close(read_end)
+        os.close(write_end)
+        return
+
+    def dump_on_signal() -> None:
+        while True:
+            received = os.read(read_end, 64)
+            if not received:                        # pragma: no cover - the pipe was closed
+                return
+            if signal.SIGUSR1 in received:          # SIGINT/SIGTERM bytes land here as well
+                _dump_stacks_to_stderr()
+
+    _STACK_SIGNAL_THREAD = threading.Thread(target=dump_on_signal, name='stack-dumps', daemon=True)
+    _STACK_SIGNAL_THREAD.start()
 
 
 def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None = None, *,
