@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -427,3 +428,41 @@ def test_a_basin_does_not_depend_on_the_basins_before_it():
     again = evaluate_basin(payload)
     for key in ("cycle", "scale", "edge", "evaluations", "outcomes", "contraction"):
         assert again[key] == alone[key], key
+
+
+class RecordedVerdicts:
+    """A basin's oracle replayed: the verdicts the walker's evaluation gave at the points a trace asked for
+    (POI 6, b/l = 35 %, resolution 1e-4, the default oracle; issue 14, fourth round). A point it was not asked
+    for raises LookupError (nearest match within 1e-9: the same trace on another libm)."""
+
+    def __init__(self, path):
+        from scipy.spatial import cKDTree
+        data = np.load(path)
+        self.stable, self.centre = data["stable"], data["centre"]
+        self.tree = cKDTree(data["points"])
+
+    def __call__(self, point) -> bool:
+        distance, i = self.tree.query(point)
+        if distance > 1e-9:
+            raise LookupError(f"no recorded verdict at {point} (nearest {distance:.1e} away)")
+        return bool(self.stable[i])
+
+
+def test_a_band_narrower_than_the_arm_is_followed_out_and_back():
+    # POI 6 at 35 % has a stable band ~19 first-edge distances long and narrower than the arm. Before the fourth
+    # round its trace spent the 20000-evaluation budget: on the way back the finest arm's sweeps stepped over
+    # the band (lost edges, recoveries) and steps crossing the outgoing side were backtracked over and over
+    recorded = RecordedVerdicts(Path(__file__).parent / "data" / "basin_poi6_b0.1422_1e-4_verdicts.npz")
+    settings = B.EdgeSettings(resolution=1e-4, arm_radius=0.15, max_evaluations=20000)
+    edge = B.find_edge(recorded, recorded.centre, settings)
+    assert edge.closed and edge.message == "closed", edge.message
+    assert edge.guided_events >= 1 and edge.evaluations < 0.25 * settings.max_evaluations
+    # the area: the 1e-2 sweep's trace of the same basin (docs/stability_basins.md, 0.197 rad^2/s) within 2 %
+    assert edge.area() == pytest.approx(0.197, rel=0.02)
+    arm_min = settings.arm_radius * settings.min_arm_fraction
+    for start, end in edge.band_crossings:     # taken only at the finest arm
+        assert np.hypot(*((np.asarray(end) - start) / edge.scale)) == pytest.approx(arm_min, rel=1e-9)
+    assert edge.band_area_bound() < 0.01 * edge.area()
+    # without it the trace goes elsewhere (the sweeps): it leaves the verdicts recorded for this one
+    with pytest.raises(LookupError):
+        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, follow_bands=False))

@@ -91,6 +91,9 @@ def test_full_length_payload_is_the_one_stored_before_the_early_decision():
     # the filament cut (issue 14, third round) is stored only when on: without it, the payload of before
     assert early["cut_filaments"] is True
     assert "cut_filaments" not in basin_payload("table5_5", 0.1422, 1, limits=P.REFERENCE_LIMITS, cut_filaments=False)
+    # so are the band crossings (fourth round): a payload without the key traces as the third round did
+    assert early["follow_bands"] is True
+    assert "follow_bands" not in basin_payload("table5_5", 0.1422, 1, follow_bands=False)
 
 
 def test_compiled_section_crossings_are_the_sampled_ones(cycle):

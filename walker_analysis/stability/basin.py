@@ -27,6 +27,18 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
   clockwise from the outside in pi/32 steps (the outermost edge). The radius doubles back after 2 clean steps.
 * Backtracking protocol: if a new segment crosses the path already traced, drop the last 2^n points and
   divide the arm radius by 2^n, n counting the crossings in a row (reset after 8 clean steps).
+* Bands narrower than the arm (not in the thesis; issue 14, fourth round; ``follow_bands``). A stable band
+  traced out and back has its return side within an arm of its outgoing side. (i) When the same step (the
+  same point and the same new point) crosses the path again after its backtracking, the protocol has come back
+  to where it started (the arm grew back on the way) and would loop until the budget is spent (POI 6 at b/l
+  35 %: "budget"; at 30 %: 235 backtracking events in a cycle of ~290 evaluations). The step is searched again
+  from that point with half the arm; should it repeat at the finest arm (a band thinner than the sag of the
+  chords, where the return side's chords cross the outgoing side's) the segment is taken as it is and counted
+  (``EdgeResult.band_crossings``, the area it can move bounded by :meth:`EdgeResult.band_area_bound`).
+  (ii) When the finest arm finds no edge round a point, before the sweeps: where the path already traced
+  crosses the arm's circle ahead, the band is next to it, narrower than the sweep's pi/32 steps; directions at
+  resolution x 2^k (k = 0..9) on both sides of each such crossing are tried, and the edge is found by Algorithm 1
+  from the first stable one (``EdgeResult.guided_events``).
 * Lost edge (not in the thesis; issue 14): when the finest arm's sweeps find no edge round the last point, it
   sits on a sliver thinner than the sweep's steps: drop it (2^(k-1) points at the k-th loss in a row) and go on
   from the point before with the finest arm, at most ``max_recoveries`` times per edge (a tongue that tapers
@@ -140,6 +152,9 @@ class EdgeSettings:
     max_points: int = 5000
     max_recoveries: int = 8           # lost-edge recoveries per edge (stepping back 1, 2, 4, ... points)
     cut_filaments: bool = True        # after max_recoveries, cut a lost edge's filament at its base (see module doc)
+    follow_bands: bool = True         # bands narrower than the arm: a step that crosses the path again after its
+    #                                   backtracking is searched with half the arm, then taken; a lost edge is
+    #                                   looked for next to the path already traced (see module doc)
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
 
 
@@ -158,6 +173,9 @@ class EdgeResult:
     recovery_events: int = 0               # a lost edge (no edge round the last point) recovered by stepping back
     cuts: list[tuple[list[float], list[float], float]] = field(default_factory=list)   # filament cuts: chord
     #                                        from, to (oracle units) and the arm (scaled units) that found it
+    band_crossings: list[tuple[list[float], list[float]]] = field(default_factory=list)   # segments taken
+    #                                        across the path (from, to; oracle units), see follow_bands
+    guided_events: int = 0                 # lost edges found next to the path already traced (follow_bands)
     message: str = ""
 
     def area(self, max_axis1_offset: float | None = None) -> float:
@@ -169,6 +187,17 @@ class EdgeResult:
         each cut's arm; the filaments cut off (thinner than the finest sweep) are outside it."""
         return float(sum(0.5 * math.pi * arm ** 2 for _, _, arm in self.cuts) * np.prod(self.scale))
 
+    def band_area_bound(self) -> float:
+        """Upper bound of the area the band crossings can move (units axis1 x axis2). A segment taken across the
+        path is one arm long and lies inside the band: the polygon's signed area differs from the band's true
+        one only in the slivers between that chord and the crossed chords, each within the disc of one arm round
+        the segment's start (bounded by pi arm^2 per crossing)."""
+        total = 0.0
+        for start, end in self.band_crossings:
+            arm = float(np.hypot(*((np.asarray(end) - np.asarray(start)) / self.scale)))
+            total += math.pi * arm ** 2
+        return float(total * np.prod(self.scale))
+
     def contains(self, points: np.ndarray) -> np.ndarray:
         return _closed_path(self.edge).contains_points(np.atleast_2d(points))
 
@@ -176,6 +205,7 @@ class EdgeResult:
         return {"centre": self.centre.tolist(), "edge": self.edge.tolist(), "scale": self.scale.tolist(),
                 "evaluations": self.evaluations, "closed": self.closed, "reverse_events": self.reverse_events,
                 "sweep_events": self.sweep_events, "backtrack_events": self.backtrack_events, "cuts": self.cuts,
+                "band_crossings": self.band_crossings, "guided_events": self.guided_events,
                 "message": self.message, "stable_points": self.stable_points,
                 "unstable_points": self.unstable_points}
 
@@ -332,6 +362,47 @@ def _sweep_clockwise(stable_at: Callable[[float], bool], previous: float, step: 
     return None
 
 
+def _circle_crossings(points: list, centre: np.ndarray, radius: float, skip: int) -> list[float]:
+    """Angles (about ``centre``) where the polyline ``points`` (less its last ``skip`` segments) crosses the
+    circle of ``radius`` round ``centre``."""
+    angles = []
+    for i in range(len(points) - 1 - skip):
+        a, d = points[i], points[i + 1] - points[i]
+        f = a - centre
+        qa, qb, qc = float(d @ d), 2.0 * float(f @ d), float(f @ f) - radius * radius
+        disc = qb * qb - 4.0 * qa * qc
+        if qa == 0.0 or disc < 0.0:
+            continue
+        root = math.sqrt(disc)
+        for t in ((-qb - root) / (2.0 * qa), (-qb + root) / (2.0 * qa)):
+            if 0.0 <= t <= 1.0:
+                q = f + t * d
+                angles.append(math.atan2(q[1], q[0]))
+    return angles
+
+
+def _path_guided_search(stable_at: Callable[[float], bool], points: list, arm: float, previous: float,
+                        settings: EdgeSettings, doublings: int = 10) -> EdgeBracket | None:
+    """A lost edge looked for next to the path already traced (module doc, bands (ii)): the crossings of the
+    path with the arm's circle ahead (within a right angle of ``previous``, nearest first), directions at
+    resolution x 2^k on both sides of each, then Algorithm 1 counterclockwise from the first stable one."""
+    p = points[-1]
+    ahead = [a for a in _circle_crossings(points, p, arm, skip=2) if abs(_wrap(a - previous)) <= 0.5 * math.pi]
+    tol = settings.resolution
+    max_turn = math.radians(settings.max_turn_deg)
+    for phi in sorted(ahead, key=lambda a: abs(_wrap(a - previous)))[:4]:
+        for k in range(doublings):
+            for side in (1.0, -1.0):
+                alpha = phi + side * tol * 2.0 ** k
+                if stable_at(alpha):
+                    bracket = binary_edge_search(stable_at, tol, tol, start=alpha, start_is_stable=True,
+                                                 max_step=max_turn, max_evaluations=200)
+                    if bracket is not None and abs(_wrap(bracket.edge - previous)) <= max_turn:
+                        return bracket
+                    return None
+    return None
+
+
 def _cut_filament(oracle: _CountingOracle, points: list, arm_min: float, arm_max: float,
                   settings: EdgeSettings) -> tuple[int, float, EdgeBracket] | None:
     """A lost edge's filament cut at its base (module doc): (points to drop, arm, bracket of the next point's
@@ -420,6 +491,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
     since_backtrack = 0                              # steps since the last backtracking
     lost_in_a_row = 0                                # lost-edge recoveries since the last 8 clean steps
     clean = 0                                        # steps since the last reverse/backtracking event or growth
+    crossed: set[tuple[float, float, float, float]] = set()   # (point, new point) of every backtracked step
     while len(points) < settings.max_points:
         p = points[-1]
         pending_cut = 0.0                            # the arm of a filament cut taken this step
@@ -436,6 +508,10 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                 step0 = coarsest_step
                 clean = 0
                 continue
+            if bracket is None and settings.follow_bands and len(points) > 3:
+                bracket = _path_guided_search(lambda a, r=arm: oracle(p + r * _direction(a)), points, arm,
+                                              previous, settings)
+                result.guided_events += bracket is not None
             if bracket is None:
                 result.sweep_events += 1
                 # no edge on the finest arm's circle: the band or tip here is narrower than the circle's pi/32
@@ -487,7 +563,23 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
             result.closed = True
             break
         # backtracking protocol: the new segment crosses the path traced so far
-        if any(_segments_cross(p, new, points[i], points[i + 1]) for i in range(len(points) - 2)):
+        crosses = any(_segments_cross(p, new, points[i], points[i + 1]) for i in range(len(points) - 2))
+        step_key = (float(p[0]), float(p[1]), float(new[0]), float(new[1]))
+        repeated = crosses and settings.follow_bands and step_key in crossed
+        if repeated and arm > arm_min:
+            # the same step crossed again after its backtracking (the arm had grown back on the way): the step
+            # again from the same point with half the arm, not the same drops once more
+            result.backtrack_events += 1
+            arm = max(arm_min, 0.5 * arm)
+            step0 = coarsest_step
+            clean = since_backtrack = 0
+            continue
+        if repeated:
+            # ... and so at the finest arm: a band thinner than the chords' sag (module doc), the step taken
+            result.band_crossings.append(((oracle.centre + oracle.scale * p).tolist(),
+                                          (oracle.centre + oracle.scale * new).tolist()))
+        elif crosses:
+            crossed.add(step_key)
             result.backtrack_events += 1
             backtrack_level += 1
             winding -= _drop_points(points, min(len(points) - 1, 2 ** backtrack_level))

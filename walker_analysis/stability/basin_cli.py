@@ -47,12 +47,15 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
 
 def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
                   arm_radius: float = 0.15, max_evaluations: int = 20000, wall_time_limit: float = 1800.0,
-                  limits: P.EvaluationLimits | None = None, cut_filaments: bool = True) -> dict[str, Any]:
+                  limits: P.EvaluationLimits | None = None, cut_filaments: bool = True,
+                  follow_bands: bool = True) -> dict[str, Any]:
     """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). A limit that
     holds its value from before issue 14 (P.LEGACY_LIMITS: no early decision, sampled crossings, rtol 1e-6) is
     left out, so the reference evaluation (``--full-length``) has the payload stored before issue 14 and those
     stores resume with it; likewise ``cut_filaments`` (basin.EdgeSettings; stored only when on, its default
-    since issue 14's third round: a payload without it traces as before, a lost edge staying open)."""
+    since issue 14's third round: a payload without it traces as before, a lost edge staying open), and
+    ``follow_bands`` (EdgeSettings.follow_bands, issue 14's fourth round: without it a trace that comes back
+    to a backtracked step backtracks it again, and a lost edge is not looked for next to the path, as before)."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
@@ -61,7 +64,8 @@ def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int
     return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
             "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
             "wall_time_limit": float(wall_time_limit), "limits": limits_spec,
-            **({"cut_filaments": True} if cut_filaments else {})}
+            **({"cut_filaments": True} if cut_filaments else {}),
+            **({"follow_bands": True} if follow_bands else {})}
 
 
 def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
@@ -103,7 +107,8 @@ def evaluate_basin(payload: dict) -> dict:
     time_left = float(payload["wall_time_limit"]) - (time.perf_counter() - wall0)
     settings = B.EdgeSettings(resolution=float(payload["resolution"]), arm_radius=float(payload["arm_radius"]),
                               max_evaluations=int(payload["max_evaluations"]), wall_time_limit=max(1.0, time_left),
-                              cut_filaments=bool(payload.get("cut_filaments", False)))
+                              cut_filaments=bool(payload.get("cut_filaments", False)),
+                              follow_bands=bool(payload.get("follow_bands", False)))
     edge = B.find_edge(oracle, oracle.centre, settings)
     return {**head, "outcome": "ok" if edge.closed else "edge_open", "message": edge.message,
             "centre": oracle.centre.tolist(), "edge": edge.edge.tolist(), "scale": edge.scale.tolist(),
@@ -113,6 +118,8 @@ def evaluate_basin(payload: dict) -> dict:
             "reverse_events": edge.reverse_events, "sweep_events": edge.sweep_events,
             "backtrack_events": edge.backtrack_events, "recovery_events": edge.recovery_events,
             "cuts": edge.cuts, "cut_area_bound": edge.cut_area_bound(),
+            "band_crossings": edge.band_crossings, "band_area_bound": edge.band_area_bound(),
+            "guided_events": edge.guided_events,
             "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
             "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
             "wall_s": time.perf_counter() - wall0}
@@ -144,6 +151,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-filament-cut", action="store_true",
                    help="leave an edge lost on a filament thinner than the finest sweep open (the stores before "
                         "issue 14's third round) instead of cutting the filament where it is resolvable")
+    p.add_argument("--no-band-following", action="store_true",
+                   help="trace as the stores before issue 14's fourth round: a step met again after its "
+                        "backtracking is backtracked again, and a lost edge is not looked for next to the path "
+                        "already traced (a band narrower than the arm)")
     p.add_argument("--wall-time-limit", type=float, default=1800.0, help="per basin [s]")
     p.add_argument("--out", required=True, type=Path, help="output directory")
 
@@ -186,7 +197,8 @@ def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
 def _payload(args: argparse.Namespace, spec: Any, com: float, poi: int) -> dict[str, Any]:
     return basin_payload(spec, com, poi, resolution=args.resolution, arm_radius=args.arm_radius,
                          max_evaluations=args.max_evaluations, wall_time_limit=args.wall_time_limit,
-                         limits=_limits(args), cut_filaments=not args.no_filament_cut)
+                         limits=_limits(args), cut_filaments=not args.no_filament_cut,
+                         follow_bands=not args.no_band_following)
 
 
 def _summary(key: str, r: Mapping[str, Any]) -> str:
