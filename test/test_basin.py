@@ -466,3 +466,18 @@ def test_a_band_narrower_than_the_arm_is_followed_out_and_back():
     # without it the trace goes elsewhere (the sweeps): it leaves the verdicts recorded for this one
     with pytest.raises(LookupError):
         B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, follow_bands=False))
+
+
+def test_a_step_met_again_after_its_backtracking_is_searched_with_half_the_arm():
+    # the same basin traced without the search next to the path: on the way back a step crossed the outgoing
+    # side, was backtracked (2, 4, 8, 16 points dropped, the arm halved and grown back on the way) and crossed
+    # again from the same point; in the third round that cycle went on until the budget was spent
+    recorded = RecordedVerdicts(Path(__file__).parent / "data" / "basin_poi6_b0.1422_1e-4_verdicts_loop.npz")
+    settings = B.EdgeSettings(resolution=1e-4, arm_radius=0.15, max_evaluations=20000, follow_bands=False)
+    edge = B.find_edge(recorded, recorded.centre, settings)
+    assert edge.closed and edge.message == "closed", edge.message
+    assert edge.loop_breaks >= 1 and edge.guided_events == 0
+    assert edge.area() == pytest.approx(0.197, rel=0.02)
+    assert edge.band_area_bound() < 0.01 * edge.area()
+    with pytest.raises(LookupError):
+        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, break_backtrack_loops=False))

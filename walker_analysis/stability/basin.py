@@ -27,18 +27,18 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
   clockwise from the outside in pi/32 steps (the outermost edge). The radius doubles back after 2 clean steps.
 * Backtracking protocol: if a new segment crosses the path already traced, drop the last 2^n points and
   divide the arm radius by 2^n, n counting the crossings in a row (reset after 8 clean steps).
-* Bands narrower than the arm (not in the thesis; issue 14, fourth round; ``follow_bands``). A stable band
-  traced out and back has its return side within an arm of its outgoing side. (i) When the same step (the
-  same point and the same new point) crosses the path again after its backtracking, the protocol has come back
-  to where it started (the arm grew back on the way) and would loop until the budget is spent (POI 6 at b/l
-  35 %: "budget"; at 30 %: 235 backtracking events in a cycle of ~290 evaluations). The step is searched again
-  from that point with half the arm; should it repeat at the finest arm (a band thinner than the sag of the
-  chords, where the return side's chords cross the outgoing side's) the segment is taken as it is and counted
-  (``EdgeResult.band_crossings``, the area it can move bounded by :meth:`EdgeResult.band_area_bound`).
-  (ii) When the finest arm finds no edge round a point, before the sweeps: where the path already traced
-  crosses the arm's circle ahead, the band is next to it, narrower than the sweep's pi/32 steps; directions at
-  resolution x 2^k (k = 0..9) on both sides of each such crossing are tried, and the edge is found by Algorithm 1
-  from the first stable one (``EdgeResult.guided_events``).
+* Bands narrower than the arm (not in the thesis; issue 14, fourth round). A stable band traced out and back
+  has its return side within an arm of its outgoing side. (i) ``follow_bands``: when the finest arm finds no
+  edge round a point, before the sweeps: where the path already traced crosses the arm's circle ahead, the band
+  is next to it, narrower than the sweep's pi/32 steps; directions at resolution x 2^k (k = 0..9) on both sides
+  of each such crossing are tried, and the edge is found by Algorithm 1 from the first stable one
+  (``EdgeResult.guided_events``). (ii) ``break_backtrack_loops``: when the same step (the same point and the same
+  new point) crosses the path again after its backtracking, the protocol has come back to where it started (the
+  arm grew back on the way) and would loop until the budget is spent (POI 6 at b/l 30 % in the third round: 235
+  backtracking events in a cycle of ~290 evaluations). The step is searched again from that point with half the
+  arm; should it repeat at the finest arm (a band thinner than the sag of the chords, where the return side's
+  chords cross the outgoing side's) the segment is taken as it is and counted (``EdgeResult.band_crossings``,
+  the area it can move bounded by :meth:`EdgeResult.band_area_bound`).
 * Lost edge (not in the thesis; issue 14): when the finest arm's sweeps find no edge round the last point, it
   sits on a sliver thinner than the sweep's steps: drop it (2^(k-1) points at the k-th loss in a row) and go on
   from the point before with the finest arm, at most ``max_recoveries`` times per edge (a tongue that tapers
@@ -152,9 +152,9 @@ class EdgeSettings:
     max_points: int = 5000
     max_recoveries: int = 8           # lost-edge recoveries per edge (stepping back 1, 2, 4, ... points)
     cut_filaments: bool = True        # after max_recoveries, cut a lost edge's filament at its base (see module doc)
-    follow_bands: bool = True         # bands narrower than the arm: a step that crosses the path again after its
-    #                                   backtracking is searched with half the arm, then taken; a lost edge is
-    #                                   looked for next to the path already traced (see module doc)
+    follow_bands: bool = True         # a lost edge is looked for next to the path already traced (module doc)
+    break_backtrack_loops: bool = True   # a step that crosses the path again after its backtracking is searched
+    #                                      with half the arm, then taken at the finest arm (module doc)
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
 
 
@@ -174,8 +174,9 @@ class EdgeResult:
     cuts: list[tuple[list[float], list[float], float]] = field(default_factory=list)   # filament cuts: chord
     #                                        from, to (oracle units) and the arm (scaled units) that found it
     band_crossings: list[tuple[list[float], list[float]]] = field(default_factory=list)   # segments taken
-    #                                        across the path (from, to; oracle units), see follow_bands
+    #                                        across the path (from, to; oracle units), break_backtrack_loops
     guided_events: int = 0                 # lost edges found next to the path already traced (follow_bands)
+    loop_breaks: int = 0                   # steps met again after their backtracking (break_backtrack_loops)
     message: str = ""
 
     def area(self, max_axis1_offset: float | None = None) -> float:
@@ -206,6 +207,7 @@ class EdgeResult:
                 "evaluations": self.evaluations, "closed": self.closed, "reverse_events": self.reverse_events,
                 "sweep_events": self.sweep_events, "backtrack_events": self.backtrack_events, "cuts": self.cuts,
                 "band_crossings": self.band_crossings, "guided_events": self.guided_events,
+                "loop_breaks": self.loop_breaks,
                 "message": self.message, "stable_points": self.stable_points,
                 "unstable_points": self.unstable_points}
 
@@ -565,11 +567,11 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
         # backtracking protocol: the new segment crosses the path traced so far
         crosses = any(_segments_cross(p, new, points[i], points[i + 1]) for i in range(len(points) - 2))
         step_key = (float(p[0]), float(p[1]), float(new[0]), float(new[1]))
-        repeated = crosses and settings.follow_bands and step_key in crossed
+        repeated = crosses and settings.break_backtrack_loops and step_key in crossed
+        result.loop_breaks += repeated
         if repeated and arm > arm_min:
             # the same step crossed again after its backtracking (the arm had grown back on the way): the step
             # again from the same point with half the arm, not the same drops once more
-            result.backtrack_events += 1
             arm = max(arm_min, 0.5 * arm)
             step0 = coarsest_step
             clean = since_backtrack = 0

@@ -54,8 +54,9 @@ def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int
     left out, so the reference evaluation (``--full-length``) has the payload stored before issue 14 and those
     stores resume with it; likewise ``cut_filaments`` (basin.EdgeSettings; stored only when on, its default
     since issue 14's third round: a payload without it traces as before, a lost edge staying open), and
-    ``follow_bands`` (EdgeSettings.follow_bands, issue 14's fourth round: without it a trace that comes back
-    to a backtracked step backtracks it again, and a lost edge is not looked for next to the path, as before)."""
+    ``follow_bands`` (EdgeSettings.follow_bands and .break_backtrack_loops, issue 14's fourth round: without
+    it a trace that comes back to a backtracked step backtracks it again, and a lost edge is not looked for next
+    to the path already traced, as before)."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
@@ -108,7 +109,8 @@ def evaluate_basin(payload: dict) -> dict:
     settings = B.EdgeSettings(resolution=float(payload["resolution"]), arm_radius=float(payload["arm_radius"]),
                               max_evaluations=int(payload["max_evaluations"]), wall_time_limit=max(1.0, time_left),
                               cut_filaments=bool(payload.get("cut_filaments", False)),
-                              follow_bands=bool(payload.get("follow_bands", False)))
+                              follow_bands=bool(payload.get("follow_bands", False)),
+                              break_backtrack_loops=bool(payload.get("follow_bands", False)))
     edge = B.find_edge(oracle, oracle.centre, settings)
     return {**head, "outcome": "ok" if edge.closed else "edge_open", "message": edge.message,
             "centre": oracle.centre.tolist(), "edge": edge.edge.tolist(), "scale": edge.scale.tolist(),
@@ -119,7 +121,7 @@ def evaluate_basin(payload: dict) -> dict:
             "backtrack_events": edge.backtrack_events, "recovery_events": edge.recovery_events,
             "cuts": edge.cuts, "cut_area_bound": edge.cut_area_bound(),
             "band_crossings": edge.band_crossings, "band_area_bound": edge.band_area_bound(),
-            "guided_events": edge.guided_events,
+            "guided_events": edge.guided_events, "loop_breaks": edge.loop_breaks,
             "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
             "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
             "wall_s": time.perf_counter() - wall0}
