@@ -1,7 +1,6 @@
 """Issue 13, section 3: long commands are bounded, show progress on stderr and end cleanly on Ctrl-C (exit 130,
 the results so far, no traceback) -- one helper, walker_sim.longrun, for every long CLI."""
 
-import os
 import signal
 import subprocess
 import sys
@@ -50,8 +49,10 @@ def test_simulate_shows_progress_and_ctrl_c_prints_the_steps_so_far(tmp_path):
 
 
 def _sigint_soon(delay=0.2):
+    """Ctrl-C in ``delay`` s, to the main thread itself: a process-directed os.kill may be taken by another
+    thread (a CI run once saw the main thread sleep through it), and only the main thread's sleep is cut short."""
     import threading
-    threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT)).start()
+    threading.Timer(delay, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT)).start()
 
 
 def test_run_cli_polled_interrupt_keeps_the_partial_result(capsys):
@@ -73,6 +74,9 @@ def test_run_cli_polled_interrupt_keeps_the_partial_result(capsys):
 
 
 def test_run_cli_unpolled_interrupt_is_one_line(capsys):
+    # Python's own Ctrl-C handler (KeyboardInterrupt) is what an unpolled body relies on: nothing left another
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, signal.getsignal(signal.SIGINT)
+
     def body(interrupt):
         _sigint_soon()
         time.sleep(10)
