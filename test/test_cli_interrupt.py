@@ -49,8 +49,8 @@ def test_simulate_shows_progress_and_ctrl_c_prints_the_steps_so_far(tmp_path):
 
 
 def _sigint_soon(delay=0.2):
-    """Ctrl-C in ``delay`` s, to the main thread itself: a process-directed os.kill may be taken by another
-    thread (a CI run once saw the main thread sleep through it), and only the main thread's sleep is cut short."""
+    """Ctrl-C in ``delay`` s, to the main thread itself (a process-directed signal may be taken by another
+    thread, and then the main thread's sleep is not cut short)."""
     import threading
     threading.Timer(delay, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT)).start()
 
@@ -74,14 +74,20 @@ def test_run_cli_polled_interrupt_keeps_the_partial_result(capsys):
 
 
 def test_run_cli_unpolled_interrupt_is_one_line(capsys):
-    # Python's own Ctrl-C handler (KeyboardInterrupt) is what an unpolled body relies on: nothing left another
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, signal.getsignal(signal.SIGINT)
+    # An unpolled body relies on Python's own Ctrl-C handler (KeyboardInterrupt), which a command started from a
+    # terminal has. A test run started in the background by a non-interactive shell inherits SIGINT ignored (bash
+    # does that to asynchronous commands without job control) and Python keeps SIG_IGN: a fresh-clone run started
+    # so slept through the signal. So the handler a terminal gives is installed for this test.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def body(interrupt):
         _sigint_soon()
         time.sleep(10)
         return 0
-    assert run_cli("walker-stability lyapunov", body, polls=False) == INTERRUPTED
+    try:
+        assert run_cli("walker-stability lyapunov", body, polls=False) == INTERRUPTED
+    finally:
+        signal.signal(signal.SIGINT, previous)
     err = capsys.readouterr().err
     assert err.strip().splitlines() == ["walker-stability lyapunov: interrupted (Ctrl-C); results so far, if any, "
                                         "are above"]
