@@ -442,9 +442,11 @@ def _trace(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequence[floa
     finally:
         if points:
             result.edge = oracle.centre + oracle.scale * np.array(points)
-            # a cut whose point a later backtracking or recovery dropped is not part of the edge
-            result.cuts = [c for c in result.cuts
-                           if np.any(np.all(np.isclose(result.edge, c[1], rtol=0.0, atol=1e-15), axis=1))]
+            # a cut or band crossing whose point a later backtracking or recovery dropped is not part of the edge
+            def kept(point: list[float]) -> bool:
+                return bool(np.any(np.all(np.isclose(result.edge, point, rtol=0.0, atol=1e-15), axis=1)))
+            result.cuts = [c for c in result.cuts if kept(c[1])]
+            result.band_crossings = [c for c in result.band_crossings if kept(c[1])]
 
 
 def _arm_search(oracle: _CountingOracle, p: np.ndarray, arm: float, guess: float, previous: float,
@@ -578,6 +580,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
             continue
         if repeated:
             # ... and so at the finest arm: a band thinner than the chords' sag (module doc), the step taken
+            # (kept only if its point survives, like a cut: see _trace)
             result.band_crossings.append(((oracle.centre + oracle.scale * p).tolist(),
                                           (oracle.centre + oracle.scale * new).tolist()))
         elif crosses:

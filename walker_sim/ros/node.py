@@ -63,7 +63,7 @@ def format_stacks() -> str:
     return '\n'.join(parts)
 
 
-def _dump_stacks_to_stderr(*_: Any) -> None:
+def _dump_stacks_to_stderr() -> None:
     try:
         sys.stderr.write(format_stacks() + '\n')
         sys.stderr.flush()
@@ -81,7 +81,8 @@ def enable_stack_dumps() -> None:
     kernel picks (OpenBLAS's threads too), writes the signal number to the ``signal.set_wakeup_fd`` pipe; a
     daemon thread blocked on that pipe formats ``sys._current_frames()`` holding the GIL. That works while
     the main thread is stuck in C code that released the GIL. The Python-level handler itself does nothing
-    (it only has to exist for the C handler to run). A later ``set_wakeup_fd`` (asyncio's, a Qt plot window's) replaces the pipe while it holds.
+    (it only has to exist for the C handler to run). A later ``set_wakeup_fd`` (asyncio's, a Qt plot window's)
+    replaces the pipe while it holds.
     """
     global _STACK_SIGNAL_THREAD
     import os
