@@ -57,9 +57,11 @@ def test_mass_matrix_and_free_dynamics_match_the_lagrangian(lagrangian_eom):
         np.testing.assert_allclose(f[4:8], qdd, rtol=1e-10, atol=1e-10)
 
 
-def test_compiled_rhs_matches_the_printed_matrices_with_contact():
-    """Fast RHS (Schur solve, single-trig foot kinematics) vs the plain-numpy form of (2.10)-(2.13)."""
-    p = load_params("table5_1")
+@pytest.mark.parametrize("foot_offset", [0.0, 0.05])
+def test_compiled_rhs_matches_the_printed_matrices_with_contact(foot_offset):
+    """Fast RHS (Schur solve, the angle sums' trigonometry expanded) vs the plain-numpy form of (2.10)-(2.13);
+    a foot offset delta != 0 checks the expanded sin/cos(theta - delta)."""
+    p = load_params("table5_1", foot_offset=foot_offset)
     pa = p.as_array()
     rng = np.random.default_rng(2)
     q0 = np.array(p.initial_state_hunt_crossley)
@@ -71,9 +73,9 @@ def test_compiled_rhs_matches_the_printed_matrices_with_contact():
                                            rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("smooth", [False, True])
-def test_analytic_jacobian_matches_finite_differences(smooth):
-    p = load_params("table5_1")
+@pytest.mark.parametrize("smooth,foot_offset", [(False, 0.0), (True, 0.0), (False, 0.05)])
+def test_analytic_jacobian_matches_finite_differences(smooth, foot_offset):
+    p = load_params("table5_1", foot_offset=foot_offset)
     pa = p.as_array()
     q = np.array(p.initial_state_hunt_crossley)
     q[4] += 0.01                                  # a sliding stance foot exercises every friction term
@@ -106,6 +108,20 @@ def test_smooth_lugre_has_a_negligible_effect_on_the_gait():
     assert np.abs(coarse[8:] - hc.rhs(q, pa, 1, False, False)[8:]).max() > 1e-6
 
 
+def test_contact_height_is_the_foot_geometry_depth():
+    """contact_height takes only c_y of (2.14) (it runs on every integrator step): the same as foot_geometry's."""
+    rng = np.random.default_rng(4)
+    for delta in (0.0, 0.05, -0.1):
+        pa = load_params("table5_1", foot_offset=delta).as_array()
+        for _ in range(20):
+            q = np.zeros(10)
+            q[1] = rng.uniform(0.3, 0.5)
+            q[2:4] = rng.uniform(-0.6, 0.6, 2)
+            for leg in (0, 1):
+                cx, cy = hc.foot_geometry(pa, q[2 + leg])
+                assert hc.contact_height(q, pa, leg) == pytest.approx(q[1] - cy, abs=1e-15)
+
+
 def test_hunt_crossley_force_is_clipped_at_zero():
     pa = load_params("table5_1").as_array()
     assert hc.normal_force(pa, 1e-3, 0.0) == pytest.approx(9.392e5 * 1e-3 ** 1.5)
@@ -130,3 +146,27 @@ def test_support_state_machine_follows_figures_2_4_and_2_5():
     q3[3] = -0.35
     assert hc.contact_height(q3, pa, 1) > 0 > hc.contact_height(q3, pa, 0)
     assert hc.update_support(q3, pa, 1, True) == (0, False)   # single support on leg 1
+
+
+def test_a_rodas4_step_is_the_tableau_combination():
+    """The step takes y1 = (last stage state) + K_6 and error K_6: exact because Rodas4 is stiffly accurate
+    (M = A[5] + e_6, E = e_6); checked on the tableau and against sum M_i K_i of the step's own stages. The
+    stages solve (I/(h gamma) - J) K_i = ... through the reduced matrix's explicit inverse: the first stage's
+    residual is checked on the full 10x10 system."""
+    from walker_sim import rodas4 as r4
+    e6 = np.eye(6)[5]
+    np.testing.assert_array_equal(r4._M, r4._A[5] + e6)
+    np.testing.assert_array_equal(r4._E, e6)
+    p = load_params("table5_1")
+    pa = p.as_array()
+    q = np.array(p.initial_state_hunt_crossley)
+    f = hc.rhs(q, pa, 1, False, False)
+    J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
+    outcome, h, err, last = r4.try_step(q, f, 0.0, 1e-5, 1.0, True, 1.0, pa, 1, False, False, 1e-6,
+                                        r4.default_atol(), J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v,
+                                        ynew, fnew)
+    assert outcome == r4.STEP_ACCEPTED
+    np.testing.assert_allclose(ynew, q + r4._M @ K, rtol=0, atol=1e-15 * (1 + np.abs(q)).max())
+    matrix = np.eye(10) / (h * r4._GAMMA) - hc.jacobian(q, pa, 1, False, False)
+    residual = matrix @ K[0] - f
+    assert np.max(np.abs(residual)) < 1e-12 * np.max(np.abs(f))

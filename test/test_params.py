@@ -77,3 +77,17 @@ def test_unknown_file_and_wrong_state_length(tmp_path):
     typo.write_text("leg_lenght: 0.4\n")
     with pytest.raises(ParameterError, match="leg_lenght: unknown parameter"):
         load_params(typo)
+
+
+def test_the_packed_parameters_carry_the_constant_angles_trigonometry():
+    """as_array(): the fields in ARRAY_FIELDS order, then cos/sin of the ramp angle and of the foot offset (the
+    compiled model reads them instead of taking them per call)."""
+    from walker_sim.params import ARRAY_FIELDS, DERIVED_FIELDS, P
+
+    p = load_params("table5_1", foot_offset=0.05, ramp_angle=0.06)
+    packed = p.as_array()
+    assert len(packed) == len(ARRAY_FIELDS) + len(DERIVED_FIELDS)
+    for name in ARRAY_FIELDS:
+        assert packed[P[name]] == float(getattr(p, name))
+    assert packed[P["cos_ramp_angle"]] == math.cos(0.06) and packed[P["sin_ramp_angle"]] == math.sin(0.06)
+    assert packed[P["cos_foot_offset"]] == math.cos(0.05) and packed[P["sin_foot_offset"]] == math.sin(0.05)

@@ -40,7 +40,7 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
     events: heel strikes found, rows of EV_SIZE. Stops early when ``max_events`` strikes are found.
     Returns (status, number of samples written, number of events written).
     """
-    J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
+    J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
     t, h, stance, double = r4.load_control(ctrl)
     n_samples = sample_times.shape[0]
     i_sample = 0
@@ -56,7 +56,7 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
         i_sample += 1
     while t < t_target:
         outcome, h, err, last = r4.try_step(y, f, t, h, t_target, True, hmax, p, stance, double, smooth, rtol,
-                                            atol, J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
+                                            atol, J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
         if outcome == r4.STEP_REJECTED:
             continue
         if outcome != r4.STEP_ACCEPTED:
@@ -109,13 +109,13 @@ def advance_to_section(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax, sectio
     ``last_strike`` (1,): time of the last heel strike, updated (the caller's heel-strike timeout).
     Returns (status, found).
     """
-    J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
+    J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
     t, h, stance, double = r4.load_control(ctrl)
     status = STATUS_OK
     found = False
     while t < t_target:
         outcome, h, err, last = r4.try_step(y, f, t, h, t_target, True, hmax, p, stance, double, smooth, rtol,
-                                            atol, J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
+                                            atol, J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
         if outcome == r4.STEP_REJECTED:
             continue
         if outcome != r4.STEP_ACCEPTED:

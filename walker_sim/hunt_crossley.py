@@ -42,6 +42,10 @@ _VS = P["stribeck_velocity"]
 _ALPHA0 = P["min_inner_leg_angle"]
 _KV = P["sign_smoothing"]
 _G = P["gravity"]
+_COS_GAMMA = P["cos_ramp_angle"]
+_SIN_GAMMA = P["sin_ramp_angle"]
+_COS_DELTA = P["cos_foot_offset"]
+_SIN_DELTA = P["sin_foot_offset"]
 
 N_STATES = 10
 TWO_OVER_PI = 2.0 / math.pi
@@ -66,8 +70,8 @@ def foot_geometry(p, theta):
 @njit(cache=True)
 def contact_height(Q, p, leg):
     """Height c_y of leg ``leg``'s (0 or 1) lowest foot point above the ramp (2.15), m."""
-    cx, cy = foot_geometry(p, Q[2 + leg])
-    return Q[1] - cy
+    theta = Q[2 + leg]      # only c_y of (2.14): two cosines (it is checked on every integrator step)
+    return Q[1] - (p[_L] * math.cos(theta) - p[_RHO] * (math.cos(theta - p[_DELTA]) - 1.0))
 
 
 @njit(cache=True)
@@ -159,7 +163,13 @@ def contact_forces(Q, p, stance, double_support, smooth):
 
 @njit(cache=True)
 def _solve_mass_matrix(p, th1, th2, b0, b1, b2, b3):
-    """Solve A(q) [xdd, ydd, th1dd, th2dd] = B for the mass matrix (2.10).
+    """Solve A(q) [xdd, ydd, th1dd, th2dd] = B for the mass matrix (2.10); see :func:`_solve_mass_matrix_trig`."""
+    return _solve_mass_matrix_trig(p, math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2), b0, b1, b2, b3)
+
+
+@njit(cache=True, inline="always")
+def _solve_mass_matrix_trig(p, c1, s1, c2, s2, b0, b1, b2, b3):
+    """Solve A(q) [xdd, ydd, th1dd, th2dd] = B (2.10) given cos/sin of both leg angles.
 
     Schur complement on the hip block a I2 (a = M + 2m): (d I - C^T C / a) w = B_w - C^T B_u / a,
     then u = (B_u - C w) / a. C^T C = (m b)^2 [[1, cos(th1-th2)], [cos(th1-th2), 1]].
@@ -168,13 +178,9 @@ def _solve_mass_matrix(p, th1, th2, b0, b1, b2, b3):
     a = p[_M_HIP] + 2.0 * m
     mb = m * p[_B]
     d = m * (p[_B] ** 2 + p[_RG] ** 2)
-    c1 = math.cos(th1)
-    s1 = math.sin(th1)
-    c2 = math.cos(th2)
-    s2 = math.sin(th2)
     k = mb * mb / a
     s11 = d - k
-    s12 = -k * math.cos(th1 - th2)
+    s12 = -k * (c1 * c2 + s1 * s2)          # cos(th1 - th2)
     r1 = b2 - mb * (c1 * b0 + s1 * b1) / a
     r2 = b3 - mb * (c2 * b0 + s2 * b1) / a
     det = s11 * s11 - s12 * s12
@@ -185,13 +191,10 @@ def _solve_mass_matrix(p, th1, th2, b0, b1, b2, b3):
     return u0, u1, w1, w2
 
 
-@njit(cache=True)
-def _foot_kinematics(p, theta, omega, y, xdot, ydot, sin_th, cos_th):
-    """Per-foot quantities with the trigonometry done once: (cx, cy, height, height_rate, slip)."""
-    l = p[_L]
-    rho = p[_RHO]
-    cd = math.cos(p[_DELTA])
-    sd = math.sin(p[_DELTA])
+@njit(cache=True, inline="always")
+def _foot_kinematics(l, rho, cd, sd, omega, y, xdot, ydot, sin_th, cos_th):
+    """Per-foot quantities (2.14)-(2.16), (2.24) from the trigonometry of theta and delta (cd, sd = cos, sin of
+    delta), done once per call: (cx, cy, height, height_rate, slip)."""
     s_td = sin_th * cd - cos_th * sd  # sin(theta - delta)
     c_td = cos_th * cd + sin_th * sd  # cos(theta - delta)
     cx = l * sin_th - rho * s_td
@@ -203,32 +206,41 @@ def _foot_kinematics(p, theta, omega, y, xdot, ydot, sin_th, cos_th):
 def rhs_into(Q, p, stance, double_support, smooth, out):
     """State derivative (2.25)-(2.29) written into ``out``; allocation-free (the integrator's hot path).
 
-    B = F - H - G of (2.31)/(A.5) with (2.11)-(2.13), then the mass-matrix solve; each foot's
-    trigonometry is evaluated once.
+    B = F - H - G of (2.31)/(A.5) with (2.11)-(2.13), then the mass-matrix solve. Four sines and cosines per
+    call, of the leg angles; those of the ramp angle and the foot offset are packed with the parameters
+    (params.DERIVED_FIELDS), the angle sums are expanded (the call took 8-19 before: ~25 % of its cost).
     """
     m = p[_M_LEG]
     mt = p[_M_HIP] + 2.0 * m
     mb = m * p[_B]
     g = p[_G]
-    gamma = p[_GAMMA]
+    l = p[_L]
+    rho = p[_RHO]
     sig0 = p[_SIG0]
     sig1 = p[_SIG1]
-    b0 = g * mt * math.sin(gamma)
-    b1 = -g * mt * math.cos(gamma)
+    cg = p[_COS_GAMMA]
+    sg = p[_SIN_GAMMA]
+    cd = p[_COS_DELTA]
+    sd = p[_SIN_DELTA]
+    s1 = math.sin(Q[2])
+    c1 = math.cos(Q[2])
+    s2 = math.sin(Q[3])
+    c2 = math.cos(Q[3])
+    b0 = g * mt * sg
+    b1 = -g * mt * cg
     b_th0 = 0.0
     b_th1 = 0.0
     for leg in range(2):
-        th = Q[2 + leg]
         om = Q[6 + leg]
-        sth = math.sin(th)
-        cth = math.cos(th)
-        cx, cy, height, height_rate, v = _foot_kinematics(p, th, om, Q[1], Q[4], Q[5], sth, cth)
+        sth = s1 if leg == 0 else s2
+        cth = c1 if leg == 0 else c2
+        cx, cy, height, height_rate, v = _foot_kinematics(l, rho, cd, sd, om, Q[1], Q[4], Q[5], sth, cth)
         z = Q[8 + leg]
         zdot = bristle_rate(p, v, z, smooth)
         out[8 + leg] = zdot
         b0 += mb * om * om * sth
         b1 -= mb * om * om * cth
-        b_th = -m * g * p[_B] * (sth * math.cos(gamma) - cth * math.sin(gamma))
+        b_th = -m * g * p[_B] * (sth * cg - cth * sg)
         if height < 0.0 and (leg == stance or double_support):
             n = normal_force(p, -height, -height_rate)
             if n > 0.0:
@@ -240,7 +252,7 @@ def rhs_into(Q, p, stance, double_support, smooth, out):
             b_th0 = b_th
         else:
             b_th1 = b_th
-    u0, u1, w1, w2 = _solve_mass_matrix(p, Q[2], Q[3], b0, b1, b_th0, b_th1)
+    u0, u1, w1, w2 = _solve_mass_matrix_trig(p, c1, s1, c2, s2, b0, b1, b_th0, b_th1)
     out[0] = Q[4]
     out[1] = Q[5]
     out[2] = Q[6]
@@ -269,7 +281,6 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
     m = p[_M_LEG]
     mb = m * p[_B]
     g = p[_G]
-    gamma = p[_GAMMA]
     rho = p[_RHO]
     sig0 = p[_SIG0]
     sig1 = p[_SIG1]
@@ -285,22 +296,28 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
     for i in range(6):
         for j in range(N_STATES):
             work[i, j] = 0.0
+    cg = p[_COS_GAMMA]
+    sg = p[_SIN_GAMMA]
+    cd = p[_COS_DELTA]
+    sd = p[_SIN_DELTA]
+    s1 = math.sin(Q[2])
+    c1 = math.cos(Q[2])
+    s2 = math.sin(Q[3])
+    c2 = math.cos(Q[3])
     for leg in range(2):
-        th = Q[2 + leg]
         om = Q[6 + leg]
         it = 2 + leg  # theta column
         iw = 6 + leg  # omega column
         iz = 8 + leg  # bristle column
-        sth = math.sin(th)
-        cth = math.cos(th)
+        sth = s1 if leg == 0 else s2
+        cth = c1 if leg == 0 else c2
         # centripetal (2.11) and gravity (2.12) terms
         dB[0, it] += mb * om * om * cth
         dB[0, iw] += 2.0 * mb * om * sth
         dB[1, it] += mb * om * om * sth
         dB[1, iw] += -2.0 * mb * om * cth
-        dB[2 + leg, it] += -m * g * p[_B] * math.cos(th - gamma)
-        cx, cy = foot_geometry(p, th)
-        v = Q[4] + om * cy
+        dB[2 + leg, it] += -m * g * p[_B] * (cth * cg + sth * sg)      # cos(th - gamma)
+        cx, cy, height, hrate, v = _foot_kinematics(p[_L], rho, cd, sd, om, Q[1], Q[4], Q[5], sth, cth)
         z = Q[8 + leg]
         gv, dgv = _stribeck(p, v)
         av, dav = _abs_velocity(p, v, smooth)
@@ -312,10 +329,10 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
         J[8 + leg, it] = dzdot_dv * (-om * cx)
         J[8 + leg, iw] = dzdot_dv * cy
         J[8 + leg, iz] = dzdot_dz
-        if not contact_enabled(Q, p, leg, stance, double_support):
+        if not (height < 0.0 and (leg == stance or double_support)):      # contact_enabled
             continue
-        h = -(Q[1] - cy)
-        hdot = -(Q[5] + om * cx)
+        h = -height
+        hdot = -hrate
         sh = math.sqrt(h)
         n = h * sh * (p[_KS] + p[_KD] * hdot)
         if n <= 0.0:
@@ -346,21 +363,20 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
         dB[2 + leg, it] += -ff * cx + n * (cy - rho)
     # (dA/dth_i) qdd: A[0,2+i] = mb cos th_i, A[1,2+i] = mb sin th_i (and symmetric)
     for leg in range(2):
-        th = Q[2 + leg]
-        sth = math.sin(th)
-        cth = math.cos(th)
+        sth = s1 if leg == 0 else s2
+        cth = c1 if leg == 0 else c2
         it = 2 + leg
         dB[0, it] -= -mb * sth * qdd[2 + leg]
         dB[1, it] -= mb * cth * qdd[2 + leg]
         dB[2 + leg, it] -= -mb * sth * qdd[0] + mb * cth * qdd[1]
-    # A^-1 once (four solves sharing the trigonometry of _solve_mass_matrix), then rows 4-7 = A^-1 dB
+    # A^-1 once (four solves on the same trigonometry), then rows 4-7 = A^-1 dB
     Ainv = work[6:10, 0:4]
     for c in range(4):
         e0 = 1.0 if c == 0 else 0.0
         e1 = 1.0 if c == 1 else 0.0
         e2 = 1.0 if c == 2 else 0.0
         e3 = 1.0 if c == 3 else 0.0
-        u0, u1, w1, w2 = _solve_mass_matrix(p, Q[2], Q[3], e0, e1, e2, e3)
+        u0, u1, w1, w2 = _solve_mass_matrix_trig(p, c1, s1, c2, s2, e0, e1, e2, e3)
         Ainv[0, c] = u0
         Ainv[1, c] = u1
         Ainv[2, c] = w1

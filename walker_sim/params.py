@@ -93,8 +93,11 @@ class WalkerParams:
         return dataclasses.replace(self, **changes)
 
     def as_array(self) -> np.ndarray:
-        """Pack for compiled code; the order is :data:`ARRAY_FIELDS`."""
-        return np.array([float(getattr(self, f)) for f in ARRAY_FIELDS], dtype=np.float64)
+        """Pack for compiled code: the fields in the order of :data:`ARRAY_FIELDS`, then :data:`DERIVED_FIELDS`."""
+        values = [float(getattr(self, f)) for f in ARRAY_FIELDS]
+        ramp, offset = float(self.ramp_angle), float(self.foot_offset)
+        return np.array(values + [math.cos(ramp), math.sin(ramp), math.cos(offset), math.sin(offset)],
+                        dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
         """SI values of every field (angles in rad), JSON/YAML friendly."""
@@ -116,7 +119,10 @@ ARRAY_FIELDS: tuple[str, ...] = (
     "contact_stiffness", "contact_damping", "bristle_stiffness", "bristle_damping",
     "stribeck_velocity", "min_inner_leg_angle", "sign_smoothing", "gravity",
 )
-P = {name: i for i, name in enumerate(ARRAY_FIELDS)}  # index of each field in as_array()
+#: Packed after the fields: the cosines and sines of the two constant angles, which every RHS and Jacobian call
+#: needs (taken once per parameter set here instead of four times per call: ~4 % of an integrator step).
+DERIVED_FIELDS: tuple[str, ...] = ("cos_ramp_angle", "sin_ramp_angle", "cos_foot_offset", "sin_foot_offset")
+P = {name: i for i, name in enumerate(ARRAY_FIELDS + DERIVED_FIELDS)}  # index of each entry in as_array()
 
 # Allowed ranges: (low, high, low inclusive?) — a physical walker, generously bounded.
 _RANGES: dict[str, tuple[float, float, bool]] = {

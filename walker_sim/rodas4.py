@@ -4,11 +4,11 @@ Used by the simulator (:func:`walker_sim.hc_integrator.advance`) and the variati
 stability studies (:func:`walker_analysis.stability.variational.advance_variational`), so both take exactly
 the same steps on the same trajectory. A driver loop is
 
-    J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = new_workspace()
+    J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = new_workspace()
     t, h, stance, double = load_control(ctrl)
     while t < t_end:
         outcome, h, err, last = try_step(y, f, t, h, t_end, True, hmax, p, stance, double, smooth, rtol, atol,
-                                         J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
+                                         J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
         if outcome == STEP_REJECTED: continue            # h already reduced
         if outcome != STEP_ACCEPTED: status = outcome; break   # STATUS_STEP_UNDERFLOW / STATUS_NOT_FINITE
         ... touchdown_fraction(y, f, ynew, fnew, h, p, stance, double, -1, tmp); dense output: hermite ...
@@ -19,7 +19,7 @@ the same steps on the same trajectory. A driver loop is
 
 Why this integrator: the model is stiff (bristle modes of ~1e5 1/s, contact modes of ~1e2-1e3 1/s,
 thesis 2.3.1 used ode15s) and its support phase changes with the state (2.3.2). A Rosenbrock method
-needs no Newton iteration, one LU per step and, being one-step, restarts for free after a mode switch.
+needs no Newton iteration, one 6x6 inversion per step and, being one-step, restarts for free after a mode switch.
 Rodas4 (Hairer & Wanner, Solving ODEs II, 1996, order 4 with an embedded order-3 estimate, L-stable,
 stiffly accurate) with the analytic Jacobian of :mod:`walker_sim.hunt_crossley`. The support state machine
 is checked after every accepted step, as the thesis does. Dense output between accepted steps is a cubic
@@ -120,28 +120,6 @@ def lu_factor(W, piv):
 
 
 @njit(cache=True)
-def lu_solve(W, piv, b):
-    """Solve (the matrix factorised by :func:`lu_factor`) x = b in place."""
-    n = W.shape[0]
-    for k in range(n):
-        i = piv[k]
-        if i != k:
-            tmp = b[k]
-            b[k] = b[i]
-            b[i] = tmp
-    for i in range(n):
-        s = b[i]
-        for j in range(i):
-            s -= W[i, j] * b[j]
-        b[i] = s
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= W[i, j] * b[j]
-        b[i] = s / W[i, i]
-
-
-@njit(cache=True)
 def _reduce_w(J, hg, Wr):
     """Reduced 6x6 iteration matrix for unknowns K[4:10].
 
@@ -157,16 +135,62 @@ def _reduce_w(J, hg, Wr):
 
 
 @njit(cache=True)
-def _reduced_solve(J, hg, Wr, piv, rhs, work6):
-    """Solve (I/(h gamma) - J) K = rhs in place using the reduced factorised matrix."""
+def invert_into(W, Winv):
+    """W^-1 into ``Winv`` by Gauss-Jordan elimination with partial pivoting (W is overwritten); False if singular.
+
+    The step solves six systems with one matrix: with the explicit inverse each is a 6x6 product (independent
+    multiply-adds) instead of a pivoted forward and back substitution (a chain of dependent ones). Measured in
+    the compiled driver loop on a walking trajectory: a whole step ~18 % cheaper than with the LU solves; the
+    steps agree with them to 3e-16 relative.
+    """
+    n = W.shape[0]
+    for i in range(n):
+        for j in range(n):
+            Winv[i, j] = 1.0 if i == j else 0.0
+    for k in range(n):
+        imax = k
+        vmax = abs(W[k, k])
+        for i in range(k + 1, n):
+            if abs(W[i, k]) > vmax:
+                vmax = abs(W[i, k])
+                imax = i
+        if vmax == 0.0:
+            return False
+        if imax != k:
+            for j in range(n):
+                tmp = W[k, j]
+                W[k, j] = W[imax, j]
+                W[imax, j] = tmp
+                tmp = Winv[k, j]
+                Winv[k, j] = Winv[imax, j]
+                Winv[imax, j] = tmp
+        inv = 1.0 / W[k, k]
+        for j in range(n):
+            W[k, j] *= inv
+            Winv[k, j] *= inv
+        for i in range(n):
+            if i != k:
+                lik = W[i, k]
+                if lik != 0.0:
+                    for j in range(n):
+                        W[i, j] -= lik * W[k, j]
+                        Winv[i, j] -= lik * Winv[k, j]
+    return True
+
+
+@njit(cache=True, inline="always")
+def _reduced_solve(J, hg, Winv, rhs, work6):
+    """Solve (I/(h gamma) - J) K = rhs in place with the inverse of the reduced matrix (:func:`_reduce_w`)."""
     for r in range(6):
         acc = rhs[4 + r]
         for c in range(4):
             acc += J[4 + r, c] * hg * rhs[c]
         work6[r] = acc
-    lu_solve(Wr, piv, work6)
     for r in range(6):
-        rhs[4 + r] = work6[r]
+        acc = 0.0
+        for c in range(6):
+            acc += Winv[r, c] * work6[c]
+        rhs[4 + r] = acc
     for c in range(4):
         rhs[c] = hg * (rhs[c] + rhs[4 + c])
 
@@ -243,12 +267,12 @@ STEP_REJECTED = -2
 
 @njit(cache=True)
 def new_workspace():
-    """Scratch arrays of one driver loop: (J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp).
+    """Scratch arrays of one driver loop: (J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp).
 
     Unpack it once per loop and pass the arrays on (:func:`try_step` takes the first eleven): taking them out
     of the tuple per step costs reference counting (measured ~10 % of a simulator step). ``tmp`` is the caller's.
     """
-    return (np.empty((N, N)), np.empty((10, N)), np.empty((6, 6)), np.empty(6, dtype=np.int64), np.empty(6),
+    return (np.empty((N, N)), np.empty((10, N)), np.empty((6, 6)), np.empty((6, 6)), np.empty(6),
             np.empty((6, N)), np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N))
 
 
@@ -268,7 +292,7 @@ def store_control(ctrl, t, h, stance, double):
 
 @njit(cache=True)
 def try_step(y, f, t, h, t_end, clamp, hmax, p, stance, double, smooth, rtol, atol,
-             J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew):
+             J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew):
     """One Rodas4 step attempt from (t, y, f): returns (outcome, h, err, last); scratch arrays from the workspace.
 
     h is capped at hmax and, when ``clamp``, shortened to end on t_end (then ``last`` is True: the caller
@@ -288,9 +312,10 @@ def try_step(y, f, t, h, t_end, clamp, hmax, p, stance, double, smooth, rtol, at
     # the step (one call per step: the loops pass these arrays once, not through a wrapper)
     hc.jacobian_into(y, p, stance, double, smooth, f[4:8], J, jwork)
     hg = h * _GAMMA
-    _reduce_w(J, hg, Wr)
-    if not lu_factor(Wr, piv):
+    _reduce_w(J, hg, W)
+    if not invert_into(W, Winv):
         return STEP_REJECTED, h * 0.25, -1.0, last     # singular iteration matrix
+    inv_h = 1.0 / h
     for s in range(6):
         if s == 0:
             for i in range(N):
@@ -305,19 +330,17 @@ def try_step(y, f, t, h, t_end, clamp, hmax, p, stance, double, smooth, rtol, at
         for i in range(N):
             acc = fstage[i]
             for j in range(s):
-                acc += _C[s, j] * K[j, i] / h
+                acc += _C[s, j] * inv_h * K[j, i]
             rhs_v[i] = acc
-        _reduced_solve(J, hg, Wr, piv, rhs_v, work6)
+        _reduced_solve(J, hg, Winv, rhs_v, work6)
         for i in range(N):
             K[s, i] = rhs_v[i]
     finite = True
     err = 0.0
     for i in range(N):
-        acc = y[i]
-        e = 0.0
-        for s in range(6):
-            acc += _M[s] * K[s, i]
-            e += _E[s] * K[s, i]
+        # stiffly accurate: M = A[5] + e_6, so y1 = (the last stage's state) + K_6, and the error is K_6 (_E)
+        e = K[5, i]
+        acc = ystage[i] + e
         ynew[i] = acc
         if not math.isfinite(acc):
             finite = False

@@ -393,7 +393,7 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
     ``require_stance`` is the stance leg count; -1: any).
     Returns (status, struck) with struck = 1 when it stopped at a heel strike.
     """
-    J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
+    J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew, tmp = r4.new_workspace()
     t, h, stance, double = r4.load_control(ctrl)
     J1 = np.empty((N, N))
     J2 = np.empty((N, N))
@@ -413,7 +413,7 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
     while t < t_target:
         # landing: retaking a step shortened to end on the section, so no clamp to t_target
         outcome, h, err, last = r4.try_step(y, f, t, h, t_target, not landing, hmax, p, stance, double, smooth,
-                                            rtol, atol, J, jwork, Wr, piv, work6, K, ystage, fstage, rhs_v, ynew,
+                                            rtol, atol, J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew,
                                             fnew)
         if outcome == r4.STEP_REJECTED:
             landing = False
