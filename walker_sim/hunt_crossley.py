@@ -202,6 +202,14 @@ def _foot_kinematics(l, rho, cd, sd, omega, y, xdot, ydot, sin_th, cos_th):
     return cx, cy, y - cy, ydot + omega * cx, xdot + omega * cy
 
 
+@njit(cache=True, inline="always")
+def _angles(Q, p):
+    """(cos, sin) of the ramp angle and of the foot offset (packed, params.DERIVED_FIELDS), then (sin, cos) of
+    both leg angles: the trigonometry of one RHS or Jacobian call (the angle sums are expanded from these)."""
+    return (p[_COS_GAMMA], p[_SIN_GAMMA], p[_COS_DELTA], p[_SIN_DELTA],
+            math.sin(Q[2]), math.cos(Q[2]), math.sin(Q[3]), math.cos(Q[3]))
+
+
 @njit(cache=True)
 def rhs_into(Q, p, stance, double_support, smooth, out):
     """State derivative (2.25)-(2.29) written into ``out``; allocation-free (the integrator's hot path).
@@ -218,14 +226,7 @@ def rhs_into(Q, p, stance, double_support, smooth, out):
     rho = p[_RHO]
     sig0 = p[_SIG0]
     sig1 = p[_SIG1]
-    cg = p[_COS_GAMMA]
-    sg = p[_SIN_GAMMA]
-    cd = p[_COS_DELTA]
-    sd = p[_SIN_DELTA]
-    s1 = math.sin(Q[2])
-    c1 = math.cos(Q[2])
-    s2 = math.sin(Q[3])
-    c2 = math.cos(Q[3])
+    cg, sg, cd, sd, s1, c1, s2, c2 = _angles(Q, p)
     b0 = g * mt * sg
     b1 = -g * mt * cg
     b_th0 = 0.0
@@ -296,14 +297,7 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
     for i in range(6):
         for j in range(N_STATES):
             work[i, j] = 0.0
-    cg = p[_COS_GAMMA]
-    sg = p[_SIN_GAMMA]
-    cd = p[_COS_DELTA]
-    sd = p[_SIN_DELTA]
-    s1 = math.sin(Q[2])
-    c1 = math.cos(Q[2])
-    s2 = math.sin(Q[3])
-    c2 = math.cos(Q[3])
+    cg, sg, cd, sd, s1, c1, s2, c2 = _angles(Q, p)
     for leg in range(2):
         om = Q[6 + leg]
         it = 2 + leg  # theta column

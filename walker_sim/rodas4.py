@@ -90,25 +90,37 @@ CTRL_NREJECT = 5     # rejected steps so far
 CTRL_SIZE = 6
 
 
+@njit(cache=True, inline="always")
+def _pivot_row(W, k):
+    """Partial pivoting: the row >= k with the largest |W[i, k]|, or -1 when that column is zero from row k on."""
+    imax = k
+    vmax = abs(W[k, k])
+    for i in range(k + 1, W.shape[0]):
+        if abs(W[i, k]) > vmax:
+            vmax = abs(W[i, k])
+            imax = i
+    return -1 if vmax == 0.0 else imax
+
+
+@njit(cache=True, inline="always")
+def _swap_rows(W, a, b):
+    if a != b:
+        for j in range(W.shape[1]):
+            tmp = W[a, j]
+            W[a, j] = W[b, j]
+            W[b, j] = tmp
+
+
 @njit(cache=True)
 def lu_factor(W, piv):
     """LU factorisation with partial pivoting of W in place (pivots in ``piv``); False when singular."""
     n = W.shape[0]
     for k in range(n):
-        imax = k
-        vmax = abs(W[k, k])
-        for i in range(k + 1, n):
-            if abs(W[i, k]) > vmax:
-                vmax = abs(W[i, k])
-                imax = i
+        imax = _pivot_row(W, k)
         piv[k] = imax
-        if vmax == 0.0:
+        if imax < 0:
             return False
-        if imax != k:
-            for j in range(n):
-                tmp = W[k, j]
-                W[k, j] = W[imax, j]
-                W[imax, j] = tmp
+        _swap_rows(W, k, imax)
         inv = 1.0 / W[k, k]
         for i in range(k + 1, n):
             W[i, k] *= inv
@@ -148,22 +160,11 @@ def invert_into(W, Winv):
         for j in range(n):
             Winv[i, j] = 1.0 if i == j else 0.0
     for k in range(n):
-        imax = k
-        vmax = abs(W[k, k])
-        for i in range(k + 1, n):
-            if abs(W[i, k]) > vmax:
-                vmax = abs(W[i, k])
-                imax = i
-        if vmax == 0.0:
+        imax = _pivot_row(W, k)
+        if imax < 0:
             return False
-        if imax != k:
-            for j in range(n):
-                tmp = W[k, j]
-                W[k, j] = W[imax, j]
-                W[imax, j] = tmp
-                tmp = Winv[k, j]
-                Winv[k, j] = Winv[imax, j]
-                Winv[imax, j] = tmp
+        _swap_rows(W, k, imax)
+        _swap_rows(Winv, k, imax)
         inv = 1.0 / W[k, k]
         for j in range(n):
             W[k, j] *= inv
