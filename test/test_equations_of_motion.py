@@ -109,17 +109,23 @@ def test_smooth_lugre_has_a_negligible_effect_on_the_gait():
 
 
 def test_contact_height_is_the_foot_geometry_depth():
-    """contact_height takes only c_y of (2.14) (it runs on every integrator step): the same as foot_geometry's."""
+    """contact_height takes only c_y of (2.14) (it runs on every integrator step); both it and foot_geometry
+    against (2.14)-(2.15) written out here."""
     rng = np.random.default_rng(4)
     for delta in (0.0, 0.05, -0.1):
-        pa = load_params("table5_1", foot_offset=delta).as_array()
+        p = load_params("table5_1", foot_offset=delta)
+        pa = p.as_array()
+        l, rho = p.leg_length, p.foot_radius
         for _ in range(20):
             q = np.zeros(10)
             q[1] = rng.uniform(0.3, 0.5)
             q[2:4] = rng.uniform(-0.6, 0.6, 2)
             for leg in (0, 1):
-                cx, cy = hc.foot_geometry(pa, q[2 + leg])
-                assert hc.contact_height(q, pa, leg) == pytest.approx(q[1] - cy, abs=1e-15)
+                th = q[2 + leg]
+                depth = l * math.cos(th) - rho * (math.cos(th - delta) - 1.0)
+                offset = l * math.sin(th) - rho * math.sin(th - delta)
+                assert hc.contact_height(q, pa, leg) == pytest.approx(q[1] - depth, abs=1e-15)
+                assert hc.foot_geometry(pa, th) == pytest.approx((offset, depth), abs=1e-15)
 
 
 def test_hunt_crossley_force_is_clipped_at_zero():

@@ -59,19 +59,20 @@ def foot_geometry(p, theta):
     cy = l cos(th) - rho (cos(th - delta) - 1) its depth below the hip. Note d(cy)/d(th) = -cx
     and d(cx)/d(th) = cy - rho.
     """
-    l = p[_L]
-    rho = p[_RHO]
-    delta = p[_DELTA]
-    cx = l * math.sin(theta) - rho * math.sin(theta - delta)
-    cy = l * math.cos(theta) - rho * (math.cos(theta - delta) - 1.0)
-    return cx, cy
+    cx = p[_L] * math.sin(theta) - p[_RHO] * math.sin(theta - p[_DELTA])
+    return cx, _foot_depth(p, theta)
+
+
+@njit(cache=True, inline="always")
+def _foot_depth(p, theta):
+    """c_y of (2.14) alone, m: two cosines (contact_height runs on every integrator step)."""
+    return p[_L] * math.cos(theta) - p[_RHO] * (math.cos(theta - p[_DELTA]) - 1.0)
 
 
 @njit(cache=True)
 def contact_height(Q, p, leg):
     """Height c_y of leg ``leg``'s (0 or 1) lowest foot point above the ramp (2.15), m."""
-    theta = Q[2 + leg]      # only c_y of (2.14): two cosines (it is checked on every integrator step)
-    return Q[1] - (p[_L] * math.cos(theta) - p[_RHO] * (math.cos(theta - p[_DELTA]) - 1.0))
+    return Q[1] - _foot_depth(p, Q[2 + leg])
 
 
 @njit(cache=True)
@@ -88,12 +89,16 @@ def slip_velocity(Q, p, leg):
     return Q[4] + Q[6 + leg] * cy
 
 
+@njit(cache=True, inline="always")
+def _carries_load(height, leg, stance, double_support):
+    """Fig. 2.6: a foot carries load when it penetrates (height < 0) and is the stance foot or both may touch."""
+    return height < 0.0 and (leg == stance or double_support)
+
+
 @njit(cache=True)
 def contact_enabled(Q, p, leg, stance, double_support):
-    """Fig. 2.6: a foot carries load when it penetrates and is the stance foot or both may touch."""
-    if contact_height(Q, p, leg) >= 0.0:
-        return False
-    return leg == stance or double_support
+    """Fig. 2.6 for the state Q (see :func:`_carries_load`)."""
+    return _carries_load(contact_height(Q, p, leg), leg, stance, double_support)
 
 
 @njit(cache=True)
@@ -161,14 +166,8 @@ def contact_forces(Q, p, stance, double_support, smooth):
     return n1, n2, f1, f2
 
 
-@njit(cache=True)
-def _solve_mass_matrix(p, th1, th2, b0, b1, b2, b3):
-    """Solve A(q) [xdd, ydd, th1dd, th2dd] = B for the mass matrix (2.10); see :func:`_solve_mass_matrix_trig`."""
-    return _solve_mass_matrix_trig(p, math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2), b0, b1, b2, b3)
-
-
 @njit(cache=True, inline="always")
-def _solve_mass_matrix_trig(p, c1, s1, c2, s2, b0, b1, b2, b3):
+def _solve_mass_matrix(p, c1, s1, c2, s2, b0, b1, b2, b3):
     """Solve A(q) [xdd, ydd, th1dd, th2dd] = B (2.10) given cos/sin of both leg angles.
 
     Schur complement on the hip block a I2 (a = M + 2m): (d I - C^T C / a) w = B_w - C^T B_u / a,
@@ -242,7 +241,7 @@ def rhs_into(Q, p, stance, double_support, smooth, out):
         b0 += mb * om * om * sth
         b1 -= mb * om * om * cth
         b_th = -m * g * p[_B] * (sth * cg - cth * sg)
-        if height < 0.0 and (leg == stance or double_support):
+        if _carries_load(height, leg, stance, double_support):
             n = normal_force(p, -height, -height_rate)
             if n > 0.0:
                 ff = -(sig0 * z + sig1 * zdot) * n
@@ -253,7 +252,7 @@ def rhs_into(Q, p, stance, double_support, smooth, out):
             b_th0 = b_th
         else:
             b_th1 = b_th
-    u0, u1, w1, w2 = _solve_mass_matrix_trig(p, c1, s1, c2, s2, b0, b1, b_th0, b_th1)
+    u0, u1, w1, w2 = _solve_mass_matrix(p, c1, s1, c2, s2, b0, b1, b_th0, b_th1)
     out[0] = Q[4]
     out[1] = Q[5]
     out[2] = Q[6]
@@ -323,7 +322,7 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
         J[8 + leg, it] = dzdot_dv * (-om * cx)
         J[8 + leg, iw] = dzdot_dv * cy
         J[8 + leg, iz] = dzdot_dz
-        if not (height < 0.0 and (leg == stance or double_support)):      # contact_enabled
+        if not _carries_load(height, leg, stance, double_support):
             continue
         h = -height
         hdot = -hrate
@@ -370,7 +369,7 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
         e1 = 1.0 if c == 1 else 0.0
         e2 = 1.0 if c == 2 else 0.0
         e3 = 1.0 if c == 3 else 0.0
-        u0, u1, w1, w2 = _solve_mass_matrix_trig(p, c1, s1, c2, s2, e0, e1, e2, e3)
+        u0, u1, w1, w2 = _solve_mass_matrix(p, c1, s1, c2, s2, e0, e1, e2, e3)
         Ainv[0, c] = u0
         Ainv[1, c] = u1
         Ainv[2, c] = w1
