@@ -141,9 +141,12 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="search arm radius, in units of the first edge distances (default 0.15)")
     p.add_argument("--max-evaluations", type=int, default=20000, help="per basin")
     p.add_argument("--tolerance", type=float, default=1e-3, help="on the Poincare section (5.5.2: 1e-3)")
-    p.add_argument("--max-steps", type=int, default=40, help="steps before a non-converged point is unstable")
+    p.add_argument("--max-steps", type=int,
+                   help="steps before a non-converged point is unstable (default 200; 40 with --full-length, the "
+                        "stores before issue 14's sixth round)")
     p.add_argument("--eval-wall-time", type=float, default=10.0, help="wall-time limit of one evaluation [s]")
-    p.add_argument("--eval-sim-time", type=float, default=30.0, help="simulated-time limit of one evaluation [s]")
+    p.add_argument("--eval-sim-time", type=float,
+                   help="simulated-time limit of one evaluation [s] (default 200; 30 with --full-length)")
     p.add_argument("--full-length", action="store_true",
                    help="the reference evaluation of the stores before issue 14: no early decision, crossings from "
                         "samples every 0.5 ms, rtol 1e-6 (about 2x slower)")
@@ -192,7 +195,9 @@ def _params_spec(args: argparse.Namespace) -> tuple[Any, WalkerParams]:
 def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
     from . import poi as P
     base = P.REFERENCE_LIMITS if args.full_length else P.EvaluationLimits(method=args.method)
-    return dataclasses.replace(base, tolerance=args.tolerance, max_steps=args.max_steps, sim_time=args.eval_sim_time,
+    return dataclasses.replace(base, tolerance=args.tolerance,
+                               max_steps=base.max_steps if args.max_steps is None else args.max_steps,
+                               sim_time=base.sim_time if args.eval_sim_time is None else args.eval_sim_time,
                                wall_time=args.eval_wall_time)
 
 

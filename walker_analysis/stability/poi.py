@@ -33,6 +33,8 @@ from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 from walker_sim.simulation import Simulator
 
+from .saddle import SaddleRegion, saddle_region
+
 #: the four events of a step: (quantity, leg role, crossing direction)
 EVENTS = {1: ("velocity", "swing", +1), 2: ("angle", "swing", +1), 3: ("angle", "stance", -1),
           4: ("velocity", "swing", -1)}
@@ -185,6 +187,7 @@ class CycleAtPOI:
     step_period: float                      # s
     drift: float                            # max change of the section state over the last two strides
     contraction: "ContractionRegion | None" = None   # early stable decision (issue 14), see contraction_region
+    saddle: "SaddleRegion | None" = None             # early verdict next to a period-2 saddle, see saddle_at_cycle
 
     def to_dict(self) -> dict[str, Any]:
         return {"poi": self.poi.index, "state": self.state.tolist(), "stance": self.stance,
@@ -225,8 +228,10 @@ def cycle_at_poi(params: WalkerParams, poi: PointOfInterest, gait_state: np.ndar
 @dataclass(frozen=True)
 class EvaluationLimits:
     tolerance: float = 1e-3          # 5.5.2: all states but x within 1e-3 of the cycle
-    max_steps: int = 40              # section crossings before "not converged" counts as unstable
-    sim_time: float = 30.0           # simulated-time limit, s
+    max_steps: int = 200             # section crossings before "not converged" counts as unstable (5.5.2 has
+    #                                  no limit; 40 before issue 14's sixth round, which cut the 16 % basins at
+    #                                  the contour "within 1e-3 by step 40")
+    sim_time: float = 200.0          # simulated-time limit, s (30 with the 40-step limit)
     wall_time: float = 10.0          # wall-time limit, s
     sample_dt: float = 5e-4          # sampling for the section crossings, s ("sampled" method)
     no_crossing_steps: float = 3.0   # no crossing within this many cycle periods -> "no_crossing"
@@ -247,8 +252,10 @@ class EvaluationLimits:
 EVALUATION_METHODS = ("section", "sampled")
 #: the limits' values before issue 14 (a stored payload without these keys was evaluated so)
 LEGACY_LIMITS = {"early_decision": False, "method": "sampled", "rtol": 1e-6}
-#: the reference verdict (docs/results/figure_5_8.md): full length, sampled crossings, rtol 1e-6
-REFERENCE_LIMITS = EvaluationLimits(**LEGACY_LIMITS)
+#: the step and simulated-time limits before issue 14's sixth round (every store made before it holds them)
+SHORT_LIMITS = {"max_steps": 40, "sim_time": 30.0}
+#: the reference verdict (docs/results/figure_5_8.md): full length, sampled crossings, rtol 1e-6, 40 steps
+REFERENCE_LIMITS = EvaluationLimits(**LEGACY_LIMITS, **SHORT_LIMITS)
 
 
 @dataclass(frozen=True)
@@ -496,6 +503,40 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
                              remainders[:inside])
 
 
+#: a real multiplier below this (a flip mode this slow) may have the basin bounded by a period-2 saddle
+FLIP_MULTIPLIER = -0.6
+
+
+def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimits()) -> SaddleRegion | None:
+    """The period-2 saddle next to the basin's edge (:mod:`walker_analysis.stability.saddle`) where the cycle's
+    slowest mode is a flip (a real multiplier <= FLIP_MULTIPLIER) and a saddle with one branch to the gait and
+    one to a fall is found on it; else None. Needs the contraction region (its modes and free coordinates)."""
+    region = cycle.contraction
+    if region is None or limits.max_steps < 100:
+        return None                   # the verdict is "the gait eventually": not for a short step limit
+    j = int(np.argmax(np.abs(region.multipliers)))
+    mu = region.multipliers[j]
+    if abs(mu.imag) > 1e-9 or not mu.real <= FLIP_MULTIPLIER:
+        return None
+    free = region.free
+    modes = np.linalg.inv(region.inverse_modes)
+    mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
+    left = region.inverse_modes[j].real
+    left = left / float(left @ mode)
+    plain = dataclasses.replace(limits, early_decision=True)
+
+    def section_map(d: np.ndarray, steps: int, rtol: float | None) -> list[np.ndarray]:
+        lim = plain if rtol is None else dataclasses.replace(plain, rtol=rtol)
+        start = _state_from_role(cycle, _role_from_free(free, d))
+        return [dev[list(free)] for dev in _section_deviations(cycle, start, steps, lim)]
+
+    def fate(d: np.ndarray) -> tuple[bool, int]:
+        out = evaluate_state(cycle, _state_from_role(cycle, _role_from_free(free, d)), plain)
+        return out.stable, out.step
+
+    return saddle_region(section_map, fate, mode, left)
+
+
 def _role_from_free(free: tuple[int, ...], d_free: np.ndarray) -> np.ndarray:
     d = np.zeros(9)
     d[list(free)] = np.real(d_free)
@@ -526,6 +567,18 @@ def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray
             return Outcome("not_converged", steps, distance,
                            f"inside the contraction region but the slowest mode (|mu| {region.rho:.3f}) cannot reach "
                            f"{limits.tolerance:g} by step {limits.max_steps}"), distance
+    saddle = cycle.saddle if region is not None else None
+    if saddle is not None:
+        d = deviation[list(region.free)]
+        side = saddle.verdict(d)
+        if side is False:
+            return Outcome("fell", steps, distance, "cannot recover: beyond the period-2 saddle's stable manifold "
+                                                    f"(the basin's edge) at step {steps}"), distance
+        if side is True:
+            more = saddle.steps_to_leave(d) + saddle.branch_steps
+            if steps + more <= limits.max_steps and (row[_T] + more * cycle.step_period) < limits.sim_time:
+                return Outcome("stable", steps, distance, "on the gait's side of the period-2 saddle's stable "
+                                                          f"manifold at step {steps}"), distance
     if steps >= limits.max_steps:
         return Outcome("not_converged", steps, distance,
                        f"still {distance:.2e} from the cycle after {steps} steps"), distance
@@ -557,6 +610,11 @@ def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: flo
                     limits: EvaluationLimits = EvaluationLimits()) -> Outcome:
     """Simulate from the cycle's POI state with the leg offset by (rad, rad/s) and judge it on the section."""
     start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, angle_offset, velocity_offset)
+    return evaluate_state(cycle, start, limits)
+
+
+def evaluate_state(cycle: CycleAtPOI, start: np.ndarray, limits: EvaluationLimits = EvaluationLimits()) -> Outcome:
+    """Simulate from ``start`` (a state on the POI's section, with the cycle's support) and judge it there."""
     wall0 = time.perf_counter()
     try:
         sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
@@ -620,6 +678,8 @@ class SectionOracle:
     def __post_init__(self) -> None:
         if self.limits.early_decision and self.cycle.contraction is None:
             self.cycle.contraction = contraction_region(self.cycle, self.limits)
+        if self.limits.early_decision and self.cycle.saddle is None:
+            self.cycle.saddle = saddle_at_cycle(self.cycle, self.limits)
 
     @property
     def centre(self) -> np.ndarray:

@@ -1,0 +1,219 @@
+"""A period-2 saddle of the step map that bounds the basin: an early verdict next to the basin's edge (issue 14).
+
+Where the gait's slowest multiplier is real and negative (b/l = 16 %: mu = -0.834, a flip), trajectories next to
+the basin's edge alternate about a period-2 orbit of the step map F on the Poincare section (the distances to the
+cycle sit at 0.069 / 0.047 for 10-30 steps) before they leave it, to the gait or to a fall. That orbit is a
+saddle of F^2: one multiplier lambda_u > 1 along the flip mode, the others inside the unit circle. Its stable
+manifold is the basin's edge there, and the side of it a state lies on decides the state's fate.
+
+The criterion, at each point P of the 2-cycle: e = d - P (the free section coordinates), c = V^-1 e with V the
+eigenvectors of DF^2(P) (unit columns), c_u the unstable coordinate and c_s the others. A state is decided when
+
+    |e|_2 <= radius,   |c_u| >= floor   and   |c_u| >= cone x |c_s|_2:
+
+it is then far enough off the stable manifold, compared with how far the linearisation can be off there, to
+leave along the branch sign(c_u) of the unstable manifold; the two branches' fates are measured once (one goes
+to the gait, the other falls). ``radius`` and ``cone`` are a measured margin, as for the contraction region
+(:mod:`walker_analysis.stability.poi`): probe states at several distances from P, in directions spread over the
+section, are followed to their end, and the criterion is kept only where it predicted every probe (the cone
+with a safety factor over the worst probe it got wrong). Integration noise moves c by ~1e-6; ``floor`` keeps
+the verdict an order of magnitude above it (a state closer to the edge goes on until |c_u| has grown by
+lambda_u per two steps).
+
+Pure numerics: the walker enters only through the step map and the fate it is given (``SectionMap``, ``Fate``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+#: d (the free section coordinates, a deviation from the cycle), steps, rtol (None: the evaluation's) -> the
+#: deviations at the next ``steps`` crossings (fewer when the walker fell or stopped crossing)
+SectionMap = Callable[[np.ndarray, int, "float | None"], list]
+#: d -> (stable, steps to the verdict), judged as the evaluation judges it (the early decisions included)
+Fate = Callable[[np.ndarray], "tuple[bool, int]"]
+
+
+@dataclass(frozen=True)
+class SaddlePoint:
+    """One point P of the 2-cycle with the unstable eigenvector of DF^2(P)."""
+
+    point: np.ndarray              # (n,) free-coordinate deviation of P from the cycle
+    unstable: np.ndarray           # v_u, unit eigenvector of DF^2(P) for lambda_u
+    left: np.ndarray               # w_u, the left eigenvector with w_u . v_u = 1 (c_u = w_u . e)
+    stable_sign: float             # sign of c_u on the side whose states go to the gait
+
+    def coordinates(self, d: np.ndarray) -> tuple[float, float, float]:
+        """(|e|_2, c_u, |c_s|_2) of d: e = d - P = c_u v_u + e_s, e_s in DF^2's stable subspace."""
+        e = d - self.point
+        cu = float(self.left @ e)
+        return float(np.linalg.norm(e)), cu, float(np.linalg.norm(e - cu * self.unstable))
+
+
+@dataclass(frozen=True)
+class SaddleRegion:
+    """The period-2 saddle's neighbourhoods and the measured margin of the side-of-the-edge verdict."""
+
+    points: tuple[SaddlePoint, SaddlePoint]
+    multiplier: float              # lambda_u of F^2 (the smaller of the two points' estimates: the slower exit)
+    radius: float                  # |e|_2 up to which the verdict holds
+    cone: float                    # |c_u| >= cone |c_s|_2
+    floor: float                   # |c_u| >= floor
+    branch_steps: int              # steps the gait's branch took from the saddle to its verdict
+    probes: int                    # probe states followed to their end
+    wrong: int                     # probes inside radius the criterion got wrong (all with |c_u| < cone |c_s|)
+
+    def verdict(self, d: np.ndarray) -> bool | None:
+        """True: goes to the gait; False: falls; None: not decided here. ``d``: free-coordinate deviation."""
+        for sp in self.points:
+            size, cu, cs = sp.coordinates(d)
+            if size <= self.radius and abs(cu) >= self.floor and abs(cu) >= self.cone * cs:
+                return (cu * sp.stable_sign) > 0.0
+        return None
+
+    def steps_to_leave(self, d: np.ndarray) -> int:
+        """An upper bound on the steps from ``d`` until it has left the radius along its branch (2 per lambda_u)."""
+        cu = max(self.floor, min(abs(sp.coordinates(d)[1]) for sp in self.points))
+        return 2 * int(math.ceil(math.log(max(1.0, self.radius / cu)) / math.log(self.multiplier))) + 2
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"multiplier": float(self.multiplier), "radius": float(self.radius), "cone": float(self.cone),
+                "floor": float(self.floor),
+                "branch_steps": self.branch_steps, "probes": self.probes, "wrong": self.wrong,
+                "distance_from_cycle": [float(np.linalg.norm(sp.point)) for sp in self.points]}
+
+
+def _two_steps(section_map: SectionMap, d: np.ndarray, rtol: float | None) -> np.ndarray | None:
+    out = section_map(d, 2, rtol)
+    return out[1] if len(out) == 2 else None
+
+
+def _jacobian(section_map: SectionMap, d: np.ndarray, fd_step: float, rtol: float) -> np.ndarray | None:
+    """DF^2(d) by central differences."""
+    n = len(d)
+    jac = np.zeros((n, n))
+    for i in range(n):
+        step = np.zeros(n)
+        step[i] = fd_step
+        plus, minus = _two_steps(section_map, d + step, rtol), _two_steps(section_map, d - step, rtol)
+        if plus is None or minus is None:
+            return None
+        jac[:, i] = (plus - minus) / (2.0 * fd_step)
+    return jac
+
+
+def find_two_cycle(section_map: SectionMap, seed: np.ndarray, *, rtol: float = 1e-9, fd_step: float = 1e-5,
+                   iterations: int = 8, tolerance: float = 1e-8) -> tuple[np.ndarray, np.ndarray] | None:
+    """Newton's method on F^2(d) - d from ``seed``: (P, DF^2(P)), or None when it does not converge."""
+    d = np.array(seed, dtype=float)
+    for _ in range(iterations):
+        image = _two_steps(section_map, d, rtol)
+        jac = _jacobian(section_map, d, fd_step, rtol)
+        if image is None or jac is None:
+            return None
+        residual = image - d
+        if float(np.max(np.abs(residual))) < tolerance:
+            return d, jac
+        try:
+            d = d - np.linalg.solve(jac - np.eye(len(d)), residual)
+        except np.linalg.LinAlgError:
+            return None
+    return None
+
+
+def _unstable_mode(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(v_u, w_u, lambda_u) when DF^2 is a saddle with one real multiplier above 1, the others inside the unit
+    circle; else None."""
+    mu, modes = np.linalg.eig(jac)
+    order = np.argsort(-np.abs(mu))
+    u = int(order[0])
+    if abs(mu[u].imag) > 1e-9 or not mu[u].real > 1.0 or not np.abs(mu[order[1]]) < 1.0:
+        return None
+    if np.linalg.cond(modes) > 1e8:
+        return None
+    v = modes[:, u].real / float(np.linalg.norm(modes[:, u].real))
+    w = np.linalg.inv(modes)[u]
+    w = (w / (w @ v)).real
+    return v, w, float(mu[u].real)
+
+
+def seed_along_mode(section_map: SectionMap, mode: np.ndarray, left: np.ndarray,
+                    sizes: Sequence[float] = tuple(np.geomspace(5e-3, 0.5, 28))) -> np.ndarray | None:
+    """A first guess of the 2-cycle on the flip mode: the smallest size s at which the 2-step ratio of the mode's
+    coordinate reaches 1 (below it the flip mode shrinks, mu^2 < 1 near the cycle), linearly interpolated."""
+    previous = None
+    for s in sizes:
+        d = s * mode
+        image = _two_steps(section_map, d, None)
+        if image is None:
+            return None
+        ratio = float(left @ image) / float(left @ d)
+        if ratio >= 1.0:
+            if previous is None:
+                return d
+            s0, r0 = previous
+            return (s0 + (1.0 - r0) * (s - s0) / (ratio - r0)) * mode
+        previous = (s, ratio)
+    return None
+
+
+def saddle_region(section_map: SectionMap, fate: Fate, mode: np.ndarray, left: np.ndarray, *,
+                  branch_size: float = 1e-3, radii: Sequence[float] = tuple(np.geomspace(2e-3, 4e-2, 6)),
+                  directions: int = 16, safety: float = 2.0, max_cone: float = 4.0, floor: float = 1e-4,
+                  seed: int = 20261217) -> SaddleRegion | None:
+    """Find the period-2 saddle on the flip mode (``mode``: the cycle's eigenvector of the real negative
+    multiplier, ``left``: its row of V^-1), its two branches' fates and the measured margin; None where there
+    is no such saddle or its branches do not split into the gait and a fall."""
+    guess = seed_along_mode(section_map, mode, left)
+    if guess is None:
+        return None
+    found = find_two_cycle(section_map, guess)
+    if found is None:
+        return None
+    p0, jac0 = found
+    image = section_map(p0, 1, 1e-9)
+    if len(image) != 1:
+        return None
+    p1 = image[0]
+    jac1 = _jacobian(section_map, p1, 1e-5, 1e-9)
+    if jac1 is None:
+        return None
+    points = []
+    lam = math.inf
+    branch_steps = 0
+    for p, jac in ((p0, jac0), (p1, jac1)):
+        mode_u = _unstable_mode(jac)
+        if mode_u is None:
+            return None
+        v, w, lam_p = mode_u
+        lam = min(lam, lam_p)
+        plus, minus = fate(p + branch_size * v), fate(p - branch_size * v)
+        if plus[0] == minus[0]:
+            return None               # both branches to the gait or both falling: not the basin's edge
+        branch_steps = max(branch_steps, plus[1] if plus[0] else minus[1])
+        points.append(SaddlePoint(p, v, w, 1.0 if plus[0] else -1.0))
+    # the measured margin: probes at each radius in directions spread over the section
+    rng = np.random.default_rng(seed)
+    records = []                      # (|e|, |c_u| / |c_s|, |c_u|, predicted right)
+    for sp in points:
+        for r in radii:
+            for _ in range(directions):
+                e = rng.standard_normal(len(sp.point))
+                d = sp.point + e * (r / float(np.linalg.norm(e)))
+                size, cu, cs = sp.coordinates(d)
+                stable, _ = fate(d)
+                records.append((size, abs(cu) / max(cs, 1e-300), abs(cu), stable == ((cu * sp.stable_sign) > 0.0)))
+    radius, cone, wrong = 0.0, 1.0, 0
+    for r in radii:
+        bad = [q for size, q, cu, right in records if size <= r * (1.0 + 1e-9) and not right and cu >= floor]
+        need = max([1.0] + [safety * q for q in bad])
+        if need > max_cone:
+            break
+        radius, cone, wrong = r, need, len(bad)
+    if radius == 0.0:
+        return None
+    return SaddleRegion((points[0], points[1]), lam, radius, cone, floor, branch_steps, len(records), wrong)
