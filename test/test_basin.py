@@ -426,7 +426,7 @@ def test_a_basin_does_not_depend_on_the_basins_before_it():
     alone = evaluate_basin(payload)
     evaluate_basin(basin_payload("table5_5", 0.1016, 1, resolution=1e-2, max_evaluations=10))
     again = evaluate_basin(payload)
-    for key in ("cycle", "scale", "edge", "evaluations", "outcomes", "contraction"):
+    for key in ("cycle", "scale", "edge", "evaluations", "outcomes", "contraction", "saddle"):
         assert again[key] == alone[key], key
 
 

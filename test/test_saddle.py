@@ -43,7 +43,7 @@ def fate(d: np.ndarray) -> tuple[bool, int]:
 
 @pytest.fixture(scope="module")
 def region() -> S.SaddleRegion:
-    found = S.saddle_region(section_map, fate, np.array([1.0, 0.0]), np.array([1.0, 0.0]))
+    found = S.saddle_region(section_map, fate, np.array([1.0, 0.0]))
     assert found is not None
     return found
 
@@ -81,7 +81,7 @@ def test_its_verdicts_are_the_fates(region):
 def test_no_saddle_where_the_basin_has_no_such_edge():
     def linear(d, steps, rtol=None):
         return [d * (-0.8) ** (k + 1) for k in range(steps)]       # a contraction everywhere: no 2-cycle
-    assert S.saddle_region(linear, lambda d: (True, 1), np.array([1.0, 0.0]), np.array([1.0, 0.0])) is None
+    assert S.saddle_region(linear, lambda d: (True, 1), np.array([1.0, 0.0])) is None
 
 
 @pytest.fixture(scope="module")

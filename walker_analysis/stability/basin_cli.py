@@ -124,6 +124,7 @@ def evaluate_basin(payload: dict) -> dict:
             "guided_events": edge.guided_events, "loop_breaks": edge.loop_breaks,
             "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
             "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
+            "saddle": cycle.saddle.to_dict() if cycle.saddle is not None else None,
             "wall_s": time.perf_counter() - wall0}
 
 

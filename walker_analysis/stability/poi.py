@@ -521,8 +521,6 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
     free = region.free
     modes = np.linalg.inv(region.inverse_modes)
     mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
-    left = region.inverse_modes[j].real
-    left = left / float(left @ mode)
     plain = dataclasses.replace(limits, early_decision=True)
 
     def section_map(d: np.ndarray, steps: int, rtol: float | None) -> list[np.ndarray]:
@@ -534,7 +532,7 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
         out = evaluate_state(cycle, _state_from_role(cycle, _role_from_free(free, d)), plain)
         return out.stable, out.step
 
-    return saddle_region(section_map, fate, mode, left)
+    return saddle_region(section_map, fate, mode)
 
 
 def _role_from_free(free: tuple[int, ...], d_free: np.ndarray) -> np.ndarray:

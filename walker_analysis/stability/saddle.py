@@ -141,37 +141,44 @@ def _unstable_mode(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | No
     return v, w, float(mu[u].real)
 
 
-def seed_along_mode(section_map: SectionMap, mode: np.ndarray, left: np.ndarray,
-                    sizes: Sequence[float] = tuple(np.geomspace(5e-3, 0.5, 28))) -> np.ndarray | None:
-    """A first guess of the 2-cycle on the flip mode: the smallest size s at which the 2-step ratio of the mode's
-    coordinate reaches 1 (below it the flip mode shrinks, mu^2 < 1 near the cycle), linearly interpolated."""
-    previous = None
-    for s in sizes:
-        d = s * mode
-        image = _two_steps(section_map, d, None)
-        if image is None:
-            return None
-        ratio = float(left @ image) / float(left @ d)
-        if ratio >= 1.0:
-            if previous is None:
-                return d
-            s0, r0 = previous
-            return (s0 + (1.0 - r0) * (s - s0) / (ratio - r0)) * mode
-        previous = (s, ratio)
-    return None
+def seeds_along_mode(section_map: SectionMap, mode: np.ndarray,
+                     sizes: Sequence[float] = tuple(np.geomspace(5e-3, 0.5, 28))) -> list[np.ndarray]:
+    """First guesses of the 2-cycle on the flip mode, one per side: the smallest size s at which the 2-step map
+    no longer shrinks s v (|F^2(s v)| >= s; mu^2 < 1 near the cycle), linearly interpolated. Near the 2-cycle
+    the map's image has left the mode's line (the section's nonlinearity), so the norm is compared, not the
+    mode's coordinate."""
+    seeds = []
+    for sign in (1.0, -1.0):
+        previous = None
+        for s in sizes:
+            d = sign * s * mode
+            image = _two_steps(section_map, d, None)
+            if image is None:
+                break
+            ratio = float(np.linalg.norm(image)) / s
+            if ratio >= 1.0:
+                if previous is None:
+                    seeds.append(d)
+                else:
+                    s0, r0 = previous
+                    seeds.append(sign * (s0 + (1.0 - r0) * (s - s0) / (ratio - r0)) * mode)
+                break
+            previous = (s, ratio)
+    return seeds
 
 
-def saddle_region(section_map: SectionMap, fate: Fate, mode: np.ndarray, left: np.ndarray, *,
+def saddle_region(section_map: SectionMap, fate: Fate, mode: np.ndarray, *,
                   branch_size: float = 1e-3, radii: Sequence[float] = tuple(np.geomspace(2e-3, 4e-2, 6)),
                   directions: int = 16, safety: float = 2.0, max_cone: float = 4.0, floor: float = 1e-4,
                   seed: int = 20261217) -> SaddleRegion | None:
     """Find the period-2 saddle on the flip mode (``mode``: the cycle's eigenvector of the real negative
-    multiplier, ``left``: its row of V^-1), its two branches' fates and the measured margin; None where there
-    is no such saddle or its branches do not split into the gait and a fall."""
-    guess = seed_along_mode(section_map, mode, left)
-    if guess is None:
-        return None
-    found = find_two_cycle(section_map, guess)
+    multiplier, unit length), its two branches' fates and the measured margin; None where there is no such
+    saddle or its branches do not split into the gait and a fall."""
+    found = None
+    for guess in seeds_along_mode(section_map, mode):
+        found = find_two_cycle(section_map, guess)
+        if found is not None:
+            break
     if found is None:
         return None
     p0, jac0 = found
