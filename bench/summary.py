@@ -7,7 +7,7 @@ before and after is printed with it: on a shared machine the wall times measure 
 
     python bench/summary.py [--quick] [--only simulate,evaluation,...] [--log DIR]
 
-``--quick``: shorter runs (the basin at 1e-2 and 300 agreement points, 10 s of walking, 5 s of Lyapunov):
+``--quick``: shorter runs (the basins at 1e-2 and 300 agreement points, 10 s of walking, 5 s of Lyapunov):
 minutes instead of about half an hour. ``--log DIR`` keeps every bench's full output there.
 """
 
@@ -47,6 +47,7 @@ BENCHES = (
     Bench("simulate", "bench_simulate.py", ("--skip-candidates",), ("--skip-candidates", "--duration", "10")),
     Bench("lyapunov", "bench_lyapunov.py", (), ("--duration", "5")),
     Bench("evaluation", "bench_evaluation.py", (), ("--quick",)),
+    Bench("saddle", "bench_saddle.py", (), ("--quick",)),
     Bench("sweep", "bench_sweep.py", (), ("--pois", "5", "6")),
     Bench("cli", "bench_cli.py", (), ("--repeat", "3")),
 )
@@ -81,6 +82,12 @@ ROWS = (
     Row("evaluation", "verdicts = reference, uniform over the box", _f("grid_agreement", "{:.4f}"),
         lambda v: f"farthest {float(v['grid_max_disagreement_cells']):.2f} cells"
         if "grid_max_disagreement_cells" in v else "—", ">= 0.999, within 1 cell of the edge"),
+    Row("saddle", "per-evaluation cost at the 16 % edge, median [ms]", _f("saddle_median_ms", "{:.2f}", " ms"),
+        _f("full_median_ms", "{:.2f}", " ms (full length, 200 steps)"), "(the 16 % row of goal 1)"),
+    Row("saddle", "verdicts = full length at the 16 % edge", _f("agreement", "{:.4f}"),
+        lambda v: (f"farthest {float(v['max_disagreement_cells']):.2f} cells; uniform over the box "
+                   f"{float(v['grid_agreement']):.4f}") if "grid_agreement" in v else "—",
+        ">= 0.999, within 1 cell of the edge"),
     Row("sweep", "sweep throughput, 2 workers [basins/min]", _f("basins_per_min_2_workers", "{:.2f}"),
         lambda v: (f"1 worker {float(v['sweep_1_worker_s']):.0f} s vs 2: {float(v['sweep_2_workers_s']):.0f} s "
                    f"({float(v['speedup_2_workers']):.2f}x); Dask {float(v['dask_2_workers_s']):.0f} s, identical "
