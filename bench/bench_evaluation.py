@@ -69,6 +69,27 @@ def judge(cycle: P.CycleAtPOI, centre: np.ndarray, points: np.ndarray,
     return np.array(verdicts), np.array(wall)
 
 
+def trace(oracle: P.SectionOracle, resolution: float, arm_radius: float) -> tuple[B.EdgeResult, float, np.ndarray]:
+    """The basin traced with ``oracle``: the edge, the wall time [s] and each evaluation's wall time [ms]."""
+    timed = TimedOracle(oracle)
+    t0 = time.perf_counter()
+    edge = B.find_edge(timed, oracle.centre, B.EdgeSettings(resolution=resolution, arm_radius=arm_radius,
+                                                            max_evaluations=30000))
+    return edge, time.perf_counter() - t0, 1e3 * np.array(timed.wall)
+
+
+def tracer_points(edge: B.EdgeResult) -> tuple[np.ndarray, np.ndarray]:
+    """The points the trace evaluated, and its verdicts on them."""
+    return (np.array(edge.stable_points + edge.unstable_points),
+            np.array([True] * len(edge.stable_points) + [False] * len(edge.unstable_points)))
+
+
+def uniform_points(edge: B.EdgeResult, rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` points uniform over the traced edge's bounding box."""
+    lo, hi = edge.edge.min(axis=0), edge.edge.max(axis=0)
+    return lo + (hi - lo) * rng.random((n, 2))
+
+
 def disagreement_cells(edge: B.EdgeResult, points: np.ndarray, a: np.ndarray, b: np.ndarray,
                        cell: float) -> np.ndarray:
     """Distances from the traced edge, in cells, of the points where verdicts a and b differ."""
@@ -115,12 +136,7 @@ def main() -> int:
     setup = time.perf_counter() - t0
     region = cycle.contraction
     print(f"contraction region: {region.to_dict() if region else None} ({setup:.2f} s)", flush=True)
-    timed = TimedOracle(oracle)
-    t0 = time.perf_counter()
-    edge = B.find_edge(timed, oracle.centre, B.EdgeSettings(resolution=args.resolution, arm_radius=args.arm_radius,
-                                                            max_evaluations=30000))
-    wall = time.perf_counter() - t0
-    early_ms = 1e3 * np.array(timed.wall)
+    edge, wall, early_ms = trace(oracle, args.resolution, args.arm_radius)
     print(f"(a) basin, default oracle: {edge.evaluations} evaluations (thesis: {THESIS_EVALUATIONS}), "
           f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s (+ {setup:.1f} s region), per "
           f"evaluation median {np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms; area {edge.area():.4f}, "
@@ -128,8 +144,7 @@ def main() -> int:
 
     c = oracle.centre
     cell = args.resolution * args.arm_radius
-    points = np.array(edge.stable_points + edge.unstable_points)
-    verdict = np.array([True] * len(edge.stable_points) + [False] * len(edge.unstable_points))
+    points, verdict = tracer_points(edge)
     rng = np.random.default_rng(args.seed)
     pick = rng.choice(len(points), min(args.points, len(points)), replace=False)
     ref, ref_ms = judge(cycle, c, points[pick], P.REFERENCE_LIMITS)
@@ -146,8 +161,7 @@ def main() -> int:
     oracle_conv = disagreement_cells(edge, points[sub], verdict[sub], conv, cell)
     report("(c) default oracle vs the reference at rtol 1e-8", verdict[sub], conv, oracle_conv)
 
-    lo, hi = edge.edge.min(axis=0), edge.edge.max(axis=0)
-    grid_points = lo + (hi - lo) * rng.random((args.grid, 2))
+    grid_points = uniform_points(edge, rng, args.grid)
     grid_ref, _ = judge(cycle, c, grid_points, P.REFERENCE_LIMITS)
     grid_new, _ = judge(cycle, c, grid_points, limits)
     grid_cells = disagreement_cells(edge, grid_points, grid_new, grid_ref, cell)

@@ -29,9 +29,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from bench_evaluation import TimedOracle, disagreement_cells, judge, report  # noqa: E402
+from bench_evaluation import disagreement_cells, judge, report, trace, tracer_points, uniform_points  # noqa: E402
 
-from walker_analysis.stability import basin as B  # noqa: E402
 from walker_analysis.stability import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 
@@ -64,20 +63,14 @@ def main() -> int:
     if saddle is None:
         print("no period-2 saddle at this walker and POI: nothing to measure", file=sys.stderr)
         return 1
-    timed = TimedOracle(oracle)
-    t0 = time.perf_counter()
-    edge = B.find_edge(timed, oracle.centre, B.EdgeSettings(resolution=args.resolution, arm_radius=args.arm_radius,
-                                                            max_evaluations=30000))
-    wall = time.perf_counter() - t0
-    ms = 1e3 * np.array(timed.wall)
+    edge, wall, ms = trace(oracle, args.resolution, args.arm_radius)
     print(f"(b) basin, default oracle: {edge.evaluations} evaluations, "
           f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s, per evaluation median "
           f"{np.median(ms):.2f} ms, mean {np.mean(ms):.2f} ms; area {edge.area() if edge.closed else float('nan'):.4f}"
           f" rad^2/s; outcomes {dict(oracle.outcomes)}", flush=True)
     c = oracle.centre
     cell = args.resolution * args.arm_radius
-    points = np.array(edge.stable_points + edge.unstable_points)
-    verdict = np.array([True] * len(edge.stable_points) + [False] * len(edge.unstable_points))
+    points, verdict = tracer_points(edge)
     rng = np.random.default_rng(args.seed)
     pick = rng.choice(len(points), min(args.points, len(points)), replace=False)
     ref, ref_ms = judge(cycle, c, points[pick], full)
@@ -86,8 +79,7 @@ def main() -> int:
           f"mean {np.mean(ms):.2f} ms)", flush=True)
     cells = disagreement_cells(edge, points[pick], verdict[pick], ref, cell)
     agreement = report("(c) default oracle vs full length, the tracer's points", verdict[pick], ref, cells)
-    lo, hi = edge.edge.min(axis=0), edge.edge.max(axis=0)
-    grid_points = lo + (hi - lo) * rng.random((args.grid, 2))
+    grid_points = uniform_points(edge, rng, args.grid)
     grid_ref, _ = judge(cycle, c, grid_points, full)
     grid_new, _ = judge(cycle, c, grid_points, limits)
     grid_cells = disagreement_cells(edge, grid_points, grid_new, grid_ref, cell)
