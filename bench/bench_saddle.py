@@ -86,8 +86,8 @@ def main() -> int:
     grid = report(f"(d) default oracle vs full length, {args.grid} points uniform over the bounding box "
                   f"({100 * np.mean(grid_ref):.1f} % stable)", grid_new, grid_ref, grid_cells)
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(f"saddle_median_ms={np.median(ms):.3f} full_median_ms={np.median(ref_ms):.3f} saddle_mean_ms={np.mean(ms):.3f} "
-          f"full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} evaluations={edge.evaluations} "
+    print(f"saddle_median_ms={np.median(ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
+          f"saddle_mean_ms={np.mean(ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} evaluations={edge.evaluations} "
           f"agreement={agreement:.5f} max_disagreement_cells={cells.max() if len(cells) else 0.0:.3f} "
           f"grid_agreement={grid:.5f}")
     return 0

@@ -33,7 +33,7 @@ from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 from walker_sim.simulation import Simulator
 
-from .saddle import SaddleRegion, saddle_region
+from .saddle import TIGHT_RTOL, SaddleRegion, central_jacobian, saddle_region
 
 #: the four events of a step: (quantity, leg role, crossing direction)
 EVENTS = {1: ("velocity", "swing", +1), 2: ("angle", "swing", +1), 3: ("angle", "stance", -1),
@@ -430,19 +430,17 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     if len(states) == 2 and np.max(np.abs(states[0] - states[1])) > 1e-5:
         return None
     free = tuple(i for i in range(9) if i != _SECTION_COORDINATE[cycle.poi.event])
-    n = len(free)
-    jac = np.zeros((n, n))
     # the Jacobian at a tight tolerance whatever the evaluation's: central differences of size fd_step need
     # integration errors well below fd_step x the derivatives
-    tight = dataclasses.replace(limits, rtol=min(limits.rtol, 1e-9))
-    for col, i in enumerate(free):
-        d = np.zeros(9)
-        d[i] = fd_step
-        plus = _section_deviations(cycle, _state_from_role(cycle, d), 1, tight)
-        minus = _section_deviations(cycle, _state_from_role(cycle, -d), 1, tight)
-        if not plus or not minus:
-            return None
-        jac[:, col] = (plus[0] - minus[0])[list(free)] / (2.0 * fd_step)
+    section_map = _free_section_map(cycle, free, limits)
+
+    def one_step(d: np.ndarray) -> np.ndarray | None:
+        image = section_map(d, 1, min(limits.rtol, TIGHT_RTOL))
+        return image[0] if image else None
+
+    jac = central_jacobian(one_step, np.zeros(len(free)), fd_step)
+    if jac is None:
+        return None
     mu, modes = np.linalg.eig(jac)
     rho = float(np.max(np.abs(mu)))
     if not rho < 1.0 or np.linalg.cond(modes) > 1e8:
@@ -523,16 +521,21 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
     mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
     plain = dataclasses.replace(limits, early_decision=True)
 
-    def section_map(d: np.ndarray, steps: int, rtol: float | None) -> list[np.ndarray]:
-        lim = plain if rtol is None else dataclasses.replace(plain, rtol=rtol)
-        start = _state_from_role(cycle, _role_from_free(free, d))
-        return [dev[list(free)] for dev in _section_deviations(cycle, start, steps, lim)]
-
     def fate(d: np.ndarray) -> tuple[bool, int]:
         out = evaluate_state(cycle, _state_from_role(cycle, _role_from_free(free, d)), plain)
         return out.stable, out.step
 
-    return saddle_region(section_map, fate, mode)
+    return saddle_region(_free_section_map(cycle, free, plain), fate, mode)
+
+
+def _free_section_map(cycle: CycleAtPOI, free: tuple[int, ...], limits: EvaluationLimits):
+    """The step map on the section's free coordinates (:data:`walker_analysis.stability.saddle.SectionMap`):
+    (d, steps, rtol or None for ``limits.rtol``) -> the deviations at the next ``steps`` crossings."""
+    def section_map(d: np.ndarray, steps: int, rtol: float | None) -> list[np.ndarray]:
+        lim = limits if rtol is None else dataclasses.replace(limits, rtol=rtol)
+        start = _state_from_role(cycle, _role_from_free(free, d))
+        return [dev[list(free)] for dev in _section_deviations(cycle, start, steps, lim)]
+    return section_map
 
 
 def _role_from_free(free: tuple[int, ...], d_free: np.ndarray) -> np.ndarray:

@@ -6,18 +6,19 @@ cycle sit at 0.069 / 0.047 for 10-30 steps) before they leave it, to the gait or
 saddle of F^2: one multiplier lambda_u > 1 along the flip mode, the others inside the unit circle. Its stable
 manifold is the basin's edge there, and the side of it a state lies on decides the state's fate.
 
-The criterion, at each point P of the 2-cycle: e = d - P (the free section coordinates), c = V^-1 e with V the
-eigenvectors of DF^2(P) (unit columns), c_u the unstable coordinate and c_s the others. A state is decided when
+The criterion, at each point P of the 2-cycle: e = d - P (the free section coordinates), v_u the unstable
+eigenvector of DF^2(P) and w_u its left eigenvector (w_u . v_u = 1), so that e = c_u v_u + e_s with c_u = w_u . e
+and e_s in DF^2's stable subspace. A state is decided when
 
-    |e|_2 <= radius,   |c_u| >= floor   and   |c_u| >= cone x |c_s|_2:
+    |e|_2 <= radius,   |c_u| >= floor   and   |c_u| >= cone x |e_s|_2:
 
 it is then far enough off the stable manifold, compared with how far the linearisation can be off there, to
 leave along the branch sign(c_u) of the unstable manifold; the two branches' fates are measured once (one goes
 to the gait, the other falls). ``radius`` and ``cone`` are a measured margin, as for the contraction region
 (:mod:`walker_analysis.stability.poi`): probe states at several distances from P, in directions spread over the
 section, are followed to their end, and the criterion is kept only where it predicted every probe (the cone
-with a safety factor over the worst probe it got wrong). Integration noise moves c by ~1e-6; ``floor`` keeps
-the verdict an order of magnitude above it (a state closer to the edge goes on until |c_u| has grown by
+with a safety factor over the worst probe it got wrong). Integration noise moves c_u by ~1e-6; ``floor`` keeps
+the verdict two orders of magnitude above it (a state closer to the edge goes on until |c_u| has grown by
 lambda_u per two steps).
 
 Pure numerics: the walker enters only through the step map and the fate it is given (``SectionMap``, ``Fate``).
@@ -92,21 +93,33 @@ def _two_steps(section_map: SectionMap, d: np.ndarray, rtol: float | None) -> np
     return out[1] if len(out) == 2 else None
 
 
-def _jacobian(section_map: SectionMap, d: np.ndarray, fd_step: float, rtol: float) -> np.ndarray | None:
-    """DF^2(d) by central differences."""
-    n = len(d)
-    jac = np.zeros((n, n))
+#: the Newton iteration's integration tolerance and difference step: central differences of 1e-5 need
+#: integration errors well below 1e-5 x the derivatives (as for the cycle's own Jacobian)
+TIGHT_RTOL = 1e-9
+FD_STEP = 1e-5
+
+
+def central_jacobian(func: Callable[[np.ndarray], "np.ndarray | None"], x: np.ndarray,
+                     step: float) -> np.ndarray | None:
+    """d func / dx by central differences of size ``step``; None when ``func`` has no value at a shifted point."""
+    n = len(x)
+    columns = []
     for i in range(n):
-        step = np.zeros(n)
-        step[i] = fd_step
-        plus, minus = _two_steps(section_map, d + step, rtol), _two_steps(section_map, d - step, rtol)
+        shift = np.zeros(n)
+        shift[i] = step
+        plus, minus = func(x + shift), func(x - shift)
         if plus is None or minus is None:
             return None
-        jac[:, i] = (plus - minus) / (2.0 * fd_step)
-    return jac
+        columns.append((plus - minus) / (2.0 * step))
+    return np.array(columns).T
 
 
-def find_two_cycle(section_map: SectionMap, seed: np.ndarray, *, rtol: float = 1e-9, fd_step: float = 1e-5,
+def _jacobian(section_map: SectionMap, d: np.ndarray, fd_step: float, rtol: float) -> np.ndarray | None:
+    """DF^2(d)."""
+    return central_jacobian(lambda x: _two_steps(section_map, x, rtol), d, fd_step)
+
+
+def find_two_cycle(section_map: SectionMap, seed: np.ndarray, *, rtol: float = TIGHT_RTOL, fd_step: float = FD_STEP,
                    iterations: int = 8, tolerance: float = 1e-8) -> tuple[np.ndarray, np.ndarray] | None:
     """Newton's method on F^2(d) - d from ``seed``: (P, DF^2(P)), or None when it does not converge."""
     d = np.array(seed, dtype=float)
@@ -182,11 +195,11 @@ def saddle_region(section_map: SectionMap, fate: Fate, mode: np.ndarray, *,
     if found is None:
         return None
     p0, jac0 = found
-    image = section_map(p0, 1, 1e-9)
+    image = section_map(p0, 1, TIGHT_RTOL)
     if len(image) != 1:
         return None
     p1 = image[0]
-    jac1 = _jacobian(section_map, p1, 1e-5, 1e-9)
+    jac1 = _jacobian(section_map, p1, FD_STEP, TIGHT_RTOL)
     if jac1 is None:
         return None
     points = []
