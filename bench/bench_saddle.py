@@ -1,7 +1,8 @@
-"""Benchmark: the period-2 saddle's early verdict at b/l = 16 % (issue 14, sixth round).
+"""Benchmark: the period-2 saddle's early verdict (issue 14, sixth and seventh rounds).
 
-POI 2 at b = 0.065 m (b/l = 16 %, Table 5.5's walker otherwise), where the gait's slowest multiplier is a flip
-(-0.834) and the basin's edge is the stable manifold of a period-2 saddle:
+By default POI 2 at b = 0.065 m (b/l = 16 %, Table 5.5's walker otherwise), where the gait's slowest multiplier
+is a flip (-0.834) and the basin's edge is the stable manifold of a period-2 saddle; ``--poi 3 --com 0.2032``
+(b/l = 50 %) is the limping saddle, ~1.1 from the cycle, found from a trajectory that waits at it:
 
 (a) the saddle (its multiplier, distance from the cycle, measured margin) and the time to find it;
 (b) the basin traced with the default oracle (contraction region + saddle, 200 steps) at ``--resolution``:
@@ -11,7 +12,7 @@ POI 2 at b = 0.065 m (b/l = 16 %, Table 5.5's walker otherwise), where the gait'
     disagreement's distance from the traced edge in resolution cells;
 (d) ``--grid`` points uniform over the basin's bounding box, default oracle against full length.
 
-    python bench/bench_saddle.py [--resolution 1e-3] [--points 2000] [--grid 1000] [--quick]
+    python bench/bench_saddle.py [--poi 2 --com 0.065] [--resolution 1e-3] [--points 2000] [--grid 1000] [--quick]
 
 ``--quick``: resolution 1e-2, 300 / 300 points. Ends with one line: saddle_median_ms=<a> full_median_ms=<b>
 saddle_mean_ms, full_mean_ms, basin_wall_s, evaluations, agreement, max_disagreement_cells, grid_agreement.

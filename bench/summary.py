@@ -48,6 +48,7 @@ BENCHES = (
     Bench("lyapunov", "bench_lyapunov.py", (), ("--duration", "5")),
     Bench("evaluation", "bench_evaluation.py", (), ("--quick",)),
     Bench("saddle", "bench_saddle.py", (), ("--quick",)),
+    Bench("limp", "bench_saddle.py", ("--poi", "3", "--com", "0.2032"), ("--poi", "3", "--com", "0.2032", "--quick")),
     Bench("sweep", "bench_sweep.py", (), ("--pois", "5", "6")),
     Bench("cli", "bench_cli.py", (), ("--repeat", "3")),
 )
@@ -61,6 +62,16 @@ def _f(key: str, fmt: str = "{:.3g}", unit: str = "") -> Callable[[dict], str]:
 
 def _const(text: str) -> Callable[[dict], str]:
     return lambda v: text
+
+
+def _saddle_rows(bench: str, where: str, rows: str) -> tuple[Row, Row]:
+    """bench_saddle.py's two rows: the per-evaluation cost at the ``where`` edge and the verdicts' agreement."""
+    return (Row(bench, f"per-evaluation cost at the {where} edge, median [ms]", _f("saddle_median_ms", "{:.2f}", " ms"),
+                _f("full_median_ms", "{:.2f}", " ms (full length, 200 steps)"), f"({rows} of goal 1)"),
+            Row(bench, f"verdicts = full length at the {where} edge", _f("agreement", "{:.4f}"),
+                lambda v: (f"farthest {float(v['max_disagreement_cells']):.2f} cells; uniform over the box "
+                           f"{float(v['grid_agreement']):.4f}") if "grid_agreement" in v else "—",
+                ">= 0.999, within 1 cell of the edge"))
 
 
 ROWS = (
@@ -82,12 +93,8 @@ ROWS = (
     Row("evaluation", "verdicts = reference, uniform over the box", _f("grid_agreement", "{:.4f}"),
         lambda v: f"farthest {float(v['grid_max_disagreement_cells']):.2f} cells"
         if "grid_max_disagreement_cells" in v else "—", ">= 0.999, within 1 cell of the edge"),
-    Row("saddle", "per-evaluation cost at the 16 % edge, median [ms]", _f("saddle_median_ms", "{:.2f}", " ms"),
-        _f("full_median_ms", "{:.2f}", " ms (full length, 200 steps)"), "(the 16 % row of goal 1)"),
-    Row("saddle", "verdicts = full length at the 16 % edge", _f("agreement", "{:.4f}"),
-        lambda v: (f"farthest {float(v['max_disagreement_cells']):.2f} cells; uniform over the box "
-                   f"{float(v['grid_agreement']):.4f}") if "grid_agreement" in v else "—",
-        ">= 0.999, within 1 cell of the edge"),
+    *_saddle_rows("saddle", "16 %", "the 16 % row"),
+    *_saddle_rows("limp", "50 %", "the 45/50 % rows"),
     Row("sweep", "sweep throughput, 2 workers [basins/min]", _f("basins_per_min_2_workers", "{:.2f}"),
         lambda v: (f"1 worker {float(v['sweep_1_worker_s']):.0f} s vs 2: {float(v['sweep_2_workers_s']):.0f} s "
                    f"({float(v['speedup_2_workers']):.2f}x); Dask {float(v['dask_2_workers_s']):.0f} s, identical "

@@ -21,17 +21,17 @@ def _step(d: np.ndarray) -> np.ndarray:
     return np.array([-MU * x - BETA * x ** 3 + y * y, C * y + x * x])
 
 
-def section_map(d: np.ndarray, steps: int, rtol: float | None = None) -> list[np.ndarray]:
+def section_map(d: np.ndarray, steps: int, rtol: float | None = None, support=None) -> list:
     out = []
     for _ in range(steps):
         d = _step(d)
         if abs(d[0]) > 1.0:
             break                           # "fell"
-        out.append(d)
+        out.append((d, None))
     return out
 
 
-def fate(d: np.ndarray) -> tuple[bool, int]:
+def fate(d: np.ndarray, support=None) -> tuple[bool, int]:
     for k in range(1, 2000):
         d = _step(d)
         if abs(d[0]) > 1.0:
@@ -43,7 +43,7 @@ def fate(d: np.ndarray) -> tuple[bool, int]:
 
 @pytest.fixture(scope="module")
 def region() -> S.SaddleRegion:
-    found = S.saddle_region(section_map, fate, np.array([1.0, 0.0]))
+    found = S.saddle_region(section_map, fate, S.seeds_along_mode(section_map, np.array([1.0, 0.0])))
     assert found is not None
     return found
 
@@ -79,9 +79,51 @@ def test_its_verdicts_are_the_fates(region):
 
 
 def test_no_saddle_where_the_basin_has_no_such_edge():
-    def linear(d, steps, rtol=None):
-        return [d * (-0.8) ** (k + 1) for k in range(steps)]       # a contraction everywhere: no 2-cycle
-    assert S.saddle_region(linear, lambda d: (True, 1), np.array([1.0, 0.0])) is None
+    def linear(d, steps, rtol=None, support=None):
+        return [(d * (-0.8) ** (k + 1), None) for k in range(steps)]   # a contraction everywhere: no 2-cycle
+    seeds = S.seeds_along_mode(linear, np.array([1.0, 0.0]))
+    assert seeds == [] and S.saddle_region(linear, lambda d, s: (True, 1), seeds) is None
+    # nor a trajectory that waits at one
+    assert S.seed_from_crossings(linear(np.array([0.5, 0.1]), 60)) is None
+
+
+def _edge_on_the_x_axis() -> float:
+    lo, hi = 0.0, 0.9
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fate(np.array([mid, 0.0]))[0] else (lo, mid)
+    return lo
+
+
+def test_a_trajectory_waiting_next_to_the_edge_seeds_the_same_two_cycle(region):
+    # from just inside the edge the orbit sits at the 2-cycle for many steps; the crossing closest to repeating
+    # every second step seeds Newton's method, which ends on the 2-cycle found from the flip mode
+    crossings = section_map(np.array([_edge_on_the_x_axis(), 0.0]), 60)
+    seed = S.seed_from_crossings(crossings)
+    assert seed is not None
+    d, label = seed
+    assert label is None and min(np.max(np.abs(d - sp.point)) for sp in region.points) < 0.05
+    from_trajectory = S.saddle_region(section_map, fate, [seed])
+    assert from_trajectory is not None
+    assert from_trajectory.multiplier == pytest.approx(region.multiplier, rel=1e-6)
+    assert {round(float(sp.point[0]), 6) for sp in from_trajectory.points} == \
+        {round(float(sp.point[0]), 6) for sp in region.points}
+
+
+def test_a_point_is_decided_only_at_crossings_with_its_support_label():
+    # the same map, each state labelled by the sign of x (the walker's double-support flag differs so between the
+    # two points of its limping 2-cycle): the 2-cycle's points carry their labels, a verdict needs the label
+    def labelled(d, steps, rtol=None, support=None):
+        return [(image, bool(image[0] > 0.0)) for image, _ in section_map(d, steps)]
+    crossings = labelled(np.array([_edge_on_the_x_axis(), 0.0]), 60)
+    found = S.saddle_region(labelled, fate, [S.seed_from_crossings(crossings)])
+    assert found is not None
+    assert {sp.support for sp in found.points} == {True, False}
+    for sp in found.points:
+        d = sp.point + 0.5 * found.radius * sp.unstable
+        assert found.verdict(d, sp.support) == fate(d)[0]
+        assert found.verdict(d, not sp.support) is None
+    assert found.to_dict()["supports"] == ["False", "True"] or found.to_dict()["supports"] == ["True", "False"]
 
 
 @pytest.fixture(scope="module")
@@ -92,34 +134,60 @@ def cycle_16():
     return P.cycle_at_poi(target, P.point_of_interest(2), *P.gait_state(target, start=base))
 
 
+def _across_the_edge(cycle: P.CycleAtPOI, limits: P.EvaluationLimits, direction: np.ndarray,
+                     fractions: tuple[float, ...]) -> tuple[int, int, int]:
+    """The edge on a ray of offsets from the cycle, bisected with full-length verdicts; then points at
+    ``fractions`` of it judged with ``limits`` and at full length, which must agree: (verdicts from the saddle,
+    steps with ``limits``, steps at full length)."""
+    full = dataclasses.replace(limits, early_decision=False)
+    lo, hi = 0.0, 1.0
+    assert not P.evaluate_offset(cycle, *(hi * direction), full).stable
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if P.evaluate_offset(cycle, *(mid * direction), full).stable else (lo, mid)
+    by_saddle = early_steps = full_steps = 0
+    for f in fractions:
+        r = (lo if f < 1.0 else hi) * f
+        early, reference = (P.evaluate_offset(cycle, *(r * direction), lim) for lim in (limits, full))
+        assert early.stable == reference.stable, (f, early, reference)
+        by_saddle += "period-2 saddle" in early.message
+        early_steps, full_steps = early_steps + early.step, full_steps + reference.step
+    return by_saddle, early_steps, full_steps
+
+
 def test_the_16_percent_edge_is_decided_by_the_saddle_with_the_full_length_verdicts(cycle_16):
     limits = P.EvaluationLimits()
     oracle = P.SectionOracle(cycle_16, limits)
     saddle = cycle_16.saddle
     assert saddle is not None and saddle.multiplier > 1.0 and saddle.branch_steps > 0
-    full = dataclasses.replace(limits, early_decision=False)
-    # the edge on a ray from the cycle (full-length verdicts), then points across it
-    direction = np.array([0.3, 1.0])
-    lo, hi = 0.0, 1.0
-    assert not P.evaluate_offset(cycle_16, *(hi * direction), full).stable
-    for _ in range(14):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if P.evaluate_offset(cycle_16, *(mid * direction), full).stable else (lo, mid)
-    by_saddle = early_steps = full_steps = 0
-    for f in (0.97, 0.99, 0.997, 0.999, 1.001, 1.003, 1.01, 1.03):
-        r = (lo if f < 1.0 else hi) * f
-        early, reference = (P.evaluate_offset(cycle_16, *(r * direction), lim) for lim in (limits, full))
-        assert early.stable == reference.stable, (f, early, reference)
-        by_saddle += "period-2 saddle" in early.message
-        early_steps, full_steps = early_steps + early.step, full_steps + reference.step
+    by_saddle, early_steps, full_steps = _across_the_edge(cycle_16, limits, np.array([0.3, 1.0]),
+                                                          (0.97, 0.99, 0.997, 0.999, 1.001, 1.003, 1.01, 1.03))
     assert by_saddle >= 4 and early_steps < 0.5 * full_steps
     assert oracle.cycle.saddle is saddle
 
 
-def test_no_saddle_search_for_a_short_step_limit_or_a_cycle_without_a_flip(cycle_16):
+def test_no_saddle_for_a_short_step_limit_or_a_basin_whose_falls_do_not_wait(cycle_16):
     assert P.saddle_at_cycle(cycle_16, P.EvaluationLimits(max_steps=40)) is None
     from walker_sim.params import load_params
-    walker = load_params("table5_5")                       # b/l = 35 %: complex slowest multipliers
-    cycle = P.cycle_at_poi(walker, P.point_of_interest(1), *P.gait_state(walker))
+    walker = load_params("table5_5")                       # b/l = 35 %: complex slowest multipliers, and the
+    cycle = P.cycle_at_poi(walker, P.point_of_interest(1), *P.gait_state(walker))   # falls come within 2-3 steps
     cycle.contraction = P.contraction_region(cycle)
     assert P.saddle_at_cycle(cycle) is None
+
+
+def test_the_50_percent_edge_is_decided_by_the_limping_saddle_with_the_full_length_verdicts():
+    # b/l = 50 %, POI 3: the cycle's slowest mode is not a flip (0.47); trajectories next to the edge wait at a
+    # period-2 limping gait ~1.1 from the cycle whose two crossings have different double-support flags
+    from walker_sim.params import load_params
+    base = load_params("table5_5")
+    target = base.replace(com_distance=0.2032)
+    cycle = P.cycle_at_poi(target, P.point_of_interest(3), *P.gait_state(target, start=base))
+    limits = P.EvaluationLimits()
+    P.SectionOracle(cycle, limits)
+    saddle = cycle.saddle
+    assert saddle is not None and saddle.multiplier > 1.0
+    assert {sp.support for sp in saddle.points} == {True, False}
+    assert min(np.linalg.norm(sp.point) for sp in saddle.points) > 0.5
+    by_saddle, early_steps, full_steps = _across_the_edge(cycle, limits, np.array([0.2, 1.0]),
+                                                          (0.99, 0.997, 0.999, 0.9997, 1.0003, 1.001, 1.003, 1.01))
+    assert by_saddle >= 4 and early_steps < 0.7 * full_steps

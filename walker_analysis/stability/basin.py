@@ -254,6 +254,20 @@ def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) 
     return (o1 * o2 < 0) and (o3 * o4 < 0)
 
 
+def _crosses_path(a: np.ndarray, b: np.ndarray, path: np.ndarray) -> bool:
+    """Whether segment ab properly crosses any segment of the polyline ``path`` ((n, 2)): :func:`_segments_cross`
+    on all of them at once (the same arithmetic; a trace of 5000 points checked each step in a Python loop
+    spent ~10 ms a step on it)."""
+    if len(path) < 2:
+        return False
+    c, d = path[:-1], path[1:]
+
+    def orient(p, q, r):
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    return bool(np.any((o1 * o2 < 0) & (o3 * o4 < 0)))
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -567,7 +581,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
             result.closed = True
             break
         # backtracking protocol: the new segment crosses the path traced so far
-        crosses = any(_segments_cross(p, new, points[i], points[i + 1]) for i in range(len(points) - 2))
+        crosses = _crosses_path(p, new, np.asarray(points[:-1]))
         step_key = (float(p[0]), float(p[1]), float(new[0]), float(new[1]))
         repeated = crosses and settings.break_backtrack_loops and step_key in crossed
         result.loop_breaks += repeated

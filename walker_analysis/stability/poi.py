@@ -33,7 +33,7 @@ from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 from walker_sim.simulation import Simulator
 
-from .saddle import TIGHT_RTOL, SaddleRegion, central_jacobian, saddle_region
+from .saddle import TIGHT_RTOL, SaddleRegion, central_jacobian, saddle_region, seed_from_crossings, seeds_along_mode
 
 #: the four events of a step: (quantity, leg role, crossing direction)
 EVENTS = {1: ("velocity", "swing", +1), 2: ("angle", "swing", +1), 3: ("angle", "stance", -1),
@@ -374,13 +374,14 @@ def _state_from_role(cycle: CycleAtPOI, deviation: np.ndarray) -> np.ndarray:
     return q
 
 
-def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int,
-                        limits: EvaluationLimits) -> list[np.ndarray]:
-    """Role-state deviations from the cycle at the first ``steps`` section crossings from ``start`` (x = 0),
-    integrated as the evaluation is (``limits.rtol``, compiled crossings)."""
-    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
-                    rtol=limits.rtol)
-    out: list[np.ndarray] = []
+def _section_crossings(cycle: CycleAtPOI, start: np.ndarray, steps: int, limits: EvaluationLimits,
+                       double_support: bool | None = None) -> list[tuple[np.ndarray, bool]]:
+    """(role-state deviation from the cycle, double-support flag) at the first ``steps`` section crossings from
+    ``start`` (x = 0, the cycle's stance leg, ``double_support`` or the cycle's flag), integrated as the
+    evaluation is (``limits.rtol``, compiled crossings)."""
+    flag = cycle.double_support if double_support is None else bool(double_support)
+    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, flag), rtol=limits.rtol)
+    out: list[tuple[np.ndarray, bool]] = []
     t_end = (steps + 2) * cycle.step_period
     while len(out) < steps:
         row = sim.next_section_crossing(cycle.poi.event, t_end)
@@ -388,8 +389,14 @@ def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int,
             break
         if row[_T] < 0.5 * cycle.step_period:          # a crossing at the start itself is not a step
             continue
-        out.append(section_deviation(cycle, row, int(row[_STANCE])))
+        out.append((section_deviation(cycle, row, int(row[_STANCE])), bool(row[_DOUBLE] > 0.5)))
     return out
+
+
+def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int,
+                        limits: EvaluationLimits) -> list[np.ndarray]:
+    """Role-state deviations from the cycle at the first ``steps`` section crossings from ``start``."""
+    return [d for d, _ in _section_crossings(cycle, start, steps, limits)]
 
 
 def _slow_basis(mu: np.ndarray, modes: np.ndarray, cut: float) -> np.ndarray:
@@ -435,8 +442,8 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     section_map = _free_section_map(cycle, free, limits)
 
     def one_step(d: np.ndarray) -> np.ndarray | None:
-        image = section_map(d, 1, min(limits.rtol, TIGHT_RTOL))
-        return image[0] if image else None
+        image = section_map(d, 1, min(limits.rtol, TIGHT_RTOL), cycle.double_support)
+        return image[0][0] if image else None
 
     jac = central_jacobian(one_step, np.zeros(len(free)), fd_step)
     if jac is None:
@@ -505,36 +512,70 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
 FLIP_MULTIPLIER = -0.6
 
 
+#: the edge on the first search ray is bisected to this relative bracket before its trajectory is looked at
+#: for a 2-cycle it waits at (the waiting lasts ~log(1/distance to the edge) / log(lambda_u) steps)
+EDGE_BRACKET = 1e-7
+WAIT_STEPS = 60
+
+
 def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimits()) -> SaddleRegion | None:
-    """The period-2 saddle next to the basin's edge (:mod:`walker_analysis.stability.saddle`) where the cycle's
-    slowest mode is a flip (a real multiplier <= FLIP_MULTIPLIER) and a saddle with one branch to the gait and
-    one to a fall is found on it; else None. Needs the contraction region (its modes and free coordinates)."""
+    """The period-2 saddle next to the basin's edge (:mod:`walker_analysis.stability.saddle`), with one branch
+    to the gait and one to a fall; else None. Needs the contraction region (its modes and free coordinates).
+
+    First guesses: where the cycle's slowest mode is a flip (a real multiplier <= FLIP_MULTIPLIER), on that
+    mode; then (and where it is not a flip) from the trajectory just inside the edge on the tracer's first ray
+    (+ the leg's angular velocity), bisected to EDGE_BRACKET: the crossing at which it comes closest to
+    repeating every second step (:func:`walker_analysis.stability.saddle.seed_from_crossings`)."""
     region = cycle.contraction
     if region is None or limits.max_steps < 100:
         return None                   # the verdict is "the gait eventually": not for a short step limit
-    j = int(np.argmax(np.abs(region.multipliers)))
-    mu = region.multipliers[j]
-    if abs(mu.imag) > 1e-9 or not mu.real <= FLIP_MULTIPLIER:
-        return None
     free = region.free
-    modes = np.linalg.inv(region.inverse_modes)
-    mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
     plain = dataclasses.replace(limits, early_decision=True)
+    section_map = _free_section_map(cycle, free, plain)
 
-    def fate(d: np.ndarray) -> tuple[bool, int]:
-        out = evaluate_state(cycle, _state_from_role(cycle, _role_from_free(free, d)), plain)
+    def fate(d: np.ndarray, double_support: bool) -> tuple[bool, int]:
+        out = evaluate_state(cycle, _state_from_role(cycle, _role_from_free(free, d)), plain, double_support)
         return out.stable, out.step
 
-    return saddle_region(_free_section_map(cycle, free, plain), fate, mode)
+    j = int(np.argmax(np.abs(region.multipliers)))
+    mu = region.multipliers[j]
+    if abs(mu.imag) <= 1e-9 and mu.real <= FLIP_MULTIPLIER:
+        modes = np.linalg.inv(region.inverse_modes)
+        mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
+        found = saddle_region(section_map, fate, seeds_along_mode(section_map, mode, cycle.double_support))
+        if found is not None:
+            return found
+    waiting = _waiting_seed(cycle, plain)
+    return None if waiting is None else saddle_region(section_map, fate, [(waiting[0][list(free)], waiting[1])])
+
+
+def _waiting_seed(cycle: CycleAtPOI, limits: EvaluationLimits) -> tuple[np.ndarray, bool] | None:
+    """(role-state deviation, flag) where the trajectory just inside the edge on the +velocity ray comes
+    closest to a 2-cycle; None when the ray has no edge within 64 rad/s or the trajectory does not wait."""
+    def stable(v: float) -> bool:
+        return evaluate_offset(cycle, 0.0, v, limits).stable
+
+    lo, hi = 0.0, 1e-2
+    while stable(hi):
+        lo, hi = hi, 2.0 * hi
+        if hi > 64.0:
+            return None
+    while hi - lo > EDGE_BRACKET * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.0, lo)
+    return seed_from_crossings(_section_crossings(cycle, start, WAIT_STEPS, limits))
 
 
 def _free_section_map(cycle: CycleAtPOI, free: tuple[int, ...], limits: EvaluationLimits):
     """The step map on the section's free coordinates (:data:`walker_analysis.stability.saddle.SectionMap`):
-    (d, steps, rtol or None for ``limits.rtol``) -> the deviations at the next ``steps`` crossings."""
-    def section_map(d: np.ndarray, steps: int, rtol: float | None) -> list[np.ndarray]:
+    (d, steps, rtol or None for ``limits.rtol``, double-support flag of d) -> [(deviation, flag)] at the next
+    ``steps`` crossings."""
+    def section_map(d: np.ndarray, steps: int, rtol: float | None,
+                    double_support: bool) -> list[tuple[np.ndarray, bool]]:
         lim = limits if rtol is None else dataclasses.replace(limits, rtol=rtol)
         start = _state_from_role(cycle, _role_from_free(free, d))
-        return [dev[list(free)] for dev in _section_deviations(cycle, start, steps, lim)]
+        return [(dev[list(free)], flag) for dev, flag in _section_crossings(cycle, start, steps, lim, double_support)]
     return section_map
 
 
@@ -571,12 +612,13 @@ def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray
     saddle = cycle.saddle if region is not None else None
     if saddle is not None:
         d = deviation[list(region.free)]
-        side = saddle.verdict(d)
+        flag = bool(row[_DOUBLE] > 0.5)
+        side = saddle.verdict(d, flag)
         if side is False:
             return Outcome("fell", steps, distance, "cannot recover: beyond the period-2 saddle's stable manifold "
                                                     f"(the basin's edge) at step {steps}"), distance
         if side is True:
-            more = saddle.steps_to_leave(d) + saddle.branch_steps
+            more = saddle.steps_to_leave(d, flag) + saddle.branch_steps
             if steps + more <= limits.max_steps and (row[_T] + more * cycle.step_period) < limits.sim_time:
                 return Outcome("stable", steps, distance, "on the gait's side of the period-2 saddle's stable "
                                                           f"manifold at step {steps}"), distance
@@ -614,12 +656,14 @@ def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: flo
     return evaluate_state(cycle, start, limits)
 
 
-def evaluate_state(cycle: CycleAtPOI, start: np.ndarray, limits: EvaluationLimits = EvaluationLimits()) -> Outcome:
-    """Simulate from ``start`` (a state on the POI's section, with the cycle's support) and judge it there."""
+def evaluate_state(cycle: CycleAtPOI, start: np.ndarray, limits: EvaluationLimits = EvaluationLimits(),
+                   double_support: bool | None = None) -> Outcome:
+    """Simulate from ``start`` (a state on the POI's section, with the cycle's stance leg and ``double_support``
+    or the cycle's flag) and judge it there."""
     wall0 = time.perf_counter()
+    flag = cycle.double_support if double_support is None else bool(double_support)
     try:
-        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
-                        rtol=limits.rtol)
+        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, flag), rtol=limits.rtol)
     except ValueError as exc:
         return Outcome("fell", 0, math.nan, f"bad initial state: {exc}")
     if limits.method == "sampled":

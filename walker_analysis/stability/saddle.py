@@ -21,22 +21,33 @@ with a safety factor over the worst probe it got wrong). Integration noise moves
 the verdict two orders of magnitude above it (a state closer to the edge goes on until |c_u| has grown by
 lambda_u per two steps).
 
-Pure numerics: the walker enters only through the step map and the fate it is given (``SectionMap``, ``Fate``).
+Two ways to the 2-cycle's first guess (issue 14, seventh round): on the cycle's flip mode (b/l = 16 %), or from
+a trajectory that waits next to the edge, |d_k - d_(k-2)| small while |d_k - d_(k-1)| is not (b/l = 45-50 %:
+a limping gait about 1.08 from the cycle, where the cycle's slowest mode is not a flip). A state carries its
+support label (the walker's: the double-support flag at the crossing), since the map from a section state
+depends on it and the limping orbit's two points have different ones; a point's verdict applies only at a
+crossing with its label.
+
+Pure numerics: the walker enters only through the step map and the fate it is given (``SectionMap``, ``Fate``);
+the support label is opaque here.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Hashable, Sequence
 
 import numpy as np
 
-#: d (the free section coordinates, a deviation from the cycle), steps, rtol (None: the evaluation's) -> the
-#: deviations at the next ``steps`` crossings (fewer when the walker fell or stopped crossing)
-SectionMap = Callable[[np.ndarray, int, "float | None"], list]
-#: d -> (stable, steps to the verdict), judged as the evaluation judges it (the early decisions included)
-Fate = Callable[[np.ndarray], "tuple[bool, int]"]
+#: (d (the free section coordinates, a deviation from the cycle), steps, rtol (None: the evaluation's), support
+#: label of d) -> [(deviation, support label)] at the next ``steps`` crossings (fewer when the walker fell or
+#: stopped crossing)
+SectionMap = Callable[[np.ndarray, int, "float | None", Hashable], list]
+#: (d, support label) -> (stable, steps to the verdict), judged as the evaluation judges it (early decisions included)
+Fate = Callable[[np.ndarray, Hashable], "tuple[bool, int]"]
+#: a state on the section: (d, its support label)
+Seed = tuple
 
 
 @dataclass(frozen=True)
@@ -47,6 +58,7 @@ class SaddlePoint:
     unstable: np.ndarray           # v_u, unit eigenvector of DF^2(P) for lambda_u
     left: np.ndarray               # w_u, the left eigenvector with w_u . v_u = 1 (c_u = w_u . e)
     stable_sign: float             # sign of c_u on the side whose states go to the gait
+    support: Hashable = None       # the support label of P (a crossing with another label is not near P)
 
     def coordinates(self, d: np.ndarray) -> tuple[float, float, float]:
         """(|e|_2, c_u, |c_s|_2) of d: e = d - P = c_u v_u + e_s, e_s in DF^2's stable subspace."""
@@ -68,29 +80,37 @@ class SaddleRegion:
     probes: int                    # probe states followed to their end
     wrong: int                     # probes inside radius the criterion got wrong (all with |c_u| < cone |c_s|)
 
-    def verdict(self, d: np.ndarray) -> bool | None:
-        """True: goes to the gait; False: falls; None: not decided here. ``d``: free-coordinate deviation."""
+    def verdict(self, d: np.ndarray, support: Hashable = None) -> bool | None:
+        """True: goes to the gait; False: falls; None: not decided here. ``d``: free-coordinate deviation,
+        ``support``: its support label."""
         for sp in self.points:
+            if sp.support != support:
+                continue
             size, cu, cs = sp.coordinates(d)
             if size <= self.radius and abs(cu) >= self.floor and abs(cu) >= self.cone * cs:
                 return (cu * sp.stable_sign) > 0.0
         return None
 
-    def steps_to_leave(self, d: np.ndarray) -> int:
+    def steps_to_leave(self, d: np.ndarray, support: Hashable = None) -> int:
         """An upper bound on the steps from ``d`` until it has left the radius along its branch (2 per lambda_u)."""
-        cu = max(self.floor, min(abs(sp.coordinates(d)[1]) for sp in self.points))
+        cu = max([self.floor] + [min(abs(sp.coordinates(d)[1]) for sp in self.points if sp.support == support)])
         return 2 * int(math.ceil(math.log(max(1.0, self.radius / cu)) / math.log(self.multiplier))) + 2
 
     def to_dict(self) -> dict[str, Any]:
-        return {"multiplier": float(self.multiplier), "radius": float(self.radius), "cone": float(self.cone),
-                "floor": float(self.floor),
-                "branch_steps": self.branch_steps, "probes": self.probes, "wrong": self.wrong,
-                "distance_from_cycle": [float(np.linalg.norm(sp.point)) for sp in self.points]}
+        out = {"multiplier": float(self.multiplier), "radius": float(self.radius), "cone": float(self.cone),
+               "floor": float(self.floor),
+               "branch_steps": self.branch_steps, "probes": self.probes, "wrong": self.wrong,
+               "distance_from_cycle": [float(np.linalg.norm(sp.point)) for sp in self.points]}
+        if any(sp.support != self.points[0].support for sp in self.points):
+            out["supports"] = [str(sp.support) for sp in self.points]
+        return out
 
 
-def _two_steps(section_map: SectionMap, d: np.ndarray, rtol: float | None) -> np.ndarray | None:
-    out = section_map(d, 2, rtol)
-    return out[1] if len(out) == 2 else None
+def _two_steps(section_map: SectionMap, d: np.ndarray, rtol: float | None, support: Hashable) -> np.ndarray | None:
+    """F^2(d), or None when the walker fell, stopped crossing or came back with another support label (F^2
+    is then another branch of the map)."""
+    out = section_map(d, 2, rtol, support)
+    return out[1][0] if len(out) == 2 and out[1][1] == support else None
 
 
 #: the Newton iteration's integration tolerance and difference step: central differences of 1e-5 need
@@ -114,18 +134,21 @@ def central_jacobian(func: Callable[[np.ndarray], "np.ndarray | None"], x: np.nd
     return np.array(columns).T
 
 
-def _jacobian(section_map: SectionMap, d: np.ndarray, fd_step: float, rtol: float) -> np.ndarray | None:
+def _jacobian(section_map: SectionMap, d: np.ndarray, fd_step: float, rtol: float,
+              support: Hashable) -> np.ndarray | None:
     """DF^2(d)."""
-    return central_jacobian(lambda x: _two_steps(section_map, x, rtol), d, fd_step)
+    return central_jacobian(lambda x: _two_steps(section_map, x, rtol, support), d, fd_step)
 
 
-def find_two_cycle(section_map: SectionMap, seed: np.ndarray, *, rtol: float = TIGHT_RTOL, fd_step: float = FD_STEP,
-                   iterations: int = 8, tolerance: float = 1e-8) -> tuple[np.ndarray, np.ndarray] | None:
-    """Newton's method on F^2(d) - d from ``seed``: (P, DF^2(P)), or None when it does not converge."""
+def find_two_cycle(section_map: SectionMap, seed: np.ndarray, support: Hashable = None, *, rtol: float = TIGHT_RTOL,
+                   fd_step: float = FD_STEP, iterations: int = 8,
+                   tolerance: float = 1e-8) -> tuple[np.ndarray, np.ndarray] | None:
+    """Newton's method on F^2(d) - d from ``seed`` (support label ``support``): (P, DF^2(P)), or None when it
+    does not converge."""
     d = np.array(seed, dtype=float)
     for _ in range(iterations):
-        image = _two_steps(section_map, d, rtol)
-        jac = _jacobian(section_map, d, fd_step, rtol)
+        image = _two_steps(section_map, d, rtol, support)
+        jac = _jacobian(section_map, d, fd_step, rtol, support)
         if image is None or jac is None:
             return None
         residual = image - d
@@ -154,8 +177,8 @@ def _unstable_mode(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | No
     return v, w, float(mu[u].real)
 
 
-def seeds_along_mode(section_map: SectionMap, mode: np.ndarray,
-                     sizes: Sequence[float] = tuple(np.geomspace(5e-3, 0.5, 28))) -> list[np.ndarray]:
+def seeds_along_mode(section_map: SectionMap, mode: np.ndarray, support: Hashable = None,
+                     sizes: Sequence[float] = tuple(np.geomspace(5e-3, 0.5, 28))) -> list[Seed]:
     """First guesses of the 2-cycle on the flip mode, one per side: the smallest size s at which the 2-step map
     no longer shrinks s v (|F^2(s v)| >= s; mu^2 < 1 near the cycle), linearly interpolated. Near the 2-cycle
     the map's image has left the mode's line (the section's nonlinearity), so the norm is compared, not the
@@ -165,57 +188,75 @@ def seeds_along_mode(section_map: SectionMap, mode: np.ndarray,
         previous = None
         for s in sizes:
             d = sign * s * mode
-            image = _two_steps(section_map, d, None)
+            image = _two_steps(section_map, d, None, support)
             if image is None:
                 break
             ratio = float(np.linalg.norm(image)) / s
             if ratio >= 1.0:
                 if previous is None:
-                    seeds.append(d)
+                    seeds.append((d, support))
                 else:
                     s0, r0 = previous
-                    seeds.append(sign * (s0 + (1.0 - r0) * (s - s0) / (ratio - r0)) * mode)
+                    seeds.append((sign * (s0 + (1.0 - r0) * (s - s0) / (ratio - r0)) * mode, support))
                 break
             previous = (s, ratio)
     return seeds
 
 
-def saddle_region(section_map: SectionMap, fate: Fate, mode: np.ndarray, *,
+def seed_from_crossings(crossings: Sequence[Seed], *, separation: float = 100.0,
+                        closest: float = 0.05) -> Seed | None:
+    """A first guess of a period-2 orbit from the crossings [(d, support label)] of a trajectory that waits
+    next to it: the crossing k with the smallest |d_k - d_(k-2)|_inf among those with the support label of
+    k - 2, at most ``closest`` and below |d_k - d_(k-1)|_inf / ``separation`` (two distinct points, not the
+    cycle itself); None when the trajectory does not wait at a 2-cycle."""
+    best, best_gap = None, math.inf
+    for k in range(2, len(crossings)):
+        (d, label), (d1, _), (d2, label2) = crossings[k], crossings[k - 1], crossings[k - 2]
+        if label != label2:
+            continue
+        gap = float(np.max(np.abs(d - d2)))
+        if gap < best_gap and gap <= closest and gap * separation <= float(np.max(np.abs(d - d1))):
+            best, best_gap = (np.array(d, dtype=float), label), gap
+    return best
+
+
+def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
                   branch_size: float = 1e-3, radii: Sequence[float] = tuple(np.geomspace(2e-3, 4e-2, 6)),
                   directions: int = 16, safety: float = 2.0, max_cone: float = 4.0, floor: float = 1e-4,
                   seed: int = 20261217) -> SaddleRegion | None:
-    """Find the period-2 saddle on the flip mode (``mode``: the cycle's eigenvector of the real negative
-    multiplier, unit length), its two branches' fates and the measured margin; None where there is no such
-    saddle or its branches do not split into the gait and a fall."""
+    """Find the period-2 saddle from the first of ``seeds`` [(d, support label)] (:func:`seeds_along_mode`,
+    :func:`seed_from_crossings`) that Newton's method takes to a 2-cycle, its two branches' fates and the
+    measured margin; None where there is no such saddle or its branches do not split into the gait and a fall."""
     found = None
-    for guess in seeds_along_mode(section_map, mode):
-        found = find_two_cycle(section_map, guess)
+    for guess, support in seeds:
+        found = find_two_cycle(section_map, guess, support)
         if found is not None:
             break
     if found is None:
         return None
     p0, jac0 = found
-    image = section_map(p0, 1, TIGHT_RTOL)
+    s0 = support
+    image = section_map(p0, 1, TIGHT_RTOL, s0)
     if len(image) != 1:
         return None
-    p1 = image[0]
-    jac1 = _jacobian(section_map, p1, FD_STEP, TIGHT_RTOL)
+    p1, s1 = image[0]
+    jac1 = _jacobian(section_map, p1, FD_STEP, TIGHT_RTOL, s1)
     if jac1 is None:
         return None
     points = []
     lam = math.inf
     branch_steps = 0
-    for p, jac in ((p0, jac0), (p1, jac1)):
+    for p, jac, label in ((p0, jac0, s0), (p1, jac1, s1)):
         mode_u = _unstable_mode(jac)
         if mode_u is None:
             return None
         v, w, lam_p = mode_u
         lam = min(lam, lam_p)
-        plus, minus = fate(p + branch_size * v), fate(p - branch_size * v)
+        plus, minus = fate(p + branch_size * v, label), fate(p - branch_size * v, label)
         if plus[0] == minus[0]:
             return None               # both branches to the gait or both falling: not the basin's edge
         branch_steps = max(branch_steps, plus[1] if plus[0] else minus[1])
-        points.append(SaddlePoint(p, v, w, 1.0 if plus[0] else -1.0))
+        points.append(SaddlePoint(p, v, w, 1.0 if plus[0] else -1.0, label))
     # the measured margin: probes at each radius in directions spread over the section
     rng = np.random.default_rng(seed)
     records = []                      # (|e|, |c_u| / |c_s|, |c_u|, predicted right)
@@ -225,7 +266,7 @@ def saddle_region(section_map: SectionMap, fate: Fate, mode: np.ndarray, *,
                 e = rng.standard_normal(len(sp.point))
                 d = sp.point + e * (r / float(np.linalg.norm(e)))
                 size, cu, cs = sp.coordinates(d)
-                stable, _ = fate(d)
+                stable, _ = fate(d, sp.support)
                 records.append((size, abs(cu) / max(cs, 1e-300), abs(cu), stable == ((cu * sp.stable_sign) > 0.0)))
     radius, cone, wrong = 0.0, 1.0, 0
     for r in radii:
