@@ -90,6 +90,29 @@ def uniform_points(edge: B.EdgeResult, rng: np.random.Generator, n: int) -> np.n
     return lo + (hi - lo) * rng.random((n, 2))
 
 
+def judge_tracer_sample(cycle: P.CycleAtPOI, oracle: P.SectionOracle, edge: B.EdgeResult, rng: np.random.Generator,
+                        n: int, baseline: P.EvaluationLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Up to ``n`` of the points the trace evaluated, drawn without replacement, judged again with ``baseline``:
+    (the points, the trace's verdicts on them, the baseline's verdicts, its wall times [ms])."""
+    points, verdict = tracer_points(edge)
+    pick = rng.choice(len(points), min(n, len(points)), replace=False)
+    ref, ref_ms = judge(cycle, oracle.centre, points[pick], baseline)
+    return points[pick], verdict[pick], ref, ref_ms
+
+
+def check_uniform(cycle: P.CycleAtPOI, centre: np.ndarray, edge: B.EdgeResult, rng: np.random.Generator, n: int,
+                  limits: P.EvaluationLimits, baseline: P.EvaluationLimits, cell: float,
+                  label: str) -> tuple[float, np.ndarray]:
+    """``n`` points uniform over the edge's box judged with ``limits`` and ``baseline``: (agreement, the
+    disagreements' distances from the edge in cells), reported under ``label``."""
+    grid_points = uniform_points(edge, rng, n)
+    grid_ref, _ = judge(cycle, centre, grid_points, baseline)
+    grid_new, _ = judge(cycle, centre, grid_points, limits)
+    grid_cells = disagreement_cells(edge, grid_points, grid_new, grid_ref, cell)
+    return report(f"(d) default oracle vs {label}, {n} points uniform over the bounding box "
+                  f"({100 * np.mean(grid_ref):.1f} % stable)", grid_new, grid_ref, grid_cells), grid_cells
+
+
 def disagreement_cells(edge: B.EdgeResult, points: np.ndarray, a: np.ndarray, b: np.ndarray,
                        cell: float) -> np.ndarray:
     """Distances from the traced edge, in cells, of the points where verdicts a and b differ."""
@@ -144,29 +167,22 @@ def main() -> int:
 
     c = oracle.centre
     cell = args.resolution * args.arm_radius
-    points, verdict = tracer_points(edge)
     rng = np.random.default_rng(args.seed)
-    pick = rng.choice(len(points), min(args.points, len(points)), replace=False)
-    ref, ref_ms = judge(cycle, c, points[pick], P.REFERENCE_LIMITS)
-    print(f"(b) same-run baseline, the reference evaluation on {len(pick)} of those points: per evaluation median "
+    picked, verdict, ref, ref_ms = judge_tracer_sample(cycle, oracle, edge, rng, args.points, P.REFERENCE_LIMITS)
+    print(f"(b) same-run baseline, the reference evaluation on {len(picked)} of those points: per evaluation median "
           f"{np.median(ref_ms):.2f} ms, mean {np.mean(ref_ms):.2f} ms (default oracle on all: median "
           f"{np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms)", flush=True)
-    cells = disagreement_cells(edge, points[pick], verdict[pick], ref, cell)
-    agreement = report("(b) default oracle vs the reference, the tracer's points", verdict[pick], ref, cells)
+    cells = disagreement_cells(edge, picked, verdict, ref, cell)
+    agreement = report("(b) default oracle vs the reference, the tracer's points", verdict, ref, cells)
 
-    sub = pick[:min(args.converged, len(pick))]
-    conv, _ = judge(cycle, c, points[sub], dataclasses.replace(P.REFERENCE_LIMITS, rtol=1e-8))
-    conv_cells = disagreement_cells(edge, points[sub], conv, ref[:len(sub)], cell)
-    converged = report("(c) the reference at rtol 1e-8 vs at 1e-6, the same points", conv, ref[:len(sub)], conv_cells)
-    oracle_conv = disagreement_cells(edge, points[sub], verdict[sub], conv, cell)
-    report("(c) default oracle vs the reference at rtol 1e-8", verdict[sub], conv, oracle_conv)
+    sub = min(args.converged, len(picked))
+    conv, _ = judge(cycle, c, picked[:sub], dataclasses.replace(P.REFERENCE_LIMITS, rtol=1e-8))
+    conv_cells = disagreement_cells(edge, picked[:sub], conv, ref[:sub], cell)
+    converged = report("(c) the reference at rtol 1e-8 vs at 1e-6, the same points", conv, ref[:sub], conv_cells)
+    oracle_conv = disagreement_cells(edge, picked[:sub], verdict[:sub], conv, cell)
+    report("(c) default oracle vs the reference at rtol 1e-8", verdict[:sub], conv, oracle_conv)
 
-    grid_points = uniform_points(edge, rng, args.grid)
-    grid_ref, _ = judge(cycle, c, grid_points, P.REFERENCE_LIMITS)
-    grid_new, _ = judge(cycle, c, grid_points, limits)
-    grid_cells = disagreement_cells(edge, grid_points, grid_new, grid_ref, cell)
-    grid = report(f"(d) default oracle vs the reference, {args.grid} points uniform over the bounding box "
-                  f"({100 * np.mean(grid_ref):.1f} % stable)", grid_new, grid_ref, grid_cells)
+    grid, grid_cells = check_uniform(cycle, c, edge, rng, args.grid, limits, P.REFERENCE_LIMITS, cell, "the reference")
     print(f"load average {os.getloadavg()[0]:.1f}")
     print(f"evaluation_median_ms={np.median(early_ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
           f"evaluation_mean_ms={np.mean(early_ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} "

@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from bench_evaluation import disagreement_cells, judge, report, trace, tracer_points, uniform_points  # noqa: E402
+from bench_evaluation import check_uniform, disagreement_cells, judge_tracer_sample, report, trace  # noqa: E402
 
 from walker_analysis.stability import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
@@ -71,21 +71,14 @@ def main() -> int:
           f" rad^2/s; outcomes {dict(oracle.outcomes)}", flush=True)
     c = oracle.centre
     cell = args.resolution * args.arm_radius
-    points, verdict = tracer_points(edge)
     rng = np.random.default_rng(args.seed)
-    pick = rng.choice(len(points), min(args.points, len(points)), replace=False)
-    ref, ref_ms = judge(cycle, c, points[pick], full)
-    print(f"(c) same-run baseline, full length on {len(pick)} of those points: per evaluation median "
+    picked, verdict, ref, ref_ms = judge_tracer_sample(cycle, oracle, edge, rng, args.points, full)
+    print(f"(c) same-run baseline, full length on {len(picked)} of those points: per evaluation median "
           f"{np.median(ref_ms):.2f} ms, mean {np.mean(ref_ms):.2f} ms (default oracle: median {np.median(ms):.2f} ms, "
           f"mean {np.mean(ms):.2f} ms)", flush=True)
-    cells = disagreement_cells(edge, points[pick], verdict[pick], ref, cell)
-    agreement = report("(c) default oracle vs full length, the tracer's points", verdict[pick], ref, cells)
-    grid_points = uniform_points(edge, rng, args.grid)
-    grid_ref, _ = judge(cycle, c, grid_points, full)
-    grid_new, _ = judge(cycle, c, grid_points, limits)
-    grid_cells = disagreement_cells(edge, grid_points, grid_new, grid_ref, cell)
-    grid = report(f"(d) default oracle vs full length, {args.grid} points uniform over the bounding box "
-                  f"({100 * np.mean(grid_ref):.1f} % stable)", grid_new, grid_ref, grid_cells)
+    cells = disagreement_cells(edge, picked, verdict, ref, cell)
+    agreement = report("(c) default oracle vs full length, the tracer's points", verdict, ref, cells)
+    grid, _ = check_uniform(cycle, c, edge, rng, args.grid, limits, full, cell, "full length")
     print(f"load average {os.getloadavg()[0]:.1f}")
     print(f"saddle_median_ms={np.median(ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
           f"saddle_mean_ms={np.mean(ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} evaluations={edge.evaluations} "

@@ -248,15 +248,12 @@ class _CountingOracle:
 
 def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
     """Proper intersection of segments ab and cd (shared end points do not count)."""
-    def orient(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
-    return (o1 * o2 < 0) and (o3 * o4 < 0)
+    return _crosses_path(a, b, np.array([c, d], dtype=float))
 
 
 def _crosses_path(a: np.ndarray, b: np.ndarray, path: np.ndarray) -> bool:
-    """Whether segment ab properly crosses any segment of the polyline ``path`` ((n, 2)): :func:`_segments_cross`
-    on all of them at once (the same arithmetic; at 5000 points the Python loop took 27 ms a step, this 1.3 ms)."""
+    """Whether segment ab properly crosses any segment of the polyline ``path`` ((n, 2); shared end points do not
+    count), all segments at once (at 5000 points a Python loop over them took 27 ms a step, this 1.3 ms)."""
     if len(path) < 2:
         return False
     c, d = path[:-1], path[1:]

@@ -219,7 +219,7 @@ def cycle_at_poi(params: WalkerParams, poi: PointOfInterest, gait_state: np.ndar
     state = last.row[1:11].copy()
     state[0] = 0.0
     period = float(np.mean(np.diff([c.time for c in crossings])))
-    return CycleAtPOI(params, poi, state, last.stance, bool(last.row[_DOUBLE] > 0.5), section, period, drift)
+    return CycleAtPOI(params, poi, state, last.stance, _flag(last.row), section, period, drift)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -374,13 +374,23 @@ def _state_from_role(cycle: CycleAtPOI, deviation: np.ndarray) -> np.ndarray:
     return q
 
 
+def _flag(row: np.ndarray) -> bool:
+    """The support state machine's double-support flag of a SAMPLE_COLUMNS row."""
+    return bool(row[_DOUBLE] > 0.5)
+
+
+def _support(cycle: CycleAtPOI, double_support: bool | None) -> tuple[int, bool]:
+    """The initial support of a start on the cycle's section: its stance leg, ``double_support`` or its flag."""
+    return cycle.stance, cycle.double_support if double_support is None else bool(double_support)
+
+
 def _section_crossings(cycle: CycleAtPOI, start: np.ndarray, steps: int, limits: EvaluationLimits,
                        double_support: bool | None = None) -> list[tuple[np.ndarray, bool]]:
     """(role-state deviation from the cycle, double-support flag) at the first ``steps`` section crossings from
     ``start`` (x = 0, the cycle's stance leg, ``double_support`` or the cycle's flag), integrated as the
     evaluation is (``limits.rtol``, compiled crossings)."""
-    flag = cycle.double_support if double_support is None else bool(double_support)
-    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, flag), rtol=limits.rtol)
+    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=_support(cycle, double_support),
+                    rtol=limits.rtol)
     out: list[tuple[np.ndarray, bool]] = []
     t_end = (steps + 2) * cycle.step_period
     while len(out) < steps:
@@ -389,7 +399,7 @@ def _section_crossings(cycle: CycleAtPOI, start: np.ndarray, steps: int, limits:
             break
         if row[_T] < 0.5 * cycle.step_period:          # a crossing at the start itself is not a step
             continue
-        out.append((section_deviation(cycle, row, int(row[_STANCE])), bool(row[_DOUBLE] > 0.5)))
+        out.append((section_deviation(cycle, row, int(row[_STANCE])), _flag(row)))
     return out
 
 
@@ -512,9 +522,10 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
 FLIP_MULTIPLIER = -0.6
 
 
-#: the edge on the first search ray is bisected to this relative bracket before its trajectory is looked at
-#: for a 2-cycle it waits at (the waiting lasts ~log(1/distance to the edge) / log(lambda_u) steps)
-EDGE_BRACKET = 1e-7
+#: the edge on the first search ray is bisected to this half-bracket [rad/s] (Algorithm 1) before its
+#: trajectory is looked at for a 2-cycle it waits at (the waiting lasts ~log(1/distance to the edge) /
+#: log(lambda_u) steps)
+EDGE_BRACKET = 1e-8
 WAIT_STEPS = 60
 
 
@@ -524,7 +535,7 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
 
     First guesses: where the cycle's slowest mode is a flip (a real multiplier <= FLIP_MULTIPLIER), on that
     mode; then (and where it is not a flip) from the trajectory just inside the edge on the tracer's first ray
-    (+ the leg's angular velocity), bisected to EDGE_BRACKET: the crossing at which it comes closest to
+    (+ the leg's angular velocity), located by Algorithm 1 to EDGE_BRACKET: the crossing at which it comes closest to
     repeating every second step (:func:`walker_analysis.stability.saddle.seed_from_crossings`)."""
     region = cycle.contraction
     if region is None or limits.max_steps < 100:
@@ -552,18 +563,12 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
 def _waiting_seed(cycle: CycleAtPOI, limits: EvaluationLimits) -> tuple[np.ndarray, bool] | None:
     """(role-state deviation, flag) where the trajectory just inside the edge on the +velocity ray comes
     closest to a 2-cycle; None when the ray has no edge within 64 rad/s or the trajectory does not wait."""
-    def stable(v: float) -> bool:
-        return evaluate_offset(cycle, 0.0, v, limits).stable
-
-    lo, hi = 0.0, 1e-2
-    while stable(hi):
-        lo, hi = hi, 2.0 * hi
-        if hi > 64.0:
-            return None
-    while hi - lo > EDGE_BRACKET * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
-    start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.0, lo)
+    from .basin import binary_edge_search
+    bracket = binary_edge_search(lambda v: evaluate_offset(cycle, 0.0, v, limits).stable, 1e-2, EDGE_BRACKET,
+                                 max_step=64.0)
+    if bracket is None:
+        return None
+    start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.0, bracket.stable)
     return seed_from_crossings(_section_crossings(cycle, start, WAIT_STEPS, limits))
 
 
@@ -612,7 +617,7 @@ def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray
     saddle = cycle.saddle if region is not None else None
     if saddle is not None:
         d = deviation[list(region.free)]
-        flag = bool(row[_DOUBLE] > 0.5)
+        flag = _flag(row)
         side = saddle.verdict(d, flag)
         if side is False:
             return Outcome("fell", steps, distance, "cannot recover: beyond the period-2 saddle's stable manifold "
@@ -661,9 +666,9 @@ def evaluate_state(cycle: CycleAtPOI, start: np.ndarray, limits: EvaluationLimit
     """Simulate from ``start`` (a state on the POI's section, with the cycle's stance leg and ``double_support``
     or the cycle's flag) and judge it there."""
     wall0 = time.perf_counter()
-    flag = cycle.double_support if double_support is None else bool(double_support)
     try:
-        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, flag), rtol=limits.rtol)
+        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=_support(cycle, double_support),
+                        rtol=limits.rtol)
     except ValueError as exc:
         return Outcome("fell", 0, math.nan, f"bad initial state: {exc}")
     if limits.method == "sampled":

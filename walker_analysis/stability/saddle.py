@@ -47,7 +47,7 @@ SectionMap = Callable[[np.ndarray, int, "float | None", Hashable], list]
 #: (d, support label) -> (stable, steps to the verdict), judged as the evaluation judges it (early decisions included)
 Fate = Callable[[np.ndarray, Hashable], "tuple[bool, int]"]
 #: a state on the section: (d, its support label)
-Seed = tuple
+Seed = tuple[np.ndarray, Hashable]
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ class SaddleRegion:
 
     def steps_to_leave(self, d: np.ndarray, support: Hashable = None) -> int:
         """An upper bound on the steps from ``d`` until it has left the radius along its branch (2 per lambda_u)."""
-        cu = max([self.floor] + [min(abs(sp.coordinates(d)[1]) for sp in self.points if sp.support == support)])
+        cu = max(self.floor, min(abs(sp.coordinates(d)[1]) for sp in self.points if sp.support == support))
         return 2 * int(math.ceil(math.log(max(1.0, self.radius / cu)) / math.log(self.multiplier))) + 2
 
     def to_dict(self) -> dict[str, Any]:
