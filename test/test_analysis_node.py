@@ -38,7 +38,10 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
     try:
         collector.spin_until(lambda: any(m.event == "finished" for m in collector.messages("events")), 40.0,
                              sim, "the trial to finish")
+        # the analysis node may still be working through its backlog (a fresh-clone CI run on a slow VM had 15
+        # of 17 steps 1.5 s after the trial's end): wait until it has published nothing new for 2 s
         collector.spin_for(1.5, analysis)
+        collector.spin_until_quiet("steps", 2.0, 15.0, analysis)
         steps, truth = collector.messages("steps"), collector.messages("truth")
         assert len(truth) >= 15
         true_times = [_seconds(s.heel_strike_time) for s in truth]
