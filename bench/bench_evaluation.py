@@ -4,6 +4,8 @@ On the figure 5.8 case (POI 1, b/l = 0.35, Table 5.5, resolution 1e-4, arm 0.15)
 
 (a) the basin traced with the default oracle (crossings in the compiled loop, early decision): wall time,
     evaluations (next to the thesis's 8043), median / mean wall time per evaluation;
+(a') where the region's modal norm has scaled modes (issue 14, eighth round), the same trace with the region in
+    the plain modal norm (the seventh round's oracle), its wall time and per-evaluation cost;
 (b) the same-run baseline: ``--points`` (default 2000) of the points (a) evaluated, drawn at random, judged again
     by the reference evaluation (``poi.REFERENCE_LIMITS``: full length, crossings from samples, rtol 1e-6 -- the
     verdict of docs/results/figure_5_8.md and of every store before issue 14): its median / mean wall time, and
@@ -19,6 +21,7 @@ On the figure 5.8 case (POI 1, b/l = 0.35, Table 5.5, resolution 1e-4, arm 0.15)
 
 ``--quick``: resolution 1e-2, 300 / 200 / 300 points (about a minute). Ends with one line:
 evaluation_median_ms=<a> full_median_ms=<b> evaluation_mean_ms, full_mean_ms, basin_wall_s=<c> evaluations=<n>
+plain_median_ms, plain_basin_wall_s (nan where (a') did not run)
 agreement=<f> max_disagreement_cells=<d> converged_agreement, grid_agreement, grid_max_disagreement_cells.
 """
 
@@ -165,6 +168,17 @@ def main() -> int:
           f"evaluation median {np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms; area {edge.area():.4f}, "
           f"|dtheta| < pi/2: {edge.area(0.5 * math.pi):.4f} rad^2/s; outcomes {dict(oracle.outcomes)}", flush=True)
 
+    plain_ms, plain_wall = np.full(1, math.nan), math.nan
+    if region is not None and region.mode_weights is not None and np.any(region.mode_weights != 1.0):
+        # the same-run baseline of the eighth round's scaled modal norm: the region in the plain modal norm
+        kept = cycle.contraction
+        cycle.contraction = P.contraction_region(cycle, limits, mode_scales=(1.0,))
+        plain, plain_wall, plain_ms = trace(P.SectionOracle(cycle, limits), args.resolution, args.arm_radius)
+        print(f"(a') the same basin, the region in the plain modal norm (radius {cycle.contraction.radius:.4f}): "
+              f"{plain.evaluations} evaluations, {plain_wall:.1f} s, per evaluation median {np.median(plain_ms):.2f} "
+              f"ms, mean {np.mean(plain_ms):.2f} ms; area {plain.area():.4f}", flush=True)
+        cycle.contraction = kept
+
     c = oracle.centre
     cell = args.resolution * args.arm_radius
     rng = np.random.default_rng(args.seed)
@@ -186,7 +200,8 @@ def main() -> int:
     print(f"load average {os.getloadavg()[0]:.1f}")
     print(f"evaluation_median_ms={np.median(early_ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
           f"evaluation_mean_ms={np.mean(early_ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} "
-          f"evaluations={edge.evaluations} agreement={agreement:.5f} "
+          f"evaluations={edge.evaluations} plain_median_ms={np.median(plain_ms):.3f} plain_basin_wall_s={plain_wall:.2f} "
+          f"agreement={agreement:.5f} "
           f"max_disagreement_cells={cells.max() if len(cells) else 0.0:.3f} converged_agreement={converged:.5f} "
           f"grid_agreement={grid:.5f} grid_max_disagreement_cells={grid_cells.max() if len(grid_cells) else 0.0:.3f}")
     return 0

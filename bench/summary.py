@@ -14,6 +14,7 @@ minutes instead of about half an hour. ``--log DIR`` keeps every bench's full ou
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import subprocess
@@ -85,7 +86,9 @@ ROWS = (
                    if "full_mean_ms" in v else f"{v.get('evaluations', '—')} evaluations (thesis 8043)"),
         "<= 20 s at 1e-4, <= 8043 evaluations"),
     Row("evaluation", "per-evaluation cost, median [ms]", _f("evaluation_median_ms", "{:.2f}", " ms"),
-        _f("full_median_ms", "{:.2f}", " ms (full length)"), "<= 3 ms, same verdicts"),
+        lambda v: (f"{float(v['full_median_ms']):.2f} ms (full length)" if "full_median_ms" in v else "—")
+        + (f"; {float(v['plain_median_ms']):.2f} ms (plain modal norm)"
+           if math.isfinite(float(v.get("plain_median_ms", "nan"))) else ""), "<= 3 ms, same verdicts"),
     Row("evaluation", "verdicts = reference, the tracer's points", _f("agreement", "{:.4f}"),
         lambda v: (f"farthest {float(v['max_disagreement_cells']):.2f} cells; reference at rtol 1e-8 vs 1e-6: "
                    f"{float(v['converged_agreement']):.4f}") if "converged_agreement" in v else "—",

@@ -157,6 +157,46 @@ def test_no_falling_trajectory_enters_the_contraction_region(cycle):
     assert fell >= 8
 
 
+def test_the_scaled_modal_norm_holds_more_of_the_slow_subspace(cycle):
+    # issue 14, eighth round: the scale of each mode's coordinate is free; the region's norm scales the
+    # non-dominant slow mode (Table 5.5's cycle: a complex dominant pair |mu| 0.43 and a real mode 0.32)
+    region = cycle.contraction or P.contraction_region(cycle)
+    plain = P.contraction_region(cycle, mode_scales=(1.0,))
+    mu = np.abs(region.multipliers)
+    slow, dominant = mu >= 0.05, mu >= 0.999 * mu.max()
+    weights = region.mode_weights
+    assert np.all(weights[dominant | ~slow] == 1.0) and np.all(weights[slow & ~dominant] < 1.0)
+    assert np.all(plain.mode_weights == 1.0) and plain.also is None
+    # used together with the plain region, which is the one measured without the scaling, unchanged
+    assert region.also is not None and region.also.radius == plain.radius
+    assert np.array_equal(region.also.inverse_modes, plain.inverse_modes)
+    # the dominant modes are not scaled, so the slow-mode bound of "not converged" is the plain one's
+    assert region.dominant == plain.dominant and region.dominant_bound == pytest.approx(plain.dominant_bound)
+
+    def volume(r: P.ContractionRegion) -> float:
+        return r.radius ** int(np.sum(slow)) / float(np.prod(r.mode_weights[slow]))
+
+    assert volume(region) > 2.0 * volume(plain)
+    # states on the scaled region's edge in the slow subspace (95 % of its radius), where it reaches beyond the
+    # plain region: the full-length evaluation finds every one stable
+    scaled_modes = np.linalg.inv(region.inverse_modes)          # V W^-1: unit scaled coordinates
+    j_real = int(np.nonzero(slow & ~dominant)[0][0])
+    j_pair = int(np.nonzero(dominant & (region.multipliers.imag > 0))[0][0])
+    beyond = 0
+    for angle in np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False):
+        for tilt in (0.0, 0.5, 1.0):
+            along_real = math.cos(0.5 * math.pi * tilt) * (1.0 if angle < np.pi else -1.0)
+            along_pair = 0.5 * math.sin(0.5 * math.pi * tilt) * np.exp(1j * angle)      # and its conjugate
+            d_free = np.real(scaled_modes[:, j_real] * along_real + 2.0 * scaled_modes[:, j_pair] * along_pair)
+            d = P._role_from_free(region.free, d_free)
+            d *= 0.95 * region.radius / region.modal_norm(d)
+            beyond += plain.modal_norm(d) > plain.radius
+            assert region.steps_to_tolerance(d, 1e-3) <= 200           # inside the union: a bound
+            out = P.evaluate_state(cycle, P._state_from_role(cycle, d), P.EvaluationLimits(early_decision=False))
+            assert out.stable, (angle, tilt, out)
+    assert beyond >= 8
+
+
 def _diagonal_region(rho: float = 0.9, remainder: float = 0.0) -> P.ContractionRegion:
     # a linear map with modes e1 (mu = rho, the dominant one) and e2..e8 (mu = 0.1): V = I, |d|_V = |d|_2
     mu = np.array([rho] + [0.1] * 7, dtype=complex)

@@ -285,8 +285,9 @@ class ContractionRegion:
     """A neighbourhood of the cycle's section state in which the step map contracts (a measured margin).
 
     J: the one-step Poincare map's Jacobian on the section (d: the 8 free role-state deviations; the event's own
-    quantity is 0 there), J = V diag(mu) V^-1; the modal norm |d|_V = |V^-1 d|_2, in which the linear map
-    contracts by exactly rho = max |mu| per step, and |d|_inf <= |V|_2 |d|_V. The full map is F(d) = J d + R(d);
+    quantity is 0 there), J = V diag(mu) V^-1; the modal norm |d|_V = |W V^-1 d|_2 (W: a positive diagonal
+    scale of the modes' coordinates, ``mode_weights``; 1 for the dominant modes), in which the linear map
+    contracts by exactly rho = max |mu| per step whatever W, and |d|_inf <= |V W^-1|_2 |d|_V. The full map is F(d) = J d + R(d);
     R is measured, not bounded analytically: over consecutive section states (d_k, d_k+1) of probe trajectories
     (:func:`contraction_region`), with the largest measured ratio q(e) = max |d_k+1|_V / |d_k|_V over
     floor <= |d_k|_V <= e (floor: 10x inside the tolerance, where the ratio is the crossings' noise),
@@ -305,8 +306,8 @@ class ContractionRegion:
     """
 
     free: tuple[int, ...]                  # role-state indices on the section (all but the event's quantity)
-    inverse_modes: np.ndarray              # V^-1, (8, 8) complex
-    mode_norm: float                       # |V|_2
+    inverse_modes: np.ndarray              # W V^-1, (8, 8) complex
+    mode_norm: float                       # |V W^-1|_2
     multipliers: np.ndarray                # eigenvalues of J (complex)
     levels: np.ndarray                     # e_j: sampled |d_k|_V, increasing, up to radius
     rates: np.ndarray                      # rate(e_j), nondecreasing, < 1
@@ -314,6 +315,9 @@ class ContractionRegion:
     dominant: tuple[int, ...] = ()         # the modes with |mu| = rho
     dominant_bound: float = math.inf       # |V^-1 [dominant rows]| as a map from the inf-norm to the 2-norm
     remainders: np.ndarray = field(default_factory=lambda: np.zeros(0))   # rem(e_j), nondecreasing
+    mode_weights: np.ndarray | None = None   # the modes' coordinate scales W, folded into inverse_modes (W V^-1)
+    modes: np.ndarray | None = None          # V = inv(V^-1), unscaled (the saddle's flip seed)
+    also: ContractionRegion | None = None    # the plain modal norm's region, used as well (a union of the two)
 
     @property
     def radius(self) -> float:
@@ -331,7 +335,12 @@ class ContractionRegion:
         return float(self.rates[j]), j
 
     def steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int = 1000) -> int:
-        """Steps after which |d|_inf <= tolerance is guaranteed by the measured rates; > limit outside the region."""
+        """Steps after which |d|_inf <= tolerance is guaranteed by the measured rates; > limit outside the region
+        (and outside ``also``, whose bound holds as well: a state inside either stays inside it)."""
+        own = self._steps_to_tolerance(deviation, tolerance, limit)
+        return own if self.also is None else min(own, self.also.steps_to_tolerance(deviation, tolerance, limit))
+
+    def _steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int) -> int:
         e = self.modal_norm(deviation)
         if not e <= self.radius:
             return limit + 1
@@ -344,7 +353,10 @@ class ContractionRegion:
         return n
 
     def cannot_converge(self, deviation: np.ndarray, tolerance: float, steps: int) -> bool:
-        """True when |d|_inf > tolerance is guaranteed at each of the next ``steps`` crossings (inside the region)."""
+        """True when |d|_inf > tolerance is guaranteed at each of the next ``steps`` crossings (inside the region,
+        or inside ``also``)."""
+        if self.also is not None and self.also.cannot_converge(deviation, tolerance, steps):
+            return True
         e = self.modal_norm(deviation)
         if not (e <= self.radius and len(self.dominant) and len(self.remainders) == len(self.levels)):
             return False
@@ -362,7 +374,9 @@ class ContractionRegion:
     def to_dict(self) -> dict[str, Any]:
         return {"max_multiplier": self.rho, "radius": self.radius,
                 "rate_at_radius": float(self.rates[-1]) if len(self.rates) else math.nan,
-                "mode_norm": self.mode_norm, "samples": self.samples}
+                "mode_norm": self.mode_norm, "samples": self.samples,
+                "mode_scale": float(np.min(self.mode_weights)) if self.mode_weights is not None else 1.0,
+                **({"plain_radius": self.also.radius} if self.also is not None else {})}
 
 
 def _state_from_role(cycle: CycleAtPOI, deviation: np.ndarray) -> np.ndarray:
@@ -422,10 +436,16 @@ def _slow_basis(mu: np.ndarray, modes: np.ndarray, cut: float) -> np.ndarray:
     return np.array(cols).T if cols else np.zeros((len(mu), 0))
 
 
+#: scales tried for the non-dominant slow modes' coordinates in the modal norm (1: the plain modal norm)
+MODE_SCALES = (1.0, 0.5, 0.3, 0.2)
+
+
 def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimits(), *,
                        fd_step: float = 1e-5, calibration: int = 16, directions: int = 48,
                        radii: tuple[float, ...] = tuple(np.geomspace(1e-3, 0.3, 10)), slow_cut: float = 0.05,
-                       safety: float = 1.25, margin: float = 0.01) -> ContractionRegion | None:
+                       safety: float = 1.25, margin: float = 0.01,
+                       mode_scales: tuple[float, ...] = MODE_SCALES,
+                       shell_directions: int = 96) -> ContractionRegion | None:
     """The cycle's contraction region (see :class:`ContractionRegion`), or None where none is established.
 
     J by central differences of the one-step map (16 one-step simulations at rtol <= 1e-9). The rates come from
@@ -442,6 +462,16 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     below the smallest radius from which anything was seen to fail (the measured margin). None when the gait
     is not the same on both legs (a period-2 gait: the one-step map is not the return map), the cycle is not
     stable (rho >= 1), or nothing inside the region was measured.
+
+    The scale of each mode's coordinate is free (V's columns are eigenvectors of any length): the linear part
+    contracts by exactly rho in every scaling, the measured nonlinear excess does not. Issue 14, eighth round:
+    the non-dominant slow modes' coordinates are also tried scaled by each of ``mode_scales`` (figure 5.8: the
+    real mode mu = 0.32 carries most of an edge trajectory's deviation, and dies faster than the dominant pair).
+    The scale whose region, from the first probes, holds the largest slow-subspace volume (radius^n over the
+    scales' product), where that is more than the plain norm's, is probed again on the shell of its radius, in
+    ``shell_directions`` directions uniform in its own norm (:func:`_probe_shell`: it also caps the radius at
+    the last one every direction passed). The region from all probes, measured in that norm, is then used
+    together with the plain one (``also``): a state inside either is decided by that one's bound.
     """
     states = list(cycle.section_states.values())
     if len(states) == 2 and np.max(np.abs(states[0] - states[1])) > 1e-5:
@@ -463,28 +493,20 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     if not rho < 1.0 or np.linalg.cond(modes) > 1e8:
         return None
     inverse = np.linalg.inv(modes)
-
-    def modal(d: np.ndarray) -> float:
-        return float(np.linalg.norm(inverse @ d[list(free)]))
-
-    floor = 0.1 * limits.tolerance / float(np.linalg.norm(modes, 2))
     dominant = tuple(int(j) for j in np.nonzero(np.abs(mu) >= rho * (1.0 - 1e-6))[0])
-    mu_d = mu[list(dominant)]
-    pairs: list[tuple[float, float, float]] = []          # (|d_k|_V, ratio, dominant-mode remainder)
+    slow = np.abs(mu) >= slow_cut
+    scaled = slow & (np.abs(mu) < rho * (1.0 - 1e-6))          # the non-dominant slow modes
+    sequences: list[tuple[np.ndarray, bool]] = []              # modal coordinates z_0..z_n, and "ended early"
 
-    def measure(start: np.ndarray, steps: int, first: np.ndarray | None = None) -> None:
+    def measure(start: np.ndarray, steps: int, first: np.ndarray | None = None) -> tuple[np.ndarray, bool] | None:
         devs = _section_deviations(cycle, start, steps, limits)
         if first is not None:
             devs = [first] + devs
             steps += 1
-        zs = [inverse @ d[list(free)] for d in devs]
-        for za, zb in zip(zs[:-1], zs[1:]):
-            a = float(np.linalg.norm(za))
-            if a >= floor:
-                pairs.append((a, float(np.linalg.norm(zb)) / a,
-                              float(np.linalg.norm(zb[list(dominant)] - mu_d * za[list(dominant)]))))
-        if len(devs) < steps and devs:
-            pairs.append((float(np.linalg.norm(zs[-1])), math.inf, math.inf))   # fell or stopped crossing
+        if not devs:
+            return None
+        sequences.append((np.array([inverse @ d[list(free)] for d in devs]), len(devs) < steps))
+        return sequences[-1]
 
     basis = _slow_basis(mu, modes, slow_cut)
     if basis.shape[1]:
@@ -493,7 +515,7 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
         units /= np.linalg.norm(units, axis=1)[:, None]
         for u in units:
             d_free = basis @ u
-            d_free = d_free / modal(_role_from_free(free, d_free))
+            d_free = d_free / float(np.linalg.norm(inverse @ d_free))
             for e in radii:
                 d0 = _role_from_free(free, e * d_free)
                 measure(_state_from_role(cycle, d0), 2, d0)
@@ -502,6 +524,94 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
         phi = 2.0 * math.pi * k * 0.618034
         measure(perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi,
                                 size * 0.3 * math.cos(phi), size * 3.0 * math.sin(phi)), 12)
+    if not sequences:
+        return None
+
+    def region(weights: np.ndarray, cap: float = math.inf) -> ContractionRegion | None:
+        return _region_from(sequences, free, inverse, modes, mu, weights, dominant, limits.tolerance, safety, margin,
+                            cap)
+
+    def volume(r: ContractionRegion | None, weights: np.ndarray) -> float:
+        return 0.0 if r is None else r.radius ** int(np.sum(slow)) / float(np.prod(weights[slow]))
+
+    plain = np.ones(len(mu))
+    best = region(plain)
+    if np.any(scaled) and len(mode_scales) > 1:
+        trials = [np.where(scaled, s, 1.0) for s in mode_scales if s != 1.0]
+        weights = max(trials, key=lambda w: volume(region(w), w))
+        candidate = region(weights)
+        if candidate is not None and volume(candidate, weights) > volume(best, plain):
+            cap = _probe_shell(cycle, free, inverse, modes, mu, slow, weights, candidate.radius, measure,
+                               rho + (1.0 - margin - rho) / safety, shell_directions)
+            again = region(weights, cap)
+            if again is not None:
+                best = dataclasses.replace(again, also=best)
+    return best
+
+
+#: the shell of a scaled region's candidate radius R probed in every direction: these fractions of R
+SHELL_FRACTIONS = (0.6, 0.8, 0.9, 1.0, 1.1)
+
+
+def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], inverse: np.ndarray, modes: np.ndarray, mu: np.ndarray,
+                 slow: np.ndarray, weights: np.ndarray, candidate: float, measure, ratio_limit: float,
+                 directions: int) -> float:
+    """The scaled region's cap: ``directions`` directions uniform over the unit sphere of the slow modes' scaled
+    coordinates (|W z|_2 = 1, real states), each probed outwards at SHELL_FRACTIONS x ``candidate`` (two steps
+    each, as the first probes) until a probe falls, stops crossing, or has a step ratio >= ``ratio_limit``
+    (the ratio at which the rate reaches 1). The cap is the smallest last radius passed (infinity if every
+    direction passed every radius): between two probed radii of a direction nothing is known, so the region
+    may not reach past the last one that passed."""
+    rng = np.random.default_rng(20261218)
+    slow_index = [int(j) for j in np.nonzero(slow)[0]]
+    pairs = {j: int(np.argmin(np.abs(mu - np.conj(mu[j])) + (np.arange(len(mu)) == j))) for j in slow_index
+             if mu[j].imag > 1e-12}
+    units = []
+    for _ in range(directions):
+        z = np.zeros(len(mu), dtype=complex)
+        for j in slow_index:
+            if j in pairs:
+                z[j] = complex(*rng.standard_normal(2)) / math.sqrt(2.0)
+                z[pairs[j]] = np.conj(z[j])
+            elif abs(mu[j].imag) <= 1e-12:
+                z[j] = rng.standard_normal()
+        z /= float(np.linalg.norm(weights * z))
+        units.append(np.real(modes @ z))                  # |W V^-1 d| = 1
+    # outwards one radius at a time over all directions: the first radius at which any direction fails ends
+    # it (the same cap as each direction's own last pass, with fewer probes)
+    cap = 0.0
+    for fraction in SHELL_FRACTIONS:
+        for unit in units:
+            d0 = _role_from_free(free, fraction * candidate * unit)
+            seq = measure(_state_from_role(cycle, d0), 2, d0)
+            if seq is None or seq[1]:
+                return cap
+            norms = np.linalg.norm(seq[0] * weights[None, :], axis=1)
+            if np.any(norms[1:] >= ratio_limit * norms[:-1]):
+                return cap
+        cap = fraction * candidate
+    return math.inf
+
+
+def _region_from(sequences: list[tuple[np.ndarray, bool]], free: tuple[int, ...], inverse: np.ndarray,
+                 modes: np.ndarray, mu: np.ndarray, weights: np.ndarray, dominant: tuple[int, ...],
+                 tolerance: float, safety: float, margin: float, cap: float = math.inf) -> ContractionRegion | None:
+    """The region measured in the modal norm with coordinates scaled by ``weights`` (|d| = |W V^-1 d|_2):
+    the consecutive pairs of every probe sequence, a fall or stop as rate infinity at its last level; no level
+    above ``cap``."""
+    rho = float(np.max(np.abs(mu)))
+    mode_norm = float(np.linalg.norm(modes / weights[None, :], 2))        # |V W^-1|_2
+    floor = 0.1 * tolerance / mode_norm
+    mu_d = mu[list(dominant)]
+    pairs: list[tuple[float, float, float]] = []          # (|d_k|, ratio, dominant-mode remainder)
+    for zs, ended in sequences:
+        norms = np.linalg.norm(zs * weights[None, :], axis=1)
+        for k in range(len(zs) - 1):
+            if norms[k] >= floor:
+                pairs.append((float(norms[k]), float(norms[k + 1] / norms[k]),
+                              float(np.linalg.norm(zs[k + 1][list(dominant)] - mu_d * zs[k][list(dominant)]))))
+        if ended:
+            pairs.append((float(norms[-1]), math.inf, math.inf))      # fell or stopped crossing
     if not pairs:
         return None
     pairs.sort()
@@ -510,12 +620,13 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     rates = rho + safety * np.maximum(excess, 0.0) + margin
     remainders = safety * np.maximum.accumulate(np.array([m for _, _, m in pairs]))
     inside = int(np.searchsorted(rates, 1.0))          # rates nondecreasing: the first >= 1 ends the region
+    inside = min(inside, int(np.searchsorted(levels, cap, side="right")))
     if inside == 0:
         return None
-    rows = np.abs(inverse[list(dominant)])
-    return ContractionRegion(free, inverse, float(np.linalg.norm(modes, 2)), mu, levels[:inside], rates[:inside],
+    rows = np.abs(inverse[list(dominant)])              # the dominant modes keep scale 1
+    return ContractionRegion(free, weights[:, None] * inverse, mode_norm, mu, levels[:inside], rates[:inside],
                              len(pairs), dominant, float(np.sqrt(np.sum(np.sum(rows, axis=1) ** 2))),
-                             remainders[:inside])
+                             remainders[:inside], weights, np.linalg.inv(inverse))
 
 
 #: a real multiplier below this (a flip mode this slow) may have the basin bounded by a period-2 saddle
@@ -551,7 +662,7 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
     j = int(np.argmax(np.abs(region.multipliers)))
     mu = region.multipliers[j]
     if abs(mu.imag) <= 1e-9 and mu.real <= FLIP_MULTIPLIER:
-        modes = np.linalg.inv(region.inverse_modes)
+        modes = region.modes if region.modes is not None else np.linalg.inv(region.inverse_modes)
         mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
         found = saddle_region(section_map, fate, seeds_along_mode(section_map, mode, cycle.double_support))
         if found is not None:
