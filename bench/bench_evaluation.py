@@ -169,10 +169,10 @@ def main() -> int:
           f"|dtheta| < pi/2: {edge.area(0.5 * math.pi):.4f} rad^2/s; outcomes {dict(oracle.outcomes)}", flush=True)
 
     plain_ms, plain_wall = np.full(1, math.nan), math.nan
-    if region is not None and region.mode_weights is not None and np.any(region.mode_weights != 1.0):
-        # the same-run baseline of the eighth round's scaled modal norm: the region in the plain modal norm
+    if region is not None and region.also is not None:
+        # the same-run baseline of the eighth round's scaled modal norm: its plain modal norm's region alone
         kept = cycle.contraction
-        cycle.contraction = P.contraction_region(cycle, limits, mode_scales=(1.0,))
+        cycle.contraction = region.also
         plain, plain_wall, plain_ms = trace(P.SectionOracle(cycle, limits), args.resolution, args.arm_radius)
         print(f"(a') the same basin, the region in the plain modal norm (radius {cycle.contraction.radius:.4f}): "
               f"{plain.evaluations} evaluations, {plain_wall:.1f} s, per evaluation median {np.median(plain_ms):.2f} "

@@ -25,7 +25,7 @@ import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -316,7 +316,6 @@ class ContractionRegion:
     dominant_bound: float = math.inf       # |V^-1 [dominant rows]| as a map from the inf-norm to the 2-norm
     remainders: np.ndarray = field(default_factory=lambda: np.zeros(0))   # rem(e_j), nondecreasing
     mode_weights: np.ndarray | None = None   # the modes' coordinate scales W, folded into inverse_modes (W V^-1)
-    modes: np.ndarray | None = None          # V = inv(V^-1), unscaled (the saddle's flip seed)
     also: ContractionRegion | None = None    # the plain modal norm's region, used as well (a union of the two)
 
     @property
@@ -536,12 +535,12 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
 
     plain = np.ones(len(mu))
     best = region(plain)
-    if np.any(scaled) and len(mode_scales) > 1:
-        trials = [np.where(scaled, s, 1.0) for s in mode_scales if s != 1.0]
-        weights = max(trials, key=lambda w: volume(region(w), w))
-        candidate = region(weights)
+    scalings = [np.where(scaled, s, 1.0) for s in mode_scales if s != 1.0] if np.any(scaled) else []
+    trials = [(w, region(w)) for w in scalings]
+    if trials:
+        weights, candidate = max(trials, key=lambda t: volume(t[1], t[0]))
         if candidate is not None and volume(candidate, weights) > volume(best, plain):
-            cap = _probe_shell(cycle, free, inverse, modes, mu, slow, weights, candidate.radius, measure,
+            cap = _probe_shell(cycle, free, modes, mu, slow, weights, candidate.radius, measure,
                                rho + (1.0 - margin - rho) / safety, shell_directions)
             again = region(weights, cap)
             if again is not None:
@@ -553,9 +552,10 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
 SHELL_FRACTIONS = (0.6, 0.8, 0.9, 1.0, 1.1)
 
 
-def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], inverse: np.ndarray, modes: np.ndarray, mu: np.ndarray,
-                 slow: np.ndarray, weights: np.ndarray, candidate: float, measure, ratio_limit: float,
-                 directions: int) -> float:
+def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], modes: np.ndarray, mu: np.ndarray, slow: np.ndarray,
+                 weights: np.ndarray, candidate: float,
+                 measure: Callable[[np.ndarray, int, np.ndarray], tuple[np.ndarray, bool] | None],
+                 ratio_limit: float, directions: int) -> float:
     """The scaled region's cap: ``directions`` directions uniform over the unit sphere of the slow modes' scaled
     coordinates (|W z|_2 = 1, real states), each probed outwards at SHELL_FRACTIONS x ``candidate`` (two steps
     each, as the first probes) until a probe falls, stops crossing, or has a step ratio >= ``ratio_limit``
@@ -626,7 +626,7 @@ def _region_from(sequences: list[tuple[np.ndarray, bool]], free: tuple[int, ...]
     rows = np.abs(inverse[list(dominant)])              # the dominant modes keep scale 1
     return ContractionRegion(free, weights[:, None] * inverse, mode_norm, mu, levels[:inside], rates[:inside],
                              len(pairs), dominant, float(np.sqrt(np.sum(np.sum(rows, axis=1) ** 2))),
-                             remainders[:inside], weights, np.linalg.inv(inverse))
+                             remainders[:inside], weights)
 
 
 #: a real multiplier below this (a flip mode this slow) may have the basin bounded by a period-2 saddle
@@ -662,7 +662,8 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
     j = int(np.argmax(np.abs(region.multipliers)))
     mu = region.multipliers[j]
     if abs(mu.imag) <= 1e-9 and mu.real <= FLIP_MULTIPLIER:
-        modes = region.modes if region.modes is not None else np.linalg.inv(region.inverse_modes)
+        unscaled = region.also if region.also is not None else region   # V^-1 as before the scaling
+        modes = np.linalg.inv(unscaled.inverse_modes)
         mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
         found = saddle_region(section_map, fate, seeds_along_mode(section_map, mode, cycle.double_support))
         if found is not None:
