@@ -259,18 +259,6 @@ class TopicCollector:
                                                                 process.describe()))
             self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
 
-    def spin_until_quiet(self, key, quiet, timeout, process=None):
-        """Spin until nothing has arrived under ``key`` for ``quiet`` s (a node done with its backlog), at most
-        ``timeout`` s; returns whether it went quiet."""
-        start = time.monotonic()
-        deadline = start + timeout
-        while time.monotonic() < deadline:
-            arrivals = self.arrivals(key)
-            if time.monotonic() - (arrivals[-1] if arrivals else start) >= quiet:
-                return True
-            self.spin_for(0.05, process)
-        return False
-
     def wait_future(self, future, timeout, process=None, what='a response'):
         self.spin_until(future.done, timeout, process, what)
         return future.result()

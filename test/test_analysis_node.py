@@ -20,7 +20,23 @@ def _seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def _gait_health(collector):
+    """The analysis node's latest gait status as a dict (empty before the first)."""
+    statuses = [st for m in collector.messages("diag") for st in m.status if st.name == "walker_analysis: gait"]
+    if not statuses:
+        return {}
+    return {"message": statuses[-1].message, **{kv.key: kv.value for kv in statuses[-1].values}}
+
+
+def _analysed_to(collector):
+    """Sample time (s) up to which the analysis node has analysed the accelerometer stream (-inf: not yet)."""
+    value = _gait_health(collector).get("last_sample_stamp_s", "never")
+    return float("-inf") if value == "never" else float(value)
+
+
 def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name):
+    """Every step of a live trial, over DDS, against the simulator's ground truth, with the node stalled for 2 s
+    in the middle: nothing lost, nothing invented."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from walker_msgs.msg import GaitStep, GaitSummary, TrialEvent
@@ -36,13 +52,27 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
     # the sim waits for the analysis node's subscriptions: it must see the trial from its first sample
     sim = ros_node(SIM + ["--ros-args", "-p", "duration:=9.0", "-p", "wait_for_subscribers:=1"], name="sim")
     try:
+        # the node stalls for 2 s mid-trial (CPU starvation, a debugger): DDS keeps the samples (the sensor
+        # writers 5 s, the node's queue 10 s) and the node catches up; before, a 0.5 s stall lost a step
+        collector.spin_until(lambda: collector.count("steps") >= 3, 40.0, analysis, "the first steps")
+        os.kill(analysis.proc.pid, signal.SIGSTOP)
+        try:
+            collector.spin_for(2.0, sim)
+        finally:
+            os.kill(analysis.proc.pid, signal.SIGCONT)
         collector.spin_until(lambda: any(m.event == "finished" for m in collector.messages("events")), 40.0,
                              sim, "the trial to finish")
-        # the analysis node may still be working through its backlog (a fresh-clone CI run on a slow VM had 15
-        # of 17 steps 1.5 s after the trial's end): wait until it has published nothing new for 2 s
-        collector.spin_for(1.5, analysis)
-        collector.spin_until_quiet("steps", 2.0, 15.0, analysis)
+        finished = _seconds(next(m for m in collector.messages("events") if m.event == "finished").header.stamp)
+        # the analysis node may still be working through its backlog on a loaded machine (CI runs had 15 and 12
+        # of 17 steps 1.5-4 s after the trial's end): wait until its diagnostics say it has analysed the trial's
+        # samples to the end, then for the last step to arrive
+        collector.spin_until(lambda: _analysed_to(collector) >= finished - 0.01, 60.0, analysis,
+                             "the analysis node to reach the trial's end")
+        collector.spin_for(1.0, analysis)
+        health = _gait_health(collector)
         steps, truth = collector.messages("steps"), collector.messages("truth")
+        # no sample may be lost on the way (DDS keeps 5 s for the node); the diagnostics count each pause
+        assert health["breaks: gap"] == "0", health
         assert len(truth) >= 15
         true_times = [_seconds(s.heel_strike_time) for s in truth]
         # DDS discovery may hide the first samples from the analysis node (the sim waits for its subscription,
@@ -50,7 +80,7 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
         # missed or extra (the offline tests check the whole 100-step trial with the same code)
         assert steps and _seconds(steps[0].heel_strike_time) < true_times[3] + 0.01
         later = [t for t in true_times if t >= _seconds(steps[0].heel_strike_time) - 0.01]
-        assert len(later) - 1 <= len(steps) <= len(later)
+        assert len(later) - 1 <= len(steps) <= len(later), health
         for s in steps:
             t = _seconds(s.heel_strike_time)
             k = min(range(len(truth)), key=lambda i: abs(true_times[i] - t))
@@ -194,11 +224,21 @@ def test_node_callbacks_and_analyze_arrays_give_identical_steps(rclpy_context):
             a.header.stamp = Time(sec=sec, nanosec=ns)
             a.linear_acceleration.x, a.linear_acceleration.y, a.linear_acceleration.z = (float(v) for v in acc[k])
             node._on_accel(a)
-        rejected = dict(node.pipeline.rejected)
+        rejected, breaks = dict(node.pipeline.rejected), dict(node.pipeline.breaks)
+        diagnostics = []
+        node.pub_diag.publish = diagnostics.append
+        node._publish_diagnostics()
     finally:
         node.destroy_node()
     assert any("stopped or fell" in text for text in logged)            # the fall rule fired
     assert rejected == dict(offline.rejected) == {"accelerometer: non-finite": 1, "encoders: stamp not increasing": 1}
+    # the pause and the still period, each counted under its reason, live and offline alike
+    assert breaks == dict(offline.breaks) == {"gap": 1, "fall": 1}
+    (status,) = diagnostics[0].status
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["breaks: gap"] == "1" and values["breaks: fall"] == "1" and values["breaks: no alpha"] == "0"
+    assert "data gaps x1" in status.message and "rejected: " in status.message
+    assert float(values["last_sample_stamp_s"]) == pytest.approx(acc_t[-1], abs=1e-6)
     live = [(s.heel_strike_time.sec + s.heel_strike_time.nanosec * 1e-9, s.step_index, s.stance_leg, s.step_period,
              s.step_length, s.hip_velocity, s.lead_angle, s.trail_angle) for s in published]
     off = [(s.heel_strike_time, s.index, s.stance_leg, s.step_period, s.step_length, s.hip_velocity, s.lead_angle,

@@ -66,7 +66,7 @@ def test_qos_spec_validates():
     with pytest.raises(ValueError, match="depth"):
         C.QosSpec(C.RELIABLE, 0)
     deep = C.SENSOR_QOS.with_depth(C.ANALYSIS_QUEUE_DEPTH)
-    assert deep.depth == 5000 and deep.reliability == C.SENSOR_QOS.reliability and not deep.latched
+    assert deep.depth == 10000 and deep.reliability == C.SENSOR_QOS.reliability and not deep.latched
     assert C.EVENT_QOS.describe() == "reliable, keep last 100, transient local"
 
 
@@ -92,6 +92,6 @@ def test_qos_profiles_for_rclpy():
     p = to_profile(C.EVENTS)
     assert (p.reliability, p.durability, p.history, p.depth) == (
         ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, HistoryPolicy.KEEP_LAST, 100)
-    assert to_profile(C.ENCODERS, depth=C.ANALYSIS_QUEUE_DEPTH).depth == 5000
+    assert to_profile(C.ENCODERS, depth=C.ANALYSIS_QUEUE_DEPTH).depth == 10000
     for spec in (C.SENSOR_QOS, C.EVENT_QOS, C.LATCHED_QOS, C.QosSpec(C.BEST_EFFORT, 7)):
         assert from_profile(to_profile(spec)) == spec

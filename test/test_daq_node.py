@@ -440,10 +440,13 @@ def test_calibration_services_and_cli(ros_node, rclpy_context, tmp_path, unique_
     applied = [s for e, _, s in watch.events() if e == 'calibrated'][-1]
     later = lambda: [m for m in watch.msgs('incl') if _t(m.header.stamp) > applied]   # noqa: E731
     watch.spin_until(lambda: len(later()) > 300, 30, node, 'calibrated inclinometer')
-    angles = np.degrees([m.angle for m in later()])
+    readings = [(_t(m.header.stamp) - applied, math.degrees(m.angle)) for m in later()]
+    angles = np.array([a for _, a in readings])
     angles = angles[np.isfinite(angles)]                            # (NaN only after a reader restart)
     assert angles.size > 200
-    assert np.mean(angles) == pytest.approx(8.0, abs=0.07)          # alpha/2 of the standing walker
+    # (a fresh-clone CI run once read 7.923: as if ~14 % of these still had the old offset; name them if so)
+    off = [(round(dt, 3), round(a, 3)) for dt, a in readings if abs(a - 8.0) > 0.2]
+    assert np.mean(angles) == pytest.approx(8.0, abs=0.07), f"readings off alpha/2 (s after the event, deg): {off[:30]}"
     assert np.abs(angles - 8.0).max() < 0.25                        # (the X3M's own noise, 0.03 deg per window)
     assert [e for e, _, _ in watch.events()].count('calibrated') == 2
     show = subprocess.run(['walker-calibrate', 'show', str(cal_file)], capture_output=True, text=True, timeout=60)

@@ -28,8 +28,10 @@ def test_accuracy_over_100_steps(model):
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, model, 58.0, seed=1)
     truth = r.steps
-    est = analyze_arrays(t, enc, t, acc, WalkerGeometry.from_params(p)).steps
+    analysis = analyze_arrays(t, enc, t, acc, WalkerGeometry.from_params(p))
+    est = analysis.steps
     assert len(truth) >= 100
+    assert not analysis.breaks, "a clean trial breaks the step chain nowhere"
     # every true step is found except possibly the last (its peak needs the confirmation window after it)
     assert len(truth) - 1 <= len(est) <= len(truth)
     pairs = match(est, truth)
@@ -70,8 +72,11 @@ def test_fall_and_restart_make_no_bogus_step():
     offset = still_t[-1] + 1e-3
     r2, t2, e2, a2 = sensor_trial(p, "hunt_crossley", 6.0, seed=4, t_offset=offset)
     t = np.concatenate([t1, still_t, t2])
-    est = analyze_arrays(t, np.vstack([e1, still_e, e2]), t, np.vstack([a1, still_a, a2]),
-                         WalkerGeometry.from_params(p)).steps
+    analysis = analyze_arrays(t, np.vstack([e1, still_e, e2]), t, np.vstack([a1, still_a, a2]),
+                              WalkerGeometry.from_params(p))
+    est = analysis.steps
+    # the still period is one fall (no strike for fall_timeout s), named as such; the data has no gap
+    assert analysis.breaks == {"fall": 1}
     assert all(s.step_period < 1.0 for s in est)
     first = [s for s in est if s.heel_strike_time < offset]
     second = [s for s in est if s.heel_strike_time >= offset]
@@ -84,7 +89,9 @@ def test_a_pause_in_the_data_breaks_the_chain():
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, "hunt_crossley", 12.0, seed=5)
     keep = (t < 5.0) | (t > 5.6)                  # 0.6 s of data lost (longer than a step)
-    est = analyze_arrays(t[keep], enc[keep], t[keep], acc[keep], WalkerGeometry.from_params(p)).steps
+    analysis = analyze_arrays(t[keep], enc[keep], t[keep], acc[keep], WalkerGeometry.from_params(p))
+    est = analysis.steps
+    assert analysis.breaks == {"gap": 1}          # the pause is counted, under its reason
     for s in est:
         assert not (s.heel_strike_time - s.step_period < 5.0 < s.heel_strike_time)   # nothing spans the pause
     pairs = match(est, r.steps)
@@ -139,9 +146,10 @@ def test_step_estimator_geometry():
 
 
 def test_pipeline_steps_do_not_depend_on_chunking_or_interleaving():
-    """Whole arrays in chunks of 37 or 5000 samples, or one message at a time with the encoders lagging the
-    accelerometer by 5 ms: the same steps (a strike waits for the encoder sample of its instant)."""
-    from walker_analysis.gait import GaitPipeline
+    """Whole arrays in chunks of 37 or 5000 samples, one message at a time with the encoders lagging the
+    accelerometer by 5 ms, or the encoders 1.5 s behind in blocks: the same steps (a strike waits for the encoder
+    sample of its instant)."""
+    from walker_analysis.gait import GaitPipeline, PipelineConfig
 
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, "hunt_crossley", 8.0, seed=6)
@@ -158,12 +166,36 @@ def test_pipeline_steps_do_not_depend_on_chunking_or_interleaving():
             c += pipeline.add_encoder_sample(float(t[k - lag]), [float(v) for v in enc[k - lag]], ["leg1", "leg2"])
     assert len(a) >= len(r.steps) - 1
     assert a == b == c
+    # a node catching up on a backlog: the accelerometer's queue taken 1.5 s ahead of the encoders', which come
+    # in blocks of 800 messages (a live run with the node stopped for 0.5 s lost a step here to "no alpha")
+    pipeline = GaitPipeline(g)
+    d, fed, lag, block = [], 0, 1500, 800
+    encoder = lambda j: pipeline.add_encoder_sample(float(t[j]), [float(v) for v in enc[j]], ["leg1", "leg2"])  # noqa: E731
+    for k in range(t.size):
+        d += pipeline.add_accel_sample(float(t[k]), *(float(v) for v in acc[k]))
+        while fed + block <= k - lag + 1:
+            for j in range(fed, fed + block):
+                d += encoder(j)
+            fed += block
+    for j in range(fed, t.size):
+        d += encoder(j)
+    assert d == a and not pipeline.breaks
+    # the wait is bounded: encoders that stop at 2 s leave the later strikes unmeasured ("no alpha") once the
+    # accelerometer is encoder_wait past them (here 5 s), and no step is made after 2 s
+    pipeline = GaitPipeline(g, PipelineConfig(encoder_wait=5.0))
+    e = []
+    for k in range(t.size):
+        if t[k] < 2.0:
+            e += encoder(k)
+        e += pipeline.add_accel_sample(float(t[k]), *(float(v) for v in acc[k]))
+    assert e and all(s.heel_strike_time < 2.0 for s in e)
+    assert pipeline.breaks["no alpha"] == sum(2.0 < s.heel_strike_time < t[-1] - 5.0 for s in r.steps) > 0
 
 
 def test_pipeline_rejects_bad_samples_and_counts_them():
     """NaN values, a wrong joint count or names, stamps going back, a burst 10 us apart: rejected, counted per
     reason; no NaN reaches a step."""
-    from walker_analysis.gait import GaitPipeline
+    from walker_analysis.gait import GaitPipeline, PipelineConfig
 
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, "hunt_crossley", 6.0, seed=8)

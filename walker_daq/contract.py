@@ -68,21 +68,23 @@ class QosSpec:
         return replace(self, depth=int(depth))
 
     def describe(self) -> str:
-        """The README's wording: ``reliable, keep last 1000, volatile``."""
+        """The README's wording: ``reliable, keep last 5000, volatile``."""
         history = f"keep last {self.depth}" if self.history == KEEP_LAST else "keep all"
         return f"{self.reliability.replace('_', ' ')}, {history}, {self.durability.replace('_', ' ')}"
 
 
 # Publisher profiles (what every publisher of the topic offers).
-SENSOR_QOS = QosSpec(RELIABLE, 1000, VOLATILE)        # 1 s of samples at 1 kHz
+# 5 s of samples at 1 kHz: a subscriber whose process stalls (CPU starvation, a debugger) for that long still
+# gets every sample; the writer keeps them until acknowledged (a 3 s stall with 1 s kept lost 2 s of data)
+SENSOR_QOS = QosSpec(RELIABLE, 5000, VOLATILE)
 EVENT_QOS = QosSpec(RELIABLE, 100, TRANSIENT_LOCAL)   # late joiners still get the trial's events / steps
 LATCHED_QOS = QosSpec(RELIABLE, 1, TRANSIENT_LOCAL)   # one current value (trial metadata)
 DIAGNOSTICS_QOS = QosSpec(RELIABLE, 10, VOLATILE)
 CLOCK_QOS = QosSpec(RELIABLE, 10, VOLATILE)
 
 # Subscriber queues deeper than the publisher's, where the subscriber must not drop samples while busy.
-ANALYSIS_QUEUE_DEPTH = 5000     # live gait analysis: 5 s at 1 kHz, so a node starved of CPU catches up
-RECORDER_QUEUE_DEPTH = 10000    # recorder default (parameter queue_depth): 10 s at 1 kHz of slack
+ANALYSIS_QUEUE_DEPTH = 10000    # live gait analysis: 10 s at 1 kHz, so a node starved of CPU catches up
+RECORDER_QUEUE_DEPTH = 20000    # recorder default (parameter queue_depth): 20 s at 1 kHz of slack
 
 
 def bag_name(name: str) -> str:

@@ -9,7 +9,7 @@
     record_walker_types: true        # also every discovered walker_msgs topic of the namespace
     timestamps: header               # header (header.stamp of the stamped topics) | receive
     flush_period: 0.5                # s between writes through to the OS (a SIGKILL loses at most this)
-    queue_depth: 10000               # per topic: 10 s at 1 kHz of slack
+    queue_depth: 20000               # per topic: 20 s at 1 kHz of slack
     duration: 0.0                    # wall s (0: until SIGINT/SIGTERM)
     trial_label: ""                  # e.g. "L#4"
     params: ""                       # walker parameter set ("" = the one the simulator reports)

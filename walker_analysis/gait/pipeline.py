@@ -30,9 +30,11 @@ never published. The counters are the same live and offline (:attr:`GaitPipeline
 Order independence. A strike is confirmed ``confirm_window`` after its peak, so its touchdown time is normally
 already covered by the encoder samples; when it is not yet (the encoder message of that instant has not
 arrived), the strike waits in an ordered queue together with the chain breaks that follow it, and is resolved
-when an encoder sample at or after it arrives, or as "no alpha" once the accelerometer is ``max_gap`` past it.
-So the steps depend on the samples, not on how the two streams interleave or are chunked (up to the alpha
-buffer's capacity of encoder samples ahead of the accelerometer).
+when an encoder sample at or after it arrives, or as "no alpha" once the accelerometer is ``encoder_wait`` past
+it. So the steps depend on the samples, not on how the two streams interleave or are chunked: up to
+``encoder_wait`` (10 s, the live node's DDS queue) of encoders behind the accelerometer -- a node catching up
+on a backlog takes the two topics' queues in no fixed order -- and up to the alpha buffer's capacity of
+encoder samples ahead of it.
 """
 
 from __future__ import annotations
@@ -59,6 +61,13 @@ JOINT_NAMES = "joint names"
 STAMP_ORDER = "stamp not increasing"
 RATE = "rate implausible"
 REASONS = (NON_FINITE, JOINT_COUNT, JOINT_NAMES, STAMP_ORDER, RATE)
+# why the step chain broke (the counter keys of GaitPipeline.breaks): no step spans a break
+GAP = "gap"                  # a pause in the accelerometer stamps (samples lost or the stream paused)
+FALL = "fall"                # no heel strike for fall_timeout s of sample time
+NO_ALPHA = "no alpha"        # no encoder samples around a strike
+TIME_BASE = "time base"      # a rate-implausible stamp between two strikes
+RESTART = "restart"          # a stamp jumped back (bag looped, trial restarted)
+BREAKS = (GAP, FALL, NO_ALPHA, TIME_BASE, RESTART)
 
 
 @dataclass(frozen=True)
@@ -68,12 +77,15 @@ class PipelineConfig:
     fall_timeout: float = 2.0             # s of sample time without a heel strike = stopped or fell
     time_jump: float = 1.0                # s: a stamp this far back restarts the analysis
     summary_window: int = 10              # steps in the running summary
-    alpha_capacity: int = 8192            # encoder samples kept (8 s at 1 kHz) to read alpha at a strike
+    alpha_capacity: int = 16384           # encoder samples kept (16 s at 1 kHz) to read alpha at a strike
     min_sample_interval: float = 4e-5     # s: closer stamps are implausible (the sim publishes at most 20 kHz)
+    # s of accelerometer time a strike waits for the encoder sample of its instant: as long as the live node's
+    # DDS queue (10 s), since a node working through a backlog may take one topic's queue well before the other's
+    encoder_wait: float = 10.0
     joint_names: tuple[str, ...] = ("leg1", "leg2")   # expected encoder joints (leg 1 first)
 
     def __post_init__(self) -> None:
-        for name in ("max_step_period", "fall_timeout", "time_jump", "min_sample_interval"):
+        for name in ("max_step_period", "fall_timeout", "time_jump", "min_sample_interval", "encoder_wait"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be a positive number, got {value!r}")
@@ -260,6 +272,7 @@ class GaitPipeline:
         self.last_accel_time: float | None = None
         self.last_strike_time: float | None = None
         self.fell = False
+        self.breaks: Counter[str] = Counter()    # chain breaks per reason (BREAKS), counted when the rule fires
         self._encoder_restarts = self._accel_restarts = 0     # jumps back seen in each stream
 
     # --- configuration ------------------------------------------------------------------------------------------
@@ -299,6 +312,7 @@ class GaitPipeline:
         """Start again (a new trial's stamps): the strikes still queued are resolved first; their steps."""
         self.log("info", f"restarting the analysis: {why}")
         steps = self._drain(final=True)
+        self.breaks[RESTART] += 1
         self.detector.reset()
         self.estimator.break_chain()
         self._queue.clear()
@@ -408,6 +422,7 @@ class GaitPipeline:
                         self.alpha.clear()      # the encoders still hold the old trial: drop it now
                 else:
                     self._queue.append((math.nan, None))        # a pause: no step spans it
+                    self.breaks[GAP] += 1
             start = c
         return steps + self._drain()
 
@@ -466,6 +481,7 @@ class GaitPipeline:
         self.fell = True
         self.log("warn", f"walker stopped or fell: no heel strike for {t - self.last_strike_time:.2f} s")
         self._queue.append((math.nan, None))
+        self.breaks[FALL] += 1
         self.detector.restart_timing()
 
     def _time_base_check(self, t0: float) -> None:
@@ -477,12 +493,13 @@ class GaitPipeline:
             stamp = heapq.heappop(suspect)
             spans = spans or (previous is not None and stamp > previous)
         if spans:
+            self.breaks[TIME_BASE] += 1
             self.estimator.break_chain()
 
     def _drain(self, final: bool = False) -> list[StepRecord]:
         """Resolve the queued strikes and breaks in order, as far as the encoder samples allow."""
         steps = []
-        max_gap = self.config.detector.max_gap
+        max_gap, wait = self.config.detector.max_gap, self.config.encoder_wait
         while self._queue:
             t0, row = self._queue[0]
             if row is None:
@@ -491,13 +508,14 @@ class GaitPipeline:
                 continue
             last_enc = self.alpha.last_time
             waiting = last_enc is None or last_enc < t0
-            if waiting and not final and (self.last_accel_time is None or self.last_accel_time <= t0 + max_gap):
+            if waiting and not final and (self.last_accel_time is None or self.last_accel_time <= t0 + wait):
                 break                                   # the encoder sample of that instant may still come
             self._queue.popleft()
             if self.validator.suspect:
                 self._time_base_check(t0)
             alpha = None if waiting else self.alpha.at(t0, max_gap)
             if alpha is None:
+                self.breaks[NO_ALPHA] += 1
                 self.estimator.break_chain()
                 continue
             step = self.estimator.on_heel_strike(t0, alpha)
@@ -514,6 +532,7 @@ class OfflineAnalysis:
     rejected: Counter[str]       # rejected samples per "<stream>: <reason>", impossible steps per "steps: <reason>"
     encoder_ok: np.ndarray | None = None   # (n,) bool: the encoder samples the pipeline accepted
     accel_ok: np.ndarray | None = None     # (n,) bool: the accelerometer samples it accepted
+    breaks: Counter[str] = field(default_factory=Counter)   # chain breaks per reason (BREAKS)
 
 
 def _segments(times: np.ndarray, time_jump: float) -> np.ndarray:
@@ -556,4 +575,5 @@ def analyze_arrays(encoder_times: np.ndarray, encoder_positions: np.ndarray, acc
             fed = end
     strikes = np.array(pipeline.strikes) if pipeline.strikes else np.zeros((0, EV_SIZE))
     ok = {k: np.concatenate(v) if v else np.zeros(0, dtype=bool) for k, v in pipeline.keep.items()}
-    return OfflineAnalysis(steps, strikes, Counter(pipeline.rejected), ok[ENCODERS], ok[ACCELEROMETER])
+    return OfflineAnalysis(steps, strikes, Counter(pipeline.rejected), ok[ENCODERS], ok[ACCELEROMETER],
+                           Counter(pipeline.breaks))

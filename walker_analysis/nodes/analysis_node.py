@@ -4,7 +4,8 @@ Inputs: the sensor topics of the topic contract only (walker/encoders, walker/ac
 is not used, the thesis found it unusable while walking), so a simulated trial, the rig and a replayed bag look
 the same. Honours use_sim_time.
 Outputs: walker/gait/steps (walker_msgs/GaitStep, one per step), walker/gait/summary (walker_msgs/GaitSummary,
-after each step), /diagnostics. A thin node: the computation (validation, heel strikes, the alpha buffer, the
+after each step), /diagnostics (health; the chain breaks per reason; how far the analysis has got in sample time,
+``last_sample_stamp_s``, and its lag behind the node clock, ``sample_lag_s``). A thin node: the computation (validation, heel strikes, the alpha buffer, the
 gap/fall/time-jump rules, steps, summary) is :class:`walker_analysis.gait.pipeline.GaitPipeline`, the same
 object the offline tools run through :func:`walker_analysis.gait.pipeline.analyze_arrays`.
 """
@@ -27,7 +28,7 @@ from walker_sim.ros.stamps import to_seconds, to_stamp
 
 from ..gait.gait_estimation import WalkerGeometry
 from ..gait.heel_strike import DetectorConfig, warm_up
-from ..gait.pipeline import GaitPipeline, GaitStats, PipelineConfig
+from ..gait.pipeline import BREAKS, GAP, GaitPipeline, GaitStats, PipelineConfig
 
 try:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -41,7 +42,7 @@ except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker_analysis.nodes.analysis_node needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` "
                      "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
 
-# 5 s of samples queue on the reader side, so a node starved of CPU for a moment catches up instead of losing data
+# 10 s of samples queue on the reader side, so a node starved of CPU for a while catches up instead of losing data
 SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.ANALYSIS_QUEUE_DEPTH)
 REJECT_HOLD = 10.0    # s (node clock): diagnostics stay WARN this long after the last rejected sample or step
 
@@ -100,6 +101,8 @@ class GaitAnalysisNode(Node):
         self.latencies: deque[float] = deque(maxlen=10000)   # s, confirming sample received -> step published
         self._rejected_total = 0                 # rejections counted at the last diagnostics
         self._rejected_wall: float | None = None  # node clock when the count last grew
+        self._gaps_total = 0                     # data gaps (chain breaks) counted at the last diagnostics
+        self._gap_wall: float | None = None      # node clock when that count last grew
         self.create_timer(1.0, self._publish_diagnostics)
 
     # --- configuration ----------------------------------------------------------------------
@@ -211,18 +214,24 @@ class GaitAnalysisNode(Node):
         if total != self._rejected_total:
             self._rejected_total, self._rejected_wall = total, now
         recent = self._rejected_wall is not None and now - self._rejected_wall <= REJECT_HOLD
+        breaks = self.pipeline.breaks
+        if breaks[GAP] != self._gaps_total:
+            self._gaps_total, self._gap_wall = breaks[GAP], now
+        gap_recent = self._gap_wall is not None and now - self._gap_wall <= REJECT_HOLD
         if all(ages[k] is None for k in ages):
             level, message = DiagnosticStatus.WARN, "waiting for sensor data"
         elif missing:
             level, message = DiagnosticStatus.ERROR, "signal missing or stale: " + ", ".join(missing)
         elif self.pipeline.fell:
             level, message = DiagnosticStatus.WARN, "walker stopped or fell: no heel strike"
-        elif recent:
-            level, message = DiagnosticStatus.WARN, "rejected input"
+        elif recent or gap_recent:
+            level, message = DiagnosticStatus.WARN, "rejected input" if recent else "data gap"
         elif self.pipeline.last_strike_time is None:
             message = "no heel strike yet"
         if recent:      # whatever else is wrong, name every rejection reason with its count (totals)
             message += "; rejected: " + ", ".join(f"{reason} x{n}" for reason, n in sorted(rejected.items()))
+        if gap_recent:  # samples lost on the way or the source paused: the steps around a gap are not measured
+            message += f"; data gaps x{breaks[GAP]} (no step spans one)"
         lat = np.array(self.latencies) * 1e3 if self.latencies else np.zeros(1)
         status = DiagnosticStatus(level=level, name="walker_analysis: gait", hardware_id="walker_analysis",
                                   message=message)
@@ -232,6 +241,13 @@ class GaitAnalysisNode(Node):
                          KeyValue(key="latency_p99_ms", value=f"{np.percentile(lat, 99):.3f}")]
         for k, age in ages.items():
             status.values.append(KeyValue(key=f"{k}_age_s", value="never" if age is None else f"{age:.3f}"))
+        # how far the analysis has got in sample time, and how far that is behind the node's clock (a backlog)
+        last = self.pipeline.last_accel_time
+        status.values.append(KeyValue(key="last_sample_stamp_s", value="never" if last is None else f"{last:.6f}"))
+        lag = None if last is None else self.get_clock().now().nanoseconds * 1e-9 - last
+        status.values.append(KeyValue(key="sample_lag_s", value="never" if lag is None else f"{lag:.3f}"))
+        for reason in BREAKS:
+            status.values.append(KeyValue(key="breaks: " + reason, value=str(breaks[reason])))
         for reason, n in sorted(rejected.items()):
             status.values.append(KeyValue(key="rejected: " + reason, value=str(n)))
         msg = DiagnosticArray(status=[status])

@@ -18,7 +18,7 @@ Parameters (``--ros-args -p name:=value``):
                            ``header_stamp_topics``, the recorder clock for the others) or ``receive``
 ``header_stamp_topics``    topics whose header.stamp is their sample/event time (the contract's six)
 ``flush_period``           s between writes through to the OS (0.5)
-``queue_depth``            subscription queue per topic (10000: 10 s at 1 kHz of slack when starved of CPU)
+``queue_depth``            subscription queue per topic (20000: 20 s at 1 kHz of slack when starved of CPU)
 ``duration``               stop after this many wall seconds (0 = until SIGINT/SIGTERM)
 ``trial_label``            e.g. ``L#4``
 ``params``                 walker parameter set (name or YAML); "" = the one the simulator reports
