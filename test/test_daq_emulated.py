@@ -526,6 +526,29 @@ def test_published_samples_match_the_emulated_truth():
     assert float(dict(incl_item.values)["noise_mean_deg"]) > 0.5
 
 
+def test_samples_are_stamped_when_they_were_taken_even_if_the_thread_is_preempted(monkeypatch):
+    """Sample 0 is taken inside task_start; a reader thread preempted for 0.3 s right after the call (a loaded
+    machine) used to read the clock then and stamp every sample 0.3 s in the future. Each stamp is the rig's
+    own time of the sample."""
+    from walker_daq.rig.emulated_hil import EmulatedHIL
+
+    original = EmulatedHIL.task_start
+
+    def preempted(self, *args):
+        original(self, *args)
+        self._rig.clock.advance(0.3)
+
+    monkeypatch.setattr(EmulatedHIL, "task_start", preempted)
+    engine, rig, rec, errors, _ = run_engine(until=1.5)
+    assert not errors and engine.state == "running"
+    rows = rec.table()
+    assert rows.shape[0] > 500
+    truth = rig.truth_arrays(D)
+    key = {(int(t), int(i)): k for k, (t, i) in enumerate(zip(truth["task"], truth["index"]))}
+    k = np.array([key[(int(t), int(i))] for t, i in rows[:, :2]])
+    assert np.abs(rows[:, 2] - truth["t"][k]).max() < 1e-9
+
+
 def test_standing_walker_inclinometer_decodes_within_a_tenth_degree():
     engine, rig, rec, errors, _ = run_engine(scenario="stand", until=2.0, seed=11)
     rows = rec.table()

@@ -444,7 +444,7 @@ def test_calibration_services_and_cli(ros_node, rclpy_context, tmp_path, unique_
     angles = np.array([a for _, a in readings])
     angles = angles[np.isfinite(angles)]                            # (NaN only after a reader restart)
     assert angles.size > 200
-    # (a fresh-clone CI run once read 7.923: as if ~14 % of these still had the old offset; name them if so)
+    # (a fresh-clone CI run once read 7.923: stamps in the future, docs/faults.md; name such readings if any)
     off = [(round(dt, 3), round(a, 3)) for dt, a in readings if abs(a - 8.0) > 0.2]
     assert np.mean(angles) == pytest.approx(8.0, abs=0.07), f"readings off alpha/2 (s after the event, deg): {off[:30]}"
     assert np.abs(angles - 8.0).max() < 0.25                        # (the X3M's own noise, 0.03 deg per window)

@@ -272,6 +272,11 @@ class DaqEngine:
         except q_errors(self.api) as exc:
             self._refuse_if_config(exc, "board")
             raise
+        # sample 0 is taken inside task_start: the clock read before the call is the latest time that can never
+        # stamp a sample later than it was taken. Read after it (as before), a thread preempted in between
+        # stamped every sample that much in the future -- a CI run had samples converted before a calibration
+        # stamped after its event, so they seemed to carry the old offset.
+        base = self.now()
         try:
             board.task_start(task, self.api.clock(b.hardware_clock), b.sample_rate, self.api.INFINITE)
         except q_errors(self.api) as exc:
@@ -281,7 +286,7 @@ class DaqEngine:
                 pass
             self._refuse_if_config(exc, "board.sample_rate_hz")
             raise
-        self._base = self.now()
+        self._base = base
         self.task = task
         self.tasks += 1
         if self.first_task_wall is None:
