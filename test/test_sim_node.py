@@ -401,9 +401,12 @@ def test_gait_seen_in_encoders_and_accelerometer(sim):
 def test_as_fast_as_possible_with_clock(sim):
     from walker_msgs.srv import ResetSimulation
 
-    duration = 3.0
-    # best effort: the burst of the sensor topics is not slowed down by acknowledgements
-    s = sim(['encoders', 'events'], ['real_time:=false', 'duration:=%r' % duration, 'publish_ground_truth:=false'],
+    duration, rate = 3.0, 200.0
+    # best effort: the burst of the sensor topics is not slowed down by acknowledgements. 200 Hz: the test is
+    # about the clock, not the rate; at 1 kHz publishing alone took most of the 2.4 s allowed below on a loaded
+    # machine (a fresh-clone CI run: 2.94 s of wall time for the 3 s trial)
+    s = sim(['encoders', 'events'], ['real_time:=false', 'duration:=%r' % duration, 'publish_ground_truth:=false',
+                                     'sample_rate:=%r' % rate],
             clock=True, private_globals=True, use_sim_time=True, best_effort=True)
     client = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
     # The first trial (~0.3 s of wall time) may well be over before discovery has matched the
@@ -430,7 +433,7 @@ def test_as_fast_as_possible_with_clock(sim):
     # best effort may lose a few samples, even the first or the last ones
     assert stamps[0] < 0.1, 'sim-time stamps do not start near 0: %.4f s' % stamps[0]
     assert duration - 0.1 < stamps[-1] <= duration + 1e-9, 'last stamp %.4f s' % stamps[-1]
-    assert len(stamps) > 0.1 * duration * 1000, 'only %d samples of the second trial' % len(stamps)
+    assert len(stamps) > 0.1 * duration * rate, 'only %d samples of the second trial' % len(stamps)
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
     assert wall < 0.8 * duration, '%.1f s of simulated data took %.2f s of wall time' % (duration, wall)
     clocks, _ = second_trial('clock', n_clock, lambda m: _t(m.clock))
