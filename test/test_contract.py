@@ -58,6 +58,8 @@ def test_names_and_lookup():
     assert {t.qos for t in C.SENSOR_TOPICS} == {C.SENSOR_QOS}
     # subscribers that queue more than the publisher offers say so by name
     assert C.ANALYSIS_QUEUE_DEPTH > C.SENSOR_QOS.depth and C.RECORDER_QUEUE_DEPTH > C.SENSOR_QOS.depth
+    # the sensor writers keep 5 s for a stalled subscriber; displays keep less, to show the present
+    assert C.SENSOR_QOS.depth == 5000 and C.DISPLAY_QUEUE_DEPTH < C.SENSOR_QOS.depth
 
 
 def test_qos_spec_validates():

@@ -30,8 +30,8 @@ __all__ = [
     "ENCODERS", "ACCELEROMETER", "INCLINOMETER", "GROUND_TRUTH_STATE", "GROUND_TRUTH_STEPS", "EVENTS",
     "GAIT_STEPS", "GAIT_SUMMARY", "TRIAL_METADATA", "DIAGNOSTICS", "CLOCK", "TOPICS", "SENSOR_TOPICS",
     "HEADER_STAMPED", "RESET", "CALIBRATE_ENCODERS", "CALIBRATE_INCLINOMETER", "MONITOR_SAVE_PNG", "SERVICES",
-    "ANALYSIS_QUEUE_DEPTH", "RECORDER_QUEUE_DEPTH", "EVENT_NAMES", "by_name", "bag_name", "event_detail",
-    "parse_event_detail", "FOXGLOVE_SCENE", "FOXGLOVE_TF", "FOXGLOVE_SIGNALS", "FOXGLOVE_HEEL_STRIKES",
+    "ANALYSIS_QUEUE_DEPTH", "RECORDER_QUEUE_DEPTH", "DISPLAY_QUEUE_DEPTH", "EVENT_NAMES", "by_name", "bag_name",
+    "event_detail", "parse_event_detail", "FOXGLOVE_SCENE", "FOXGLOVE_TF", "FOXGLOVE_SIGNALS", "FOXGLOVE_HEEL_STRIKES",
     "FOXGLOVE_TRUE_HEEL_STRIKES", "FOXGLOVE_CHANNELS",
 ]
 
@@ -85,6 +85,8 @@ CLOCK_QOS = QosSpec(RELIABLE, 10, VOLATILE)
 # Subscriber queues deeper than the publisher's, where the subscriber must not drop samples while busy.
 ANALYSIS_QUEUE_DEPTH = 10000    # live gait analysis: 10 s at 1 kHz, so a node starved of CPU catches up
 RECORDER_QUEUE_DEPTH = 20000    # recorder default (parameter queue_depth): 20 s at 1 kHz of slack
+# Live displays (monitor, Foxglove bridge) keep 1 s: behind, they show the present rather than catch up.
+DISPLAY_QUEUE_DEPTH = 1000
 
 
 def bag_name(name: str) -> str:

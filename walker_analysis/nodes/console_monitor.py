@@ -43,7 +43,7 @@ except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-monitor needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` and "
                      "`source .venv/walker_env.sh`, or source your ROS 2 workspace.")
 
-SENSOR_QOS = to_profile(contract.SENSOR_QOS)
+SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.DISPLAY_QUEUE_DEPTH)   # a display: the present
 EVENT_QOS = to_profile(contract.EVENT_QOS)
 LEVELS = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR",
           DiagnosticStatus.STALE: "STALE"}

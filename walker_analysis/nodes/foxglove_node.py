@@ -307,7 +307,9 @@ class FoxgloveNode(Node):
                 except Exception as exc:  # noqa: BLE001 - a bad message must not stop the view
                     self.get_logger().warning(f"{topic}: message not shown: {exc!r}", throttle_duration_sec=5.0)
 
-        self.create_subscription(cls, spec.name, callback, to_profile(spec), raw=True)
+        # the 1 kHz sensor topics with a display's queue (1 s): behind, the view shows the present
+        depth = contract.DISPLAY_QUEUE_DEPTH if spec.qos == contract.SENSOR_QOS else None
+        self.create_subscription(cls, spec.name, callback, to_profile(spec, depth=depth), raw=True)
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
