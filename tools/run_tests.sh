@@ -31,9 +31,10 @@ set -e
 if [[ $lint_rc -ne 0 ]]; then
   echo "run_tests.sh: import contracts broken (lint-imports, .importlinter): failing" >&2
 fi
+# --durations: the slowest tests are listed, so a slow or starved CI run says where its time went
 # shellcheck disable=SC2086
 set +e
-python -m pytest -q test -p no:cacheprovider ${WALKER_PYTEST_ARGS:-} "$@"
+python -m pytest -q test -p no:cacheprovider --durations=15 ${WALKER_PYTEST_ARGS:-} "$@"
 rc=$?
 set -e
 if [[ $rc -eq 5 ]]; then
