@@ -170,15 +170,18 @@ def test_pipeline_steps_do_not_depend_on_chunking_or_interleaving():
     # in blocks of 800 messages (a live run with the node stopped for 0.5 s lost a step here to "no alpha")
     pipeline = GaitPipeline(g)
     d, fed, lag, block = [], 0, 1500, 800
-    encoder = lambda j: pipeline.add_encoder_sample(float(t[j]), [float(v) for v in enc[j]], ["leg1", "leg2"])  # noqa: E731
+
+    def encoder(pipeline, j):
+        return pipeline.add_encoder_sample(float(t[j]), [float(v) for v in enc[j]], ["leg1", "leg2"])
+
     for k in range(t.size):
         d += pipeline.add_accel_sample(float(t[k]), *(float(v) for v in acc[k]))
         while fed + block <= k - lag + 1:
             for j in range(fed, fed + block):
-                d += encoder(j)
+                d += encoder(pipeline, j)
             fed += block
     for j in range(fed, t.size):
-        d += encoder(j)
+        d += encoder(pipeline, j)
     assert d == a and not pipeline.breaks
     # the wait is bounded: encoders that stop at 2 s leave the later strikes unmeasured ("no alpha") once the
     # accelerometer is encoder_wait past them (here 5 s), and no step is made after 2 s
@@ -186,7 +189,7 @@ def test_pipeline_steps_do_not_depend_on_chunking_or_interleaving():
     e = []
     for k in range(t.size):
         if t[k] < 2.0:
-            e += encoder(k)
+            e += encoder(pipeline, k)
         e += pipeline.add_accel_sample(float(t[k]), *(float(v) for v in acc[k]))
     assert e and all(s.heel_strike_time < 2.0 for s in e)
     assert pipeline.breaks["no alpha"] == sum(2.0 < s.heel_strike_time < t[-1] - 5.0 for s in r.steps) > 0

@@ -4,9 +4,9 @@ Inputs: the sensor topics of the topic contract only (walker/encoders, walker/ac
 is not used, the thesis found it unusable while walking), so a simulated trial, the rig and a replayed bag look
 the same. Honours use_sim_time.
 Outputs: walker/gait/steps (walker_msgs/GaitStep, one per step), walker/gait/summary (walker_msgs/GaitSummary,
-after each step), /diagnostics (health; the chain breaks per reason; how far the analysis has got in sample time,
-``last_sample_stamp_s``, and its lag behind the node clock, ``sample_lag_s``). A thin node: the computation (validation, heel strikes, the alpha buffer, the
-gap/fall/time-jump rules, steps, summary) is :class:`walker_analysis.gait.pipeline.GaitPipeline`, the same
+after each step), /diagnostics (health; the chain breaks per reason; how far the analysis has got in sample
+time, ``last_sample_stamp_s``, and its lag behind the node clock, ``sample_lag_s``). A thin node: the
+computation (validation, heel strikes, the alpha buffer, the gap/fall/time-jump rules, steps, summary) is :class:`walker_analysis.gait.pipeline.GaitPipeline`, the same
 object the offline tools run through :func:`walker_analysis.gait.pipeline.analyze_arrays`.
 """
 
@@ -49,6 +49,20 @@ REJECT_HOLD = 10.0    # s (node clock): diagnostics stay WARN this long after th
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+class _RecentGrowth:
+    """Whether a running count grew within the last ``hold`` s of the node clock (diagnostics stay WARN)."""
+
+    def __init__(self, hold: float) -> None:
+        self.hold = hold
+        self.count = 0
+        self.grew_at: float | None = None       # node clock when the count last grew
+
+    def update(self, count: int, now: float) -> bool:
+        if count != self.count:
+            self.count, self.grew_at = count, now
+        return self.grew_at is not None and now - self.grew_at <= self.hold
 
 
 def _positive(low: float, high: float) -> list[FloatingPointRange]:
@@ -99,10 +113,8 @@ class GaitAnalysisNode(Node):
                                  to_profile(contract.TRIAL_METADATA))
         self.last_msg_wall = {"encoders": None, "accelerometer": None}
         self.latencies: deque[float] = deque(maxlen=10000)   # s, confirming sample received -> step published
-        self._rejected_total = 0                 # rejections counted at the last diagnostics
-        self._rejected_wall: float | None = None  # node clock when the count last grew
-        self._gaps_total = 0                     # data gaps (chain breaks) counted at the last diagnostics
-        self._gap_wall: float | None = None      # node clock when that count last grew
+        self._rejections = _RecentGrowth(REJECT_HOLD)    # rejected samples and steps
+        self._gaps = _RecentGrowth(REJECT_HOLD)          # data gaps (chain breaks)
         self.create_timer(1.0, self._publish_diagnostics)
 
     # --- configuration ----------------------------------------------------------------------
@@ -210,14 +222,9 @@ class GaitAnalysisNode(Node):
         ages = {k: (None if v is None else now - v) for k, v in self.last_msg_wall.items()}
         missing = [k for k in ("encoders", "accelerometer") if ages[k] is None or ages[k] > stale]
         rejected = self.pipeline.rejected
-        total = sum(rejected.values())
-        if total != self._rejected_total:
-            self._rejected_total, self._rejected_wall = total, now
-        recent = self._rejected_wall is not None and now - self._rejected_wall <= REJECT_HOLD
+        recent = self._rejections.update(sum(rejected.values()), now)
         breaks = self.pipeline.breaks
-        if breaks[GAP] != self._gaps_total:
-            self._gaps_total, self._gap_wall = breaks[GAP], now
-        gap_recent = self._gap_wall is not None and now - self._gap_wall <= REJECT_HOLD
+        gap_recent = self._gaps.update(breaks[GAP], now)
         if all(ages[k] is None for k in ages):
             level, message = DiagnosticStatus.WARN, "waiting for sensor data"
         elif missing:
