@@ -439,13 +439,16 @@ def test_calibration_services_and_cli(ros_node, rclpy_context, tmp_path, unique_
     watch.spin_until(lambda: [e for e, _, _ in watch.events()].count('calibrated') == 2, 30, node, 'the event')
     applied = [s for e, _, s in watch.events() if e == 'calibrated'][-1]
     later = lambda: [m for m in watch.msgs('incl') if _t(m.header.stamp) > applied]   # noqa: E731
-    watch.spin_until(lambda: len(later()) > 300, 30, node, 'calibrated inclinometer')
+    # 2 s of calibrated readings (~82 X3M readings of 0.1 deg noise): with the offset's own error (1 s, 0.016 deg)
+    # the mean is within 0.07 deg at 3.6 sigma. (With 0.3 s, ~12 X3M readings, it was 2.1 sigma: two fresh-clone
+    # CI runs read 7.923 deg, every reading within 0.2 deg of 8.0, i.e. noise, not a wrong offset.)
+    watch.spin_until(lambda: watch.got['incl'] and _t(watch.got['incl'][-1][1].header.stamp) > applied + 2.05, 30,
+                     node, 'calibrated inclinometer')
     readings = [(_t(m.header.stamp) - applied, math.degrees(m.angle)) for m in later()]
     angles = np.array([a for _, a in readings])
     angles = angles[np.isfinite(angles)]                            # (NaN only after a reader restart)
-    assert angles.size > 200
-    # (a fresh-clone CI run once read 7.923: stamps in the future, docs/faults.md; name such readings if any)
-    off = [(round(dt, 3), round(a, 3)) for dt, a in readings if abs(a - 8.0) > 0.2]
+    assert angles.size > 1500
+    off = [(round(dt, 3), round(a, 3)) for dt, a in readings if abs(a - 8.0) > 0.25]
     assert np.mean(angles) == pytest.approx(8.0, abs=0.07), f"readings off alpha/2 (s after the event, deg): {off[:30]}"
     assert np.abs(angles - 8.0).max() < 0.25                        # (the X3M's own noise, 0.03 deg per window)
     assert [e for e, _, _ in watch.events()].count('calibrated') == 2
