@@ -20,11 +20,13 @@ by role (swing/stance leg) and per physical swing leg, so a period-2 gait is com
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Callable
 
 import numpy as np
@@ -326,21 +328,50 @@ class ContractionRegion:
     def rho(self) -> float:
         return float(np.max(np.abs(self.multipliers)))
 
+    # Index arrays and the levels and rates as Python lists, made once: the evaluation judges every section
+    # crossing with these (issue 14, tenth round). The arithmetic is the same as with the arrays, bit for bit.
+    @cached_property
+    def _free_index(self) -> np.ndarray:
+        return np.array(self.free, dtype=np.intp)
+
+    @cached_property
+    def _dominant_index(self) -> np.ndarray:
+        return np.array(self.dominant, dtype=np.intp)
+
+    @cached_property
+    def _level_list(self) -> list[float]:
+        return [float(e) for e in self.levels]
+
+    @cached_property
+    def _rate_list(self) -> list[float]:
+        return [float(r) for r in self.rates]
+
+    def coordinates(self, deviation: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The modal coordinates W V^-1 d of a role-state deviation in this region's norm, then in ``also``'s
+        (when there is one): one matrix product per region and crossing, shared by :meth:`steps_to_tolerance`
+        and :meth:`cannot_converge`."""
+        own = self.inverse_modes @ np.asarray(deviation)[self._free_index]
+        return (own,) if self.also is None else (own, *self.also.coordinates(deviation))
+
     def modal_norm(self, deviation: np.ndarray) -> float:
-        return float(np.linalg.norm(self.inverse_modes @ np.asarray(deviation)[list(self.free)]))
+        return float(np.linalg.norm(self.coordinates(deviation)[0]))
 
     def _rate_at(self, e: float) -> tuple[float, int]:
-        j = min(int(np.searchsorted(self.levels, e)), len(self.levels) - 1)
-        return float(self.rates[j]), j
+        # bisect_left is np.searchsorted's default side; e is finite here (both callers check e <= radius)
+        j = min(bisect.bisect_left(self._level_list, e), len(self._level_list) - 1)
+        return self._rate_list[j], j
 
-    def steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int = 1000) -> int:
+    def steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int = 1000,
+                           coordinates: tuple[np.ndarray, ...] | None = None) -> int:
         """Steps after which |d|_inf <= tolerance is guaranteed by the measured rates; > limit outside the region
-        (and outside ``also``, whose bound holds as well: a state inside either stays inside it)."""
-        own = self._steps_to_tolerance(deviation, tolerance, limit)
-        return own if self.also is None else min(own, self.also.steps_to_tolerance(deviation, tolerance, limit))
+        (and outside ``also``, whose bound holds as well: a state inside either stays inside it).
+        ``coordinates``: :meth:`coordinates` of ``deviation``, when the caller has them."""
+        y = self.coordinates(deviation) if coordinates is None else coordinates
+        own = self._steps_to_tolerance(y[0], tolerance, limit)
+        return own if self.also is None else min(own, self.also.steps_to_tolerance(deviation, tolerance, limit, y[1:]))
 
-    def _steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int) -> int:
-        e = self.modal_norm(deviation)
+    def _steps_to_tolerance(self, y: np.ndarray, tolerance: float, limit: int) -> int:
+        e = float(np.linalg.norm(y))
         if not e <= self.radius:
             return limit + 1
         n = 0
@@ -351,15 +382,17 @@ class ContractionRegion:
                 return limit + 1
         return n
 
-    def cannot_converge(self, deviation: np.ndarray, tolerance: float, steps: int) -> bool:
+    def cannot_converge(self, deviation: np.ndarray, tolerance: float, steps: int,
+                        coordinates: tuple[np.ndarray, ...] | None = None) -> bool:
         """True when |d|_inf > tolerance is guaranteed at each of the next ``steps`` crossings (inside the region,
-        or inside ``also``)."""
-        if self.also is not None and self.also.cannot_converge(deviation, tolerance, steps):
+        or inside ``also``). ``coordinates``: :meth:`coordinates` of ``deviation``, when the caller has them."""
+        y = self.coordinates(deviation) if coordinates is None else coordinates
+        if self.also is not None and self.also.cannot_converge(deviation, tolerance, steps, y[1:]):
             return True
-        e = self.modal_norm(deviation)
+        e = float(np.linalg.norm(y[0]))
         if not (e <= self.radius and len(self.dominant) and len(self.remainders) == len(self.levels)):
             return False
-        z = float(np.linalg.norm((self.inverse_modes @ np.asarray(deviation)[list(self.free)])[list(self.dominant)]))
+        z = float(np.linalg.norm(y[0][self._dominant_index]))
         threshold = self.dominant_bound * tolerance
         rho = self.rho
         for _ in range(steps):
@@ -713,16 +746,18 @@ def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray
                     steps: int) -> tuple[Outcome | None, float]:
     """The verdict at the ``steps``-th section crossing (SAMPLE_COLUMNS row), or None to go on; and the distance."""
     deviation = section_deviation(cycle, row, stance)
-    distance = float(np.max(np.abs(deviation)))
+    distance = float(np.abs(deviation).max())
     if distance <= limits.tolerance:
         return Outcome("stable", steps, distance), distance
     region = cycle.contraction if limits.early_decision else None
     if region is not None:
-        more = region.steps_to_tolerance(deviation, limits.tolerance, limit=limits.max_steps - steps)
+        coordinates = region.coordinates(deviation)
+        more = region.steps_to_tolerance(deviation, limits.tolerance, limits.max_steps - steps, coordinates)
         if steps + more <= limits.max_steps and (row[_T] + more * cycle.step_period) < limits.sim_time:
             return Outcome("stable", steps, distance, f"inside the contraction region: within {limits.tolerance:g} "
                                                       f"by step {steps + more} at the latest"), distance
-        if steps < limits.max_steps and region.cannot_converge(deviation, limits.tolerance, limits.max_steps - steps):
+        if steps < limits.max_steps and region.cannot_converge(deviation, limits.tolerance, limits.max_steps - steps,
+                                                               coordinates):
             return Outcome("not_converged", steps, distance,
                            f"inside the contraction region but the slowest mode (|mu| {region.rho:.3f}) cannot reach "
                            f"{limits.tolerance:g} by step {limits.max_steps}"), distance
