@@ -195,7 +195,7 @@ class EdgeResult:
         the segment's start (bounded by pi arm^2 per crossing)."""
         total = 0.0
         for start, end in self.band_crossings:
-            arm = float(np.hypot(*((np.asarray(end) - np.asarray(start)) / self.scale)))
+            arm = math.hypot(*((np.asarray(end) - np.asarray(start)) / self.scale))
             total += math.pi * arm ** 2
         return float(total * np.prod(self.scale))
 
@@ -288,10 +288,13 @@ def next_angle_guess(points: Sequence[np.ndarray], arm: float, previous_angle: f
     if len(pts) < 2:
         return previous_angle
     d = np.diff(pts, axis=0)
-    length = np.hypot(d[:, 0], d[:, 1])
+    # math's hypot (CPython's own, correctly rounded) and atan2 (the C library's), not numpy's: numpy picks
+    # SIMD kernels by CPU, and a last-bit difference here changes a 1e-4 trace's path after ~1000 evaluations
+    # (issue 14, tenth round: the recorded-verdict tests failed on an AVX2 machine)
+    length = np.array([math.hypot(dx, dy) for dx, dy in d])
     if np.any(length <= 0):
         return previous_angle
-    heading = np.arctan2(d[:, 1], d[:, 0])
+    heading = np.array([math.atan2(dy, dx) for dx, dy in d])
     guess = float(heading[-1])
     if len(pts) >= 3:
         turn = (np.diff(heading) + math.pi) % (2.0 * math.pi) - math.pi
@@ -381,7 +384,9 @@ def _circle_crossings(points: list, centre: np.ndarray, radius: float, skip: int
     for i in range(len(points) - 1 - skip):
         a, d = points[i], points[i + 1] - points[i]
         f = a - centre
-        qa, qb, qc = float(d @ d), 2.0 * float(f @ d), float(f @ f) - radius * radius
+        # products written out, not numpy's dot (OpenBLAS picks its kernels, FMA or not, by CPU)
+        (dx, dy), (fx, fy) = d.tolist(), f.tolist()
+        qa, qb, qc = dx * dx + dy * dy, 2.0 * (fx * dx + fy * dy), fx * fx + fy * fy - radius * radius
         disc = qb * qb - 4.0 * qa * qc
         if qa == 0.0 or disc < 0.0:
             continue
@@ -571,7 +576,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
         # closing: the path has gone round the centre and reaches the first point again
         step_winding = _wrap(math.atan2(p[1], p[0]) - math.atan2(new[1], new[0]))
         if winding + step_winding > 1.5 * math.pi and (
-                np.hypot(*(new - first)) <= 1.5 * arm
+                math.hypot(*(new - first)) <= 1.5 * arm
                 or (len(points) > 2 and _segments_cross(p, new, points[0], points[1]))):
             points.append(new)
             result.closed = True
