@@ -581,8 +581,11 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     return best
 
 
-#: the shell of a scaled region's candidate radius R probed in every direction: these fractions of R
-SHELL_FRACTIONS = (0.6, 0.8, 0.9, 1.0, 1.1)
+#: the shell of a scaled region's candidate radius R probed in every direction: these fractions of R. The cap is
+#: the last fraction every direction passed, so the steps between fractions are what the cap can lose: with
+#: 0.6 -> 0.8, figure 5.8's cap was 0.6 R; with the steps of 0.05 added (tenth round) it is 0.7 R (radius 0.0475 ->
+#: 0.0554, 384 more probes, 0.2 s), which decides its stable points 0.15 crossings sooner on average
+SHELL_FRACTIONS = (0.6, 0.65, 0.7, 0.75, 0.8, 0.9, 1.0, 1.1)
 
 
 def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], modes: np.ndarray, mu: np.ndarray, slow: np.ndarray,
