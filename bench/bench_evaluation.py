@@ -41,6 +41,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from walker_analysis.stability import basin as B  # noqa: E402
 from walker_analysis.stability import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
+from machine_info import describe  # noqa: E402
 
 THESIS_EVALUATIONS = 8043          # figure 5.8
 
@@ -150,7 +151,7 @@ def main() -> int:
     if args.quick:
         args.resolution = 1e-2
         args.points, args.converged, args.grid = min(args.points, 300), min(args.converged, 200), min(args.grid, 300)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    print(f"{describe()}; load average {os.getloadavg()[0]:.1f}", flush=True)
     base = load_params("table5_5")
     target = base.replace(com_distance=0.1422)
     state, support = P.gait_state(target, start=base)

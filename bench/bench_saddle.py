@@ -34,6 +34,7 @@ from bench_evaluation import check_uniform, disagreement_cells, judge_tracer_sam
 
 from walker_analysis.stability import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
+from machine_info import describe  # noqa: E402
 
 
 def main() -> int:
@@ -49,7 +50,7 @@ def main() -> int:
     args = ap.parse_args()
     if args.quick:
         args.resolution, args.points, args.grid = 1e-2, min(args.points, 300), min(args.grid, 300)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    print(f"{describe()}; load average {os.getloadavg()[0]:.1f}", flush=True)
     base = load_params("table5_5")
     target = base.replace(com_distance=args.com)
     cycle = P.cycle_at_poi(target, P.point_of_interest(args.poi), *P.gait_state(target, start=base))

@@ -27,6 +27,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from walker_analysis.stability.basin_cli import STUDY, basin_payload, evaluate_basin  # noqa: E402
 from walker_analysis.stability.runner import Task, run_study, to_json  # noqa: E402
+from machine_info import describe  # noqa: E402
 
 
 def timed(label: str, tasks: list[Task], **kwargs) -> tuple[float, dict]:
@@ -54,7 +55,7 @@ def main() -> int:
     ap.add_argument("--arm-radius", type=float, default=0.2)
     ap.add_argument("--skip-dask", action="store_true")
     args = ap.parse_args()
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    print(f"{describe()}; load average {os.getloadavg()[0]:.1f}", flush=True)
     tasks = [Task(f"poi{k}/b{b:.4f}", basin_payload("table5_5", b, k, resolution=args.resolution,
                                                     arm_radius=args.arm_radius))
              for b in args.com for k in args.pois]

@@ -24,6 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))   # run as a script or loaded from its file
+from machine_info import describe  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -167,6 +170,7 @@ def main() -> int:
         what = row.what + (" (--quick: 1e-2)" if args.quick and row.what.startswith("one basin") else "")
         rows.append((what, fig, base, row.goal, f"{row.bench}: {status[row.bench]}"))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
+    print(describe())
     print(f"load average {load0:.1f} before, {os.getloadavg()[0]:.1f} after, {os.cpu_count()} cores"
           f"{' (--quick)' if args.quick else ''}")
     for n, r in enumerate(rows):

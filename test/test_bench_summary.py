@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 from pathlib import Path
 
@@ -41,3 +42,10 @@ def test_unknown_bench_name_is_refused(summary, monkeypatch, capsys):
     monkeypatch.setattr("sys.argv", ["summary.py", "--only", "nosuch"])
     assert summary.main() == 2
     assert "nosuch" in capsys.readouterr().err
+
+
+def test_the_machine_line_names_the_cpu_and_the_compile_target(summary):
+    # basin figures at the edge depend on the CPU (docs/stability_basins.md, tenth round): each bench prints it
+    line = summary.describe()
+    assert line.startswith("machine: ") and f"{os.cpu_count()} cores" in line
+    assert "numba target " in line and "numpy SIMD " in line
