@@ -244,7 +244,11 @@ def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys
     good = make_messy_trial(tmp_path / "good", "trial_L4", seed=0,
                             segments=[Segment("stand", 1.5), Segment("walk", 8.0)]).path
     s = mcap_scan.read_summary(good / "good.mcap")[0]
-    victim = s.chunks[len(s.chunks) // 2]
+    # the chunk holding the log time 80 % into the recording: the writer's chunk boundaries vary between runs
+    # (a fresh-clone CI run lost 4.8-6.7 s with "the middle chunk", leaving the damaged trial no usable run; a
+    # local one 5.7-7.6 s), so the victim is chosen by time, late enough that the walk before it stays usable
+    late = s.start_time + 0.8 * (s.end_time - s.start_time)
+    victim = next(c for c in s.chunks if c.start_time <= late <= c.end_time)
     corrupt = tmp_path / "corrupt"
     shutil.copytree(good, corrupt)
     data = bytearray((corrupt / "good.mcap").read_bytes())

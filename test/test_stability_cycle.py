@@ -237,6 +237,9 @@ def test_a_point_of_interest_section_gives_the_same_cycle(params, cycle):
     assert np.allclose(poi.floquet_exponents[2:8], cycle.floquet_exponents[2:8], rtol=1e-3)
     mu_poi = np.sort(np.abs(lc.nontrivial_multipliers(poi.poincare_multipliers)))[::-1][:3]
     mu_hs = np.sort(np.abs(lc.nontrivial_multipliers(cycle.poincare_multipliers)))[::-1][:3]
-    assert np.allclose(mu_poi, mu_hs, rtol=1e-3)
+    # the POI 2 section's multipliers are good to ~3e-3 only (issue 14, tenth round): tightening rtol 1e-9 -> 1e-10
+    # moves its pair 0.42995 -> 0.42884 and the heel strike's 0.429423 -> 0.429412; an AVX2 machine put the two
+    # sections 1.23e-3 apart at the defaults (the earlier one within 1e-3). The invariant, to that accuracy:
+    assert np.allclose(mu_poi, mu_hs, rtol=5e-3)
     with pytest.raises(ValueError, match="section"):
         lc.section_code("poi9")
