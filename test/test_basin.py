@@ -433,8 +433,9 @@ def test_a_basin_does_not_depend_on_the_basins_before_it():
 class RecordedVerdicts:
     """A basin's oracle replayed: the verdicts the walker's evaluation gave at the points a trace asked for
     (POI 6, b/l = 35 %, resolution 1e-4, the default oracle; recorded by tools/record_basin_verdicts.py). A point
-    it was not asked for raises LookupError (nearest match within 1e-9). The tracer's arithmetic is the same on
-    every machine (issue 14, tenth round), so the replay is; the walker's verdicts are not, hence the recording."""
+    it was not asked for raises LookupError (nearest match within 1e-9). The tracer avoids numpy's CPU-dispatched
+    functions (issue 14, tenth round), so the replay should not depend on the machine; the walker's verdicts do,
+    hence the recording."""
 
     def __init__(self, path):
         from scipy.spatial import cKDTree

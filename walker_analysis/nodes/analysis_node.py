@@ -6,8 +6,9 @@ the same. Honours use_sim_time.
 Outputs: walker/gait/steps (walker_msgs/GaitStep, one per step), walker/gait/summary (walker_msgs/GaitSummary,
 after each step), /diagnostics (health; the chain breaks per reason; how far the analysis has got in sample
 time, ``last_sample_stamp_s``, and its lag behind the node clock, ``sample_lag_s``). A thin node: the
-computation (validation, heel strikes, the alpha buffer, the gap/fall/time-jump rules, steps, summary) is :class:`walker_analysis.gait.pipeline.GaitPipeline`, the same
-object the offline tools run through :func:`walker_analysis.gait.pipeline.analyze_arrays`.
+computation (validation, heel strikes, the alpha buffer, the gap/fall/time-jump rules, steps, summary) is
+:class:`walker_analysis.gait.pipeline.GaitPipeline`, the same object the offline tools run through
+:func:`walker_analysis.gait.pipeline.analyze_arrays`.
 """
 
 from __future__ import annotations

@@ -350,11 +350,14 @@ class ContractionRegion:
         """The modal coordinates W V^-1 d of a role-state deviation in this region's norm, then in ``also``'s
         (when there is one): one matrix product per region and crossing, shared by :meth:`steps_to_tolerance`
         and :meth:`cannot_converge`."""
-        own = self.inverse_modes @ np.asarray(deviation)[self._free_index]
+        own = self._own_coordinates(deviation)
         return (own,) if self.also is None else (own, *self.also.coordinates(deviation))
 
+    def _own_coordinates(self, deviation: np.ndarray) -> np.ndarray:
+        return self.inverse_modes @ np.asarray(deviation)[self._free_index]
+
     def modal_norm(self, deviation: np.ndarray) -> float:
-        return float(np.linalg.norm(self.coordinates(deviation)[0]))
+        return float(np.linalg.norm(self._own_coordinates(deviation)))
 
     def _rate_at(self, e: float) -> tuple[float, int]:
         # bisect_left is np.searchsorted's default side; e is finite here (both callers check e <= radius)

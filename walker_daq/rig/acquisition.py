@@ -274,8 +274,7 @@ class DaqEngine:
             raise
         # sample 0 is taken inside task_start: the clock read before the call is the latest time that can never
         # stamp a sample later than it was taken. Read after it (as before), a thread preempted in between
-        # stamped every sample that much in the future -- a CI run had samples converted before a calibration
-        # stamped after its event, so they seemed to carry the old offset.
+        # stamped every sample that much in the future (test_daq_emulated: 0.3 s late with the old order).
         base = self.now()
         try:
             board.task_start(task, self.api.clock(b.hardware_clock), b.sample_rate, self.api.INFINITE)
