@@ -184,15 +184,17 @@ def python_node(script, *args, **kwargs):
 # --------------------------------------------------------------------------- in-process subscribers
 
 def spin_until(executor, predicate, timeout, process=None, what='condition'):
-    """Spin ``executor`` until ``predicate()`` is true; fail after ``timeout`` s or when ``process`` exits."""
+    """Spin ``executor`` until ``predicate()`` is true; fail after ``timeout`` s or when ``process`` exits.
+    ``what``: the text of the failure, or a callable giving it then (the state that was waited on)."""
     deadline = time.monotonic() + timeout
+    text = lambda: what() if callable(what) else what          # noqa: E731
     while not predicate():
         if time.monotonic() > deadline:
             raise AssertionError('timed out after %.1f s waiting for %s%s'
-                                 % (timeout, what, '\n' + process.describe() if process is not None else ''))
+                                 % (timeout, text(), '\n' + process.describe() if process is not None else ''))
         if process is not None and not process.running():
             raise AssertionError('%s exited (rc=%s) while waiting for %s\n%s'
-                                 % (process.name, process.proc.returncode, what, process.describe()))
+                                 % (process.name, process.proc.returncode, text(), process.describe()))
         executor.spin_once(timeout_sec=0.02)
 
 

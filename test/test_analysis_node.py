@@ -67,7 +67,9 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
         # of 17 steps 1.5-4 s after the trial's end): wait until its diagnostics say it has analysed the trial's
         # samples to the end, then for the last step to arrive
         collector.spin_until(lambda: _analysed_to(collector) >= finished - 0.01, 60.0, analysis,
-                             "the analysis node to reach the trial's end")
+                             lambda: f"the analysis node to reach the trial's end ({finished:.6f} s): "
+                                     f"{collector.count('diag')} diagnostics, the last gait health "
+                                     f"{_gait_health(collector)}")
         collector.spin_for(1.0, analysis)
         health = _gait_health(collector)
         steps, truth = collector.messages("steps"), collector.messages("truth")
