@@ -44,7 +44,7 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from walker_daq import contract
-    from walker_daq.rig.acquisition import slot_index
+    from walker_daq.rig.acquisition import unbroken_sample_counts
     from walker_msgs.msg import TrialEvent
     from walker_sim.ros.qos import to_profile
 
@@ -106,10 +106,10 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
         out["error"] = f"no finished event; stderr: {stderr[-500:]}"
         return out
     n, first, last, lost, gaps = int(m[1]), float(m[2]), float(m[3]), int(m[4]), int(m[5])
-    expected = slot_index(last - first, 1e-3) + 1
+    expected = unbroken_sample_counts(last - first, 1e-3)
     gap_lost = sum(int(LOST.search(d)[1]) for e, d in events if e == "data_gap" and LOST.search(d))
     span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else math.nan
-    out.update(published=n, lost=lost, gaps=gaps, expected=expected, accounted=(n + lost == expected),
+    out.update(published=n, lost=lost, gaps=gaps, expected=sorted(expected), accounted=(n + lost in expected),
                gap_events=sum(1 for e, _ in events if e == "data_gap"), gap_events_lost=gap_lost,
                publish_rate_hz=n / max(last - first, 1e-9), received_rate_hz=len(arrivals) / span,
                longest_pause_s=max((b - a for a, b in zip(arrivals, arrivals[1:])), default=math.nan),

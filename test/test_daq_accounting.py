@@ -12,7 +12,7 @@ import re
 import numpy as np
 
 from test_daq_emulated import CFG, run_engine
-from walker_daq.rig.acquisition import slot_index
+from walker_daq.rig.acquisition import slot_index, unbroken_sample_counts
 
 RATE = CFG.board.publish_rate
 LOST = re.compile(r"\((\d+) samples lost\)")
@@ -78,3 +78,16 @@ def test_a_stall_shorter_than_the_buffer_loses_nothing():
     stamps, delivered, expected, gaps, reported, values = _account(engine, rec)
     assert engine.overflows == 0 and not gaps and engine.samples_lost == 0
     assert delivered == expected and values["samples_lost"] == "0"
+
+
+def test_an_account_half_a_period_off_the_grid_can_have_either_count():
+    """A fresh-clone CI run: 2310 published + 12 lost, printed stamps 2.321500 s apart. The engine put the restarted
+    task's first sample (0.4997 of a period off, say) in the earlier slot; the printed stamps cannot say which.
+    Off the half period the count is one number, so a sample lost without a report still shows."""
+    period = 1.0 / RATE
+    assert unbroken_sample_counts(2.3215, period) == {2322, 2323}
+    assert unbroken_sample_counts(2.3215 + 1.5e-6, period) == {2322, 2323}
+    assert unbroken_sample_counts(2.3215 + 3e-6, period) == {2323}
+    assert unbroken_sample_counts(2.3215 - 3e-6, period) == {2322}
+    assert unbroken_sample_counts(2.321, period) == {2322} and unbroken_sample_counts(2.3214, period) == {2322}
+    assert unbroken_sample_counts(0.0, period) == {1}

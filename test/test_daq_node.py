@@ -28,6 +28,7 @@ import yaml
 
 import ros_helpers
 from walker_daq import contract as C
+from walker_daq.rig.acquisition import unbroken_sample_counts
 from walker_daq.rig.config import load_config, load_config_dict
 
 CFG = load_config()
@@ -169,7 +170,7 @@ def source_accounting(events, name):
     [detail] = [d for e, d, _ in events if e == name][-1:]
     n, first, last, lost, gaps = ACCOUNT.search(detail).groups()
     n, first, last, lost, gaps = int(n), float(first), float(last), int(lost), int(gaps)
-    assert n + lost == round((last - first) * 1000) + 1, detail
+    assert n + lost in unbroken_sample_counts(last - first, 1e-3), detail
     assert gaps == len([e for e, _, _ in events if e == 'data_gap']), detail
     return n, first, last, lost, gaps
 

@@ -50,6 +50,20 @@ def slot_index(elapsed: float, period: float) -> int:
     return math.floor(elapsed / period + 0.5 + 1e-6)
 
 
+def unbroken_sample_counts(span: float, period: float, stamp_error: float = 2e-6) -> frozenset[int]:
+    """The sample counts an unbroken stream whose first and last stamps lie ``span`` s apart can have, for
+    checking an account (published + lost) from its printed stamps: ``slot_index(span, period) + 1``, and the
+    neighbouring count too when ``span`` lies within ``stamp_error`` s of half a period off the grid. A task
+    restarted after a gap samples on its own grid, at any fraction of a period from the old one; near half a
+    period, which slot its samples take is decided by the stamps' last bits, which printed stamps (1 us) and
+    float seconds at today's epoch (ulp 0.24 us) do not keep."""
+    expected = slot_index(span, period) + 1
+    fraction = span / period - math.floor(span / period)
+    if abs(fraction - 0.5) * period > stamp_error:
+        return frozenset({expected})
+    return frozenset({math.floor(span / period) + 1, math.floor(span / period) + 2})
+
+
 class ConfigurationRefused(Exception):
     """The board refused a configured value: ``key`` names the configuration key."""
 
