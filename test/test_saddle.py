@@ -78,6 +78,60 @@ def test_its_verdicts_are_the_fates(region):
     assert decided > 500
 
 
+def _noisy(sigma: float, rng: np.random.Generator):
+    """The map with uniform noise of +-sigma added to x at every step (as integration error would be): its section
+    map and its fate."""
+    def noisy_step(d):
+        return _step(d) + np.array([rng.uniform(-sigma, sigma), 0.0])
+
+    def noisy_map(d, steps, rtol=None, support=None):
+        out = []
+        for _ in range(steps):
+            d = noisy_step(d)
+            if abs(d[0]) > 1.0:
+                break
+            out.append((d, None))
+        return out
+
+    def noisy_fate(d):
+        for _ in range(2000):
+            d = noisy_step(d)
+            if abs(d[0]) > 1.0:
+                return False
+            if np.max(np.abs(d)) < 1e-3:
+                return True
+        return False
+    return noisy_map, noisy_fate
+
+
+def test_the_floor_is_measured_from_the_maps_noise(region):
+    # the two-step residual in c_u of a map with noise sigma per step: at least sigma, at most the noise of two
+    # steps (the first one's carried through the map); the floor is 5 x residual / (lambda_u - 1)
+    sigma = 2e-6
+    rng = np.random.default_rng(5)
+    noisy_map, noisy_fate = _noisy(sigma, rng)
+    quiet = S.two_step_residual(section_map, region.points, region.multiplier, np.random.default_rng(1))
+    loud = S.two_step_residual(noisy_map, region.points, region.multiplier, np.random.default_rng(1))
+    assert quiet < 0.1 * sigma and region.noise == pytest.approx(quiet, rel=1.0)
+    assert sigma < loud < 3.0 * sigma + quiet
+    floor = S.measured_floor(loud, region.multiplier)
+    assert floor == pytest.approx(5.0 * loud / (region.multiplier - 1.0))
+    # off the saddle along v_u by the floor or more, the noisy map leaves on the side the sign says, every time;
+    # by a thirtieth of it the noise decides some of the fates: the floor is needed
+    loud_region = dataclasses.replace(region, floor=floor)
+    for sp in region.points:
+        for c in (1.01, 1.5, 3.0):
+            for sign in (1.0, -1.0):
+                d = sp.point + sign * c * floor * sp.unstable
+                verdict = loud_region.verdict(d)
+                assert verdict is not None and all(noisy_fate(d) == verdict for _ in range(40)), (c, sign)
+    sp = region.points[0]
+    d = sp.point + floor / 30.0 * sp.unstable
+    assert loud_region.verdict(d) is None
+    fates = [noisy_fate(d) for _ in range(100)]
+    assert 0 < sum(fates) < 100
+
+
 def test_no_saddle_where_the_basin_has_no_such_edge():
     def linear(d, steps, rtol=None, support=None):
         return [(d * (-0.8) ** (k + 1), None) for k in range(steps)]   # a contraction everywhere: no 2-cycle
@@ -191,3 +245,31 @@ def test_the_50_percent_edge_is_decided_by_the_limping_saddle_with_the_full_leng
     by_saddle, early_steps, full_steps = _across_the_edge(cycle, limits, np.array([0.2, 1.0]),
                                                           (0.99, 0.997, 0.999, 0.9997, 1.0003, 1.001, 1.003, 1.01))
     assert by_saddle >= 4 and early_steps < 0.7 * full_steps
+
+
+def test_the_verdict_stays_within_half_the_two_cycles_distance_from_the_cycle():
+    # POI 1 at b/l = 16 %: the 2-cycle is 0.0099 from the cycle. With the radius 0.04 the probes allowed, the rule
+    # called these offsets stable at step 2-3 (as it did 66 of 300 trace points at 1e-4, and the basin's area came
+    # out 0.2209 against 0.1685); they fall at step 9-14. Within half that distance the verdicts are full length's.
+    from walker_sim.params import load_params
+    base = load_params("table5_5")
+    target = base.replace(com_distance=0.065)
+    cycle = P.cycle_at_poi(target, P.point_of_interest(1), *P.gait_state(target, start=base))
+    limits = P.EvaluationLimits()
+    P.SectionOracle(cycle, limits)
+    saddle = cycle.saddle
+    assert saddle is not None
+    assert saddle.radius <= 0.5 * min(float(np.linalg.norm(sp.point)) for sp in saddle.points)
+    full = dataclasses.replace(limits, early_decision=False)
+    too_far = dataclasses.replace(saddle, radius=0.04)
+    wrong_at_the_old_radius = 0
+    for offset in ((0.0, 1.35), (0.0126953125, 0.0), (0.0095034586, 1.5738504063), (0.0363053779, 1.9731175250)):
+        reference = P.evaluate_offset(cycle, *offset, full)
+        assert not reference.stable and reference.outcome == "fell", (offset, reference)
+        assert not P.evaluate_offset(cycle, *offset, limits).stable, offset
+        cycle.saddle = too_far
+        wrong_at_the_old_radius += P.evaluate_offset(cycle, *offset, limits).stable
+        cycle.saddle = saddle
+    # what the bound prevents (how many of the four depends on the saddle's last bits: 4 alone, 3 after the other
+    # tests of this file in the same process)
+    assert wrong_at_the_old_radius >= 2

@@ -30,7 +30,9 @@ from .cli_common import pyplot, save_figure
 # building the walker-stability parser must stay cheap
 
 STUDY = "basin"
-VERSION = 2          # 2: the edge tracer of issue 11 (reverse protocol on sharp turns, arm angle to +-resolution rad)
+VERSION = 3          # 2: the edge tracer of issue 11 (reverse protocol on sharp turns, arm angle to +-resolution rad);
+#                      3: the saddle verdict within half its 2-cycle's distance from the cycle, its floor measured
+#                      (issue 14, eleventh round: a version-2 store of b/l 16 % holds POI 1 and 5 with wrong verdicts)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -17,9 +17,12 @@ leave along the branch sign(c_u) of the unstable manifold; the two branches' fat
 to the gait, the other falls). ``radius`` and ``cone`` are a measured margin, as for the contraction region
 (:mod:`walker_analysis.stability.poi`): probe states at several distances from P, in directions spread over the
 section, are followed to their end, and the criterion is kept only where it predicted every probe (the cone
-with a safety factor over the worst probe it got wrong). Integration noise moves c_u by ~1e-6; ``floor`` keeps
-the verdict two orders of magnitude above it (a state closer to the edge goes on until |c_u| has grown by
-lambda_u per two steps).
+with a safety factor over the worst probe it got wrong). ``floor`` is measured too (issue 14, eleventh round):
+trajectories of the evaluation's own map started next to each saddle point give the largest two-step residual
+|c_u(k+2) - lambda_u c_u(k)| (its integration error and the offset of its saddle from P, which is found at a
+tighter tolerance: ~8e-6 at b/l = 16 %); later residuals can move today's c_u by at most that / (lambda_u - 1),
+and the floor is 3x that. A state closer to the edge goes on until |c_u| has grown by lambda_u per two steps.
+(Before, the floor was a fixed 1e-4: states waited ~8 more steps at 16 % for c_u to grow from 1e-5 to it.)
 
 Two ways to the 2-cycle's first guess (issue 14, seventh round): on the cycle's flip mode (b/l = 16 %), or from
 a trajectory that waits next to the edge, |d_k - d_(k-2)| small while |d_k - d_(k-1)| is not (b/l = 45-50 %:
@@ -79,6 +82,7 @@ class SaddleRegion:
     branch_steps: int              # steps the gait's branch took from the saddle to its verdict
     probes: int                    # probe states followed to their end
     wrong: int                     # probes inside radius the criterion got wrong (all with |c_u| < cone |c_s|)
+    noise: float = math.nan        # the largest measured two-step residual in c_u (:func:`two_step_residual`)
 
     def verdict(self, d: np.ndarray, support: Hashable = None) -> bool | None:
         """True: goes to the gait; False: falls; None: not decided here. ``d``: free-coordinate deviation,
@@ -98,7 +102,7 @@ class SaddleRegion:
 
     def to_dict(self) -> dict[str, Any]:
         out = {"multiplier": float(self.multiplier), "radius": float(self.radius), "cone": float(self.cone),
-               "floor": float(self.floor),
+               "floor": float(self.floor), "noise": float(self.noise),
                "branch_steps": self.branch_steps, "probes": self.probes, "wrong": self.wrong,
                "distance_from_cycle": [float(np.linalg.norm(sp.point)) for sp in self.points]}
         if any(sp.support != self.points[0].support for sp in self.points):
@@ -222,11 +226,12 @@ def seed_from_crossings(crossings: Sequence[Seed], *, separation: float = 100.0,
 
 def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
                   branch_size: float = 1e-3, radii: Sequence[float] = tuple(np.geomspace(2e-3, 4e-2, 6)),
-                  directions: int = 16, safety: float = 2.0, max_cone: float = 4.0, floor: float = 1e-4,
-                  seed: int = 20261217) -> SaddleRegion | None:
+                  directions: int = 16, safety: float = 2.0, max_cone: float = 4.0, floor: float | None = None,
+                  noise_safety: float = 5.0, seed: int = 20261217) -> SaddleRegion | None:
     """Find the period-2 saddle from the first of ``seeds`` [(d, support label)] (:func:`seeds_along_mode`,
     :func:`seed_from_crossings`) that Newton's method takes to a 2-cycle, its two branches' fates and the
-    measured margin; None where there is no such saddle or its branches do not split into the gait and a fall."""
+    measured margin; None where there is no such saddle or its branches do not split into the gait and a fall.
+    ``floor``: the smallest |c_u| decided; None: measured (:func:`measured_floor`, ``noise_safety``)."""
     found = None
     for guess, support in seeds:
         found = find_two_cycle(section_map, guess, support)
@@ -259,6 +264,9 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
         points.append(SaddlePoint(p, v, w, 1.0 if plus[0] else -1.0, label))
     # the measured margin: probes at each radius in directions spread over the section
     rng = np.random.default_rng(seed)
+    noise = two_step_residual(section_map, points, lam, np.random.default_rng(seed + 1))   # (the probes keep rng's)
+    if floor is None:
+        floor = measured_floor(noise, lam, noise_safety)
     records = []                      # (|e|, |c_u| / |c_s|, |c_u|, predicted right)
     for sp in points:
         for r in radii:
@@ -268,8 +276,13 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
                 size, cu, cs = sp.coordinates(d)
                 stable, _ = fate(d, sp.support)
                 records.append((size, abs(cu) / max(cs, 1e-300), abs(cu), stable == ((cu * sp.stable_sign) > 0.0)))
+    # the radius stays within half the 2-cycle's distance from the cycle: a larger ball reaches towards the
+    # cycle itself, where the basin's edge is no longer this saddle's stable manifold and random probes in the
+    # 8 free coordinates rarely land on what the trajectories meet (POI 1 at b/l = 16 %, 2-cycle 0.0099 from the
+    # cycle: at radius 0.04 the rule called 66 of 300 trace points stable that fall, decided at |e| >= 0.019)
+    reach = 0.5 * min(float(np.linalg.norm(sp.point)) for sp in points)
     radius, cone, wrong = 0.0, 1.0, 0
-    for r in radii:
+    for r in (r for r in radii if r <= reach):
         bad = [q for size, q, cu, right in records if size <= r * (1.0 + 1e-9) and not right and cu >= floor]
         need = max([1.0] + [safety * q for q in bad])
         if need > max_cone:
@@ -277,4 +290,37 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
         radius, cone, wrong = r, need, len(bad)
     if radius == 0.0:
         return None
-    return SaddleRegion((points[0], points[1]), lam, radius, cone, floor, branch_steps, len(records), wrong)
+    return SaddleRegion((points[0], points[1]), lam, radius, cone, floor, branch_steps, len(records), wrong, noise)
+
+
+def two_step_residual(section_map: SectionMap, points: Sequence[SaddlePoint], multiplier: float,
+                      rng: np.random.Generator, *, starts: int = 16, size: float = 1e-5, crossings: int = 12,
+                      linear: float = 1e-4) -> float:
+    """The largest |c_u(k+2) - lambda_u c_u(k)| over trajectories of the evaluation's map (its rtol) started
+    ``size`` from each saddle point in random directions, at consecutive returns to the same point within
+    ``linear`` of it: the integration error per two steps in the unstable coordinate, plus the offset of the
+    evaluation's saddle from P (found at TIGHT_RTOL). ``linear`` keeps the map's own curvature out: the residual
+    also grows as kappa c_u^2 (at POI 1, b/l = 16 %, whose 2-cycle is 0.01 from the cycle: 1e-7 at c_u = 1e-5,
+    4e-5 at 5e-4), which moves c_u along its branch, not across the edge."""
+    worst = 0.0
+    n = len(points[0].point)
+    for sp in points:
+        for _ in range(starts):
+            e = rng.standard_normal(n)
+            d0 = sp.point + e * (size / float(np.linalg.norm(e)))
+            track = list(section_map(d0, crossings, None, sp.support))   # (not d0: a built state, not a crossing)
+            for (a, label), (b, label2) in zip(track, track[2:]):
+                for q in points:
+                    if q.support != label or label2 != label:
+                        continue
+                    ea, eb = a - q.point, b - q.point
+                    if float(np.linalg.norm(ea)) <= linear and float(np.linalg.norm(eb)) <= linear:
+                        worst = max(worst, abs(float(q.left @ eb) - multiplier * float(q.left @ ea)))
+    return worst
+
+
+def measured_floor(residual: float, multiplier: float, safety: float = 5.0, least: float = 1e-9) -> float:
+    """The smallest |c_u| whose sign is the fate's: later residuals n_j (|n_j| <= ``residual``) add up to at most
+    sum_j residual / lambda_u^(j+1) = residual / (lambda_u - 1) in today's unstable coordinate, so a state with
+    |c_u| above that leaves on the side its sign says; ``safety`` on it (the residual is a sampled maximum)."""
+    return max(least, safety * residual / (multiplier - 1.0))
