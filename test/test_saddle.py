@@ -229,15 +229,22 @@ def test_no_saddle_for_a_short_step_limit_or_a_basin_whose_falls_do_not_wait(cyc
     assert P.saddle_at_cycle(cycle) is None
 
 
+def _cycle_with_saddle(poi: int, com_distance: float) -> tuple[P.CycleAtPOI, P.EvaluationLimits]:
+    """Table 5.5's walker with CoM distance ``com_distance`` [m] at POI ``poi``, its contraction region and saddle
+    built (by the default oracle), and the default limits."""
+    from walker_sim.params import load_params
+    base = load_params("table5_5")
+    target = base.replace(com_distance=com_distance)
+    cycle = P.cycle_at_poi(target, P.point_of_interest(poi), *P.gait_state(target, start=base))
+    limits = P.EvaluationLimits()
+    P.SectionOracle(cycle, limits)
+    return cycle, limits
+
+
 def test_the_50_percent_edge_is_decided_by_the_limping_saddle_with_the_full_length_verdicts():
     # b/l = 50 %, POI 3: the cycle's slowest mode is not a flip (0.47); trajectories next to the edge wait at a
     # period-2 limping gait ~1.1 from the cycle whose two crossings have different double-support flags
-    from walker_sim.params import load_params
-    base = load_params("table5_5")
-    target = base.replace(com_distance=0.2032)
-    cycle = P.cycle_at_poi(target, P.point_of_interest(3), *P.gait_state(target, start=base))
-    limits = P.EvaluationLimits()
-    P.SectionOracle(cycle, limits)
+    cycle, limits = _cycle_with_saddle(3, 0.2032)
     saddle = cycle.saddle
     assert saddle is not None and saddle.multiplier > 1.0
     assert {sp.support for sp in saddle.points} == {True, False}
@@ -251,12 +258,7 @@ def test_the_verdict_stays_within_half_the_two_cycles_distance_from_the_cycle():
     # POI 1 at b/l = 16 %: the 2-cycle is 0.0099 from the cycle. With the radius 0.04 the probes allowed, the rule
     # called these offsets stable at step 2-3 (as it did 66 of 300 trace points at 1e-4, and the basin's area came
     # out 0.2209 against 0.1685); they fall at step 9-14. Within half that distance the verdicts are full length's.
-    from walker_sim.params import load_params
-    base = load_params("table5_5")
-    target = base.replace(com_distance=0.065)
-    cycle = P.cycle_at_poi(target, P.point_of_interest(1), *P.gait_state(target, start=base))
-    limits = P.EvaluationLimits()
-    P.SectionOracle(cycle, limits)
+    cycle, limits = _cycle_with_saddle(1, 0.065)
     saddle = cycle.saddle
     assert saddle is not None
     assert saddle.radius <= 0.5 * min(float(np.linalg.norm(sp.point)) for sp in saddle.points)
