@@ -125,6 +125,10 @@ def test_the_floor_is_measured_from_the_maps_noise(region):
                 d = sp.point + sign * c * floor * sp.unstable
                 verdict = loud_region.verdict(d)
                 assert verdict is not None and all(noisy_fate(d) == verdict for _ in range(40)), (c, sign)
+    # no returns within reach of the linearisation: nothing measured, and the floor falls back to the fixed one
+    away = S.two_step_residual(lambda d, steps, rtol=None, support=None: [(d + 1.0, None)] * steps, region.points,
+                               region.multiplier, np.random.default_rng(1))
+    assert math.isnan(away)
     sp = region.points[0]
     d = sp.point + floor / 30.0 * sp.unstable
     assert loud_region.verdict(d) is None

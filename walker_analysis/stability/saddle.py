@@ -20,8 +20,8 @@ section, are followed to their end, and the criterion is kept only where it pred
 with a safety factor over the worst probe it got wrong). ``floor`` is measured too (issue 14, eleventh round):
 trajectories of the evaluation's own map started next to each saddle point give the largest two-step residual
 |c_u(k+2) - lambda_u c_u(k)| (its integration error and the offset of its saddle from P, which is found at a
-tighter tolerance: ~8e-6 at b/l = 16 %); later residuals can move today's c_u by at most that / (lambda_u - 1),
-and the floor is 3x that. A state closer to the edge goes on until |c_u| has grown by lambda_u per two steps.
+tighter tolerance: ~1e-6 at POI 2, b/l = 16 %); later residuals can move today's c_u by at most that /
+(lambda_u - 1), and the floor is 5x that (1e-4 as before where no residual could be measured). A state closer to the edge goes on until |c_u| has grown by lambda_u per two steps.
 (Before, the floor was a fixed 1e-4: states waited ~8 more steps at 16 % for c_u to grow from 1e-5 to it.)
 
 Two ways to the 2-cycle's first guess (issue 14, seventh round): on the cycle's flip mode (b/l = 16 %), or from
@@ -121,6 +121,8 @@ def _two_steps(section_map: SectionMap, d: np.ndarray, rtol: float | None, suppo
 #: integration errors well below 1e-5 x the derivatives (as for the cycle's own Jacobian)
 TIGHT_RTOL = 1e-9
 FD_STEP = 1e-5
+#: the floor where no two-step residual could be measured (the fixed floor before issue 14's eleventh round)
+UNMEASURED_FLOOR = 1e-4
 
 
 def central_jacobian(func: Callable[[np.ndarray], "np.ndarray | None"], x: np.ndarray,
@@ -266,7 +268,7 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
     rng = np.random.default_rng(seed)
     noise = two_step_residual(section_map, points, lam, np.random.default_rng(seed + 1))   # (the probes keep rng's)
     if floor is None:
-        floor = measured_floor(noise, lam, noise_safety)
+        floor = measured_floor(noise, lam, noise_safety) if math.isfinite(noise) else UNMEASURED_FLOOR
     records = []                      # (|e|, |c_u| / |c_s|, |c_u|, predicted right)
     for sp in points:
         for r in radii:
@@ -301,8 +303,9 @@ def two_step_residual(section_map: SectionMap, points: Sequence[SaddlePoint], mu
     ``linear`` of it: the integration error per two steps in the unstable coordinate, plus the offset of the
     evaluation's saddle from P (found at TIGHT_RTOL). ``linear`` keeps the map's own curvature out: the residual
     also grows as kappa c_u^2 (at POI 1, b/l = 16 %, whose 2-cycle is 0.01 from the cycle: 1e-7 at c_u = 1e-5,
-    4e-5 at 5e-4), which moves c_u along its branch, not across the edge."""
-    worst = 0.0
+    4e-5 at 5e-4), which moves c_u along its branch, not across the edge. NaN when no pair of returns lay within
+    ``linear``."""
+    worst, pairs = 0.0, 0
     n = len(points[0].point)
     for sp in points:
         for _ in range(starts):
@@ -316,7 +319,8 @@ def two_step_residual(section_map: SectionMap, points: Sequence[SaddlePoint], mu
                     ea, eb = a - q.point, b - q.point
                     if float(np.linalg.norm(ea)) <= linear and float(np.linalg.norm(eb)) <= linear:
                         worst = max(worst, abs(float(q.left @ eb) - multiplier * float(q.left @ ea)))
-    return worst
+                        pairs += 1
+    return worst if pairs else math.nan
 
 
 def measured_floor(residual: float, multiplier: float, safety: float = 5.0, least: float = 1e-9) -> float:
