@@ -21,8 +21,9 @@ with a safety factor over the worst probe it got wrong). ``floor`` is measured t
 trajectories of the evaluation's own map started next to each saddle point give the largest two-step residual
 |c_u(k+2) - lambda_u c_u(k)| (its integration error and the offset of its saddle from P, which is found at a
 tighter tolerance: ~1e-6 at POI 2, b/l = 16 %); later residuals can move today's c_u by at most that /
-(lambda_u - 1), and the floor is 5x that (1e-4 as before where no residual could be measured). A state closer to the edge goes on until |c_u| has grown by lambda_u per two steps.
-(Before, the floor was a fixed 1e-4: states waited ~8 more steps at 16 % for c_u to grow from 1e-5 to it.)
+(lambda_u - 1), and the floor is 5x that (1e-4 as before where no residual could be measured). A state closer
+to the edge goes on until |c_u| has grown by lambda_u per two steps. (Before, the floor was a fixed 1e-4:
+states waited ~8 more steps at 16 % for c_u to grow from 1e-5 to it.)
 
 Two ways to the 2-cycle's first guess (issue 14, seventh round): on the cycle's flip mode (b/l = 16 %), or from
 a trajectory that waits next to the edge, |d_k - d_(k-2)| small while |d_k - d_(k-1)| is not (b/l = 45-50 %:
@@ -264,11 +265,11 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
             return None               # both branches to the gait or both falling: not the basin's edge
         branch_steps = max(branch_steps, plus[1] if plus[0] else minus[1])
         points.append(SaddlePoint(p, v, w, 1.0 if plus[0] else -1.0, label))
-    # the measured margin: probes at each radius in directions spread over the section
-    rng = np.random.default_rng(seed)
-    noise = two_step_residual(section_map, points, lam, np.random.default_rng(seed + 1))   # (the probes keep rng's)
+    noise = two_step_residual(section_map, points, lam, np.random.default_rng(seed + 1))
     if floor is None:
         floor = measured_floor(noise, lam, noise_safety) if math.isfinite(noise) else UNMEASURED_FLOOR
+    # the measured margin: probes at each radius in directions spread over the section
+    rng = np.random.default_rng(seed)
     records = []                      # (|e|, |c_u| / |c_s|, |c_u|, predicted right)
     for sp in points:
         for r in radii:

@@ -57,11 +57,10 @@ def unbroken_sample_counts(span: float, period: float, stamp_error: float = 2e-6
     restarted after a gap samples on its own grid, at any fraction of a period from the old one; near half a
     period, which slot its samples take is decided by the stamps' last bits, which printed stamps (1 us) and
     float seconds at today's epoch (ulp 0.24 us) do not keep."""
-    expected = slot_index(span, period) + 1
-    fraction = span / period - math.floor(span / period)
-    if abs(fraction - 0.5) * period > stamp_error:
-        return frozenset({expected})
-    return frozenset({math.floor(span / period) + 1, math.floor(span / period) + 2})
+    below = math.floor(span / period)
+    if abs(span / period - below - 0.5) * period > stamp_error:
+        return frozenset({slot_index(span, period) + 1})
+    return frozenset({below + 1, below + 2})
 
 
 class ConfigurationRefused(Exception):
