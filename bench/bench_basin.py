@@ -10,7 +10,9 @@
     and the tongue curves of issue 11: spikes/notches as wide as the arm and half of it) at 1e-2 and 1e-4, next
     to the grid baseline: a grid of spacing arm/2 over the curve's bounding box (just fine enough to see each
     tongue once), its evaluations and agreement with the edge; the edge's largest distance to the curve (in
-    units of resolution x arm) and the largest distance of a tongue as wide as the arm from the trace.
+    units of resolution x arm) and the largest distance of a tongue as wide as the arm from the trace;
+(e) model-free: bands thinner than the arm (basin.ThinBand) traced out and back with the set arm (the baseline)
+    and strode along (issue 14, twelfth round): evaluations, the band's area error, the edge points' distance.
 
     python bench/bench_basin.py [--resolution 1e-4] [--grid 80] [--skip-grid] [--skip-sweep] [--curves-only]
 
@@ -58,6 +60,34 @@ def bench_curves() -> None:
                   f"{edge.area() / B.polygon_area(curve) - 1:+.1e}")
 
 
+def bench_thin_bands() -> None:
+    print("(e) bands thinner than the arm (basin.ThinBand, arm 0.15): the set arm out and back (baseline) against "
+          "the stride (stride_bands, issue 14 twelfth round)")
+    shapes = [("R 300, L 100, w 0.004", B.ThinBand(width=0.004, wobble=0.0, bend_radius=300.0, length=100.0)),
+              ("R 30, L 25, w 0.004 +-50 %", B.ThinBand(width=0.004)),
+              ("R 300, L 100, w 0.008 +-50 %", B.ThinBand(width=0.008, bend_radius=300.0, length=100.0)),
+              ("R 30, L 25, w 0.05 +-50 %", B.ThinBand(width=0.05))]
+    for name, shape in shapes:
+        s = np.linspace(0.0, shape.length, 400001)
+        phi = 0.5 * np.pi - s / shape.bend_radius
+        w = shape.band_width(s) * (shape.bend_centre[0] + shape.bend_radius * np.cos(phi) > 6.0)
+        truth = float(np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(s)))
+        for res in (1e-3, 1e-4):
+            row = []
+            for stride in (False, True):
+                settings = B.EdgeSettings(resolution=res, arm_radius=0.15, max_evaluations=60000, max_points=20000,
+                                          stride_bands=stride)
+                t0 = time.perf_counter()
+                edge = B.find_edge(shape, (0.0, 0.0), settings, scale=(1.0, 1.0))
+                wall = time.perf_counter() - t0
+                thin = edge.area() - edge.area(6.0)
+                row.append(f"{'stride' if stride else 'set arm'} {edge.evaluations:5d} evaluations "
+                           f"{len(edge.edge):5d} points ({edge.band_stations} stations, {wall:.2f} s), band area "
+                           f"error {thin / truth - 1:+.2%}, max edge distance "
+                           f"{np.max(shape.edge_distance(edge.edge)) / (res * 0.15):.2f} x res x arm")
+            print(f"    {name:28s} res={res:<6g} " + " | ".join(row))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poi", type=int, default=1)
@@ -72,6 +102,7 @@ def main() -> int:
     ap.add_argument("--curves-only", action="store_true", help="only (d), the model-free test curves")
     args = ap.parse_args()
     bench_curves()
+    bench_thin_bands()
     if args.curves_only:
         return 0
 

@@ -94,6 +94,9 @@ def test_full_length_payload_is_the_one_stored_before_the_early_decision():
     # so are the band crossings (fourth round): a payload without the key traces as the third round did
     assert early["follow_bands"] is True
     assert "follow_bands" not in basin_payload("table5_5", 0.1422, 1, follow_bands=False)
+    # and the band stride (twelfth round): a payload without it traces thin bands with the set arm
+    assert early["stride_bands"] is True
+    assert "stride_bands" not in basin_payload("table5_5", 0.1422, 1, stride_bands=False)
 
 
 def test_compiled_section_crossings_are_the_sampled_ones(cycle):

@@ -39,6 +39,18 @@ How the text of 4.3.1 was read (see docs/stability_basins.md):
   arm; should it repeat at the finest arm (a band thinner than the sag of the chords, where the return side's
   chords cross the outgoing side's) the segment is taken as it is and counted (``EdgeResult.band_crossings``,
   the area it can move bounded by :meth:`EdgeResult.band_area_bound`).
+* Thin bands strode along (not in the thesis; issue 14, twelfth round; ``stride_bands``, on in the walker's
+  payload). After ``band_probe_every`` set-arm steps that each turn less than a degree, one point ``band_thin``
+  set arms (1/16: the finest arm) inside the edge, across the last segment, is tried (after a try that finds no
+  band the next waits twice as long, up to 8x). If it is unstable and no side traced so far lies on that line,
+  the edge runs along a band thinner than the finest arm: its other side is located on the line, and the band is
+  measured in cross-sections (:func:`.band_stride.stride_band`) instead of traced out and back at the set arm.
+  The stations' outer points join the path; their other sides wait (``pending``) until the trace, round the
+  band's tip or its wide part, walks back on that side (within half the band's width of its chords), and join
+  the path there (``_splice_index``). The edge does not close while a side waits. Where the band ends within a
+  stride thinner than the finest arm's sweep can see, its end is cut across at the last station (a filament cut
+  in ``cuts``) and the other side joins at once. The stance-leg basins of b/l 16 % end in such bands: 0.0003-0.003
+  first edge distances wide and ~300 long.
 * Lost edge (not in the thesis; issue 14): when the finest arm's sweeps find no edge round the last point, it
   sits on a sliver thinner than the sweep's steps: drop it (2^(k-1) points at the k-th loss in a row) and go on
   from the point before with the finest arm, at most ``max_recoveries`` times per edge (a tongue that tapers
@@ -67,6 +79,8 @@ from typing import Callable, Sequence
 import numpy as np
 from matplotlib.path import Path as MplPath
 from matplotlib.transforms import Bbox
+
+from .band_stride import BandStride, side_offset, stride_band
 
 Point = np.ndarray
 StableOracle = Callable[[np.ndarray], bool]
@@ -155,6 +169,10 @@ class EdgeSettings:
     follow_bands: bool = True         # a lost edge is looked for next to the path already traced (module doc)
     break_backtrack_loops: bool = True   # a step that crosses the path again after its backtracking is searched
     #                                      with half the arm, then taken at the finest arm (module doc)
+    stride_bands: bool = False        # a band thinner than band_thin x arm is strode along (module doc)
+    band_thin: float = 1.0 / 16.0     # ... in units of the set arm (the finest arm, min_arm_fraction)
+    band_max_stride: float = 16.0     # the longest stride along a band, in set arms
+    band_probe_every: int = 16        # straight set-arm steps between probes for a thin band
     wall_time_limit: float = math.inf   # s for the whole edge; past it the result is returned unclosed
 
 
@@ -177,6 +195,10 @@ class EdgeResult:
     #                                        across the path (from, to; oracle units), break_backtrack_loops
     guided_events: int = 0                 # lost edges found next to the path already traced (follow_bands)
     loop_breaks: int = 0                   # steps met again after their backtracking (break_backtrack_loops)
+    band_strides: int = 0                  # thin bands strode along (stride_bands)
+    band_stations: int = 0                 # ... their stations (two edge points each)
+    band_evaluations: int = 0              # ... the oracle calls of the strides (not of the probes)
+    band_rejections: dict[str, int] = field(default_factory=dict)   # ... stations tried and not taken, by reason
     message: str = ""
 
     def area(self, max_axis1_offset: float | None = None) -> float:
@@ -207,7 +229,9 @@ class EdgeResult:
                 "evaluations": self.evaluations, "closed": self.closed, "reverse_events": self.reverse_events,
                 "sweep_events": self.sweep_events, "backtrack_events": self.backtrack_events, "cuts": self.cuts,
                 "band_crossings": self.band_crossings, "guided_events": self.guided_events,
-                "loop_breaks": self.loop_breaks,
+                "loop_breaks": self.loop_breaks, "band_strides": self.band_strides,
+                "band_stations": self.band_stations, "band_evaluations": self.band_evaluations,
+                "band_rejections": self.band_rejections,
                 "message": self.message, "stable_points": self.stable_points,
                 "unstable_points": self.unstable_points}
 
@@ -440,6 +464,60 @@ def _cut_filament(oracle: _CountingOracle, points: list, arm_min: float, arm_max
     return None
 
 
+def _enter_band(oracle: _CountingOracle, points: list, settings: EdgeSettings) -> BandStride | None:
+    """A thin band at the last point (module doc, ``stride_bands``): the probe ``band_thin`` set arms inside the
+    edge across the last segment is unstable, no side of the band traced so far lies there, and the band's other
+    side is found on that line; then its stations (:func:`.band_stride.stride_band`). None: no thin band here."""
+    arm0 = settings.arm_radius
+    p = points[-1]
+    heading = math.atan2(*(p - points[-2])[::-1])
+    normal = np.array([math.sin(heading), -math.cos(heading)])       # into the basin (clockwise trace)
+    thin = settings.band_thin * arm0
+    tol = settings.resolution * arm0
+    far = p + thin * normal
+    if _crosses_path(p, far, np.asarray(points[:-1])) or oracle(far):
+        return None
+    width = side_offset(oracle, p, normal, 0.5 * thin, 0.25 * thin, tol, thin)
+    if width is None or width < 8.0 * tol:
+        return None
+    # alone: no second band within half an arm on either side (POI 3 at b/l 16 %: layers 0.1 apart)
+    if oracle(p - 0.5 * arm0 * normal) or oracle(p + (width + 0.5 * arm0) * normal):
+        return None
+    # the traced side's curvature over its last straight steps: the first stations' turn
+    back = np.asarray(points[-settings.band_probe_every - 1:])
+    headings = np.unwrap(np.arctan2(*np.diff(back, axis=0).T[::-1]))
+    length = float(np.sum(np.hypot(*np.diff(back, axis=0).T)))
+    curvature = float(headings[-1] - headings[0]) / (length - 0.5 * (math.hypot(*(back[1] - back[0]))
+                                                                    + math.hypot(*(back[-1] - back[-2]))))
+    return stride_band(oracle, p, p + width * normal, heading, thin=thin, tol=tol, first_stride=2.0 * arm0,
+                       min_stride=arm0, max_stride=settings.band_max_stride * arm0,
+                       crosses=lambda a, b: _crosses_path(a, b, np.asarray(points)), curvature=curvature,
+                       isolation=0.5 * arm0)
+
+
+def _splice_index(p: np.ndarray, heading: float, inner: list, arm: float) -> int | None:
+    """Where the trace, walking back along a strode band's other side (``inner``, stations in the stride's
+    order), takes over its stations: the last station at least half an arm ahead of ``p``, once ``p`` walks
+    against the stride (more than 120 degrees from it) within half an arm of that side's chords (the stations
+    checked that no second band lies that close). None: not yet."""
+    direction = np.array([math.cos(heading), math.sin(heading)])
+    for i in range(len(inner) - 2, -1, -1):
+        a, b = inner[i], inner[i + 1]
+        d = b - a
+        length = math.hypot(*d)
+        if length == 0.0:
+            continue
+        u = d / length
+        t = min(1.0, max(0.0, float((p - a) @ u) / length))
+        if math.hypot(*(p - a - t * d)) > 0.5 * arm or float(direction @ u) > -0.5:
+            continue
+        for j in range(i + 1, -1, -1):
+            if float((p - inner[j]) @ u) >= 0.5 * arm:
+                return j
+        return None
+    return None
+
+
 def _drop_points(points: list, count: int) -> float:
     """Pop ``count`` points; returns the clockwise winding about the centre they had added."""
     winding = 0.0
@@ -511,8 +589,62 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
     lost_in_a_row = 0                                # lost-edge recoveries since the last 8 clean steps
     clean = 0                                        # steps since the last reverse/backtracking event or growth
     crossed: set[tuple[float, float, float, float]] = set()   # (point, new point) of every backtracked step
+    straight = 0                                     # set-arm steps in a row turning less than a degree
+    since_probe = 0                                  # steps since the last probe for a thin band
+    probe_gap = settings.band_probe_every            # ... doubling (up to 8x) after each probe that found none
+    pending: list[tuple[int, list, list]] = []       # strode bands whose other side the trace has not reached:
+    #                                                  (len(points) at the stride's start, the side's stations,
+    #                                                  the band's widths there)
     while len(points) < settings.max_points:
+        while pending and len(points) <= pending[-1][0]:
+            pending.pop()                            # a backtracking or recovery dropped the stride's start
+        if pending and len(points) < pending[-1][0] + len(pending[-1][1]) - 1:
+            # ... or some of its stations: only the other sides of those kept wait (the rest is traced again)
+            start, inner, widths = pending[-1]
+            pending[-1] = (start, inner[:len(points) - start + 1], widths[:len(points) - start + 1])
         p = points[-1]
+        if pending:
+            j = _splice_index(p, previous, pending[-1][1], arm0)
+            if j is not None:
+                # back along a strode band's other side: its stations are the edge from here
+                for q in reversed(pending.pop()[1][:j + 1]):
+                    winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+                    points.append(q)
+                previous = math.atan2(*(points[-1] - points[-2])[::-1])
+                arm, step0, clean, straight = arm0, coarsest_step, 0, 0
+                continue
+        if (settings.stride_bands and arm == arm0 and straight >= settings.band_probe_every
+                and since_probe >= probe_gap):
+            since_probe = 0
+            band = _enter_band(oracle, points, settings)
+            probe_gap = (settings.band_probe_every if band is not None and len(band)
+                         else min(8 * settings.band_probe_every, 2 * probe_gap))
+            if band is not None and len(band):
+                start = len(points)
+                for q in band.outer:
+                    winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+                    points.append(q)
+                if band.ended == "tip" and band.widths[-1] < arm_min * math.pi / 32.0:
+                    # the band ends (or turns away) within a stride and is there thinner than the finest arm's
+                    # sweep can see (its pi/32 steps): the arm would lose it and cut it anyway. Its end is cut
+                    # across at the last station, a filament cut (its chord the band's width: the half disc of
+                    # that width bounds what it adds; the sliver beyond is left out, as the filament cut leaves it)
+                    result.cuts.append(((oracle.centre + oracle.scale * band.outer[-1]).tolist(),
+                                        (oracle.centre + oracle.scale * band.inner[-1]).tolist(),
+                                        band.widths[-1]))
+                    for q in reversed(band.inner):
+                        winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+                        points.append(q)
+                else:
+                    pending.append((start, band.inner, band.widths))
+                result.band_strides += 1
+                result.band_stations += len(band)
+                result.band_evaluations += band.evaluations
+                for reason, count in band.rejected.items():
+                    result.band_rejections[reason] = result.band_rejections.get(reason, 0) + count
+                previous = math.atan2(*(points[-1] - points[-2])[::-1])
+                step0, clean, straight = coarsest_step, 0, 0
+                continue
         pending_cut = 0.0                            # the arm of a filament cut taken this step
         guess = next_angle_guess(points, arm, previous, settings.fit_points)
         bracket = _arm_search(oracle, p, arm, guess, previous, step0, settings)
@@ -575,7 +707,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                                 (oracle.centre + oracle.scale * new).tolist(), pending_cut))
         # closing: the path has gone round the centre and reaches the first point again
         step_winding = _wrap(math.atan2(p[1], p[0]) - math.atan2(new[1], new[0]))
-        if winding + step_winding > 1.5 * math.pi and (
+        if not pending and winding + step_winding > 1.5 * math.pi and (
                 math.hypot(*(new - first)) <= 1.5 * arm
                 or (len(points) > 2 and _segments_cross(p, new, points[0], points[1]))):
             points.append(new)
@@ -610,6 +742,8 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
             continue
         winding += step_winding
         points.append(new)
+        straight = straight + 1 if arm == arm0 and abs(_wrap(angle - previous)) < math.radians(1.0) else 0
+        since_probe += 1
         previous = angle
         clean += 1
         since_backtrack += 1
@@ -813,3 +947,66 @@ def trace_gap(points: np.ndarray, edge: np.ndarray) -> float:
         t = np.clip(np.einsum("kij,ij->ki", d, ab) / length2, 0.0, 1.0)
         gap = max(gap, float(np.sqrt(((d - t[..., None] * ab) ** 2).sum(axis=2)).min(axis=1).max()))
     return gap
+
+
+class ThinBand:
+    """A test basin with a band much thinner than the arm (issue 14, twelfth round): the unit disc and a band
+    along a clockwise circular arc of radius ``bend_radius`` from (``start``, 0), heading +axis 1 (inside the
+    disc), ``length`` long and ending square. Its width at arc length s is ``width x (1 + wobble sin(2 pi s /
+    period)) + flare x exp(-s / decay)``: like the stance-leg bands of the walker at b/l 16 %, it narrows from
+    the core (where the arm follows it in) to a sliver thinner than the finest arm. The oracle is exact;
+    :meth:`area` integrates the union's area in polar coordinates about the bend's centre."""
+
+    def __init__(self, width: float = 0.004, length: float = 25.0, bend_radius: float = 30.0, start: float = 0.5,
+                 wobble: float = 0.5, period: float = 10.0, flare: float = 1.0, decay: float = 1.5):
+        self.width, self.length, self.bend_radius = float(width), float(length), float(bend_radius)
+        self.start, self.wobble, self.period = float(start), float(wobble), float(period)
+        self.flare, self.decay = float(flare), float(decay)
+        self.bend_centre = np.array([self.start, -self.bend_radius])
+
+    def band_width(self, s: np.ndarray | float) -> np.ndarray:
+        s = np.asarray(s, dtype=float)
+        return (self.width * (1.0 + self.wobble * np.sin(2.0 * math.pi * s / self.period))
+                + self.flare * np.exp(-s / self.decay))
+
+    def _arc(self, point: np.ndarray) -> tuple[float, float]:
+        """(arc length s along the band, distance from the bend centre) of a point."""
+        dx, dy = (np.asarray(point, dtype=float) - self.bend_centre).tolist()
+        return self.bend_radius * (0.5 * math.pi - math.atan2(dy, dx)), math.hypot(dx, dy)
+
+    def __call__(self, point: np.ndarray) -> bool:
+        if math.hypot(*point) < 1.0:
+            return True
+        s, r = self._arc(point)
+        return bool(0.0 <= s <= self.length and abs(r - self.bend_radius) < 0.5 * float(self.band_width(s)))
+
+    def area(self, n: int = 400001) -> float:
+        """The union's area: the disc's plus, along the band, the radial interval about the bend centre less the
+        part inside the disc (trapezoidal in the angle, n points)."""
+        s = np.linspace(0.0, self.length, n)
+        phi = 0.5 * math.pi - s / self.bend_radius
+        half = 0.5 * self.band_width(s)
+        lo, hi = self.bend_radius - half, self.bend_radius + half
+        cu = self.bend_centre[0] * np.cos(phi) + self.bend_centre[1] * np.sin(phi)
+        disc = cu ** 2 - (self.bend_centre @ self.bend_centre - 1.0)
+        root = np.sqrt(np.maximum(disc, 0.0))
+        r_in, r_out = np.where(disc > 0, -cu - root, 0.0), np.where(disc > 0, -cu + root, 0.0)
+        o_lo, o_hi = np.maximum(lo, r_in), np.minimum(hi, r_out)
+        overlap = np.where(o_hi > o_lo, 0.5 * (o_hi ** 2 - o_lo ** 2), 0.0)
+        f = 0.5 * (hi ** 2 - lo ** 2) - overlap
+        return float(math.pi + np.sum(0.5 * (f[1:] + f[:-1]) * np.abs(np.diff(phi))))
+
+    def edge_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance of edge points from the nearest of the disc's edge and the band's sides (a lower bound of
+        the distance to the union's edge; exact away from where they meet)."""
+        out = []
+        for q in np.atleast_2d(points):
+            d = abs(math.hypot(*q) - 1.0)
+            s, r = self._arc(q)
+            half = 0.5 * float(self.band_width(min(max(s, 0.0), self.length)))
+            if 0.0 <= s <= self.length:
+                d = min(d, abs(abs(r - self.bend_radius) - half))
+            if abs(r - self.bend_radius) <= half:          # the square end
+                d = min(d, abs(s - self.length))
+            out.append(d)
+        return np.array(out)

@@ -48,9 +48,9 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
 
 
 def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
-                  arm_radius: float = 0.15, max_evaluations: int = 20000, wall_time_limit: float = 1800.0,
+                  arm_radius: float = 0.15, max_evaluations: int = 25000, wall_time_limit: float = 1800.0,
                   limits: P.EvaluationLimits | None = None, cut_filaments: bool = True,
-                  follow_bands: bool = True) -> dict[str, Any]:
+                  follow_bands: bool = True, stride_bands: bool = True, max_points: int = 6500) -> dict[str, Any]:
     """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). A limit that
     holds its value from before issue 14 (P.LEGACY_LIMITS: no early decision, sampled crossings, rtol 1e-6) is
     left out, so the reference evaluation (``--full-length``) has the payload stored before issue 14 and those
@@ -58,7 +58,11 @@ def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int
     since issue 14's third round: a payload without it traces as before, a lost edge staying open), and
     ``follow_bands`` (EdgeSettings.follow_bands and .break_backtrack_loops, issue 14's fourth round: without
     it a trace that comes back to a backtracked step backtracks it again, and a lost edge is not looked for next
-    to the path already traced, as before)."""
+    to the path already traced, as before), and ``stride_bands`` (EdgeSettings.stride_bands, issue 14's twelfth
+    round: without it a band thinner than the finest arm is traced out and back with the set arm, as before).
+    ``max_points`` (EdgeSettings.max_points) is stored when it is not 5000, its value before the twelfth round;
+    since then it is 6500 and the budget 25 000 evaluations (they were 5000 and 20 000): POI 5 at b/l 16 %, a
+    basin ~400 first edge distances long, needs 5074 points and 20 606 evaluations with the band stride."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
@@ -68,7 +72,9 @@ def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int
             "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
             "wall_time_limit": float(wall_time_limit), "limits": limits_spec,
             **({"cut_filaments": True} if cut_filaments else {}),
-            **({"follow_bands": True} if follow_bands else {})}
+            **({"follow_bands": True} if follow_bands else {}),
+            **({"stride_bands": True} if stride_bands else {}),
+            **({"max_points": int(max_points)} if max_points != 5000 else {})}
 
 
 def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
@@ -112,7 +118,9 @@ def evaluate_basin(payload: dict) -> dict:
                               max_evaluations=int(payload["max_evaluations"]), wall_time_limit=max(1.0, time_left),
                               cut_filaments=bool(payload.get("cut_filaments", False)),
                               follow_bands=bool(payload.get("follow_bands", False)),
-                              break_backtrack_loops=bool(payload.get("follow_bands", False)))
+                              break_backtrack_loops=bool(payload.get("follow_bands", False)),
+                              stride_bands=bool(payload.get("stride_bands", False)),
+                              max_points=int(payload.get("max_points", 5000)))
     edge = B.find_edge(oracle, oracle.centre, settings)
     return {**head, "outcome": "ok" if edge.closed else "edge_open", "message": edge.message,
             "centre": oracle.centre.tolist(), "edge": edge.edge.tolist(), "scale": edge.scale.tolist(),
@@ -124,6 +132,8 @@ def evaluate_basin(payload: dict) -> dict:
             "cuts": edge.cuts, "cut_area_bound": edge.cut_area_bound(),
             "band_crossings": edge.band_crossings, "band_area_bound": edge.band_area_bound(),
             "guided_events": edge.guided_events, "loop_breaks": edge.loop_breaks,
+            "band_strides": edge.band_strides, "band_stations": edge.band_stations,
+            "band_evaluations": edge.band_evaluations, "band_rejections": edge.band_rejections,
             "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
             "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
             "saddle": cycle.saddle.to_dict() if cycle.saddle is not None else None,
@@ -142,7 +152,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="relative angular error of the edge search (thesis: 1e-2 test curve, 1e-4 figure 5.8)")
     p.add_argument("--arm-radius", type=float, default=0.15,
                    help="search arm radius, in units of the first edge distances (default 0.15)")
-    p.add_argument("--max-evaluations", type=int, default=20000, help="per basin")
+    p.add_argument("--max-evaluations", type=int, default=25000, help="per basin (default 25000; 20000 before issue 14's "
+                   "twelfth round)")
+    p.add_argument("--max-points", type=int, default=6500, help="edge points per basin (default 6500; 5000 before)")
     p.add_argument("--tolerance", type=float, default=1e-3, help="on the Poincare section (5.5.2: 1e-3)")
     p.add_argument("--max-steps", type=int,
                    help="steps before a non-converged point is unstable (default 200; 40 with --full-length, the "
@@ -163,6 +175,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="trace as the stores before issue 14's fourth round: a step met again after its "
                         "backtracking is backtracked again, and a lost edge is not looked for next to the path "
                         "already traced (a band narrower than the arm)")
+    p.add_argument("--no-band-stride", action="store_true",
+                   help="trace as the stores before issue 14's twelfth round: a band thinner than the finest arm is "
+                        "traced out and back with the set arm, not strode along in cross-sections")
     p.add_argument("--wall-time-limit", type=float, default=1800.0, help="per basin [s]")
     p.add_argument("--out", required=True, type=Path, help="output directory")
 
@@ -208,7 +223,8 @@ def _payload(args: argparse.Namespace, spec: Any, com: float, poi: int) -> dict[
     return basin_payload(spec, com, poi, resolution=args.resolution, arm_radius=args.arm_radius,
                          max_evaluations=args.max_evaluations, wall_time_limit=args.wall_time_limit,
                          limits=_limits(args), cut_filaments=not args.no_filament_cut,
-                         follow_bands=not args.no_band_following)
+                         follow_bands=not args.no_band_following, stride_bands=not args.no_band_stride,
+                         max_points=args.max_points)
 
 
 def _summary(key: str, r: Mapping[str, Any]) -> str:
