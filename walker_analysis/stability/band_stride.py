@@ -1,18 +1,18 @@
 """Bands thinner than the arm strode along, both sides at once (issue 14, twelfth round; not in the thesis).
 
-The stance-leg basins at b/l = 16 % end in filaments 0.0003-0.003 first edge distances wide and ~300 long
-(POI 5 and 8). The edge algorithm of :mod:`.basin` walks out along one side and back along the other with its
-set arm (0.15): ~4000 points and ~15 000 evaluations for a sliver of ~1e-5 rad^2/s, and the edge never closes
-within the limits. Here such a band is measured in cross-sections instead: a station every ``stride`` along
-the band, each with the band's two sides located to ``tol`` on a line across the band, the stride doubling
-while the next station is where its predecessors say it is and halving when it is not.
+The stance-leg basins at b/l = 16 % end in filaments 0.0001-0.003 first edge distances wide and ~300 long
+(POI 5 and 8). The edge algorithm of :mod:`.basin` walked out along one side and back along the other with its
+set arm (0.15): ~2800 of POI 5's 5000 points for a sliver of ~7e-5 rad^2/s, and neither edge closed within the
+limits. Here such a band is measured in cross-sections instead: a station every ``stride`` along the band,
+each with the band's two sides located to ``tol`` on a line across the band, the stride doubling while the next
+station is where its predecessors say it is and halving when it is not.
 
 The stations' side points are edge points (within ``tol`` of the edge, like the arm's), and between stations
 the edge is their chord, as between the arm's points. What a stride can miss is a feature shorter than the
 stride on a side of the band: a station is only taken where the band is found where the previous stations put
-it (each side within a twentieth of the band's width, at least 8 ``tol``), the band stays thinner than ``thin``
-and the chords cross nothing traced; the stride is at most ``max_stride``. Pure geometry over a ``stable(point) -> bool`` oracle on
-the tracer's scaled plane; no walker in it.
+it (each side within a twentieth of the band's width, at least 8 ``tol``), the band stays thinner than
+``thin``, has no neighbour within ``isolation`` and the chords cross nothing traced; the stride is at most
+``max_stride``. Pure geometry over a ``stable(point) -> bool`` oracle on the tracer's scaled plane; no walker.
 """
 
 from __future__ import annotations
@@ -44,7 +44,11 @@ def side_offset(stable: PlaneOracle, centre: np.ndarray, direction: np.ndarray, 
                 tol: float, limit: float) -> float | None:
     """The distance from ``centre`` (stable) along the unit ``direction`` to the edge, within ``tol``: first at
     ``guess``, then outwards or inwards by ``step`` doubling until the kind changes, then bisection. None when
-    the edge is farther than ``limit`` (the band is not thin there)."""
+    the edge is farther than ``limit`` (the band is not thin there).
+
+    Not :func:`.basin.binary_edge_search` (Algorithm 1 from ``guess``): that one's offsets from the start double
+    and may pass the centre; here each step goes on from the last point of the same kind, never below the stable
+    centre, and stops at ``limit`` (the 12th round's sweeps were measured with this sequence)."""
     inside, outside = 0.0, None
     s = min(guess, limit)
     if stable(centre + s * direction):
@@ -82,7 +86,7 @@ def _heading(v: np.ndarray) -> float:
     return math.atan2(float(v[1]), float(v[0]))
 
 
-def _right(heading: float) -> np.ndarray:
+def right_normal(heading: float) -> np.ndarray:
     """The unit normal to the right of ``heading`` (the basin's side of a clockwise trace)."""
     return np.array([math.sin(heading), -math.cos(heading)])
 
@@ -102,8 +106,9 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
     doubles when both were within half that, up to ``max_stride`` and to the stride whose chords sag (stride^2
     curvature / 8) by a quarter of the width; the middle of the chord between the two stations' centres must be
     stable too (the band is where the chords say, not only at the stations), and the points ``isolation`` outside
-    each side unstable (no second band alongside: there the stride ends, "layer"). Otherwise the stride halves, and below
-    ``min_stride`` the stride ends (``BandStride.ended``); a band that widens past ``thin`` ends it at once."""
+    each side unstable (no second band alongside: there the stride ends, "layer"). Otherwise the stride halves,
+    and below ``min_stride`` the stride ends (``BandStride.ended``); a band that widens past ``thin`` ends it at
+    once."""
     band = BandStride(inner=[np.asarray(inner0, dtype=float)],
                       widths=[float(np.hypot(*(np.asarray(inner0) - np.asarray(outer0))))])
     oracle = stable
@@ -112,8 +117,8 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
         band.evaluations += 1
         return oracle(point)
 
-    centres = [0.5 * (np.asarray(outer0, dtype=float) + band.inner[0])]
-    outers = [np.asarray(outer0, dtype=float)]
+    outer0 = np.asarray(outer0, dtype=float)
+    centres = [0.5 * (outer0 + band.inner[0])]
     headings = [heading]
     lengths = [first_stride]
     stride = first_stride
@@ -140,7 +145,7 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
             width += (band.widths[-1] - band.widths[-2]) * stride / lengths[-1]
         width = max(width, 4.0 * tol)
         centre = centres[-1] + stride * np.array([math.cos(head), math.sin(head)])
-        normal = _right(head)
+        normal = right_normal(head)
         bound = max(0.05 * width, 8.0 * tol)
         reason = ""
         if not stable(centre):
@@ -162,7 +167,7 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
                     reason = "bend"
                 elif found[0] + found[1] > thin:
                     reason = "wide"
-                elif crosses(outers[-1], outer) or crosses(band.inner[-1], inner):
+                elif crosses(band.outer[-1] if band.outer else outer0, outer) or crosses(band.inner[-1], inner):
                     reason = "crossing"
                 elif not stable(0.5 * (centres[-1] + 0.5 * (outer + inner))):
                     reason = "bend"
@@ -182,7 +187,6 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
         headings.append(_heading(new_centre - centres[-1]))
         lengths.append(float(np.hypot(*(new_centre - centres[-1]))))
         centres.append(new_centre)
-        outers.append(outer)
         errors = [max(m, tol) for m in misses]
         band.ended = ""
         if max(misses) <= bound / 2.0:

@@ -80,7 +80,7 @@ import numpy as np
 from matplotlib.path import Path as MplPath
 from matplotlib.transforms import Bbox
 
-from .band_stride import BandStride, side_offset, stride_band
+from .band_stride import BandStride, right_normal, side_offset, stride_band
 
 Point = np.ndarray
 StableOracle = Callable[[np.ndarray], bool]
@@ -471,7 +471,7 @@ def _enter_band(oracle: _CountingOracle, points: list, settings: EdgeSettings) -
     arm0 = settings.arm_radius
     p = points[-1]
     heading = math.atan2(*(p - points[-2])[::-1])
-    normal = np.array([math.sin(heading), -math.cos(heading)])       # into the basin (clockwise trace)
+    normal = right_normal(heading)                                   # into the basin (clockwise trace)
     thin = settings.band_thin * arm0
     tol = settings.resolution * arm0
     far = p + thin * normal
@@ -516,6 +516,15 @@ def _splice_index(p: np.ndarray, heading: float, inner: list, arm: float) -> int
                 return j
         return None
     return None
+
+
+def _append_points(points: list, new: Sequence[np.ndarray]) -> float:
+    """Append ``new`` to ``points``; returns the clockwise winding about the centre they add."""
+    winding = 0.0
+    for q in new:
+        winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
+        points.append(q)
+    return winding
 
 
 def _drop_points(points: list, count: int) -> float:
@@ -592,24 +601,21 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
     straight = 0                                     # set-arm steps in a row turning less than a degree
     since_probe = 0                                  # steps since the last probe for a thin band
     probe_gap = settings.band_probe_every            # ... doubling (up to 8x) after each probe that found none
-    pending: list[tuple[int, list, list]] = []       # strode bands whose other side the trace has not reached:
-    #                                                  (len(points) at the stride's start, the side's stations,
-    #                                                  the band's widths there)
+    pending: list[tuple[int, list]] = []             # strode bands whose other side the trace has not reached:
+    #                                                  (len(points) at the stride's start, the side's stations)
     while len(points) < settings.max_points:
         while pending and len(points) <= pending[-1][0]:
             pending.pop()                            # a backtracking or recovery dropped the stride's start
         if pending and len(points) < pending[-1][0] + len(pending[-1][1]) - 1:
             # ... or some of its stations: only the other sides of those kept wait (the rest is traced again)
-            start, inner, widths = pending[-1]
-            pending[-1] = (start, inner[:len(points) - start + 1], widths[:len(points) - start + 1])
+            start, inner = pending[-1]
+            pending[-1] = (start, inner[:len(points) - start + 1])
         p = points[-1]
         if pending:
             j = _splice_index(p, previous, pending[-1][1], arm0)
             if j is not None:
                 # back along a strode band's other side: its stations are the edge from here
-                for q in reversed(pending.pop()[1][:j + 1]):
-                    winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
-                    points.append(q)
+                winding += _append_points(points, pending.pop()[1][j::-1])
                 previous = math.atan2(*(points[-1] - points[-2])[::-1])
                 arm, step0, clean, straight = arm0, coarsest_step, 0, 0
                 continue
@@ -621,9 +627,7 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                          else min(8 * settings.band_probe_every, 2 * probe_gap))
             if band is not None and len(band):
                 start = len(points)
-                for q in band.outer:
-                    winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
-                    points.append(q)
+                winding += _append_points(points, band.outer)
                 if band.ended == "tip" and band.widths[-1] < arm_min * math.pi / 32.0:
                     # the band ends (or turns away) within a stride and is there thinner than the finest arm's
                     # sweep can see (its pi/32 steps): the arm would lose it and cut it anyway. Its end is cut
@@ -632,11 +636,9 @@ def _trace_points(oracle: _CountingOracle, settings: EdgeSettings, scale: Sequen
                     result.cuts.append(((oracle.centre + oracle.scale * band.outer[-1]).tolist(),
                                         (oracle.centre + oracle.scale * band.inner[-1]).tolist(),
                                         band.widths[-1]))
-                    for q in reversed(band.inner):
-                        winding += _wrap(math.atan2(points[-1][1], points[-1][0]) - math.atan2(q[1], q[0]))
-                        points.append(q)
+                    winding += _append_points(points, band.inner[::-1])
                 else:
-                    pending.append((start, band.inner, band.widths))
+                    pending.append((start, band.inner))
                 result.band_strides += 1
                 result.band_stations += len(band)
                 result.band_evaluations += band.evaluations

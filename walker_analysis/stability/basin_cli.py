@@ -62,7 +62,7 @@ def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int
     round: without it a band thinner than the finest arm is traced out and back with the set arm, as before).
     ``max_points`` (EdgeSettings.max_points) is stored when it is not 5000, its value before the twelfth round;
     since then it is 6500 and the budget 25 000 evaluations (they were 5000 and 20 000): POI 5 at b/l 16 %, a
-    basin ~400 first edge distances long, needs 5074 points and 20 606 evaluations with the band stride."""
+    basin ~400 first edge distances long, needs 5237 points and 21 189 evaluations with the band stride."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
@@ -152,8 +152,8 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="relative angular error of the edge search (thesis: 1e-2 test curve, 1e-4 figure 5.8)")
     p.add_argument("--arm-radius", type=float, default=0.15,
                    help="search arm radius, in units of the first edge distances (default 0.15)")
-    p.add_argument("--max-evaluations", type=int, default=25000, help="per basin (default 25000; 20000 before issue 14's "
-                   "twelfth round)")
+    p.add_argument("--max-evaluations", type=int, default=25000,
+                   help="per basin (default 25000; 20000 before issue 14's twelfth round)")
     p.add_argument("--max-points", type=int, default=6500, help="edge points per basin (default 6500; 5000 before)")
     p.add_argument("--tolerance", type=float, default=1e-3, help="on the Poincare section (5.5.2: 1e-3)")
     p.add_argument("--max-steps", type=int,
