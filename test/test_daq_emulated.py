@@ -54,7 +54,7 @@ def rig_and_api(scenario="walk", faults=(), cfg=CFG, clock=None, **settings):
 
 def start_task(board, api, buffer=None, rate=FS):
     task = board.task_create_reader(buffer or CFG.board.samples_in_buffer, A_CH, 3, E_CH, 2, D_CH, 1, None, 0)
-    board.task_start(task, api.Clock.HARDWARE_CLOCK_0, rate, api.INFINITE)
+    board.task_start(task, api.Clock.HARDWARE_CLOCK_0, rate, q.TASK_RUN_UNTIL_STOPPED)
     return task
 
 
@@ -120,12 +120,12 @@ def test_task_start_and_read_argument_errors():
                              (api.Clock.HARDWARE_CLOCK_0, 1e6, q.QERR_CLOCK_FREQUENCY_TOO_HIGH),
                              (-1, 1000.0, q.QERR_CLOCK_NOT_SUPPORTED)):
         with pytest.raises(HILError) as e:
-            board.task_start(task, clock, freq, api.INFINITE)
+            board.task_start(task, clock, freq, q.TASK_RUN_UNTIL_STOPPED)
         assert code(e) == -err
-    board.task_start(task, api.Clock.HARDWARE_CLOCK_0, 1000.0, api.INFINITE)
+    board.task_start(task, api.Clock.HARDWARE_CLOCK_0, 1000.0, q.TASK_RUN_UNTIL_STOPPED)
     other = board.task_create_reader(1000, A_CH, 3, None, 0, None, 0, None, 0)
     with pytest.raises(HILError) as e:
-        board.task_start(other, api.Clock.HARDWARE_CLOCK_1, 1000.0, api.INFINITE)
+        board.task_start(other, api.Clock.HARDWARE_CLOCK_1, 1000.0, q.TASK_RUN_UNTIL_STOPPED)
     assert code(e) == -q.QERR_HARDWARE_CLOCK_IN_USE
     a, enc, dig = buffers(10)
     with pytest.raises(HILError) as e:
@@ -152,7 +152,7 @@ def test_task_read_fills_interleaved_buffers_in_channel_order():
         board = api.HIL("q8", "0")
         ch = np.array(order, dtype=np.uint32)
         task = board.task_create_reader(4000, ch, 3, np.array(enc_order, dtype=np.uint32), 2, D_CH, 1, None, 0)
-        board.task_start(task, api.Clock.HARDWARE_CLOCK_0, FS, api.INFINITE)
+        board.task_start(task, api.Clock.HARDWARE_CLOCK_0, FS, q.TASK_RUN_UNTIL_STOPPED)
         a, enc, dig = buffers(800)
         assert board.task_read(task, 800, a, enc, dig, None) == 800
         reads.append((cv.deinterleave(a, 800, 3), cv.deinterleave(enc, 800, 2), dig.copy()))
@@ -202,7 +202,7 @@ def test_overwrite_mode_discards_old_samples_without_an_error():
     board = api.HIL("q8", "0")
     task = board.task_create_reader(8000, A_CH, 3, E_CH, 2, D_CH, 1, None, 0)
     board.task_set_buffer_overflow_mode(task, BufferOverflowMode.OVERWRITE_ON_OVERFLOW)
-    board.task_start(task, api.Clock.HARDWARE_CLOCK_0, FS, api.INFINITE)
+    board.task_start(task, api.Clock.HARDWARE_CLOCK_0, FS, q.TASK_RUN_UNTIL_STOPPED)
     clock.advance(0.5)
     a, enc, dig = buffers(400)
     assert board.task_read(task, 400, a, enc, dig, None) == 400
@@ -494,9 +494,10 @@ def test_published_samples_match_the_emulated_truth():
     assert np.abs(resid.mean(axis=0)).max() < 0.01
     # inclinometer: the decode of the window vs the X3M's own readings in it
     incl = rows[:, 8]
-    assert np.isnan(incl[:200]).all()                              # the first decode window
+    # published from the first complete decode window on: never NaN, and not before the window could be full
+    assert np.isfinite(incl).all()
+    assert CFG.window_samples - 2 * CFG.pwm_period_samples() <= rows[0, 1] <= CFG.window_samples
     valid = np.isfinite(incl)
-    assert valid[300:].all()
     want = np.array([truth_window_mean(truth, int(i), int(t), CFG.window_samples) for t, i in rows[valid, :2]])
     decode_err = np.degrees(np.abs(incl[valid] - want))
     assert decode_err.max() < 0.1
@@ -595,7 +596,9 @@ def test_overflow_restarts_the_task_and_reports_the_gap():
     assert jumps.size == 1 and np.all(np.abs(np.delete(steps, jumps) - 1e-3) < 1e-9)   # intact before and after
     gap = [e for e in rec.events if e[0] == "data_gap"][0]
     lost = int(round(steps[jumps[0]] / 1e-3)) - 1
-    assert f"({lost} samples lost)" in gap[1] and engine.samples_lost == lost and 0 < lost < 40
+    # lost: the overflow's own samples and the restarted task's first decode window (published from its end)
+    assert f"({lost} samples lost)" in gap[1] and engine.samples_lost == lost
+    assert 0 < lost < 40 + CFG.window_samples / D
     assert stamps[jumps[0]] < 1.0 <= stamps[jumps[0] + 1]
     assert engine.board_item().level == ERROR                    # held for fault_hold_s
 
@@ -640,7 +643,8 @@ def test_unplugged_board_is_reopened_and_waits_for_the_encoder_zero():
     rows = rec.table()
     stamps = rows[:, 2]
     before = stamps < 1.0
-    assert before.sum() == pytest.approx(1000, abs=2)            # everything up to the unplug
+    # everything from the first complete decode window up to the unplug
+    assert before.sum() == pytest.approx(1000 - rows[0, 1] / D, abs=2)
     assert np.all(np.abs(np.diff(stamps[before]) - 1e-3) < 1e-9)
     assert not np.any((stamps > 1.0) & (stamps < 2.2))           # not referenced: nothing published
     after = rows[stamps > 2.2]
@@ -784,7 +788,7 @@ def test_hardware_source_drives_whatever_quanser_hardware_provides(monkeypatch):
     monkeypatch.setitem(sys.modules, "quanser", package)
     monkeypatch.setitem(sys.modules, "quanser.hardware", fake)
     api = q.load_quanser_api()
-    assert api.name == "quanser.hardware" and api.HIL is emulated.HIL and api.INFINITE == -1
+    assert api.name == "quanser.hardware" and api.HIL is emulated.HIL
     rec = Recorder()
     engine = DaqEngine(api, CFG, Calibration(), rec, now=clock.now, sleep=clock.advance, source="hardware")
     worker = threading.Thread(target=engine.run, daemon=True)

@@ -14,6 +14,11 @@ board:
   publish_rate_hz: 1000.0     # must divide sample_rate_hz
   samples_in_buffer: 80000    # task buffer (2 s): an overflow means the reader fell 2 s behind
   read_chunk_samples: 400     # samples per task_read (10 ms); a multiple of sample_rate/publish_rate
+  # optional (these defaults when left out): the reader thread only reads and stamps; a publisher thread
+  # drains a queue of this many seconds of samples, so DDS never holds the board (a full queue is a counted
+  # data_gap); a task_read that has not returned for read_timeout_s is reported ERROR (board gone)
+  publish_queue_s: 10.0
+  read_timeout_s: 1.0
 
 encoders:                     # two optical encoders, each leg pair relative to the hip (thesis 3.4)
   channels: [0, 1]            # Q8 encoder inputs of leg 1 (accelerometer/inclinometer leg) and leg 2; ASSUMED wiring

@@ -5,6 +5,20 @@
 encoders at the first open when ``encoders.zero_at_start`` (the thesis starts the DAQ with the feet locked
 together), runs a hardware-timed reader task and hands every converted chunk to a :class:`Listener`.
 
+Two threads: the *reader* (``run()``) only calls the board, stamps and converts; every chunk goes into a
+bounded queue (``board.publish_queue_s``) that a *publisher* thread drains into the listener (DDS), so a slow
+subscriber never holds the board. A full queue drops the chunk and the loss is reported like any other gap.
+
+Stamps: sample k of a task is stamped ``base + k / sample_rate``. Sample 0 is taken inside ``task_start``, at a
+time the API does not return; ``base`` is bracketed by the clock before and after the call and tightened by
+every read (``task_read`` of the samples up to k cannot return before sample k was taken). A read that waited
+for its samples returned as they arrived, so the first such read fixes the base for the task; the chunks
+read before it are held until then (at most ``BASE_HOLD_S``).
+
+A task's first published sample is the first one with a complete PWM decode window (``inclinometer.
+decode_window_s``): the inclinometer is never NaN after a start; at a restart the samples before it are part
+of the reported gap.
+
 Faults (each: a log line, a ``fault`` event, /diagnostics ERROR at once and for ``fault_hold_s``; what was
 already published stays as it was; the next published sample after a gap comes with a ``data_gap`` event
 that gives the gap's start, end and samples lost — never a silent gap):
@@ -12,6 +26,9 @@ that gives the gap's start, end and samples lost — never a silent gap):
 * board not found at start: retried with exponential back-off, ``reconnect.max_attempts`` times, then stop;
 * buffer overflow: the task is stopped, deleted and re-created (the board stays open, so the encoder
   counters keep their zero) -> a gap;
+* a short or empty read (the task stopped or ran out): the samples read are published; if the board is
+  still valid the task is restarted (a gap), else the board is lost (below);
+* a read that has not returned for two read periods: /diagnostics WARN; for ``board.read_timeout_s``: ERROR;
 * board lost mid-trial (any other HIL error of a running task): ``fault_policy`` ``stop`` closes and stops
   cleanly; ``recover`` re-opens with back-off. The counters of a re-opened board no longer hold the zero
   (a re-plugged Q8-USB reads 0 wherever the legs are), so nothing is published until the encoders are
@@ -19,16 +36,24 @@ that gives the gap's start, end and samples lost — never a silent gap):
 * a channel stuck (encoder, accelerometer rail, inclinometer line): reported by :mod:`walker_daq.rig.health`;
   the samples keep flowing (a stuck inclinometer line publishes NaN).
 
-Channel numbers, the board type, the sample rate or the analog range that the board refuses at start raise
-:class:`ConfigurationRefused` naming the configuration key.
+Channel numbers, the board type, the sample rate or the analog range that the board refuses at start, and
+any "not supported" error of a configuration call, raise :class:`ConfigurationRefused` naming the
+configuration key (no retries). A HIL call that raises anything but a ``HILError`` (the layer's type check,
+an API that differs) stops the engine with exit code :data:`EXIT_HIL_CALL`; in every case the task is
+stopped and deleted and the board closed.
+
+Exit codes (``exit_code``): 0 finished or stopped on request, :data:`EXIT_FAULT` a fault stopped it (board never
+found, board lost under ``fault_policy: stop``, an internal error), :data:`EXIT_REFUSED` the configuration was
+refused, :data:`EXIT_HIL_CALL` a HIL call failed outside the HIL error contract.
 """
 
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -41,6 +66,10 @@ from .converter import Converter, Samples
 from .health import ERROR, OK, WARN, DiagItem, Health
 
 POLICIES = ("recover", "stop")
+EXIT_FAULT, EXIT_REFUSED, EXIT_HIL_CALL = 1, 2, 3
+#: s of a task's samples held before publishing when no read has waited for its samples yet (a reader that
+#: only catches up cannot bound sample 0's time tightly); then they go out on the bound they have
+BASE_HOLD_S = 1.0
 
 
 def slot_index(elapsed: float, period: float) -> int:
@@ -71,6 +100,10 @@ class ConfigurationRefused(Exception):
         self.key = key
 
 
+class _ShortRead(Exception):
+    """A short read that means the board is lost; handled like a HIL error of a running task."""
+
+
 class Listener(Protocol):
     def on_samples(self, samples: Samples, base: float, mask: np.ndarray) -> None:
         """Publish ``samples`` where ``mask``; stamp = base + samples.offsets (s)."""
@@ -94,6 +127,52 @@ class _Collector:
     @property
     def have(self) -> int:
         return sum(len(c) for c in self.counts)
+
+
+@dataclass
+class _Chunk:
+    """One read's samples on their way from the reader to the publisher."""
+
+    samples: Samples
+    base: float                 # s, the task's sample-0 stamp
+    mask: np.ndarray            # samples to publish
+    gap_reason: str | None      # why samples before this chunk are missing (None: none are)
+    read_at: float              # time.monotonic() when its task_read returned
+
+
+@dataclass
+class PublishStats:
+    """The publisher's timing: latency from the read's return to the chunk's last publish, and time in publish."""
+
+    latencies: list[float] = field(default_factory=list)     # s, one per published chunk
+    publish_time: float = 0.0                                # s spent inside listener.on_samples
+    chunks: int = 0
+    dropped_chunks: int = 0                                  # chunks the full queue refused
+    max_queued: int = 0                                      # the deepest the queue has been, chunks
+
+
+class _CheckedBoard:
+    """A board handle whose calls raise the layer's ``HILError`` or :class:`~walker_daq.rig.hil_api.HilCallFailed`,
+    nothing else, so that every failure of a HIL call takes one of the two paths of the fault policy."""
+
+    def __init__(self, board: Any, hil_error: type):
+        self._board = board
+        self._hil_error = hil_error
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._board, name)
+        if not callable(attr):
+            return attr
+        hil_error = self._hil_error
+
+        def call(*args: Any) -> Any:
+            try:
+                return attr(*args)
+            except hil_error:
+                raise
+            except Exception as exc:  # noqa: BLE001 - mapped to one type the engine handles
+                raise q.HilCallFailed(name, exc) from exc
+        return call
 
 
 class DaqEngine:
@@ -137,8 +216,20 @@ class DaqEngine:
         self.first_task_wall: float | None = None
         self._gap_reason: str | None = None
         self._base = 0.0
+        self._base_before = 0.0              # s, the clock just before task_start: sample 0 is not earlier
+        self._base_fixed = True              # the task's stamps are fixed (no task yet: nothing to fix)
+        self._base_tight = False             # a read that waited for its samples has bounded the base
+        self._pending: list[_Chunk] = []     # the task's chunks waiting for the base to be fixed
+        self._start_event: tuple[str, str] | None = None   # the task's started/resumed event, until then
+        self._zero_reads = 0                 # consecutive tasks that ended without a sample
+        self._read_since: float | None = None    # time.monotonic() at the start of the read in progress
+        self._end: tuple[str, str] | None = None     # (event, detail) announced once the publisher drained
         self._collectors: list[_Collector] = []
         c = config.board
+        self._queue: queue.Queue[_Chunk] = queue.Queue(maxsize=max(2, math.ceil(c.publish_queue * c.sample_rate
+                                                                                / c.read_chunk)))
+        self._reader_done = threading.Event()
+        self.stats = PublishStats()
         self._a_ch = np.array(config.accelerometer.channels, dtype=np.uint32)
         self._e_ch = np.array(config.encoders.channels, dtype=np.uint32)
         self._d_ch = np.array([config.inclinometer.channel], dtype=np.uint32)
@@ -158,13 +249,13 @@ class DaqEngine:
         self.listener.on_event("fault", f"{kind}: {message}", self.now())
         self.listener.on_fault()
 
-    def _stop(self, message: str, code: int = 1) -> None:
+    def _stop(self, message: str, code: int = EXIT_FAULT) -> None:
+        """Stop with ``code``; the ``stopped`` event (with the account) follows once the publisher drained."""
         with self.lock:
+            if self.state == "stopped":
+                return
             self.state, self.message, self.exit_code = "stopped", message, code
-        detail = f"{message}; {self.accounting()}"
-        self.log("error", f"stopped: {detail}")
-        self.listener.on_event("stopped", detail, self.now())
-        self.listener.on_fault()
+        self._end = ("stopped", message)
         self.stop_event.set()
 
     def _set_state(self, state: str, message: str) -> None:
@@ -193,15 +284,23 @@ class DaqEngine:
             raise
 
     def _refuse_if_config(self, exc: BaseException, default_key: str) -> None:
+        """A channel or value the board refuses, or a "not supported" error: :class:`ConfigurationRefused` with
+        the configuration key at once (retrying cannot help)."""
         number = q.error_number(exc)
-        if number in q.CHANNEL_ERRORS:
+        if number in q.CHANNEL_ERRORS or number in self.api.not_supported:
+            what = "not supported by the board" if number in self.api.not_supported else "refused by the board"
             raise ConfigurationRefused(q.CHANNEL_ERRORS.get(number, default_key),
-                                       f"refused by the board ({self.config.board.type} "
-                                       f"{self.config.board.identifier}): {q.error_text(exc)}") from exc
+                                       f"{what} ({self.config.board.type} {self.config.board.identifier}): "
+                                       f"{q.error_text(exc)}") from exc
 
     def _open(self) -> None:
         cfg = self.config
-        board = self.api.HIL(cfg.board.type, cfg.board.identifier)
+        try:
+            board = _CheckedBoard(self.api.HIL(cfg.board.type, cfg.board.identifier), self.api.HILError)
+        except self.api.HILError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - outside the HIL error contract
+            raise q.HilCallFailed("HIL(card_type, card_identifier)", exc) from exc
         try:
             self._configure(board)
             first = self.opens == 0
@@ -238,7 +337,7 @@ class DaqEngine:
                                      f"after {attempts + 1} attempt(s)")
                     self.listener.on_event("recovered", f"board opened after {attempts + 1} attempt(s)", self.now())
                 return True
-            except ConfigurationRefused:
+            except (ConfigurationRefused, q.HilCallFailed):
                 raise
             except q_errors(self.api) as exc:
                 number = q.error_number(exc)
@@ -280,25 +379,30 @@ class DaqEngine:
         cfg = self.config
         b = cfg.board
         board = self.board
+        if not self._base_fixed:
+            self._fix_base()                     # the previous task's start and chunks, on its own base
         try:
             task = board.task_create_reader(b.samples_in_buffer, self._a_ch, 3, self._e_ch, 2, self._d_ch, 1, None, 0)
         except q_errors(self.api) as exc:
             self._refuse_if_config(exc, "board")
             raise
-        # sample 0 is taken inside task_start: the clock read before the call is the latest time that can never
-        # stamp a sample later than it was taken. Read after it (as before), a thread preempted in between
-        # stamped every sample that much in the future (test_daq_emulated: 0.3 s late with the old order).
-        base = self.now()
+        # Sample 0 is taken inside task_start. The clock before the call is a bound it cannot precede; the clock
+        # after it, and every read's return, are bounds it cannot follow (_tighten_base): the base starts at the
+        # latter and is tightened by the reads until the first sample is published.
+        before = self.now()
         try:
-            board.task_start(task, self.api.clock(b.hardware_clock), b.sample_rate, self.api.INFINITE)
-        except q_errors(self.api) as exc:
+            board.task_start(task, self.api.clock(b.hardware_clock), b.sample_rate, q.TASK_RUN_UNTIL_STOPPED)
+        except BaseException as exc:
             try:
                 board.task_delete(task)
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - the board may be gone
                 pass
-            self._refuse_if_config(exc, "board.sample_rate_hz")
+            if isinstance(exc, self.api.HILError):
+                self._refuse_if_config(exc, "board.sample_rate_hz")
             raise
-        self._base = base
+        after = self.now()
+        self._base_before, self._base = before, max(before, after)
+        self._base_fixed = self._base_tight = False
         self.task = task
         self.tasks += 1
         if self.first_task_wall is None:
@@ -307,27 +411,49 @@ class DaqEngine:
         self.health.reset_task()
         name = "started" if self.tasks == 1 else "resumed"
         detail = (f"source {self.source}, board {b.type} {b.identifier}, {b.sample_rate:g} Hz sampled, "
-                  f"{b.publish_rate:g} Hz published, task {self.tasks}")
-        self.listener.on_event(name, detail, self._base)
+                  f"{b.publish_rate:g} Hz published, task {self.tasks}; publishing from the first complete "
+                  f"{cfg.inclinometer.decode_window:g} s PWM decode window")
+        self._start_event = (name, detail)      # announced with the base, once it is fixed (_fix_base)
         referenced = self.calibration.encoders_referenced
         self._set_state("running" if referenced else "waiting_for_zero",
                         "acquiring" if referenced else "acquiring; encoders not referenced")
 
     # --- the loop -----------------------------------------------------------------------------
     def run(self) -> None:
+        """The reader: open, configure, read until stopped; the publisher thread drains what it read."""
+        publisher = threading.Thread(target=self._drain, name="walker_daq_publisher", daemon=True)
+        publisher.start()
         try:
             self._loop()
         except ConfigurationRefused as exc:
-            self._stop(f"refused at start: {exc}", code=2)
+            self._stop(f"refused at start: {exc}", code=EXIT_REFUSED)
             raise
+        except q.HilCallFailed as exc:
+            self._stop(f"HIL call failed outside the HIL error contract ({exc}): the installed Quanser layer and "
+                       "this DAQ disagree on the API", code=EXIT_HIL_CALL)
         except Exception as exc:  # noqa: BLE001 - a bug must not leave a silent zombie node
-            self._stop(f"internal error: {exc!r}", code=1)
+            self._stop(f"internal error: {exc!r}", code=EXIT_FAULT)
             raise
         finally:
             self._close()
+            if not self._base_fixed:
+                self._fix_base()
+            self._reader_done.set()
+            publisher.join()
+            self._announce_end()
             for c in list(self._collectors):
                 c.failed = c.failed or "acquisition stopped"
                 c.done.set()
+
+    def _announce_end(self) -> None:
+        """The ``finished`` or ``stopped`` event with the account, after the publisher drained the queue."""
+        if self._end is None:
+            return
+        name, message = self._end
+        detail = f"{message}; {self.accounting()}"
+        self.log("info" if name == "finished" else "error", f"{name}: {detail}")
+        self.listener.on_event(name, detail, self.now())
+        self.listener.on_fault()                 # (publish the final diagnostics now)
 
     def _loop(self) -> None:
         while not self.stop_event.is_set():
@@ -336,7 +462,7 @@ class DaqEngine:
             if self.task is None:
                 try:
                     self._start_task()
-                except ConfigurationRefused:
+                except (ConfigurationRefused, q.HilCallFailed):
                     raise
                 except q_errors(self.api) as exc:
                     if not self._board_lost(exc):
@@ -344,6 +470,10 @@ class DaqEngine:
                     continue
             try:
                 self._read_chunk()
+            except _ShortRead as exc:
+                if not self._board_lost(exc):
+                    return
+                continue
             except q_errors(self.api) as exc:
                 if q.is_overflow(exc):
                     self._overflowed(exc)
@@ -356,21 +486,124 @@ class DaqEngine:
                 return
 
     def _read_chunk(self) -> None:
-        n = self.config.board.read_chunk
-        got = self.board.task_read(self.task, n, self._abuf, self._ebuf, self._dbuf, None)
-        if got != n:
-            raise RuntimeError(f"task_read returned {got} of {n} samples")
-        volts = self._abuf.reshape(n, 3)
-        counts = self._ebuf.reshape(n, 2)
-        samples = self.converter.convert(volts, counts, self._dbuf)
-        mask = np.full(len(samples), samples.referenced)
-        k = int(mask.sum())
-        self.health.update(samples, volts, self.converter.decoder, k)
+        b = self.config.board
+        n, d = b.read_chunk, b.decimation
+        self._read_since = time.monotonic()
+        called = self.now()
+        try:
+            got = int(self.board.task_read(self.task, n, self._abuf, self._ebuf, self._dbuf, None))
+        finally:
+            self._read_since = None
+        returned = self.now()
+        whole = (max(0, min(got, n)) // d) * d        # a short read's samples up to its last whole block
+        if whole:
+            # a read that waited returned as its last sample arrived: a tight bound on sample 0's time
+            waited = returned - called > 0.25 * n / b.sample_rate
+            self._tighten_base(returned, self.converter.index + got - 1, waited)
+            held = (self.converter.index + whole) / b.sample_rate
+            if not self._base_fixed and (self._base_tight or held >= BASE_HOLD_S):
+                self._fix_base()
+            self._take(self._abuf[:3 * whole].reshape(whole, 3), self._ebuf[:2 * whole].reshape(whole, 2),
+                       self._dbuf[:whole])
+        if got < n:
+            self._short_read(got, n)
+
+    def _tighten_base(self, returned: float, last_index: int, waited: bool) -> None:
+        """A read that returned at ``returned`` holds sample ``last_index``: sample 0 was taken no later than
+        ``returned - last_index / sample_rate``."""
+        if not self._base_fixed:
+            bound = returned - last_index / self.config.board.sample_rate
+            self._base = max(self._base_before, min(self._base, bound))
+            self._base_tight = self._base_tight or waited
+
+    def _take(self, volts: np.ndarray, counts: np.ndarray, levels: np.ndarray) -> None:
+        """Convert one read and queue it for the publisher (never waiting for it). A task's chunks wait here
+        until a read that waited for its samples fixed the base (at most :data:`BASE_HOLD_S` of them)."""
+        samples = self.converter.convert(volts, counts, levels)
+        # published: referenced encoders, from the first complete PWM decode window of the task on
+        mask = samples.ready & samples.referenced
+        self.health.update(samples, volts, self.converter.decoder, 0)
         self._feed_collectors(samples)
-        if not k:
+        if not mask.any():
             return
-        stamps = self._base + samples.offsets[mask]
-        if self._gap_reason is not None and self.last_stamp is not None:
+        if self.state == "waiting_for_zero":
+            self._set_state("running", "acquiring")
+        chunk = _Chunk(samples, self._base, mask, None, time.monotonic())
+        if self._base_fixed:
+            self._enqueue(chunk)
+        else:
+            self._pending.append(chunk)
+
+    def _fix_base(self) -> None:
+        """The task's stamps are final: announce its start (stamped with sample 0) and release what it held."""
+        self._base_fixed = True
+        if self._start_event is not None:
+            name, detail = self._start_event
+            self._start_event = None
+            self.listener.on_event(name, detail, self._base)
+        self._flush_pending()
+
+    def _flush_pending(self) -> None:
+        for chunk in self._pending:
+            chunk.base = self._base
+            self._enqueue(chunk)
+        self._pending.clear()
+
+    def _enqueue(self, chunk: _Chunk) -> None:
+        chunk.gap_reason = self._gap_reason
+        try:
+            self._queue.put_nowait(chunk)
+        except queue.Full:
+            self.stats.dropped_chunks += 1
+            self._gap_reason = self._gap_reason or ("publish queue full (the publisher fell "
+                                                    f"{self.config.board.publish_queue:g} s behind the board)")
+            return
+        self.stats.max_queued = max(self.stats.max_queued, self._queue.qsize())
+        self._gap_reason = None
+
+    def _short_read(self, got: int, wanted: int) -> None:
+        """``task_read`` returned fewer samples than asked: the task stopped or ran out. A board still valid gets
+        a new task (a gap); a board gone (or a task that keeps ending empty) is a lost board."""
+        self._zero_reads = self._zero_reads + 1 if got <= 0 else 0
+        try:
+            valid = bool(self.board.is_valid())
+        except q_errors(self.api):
+            valid = False
+        reason = f"task_read returned {got} of {wanted} samples"
+        if not valid or self._zero_reads >= 2:
+            raise _ShortRead(reason + (": the board is no longer valid" if not valid else
+                                       ": the restarted task ended at once"))
+        for call in (self.board.task_stop, self.board.task_delete):
+            try:
+                call(self.task)
+            except q_errors(self.api):
+                pass
+        self.task = None
+        self._gap_reason = self._gap_reason or f"reader task ended ({reason})"
+        self._fail_collectors("reader task ended")
+        self._fault("task_ended", f"the reader task ended ({reason}): restarting it")
+
+    def _drain(self) -> None:
+        """The publisher: hand every queued chunk to the listener, with the gap accounting, until the reader is
+        done and the queue empty."""
+        while True:
+            try:
+                chunk = self._queue.get(timeout=0.05)
+            except queue.Empty:
+                if self._reader_done.is_set() and self._queue.empty():
+                    return
+                continue
+            try:
+                self._publish(chunk)
+            except Exception as exc:  # noqa: BLE001 - a publisher that dies would lose every later sample
+                self.log("error", f"publishing failed: {exc!r}")
+                self._stop(f"internal error while publishing: {exc!r}", code=EXIT_FAULT)
+
+    def _publish(self, chunk: _Chunk) -> None:
+        samples, mask = chunk.samples, chunk.mask
+        k = int(mask.sum())
+        stamps = chunk.base + samples.offsets[mask]
+        if chunk.gap_reason is not None and self.last_stamp is not None:
             period = 1.0 / self.config.board.publish_rate
             # Lost = this sample's place on the publish grid since the first published sample, minus the samples
             # accounted for so far: rounding the whole span once (not each gap) keeps published + lost equal to
@@ -382,17 +615,20 @@ class DaqEngine:
             self.samples_lost += lost
             self.gaps += 1
             detail = (f"no samples from {self.last_stamp + period:.6f} s to {stamps[0] - period:.6f} s "
-                      f"({lost} samples lost): {self._gap_reason}")
+                      f"({lost} samples lost): {chunk.gap_reason}")
             self.log("warn", f"data gap: {detail}")
             self.listener.on_event("data_gap", detail, float(stamps[0]))
-        self._gap_reason = None
-        self.listener.on_samples(samples, self._base, mask)
+        started = time.monotonic()
+        self.listener.on_samples(samples, chunk.base, mask)
+        done = time.monotonic()
+        self.stats.publish_time += done - started
+        self.stats.latencies.append(done - chunk.read_at)
+        self.stats.chunks += 1
+        self.health.publish_rate.add(k)
         self.published += k
         if self.first_stamp is None:
             self.first_stamp = float(stamps[0])
         self.last_stamp = float(stamps[-1])
-        if self.state == "waiting_for_zero":
-            self._set_state("running", "acquiring")
 
     def _overflowed(self, exc: BaseException) -> None:
         count = -1
@@ -434,13 +670,12 @@ class DaqEngine:
                 f"{self.samples_lost} lost in {self.gaps} reported gaps")
 
     def _finish(self) -> None:
+        """The duration is over: the ``finished`` event (with the account) follows once the publisher drained."""
         self._close()
         elapsed = time.monotonic() - self.first_task_wall if self.first_task_wall is not None else 0.0
-        detail = f"{elapsed:.1f} s acquired (duration {self.duration:g} s); {self.accounting()}"
+        detail = f"{elapsed:.1f} s acquired (duration {self.duration:g} s)"
         self._set_state("finished", "finished: " + detail)
-        self.log("info", "finished: " + detail)
-        self.listener.on_event("finished", detail, self.now())
-        self.listener.on_fault()                 # (publish the final diagnostics now)
+        self._end = ("finished", detail)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -529,14 +764,27 @@ class DaqEngine:
                   ("tasks_started", str(self.tasks)), ("fault_policy", self.policy),
                   ("last_fault", self.last_fault or "none"),
                   ("last_fault_age_s", f"{age:.1f}" if math.isfinite(age) else "none")]
+        read_since = self._read_since
+        blocked = time.monotonic() - read_since if read_since is not None else 0.0
+        read_period = b.read_chunk / b.sample_rate
+        values += [("read_blocked_s", f"{blocked:.3f}"), ("publish_queue_chunks", str(self._queue.qsize())),
+                   ("publish_queue_drops", str(self.stats.dropped_chunks))]
+        acquiring = state in ("running", "waiting_for_zero") and self.first_task_wall is not None
+        warmed_up = acquiring and time.monotonic() - self.first_task_wall > 3.0
         if state in ("stopped", "opening", "reopening", "waiting_for_zero"):
             level = ERROR
+        elif acquiring and blocked > b.read_timeout:
+            level = ERROR
+            message = (f"board not responding: task_read has not returned for {blocked:.1f} s (read period "
+                       f"{read_period * 1e3:g} ms, timeout {b.read_timeout:g} s)")
         elif age < hold:
             level = ERROR
             message = f"{message} (fault {age:.1f} s ago: {self.last_fault})"
-        elif state == "running" and publish_rate and publish_rate < 0.95 * b.publish_rate and \
-                self.first_task_wall is not None and time.monotonic() - self.first_task_wall > 3.0:
+        elif acquiring and blocked > 2 * read_period:
             level = WARN
+            message = f"task_read has not returned for {blocked * 1e3:.0f} ms (read period {read_period * 1e3:g} ms)"
+        elif warmed_up and publish_rate < 0.95 * b.publish_rate:
+            level = ERROR if publish_rate == 0 else WARN
             message = f"publishing {publish_rate:.1f} samples/s of {b.publish_rate:g}"
         else:
             level = OK

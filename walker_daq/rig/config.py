@@ -36,6 +36,8 @@ class BoardConfig:
     publish_rate: float          # Hz, topic rate (sample_rate / decimation)
     samples_in_buffer: int       # task buffer, samples
     read_chunk: int              # samples per task_read
+    publish_queue: float = 10.0  # s of samples held between the board reader and the publisher
+    read_timeout: float = 1.0    # s: a task_read that has not returned for this long means the board is gone
 
     @property
     def decimation(self) -> int:
@@ -201,7 +203,8 @@ def _bool(key: str, value: Any) -> bool:
     return value
 
 
-def _section(data: Mapping[str, Any], name: str, keys: tuple[str, ...]) -> dict[str, Any]:
+def _section(data: Mapping[str, Any], name: str, keys: tuple[str, ...],
+             optional: tuple[str, ...] = ()) -> dict[str, Any]:
     if name not in data:
         raise ConfigError(name, "missing section")
     section = data[name]
@@ -210,9 +213,9 @@ def _section(data: Mapping[str, Any], name: str, keys: tuple[str, ...]) -> dict[
     for key in keys:
         if key not in section:
             raise ConfigError(f"{name}.{key}", "missing key")
-    unknown = sorted(set(section) - set(keys))
+    unknown = sorted(set(section) - set(keys) - set(optional))
     if unknown:
-        raise ConfigError(f"{name}.{unknown[0]}", f"unknown key (known: {', '.join(keys)})")
+        raise ConfigError(f"{name}.{unknown[0]}", f"unknown key (known: {', '.join(keys + optional)})")
     return dict(section)
 
 
@@ -228,7 +231,8 @@ def config_from_dict(data: Mapping[str, Any], source: str = "") -> DaqConfig:
         raise ConfigError(unknown[0], f"unknown section (known: {', '.join(SECTIONS)})")
 
     b = _section(data, "board", ("type", "identifier", "hardware_clock", "sample_rate_hz", "publish_rate_hz",
-                                 "samples_in_buffer", "read_chunk_samples"))
+                                 "samples_in_buffer", "read_chunk_samples"),
+                 optional=("publish_queue_s", "read_timeout_s"))
     clock = _integer("board.hardware_clock", b["hardware_clock"])
     if clock not in (0, 1):
         raise ConfigError("board.hardware_clock", f"must be 0 or 1, got {clock}")
@@ -247,8 +251,16 @@ def config_from_dict(data: Mapping[str, Any], source: str = "") -> DaqConfig:
     buffer = _integer("board.samples_in_buffer", b["samples_in_buffer"])
     if buffer < 2 * chunk:
         raise ConfigError("board.samples_in_buffer", f"must be >= 2 * read_chunk_samples = {2 * chunk}, got {buffer}")
+    queue_s = _positive("board.publish_queue_s", b.get("publish_queue_s", BoardConfig.publish_queue))
+    if queue_s * rate < 2 * chunk:
+        raise ConfigError("board.publish_queue_s", f"must hold at least two reads (>= {2 * chunk / rate:g} s), "
+                                                   f"got {queue_s:g}")
+    timeout = _positive("board.read_timeout_s", b.get("read_timeout_s", BoardConfig.read_timeout))
+    if timeout <= 2 * chunk / rate:
+        raise ConfigError("board.read_timeout_s", f"must be longer than two reads ({2 * chunk / rate:g} s), "
+                                                  f"got {timeout:g}")
     board = BoardConfig(_text("board.type", b["type"]), _text("board.identifier", b["identifier"]), clock,
-                        rate, publish, buffer, chunk)
+                        rate, publish, buffer, chunk, queue_s, timeout)
 
     e = _section(data, "encoders", ("channels", "counts_per_rev", "quadrature", "signs", "zero_at_start"))
     channels = _list("encoders.channels", e["channels"], 2, _channel)

@@ -3,6 +3,11 @@ in :mod:`walker_daq.rig.hil_api` (same method names, arguments, buffer semantics
 an :class:`~walker_daq.rig.emulated_rig.EmulatedRig`; :func:`make_api` gives a
 :class:`~walker_daq.rig.hil_api.HilApi` whose ``HIL(card_type, card_identifier)`` opens the rig's board,
 so the DAQ runs against it unchanged.
+
+At the type boundary it follows the real layer: every scalar argument goes through the C prototype's type
+(:func:`walker_daq.rig.hil_types.to_c`: a negative ``num_samples`` raises ``OverflowError``, as cffi does in
+Quanser's layer), and ``num_samples`` of ``task_start`` is finite unless it is (t_uint32) -1. Buffers are
+checked more strictly than the layer does (numpy dtype and size).
 """
 
 from __future__ import annotations
@@ -16,9 +21,10 @@ from walker_sim.sensors import specific_force
 from . import conversions as cv
 from . import hil_api as q
 from .emulated_rig import EmulatedRig, ReaderTask
+from .hil_types import to_c
 from .pwm import period_index
-from .q8 import (ANALOG_RANGES, BOARD_TYPES, INFINITE, MAX_CLOCK_FREQUENCY, NUM_ANALOG_INPUTS, NUM_DIGITAL_CHANNELS,
-                 NUM_ENCODER_INPUTS, BufferOverflowMode, Clock, EncoderQuadratureMode, HILError, fail)
+from .q8 import (ANALOG_RANGES, BOARD_TYPES, MAX_CLOCK_FREQUENCY, NUM_ANALOG_INPUTS, NUM_DIGITAL_CHANNELS, NUM_ENCODER_INPUTS,
+                 RUN_UNTIL_STOPPED, BufferOverflowMode, Clock, EncoderQuadratureMode, HILError, fail)
 
 # --- the HIL handle ------------------------------------------------------------------------------
 def _channels(channels: Any, num: int, limit: int, error: int) -> np.ndarray:
@@ -53,7 +59,6 @@ def _buffer(buffer: Any, dtype: Any, size: int, missing: int, what: str) -> np.n
 class EmulatedHIL:
     """``quanser.hardware.HIL`` for the emulated Q8 of an :class:`EmulatedRig` (see :mod:`walker_daq.rig.hil_api`)."""
 
-    INFINITE = INFINITE
     _default_rig: EmulatedRig | None = None
 
     def __init__(self, card_type: str | None = None, card_identifier: str = "0", *, rig: EmulatedRig | None = None):
@@ -116,6 +121,7 @@ class EmulatedHIL:
 
     # --- configuration ------------------------------------------------------------------------
     def set_encoder_counts(self, channels: Any, num_channels: int, buffer: Any) -> None:
+        (num_channels,) = to_c("set_encoder_counts", num_channels)
         rig = self._rig
         with rig.lock:
             t = self._check()
@@ -128,6 +134,7 @@ class EmulatedHIL:
                 rig.stuck_encoder_value.pop(int(c), None)
 
     def set_encoder_quadrature_mode(self, channels: Any, num_channels: int, modes: Any) -> None:
+        (num_channels,) = to_c("set_encoder_quadrature_mode", num_channels)
         rig = self._rig
         with rig.lock:
             t = self._check()
@@ -144,6 +151,7 @@ class EmulatedHIL:
                 rig.encoder_reference[c] = after_raw[c] - before[c]
 
     def set_analog_input_ranges(self, channels: Any, num_channels: int, minimums: Any, maximums: Any) -> None:
+        (num_channels,) = to_c("set_analog_input_ranges", num_channels)
         rig = self._rig
         with rig.lock:
             self._check()
@@ -158,6 +166,8 @@ class EmulatedHIL:
 
     def set_digital_directions(self, input_channels: Any, num_input_channels: int, output_channels: Any,
                                num_output_channels: int) -> None:
+        num_input_channels, num_output_channels = to_c("set_digital_directions", num_input_channels,
+                                                       num_output_channels)
         rig = self._rig
         with rig.lock:
             self._check()
@@ -176,6 +186,7 @@ class EmulatedHIL:
         return pose, rig.counts(pose[None, :], np.array([t]))[0]
 
     def read_encoder(self, channels: Any, num_channels: int, buffer: Any) -> None:
+        (num_channels,) = to_c("read_encoder", num_channels)
         rig = self._rig
         with rig.lock:
             t = self._check()
@@ -186,6 +197,7 @@ class EmulatedHIL:
                 out[:ch.size] = counts[ch]
 
     def read_analog(self, channels: Any, num_channels: int, buffer: Any) -> None:
+        (num_channels,) = to_c("read_analog", num_channels)
         rig = self._rig
         with rig.lock:
             t = self._check()
@@ -206,6 +218,7 @@ class EmulatedHIL:
                     out[i] = float(cv.adc_quantize(v, lo, hi, rig.config.accelerometer.adc_bits))
 
     def read_digital(self, channels: Any, num_channels: int, buffer: Any) -> None:
+        (num_channels,) = to_c("read_digital", num_channels)
         rig = self._rig
         with rig.lock:
             t = self._check()
@@ -231,6 +244,9 @@ class EmulatedHIL:
     def task_create_reader(self, samples_in_task_buffer: int, analog_channels: Any, num_analog_channels: int,
                            encoder_channels: Any, num_encoder_channels: int, digital_channels: Any,
                            num_digital_channels: int, other_channels: Any, num_other_channels: int) -> ReaderTask:
+        (samples_in_task_buffer, num_analog_channels, num_encoder_channels, num_digital_channels,
+         num_other_channels) = to_c("task_create_reader", samples_in_task_buffer, num_analog_channels,
+                                    num_encoder_channels, num_digital_channels, num_other_channels)
         rig = self._rig
         with rig.lock:
             self._check()
@@ -257,6 +273,7 @@ class EmulatedHIL:
             t.mode = int(mode)
 
     def task_start(self, task: Any, clock: int, frequency: float, num_samples: int) -> None:
+        clock, frequency, num_samples = to_c("task_start", clock, frequency, num_samples)
         rig = self._rig
         with rig.lock:
             now = self._check()
@@ -267,10 +284,13 @@ class EmulatedHIL:
                 fail(q.QERR_CLOCK_FREQUENCY_NOT_POSITIVE)
             if frequency > MAX_CLOCK_FREQUENCY:
                 fail(q.QERR_CLOCK_FREQUENCY_TOO_HIGH)
-            if int(num_samples) != INFINITE and int(num_samples) <= 0:
+            if num_samples == 0:
                 fail(q.QERR_INVALID_NUMBER_OF_SAMPLES)
             if rig.task is not None and rig.task.running and rig.task is not t:
                 fail(q.QERR_HARDWARE_CLOCK_IN_USE)
+            if rig.settings.task_start_latency > 0:     # the driver programs the board before sample 0
+                rig.clock.sleep_until(now + rig.settings.task_start_latency)
+                now = rig.now()
             t.frequency = float(frequency)
             t.num_samples = int(num_samples)
             t.start_time = now
@@ -286,6 +306,7 @@ class EmulatedHIL:
 
     def task_read(self, task: Any, num_samples: int, analog_buffer: Any, encoder_buffer: Any, digital_buffer: Any,
                   other_buffer: Any) -> int:
+        (num_samples,) = to_c("task_read", num_samples)
         rig = self._rig
         with rig.lock:
             self._check()
@@ -302,7 +323,7 @@ class EmulatedHIL:
                             "digital")
             if not t.running:
                 fail(q.QERR_INVALID_TASK_HANDLE)
-            if t.num_samples != INFINITE:
+            if t.num_samples != RUN_UNTIL_STOPPED:
                 n = min(n, t.num_samples - t.consumed)
                 if n <= 0:
                     return 0
@@ -376,4 +397,4 @@ def make_api(rig: EmulatedRig) -> q.HilApi:
     """A HilApi whose ``HIL(card_type, card_identifier)`` opens ``rig``'s emulated Q8."""
     bound = type("HIL", (EmulatedHIL,), {"_default_rig": rig})
     return q.HilApi(HIL=bound, HILError=HILError, Clock=Clock, EncoderQuadratureMode=EncoderQuadratureMode,
-                    INFINITE=INFINITE, name="walker_daq.rig.emulated_hil")
+                    name="walker_daq.rig.emulated_hil")

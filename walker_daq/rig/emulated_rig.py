@@ -53,8 +53,8 @@ from . import conversions as cv
 from .clocks import RealClock
 from .config import DaqConfig
 from .pwm import period_index, pwm_levels
-from .q8 import (DEFAULT_RANGE, GENERATE_CHUNK, INFINITE, NUM_ANALOG_INPUTS, NUM_ENCODER_INPUTS, UNCONNECTED_NOISE_V,
-                 BufferOverflowMode)
+from .q8 import (DEFAULT_RANGE, GENERATE_CHUNK, NUM_ANALOG_INPUTS, NUM_ENCODER_INPUTS, RUN_UNTIL_STOPPED,
+                 UNCONNECTED_NOISE_V, BufferOverflowMode)
 from .scenario import Faults, Phase, parse_scenario
 
 @dataclass
@@ -74,6 +74,8 @@ class EmulatorSettings:
     accel_noise_std_per_sample: float | None = None  # m/s^2 per board sample; None: from the config's noise
     faults: Faults = field(default_factory=Faults)
     record_truth: bool = False
+    task_start_latency: float = 0.0              # s from the task_start call to the task's sample 0 (a driver
+                                                 # programming the board); the DAQ's stamps must not see it
 
 
 def first_order_lowpass(x: np.ndarray, a: float, y_prev: float) -> np.ndarray:
@@ -180,7 +182,7 @@ class ReaderTask:
     encoder: np.ndarray
     digital: np.ndarray
     frequency: float = 0.0
-    num_samples: int = INFINITE
+    num_samples: int = RUN_UNTIL_STOPPED
     start_time: float = math.nan     # rig time of sample 0
     running: bool = False
     deleted: bool = False
@@ -391,7 +393,7 @@ class EmulatedRig:
         if task.start_time < self.faults.unplug_at <= t:      # the board went away under the task
             end_time = self.faults.unplug_at - 1e-12
         target = int(math.floor((end_time - task.start_time) * task.frequency + 1e-9)) + 1
-        if task.num_samples != INFINITE:
+        if task.num_samples != RUN_UNTIL_STOPPED:
             target = min(target, task.num_samples)
         if task.overflowed:
             return                              # the task stopped acquiring: it must be stopped and restarted

@@ -1,6 +1,7 @@
 """The emulated Quanser Q8 as the HIL API shows it: the board's limits and the names of ``quanser.hardware``
-that the DAQ uses (``HILError`` with the same error codes, ``Clock``, the encoder and buffer modes,
-``INFINITE``). Shared by the rig physics (:mod:`walker_daq.rig.emulated_rig`, which raises HIL errors for an
+that the DAQ uses (``HILError`` with the same error codes, ``Clock``, ``EncoderQuadratureMode``), plus the
+buffer-overflow modes of the C API (``BufferOverflowMode``, which the Python layer defines but does not
+export from ``quanser.hardware``). Shared by the rig physics (:mod:`walker_daq.rig.emulated_rig`, which raises HIL errors for an
 unplugged board) and the HIL handle (:mod:`walker_daq.rig.emulated_hil`).
 
 ASSUMED Q8 limits (not from the thesis): 8 analog inputs, 8 encoder inputs, 32 digital I/O, no "other"
@@ -58,4 +59,5 @@ class BufferOverflowMode:
     OVERWRITE_ON_OVERFLOW = 1
 
 
-INFINITE = -1
+#: ``num_samples`` that runs a task until stopped: (t_uint32) -1, as in the C API; any other count is finite
+RUN_UNTIL_STOPPED = q.TASK_RUN_UNTIL_STOPPED
