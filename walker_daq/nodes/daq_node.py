@@ -23,7 +23,10 @@ alpha/2); each writes ``calibration_file`` and publishes a ``calibrated`` event 
 
 Exit status: 0 when stopped with SIGINT (or after ``duration`` and SIGINT), 1 when a fault stopped the
 acquisition (``fault_policy:=stop``, board never found), 2 when it refused to start (bad parameter,
-configuration key, channel refused by the board, Quanser API missing, bag replay not available).
+configuration key, channel refused or not supported by the board, Quanser API, cffi or its shared libraries
+missing, bag replay not available), 3 when a HIL call failed outside the HIL error contract (the installed
+Quanser layer and the DAQ disagree on the API); in every case the task is stopped and deleted and the board
+closed first.
 """
 
 from __future__ import annotations

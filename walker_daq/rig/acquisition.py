@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 import queue
+from collections import deque
 import threading
 import time
 from dataclasses import dataclass, field
@@ -144,7 +145,7 @@ class _Chunk:
 class PublishStats:
     """The publisher's timing: latency from the read's return to the chunk's last publish, and time in publish."""
 
-    latencies: list[float] = field(default_factory=list)     # s, one per published chunk
+    latencies: deque[float] = field(default_factory=lambda: deque(maxlen=6000))   # s, the last chunks
     publish_time: float = 0.0                                # s spent inside listener.on_samples
     chunks: int = 0
     dropped_chunks: int = 0                                  # chunks the full queue refused
@@ -768,7 +769,12 @@ class DaqEngine:
         blocked = time.monotonic() - read_since if read_since is not None else 0.0
         read_period = b.read_chunk / b.sample_rate
         values += [("read_blocked_s", f"{blocked:.3f}"), ("publish_queue_chunks", str(self._queue.qsize())),
+                   ("publish_queue_max_chunks", str(self.stats.max_queued)),
                    ("publish_queue_drops", str(self.stats.dropped_chunks))]
+        latencies = np.array(self.stats.latencies) if self.stats.latencies else np.zeros(1)
+        values += [("publish_latency_p50_ms", f"{1e3 * np.percentile(latencies, 50):.2f}"),
+                   ("publish_latency_p99_ms", f"{1e3 * np.percentile(latencies, 99):.2f}"),
+                   ("publisher_busy_s", f"{self.stats.publish_time:.3f}")]
         acquiring = state in ("running", "waiting_for_zero") and self.first_task_wall is not None
         warmed_up = acquiring and time.monotonic() - self.first_task_wall > 3.0
         if state in ("stopped", "opening", "reopening", "waiting_for_zero"):
