@@ -36,10 +36,18 @@ def _cmd_simulate(args: argparse.Namespace, interrupt: Interrupt) -> int:
     from .params import load_params
     from .simulation import simulate      # the physics core (numba) only when a command runs
     params = load_params(args.params)
-    state = _parse_state(args.initial_state) if args.initial_state else None
+    support = None
+    if args.initial_state:
+        state = _parse_state(args.initial_state)
+    else:                                   # the parameter set's own gait, as the simulator node starts
+        from walker_analysis.stability.gait_start import trial_start
+        start = trial_start(params, args.model)
+        state, support = start.state, start.support
+        if not args.quiet and not args.json:
+            print(f"initial state: {start.source}", file=sys.stderr)
     with Progress("walker simulate", args.duration, enabled=not args.quiet, force=True, delay=3.0) as bar:
         result = simulate(params, args.model, args.duration, state, impact_variant=args.impact_variant,
-                          integrator=args.integrator, progress=bar.update, stop=interrupt)
+                          integrator=args.integrator, progress=bar.update, stop=interrupt, initial_support=support)
     if args.json:
         out = result.to_dict()
         out["steps"] = [{k: (_json_number(v) if isinstance(v, float) else v) for k, v in s.items()} for s in out["steps"]]

@@ -68,6 +68,9 @@ class WalkerParams:
     label: str = ""
     initial_state_hunt_crossley: tuple[float, ...] | None = None
     initial_state_impact: tuple[float, ...] | None = None
+    # the parameter set whose gait the initial states above belong to ("" = this one); a trial of a set whose
+    # states are borrowed starts from its own gait instead (walker_analysis.stability.gait_start)
+    initial_state_from: str = ""
     provenance: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -254,7 +257,10 @@ def params_from_mapping(data: Mapping[str, Any], name: str = "custom") -> Walker
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ParameterError(key, f"must be a number of degrees, got {value!r}")
             value = math.radians(value)
-        if target.startswith("initial_state") and value is not None:
+        if target == "initial_state_from":
+            if not isinstance(value, str):
+                raise ParameterError(key, f"must be the name of a parameter set, got {value!r}")
+        elif target.startswith("initial_state") and value is not None:
             value = tuple(float(v) for v in check_state(value, 10 if target.endswith("crossley") else 4, target))
         kwargs[target] = value
     if "bristle_stiffness" in kwargs and "bristle_damping" not in kwargs:

@@ -39,6 +39,8 @@ class TrialSettings:
     sample_rate: float                  # Hz
     sensors: SensorConfig
     heel_strike_timeout: float = 3.0    # s without a heel strike = the walker stopped (fell)
+    initial_support: tuple[int, bool] | None = None   # (stance leg, double support); None: Simulator's default
+    initial_state_source: str = ""      # where the initial state comes from (the started event says it)
 
 
 class TrialSink(Protocol):
@@ -85,7 +87,8 @@ class TrialRunner:
         """A new trial (the first, or a reset): ``started`` event at t_sim = 0."""
         self.settings = settings
         self.sim = Simulator(settings.params, settings.model, settings.initial_state,
-                             impact_variant=settings.impact_variant, heel_strike_timeout=settings.heel_strike_timeout)
+                             impact_variant=settings.impact_variant, heel_strike_timeout=settings.heel_strike_timeout,
+                             initial_support=settings.initial_support)
         self.sensors = SensorModel(settings.sensors, settings.params.ramp_angle, settings.params.gravity,
                                    1.0 / settings.sample_rate)
         self.sample_index = 0
@@ -93,10 +96,13 @@ class TrialRunner:
         self.status, self.status_level = "walking", OK
         self.begin()
         state = [float(v) for v in self.sim.initial_state]
+        support = list(settings.initial_support) if settings.initial_support is not None else None
+        source = f" ({settings.initial_state_source})" if settings.initial_state_source else ""
         self.sink.event("started", f"model {settings.model}, parameters {settings.params.name}, initial state ["
-                        + ", ".join(f"{v:.6g}" for v in state) + "]", 0.0,
+                        + ", ".join(f"{v:.6g}" for v in state) + "]" + source, 0.0,
                         model=settings.model, params=settings.params.name, impact_variant=settings.impact_variant,
-                        initial_state=state, sample_rate_hz=settings.sample_rate)
+                        initial_state=state, initial_support=support,
+                        initial_state_source=settings.initial_state_source, sample_rate_hz=settings.sample_rate)
 
     def begin(self) -> None:
         """The trial's clock starts now (again after waiting for subscribers)."""

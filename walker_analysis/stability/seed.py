@@ -98,7 +98,9 @@ def seed_from_bag(path: str | Path, model: str | None = None) -> StudySeed:
     if ramp is not None and not math.isclose(float(ramp), params.ramp_angle, rel_tol=1e-9, abs_tol=1e-12):
         raise SeedError(f"{path}: trial metadata ramp_angle {ramp} rad disagrees with walker_params "
                         f"ramp_angle {params.ramp_angle} rad")
-    return StudySeed(params, chosen, np.array(state, dtype=float), None, meta.trial_label or params.name,
+    support = sim.get("initial_support") if sim.get("model", chosen) == chosen else None
+    return StudySeed(params, chosen, np.array(state, dtype=float),
+                     (int(support[0]), bool(support[1])) if support else None, meta.trial_label or params.name,
                      str(path), tuple(notes))
 
 

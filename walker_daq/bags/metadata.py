@@ -140,7 +140,8 @@ def parse_started_detail(detail: str) -> dict[str, Any]:
     """Model, parameter set and initial state from the simulator's ``started`` TrialEvent detail.
 
     The detail is the contract's JSON object (:func:`walker_daq.contract.event_detail`) with the fields
-    ``model``, ``params`` and ``initial_state`` (rad, m, rad/s, m/s; full precision). Returns {} when the
+    ``model``, ``params`` and ``initial_state`` (rad, m, rad/s, m/s; full precision), and where the simulator
+    gives them ``initial_support`` ([stance leg, double support]) and ``initial_state_source``. Returns {} when the
     event does not carry them (another publisher, a bag recorded before the details were structured).
     """
     fields = parse_event_detail(detail)
@@ -150,6 +151,11 @@ def parse_started_detail(detail: str) -> dict[str, Any]:
     state = fields.get("initial_state")
     if isinstance(state, list) and all(isinstance(v, (int, float)) for v in state):
         out["initial_state"] = [float(v) for v in state]
+    support = fields.get("initial_support")
+    if isinstance(support, list) and len(support) == 2:
+        out["initial_support"] = [int(support[0]), bool(support[1])]
+    if isinstance(fields.get("initial_state_source"), str) and fields["initial_state_source"]:
+        out["initial_state_source"] = fields["initial_state_source"]
     return out
 
 

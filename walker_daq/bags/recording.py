@@ -320,6 +320,9 @@ class RecordingSession:
             return False
         sim = dict(self.meta.simulation or {})
         sim.update(model=info["model"], initial_state=info.get("initial_state"), params=info["params"])
+        for key in ("initial_support", "initial_state_source"):
+            if key in info:
+                sim[key] = info[key]
         self.meta.simulation = sim
         if "source" not in self.user_set:
             self.meta.source = "simulation"
@@ -346,7 +349,7 @@ class RecordingSession:
                     for n, v in params.items() if not n.startswith("walker.")})
         if overrides:
             sim["walker_overrides"] = overrides
-        if "initial_state" not in params and self.meta.walker_params:
+        if "initial_state" not in params and "initial_state" not in sim and self.meta.walker_params:
             # unset = the parameter set's default, exactly
             key = "initial_state_impact" if sim.get("model") == "impact" else "initial_state_hunt_crossley"
             default = self.meta.walker_params.get(key)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from walker_daq import contract
+from walker_analysis.stability.gait_start import trial_start
 from walker_daq.contract import event_detail
 from walker_sim.impact_model import IMPACT_VARIANTS
 from walker_sim.params import ARRAY_FIELDS, ParameterError, check_state, load_params, parameter_ranges
@@ -151,9 +152,12 @@ class SimNode(Node):
         if variant not in IMPACT_VARIANTS:
             raise ParameterError("impact_variant", f"must be one of {', '.join(IMPACT_VARIANTS)}, got {variant!r}")
         raw_state = list(v("initial_state") or [])
-        state = None
+        support, source = None, "the initial_state parameter"
         if raw_state:
             state = check_state(raw_state, 10 if model == "hunt_crossley" else 4, "initial_state")
+        else:                                       # the parameter set's own gait (or its own initial state)
+            start = trial_start(params, model, overridden=bool(overrides_si))
+            state, support, source = start.state, start.support, start.source
         seed = int(v("seed"))
         sensors = SensorConfig(encoder_counts_per_rev=int(v("encoder_counts_per_rev")),
                                accel_noise_std=float(v("accel_noise_std")),
@@ -162,7 +166,8 @@ class SimNode(Node):
                                inclinometer_noise_std=math.radians(float(v("inclinometer_noise_std_deg"))),
                                seed=None if seed < 0 else seed)
         return TrialSettings(params, model, variant, state, float(v("sample_rate")), sensors,
-                             heel_strike_timeout=float(v("heel_strike_timeout")))
+                             heel_strike_timeout=float(v("heel_strike_timeout")), initial_support=support,
+                             initial_state_source=source)
 
     def _on_set_parameters(self, changes: list[Any]) -> SetParametersResult:
         overrides = {p.name: p.value for p in changes}

@@ -20,6 +20,7 @@ min_inner_leg_angle_deg: 10.0
 sign_smoothing: 1.0e8
 initial_state_hunt_crossley: [0.000, 0.4114, -0.1399, 0.0512, 0.1708, 0.0048, 2.8056, -0.4126, 3.000e-6, 0.493e-6]
 initial_state_impact: [0.2414, -0.2414, -1.7314, -0.7318]
+initial_state_from: table5_1   # both initial states are the Table 5.1 walker's (5.1)/(5.2), not this walker's
 provenance:
   source: "thesis Tables 5.2 and 5.3 (text lines ~1683-1710)"
   exponents_and_decimals: "Table 5.2 has the OCR losses of Table 5.1 (same walker); read as in table5_1.yaml."
