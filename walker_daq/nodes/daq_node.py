@@ -486,7 +486,14 @@ def _finish(node: DaqNode) -> int:
     return int(node.engine.exit_code)
 
 
+#: s a thread holds the GIL before one that waits gets it (CPython's default: 5 ms). The reader thread gives the
+#: GIL up in every blocking call and numpy operation; at the default it waited up to 5 ms each time to get it
+#: back from the publisher thread and fell behind the board (bench/bench_daq_hardware.py).
+GIL_SWITCH_INTERVAL_S = 2e-4
+
+
 def main(argv: list[str] | None = None) -> int:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     return run_node(DaqNode, "walker_daq", argv,
                     refuse=(StartupRefused, ParameterProblem, InvalidParameterValueException,
                             InvalidParameterTypeException),

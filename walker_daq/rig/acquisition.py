@@ -71,6 +71,10 @@ EXIT_FAULT, EXIT_REFUSED, EXIT_HIL_CALL = 1, 2, 3
 #: s of a task's samples held before publishing when no read has waited for its samples yet (a reader that
 #: only catches up cannot bound sample 0's time tightly); then they go out on the bound they have
 BASE_HOLD_S = 1.0
+#: when the reader is this far behind the board (s), the publisher sleeps PUBLISHER_YIELD_S after each read's
+#: samples: the board's buffer (2 s) is the hard limit, the publish queue (10 s) can wait
+READER_LAG_YIELD_S = 0.1
+PUBLISHER_YIELD_S = 0.002
 
 
 def slot_index(elapsed: float, period: float) -> int:
@@ -231,6 +235,7 @@ class DaqEngine:
                                                                                 / c.read_chunk)))
         self._reader_done = threading.Event()
         self.stats = PublishStats()
+        self.reader_lag = 0.0                # s the reader is behind the board at its last read
         self._a_ch = np.array(config.accelerometer.channels, dtype=np.uint32)
         self._e_ch = np.array(config.encoders.channels, dtype=np.uint32)
         self._d_ch = np.array([config.inclinometer.channel], dtype=np.uint32)
@@ -501,6 +506,8 @@ class DaqEngine:
             # a read that waited returned as its last sample arrived: a tight bound on sample 0's time
             waited = returned - called > 0.25 * n / b.sample_rate
             self._tighten_base(returned, self.converter.index + got - 1, waited)
+            # how far the reader is behind the board: the time since the last sample it read was taken
+            self.reader_lag = max(0.0, returned - self._base - (self.converter.index + got - 1) / b.sample_rate)
             held = (self.converter.index + whole) / b.sample_rate
             if not self._base_fixed and (self._base_tight or held >= BASE_HOLD_S):
                 self._fix_base()
@@ -596,6 +603,8 @@ class DaqEngine:
                 continue
             try:
                 self._publish(chunk)
+                if self.reader_lag > READER_LAG_YIELD_S:
+                    time.sleep(PUBLISHER_YIELD_S)    # the board's buffer is the hard limit: let the reader run
             except Exception as exc:  # noqa: BLE001 - a publisher that dies would lose every later sample
                 self.log("error", f"publishing failed: {exc!r}")
                 self._stop(f"internal error while publishing: {exc!r}", code=EXIT_FAULT)
@@ -774,7 +783,8 @@ class DaqEngine:
         latencies = np.array(self.stats.latencies) if self.stats.latencies else np.zeros(1)
         values += [("publish_latency_p50_ms", f"{1e3 * np.percentile(latencies, 50):.2f}"),
                    ("publish_latency_p99_ms", f"{1e3 * np.percentile(latencies, 99):.2f}"),
-                   ("publisher_busy_s", f"{self.stats.publish_time:.3f}")]
+                   ("publisher_busy_s", f"{self.stats.publish_time:.3f}"),
+                   ("reader_lag_s", f"{self.reader_lag:.3f}")]
         acquiring = state in ("running", "waiting_for_zero") and self.first_task_wall is not None
         warmed_up = acquiring and time.monotonic() - self.first_task_wall > 3.0
         if state in ("stopped", "opening", "reopening", "waiting_for_zero"):
