@@ -1,4 +1,4 @@
-"""The topic contract (walker_daq/contract.py) against the README's table, and its QoS / event helpers."""
+"""The topic contract (walker_daq/contract.py) against the table in docs/nodes.md, and its QoS / event helpers."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 from walker_daq import contract as C
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[1] / "docs" / "nodes.md"      # the topic contract table
 
 
 def _readme_topic_rows() -> dict[str, dict[str, str]]:
