@@ -18,6 +18,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from .names import MODEL_SPECS, model_spec
+
 GRAVITY = 9.81  # m/s^2, the thesis's value
 
 
@@ -91,6 +93,10 @@ class WalkerParams:
         """Foot-sole deflection of a standing walker on one foot, from (5.3), m."""
         load = self.total_mass * self.gravity * math.cos(self.ramp_angle)
         return (load / self.contact_stiffness) ** (2.0 / 3.0)
+
+    def initial_state(self, model: str) -> tuple[float, ...] | None:
+        """The parameter set's initial state for ``model`` (None: it has none)."""
+        return getattr(self, model_spec(model).initial_state_field)
 
     def replace(self, **changes: Any) -> "WalkerParams":
         return dataclasses.replace(self, **changes)
@@ -179,10 +185,10 @@ def validate(p: WalkerParams) -> None:
         raise ParameterError("coulomb_friction", f"mu_c = {p.coulomb_friction} must not exceed mu_s = {p.static_friction}")
     if p.foot_radius > p.leg_length:
         raise ParameterError("foot_radius", f"rho = {p.foot_radius} m must not exceed the leg length l = {p.leg_length} m")
-    for name, expected in (("initial_state_hunt_crossley", 10), ("initial_state_impact", 4)):
-        value = getattr(p, name)
+    for spec in MODEL_SPECS.values():
+        value = getattr(p, spec.initial_state_field)
         if value is not None:
-            check_state(value, expected, name)
+            check_state(value, spec.state_size, spec.initial_state_field)
 
 
 def check_state(state: Sequence[float] | np.ndarray, expected_length: int, name: str = "initial_state") -> np.ndarray:
@@ -204,6 +210,11 @@ def bundled_names() -> list[str]:
     """Names of the parameter files shipped with the package (e.g. ``table5_1``)."""
     folder = resources.files("walker_sim") / "params"
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def check_model_state(state: Sequence[float] | np.ndarray, model: str, name: str = "initial_state") -> np.ndarray:
+    """:func:`check_state` for ``model``'s state size (:data:`walker_sim.names.MODEL_SPECS`)."""
+    return check_state(state, model_spec(model).state_size, name)
 
 
 def _read_yaml(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
@@ -261,7 +272,8 @@ def params_from_mapping(data: Mapping[str, Any], name: str = "custom") -> Walker
             if not isinstance(value, str):
                 raise ParameterError(key, f"must be the name of a parameter set, got {value!r}")
         elif target.startswith("initial_state") and value is not None:
-            value = tuple(float(v) for v in check_state(value, 10 if target.endswith("crossley") else 4, target))
+            model = next(m for m in MODEL_SPECS.values() if m.initial_state_field == target).name
+            value = tuple(float(v) for v in check_model_state(value, model, target))
         kwargs[target] = value
     if "bristle_stiffness" in kwargs and "bristle_damping" not in kwargs:
         kwargs["bristle_damping"] = 2.0 * math.sqrt(kwargs["bristle_stiffness"])  # Table 5.1: sigma_1 = 2 sqrt(sigma_0)

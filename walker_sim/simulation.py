@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Protocol, Sequence, cast
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -19,7 +19,7 @@ from . import gait
 from . import hc_integrator as integ
 from . import hunt_crossley as hc
 from . import impact_model as im
-from .params import ParameterError, WalkerParams, check_state
+from .params import ParameterError, WalkerParams, check_model_state
 from .samples import SAMPLE_COLUMNS, SAMPLE_WIDTH, HeelStrike
 
 __all__ = ["MODELS", "SAMPLE_COLUMNS", "SAMPLE_WIDTH", "HeelStrike", "Advance", "SimulationResult", "Simulator",
@@ -64,6 +64,36 @@ class SimulationResult:
 
 
 # ---------------------------------------------------------------------------------------------
+class Stepper(Protocol):
+    """What the :class:`Simulator` asks of a model's integrator (one per model: :data:`STEPPERS`)."""
+
+    @property
+    def time(self) -> float: ...
+
+    @property
+    def integrator_steps(self) -> int: ...
+
+    def advance(self, t_target: float, sample_times: np.ndarray) -> tuple[np.ndarray, list[HeelStrike], str | None]:
+        """Integrate to ``t_target`` s: SAMPLE_COLUMNS rows at ``sample_times``, the heel strikes, the fall."""
+
+    def sample_now(self) -> np.ndarray: ...
+
+    def forces(self, sample: np.ndarray) -> tuple[float, float, float, float]: ...
+
+
+@dataclass(frozen=True)
+class StepperOptions:
+    """The integration settings of a :class:`Simulator`, as each model's stepper takes them."""
+
+    impact_variant: str = "thesis"
+    smooth: bool = False
+    rtol: float | None = None            # None: the model's default
+    atol_scale: float = 1.0
+    max_step: float = 0.01
+    integrator: str = "fast"             # "fast" (compiled) or "reference" (scipy BDF, proposed model only)
+    initial_support: tuple[int, bool] | None = None
+
+
 class _HuntCrossleyStepper:
     """The proposed model on the compiled Rodas4 integrator."""
 
@@ -252,6 +282,27 @@ class _ImpactStepper:
         return samples, strikes, fell
 
 
+def _hunt_crossley_stepper(params: WalkerParams, state: np.ndarray, o: StepperOptions) -> Stepper:
+    if o.integrator == "reference":
+        from .reference import ReferenceStepper
+        if o.smooth:
+            raise ParameterError("smooth", "the reference path implements the exact sign(v) model only")
+        return ReferenceStepper(params, state, 1e-8 if o.rtol is None else o.rtol, o.atol_scale)
+    return _HuntCrossleyStepper(params, state, o.smooth, 1e-6 if o.rtol is None else o.rtol, o.atol_scale,
+                                o.max_step, o.initial_support)
+
+
+def _impact_stepper(params: WalkerParams, state: np.ndarray, o: StepperOptions) -> Stepper:
+    return _ImpactStepper(params, state, o.impact_variant, 1e-10 if o.rtol is None else o.rtol)
+
+
+#: the integrator of each model of :data:`walker_sim.names.MODEL_SPECS`
+STEPPERS: dict[str, Callable[[WalkerParams, np.ndarray, StepperOptions], Stepper]] = {
+    "hunt_crossley": _hunt_crossley_stepper,
+    "impact": _impact_stepper,
+}
+
+
 # ---------------------------------------------------------------------------------------------
 class Simulator:
     """A walking trial that advances on request: ``advance(t)`` integrates to t, samples the
@@ -273,27 +324,16 @@ class Simulator:
         self.params = params
         self.model = model
         if initial_state is None:
-            initial_state = params.initial_state_hunt_crossley if model == "hunt_crossley" else params.initial_state_impact
+            initial_state = params.initial_state(model)
             if initial_state is None:
                 raise ParameterError("initial_state", f"parameter set {params.name!r} has no default initial state "
                                                       f"for the {model} model; give one")
-        self.initial_state = check_state(initial_state, 10 if model == "hunt_crossley" else 4)
+        self.initial_state = check_model_state(initial_state, model)
         if integrator not in ("fast", "reference"):
             raise ParameterError("integrator", f"must be 'fast' or 'reference', got {integrator!r}")
-        if model == "hunt_crossley" and integrator == "reference":
-            from .reference import ReferenceStepper
-            if smooth:
-                raise ParameterError("smooth", "the reference path implements the exact sign(v) model only")
-            self._stepper: Any = ReferenceStepper(params, self.initial_state, 1e-8 if rtol is None else rtol, atol_scale)
-            self.impact_variant = None
-        elif model == "hunt_crossley":
-            self._stepper = _HuntCrossleyStepper(params, self.initial_state, smooth,
-                                                      1e-6 if rtol is None else rtol, atol_scale, max_step,
-                                                      initial_support)
-            self.impact_variant = None
-        else:
-            self._stepper = _ImpactStepper(params, self.initial_state, impact_variant, 1e-10 if rtol is None else rtol)
-            self.impact_variant = impact_variant
+        options = StepperOptions(impact_variant, smooth, rtol, atol_scale, max_step, integrator, initial_support)
+        self._stepper: Stepper = STEPPERS[model](params, self.initial_state, options)
+        self.impact_variant = impact_variant if model == "impact" else None
         self.heel_strike_timeout = float(heel_strike_timeout)
         self.steps: list[gait.StepRecord] = []
         self.heel_strikes: list[HeelStrike] = []
@@ -321,7 +361,7 @@ class Simulator:
         current state (its first state is always the stance leg).
         """
         if self.model == "impact":
-            return self._stepper.x.copy(), None
+            return cast(_ImpactStepper, self._stepper).x.copy(), None
         if not self.heel_strikes:
             raise ValueError("no heel strike yet: simulate at least one step before a hand-off")
         strike = self.heel_strikes[-1]

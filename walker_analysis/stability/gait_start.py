@@ -36,7 +36,7 @@ def trial_start(params: WalkerParams, model: str = "hunt_crossley", overridden: 
     """The initial state of a trial of ``params`` (see the module docstring); ``overridden``: some of its numbers
     were changed from the parameter file's (its initial state no longer belongs to it). Raises ParameterError
     when the walker has no state to start from or no gait to walk onto."""
-    own = params.initial_state_hunt_crossley if model == "hunt_crossley" else params.initial_state_impact
+    own = params.initial_state(model)
     if model != "hunt_crossley":
         if own is None:
             raise ParameterError("initial_state", f"parameter set {params.name!r} has no initial state for the "

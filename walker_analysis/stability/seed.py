@@ -15,7 +15,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from walker_sim.params import ParameterError, WalkerParams, check_state, load_params, params_from_mapping
+from walker_sim.names import model_spec
+from walker_sim.params import ParameterError, WalkerParams, check_model_state, load_params, params_from_mapping
 from walker_sim.simulation import MODELS, Simulator
 
 
@@ -38,7 +39,7 @@ class StudySeed:
 
 
 def _default_state(params: WalkerParams, model: str) -> np.ndarray:
-    state = params.initial_state_hunt_crossley if model == "hunt_crossley" else params.initial_state_impact
+    state = params.initial_state(model)
     if state is None:
         raise SeedError(f"parameter set {params.name!r} has no initial condition for the {model} model: "
                         f"give one (--state)")
@@ -55,7 +56,7 @@ def seed_from_params(params: WalkerParams | str | Path, model: str = "hunt_cross
     try:
         p = params if isinstance(params, WalkerParams) else load_params(params)
         x = (_default_state(p, model) if state is None or len(state) == 0 else
-             check_state(state, 10 if model == "hunt_crossley" else 4, "state"))
+             check_model_state(state, model, "state"))
     except (ParameterError, FileNotFoundError) as exc:
         raise SeedError(f"{origin}: {exc}") from exc
     return StudySeed(p, model, np.asarray(x, dtype=float), support, p.label or p.name, origin)
@@ -88,9 +89,9 @@ def seed_from_bag(path: str | Path, model: str | None = None) -> StudySeed:
         raise SeedError(f"{path}: model {chosen!r} is not one of {', '.join(MODELS)}")
     notes: list[str] = []
     state = sim.get("initial_state") if sim.get("model", chosen) == chosen else None
-    if state is not None and len(state) != (10 if chosen == "hunt_crossley" else 4):
+    if state is not None and len(state) != model_spec(chosen).state_size:
         raise SeedError(f"{path}: trial metadata simulation.initial_state has {len(state)} values, "
-                        f"the {chosen} model needs {10 if chosen == 'hunt_crossley' else 4}")
+                        f"the {chosen} model needs {model_spec(chosen).state_size}")
     if state is None:
         notes.append("no simulated initial state in the trial: started from the parameter set's initial condition")
         state = _default_state(params, chosen)

@@ -20,7 +20,7 @@ from walker_daq import contract
 from walker_analysis.stability.gait_start import trial_start
 from walker_daq.contract import event_detail
 from walker_sim.impact_model import IMPACT_VARIANTS
-from walker_sim.params import ARRAY_FIELDS, ParameterError, check_state, load_params, parameter_ranges
+from walker_sim.params import ARRAY_FIELDS, ParameterError, check_model_state, load_params, parameter_ranges
 from walker_sim.ros.node import run_node
 from walker_sim.ros.params import ParameterProblem, declared, is_unset
 from walker_sim.ros.qos import to_profile
@@ -154,7 +154,7 @@ class SimNode(Node):
         raw_state = list(v("initial_state") or [])
         support, source = None, "the initial_state parameter"
         if raw_state:
-            state = check_state(raw_state, 10 if model == "hunt_crossley" else 4, "initial_state")
+            state = check_model_state(raw_state, model, "initial_state")
         else:                                       # the parameter set's own gait (or its own initial state)
             start = trial_start(params, model, overridden=bool(overrides_si))
             state, support, source = start.state, start.support, start.source
