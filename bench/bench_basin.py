@@ -7,12 +7,12 @@
 (c) a small sweep (--sweep-pois at b/l = 0.35, coarse) through the study runner on 1 and on 2 local workers:
     the speed-up;
 (d) model-free, seconds: the edge algorithm on the test curves of test/test_basin.py (the thesis's (4.21)-(4.22)
-    and the tongue curves of issue 11: spikes/notches as wide as the arm and half of it) at 1e-2 and 1e-4, next
+    and the tongue curves: spikes/notches as wide as the arm and half of it) at 1e-2 and 1e-4, next
     to the grid baseline: a grid of spacing arm/2 over the curve's bounding box (just fine enough to see each
     tongue once), its evaluations and agreement with the edge; the edge's largest distance to the curve (in
     units of resolution x arm) and the largest distance of a tongue as wide as the arm from the trace;
-(e) model-free: bands thinner than the arm (basin.ThinBand) traced out and back with the set arm (the baseline)
-    and strode along (issue 14, twelfth round): evaluations, the band's area error, the edge points' distance.
+(e) model-free: bands thinner than the arm (basin_shapes.ThinBand) traced out and back with the set arm (the
+    baseline) and strode along (the band stride protocol): evaluations, the band's area error, the edge points' distance.
 
     python bench/bench_basin.py [--resolution 1e-4] [--grid 80] [--skip-grid] [--skip-sweep] [--curves-only]
 
@@ -34,15 +34,16 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from walker_analysis.stability import basin as B  # noqa: E402
 from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin, run_grid  # noqa: E402
+from walker_analysis.testing import basin_shapes as S  # noqa: E402
 
 
 def bench_curves() -> None:
     print("(d) test curves: edge evaluations next to a grid of spacing arm/2 (oracle: exact, model-free)")
-    cases = [("thesis (4.21)-(4.22), default scale", B.InsideCurve(B.test_curve()), B.test_curve(n=200001), 0.1,
+    cases = [("thesis (4.21)-(4.22), default scale", S.InsideCurve(S.test_curve()), S.test_curve(n=200001), 0.1,
               None, ())]
     for arm in (0.08, 0.04):
         for c in (0.0, 0.77):
-            shape = B.TongueCurve.spikes_and_notches(arm, c)
+            shape = S.TongueCurve.spikes_and_notches(arm, c)
             cases.append((f"tongues c={c:g}", shape, shape.curve(), arm, (1.0, 1.0), (0, 2, 4, 6)))
     for name, oracle, curve, arm, scale, wide in cases:
         for res in (1e-2, 1e-4):
@@ -51,8 +52,8 @@ def bench_curves() -> None:
             lo, hi = curve.min(axis=0), curve.max(axis=0)
             axes = [np.arange(lo[i], hi[i] + 0.5 * arm * sc[i], 0.5 * arm * sc[i]) for i in (0, 1)]
             grid = B.grid_search(oracle, *axes)
-            err = np.max(B.curve_distance(edge.edge / sc, curve / sc)) / (res * arm)
-            gap = max((B.trace_gap(oracle.tongue_points(k), edge.edge) / arm for k in wide), default=float("nan"))
+            err = np.max(S.curve_distance(edge.edge / sc, curve / sc)) / (res * arm)
+            gap = max((S.trace_gap(oracle.tongue_points(k), edge.edge) / arm for k in wide), default=float("nan"))
             print(f"    {name:36s} arm={arm:<5g} res={res:<6g} edge {edge.evaluations:5d} evaluations "
                   f"(reverse {edge.reverse_events}, backtrack {edge.backtrack_events}); grid {grid.evaluations:6d} "
                   f"evaluations, agreement {100 * B.grid_agreement(edge, grid):.2f} %; max edge distance "
@@ -61,12 +62,12 @@ def bench_curves() -> None:
 
 
 def bench_thin_bands() -> None:
-    print("(e) bands thinner than the arm (basin.ThinBand, arm 0.15): the set arm out and back (baseline) against "
-          "the stride (stride_bands, issue 14 twelfth round)")
-    shapes = [("R 300, L 100, w 0.004", B.ThinBand(width=0.004, wobble=0.0, bend_radius=300.0, length=100.0)),
-              ("R 30, L 25, w 0.004 +-50 %", B.ThinBand(width=0.004)),
-              ("R 300, L 100, w 0.008 +-50 %", B.ThinBand(width=0.008, bend_radius=300.0, length=100.0)),
-              ("R 30, L 25, w 0.05 +-50 %", B.ThinBand(width=0.05))]
+    print("(e) bands thinner than the arm (basin_shapes.ThinBand, arm 0.15): the set arm out and back (baseline) "
+          "against the band stride protocol")
+    shapes = [("R 300, L 100, w 0.004", S.ThinBand(width=0.004, wobble=0.0, bend_radius=300.0, length=100.0)),
+              ("R 30, L 25, w 0.004 +-50 %", S.ThinBand(width=0.004)),
+              ("R 300, L 100, w 0.008 +-50 %", S.ThinBand(width=0.008, bend_radius=300.0, length=100.0)),
+              ("R 30, L 25, w 0.05 +-50 %", S.ThinBand(width=0.05))]
     for name, shape in shapes:
         s = np.linspace(0.0, shape.length, 400001)
         phi = 0.5 * np.pi - s / shape.bend_radius
@@ -76,7 +77,7 @@ def bench_thin_bands() -> None:
             row = []
             for stride in (False, True):
                 settings = B.EdgeSettings(resolution=res, arm_radius=0.15, max_evaluations=60000, max_points=20000,
-                                          stride_bands=stride)
+                                          protocols=B.protocol_names(using=("band_stride",) if stride else ()))
                 t0 = time.perf_counter()
                 edge = B.find_edge(shape, (0.0, 0.0), settings, scale=(1.0, 1.0))
                 wall = time.perf_counter() - t0

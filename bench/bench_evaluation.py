@@ -1,14 +1,14 @@
-"""Benchmark: the cost of one stability evaluation and the early decision (issue 14, goals 2 and 3).
+"""Benchmark: the cost of one stability evaluation and the early decision.
 
 On the figure 5.8 case (POI 1, b/l = 0.35, Table 5.5, resolution 1e-4, arm 0.15):
 
 (a) the basin traced with the default oracle (crossings in the compiled loop, early decision): wall time,
     evaluations (next to the thesis's 8043), median / mean wall time per evaluation;
-(a') where the region's modal norm has scaled modes (issue 14, eighth round), the same trace with the region in
-    the plain modal norm (the seventh round's oracle), its wall time and per-evaluation cost;
+(a') where the region's modal norm has scaled modes, the same trace with the region in the plain modal norm, its
+    wall time and per-evaluation cost;
 (b) the same-run baseline: ``--points`` (default 2000) of the points (a) evaluated, drawn at random, judged again
     by the reference evaluation (``poi.REFERENCE_LIMITS``: full length, crossings from samples, rtol 1e-6 -- the
-    verdict of docs/results/figure_5_8.md and of every store before issue 14): its median / mean wall time, and
+    verdict of docs/results/figure_5_8): its median / mean wall time, and
     the agreement of the verdicts, with each disagreement's distance from the traced edge in resolution cells
     (resolution x arm in the scaled plane);
 (c) how well the reference itself is defined on those points: ``--converged`` of them (default 1000) judged by
@@ -41,6 +41,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from walker_analysis.stability import basin as B  # noqa: E402
 from walker_analysis.stability import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
+from walker_analysis.testing import basin_shapes as S  # noqa: E402
 from machine_info import describe  # noqa: E402
 
 THESIS_EVALUATIONS = 8043          # figure 5.8
@@ -124,7 +125,7 @@ def disagreement_cells(edge: B.EdgeResult, points: np.ndarray, a: np.ndarray, b:
     if not len(bad):
         return np.zeros(0)
     closed = (np.vstack([edge.edge, edge.edge[:1]]) - edge.centre) / edge.scale
-    return B.curve_distance((bad - edge.centre) / edge.scale, closed) / cell
+    return S.curve_distance((bad - edge.centre) / edge.scale, closed) / cell
 
 
 def report(name: str, a: np.ndarray, b: np.ndarray, cells: np.ndarray) -> float:
@@ -171,7 +172,7 @@ def main() -> int:
 
     plain_ms, plain_wall = np.full(1, math.nan), math.nan
     if region is not None and region.also is not None:
-        # the same-run baseline of the eighth round's scaled modal norm: its plain modal norm's region alone
+        # the same-run baseline of the scaled modal norm: its plain modal norm's region alone
         kept = cycle.contraction
         cycle.contraction = region.also
         plain, plain_wall, plain_ms = trace(P.SectionOracle(cycle, limits), args.resolution, args.arm_radius)

@@ -13,6 +13,8 @@ import pytest
 
 from walker_analysis.stability import basin as B
 from walker_analysis.stability import poi as P
+from walker_analysis.stability.basin.geometry import segments_cross
+from walker_analysis.testing import basin_shapes as S
 from walker_sim import hunt_crossley as hc
 from walker_sim.params import load_params
 
@@ -44,8 +46,8 @@ def test_binary_edge_search_without_an_edge_returns_none():
 
 @pytest.fixture(scope="module")
 def test_curve_edge():
-    curve = B.test_curve(0.77, 15.0)
-    return curve, B.find_edge(B.InsideCurve(curve), (0.0, 0.0), B.EdgeSettings(resolution=1e-2))
+    curve = S.test_curve(0.77, 15.0)
+    return curve, B.find_edge(S.InsideCurve(curve), (0.0, 0.0), B.EdgeSettings(resolution=1e-2))
 
 
 def test_edge_algorithm_traces_the_thesis_test_curve(test_curve_edge):
@@ -53,7 +55,7 @@ def test_edge_algorithm_traces_the_thesis_test_curve(test_curve_edge):
     assert edge.closed, edge.message
     # every edge point on the curve: within 1 % of the curve's size (x spans 2, y spans ~25)
     scaled = (edge.edge - 0) / np.array([2.0, 25.0])
-    assert np.max(B.curve_distance(scaled, curve / np.array([2.0, 25.0]))) < 1e-2
+    assert np.max(S.curve_distance(scaled, curve / np.array([2.0, 25.0]))) < 1e-2
     assert edge.area() == pytest.approx(B.polygon_area(curve), rel=2e-3)
     # the curve's acute tip needs the reverse protocol (the reason the test curve was made, 4.3.1)
     assert edge.reverse_events >= 1
@@ -63,12 +65,12 @@ def test_edge_algorithm_traces_the_thesis_test_curve(test_curve_edge):
 
 def test_edge_agrees_with_a_900_cell_map(test_curve_edge):
     curve, edge = test_curve_edge
-    grid = B.grid_search(B.InsideCurve(curve), np.linspace(-1.05, 1.05, 30), np.linspace(-17.0, 10.0, 30))
+    grid = B.grid_search(S.InsideCurve(curve), np.linspace(-1.05, 1.05, 30), np.linspace(-17.0, 10.0, 30))
     assert grid.evaluations == 900
     assert B.grid_agreement(edge, grid) >= 0.995
 
 
-# The tongue curves of issue 11: closed, simple curves round the origin, x = -cos(phi + c) r, y = sin(phi) r,
+# The tongue curves: closed, simple curves round the origin, x = -cos(phi + c) r, y = sin(phi) r,
 # with narrow outward spikes along the upper half and inward notches along the lower half, of width ~ arm and
 # ~ arm / 2 at half depth (depth 0.3), at several angles, sheared differently by c.
 WIDE = (0, 2, 4, 6)          # the tongues as wide as the arm
@@ -78,16 +80,17 @@ WIDE = (0, 2, 4, 6)          # the tongues as wide as the arm
 @pytest.mark.parametrize("arm", [0.08, 0.04])
 @pytest.mark.parametrize("c", [0.0, 0.5, 0.77])
 def test_edge_keeps_every_tongue_as_wide_as_the_arm(resolution, arm, c):
-    shape = B.TongueCurve.spikes_and_notches(arm, c)
+    shape = S.TongueCurve.spikes_and_notches(arm, c)
     edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=resolution, arm_radius=arm), scale=(1.0, 1.0))
     assert edge.closed, edge.message
     # every edge point within 2 x resolution x arm of the true edge (the arm angle is bisected to +-resolution)
     curve = shape.curve()
-    assert np.max(B.curve_distance(edge.edge, curve)) <= 2 * resolution * arm
-    # no tongue as wide as the arm is skipped: all of it lies within one arm of the trace (the tracer before
-    # issue 11 left parts of them up to 1.8 arms away on these curves); the narrower ones may be cut at their base
+    assert np.max(S.curve_distance(edge.edge, curve)) <= 2 * resolution * arm
+    # no tongue as wide as the arm is skipped: all of it lies within one arm of the trace (a tracer without the
+    # reverse protocol on sharp turns leaves parts of them up to 1.8 arms away); the narrower ones may be cut at
+    # their base
     for k in WIDE:
-        assert B.trace_gap(shape.tongue_points(k), edge.edge) < arm, (k, shape.phi_k[k])
+        assert S.trace_gap(shape.tongue_points(k), edge.edge) < arm, (k, shape.phi_k[k])
     # the tips and the notches' bottoms turn more than a right angle: the reverse protocol's finer arm
     assert edge.reverse_events >= 4
     # next to the grid baseline: a grid just fine enough to see each tongue once (spacing arm / 2 over the
@@ -101,21 +104,20 @@ def test_edge_keeps_every_tongue_as_wide_as_the_arm(resolution, arm, c):
 @pytest.mark.parametrize("arm", [0.08, 0.04])
 @pytest.mark.parametrize("c", [0.0, 0.77])
 def test_edge_keeps_tongues_wider_than_the_arm(arm, c):
-    # like the issue's independent test curve: spikes and notches 0.1-0.3 wide at half depth (1.25-7.5 arms); the
-    # tracer before issue 11 left the 0.1-wide notch 1.09 arms from its trace at c = 0, arm 0.08, and put edge
-    # points 2.45 x resolution x arm off the edge
-    shape = B.TongueCurve(c, [(0.5, 0.1, 1), (1.5, 0.2, 1), (2.5, 0.3, 1),
+    # an independent test curve: spikes and notches 0.1-0.3 wide at half depth (1.25-7.5 arms); a tracer without
+    # the reverse protocol on sharp turns leaves the 0.1-wide notch 1.09 arms from its trace at c = 0, arm 0.08
+    shape = S.TongueCurve(c, [(0.5, 0.1, 1), (1.5, 0.2, 1), (2.5, 0.3, 1),
                                  (3.6, 0.1, -1), (4.6, 0.2, -1), (5.6, 0.3, -1)])
     edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=1e-2, arm_radius=arm), scale=(1.0, 1.0))
     assert edge.closed, edge.message
-    assert np.max(B.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
+    assert np.max(S.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
     for k in range(6):
-        assert B.trace_gap(shape.tongue_points(k), edge.edge) < arm, k
+        assert S.trace_gap(shape.tongue_points(k), edge.edge) < arm, k
 
 
 class TaperedTongue:
     """The unit disc with one tongue along ``angle``, half-width 0.03 (1 - (r - 1))^3 out to r = 2: its tip
-    tapers below any sweep's angular steps (the 20 % basins' filaments, issue 14)."""
+    tapers below any sweep's angular steps (like the filaments of the walker's 20 % basins)."""
 
     def __init__(self, angle: float):
         self.angle = angle
@@ -132,7 +134,7 @@ class TaperedTongue:
 
 def test_a_lost_edge_is_recovered_or_typed_within_a_bounded_effort():
     settings = B.EdgeSettings(resolution=1e-2, arm_radius=0.1)
-    without = dataclasses.replace(settings, max_recoveries=0, cut_filaments=False)
+    without = dataclasses.replace(settings, max_recoveries=0, protocols=B.protocol_names(without=("filament_cut",)))
     # along 1 rad the trace loses the edge on the tongue's tip; stepping back over the lost points closes it
     assert not B.find_edge(TaperedTongue(1.0), (0.0, 0.0), without, scale=(1.0, 1.0)).closed
     edge = B.find_edge(TaperedTongue(1.0), (0.0, 0.0), settings, scale=(1.0, 1.0))
@@ -140,7 +142,7 @@ def test_a_lost_edge_is_recovered_or_typed_within_a_bounded_effort():
     assert edge.area() == pytest.approx(math.pi + 0.015, abs=5e-3)       # the disc + the tongue's 0.06 / 4
     # along 0.3 rad it is lost again each time: without the filament cut, a typed "edge lost" after max_recoveries,
     # not the whole budget
-    uncut = dataclasses.replace(settings, cut_filaments=False)
+    uncut = dataclasses.replace(settings, protocols=B.protocol_names(without=("filament_cut",)))
     lost = B.find_edge(TaperedTongue(0.3), (0.0, 0.0), uncut, scale=(1.0, 1.0))
     assert not lost.closed and lost.message.startswith("edge lost")
     assert lost.recovery_events == settings.max_recoveries and lost.evaluations < 0.25 * settings.max_evaluations
@@ -169,20 +171,20 @@ def test_backtracking_protocol_on_a_comb_of_notches():
     # crosses itself; the backtracking protocol drops points and shortens the arm, and the edge still closes
     # with every point on the true edge
     arm = 0.08
-    shape = B.TongueCurve(0.5, [(p, arm / 8, -1) for p in np.arange(0.0, 2 * math.pi - 1e-9, 0.5 * arm)], depth=0.2)
+    shape = S.TongueCurve(0.5, [(p, arm / 8, -1) for p in np.arange(0.0, 2 * math.pi - 1e-9, 0.5 * arm)], depth=0.2)
     edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=1e-2, arm_radius=arm), scale=(1.0, 1.0))
     assert edge.backtrack_events >= 1
     assert edge.closed, edge.message
-    assert np.max(B.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
+    assert np.max(S.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
     # the comb's teeth are narrower than the arm: the trace may cut across them, but not deeper than the comb
     base = (np.column_stack([-np.cos(np.linspace(0, 2 * math.pi, 2000)), np.sin(np.linspace(0, 2 * math.pi, 2000))])
             @ shape.shear.T)
-    assert B.trace_gap(base, edge.edge) < 0.2
+    assert S.trace_gap(base, edge.edge) < 0.2
 
 
 def test_tongue_curve_is_what_it_says():
     arm = 0.08
-    shape = B.TongueCurve.spikes_and_notches(arm, 0.77)
+    shape = S.TongueCurve.spikes_and_notches(arm, 0.77)
     assert shape(np.zeros(2)) and not shape(np.array([2.0, 0.0]))
     for k, (phi, width, sign) in enumerate(zip(shape.phi_k, shape.width_k, shape.sign_k)):
         # the width across the tongue at half depth is the stated one, after the shear
@@ -196,7 +198,7 @@ def test_tongue_curve_is_what_it_says():
         assert np.hypot(*(tip - base)) == pytest.approx(0.3 * np.hypot(*(base - 0)), rel=1e-6)
         assert shape(base + 0.5 * (tip - base)) == (sign > 0)       # half way up: inside a spike, not a notch
     with pytest.raises(ValueError, match="c="):
-        B.TongueCurve(2.0, [])
+        S.TongueCurve(2.0, [])
 
 
 def test_edge_is_clockwise_from_the_positive_axis_2():
@@ -235,8 +237,8 @@ def test_next_angle_guess_extrapolates_a_circle():
 
 def test_segments_cross():
     o = np.zeros(2)
-    assert B._segments_cross(o, np.array([1.0, 1.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0]))
-    assert not B._segments_cross(o, np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([1.0, 1.0]))
+    assert segments_cross(o, np.array([1.0, 1.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0]))
+    assert not segments_cross(o, np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([1.0, 1.0]))
 
 
 def test_area_only_within_half_pi_of_the_centre():
@@ -419,8 +421,8 @@ def test_grid_comparison_of_the_basin_command(cycles):
 
 def test_a_basin_does_not_depend_on_the_basins_before_it():
     # the sweep's workers run basins one after another: the gait of one must not be seeded by a neighbour the
-    # worker found before (issue 14: POI 5 at b/l 30 %, 1e-2, closed after 2709 evaluations alone and ran out of
-    # 20000 after the 25 % basin, from a seed 3e-12 different)
+    # worker found before (POI 5 at b/l 30 %, 1e-2, closes after 2709 evaluations alone and runs out of 20000
+    # after the 25 % basin when seeded from it, a seed 3e-12 different)
     from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
     payload = basin_payload("table5_5", 0.1219, 5, resolution=1e-2, max_evaluations=60)
     alone = evaluate_basin(payload)
@@ -434,7 +436,7 @@ class RecordedVerdicts:
     """A basin's oracle replayed: the verdicts the walker's evaluation gave at the points a trace asked for
     (POI 6, b/l = 35 %, resolution 1e-4, the default oracle; recorded by tools/record_basin_verdicts.py). A point
     it was not asked for raises LookupError (nearest match within 1e-9). The tracer avoids numpy's CPU-dispatched
-    functions (issue 14, tenth round), so the replay should not depend on the machine; the walker's verdicts do,
+    functions, so the replay should not depend on the machine; the walker's verdicts do,
     hence the recording."""
 
     def __init__(self, path):
@@ -451,9 +453,10 @@ class RecordedVerdicts:
 
 
 def test_a_band_narrower_than_the_arm_is_followed_out_and_back():
-    # POI 6 at 35 % has a stable band ~19 first-edge distances long and narrower than the arm. Before the fourth
-    # round its trace spent the 20000-evaluation budget: on the way back the finest arm's sweeps stepped over
-    # the band (lost edges, recoveries) and steps crossing the outgoing side were backtracked over and over
+    # POI 6 at 35 % has a stable band ~19 first-edge distances long and narrower than the arm. Without band
+    # following and the loop break its trace spends the 20000-evaluation budget: on the way back the finest
+    # arm's sweeps step over the band (lost edges, recoveries) and steps crossing the outgoing side are
+    # backtracked over and over
     recorded = RecordedVerdicts(Path(__file__).parent / "data" / "basin_poi6_b0.1422_1e-4_verdicts.npz")
     settings = B.EdgeSettings(resolution=1e-4, arm_radius=0.15, max_evaluations=20000)
     edge = B.find_edge(recorded, recorded.centre, settings)
@@ -467,19 +470,20 @@ def test_a_band_narrower_than_the_arm_is_followed_out_and_back():
     assert edge.band_area_bound() < 0.01 * edge.area()
     # without it the trace goes elsewhere (the sweeps): it leaves the verdicts recorded for this one
     with pytest.raises(LookupError):
-        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, follow_bands=False))
+        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, protocols=B.protocol_names(without=("band_following",))))
 
 
 def test_a_step_met_again_after_its_backtracking_is_searched_with_half_the_arm():
     # the same basin traced without the search next to the path: on the way back a step crossed the outgoing
     # side, was backtracked (2, 4, 8, 16 points dropped, the arm halved and grown back on the way) and crossed
-    # again from the same point; in the third round that cycle went on until the budget was spent
+    # again from the same point; without the loop break that cycle goes on until the budget is spent
     recorded = RecordedVerdicts(Path(__file__).parent / "data" / "basin_poi6_b0.1422_1e-4_verdicts_loop.npz")
-    settings = B.EdgeSettings(resolution=1e-4, arm_radius=0.15, max_evaluations=20000, follow_bands=False)
+    settings = B.EdgeSettings(resolution=1e-4, arm_radius=0.15, max_evaluations=20000,
+                              protocols=B.protocol_names(without=("band_following",)))
     edge = B.find_edge(recorded, recorded.centre, settings)
     assert edge.closed and edge.message == "closed", edge.message
     assert edge.loop_breaks >= 1 and edge.guided_events == 0
     assert edge.area() == pytest.approx(0.197, rel=0.02)
     assert edge.band_area_bound() < 0.01 * edge.area()
     with pytest.raises(LookupError):
-        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, break_backtrack_loops=False))
+        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, protocols=B.protocol_names(without=("band_following", "loop_break"))))

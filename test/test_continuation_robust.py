@@ -58,19 +58,18 @@ def _walks_at(params, state, support, period, steps=8):
 def test_basin_seed_reaches_16_percent_by_continuation_from_35_percent(walker, walker16):
     # walking 8 stages from 35 % fell here (the sweeps' no_gait); Newton continuation in b does not
     from walker_analysis.stability import poi as P
-    C.forget_gaits()
-    state, support = P.gait_state(walker16, start=walker)
+    cache = C.GaitCache()
+    state, support = P.gait_state(walker16, start=walker, cache=cache)
     sim = _walks_at(walker16, state, support, 0.60216)
     assert sim.steps[-1].step_length == pytest.approx(0.2151, abs=2e-4)
-    # the gaits on the way are remembered: the next CoM position starts from its nearest neighbour
-    near = C.nearest_gait(walker.replace(com_distance=0.066), "b")
+    # the gaits on the way are kept: the next CoM position starts from its nearest neighbour
+    near = cache.nearest(walker.replace(com_distance=0.066), "b")
     assert near is not None and near[0] == pytest.approx(0.065)
 
 
 def test_momentum_at_16_percent_is_on_the_gait(walker):
     # was "fell while settling on the gait"
     from walker_analysis.stability.momentum import evaluate_momentum
-    C.forget_gaits()
     r = evaluate_momentum({"params": "table5_5", "overrides": {"com_distance": 0.065}, "settle_steps": 10,
                            "trace_points": 20})
     assert r["outcome"] == "ok", r.get("error")
@@ -80,16 +79,15 @@ def test_momentum_at_16_percent_is_on_the_gait(walker):
 
 
 def test_nearest_gait_is_the_closest_value_of_the_same_walker(walker):
-    C.forget_gaits()
+    cache = C.GaitCache()
     for b in (0.08, 0.10, 0.12):
-        C.remember(walker.replace(com_distance=b), np.full(10, b))
-    C.remember(walker.replace(com_distance=0.09, leg_mass=4.0), np.zeros(10))   # another walker
-    value, fp = C.nearest_gait(walker.replace(com_distance=0.092), "b")
+        cache.remember(walker.replace(com_distance=b), np.full(10, b))
+    cache.remember(walker.replace(com_distance=0.09, leg_mass=4.0), np.zeros(10))   # another walker
+    value, fp = cache.nearest(walker.replace(com_distance=0.092), "b")
     assert value == pytest.approx(0.10) and fp[0] == pytest.approx(0.10)
-    assert C.nearest_gait(walker.replace(ramp_angle=0.03), "b") is None
+    assert cache.nearest(walker.replace(ramp_angle=0.03), "b") is None
     with pytest.raises(ValueError, match="differ in"):
         C.differing_field(walker, walker.replace(com_distance=0.1, leg_mass=4.0))
-    C.forget_gaits()
 
 
 def test_continuation_beyond_the_range_stops_with_the_last_good_cycle(walker16):

@@ -1,9 +1,10 @@
-"""The stability oracle's cheaper evaluation (issue 14): section crossings located inside the compiled integrator
+"""The stability oracle's cheaper evaluation: section crossings located inside the compiled integrator
 loop (and, for the reference method, interpolated from samples with one set of Lagrange weights), and the early
 decision inside the cycle's contraction region (same verdicts as the full-length evaluation)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -74,29 +75,18 @@ def test_early_decision_gives_the_full_length_verdicts(cycle):
     assert oracle.limits.early_decision
 
 
-def test_full_length_payload_is_the_one_stored_before_the_early_decision():
-    from walker_analysis.stability.basin_cli import basin_payload, limits_of
+def test_the_payload_holds_every_limit_and_the_reference_is_the_sampled_full_length_one():
+    from walker_analysis.stability.basin_cli import basin_payload, edge_settings, limits_of
     full = basin_payload("table5_5", 0.1422, 1, limits=P.REFERENCE_LIMITS)
-    # the pre-issue-14 payload had exactly these limit keys: its stores keep their payload hashes
-    assert set(full["limits"]) == {"tolerance", "max_steps", "sim_time", "wall_time", "sample_dt", "no_crossing_steps"}
+    assert set(full["limits"]) == {f.name for f in dataclasses.fields(P.EvaluationLimits)}
     assert limits_of(full) == P.REFERENCE_LIMITS
     assert (P.REFERENCE_LIMITS.early_decision, P.REFERENCE_LIMITS.method, P.REFERENCE_LIMITS.rtol) == (False, "sampled", 1e-6)
-    # the default: early decision on compiled crossings; an issue-14 store with the early decision on sampled
-    # crossings (no "method" key) resumes as it was made
+    # the default: early decision on compiled crossings, and every protocol of the edge tracer
     early = basin_payload("table5_5", 0.1422, 1)
     assert early["limits"]["early_decision"] is True and early["limits"]["method"] == "section"
     assert limits_of(early) == P.EvaluationLimits()
-    older = basin_payload("table5_5", 0.1422, 1, limits=P.EvaluationLimits(method="sampled"))
-    assert "method" not in older["limits"] and limits_of(older).method == "sampled"
-    # the filament cut (issue 14, third round) is stored only when on: without it, the payload of before
-    assert early["cut_filaments"] is True
-    assert "cut_filaments" not in basin_payload("table5_5", 0.1422, 1, limits=P.REFERENCE_LIMITS, cut_filaments=False)
-    # so are the band crossings (fourth round): a payload without the key traces as the third round did
-    assert early["follow_bands"] is True
-    assert "follow_bands" not in basin_payload("table5_5", 0.1422, 1, follow_bands=False)
-    # and the band stride (twelfth round): a payload without it traces thin bands with the set arm
-    assert early["stride_bands"] is True
-    assert "stride_bands" not in basin_payload("table5_5", 0.1422, 1, stride_bands=False)
+    from walker_analysis.stability import basin as B
+    assert edge_settings(early, 60.0).protocols == tuple(B.PROTOCOLS)
 
 
 def test_compiled_section_crossings_are_the_sampled_ones(cycle):

@@ -9,7 +9,7 @@ recording is made once, on one machine, and replays on any.
 
     python tools/record_basin_verdicts.py [--out test/data]
 
-writes basin_poi6_b0.1422_1e-4_verdicts.npz (the default settings) and ..._verdicts_loop.npz (follow_bands off,
+writes basin_poi6_b0.1422_1e-4_verdicts.npz (the default settings) and ..._verdicts_loop.npz (band following off,
 the trace that meets a step again after backtracking), each with the points, their verdicts and the centre,
 and prints what each trace did.
 """
@@ -57,7 +57,8 @@ def main() -> int:
     oracle = P.SectionOracle(P.cycle_at_poi(target, P.point_of_interest(POI), state, support))
     stem = f"basin_poi{POI}_b{COM_DISTANCE:.4f}_1e-4_verdicts"
     record(oracle, SETTINGS, args.out / f"{stem}.npz")
-    record(oracle, dataclasses.replace(SETTINGS, follow_bands=False), args.out / f"{stem}_loop.npz")
+    record(oracle, dataclasses.replace(SETTINGS, protocols=B.protocol_names(without=("band_following",))),
+           args.out / f"{stem}_loop.npz")
     return 0
 
 

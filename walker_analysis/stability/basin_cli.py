@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     import numpy as np
     from walker_sim.params import WalkerParams
 
+    from . import basin as B
     from . import poi as P
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
@@ -30,9 +31,7 @@ from .cli_common import pyplot, save_figure
 # building the walker-stability parser must stay cheap
 
 STUDY = "basin"
-VERSION = 3          # 2: the edge tracer of issue 11 (reverse protocol on sharp turns, arm angle to +-resolution rad);
-#                      3: the saddle verdict within half its 2-cycle's distance from the cycle, its floor measured
-#                      (issue 14, eleventh round: a version-2 store of b/l 16 % holds POI 1 and 5 with wrong verdicts)
+VERSION = 4          # the store's format: a payload holds every evaluation limit, and every protocol is on
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -49,39 +48,31 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
 
 def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
                   arm_radius: float = 0.15, max_evaluations: int = 25000, wall_time_limit: float = 1800.0,
-                  limits: P.EvaluationLimits | None = None, cut_filaments: bool = True,
-                  follow_bands: bool = True, stride_bands: bool = True, max_points: int = 6500) -> dict[str, Any]:
-    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). A limit that
-    holds its value from before issue 14 (P.LEGACY_LIMITS: no early decision, sampled crossings, rtol 1e-6) is
-    left out, so the reference evaluation (``--full-length``) has the payload stored before issue 14 and those
-    stores resume with it; likewise ``cut_filaments`` (basin.EdgeSettings; stored only when on, its default
-    since issue 14's third round: a payload without it traces as before, a lost edge staying open), and
-    ``follow_bands`` (EdgeSettings.follow_bands and .break_backtrack_loops, issue 14's fourth round: without
-    it a trace that comes back to a backtracked step backtracks it again, and a lost edge is not looked for next
-    to the path already traced, as before), and ``stride_bands`` (EdgeSettings.stride_bands, issue 14's twelfth
-    round: without it a band thinner than the finest arm is traced out and back with the set arm, as before).
-    ``max_points`` (EdgeSettings.max_points) is stored when it is not 5000, its value before the twelfth round;
-    since then it is 6500 and the budget 25 000 evaluations (they were 5000 and 20 000): POI 5 at b/l 16 %, a
-    basin ~400 first edge distances long, needs 5237 points and 21 189 evaluations with the band stride."""
+                  limits: P.EvaluationLimits | None = None, max_points: int = 6500) -> dict[str, Any]:
+    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). The budget of
+    25 000 evaluations and 6500 edge points fits POI 5 at b/l 16 %, a basin ~400 first edge distances long
+    (5237 points and 21 189 evaluations)."""
     from . import poi as P
     if limits is None:
         limits = P.EvaluationLimits()
-    limits_spec = {k: v for k, v in dataclasses.asdict(limits).items()
-                   if not (k in P.LEGACY_LIMITS and v == P.LEGACY_LIMITS[k])}
     return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
             "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
-            "wall_time_limit": float(wall_time_limit), "limits": limits_spec,
-            **({"cut_filaments": True} if cut_filaments else {}),
-            **({"follow_bands": True} if follow_bands else {}),
-            **({"stride_bands": True} if stride_bands else {}),
-            **({"max_points": int(max_points)} if max_points != 5000 else {})}
+            "wall_time_limit": float(wall_time_limit), "limits": dataclasses.asdict(limits),
+            "max_points": int(max_points)}
 
 
 def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
-    """The payload's evaluation limits; a key it lacks (a payload from before issue 14) holds its value from then
-    (P.LEGACY_LIMITS)."""
+    """The payload's evaluation limits."""
     from . import poi as P
-    return P.EvaluationLimits(**{**P.LEGACY_LIMITS, **payload.get("limits", {})})
+    return P.EvaluationLimits(**payload["limits"])
+
+
+def edge_settings(payload: Mapping[str, Any], wall_time_limit: float) -> B.EdgeSettings:
+    """The edge algorithm's settings of a payload: every protocol on (basin.PROTOCOLS)."""
+    from . import basin as B
+    return B.EdgeSettings(resolution=float(payload["resolution"]), arm_radius=float(payload["arm_radius"]),
+                          max_evaluations=int(payload["max_evaluations"]), max_points=int(payload["max_points"]),
+                          wall_time_limit=wall_time_limit, protocols=tuple(B.PROTOCOLS))
 
 
 def evaluate_basin(payload: dict) -> dict:
@@ -100,12 +91,11 @@ def evaluate_basin(payload: dict) -> dict:
     head = {"poi": poi.index, "com_distance": target.com_distance,
             "com_fraction": target.com_distance / target.leg_length, "poi_description": poi.description}
     # the gait from the parameter set's own, never from a neighbour another basin of this worker found first: a
-    # seed 3e-12 different changes the integrator's step sequence and so verdicts at the edge (issue 14: one
-    # payload gave 3236 and 4972 evaluations in two sweeps); every basin's result depends on its payload only
-    from .continuation import forget_gaits
-    forget_gaits()
+    # seed 3e-12 different changes the integrator's step sequence and so verdicts at the edge (one payload gave
+    # 3236 and 4972 evaluations so); every basin's result depends on its payload only
+    from .continuation import GaitCache
     try:
-        state, support = P.gait_state(target, start=base)
+        state, support = P.gait_state(target, start=base, cache=GaitCache())
     except P.POIError as exc:
         return {**head, "outcome": "no_gait", "error": str(exc), "wall_s": time.perf_counter() - wall0}
     try:
@@ -114,26 +104,11 @@ def evaluate_basin(payload: dict) -> dict:
         return {**head, "outcome": "no_section", "error": str(exc), "wall_s": time.perf_counter() - wall0}
     oracle = P.SectionOracle(cycle, limits)
     time_left = float(payload["wall_time_limit"]) - (time.perf_counter() - wall0)
-    settings = B.EdgeSettings(resolution=float(payload["resolution"]), arm_radius=float(payload["arm_radius"]),
-                              max_evaluations=int(payload["max_evaluations"]), wall_time_limit=max(1.0, time_left),
-                              cut_filaments=bool(payload.get("cut_filaments", False)),
-                              follow_bands=bool(payload.get("follow_bands", False)),
-                              break_backtrack_loops=bool(payload.get("follow_bands", False)),
-                              stride_bands=bool(payload.get("stride_bands", False)),
-                              max_points=int(payload.get("max_points", 5000)))
-    edge = B.find_edge(oracle, oracle.centre, settings)
-    return {**head, "outcome": "ok" if edge.closed else "edge_open", "message": edge.message,
-            "centre": oracle.centre.tolist(), "edge": edge.edge.tolist(), "scale": edge.scale.tolist(),
-            "evaluations": edge.evaluations, "edge_points": len(edge.edge),
-            "area": edge.area() if edge.closed else math.nan,
+    edge = B.find_edge(oracle, oracle.centre, edge_settings(payload, max(1.0, time_left)))
+    return {**head, "outcome": "ok" if edge.closed else "edge_open", **edge.to_dict(),
+            "edge_points": len(edge.edge), "area": edge.area() if edge.closed else math.nan,
             "area_half_pi": edge.area(0.5 * math.pi) if edge.closed else math.nan,
-            "reverse_events": edge.reverse_events, "sweep_events": edge.sweep_events,
-            "backtrack_events": edge.backtrack_events, "recovery_events": edge.recovery_events,
-            "cuts": edge.cuts, "cut_area_bound": edge.cut_area_bound(),
-            "band_crossings": edge.band_crossings, "band_area_bound": edge.band_area_bound(),
-            "guided_events": edge.guided_events, "loop_breaks": edge.loop_breaks,
-            "band_strides": edge.band_strides, "band_stations": edge.band_stations,
-            "band_evaluations": edge.band_evaluations, "band_rejections": edge.band_rejections,
+            "cut_area_bound": edge.cut_area_bound(), "band_area_bound": edge.band_area_bound(),
             "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
             "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
             "saddle": cycle.saddle.to_dict() if cycle.saddle is not None else None,
@@ -152,32 +127,14 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="relative angular error of the edge search (thesis: 1e-2 test curve, 1e-4 figure 5.8)")
     p.add_argument("--arm-radius", type=float, default=0.15,
                    help="search arm radius, in units of the first edge distances (default 0.15)")
-    p.add_argument("--max-evaluations", type=int, default=25000,
-                   help="per basin (default 25000; 20000 before issue 14's twelfth round)")
-    p.add_argument("--max-points", type=int, default=6500, help="edge points per basin (default 6500; 5000 before)")
+    p.add_argument("--max-evaluations", type=int, default=25000, help="per basin (default 25000)")
+    p.add_argument("--max-points", type=int, default=6500, help="edge points per basin (default 6500)")
     p.add_argument("--tolerance", type=float, default=1e-3, help="on the Poincare section (5.5.2: 1e-3)")
-    p.add_argument("--max-steps", type=int,
-                   help="steps before a non-converged point is unstable (default 200; 40 with --full-length, the "
-                        "stores before issue 14's sixth round)")
+    p.add_argument("--max-steps", type=int, default=200,
+                   help="steps before a non-converged point is unstable (default 200)")
     p.add_argument("--eval-wall-time", type=float, default=10.0, help="wall-time limit of one evaluation [s]")
-    p.add_argument("--eval-sim-time", type=float,
-                   help="simulated-time limit of one evaluation [s] (default 200; 30 with --full-length)")
-    p.add_argument("--full-length", action="store_true",
-                   help="the reference evaluation of the stores before issue 14: no early decision, crossings from "
-                        "samples every 0.5 ms, rtol 1e-6 (about 2x slower)")
-    p.add_argument("--method", choices=("section", "sampled"), default="section",
-                   help="how section crossings are found: in the compiled integrator loop (default) or from samples "
-                        "every 0.5 ms (the stores of issue 14 before the compiled crossings)")
-    p.add_argument("--no-filament-cut", action="store_true",
-                   help="leave an edge lost on a filament thinner than the finest sweep open (the stores before "
-                        "issue 14's third round) instead of cutting the filament where it is resolvable")
-    p.add_argument("--no-band-following", action="store_true",
-                   help="trace as the stores before issue 14's fourth round: a step met again after its "
-                        "backtracking is backtracked again, and a lost edge is not looked for next to the path "
-                        "already traced (a band narrower than the arm)")
-    p.add_argument("--no-band-stride", action="store_true",
-                   help="trace as the stores before issue 14's twelfth round: a band thinner than the finest arm is "
-                        "traced out and back with the set arm, not strode along in cross-sections")
+    p.add_argument("--eval-sim-time", type=float, default=200.0,
+                   help="simulated-time limit of one evaluation [s] (default 200)")
     p.add_argument("--wall-time-limit", type=float, default=1800.0, help="per basin [s]")
     p.add_argument("--out", required=True, type=Path, help="output directory")
 
@@ -212,19 +169,14 @@ def _params_spec(args: argparse.Namespace) -> tuple[Any, WalkerParams]:
 
 def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
     from . import poi as P
-    base = P.REFERENCE_LIMITS if args.full_length else P.EvaluationLimits(method=args.method)
-    return dataclasses.replace(base, tolerance=args.tolerance,
-                               max_steps=base.max_steps if args.max_steps is None else args.max_steps,
-                               sim_time=base.sim_time if args.eval_sim_time is None else args.eval_sim_time,
-                               wall_time=args.eval_wall_time)
+    return P.EvaluationLimits(tolerance=args.tolerance, max_steps=args.max_steps, sim_time=args.eval_sim_time,
+                              wall_time=args.eval_wall_time)
 
 
 def _payload(args: argparse.Namespace, spec: Any, com: float, poi: int) -> dict[str, Any]:
     return basin_payload(spec, com, poi, resolution=args.resolution, arm_radius=args.arm_radius,
                          max_evaluations=args.max_evaluations, wall_time_limit=args.wall_time_limit,
-                         limits=_limits(args), cut_filaments=not args.no_filament_cut,
-                         follow_bands=not args.no_band_following, stride_bands=not args.no_band_stride,
-                         max_points=args.max_points)
+                         limits=_limits(args), max_points=args.max_points)
 
 
 def _summary(key: str, r: Mapping[str, Any]) -> str:

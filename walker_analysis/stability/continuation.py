@@ -11,8 +11,8 @@ a fold) or where the sweep had to stop (no gait, a branch end, the end of the pa
 the last good cycle.
 
 :func:`gait_by_continuation` is what the studies use to get onto a walker's gait: it continues from the
-nearest gait already found in this process (:func:`remember` / :func:`nearest_gait`; a sweep over the CoM
-positions of Table 5.6 goes b by b) or from a base walker's gait.
+nearest gait in a :class:`GaitCache` it is given (a sweep over the CoM positions of Table 5.6 may go b by b)
+or from a base walker's gait.
 """
 
 from __future__ import annotations
@@ -233,35 +233,38 @@ def _try_point(params: WalkerParams, name: str, value: float, history: list[tupl
 # ---------------------------------------------------------------------------------------------------------
 # onto a walker's gait from the nearest gait already found
 
-#: gaits found in this process: (parameter array, fixed point on the heel-strike section)
-_FOUND: list[tuple[np.ndarray, np.ndarray]] = []
-_FOUND_LIMIT = 256
+class GaitCache:
+    """Gaits found so far: (parameter array, fixed point on the heel-strike section), the newest ``limit``.
 
+    Passed to :func:`gait_by_continuation` (and ``poi.gait_state``) to start from the nearest gait found before;
+    a fresh cache makes a result depend on its arguments only (a seed 3e-12 different moves verdicts at a
+    basin's edge, so every basin gets its own)."""
 
-def remember(params: WalkerParams, fixed_point: np.ndarray) -> None:
-    """Keep a converged cycle (canonical heel-strike state) for :func:`nearest_gait`."""
-    _FOUND.append((params.as_array(), np.array(fixed_point, dtype=float)))
-    del _FOUND[:-_FOUND_LIMIT]
+    def __init__(self, limit: int = 256) -> None:
+        self.limit = limit
+        self._found: list[tuple[np.ndarray, np.ndarray]] = []
 
+    def __len__(self) -> int:
+        return len(self._found)
 
-def forget_gaits() -> None:
-    """Drop the gaits remembered in this process."""
-    _FOUND.clear()
+    def remember(self, params: WalkerParams, fixed_point: np.ndarray) -> None:
+        """Keep a converged cycle (canonical heel-strike state) for :meth:`nearest`."""
+        self._found.append((params.as_array(), np.array(fixed_point, dtype=float)))
+        del self._found[:-self.limit]
 
-
-def nearest_gait(target: WalkerParams, parameter: str) -> tuple[float, np.ndarray] | None:
-    """The remembered gait of a walker equal to ``target`` in every field but ``parameter`` whose value is the
-    nearest to the target's: (its value, its fixed point), or None."""
-    name = parameter_field(parameter)
-    k = ARRAY_FIELDS.index(name)
-    t = target.as_array()
-    others = np.arange(t.size) != k
-    best = None
-    for arr, fp in _FOUND:
-        if np.allclose(arr[others], t[others], rtol=1e-12, atol=0.0):
-            if best is None or abs(arr[k] - t[k]) < abs(best[0] - t[k]):
-                best = (float(arr[k]), fp)
-    return best
+    def nearest(self, target: WalkerParams, parameter: str) -> tuple[float, np.ndarray] | None:
+        """The kept gait of a walker equal to ``target`` in every field but ``parameter`` whose value is the
+        nearest to the target's: (its value, its fixed point), or None."""
+        name = parameter_field(parameter)
+        k = ARRAY_FIELDS.index(name)
+        t = target.as_array()
+        others = np.arange(t.size) != k
+        best = None
+        for arr, fp in self._found:
+            if np.allclose(arr[others], t[others], rtol=1e-12, atol=0.0):
+                if best is None or abs(arr[k] - t[k]) < abs(best[0] - t[k]):
+                    best = (float(arr[k]), fp)
+        return best
 
 
 def differing_field(a: WalkerParams, b: WalkerParams) -> str | None:
@@ -283,17 +286,19 @@ class GaitNotFound(RuntimeError):
 def gait_by_continuation(target: WalkerParams, base: WalkerParams, base_state: np.ndarray | None = None,
                          base_support: tuple[int, bool] | None = None, *, step: float | None = None,
                          settings: lc.CycleSettings = lc.CycleSettings(rtol_monodromy=1e-9),
-                         wall_time_limit: float | None = 300.0) -> lc.LimitCycle:
+                         wall_time_limit: float | None = 300.0, cache: GaitCache | None = None) -> lc.LimitCycle:
     """The gait of ``target`` by continuation in the one parameter where it differs from ``base``.
 
-    Starts from the nearest gait remembered in this process (a neighbour already found) or else from
+    Starts from the nearest gait in ``cache`` (a neighbour already found; None: an empty cache) or else from
     ``base``'s gait searched near ``base_state`` (a state at a heel strike, e.g. Simulator.handoff, walked
     ``settings.settle_steps`` first). ``step`` [SI] defaults to 10 % of the parameter's value. Every converged cycle is
-    remembered. Raises GaitNotFound with the continuation's reason.
+    kept in ``cache``. Raises GaitNotFound with the continuation's reason.
     """
+    if cache is None:
+        cache = GaitCache()
     name = differing_field(base, target) or "com_distance"
     goal = float(getattr(target, name))
-    near = nearest_gait(target, name)
+    near = cache.nearest(target, name)
     if near is not None:
         value, fp = near
         start, state, sup, on_section = dataclasses.replace(target, **{name: value}), fp, (0, True), True
@@ -310,7 +315,7 @@ def gait_by_continuation(target: WalkerParams, base: WalkerParams, base_state: n
                             wall_time_limit=wall_time_limit)
     for p in result.points:
         if p.found:
-            remember(dataclasses.replace(start, **{name: p.value}), np.array(p.fixed_point))
+            cache.remember(dataclasses.replace(start, **{name: p.value}), np.array(p.fixed_point))
     last = result.points[-1]
     if not (last.found and math.isclose(last.value, goal, rel_tol=1e-12, abs_tol=1e-15)):
         raise GaitNotFound(f"no gait of {target.name} at {name} = {goal:g} by continuation from "

@@ -21,7 +21,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from walker_sim.params import WalkerParams, load_params, params_from_mapping
 from walker_sim.simulation import Simulator
 
 from .runner import Task
+
+if TYPE_CHECKING:
+    from . import continuation as C
 
 
 class GaitNotReached(RuntimeError):
@@ -215,21 +218,25 @@ def walk_onto_gait(target: WalkerParams, start: WalkerParams | None = None,
 
 
 def onto_gait_from_neighbour(target: WalkerParams, base: WalkerParams, *, settle_steps: int = 30,
-                             wall_time_limit: float = 120.0) -> tuple[GaitState, str]:
+                             wall_time_limit: float = 120.0, cache: C.GaitCache | None = None
+                             ) -> tuple[GaitState, str]:
     """A heel-strike state on ``target``'s gait when it differs from ``base`` in one parameter (a CoM position
-    of Table 5.6): the limit cycle by Newton continuation from the nearest gait already found in this process,
-    else from ``base``'s gait (:func:`walk_onto_gait`), then ``settle_steps`` steps walked on it. Falls back to
+    of Table 5.6): the limit cycle by Newton continuation from the nearest gait in ``cache`` (None: an empty
+    one), else from ``base``'s gait (:func:`walk_onto_gait`), then ``settle_steps`` steps walked on it. Falls back to
     :func:`walk_onto_gait` of the target; raises GaitNotReached with every reason. Returns (state, method).
     """
     from . import continuation as C
     from .limit_cycle import nontrivial_multipliers
+    if cache is None:
+        cache = C.GaitCache()
     try:
         name = C.differing_field(base, target)
         state = support = None
-        if C.nearest_gait(target, name or "com_distance") is None:
+        if cache.nearest(target, name or "com_distance") is None:
             g = walk_onto_gait(base, settle_steps=10, wall_time_limit=wall_time_limit)
             state, support = g.state, g.support
-        cycle = C.gait_by_continuation(target, base, state, support, wall_time_limit=wall_time_limit)
+        cycle = C.gait_by_continuation(target, base, state, support, wall_time_limit=wall_time_limit,
+                                       cache=cache)
     except (C.GaitNotFound, GaitNotReached, ValueError) as exc:
         reason = f"Newton continuation from {base.name}: {exc}"
     else:

@@ -27,7 +27,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -35,7 +35,11 @@ from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 from walker_sim.simulation import Simulator
 
+from .errors import WalkerStabilityError
 from .saddle import TIGHT_RTOL, SaddleRegion, central_jacobian, saddle_region, seed_from_crossings, seeds_along_mode
+
+if TYPE_CHECKING:
+    from . import continuation as C
 
 #: the four events of a step: (quantity, leg role, crossing direction)
 EVENTS = {1: ("velocity", "swing", +1), 2: ("angle", "swing", +1), 3: ("angle", "stance", -1),
@@ -46,7 +50,7 @@ POINTS_OF_INTEREST = tuple(range(1, 9))
 _T, _X, _Y, _TH1, _TH2, _XD, _YD, _OM1, _OM2, _Z1, _Z2, _STANCE, _DOUBLE = range(13)
 
 
-class POIError(ValueError):
+class POIError(WalkerStabilityError, ValueError):
     """A point of interest cannot be set up (unknown POI, no gait, the section is never crossed)."""
 
 
@@ -231,17 +235,17 @@ def cycle_at_poi(params: WalkerParams, poi: PointOfInterest, gait_state: np.ndar
 class EvaluationLimits:
     tolerance: float = 1e-3          # 5.5.2: all states but x within 1e-3 of the cycle
     max_steps: int = 200             # section crossings before "not converged" counts as unstable (5.5.2 has
-    #                                  no limit; 40 before issue 14's sixth round, which cut the 16 % basins at
-    #                                  the contour "within 1e-3 by step 40")
-    sim_time: float = 200.0          # simulated-time limit, s (30 with the 40-step limit)
+    #                                  no limit; 40 steps cut the 16 % basins at the contour "within 1e-3 by
+    #                                  step 40")
+    sim_time: float = 200.0          # simulated-time limit, s
     wall_time: float = 10.0          # wall-time limit, s
     sample_dt: float = 5e-4          # sampling for the section crossings, s ("sampled" method)
     no_crossing_steps: float = 3.0   # no crossing within this many cycle periods -> "no_crossing"
     early_decision: bool = True      # stable as soon as the section state is inside the cycle's contraction
-    #                                  region and provably reaches `tolerance` within `max_steps` (issue 14)
+    #                                  region and provably reaches `tolerance` within `max_steps`
     method: str = "section"          # "section": crossings located inside the compiled integrator loop;
     #                                  "sampled": samples every sample_dt, crossings by cubic interpolation of
-    #                                  them (the method before issue 14)
+    #                                  them (the reference evaluation)
     rtol: float = 1e-6               # the integrator's relative tolerance (the simulator's default)
 
     def __post_init__(self) -> None:
@@ -252,12 +256,9 @@ class EvaluationLimits:
 
 
 EVALUATION_METHODS = ("section", "sampled")
-#: the limits' values before issue 14 (a stored payload without these keys was evaluated so)
-LEGACY_LIMITS = {"early_decision": False, "method": "sampled", "rtol": 1e-6}
-#: the step and simulated-time limits before issue 14's sixth round (every store made before it holds them)
-SHORT_LIMITS = {"max_steps": 40, "sim_time": 30.0}
-#: the reference verdict (docs/results/figure_5_8.md): full length, sampled crossings, rtol 1e-6, 40 steps
-REFERENCE_LIMITS = EvaluationLimits(**LEGACY_LIMITS, **SHORT_LIMITS)
+#: the reference verdict the default oracle is validated against (docs/results/figure_5_8): no early decision,
+#: sampled crossings, rtol 1e-6, 40 steps and 30 s of simulated time
+REFERENCE_LIMITS = EvaluationLimits(early_decision=False, method="sampled", rtol=1e-6, max_steps=40, sim_time=30.0)
 
 
 @dataclass(frozen=True)
@@ -847,8 +848,8 @@ def evaluate_state(cycle: CycleAtPOI, start: np.ndarray, limits: EvaluationLimit
 
 
 def _evaluate_sampled(cycle: CycleAtPOI, sim: Simulator, limits: EvaluationLimits, wall0: float) -> Outcome:
-    """The evaluation before issue 14: sampled every sample_dt in chunks of half a period, crossings from the
-    samples (:func:`find_crossings`)."""
+    """The reference evaluation: sampled every sample_dt in chunks of half a period, crossings from the samples
+    (:func:`find_crossings`)."""
     samples = np.zeros((0, 13))
     chunk = max(0.05, 0.5 * cycle.step_period)
     t, last_cross_t, steps, distance = 0.0, 0.0, 0, math.nan
@@ -901,24 +902,25 @@ class SectionOracle:
 
 def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_state: np.ndarray | None = None,
                start_support: tuple[int, bool] | None = None, *, settle_steps: int = 30,
-               stages: int = 8) -> tuple[np.ndarray, tuple[int, bool]]:
+               stages: int = 8, cache: C.GaitCache | None = None) -> tuple[np.ndarray, tuple[int, bool]]:
     """A heel-strike state on ``target``'s gait (as Simulator.handoff gives it).
 
     The target itself (no ``start``, or an equal one): walked from ``start_state`` (default: its own initial
     condition, else Table 5.1's (5.1)) for ``settle_steps``. A ``start`` differing in one parameter (a CoM
     position of Table 5.6): the limit cycle by Newton continuation in that parameter
-    (:func:`.continuation.gait_by_continuation`) from the nearest gait already found in this process, else
+    (:func:`.continuation.gait_by_continuation`) from the nearest gait in ``cache``, else
     from ``start``'s gait walked as above; the returned state is the cycle's fixed point on the heel-strike
     section, support (leg 1, double). Only if that fails, continuation (5.2) by walking in ``stages`` stages.
-    Raises POIError (with every reason) when no gait is reached. The result depends on the gaits this process
-    found before (to ~1e-12, enough to move verdicts at a basin's edge): call
-    :func:`.continuation.forget_gaits` first for a result that depends on the arguments only (as
-    ``basin_cli.evaluate_basin`` does).
+    Raises POIError (with every reason) when no gait is reached. With a ``cache`` shared between calls the
+    result depends on the gaits found before (to ~1e-12, enough to move verdicts at a basin's edge); None (an
+    empty cache) makes it depend on the arguments only.
     """
     from walker_sim.continuation import continue_gait
 
     from . import continuation as C
 
+    if cache is None:
+        cache = C.GaitCache()
     base = start or target
     if base is target or np.array_equal(base.as_array(), target.as_array()):
         return _settled(base, start_state, start_support, settle_steps)
@@ -931,10 +933,10 @@ def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_st
         name = None
         reasons.append(str(exc))
     if name is not None:
-        if C.nearest_gait(target, name) is None:
+        if cache.nearest(target, name) is None:
             state, support = _settled(base, start_state, start_support, settle_steps)
         try:
-            cycle = C.gait_by_continuation(target, base, state, support)
+            cycle = C.gait_by_continuation(target, base, state, support, cache=cache)
             return cycle.fixed_point.copy(), (0, True)
         except C.GaitNotFound as exc:
             reasons.append(f"Newton continuation: {exc}")

@@ -1,0 +1,7 @@
+"""The one exception base of the stability studies: every CLI catches it, prints one line and exits 2."""
+
+from __future__ import annotations
+
+
+class WalkerStabilityError(Exception):
+    """A stability study cannot run on its input (bad parameters, no gait, an unusable store or trial)."""
