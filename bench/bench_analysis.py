@@ -1,4 +1,4 @@
-"""Benchmark of the gait analysis (issue: live gait analysis node).
+"""Benchmark of the gait analysis (the live gait analysis node).
 
 1. Offline throughput: the live node's detector + estimator over a 1-hour 1 kHz trial (simulated, with the
    rig's sensor noise), compared in the same run with a plain-Python loop over the same samples (baseline).

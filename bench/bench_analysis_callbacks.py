@@ -33,7 +33,7 @@ def main() -> int:
     from walker_sim.simulation import simulate
     try:
         from walker_analysis.nodes.analysis_node import GaitAnalysisNode
-    except ImportError:                                   # a checkout from before the nodes/ folder
+    except ImportError:                                   # a checkout without the nodes/ folder
         from walker_analysis.analysis_node import GaitAnalysisNode
 
     p = load_params("table5_1")

@@ -1,6 +1,6 @@
 """Benchmark: start-up time of the command lines (`--help`), next to `python -c pass` in the same run.
 
-Goal (issue 14, goal 5): each of walker, walker-stability, walker-postprocess and walker-bag --help in
+Goal: each of walker, walker-stability, walker-postprocess and walker-bag --help in
 <= 0.5 s wall. Each command is run ``--repeat`` times in a fresh interpreter; the best and the median are
 printed (the best is the figure: on a shared machine the others measure the load). Ends with one line:
 cli_startup_max_s=<worst best> baseline_s=<python -c pass> goal_s=0.5.

@@ -1,4 +1,4 @@
-"""The emulated DAQ node under CPU load (issue 13): does it hold 1 kHz, and is every lost sample accounted for?
+"""The emulated DAQ node under CPU load: does it hold 1 kHz, and is every lost sample accounted for?
 
 Runs ``walker-daq -p source:=emulated -p duration:=S`` twice -- without load, then with ``--busy`` busy-loop
 processes (default 2: both cores of the CI machine) started before it -- and subscribes to walker/encoders,

@@ -3,11 +3,11 @@ the thesis's 8450 s run (table 5.4; the thesis needed about a month), and the li
 
 In one run, on the Table 5.1 gait:
 (a) Benettin, adaptive Gram-Schmidt pieces on nine columns, the tenth exponent by Liouville (the default);
-(b) baseline: the same with all ten columns by Gram-Schmidt pieces (the default before issue 14's third round);
+(b) baseline: the same with all ten columns by Gram-Schmidt pieces (the slower alternative);
 (b') Benettin with the thesis's fixed re-orthonormalisation interval (5 ms), cheaper but capped;
 (c) Floquet: fixed point by Newton shooting + all multipliers (variational monodromy + product QR);
 (d) baseline: the one-step monodromy by central finite differences of the Poincare map (18 maps).
-Goal (issue 14, goal 4): the 8450 s run in <= 8 min. Wall time is what a researcher waits; on a shared machine
+Goal: the 8450 s run in <= 8 min. Wall time is what a researcher waits; on a shared machine
 the CPU time of the process is printed next to it (what the run costs when it has a core to itself).
 Ends with one line: lyapunov_s_per_sim_s=<x> extrapolated_8450s_min=<y> cpu_extrapolated_8450s_min=<c>
 baseline_8450s_min=<b> speedup=<a vs b> goal_min=8 cycle_s=<z>.
@@ -21,7 +21,7 @@ import argparse
 import os
 import time
 
-GOAL_MIN = 8.0            # issue 14, goal 4: the thesis's 8450 s run in <= 8 min
+GOAL_MIN = 8.0            # goal: the thesis's 8450 s run in <= 8 min
 
 import numpy as np
 

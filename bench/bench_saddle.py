@@ -1,4 +1,4 @@
-"""Benchmark: the period-2 saddle's early verdict (issue 14, sixth and seventh rounds).
+"""Benchmark: the period-2 saddle's early verdict.
 
 By default POI 2 at b = 0.065 m (b/l = 16 %, Table 5.5's walker otherwise), where the gait's slowest multiplier
 is a flip (-0.834) and the basin's edge is the stable manifold of a period-2 saddle; ``--poi 3 --com 0.2032``

@@ -1,5 +1,4 @@
-"""Benchmark: sweep throughput on 1 and 2 workers, and a dask.distributed LocalCluster of 2 worker processes
-(issue 14, goals 1 and 6).
+"""Benchmark: sweep throughput on 1 and 2 workers, and a dask.distributed LocalCluster of 2 worker processes.
 
 A reduced sweep (default: the stance-leg POIs 5-8 at b/l = 0.35, Table 5.5, resolution 1e-2, arm 0.2) through
 the study runner, each run into a fresh store so every basin really runs:

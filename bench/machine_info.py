@@ -2,8 +2,8 @@
 
 Figures at a basin's edge depend on it at the roundoff level: numba compiles for the host CPU, and numpy picks
 its SIMD kernels and OpenBLAS its kernels by CPU. The same code traced figure 5.8 at 1e-4 with 4266 evaluations
-on the machine of issue 14's fifth to ninth rounds and with 4415 on an AMD EPYC without AVX-512 (tenth round,
-docs/stability_basins.md). So every bench prints this line next to its figures.
+on an Intel machine with AVX-512 and with 4415 on an AMD EPYC without it (docs/stability_basins.md). So every
+bench prints this line next to its figures.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""One table of the project's benchmarks (issue 14, goal 7): `make bench`.
+"""One table of the project's benchmarks `make bench`.
 
 Runs the individual benches (each in its own interpreter, one after the other), reads the ``key=value`` line
 each ends with, and prints one row per figure: the figure, its baseline measured in the same run, and the

@@ -409,6 +409,17 @@ def test_sweep_runs_through_the_runner_and_resumes(tmp_path, capsys):
     assert "payload" in capsys.readouterr().err
 
 
+def test_a_store_of_an_older_version_is_refused_in_one_line(tmp_path, capsys):
+    from walker_analysis.stability.basin_cli import STUDY, VERSION
+    from walker_analysis.stability.cli import main
+    (tmp_path / "basin_store.jsonl").write_text(json.dumps({"format": "walker_study/1", "study": STUDY,
+                                                             "version": VERSION - 1}) + "\n")
+    argv = ["sweep", "--poi", "2", "--com", "0.0813", "--workers", "1", "--no-progress", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"version {VERSION - 1}" in err and "Traceback" not in err
+
+
 def test_grid_comparison_of_the_basin_command(cycles):
     from walker_analysis.stability.basin_cli import basin_payload, run_grid
     c = P.SectionOracle(cycles[1]).centre

@@ -1,5 +1,5 @@
 """Compile (or load) every ``cache=True`` numba entry point once, so that the first study or trial after
-``make setup`` does not compile (issue 14: a first ``walker-stability cycle`` in <= 10 s).
+``make setup`` does not compile (goal: a first ``walker-stability cycle`` in <= 10 s).
 
 Runs the smallest real workloads through the public entry points, with the argument types production uses
 (numba compiles per signature, so a toy call with other types would not help):

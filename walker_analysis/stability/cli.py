@@ -11,6 +11,8 @@ import sys
 
 from walker_sim.longrun import run_cli
 
+from .errors import WalkerStabilityError
+
 #: The study subcommand modules, in the order ``--help`` lists them.
 SUBCOMMAND_MODULES = ("cycle_cli", "continuation_cli", "lyapunov_cli", "basin_cli", "momentum_cli",
                       "measured_cli")
@@ -29,8 +31,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    prog = f"walker-stability {args.study}"
+
+    def run(interrupt: object) -> int:
+        # a study that cannot run on its input: one line and exit 2 (the studies' own errors share one base)
+        try:
+            return int(args.func(args) or 0)
+        except WalkerStabilityError as exc:
+            print(f"{prog}: {exc}", file=sys.stderr)
+            return 2
     # Ctrl-C: one line and exit 130, no traceback (the long studies resume with --resume)
-    return run_cli(f"walker-stability {args.study}", lambda interrupt: args.func(args), polls=False)
+    return run_cli(prog, run, polls=False)
 
 
 if __name__ == "__main__":

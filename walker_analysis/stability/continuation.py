@@ -28,6 +28,7 @@ import numpy as np
 from walker_sim.params import ARRAY_FIELDS, ParameterError, WalkerParams
 
 from . import limit_cycle as lc
+from .errors import WalkerStabilityError
 
 #: Short names accepted for the swept parameter (thesis symbols)
 ALIASES = {"b": "com_distance", "r_g": "radius_of_gyration", "rg": "radius_of_gyration", "gamma": "ramp_angle",
@@ -275,7 +276,7 @@ def differing_field(a: WalkerParams, b: WalkerParams) -> str | None:
     return names[0] if names else None
 
 
-class GaitNotFound(RuntimeError):
+class GaitNotFound(WalkerStabilityError, RuntimeError):
     """No gait by continuation; the message says where the continuation stopped and why."""
 
     def __init__(self, message: str, result: ContinuationResult | None = None):

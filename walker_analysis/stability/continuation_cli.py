@@ -1,4 +1,4 @@
-"""``walker-stability continuation``: follow the gait while one parameter moves (thesis 5.2; issue 8, 2).
+"""``walker-stability continuation``: follow the gait while one parameter moves (thesis 5.2).
 
 From the seed's parameter value to --to in steps of --step (SI units: m, kg, rad for gamma),
 each cycle started from the previous ones; stops where the gait loses stability (a multiplier leaves the

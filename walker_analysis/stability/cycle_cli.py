@@ -1,4 +1,4 @@
-"""``walker-stability cycle``: the periodic gait by Newton shooting and its Floquet multipliers (issue 8, 1).
+"""``walker-stability cycle``: the periodic gait by Newton shooting and its Floquet multipliers.
 
 Seeded from a trial bag (its trial metadata: walker parameters and, for a simulated trial, the initial
 state) or a parameter set + optional state. Writes to --out: ``cycle.json`` (fixed point, multipliers,

@@ -30,6 +30,7 @@ from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 
 from . import variational as var
+from .errors import WalkerStabilityError
 
 N = hc.N_STATES
 #: States Newton solves for: all but the translation-invariant x
@@ -40,7 +41,7 @@ STATE_SCALE = np.array([1.0, 1e-3, 1e-2, 1e-2, 1e-2, 1e-2, 1e-1, 1e-1, 1e-6, 1e-
 DENSE_EIGEN_FLOOR = 1e-10
 
 
-class CycleError(RuntimeError):
+class CycleError(WalkerStabilityError, RuntimeError):
     """No gait could be evaluated; ``status`` is a typed reason ("fell", "no_crossing", "timeout")."""
 
     def __init__(self, status: str, message: str):

@@ -1,4 +1,4 @@
-"""``walker-stability lyapunov``: Lyapunov spectrum by Benettin's method (thesis 4.2, 5.5.1; issue 8, 3).
+"""``walker-stability lyapunov``: Lyapunov spectrum by Benettin's method (thesis 4.2, 5.5.1).
 
 Walks --settle-steps from the seed onto the gait, then integrates the smooth model with its variational
 equations for --duration simulated seconds (default 8450, the thesis's run), re-orthonormalising by

@@ -30,13 +30,14 @@ from walker_sim.continuation import interpolate_params
 from walker_sim.params import WalkerParams, load_params, params_from_mapping
 from walker_sim.simulation import Simulator
 
+from .errors import WalkerStabilityError
 from .runner import Task
 
 if TYPE_CHECKING:
     from . import continuation as C
 
 
-class GaitNotReached(RuntimeError):
+class GaitNotReached(WalkerStabilityError, RuntimeError):
     """The continuation onto a walker's gait failed (the walker fell at the smallest stage)."""
 
 

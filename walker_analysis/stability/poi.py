@@ -148,7 +148,7 @@ def find_crossings(samples: np.ndarray, event: int, after: float = -math.inf) ->
 
     The event function's interpolating cubic is solved on the sample interval where it changes sign (Brent's
     method to 1e-15 s), then every column is interpolated there with the same Lagrange weights (one small
-    matrix product instead of a polynomial fit per column: the evaluation's hot path, issue 14)."""
+    matrix product instead of a polynomial fit per column: the evaluation's hot path)."""
     from scipy.optimize import brentq
     if len(samples) < 4:
         return []
@@ -192,7 +192,7 @@ class CycleAtPOI:
     section_states: dict[int, np.ndarray]   # swing leg (0/1) -> role state (9,) on the section
     step_period: float                      # s
     drift: float                            # max change of the section state over the last two strides
-    contraction: "ContractionRegion | None" = None   # early stable decision (issue 14), see contraction_region
+    contraction: "ContractionRegion | None" = None   # early stable decision, see contraction_region
     saddle: "SaddleRegion | None" = None             # early verdict next to a period-2 saddle, see saddle_at_cycle
 
     def to_dict(self) -> dict[str, Any]:
@@ -277,7 +277,7 @@ class Outcome:
 
 
 # ---------------------------------------------------------------------------------------------------------
-# early decision: the contraction region of the cycle's linearised Poincare map (issue 14)
+# early decision: the contraction region of the cycle's linearised Poincare map
 
 #: role-state index of the quantity each event holds at 0 on its section (it is ~0 at every crossing)
 _SECTION_COORDINATE = {1: 5, 2: 1, 3: 2, 4: 5}
@@ -330,7 +330,7 @@ class ContractionRegion:
         return float(np.max(np.abs(self.multipliers)))
 
     # Index arrays and the levels and rates as Python lists, made once: the evaluation judges every section
-    # crossing with these (issue 14, tenth round). The arithmetic is the same as with the arrays, bit for bit.
+    # crossing with these. The arithmetic is the same as with the arrays, bit for bit.
     @cached_property
     def _free_index(self) -> np.ndarray:
         return np.array(self.free, dtype=np.intp)
@@ -500,7 +500,7 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     stable (rho >= 1), or nothing inside the region was measured.
 
     The scale of each mode's coordinate is free (V's columns are eigenvectors of any length): the linear part
-    contracts by exactly rho in every scaling, the measured nonlinear excess does not. Issue 14, eighth round:
+    contracts by exactly rho in every scaling, the measured nonlinear excess does not. So
     the non-dominant slow modes' coordinates are also tried scaled by each of ``mode_scales`` (figure 5.8: the
     real mode mu = 0.32 carries most of an edge trajectory's deviation, and dies faster than the dominant pair).
     The scale whose region, from the first probes, holds the largest slow-subspace volume (radius^n over the
@@ -587,8 +587,8 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
 
 #: the shell of a scaled region's candidate radius R probed in every direction: these fractions of R. The cap is
 #: the last fraction every direction passed, so the steps between fractions are what the cap can lose: with
-#: 0.6 -> 0.8, figure 5.8's cap was 0.6 R; with the steps of 0.05 added (tenth round) it is 0.7 R (radius 0.0475 ->
-#: 0.0554, 384 more probes, 0.2 s), which decides its stable points 0.15 crossings sooner on average
+#: 0.6 -> 0.8 alone, figure 5.8's cap is 0.6 R; with the steps of 0.05 it is 0.7 R (radius 0.0475 -> 0.0554, 384
+#: more probes, 0.2 s), which decides its stable points 0.15 crossings sooner on average
 SHELL_FRACTIONS = (0.6, 0.65, 0.7, 0.75, 0.8, 0.9, 1.0, 1.1)
 
 

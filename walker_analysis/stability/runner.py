@@ -34,17 +34,19 @@ from typing import Any, Callable, Iterator, Mapping, Sequence, TextIO
 
 import numpy as np
 
+from .errors import WalkerStabilityError
+
 STORE_FORMAT = "walker_study/1"
 
 Evaluate = Callable[[dict], dict]
 ProgressCallback = Callable[[int, int], None]
 
 
-class StudyStoreError(ValueError):
+class StudyStoreError(WalkerStabilityError, ValueError):
     """The study store cannot be used for this study (another study/version/format, payload changed, corrupt)."""
 
 
-class StudyRunError(RuntimeError):
+class StudyRunError(WalkerStabilityError, RuntimeError):
     """The study could not run to its end (a worker process died, scheduler unreachable); finished tasks are stored."""
 
 

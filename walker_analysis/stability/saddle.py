@@ -1,4 +1,4 @@
-"""A period-2 saddle of the step map that bounds the basin: an early verdict next to the basin's edge (issue 14).
+"""A period-2 saddle of the step map that bounds the basin: an early verdict next to the basin's edge.
 
 Where the gait's slowest multiplier is real and negative (b/l = 16 %: mu = -0.834, a flip), trajectories next to
 the basin's edge alternate about a period-2 orbit of the step map F on the Poincare section (the distances to the
@@ -17,15 +17,15 @@ leave along the branch sign(c_u) of the unstable manifold; the two branches' fat
 to the gait, the other falls). ``radius`` and ``cone`` are a measured margin, as for the contraction region
 (:mod:`walker_analysis.stability.poi`): probe states at several distances from P, in directions spread over the
 section, are followed to their end, and the criterion is kept only where it predicted every probe (the cone
-with a safety factor over the worst probe it got wrong). ``floor`` is measured too (issue 14, eleventh round):
+with a safety factor over the worst probe it got wrong). ``floor`` is measured too:
 trajectories of the evaluation's own map started next to each saddle point give the largest two-step residual
 |c_u(k+2) - lambda_u c_u(k)| (its integration error and the offset of its saddle from P, which is found at a
 tighter tolerance: ~1e-6 at POI 2, b/l = 16 %); later residuals can move today's c_u by at most that /
-(lambda_u - 1), and the floor is 5x that (1e-4 as before where no residual could be measured). A state closer
-to the edge goes on until |c_u| has grown by lambda_u per two steps. (Before, the floor was a fixed 1e-4:
-states waited ~8 more steps at 16 % for c_u to grow from 1e-5 to it.)
+(lambda_u - 1), and the floor is 5x that (1e-4 where no residual could be measured). A state closer to the
+edge goes on until |c_u| has grown by lambda_u per two steps. (A fixed floor of 1e-4 makes states wait ~8 more
+steps at 16 % for c_u to grow from 1e-5 to it.)
 
-Two ways to the 2-cycle's first guess (issue 14, seventh round): on the cycle's flip mode (b/l = 16 %), or from
+Two ways to the 2-cycle's first guess: on the cycle's flip mode (b/l = 16 %), or from
 a trajectory that waits next to the edge, |d_k - d_(k-2)| small while |d_k - d_(k-1)| is not (b/l = 45-50 %:
 a limping gait about 1.08 from the cycle, where the cycle's slowest mode is not a flip). A state carries its
 support label (the walker's: the double-support flag at the crossing), since the map from a section state
@@ -122,7 +122,7 @@ def _two_steps(section_map: SectionMap, d: np.ndarray, rtol: float | None, suppo
 #: integration errors well below 1e-5 x the derivatives (as for the cycle's own Jacobian)
 TIGHT_RTOL = 1e-9
 FD_STEP = 1e-5
-#: the floor where no two-step residual could be measured (the fixed floor before issue 14's eleventh round)
+#: the floor where no two-step residual could be measured
 UNMEASURED_FLOOR = 1e-4
 
 

@@ -18,8 +18,10 @@ import numpy as np
 from walker_sim.params import ParameterError, WalkerParams, check_state, load_params, params_from_mapping
 from walker_sim.simulation import MODELS, Simulator
 
+from .errors import WalkerStabilityError
 
-class SeedError(ValueError):
+
+class SeedError(WalkerStabilityError, ValueError):
     """A study cannot be seeded (trial metadata missing or inconsistent, bad state); says what and where."""
 
 

@@ -1,4 +1,4 @@
-"""Bands thinner than the arm strode along, both sides at once (issue 14, twelfth round; not in the thesis).
+"""Bands thinner than the arm strode along, both sides at once (not in the thesis).
 
 The stance-leg basins at b/l = 16 % end in filaments 0.0001-0.003 first edge distances wide and ~300 long
 (POI 5 and 8). The edge algorithm of :mod:`.basin` walked out along one side and back along the other with its
@@ -46,9 +46,9 @@ def side_offset(stable: PlaneOracle, centre: np.ndarray, direction: np.ndarray, 
     ``guess``, then outwards or inwards by ``step`` doubling until the kind changes, then bisection. None when
     the edge is farther than ``limit`` (the band is not thin there).
 
-    Not :func:`.basin.binary_edge_search` (Algorithm 1 from ``guess``): that one's offsets from the start double
+    Not :func:`.search.binary_edge_search` (Algorithm 1 from ``guess``): that one's offsets from the start double
     and may pass the centre; here each step goes on from the last point of the same kind, never below the stable
-    centre, and stops at ``limit`` (the 12th round's sweeps were measured with this sequence)."""
+    centre, and stops at ``limit`` (the validation sweeps were measured with this sequence)."""
     inside, outside = 0.0, None
     s = min(guess, limit)
     if stable(centre + s * direction):

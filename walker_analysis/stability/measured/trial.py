@@ -14,9 +14,10 @@ from walker_sim.gait import StepRecord
 from walker_sim.params import WalkerParams
 
 from ...gait import analyze_arrays
+from ..errors import WalkerStabilityError
 
 
-class MeasuredTrialError(ValueError):
+class MeasuredTrialError(WalkerStabilityError, ValueError):
     """A trial cannot give the data-driven measures (too few steps or sections); says what is missing."""
 
 
