@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from walker_analysis.stability import basin as B  # noqa: E402
-from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin, run_grid  # noqa: E402
+from walker_analysis.stability.basin.study import basin_payload, evaluate_basin, run_grid  # noqa: E402
 from walker_analysis.testing import basin_shapes as S  # noqa: E402
 
 

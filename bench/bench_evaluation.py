@@ -39,7 +39,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from walker_analysis.stability import basin as B  # noqa: E402
-from walker_analysis.stability import poi as P  # noqa: E402
+from walker_analysis.stability.basin import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 from walker_analysis.testing import basin_shapes as S  # noqa: E402
 from machine_info import describe  # noqa: E402

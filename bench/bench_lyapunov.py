@@ -25,8 +25,8 @@ GOAL_MIN = 8.0            # goal: the thesis's 8450 s run in <= 8 min
 
 import numpy as np
 
-from walker_analysis.stability import limit_cycle as lc
-from walker_analysis.stability import lyapunov as ly
+from walker_analysis.stability.cycle import limit_cycle as lc
+from walker_analysis.stability.lyapunov import benettin as ly
 from walker_sim.params import load_params
 
 

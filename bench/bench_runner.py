@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from walker_analysis.stability.momentum import com_sweep_tasks, evaluate_momentum
+from walker_analysis.stability.momentum.angular import com_sweep_tasks, evaluate_momentum
 from walker_analysis.stability.runner import run_study
 from walker_sim.params import basin_com_distances
 

@@ -32,7 +32,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from bench_evaluation import check_uniform, disagreement_cells, judge_tracer_sample, report, trace  # noqa: E402
 
-from walker_analysis.stability import poi as P  # noqa: E402
+from walker_analysis.stability.basin import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 from machine_info import describe  # noqa: E402
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from walker_analysis.stability.basin_cli import STUDY, basin_payload, evaluate_basin  # noqa: E402
+from walker_analysis.stability.basin.study import STUDY, basin_payload, evaluate_basin  # noqa: E402
 from walker_analysis.stability.runner import Task, run_study, to_json  # noqa: E402
 from machine_info import describe  # noqa: E402
 

@@ -1,8 +1,8 @@
 """The layering of docs/architecture.md: what import-linter cannot see by itself.
 
 ``lint-imports`` (run by tools/run_tests.sh, i.e. ``make test`` and CI) checks the contracts of ``.importlinter``.
-Its layers are lists of modules (the CLI modules sit next to library modules in postprocess/ and stability/,
-so the layers cannot be whole packages); these tests make sure that every module is in exactly one layer, so a
+Its layers are lists of modules (the CLI modules sit next to library modules in postprocess/, so the layers
+cannot be whole packages); these tests make sure that every module is in exactly one layer, so a
 new module cannot slip past the contracts, that the ROS contract covers every module below the nodes, and
 that no module imports another module's private names (import-linter has no contract for that).
 """

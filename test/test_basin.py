@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from walker_analysis.stability import basin as B
-from walker_analysis.stability import poi as P
+from walker_analysis.stability.basin import poi as P
 from walker_analysis.stability.basin.geometry import segments_cross
 from walker_analysis.testing import basin_shapes as S
 from walker_sim import hunt_crossley as hc
@@ -367,7 +367,7 @@ def test_cli_registers_basin_and_sweep(tmp_path, capsys):
 
 
 def test_sweep_figures_from_results(tmp_path):
-    from walker_analysis.stability.basin_cli import write_sweep_figures
+    from walker_analysis.stability.cli.basin import write_sweep_figures
     t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
     results = {}
     for k in (1, 5):
@@ -382,7 +382,7 @@ def test_sweep_figures_from_results(tmp_path):
 
 
 def test_evaluate_basin_reports_no_gait_as_a_typed_result():
-    from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
+    from walker_analysis.stability.basin.study import basin_payload, evaluate_basin
     spec = {k: v for k, v in load_params("table5_5").to_dict().items() if k not in ("provenance", "name")}
     spec["ramp_angle"] = 0.0
     out = evaluate_basin(basin_payload(spec, 0.1422, 1))
@@ -410,7 +410,7 @@ def test_sweep_runs_through_the_runner_and_resumes(tmp_path, capsys):
 
 
 def test_a_store_of_an_older_version_is_refused_in_one_line(tmp_path, capsys):
-    from walker_analysis.stability.basin_cli import STUDY, VERSION
+    from walker_analysis.stability.basin.study import STUDY, VERSION
     from walker_analysis.stability.cli import main
     (tmp_path / "basin_store.jsonl").write_text(json.dumps({"format": "walker_study/1", "study": STUDY,
                                                              "version": VERSION - 1}) + "\n")
@@ -421,7 +421,7 @@ def test_a_store_of_an_older_version_is_refused_in_one_line(tmp_path, capsys):
 
 
 def test_grid_comparison_of_the_basin_command(cycles):
-    from walker_analysis.stability.basin_cli import basin_payload, run_grid
+    from walker_analysis.stability.basin.study import basin_payload, run_grid
     c = P.SectionOracle(cycles[1]).centre
     square = c + np.array([[-0.01, 0.05], [0.01, 0.05], [0.01, -0.05], [-0.01, -0.05]])
     grid = run_grid(basin_payload("table5_5", 0.1422, 1), square, 4)
@@ -434,7 +434,7 @@ def test_a_basin_does_not_depend_on_the_basins_before_it():
     # the sweep's workers run basins one after another: the gait of one must not be seeded by a neighbour the
     # worker found before (POI 5 at b/l 30 %, 1e-2, closes after 2709 evaluations alone and runs out of 20000
     # after the 25 % basin when seeded from it, a seed 3e-12 different)
-    from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
+    from walker_analysis.stability.basin.study import basin_payload, evaluate_basin
     payload = basin_payload("table5_5", 0.1219, 5, resolution=1e-2, max_evaluations=60)
     alone = evaluate_basin(payload)
     evaluate_basin(basin_payload("table5_5", 0.1016, 1, resolution=1e-2, max_evaluations=10))

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from walker_analysis.stability import continuation as C
-from walker_analysis.stability import limit_cycle as lc
+from walker_analysis.stability.continuation import follow as C
+from walker_analysis.stability.cycle import limit_cycle as lc
 from walker_sim.params import load_params
 from walker_sim.simulation import Simulator
 
@@ -57,7 +57,7 @@ def _walks_at(params, state, support, period, steps=8):
 
 def test_basin_seed_reaches_16_percent_by_continuation_from_35_percent(walker, walker16):
     # walking 8 stages from 35 % fell here (the sweeps' no_gait); Newton continuation in b does not
-    from walker_analysis.stability import poi as P
+    from walker_analysis.stability.basin import poi as P
     cache = C.GaitCache()
     state, support = P.gait_state(walker16, start=walker, cache=cache)
     sim = _walks_at(walker16, state, support, 0.60216)
@@ -69,7 +69,7 @@ def test_basin_seed_reaches_16_percent_by_continuation_from_35_percent(walker, w
 
 def test_momentum_at_16_percent_is_on_the_gait(walker):
     # was "fell while settling on the gait"
-    from walker_analysis.stability.momentum import evaluate_momentum
+    from walker_analysis.stability.momentum.angular import evaluate_momentum
     r = evaluate_momentum({"params": "table5_5", "overrides": {"com_distance": 0.065}, "settle_steps": 10,
                            "trace_points": 20})
     assert r["outcome"] == "ok", r.get("error")
@@ -126,7 +126,7 @@ def test_continuation_down_in_b_grows_its_step_and_stays_on_the_gait(walker16):
 
 def test_basin_sweep_task_at_16_percent_has_a_gait():
     # the sweeps reported no_gait for all 8 POIs at 16 %; a task now gets onto the gait and starts tracing
-    from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
+    from walker_analysis.stability.basin.study import basin_payload, evaluate_basin
     r = evaluate_basin(basin_payload("table5_5", 0.065, 2, max_evaluations=12, wall_time_limit=60.0))
     assert r["outcome"] in ("ok", "edge_open"), r.get("error")
     assert r["cycle"]["step_period"] == pytest.approx(0.60216, abs=2e-4) and r["cycle"]["drift"] < 1e-5

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from walker_analysis.stability import poi as P
+from walker_analysis.stability.basin import poi as P
 from walker_sim.params import load_params
 from walker_sim.simulation import Simulator
 
@@ -76,7 +76,7 @@ def test_early_decision_gives_the_full_length_verdicts(cycle):
 
 
 def test_the_payload_holds_every_limit_and_the_reference_is_the_sampled_full_length_one():
-    from walker_analysis.stability.basin_cli import basin_payload, edge_settings, limits_of
+    from walker_analysis.stability.basin.study import basin_payload, edge_settings, limits_of
     full = basin_payload("table5_5", 0.1422, 1, limits=P.REFERENCE_LIMITS)
     assert set(full["limits"]) == {f.name for f in dataclasses.fields(P.EvaluationLimits)}
     assert limits_of(full) == P.REFERENCE_LIMITS

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from walker_analysis.stability import limit_cycle as lc
-from walker_analysis.stability import lyapunov as ly
+from walker_analysis.stability.cycle import limit_cycle as lc
+from walker_analysis.stability.lyapunov import benettin as ly
 from walker_sim.params import load_params
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from walker_analysis.stability import cli
-from walker_analysis.stability.momentum import (angular_momentum_about_com, angular_momentum_rate_about_com,
+from walker_analysis.stability.momentum.angular import (angular_momentum_about_com, angular_momentum_rate_about_com,
                                                 centre_of_mass, contact_forces_of, evaluate_momentum,
                                                 ground_reaction_torque_about_com, step_momentum, walk_onto_gait)
 from walker_sim.params import load_params

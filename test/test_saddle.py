@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from walker_analysis.stability import poi as P
-from walker_analysis.stability import saddle as S
+from walker_analysis.stability.basin import poi as P
+from walker_analysis.stability.basin import saddle as S
 
 MU, BETA, C = 0.834, 20.0, 0.2     # x -> -MU x - BETA x^3 + y^2, y -> C y + x^2: a subcritical flip
 X_STAR = math.sqrt((1.0 - MU) / BETA)  # the 2-cycle on y = 0 would be at +-X_STAR (shifted a little by y)

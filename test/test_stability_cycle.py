@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from walker_analysis.stability import limit_cycle as lc
+from walker_analysis.stability.cycle import limit_cycle as lc
 from walker_analysis.stability import variational as var
 from walker_daq import contract as C
 from walker_sim import hunt_crossley as hc
@@ -170,7 +170,7 @@ def test_l6_is_near_period_doubling(cycle):
 
 
 def test_continuation_finds_the_period_doubling_in_b(params, cycle):
-    from walker_analysis.stability.continuation import continue_cycle
+    from walker_analysis.stability.continuation.follow import continue_cycle
     near = dataclasses.replace(params, com_distance=0.233)
     res = continue_cycle(near, "b", 0.25, cycle.fixed_point, (0, True), step=0.005, on_section=True,
                          settings=lc.CycleSettings(rtol=1e-8, rtol_monodromy=1e-9))
@@ -185,7 +185,7 @@ def test_continuation_finds_the_period_doubling_in_b(params, cycle):
 def test_continuation_reports_a_lost_gait(params):
     falling = np.array(params.initial_state_hunt_crossley)
     falling[6] = 12.0
-    from walker_analysis.stability.continuation import continue_cycle
+    from walker_analysis.stability.continuation.follow import continue_cycle
     res = continue_cycle(params, "b", 0.25, falling, step=0.01)
     assert res.gait_lost_at == pytest.approx(params.com_distance) and "gait lost" in res.summary
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from walker_analysis.stability import cli
-from walker_analysis.stability.impact_cycle import (ImpactCycleSettings, continue_impact_cycle, find_impact_cycle,
-                                                    full_state, map_jacobian, poincare_map, to_section)
+from walker_analysis.stability.continuation.impact import continue_impact_cycle
+from walker_analysis.stability.cycle.impact_cycle import (ImpactCycleSettings, find_impact_cycle, full_state,
+                                                          map_jacobian, poincare_map, to_section)
 from walker_sim.continuation import interpolate_params
 from walker_sim.params import load_params
 

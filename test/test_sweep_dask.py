@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from walker_analysis.stability.basin_cli import basin_payload, evaluate_basin
+from walker_analysis.stability.basin.study import basin_payload, evaluate_basin
 from walker_analysis.stability.runner import Task, read_store, run_study, to_json
 
 pytestmark = pytest.mark.slow

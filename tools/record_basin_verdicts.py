@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from walker_analysis.stability import basin as B  # noqa: E402
-from walker_analysis.stability import poi as P  # noqa: E402
+from walker_analysis.stability.basin import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 
 COM_DISTANCE = 0.1422        # b [m]: b/l = 35 %, Table 5.5's walker

@@ -20,8 +20,8 @@ def main() -> int:
     import numpy as np
 
     from walker_analysis.gait.heel_strike import warm_up
-    from walker_analysis.stability import limit_cycle as lc
-    from walker_analysis.stability import lyapunov as ly
+    from walker_analysis.stability.cycle import limit_cycle as lc
+    from walker_analysis.stability.lyapunov import benettin as ly
     from walker_sim.params import load_params
     from walker_sim.simulation import simulate
 

@@ -233,7 +233,7 @@ def bisect_crossing(y0, f0, y1, f1, h, p, leg, k, sign, tmp):
 
 @njit(cache=True)
 def section_index(section, stance):
-    """State index whose zero is the Poincare section of event E1..E4 (walker_analysis.stability.poi, Table 4.1
+    """State index whose zero is the Poincare section of event E1..E4 (walker_analysis.stability.basin.poi, Table 4.1
     as read there) under ``stance``, and the crossing direction: E1 swing leg rearmost (theta_dot_sw = 0
     rising), E2 swing leg vertical (theta_sw = 0 rising), E3 stance leg vertical (theta_st = 0 falling), E4
     swing leg foremost (theta_dot_sw = 0 falling)."""

@@ -355,7 +355,7 @@ class Simulator:
 
     def next_section_crossing(self, section: int, t_target: float) -> np.ndarray | None:
         """Integrate to the next crossing of the Poincare section of POI event ``section`` (1..4, the events of
-        :mod:`walker_analysis.stability.poi`) and return its SAMPLE_COLUMNS row, or None when ``t_target`` (s)
+        :mod:`walker_analysis.stability.basin.poi`) and return its SAMPLE_COLUMNS row, or None when ``t_target`` (s)
         comes first or the walker falls (``fell`` is then set; the heel-strike timeout applies as in
         :meth:`advance`). The stability oracle's fast path: no samples, no step records (``steps`` is not
         extended). Proposed model on the fast integrator only."""

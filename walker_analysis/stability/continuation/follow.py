@@ -27,8 +27,8 @@ import numpy as np
 
 from walker_sim.params import ARRAY_FIELDS, ParameterError, WalkerParams
 
-from . import limit_cycle as lc
-from .errors import WalkerStabilityError
+from ..cycle import limit_cycle as lc
+from ..errors import WalkerStabilityError
 
 #: Short names accepted for the swept parameter (thesis symbols)
 ALIASES = {"b": "com_distance", "r_g": "radius_of_gyration", "rg": "radius_of_gyration", "gamma": "ramp_angle",

@@ -15,7 +15,7 @@ and e_s in DF^2's stable subspace. A state is decided when
 it is then far enough off the stable manifold, compared with how far the linearisation can be off there, to
 leave along the branch sign(c_u) of the unstable manifold; the two branches' fates are measured once (one goes
 to the gait, the other falls). ``radius`` and ``cone`` are a measured margin, as for the contraction region
-(:mod:`walker_analysis.stability.poi`): probe states at several distances from P, in directions spread over the
+(:mod:`walker_analysis.stability.basin.poi`): probe states at several distances from P, in directions spread over the
 section, are followed to their end, and the criterion is kept only where it predicted every probe (the cone
 with a safety factor over the worst probe it got wrong). ``floor`` is measured too:
 trajectories of the evaluation's own map started next to each saddle point give the largest two-step residual

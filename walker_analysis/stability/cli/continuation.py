@@ -15,7 +15,7 @@ from typing import Any
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from .cli_common import add_seed_arguments, point_printer, seed_from_args, write_sweeps
+from .common import add_seed_arguments, point_printer, seed_from_args, write_sweeps
 
 
 def register(subparsers: Any) -> None:
@@ -28,19 +28,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--step", type=float, required=True, help="parameter step (SI)")
     p.add_argument("--past-instability", action="store_true", help="keep going after stability is lost")
     p.add_argument("--wall-time-limit", type=float, default=30.0, help="per point, s")
-    from .impact_cycle_cli import add_model_arguments
+    from .impact_cycle import add_model_arguments
     add_model_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from .seed import SeedError
-    from .continuation import continue_cycle, parameter_field
+    from ..seed import SeedError
+    from ..continuation.follow import continue_cycle, parameter_field
     if args.model == "impact":      # the impact model's 3-D post-impact map
-        from .impact_cycle_cli import run_continuation
+        from .impact_cycle import run_continuation
         return run_continuation(args)
-    from .limit_cycle import CycleSettings
+    from ..cycle.limit_cycle import CycleSettings
     try:
         seed = seed_from_args(args)
         name = parameter_field(args.parameter)

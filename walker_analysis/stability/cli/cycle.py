@@ -17,7 +17,7 @@ from typing import Any
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_cycle_outcome
+from .common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_cycle_outcome
 
 # --- the cycle subcommand -------------------------------------------------------------------------
 
@@ -33,7 +33,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--section", default="heel_strike",
                    help="Poincare section: heel_strike (default) or poi1..poi8 (table 4.1, as poi.py reads it)")
     p.add_argument("--wall-time-limit", type=float, default=60.0, help="s")
-    from .impact_cycle_cli import add_model_arguments
+    from .impact_cycle import add_model_arguments
     add_model_arguments(p)
     p.set_defaults(func=run)
 
@@ -53,7 +53,7 @@ def multiplier_rows(cycle: Any) -> list[dict[str, Any]]:
 
 def plot_cycle(cycle: Any, out: Path) -> list[Path]:
     import numpy as np
-    from .limit_cycle import nontrivial_multipliers
+    from ..cycle.limit_cycle import nontrivial_multipliers
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4.2))
     th = np.linspace(0, 2 * np.pi, 400)
@@ -78,14 +78,14 @@ def plot_cycle(cycle: Any, out: Path) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from .seed import SeedError
-    from .limit_cycle import CycleSettings, find_limit_cycle
+    from ..seed import SeedError
+    from ..cycle.limit_cycle import CycleSettings, find_limit_cycle
     if args.model == "impact":      # the impact model's 3-D post-impact map
-        from .impact_cycle_cli import run_cycle
+        from .impact_cycle import run_cycle
         return run_cycle(args)
     try:
         seed = seed_from_args(args)
-        from .limit_cycle import section_code
+        from ..cycle.limit_cycle import section_code
         section_code(args.section)
         settings = CycleSettings(smooth=not args.exact_sign, rtol=args.rtol, settle_steps=args.settle_steps,
                                  wall_time_limit=args.wall_time_limit, section=args.section)

@@ -30,11 +30,11 @@ from walker_sim.continuation import interpolate_params
 from walker_sim.params import WalkerParams, load_params, params_from_mapping
 from walker_sim.simulation import Simulator
 
-from .errors import WalkerStabilityError
-from .runner import Task
+from ..errors import WalkerStabilityError
+from ..runner import Task
 
 if TYPE_CHECKING:
-    from . import continuation as C
+    from ..continuation import follow as C
 
 
 class GaitNotReached(WalkerStabilityError, RuntimeError):
@@ -226,8 +226,8 @@ def onto_gait_from_neighbour(target: WalkerParams, base: WalkerParams, *, settle
     one), else from ``base``'s gait (:func:`walk_onto_gait`), then ``settle_steps`` steps walked on it. Falls back to
     :func:`walk_onto_gait` of the target; raises GaitNotReached with every reason. Returns (state, method).
     """
-    from . import continuation as C
-    from .limit_cycle import nontrivial_multipliers
+    from ..continuation import follow as C
+    from ..cycle.limit_cycle import nontrivial_multipliers
     if cache is None:
         cache = C.GaitCache()
     try:

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from .cli_common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
+from .common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
 
 
 def register(subparsers: Any) -> None:
@@ -77,9 +77,9 @@ def plot(run: Any, out: Any, reference: np.ndarray) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from walker_sim.params import ParameterError
-    from .seed import SeedError
-    from .limit_cycle import CycleError, CycleSettings, find_limit_cycle, to_section
-    from .lyapunov import THESIS_TABLE_5_4, LyapunovSettings, lyapunov_spectrum
+    from ..seed import SeedError
+    from ..cycle.limit_cycle import CycleError, CycleSettings, find_limit_cycle, to_section
+    from ..lyapunov.benettin import THESIS_TABLE_5_4, LyapunovSettings, lyapunov_spectrum
     try:
         seed = seed_from_args(args)
         settings = LyapunovSettings(rtol=args.rtol, reorth_interval=args.reorth_interval,

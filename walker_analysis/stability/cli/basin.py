@@ -9,111 +9,18 @@ Writes to --out: ``basin_store.jsonl`` (sweep), ``basin*.json``, ``basin*.csv`` 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import math
 import sys
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
 if TYPE_CHECKING:
-    import numpy as np
     from walker_sim.params import WalkerParams
 
-    from . import basin as B
-    from . import poi as P
-# numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
-# --help then costs little more than the interpreter's start-up
+    from ..basin import poi as P
+# numpy, walker_sim.params, the basin study (matplotlib; the physics core: numba) and the runner are imported
+# where they are used: building the walker-stability parser must stay cheap
 
-from .cli_common import pyplot, save_figure
-
-# .basin (matplotlib) and .poi (the physics core: numba) are imported where they are used, as B and P:
-# building the walker-stability parser must stay cheap
-
-STUDY = "basin"
-VERSION = 4          # the store's format: a payload holds every evaluation limit, and every protocol is on
-
-
-# ---------------------------------------------------------------------------------------------------------
-# the evaluation (one basin), a module-level function for the runner
-
-
-def params_of(payload: Mapping[str, Any]) -> WalkerParams:
-    """The walker the continuation starts from: ``payload["params"]``, a bundled name / YAML path or a mapping
-    (the basin itself is at ``payload["com_distance"]``, see :func:`evaluate_basin`)."""
-    from walker_sim.params import load_params, params_from_mapping
-    spec = payload["params"]
-    return params_from_mapping(spec, spec.get("name", "custom")) if isinstance(spec, Mapping) else load_params(spec)
-
-
-def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
-                  arm_radius: float = 0.15, max_evaluations: int = 25000, wall_time_limit: float = 1800.0,
-                  limits: P.EvaluationLimits | None = None, max_points: int = 6500) -> dict[str, Any]:
-    """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). The budget of
-    25 000 evaluations and 6500 edge points fits POI 5 at b/l 16 %, a basin ~400 first edge distances long
-    (5237 points and 21 189 evaluations)."""
-    from . import poi as P
-    if limits is None:
-        limits = P.EvaluationLimits()
-    return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
-            "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
-            "wall_time_limit": float(wall_time_limit), "limits": dataclasses.asdict(limits),
-            "max_points": int(max_points)}
-
-
-def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
-    """The payload's evaluation limits."""
-    from . import poi as P
-    return P.EvaluationLimits(**payload["limits"])
-
-
-def edge_settings(payload: Mapping[str, Any], wall_time_limit: float) -> B.EdgeSettings:
-    """The edge algorithm's settings of a payload: every protocol on (basin.PROTOCOLS)."""
-    from . import basin as B
-    return B.EdgeSettings(resolution=float(payload["resolution"]), arm_radius=float(payload["arm_radius"]),
-                          max_evaluations=int(payload["max_evaluations"]), max_points=int(payload["max_points"]),
-                          wall_time_limit=wall_time_limit, protocols=tuple(B.PROTOCOLS))
-
-
-def evaluate_basin(payload: dict) -> dict:
-    """One basin: walk onto the gait at ``com_distance`` (continuation from the parameter set's own b), sample
-    the cycle on the POI's section and trace the edge. A walker with no gait, a section the gait does not
-    cross, or an edge that is lost or runs out of evaluations/time is a typed outcome ("no_gait",
-    "no_section", "edge_open" with the points found), never an exception.
-    """
-    from . import basin as B
-    from . import poi as P
-    wall0 = time.perf_counter()
-    base = params_of(payload)
-    target = base.replace(com_distance=float(payload["com_distance"]))
-    poi = P.point_of_interest(int(payload["poi"]))
-    limits = limits_of(payload)
-    head = {"poi": poi.index, "com_distance": target.com_distance,
-            "com_fraction": target.com_distance / target.leg_length, "poi_description": poi.description}
-    # the gait from the parameter set's own, never from a neighbour another basin of this worker found first: a
-    # seed 3e-12 different changes the integrator's step sequence and so verdicts at the edge (one payload gave
-    # 3236 and 4972 evaluations so); every basin's result depends on its payload only
-    from .continuation import GaitCache
-    try:
-        state, support = P.gait_state(target, start=base, cache=GaitCache())
-    except P.POIError as exc:
-        return {**head, "outcome": "no_gait", "error": str(exc), "wall_s": time.perf_counter() - wall0}
-    try:
-        cycle = P.cycle_at_poi(target, poi, state, support, sample_dt=limits.sample_dt)
-    except P.POIError as exc:
-        return {**head, "outcome": "no_section", "error": str(exc), "wall_s": time.perf_counter() - wall0}
-    oracle = P.SectionOracle(cycle, limits)
-    time_left = float(payload["wall_time_limit"]) - (time.perf_counter() - wall0)
-    edge = B.find_edge(oracle, oracle.centre, edge_settings(payload, max(1.0, time_left)))
-    return {**head, "outcome": "ok" if edge.closed else "edge_open", **edge.to_dict(),
-            "edge_points": len(edge.edge), "area": edge.area() if edge.closed else math.nan,
-            "area_half_pi": edge.area(0.5 * math.pi) if edge.closed else math.nan,
-            "cut_area_bound": edge.cut_area_bound(), "band_area_bound": edge.band_area_bound(),
-            "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
-            "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
-            "saddle": cycle.saddle.to_dict() if cycle.saddle is not None else None,
-            "wall_s": time.perf_counter() - wall0}
-
+from .common import pyplot, save_figure
 
 # ---------------------------------------------------------------------------------------------------------
 # command line
@@ -161,19 +68,20 @@ def register(subparsers: Any) -> None:
 def _params_spec(args: argparse.Namespace) -> tuple[Any, WalkerParams]:
     from walker_sim.params import load_params
     if args.bag:
-        from .seed import seed_from_bag
+        from ..seed import seed_from_bag
         params = seed_from_bag(args.bag).params
         return {k: v for k, v in params.to_dict().items() if k != "provenance"}, params
     return args.params, load_params(args.params)
 
 
 def _limits(args: argparse.Namespace) -> P.EvaluationLimits:
-    from . import poi as P
+    from ..basin import poi as P
     return P.EvaluationLimits(tolerance=args.tolerance, max_steps=args.max_steps, sim_time=args.eval_sim_time,
                               wall_time=args.eval_wall_time)
 
 
 def _payload(args: argparse.Namespace, spec: Any, com: float, poi: int) -> dict[str, Any]:
+    from ..basin.study import basin_payload
     return basin_payload(spec, com, poi, resolution=args.resolution, arm_radius=args.arm_radius,
                          max_evaluations=args.max_evaluations, wall_time_limit=args.wall_time_limit,
                          limits=_limits(args), max_points=args.max_points)
@@ -190,8 +98,9 @@ def _summary(key: str, r: Mapping[str, Any]) -> str:
 def run_basin(args: argparse.Namespace) -> int:
     import numpy as np
     from walker_sim.params import ParameterError
-    from . import poi as P
-    from .runner import write_results
+    from ..basin import poi as P
+    from ..basin.study import STUDY, VERSION, evaluate_basin, run_grid
+    from ..runner import write_results
     try:
         spec, params = _params_spec(args)
         com = params.com_distance if args.com is None else args.com
@@ -205,7 +114,7 @@ def run_basin(args: argparse.Namespace) -> int:
     print(_summary(f"poi{args.poi}/b{com:.4f}", result))
     grid = None
     if args.grid and result.get("outcome") == "ok":
-        grid = run_grid(payload, np.array(result["edge"]), args.grid)
+        grid = run_grid(payload, np.array(result["edge"]), args.grid, progress=_grid_progress)
         result["grid"] = grid
         print(f"grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations (edge: {result['evaluations']}), "
               f"{grid['wall_s']:.1f} s (edge: {result['wall_s']:.1f} s); agrees with the edge on "
@@ -217,41 +126,20 @@ def run_basin(args: argparse.Namespace) -> int:
     return 0 if result.get("outcome") == "ok" else 1
 
 
-def run_grid(payload: Mapping[str, Any], edge: np.ndarray, n: int) -> dict[str, Any]:
-    """An n x n grid search over the edge's bounding box (+10 %), compared with the edge (figure 5.8)."""
-    import numpy as np
-    from . import basin as B
-    from . import poi as P
-    base = params_of(payload)
-    target = base.replace(com_distance=float(payload["com_distance"]))
-    poi = P.point_of_interest(int(payload["poi"]))
-    limits = limits_of(payload)
-    state, support = P.gait_state(target, start=base)
-    oracle = P.SectionOracle(P.cycle_at_poi(target, poi, state, support, sample_dt=limits.sample_dt), limits)
-    lo, hi = edge.min(axis=0), edge.max(axis=0)
-    pad = 0.1 * (hi - lo)
-    t0 = time.perf_counter()
-    grid = B.grid_search(oracle, np.linspace(lo[0] - pad[0], hi[0] + pad[0], n),
-                         np.linspace(lo[1] - pad[1], hi[1] + pad[1], n), progress=_grid_progress)
-    wall = time.perf_counter() - t0
-    edge_result = B.EdgeResult(oracle.centre, edge, np.ones(2), 0, True)
-    return {**grid.to_dict(), "wall_s": wall, "agreement": B.grid_agreement(edge_result, grid),
-            "area_cells": float(grid.stable.mean() * (hi - lo + 2 * pad).prod())}
-
-
 def _grid_progress(done: int, total: int) -> None:
     print(f"grid: {done}/{total}", file=sys.stderr, flush=True)
 
 
 def sweep_tasks(spec: Any, coms: list[float], pois: list[int], args: argparse.Namespace) -> list:
-    from .runner import Task
+    from ..runner import Task
     return [Task(f"poi{k}/b{b:.4f}", _payload(args, spec, b, k)) for b in coms for k in pois]
 
 
 def run_sweep(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError, basin_com_distances
-    from . import poi as P
-    from .runner import StudyRunError, StudyStoreError, run_study, write_results
+    from ..basin import poi as P
+    from ..basin.study import STUDY, VERSION, evaluate_basin
+    from ..runner import StudyRunError, StudyStoreError, run_study, write_results
     try:
         spec, params = _params_spec(args)
         pois = list(args.poi) if args.poi else list(P.POINTS_OF_INTEREST)

@@ -35,11 +35,11 @@ from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 from walker_sim.simulation import Simulator
 
-from .errors import WalkerStabilityError
+from ..errors import WalkerStabilityError
 from .saddle import TIGHT_RTOL, SaddleRegion, central_jacobian, saddle_region, seed_from_crossings, seeds_along_mode
 
 if TYPE_CHECKING:
-    from . import continuation as C
+    from ..continuation import follow as C
 
 #: the four events of a step: (quantity, leg role, crossing direction)
 EVENTS = {1: ("velocity", "swing", +1), 2: ("angle", "swing", +1), 3: ("angle", "stance", -1),
@@ -681,13 +681,13 @@ WAIT_STEPS = 60
 
 
 def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimits()) -> SaddleRegion | None:
-    """The period-2 saddle next to the basin's edge (:mod:`walker_analysis.stability.saddle`), with one branch
+    """The period-2 saddle next to the basin's edge (:mod:`walker_analysis.stability.basin.saddle`), with one branch
     to the gait and one to a fall; else None. Needs the contraction region (its modes and free coordinates).
 
     First guesses: where the cycle's slowest mode is a flip (a real multiplier <= FLIP_MULTIPLIER), on that
     mode; then (and where it is not a flip) from the trajectory just inside the edge on the tracer's first ray
     (+ the leg's angular velocity), located by Algorithm 1 to EDGE_BRACKET: the crossing at which it comes closest to
-    repeating every second step (:func:`walker_analysis.stability.saddle.seed_from_crossings`)."""
+    repeating every second step (:func:`walker_analysis.stability.basin.saddle.seed_from_crossings`)."""
     region = cycle.contraction
     if region is None or limits.max_steps < 100:
         return None                   # the verdict is "the gait eventually": not for a short step limit
@@ -715,7 +715,7 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
 def _waiting_seed(cycle: CycleAtPOI, limits: EvaluationLimits) -> tuple[np.ndarray, bool] | None:
     """(role-state deviation, flag) where the trajectory just inside the edge on the +velocity ray comes
     closest to a 2-cycle; None when the ray has no edge within 64 rad/s or the trajectory does not wait."""
-    from .basin import binary_edge_search
+    from .search import binary_edge_search
     bracket = binary_edge_search(lambda v: evaluate_offset(cycle, 0.0, v, limits).stable, 1e-2, EDGE_BRACKET,
                                  max_step=64.0)
     if bracket is None:
@@ -725,7 +725,7 @@ def _waiting_seed(cycle: CycleAtPOI, limits: EvaluationLimits) -> tuple[np.ndarr
 
 
 def _free_section_map(cycle: CycleAtPOI, free: tuple[int, ...], limits: EvaluationLimits):
-    """The step map on the section's free coordinates (:data:`walker_analysis.stability.saddle.SectionMap`):
+    """The step map on the section's free coordinates (:data:`walker_analysis.stability.basin.saddle.SectionMap`):
     (d, steps, rtol or None for ``limits.rtol``, double-support flag of d) -> [(deviation, flag)] at the next
     ``steps`` crossings."""
     def section_map(d: np.ndarray, steps: int, rtol: float | None,
@@ -917,7 +917,7 @@ def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_st
     """
     from walker_sim.continuation import continue_gait
 
-    from . import continuation as C
+    from ..continuation import follow as C
 
     if cache is None:
         cache = C.GaitCache()
@@ -955,7 +955,7 @@ def _settled(base: WalkerParams, start_state: np.ndarray | None, start_support: 
              settle_steps: int) -> tuple[np.ndarray, tuple[int, bool]]:
     from walker_sim.params import load_params
 
-    from .seed import SeedError, seed_from_params, settle
+    from ..seed import SeedError, seed_from_params, settle
     if start_state is None:
         start_state = (base.initial_state_hunt_crossley if base.initial_state_hunt_crossley is not None
                        else load_params("table5_1").initial_state_hunt_crossley)

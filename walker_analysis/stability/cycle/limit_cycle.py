@@ -29,8 +29,8 @@ from walker_sim import hc_integrator as integ
 from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 
-from . import variational as var
-from .errors import WalkerStabilityError
+from .. import variational as var
+from ..errors import WalkerStabilityError
 
 N = hc.N_STATES
 #: States Newton solves for: all but the translation-invariant x

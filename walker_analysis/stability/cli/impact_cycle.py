@@ -22,10 +22,10 @@ if TYPE_CHECKING:
 
 from walker_sim.names import IMPACT_VARIANTS
 
-from .cli_common import point_printer, pyplot, save_figure, write_cycle_outcome, write_sweeps
+from .common import point_printer, pyplot, save_figure, write_cycle_outcome, write_sweeps
 
 if TYPE_CHECKING:
-    from .seed import StudySeed
+    from ..seed import StudySeed
 # .impact_cycle, .seed and walker_sim.impact_model are imported where they are used: registering the options
 # must not load the studies (numba)
 
@@ -44,8 +44,8 @@ def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarra
     import numpy as np
     from walker_sim import impact_model as im
 
-    from .impact_cycle import SECTION_NAMES, to_section
-    from .seed import SeedError, seed_from_bag, seed_from_params
+    from ..cycle.impact_cycle import SECTION_NAMES, to_section
+    from ..seed import SeedError, seed_from_bag, seed_from_params
     if args.bag:
         if args.state:
             raise SeedError("--state goes with --params (a bag brings its own state)")
@@ -94,8 +94,8 @@ def plot_multipliers(mu: np.ndarray, period: float, out: Path) -> list[Path]:
 
 def run_cycle(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from .seed import SeedError
-    from .impact_cycle import ImpactCycleSettings, find_impact_cycle
+    from ..seed import SeedError
+    from ..cycle.impact_cycle import ImpactCycleSettings, find_impact_cycle
     settings = ImpactCycleSettings(variant=args.impact_variant, wall_time_limit=args.wall_time_limit)
     try:
         if args.section != "heel_strike":
@@ -127,9 +127,10 @@ def run_cycle(args: argparse.Namespace) -> int:
 
 def run_continuation(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from .seed import SeedError
-    from .continuation import parameter_field
-    from .impact_cycle import ImpactCycleSettings, continue_impact_cycle
+    from ..seed import SeedError
+    from ..continuation.follow import parameter_field
+    from ..continuation.impact import continue_impact_cycle
+    from ..cycle.impact_cycle import ImpactCycleSettings
     settings = ImpactCycleSettings(variant=args.impact_variant, wall_time_limit=args.wall_time_limit)
     args.settle_steps = 1
     try:

@@ -35,7 +35,7 @@ from walker_sim import hc_integrator as integ
 from walker_sim import hunt_crossley as hc
 from walker_sim.params import WalkerParams
 
-from . import variational as var
+from .. import variational as var
 
 N = hc.N_STATES
 CHECKPOINT_FORMAT = "walker_lyapunov/1"

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 # --help then costs little more than the interpreter's start-up
 
 if TYPE_CHECKING:
-    from .seed import StudySeed
+    from ..seed import StudySeed
 # .seed (the physics core: numba, scipy) is imported where it is used: building the parsers stays cheap
 
 
@@ -29,7 +29,7 @@ def add_seed_arguments(p: argparse.ArgumentParser) -> None:
 
 def seed_from_args(args: argparse.Namespace) -> StudySeed:
     """The study's seed (proposed Hunt-Crossley model: the one with variational equations and contact forces)."""
-    from .seed import SeedError, seed_from_bag, seed_from_params
+    from ..seed import SeedError, seed_from_bag, seed_from_params
     if args.bag:
         if args.state:
             raise SeedError("--state goes with --params (a bag brings its own state)")

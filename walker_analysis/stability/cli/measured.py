@@ -17,11 +17,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
 if TYPE_CHECKING:
-    from .runner import Task
+    from ..runner import Task
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from .cli_common import pyplot, save_figure
+from .common import pyplot, save_figure
 
 STUDY = "measured"
 VERSION = 1
@@ -53,7 +53,7 @@ def _key(text: str) -> str:
 
 def _tasks(args: argparse.Namespace) -> list[Task]:
     from walker_sim.params import load_params
-    from .runner import Task
+    from ..runner import Task
     if args.bag:
         missing = [str(b) for b in args.bag if not b.exists()]
         if missing:
@@ -73,8 +73,8 @@ def _tasks(args: argparse.Namespace) -> list[Task]:
 
 def run(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from .runner import StudyRunError, StudyStoreError, run_study, write_results
-    from .measured import evaluate_measured
+    from ..runner import StudyRunError, StudyStoreError, run_study, write_results
+    from ..measured import evaluate_measured
     try:
         tasks = _tasks(args)
         args.out.mkdir(parents=True, exist_ok=True)

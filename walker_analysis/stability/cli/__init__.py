@@ -1,7 +1,8 @@
 """``walker-stability``: the stability studies as one command with a subcommand per study.
 
-Each study module ``<name>_cli`` registers its subcommand with ``register(subparsers)``
-and sets ``func`` (called with the parsed arguments, returning the exit code).
+One module per study here (``cli/<study>.py``) registers its subcommand with ``register(subparsers)`` and sets
+``func`` (called with the parsed arguments, returning the exit code); the science is in the study's subpackage
+(``walker_analysis.stability.<study>``). ``cli/common.py``: what the study commands share.
 """
 from __future__ import annotations
 
@@ -11,11 +12,10 @@ import sys
 
 from walker_sim.longrun import run_cli
 
-from .errors import WalkerStabilityError
+from ..errors import WalkerStabilityError
 
 #: The study subcommand modules, in the order ``--help`` lists them.
-SUBCOMMAND_MODULES = ("cycle_cli", "continuation_cli", "lyapunov_cli", "basin_cli", "momentum_cli",
-                      "measured_cli")
+SUBCOMMAND_MODULES = ("cycle", "continuation", "lyapunov", "basin", "momentum", "measured")
 
 
 def build_parser() -> argparse.ArgumentParser:

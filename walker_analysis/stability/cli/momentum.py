@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
 if TYPE_CHECKING:
-    from .runner import Task
+    from ..runner import Task
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from .cli_common import pyplot, save_figure
+from .common import pyplot, save_figure
 
 STUDY = "momentum"
 VERSION = 1
@@ -48,11 +48,11 @@ def register(subparsers: Any) -> None:
 
 def _tasks(args: argparse.Namespace) -> list[Task]:
     from walker_sim.params import basin_com_distances, load_params
-    from .runner import Task
+    from ..runner import Task
     common = {"sample_rate": args.sample_rate, "settle_steps": args.settle_steps,
               "wall_time_limit": args.wall_time_limit}
     if args.bag:
-        from .seed import seed_from_bag
+        from ..seed import seed_from_bag
         params = seed_from_bag(args.bag).params
         spec: Any = {k: v for k, v in params.to_dict().items() if k != "provenance"}
         sweep = list(args.com) if args.com else [params.com_distance]
@@ -70,9 +70,9 @@ def _tasks(args: argparse.Namespace) -> list[Task]:
 
 def run(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from .runner import StudyRunError, StudyStoreError, run_study, write_results
-    from .momentum import evaluate_momentum
-    from .seed import SeedError
+    from ..runner import StudyRunError, StudyStoreError, run_study, write_results
+    from ..momentum.angular import evaluate_momentum
+    from ..seed import SeedError
     try:
         tasks = _tasks(args)
         args.out.mkdir(parents=True, exist_ok=True)
