@@ -9,7 +9,7 @@ WALKER_VENV ?= $(CURDIR)/.venv
 export WALKER_VENV
 ENV_FILE := $(WALKER_VENV)/walker_env.sh
 
-.PHONY: help setup run test test-unit bench colcon clean distclean
+.PHONY: help setup run test test-unit bench results colcon clean distclean
 
 help:
 	@echo "make setup      create/update .venv, build walker_msgs, install walker_testbed (editable)"
@@ -19,6 +19,7 @@ help:
 	@echo "make test       setup, then the test suite (tools/run_tests.sh; WALKER_PYTEST_ARGS='-n auto')"
 	@echo "make test-unit  setup, then the fast unit layer only (pytest -m unit: no DDS, nothing slow; < 1 min)"
 	@echo "make bench      setup, then bench/summary.py: one table of every bench (BENCH_ARGS=--quick: minutes)"
+	@echo "make results    docs/results/*/RESULT.md from the stored runs (bench/results.py); RESULTS_RUN=<study> reruns one"
 	@echo "make colcon     build the repository as a colcon workspace into install/ (needs requirements-dev.txt)"
 	@echo "make clean      remove build/, install/, log/ and the set-up stamps; make distclean also removes .venv"
 	@echo "Use the nodes by hand: source $(ENV_FILE)"
@@ -38,6 +39,9 @@ test-unit: setup
 
 bench: setup
 	@set +u; . "$(ENV_FILE)"; set -u; python bench/summary.py $(BENCH_ARGS)
+
+results: setup
+	@set +u; . "$(ENV_FILE)"; set -u; python bench/results.py $(if $(RESULTS_RUN),--run $(RESULTS_RUN),)
 
 # Lab-style build: colcon workspace = this repository (walker_testbed) + msg_defs (walker_msgs),
 # with the venv as underlay. colcon does not look for packages below a package folder, hence
