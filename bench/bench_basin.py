@@ -92,6 +92,7 @@ def bench_thin_bands() -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poi", type=int, default=1)
+    ap.add_argument("--com", type=float, default=0.1422, help="CoM distance b [m] of (a) and (b) (default b/l 0.35)")
     ap.add_argument("--resolution", type=float, default=1e-4)
     ap.add_argument("--arm-radius", type=float, default=0.15)
     ap.add_argument("--grid", type=int, default=80)
@@ -107,13 +108,14 @@ def main() -> int:
     if args.curves_only:
         return 0
 
-    payload = basin_payload("table5_5", 0.1422, args.poi, resolution=args.resolution, arm_radius=args.arm_radius,
+    payload = basin_payload("table5_5", args.com, args.poi, resolution=args.resolution, arm_radius=args.arm_radius,
                             max_evaluations=30000)
     t0 = time.perf_counter()
     basin = evaluate_basin(payload)
     basin_wall = time.perf_counter() - t0
     n_eval = basin.get("evaluations", 0)
-    print(f"(a) edge algorithm POI {args.poi} b/l=0.35 res={args.resolution:g} arm={args.arm_radius:g}: "
+    print(f"(a) edge algorithm POI {args.poi} b/l={basin['com_fraction']:.2f} res={args.resolution:g} "
+          f"arm={args.arm_radius:g}: "
           f"{basin['outcome']} {n_eval} evaluations, {basin.get('edge_points')} edge points, {basin_wall:.1f} s "
           f"({1e3 * basin_wall / max(n_eval, 1):.1f} ms/evaluation), area {basin.get('area', float('nan')):.5g}, "
           f"area(|dtheta|<pi/2) {basin.get('area_half_pi', float('nan')):.5g} rad^2/s; reverse "

@@ -40,8 +40,7 @@ def part_of(module: str) -> str:
     parts = module.split(".")
     if parts[0] == "walker_sim" and (len(parts) == 1 or parts[1] not in ("nodes", "ros", "cli")):
         return "walker_sim"
-    if len(parts) >= 3 and parts[1] in ("stability", "postprocess") and (parts[2].endswith("cli")
-                                                                         or parts[2] == "cli_common"):
+    if len(parts) >= 3 and parts[1] in ("stability", "postprocess") and parts[2] == "cli":
         return f"{parts[0]}.{parts[1]} CLIs"
     if parts[0] == "walker_daq" and len(parts) >= 2 and parts[1].endswith("_cli"):
         return "walker_daq CLIs"

@@ -88,7 +88,7 @@ def save_figure(fig: Any, out: Path, stem: str, dpi: int = 150) -> list[Path]:
     return paths
 
 
-# continuation sweeps: written by `continuation` for both models (impact_cycle_cli for the impact model)
+# continuation sweeps: written by `continuation` for both models (cli/impact_cycle.py for the impact model)
 
 
 def point_printer(parameter: str) -> Any:
