@@ -1,4 +1,4 @@
-"""Benchmark: the period-2 saddle's early verdict (issue 14, sixth and seventh rounds).
+"""Benchmark: the period-2 saddle's early verdict.
 
 By default POI 2 at b = 0.065 m (b/l = 16 %, Table 5.5's walker otherwise), where the gait's slowest multiplier
 is a flip (-0.834) and the basin's edge is the stable manifold of a period-2 saddle; ``--poi 3 --com 0.2032``
@@ -32,7 +32,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from bench_evaluation import check_uniform, disagreement_cells, judge_tracer_sample, report, trace  # noqa: E402
 
-from walker_analysis.stability import poi as P  # noqa: E402
+from walker_analysis.stability.basin import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 from machine_info import describe  # noqa: E402
 

@@ -1,5 +1,4 @@
-"""Benchmark: sweep throughput on 1 and 2 workers, and a dask.distributed LocalCluster of 2 worker processes
-(issue 14, goals 1 and 6).
+"""Benchmark: sweep throughput on 1 and 2 workers, and a dask.distributed LocalCluster of 2 worker processes.
 
 A reduced sweep (default: the stance-leg POIs 5-8 at b/l = 0.35, Table 5.5, resolution 1e-2, arm 0.2) through
 the study runner, each run into a fresh store so every basin really runs:
@@ -25,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from walker_analysis.stability.basin_cli import STUDY, basin_payload, evaluate_basin  # noqa: E402
+from walker_analysis.stability.basin.study import STUDY, basin_payload, evaluate_basin  # noqa: E402
 from walker_analysis.stability.runner import Task, run_study, to_json  # noqa: E402
 from machine_info import describe  # noqa: E402
 

@@ -9,7 +9,7 @@ recording is made once, on one machine, and replays on any.
 
     python tools/record_basin_verdicts.py [--out test/data]
 
-writes basin_poi6_b0.1422_1e-4_verdicts.npz (the default settings) and ..._verdicts_loop.npz (follow_bands off,
+writes basin_poi6_b0.1422_1e-4_verdicts.npz (the default settings) and ..._verdicts_loop.npz (band following off,
 the trace that meets a step again after backtracking), each with the points, their verdicts and the centre,
 and prints what each trace did.
 """
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from walker_analysis.stability import basin as B  # noqa: E402
-from walker_analysis.stability import poi as P  # noqa: E402
+from walker_analysis.stability.basin import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 
 COM_DISTANCE = 0.1422        # b [m]: b/l = 35 %, Table 5.5's walker
@@ -57,7 +57,8 @@ def main() -> int:
     oracle = P.SectionOracle(P.cycle_at_poi(target, P.point_of_interest(POI), state, support))
     stem = f"basin_poi{POI}_b{COM_DISTANCE:.4f}_1e-4_verdicts"
     record(oracle, SETTINGS, args.out / f"{stem}.npz")
-    record(oracle, dataclasses.replace(SETTINGS, follow_bands=False), args.out / f"{stem}_loop.npz")
+    record(oracle, dataclasses.replace(SETTINGS, protocols=B.protocol_names(without=("band_following",))),
+           args.out / f"{stem}_loop.npz")
     return 0
 
 

@@ -4,7 +4,7 @@ The thesis gives an initial condition for one walker only, (5.1)/(5.2) of Table 
 walker -- the trials L#1-L#6 (whose parameter files carry (5.1) with ``initial_state_from: table5_1``), the
 Table 5.5 and 5.7 walkers and the measured HM2L -- starts from a heel strike on its own limit cycle, found
 the thesis's way (5.2): parameter continuation from the Table 5.1 gait
-(:func:`walker_analysis.stability.momentum.walk_onto_gait`, adaptive stages, the state rescaled to the leg
+(:func:`walker_analysis.stability.momentum.angular.walk_onto_gait`, adaptive stages, the state rescaled to the leg
 length, then 30 steps settled on the target). It takes well under a second; the result is kept per process.
 
 A parameter set whose own initial state is given (``initial_state_from`` empty) and that is not overridden
@@ -19,7 +19,7 @@ import numpy as np
 
 from walker_sim.params import ParameterError, WalkerParams, load_params
 
-from .momentum import GaitNotReached, walk_onto_gait
+from .momentum.angular import GaitNotReached, walk_onto_gait
 
 
 @dataclass(frozen=True)
