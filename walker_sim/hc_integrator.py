@@ -105,7 +105,7 @@ def advance_to_section(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax, sectio
     The crossing is looked for on every accepted step under that step's support (the event's leg is a role,
     swing or stance, so a support switch is never a crossing) and located on the dense output by bisection;
     ``row`` (SECTION_ROW_SIZE) gets [t, Q(10), stance, double] there. The loop stops at the end of the step
-    that holds it. This is the basin oracle's hot path (issue 14): no samples, no Python per crossing search.
+    that holds it. This is the basin oracle's hot path: no samples, no Python per crossing search.
     ``last_strike`` (1,): time of the last heel strike, updated (the caller's heel-strike timeout).
     Returns (status, found).
     """

@@ -1,4 +1,4 @@
-"""Long work on the command line (issue 13): progress on stderr, a clean Ctrl-C, bounded inputs. ROS-free.
+"""Long work on the command line: progress on stderr, a clean Ctrl-C, bounded inputs. ROS-free.
 
 One helper for every long CLI (``walker simulate``/``trials``, ``walker-postprocess``, ``walker-stability``,
 ``walker-bag``):

@@ -8,7 +8,7 @@ the thesis's way (5.2): parameter continuation from the Table 5.1 gait
 length, then 30 steps settled on the target). It takes well under a second; the result is kept per process.
 
 A parameter set whose own initial state is given (``initial_state_from`` empty) and that is not overridden
-starts from that state, as before. The impact model always starts from the parameter set's state (5.2).
+starts from that state. The impact model always starts from the parameter set's state (5.2).
 """
 
 from __future__ import annotations

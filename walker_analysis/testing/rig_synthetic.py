@@ -1,4 +1,4 @@
-"""A trial recorded through the emulated rig: simulator -> emulated Q8 -> DAQ engine -> bag (issue 7 test data).
+"""A trial recorded through the emulated rig: simulator -> emulated Q8 -> DAQ engine -> bag (test data).
 
 Unlike :mod:`.synthetic` (the sensor model sampled straight into a bag), this goes the real rig's path, all
 in-process, without DDS and on a virtual clock (deterministic, faster than real time):
