@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -22,6 +23,7 @@ from .grid import grid_agreement, grid_search
 from .protocols import PROTOCOLS
 from .result import EdgeResult
 from .settings import EdgeSettings
+from .journal import JournaledOracle
 from .tracer import find_edge
 
 STUDY = "basin"
@@ -61,11 +63,13 @@ def edge_settings(payload: Mapping[str, Any], wall_time_limit: float) -> EdgeSet
                         wall_time_limit=wall_time_limit, protocols=tuple(PROTOCOLS))
 
 
-def evaluate_basin(payload: dict) -> dict:
+def evaluate_basin(payload: dict, journal: Path | None = None) -> dict:
     """One basin: walk onto the gait at ``com_distance`` (continuation from the parameter set's own b), sample
     the cycle on the POI's section and trace the edge. A walker with no gait, a section the gait does not
     cross, or an edge that is lost or runs out of evaluations/time is a typed outcome ("no_gait",
-    "no_section", "edge_open" with the points found), never an exception.
+    "no_section", "edge_open" with the points found), never an exception. ``journal``: a file the verdicts are
+    written to as they come and replayed from when it exists (:mod:`.journal`: an interrupted basin resumes
+    where it stopped).
     """
     wall0 = time.perf_counter()
     base = params_of(payload)
@@ -87,7 +91,14 @@ def evaluate_basin(payload: dict) -> dict:
         return {**head, "outcome": "no_section", "error": str(exc), "wall_s": time.perf_counter() - wall0}
     oracle = P.SectionOracle(cycle, limits)
     time_left = float(payload["wall_time_limit"]) - (time.perf_counter() - wall0)
-    edge = find_edge(oracle, oracle.centre, edge_settings(payload, max(1.0, time_left)))
+    stable: Callable[[np.ndarray], bool] = oracle
+    if journal is not None:
+        stable = JournaledOracle(oracle, journal, payload)
+    try:
+        edge = find_edge(stable, oracle.centre, edge_settings(payload, max(1.0, time_left)))
+    finally:
+        if isinstance(stable, JournaledOracle):
+            stable.close()
     return {**head, "outcome": "ok" if edge.closed else "edge_open", **edge.to_dict(),
             "edge_points": len(edge.edge), "area": edge.area() if edge.closed else math.nan,
             "area_half_pi": edge.area(0.5 * math.pi) if edge.closed else math.nan,

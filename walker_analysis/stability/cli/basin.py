@@ -20,7 +20,9 @@ if TYPE_CHECKING:
 # numpy, walker_sim.params, the basin study (matplotlib; the physics core: numba) and the runner are imported
 # where they are used: building the walker-stability parser must stay cheap
 
-from .common import pyplot, save_figure
+from walker_sim.longrun import INTERRUPTED
+
+from .common import pyplot, resume_command, save_figure
 
 # ---------------------------------------------------------------------------------------------------------
 # command line
@@ -53,6 +55,8 @@ def register(subparsers: Any) -> None:
     b.add_argument("--poi", type=int, default=1, help="point of interest 1..8 (Table 4.1; default 1)")
     b.add_argument("--com", type=float, help="CoM distance b [m] (default: the parameter set's)")
     b.add_argument("--grid", type=int, metavar="N", help="also an N x N grid search over the edge's bounding box")
+    b.add_argument("--resume", action="store_true",
+                   help="continue an interrupted trace from --out/basin_journal.jsonl (its verdicts replayed)")
     b.set_defaults(func=run_basin)
     s = subparsers.add_parser("sweep", help="basins at the 8 POIs x CoM positions of Table 5.6 (5.5.2)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -110,7 +114,20 @@ def run_basin(args: argparse.Namespace) -> int:
         print(f"walker-stability basin: {exc}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    result = evaluate_basin(payload)
+    journal = args.out / "basin_journal.jsonl"
+    if not args.resume and journal.exists():
+        journal.unlink()
+    print(f"tracing the basin of POI {args.poi} at b = {com:.4f} m; Ctrl-C keeps the verdicts in {journal}",
+          file=sys.stderr, flush=True)
+    try:
+        result = evaluate_basin(payload, journal)
+    except KeyboardInterrupt:
+        kept = (f"the verdicts so far are in {journal}" if journal.is_file() else
+                "before the first evaluation (nothing to keep)")
+        print(f"walker-stability basin: interrupted; {kept}; continue with:\n  {resume_command('basin')}",
+              file=sys.stderr)
+        return INTERRUPTED
+    journal.unlink(missing_ok=True)
     print(_summary(f"poi{args.poi}/b{com:.4f}", result))
     grid = None
     if args.grid and result.get("outcome") == "ok":

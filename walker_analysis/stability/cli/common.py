@@ -138,3 +138,14 @@ def plot_continuation(results: list[Any], out: Any, parameter: str) -> None:
                  fontsize=8)
     fig.tight_layout()
     save_figure(fig, out, "continuation")
+
+
+def resume_command(study: str, argv: list[str] | None = None) -> str:
+    """The command line that continues an interrupted study: this one with ``--resume``."""
+    import shlex
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == study:
+        args = args[1:]
+    if "--resume" not in args:
+        args.append("--resume")
+    return shlex.join(["walker-stability", study, *args])

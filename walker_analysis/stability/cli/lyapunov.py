@@ -20,7 +20,9 @@ if TYPE_CHECKING:
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from .common import add_seed_arguments, pyplot, save_figure, seed_from_args, write_json
+from walker_sim.longrun import INTERRUPTED, Interrupt
+
+from .common import add_seed_arguments, pyplot, resume_command, save_figure, seed_from_args, write_json
 
 
 def register(subparsers: Any) -> None:
@@ -104,12 +106,19 @@ def run(args: argparse.Namespace) -> int:
         if time.perf_counter() - last[0] > 10.0:
             last[0] = time.perf_counter()
             print(f"  t = {t:.0f} s: " + ", ".join(f"{v:.4g}" for v in lam), file=sys.stderr)
+    print(f"integrating {args.duration:g} s from t = 0{' (or the checkpoint)' if args.resume else ''}; Ctrl-C "
+          f"writes {checkpoint} and stops", file=sys.stderr, flush=True)
     try:
-        res = lyapunov_spectrum(seed.params, start, args.duration, (0, True), settings, checkpoint=checkpoint,
-                                resume=args.resume, progress=progress)
+        with Interrupt() as interrupt:
+            res = lyapunov_spectrum(seed.params, start, args.duration, (0, True), settings, checkpoint=checkpoint,
+                                    resume=args.resume, progress=progress, stop=interrupt)
     except ValueError as exc:
         print(f"walker-stability lyapunov: {exc}", file=sys.stderr)
         return 2
+    if res.status == "interrupted":
+        print(f"walker-stability lyapunov: {res.message}; checkpoint {checkpoint}; continue with:\n  "
+              f"{resume_command('lyapunov')}", file=sys.stderr)
+        return INTERRUPTED
     data: dict[str, Any] = {"format": "walker_lyapunov_result/1", "seed": seed.describe(), **res.to_dict(),
                             "thesis_table_5_4": THESIS_TABLE_5_4.tolist()}
     reference = res.exponents

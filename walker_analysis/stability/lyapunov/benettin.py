@@ -139,8 +139,12 @@ def load_checkpoint(path: Path, params: WalkerParams, settings: LyapunovSettings
 def lyapunov_spectrum(params: WalkerParams, state: np.ndarray, duration: float,
                       support: tuple[int, bool] | None = None, settings: LyapunovSettings = LyapunovSettings(), *,
                       checkpoint: str | Path | None = None, resume: bool = False,
-                      progress: Callable[[float, np.ndarray], None] | None = None) -> LyapunovRun:
-    """Benettin's Lyapunov spectrum from ``state`` (best on the gait) over ``duration`` simulated s."""
+                      progress: Callable[[float, np.ndarray], None] | None = None,
+                      stop: Callable[[], bool] | None = None) -> LyapunovRun:
+    """Benettin's Lyapunov spectrum from ``state`` (best on the gait) over ``duration`` simulated s.
+
+    ``stop()`` true after a record interval (Ctrl-C): the checkpoint is written and the run returns with status
+    ``interrupted``; resuming from the checkpoint gives the same numbers as a run that was never stopped."""
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration must be a positive number of seconds, got {duration}")
     path = Path(checkpoint) if checkpoint else None
@@ -174,6 +178,9 @@ def lyapunov_spectrum(params: WalkerParams, state: np.ndarray, duration: float,
             last_save = now
         if now - start > settings.wall_time_limit:
             status, message = "wall_time", f"wall-time limit {settings.wall_time_limit:g} s reached at t = {t:.1f} s"
+            break
+        if stop is not None and stop():
+            status, message = "interrupted", f"interrupted at t = {t:.1f} s of {duration:g} s"
             break
     wall = time.perf_counter() - start
     if path is not None:
