@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from walker_sim.longrun import run_cli
+from walker_sim.longrun import run_cli, warn_renamed
 
 # the bag readers (numpy, mcap, sqlite back-ends) are imported where they are used: --help stays cheap
 
@@ -201,13 +201,13 @@ def cmd_record(args: argparse.Namespace, ros_args: list[str]) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="walker-bag", description="Inspect, convert, repair, record and play trial bags.")
-    ap.add_argument("-q", "--quiet", action="store_true", help="no warnings on stderr")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress and no warnings on stderr")
     sub = ap.add_subparsers(dest="command", required=True)
 
     def progress_opts(p: argparse.ArgumentParser) -> None:
         g = p.add_mutually_exclusive_group()
         g.add_argument("--progress", action="store_true", default=None, help="show progress even when not on a terminal")
-        g.add_argument("--no-progress", dest="progress", action="store_false", help="never show progress")
+        g.add_argument("--no-progress", dest="progress", action="store_false", help=argparse.SUPPRESS)  # -q
 
     p = sub.add_parser("info", help="topics, counts, rates, duration, trial metadata")
     p.add_argument("bag")
@@ -218,13 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
     progress_opts(p)
     p = sub.add_parser("export", help="topics to CSV, .npz or MATLAB .mat")
     p.add_argument("bag")
-    p.add_argument("-o", "--output", required=True, help="CSV: a directory; npz/mat: a file")
+    p.add_argument("-o", "--out", dest="output", help="CSV: a directory; npz/mat: a file (required)")
+    p.add_argument("--output", dest="output", help=argparse.SUPPRESS)
     p.add_argument("-f", "--format", choices=["csv", "npz", "mat"], default="csv")
     p.add_argument("-t", "--topics", nargs="+", help="topics to export (default: all)")
     progress_opts(p)
     p = sub.add_parser("import", help="a legacy trial log (CSV or .mat with named columns) to a bag")
     p.add_argument("log")
-    p.add_argument("-o", "--output", required=True, help="bag directory to create")
+    p.add_argument("-o", "--out", dest="output", help="bag directory to create (required)")
+    p.add_argument("--output", dest="output", help=argparse.SUPPRESS)
     p.add_argument("--map", action="append", metavar="COLUMN=TARGET[:UNIT]",
                    help="map a column (targets: time, encoder1, encoder2, accel_x/y/z, inclination; "
                         "units: deg, rad, g, s, ms, us, ns)")
@@ -237,8 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("repair", help="rebuild the index and metadata.yaml of a bag that was not closed")
     p.add_argument("bag")
     p.add_argument("--dry-run", action="store_true", help="only say what would be done")
-    p.add_argument("-o", "--output", default=None, help="repair a copy at this new path (BAG is left as it is; "
-                                                        "else a rewritten file is kept as FILE.damaged)")
+    p.add_argument("-o", "--out", dest="output", default=None,
+                   help="repair a copy at this new path (BAG is left as it is; else a rewritten file is kept as "
+                        "FILE.damaged)")
+    p.add_argument("--output", dest="output", help=argparse.SUPPRESS)
     progress_opts(p)
     p = sub.add_parser("play", help="replay a bag (walker-replay)")
     p.add_argument("bag")
@@ -251,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                          "/walker_replay/resume std_srvs/srv/Trigger)")
     p.add_argument("--no-clock", action="store_true", help="do not publish /clock")
     p = sub.add_parser("record", help="record a trial (walker-record)")
-    p.add_argument("-o", "--output", default="")
+    p.add_argument("-o", "--out", dest="output", default="", help="bag directory (default walker_trial_<time>)")
+    p.add_argument("--output", dest="output", help=argparse.SUPPRESS)
     p.add_argument("-s", "--storage", choices=["mcap", "sqlite3"], default="mcap")
     p.add_argument("-t", "--topics", nargs="+")
     p.add_argument("--label", default="")
@@ -267,7 +272,13 @@ def main(argv: list[str] | None = None) -> int:
     if "--ros-args" in argv:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i + 1:]
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    warn_renamed("walker-bag", argv, {"--output": "-o/--out", "--no-progress": "-q/--quiet"})
+    if args.command in ("export", "import") and not args.output:
+        parser.error(f"{args.command}: the following arguments are required: -o/--out")
+    if args.quiet and getattr(args, "progress", None) is None:
+        args.progress = False
     logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING,
                         format="walker-bag: warning: %(message)s")
     # Ctrl-C: one line and exit 130, no traceback (walker_sim.longrun, as every long command)

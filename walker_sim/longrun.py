@@ -22,7 +22,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, TextIO
+from typing import Callable, Mapping, Sequence, TextIO
 
 INTERRUPTED = 130          # exit status after Ctrl-C (128 + SIGINT)
 
@@ -151,3 +151,12 @@ def bounded_float(low: float, high: float, unit: str = "", *, low_open: bool = T
                                              f"got {text}")
         return value
     return parse
+
+
+def warn_renamed(prog: str, argv: Sequence[str], renamed: Mapping[str, str]) -> None:
+    """One warning line for each old option name in ``argv`` (the old names are still accepted, for one
+    release; the vocabulary is in docs/architecture.md, "Names")."""
+    for arg in argv:
+        name = arg.split("=", 1)[0]
+        if name in renamed:
+            print(f"{prog}: warning: {name} is deprecated, use {renamed[name]}", file=sys.stderr)

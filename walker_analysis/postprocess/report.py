@@ -127,7 +127,7 @@ def trial_stability(bag: Path, out: Path) -> dict[str, Any]:
     data-driven measures of the recorded trial. Run as processes: the stability package reads trials through
     this package, so importing it here would make the two depend on each other."""
     result: dict[str, Any] = {}
-    for study, extra in (("cycle", []), ("measured", ["--workers", "1", "--no-progress"])):
+    for study, extra in (("cycle", []), ("measured", ["--workers", "1", "--quiet"])):
         run = subprocess.run([sys.executable, "-m", "walker_analysis.stability.cli", study, "--bag", str(bag),
                               "--out", str(out / study), *extra], capture_output=True, text=True)
         data_file = out / study / f"{study}.json"

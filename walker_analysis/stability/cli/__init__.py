@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from walker_sim.longrun import run_cli
+from walker_sim.longrun import run_cli, warn_renamed
 
 from ..errors import WalkerStabilityError
 
@@ -32,6 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     prog = f"walker-stability {args.study}"
+    warn_renamed(prog, sys.argv[1:] if argv is None else argv, {"--state": "--initial-state",
+                                                                "--no-progress": "-q/--quiet"})
 
     def run(interrupt: object) -> int:
         # a study that cannot run on its input: one line and exit 2 (the studies' own errors share one base)

@@ -45,7 +45,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-sim-time", type=float, default=200.0,
                    help="simulated-time limit of one evaluation [s] (default 200)")
     p.add_argument("--wall-time-limit", type=float, default=1800.0, help="per basin [s]")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("-o", "--out", required=True, type=Path, help="output directory")
 
 
 def register(subparsers: Any) -> None:
@@ -65,7 +65,8 @@ def register(subparsers: Any) -> None:
     s.add_argument("--com", type=float, nargs="*", metavar="B_M", help="CoM distances b [m] (default Table 5.6)")
     s.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default a local process pool")
     s.add_argument("--workers", type=int, help="local pool size (default all cores; 1 = in-process)")
-    s.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    s.add_argument("-q", "--quiet", dest="no_progress", action="store_true", help="no progress lines on stderr")
+    s.add_argument("--no-progress", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
     s.set_defaults(func=run_sweep)
 
 

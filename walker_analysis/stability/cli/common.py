@@ -18,13 +18,15 @@ if TYPE_CHECKING:
 
 
 def add_seed_arguments(p: argparse.ArgumentParser) -> None:
-    """``--bag`` or ``--params`` (one of them), ``--state``, ``--out``."""
+    """``--bag`` or ``--params`` (one of them), ``--initial-state``, ``-o/--out``."""
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--bag", help="a trial bag: its trial metadata seeds the study")
     src.add_argument("--params", help="parameter set: bundled name (e.g. table5_1) or a YAML file")
-    p.add_argument("--state", help="initial state, 10 comma-separated SI values (x,y,th1,th2,xd,yd,w1,w2,z1,z2); "
-                                   "default: the trial's or parameter set's initial condition")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--initial-state", dest="state",
+                   help="initial state, 10 comma-separated SI values (x,y,th1,th2,xd,yd,w1,w2,z1,z2); "
+                        "default: the trial's or parameter set's initial condition")
+    p.add_argument("--state", dest="state", help=argparse.SUPPRESS)            # renamed: --initial-state
+    p.add_argument("-o", "--out", required=True, type=Path, help="output directory")
 
 
 def seed_from_args(args: argparse.Namespace) -> StudySeed:
@@ -32,7 +34,7 @@ def seed_from_args(args: argparse.Namespace) -> StudySeed:
     from ..seed import SeedError, seed_from_bag, seed_from_params
     if args.bag:
         if args.state:
-            raise SeedError("--state goes with --params (a bag brings its own state)")
+            raise SeedError("--initial-state goes with --params (a bag brings its own state)")
         return seed_from_bag(args.bag, model="hunt_crossley")
     state = None
     if args.state:

@@ -68,7 +68,7 @@ def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarra
             seed = seed_from_params(args.params, "impact", None)
             return seed, np.array(values)
         seed = seed_from_params(args.params, "impact", values)
-        field = "--state" if values is not None else f"{args.params}: initial_state_impact"
+        field = "--initial-state" if values is not None else f"{args.params}: initial_state_impact"
     try:
         z = to_section(seed.params, seed.state, settings, max(1, args.settle_steps))
     except im.NoHeelStrike as exc:

@@ -40,10 +40,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--sample-rate", type=float, default=1000.0, help="--params: sensor sample rate (Hz)")
     p.add_argument("--model-reference", action="store_true",
                    help="--bag: also compute the model's Floquet multipliers from the bag's walker")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("-o", "--out", required=True, type=Path, help="output directory")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default a local process pool")
     p.add_argument("--workers", type=int, help="local pool size (default all cores; 1 = in-process)")
-    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("-q", "--quiet", dest="no_progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 

@@ -39,10 +39,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--sample-rate", type=float, default=20000.0, help="samples per second over the step (Hz)")
     p.add_argument("--settle-steps", type=int, default=30, help="steps walked on the gait before sampling")
     p.add_argument("--wall-time-limit", type=float, default=120.0, help="per evaluation [s]")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("-o", "--out", required=True, type=Path, help="output directory")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default a local process pool")
     p.add_argument("--workers", type=int, help="local pool size (default all cores; 1 = in-process)")
-    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("-q", "--quiet", dest="no_progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
