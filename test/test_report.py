@@ -42,6 +42,13 @@ def test_pages_are_self_contained(report):
         assert heading in text
     index = (out / "index.html").read_text(encoding="utf-8")
     assert 'href="trial_L4.html"' in index and "broken" in index
+    # a lab member reads the stability section without the source: one verdict per study, units, no raw keys
+    stability = text.split("<h2>Stability</h2>", 1)[1]
+    assert stability.count("<p class=verdict>") == 2 and "margin" in stability
+    assert "return_map" not in stability and "parities" not in stability and "residual_std" not in stability
+    assert "Steps Stdv: the sample standard deviation over those used steps" in text
+    assert "A thesis case (trial L#4" in text
+    assert "uncalibrated" not in text                                 # a simulated trial: no calibration warning
 
 
 def test_report_in_a_browser(report, tmp_path):

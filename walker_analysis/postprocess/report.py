@@ -39,6 +39,10 @@ from .tables import MEASURES, UNITS, step_rows, trial_summary
 from .validation import MODELS, experiment_kinematics, model_kinematics, run_validation
 
 LABELS = {"step_period": "step period", "step_length": "step length", "hip_velocity": "hip velocity"}
+#: parameter sets that are cases of the thesis: what the thesis shows of them
+THESIS_CASES = {"table5_1": "Table 5.1, the walker of figures 5.1-5.3 and 5.6-5.8",
+                **{f"trial_L{i}": f"trial L#{i} of Tables 5.2/5.3, figure 5.4" + (" and 5.5" if i == 4 else "")
+                   for i in range(1, 7)}}
 
 CSS = """
 body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:1.5em auto;max-width:1100px;color:#222}
@@ -46,6 +50,7 @@ h1{font-size:1.5em}h2{font-size:1.15em;border-bottom:1px solid #ccc;padding-bott
 table{border-collapse:collapse;font-size:.85em;margin:.5em 0}th,td{border:1px solid #ccc;padding:.2em .5em;text-align:right}
 th{background:#f3f3f3}td.l,th.l{text-align:left}tr.dropped td{color:#999}
 img{max-width:100%;height:auto;border:1px solid #eee}.note{color:#666;font-size:.85em}.bad{color:#b00}
+details pre{white-space:pre-wrap;font-size:.85em;margin:.3em 0}h3{font-size:1em;margin-top:1.2em}
 """
 
 
@@ -150,9 +155,20 @@ def _metadata_rows(result: Any) -> list[tuple[str, str]]:
                                     f"{math.degrees(p.ramp_angle):.3f} deg"),
             ("operator notes", meta.operator_notes or "–")]
     if meta.simulation:
-        rows.append(("simulation", json.dumps(meta.simulation, default=str)[:300]))
-    rows += [("note", n) for n in result.notes] + [("warning", w) for w in result.trial.warnings]
+        rows.append(("simulation", json.dumps(meta.simulation, default=str, indent=1)))
+    simulated = (meta.source or "") == "simulation"
+    rows += [("note", n) for n in result.notes]
+    # a simulated trial's inclinometer is the model's, zeroed by construction: no calibration to warn about
+    rows += [("warning", w) for w in result.trial.warnings if not (simulated and "calibrat" in w)]
     return rows
+
+
+def _metadata_cell(value: str) -> str:
+    """A metadata value, whole; a long one folded in a <details> element."""
+    if len(value) <= 160 and "\n" not in value:
+        return html.escape(value)
+    first = value.splitlines()[0][:120]
+    return f"<details><summary>{html.escape(first)} …</summary><pre>{html.escape(value)}</pre></details>"
 
 
 def _summary_table(summary: Mapping[str, Any], gaits: Mapping[str, Mapping[str, Any]]) -> str:
@@ -171,44 +187,66 @@ def _summary_table(summary: Mapping[str, Any], gaits: Mapping[str, Mapping[str, 
     return _table(head, rows, table_id="summary")
 
 
-def _scalars(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
-    rows: list[tuple[str, Any]] = []
-    for k, v in data.items():
-        if isinstance(v, Mapping):
-            rows += _scalars(v, f"{prefix}{k}: ")
-        elif isinstance(v, (int, float, str, bool)):
-            rows.append((f"{prefix}{k}", v))
-    return rows
+def _verdict(stable: bool | None, text: str) -> str:
+    word = "stable" if stable else "unstable" if stable is not None else "no verdict"
+    return f"<p class=verdict><b{'' if stable else ' class=bad'}>{word}</b>: {text}</p>"
 
 
 def _stability_html(st: Mapping[str, Any]) -> str:
+    """The stability section: one verdict line per study, then its numbers with units (no raw keys)."""
     parts = ["<h2>Stability</h2>"]
     cycle = st["cycle"]
     c = cycle["data"]
     if c.get("poincare_multipliers_re_im"):
         mu = [complex(re, im) for re, im in c["poincare_multipliers_re_im"]]
+        largest = c.get("max_nontrivial_multiplier_abs")
+        margin = f"; margin {1.0 - largest:.3f} to the unit circle" if largest is not None else ""
+        parts.append("<h3>Limit cycle of the proposed model (<code>walker-stability cycle</code>)</h3>")
+        parts.append(_verdict(bool(c.get("stable")),
+                              f"largest non-trivial Floquet multiplier |μ| = {_num(largest, 4)}{margin} (the walker "
+                              f"returns to its gait after a small disturbance when every |μ| < 1)"))
+        parts.append(f"<p>Newton shooting from the trial metadata: step period {c['step_period_s']:.5f} s, step "
+                     f"length {c.get('step_length_m', math.nan):.4f} m, hip velocity "
+                     f"{c.get('hip_velocity_m_s', math.nan):.4f} m/s. Multipliers of the heel-strike map (one is "
+                     f"the trivial 1 of the translation along the ramp, one the 0 of the flow).</p>")
         rows = [[str(k + 1), _num(m.real, 5), _num(m.imag, 5), _num(abs(m), 5)] for k, m in enumerate(mu)]
-        verdict = "stable" if c.get("stable") else "<span class=bad>unstable</span>"
-        parts.append(f"<p>Limit cycle of the proposed model at the trial's parameters (<code>walker-stability "
-                     f"cycle</code>, Newton shooting from the trial metadata): period {c['step_period_s']:.5f} s, "
-                     f"{verdict}. {html.escape(str(c.get('message', '')))}. Multipliers of the heel-strike map "
-                     f"(one is the trivial 1 of the translation along the ramp, one the 0 of the flow).</p>")
         parts.append(_table(["multiplier", "Re μ", "Im μ", "|μ|"], rows, table_id="multipliers"))
         if cycle["figure"] is not None and Path(cycle["figure"]).is_file():
             parts.append(_figure(cycle["figure"], "cycle multipliers", "multipliers against the unit circle; "
                                                                       "Floquet exponents"))
     else:
-        parts.append(f"<p class=bad>No limit cycle: {html.escape(str(c.get('message') or cycle['message']))}</p>")
+        parts.append(_verdict(None, f"no limit cycle found: {html.escape(str(c.get('message') or cycle['message']))}"))
     results = list((st["measured"]["data"].get("results") or {}).values())
-    parts.append("<p>Data-driven stability of the recorded trial (<code>walker-stability measured</code>, no "
-                 "model): step variability, the return map of the mid-swing states, the Rosenstein exponent "
-                 "of α.</p>")
-    if results:
-        rows = [(html.escape(k), _num(v, 5) if isinstance(v, float) else html.escape(str(v)))
-                for k, v in _scalars(results[0])]
-        parts.append(_table(["measure", "value"], rows, table_id="measured"))
+    parts.append("<h3>Data-driven stability of the recording (<code>walker-stability measured</code>, no model)"
+                 "</h3>")
+    r = results[0] if results else {}
+    if r.get("outcome", "ok") == "ok" and r.get("variability"):
+        v, rm, ros = r["variability"], r.get("return_map") or {}, r.get("rosenstein") or {}
+        m = rm.get("max_multiplier")
+        if isinstance(m, (int, float)) and math.isfinite(m):
+            parts.append(_verdict(abs(m) < 1.0, f"largest multiplier of the mid-swing return map |μ| = {abs(m):.3f}"
+                                                f" (margin {1.0 - abs(m):.3f}), estimated from {r.get('sections', 0)} "
+                                                "mid-swing states"))
+        n = v.get("n_steps", 0)
+        rows = []
+        for key, label, unit in (("step_period", "step period", "s"), ("step_length", "step length", "m"),
+                                 ("hip_velocity", "hip velocity", "m/s")):
+            suffix = "m_s" if key == "hip_velocity" else unit
+            rows.append([label, unit, _num(v.get(f"{key}_mean_{suffix}", math.nan), 5),
+                         _num(v.get(f"{key}_std_{suffix}", math.nan), 5),
+                         _num(100 * v.get(f"{key}_cv", math.nan), 3)])
+        parts.append(f"<p>Step variability over all {n} steps of the recording (no run selection: the start "
+                     "transient included, so its std is larger than the Steps Stdv above, which is over the "
+                     "settled steps only).</p>")
+        parts.append(_table(["measure", "unit", "mean", "std over all steps", "CV %"], rows, table_id="measured"))
+        if isinstance(ros.get("lyapunov_per_step"), (int, float)):
+            parts.append(f"<p>Rosenstein's largest finite-time Lyapunov exponent of α: "
+                         f"{ros['lyapunov_per_step']:.4f} per step ({ros.get('lyapunov_per_s', math.nan):.4f} 1/s); "
+                         "positive means nearby states spread within a step, which a stable gait can show "
+                         "(local divergence), not a verdict on its own.</p>")
     else:
-        parts.append(f"<p class=bad>{html.escape(st['measured']['message'])}</p>")
+        reason = r.get("error") or st["measured"]["message"] or "no result"
+        parts.append(_verdict(None, html.escape(str(reason))))
     return "".join(parts)
 
 
@@ -222,11 +260,12 @@ def trial_page(result: Any, data_dir: Path, fig55: Path, gaits: Mapping[str, Map
     summary = trial_summary(result)
     steps = step_rows(result)
     body = [f"<h1>Trial {html.escape(result.name)}</h1><p class=note><a href=index.html>all trials</a></p>",
-            "<h2>Metadata</h2>", _table(["field", "value"], [(html.escape(k), html.escape(v)) for k, v in
+            "<h2>Metadata</h2>", _table(["field", "value"], [(html.escape(k), _metadata_cell(v)) for k, v in
                                                               _metadata_rows(result)], left=2, table_id="metadata"),
             "<h2>Steps: mean ± Steps Stdv, Trial Stdv (5.4), and the models</h2>",
-            f"<p>{summary['runs']} run(s), {summary['steps']} used step(s); Steps Stdv over every used step, "
-            f"Trial Stdv over the runs' averages (sample standard deviations).</p>",
+            f"<p>{summary['runs']} run(s), {summary['steps']} used step(s) (the settled steps of the selected runs). "
+            f"Steps Stdv: the sample standard deviation over those used steps; Trial Stdv: over the runs' "
+            f"averages. The models' ± is the standard deviation over their last 10 simulated steps.</p>",
             _summary_table(summary, gaits),
             "<h2>Figure 3.5: α and |a| with the heel strikes</h2>",
             _figure(data_dir / "fig3_5.png", "figure 3.5", "raw α and |a| over 3 s of the longest run; squares: "
@@ -239,6 +278,12 @@ def trial_page(result: Any, data_dir: Path, fig55: Path, gaits: Mapping[str, Map
                                          "from a heel strike of leg 1"),
             ]
     body += [f"<p class=note>{html.escape(n)}</p>" for n in notes]
+    case = THESIS_CASES.get(result.trial.metadata.params_name or "")
+    if case:
+        body.append(f"<p class=note>A thesis case ({html.escape(case)}). The thesis publishes its measured and "
+                    "simulated gaits of these trials only as the plots of figure 5.4, with no numbers to put in a "
+                    "column: the proposed-model column above is the thesis's model at this trial's parameters, "
+                    "as reproduced here (docs/physics.md).</p>")
     body.append(f"<h2>Step table ({len(steps)} steps)</h2>")
     body.append(_table(["run", "step", "used", "heel strike [s]", "stance leg", "period [s]", "length [m]",
                         "hip velocity [m/s]", "lead angle [rad]", "trail angle [rad]"],

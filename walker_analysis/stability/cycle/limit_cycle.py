@@ -251,6 +251,7 @@ class LimitCycle:
             "step_period_s": self.period, "step_length_m": self.step_length, "hip_velocity_m_s": self.hip_velocity,
             "lead_angle_rad": self.lead_angle, "trail_angle_rad": self.trail_angle,
             "stable": self.stable,
+            "max_nontrivial_multiplier_abs": float(np.max(np.abs(nontrivial_multipliers(self.poincare_multipliers)))),
             "poincare_multipliers_re_im": cplx(self.poincare_multipliers),
             "floquet_multipliers_re_im": cplx(self.floquet_multipliers),
             "floquet_exponents_per_s": self.floquet_exponents.tolist(),
