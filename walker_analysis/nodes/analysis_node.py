@@ -30,15 +30,16 @@ from walker_sim.ros.stamps import to_seconds, to_stamp
 from ..gait.gait_estimation import WalkerGeometry
 from ..gait.heel_strike import DetectorConfig, warm_up
 from ..gait.pipeline import BREAKS, GAP, GaitPipeline, GaitStats, PipelineConfig
+from .analysis_params import SPEC
 
 try:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+    from rcl_interfaces.msg import SetParametersResult
     from rclpy.exceptions import InvalidParameterValueException
     from rclpy.node import Node
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
-    from walker_msgs.msg import GaitStep, GaitSummary
+    from walker_msgs.msg import GaitStep, GaitSummary, TrialEvent
 except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker_analysis.nodes.analysis_node needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` "
                      "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
@@ -46,6 +47,20 @@ except ImportError as exc:  # pragma: no cover
 # 10 s of samples queue on the reader side, so a node starved of CPU for a while catches up instead of losing data
 SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.ANALYSIS_QUEUE_DEPTH)
 REJECT_HOLD = 10.0    # s (node clock): diagnostics stay WARN this long after the last rejected sample or step
+
+
+WAITING, LIVE, STALE, FINISHED = "waiting for data", "live", "stale", "finished"
+
+
+def stream_state(ages: dict[str, float | None], stale_timeout: float, trial_ended: str) -> str:
+    """The analysis' input state from the age of each sensor stream (s since its last message, None: never):
+    waiting for data (nothing yet), live (some stream fresher than ``stale_timeout``), finished (the streams
+    stopped after the trial's finished/fell event, ``trial_ended``), stale (they stopped without one)."""
+    if all(age is None for age in ages.values()):
+        return WAITING
+    if any(age is not None and age <= stale_timeout for age in ages.values()):
+        return LIVE
+    return FINISHED if trial_ended else STALE
 
 
 def _finite(*values: float) -> bool:
@@ -66,40 +81,10 @@ class _RecentGrowth:
         return self.grew_at is not None and now - self.grew_at <= self.hold
 
 
-def _positive(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
 class GaitAnalysisNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("walker_analysis", **node_kwargs)     # node_kwargs: e.g. context, parameter_overrides
-        d = self.declare_parameter
-        d("params", "", ParameterDescriptor(description="walker parameter set for the geometry (e.g. table5_1); "
-                                                         "empty = use leg_length/foot_radius/foot_offset"))
-        d("leg_length", 0.4143, ParameterDescriptor(description="l, m", floating_point_range=_positive(0.01, 5.0)))
-        d("foot_radius", 0.086, ParameterDescriptor(description="rho, m", floating_point_range=_positive(0.001, 5.0)))
-        d("foot_offset", 0.0, ParameterDescriptor(description="delta, rad", floating_point_range=_positive(-1.5, 1.5)))
-        defaults = DetectorConfig()
-        d("threshold_ratio", defaults.threshold_ratio, ParameterDescriptor(
-            description="heel-strike candidate when |a| > ratio x running level", floating_point_range=_positive(1.05, 100.0)))
-        d("level_time_constant", defaults.level_time_constant, ParameterDescriptor(
-            description="running level time constant, s", floating_point_range=_positive(0.01, 100.0)))
-        d("refractory_fraction", defaults.refractory_fraction, ParameterDescriptor(
-            description="refractory period as a fraction of the expected step period", floating_point_range=_positive(0.01, 0.99)))
-        d("expected_step_period", defaults.expected_step_period, ParameterDescriptor(
-            description="step period assumed before one is measured, s", floating_point_range=_positive(0.05, 5.0)))
-        d("confirm_window", defaults.confirm_window, ParameterDescriptor(
-            description="peak confirmation window, s", floating_point_range=_positive(0.001, 0.2)))
-        d("max_gap", defaults.max_gap, ParameterDescriptor(
-            description="a longer pause in the accelerometer data breaks the step chain, s", floating_point_range=_positive(0.002, 10.0)))
-        d("max_step_period", 1.5, ParameterDescriptor(
-            description="a longer interval between strikes is no step, s", floating_point_range=_positive(0.1, 10.0)))
-        d("fall_timeout", 2.0, ParameterDescriptor(
-            description="no heel strike for this long while data arrives = walker stopped or fell, s",
-            floating_point_range=_positive(0.1, 100.0)))
-        d("stale_timeout", 0.5, ParameterDescriptor(
-            description="no sensor message for this long (node clock) = signal missing, s", floating_point_range=_positive(0.01, 100.0)))
-        d("summary_window", 10, ParameterDescriptor(description="steps in the running summary"))
+        SPEC.declare(self)          # the table: types, ranges, unknown names refused
         self.geometry = self._geometry()
         self.pipeline = GaitPipeline(self.geometry, self._pipeline_config(), log=self._log)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -112,11 +97,15 @@ class GaitAnalysisNode(Node):
         self.create_subscription(Imu, contract.ACCELEROMETER.name, self._on_accel, SENSOR_QOS)
         self.create_subscription(String, contract.TRIAL_METADATA.name, self._on_metadata,
                                  to_profile(contract.TRIAL_METADATA))
+        self.create_subscription(TrialEvent, contract.EVENTS.name, self._on_event, to_profile(contract.EVENTS))
+        self.trial_ended = ""            # the last finished/fell event's name, "" while a trial runs
         self.last_msg_wall = {"encoders": None, "accelerometer": None}
         self.latencies: deque[float] = deque(maxlen=10000)   # s, confirming sample received -> step published
         self._rejections = _RecentGrowth(REJECT_HOLD)    # rejected samples and steps
         self._gaps = _RecentGrowth(REJECT_HOLD)          # data gaps (chain breaks)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(f"analysing {self.resolve_topic_name(contract.ENCODERS.name)} and "
+                               f"{self.resolve_topic_name(contract.ACCELEROMETER.name)}; geometry {self.geometry}")
 
     # --- configuration ----------------------------------------------------------------------
     def _geometry(self, overrides: dict[str, Any] | None = None) -> WalkerGeometry:
@@ -154,12 +143,20 @@ class GaitAnalysisNode(Node):
             meta = json.loads(msg.data)
             walker = meta.get("walker_params") or meta.get("walker") or {}   # the recorder's walker_trial/1 key
             if isinstance(walker, dict) and "leg_length" in walker:
-                self.geometry = WalkerGeometry(float(walker["leg_length"]), float(walker["foot_radius"]),
-                                               float(walker.get("foot_offset", 0.0)))
-                self.pipeline.reconfigure(geometry=self.geometry)
-                self.get_logger().info(f"geometry from trial metadata: {self.geometry}")
+                geometry = WalkerGeometry(float(walker["leg_length"]), float(walker["foot_radius"]),
+                                          float(walker.get("foot_offset", 0.0)))
+                if geometry != self.geometry:          # logged once per change, not per metadata message
+                    self.geometry = geometry
+                    self.pipeline.reconfigure(geometry=self.geometry)
+                    self.get_logger().info(f"geometry from trial metadata: {self.geometry}")
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             self.get_logger().warning(f"ignoring unreadable trial metadata: {exc}")
+
+    def _on_event(self, msg: Any) -> None:
+        if msg.event in ("finished", "fell", "stopped"):
+            self.trial_ended = msg.event
+        elif msg.event in ("started", "reset", "resumed"):
+            self.trial_ended = ""
 
     def _log(self, level: str, message: str) -> None:
         # one call site per severity: rclpy refuses a call site whose severity changes between calls
@@ -226,9 +223,14 @@ class GaitAnalysisNode(Node):
         recent = self._rejections.update(sum(rejected.values()), now)
         breaks = self.pipeline.breaks
         gap_recent = self._gaps.update(breaks[GAP], now)
-        if all(ages[k] is None for k in ages):
-            level, message = DiagnosticStatus.WARN, "waiting for sensor data"
-        elif missing:
+        state = stream_state(ages, stale, self.trial_ended)
+        if state == WAITING:
+            message = "waiting for sensor data"
+        elif state == FINISHED:
+            message = f"finished: {self.trial_ended}"
+        elif state == STALE:
+            level, message = DiagnosticStatus.WARN, "stale: no sensor data for over " + f"{stale:g} s"
+        elif missing:       # one stream stopped while the other goes on: a sensor or its link failed
             level, message = DiagnosticStatus.ERROR, "signal missing or stale: " + ", ".join(missing)
         elif self.pipeline.fell:
             level, message = DiagnosticStatus.WARN, "walker stopped or fell: no heel strike"
@@ -243,7 +245,8 @@ class GaitAnalysisNode(Node):
         lat = np.array(self.latencies) * 1e3 if self.latencies else np.zeros(1)
         status = DiagnosticStatus(level=level, name="walker_analysis: gait", hardware_id="walker_analysis",
                                   message=message)
-        status.values = [KeyValue(key="steps", value=str(self.pipeline.steps_counted)),
+        status.values = [KeyValue(key="state", value=state),
+                         KeyValue(key="steps", value=str(self.pipeline.steps_counted)),
                          KeyValue(key="signal_level_m_s2", value=f"{self.pipeline.signal_level:.3f}"),
                          KeyValue(key="latency_p50_ms", value=f"{np.percentile(lat, 50):.3f}"),
                          KeyValue(key="latency_p99_ms", value=f"{np.percentile(lat, 99):.3f}")]
@@ -265,7 +268,7 @@ class GaitAnalysisNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     # bad geometry or parameter file: refuse with the reason (ParameterError is a ValueError)
-    return run_node(GaitAnalysisNode, "walker_analysis", argv, refuse=(ValueError, InvalidParameterValueException))
+    return run_node(GaitAnalysisNode, "walker_analysis", argv, spec=SPEC, refuse=(ValueError, InvalidParameterValueException))
 
 
 if __name__ == "__main__":

@@ -30,11 +30,12 @@ from walker_sim.ros.node import run_node
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_seconds as _seconds
 
+from .monitor_params import SPEC
+
 try:
     import rclpy
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
     from rclpy.node import Node
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import Trigger
@@ -73,25 +74,7 @@ class _Ring:
 class ConsoleMonitor(Node):
     def __init__(self) -> None:
         super().__init__("walker_monitor")
-        rng = lambda lo, hi: [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]  # noqa: E731
-        d = self.declare_parameter
-        d("duration", 0.0, ParameterDescriptor(description="trial time to watch, s (0 = until the trial's "
-                                                            "finished/fell event)", floating_point_range=rng(0.0, 1e7)))
-        d("print_period", 0.5, ParameterDescriptor(description="wall time between status lines, s",
-                                                   floating_point_range=rng(0.05, 60.0)))
-        d("startup_timeout", 30.0, ParameterDescriptor(description="give up when no sensor data arrives for this "
-                                                                   "long, s", floating_point_range=rng(1.0, 3600.0)))
-        d("data_timeout", 5.0, ParameterDescriptor(description="stop when sensor data stops for this long after it "
-                                                               "started, s", floating_point_range=rng(0.5, 3600.0)))
-        d("steps_topic", contract.GAIT_STEPS.name, ParameterDescriptor(description="measured steps (walker_msgs/GaitStep)"))
-        d("truth_topic", contract.GROUND_TRUTH_STEPS.name, ParameterDescriptor(description="simulator's true steps"))
-        d("plot", False, ParameterDescriptor(description="open a live matplotlib window (needs a display)"))
-        d("plot_rate", 10.0, ParameterDescriptor(description="plot redraws per second",
-                                                 floating_point_range=rng(0.5, 60.0)))
-        d("window", 5.0, ParameterDescriptor(description="seconds of signal in the plot",
-                                             floating_point_range=rng(0.5, 120.0)))
-        d("png_path", "walker_monitor.png", ParameterDescriptor(description="where the figure is saved"))
-        d("save_png_at_end", False, ParameterDescriptor(description="save the figure as PNG when the monitor ends"))
+        SPEC.declare(self)          # the table: types, ranges, unknown names refused
         self.duration = float(self.get_parameter("duration").value)
         self.create_subscription(JointState, contract.ENCODERS.name, self._on_encoders, SENSOR_QOS)
         self.create_subscription(Imu, contract.ACCELEROMETER.name, self._on_accel, SENSOR_QOS)
@@ -125,6 +108,8 @@ class ConsoleMonitor(Node):
         self.done = False
         self.figure = None
         self.create_timer(float(self.get_parameter("print_period").value), self._print_status)
+        self.get_logger().info("watching " + (f"{self.duration:g} s of trial" if self.duration > 0
+                                              else "until the trial's finished/fell event"))
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_encoders(self, msg: JointState) -> None:
@@ -304,7 +289,7 @@ def _watch(node: ConsoleMonitor) -> None:
         plot = False
     period = 1.0 / float(node.get_parameter("plot_rate").value)
     try:
-        while rclpy.ok() and not node.done:
+        while rclpy.ok() and not node.done and not node.stopping.is_set():
             if plot:
                 node.redraw()
             time.sleep(period if plot else 0.05)
@@ -314,7 +299,8 @@ def _watch(node: ConsoleMonitor) -> None:
 
 
 def _report(node: ConsoleMonitor) -> int:
-    """The summary at the end; status 0 when steps were seen and the walker did not fall."""
+    """The summary at the end; status 0 when steps were seen and the walker did not fall, or when stopped
+    with SIGINT/SIGTERM."""
     node._print_status()
     print(node.summary(), flush=True)
     if bool(node.get_parameter("save_png_at_end").value):
@@ -322,11 +308,13 @@ def _report(node: ConsoleMonitor) -> int:
             print(f"figure saved: {node.save_png()}", flush=True)
         except Exception as exc:
             print(f"could not save the figure: {exc}", flush=True)
+    if node.stopped_by_signal:
+        return 0
     return 0 if node.steps and node.fell is None else 1
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(ConsoleMonitor, "walker_monitor", argv, refuse=(), foreground=_watch, finish=_report)
+    return run_node(ConsoleMonitor, "walker_monitor", argv, spec=SPEC, refuse=(), foreground=_watch, finish=_report)
 
 
 if __name__ == "__main__":

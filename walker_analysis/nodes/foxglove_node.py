@@ -47,7 +47,6 @@ try:
     import rclpy
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
 except ImportError as exc:  # pragma: no cover
@@ -68,6 +67,8 @@ from walker_daq import contract
 from walker_sim.params import ParameterError, load_params, params_from_mapping
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.node import run_node
+
+from .foxglove_params import SPEC
 
 NODE_NAME = "walker_foxglove"
 SCENE_TOPIC, TF_TOPIC, SIGNALS_TOPIC = layout.SCENE, layout.TF, layout.SIGNALS
@@ -121,6 +122,21 @@ def check_host(host: str) -> str:
     return host
 
 
+def is_loopback(host: str) -> bool:
+    """``localhost`` or a loopback address (127.0.0.0/8, ::1)."""
+    return host == "localhost" or ipaddress.ip_address(host).is_loopback
+
+
+def exposure_warning(host: str) -> str:
+    """The WARN for a bridge bound beyond this machine ("" on loopback): the bridge has no authentication."""
+    if is_loopback(host):
+        return ""
+    where = "every network interface" if ipaddress.ip_address(host).is_unspecified else f"the address {host}"
+    return (f"host {host}: the Foxglove bridge listens on {where}, with no authentication and no encryption: "
+            f"anyone who can reach this machine on the network sees the trial live. Prefer host 127.0.0.1 and an "
+            f"SSH tunnel (ssh -L 8765:127.0.0.1:8765 <this machine>)")
+
+
 class _Listener(foxglove.ServerListener):
     """Logs clients' subscriptions; a client whose last subscription ends has left (or unsubscribed)."""
 
@@ -160,32 +176,14 @@ class _Listener(foxglove.ServerListener):
 class FoxgloveNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        d = self.declare_parameter
-        d("host", "127.0.0.1", ParameterDescriptor(description="address to bind; 127.0.0.1 = this machine only, "
-                                                                "0.0.0.0 = every interface (ask for it explicitly)"))
-        d("port", 8765, ParameterDescriptor(description="WebSocket port; 0 = any free port",
-                                            integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)]))
-        d("topics", [""], ParameterDescriptor(description="topics to serve raw (CDR + ros2msg); [] = the contract's "
-                                                           "topics except /clock"))
-        d("params", "", ParameterDescriptor(description="walker parameter set for the scene geometry; empty = the "
-                                                         "trial's (metadata / started event), table5_1 until known"))
-        d("scene_source", "auto", ParameterDescriptor(description="auto | ground_truth | sensors"))
-        d("scene_rate", 30.0, ParameterDescriptor(description="scene updates per wall second, Hz",
-                                                  floating_point_range=[FloatingPointRange(from_value=1.0, to_value=200.0, step=0.0)]))
-        d("signal_rate", 200.0, ParameterDescriptor(description="samples per trial second on /walker/foxglove/signals, Hz",
-                                                    floating_point_range=[FloatingPointRange(from_value=1.0, to_value=10000.0, step=0.0)]))
-        d("max_heel_strikes", 20, ParameterDescriptor(description="heel strikes kept as markers in the scene",
-                                                      integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)]))
-        d("mcap_output", "", ParameterDescriptor(description="also write everything served (contract topics, scene, "
-                                                              "signals) to this new .mcap file; empty = no file"))
-        d("retry_period", 2.0, ParameterDescriptor(description="s between attempts to bind a port that is in use",
-                                                   floating_point_range=[FloatingPointRange(from_value=0.1, to_value=600.0, step=0.0)]))
+        SPEC.declare(self)          # the table: types, ranges, unknown names refused
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.host = check_host(str(g("host")))
+        exposure = exposure_warning(self.host)
+        if exposure:
+            self.get_logger().warning(exposure)
         self.port = int(g("port"))
         self.scene_source = str(g("scene_source"))
-        if self.scene_source not in ("auto", "ground_truth", "sensors"):
-            raise ValueError(f"scene_source: {self.scene_source!r} is not auto, ground_truth or sensors")
         self._params_fixed = bool(str(g("params")).strip())
         try:
             self.walker = load_params(str(g("params")).strip() or "table5_1")
@@ -442,7 +440,7 @@ class FoxgloveNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(FoxgloveNode, NODE_NAME, argv)
+    return run_node(FoxgloveNode, NODE_NAME, argv, spec=SPEC)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,10 @@ Services (std_srvs/Trigger): ``walker/calibrate_encoders`` (feet locked together
 ``walker/calibrate_inclinometer`` (walker standing for ``calibration.stand_duration_s``: inclinometer =
 alpha/2); each writes ``calibration_file`` and publishes a ``calibrated`` event with its content.
 
-Exit status: 0 when stopped with SIGINT (or after ``duration`` and SIGINT), 1 when a fault stopped the
+Parameters: the table :data:`walker_daq.nodes.daq_params.SPEC` (``walker-daq --help``, docs/node_parameters.md).
+
+Exit status: 0 when stopped with SIGINT/SIGTERM or when an acquisition of finite ``duration`` ends (unless
+``exit_on_end:=false``), 1 when a fault stopped the
 acquisition (``fault_policy:=stop``, board never found), 2 when it refused to start (bad parameter,
 configuration key, channel refused by the board, Quanser API missing, bag replay not available).
 """
@@ -46,18 +49,18 @@ from walker_daq.rig.calibration import (Calibration, CalibrationError, calibrati
 from walker_daq.rig.config import ConfigError, DaqConfig, default_config_path, load_config
 from walker_daq.rig.converter import Samples
 from walker_daq.rig.health import DiagItem
+from walker_daq.nodes.daq_params import SPEC
 from walker_sim.ros.node import run_node
-from walker_sim.ros.params import ParameterProblem, declared
+from walker_sim.ros.params import ParameterProblem
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_stamp as stamp
 
 try:  # ROS is optional for the rest of the package; this module needs it.
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+    from rcl_interfaces.msg import SetParametersResult
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                                   ParameterUninitializedException)
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import Trigger
     from walker_msgs.msg import Inclination, TrialEvent
@@ -78,15 +81,10 @@ class StartupRefused(Exception):
     """The node refuses to start; the message names the parameter (or configuration key)."""
 
 
-def _range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-
-
 class DaqNode(Node):
     def __init__(self) -> None:
         super().__init__("walker_daq")
-        self._declare()
-        declared(self)                   # unset -> [] ; an unknown parameter refuses the start
+        SPEC.declare(self)               # the table: types, ranges, choices, unknown names refused; unset -> []
         self.source = self._choice("source", SOURCES)
         self.policy = self._choice("fault_policy", POLICIES)
         config_path = str(self.get_parameter("config").value) or str(default_config_path())
@@ -127,55 +125,6 @@ class DaqNode(Node):
         self._worker.start()
 
     # --- parameters -------------------------------------------------------------------------
-    def _declare(self) -> None:
-        d = self.declare_parameter
-        d("source", "hardware", ParameterDescriptor(description="hardware (Quanser HIL API), emulated (emulated Q8 "
-                                                                "driven by the walker model) or bag (recorded trial)"))
-        d("config", "", ParameterDescriptor(description="rig configuration YAML (empty: the bundled HM2L/Q8 file "
-                                                        "walker_daq/config/hm2l_q8.yaml)"))
-        d("calibration_file", "walker_daq_calibration.yaml",
-          ParameterDescriptor(description="calibration YAML written by the calibration services (store it with the "
-                                          "trial); read at start for the inclinometer offset"))
-        d("load_calibration", True, ParameterDescriptor(description="start with the inclinometer offset of "
-                                                                    "calibration_file when it exists"))
-        d("fault_policy", "recover", ParameterDescriptor(description="board lost mid-trial: recover (re-open with "
-                                                                     "back-off) or stop (close and exit 1)"))
-        d("duration", 0.0, ParameterDescriptor(description="acquisition time, s (0 = until stopped)",
-                                               floating_point_range=_range(0.0, 1e7)))
-        d("bag", "", ParameterDescriptor(description="bag to replay (source bag): directory or .mcap/.db3 file"))
-        d("bag_rate_factor", 1.0, ParameterDescriptor(description="source bag: bag seconds per wall second "
-                                                                  "(0 = as fast as possible)",
-                                                      floating_point_range=_range(0.0, 1000.0)))
-        d("bag_loop", False, ParameterDescriptor(description="source bag: start again at the end"))
-        d("bag_restamp", True, ParameterDescriptor(description="source bag: shift the header stamps so that "
-                                                               "the trial plays as if live (false: recorded bytes)"))
-        d("bag_wait_for_subscribers", 0.0, ParameterDescriptor(
-            description="source bag: hold playback until every topic has a subscriber, at most this long, s "
-                        "(0 = start at once)", floating_point_range=_range(0.0, 3600.0)))
-        d("emulated.scenario", "locked:0.5,walk",
-          ParameterDescriptor(description="emulated walker: phases kind[:seconds],... (from the first board open) "
-                                          "with kind walk, stand (double support at +-stand_alpha/2) or locked "
-                                          "(feet together)"))
-        d("emulated.params", "table5_1", ParameterDescriptor(description="walker_sim parameter set of the walking "
-                                                                         "walker (name or YAML path)"))
-        d("emulated.model", "hunt_crossley", ParameterDescriptor(description="walker model: hunt_crossley or impact"))
-        d("emulated.seed", 0, ParameterDescriptor(description="noise seed (-1 = random)"))
-        d("emulated.faults", Parameter.Type.STRING_ARRAY,
-          ParameterDescriptor(description="fault schedule (times in s since the first board open), e.g. "
-                                          "-p 'emulated.faults:=[\"absent+1.0\", \"unplug@2.0+0.5\", "
-                                          "\"overflow@1.5\", \"stuck_encoder:1@1.0\", \"stuck_analog:2=10@1.0\", "
-                                          "\"stuck_digital:0=1@1.0\"]' (quote the items: YAML)"))
-        d("emulated.x3m_mount_offset_deg", 1.5, ParameterDescriptor(
-            description="X3M axis vs leg 1, deg (what the inclinometer calibration removes)",
-            floating_point_range=_range(-90.0, 90.0)))
-        d("emulated.x3m_period_error_ppm", 37.0, ParameterDescriptor(
-            description="the X3M's PWM period vs inclinometer.pwm_period_s, ppm",
-            floating_point_range=_range(-1e5, 1e5)))
-        d("emulated.stand_alpha_deg", 16.0, ParameterDescriptor(
-            description="inner-leg angle of the standing walker, deg", floating_point_range=_range(0.0, 90.0)))
-        d("emulated.truth_log", "", ParameterDescriptor(description="write the emulated sensors' ground truth "
-                                                                    "(npz) here at shutdown (empty: none)"))
-
     def _value(self, name: str) -> Any:
         try:
             return self.get_parameter(name).value
@@ -374,7 +323,8 @@ class DaqNode(Node):
         except Exception as exc:  # noqa: BLE001 - reported by the engine as 'stopped'
             self.get_logger().error(f"acquisition failed: {exc!r}")
         finally:
-            if self.engine.exit_code:
+            # a fault that stopped the acquisition, or its end (duration) with exit_on_end: the node exits
+            if self.engine.exit_code or (self.engine.state == "finished" and self.get_parameter("exit_on_end").value):
                 self.done.set()
 
     # --- diagnostics ------------------------------------------------------------------------
@@ -484,7 +434,7 @@ def _finish(node: DaqNode) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(DaqNode, "walker_daq", argv,
+    return run_node(DaqNode, "walker_daq", argv, spec=SPEC,
                     refuse=(StartupRefused, ParameterProblem, InvalidParameterValueException,
                             InvalidParameterTypeException),
                     describe=_describe, until=lambda node: node.done.is_set(), finish=_finish)

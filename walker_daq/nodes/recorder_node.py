@@ -6,29 +6,9 @@ default, sqlite3 on request) with :class:`walker_daq.bags.writer.BagWriter`: mes
 definitions and RIHS01 type hashes in the bag, flushed every ``flush_period`` s so a SIGKILL loses at
 most that much (``walker-bag repair`` then rebuilds the index), SIGINT/SIGTERM close it cleanly.
 
-Parameters (``--ros-args -p name:=value``):
-
-=========================  ===============================================================================
-``output``                 bag directory (must not exist); "" = ``walker_<label>_<YYYYmmdd-HHMMSS>`` here
-``storage``                ``mcap`` (default) or ``sqlite3``
-``compression``            mcap chunks: ``zstd`` (default, level 1), ``lz4`` or ``none``; CRCs are always written
-``topics``                 topics to record ("name" or "name:pkg/msg/Type"); [] = the default set below
-``record_walker_types``    also record any discovered topic of a ``walker_msgs`` type (true)
-``timestamps``             bag timestamp of each message: ``header`` (default: header.stamp for the
-                           ``header_stamp_topics``, the recorder clock for the others) or ``receive``
-``header_stamp_topics``    topics whose header.stamp is their sample/event time (the contract's six)
-``flush_period``           s between writes through to the OS (0.5)
-``queue_depth``            subscription queue per topic (20000: 20 s at 1 kHz of slack when starved of CPU)
-``duration``               stop after this many wall seconds (0 = until SIGINT/SIGTERM)
-``trial_label``            e.g. ``L#4``
-``params``                 walker parameter set (name or YAML); "" = the one the simulator reports
-``operator_notes``         free text
-``calibration``            JSON/YAML mapping or a path to a JSON/YAML file
-``ramp_angle``             rad; NaN = from the parameter set
-``source``                 ``simulation``/``rig``/...; "" = ``simulation`` once a simulator is seen, else ``rig``
-``sim_node``               node whose parameters describe a simulated trial (``walker_sim``; "" = don't ask)
-``metadata_json``          extra metadata fields (JSON object)
-=========================  ===============================================================================
+Parameters: the table :data:`walker_daq.nodes.recorder_params.SPEC` (``walker-record --help``,
+docs/node_parameters.md). A bag that cannot be created (``output`` exists, or its directory cannot be made)
+refuses the start: ``refusing to start: cannot record to PATH: REASON``, exit status 2.
 
 Topic names are relative (``-r __ns:=/rig2`` records /rig2/walker/...) and stored in the bag relative to the
 recorder's namespace (``/walker/encoders``), so a bag does not depend on where it was recorded.
@@ -48,7 +28,7 @@ Diagnostics (``/diagnostics``, 1 Hz, name ``walker_record: recorder``, with the 
 node runs in one): state, output, messages recorded / lost (per topic too, and each topic's matched
 publishers), bytes, rate. ``messages_lost`` counts the gaps in each publisher's sequence numbers (or the
 middleware's message-lost events where those report more), like rosbag2's recorder.
-A storage error (disk full, unwritable path) is logged, reported with level ERROR, and recording
+A storage error while recording (disk full) is logged, reported with level ERROR, and recording
 stops; the node keeps running (the rest of the graph is not affected) and the bag written so far
 stays readable.
 
@@ -71,7 +51,6 @@ try:
     import rclpy
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rcl_interfaces.msg import ParameterDescriptor
     from rcl_interfaces.srv import GetParameters
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.node import Node
@@ -88,17 +67,21 @@ from walker_daq.bags.recording import (RecordingSession, TopicStats, default_out
                                        recorder_info)
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriteError, BagWriter
+from walker_daq.nodes.recorder_params import SPEC
 from walker_sim.ros.messages import msg_class
 from walker_sim.ros.node import run_node
 from walker_sim.ros.qos import from_profile, to_profile
 
 DEFAULT_TOPICS = [t.name for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE,
                                    C.GROUND_TRUTH_STEPS, C.EVENTS, C.DIAGNOSTICS)]
-HEADER_STAMP_TOPICS = [t.name for t in C.HEADER_STAMPED]
 SIM_PARAMETERS = ["params", "model", "impact_variant", "initial_state", "sample_rate", "real_time", "rate_factor",
                   "duration", "seed", "publish_ground_truth", "encoder_counts_per_rev", "accel_noise_std",
                   "accel_range_g", "accel_mount_distance", "inclinometer_noise_std_deg", "heel_strike_timeout"]
 BATCH_WAIT = 0.004   # s to let messages queue up after a callback that recorded (see _subscribe)
+
+
+class CannotRecord(ValueError):
+    """The bag cannot be created (the output exists, or cannot be made): the recorder refuses to start."""
 
 
 def _float_param(value: Any) -> float:
@@ -111,7 +94,7 @@ def _float_param(value: Any) -> float:
 class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("walker_record", **kwargs)
-        self._declare()
+        SPEC.declare(self)          # the table: types, ranges, choices, unknown names refused
         self._bag_names: dict[str, str] = {}
         self._bag_owner: dict[str, str] = {}     # bag topic name -> the graph topic recorded under it
         self._draining: list[tuple[Any, str, TopicStats]] = []
@@ -146,9 +129,9 @@ class RecorderNode(Node):
                                typestore=self.typestore,
                                flush_period=float(p("flush_period")),
                                custom_data={CUSTOM_DATA_KEY: self.meta.to_json()})
-        except (BagWriteError, ValueError) as exc:
-            self._start_error = f"not recording: {exc}"
-            self.get_logger().error(self._start_error)
+        except (BagWriteError, ValueError, OSError) as exc:
+            # a recorder that cannot record refuses to start (exit 2): a launched trial must not run unrecorded
+            raise CannotRecord(f"cannot record: {exc}") from None
         else:
             self.session = RecordingSession(writer, self.meta, clock_ns=self._now_ns, user_set=user_set,
                                             header_time_base=mode == "header", log=self.get_logger(),
@@ -204,28 +187,6 @@ class RecorderNode(Node):
         return self.session.messages_recorded if self.session is not None else 0
 
     # --- set-up --------------------------------------------------------------------------------
-    def _declare(self) -> None:
-        d = lambda name, value, text: self.declare_parameter(name, value, ParameterDescriptor(description=text))  # noqa
-        d("output", "", "bag directory (must not exist); empty = walker_<label>_<time> in the working directory")
-        d("storage", "mcap", "mcap or sqlite3")
-        d("compression", "zstd", "mcap chunk compression: zstd (default), lz4 or none; chunk CRCs always")
-        d("topics", [""], "topics to record, 'name' or 'name:pkg/msg/Type'; empty = the default set")
-        d("record_walker_types", True, "also record every discovered topic of a walker_msgs type")
-        d("timestamps", "header", "bag timestamps: header (header.stamp of the header_stamp_topics) or receive")
-        d("header_stamp_topics", HEADER_STAMP_TOPICS, "topics whose header.stamp is the sample time")
-        d("flush_period", 0.5, "seconds between writes through to the OS (crash safety)")
-        d("queue_depth", C.RECORDER_QUEUE_DEPTH,
-          "subscription queue depth (messages per topic held while the recorder is busy)")
-        d("duration", 0.0, "stop after this many wall seconds (0 = until stopped)")
-        d("trial_label", "", "trial label, e.g. L#4")
-        d("params", "", "walker parameter set (name or YAML path); empty = as reported by the simulator")
-        d("operator_notes", "", "free text")
-        d("calibration", "", "calibration: JSON/YAML mapping or path to a JSON/YAML file")
-        d("ramp_angle", math.nan, "ramp angle, rad (NaN = from the parameter set)")
-        d("source", "", "simulation, rig, ...; empty = simulation when a simulator is seen, else rig")
-        d("sim_node", "walker_sim", "simulator node to ask for its parameters (empty = don't)")
-        d("metadata_json", "", "extra metadata fields, a JSON object")
-
     def _fq(self, topic: str) -> str:
         return self.resolve_topic_name(topic.split(":", 1)[0].strip())
 
@@ -557,7 +518,7 @@ def _finish(node: RecorderNode) -> int:
 def main(argv: list[str] | None = None) -> int:
     # SingleThreadedExecutor, not run_node's default EventsExecutor: the callbacks take the MessageInfo (loss
     # counting by sequence number, the upstream metadata's publisher), which that executor cannot pass here
-    return run_node(RecorderNode, "walker_record", argv, refuse=(ValueError, OSError),
+    return run_node(RecorderNode, "walker_record", argv, spec=SPEC, refuse=(ValueError, OSError),
                     until=lambda node: node.done.done(), finish=_finish,
                     executor=rclpy.executors.SingleThreadedExecutor)
 

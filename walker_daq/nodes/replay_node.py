@@ -6,13 +6,16 @@ recorded time base so ``use_sim_time`` consumers see the recorded time. The mess
 serialized bytes, published raw (unchanged); each topic gets the QoS it was recorded with
 (durability, reliability, depth), so latched topics (events, steps, trial metadata) stay latched.
 
-Parameters: ``bag`` (path, required), ``topics`` ([] = all), ``exclude_topics``, ``rate_factor``
-(1.0; 0 = as fast as possible), ``loop`` (false), ``start_offset`` (s), ``duration`` (s, 0 = to the
-end), ``clock`` (true), ``clock_period`` (s, 0.001), ``paused`` (false: start playing),
-``wait_for_subscribers`` (s to wait until every topic has a subscriber, 0 = don't), ``exit_on_end``
-(true). ``rate_factor`` and ``paused`` can be changed at run time (``ros2 param set``), and the
-services ``~/pause``, ``~/resume`` (std_srvs/Trigger) and ``~/set_paused`` (std_srvs/SetBool)
-pause and resume. Diagnostics on /diagnostics (``walker_replay: replay``).
+Parameters: the table :data:`walker_daq.nodes.replay_params.SPEC` (``walker-replay --help``,
+docs/node_parameters.md). ``rate_factor`` and ``paused`` can be changed at run time (``ros2 param set``), and
+the services ``~/pause``, ``~/resume`` (std_srvs/Trigger) and ``~/set_paused`` (std_srvs/SetBool) pause and
+resume. Diagnostics on /diagnostics (``walker_replay: replay``).
+
+Derived topics: a bag's ``walker/gait/*`` (the live analysis' results when it was recorded) and
+``/diagnostics`` (the recorded nodes' health) are not replayed by default (``derived_topics:=omit``), so that a
+live analysis fed by the replay is the one publisher of ``walker/gait/*`` and ``/diagnostics`` shows only the
+nodes that run; ``derived_topics:=remap`` publishes them under ``/replay/`` (``/replay/walker/gait/steps``,
+``/replay/diagnostics``), ``keep`` as recorded.
 
 Bag topics are published relative to the node's namespace (``/walker/encoders`` of the bag becomes
 ``/replay/walker/encoders`` with ``-r __ns:=/replay``; unchanged in the root namespace); ``/clock`` stays
@@ -34,7 +37,7 @@ try:
     from rclpy.duration import Duration
     from builtin_interfaces.msg import Time as TimeMsg
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+    from rcl_interfaces.msg import SetParametersResult
     from rclpy.clock import Clock as RosClock, ClockType
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
@@ -43,7 +46,9 @@ except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-replay needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`.")
 
 from walker_daq import contract as C
-from walker_daq.bags.reader import BagError, TopicInfo
+from walker_daq.bags.reader import BagError, TopicInfo, open_bag
+from walker_daq.bags.storage import normalize_topic
+from walker_daq.nodes.replay_params import REPLAY_NAMESPACE, SPEC
 from walker_daq.bags.replay import BagReplayer, ReplayStats
 from walker_sim.ros.messages import msg_class
 from walker_sim.ros.node import run_node
@@ -67,8 +72,24 @@ def qos_for(info: TopicInfo) -> C.QosSpec:
                      C.TRANSIENT_LOCAL if durab == "TRANSIENT_LOCAL" else C.VOLATILE)
 
 
-def make_publishers(node: Node, topics: dict[str, TopicInfo], logger: Any = None) -> dict[str, Any]:
-    """rclpy publishers for the recorded topics (those whose message type is installed)."""
+def is_derived(topic: str) -> bool:
+    """A bag topic that live nodes derive from the sensors (the gait analysis' walker/gait/*) or that reports
+    the health of the recorded nodes (/diagnostics): a replay next to live nodes must not publish it as if
+    it were theirs."""
+    name = topic.lstrip("/")
+    return name.startswith("walker/gait/") or name == C.DIAGNOSTICS.name.lstrip("/")
+
+
+def replay_name(topic: str) -> str:
+    """Where ``derived_topics:=remap`` publishes a derived bag topic: ``/walker/gait/steps`` ->
+    ``replay/walker/gait/steps`` (relative: in the node's namespace); other topics unchanged."""
+    return f"{REPLAY_NAMESPACE}/{topic.lstrip('/')}" if is_derived(topic) else topic
+
+
+def make_publishers(node: Node, topics: dict[str, TopicInfo], logger: Any = None,
+                    rename: Any = None) -> dict[str, Any]:
+    """rclpy publishers for the recorded topics (those whose message type is installed); ``rename(topic)``:
+    the name to publish a topic under (default: the recorded name)."""
     pubs = {}
     for topic, info in topics.items():
         try:
@@ -78,7 +99,8 @@ def make_publishers(node: Node, topics: dict[str, TopicInfo], logger: Any = None
                 logger.warning(f"not replaying {topic}: message type {info.msgtype} is not installed")
             continue
         # relative: in the node's namespace (the recorder stores names relative to its own namespace)
-        pubs[topic] = node.create_publisher(cls, topic.lstrip("/"), to_profile(qos_for(info)))
+        name = rename(topic) if rename is not None else topic
+        pubs[topic] = node.create_publisher(cls, name.lstrip("/"), to_profile(qos_for(info)))
     return pubs
 
 
@@ -90,34 +112,41 @@ class ReplayNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("walker_replay", **kwargs)
         self._wall = RosClock(clock_type=ClockType.STEADY_TIME)   # timers independent of use_sim_time
-        d = lambda n, v, t: self.declare_parameter(  # noqa: E731
-            n, v, ParameterDescriptor(description=t, dynamic_typing=isinstance(v, float)))  # 0 as well as 0.0
-        d("bag", "", "bag directory or .mcap/.db3 file")
-        d("topics", [""], "topics to replay (empty = all)")
-        d("exclude_topics", [""], "topics not to replay")
-        d("rate_factor", 1.0, "bag seconds per wall second (0 = as fast as possible)")
-        d("loop", False, "start again after the end")
-        d("start_offset", 0.0, "seconds after the bag start to begin at")
-        d("duration", 0.0, "seconds of bag time to play (0 = to the end)")
-        d("clock", True, "publish /clock with the recorded time")
-        d("clock_period", 0.001, "s between /clock messages (bag time)")
-        d("paused", False, "pause playback")
-        d("wait_for_subscribers", 0.0, "wait this many s for a subscriber on every topic before playing")
-        d("exit_on_end", True, "shut the node down when playback ends")
+        SPEC.declare(self)          # the table: types, ranges, unknown names refused
         p = lambda n: self.get_parameter(n).value  # noqa: E731
         if not p("bag"):
             raise ValueError("parameter 'bag' is required (-p bag:=path/to/bag)")
         duration = float(p("duration"))
-        self.replayer = BagReplayer(str(p("bag")), topics=[t for t in p("topics") if t] or None,
-                                    rate_factor=float(p("rate_factor")), loop=bool(p("loop")),
-                                    start_offset=float(p("start_offset")), duration=duration if duration > 0 else None,
-                                    clock_period=float(p("clock_period")),
-                                    exclude_topics=[t for t in p("exclude_topics") if t])
+        wanted = [t for t in p("topics") if t]
+        reader = open_bag(str(p("bag")))
+        self.derived_mode = str(p("derived_topics"))
+        derived = [t for t in reader.topics if is_derived(t)]
+        if self.derived_mode == "omit":       # topics:= names them explicitly: then they are played
+            wanted_norm = {normalize_topic(t) for t in wanted}
+            omitted = [t for t in derived if t not in wanted_norm]
+        else:
+            omitted = []
+        try:
+            self.replayer = BagReplayer(reader, topics=wanted or None,
+                                        rate_factor=float(p("rate_factor")), loop=bool(p("loop")),
+                                        start_offset=float(p("start_offset")),
+                                        duration=duration if duration > 0 else None,
+                                        clock_period=float(p("clock_period")),
+                                        exclude_topics=[t for t in p("exclude_topics") if t] + omitted)
+        except BaseException:
+            reader.close()
+            raise
+        self._reader = reader
         for w in self.replayer.reader.warnings:
             self.get_logger().warning(w)
+        if omitted:
+            self.get_logger().info(f"not replaying the derived topics {', '.join(omitted)} (derived_topics:=omit: "
+                                   "the live nodes publish them; remap publishes them under "
+                                   f"/{REPLAY_NAMESPACE}/)")
         if p("paused"):
             self.replayer.pause()      # now: a resume that comes before playback starts must not be lost
-        self.pubs = make_publishers(self, self.replayer.topics, self.get_logger())
+        rename = replay_name if self.derived_mode == "remap" else None
+        self.pubs = make_publishers(self, self.replayer.topics, self.get_logger(), rename=rename)
         self.pub_clock = self.create_publisher(Clock, C.CLOCK.name, to_profile(C.CLOCK)) if p("clock") else None
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS.name, to_profile(C.DIAGNOSTICS))
         self.create_service(Trigger, "~/pause", self._srv_pause)
@@ -216,6 +245,7 @@ class ReplayNode(Node):
 
     def shutdown(self) -> None:
         self.replayer.stop()
+        self._reader.close()
 
 
 def _finish(node: ReplayNode) -> int:
@@ -230,7 +260,7 @@ def _finish(node: ReplayNode) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(ReplayNode, "walker_replay", argv, refuse=(ValueError, BagError),
+    return run_node(ReplayNode, "walker_replay", argv, spec=SPEC, refuse=(ValueError, BagError),
                     until=lambda node: bool(node.get_parameter("exit_on_end").value) and node.finished.done(),
                     finish=_finish)
 

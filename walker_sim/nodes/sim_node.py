@@ -19,9 +19,10 @@ import numpy as np
 from walker_daq import contract
 from walker_daq.contract import event_detail
 from walker_sim.impact_model import IMPACT_VARIANTS
-from walker_sim.params import ARRAY_FIELDS, ParameterError, check_state, load_params, parameter_ranges
+from walker_sim.nodes.sim_params import SPEC
+from walker_sim.params import ARRAY_FIELDS, ParameterError, check_state, load_params
 from walker_sim.ros.node import run_node
-from walker_sim.ros.params import ParameterProblem, declared, is_unset
+from walker_sim.ros.params import ParameterProblem, is_unset
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_stamp
 from walker_sim.sensors import STANDARD_GRAVITY, SensorConfig
@@ -32,11 +33,11 @@ try:  # ROS is optional for the rest of the package; this module needs it.
     import rclpy
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.duration import Duration
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                                   ParameterUninitializedException)
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, JointState
     from walker_msgs.msg import GaitStep, Inclination, ModelState, TrialEvent
@@ -49,15 +50,10 @@ SENSOR_QOS = to_profile(contract.SENSOR_QOS)
 EVENT_QOS = to_profile(contract.EVENT_QOS)
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-
-
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("walker_sim")
-        self._declare()
-        declared(self)                              # unset -> NaN / []; an unknown parameter refuses the start
+        SPEC.declare(self)          # the table: types, ranges, unknown names refused; unset -> NaN / []
         settings = self._read_config()              # raises ParameterError on bad input
         self.pub_encoders = self.create_publisher(JointState, contract.ENCODERS.name, SENSOR_QOS)
         self.pub_accel = self.create_publisher(Imu, contract.ACCELEROMETER.name, SENSOR_QOS)
@@ -79,55 +75,18 @@ class SimNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self._worker = threading.Thread(target=self._run, name="walker_sim_worker", daemon=True)
         self._worker.start()
+        self.get_logger().info(f"simulating {settings.params.name} with the {settings.model} model at "
+                               f"{settings.sample_rate:g} Hz"
+                               + (f" for {self.runner.duration:g} s" if self.runner.duration > 0 else ""))
+
+    @property
+    def trial_over(self) -> bool:
+        """A trial of finite duration has ended (finished or fell) and the node is to exit (exit_on_end)."""
+        runner = self.runner
+        return (runner.duration > 0 and runner.ended and runner._reset_request is None
+                and bool(self.get_parameter("exit_on_end").value))
 
     # --- parameters -------------------------------------------------------------------------
-    def _declare(self) -> None:
-        d = self.declare_parameter
-        d("params", "table5_1", ParameterDescriptor(description="bundled parameter set name (table5_1, trial_L1..L6, "
-                                                                 "table5_5, table5_7, hm2l) or a YAML path"))
-        d("model", "hunt_crossley", ParameterDescriptor(description="hunt_crossley (proposed model) or impact"))
-        d("impact_variant", "thesis", ParameterDescriptor(description="impact map of the impact model: thesis, derived "
-                                                                     "or printed (docs/physics.md)"))
-        d("initial_state", Parameter.Type.DOUBLE_ARRAY,
-          ParameterDescriptor(description="initial state (10 values for hunt_crossley, 4 for impact); "
-                                          "unset = the parameter set's default (5.1)/(5.2)"))
-        d("sample_rate", 1000.0, ParameterDescriptor(description="sensor sample rate, Hz",
-                                                     floating_point_range=_float_range(10.0, 20000.0)))
-        d("real_time", True, ParameterDescriptor(description="pace publication to wall time; false = as fast as "
-                                                             "possible with /clock"))
-        d("rate_factor", 1.0, ParameterDescriptor(description="simulated seconds per wall second in real-time mode",
-                                                  floating_point_range=_float_range(0.01, 100.0)))
-        d("duration", 0.0, ParameterDescriptor(description="simulated time to run, s (0 = until stopped)",
-                                               floating_point_range=_float_range(0.0, 1e7)))
-        d("publish_ground_truth", True, ParameterDescriptor(description="publish walker/ground_truth/*"))
-        d("encoder_counts_per_rev", 7200, ParameterDescriptor(description="encoder resolution, counts/rev",
-                                                              integer_range=[IntegerRange(from_value=1, to_value=10_000_000, step=1)]))
-        d("accel_noise_std", 0.05, ParameterDescriptor(description="accelerometer noise per axis, m/s^2",
-                                                       floating_point_range=_float_range(0.0, 100.0)))
-        d("accel_range_g", 50.0, ParameterDescriptor(description="accelerometer range, +- g",
-                                                     floating_point_range=_float_range(0.1, 10000.0)))
-        d("accel_mount_distance", 0.10, ParameterDescriptor(description="accelerometer distance from the hip along leg 1, m",
-                                                            floating_point_range=_float_range(0.0, 5.0)))
-        d("inclinometer_noise_std_deg", 0.1, ParameterDescriptor(description="inclinometer noise, deg",
-                                                                 floating_point_range=_float_range(0.0, 90.0)))
-        d("seed", 0, ParameterDescriptor(description="sensor-noise random seed (-1 = random)",
-                                         integer_range=[IntegerRange(from_value=-1, to_value=2**31 - 1, step=1)]))
-        # every walker parameter can be overridden by hand, e.g. -p walker.com_distance:=0.2 (SI units, rad)
-        ranges = parameter_ranges()
-        for name in ARRAY_FIELDS:
-            low, high, _ = ranges.get(name, (-math.inf, math.inf, True))
-            d(f"walker.{name}", Parameter.Type.DOUBLE, ParameterDescriptor(
-                description=f"override of the parameter set's {name} (SI units; unset/NaN = the file's value); "
-                            f"allowed {low:g} .. {high:g}"))
-        d("wait_for_subscribers", 0, ParameterDescriptor(
-            description="before the trial starts, wait until this many nodes subscribe to the encoders and the "
-                        "accelerometer (0 = start at once), so they see the trial from its first sample",
-            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
-        d("wait_timeout", 30.0, ParameterDescriptor(description="longest wait for those subscribers, s",
-                                                    floating_point_range=_float_range(0.0, 3600.0)))
-        d("heel_strike_timeout", 3.0, ParameterDescriptor(description="no heel strike for this long = the walker stopped, s",
-                                                          floating_point_range=_float_range(0.1, 1000.0)))
-
     def _value(self, name: str, overrides: dict[str, Any] | None = None) -> Any:
         if overrides and name in overrides:
             return overrides[name]
@@ -318,10 +277,23 @@ class SimNode(Node):
         self._worker.join(timeout=2.0)
 
 
+def _finish(node: SimNode) -> int:
+    """After a finite trial ended (exit_on_end): the last diagnostics, and the reliable subscribers get the
+    last samples, steps and events before the node goes."""
+    if node.stopped_by_signal:
+        return 0
+    node._stop.set()
+    node._publish_diagnostics()
+    for pub in (node.pub_encoders, node.pub_accel, node.pub_incl, node.pub_state, node.pub_steps, node.pub_events):
+        pub.wait_for_all_acked(Duration(seconds=2.0))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    return run_node(SimNode, "walker_sim", argv,
+    return run_node(SimNode, "walker_sim", argv, spec=SPEC,
                     refuse=(ParameterError, ParameterProblem, InvalidParameterValueException,
-                            InvalidParameterTypeException))
+                            InvalidParameterTypeException),
+                    until=lambda node: node.trial_over, finish=_finish)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""How every node of the project runs: :func:`run_node` (init, refusal, spin, signals, shutdown, stack dumps).
+"""How every node of the project runs: :func:`run_node` (help, refusal, init, spin, signals, shutdown, stack dumps).
 
 One executor style for all nodes: rclpy's ``EventsExecutor`` driven by ``spin_once`` in a loop (see
 docs/architecture.md, "Nodes", and ``bench/bench_executors.py`` for the measurement behind the choice: it
@@ -7,22 +7,32 @@ never runs timer callbacks and hangs on shutdown, while ``spin_once`` loops work
 calibration that collects samples for seconds, the simulation loop, the acquisition loop) runs in the node's
 own worker thread, never in a callback, so the single executor thread stays free for timers and services.
 
-Signals: rclpy's own SIGINT/SIGTERM handlers shut the context down; the loop then ends, the node's
-``shutdown()`` (when it has one) stops its worker, and the node is destroyed. ``kill -USR1 <pid>`` prints
-every thread's Python stack (:func:`enable_stack_dumps`).
+Signals: SIGINT and SIGTERM only ask the node to stop (rclpy's own handlers, which shut the context down at
+once, are not installed). The spin loop ends within :data:`SPIN_PERIOD`, the node's ``finish`` and
+``shutdown()`` run while the context is still valid (so their last messages and log lines go out, and no
+"Failed to publish log message to rosout" or invalid-context error follows), then the node is destroyed and
+rclpy shut down; the exit status is 0. A second signal during that stops the process at once.
+``kill -USR1 <pid>`` prints every thread's Python stack (:func:`enable_stack_dumps`).
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import threading
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import rclpy
 import rclpy.executors
 import rclpy.logging
+import rclpy.signals
 
-from .params import ParameterProblem, check_overrides, check_params_files, fill_unset, guard_undeclared
+from .params import ParameterProblem, check_overrides, check_params_files, fill_unset, guard_undeclared, params_files
+from .param_table import parse_help_request
+
+if TYPE_CHECKING:
+    from .param_table import NodeSpec
 
 SPIN_PERIOD = 0.05          # s: spin_once timeout, how soon the loop notices `until` or a shutdown
 
@@ -43,8 +53,13 @@ def spin(node: Any, until: Callable[[], bool] | None = None, executor: Any = Non
     try:
         while rclpy.ok(context=node.context) and not (until is not None and until()):
             executor.spin_once(timeout_sec=period)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass                                    # the context went down: the end of spinning, not an error
     finally:
-        executor.remove_node(node)
+        try:
+            executor.remove_node(node)
+        except Exception:  # noqa: BLE001 - the context is gone already
+            pass
 
 
 _STACK_SIGNAL_THREAD: threading.Thread | None = None
@@ -111,7 +126,75 @@ def enable_stack_dumps() -> None:
     _STACK_SIGNAL_THREAD.start()
 
 
+class StopSignals:
+    """SIGINT/SIGTERM set :attr:`stop` (the spin loop and the node's foreground work watch it); a second
+    signal ends the process at once (status 130 / 143)."""
+
+    def __init__(self) -> None:
+        self.stop = threading.Event()
+        self.signal: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def install(self) -> None:
+        """(Again after the node is built: a library that installed its own SIGINT handler meanwhile, such as
+        the Foxglove server's runtime, must not swallow Ctrl-C.)"""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                previous = signal.signal(sig, self._on_signal)
+                self._previous.setdefault(sig, previous)
+            except ValueError:                  # pragma: no cover - not the main thread (tests calling main())
+                pass
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        if self.stop.is_set():
+            os._exit(128 + signum)              # the second Ctrl-C: do not wait for the clean stop
+        self.signal = signum
+        self.stop.set()
+
+
+def _remapped_name(args: Sequence[str], default_name: str) -> str:
+    """The node's fully qualified name after the ``-r __node:=`` / ``-r __ns:=`` remaps of ``args``."""
+    name, ns, in_ros, i = default_name, "/", False, 0
+    while i < len(args):
+        a = args[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a in ("-r", "--remap") and i + 1 < len(args):
+            rule = args[i + 1].split(":", 1)[1] if args[i + 1].count(":=") == 1 and \
+                args[i + 1].index(":") < args[i + 1].index(":=") else args[i + 1]
+            key, _, value = rule.partition(":=")
+            if key == "__node" or key == "__name":
+                name = value
+            elif key == "__ns":
+                ns = value if value.startswith("/") else "/" + value
+            i += 1
+        i += 1
+    return (ns.rstrip("/") or "") + "/" + name
+
+
+def check_params_file_sections(args: Sequence[str], spec: "NodeSpec") -> None:
+    """ParameterProblem when a ``--params-file`` has no section that applies to this node (its name, after the
+    remaps, or a wildcard): the node would silently run on its defaults."""
+    import yaml
+    fq = _remapped_name(args, spec.name)
+    for path in params_files(args):
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f) or {}
+        if not spec.applicable_sections(data, fq):
+            names = ", ".join(repr(str(k)) for k in data) or "none"
+            raise ParameterProblem(f"--params-file {path}: no section for the node {fq} (its sections: {names}; "
+                                   f"use '{spec.name}:', '/**/{spec.name}:' or '/**:')")
+
+
 def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None = None, *,
+             spec: "NodeSpec | None" = None,
              refuse: tuple[type[BaseException], ...] = (ValueError,),
              describe: Callable[[BaseException], str] = str,
              until: Callable[[Any], bool] | None = None,
@@ -120,32 +203,46 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
              executor: Callable[[], Any] = make_executor) -> int:
     """Run one node process; returns its exit status (for ``sys.exit``).
 
+    * ``--help`` / ``-h`` (outside ``--ros-args``): the usage and the parameter table of ``spec``, status 0;
+      nothing else happens (no rclpy, no node, no file).
     * ``factory()`` builds the node after ``rclpy.init``; an exception of a ``refuse`` type is bad input:
       ``refusing to start: <describe(exc)>`` (fatal, on the logger ``name``) and status 2. So is, for every
-      node, a ``--params-file`` that is missing or not a parameter file, and a parameter the node does not
-      declare (named with the closest declared name; :mod:`walker_sim.ros.params`). Setting an undeclared
-      parameter at run time is refused the same way, and parameters declared without a value get the empty
-      value of their type, so that ``ros2 param dump`` -> ``--params-file`` round-trips.
+      node, a ``--params-file`` that is missing, not a parameter file, or has no section for this node, a
+      parameter the node does not declare (named with the closest declared name;
+      :mod:`walker_sim.ros.params`), and a value of the wrong type or out of range (the node's table,
+      :mod:`walker_sim.ros.param_table`). Setting an undeclared parameter at run time is refused the same
+      way, and parameters declared without a value get the empty value of their type, so that
+      ``ros2 param dump`` -> ``--params-file`` round-trips.
     * The node spins on :func:`make_executor` until SIGINT/SIGTERM or ``until(node)``. ``executor``: another
       executor factory, for a node whose callbacks take the MessageInfo (the recorder: publication sequence
       numbers and publisher gids), which these Kilted wheels' EventsExecutor cannot pass (SystemError
       "null argument to internal routine"): ``rclpy.executors.SingleThreadedExecutor``.
     * ``foreground(node)``: the main thread's own work (e.g. the monitor's plot) while the node spins in a
-      background thread; spinning stops when it returns.
+      background thread; spinning stops when it returns. It should return once ``node.stopping`` (a
+      threading.Event, set by SIGINT/SIGTERM) is set.
     * ``finish(node)`` runs after spinning, before the node is destroyed; its result is the exit status
       (None: 0). Without it the status is ``node.exit_code`` when the node has one, else 0.
-    * ``node.shutdown()`` (when defined) runs before ``destroy_node`` in every case.
+      ``node.stopped_by_signal`` says whether SIGINT/SIGTERM ended the spinning.
+    * ``node.shutdown()`` (when defined) runs before ``destroy_node`` in every case, with the context valid.
     """
-    enable_stack_dumps()
     args = list(argv) if argv is not None else list(sys.argv)
+    if spec is not None and parse_help_request(args):
+        sys.stdout.write(spec.help_text(os.path.basename(args[0]) if args else spec.name))
+        sys.stdout.flush()
+        return 0
+    enable_stack_dumps()
+    signals = StopSignals()
     try:
         check_params_files(args)
-        rclpy.init(args=args)
+        if spec is not None:
+            check_params_file_sections(args, spec)
+        rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     except (ParameterProblem, RuntimeError) as exc:       # rclpy's RCLError is a RuntimeError
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         rclpy.logging.get_logger(name).fatal(f"refusing to start: {text}")
         rclpy.try_shutdown()
         return 2
+    signals.install()
     try:
         node = factory()
         try:
@@ -158,14 +255,21 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
     except ParameterProblem as exc:
         rclpy.logging.get_logger(name).fatal(f"refusing to start: {exc}")
         rclpy.try_shutdown()
+        signals.restore()
         return 2
     except refuse as exc:
         rclpy.logging.get_logger(name).fatal(f"refusing to start: {describe(exc)}")
         rclpy.try_shutdown()
+        signals.restore()
         return 2
+    signals.install()
+    node._walker_started = True                   # start-only parameters are refused from now on
+    node.stopping = signals.stop
+    node.stopped_by_signal = False
     code: int | None = 0
     stop = threading.Event()
-    done = (lambda: stop.is_set() or until(node)) if until is not None else stop.is_set
+    done = (lambda: stop.is_set() or signals.stop.is_set() or until(node)) if until is not None \
+        else (lambda: stop.is_set() or signals.stop.is_set())
     try:
         try:
             if foreground is None:
@@ -180,13 +284,17 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
                     stop.set()
                     spinner.join(timeout=2.0)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            pass
+            signals.stop.set()
         stop.set()
+        node.stopped_by_signal = signals.stop.is_set()
         code = finish(node) if finish is not None else getattr(node, "exit_code", 0)
     finally:
         stop.set()
-        if callable(getattr(node, "shutdown", None)):
-            node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if callable(getattr(node, "shutdown", None)):
+                node.shutdown()
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+            signals.restore()
     return int(code or 0)
