@@ -232,23 +232,24 @@ def test_disk_full_stops_recording_but_not_the_node(tmp_path, ros_node, rclpy_co
     assert stamps == sorted(stamps) and set(stamps) <= set(streamer.sent)
 
 
-def test_unwritable_output_is_reported_and_the_node_stays(tmp_path, ros_node, rclpy_context, ns):
-    (tmp_path / 'a_file').write_text('not a directory')
-    bag = tmp_path / 'a_file' / 'bag'
+@pytest.mark.parametrize('case', ['exists', 'not a directory'])
+def test_a_recorder_that_cannot_record_refuses_to_start(tmp_path, ros_node, case, ns):
+    """The output exists, or cannot be created: exit 2 at once with the path and the reason, so that a launched
+    trial cannot run unrecorded."""
+    if case == 'exists':
+        bag = tmp_path / 'bag'
+        bag.mkdir()
+        reason = 'exists already'
+    else:
+        (tmp_path / 'a_file').write_text('not a directory')
+        bag = tmp_path / 'a_file' / 'bag'
+        reason = 'cannot create the bag'
     rec = ros_node(S.recorder_cmd(bag, ns=ns), name='recorder')
-    rec.wait_for_output('not recording', timeout=30, stream='stderr')
-    host = S.SpinningNode(rclpy_context, 'test_watch', namespace=ns)
-    try:
-        diag = S.DiagnosticsWatch(host.node, ns)
-        S.wait_for(lambda: diag.statuses, 15, 'recorder diagnostics')
-        level, message, values = diag.last()
-        assert level == 2 and values['state'] == 'error'
-        assert str(bag) in message and 'cannot create the bag' in message
-    finally:
-        host.close()
-    assert rec.running()
-    assert rec.stop() == 1
-    assert not bag.exists()
+    assert rec.wait(30.0) == 2
+    err = rec.stderr_text()
+    assert 'refusing to start: cannot record' in err and str(bag) in err and reason in err
+    assert 'Traceback' not in err
+    assert case == 'exists' or not bag.exists()
 
 
 def test_wrong_topic_type_is_reported(tmp_path, ros_node, rclpy_context, ns):

@@ -261,4 +261,5 @@ def test_port_in_use_is_logged_and_retried(ros_node):
 def test_bad_input_refuses_to_start(ros_node, arg, field):
     fox = ros_node(FOXGLOVE + ["--ros-args", "-p", arg, "-p", "port:=0"], name="foxglove")
     assert fox.wait(20.0) == 2
-    assert f"refusing to start: {field}:" in fox.stderr_text()
+    err = fox.stderr_text()
+    assert f"refusing to start: {field}:" in err or f"refusing to start: parameter '{field}':" in err

@@ -240,3 +240,29 @@ def test_initial_metadata_and_output_name():
     import datetime
     assert default_output('L#4 x/y', datetime.datetime(2025, 1, 2, 3, 4, 5)) == 'walker_L4xy_20250102-030405'
     assert default_output('').startswith('walker_trial_')
+
+
+@pytest.mark.parametrize('late_ms', [0, 1, 730])
+def test_a_recorder_that_joined_late_counts_the_missing_start(tmp_path, late_ms):
+    """The started event is latched (a late recorder still gets it), the sensor topics are not: the samples
+    between the trial's start and the first one recorded are lost, and the bag says so."""
+    ts = S.store()
+    s, log, _, _ = session(tmp_path, FakeClock(T0))
+    s.on_message(C.EVENTS.bag_name, event_bytes(ts, T0, 'started', C.event_detail(
+        'model hunt_crossley', model='hunt_crossley', params='table5_1', sample_rate_hz=1000.0)))
+    start = T0 + late_ms * 1_000_000
+    for topic, _, stamp, data in S.sensor_stream(200, t0_ns=start, topics=[C.ENCODERS.bag_name], ts=ts):
+        s.on_message(topic, data)
+    s.close()
+    expected = late_ms if late_ms > 1 else 0
+    assert s.messages_lost == expected
+    with open_bag(tmp_path / 'bag') as bag:
+        lost, missing = bag.recording_losses()
+        assert json.loads(bag.custom_data[TOPIC_STATS_KEY])[C.ENCODERS.bag_name]['lost'] == expected
+    if expected:
+        assert lost == {C.ENCODERS.bag_name: expected}
+        span = missing[C.ENCODERS.bag_name]
+        assert (span['from_ns'], span['to_ns'], span['count']) == (T0, start, expected)
+        assert any(level == 'warning' and 'before the recorder joined' in text for level, text in log.lines)
+    else:
+        assert lost == {} and missing == {}

@@ -113,6 +113,14 @@ def cmd_info(args: argparse.Namespace) -> int:
             first, last, n = spans.get(t.name, (0, 0, t.count))
             rate = f"{(n - 1) / ((last - first) * 1e-9):10.1f} Hz" if n > 2 and last > first else " " * 13
             print(f"  {t.name:{width}s}  {t.msgtype:{twidth}s}  {t.count:9d} msgs {rate}")
+        lost, missing = bag.recording_losses()
+        if lost:
+            print(f"warning: lost while recording: {sum(lost.values())} messages ("
+                  + ", ".join(f"{t} {n}" for t, n in sorted(lost.items())) + ")")
+        for t, span in sorted(missing.items()):
+            print(f"warning: {t}: the trial's first {(span['to_ns'] - span['from_ns']) * 1e-9:.3f} s "
+                  f"({span['count']} samples, {_fmt_time(span['from_ns'])} .. {_fmt_time(span['to_ns'])}) are missing: "
+                  f"{span.get('cause', 'not recorded')}")
         for w in bag.warnings:
             print(f"warning: {w}")
         if bag.unknown_types:

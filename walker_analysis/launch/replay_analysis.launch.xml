@@ -1,6 +1,8 @@
 <?xml version="1.0"?>
-<!-- A recorded trial replayed (every recorded topic, /clock with the recorded time) into the live gait
-     analysis, with the monitor and optionally the Foxglove view:
+<!-- A recorded trial replayed (its recorded topics, /clock with the recorded time) into the live gait
+     analysis, with the monitor and optionally the Foxglove view. The bag's derived topics (walker/gait/*, the
+     recorded nodes' /diagnostics) are not replayed (derived_topics omit): the live analysis is the one publisher
+     of walker/gait/*, and /diagnostics shows the nodes that run:
 
        ros2 launch walker_analysis replay_analysis.launch.xml bag:=trials/L4 rate_factor:=2.0 -->
 <launch>
@@ -16,6 +18,7 @@
     <param name="loop" value="$(var loop)"/>
     <param name="wait_for_subscribers" value="10.0"/>
     <param name="exit_on_end" value="false"/>
+    <param name="derived_topics" value="omit"/>
   </node>
   <node pkg="walker_analysis" exec="analysis" name="walker_analysis">
     <param from="$(find-pkg-share walker_analysis)/config/analysis.yaml"/>

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from walker_daq import contract
-from walker_sim.ros.node import run_node
+from walker_sim.ros.node import exit_now, run_node
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_seconds, to_stamp
 
@@ -272,4 +272,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

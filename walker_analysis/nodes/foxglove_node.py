@@ -66,7 +66,7 @@ from walker_analysis.visual.scene import SensorPoseEstimator, WalkerScene, pose_
 from walker_daq import contract
 from walker_sim.params import ParameterError, load_params, params_from_mapping
 from walker_sim.ros.qos import to_profile
-from walker_sim.ros.node import run_node
+from walker_sim.ros.node import exit_now, run_node
 
 from .foxglove_params import SPEC
 
@@ -444,4 +444,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
+from walker_daq.bags.labels import slug
 from walker_daq.bags.reader import BagError
 from .process import TrialResult, process_trial
 from .sections import SectionCriteria
@@ -26,8 +26,8 @@ class BatchResult:
 
 
 def safe_name(name: str) -> str:
-    """A directory name for a trial label ("L#4" -> "L4")."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "", name) or "trial"
+    """A directory name for a trial label ("L#4" -> "L4"; at most 100 characters and a hash)."""
+    return slug(name)
 
 
 def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str, TrialSelection] | None = None, *,

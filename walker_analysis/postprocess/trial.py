@@ -19,6 +19,7 @@ from walker_sim.gait import lead_trail_angles
 from walker_sim.params import ParameterError, WalkerParams, params_from_mapping, validate
 
 from walker_daq import contract
+from walker_daq.bags.labels import clip
 from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata
 from walker_daq.bags.reader import BagError, open_bag
 from walker_daq.bags.typestore import walker_typestore
@@ -126,7 +127,7 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
         if meta is None:
             raise TrialError(name, "no trial metadata (neither a walker/trial_metadata message nor metadata.yaml "
                                    "custom_data['walker_trial'])")
-        name = meta.trial_label or name
+        name = clip(meta.trial_label) or name          # a label in logs and messages: <= 200 characters
         missing = [f"{t.lstrip('/')} ({typ})" for t, typ in REQUIRED_TOPICS.items()
                    if t not in bag.topics or not bag.topics[t].count]
         if missing:
@@ -141,10 +142,15 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
         if progress:
             progress(f"{name}: reading {total:,} messages from {path}")
         if meta.trial_label and params.label and meta.trial_label != params.label:
-            warnings_meta = [f"trial {name}: label {meta.trial_label!r} but walker_params are those of "
+            warnings_meta = [f"trial {name}: label {clip(meta.trial_label)!r} but walker_params are those of "
                              f"{params.label!r} ({params.name})"]
         else:
             warnings_meta = []
+        _, missing = bag.recording_losses()        # the recorder joined after the trial had started
+        for topic, span in sorted(missing.items()):
+            warnings_meta.append(f"trial {name}: {topic}: the first {(span['to_ns'] - span['from_ns']) * 1e-9:.3f} s "
+                                 f"of the trial ({span['count']} samples) are missing: "
+                                 f"{span.get('cause', 'not recorded')}")
         enc_t, enc_p, acc_t, acc_v, inc_t, inc_v = [], [], [], [], [], []
         report_every = max(500_000, total // 10)
         for k, (m, msg) in enumerate(bag.decoded(topics)):

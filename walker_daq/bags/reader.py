@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, TOPIC_STATS_KEY, TrialMetadata
+from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, MISSING_START_KEY, TOPIC_STATS_KEY, TrialMetadata
 from .storage import (BagError, BagMessage, Storage, TopicInfo, load_yaml, normalize_topic,  # noqa: F401
                       normalize_type, storage_files_in)
 from .storage_mcap import McapStorage
@@ -273,6 +273,19 @@ class BagReader:
             if progress is not None and i % 10000 == 0:
                 progress(i)
         return {t: (a, b, n) for t, (a, b, n) in spans.items()}
+
+    def recording_losses(self) -> tuple[dict[str, int], dict[str, dict[str, Any]]]:
+        """What the recorder counted as lost while recording: topic -> messages (sequence gaps, the trial's start
+        before it joined), and topic -> the missing start span {from_ns, to_ns, count, cause}."""
+        lost: dict[str, int] = {}
+        missing: dict[str, dict[str, Any]] = {}
+        try:
+            stats = json.loads(self.custom_data.get(TOPIC_STATS_KEY) or "{}")
+            lost = {t: int(v.get("lost", 0)) for t, v in stats.items() if int(v.get("lost", 0))}
+            missing = json.loads(self.custom_data.get(MISSING_START_KEY) or "{}")
+        except (ValueError, TypeError, AttributeError):
+            pass
+        return lost, missing if isinstance(missing, dict) else {}
 
     def describe_losses(self) -> list[str]:
         """One line per damaged span skipped so far: file, byte range, reason, messages per topic, time span."""

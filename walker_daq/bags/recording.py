@@ -28,17 +28,17 @@ import datetime as _dt
 import json
 import logging
 import math
-import re
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from walker_daq.contract import EVENTS, TRIAL_METADATA, QosSpec, bag_name
+from walker_daq.contract import EVENTS, TRIAL_METADATA, QosSpec, bag_name, parse_event_detail
 
-from .metadata import (CUSTOM_DATA_KEY, TOPIC_STATS_KEY, TrialMetadata, now_iso, parse_calibration,
-                       parse_started_detail, software_info)
+from .labels import slug
+from .metadata import (CUSTOM_DATA_KEY, MISSING_START_KEY, TOPIC_STATS_KEY, TrialMetadata, now_iso,
+                       parse_calibration, parse_started_detail, software_info)
 from .writer import BagWriteError, BagWriter
 
 CLOCK_SKEW_LIMIT_NS = 600 * 10**9   # header stamps this far from the recorder clock: another time base
@@ -73,11 +73,12 @@ class TopicStats:
     event_lost: int = 0      # the middleware's message-lost events (the same losses, where it reports them)
     header_stamped: bool = False
     latched: bool = False
+    missing_start: int = 0   # samples of the trial published before the recorder joined (see missing_start_spans)
     last_seq: dict[bytes, int] = field(default_factory=dict)
 
     @property
     def lost(self) -> int:
-        return max(self.seq_lost, self.event_lost)
+        return max(self.seq_lost, self.event_lost) + self.missing_start
 
     def count_message(self, data: bytes, info: Mapping[str, Any] | None) -> None:
         """Count one message; ``info``: rclpy's message info (publication sequence number, publisher gid)."""
@@ -95,8 +96,9 @@ class TopicStats:
 
 
 def default_output(label: str, now: _dt.datetime | None = None) -> str:
-    """``walker_<label>_<YYYYmmdd-HHMMSS>`` (label without ``#`` and characters unsafe in a file name)."""
-    clean = re.sub(r"[^A-Za-z0-9_.-]+", "", label.replace("#", "")) or "trial"
+    """``walker_<label>_<YYYYmmdd-HHMMSS>`` (label without ``#`` and characters unsafe in a file name, at most
+    100 characters and a hash: :func:`walker_daq.bags.labels.slug`)."""
+    clean = slug(label)
     return f"walker_{clean}_{(now or _dt.datetime.now()).strftime('%Y%m%d-%H%M%S')}"
 
 
@@ -176,6 +178,10 @@ class RecordingSession:
         self._last_meta_json = ""
         self._last_bag_ns = 0
         self._time_went_back: set[str] = set()
+        self.trial_start_ns: int | None = None    # header stamp of the first started event seen
+        self.trial_rate_hz: float | None = None   # its sample_rate_hz, when it says
+        self.missing_start: dict[str, dict[str, Any]] = {}
+        self._missing_logged: set[str] = set()
         writer.set_custom_data(CUSTOM_DATA_KEY, meta.to_json())
 
     # --- topics ----------------------------------------------------------------------------------
@@ -309,9 +315,41 @@ class RecordingSession:
             msg = self.typestore.deserialize_cdr(data, EVENTS.msgtype)
         except Exception:  # noqa: BLE001 - not ours to judge: it is recorded as it came
             return None
+        if msg.event == "started" and self.trial_start_ns is None:
+            self.trial_start_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            rate = parse_event_detail(msg.detail).get("sample_rate_hz")
+            self.trial_rate_hz = float(rate) if isinstance(rate, (int, float)) and rate > 0 else None
         if msg.event in ("started", "reset"):
             self.adopt_started_event(msg.detail)
         return msg
+
+    def update_missing_start(self) -> dict[str, dict[str, Any]]:
+        """The start of the trial each sampled topic lacks: its first recorded stamp later than the trial's
+        ``started`` event by more than 1.5 sample periods (the recorder joined late: the sensor topics are
+        volatile). Counted as lost (``TopicStats.missing_start``) and written to the bag's metadata
+        (``walker_missing_start``), so that ``walker-bag info`` and post-processing show it."""
+        t0 = self.trial_start_ns
+        if t0 is None:
+            return self.missing_start
+        for stats in self.stats.values():
+            span = self.spans.get(stats.bag_name)
+            if not stats.header_stamped or stats.latched or span is None or span[2] < 2:
+                continue
+            first, last, count = span
+            rate = self.trial_rate_hz or (count - 1) / max(1e-9, (last - first) * 1e-9)
+            period_ns = 1e9 / rate
+            gap = first - t0
+            if gap <= 1.5 * period_ns:
+                continue
+            stats.missing_start = int(round(gap / period_ns))
+            self.missing_start[stats.bag_name] = {"from_ns": t0, "to_ns": first, "count": stats.missing_start,
+                                                  "cause": "published before the recorder joined the trial"}
+            if stats.bag_name not in self._missing_logged:
+                self._missing_logged.add(stats.bag_name)
+                self.log.warning(f"{stats.bag_name}: the first {gap * 1e-9:.3f} s of the trial (about "
+                                 f"{stats.missing_start} samples) were published before the recorder joined: "
+                                 "counted as lost")
+        return self.missing_start
 
     def adopt_started_event(self, detail: str) -> bool:
         """Model, parameter set and initial state from a simulator's ``started`` event detail (JSON fields)."""
@@ -389,6 +427,7 @@ class RecordingSession:
         with self._lock:
             if self.state != "recording":
                 return
+            self.update_missing_start()
             if self._pending and self._monotonic() - self._pending_since > PENDING_LIMIT_S:
                 self._set_time_base(self._clock_ns())   # no header-stamped data: the recorder clock it is
             if self._metadata_dirty and self._metadata_written:
@@ -439,7 +478,10 @@ class RecordingSession:
             if self.state == "recording":
                 self.state = "closed"
             w.set_custom_data(CUSTOM_DATA_KEY, self.meta.to_json())
+            self.update_missing_start()
             w.set_custom_data(TOPIC_STATS_KEY, json.dumps(self.topic_stats(), sort_keys=True))
+            if self.missing_start:
+                w.set_custom_data(MISSING_START_KEY, json.dumps(self.missing_start, sort_keys=True))
             w.close()
             return w.path
 

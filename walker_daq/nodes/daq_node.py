@@ -50,7 +50,7 @@ from walker_daq.rig.config import ConfigError, DaqConfig, default_config_path, l
 from walker_daq.rig.converter import Samples
 from walker_daq.rig.health import DiagItem
 from walker_daq.nodes.daq_params import SPEC
-from walker_sim.ros.node import run_node
+from walker_sim.ros.node import exit_now, run_node
 from walker_sim.ros.params import ParameterProblem
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_stamp as stamp
@@ -123,6 +123,9 @@ class DaqNode(Node):
         self.done = threading.Event()
         self._worker = threading.Thread(target=self._run, name="walker_daq_worker", daemon=True)
         self._worker.start()
+        self.get_logger().info(f"acquiring from the {self.source} source"
+                               + (f" for {duration:g} s" if duration > 0 else "") + f" ({self.config.board.type} "
+                               f"at {self.config.board.publish_rate:g} Hz)")
 
     # --- parameters -------------------------------------------------------------------------
     def _value(self, name: str) -> Any:
@@ -441,4 +444,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

@@ -65,18 +65,16 @@ from walker_daq import contract as C
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY
 from walker_daq.bags.recording import (RecordingSession, TopicStats, default_output, initial_metadata,
                                        recorder_info)
+from walker_daq.bags.sim_query import SimParameterQuery
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriteError, BagWriter
 from walker_daq.nodes.recorder_params import SPEC
 from walker_sim.ros.messages import msg_class
-from walker_sim.ros.node import run_node
+from walker_sim.ros.node import exit_now, run_node
 from walker_sim.ros.qos import from_profile, to_profile
 
 DEFAULT_TOPICS = [t.name for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE,
                                    C.GROUND_TRUTH_STEPS, C.EVENTS, C.DIAGNOSTICS)]
-SIM_PARAMETERS = ["params", "model", "impact_variant", "initial_state", "sample_rate", "real_time", "rate_factor",
-                  "duration", "seed", "publish_ground_truth", "encoder_counts_per_rev", "accel_noise_std",
-                  "accel_range_g", "accel_mount_distance", "inclinometer_noise_std_deg", "heel_strike_timeout"]
 BATCH_WAIT = 0.004   # s to let messages queue up after a callback that recorded (see _subscribe)
 
 
@@ -152,12 +150,7 @@ class RecorderNode(Node):
             name = str(p("sim_node")).strip("/")
             # (relative: the simulator in the recorder's namespace)
             self._sim_client = self.create_client(GetParameters, f"{name}/get_parameters")
-        self._sim_asked = False
-        self._sim_tries = 0
-        self._sim_query: dict[str, Any] | None = None
-        self._sim_answered: dict[str, Any] = {}
-        self._sim_applied = 0
-        self._sim_single: set[str] = set()
+        self._sim = SimParameterQuery(self._send_sim_request)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
         self._publish_metadata(self.meta.to_json())
         duration = float(p("duration"))
@@ -347,7 +340,7 @@ class RecorderNode(Node):
             self.get_logger().info(f"trial event {event.event}: {C.parse_event_detail(event.detail)['message']}")
         if event.event in ("started", "reset"):
             # (re)ask now, or at the next tick when not yet reachable (a reset may come with new parameters)
-            self._sim_tries, self._sim_asked, self._sim_answered, self._sim_applied = 0, False, {}, 0
+            self._sim.restart()
             self._ask_sim()
 
     def _publish_metadata(self, text: str) -> None:
@@ -355,63 +348,20 @@ class RecorderNode(Node):
 
     # --- trial metadata from the simulator / an upstream recorder or replayer ----------------------
     def _ask_sim(self) -> None:
-        """Ask the simulator for the parameters that describe the trial (answers are applied by _tick).
+        """Ask the simulator for the parameters that describe the trial (:class:`SimParameterQuery`; answers
+        are applied by _tick)."""
+        if self._sim_client is not None and self._sim_client.service_is_ready():
+            self._sim.ask()
 
-        GetParameters answers nothing at all when one of the names is unset, so the always-set parameters
-        go in one request and the optional ones (initial_state, walker.* overrides) one by one. Requests
-        sent right after discovery, or to a busy simulator, can go unanswered: unanswered names are asked
-        again (10 tries, 3 s apart); what comes back is applied as it comes.
-        """
-        if self._sim_client is None or not self._sim_client.service_is_ready():
-            return
-        try:
-            from walker_sim.params import ARRAY_FIELDS
-        except ImportError:  # pragma: no cover
-            ARRAY_FIELDS = ()
-        optional = ["initial_state"] + [f"walker.{n}" for n in ARRAY_FIELDS]
-        wanted = [n for n in SIM_PARAMETERS + optional if n not in self._sim_answered]
-        if not wanted:
-            return
-        group = [n for n in wanted if n not in optional and n not in self._sim_single]
-        requests = ([group] if group else []) + [[n] for n in wanted if n not in group]
-        query: dict[str, Any] = {"asked_at": time.monotonic(), "pending": len(requests), "new": 0}
-        self._sim_query = query
-        self._sim_asked = True
-        self._sim_tries += 1
-
-        def done(names: list[str], future: Any) -> None:
-            query["pending"] -= 1
+    def _send_sim_request(self, names: list[str], done: Any) -> None:
+        def answered(future: Any) -> None:
             try:
-                values = future.result().values
-            except Exception:  # noqa: BLE001
-                return
-            if len(values) == len(names):
-                for name, value in zip(names, values):
-                    self._sim_answered[name] = parameter_value_to_python(value)
-                    query["new"] += 1
-            elif len(names) == 1:
-                self._sim_answered[names[0]] = None      # unset on the simulator
-            else:
-                self._sim_single.update(names)            # one of them unset: ask one by one
+                values = [parameter_value_to_python(v) for v in future.result().values]
+            except Exception:  # noqa: BLE001 - no answer (the simulator went away)
+                values = None
+            done(values)
 
-        for names in requests:
-            future = self._sim_client.call_async(GetParameters.Request(names=names))
-            future.add_done_callback(lambda f, names=names: done(names, f))
-
-    def _check_sim_query(self) -> None:
-        """(from _tick) apply the simulator's answers that came in; ask again for the rest after 3 s."""
-        known = sum(v is not None for v in self._sim_answered.values())
-        if known != self._sim_applied:
-            self._sim_applied = known
-            self._on_sim_parameters(dict(self._sim_answered))
-        query = self._sim_query
-        if query is None or (query["pending"] and time.monotonic() - query["asked_at"] < 3.0):
-            return
-        self._sim_query = None
-        self.get_logger().debug(f"simulator parameters: try {self._sim_tries}: {query['new']} new answers, "
-                                f"{query['pending']} requests unanswered")
-        if query["pending"] and self._sim_tries < 10:
-            self._sim_asked = False      # ask the rest again at the next tick (late answers still count)
+        self._sim_client.call_async(GetParameters.Request(names=names)).add_done_callback(answered)
 
     def _publisher_node(self, topic: str, info: Any) -> str | None:
         """Name of the node that published a message (from its publisher GID), None if unknown."""
@@ -450,8 +400,10 @@ class RecorderNode(Node):
         if self.session is not None:
             self.session.tick()
         if self._sim_client is not None:
-            self._check_sim_query()
-            if not self._sim_asked and self._sim_client.service_is_ready():
+            answers = self._sim.poll()
+            if answers is not None:
+                self._on_sim_parameters(answers)
+            if not self._sim.asked and self._sim_client.service_is_ready():
                 self._ask_sim()
 
     def _on_fail(self, message: str) -> None:
@@ -524,4 +476,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

@@ -51,7 +51,7 @@ from walker_daq.bags.storage import normalize_topic
 from walker_daq.nodes.replay_params import REPLAY_NAMESPACE, SPEC
 from walker_daq.bags.replay import BagReplayer, ReplayStats
 from walker_sim.ros.messages import msg_class
-from walker_sim.ros.node import run_node
+from walker_sim.ros.node import exit_now, run_node
 from walker_sim.ros.qos import to_profile
 
 
@@ -123,7 +123,7 @@ class ReplayNode(Node):
         derived = [t for t in reader.topics if is_derived(t)]
         if self.derived_mode == "omit":       # topics:= names them explicitly: then they are played
             wanted_norm = {normalize_topic(t) for t in wanted}
-            omitted = [t for t in derived if t not in wanted_norm]
+            omitted = sorted(t for t in derived if t not in wanted_norm)
         else:
             omitted = []
         try:
@@ -266,4 +266,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

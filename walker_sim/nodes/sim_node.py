@@ -21,7 +21,7 @@ from walker_daq.contract import event_detail
 from walker_sim.impact_model import IMPACT_VARIANTS
 from walker_sim.nodes.sim_params import SPEC
 from walker_sim.params import ARRAY_FIELDS, ParameterError, check_state, load_params
-from walker_sim.ros.node import run_node
+from walker_sim.ros.node import exit_now, run_node
 from walker_sim.ros.params import ParameterProblem, is_unset
 from walker_sim.ros.qos import to_profile
 from walker_sim.ros.stamps import to_stamp
@@ -297,4 +297,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

@@ -60,7 +60,7 @@ SPEC = NodeSpec(
         Param("inclinometer_noise_std_deg", DOUBLE, 0.1, "inclinometer noise", unit="deg", range=(0.0, 90.0),
               applies=AT_ONCE),
         Param("seed", INTEGER, 0, "sensor-noise random seed (-1 = random)", range=(-1, 2**31 - 1),
-              applies=AT_ONCE),
+              applies=NEXT_RESET),
         *_walker_overrides(),
         Param("wait_for_subscribers", INTEGER, 0, "before the trial starts, wait until this many nodes subscribe "
               "to the encoders and the accelerometer (0 = start at once), so they see the trial from its first "

@@ -30,6 +30,7 @@ import rclpy.signals
 
 from .params import ParameterProblem, check_overrides, check_params_files, fill_unset, guard_undeclared, params_files
 from .param_table import parse_help_request
+from .process_exit import exit_now  # noqa: F401 - the nodes' __main__ ends with it
 
 if TYPE_CHECKING:
     from .param_table import NodeSpec
@@ -296,5 +297,6 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
         finally:
             node.destroy_node()
             rclpy.try_shutdown()
-            signals.restore()
+            # (the handlers stay: a signal while the interpreter exits must not turn a clean end into -15)
     return int(code or 0)
+

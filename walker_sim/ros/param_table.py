@@ -85,7 +85,7 @@ class Param:
         if self.unit:
             text += f" ({self.unit})"
         if self.range is not None:
-            text += f" in {self.range[0]:g} .. {self.range[1]:g}"
+            text += f" in {_num(self.range[0])} .. {_num(self.range[1])}"
         if self.choices:
             text += f", one of {', '.join(self.choices)}"
         return text
@@ -152,6 +152,11 @@ def _is_type(type_: str, value: Any) -> bool:
     element = {DOUBLE_ARRAY: lambda v: number(v, False), INTEGER_ARRAY: lambda v: number(v, True),
                STRING_ARRAY: lambda v: isinstance(v, str)}[type_]
     return all(element(v) for v in value)
+
+
+def _num(value: float) -> str:
+    """A bound as written: 2147483647, 1e+07 -> 10000000, 0.01."""
+    return str(int(value)) if float(value).is_integer() and abs(value) < 1e12 else f"{value:g}"
 
 
 def _type_of(value: Any) -> str:
@@ -306,7 +311,7 @@ class NodeSpec:
             lines.append(head)
             extra = []
             if p.range is not None:
-                extra.append(f"range {p.range[0]:g} .. {p.range[1]:g}")
+                extra.append(f"range {_num(p.range[0])} .. {_num(p.range[1])}")
             if p.choices:
                 extra.append(f"one of {', '.join(p.choices)}")
             if p.applies != START:
@@ -326,7 +331,7 @@ class NodeSpec:
                "| parameter | type | default | unit | range / choices | applies | description |",
                "|---|---|---|---|---|---|---|"]
         for p in self.params:
-            bounds = (f"{p.range[0]:g} .. {p.range[1]:g}" if p.range is not None
+            bounds = (f"{_num(p.range[0])} .. {_num(p.range[1])}" if p.range is not None
                       else ", ".join(p.choices) if p.choices else "")
             cells = [f"`{p.name}`", p.type, f"`{p.default_text()}`", p.unit, bounds, p.applies,
                      p.description.replace("|", "\\|")]
@@ -370,7 +375,16 @@ def markdown_document(specs: Iterable[NodeSpec]) -> str:
              "a value out of range, an unknown name and a params file with no section for the node refuse the "
              "start (`refusing to start: ...`, exit status 2). *applies*: `start` = read once at start (a change "
              "at run time is refused), `at once` = `ros2 param set` takes effect at once, `next reset` = from the "
-             "simulator's next reset.", ""]
+             "simulator's next reset.", "",
+             "Every node, the same way (`walker_sim/ros/node.py`, `run_node`):", "",
+             "* `--help` (also `ros2 run <pkg> <exe> --help`) prints the usage and this table and exits 0, "
+             "without starting ROS or writing anything.",
+             "* SIGINT (Ctrl-C) and SIGTERM stop the node within about a second, exit status 0: the spin loop "
+             "ends, the node's last messages and log lines go out while the ROS context is still valid, then it "
+             "is shut down. A second signal ends the process at once.",
+             "* A finite run ends by itself: the simulator and the DAQ node with `duration` > 0, the replay at the "
+             "end of the bag, exit 0 (`exit_on_end:=false`: they stay up until stopped).",
+             "* Every node logs one line when it starts.", ""]
     for spec in specs:
         parts.append(spec.markdown())
     return "\n".join(parts)
@@ -400,4 +414,7 @@ def launch(spec: NodeSpec, module: str, argv: Sequence[str] | None = None) -> in
         sys.stdout.write(spec.help_text(os.path.basename(args[0]) if args else spec.name))
         sys.stdout.flush()
         return 0
-    return int(importlib.import_module(module).main(args) or 0)
+    code = int(importlib.import_module(module).main(args) or 0)
+    from .process_exit import exit_now
+    exit_now(code)
+    return code                                   # pragma: no cover - exit_now does not return
