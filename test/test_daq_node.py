@@ -219,6 +219,7 @@ def trial(ros_node, rclpy_context, tmp_path, unique_name):
                                                           name='walker_sim'), 1.5),
                 ('daq', 'walker_daq', lambda ns: daq(ros_node, 'source:=emulated', f'emulated.truth_log:={truth_path}',
                                                      f'calibration_file:={tmp_path / "cal.yaml"}', 'duration:=3.5',
+                                                     'exit_on_end:=false',
                                                      console=True, ns=ns), 3.0))
         result = {}
         for key, name, start, seconds in runs:
@@ -472,7 +473,7 @@ def test_faults_are_reported_and_recovered(ros_node, rclpy_context, tmp_path, un
                        reconnect__max_attempts=0)
     watch = Watch(rclpy_context, 'watch_faults', unique_name, topics=('enc', 'incl'))
     node = daq(ros_node, 'source:=emulated', f'config:={cfg}', f'calibration_file:={tmp_path / "c.yaml"}',
-               'emulated.scenario:=walk', 'duration:=60.0',
+               'emulated.scenario:=walk', 'duration:=60.0', 'exit_on_end:=false',
                'emulated.faults:=["absent+1.0","overflow@2.0","stuck_analog:2@2.5","stuck_digital:0=1@2.5"]',
                ns=unique_name)
     watch.spin_until(lambda: any(e == 'data_gap' for e, _, _ in watch.events()), START_TIMEOUT, node, 'the gap')
@@ -524,7 +525,7 @@ def test_faults_are_reported_and_recovered(ros_node, rclpy_context, tmp_path, un
     watch.spin_until(lambda: any(e == 'finished' for e, _, _ in watch.events()), 30, node, 'finished')  # (done)
     assert '(duration 1 s)' in [d for e, d, _ in watch.events() if e == 'finished'][0]
     n_pub, first, last, lost, n_gaps = source_accounting(watch.events(), 'finished')
-    assert lost > 0 and n_gaps >= 1 and node.running()             # finished, idle, still there
+    assert lost > 0 and n_gaps >= 1 and node.running()             # finished, idle, still there (exit_on_end)
     assert stop(node) == 0
     watch.close()
 

@@ -406,7 +406,7 @@ def test_as_fast_as_possible_with_clock(sim):
     # about the clock, not the rate; at 1 kHz publishing alone took most of the 2.4 s allowed below on a loaded
     # machine (a fresh-clone CI run: 2.94 s of wall time for the 3 s trial)
     s = sim(['encoders', 'events'], ['real_time:=false', 'duration:=%r' % duration, 'publish_ground_truth:=false',
-                                     'sample_rate:=%r' % rate],
+                                     'sample_rate:=%r' % rate, 'exit_on_end:=false'],   # stays for the reset
             clock=True, private_globals=True, use_sim_time=True, best_effort=True)
     client = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
     # The first trial (~0.3 s of wall time) may well be over before discovery has matched the

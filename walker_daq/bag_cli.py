@@ -113,6 +113,13 @@ def cmd_info(args: argparse.Namespace) -> int:
             first, last, n = spans.get(t.name, (0, 0, t.count))
             rate = f"{(n - 1) / ((last - first) * 1e-9):10.1f} Hz" if n > 2 and last > first else " " * 13
             print(f"  {t.name:{width}s}  {t.msgtype:{twidth}s}  {t.count:9d} msgs {rate}")
+        record = bag.repair_record()
+        if record:
+            n = record.get("messages_lost")
+            print(f"warning: repaired from a damaged bag: {'an unknown number of' if n is None else n} messages "
+                  f"lost in {len(record.get('spans', []))} span(s):")
+            for span in record.get("spans", []):
+                print(f"  {span}")
         lost, missing = bag.recording_losses()
         if lost:
             print(f"warning: lost while recording: {sum(lost.values())} messages ("

@@ -172,7 +172,7 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
                 inc_t.append(ns)
                 inc_v.append(msg.angle)
         warnings = list(bag.warnings) + warnings_meta
-        damage = bag.describe_losses()
+        damage = bag.described_losses()       # now, and what a repair left out before
     if len(enc_t) < MIN_SAMPLES or len(acc_t) < MIN_SAMPLES:
         raise TrialError(name, f"too little data: {len(enc_t)} encoder and {len(acc_t)} accelerometer samples "
                                f"with two leg angles / three axes (need >= {MIN_SAMPLES})")

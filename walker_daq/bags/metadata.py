@@ -44,6 +44,8 @@ from walker_daq.contract import TRIAL_METADATA, parse_event_detail
 FORMAT = "walker_trial/1"
 CUSTOM_DATA_KEY = "walker_trial"
 TOPIC_STATS_KEY = "walker_topic_stats"   # {topic: {first_ns, last_ns, count, lost}} written by the recorder
+REPAIR_KEY = "walker_repair"   # {"from": "a damaged bag", "messages_lost": N | null, "spans": [lines]}: what
+#   walker-bag repair left out (every repair of the bag, oldest first)
 MISSING_START_KEY = "walker_missing_start"   # {topic: {from_ns, to_ns, count, cause}}: a trial's start the recorder
 #   did not see (it joined after the trial's started event)
 METADATA_TOPIC = TRIAL_METADATA.name

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, MISSING_START_KEY, TOPIC_STATS_KEY, TrialMetadata
+from .metadata import (CUSTOM_DATA_KEY, METADATA_TOPIC, MISSING_START_KEY, REPAIR_KEY, TOPIC_STATS_KEY,
+                       TrialMetadata)
 from .storage import (BagError, BagMessage, Storage, TopicInfo, load_yaml, normalize_topic,  # noqa: F401
                       normalize_type, storage_files_in)
 from .storage_mcap import McapStorage
@@ -286,6 +287,22 @@ class BagReader:
         except (ValueError, TypeError, AttributeError):
             pass
         return lost, missing if isinstance(missing, dict) else {}
+
+    def repair_record(self) -> dict[str, Any] | None:
+        """What ``walker-bag repair`` left out of this bag ({messages_lost, spans, repairs}), None if never
+        repaired from damage."""
+        try:
+            record = json.loads(self.custom_data.get(REPAIR_KEY) or "null")
+        except (ValueError, TypeError):
+            return None
+        return record if isinstance(record, dict) else None
+
+    def described_losses(self) -> list[str]:
+        """Every loss the bag knows of: the damage met now (:meth:`describe_losses`) and what earlier repairs
+        left out (``repaired: ...``)."""
+        record = self.repair_record()
+        earlier = [f"repaired from a damaged bag, lost: {span}" for span in (record or {}).get("spans", [])]
+        return earlier + self.describe_losses()
 
     def describe_losses(self) -> list[str]:
         """One line per damaged span skipped so far: file, byte range, reason, messages per topic, time span."""

@@ -15,6 +15,7 @@ An intact bag is left untouched (``RepairReport.actions`` is empty).
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import sqlite3
@@ -29,7 +30,7 @@ from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from ruamel.yaml import YAML
 
 from . import mcap_scan
-from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC
+from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, REPAIR_KEY
 from .storage import BagError
 from .typestore import register_bag_types, walker_typestore
 
@@ -63,6 +64,20 @@ class RepairReport:
         if self.backup is not None:
             text += f"\nthe original is kept as {self.backup}"
         return text
+
+
+def repair_record(previous: str | None, report: RepairReport) -> str:
+    """The bag's record of what repairs left out (custom_data ``walker_repair``, JSON): the earlier repairs'
+    and this one's lost spans, so that a repaired bag never reads as undamaged with 0 lost."""
+    try:
+        record = json.loads(previous) if previous else {}
+    except ValueError:
+        record = {}
+    spans = list(record.get("spans") or []) + list(report.lost)
+    before = record.get("messages_lost", 0) if record else 0
+    total = None if before is None or report.messages_lost is None else int(before) + int(report.messages_lost)
+    return json.dumps({"from": "a damaged bag", "repairs": int(record.get("repairs", 0)) + 1,
+                       "messages_lost": total, "spans": spans}, sort_keys=True)
 
 
 def _yaml_text(data: Any) -> str:
@@ -261,6 +276,8 @@ def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], N
         if trial:
             custom[CUSTOM_DATA_KEY] = trial
     report.message_count = sum(delivered.values())
+    if rewrite and losses:
+        custom[REPAIR_KEY] = repair_record(custom.get(REPAIR_KEY), report)
     info = _bag_info("mcap", f.name, topics, t0 if report.message_count else 0, t1 if report.message_count else 0,
                      custom)
     meta_records = {**{k: v for k, v in s.metadata.items() if k != "rosbag2"},
