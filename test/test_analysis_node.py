@@ -106,7 +106,8 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
 
 
 def test_data_stopping_is_reported(ros_node, rclpy_context, unique_name):
-    """When the sensor data stops (the trial ended, the rig unplugged) diagnostics say so; no step is invented."""
+    """When the sensor data stops after the trial's finished event, diagnostics say finished (OK, not an error:
+    waiting and finished are no faults); no step is invented."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from walker_msgs.msg import GaitStep
@@ -118,11 +119,17 @@ def test_data_stopping_is_reported(ros_node, rclpy_context, unique_name):
     analysis = ros_node(ANALYSIS + ["--ros-args", "-p", "params:=table5_1"], name="analysis")
     ros_node(SIM + ["--ros-args", "-p", "duration:=3.0", "-p", "wait_for_subscribers:=1"], name="sim")
     try:
-        def missing():
-            return any(st.level == DiagnosticStatus.ERROR and "missing" in st.message
-                       for m in collector.messages("diag") for st in m.status if st.name.startswith("walker_analysis"))
+        def states():
+            return [({v.key: v.value for v in st.values}.get("state"), st.level) for m in collector.messages("diag")
+                    for st in m.status if st.name.startswith("walker_analysis")]
+
         collector.spin_until(lambda: collector.count("steps") >= 2, 30.0, analysis, "steps")
-        collector.spin_until(missing, 20.0, analysis, "a 'signal missing' diagnostic")
+        collector.spin_until(lambda: ("finished", DiagnosticStatus.OK) in states(), 20.0, analysis,
+                             "a 'finished' diagnostic")
+        seen = states()
+        assert ("live", DiagnosticStatus.OK) in seen
+        assert all(level == DiagnosticStatus.OK for state, level in seen
+                   if state in ("waiting for data", "finished")), seen
         n = collector.count("steps")
         collector.spin_for(1.5, analysis)
         assert collector.count("steps") == n

@@ -213,8 +213,8 @@ def test_console_scripts_and_ros2_run_executables_are_declared():
     from install_ament_files import setup_kwargs
     kwargs = setup_kwargs(S.ROOT)
     scripts = kwargs['entry_points']['console_scripts']
-    for entry in ('walker-record = walker_daq.nodes.recorder_node:main', 'walker-replay = walker_daq.nodes.replay_node:main',
-                  'walker-bag = walker_daq.bag_cli:main'):
+    for entry in ('walker-record = walker_daq.nodes.recorder_params:main',
+                  'walker-replay = walker_daq.nodes.replay_params:main', 'walker-bag = walker_daq.bag_cli:main'):
         assert entry in scripts
     lib = dict(kwargs['data_files'])['lib/walker_analysis']
     for name in ('scripts/record', 'scripts/replay', 'scripts/bag'):

@@ -23,27 +23,28 @@ import ros_helpers
 REPO = ros_helpers.REPO_ROOT
 MSG_PKG = REPO / 'msg_defs' / 'walker_msgs'
 AMENT_PACKAGES = ('walker_testbed', 'walker_sim', 'walker_daq', 'walker_analysis')
-EXECUTABLES = {('walker_sim', 'sim'): 'walker_sim.nodes.sim_node',
-               ('walker_daq', 'daq'): 'walker_daq.nodes.daq_node',
-               ('walker_analysis', 'monitor'): 'walker_analysis.nodes.console_monitor',
-               ('walker_analysis', 'analysis'): 'walker_analysis.nodes.analysis_node',
-               ('walker_analysis', 'record'): 'walker_daq.nodes.recorder_node',
-               ('walker_analysis', 'replay'): 'walker_daq.nodes.replay_node',
+# the node executables start from their parameter tables' modules (--help without rclpy)
+EXECUTABLES = {('walker_sim', 'sim'): 'walker_sim.nodes.sim_params',
+               ('walker_daq', 'daq'): 'walker_daq.nodes.daq_params',
+               ('walker_analysis', 'monitor'): 'walker_analysis.nodes.monitor_params',
+               ('walker_analysis', 'analysis'): 'walker_analysis.nodes.analysis_params',
+               ('walker_analysis', 'record'): 'walker_daq.nodes.recorder_params',
+               ('walker_analysis', 'replay'): 'walker_daq.nodes.replay_params',
                ('walker_analysis', 'bag'): 'walker_daq.bag_cli',
                ('walker_analysis', 'postprocess'): 'walker_analysis.postprocess.cli',
                ('walker_analysis', 'stability'): 'walker_analysis.stability.cli'}
 CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
-                   'walker-sim': 'walker_sim.nodes.sim_node:main',
-                   'walker-monitor': 'walker_analysis.nodes.console_monitor:main',
-                   'walker-daq': 'walker_daq.nodes.daq_node:main',
+                   'walker-sim': 'walker_sim.nodes.sim_params:main',
+                   'walker-monitor': 'walker_analysis.nodes.monitor_params:main',
+                   'walker-daq': 'walker_daq.nodes.daq_params:main',
                    'walker-calibrate': 'walker_daq.calibrate_cli:main',
-                   'walker-analysis': 'walker_analysis.nodes.analysis_node:main',
-                   'walker-record': 'walker_daq.nodes.recorder_node:main',
-                   'walker-replay': 'walker_daq.nodes.replay_node:main',
+                   'walker-analysis': 'walker_analysis.nodes.analysis_params:main',
+                   'walker-record': 'walker_daq.nodes.recorder_params:main',
+                   'walker-replay': 'walker_daq.nodes.replay_params:main',
                    'walker-bag': 'walker_daq.bag_cli:main',
                    'walker-postprocess': 'walker_analysis.postprocess.cli:main',
                    'walker-stability': 'walker_analysis.stability.cli:main',
-                   'walker-foxglove': 'walker_analysis.nodes.foxglove_node:main'}
+                   'walker-foxglove': 'walker_analysis.nodes.foxglove_params:main'}
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {

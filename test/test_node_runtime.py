@@ -282,5 +282,5 @@ def test_a_recorder_started_late_reports_the_missing_start(ros_node, tmp_path, u
                           capture_output=True, text=True, timeout=120)
     assert info.returncode == 0, info.stderr
     lines = [ln for ln in info.stdout.splitlines() if "/walker/encoders: the trial's first" in ln]
-    assert lines and "are missing: published before the recorder joined the trial" in lines[0], info.stdout
+    assert lines and "are missing: the trial had started before the recording" in lines[0], info.stdout
     assert "lost while recording:" in info.stdout

@@ -343,12 +343,12 @@ class RecordingSession:
                 continue
             stats.missing_start = int(round(gap / period_ns))
             self.missing_start[stats.bag_name] = {"from_ns": t0, "to_ns": first, "count": stats.missing_start,
-                                                  "cause": "published before the recorder joined the trial"}
+                                                  "cause": "the trial had started before the recording (the recorder joined late)"}
             if stats.bag_name not in self._missing_logged:
                 self._missing_logged.add(stats.bag_name)
                 self.log.warning(f"{stats.bag_name}: the first {gap * 1e-9:.3f} s of the trial (about "
-                                 f"{stats.missing_start} samples) were published before the recorder joined: "
-                                 "counted as lost")
+                                 f"{stats.missing_start} samples) are not in the recording: the trial had started "
+                                 "before the recorder joined; counted as lost")
         return self.missing_start
 
     def adopt_started_event(self, detail: str) -> bool:

@@ -69,6 +69,9 @@ class SimNode(Node):
         self._start_wall = time.monotonic()
         self._trial_stamp = 0.0
         self._publish_ground_truth = bool(self.get_parameter("publish_ground_truth").value)
+        # events of the first trial before its clock starts (the started event, while waiting for subscribers):
+        # published once it starts, stamped like its first sample
+        self._held_events: list[tuple[str, str, float, dict[str, Any]]] | None = []
         self.runner = TrialRunner(settings, self, real_time=bool(self.get_parameter("real_time").value),
                                   rate_factor=float(self.get_parameter("rate_factor").value),
                                   duration=float(self.get_parameter("duration").value))
@@ -153,6 +156,9 @@ class SimNode(Node):
         self._trial_stamp = self.get_clock().now().nanoseconds * 1e-9 if runner.real_time else 0.0
 
     def event(self, name: str, message: str, t_sim: float, **fields: Any) -> None:
+        if self._held_events is not None:
+            self._held_events.append((name, message, t_sim, fields))
+            return
         # detail on the wire: JSON {"message": message, **fields} (walker_daq.contract), never text to parse back
         msg = TrialEvent(event=name, detail=event_detail(message, **fields), step_index=len(self.runner.sim.steps)
                          if hasattr(self, "runner") else 0)
@@ -190,6 +196,9 @@ class SimNode(Node):
         try:
             self._wait_for_subscribers()
             self.runner.begin()                       # the trial's clock starts now
+            held, self._held_events = self._held_events or [], None
+            for name, message, t_sim, fields in held:
+                self.event(name, message, t_sim, **fields)
             self.runner.run(self._stop)
         except Exception as exc:  # a bug must not leave a silent zombie node
             if self._stop.is_set() or not rclpy.ok():

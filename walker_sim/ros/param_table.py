@@ -257,41 +257,46 @@ class NodeSpec:
         return "; ".join(parts)
 
     def guard_changes(self, node: Any) -> None:
-        """At run time: an int for a double is converted; a wrong type, a value out of range and a change of a
-        start-only parameter are refused with the reason (SetParameters' answer)."""
-        from rclpy.exceptions import InvalidParameterValueException
+        """At run time: an int for a double is converted (a pre-set callback); a wrong type, a value out of range
+        and a change of a start-only parameter are refused with the reason (an on-set callback: SetParameters'
+        answer is ``successful: false`` with it, the node goes on)."""
+        from rcl_interfaces.msg import SetParametersResult
         from rclpy.parameter import Parameter
 
         spec = self
-
-        class Refused(InvalidParameterValueException):
-            def __init__(self, message: str):
-                Exception.__init__(self, message)
-                self.message = message
-
-            def __str__(self) -> str:
-                return self.message
 
         def pre_set(parameters: list[Any]) -> list[Any]:
             out = []
             for prm in parameters:
                 p = spec.by_name.get(prm.name)
-                if p is None or prm.type_ == Parameter.Type.NOT_SET:
-                    out.append(prm)
-                    continue
-                if p.applies == START and getattr(node, "_walker_started", False):
-                    raise Refused(f"parameter '{p.name}' is read at start only: restart the node")
-                try:
-                    value = p.convert(prm.value)
-                except ParameterProblem as exc:
-                    if isinstance(prm.value, float) and math.isnan(prm.value) and p.unset_allowed:
-                        out.append(prm)
-                        continue
-                    raise Refused(str(exc)) from None
-                out.append(Parameter(p.name, _rclpy_type(p.type), value) if value is not prm.value else prm)
+                if p is not None and p.type in (DOUBLE, DOUBLE_ARRAY) and prm.type_ != Parameter.Type.NOT_SET:
+                    try:
+                        value = p.convert(prm.value)
+                    except ParameterProblem:
+                        value = prm.value              # refused by on_set with the reason
+                    if value is not prm.value:
+                        prm = Parameter(p.name, _rclpy_type(p.type), value)
+                out.append(prm)
             return out
 
+        def on_set(parameters: list[Any]) -> Any:
+            for prm in parameters:
+                p = spec.by_name.get(prm.name)
+                if p is None or prm.type_ == Parameter.Type.NOT_SET:
+                    continue
+                if p.applies == START and getattr(node, "_walker_started", False):
+                    return SetParametersResult(successful=False,
+                                               reason=f"parameter '{p.name}' is read at start only: restart the node")
+                if isinstance(prm.value, float) and math.isnan(prm.value) and p.unset_allowed:
+                    continue
+                try:
+                    p.convert(prm.value)
+                except ParameterProblem as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+            return SetParametersResult(successful=True)
+
         node.add_pre_set_parameters_callback(pre_set)
+        node.add_on_set_parameters_callback(on_set)
 
     # --- params files --------------------------------------------------------------------------------
     def applicable_sections(self, data: Mapping[str, Any], fq_name: str) -> list[str]:
