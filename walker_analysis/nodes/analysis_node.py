@@ -268,7 +268,8 @@ class GaitAnalysisNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     # bad geometry or parameter file: refuse with the reason (ParameterError is a ValueError)
-    return run_node(GaitAnalysisNode, "walker_analysis", argv, spec=SPEC, refuse=(ValueError, InvalidParameterValueException))
+    return run_node(GaitAnalysisNode, "walker_analysis", argv, spec=SPEC,
+                    refuse=(ValueError, InvalidParameterValueException))
 
 
 if __name__ == "__main__":

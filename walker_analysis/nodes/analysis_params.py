@@ -41,5 +41,6 @@ SPEC = NodeSpec(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script: ``--help`` from :data:`SPEC` alone, else :func:`walker_analysis.nodes.analysis_node.main`."""
+    """The console script: ``--help`` from :data:`SPEC` alone, else
+    :func:`walker_analysis.nodes.analysis_node.main`."""
     return launch(SPEC, "walker_analysis.nodes.analysis_node", argv)

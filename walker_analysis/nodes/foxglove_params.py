@@ -33,5 +33,6 @@ SPEC = NodeSpec(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script: ``--help`` from :data:`SPEC` alone, else :func:`walker_analysis.nodes.foxglove_node.main`."""
+    """The console script: ``--help`` from :data:`SPEC` alone, else
+    :func:`walker_analysis.nodes.foxglove_node.main`."""
     return launch(SPEC, "walker_analysis.nodes.foxglove_node", argv)

@@ -31,5 +31,6 @@ SPEC = NodeSpec(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script: ``--help`` from :data:`SPEC` alone, else :func:`walker_analysis.nodes.console_monitor.main`."""
+    """The console script: ``--help`` from :data:`SPEC` alone, else
+    :func:`walker_analysis.nodes.console_monitor.main`."""
     return launch(SPEC, "walker_analysis.nodes.console_monitor", argv)

@@ -48,5 +48,6 @@ SPEC = NodeSpec(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script: ``--help`` from :data:`SPEC` alone, else :func:`walker_daq.nodes.recorder_node.main`."""
+    """The console script: ``--help`` from :data:`SPEC` alone, else
+    :func:`walker_daq.nodes.recorder_node.main`."""
     return launch(SPEC, "walker_daq.nodes.recorder_node", argv)

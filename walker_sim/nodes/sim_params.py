@@ -73,5 +73,6 @@ SPEC = NodeSpec(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script: ``--help`` from :data:`SPEC` alone, else :func:`walker_sim.nodes.sim_node.main`."""
+    """The console script: ``--help`` from :data:`SPEC` alone, else
+    :func:`walker_sim.nodes.sim_node.main`."""
     return launch(SPEC, "walker_sim.nodes.sim_node", argv)
