@@ -6,29 +6,9 @@ default, sqlite3 on request) with :class:`walker_daq.bags.writer.BagWriter`: mes
 definitions and RIHS01 type hashes in the bag, flushed every ``flush_period`` s so a SIGKILL loses at
 most that much (``walker-bag repair`` then rebuilds the index), SIGINT/SIGTERM close it cleanly.
 
-Parameters (``--ros-args -p name:=value``):
-
-=========================  ===============================================================================
-``output``                 bag directory (must not exist); "" = ``walker_<label>_<YYYYmmdd-HHMMSS>`` here
-``storage``                ``mcap`` (default) or ``sqlite3``
-``compression``            mcap chunks: ``zstd`` (default, level 1), ``lz4`` or ``none``; CRCs are always written
-``topics``                 topics to record ("name" or "name:pkg/msg/Type"); [] = the default set below
-``record_walker_types``    also record any discovered topic of a ``walker_msgs`` type (true)
-``timestamps``             bag timestamp of each message: ``header`` (default: header.stamp for the
-                           ``header_stamp_topics``, the recorder clock for the others) or ``receive``
-``header_stamp_topics``    topics whose header.stamp is their sample/event time (the contract's six)
-``flush_period``           s between writes through to the OS (0.5)
-``queue_depth``            subscription queue per topic (20000: 20 s at 1 kHz of slack when starved of CPU)
-``duration``               stop after this many wall seconds (0 = until SIGINT/SIGTERM)
-``trial_label``            e.g. ``L#4``
-``params``                 walker parameter set (name or YAML); "" = the one the simulator reports
-``operator_notes``         free text
-``calibration``            JSON/YAML mapping or a path to a JSON/YAML file
-``ramp_angle``             rad; NaN = from the parameter set
-``source``                 ``simulation``/``rig``/...; "" = ``simulation`` once a simulator is seen, else ``rig``
-``sim_node``               node whose parameters describe a simulated trial (``walker_sim``; "" = don't ask)
-``metadata_json``          extra metadata fields (JSON object)
-=========================  ===============================================================================
+Parameters: the table :data:`walker_daq.nodes.recorder_params.SPEC` (``walker-record --help``,
+docs/node_parameters.md). A bag that cannot be created (``output`` exists, or its directory cannot be made)
+refuses the start: ``refusing to start: cannot record to PATH: REASON``, exit status 2.
 
 Topic names are relative (``-r __ns:=/rig2`` records /rig2/walker/...) and stored in the bag relative to the
 recorder's namespace (``/walker/encoders``), so a bag does not depend on where it was recorded.
@@ -48,7 +28,7 @@ Diagnostics (``/diagnostics``, 1 Hz, name ``walker_record: recorder``, with the 
 node runs in one): state, output, messages recorded / lost (per topic too, and each topic's matched
 publishers), bytes, rate. ``messages_lost`` counts the gaps in each publisher's sequence numbers (or the
 middleware's message-lost events where those report more), like rosbag2's recorder.
-A storage error (disk full, unwritable path) is logged, reported with level ERROR, and recording
+A storage error while recording (disk full) is logged, reported with level ERROR, and recording
 stops; the node keeps running (the rest of the graph is not affected) and the bag written so far
 stays readable.
 
@@ -71,7 +51,6 @@ try:
     import rclpy
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rcl_interfaces.msg import ParameterDescriptor
     from rcl_interfaces.srv import GetParameters
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.node import Node
@@ -86,19 +65,21 @@ from walker_daq import contract as C
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY
 from walker_daq.bags.recording import (RecordingSession, TopicStats, default_output, initial_metadata,
                                        recorder_info)
+from walker_daq.bags.sim_query import SimParameterQuery
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriteError, BagWriter
+from walker_daq.nodes.recorder_params import SPEC
 from walker_sim.ros.messages import msg_class
-from walker_sim.ros.node import run_node
+from walker_sim.ros.node import exit_now, run_node
 from walker_sim.ros.qos import from_profile, to_profile
 
 DEFAULT_TOPICS = [t.name for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE,
                                    C.GROUND_TRUTH_STEPS, C.EVENTS, C.DIAGNOSTICS)]
-HEADER_STAMP_TOPICS = [t.name for t in C.HEADER_STAMPED]
-SIM_PARAMETERS = ["params", "model", "impact_variant", "initial_state", "sample_rate", "real_time", "rate_factor",
-                  "duration", "seed", "publish_ground_truth", "encoder_counts_per_rev", "accel_noise_std",
-                  "accel_range_g", "accel_mount_distance", "inclinometer_noise_std_deg", "heel_strike_timeout"]
 BATCH_WAIT = 0.004   # s to let messages queue up after a callback that recorded (see _subscribe)
+
+
+class CannotRecord(ValueError):
+    """The bag cannot be created (the output exists, or cannot be made): the recorder refuses to start."""
 
 
 def _float_param(value: Any) -> float:
@@ -111,7 +92,7 @@ def _float_param(value: Any) -> float:
 class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("walker_record", **kwargs)
-        self._declare()
+        SPEC.declare(self)          # the table: types, ranges, choices, unknown names refused
         self._bag_names: dict[str, str] = {}
         self._bag_owner: dict[str, str] = {}     # bag topic name -> the graph topic recorded under it
         self._draining: list[tuple[Any, str, TopicStats]] = []
@@ -146,9 +127,9 @@ class RecorderNode(Node):
                                typestore=self.typestore,
                                flush_period=float(p("flush_period")),
                                custom_data={CUSTOM_DATA_KEY: self.meta.to_json()})
-        except (BagWriteError, ValueError) as exc:
-            self._start_error = f"not recording: {exc}"
-            self.get_logger().error(self._start_error)
+        except (BagWriteError, ValueError, OSError) as exc:
+            # a recorder that cannot record refuses to start (exit 2): a launched trial must not run unrecorded
+            raise CannotRecord(f"cannot record: {exc}") from None
         else:
             self.session = RecordingSession(writer, self.meta, clock_ns=self._now_ns, user_set=user_set,
                                             header_time_base=mode == "header", log=self.get_logger(),
@@ -169,12 +150,7 @@ class RecorderNode(Node):
             name = str(p("sim_node")).strip("/")
             # (relative: the simulator in the recorder's namespace)
             self._sim_client = self.create_client(GetParameters, f"{name}/get_parameters")
-        self._sim_asked = False
-        self._sim_tries = 0
-        self._sim_query: dict[str, Any] | None = None
-        self._sim_answered: dict[str, Any] = {}
-        self._sim_applied = 0
-        self._sim_single: set[str] = set()
+        self._sim = SimParameterQuery(self._send_sim_request)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
         self._publish_metadata(self.meta.to_json())
         duration = float(p("duration"))
@@ -204,28 +180,6 @@ class RecorderNode(Node):
         return self.session.messages_recorded if self.session is not None else 0
 
     # --- set-up --------------------------------------------------------------------------------
-    def _declare(self) -> None:
-        d = lambda name, value, text: self.declare_parameter(name, value, ParameterDescriptor(description=text))  # noqa
-        d("output", "", "bag directory (must not exist); empty = walker_<label>_<time> in the working directory")
-        d("storage", "mcap", "mcap or sqlite3")
-        d("compression", "zstd", "mcap chunk compression: zstd (default), lz4 or none; chunk CRCs always")
-        d("topics", [""], "topics to record, 'name' or 'name:pkg/msg/Type'; empty = the default set")
-        d("record_walker_types", True, "also record every discovered topic of a walker_msgs type")
-        d("timestamps", "header", "bag timestamps: header (header.stamp of the header_stamp_topics) or receive")
-        d("header_stamp_topics", HEADER_STAMP_TOPICS, "topics whose header.stamp is the sample time")
-        d("flush_period", 0.5, "seconds between writes through to the OS (crash safety)")
-        d("queue_depth", C.RECORDER_QUEUE_DEPTH,
-          "subscription queue depth (messages per topic held while the recorder is busy)")
-        d("duration", 0.0, "stop after this many wall seconds (0 = until stopped)")
-        d("trial_label", "", "trial label, e.g. L#4")
-        d("params", "", "walker parameter set (name or YAML path); empty = as reported by the simulator")
-        d("operator_notes", "", "free text")
-        d("calibration", "", "calibration: JSON/YAML mapping or path to a JSON/YAML file")
-        d("ramp_angle", math.nan, "ramp angle, rad (NaN = from the parameter set)")
-        d("source", "", "simulation, rig, ...; empty = simulation when a simulator is seen, else rig")
-        d("sim_node", "walker_sim", "simulator node to ask for its parameters (empty = don't)")
-        d("metadata_json", "", "extra metadata fields, a JSON object")
-
     def _fq(self, topic: str) -> str:
         return self.resolve_topic_name(topic.split(":", 1)[0].strip())
 
@@ -386,7 +340,7 @@ class RecorderNode(Node):
             self.get_logger().info(f"trial event {event.event}: {C.parse_event_detail(event.detail)['message']}")
         if event.event in ("started", "reset"):
             # (re)ask now, or at the next tick when not yet reachable (a reset may come with new parameters)
-            self._sim_tries, self._sim_asked, self._sim_answered, self._sim_applied = 0, False, {}, 0
+            self._sim.restart()
             self._ask_sim()
 
     def _publish_metadata(self, text: str) -> None:
@@ -394,63 +348,20 @@ class RecorderNode(Node):
 
     # --- trial metadata from the simulator / an upstream recorder or replayer ----------------------
     def _ask_sim(self) -> None:
-        """Ask the simulator for the parameters that describe the trial (answers are applied by _tick).
+        """Ask the simulator for the parameters that describe the trial (:class:`SimParameterQuery`; answers
+        are applied by _tick)."""
+        if self._sim_client is not None and self._sim_client.service_is_ready():
+            self._sim.ask()
 
-        GetParameters answers nothing at all when one of the names is unset, so the always-set parameters
-        go in one request and the optional ones (initial_state, walker.* overrides) one by one. Requests
-        sent right after discovery, or to a busy simulator, can go unanswered: unanswered names are asked
-        again (10 tries, 3 s apart); what comes back is applied as it comes.
-        """
-        if self._sim_client is None or not self._sim_client.service_is_ready():
-            return
-        try:
-            from walker_sim.params import ARRAY_FIELDS
-        except ImportError:  # pragma: no cover
-            ARRAY_FIELDS = ()
-        optional = ["initial_state"] + [f"walker.{n}" for n in ARRAY_FIELDS]
-        wanted = [n for n in SIM_PARAMETERS + optional if n not in self._sim_answered]
-        if not wanted:
-            return
-        group = [n for n in wanted if n not in optional and n not in self._sim_single]
-        requests = ([group] if group else []) + [[n] for n in wanted if n not in group]
-        query: dict[str, Any] = {"asked_at": time.monotonic(), "pending": len(requests), "new": 0}
-        self._sim_query = query
-        self._sim_asked = True
-        self._sim_tries += 1
-
-        def done(names: list[str], future: Any) -> None:
-            query["pending"] -= 1
+    def _send_sim_request(self, names: list[str], done: Any) -> None:
+        def answered(future: Any) -> None:
             try:
-                values = future.result().values
-            except Exception:  # noqa: BLE001
-                return
-            if len(values) == len(names):
-                for name, value in zip(names, values):
-                    self._sim_answered[name] = parameter_value_to_python(value)
-                    query["new"] += 1
-            elif len(names) == 1:
-                self._sim_answered[names[0]] = None      # unset on the simulator
-            else:
-                self._sim_single.update(names)            # one of them unset: ask one by one
+                values = [parameter_value_to_python(v) for v in future.result().values]
+            except Exception:  # noqa: BLE001 - no answer (the simulator went away)
+                values = None
+            done(values)
 
-        for names in requests:
-            future = self._sim_client.call_async(GetParameters.Request(names=names))
-            future.add_done_callback(lambda f, names=names: done(names, f))
-
-    def _check_sim_query(self) -> None:
-        """(from _tick) apply the simulator's answers that came in; ask again for the rest after 3 s."""
-        known = sum(v is not None for v in self._sim_answered.values())
-        if known != self._sim_applied:
-            self._sim_applied = known
-            self._on_sim_parameters(dict(self._sim_answered))
-        query = self._sim_query
-        if query is None or (query["pending"] and time.monotonic() - query["asked_at"] < 3.0):
-            return
-        self._sim_query = None
-        self.get_logger().debug(f"simulator parameters: try {self._sim_tries}: {query['new']} new answers, "
-                                f"{query['pending']} requests unanswered")
-        if query["pending"] and self._sim_tries < 10:
-            self._sim_asked = False      # ask the rest again at the next tick (late answers still count)
+        self._sim_client.call_async(GetParameters.Request(names=names)).add_done_callback(answered)
 
     def _publisher_node(self, topic: str, info: Any) -> str | None:
         """Name of the node that published a message (from its publisher GID), None if unknown."""
@@ -489,8 +400,10 @@ class RecorderNode(Node):
         if self.session is not None:
             self.session.tick()
         if self._sim_client is not None:
-            self._check_sim_query()
-            if not self._sim_asked and self._sim_client.service_is_ready():
+            answers = self._sim.poll()
+            if answers is not None:
+                self._on_sim_parameters(answers)
+            if not self._sim.asked and self._sim_client.service_is_ready():
                 self._ask_sim()
 
     def _on_fail(self, message: str) -> None:
@@ -557,10 +470,10 @@ def _finish(node: RecorderNode) -> int:
 def main(argv: list[str] | None = None) -> int:
     # SingleThreadedExecutor, not run_node's default EventsExecutor: the callbacks take the MessageInfo (loss
     # counting by sequence number, the upstream metadata's publisher), which that executor cannot pass here
-    return run_node(RecorderNode, "walker_record", argv, refuse=(ValueError, OSError),
+    return run_node(RecorderNode, "walker_record", argv, spec=SPEC, refuse=(ValueError, OSError),
                     until=lambda node: node.done.done(), finish=_finish,
                     executor=rclpy.executors.SingleThreadedExecutor)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())
