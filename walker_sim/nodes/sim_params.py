@@ -37,7 +37,8 @@ SPEC = NodeSpec(
         Param("impact_variant", STRING, "thesis", "impact map of the impact model (docs/physics.md)",
               choices=IMPACT_VARIANTS, applies=NEXT_RESET),
         Param("initial_state", DOUBLE_ARRAY, None, "initial state (10 values for hunt_crossley, 4 for impact); "
-              "unset = the parameter set's default (5.1)/(5.2)", applies=NEXT_RESET),
+              "unset = the parameter set's own gait: its (5.1)/(5.2), or a heel strike on its limit cycle by "
+              "continuation from table5_1", applies=NEXT_RESET),
         Param("sample_rate", DOUBLE, 1000.0, "sensor sample rate", unit="Hz", range=(10.0, 20000.0),
               applies=NEXT_RESET),
         Param("real_time", BOOL, True, "pace publication to wall time; false = as fast as possible with /clock",
