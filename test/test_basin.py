@@ -393,7 +393,7 @@ def test_evaluate_basin_reports_no_gait_as_a_typed_result():
 def test_sweep_runs_through_the_runner_and_resumes(tmp_path, capsys):
     from walker_analysis.stability.cli import main
     argv = ["sweep", "--poi", "2", "--com", "0.0813", "--resolution", "1e-2", "--arm-radius", "0.3",
-            "--workers", "1", "--no-progress", "--out", str(tmp_path)]
+            "--workers", "1", "-q", "--out", str(tmp_path)]
     assert main(argv) == 0
     store = tmp_path / "basin_store.jsonl"
     lines = store.read_text().splitlines()
@@ -414,7 +414,7 @@ def test_a_store_of_an_older_version_is_refused_in_one_line(tmp_path, capsys):
     from walker_analysis.stability.cli import main
     (tmp_path / "basin_store.jsonl").write_text(json.dumps({"format": "walker_study/1", "study": STUDY,
                                                              "version": VERSION - 1}) + "\n")
-    argv = ["sweep", "--poi", "2", "--com", "0.0813", "--workers", "1", "--no-progress", "--out", str(tmp_path)]
+    argv = ["sweep", "--poi", "2", "--com", "0.0813", "--workers", "1", "-q", "--out", str(tmp_path)]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"version {VERSION - 1}" in err and "Traceback" not in err

@@ -57,12 +57,10 @@ def test_the_bag_is_a_rig_recording(rig_trial):
     assert set(topics) == {ENCODERS, ACCELEROMETER, INCLINOMETER, C.EVENTS.bag_name, C.TRIAL_METADATA.bag_name}
     n = rig_trial.samples
     assert topics[ENCODERS] == topics[ACCELEROMETER] == topics[INCLINOMETER] == n
-    assert n == pytest.approx(1000 * 28.3, abs=2)                          # 1 kHz over the whole scenario
-    # the first decode window after the task start cannot be decoded: NaN with infinite variance, as live
+    # 1 kHz over the whole scenario from the first complete PWM decode window (0.2-0.25 s after the task's start)
+    assert 28.3e3 - 250 <= n <= 28.3e3 - 200
     angles = np.array([m.angle for m in incl])
-    undecoded = ~np.isfinite(angles)
-    assert 100 < undecoded.sum() < 300 and undecoded[:100].all() and not undecoded[300:].any()
-    assert all(math.isinf(m.angle_variance) for m, u in zip(incl, undecoded) if u)
+    assert np.isfinite(angles).all() and all(math.isfinite(m.angle_variance) for m in incl)
 
 
 def test_finds_exactly_the_two_long_runs_and_rejects_the_rest_with_a_reason(rig_trial, result):
@@ -126,12 +124,12 @@ def test_inclinometer_calibrated_to_the_ramp_normal(rig_trial, result):
     assert np.median(t.inclination[sel]) == pytest.approx(math.radians(8.0), abs=math.radians(0.05))
 
 
-def test_calibration_skips_the_undecodable_inclinometer_readings(tmp_path):
-    """Feet locked for 2 s: the first still section includes the DAQ's first decode window (NaN readings);
-    the offset comes from the decoded ones (with the feet locked alpha = 0, leg 1 is on the ramp normal)."""
+def test_calibration_from_the_first_still_section_of_a_rig_trial(tmp_path):
+    """Feet locked for 2 s: the first still section starts with the DAQ's stream, at its first complete decode
+    window (no undecoded readings); the offset comes from it (feet locked: alpha = 0, leg 1 on the ramp normal)."""
     rig = write_rig_trial(tmp_path / "locked_first", "locked:2,stand:1.5,walk:1", "trial_L4", seed=3)
     trial = load_trial(rig.path)
     cal = trial.calibration
     assert cal.window[0] < 0.3 and cal.window[1] > 1.5
-    assert not np.isfinite(trial.incl_raw[trial.incl_times < 0.1]).any()
+    assert np.isfinite(trial.incl_raw).all()
     assert math.degrees(cal.offset) == pytest.approx(math.degrees(rig.inclinometer_offset), abs=0.1)

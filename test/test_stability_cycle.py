@@ -200,11 +200,11 @@ def test_cycle_cli_writes_results_and_types_failures(tmp_path):
     assert (tmp_path / "ok" / "cycle_multipliers.png").stat().st_size > 0
     state = list(load_params("table5_1").initial_state_hunt_crossley)
     state[6] = 12.0
-    assert main(["cycle", "--params", "table5_1", "--state", ",".join(map(str, state)),
+    assert main(["cycle", "--params", "table5_1", "--initial-state", ",".join(map(str, state)),
                  "--out", str(tmp_path / "fall")]) == 1
     assert json.loads((tmp_path / "fall" / "cycle.json").read_text())["status"] == "fell"
     assert main(["cycle", "--params", "no_such_set", "--out", str(tmp_path / "bad")]) == 2
-    assert main(["cycle", "--params", "table5_1", "--state", "1,2,3", "--out", str(tmp_path / "bad")]) == 2
+    assert main(["cycle", "--params", "table5_1", "--initial-state", "1,2,3", "--out", str(tmp_path / "bad")]) == 2
 
 
 def test_cycle_from_a_recorded_trial_bag(tmp_path):

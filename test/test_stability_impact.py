@@ -111,11 +111,11 @@ def test_cycle_cli_with_the_impact_model(tmp_path, capsys):
     ("0.1,-0.1,3.0,0.0", "never reaches a heel strike"),
 ])
 def test_cycle_cli_bad_impact_state(tmp_path, capsys, state, words):
-    code, _, err = _run(["cycle", "--model", "impact", "--params", "table5_1", "--state", state,
+    code, _, err = _run(["cycle", "--model", "impact", "--params", "table5_1", "--initial-state", state,
                          "--out", str(tmp_path)], capsys)
     assert code == 2
     line = err.strip().splitlines()[-1]
-    assert line.startswith("walker-stability cycle: --state:") and words in line
+    assert line.startswith("walker-stability cycle: --initial-state:") and words in line
 
 
 def test_continuation_cli_with_the_impact_model(tmp_path, capsys):
@@ -128,9 +128,9 @@ def test_continuation_cli_with_the_impact_model(tmp_path, capsys):
     assert all(p["stable"] for p in sweep["points"])
     assert sweep["points"][0]["max_abs_multiplier"] == pytest.approx(0.9592, abs=2e-4)
     assert "stopped: reached the end of the sweep" in out
-    code, _, err = _run(["continuation", "--model", "impact", "--params", "trial_L4", "--state", "1,2,3,4,5,6,7,8,9,10",
+    code, _, err = _run(["continuation", "--model", "impact", "--params", "trial_L4", "--initial-state", "1,2,3,4,5,6,7,8,9,10",
                          "--parameter", "b", "--to", "0.2", "--step", "0.01", "--out", str(tmp_path)], capsys)
-    assert code == 2 and "--state" in err and "got 10" in err
+    assert code == 2 and "--initial-state" in err and "got 10" in err
     assert math.isfinite(sweep["points"][-1]["period_s"])
 
 

@@ -44,7 +44,7 @@ def _default_state(params: WalkerParams, model: str) -> np.ndarray:
     state = params.initial_state(model)
     if state is None:
         raise SeedError(f"parameter set {params.name!r} has no initial condition for the {model} model: "
-                        f"give one (--state)")
+                        f"give one (--initial-state)")
     return np.array(state, dtype=float)
 
 

@@ -231,8 +231,9 @@ class DaqEngine:
         self._end: tuple[str, str] | None = None     # (event, detail) announced once the publisher drained
         self._collectors: list[_Collector] = []
         c = config.board
-        self._queue: queue.Queue[_Chunk] = queue.Queue(maxsize=max(2, math.ceil(c.publish_queue * c.sample_rate
-                                                                                / c.read_chunk)))
+        # chunks and the tasks' started/resumed events, in order; the bound is on chunks (an event never waits)
+        self._queue: queue.Queue[_Chunk | tuple[str, str, float]] = queue.Queue()
+        self._queue_chunks = max(2, math.ceil(c.publish_queue * c.sample_rate / c.read_chunk))
         self._reader_done = threading.Event()
         self.stats = PublishStats()
         self.reader_lag = 0.0                # s the reader is behind the board at its last read
@@ -548,7 +549,7 @@ class DaqEngine:
         if self._start_event is not None:
             name, detail = self._start_event
             self._start_event = None
-            self.listener.on_event(name, detail, self._base)
+            self._queue.put_nowait((name, detail, self._base))     # after the previous task's last samples
         self._flush_pending()
 
     def _flush_pending(self) -> None:
@@ -558,14 +559,13 @@ class DaqEngine:
         self._pending.clear()
 
     def _enqueue(self, chunk: _Chunk) -> None:
-        chunk.gap_reason = self._gap_reason
-        try:
-            self._queue.put_nowait(chunk)
-        except queue.Full:
+        if self._queue.qsize() >= self._queue_chunks:
             self.stats.dropped_chunks += 1
             self._gap_reason = self._gap_reason or ("publish queue full (the publisher fell "
                                                     f"{self.config.board.publish_queue:g} s behind the board)")
             return
+        chunk.gap_reason = self._gap_reason
+        self._queue.put_nowait(chunk)
         self.stats.max_queued = max(self.stats.max_queued, self._queue.qsize())
         self._gap_reason = None
 
@@ -602,6 +602,9 @@ class DaqEngine:
                     return
                 continue
             try:
+                if isinstance(chunk, tuple):
+                    self.listener.on_event(*chunk)
+                    continue
                 self._publish(chunk)
                 if self.reader_lag > READER_LAG_YIELD_S:
                     time.sleep(PUBLISHER_YIELD_S)    # the board's buffer is the hard limit: let the reader run

@@ -41,7 +41,7 @@ def seed_from_args(args: argparse.Namespace) -> StudySeed:
         try:
             state = [float(v) for v in args.state.split(",")]
         except ValueError as exc:
-            raise SeedError(f"--state: {exc}") from exc
+            raise SeedError(f"--initial-state: {exc}") from exc
     return seed_from_params(args.params, "hunt_crossley", state)
 
 

@@ -34,7 +34,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """``--model`` and ``--impact-variant`` (for the cycle and continuation subcommands)."""
     p.add_argument("--model", default="hunt_crossley", choices=("hunt_crossley", "impact"),
                    help="proposed model (default) or the impact model of 2.4 (3-D post-impact Poincare map; "
-                        "--state then takes its 4 values, or 3 on the post-impact section)")
+                        "--initial-state then takes its 4 values, or 3 on the post-impact section)")
     p.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
                    help="impact map of the impact model (default thesis: point-mass legs in the impact)")
 
@@ -48,7 +48,7 @@ def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarra
     from ..seed import SeedError, seed_from_bag, seed_from_params
     if args.bag:
         if args.state:
-            raise SeedError("--state goes with --params (a bag brings its own state)")
+            raise SeedError("--initial-state goes with --params (a bag brings its own state)")
         seed = seed_from_bag(args.bag, model="impact")
         field = "the trial's impact-model initial state"
     else:
@@ -57,14 +57,14 @@ def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarra
             try:
                 values = [float(v) for v in args.state.split(",")]
             except ValueError as exc:
-                raise SeedError(f"--state: {exc}") from exc
+                raise SeedError(f"--initial-state: {exc}") from exc
             if len(values) not in (3, 4):
-                raise SeedError(f"--state: the impact model takes 4 values (theta_st, theta_sw, theta_st_dot, "
+                raise SeedError(f"--initial-state: the impact model takes 4 values (theta_st, theta_sw, theta_st_dot, "
                                 f"theta_sw_dot) or 3 of its post-impact section ({', '.join(SECTION_NAMES)}), "
                                 f"got {len(values)}")
         if values is not None and len(values) == 3:
             if not all(math.isfinite(v) for v in values):
-                raise SeedError("--state: must contain only finite numbers")
+                raise SeedError("--initial-state: must contain only finite numbers")
             seed = seed_from_params(args.params, "impact", None)
             return seed, np.array(values)
         seed = seed_from_params(args.params, "impact", values)
