@@ -21,7 +21,7 @@ AMENT_PACKAGES = {
     'walker_sim': ['scripts/sim'],
     'walker_daq': ['scripts/daq'],
     'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/record', 'scripts/replay', 'scripts/bag',
-                        'scripts/postprocess', 'scripts/stability', 'scripts/foxglove'],
+                        'scripts/postprocess', 'scripts/stability', 'scripts/foxglove', 'scripts/identify'],
 }
 
 # Other files of each ament package, installed to share/<pkg>/<folder>/: launch files, ROS parameter files
@@ -82,6 +82,7 @@ setup(
             'walker-postprocess = walker_analysis.postprocess.cli:main',
             'walker-stability = walker_analysis.stability.cli:main',
             'walker-foxglove = walker_analysis.nodes.foxglove_node:main',
+            'walker-identify = walker_analysis.identification.cli:main',
         ],
     },
 )

@@ -1,0 +1,145 @@
+"""walker-identify: the parameter map, the uncertainty and verdict rules, the bad-input refusals, and the
+parameter file the simulator loads (test/test_identification_recovery.py has the recoveries)."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from walker_sim.params import ARRAY_FIELDS, load_params
+
+from walker_analysis.identification.cli import main
+from walker_analysis.identification.outputs import sim_params_yaml
+from walker_analysis.identification.parameters import DEFAULT_FREE, FreeParameterError, ParameterMap, resolve_names
+from walker_analysis.identification.uncertainty import (CHI2_95, ParameterUncertainty, jacobian_uncertainty,
+                                                        profile_interval, verdict)
+from walker_analysis.testing.synthetic import ACCELEROMETER, INCLINOMETER, Segment, make_messy_trial
+
+
+# --- parameters ---------------------------------------------------------------------------------------------
+def test_aliases_resolve_and_unknown_names_are_refused():
+    assert resolve_names(["kd", "ks", "mu_s", "mu_k", "gamma"]) == DEFAULT_FREE
+    assert resolve_names(["sigma1", "bristle_damping"]) == ("bristle_damping",)
+    with pytest.raises(FreeParameterError, match="not a model parameter"):
+        resolve_names(["kdd"])
+
+
+def test_log_and_linear_scaling_round_trip_and_pack_the_derived_entries():
+    p = load_params("trial_L4")
+    pm = ParameterMap(p, DEFAULT_FREE)
+    values = [p.contact_damping * 2, p.contact_stiffness * 1.5, 0.3, 0.24, p.ramp_angle + math.radians(0.3)]
+    u = pm.to_u(values)
+    assert u[0] == pytest.approx(math.log(2.0))
+    assert u[4] == pytest.approx(0.3)                           # degrees
+    np.testing.assert_allclose(pm.values(u), values, rtol=1e-12)
+    packed = pm.packed(u)
+    expect = pm.params(u).as_array()                            # WalkerParams' own packing (cos, sin of gamma)
+    np.testing.assert_allclose(packed, expect, rtol=1e-14)
+    lo, hi = pm.bounds()
+    assert np.all(lo < 0) and np.all(hi > 0)
+    assert hi[2] == pytest.approx(math.log(10.0))              # mu_s: a factor of 10 inside walker_sim's range
+
+
+# --- uncertainty and verdicts --------------------------------------------------------------------------------
+def test_a_direction_the_data_do_not_see_gets_an_infinite_interval():
+    # two parameters seen only through their sum, a third seen alone
+    J = np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.0], [0.0, 0.0, 3.0], [0.5, 0.5, 1.0]])
+    sigma, cov, corr, directions = jacobian_uncertainty(J.T @ J, 1.0)
+    assert not math.isfinite(sigma[0]) and not math.isfinite(sigma[1])
+    assert math.isfinite(sigma[2]) and sigma[2] > 0
+    assert len(directions) == 1
+
+
+def test_profile_interval_and_flat_profiles():
+    pts = [(-2.0, 16.0), (-1.0, 4.0), (1.0, 4.0), (2.0, 16.0)]     # delta chi2 = (u / 0.5)^2
+    lo, hi = profile_interval(pts, 0.0)
+    assert -1.05 < lo < -0.9 and 0.9 < hi < 1.05
+    flat = profile_interval([(-2.0, 0.1), (-1.0, 0.01), (1.0, 0.02), (2.0, 0.3)], 0.0)
+    assert flat == (-math.inf, math.inf)
+
+
+def test_verdicts_name_their_reason():
+    ok = ParameterUncertainty("contact_damping", 1e7, 1e7, 0.0, 0.01, (0.98e7, 1.02e7))
+    assert verdict(ok, None)[0] == "identified"
+    wide = ParameterUncertainty("bristle_damping", 600.0, 632.0, 0.0, 2.0, (10.0, 3e4))
+    v, why = verdict(wide, None)
+    assert v == "not identifiable from these trials" and "wider than the value" in why
+    assert "near-singular" in verdict(ok, "a near-singular Jacobian direction")[1]
+    flat = ParameterUncertainty("bristle_damping", 600.0, 632.0, 0.0, 0.01, (590.0, 610.0), ci_profile=(0.0, math.inf))
+    v, why = verdict(flat, None)
+    assert v != "identified"
+
+
+# --- outputs ---------------------------------------------------------------------------------------------------
+def _record(fitted) -> dict:
+    return {"trial": "T", "bag": "/x", "start_params": "trial_L4",
+            "fitted_params": {k: v for k, v in fitted.to_dict().items() if k != "provenance"},
+            "parameters": [{"symbol": "kd", "estimate": fitted.contact_damping, "unit": "N s/m^2.5",
+                            "ci95_profile": None, "ci95_jacobian": [1.0, 2.0], "verdict": "identified"}]}
+
+
+def test_sim_parameter_file_holds_every_walker_parameter():
+    fitted = load_params("trial_L4").replace(contact_damping=1.234e7, name="identified")
+    data = yaml.safe_load(sim_params_yaml(_record(fitted)))
+    params = data["/**/walker_sim"]["ros__parameters"]
+    assert params["params"] == "trial_L4"
+    for name in ARRAY_FIELDS:
+        assert params[f"walker.{name}"] == pytest.approx(getattr(fitted, name), rel=1e-15)
+
+
+@pytest.mark.dds
+def test_the_simulator_node_loads_the_parameter_file(tmp_path, ros_domain_id):
+    fitted = load_params("trial_L4").replace(contact_damping=1.234e7, name="identified")
+    path = tmp_path / "identified_params.yaml"
+    path.write_text(sim_params_yaml(_record(fitted)))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    exe = Path(sys.executable).with_name("walker-sim")
+    proc = subprocess.run([str(exe), "--ros-args", "--params-file", str(path), "-p", "duration:=0.2",
+                           "-p", "real_time:=false", "--log-level", "info"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text
+    assert "refusing" not in text
+
+
+# --- bad input -------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def bad_bags(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+    return {
+        "no_encoders": make_messy_trial(root / "no_encoders", segments=[Segment("stand", 1.0), Segment("walk", 4.0)],
+                                        topics=(ACCELEROMETER, INCLINOMETER)).path,
+        "falls": make_messy_trial(root / "falls", segments=[Segment("stand", 1.0),
+                                                            Segment("walk", 6.0, trip_at=4.0)]).path,
+        "standing": make_messy_trial(root / "standing", segments=[Segment("stand", 4.0)]).path,
+        "short": make_messy_trial(root / "short", segments=[Segment("stand", 1.0), Segment("walk", 3.0)]).path,
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which, args, expected", [
+    ("no_encoders", [], "missing topic(s) walker/encoders"),
+    ("falls", [], "the walker falls"),
+    ("standing", [], "not a walking trial"),
+    ("short", ["--duration", "1.0"], "step(s) detected in its walking run, need at >= 3"),
+])
+def test_bad_input_is_refused_with_exit_2(bad_bags, tmp_path, capsys, which, args, expected):
+    code = main([str(bad_bags[which]), "--out", str(tmp_path / "out"), "--no-progress"] + args)
+    err = capsys.readouterr().err
+    assert code == 2
+    assert expected in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("*.yaml"))
+
+
+def test_unknown_free_parameter_exits_2(tmp_path, capsys):
+    code = main([str(tmp_path), "--out", str(tmp_path / "o"), "--free", "kd,nonsense"])
+    assert code == 2
+    assert "not a model parameter" in capsys.readouterr().err
