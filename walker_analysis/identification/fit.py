@@ -98,8 +98,9 @@ def prefit_states(problem: ShootingProblem, x: np.ndarray, settings: FitSettings
 
 def run_fit(problem: ShootingProblem, x0: np.ndarray, settings: FitSettings | None = None, *,
             fixed: dict[int, float] | None = None, prefit: bool = True, stop: StopCallback | None = None,
-            progress: ProgressCallback | None = None) -> FitOutcome:
-    """Fit from x0. ``fixed``: {index of a free parameter: u} held at that value (the profile likelihood)."""
+            progress: ProgressCallback | None = None, final_jacobian: bool = True) -> FitOutcome:
+    """Fit from x0. ``fixed``: {index of a free parameter: u} held at that value (the profile likelihood);
+    ``final_jacobian``: the Jacobian at the optimum (for the uncertainty; None without it)."""
     s = settings or FitSettings()
     t_start = time.monotonic()
     sims0 = problem.evaluations
@@ -135,7 +136,7 @@ def run_fit(problem: ShootingProblem, x0: np.ndarray, settings: FitSettings | No
     stages["joint fit"] = time.monotonic() - t_joint
     x_opt = full(sol.x)
     r = problem.residual(x_opt)
-    J = problem.jacobian(x_opt)
+    J = problem.jacobian(x_opt) if final_jacobian else None
     converged = sol.status > 0
     return FitOutcome(x_opt, 0.5 * float(r @ r), r, J, converged, int(sol.status), str(sol.message),
                       int(sol.nfev), int(sol.njev or 0), problem.evaluations - sims0, time.monotonic() - t_start,

@@ -171,7 +171,11 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
     outcome: FitOutcome = run_fit(problem, problem.initial_vector(), s.fit, stop=stop, progress=progress)
     n_free = pmap.size
     m, n = outcome.residual.size, problem.n_vars
-    s2 = max(2.0 * outcome.cost / max(m - n, 1), 1e-300)
+    # the residuals are divided by each channel's noise, so the reduced chi-square is ~1 for a model that fits
+    # to the noise; above 1 (a model error, a noise underestimated) it widens every interval, below 1 (a noise
+    # overestimated) it is not allowed to narrow them
+    chi2 = 2.0 * outcome.cost / max(m - n, 1)
+    s2 = max(chi2, 1.0)
     info = parameter_information(outcome.jacobian, n_free)
     sigma, cov, corr, directions = jacobian_uncertainty(info, s2)
     lo_b, hi_b = pmap.bounds()
@@ -195,7 +199,8 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
             if progress:
                 progress(f"{trial.name}: profile of {SYMBOLS.get(name, name)} at {pmap.values(_with(u, i, ui))[i]:.5g}")
             refit = run_fit(problem, outcome.x, FitSettings(max_nfev=s.profile_nfev, ftol=s.fit.ftol, xtol=s.fit.xtol,
-                                                            gtol=s.fit.gtol), fixed={i: ui}, prefit=False, stop=stop)
+                                                            gtol=s.fit.gtol), fixed={i: ui}, prefit=False, stop=stop,
+                            final_jacobian=False)
             points.append((ui, max(0.0, 2.0 * (refit.cost - outcome.cost) / s2)))
         lo_u, hi_u = profile_interval(points, float(u[i]))
         p = params[i]
@@ -235,7 +240,7 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
         trial=trial.name, bag=str(trial.path), converged=outcome.converged, message=outcome.message,
         start_params=start, fitted_params=fitted, parameters=params, correlation=corr,
         singular_directions=directions, channels=_channels(problem, r), continuity_defects=_defects(problem, r),
-        reduced_chi2=float(s2), measured_gait=trial.measured_gait, fitted_gait=fitted_gait, start_gait=start_gait,
+        reduced_chi2=float(chi2), measured_gait=trial.measured_gait, fitted_gait=fitted_gait, start_gait=start_gait,
         cost=outcome.cost,
         evaluations={"least_squares_nfev": outcome.nfev, "least_squares_njev": outcome.njev,
                      "segment_simulations": outcome.segment_simulations, "segments": problem.n_seg,

@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived", "printed"))
     rp.add_argument("--stability", action="store_true", help="add the limit cycle's multipliers and the "
                                                              "data-driven stability of each trial")
+    rp.add_argument("--fit", nargs="+", type=Path, default=[],
+                    help="walker-identify results (identification.json or its folder): a section on the fit in "
+                         "the trial's page")
     return parser
 
 
@@ -131,9 +134,14 @@ def _main(args: argparse.Namespace, interrupt: Interrupt) -> int:
               f"kinematics.csv, selection.png)")
         return _status(batch)
     if args.command == "report":
-        from .report import write_reports
+        from .report import read_fit, write_reports
+        try:
+            fits = [read_fit(p) for p in args.fit]
+        except ValueError as exc:
+            print(f"walker-postprocess: {exc}", file=sys.stderr)
+            return 2
         pages = write_reports(args.bags, args.out, selections, stability=args.stability, rule=rule,
-                              impact_variant=args.impact_variant, progress=progress)
+                              impact_variant=args.impact_variant, progress=progress, fits=fits)
         for t in pages.trials:
             print(f"{t.name}: {t.page}" if t.page else f"{t.name}: SKIPPED: {t.problem}")
         print(f"index: {pages.index}")

@@ -212,13 +212,72 @@ def _stability_html(st: Mapping[str, Any]) -> str:
     return "".join(parts)
 
 
+def read_fit(path: Path | str) -> dict[str, Any]:
+    """A walker-identify record: its ``identification.json``, or the folder holding it (ValueError if neither)."""
+    p = Path(path)
+    p = p / "identification.json" if p.is_dir() else p
+    try:
+        record = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a walker-identify record ({exc})") from None
+    if not isinstance(record, dict) or record.get("format") != "walker_identification/1":
+        raise ValueError(f"{path}: not a walker-identify record (format walker_identification/1)")
+    record["_path"] = str(p)
+    return record
+
+
+def _ci(p: Mapping[str, Any]) -> str:
+    lo, hi = p.get("ci95_profile") or p.get("ci95_jacobian")
+    src = "profile" if p.get("ci95_profile") else "Jacobian"
+    return f"[{_fmt_value(lo)}, {_fmt_value(hi)}] ({src})"
+
+
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return f"{float(v):.5g}"
+    return html.escape(str(v))
+
+
+def fit_section(record: Mapping[str, Any]) -> str:
+    """The trial page's section on a walker-identify fit of the trial: estimates, intervals, verdicts, the
+    residuals per channel, the fitted model's gait against the measured one and the fit figure."""
+    body = ["<h2 id=identification>Model identification (walker-identify)</h2>",
+            f"<p>{html.escape(str(record.get('segments')))} steps fitted by multiple shooting from "
+            f"{html.escape(str(record.get('start_params')))}; {'converged' if record.get('converged') else 'NOT converged'} "
+            f"({html.escape(str(record.get('message')))}); reduced chi-square {_fmt_value(record.get('reduced_chi2'))}.</p>"]
+    rows = [[html.escape(p["symbol"]), html.escape(p.get("unit", "")), _fmt_value(p["estimate"]), _fmt_value(p["start"]),
+             _ci(p), f'<span class="{"" if p["verdict"] == "identified" else "bad"}">{html.escape(p["verdict"])}</span>',
+             html.escape(p.get("reason", ""))] for p in record.get("parameters", [])]
+    body.append(_table(["parameter", "unit", "estimate", "start", "95 % interval", "verdict", "reason"], rows, left=2,
+                       table_id="fit_parameters"))
+    gait_rows = []
+    for key, unit in (("step_period", "s"), ("step_length", "m"), ("hip_velocity", "m/s")):
+        m = (record.get("measured_gait") or {}).get(key)
+        f = (record.get("fitted_gait") or {}).get(key)
+        rel = f"{100 * (f - m) / m:+.2f} %" if isinstance(f, (int, float)) and isinstance(m, (int, float)) else "–"
+        gait_rows.append([html.escape(key), unit, _fmt_value(m), _fmt_value(f), rel])
+    body.append(_table(["gait", "unit", "measured", "fitted model", "difference"], gait_rows, left=2,
+                       table_id="fit_gait"))
+    ch_rows = [[html.escape(ch), html.escape(c["unit"]), _fmt_value(c["rms"]), _fmt_value(c["noise"]),
+                _fmt_value(c["rms_normalised"]), _fmt_value(c["max_abs"])] for ch, c in record.get("channels", {}).items()]
+    body.append(_table(["channel", "unit", "residual rms", "noise", "rms / noise", "max |residual|"], ch_rows, left=2,
+                       table_id="fit_channels"))
+    fig = Path(record.get("_path", "")).with_name("fit_kinematics.png")
+    if fig.is_file():
+        body.append(_figure(fig, "fit kinematics", "measured (encoders; rate and acceleration from the "
+                                                    "Savitzky-Golay smoother) against the fitted model, and the "
+                                                    "encoder residuals in counts"))
+    return "".join(body)
+
+
 def _page(title: str, body: str) -> str:
     return (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body>{body}</body></html>\n")
 
 
 def trial_page(result: Any, data_dir: Path, fig55: Path, gaits: Mapping[str, Mapping[str, Any]],
-               stability: Mapping[str, Any] | None, notes: Sequence[str]) -> str:
+               stability: Mapping[str, Any] | None, notes: Sequence[str],
+               fit: Mapping[str, Any] | None = None) -> str:
     summary = trial_summary(result)
     steps = step_rows(result)
     body = [f"<h1>Trial {html.escape(result.name)}</h1><p class=note><a href=index.html>all trials</a></p>",
@@ -249,6 +308,8 @@ def trial_page(result: Any, data_dir: Path, fig55: Path, gaits: Mapping[str, Map
                        table_id="steps"))
     if stability is not None:
         body.append(_stability_html(stability))
+    if fit is not None:
+        body.append(fit_section(fit))
     return _page(f"walker trial {result.name}", "".join(body))
 
 
@@ -271,9 +332,11 @@ def index_page(trials: Sequence[TrialReport]) -> str:
 
 def write_reports(bags: Sequence[Path | str], out: Path, selections: Mapping[str, TrialSelection] | None = None, *,
                   stability: bool = False, impact_variant: str = "thesis", rule: SettlingRule | None = None,
-                  progress: Callable[[str], None] | None = None) -> ReportBatch:
+                  progress: Callable[[str], None] | None = None,
+                  fits: Sequence[Mapping[str, Any]] = ()) -> ReportBatch:
     """``out/<trial>.html`` for each bag and ``out/index.html``; the figures and CSV behind them in
-    ``out/data/<trial>/``. A trial that cannot be processed is listed in the index with the reason."""
+    ``out/data/<trial>/``. A trial that cannot be processed is listed in the index with the reason. ``fits``:
+    walker-identify records (:func:`read_fit`); a trial whose bag or name is a record's gets its section."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     batch = ReportBatch(out / "index.html")
@@ -307,8 +370,10 @@ def write_reports(bags: Sequence[Path | str], out: Path, selections: Mapping[str
             if progress:
                 progress(f"{result.name}: limit cycle and data-driven stability")
             st = trial_stability(bag, data_dir / "stability")
+        fit = next((f for f in fits if Path(str(f.get("bag", ""))).resolve() == bag.resolve()
+                    or f.get("trial") == result.name), None)
         page = out / f"{name}.html"
-        page.write_text(trial_page(result, data_dir, fig55, gaits, st, notes), encoding="utf-8")
+        page.write_text(trial_page(result, data_dir, fig55, gaits, st, notes, fit), encoding="utf-8")
         batch.trials.append(TrialReport(result.name, bag, page, trial_summary(result), dict(gaits), stability=st))
     batch.index.write_text(index_page(batch.trials), encoding="utf-8")
     return batch

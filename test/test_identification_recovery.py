@@ -1,0 +1,85 @@
+"""walker-identify recovers known parameters from synthetic trials recorded through the emulated Q8, says
+which it cannot, and never gives a parameter the kinematics cannot see a tight interval.
+
+Short trials (8 s of walking, 6 s fitted) keep the suite fast; the 20 s recovery table of docs/identification.md
+comes from bench/identification_study.py."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from walker_sim.params import load_params
+
+from walker_analysis.identification.data import DataSettings
+from walker_analysis.identification.study import StudySettings, identify
+from walker_analysis.postprocess.validation import model_gait
+from walker_analysis.testing.identification_trials import PERTURBATIONS, perturbed, write_trial
+
+pytestmark = pytest.mark.slow
+FIT = DataSettings(duration=6.0)
+
+
+@pytest.fixture(scope="module")
+def kd_x2(tmp_path_factory):
+    factors, ramp = PERTURBATIONS["kd_x2"]
+    truth = perturbed("trial_L4", factors, ramp)
+    bag = tmp_path_factory.mktemp("recovery") / "kd_x2"
+    write_trial(bag, truth, walk=8.0)
+    return bag, truth
+
+
+def test_recovery_of_the_perturbed_walker(kd_x2):
+    bag, truth = kd_x2
+    result = identify(bag, StudySettings(start="trial_L4", data=FIT, gait=True))
+    assert result.converged, result.message
+    by = {p.name: p for p in result.parameters}
+    assert math.degrees(abs(by["ramp_angle"].estimate - truth.ramp_angle)) < 0.05
+    assert abs(by["contact_damping"].estimate / truth.contact_damping - 1) < 0.10
+    assert abs(by["coulomb_friction"].estimate / truth.coulomb_friction - 1) < 0.05
+    for name in ("ramp_angle", "contact_damping", "coulomb_friction", "contact_stiffness"):
+        assert by[name].verdict == "identified", (name, by[name].reason)
+        lo, hi = by[name].ci_jacobian
+        assert lo <= getattr(truth, name) <= hi or abs(by[name].estimate / getattr(truth, name) - 1) < 0.01
+    mu_s = by["static_friction"]
+    if abs(mu_s.estimate / truth.static_friction - 1) >= 0.05:
+        # the feet stick: the data cannot determine mu_s, and the tool must say so with a wide interval
+        assert mu_s.verdict == "not identifiable from these trials", mu_s.reason
+        lo, hi = mu_s.ci_jacobian
+        assert hi - lo > mu_s.estimate
+    true_gait = model_gait(truth, "hunt_crossley")
+    for key in ("step_period", "step_length", "hip_velocity"):
+        assert result.fitted_gait[key] == pytest.approx(true_gait[key], rel=3e-3), key
+    assert result.channels["encoders"]["rms_normalised"] < 1.2
+
+
+def test_a_parameter_the_kinematics_cannot_see_is_not_identifiable(kd_x2):
+    bag, truth = kd_x2
+    result = identify(bag, StudySettings(start=str(bag) + ".truth.yaml", free=("sigma1",), data=FIT, gait=False,
+                                         profile=("sigma1",)))
+    (p,) = result.parameters
+    assert p.verdict == "not identifiable from these trials", (p.reason, p.ci_jacobian, p.ci_profile)
+    lo, hi = p.ci_profile if p.ci_profile is not None else p.ci_jacobian
+    assert not (hi - lo < p.estimate), (lo, hi, p.estimate)      # never a tight interval
+
+
+def test_the_thesis_procedure_kd_alone_on_L1_predicts_L2(tmp_path):
+    """5.4: kd fitted on trial L#1 alone, then L#2's gait predicted with it."""
+    true_kd = load_params("trial_L1").contact_damping * 0.6
+    bags = {}
+    for label in ("L1", "L2"):
+        truth = perturbed(f"trial_L{label[1]}", {"contact_damping": 0.6}, name=label)
+        bags[label] = (tmp_path / label, truth)
+        write_trial(tmp_path / label, truth, walk=8.0)
+    fit = identify(bags["L1"][0], StudySettings(start="trial_L1", free=("kd",), data=FIT, gait=False))
+    (kd,) = fit.parameters
+    assert kd.verdict == "identified"
+    assert kd.estimate == pytest.approx(true_kd, rel=0.05)
+    predicted = model_gait(load_params("trial_L2").replace(contact_damping=kd.estimate, name="L2_kd"),
+                           "hunt_crossley")
+    measured = identify(bags["L2"][0], StudySettings(start="trial_L2", free=("kd",), data=FIT, gait=False))
+    for key in ("step_period", "step_length", "hip_velocity"):
+        assert predicted[key] == pytest.approx(measured.measured_gait[key], rel=0.02), key
+    assert np.isfinite(measured.parameters[0].estimate)
