@@ -6,7 +6,7 @@
    recorded through the emulated Q8 (``walker_analysis.testing.identification_trials``), 20 s of walking fitted
    from trial_L4 with kd, ks, mu_s, mu_k, gamma free (profiles of kd and gamma); the estimates against the truth,
    the fitted model's settled gait against the true model's.
-2. Honesty: sigma1 freed alone (the rest at the truth), its verdict and interval (Jacobian and profile).
+2. Honesty: sigma1 and mu_s each freed alone (the rest at the truth), verdicts and intervals (Jacobian, profile).
 3. The thesis's procedure (5.4): trials L#1..L#6 recorded with a "true" kd = 0.6 x Table 5.2's; kd fitted alone on
    L#1 from Table 5.2's value; L#2..L#6 predicted with it (the model's settled gait) against their measured
    (synthetic) gaits, Fig. 5.4-style (fig5_4_identified.png).
@@ -94,17 +94,20 @@ def recovery(tmp: Path, out: Path, walk: float, duration: float, command: str) -
     return rows
 
 
-def honesty(tmp: Path, out: Path, duration: float, command: str) -> dict:
+def honesty(tmp: Path, out: Path, duration: float, command: str) -> list[dict]:
     bag = tmp / "kd_x2"
     truth_yaml = str(bag) + ".truth.yaml"
-    _log("sigma1 alone")
-    result = identify(bag, StudySettings(start=truth_yaml, free=("sigma1",), profile=("sigma1",), gait=False,
-                                         data=DataSettings(duration=duration)), progress=_log)
-    _save(result, out / "honesty_sigma1", command)
-    (p,) = result.parameters
-    return {"estimate": p.estimate, "truth": float(load_params(truth_yaml).bristle_damping),
-            "ci95_jacobian": list(p.ci_jacobian), "ci95_profile": list(p.ci_profile) if p.ci_profile else None,
-            "profile": p.profile, "verdict": p.verdict, "reason": p.reason}
+    rows = []
+    for free in ("sigma1", "mu_s"):
+        _log(f"{free} alone")
+        result = identify(bag, StudySettings(start=truth_yaml, free=(free,), profile=(free,), gait=False,
+                                             data=DataSettings(duration=duration)), progress=_log)
+        _save(result, out / f"honesty_{free}", command)
+        (p,) = result.parameters
+        rows.append({"free": free, "estimate": p.estimate, "truth": float(getattr(load_params(truth_yaml), p.name)),
+                     "ci95_jacobian": list(p.ci_jacobian), "ci95_profile": list(p.ci_profile) if p.ci_profile else None,
+                     "profile": p.profile, "verdict": p.verdict, "reason": p.reason})
+    return rows
 
 
 def thesis_procedure(tmp: Path, out: Path, walk: float, duration: float, command: str) -> dict:
@@ -185,12 +188,13 @@ def result_md(study: dict) -> str:
             lines.append(f"| {k} | {_fmt(g['true_model'], '.5f')} | {_fmt(g['fitted_model'], '.5f')} | {diff} | "
                          f"{g['measured']:.5f} |")
         lines.append("")
-    h = study["honesty"]
-    lines += ["## 2. sigma1 freed alone", "",
-              f"estimate {h['estimate']:.4g} (truth {h['truth']:.4g}); Jacobian 95 % [{_fmt(h['ci95_jacobian'][0])}, "
-              f"{_fmt(h['ci95_jacobian'][1])}]; profile 95 % "
-              f"{[_fmt(v) for v in h['ci95_profile']] if h['ci95_profile'] else '-'}; verdict: {h['verdict']} "
-              f"({h['reason']})", ""]
+    lines += ["## 2. One parameter freed alone (the others at the truth, kd x2 trial)", "",
+              "| free | truth | estimate | Jacobian 95 % | profile 95 % | verdict | reason |", "|---|---|---|---|---|---|---|"]
+    for h in study["honesty"]:
+        prof = f"[{_fmt(h['ci95_profile'][0])}, {_fmt(h['ci95_profile'][1])}]" if h["ci95_profile"] else "-"
+        lines.append(f"| {h['free']} | {h['truth']:.5g} | {h['estimate']:.5g} | [{_fmt(h['ci95_jacobian'][0])}, "
+                     f"{_fmt(h['ci95_jacobian'][1])}] | {prof} | {h['verdict']} | {h['reason']} |")
+    lines.append("")
     t = study["thesis"]
     lines += ["## 3. The thesis's procedure: kd on L#1, L#2-L#6 predicted", "",
               f"true kd {t['true_kd']:.5g}, start {t['start_kd']:.5g}, fitted {t['fitted_kd']:.5g} "

@@ -4,8 +4,6 @@ parameter file the simulator loads (test/test_identification_recovery.py has the
 from __future__ import annotations
 
 import math
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -81,32 +79,64 @@ def test_verdicts_name_their_reason():
 def _record(fitted) -> dict:
     return {"trial": "T", "bag": "/x", "start_params": "trial_L4",
             "fitted_params": {k: v for k, v in fitted.to_dict().items() if k != "provenance"},
-            "parameters": [{"symbol": "kd", "estimate": fitted.contact_damping, "unit": "N s/m^2.5",
-                            "ci95_profile": None, "ci95_jacobian": [1.0, 2.0], "verdict": "identified"}]}
+            "parameters": [{"name": "contact_damping", "symbol": "kd", "estimate": fitted.contact_damping,
+                            "start": 1.6879e7, "unit": "N s/m^2.5", "ci95_profile": None, "ci95_jacobian": [1.0, 2.0],
+                            "verdict": "identified"},
+                           {"name": "static_friction", "symbol": "mu_s", "estimate": 0.41, "start": 0.38, "unit": "-",
+                            "ci95_profile": None, "ci95_jacobian": [0.01, 20.0],
+                            "verdict": "not identifiable from these trials"}]}
 
 
 def test_sim_parameter_file_holds_every_walker_parameter():
-    fitted = load_params("trial_L4").replace(contact_damping=1.234e7, name="identified")
+    fitted = load_params("trial_L4").replace(contact_damping=1.234e7, static_friction=0.41, name="identified")
     data = yaml.safe_load(sim_params_yaml(_record(fitted)))
     params = data["/**/walker_sim"]["ros__parameters"]
     assert params["params"] == "trial_L4"
     for name in ARRAY_FIELDS:
-        assert params[f"walker.{name}"] == pytest.approx(getattr(fitted, name), rel=1e-15)
+        expected = 0.38 if name == "static_friction" else getattr(fitted, name)   # not identifiable: the start
+        assert params[f"walker.{name}"] == pytest.approx(expected, rel=1e-15)
 
 
-@pytest.mark.dds
-def test_the_simulator_node_loads_the_parameter_file(tmp_path, ros_domain_id):
-    fitted = load_params("trial_L4").replace(contact_damping=1.234e7, name="identified")
+def test_the_simulator_node_loads_the_parameter_file(tmp_path, rclpy_context, ros_domain_id):
+    """``walker-sim --ros-args --params-file identified_params.yaml``: the node reports the fitted values."""
+    import time
+
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    import ros_helpers
+    fitted = load_params("trial_L4").replace(contact_damping=1.234e7, static_friction=0.41, name="identified")
     path = tmp_path / "identified_params.yaml"
     path.write_text(sim_params_yaml(_record(fitted)))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     exe = Path(sys.executable).with_name("walker-sim")
-    proc = subprocess.run([str(exe), "--ros-args", "--params-file", str(path), "-p", "duration:=0.2",
-                           "-p", "real_time:=false", "--log-level", "info"],
-                          env=env, capture_output=True, text=True, timeout=120)
-    text = proc.stdout + proc.stderr
-    assert proc.returncode == 0, text
-    assert "refusing" not in text
+    proc = ros_helpers.start_node([str(exe), "--ros-args", "--params-file", str(path), "-p", "wait_for_subscribers:=1"],
+                                  name="sim_identified", extra_env={"ROS_DOMAIN_ID": str(ros_domain_id)}, cwd=tmp_path)
+    probe = rclpy.create_node("identify_probe", context=rclpy_context)
+    executor = ros_helpers.make_executor(rclpy_context)
+    executor.add_node(probe)
+    try:
+        getter = probe.create_client(GetParameters, "/walker_sim/get_parameters")
+        deadline = time.monotonic() + 60.0
+        while not getter.service_is_ready():
+            assert proc.running(), proc.describe()
+            assert time.monotonic() < deadline, proc.describe()
+            executor.spin_once(timeout_sec=0.1)
+        names = ["params", "walker.contact_damping", "walker.static_friction", "walker.ramp_angle"]
+        future = getter.call_async(GetParameters.Request(names=names))
+        while not future.done():
+            assert time.monotonic() < deadline, proc.describe()
+            executor.spin_once(timeout_sec=0.1)
+        values = [parameter_value_to_python(v) for v in future.result().values]
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        proc.stop()
+    assert values[0] == "trial_L4"
+    assert values[1] == pytest.approx(1.234e7, rel=1e-15)
+    assert values[2] == pytest.approx(0.38, rel=1e-15)           # not identifiable: kept at its start value
+    assert values[3] == pytest.approx(fitted.ramp_angle, rel=1e-15)
+    assert "refusing" not in proc.describe()
 
 
 # --- bad input -------------------------------------------------------------------------------------------------

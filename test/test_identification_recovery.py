@@ -56,9 +56,11 @@ def test_recovery_of_the_perturbed_walker(kd_x2):
 
 
 def test_a_parameter_the_kinematics_cannot_see_is_not_identifiable(kd_x2):
+    """mu_s alone (the rest at the truth): the feet stick, the kinematics cannot see it. (sigma1 alone is seen by
+    the encoders, +-3 % at 95 % on this trial: docs/identification.md.)"""
     bag, truth = kd_x2
-    result = identify(bag, StudySettings(start=str(bag) + ".truth.yaml", free=("sigma1",), data=FIT, gait=False,
-                                         profile=("sigma1",)))
+    result = identify(bag, StudySettings(start=str(bag) + ".truth.yaml", free=("mu_s",), data=FIT, gait=False,
+                                         profile=("mu_s",)))
     (p,) = result.parameters
     assert p.verdict == "not identifiable from these trials", (p.reason, p.ci_jacobian, p.ci_profile)
     lo, hi = p.ci_profile if p.ci_profile is not None else p.ci_jacobian

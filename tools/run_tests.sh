@@ -34,7 +34,12 @@ fi
 # --durations: the slowest tests are listed, so a slow or starved CI run says where its time went
 # shellcheck disable=SC2086
 set +e
-python -m pytest -q test -p no:cacheprovider --durations=15 ${WALKER_PYTEST_ARGS:-} "$@"
+# test paths given (tools/run_tests.sh test/test_x.py -k ...): only those; else the whole of test/
+targets=(test)
+for arg in "$@"; do
+  if [[ "$arg" != -* && -e "${arg%%::*}" ]]; then targets=(); break; fi
+done
+python -m pytest -q "${targets[@]}" -p no:cacheprovider --durations=15 ${WALKER_PYTEST_ARGS:-} "$@"
 rc=$?
 set -e
 if [[ $rc -eq 5 ]]; then

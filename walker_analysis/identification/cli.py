@@ -56,6 +56,9 @@ def parser() -> argparse.ArgumentParser:
                    help="standard error of a measured heel-strike time, s (default %(default)s)")
     p.add_argument("--encoder-midpoint", choices=("auto", "on", "off"), default="auto",
                    help="add half an encoder count (counters floor the angle; auto: on for rig bags)")
+    p.add_argument("--node-offset", type=bounded_float(0.0, 0.9, low_open=False), default=0.2,
+                   help="where a segment starts after its heel strike, x the step period (0: at the heel strike; "
+                        "default %(default)s)")
     p.add_argument("--max-nfev", type=int, default=40, help="least-squares evaluations (default %(default)s)")
     p.add_argument("--no-gait", action="store_true", help="do not simulate the fitted model's settled gait")
     p.add_argument("--no-figure", action="store_true", help="no fit_kinematics.png")
@@ -87,7 +90,7 @@ def _settings(args: argparse.Namespace) -> Any:
                          heel_strikes=not args.no_heel_strikes, strike_sigma=args.strike_sigma, profile=profile,
                          gait=not args.no_gait,
                          data=DataSettings(duration=args.duration, skip_steps=args.skip_steps,
-                                           encoder_midpoint=args.encoder_midpoint),
+                                           encoder_midpoint=args.encoder_midpoint, node_offset=args.node_offset),
                          fit=FitSettings(max_nfev=args.max_nfev))
 
 

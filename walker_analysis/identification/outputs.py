@@ -1,7 +1,8 @@
 """What an identification writes: the simulator's parameter file, the JSON record and the Fig. 5.5-style figure.
 
 * ``identified_params.yaml``: ``/**/walker_sim: ros__parameters:`` with every model parameter as a
-  ``walker.<field>`` override (SI, rad) on a bundled parameter set, so
+  ``walker.<field>`` override (SI, rad) on a bundled parameter set (a parameter not identifiable from the trials
+  at its start value), so
   ``walker-sim --ros-args --params-file identified_params.yaml`` (``ros2 run walker_sim sim ...``) runs the fitted
   walker from that set's initial state (5.1).
 * ``identification.json``: the record (:meth:`IdentificationResult.to_dict`, ``walker_identification/1``) with
@@ -44,9 +45,12 @@ def sim_params_yaml(record: Mapping[str, Any]) -> str:
         lo, hi = p["ci95_profile"] or p["ci95_jacobian"]
         lines.append(f"#   {p['symbol']:>6} = {p['estimate']:.6g} {p['unit']}  95 % [{_fmt(lo)}, {_fmt(hi)}]  "
                      f"{p['verdict']}")
+    kept = {p["name"]: p["start"] for p in record["parameters"] if p["verdict"] != "identified" and "name" in p}
+    if kept:
+        lines.append("# Not identifiable from these trials, so kept at the start value: " + ", ".join(sorted(kept)))
     lines += ["/**/walker_sim:", "  ros__parameters:", f"    params: {base}"]
     for name in ARRAY_FIELDS:
-        lines.append(f"    walker.{name}: {float(fitted[name])!r}")
+        lines.append(f"    walker.{name}: {float(kept.get(name, fitted[name]))!r}")
     return "\n".join(lines) + "\n"
 
 
