@@ -36,7 +36,7 @@ from machine_info import describe  # noqa: E402
 
 from walker_sim.params import load_params  # noqa: E402
 
-from walker_analysis.identification.data import DataSettings, load_steps  # noqa: E402
+from walker_analysis.identification.data import DataSettings, IdentificationInputError, load_steps  # noqa: E402
 from walker_analysis.identification.outputs import write_outputs  # noqa: E402
 from walker_analysis.identification.study import StudySettings, identify  # noqa: E402
 from walker_analysis.postprocess.validation import model_gait  # noqa: E402
@@ -126,13 +126,17 @@ def thesis_procedure(tmp: Path, out: Path, walk: float, duration: float, command
     rows = []
     for k in range(1, 7):
         label = f"L{k}"
-        steps = load_steps(tmp / label, DataSettings(duration=duration))
-        measured[label] = steps.measured_gait
+        try:
+            measured[label] = load_steps(tmp / label, DataSettings(duration=duration)).measured_gait
+            refused = None
+        except IdentificationInputError as exc:      # e.g. the walk from (5.1) falls at this b/l
+            measured[label], refused = {g: None for g in GAIT}, str(exc)
+            _log(f"{label}: {refused}")
         start = load_params(f"trial_L{k}")
         _log(f"{label}: the model's gait with the fitted kd and with Table 5.2's")
         predicted = model_gait(start.replace(contact_damping=kd.estimate, name=f"{label}_kd_fit"), "hunt_crossley")
         table = model_gait(start, "hunt_crossley")
-        rows.append({"trial": label, "b_over_l": b_over_l[label], "measured": measured[label],
+        rows.append({"trial": label, "b_over_l": b_over_l[label], "measured": measured[label], "refused": refused,
                      "predicted": {g: predicted.get(g) for g in GAIT}, "table_kd": {g: table.get(g) for g in GAIT},
                      "predicted_fell": predicted.get("fell"), "table_fell": table.get("fell")})
     _trend_figure(rows, out / "fig5_4_identified.png", kd.estimate)
@@ -149,9 +153,12 @@ def _trend_figure(rows: list[dict], path: Path, kd: float) -> None:
     x = [100 * r["b_over_l"] for r in rows]
     for a, key, label in zip(ax, ("step_length", "step_period", "hip_velocity"),
                              ("step length [m]", "step period [s]", "hip velocity [m/s]")):
-        a.plot(x, [r["measured"][key] for r in rows], "ko", label="measured (synthetic)")
-        a.plot(x, [r["predicted"][key] for r in rows], "C3s-", label=f"model, kd fitted on L#1 ({kd:.3g})")
-        a.plot(x, [r["table_kd"][key] for r in rows], "C0^--", label="model, Table 5.2's kd")
+        a.plot(x, [np.nan if r["measured"][key] is None else r["measured"][key] for r in rows], "ko",
+               label="measured (synthetic)")
+        a.plot(x, [np.nan if r["predicted"][key] is None else r["predicted"][key] for r in rows], "C3s-",
+               label=f"model, kd fitted on L#1 ({kd:.3g})")
+        a.plot(x, [np.nan if r["table_kd"][key] is None else r["table_kd"][key] for r in rows], "C0^--",
+               label="model, Table 5.2's kd")
         a.set_xlabel("b/l [%]")
         a.set_ylabel(label)
     ax[0].legend(fontsize=7)
@@ -199,13 +206,17 @@ def result_md(study: dict) -> str:
     lines += ["## 3. The thesis's procedure: kd on L#1, L#2-L#6 predicted", "",
               f"true kd {t['true_kd']:.5g}, start {t['start_kd']:.5g}, fitted {t['fitted_kd']:.5g} "
               f"(95 % [{_fmt(t['ci95'][0])}, {_fmt(t['ci95'][1])}], {t['verdict']}).", "",
+              "Measured: the gait pipeline's steps of the synthetic trial (20 s); predicted: the model's settled gait "
+              "with the fitted kd (walker_analysis.postprocess.validation.model_gait).", "",
               "| trial | b/l | measured L | predicted L | measured T | predicted T | measured v | predicted v |",
               "|---|---|---|---|---|---|---|---|"]
     for r in t["trials"]:
         m, p = r["measured"], r["predicted"]
-        lines.append(f"| {r['trial']} | {100 * r['b_over_l']:.2f} % | {m['step_length']:.4f} | {_fmt(p['step_length'])} | "
-                     f"{m['step_period']:.4f} | {_fmt(p['step_period'])} | {m['hip_velocity']:.4f} | "
-                     f"{_fmt(p['hip_velocity'])} |")
+        lines.append(f"| {r['trial']} | {100 * r['b_over_l']:.2f} % | {_fmt(m['step_length'])} | "
+                     f"{_fmt(p['step_length'])} | {_fmt(m['step_period'])} | {_fmt(p['step_period'])} | "
+                     f"{_fmt(m['hip_velocity'])} | {_fmt(p['hip_velocity'])} |")
+        if r.get("refused"):
+            lines.append(f"|  | {r['refused']} |  |  |  |  |  |  |")
     lines += ["", "![Fig. 5.4 with the identified kd](fig5_4_identified.png)", ""]
     return "\n".join(lines) + "\n"
 
@@ -215,18 +226,28 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--walk", type=float, default=22.0, help="s of walking recorded per trial")
     ap.add_argument("--duration", type=float, default=20.0, help="s of walking fitted")
-    ap.add_argument("--skip", nargs="*", default=[], choices=("recovery", "honesty", "thesis"))
+    ap.add_argument("--resume", action="store_true", help="reuse the sections already in <out>/parts/")
     args = ap.parse_args()
     command = "python bench/identification_study.py " + " ".join(sys.argv[1:])
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     study = {"command": command, "commit": _commit(), "machine": describe(),
              "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "load_start": os.getloadavg()[0]}
+    parts = args.out / "parts"          # each section's result as it finishes (--resume reuses them)
+    parts.mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        study["recovery"] = recovery(tmp, args.out, args.walk, args.duration, command)
-        study["honesty"] = honesty(tmp, args.out, args.duration, command)
-        study["thesis"] = thesis_procedure(tmp, args.out, args.walk, args.duration, command)
+        for section, run in (("recovery", lambda: recovery(tmp, args.out, args.walk, args.duration, command)),
+                             ("honesty", lambda: honesty(tmp, args.out, args.duration, command)),
+                             ("thesis", lambda: thesis_procedure(tmp, args.out, args.walk, args.duration, command))):
+            part = parts / f"{section}.json"
+            if args.resume and part.is_file():
+                study[section] = json.loads(part.read_text())
+                continue
+            if section == "honesty" and not (tmp / "kd_x2").exists():
+                write_trial(tmp / "kd_x2", perturbed("trial_L4", *PERTURBATIONS["kd_x2"]), walk=args.walk)
+            study[section] = run()
+            part.write_text(json.dumps(study[section], indent=1, default=lambda o: None) + "\n")
     study["wall_s"] = time.perf_counter() - start
     study["load_end"] = os.getloadavg()[0]
     (args.out / "study.json").write_text(json.dumps(study, indent=1, default=lambda o: None) + "\n")

@@ -173,3 +173,42 @@ def test_unknown_free_parameter_exits_2(tmp_path, capsys):
     code = main([str(tmp_path), "--out", str(tmp_path / "o"), "--free", "kd,nonsense"])
     assert code == 2
     assert "not a model parameter" in capsys.readouterr().err
+
+
+def test_the_trial_report_section_of_a_fit(tmp_path):
+    from walker_analysis.postprocess.report import fit_section, read_fit
+    record = {"format": "walker_identification/1", "trial": "L#4", "bag": "/x", "segments": 39, "converged": True,
+              "message": "ftol", "start_params": "trial_L4", "reduced_chi2": 0.6,
+              "parameters": [{"symbol": "kd", "unit": "N s/m^2.5", "estimate": 8.4e6, "start": 1.69e7,
+                              "ci95_profile": [8.3e6, 8.5e6], "ci95_jacobian": [8.2e6, 8.6e6], "verdict": "identified",
+                              "reason": ""},
+                             {"symbol": "mu_s", "unit": "-", "estimate": 0.38, "start": 0.38, "ci95_profile": None,
+                              "ci95_jacobian": [0.1, 1.4], "verdict": "not identifiable from these trials",
+                              "reason": "the 95 % interval (Jacobian) [0.1, 1.4] is wider than the value 0.38"}],
+              "measured_gait": {"step_period": 0.5, "step_length": 0.18, "hip_velocity": 0.45},
+              "fitted_gait": {"step_period": 0.5005, "step_length": 0.18, "hip_velocity": 0.45},
+              "channels": {"encoders": {"unit": "rad", "rms": 2.5e-4, "noise": 2.5e-4, "rms_normalised": 1.0,
+                                        "max_abs": 5e-4}}}
+    (tmp_path / "identification.json").write_text(__import__("json").dumps(record))
+    html = fit_section(read_fit(tmp_path))
+    assert "Model identification" in html and "not identifiable from these trials" in html
+    assert "[8.3e+06, 8.5e+06] (profile)" in html and "+0.10 %" in html
+    (tmp_path / "other.json").write_text("{}")
+    with pytest.raises(ValueError, match="not a walker-identify record"):
+        read_fit(tmp_path / "other.json")
+
+
+@pytest.mark.slow
+def test_console_script_and_ros2_run_executable_are_declared():
+    import os
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "tools"))
+    from install_ament_files import setup_kwargs
+    kwargs = setup_kwargs(root)
+    assert "walker-identify = walker_analysis.identification.cli:main" in kwargs["entry_points"]["console_scripts"]
+    assert "scripts/identify" in dict(kwargs["data_files"])["lib/walker_analysis"]
+    assert os.access(root / "scripts" / "identify", os.X_OK)
+    out = subprocess.run([sys.executable, str(root / "scripts" / "identify"), "--help"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and "--params-file" in out.stdout

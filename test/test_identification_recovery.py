@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from walker_sim.params import load_params
 
-from walker_analysis.identification.data import DataSettings
+from walker_analysis.identification.data import DataSettings, load_steps
 from walker_analysis.identification.study import StudySettings, identify
 from walker_analysis.postprocess.validation import model_gait
 from walker_analysis.testing.identification_trials import PERTURBATIONS, perturbed, write_trial
@@ -81,7 +80,44 @@ def test_the_thesis_procedure_kd_alone_on_L1_predicts_L2(tmp_path):
     assert kd.estimate == pytest.approx(true_kd, rel=0.05)
     predicted = model_gait(load_params("trial_L2").replace(contact_damping=kd.estimate, name="L2_kd"),
                            "hunt_crossley")
-    measured = identify(bags["L2"][0], StudySettings(start="trial_L2", free=("kd",), data=FIT, gait=False))
+    measured = load_steps(bags["L2"][0], FIT).measured_gait          # the pipeline's steps of the L#2 trial
     for key in ("step_period", "step_length", "hip_velocity"):
-        assert predicted[key] == pytest.approx(measured.measured_gait[key], rel=0.02), key
-    assert np.isfinite(measured.parameters[0].estimate)
+        assert predicted[key] == pytest.approx(measured[key], rel=0.02), key
+
+
+def test_ctrl_c_stops_the_fit_and_writes_nothing(kd_x2, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+    bag, _ = kd_x2
+    exe = Path(sys.executable).with_name("walker-identify")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([str(exe), str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "6"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    seen = ""
+    while "segment states" not in seen and "joint fit" not in seen:
+        line = proc.stderr.readline()
+        assert line or proc.poll() is None, seen
+        seen += line
+        assert time.monotonic() < deadline, seen
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    assert not out.exists() or not any(out.rglob("*"))
+
+
+def test_several_bags_fan_out_over_the_study_runner(kd_x2, tmp_path, capsys):
+    from walker_analysis.identification.cli import main
+    bag, _ = kd_x2
+    out = tmp_path / "out"
+    args = [str(bag), str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "3", "--profile", "none",
+            "--no-gait", "--no-figure", "--workers", "1", "--no-progress"]
+    assert main(args) == 0, capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["truth", "truth_2"]
+    store = (out / "identify_store.jsonl").read_text().splitlines()
+    assert len(store) == 3                                   # the header and one line per bag
+    assert main(args) == 0                                   # resumed from the store: nothing refitted

@@ -59,6 +59,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--node-offset", type=bounded_float(0.0, 0.9, low_open=False), default=0.2,
                    help="where a segment starts after its heel strike, x the step period (0: at the heel strike; "
                         "default %(default)s)")
+    p.add_argument("--rtol", type=bounded_float(0.0, 1e-3), default=1e-8,
+                   help="relative tolerance of the segments' integration (default %(default)s)")
     p.add_argument("--max-nfev", type=int, default=40, help="least-squares evaluations (default %(default)s)")
     p.add_argument("--no-gait", action="store_true", help="do not simulate the fitted model's settled gait")
     p.add_argument("--no-figure", action="store_true", help="no fit_kinematics.png")
@@ -87,15 +89,17 @@ def _settings(args: argparse.Namespace) -> Any:
     if args.max_nfev < 1 or args.skip_steps < 0:
         raise ValueError("--max-nfev must be >= 1 and --skip-steps >= 0")
     return StudySettings(free=free, start=args.params, accelerometer=not args.no_accelerometer,
-                         heel_strikes=not args.no_heel_strikes, strike_sigma=args.strike_sigma, profile=profile,
+                         heel_strikes=not args.no_heel_strikes, strike_sigma=args.strike_sigma, rtol=args.rtol,
+                         profile=profile,
                          gait=not args.no_gait,
                          data=DataSettings(duration=args.duration, skip_steps=args.skip_steps,
                                            encoder_midpoint=args.encoder_midpoint, node_offset=args.node_offset),
                          fit=FitSettings(max_nfev=args.max_nfev))
 
 
-def _report(record: dict, trace: Any, args: argparse.Namespace, command: str) -> bool:
-    """Print one fit; write its files when it converged. True when it converged."""
+def _report(record: dict, trace: Any, args: argparse.Namespace, command: str, used: set[str]) -> bool:
+    """Print one fit; write its files when it converged (into a folder named after the trial, made unique
+    among ``used``). True when it converged."""
     from .outputs import summary_lines, write_outputs
     for line in summary_lines(record):
         print(line)
@@ -104,7 +108,12 @@ def _report(record: dict, trace: Any, args: argparse.Namespace, command: str) ->
               file=sys.stderr)
         return False
     record = dict(record, command=command)
-    paths = write_outputs(record, trace, args.out / _key(record["trial"]), figure=not args.no_figure)
+    folder = _key(record["trial"])
+    k = 2
+    while folder in used:
+        folder, k = f"{_key(record['trial'])}_{k}", k + 1
+    used.add(folder)
+    paths = write_outputs(record, trace, args.out / folder, figure=not args.no_figure)
     print("  wrote " + ", ".join(str(p) for p in paths))
     return True
 
@@ -134,7 +143,7 @@ def _body(args: argparse.Namespace, stop: Any) -> int:
         except FitInterrupted:
             print(f"{PROG}: interrupted (Ctrl-C) during the fit; nothing written", file=sys.stderr)
             return INTERRUPTED
-        return 0 if _report(result.to_dict(), result.trace, args, command) else 1
+        return 0 if _report(result.to_dict(), result.trace, args, command, set()) else 1
     from walker_analysis.stability.runner import StudyRunError, StudyStoreError, Task, run_study
     tasks = [Task(f"bag/{_key(b.resolve().name)}-{i}", payload)
              for i, (b, payload) in enumerate(zip(args.bags, bags_payloads([str(b.resolve()) for b in args.bags],
@@ -147,6 +156,7 @@ def _body(args: argparse.Namespace, stop: Any) -> int:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     code = 0
+    used: set[str] = set()
     for task in tasks:
         rec = results.get(task.key, {})
         if rec.get("outcome") == "refused":
@@ -158,7 +168,7 @@ def _body(args: argparse.Namespace, stop: Any) -> int:
             code = max(code, 1)
             continue
         trace = rec.pop("trace", None)
-        if not _report(rec, trace, args, command):
+        if not _report(rec, trace, args, command, used):
             code = max(code, 1)
     return code
 

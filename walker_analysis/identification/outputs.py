@@ -128,7 +128,9 @@ def summary_lines(record: Mapping[str, Any]) -> list[str]:
     """The human-readable report of one fit (what the CLI prints)."""
     out = [f"trial {record['trial']}: {record['segments']} steps, "
            f"{'converged' if record['converged'] else 'NOT converged'} ({record['message']})",
-           f"  reduced chi-square {record['reduced_chi2']:.3f}; wall {record['wall_s']:.1f} s, "
+           f"  reduced chi-square {record['reduced_chi2']:.3f}, encoder residual lag-1 autocorrelation "
+           f"{record['residual_autocorrelation']:.2f} (variance factor {record['variance_factor']:.2f}); "
+           f"wall {record['wall_s']:.1f} s, "
            f"{record['evaluations']['segment_simulations']} segment simulations",
            "  parameter          estimate        start           95 % CI                       verdict"]
     for p in record["parameters"]:

@@ -35,6 +35,7 @@ class StudySettings:
     accelerometer: bool = True
     heel_strikes: bool = True
     strike_sigma: float = 1e-3             # s, the heel-strike time's standard error (the pipeline's dating)
+    rtol: float = 1e-8                     # the segments' integration tolerance
     profile: tuple[str, ...] = ()          # parameters to profile ("all": every free one)
     profile_steps: tuple[float, ...] = (-2.0, -1.0, 1.0, 2.0)   # x the Jacobian 95 % half-width (or x ln 2)
     profile_nfev: int = 4
@@ -57,6 +58,8 @@ class IdentificationResult:
     channels: dict[str, dict[str, float]]
     continuity_defects: dict[str, float]
     reduced_chi2: float
+    residual_autocorrelation: float      # lag-1, encoders
+    variance_factor: float               # s^2 of the intervals: max(chi2, 1) (1 + rho) / (1 - rho)
     measured_gait: dict[str, float]
     fitted_gait: dict[str, Any] | None
     start_gait: dict[str, Any] | None
@@ -96,6 +99,7 @@ class IdentificationResult:
             "parameters": params, "correlation": self.correlation,
             "singular_directions": self.singular_directions, "channels": self.channels,
             "continuity_defects": self.continuity_defects, "reduced_chi2": self.reduced_chi2,
+            "residual_autocorrelation": self.residual_autocorrelation, "variance_factor": self.variance_factor,
             "measured_gait": self.measured_gait, "fitted_gait": self.fitted_gait, "start_gait": self.start_gait,
             "cost": self.cost, "evaluations": self.evaluations, "wall_s": self.wall_s, "segments": self.segments,
             "noise": self.noise, "warnings": self.warnings})
@@ -167,7 +171,8 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
                  f"from {start.name}")
     pmap = ParameterMap(start, free)
     problem = ShootingProblem(trial, pmap, accelerometer=s.accelerometer, heel_strikes=s.heel_strikes,
-                              strike_sigma=s.strike_sigma, accel_mount_distance=s.data.accel_mount_distance)
+                              strike_sigma=s.strike_sigma, accel_mount_distance=s.data.accel_mount_distance,
+                              rtol=s.rtol)
     outcome: FitOutcome = run_fit(problem, problem.initial_vector(), s.fit, stop=stop, progress=progress)
     n_free = pmap.size
     m, n = outcome.residual.size, problem.n_vars
@@ -175,7 +180,12 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
     # to the noise; above 1 (a model error, a noise underestimated) it widens every interval, below 1 (a noise
     # overestimated) it is not allowed to narrow them
     chi2 = 2.0 * outcome.cost / max(m - n, 1)
-    s2 = max(chi2, 1.0)
+    # the encoder residuals are not independent (quantisation errors repeat where a leg moves by less than a
+    # count per sample): their lag-1 autocorrelation rho within the segments cuts the effective number of
+    # samples by (1 - rho) / (1 + rho) (AR(1)), which widens the intervals by sqrt((1 + rho) / (1 - rho))
+    rho = _lag1_autocorrelation(problem, outcome.residual)
+    inflation = (1.0 + rho) / (1.0 - rho) if rho > 0 else 1.0
+    s2 = max(chi2, 1.0) * inflation
     info = parameter_information(outcome.jacobian, n_free)
     sigma, cov, corr, directions = jacobian_uncertainty(info, s2)
     lo_b, hi_b = pmap.bounds()
@@ -240,7 +250,8 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
         trial=trial.name, bag=str(trial.path), converged=outcome.converged, message=outcome.message,
         start_params=start, fitted_params=fitted, parameters=params, correlation=corr,
         singular_directions=directions, channels=_channels(problem, r), continuity_defects=_defects(problem, r),
-        reduced_chi2=float(chi2), measured_gait=trial.measured_gait, fitted_gait=fitted_gait, start_gait=start_gait,
+        reduced_chi2=float(chi2), residual_autocorrelation=rho, variance_factor=float(s2),
+        measured_gait=trial.measured_gait, fitted_gait=fitted_gait, start_gait=start_gait,
         cost=outcome.cost,
         evaluations={"least_squares_nfev": outcome.nfev, "least_squares_njev": outcome.njev,
                      "segment_simulations": outcome.segment_simulations, "segments": problem.n_seg,
@@ -248,6 +259,17 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
                      "stages_wall_s": outcome.stage_wall_s, "fit_wall_s": outcome.wall_s},
         wall_s=time.monotonic() - t_start, segments=problem.n_seg, noise=dict(trial.noise),
         trace=model_trace(problem, outcome.x), warnings=warnings)
+
+
+def _lag1_autocorrelation(problem: ShootingProblem, r: np.ndarray) -> float:
+    """Lag-1 autocorrelation of the encoder residuals, each leg within each segment (clipped to [0, 0.95])."""
+    num = den = 0.0
+    for rows in problem.channel_rows["encoders"]:
+        e = r[rows].reshape(-1, 2)
+        e = e - e.mean(axis=0)
+        num += float(np.sum(e[1:] * e[:-1]))
+        den += float(np.sum(e * e))
+    return float(np.clip(num / den, 0.0, 0.95)) if den > 0 else 0.0
 
 
 def _with(u: np.ndarray, i: int, value: float) -> np.ndarray:
@@ -272,7 +294,7 @@ def evaluate(payload: dict) -> dict:
 def settings_payload(s: StudySettings) -> dict:
     """The JSON-able form of the settings (a study runner payload without its bag)."""
     return {"free": list(s.free), "start": s.start, "accelerometer": s.accelerometer, "heel_strikes": s.heel_strikes,
-            "strike_sigma": s.strike_sigma, "profile": list(s.profile), "gait": s.gait,
+            "strike_sigma": s.strike_sigma, "rtol": s.rtol, "profile": list(s.profile), "gait": s.gait,
             "duration": s.data.duration, "skip_steps": s.data.skip_steps, "encoder_midpoint": s.data.encoder_midpoint,
             "node_offset": s.data.node_offset, "max_nfev": s.fit.max_nfev}
 
@@ -283,7 +305,8 @@ def settings_from_payload(payload: dict) -> StudySettings:
                      node_offset=payload.get("node_offset", DataSettings.node_offset))
     return StudySettings(free=tuple(payload["free"]), start=payload.get("start"),
                          accelerometer=payload.get("accelerometer", True), heel_strikes=payload.get("heel_strikes", True),
-                         strike_sigma=payload.get("strike_sigma", 1e-3), profile=tuple(payload.get("profile", ())),
+                         strike_sigma=payload.get("strike_sigma", 1e-3), rtol=payload.get("rtol", 1e-8),
+                         profile=tuple(payload.get("profile", ())),
                          gait=payload.get("gait", True), data=d,
                          fit=FitSettings(max_nfev=payload.get("max_nfev", FitSettings.max_nfev)))
 
