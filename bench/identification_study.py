@@ -174,7 +174,7 @@ def _fmt(v, spec=".4g") -> str:
 
 def result_md(study: dict) -> str:
     lines = ["# Identification study (walker-identify)", "",
-             f"- command: `{study['command']}`", f"- commit: {study['commit']}", f"- machine: {study['machine']}",
+             f"- command: `{study['command']}`", f"- commit: {study['commit']}", f"- {study['machine']}",
              f"- date: {study['date']}", f"- wall time: {study['wall_s']:.0f} s (load average at the start "
              f"{study['load_start']:.1f}, at the end {study['load_end']:.1f}: the 2-core machine was shared)", "",
              "## 1. Recovery (emulated Q8, 5 free parameters, start trial_L4)", ""]
