@@ -114,10 +114,22 @@ def test_several_bags_fan_out_over_the_study_runner(kd_x2, tmp_path, capsys):
     from walker_analysis.identification.cli import main
     bag, _ = kd_x2
     out = tmp_path / "out"
-    args = [str(bag), str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "3", "--profile", "none",
-            "--no-gait", "--no-figure", "--workers", "1", "--no-progress"]
+    args = [str(bag), str(bag), "--out", str(out), "--params", str(bag) + ".truth.yaml", "--free", "kd",
+            "--duration", "3", "--profile", "none", "--no-gait", "--no-figure", "--workers", "1", "--no-progress"]
     assert main(args) == 0, capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["truth", "truth_2"]
     store = (out / "identify_store.jsonl").read_text().splitlines()
     assert len(store) == 3                                   # the header and one line per bag
     assert main(args) == 0                                   # resumed from the store: nothing refitted
+
+
+def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(kd_x2, tmp_path, capsys):
+    from walker_analysis.identification.cli import main
+    bag, _ = kd_x2
+    out = tmp_path / "out"
+    code = main([str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "3", "--max-nfev", "2",
+                 "--profile", "none", "--no-progress"])
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "NOT converged" in captured.out and "did not converge" in captured.err and "nothing written" in captured.err
+    assert not out.exists() or not any(out.rglob("*"))
