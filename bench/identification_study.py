@@ -140,7 +140,8 @@ def thesis_procedure(tmp: Path, out: Path, walk: float, duration: float, command
                      "predicted": {g: predicted.get(g) for g in GAIT}, "table_kd": {g: table.get(g) for g in GAIT},
                      "predicted_fell": predicted.get("fell"), "table_fell": table.get("fell")})
     _trend_figure(rows, out / "fig5_4_identified.png", kd.estimate)
-    return {"true_kd": load_params("trial_L1").contact_damping * kd_factor, "start_kd": load_params("trial_L1").contact_damping,
+    table_kd = load_params("trial_L1").contact_damping
+    return {"true_kd": table_kd * kd_factor, "start_kd": table_kd,
             "fitted_kd": kd.estimate, "ci95": list(kd.ci_profile or kd.ci_jacobian), "verdict": kd.verdict,
             "trials": rows}
 
@@ -188,7 +189,8 @@ def result_md(study: dict) -> str:
             err = f"{p['error']:+.4f} deg" if p["error_unit"] == "deg" else f"{100 * p['error']:+.2f} %"
             lines.append(f"| {p['name']} | {p['truth']:.5g} | {p['estimate']:.5g} | {err} | "
                          f"[{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}] | {p['truth_inside']} | {p['verdict']} |")
-        lines += ["", "| gait | true model | fitted model | difference | measured (pipeline) |", "|---|---|---|---|---|"]
+        lines += ["", "| gait | true model | fitted model | difference | measured (pipeline) |",
+                  "|---|---|---|---|---|"]
         for k, g in row["gait"].items():
             diff = (f"{100 * (g['fitted_model'] - g['true_model']) / g['true_model']:+.3f} %"
                     if g["fitted_model"] is not None and g["true_model"] is not None else "-")
@@ -196,7 +198,8 @@ def result_md(study: dict) -> str:
                          f"{g['measured']:.5f} |")
         lines.append("")
     lines += ["## 2. One parameter freed alone (the others at the truth, kd x2 trial)", "",
-              "| free | truth | estimate | Jacobian 95 % | profile 95 % | verdict | reason |", "|---|---|---|---|---|---|---|"]
+              "| free | truth | estimate | Jacobian 95 % | profile 95 % | verdict | reason |",
+              "|---|---|---|---|---|---|---|"]
     for h in study["honesty"]:
         prof = f"[{_fmt(h['ci95_profile'][0])}, {_fmt(h['ci95_profile'][1])}]" if h["ci95_profile"] else "-"
         lines.append(f"| {h['free']} | {h['truth']:.5g} | {h['estimate']:.5g} | [{_fmt(h['ci95_jacobian'][0])}, "

@@ -198,7 +198,10 @@ def identify(bag: Path | str, settings: StudySettings | None = None, *, steps: T
         at_bound = bool(u[i] <= lo_b[i] + 1e-6 or u[i] >= hi_b[i] - 1e-6)
         params.append(ParameterUncertainty(name, float(pmap.values(u)[i]), float(getattr(start, name)), float(u[i]),
                                            float(sigma[i]), (min(ci), max(ci)), at_bound=at_bound))
-    profiled = free if "all" in s.profile else tuple(n for n in resolve_names(s.profile) if n in free) if s.profile else ()
+    if "all" in s.profile:
+        profiled = free
+    else:
+        profiled = tuple(n for n in resolve_names(s.profile) if n in free) if s.profile else ()
     for name in profiled:
         i = free.index(name)
         width = Z_95 * sigma[i] if math.isfinite(sigma[i]) and sigma[i] > 0 else math.log(2.0)
@@ -304,7 +307,8 @@ def settings_from_payload(payload: dict) -> StudySettings:
                      encoder_midpoint=payload.get("encoder_midpoint", "auto"),
                      node_offset=payload.get("node_offset", DataSettings.node_offset))
     return StudySettings(free=tuple(payload["free"]), start=payload.get("start"),
-                         accelerometer=payload.get("accelerometer", True), heel_strikes=payload.get("heel_strikes", True),
+                         accelerometer=payload.get("accelerometer", True),
+                         heel_strikes=payload.get("heel_strikes", True),
                          strike_sigma=payload.get("strike_sigma", 1e-3), rtol=payload.get("rtol", 1e-8),
                          profile=tuple(payload.get("profile", ())),
                          gait=payload.get("gait", True), data=d,
