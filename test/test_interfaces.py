@@ -31,7 +31,8 @@ EXECUTABLES = {('walker_sim', 'sim'): 'walker_sim.nodes.sim_node',
                ('walker_analysis', 'replay'): 'walker_daq.nodes.replay_node',
                ('walker_analysis', 'bag'): 'walker_daq.bag_cli',
                ('walker_analysis', 'postprocess'): 'walker_analysis.postprocess.cli',
-               ('walker_analysis', 'stability'): 'walker_analysis.stability.cli'}
+               ('walker_analysis', 'stability'): 'walker_analysis.stability.cli',
+               ('walker_analysis', 'identify'): 'walker_analysis.identification.cli'}
 CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-sim': 'walker_sim.nodes.sim_node:main',
                    'walker-monitor': 'walker_analysis.nodes.console_monitor:main',
@@ -43,7 +44,8 @@ CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-bag': 'walker_daq.bag_cli:main',
                    'walker-postprocess': 'walker_analysis.postprocess.cli:main',
                    'walker-stability': 'walker_analysis.stability.cli:main',
-                   'walker-foxglove': 'walker_analysis.nodes.foxglove_node:main'}
+                   'walker-foxglove': 'walker_analysis.nodes.foxglove_node:main',
+                   'walker-identify': 'walker_analysis.identification.cli:main'}
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {
