@@ -32,7 +32,8 @@ EXECUTABLES = {('walker_sim', 'sim'): 'walker_sim.nodes.sim_params',
                ('walker_analysis', 'replay'): 'walker_daq.nodes.replay_params',
                ('walker_analysis', 'bag'): 'walker_daq.bag_cli',
                ('walker_analysis', 'postprocess'): 'walker_analysis.postprocess.cli',
-               ('walker_analysis', 'stability'): 'walker_analysis.stability.cli'}
+               ('walker_analysis', 'stability'): 'walker_analysis.stability.cli',
+               ('walker_analysis', 'identify'): 'walker_analysis.identification.cli'}
 CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-sim': 'walker_sim.nodes.sim_params:main',
                    'walker-monitor': 'walker_analysis.nodes.monitor_params:main',
@@ -44,7 +45,8 @@ CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
                    'walker-bag': 'walker_daq.bag_cli:main',
                    'walker-postprocess': 'walker_analysis.postprocess.cli:main',
                    'walker-stability': 'walker_analysis.stability.cli:main',
-                   'walker-foxglove': 'walker_analysis.nodes.foxglove_params:main'}
+                   'walker-foxglove': 'walker_analysis.nodes.foxglove_params:main',
+                   'walker-identify': 'walker_analysis.identification.cli:main'}
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {
