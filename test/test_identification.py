@@ -161,7 +161,7 @@ def bad_bags(tmp_path_factory):
     ("short", ["--duration", "1.0"], "step(s) detected in its walking run, need at >= 3"),
 ])
 def test_bad_input_is_refused_with_exit_2(bad_bags, tmp_path, capsys, which, args, expected):
-    code = main([str(bad_bags[which]), "--out", str(tmp_path / "out"), "--no-progress"] + args)
+    code = main([str(bad_bags[which]), "--out", str(tmp_path / "out"), "-q"] + args)
     err = capsys.readouterr().err
     assert code == 2
     assert expected in err

@@ -115,7 +115,7 @@ def test_several_bags_fan_out_over_the_study_runner(kd_x2, tmp_path, capsys):
     bag, _ = kd_x2
     out = tmp_path / "out"
     args = [str(bag), str(bag), "--out", str(out), "--params", str(bag) + ".truth.yaml", "--free", "kd",
-            "--duration", "3", "--profile", "none", "--no-gait", "--no-figure", "--workers", "1", "--no-progress"]
+            "--duration", "3", "--profile", "none", "--no-gait", "--no-figure", "--workers", "1", "-q"]
     assert main(args) == 0, capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["truth", "truth_2"]
     store = (out / "identify_store.jsonl").read_text().splitlines()
@@ -128,7 +128,7 @@ def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(kd_x2, tmp_path
     bag, _ = kd_x2
     out = tmp_path / "out"
     code = main([str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "3", "--max-nfev", "2",
-                 "--profile", "none", "--no-progress"])
+                 "--profile", "none", "-q"])
     captured = capsys.readouterr()
     assert code == 1
     assert "NOT converged" in captured.out and "did not converge" in captured.err and "nothing written" in captured.err

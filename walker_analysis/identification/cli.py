@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from walker_sim.longrun import INTERRUPTED, bounded_float, run_cli
+from walker_sim.longrun import INTERRUPTED, bounded_float, run_cli, warn_renamed
 
 PROG = "walker-identify"
 STUDY = "identify"
@@ -39,7 +39,7 @@ VERSION = 1
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bags", nargs="+", type=Path, help="trial bag(s) (rig or simulator recordings)")
-    p.add_argument("--out", required=True, type=Path, help="output directory (one folder per trial)")
+    p.add_argument("-o", "--out", required=True, type=Path, help="output directory (one folder per trial)")
     p.add_argument("--params", help="parameter set the fit starts from and holds the fixed parameters of "
                                     "(name or YAML; default: each bag's own walker_params)")
     p.add_argument("--free", default="kd,ks,mu_s,mu_k,gamma", help="parameters to fit (default %(default)s)")
@@ -66,7 +66,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figure", action="store_true", help="no fit_kinematics.png")
     p.add_argument("--workers", type=int, help="several bags: local pool size (default all cores; 1 = in-process)")
     p.add_argument("--scheduler", help="several bags: Dask scheduler address (tcp://host:8786)")
-    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("-q", "--quiet", dest="no_progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
     return p
 
 
@@ -175,6 +176,7 @@ def _body(args: argparse.Namespace, stop: Any) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    warn_renamed("walker-identify", sys.argv[1:] if argv is None else list(argv), {"--no-progress": "-q/--quiet"})
     # one bag: the fit polls Ctrl-C between evaluations; several: the study runner stops at the first Ctrl-C
     # (its finished fits are in the store)
     return run_cli(PROG, lambda stop: _body(args, stop), polls=len(args.bags) == 1)
