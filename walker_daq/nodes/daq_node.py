@@ -348,7 +348,11 @@ class DaqNode(Node):
         if not self.context.ok():
             return
         b = self.config.board
-        items = self.engine.items() + [self._calibration_item()]
+        try:
+            items = self.engine.items() + [self._calibration_item()]
+        except Exception as exc:  # noqa: BLE001 - a fault in the diagnostics must not stop the acquisition
+            self.get_logger().error(f"diagnostics failed: {exc!r}")
+            items = [DiagItem("walker_daq: board", 2, f"diagnostics failed: {exc!r}", [])]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         for item in items:

@@ -51,7 +51,7 @@ class Health:
         self.board_rate = RateMonitor()
         self.publish_rate = RateMonitor()
         self.pwm_stale_samples = d.pwm_stale_periods * config.pwm_period_samples()
-        self.decoder: PwmDecoder | None = None
+        self.pwm_period = math.nan     # board samples, the decoder's mean period (copied by the reader thread)
         self.pwm_stuck = False
         self.pwm_level = 0
         self.last_angles = np.full(2, np.nan)
@@ -78,7 +78,8 @@ class Health:
             self.publish_rate.add(published)
         self.encoders.update(samples.counts)
         self.rails.update(board_volts)
-        self.decoder = decoder
+        # the diagnostics run in another thread than the reader: they read copies, never the decoder itself
+        self.pwm_period = decoder.mean_period()
         self.pwm_stuck = decoder.samples >= self.pwm_stale_samples and \
             decoder.samples_since_edge() >= self.pwm_stale_samples
         self.pwm_level = int(decoder.level or 0)
@@ -130,8 +131,7 @@ class Health:
         else:
             out.append(DiagItem("walker_daq: accelerometer", OK, "ok", values))
         # inclinometer
-        dec = self.decoder
-        period = dec.mean_period() / cfg.board.sample_rate if dec is not None else math.nan
+        period = self.pwm_period / cfg.board.sample_rate
         comm = commensurability(cfg.pwm_period_samples())
         values = [("pwm_period_s", f"{period:.6f}"), ("pwm_period_nominal_s", f"{cfg.inclinometer.pwm_period:.6f}"),
                   ("pwm_period_samples_nominal", f"{cfg.pwm_period_samples():.3f}"),
