@@ -4,10 +4,9 @@ The Python packages walker_sim, walker_daq and walker_analysis are installed
 as one distribution. The data_files below additionally register
 walker_testbed, walker_sim, walker_daq and walker_analysis in the ament index
 (share/ament_index/resource_index/packages/<pkg> and share/<pkg>/package.xml)
-and install the `ros2 run` executables lib/walker_sim/sim and
-lib/walker_analysis/monitor, so that in a colcon/ament install
-`ros2 run walker_sim sim` and `ros2 run walker_analysis monitor` work.
-The console scripts (walker, walker-sim, walker-monitor) go to bin/ as usual.
+and install the `ros2 run` executables lib/<pkg>/<exe> (AMENT_PACKAGES below), so that
+in a colcon/ament install `ros2 run walker_sim sim`, `ros2 run walker_daq record` and the
+others work. The console scripts (walker, walker-*) go to bin/ as usual.
 """
 import glob
 
@@ -19,9 +18,11 @@ DISTRIBUTION = 'walker_testbed'
 # (installed into lib/<package>/ from scripts/).
 AMENT_PACKAGES = {
     'walker_sim': ['scripts/sim'],
-    'walker_daq': ['scripts/daq'],
-    'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/record', 'scripts/replay', 'scripts/bag',
-                        'scripts/postprocess', 'scripts/stability', 'scripts/foxglove', 'scripts/identify'],
+    'walker_daq': ['scripts/daq', 'scripts/record', 'scripts/replay', 'scripts/bag'],
+    # (walker_analysis' record, replay and bag: the old names of walker_daq's, with a deprecation warning)
+    'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/postprocess', 'scripts/stability',
+                        'scripts/foxglove', 'scripts/identify', 'scripts/walker_analysis/record',
+                        'scripts/walker_analysis/replay', 'scripts/walker_analysis/bag'],
 }
 
 # Other files of each ament package, installed to share/<pkg>/<folder>/: launch files, ROS parameter files

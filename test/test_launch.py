@@ -64,11 +64,11 @@ def _nodes(tmp):
                                      ["-p", "source:=emulated", "-p", f"calibration_file:={tmp / 'cal.yaml'}"],
                                      {"source", "calibration_file"}),
         ("walker_analysis", "analysis", "/"): (config("walker_analysis", "analysis.yaml"), [], set()),
-        ("walker_analysis", "record", "/"): (config("walker_analysis", "record.yaml"),
+        ("walker_daq", "record", "/"): (config("walker_analysis", "record.yaml"),
                                              ["-p", f"output:={tmp / 'bag'}"], {"output"}),
         ("walker_analysis", "foxglove", "/"): (config("walker_analysis", "foxglove.yaml"), ["-p", "port:=0"], {"port"}),
         ("walker_analysis", "monitor", "/"): (None, ["-p", "startup_timeout:=120.0"], set()),
-        ("walker_analysis", "replay", "/"): (None, ["-p", f"bag:={bag}", "-p", "paused:=true", "-p",
+        ("walker_daq", "replay", "/"): (None, ["-p", f"bag:={bag}", "-p", "paused:=true", "-p",
                                                     "exit_on_end:=false"], set()),
     }
 

@@ -50,3 +50,19 @@ def test_a_real_ros2_on_path_or_ros2cli_takes_over(tmp_path):
     (pkg / "cli.py").write_text("import sys\ndef main():\n    print('ros2cli', *sys.argv[1:])\n    return 0\n")
     out = ros2("topic", "list", env={"PYTHONPATH": f"{tmp_path / 'py'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"})
     assert out.returncode == 0 and out.stdout.strip() == "ros2cli topic list"
+
+
+def test_ros2_run_under_the_owning_package_and_the_old_name_warns():
+    new = ros2("run", "walker_daq", "record", "--help")
+    assert new.returncode == 0 and "walker_record" in new.stdout and "deprecated" not in new.stderr
+    old = ros2("run", "walker_analysis", "record", "--help")
+    assert old.returncode == 0 and "deprecated, use ros2 run walker_daq record" in old.stderr
+
+
+def test_walker_calibrate_takes_ros_args():
+    out = subprocess.run([sys.executable, "-m", "walker_daq.calibrate_cli", "encoders", "--wait", "0.5",
+                          "--ros-args", "-r", "__ns:=/rig_calibrate_test"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "service walker/calibrate_encoders not available" in out.stderr
+    bad = subprocess.run([sys.executable, "-m", "walker_daq.calibrate_cli", "encoders", "--ros-args", "--bogus"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.startswith("walker-calibrate: --ros-args:") and "Traceback" not in bad.stderr

@@ -24,12 +24,15 @@ from walker_daq import contract
 SERVICES = {"encoders": contract.CALIBRATE_ENCODERS.name, "inclinometer": contract.CALIBRATE_INCLINOMETER.name}
 
 
-def _call(service: str, timeout: float, wait: float) -> tuple[bool, str]:
+def _call(service: str, timeout: float, wait: float, ros_args: list[str] | None = None) -> tuple[bool, str]:
     import rclpy
     from rclpy.node import Node
     from std_srvs.srv import Trigger
 
-    rclpy.init(args=None)
+    try:
+        rclpy.init(args=["walker-calibrate", "--ros-args", *ros_args] if ros_args else None)
+    except Exception as exc:  # noqa: BLE001 - rclpy's argument errors: one line, not a traceback
+        raise ValueError(f"--ros-args: {exc}") from None
     node = Node("walker_calibrate")
     try:
         client = node.create_client(Trigger, service)
@@ -51,7 +54,14 @@ def _call(service: str, timeout: float, wait: float) -> tuple[bool, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="walker-calibrate", description=__doc__.split("\n\n")[0])
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args: list[str] = []
+    if "--ros-args" in argv:                        # ROS arguments (remaps, e.g. -r __ns:=/rig1) go to rclpy
+        i = argv.index("--ros-args")
+        argv, ros_args = argv[:i], argv[i + 1:]
+    parser = argparse.ArgumentParser(prog="walker-calibrate", description=__doc__.split("\n\n")[0],
+                                     epilog="ROS arguments after --ros-args (e.g. -r __ns:=/rig1) are passed to "
+                                            "the node that calls the DAQ's service")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, help_text in (("encoders", "zero the encoders (feet locked together, alpha = 0)"),
                             ("inclinometer", "zero the inclinometer on a standing walker (reads alpha/2)")):
@@ -80,7 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     service = SERVICES[args.command]
     if args.namespace:
         service = args.namespace.rstrip("/") + "/" + service
-    ok, message = _call(service, args.timeout, args.wait)
+    try:
+        ok, message = _call(service, args.timeout, args.wait, ros_args)
+    except ValueError as exc:
+        print(f"walker-calibrate: {exc}", file=sys.stderr)
+        return 2
     print(message, file=sys.stdout if ok else sys.stderr)
     return 0 if ok else 1
 

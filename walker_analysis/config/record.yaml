@@ -1,5 +1,5 @@
 # ROS 2 parameters of the recorder node walker_record (trials as bags; walker_daq/bags/README.md).
-#   ros2 run walker_analysis record --ros-args --params-file $(ros2 pkg prefix walker_analysis)/share/walker_analysis/config/record.yaml -p output:=trials/L4
+#   ros2 run walker_daq record --ros-args --params-file $(ros2 pkg prefix walker_analysis)/share/walker_analysis/config/record.yaml -p output:=trials/L4
 #   walker-record --ros-args --params-file .venv/share/walker_analysis/config/record.yaml -p output:=trials/L4
 /**/walker_record:   # any namespace (-r __ns:=/rig1 too)
   ros__parameters:

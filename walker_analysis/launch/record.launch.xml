@@ -9,7 +9,7 @@
   <arg name="params" default="" description="walker parameter set (empty: the one the simulator reports)"/>
   <arg name="operator_notes" default="" description="free text"/>
 
-  <node pkg="walker_analysis" exec="record" name="walker_record" output="screen">
+  <node pkg="walker_daq" exec="record" name="walker_record" output="screen">
     <param from="$(find-pkg-share walker_analysis)/config/record.yaml"/>
     <param name="output" value="$(var output)"/>
     <param name="storage" value="$(var storage)"/>

@@ -12,7 +12,7 @@
   <arg name="monitor" default="true" description="run the terminal monitor"/>
   <arg name="foxglove" default="false" description="run the Foxglove view (ws://127.0.0.1:8765)"/>
 
-  <node pkg="walker_analysis" exec="replay" name="walker_replay">
+  <node pkg="walker_daq" exec="replay" name="walker_replay">
     <param name="bag" value="$(var bag)"/>
     <param name="rate_factor" value="$(var rate_factor)"/>
     <param name="loop" value="$(var loop)"/>

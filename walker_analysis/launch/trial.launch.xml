@@ -44,7 +44,7 @@
     <param from="$(find-pkg-share walker_analysis)/config/analysis.yaml"/>
     <param name="params" value="$(var params)"/>
   </node>
-  <node pkg="walker_analysis" exec="record" name="walker_record" if="$(var record)">
+  <node pkg="walker_daq" exec="record" name="walker_record" if="$(var record)">
     <param from="$(find-pkg-share walker_analysis)/config/record.yaml"/>
     <param name="output" value="$(var output)"/>
     <param name="params" value="$(var params)"/>

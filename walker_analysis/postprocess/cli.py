@@ -12,6 +12,8 @@ usable or bad arguments.
 
 from __future__ import annotations
 
+from walker_sim.names import IMPACT_VARIANTS
+
 import argparse
 import math
 import sys
@@ -84,13 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--no-figures", action="store_true", help="tables only")
     va = sub.add_parser("validate", help="trials vs both models: figures 5.4, 5.5, 3.5, relative errors (5.4)")
     _common(va)
-    va.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived", "printed"),
+    va.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
                     help="impact map of the impact model (default thesis: point-mass legs in the impact, "
                          "docs/physics.md)")
     va.add_argument("--kinematics-trial", default=None, help="trial label for figures 5.5/3.5 (default L#4)")
     rp = sub.add_parser("report", help="one self-contained HTML page per trial and index.html (report.py)")
     _common(rp)
-    rp.add_argument("--impact-variant", default="thesis", choices=("thesis", "derived", "printed"))
+    rp.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS)
     rp.add_argument("--stability", action="store_true", help="add the limit cycle's multipliers and the "
                                                              "data-driven stability of each trial")
     rp.add_argument("--fit", nargs="+", type=Path, default=[],

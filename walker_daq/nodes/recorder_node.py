@@ -1,4 +1,4 @@
-"""ROS 2 node ``walker_record`` (``walker-record`` / ``ros2 run walker_analysis record``): trials as bags.
+"""ROS 2 node ``walker_record`` (``walker-record`` / ``ros2 run walker_daq record``): trials as bags.
 
 Subscribes (``raw=True``: the CDR bytes go to the bag untouched) to the walker's sensor, ground-truth,
 step and event topics and ``/diagnostics`` -- or a selection -- and writes a rosbag2 bag (mcap by

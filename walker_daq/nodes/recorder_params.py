@@ -11,7 +11,7 @@ HEADER_STAMP_TOPICS = [t.name for t in C.HEADER_STAMPED]
 
 SPEC = NodeSpec(
     name="walker_record",
-    executables=("walker-record", "ros2 run walker_analysis record"),
+    executables=("walker-record", "ros2 run walker_daq record"),
     summary="Record the walker's topics as a rosbag2 bag (mcap or sqlite3) with the trial metadata. A recorder "
             "that cannot record (output exists or cannot be created) refuses to start (exit 2).",
     params=(

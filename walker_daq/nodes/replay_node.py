@@ -1,4 +1,4 @@
-"""ROS 2 node ``walker_replay`` (``walker-replay`` / ``ros2 run walker_analysis replay``): publish a bag.
+"""ROS 2 node ``walker_replay`` (``walker-replay`` / ``ros2 run walker_daq replay``): publish a bag.
 
 Publishes the recorded topics of a bag with their original timing (bag timestamps), at a rate factor,
 with loop, start offset, duration, pause/resume, and ``/clock`` (``rosgraph_msgs/Clock``) with the

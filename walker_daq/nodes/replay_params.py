@@ -10,7 +10,7 @@ REPLAY_NAMESPACE = "replay"
 
 SPEC = NodeSpec(
     name="walker_replay",
-    executables=("walker-replay", "ros2 run walker_analysis replay"),
+    executables=("walker-replay", "ros2 run walker_daq replay"),
     summary="Publish a recorded bag with its original timing, QoS and /clock, as raw serialized messages.",
     params=(
         Param("bag", STRING, "", "bag directory or .mcap/.db3 file (required)"),

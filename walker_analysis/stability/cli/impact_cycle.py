@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 # numpy, walker_sim.params and .runner are imported where they are used, like the studies: walker-stability
 # --help then costs little more than the interpreter's start-up
 
-from walker_sim.names import IMPACT_VARIANTS
+from walker_sim.names import IMPACT_VARIANTS, MODELS
 
 from .common import point_printer, pyplot, save_figure, write_cycle_outcome, write_sweeps
 
@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """``--model`` and ``--impact-variant`` (for the cycle and continuation subcommands)."""
-    p.add_argument("--model", default="hunt_crossley", choices=("hunt_crossley", "impact"),
+    p.add_argument("--model", default="hunt_crossley", choices=MODELS,
                    help="proposed model (default) or the impact model of 2.4 (3-D post-impact Poincare map; "
                         "--initial-state then takes its 4 values, or 3 on the post-impact section)")
     p.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
