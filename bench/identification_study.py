@@ -111,13 +111,16 @@ def honesty(tmp: Path, out: Path, duration: float, command: str) -> list[dict]:
 
 
 def thesis_procedure(tmp: Path, out: Path, walk: float, duration: float, command: str) -> dict:
-    kd_factor = 0.6
+    # the true kd: 0.8 x Table 5.2's; every trial walks from its own gait, reached from L#4's by continuation in
+    # b/l (5.2), as the HM2L walked at all six CoM positions (at 0.6 x, the L#6 walker's gait is not reached)
+    kd_factor = 0.8
     measured, b_over_l = {}, {}
+    l4 = perturbed("trial_L4", {"contact_damping": kd_factor}, name="L4")
     for k in range(1, 7):
         label = f"L{k}"
         truth = perturbed(f"trial_L{k}", {"contact_damping": kd_factor}, name=label)
         _log(f"{label}: recording {walk:g} s (true kd = {truth.contact_damping:.4g})")
-        write_trial(tmp / label, truth, walk=walk)
+        write_trial(tmp / label, truth, walk=walk, start_from=None if k == 4 else l4)
         b_over_l[label] = truth.com_distance / truth.leg_length
     fit = identify(tmp / "L1", StudySettings(start="trial_L1", free=("kd",), profile=("kd",), gait=True,
                                              data=DataSettings(duration=duration)), progress=_log)

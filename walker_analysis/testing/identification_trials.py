@@ -4,7 +4,7 @@ data; no production module imports it).
 The walker is simulated with the true parameters and recorded through the emulated Q8 and the DAQ engine
 (:func:`walker_analysis.testing.rig_synthetic.write_rig_trial`: 7200-count encoders, the accelerometer's volts
 with the rig config's noise through the 14-bit ADC), placed with the feet locked (the encoders' zero), standing,
-then walking from the parameter set's initial state (5.1).
+then walking from the parameter set's initial state (5.1) or, with ``start_from``, from its own gait.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import yaml
 
 from walker_sim.params import WalkerParams, load_params
 
+from ..stability.momentum.angular import walk_onto_gait
 from .rig_synthetic import RigTrialTruth, write_rig_trial
 
 #: The perturbations of the recovery study: (name, {field: factor}, ramp angle change in rad).
@@ -44,10 +45,17 @@ def write_params_yaml(params: WalkerParams, path: Path) -> Path:
     return path
 
 
-def write_trial(path: Path | str, params: WalkerParams, walk: float = 20.0, seed: int = 0) -> RigTrialTruth:
+def write_trial(path: Path | str, params: WalkerParams, walk: float = 20.0, seed: int = 0,
+                start_from: WalkerParams | None = None) -> RigTrialTruth:
     """Record ``walk`` s of walking of ``params`` through the emulated rig into the bag ``path``; the true
-    parameters are also written next to it as ``<path>.truth.yaml``."""
+    parameters are also written next to it as ``<path>.truth.yaml``. ``start_from``: a walker whose own initial
+    state walks; ``params`` then walks from a heel strike on its gait, reached by continuation (5.2) from it
+    (the thesis's way from L#4 to the other trials), instead of from its parameter set's initial state."""
     path = Path(path)
     yaml_path = write_params_yaml(params, path.with_name(path.name + ".truth.yaml"))
+    state, support = None, None
+    if start_from is not None:
+        gait = walk_onto_gait(params, start_from)
+        state, support = tuple(float(v) for v in gait.state), tuple(gait.support)
     return write_rig_trial(path, scenario=f"locked:1,stand:2,walk:{walk:g}", params=str(yaml_path), seed=seed,
-                           label=params.label or None)
+                           label=params.label or None, initial_state=state, initial_support=support)

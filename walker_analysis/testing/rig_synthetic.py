@@ -208,11 +208,14 @@ def _phase_spans(scenario: str, end: float) -> list[tuple[str, float, float, int
 
 def write_rig_trial(path: Path | str, scenario: str = DEFAULT_SCENARIO, params: str = "trial_L4", seed: int = 0,
                     duration: float | None = None, *, label: str | None = None,
-                    config: DaqConfig | None = None, x3m_mount_offset: float = math.radians(1.5)) -> RigTrialTruth:
+                    config: DaqConfig | None = None, x3m_mount_offset: float = math.radians(1.5),
+                    initial_state: tuple[float, ...] | None = None,
+                    initial_support: tuple[int, bool] | None = None) -> RigTrialTruth:
     """Record ``scenario`` through the emulated rig and the DAQ engine into the bag ``path`` (must not exist).
 
     ``duration``: rig seconds to record (default: the scenario's total; required when its last phase has no
-    duration). ``params``: walker_sim parameter set of the walker (also written to the metadata).
+    duration). ``params``: walker_sim parameter set of the walker (also written to the metadata);
+    ``initial_state``/``initial_support``: where its walks start (default: the parameter set's initial state).
     """
     cfg = config or load_config()
     phases = parse_scenario(scenario)
@@ -224,7 +227,8 @@ def write_rig_trial(path: Path | str, scenario: str = DEFAULT_SCENARIO, params: 
     # record_truth off: the per-board-sample truth (40 kHz) is not needed; the heel strikes and steps come
     # from the rig's simulators, which keep them anyway
     rig = EmulatedRig(cfg, EmulatorSettings(scenario=scenario, params=params, seed=seed, record_truth=False,
-                                            x3m_mount_offset=x3m_mount_offset), clock=clock)
+                                            x3m_mount_offset=x3m_mount_offset, initial_state=initial_state,
+                                            initial_support=initial_support), clock=clock)
     p = rig.params
     meta = TrialMetadata(trial_label=label or p.label, source="rig", software=software_info(),
                          operator_notes=f"recorded through the emulated Q8 (walker_daq.rig), scenario "

@@ -76,6 +76,8 @@ class EmulatorSettings:
     record_truth: bool = False
     task_start_latency: float = 0.0              # s from the task_start call to the task's sample 0 (a driver
                                                  # programming the board); the DAQ's stamps must not see it
+    initial_state: tuple[float, ...] | None = None   # where each walk starts (None: the parameter set's own)
+    initial_support: tuple[int, bool] | None = None  # its (stance leg, double support); None: Simulator's default
 
 
 def first_order_lowpass(x: np.ndarray, a: float, y_prev: float) -> np.ndarray:
@@ -96,7 +98,8 @@ class Motion:
     """The walker's kinematics as SAMPLE_COLUMNS rows at increasing times, phase by phase."""
 
     def __init__(self, phases: list[Phase], params: WalkerParams, model: str, stand_alpha: float,
-                 lock_angle: float):
+                 lock_angle: float, initial_state: tuple[float, ...] | None = None,
+                 initial_support: tuple[int, bool] | None = None):
         self.phases = phases
         self.params = params
         self.model = model
@@ -105,13 +108,16 @@ class Motion:
         self.starts = np.concatenate(([0.0], np.cumsum([p.duration for p in phases])[:-1]))
         # the walker models are made (and their compiled code loaded) now, not in the middle of a trial,
         # where loading it would stall the reader like a real stall would
-        self._sims: dict[int, Simulator] = {k: Simulator(params, model) for k, p in enumerate(phases)
-                                            if p.kind == "walk"}
+        self.initial_state, self.initial_support = initial_state, initial_support
+        self._sims: dict[int, Simulator] = {k: self._simulator() for k, p in enumerate(phases) if p.kind == "walk"}
         if self._sims:
             Simulator(params, model).advance(2e-3, np.array([0.0, 1e-3, 2e-3]))
         self._last_row: np.ndarray | None = None
         self._last_time = -math.inf
         self.heel_strikes: list[tuple[float, int]] = []   # (rig time, leg 0/1)
+
+    def _simulator(self) -> Simulator:
+        return Simulator(self.params, self.model, self.initial_state, initial_support=self.initial_support)
 
     def _phase(self, t: float) -> int:
         return int(np.searchsorted(self.starts, t, side="right") - 1)
@@ -128,7 +134,7 @@ class Motion:
     def _walk(self, k: int, times: np.ndarray) -> np.ndarray:
         sim = self._sims.get(k)
         if sim is None:
-            sim = self._sims[k] = Simulator(self.params, self.model)
+            sim = self._sims[k] = self._simulator()
         local = times - self.starts[k]
         rows = np.zeros((0, SAMPLE_WIDTH))
         if sim.fell is None:
@@ -204,7 +210,8 @@ class EmulatedRig:
         s = self.settings
         self.faults = s.faults
         self.params = load_params(s.params)
-        self.motion = Motion(parse_scenario(s.scenario), self.params, s.model, s.stand_alpha, s.lock_angle)
+        self.motion = Motion(parse_scenario(s.scenario), self.params, s.model, s.stand_alpha, s.lock_angle,
+                             s.initial_state, s.initial_support)
         self.rng = np.random.default_rng(s.seed)
         self.lock = threading.RLock()
         ic = config.inclinometer
