@@ -1,9 +1,9 @@
-# Walker parameters identified by walker-identify from trial truth (/tmp/tmps51kigdc/kd_x2).
+# Walker parameters identified by walker-identify from trial truth (/tmp/tmpyqwr2pyb/kd_x2).
 #   walker-sim --ros-args --params-file identified_params.yaml
 #   ros2 run walker_sim sim --ros-args --params-file identified_params.yaml
 # Every model parameter is given (SI units, rad); the base set only supplies the initial state (5.1).
 # Fitted (free) parameters and their verdicts:
-#     mu_s = 0.304002 -  95 % [0.1105, inf]  not identifiable from these trials
+#     mu_s = 0.304002 -  95 % [0.1061, inf]  not identifiable from these trials
 # Not identifiable from these trials, so kept at the start value: static_friction
 /**/walker_sim:
   ros__parameters:

@@ -1,9 +1,9 @@
-# Walker parameters identified by walker-identify from trial truth (/tmp/tmps51kigdc/kd_x2).
+# Walker parameters identified by walker-identify from trial truth (/tmp/tmpyqwr2pyb/kd_x2).
 #   walker-sim --ros-args --params-file identified_params.yaml
 #   ros2 run walker_sim sim --ros-args --params-file identified_params.yaml
 # Every model parameter is given (SI units, rad); the base set only supplies the initial state (5.1).
 # Fitted (free) parameters and their verdicts:
-#   sigma1 = 641.9 s/m  95 % [636.9, 656]  identified
+#   sigma1 = 642.128 s/m  95 % [637, 655.9]  identified
 /**/walker_sim:
   ros__parameters:
     params: table5_1
@@ -20,7 +20,7 @@
     walker.contact_stiffness: 1408800.0
     walker.contact_damping: 33758000.0
     walker.bristle_stiffness: 100000.0
-    walker.bristle_damping: 641.900387074892
+    walker.bristle_damping: 642.1275976029581
     walker.stribeck_velocity: 0.0001
     walker.min_inner_leg_angle: 0.17453292519943295
     walker.sign_smoothing: 100000000.0

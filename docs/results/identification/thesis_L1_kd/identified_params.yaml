@@ -1,9 +1,9 @@
-# Walker parameters identified by walker-identify from trial L1 (/tmp/tmps51kigdc/L1).
+# Walker parameters identified by walker-identify from trial L1 (/tmp/tmpyqwr2pyb/L1).
 #   walker-sim --ros-args --params-file identified_params.yaml
 #   ros2 run walker_sim sim --ros-args --params-file identified_params.yaml
 # Every model parameter is given (SI units, rad); the base set only supplies the initial state (5.1).
 # Fitted (free) parameters and their verdicts:
-#       kd = 1.01299e+07 N s/m^2.5  95 % [1.013e+07, 1.013e+07]  identified
+#       kd = 1.35148e+07 N s/m^2.5  95 % [1.351e+07, 1.352e+07]  identified
 /**/walker_sim:
   ros__parameters:
     params: trial_L1
@@ -18,7 +18,7 @@
     walker.static_friction: 0.38
     walker.coulomb_friction: 0.3
     walker.contact_stiffness: 939200.0
-    walker.contact_damping: 10129946.804265695
+    walker.contact_damping: 13514843.796084065
     walker.bristle_stiffness: 100000.0
     walker.bristle_damping: 632.4555320336759
     walker.stribeck_velocity: 0.0001
