@@ -216,9 +216,11 @@ def test_console_scripts_and_ros2_run_executables_are_declared():
     for entry in ('walker-record = walker_daq.nodes.recorder_params:main',
                   'walker-replay = walker_daq.nodes.replay_params:main', 'walker-bag = walker_daq.bag_cli:main'):
         assert entry in scripts
-    lib = dict(kwargs['data_files'])['lib/walker_analysis']
-    for name in ('scripts/record', 'scripts/replay', 'scripts/bag'):
-        assert name in lib and os.access(S.ROOT / name, os.X_OK)
+    lib = dict(kwargs['data_files'])
+    for name in ('record', 'replay', 'bag'):     # under walker_daq, which holds the code; walker_analysis' names warn
+        assert f'scripts/{name}' in lib['lib/walker_daq'] and os.access(S.ROOT / 'scripts' / name, os.X_OK)
+        alias = f'scripts/walker_analysis/{name}'
+        assert alias in lib['lib/walker_analysis'] and os.access(S.ROOT / alias, os.X_OK)
     out = subprocess.run([sys.executable, str(S.ROOT / 'scripts' / 'bag'), '--help'], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0 and 'info' in out.stdout and 'repair' in out.stdout

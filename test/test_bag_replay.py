@@ -245,8 +245,10 @@ def sim_bag(tmp_path_factory):
     try:
         rec.wait_for_output('recording /diagnostics', timeout=30, stream='stderr')
         # (wait_for_subscribers: the trial starts once the recorder subscribes, so it is recorded from t = 0)
+        # (exit_on_end false: the simulator stays to answer the recorder's parameter query on a loaded machine)
         sim = ros_helpers.start_node(S.node_cmd('walker_sim.nodes.sim_node', 'params:=trial_L4', 'duration:=3.0',
-                                                'wait_for_subscribers:=1', ns=ns), name='sim', env=env)
+                                                'exit_on_end:=false', 'wait_for_subscribers:=1', ns=ns),
+                                     name='sim', env=env)
         sim.wait_for_output('finished:', timeout=90, stream='stderr')
         rec.wait_for_output('trial metadata: parameters of the simulator', timeout=20, stream='stderr')
         rec.wait_for_output('trial event finished', timeout=20, stream='stderr')
