@@ -531,7 +531,7 @@ class DaqEngine:
         samples = self.converter.convert(volts, counts, levels)
         # published: referenced encoders, from the first complete PWM decode window of the task on
         mask = samples.ready & samples.referenced
-        self.health.update(samples, volts, self.converter.decoder, 0)
+        self.health.update(samples, volts, self.converter.decoder)
         self._feed_collectors(samples)
         if not mask.any():
             return

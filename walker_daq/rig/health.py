@@ -70,12 +70,11 @@ class Health:
         self.pwm_stuck = False
         self.task += 1
 
-    def update(self, samples: Samples, board_volts: np.ndarray, decoder: PwmDecoder, published: int) -> list[int]:
-        """One converted chunk; returns the heel strikes found (published-sample indices in the task)."""
+    def update(self, samples: Samples, board_volts: np.ndarray, decoder: PwmDecoder) -> list[int]:
+        """One converted chunk (the reader thread); returns the heel strikes found (published-sample indices in
+        the task). The publish rate is counted where the samples are published."""
         n = len(samples)
         self.board_rate.add(board_volts.shape[0])
-        if published:
-            self.publish_rate.add(published)
         self.encoders.update(samples.counts)
         self.rails.update(board_volts)
         # the diagnostics run in another thread than the reader: they read copies, never the decoder itself

@@ -59,5 +59,7 @@ class BufferOverflowMode:
     OVERWRITE_ON_OVERFLOW = 1
 
 
-#: ``num_samples`` that runs a task until stopped: (t_uint32) -1, as in the C API; any other count is finite
+#: the board's reading of ``num_samples``: (t_uint32) -1 runs until stopped, as in the C API; any other count is
+#: finite. Bound once, apart from the value the DAQ passes (hil_api.TASK_RUN_UNTIL_STOPPED), so that a test can
+#: give the DAQ a count the board takes as finite
 RUN_UNTIL_STOPPED = q.TASK_RUN_UNTIL_STOPPED

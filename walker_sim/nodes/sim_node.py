@@ -55,6 +55,7 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("walker_sim")
         SPEC.declare(self)          # the table: types, ranges, unknown names refused; unset -> NaN / []
+        self._trial_starts: dict[tuple, Any] = {}   # walkers' own-gait starts, for resets and parameter changes
         settings = self._read_config()              # raises ParameterError on bad input
         self.pub_encoders = self.create_publisher(JointState, contract.ENCODERS.name, SENSOR_QOS)
         self.pub_accel = self.create_publisher(Imu, contract.ACCELEROMETER.name, SENSOR_QOS)
@@ -118,7 +119,7 @@ class SimNode(Node):
         if raw_state:
             state = check_model_state(raw_state, model, "initial_state")
         else:                                       # the parameter set's own gait (or its own initial state)
-            start = trial_start(params, model, overridden=bool(overrides_si))
+            start = trial_start(params, model, overridden=bool(overrides_si), cache=self._trial_starts)
             state, support, source = start.state, start.support, start.source
         seed = int(v("seed"))
         sensors = SensorConfig(encoder_counts_per_rev=int(v("encoder_counts_per_rev")),
