@@ -9,7 +9,7 @@ WALKER_VENV ?= $(CURDIR)/.venv
 export WALKER_VENV
 ENV_FILE := $(WALKER_VENV)/walker_env.sh
 
-.PHONY: help setup run test test-unit bench results colcon clean distclean
+.PHONY: help setup run test test-unit lint bench results colcon clean distclean
 
 help:
 	@echo "make setup      create/update .venv, build walker_msgs, install walker_testbed (editable)"
@@ -18,6 +18,7 @@ help:
 	@echo "                  WALKER_DURATION=30 WALKER_PARAMS=table5_1 WALKER_MODEL=hunt_crossley ROS_DOMAIN_ID=17"
 	@echo "make test       setup, then the test suite (tools/run_tests.sh; WALKER_PYTEST_ARGS='-n auto')"
 	@echo "make test-unit  setup, then the fast unit layer only (pytest -m unit: no DDS, nothing slow; < 1 min)"
+	@echo "make lint       setup, then ruff (lint, format check) and mypy (tools/lint.sh; WALKER_LINT_FIX=1 fixes)"
 	@echo "make bench      setup, then bench/summary.py: one table of every bench (BENCH_ARGS=--quick: minutes)"
 	@echo "make results    docs/results/*/RESULT.md from the stored runs (bench/results.py); RESULTS_RUN=<study> reruns one"
 	@echo "make colcon     build the repository as a colcon workspace into install/ (needs requirements-dev.txt)"
@@ -36,6 +37,9 @@ test: setup
 # the fast layer: tests marked unit by test/conftest.py (no DDS, none of the slow ones)
 test-unit: setup
 	@tools/run_tests.sh -m unit
+
+lint: setup
+	@tools/lint.sh
 
 bench: setup
 	@set +u; . "$(ENV_FILE)"; set -u; python bench/summary.py $(BENCH_ARGS)

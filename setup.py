@@ -8,6 +8,7 @@ and install the `ros2 run` executables lib/<pkg>/<exe> (AMENT_PACKAGES below), s
 in a colcon/ament install `ros2 run walker_sim sim`, `ros2 run walker_daq record` and the
 others work. The console scripts (walker, walker-*) go to bin/ as usual.
 """
+
 import glob
 
 from setuptools import find_packages, setup
@@ -20,9 +21,17 @@ AMENT_PACKAGES = {
     'walker_sim': ['scripts/sim'],
     'walker_daq': ['scripts/daq', 'scripts/record', 'scripts/replay', 'scripts/bag'],
     # (walker_analysis' record, replay and bag: the old names of walker_daq's, with a deprecation warning)
-    'walker_analysis': ['scripts/monitor', 'scripts/analysis', 'scripts/postprocess', 'scripts/stability',
-                        'scripts/foxglove', 'scripts/identify', 'scripts/walker_analysis/record',
-                        'scripts/walker_analysis/replay', 'scripts/walker_analysis/bag'],
+    'walker_analysis': [
+        'scripts/monitor',
+        'scripts/analysis',
+        'scripts/postprocess',
+        'scripts/stability',
+        'scripts/foxglove',
+        'scripts/identify',
+        'scripts/walker_analysis/record',
+        'scripts/walker_analysis/replay',
+        'scripts/walker_analysis/bag',
+    ],
 }
 
 # Other files of each ament package, installed to share/<pkg>/<folder>/: launch files, ROS parameter files
@@ -30,9 +39,11 @@ AMENT_PACKAGES = {
 SHARE_FILES = {
     'walker_sim': {'config': sorted(glob.glob('walker_sim/config/sim_*.yaml'))},
     'walker_daq': {'config': ['walker_daq/config/daq_hm2l_q8.yaml']},
-    'walker_analysis': {'foxglove': ['walker_analysis/foxglove/walker_layout.json'],
-                        'launch': sorted(glob.glob('walker_analysis/launch/*.launch.xml')),
-                        'config': sorted(glob.glob('walker_analysis/config/*.yaml'))},
+    'walker_analysis': {
+        'foxglove': ['walker_analysis/foxglove/walker_layout.json'],
+        'launch': sorted(glob.glob('walker_analysis/launch/*.launch.xml')),
+        'config': sorted(glob.glob('walker_analysis/config/*.yaml')),
+    },
 }
 
 
@@ -58,15 +69,32 @@ setup(
     license='Apache-2.0',
     python_requires='>=3.10',
     packages=find_packages(
-        include=['walker_sim', 'walker_sim.*', 'walker_daq', 'walker_daq.*',
-                 'walker_analysis', 'walker_analysis.*'],
+        include=[
+            'walker_ros',
+            'walker_ros.*',
+            'walker_sim',
+            'walker_sim.*',
+            'walker_daq',
+            'walker_daq.*',
+            'walker_analysis',
+            'walker_analysis.*',
+        ],
         exclude=['test', 'test.*', '*.test', '*.test.*', '*.tests', '*.tests.*'],
     ),
     package_data={'walker_sim': ['params/*.yaml'], 'walker_daq': ['config/*.yaml']},
     include_package_data=False,
     data_files=_data_files(),
-    install_requires=['numpy', 'scipy', 'numba', 'rosbags', 'matplotlib', 'pyyaml', 'dask', 'distributed',
-                      'foxglove-sdk'],
+    install_requires=[
+        'numpy',
+        'scipy',
+        'numba',
+        'rosbags',
+        'matplotlib',
+        'pyyaml',
+        'dask',
+        'distributed',
+        'foxglove-sdk',
+    ],
     extras_require={'test': ['pytest', 'pytest-timeout', 'pytest-xdist']},
     zip_safe=False,
     entry_points={

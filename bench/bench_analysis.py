@@ -21,11 +21,8 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-
-from walker_analysis.gait import WalkerGeometry, acceleration_magnitude, analyze_arrays
-from walker_analysis.gait import DetectorConfig
-from walker_daq import contract as C
+from walker_analysis.gait import DetectorConfig, WalkerGeometry, acceleration_magnitude, analyze_arrays
+from walker_ros import contract as C
 from walker_sim.params import load_params
 from walker_sim.sensors import SensorConfig, SensorModel
 from walker_sim.simulation import simulate
@@ -65,10 +62,12 @@ def offline(hours: float) -> None:
     seconds = hours * 3600.0
     start = time.perf_counter()
     p, r, t, enc, acc = sensor_trial(seconds)
-    print(f"offline: simulated {seconds:.0f} s of walking with sensors in {time.perf_counter() - start:.1f} s "
-          f"({t.size} samples, {len(r.steps)} true steps)")
+    print(
+        f"offline: simulated {seconds:.0f} s of walking with sensors in {time.perf_counter() - start:.1f} s "
+        f"({t.size} samples, {len(r.steps)} true steps)"
+    )
     geometry = WalkerGeometry.from_params(p)
-    analyze_arrays(t[:5000], enc[:5000], t[:5000], acc[:5000], geometry)       # compile outside the timing
+    analyze_arrays(t[:5000], enc[:5000], t[:5000], acc[:5000], geometry)  # compile outside the timing
     start = time.perf_counter()
     result = analyze_arrays(t, enc, t, acc, geometry)
     wall = time.perf_counter() - start
@@ -76,10 +75,12 @@ def offline(hours: float) -> None:
     start = time.perf_counter()
     python_baseline(t[:base_n], acceleration_magnitude(acc[:base_n]), DetectorConfig())
     base_wall = (time.perf_counter() - start) * t.size / base_n
-    print(f"offline: analysis of the {hours:g} h trial: {wall:.2f} s ({t.size / wall / 1e6:.2f} M samples/s), "
-          f"{len(result.steps)} steps found of {len(r.steps)}; plain-Python detector loop (baseline, extrapolated "
-          f"from {base_n} samples): {base_wall:.1f} s -> speedup {base_wall / wall:.1f}x; goal <= 20 s per hour: "
-          f"{'OK' if wall / hours <= 20 else 'MISSED'}")
+    print(
+        f"offline: analysis of the {hours:g} h trial: {wall:.2f} s ({t.size / wall / 1e6:.2f} M samples/s), "
+        f"{len(result.steps)} steps found of {len(r.steps)}; plain-Python detector loop (baseline, extrapolated "
+        f"from {base_n} samples): {base_wall:.1f} s -> speedup {base_wall / wall:.1f}x; goal <= 20 s per hour: "
+        f"{'OK' if wall / hours <= 20 else 'MISSED'}"
+    )
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -93,13 +94,17 @@ def live(seconds: float) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
+
     from walker_msgs.msg import GaitStep
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", "93")
     p, r, t, enc, acc = sensor_trial(seconds + 2.0)
-    node_proc = subprocess.Popen([sys.executable, "-m", "walker_analysis.nodes.analysis_node", "--ros-args", "-p",
-                                  "params:=table5_1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    node_proc = subprocess.Popen(
+        [sys.executable, "-m", "walker_analysis.nodes.analysis_node", "--ros-args", "-p", "params:=table5_1"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     rclpy.init()
     node = rclpy.create_node("bench_feeder")
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -107,10 +112,16 @@ def live(seconds: float) -> None:
     pub_acc = node.create_publisher(Imu, C.ACCELEROMETER.name, qos)
     steps, diags = [], []
     node.create_subscription(GaitStep, C.GAIT_STEPS.name, lambda m: steps.append(m), 100)
-    node.create_subscription(DiagnosticArray, C.DIAGNOSTICS.name,
-                             lambda m: diags.extend(s for s in m.status if s.name == "walker_analysis: gait"), 10)
+    node.create_subscription(
+        DiagnosticArray,
+        C.DIAGNOSTICS.name,
+        lambda m: diags.extend(s for s in m.status if s.name == "walker_analysis: gait"),
+        10,
+    )
     deadline = time.monotonic() + 15
-    while (pub_acc.get_subscription_count() == 0 or pub_enc.get_subscription_count() == 0) and time.monotonic() < deadline:
+    while (
+        pub_acc.get_subscription_count() == 0 or pub_enc.get_subscription_count() == 0
+    ) and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     time.sleep(1.0)
     cpu0, wall0 = _cpu_seconds(node_proc.pid), time.monotonic()
@@ -138,21 +149,29 @@ def live(seconds: float) -> None:
     node_proc.wait(10)
     true_steps = sum(1 for s in r.steps if s.heel_strike_time < seconds - 0.05)
     values = {kv.key: kv.value for kv in diags[-1].values} if diags else {}
-    print(f"live: fed {n} samples/topic at 1 kHz for {wall:.1f} s; analysis node CPU {100 * cpu / wall:.1f} % of one "
-          f"core; {len(steps)} steps published (truth {true_steps}); latency confirming sample -> step published: "
-          f"p50 {values.get('latency_p50_ms', '?')} ms, p99 {values.get('latency_p99_ms', '?')} ms (goal p99 <= 5 ms)")
+    print(
+        f"live: fed {n} samples/topic at 1 kHz for {wall:.1f} s; analysis node CPU {100 * cpu / wall:.1f} % of one "
+        f"core; {len(steps)} steps published (truth {true_steps}); latency confirming sample -> step published: "
+        f"p50 {values.get('latency_p50_ms', '?')} ms, p99 {values.get('latency_p99_ms', '?')} ms (goal p99 <= 5 ms)"
+    )
     node.destroy_node()
     rclpy.shutdown()
 
 
 def figure() -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     from walker_analysis.nodes.monitor_plot import MonitorData, MonitorFigure
+
     p, r, t, enc, acc = sensor_trial(8.0)
     fig = MonitorFigure(window=5.0)
-    data = MonitorData(times=t, alpha=enc[:, 0] - enc[:, 1], accel=acceleration_magnitude(acc),
-                       strike_times=[h.time for h in r.heel_strikes])
+    data = MonitorData(
+        times=t,
+        alpha=enc[:, 0] - enc[:, 1],
+        accel=acceleration_magnitude(acc),
+        strike_times=[h.time for h in r.heel_strikes],
+    )
     fig.update(data)
     fig.fig.canvas.draw()
     start = time.perf_counter()
@@ -161,14 +180,22 @@ def figure() -> None:
         fig.fig.canvas.draw()
     full = (time.perf_counter() - start) / 5
     start = time.perf_counter()
-    for k in range(40):                          # the live path: new samples each frame, blitted
+    for k in range(40):  # the live path: new samples each frame, blitted
         shift = 100 * (k + 1)
-        fig.update(MonitorData(times=t[:-shift] if shift else t, alpha=(enc[:, 0] - enc[:, 1])[:-shift],
-                               accel=acceleration_magnitude(acc)[:-shift], strike_times=data.strike_times))
+        fig.update(
+            MonitorData(
+                times=t[:-shift] if shift else t,
+                alpha=(enc[:, 0] - enc[:, 1])[:-shift],
+                accel=acceleration_magnitude(acc)[:-shift],
+                strike_times=data.strike_times,
+            )
+        )
         fig.draw()
     blit = (time.perf_counter() - start) / 40
-    print(f"monitor figure (Agg, 5 s window at 1 kHz): full redraw {full * 1e3:.0f} ms (baseline), blitted frame "
-          f"{blit * 1e3:.1f} ms -> up to {1 / blit:.0f} Hz (goal >= 10 Hz)")
+    print(
+        f"monitor figure (Agg, 5 s window at 1 kHz): full redraw {full * 1e3:.0f} ms (baseline), blitted frame "
+        f"{blit * 1e3:.1f} ms -> up to {1 / blit:.0f} Hz (goal >= 10 Hz)"
+    )
 
 
 def main() -> int:

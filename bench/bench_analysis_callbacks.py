@@ -31,9 +31,10 @@ def main() -> int:
     from walker_sim.params import load_params
     from walker_sim.sensors import SensorConfig, SensorModel
     from walker_sim.simulation import simulate
+
     try:
         from walker_analysis.nodes.analysis_node import GaitAnalysisNode
-    except ImportError:                                   # a checkout without the nodes/ folder
+    except ImportError:  # a checkout without the nodes/ folder
         from walker_analysis.analysis_node import GaitAnalysisNode
 
     p = load_params("table5_1")
@@ -56,7 +57,7 @@ def main() -> int:
         steps = []
         node.pub_steps.publish = steps.append
         node.pub_summary.publish = lambda msg: None
-        for m, a in msgs[:2000]:                            # warm-up (compiled code, caches)
+        for m, a in msgs[:2000]:  # warm-up (compiled code, caches)
             node._on_encoders(m)
             node._on_accel(a)
         c0, w0 = time.process_time(), time.perf_counter()
@@ -68,8 +69,10 @@ def main() -> int:
     finally:
         rclpy.try_shutdown()
     n = 2 * (len(msgs) - 2000)
-    print(f"{n} messages ({args.seconds:g} s at 1 kHz, two topics): {1e6 * cpu / n:.1f} us CPU per message "
-          f"({1e6 * wall / n:.1f} us wall); {len(steps)} steps (truth {len(r.steps)})")
+    print(
+        f"{n} messages ({args.seconds:g} s at 1 kHz, two topics): {1e6 * cpu / n:.1f} us CPU per message "
+        f"({1e6 * wall / n:.1f} us wall); {len(steps)} steps (truth {len(r.steps)})"
+    )
     print(f"us_per_message={1e6 * cpu / n:.1f} steps={len(steps)}")
     return 0
 

@@ -36,6 +36,7 @@ def main() -> int:
     args = ap.parse_args()
     import bag_helpers as S
     import test_bag_corruption as T
+
     from walker_daq.bags import mcap_scan
     from walker_daq.bags.reader import BagError
     from walker_daq.bags.repair import repair_bag
@@ -64,8 +65,9 @@ def main() -> int:
                     _, after, _ = T._read_verified(d)
                     assert report.message_count == len(after), f"{name}: repair count"
                 except BagError as exc:
-                    first = next((i for i in range(min(len(data), len(damaged))) if data[i] != damaged[i]),
-                                 len(damaged))
+                    first = next(
+                        (i for i in range(min(len(data), len(damaged))) if data[i] != damaged[i]), len(damaged)
+                    )
                     if first < header_end or len(damaged) < header_end:
                         counts["unreadable_header"] += 1
                     else:

@@ -39,8 +39,9 @@ from walker_analysis.testing import basin_shapes as S  # noqa: E402
 
 def bench_curves() -> None:
     print("(d) test curves: edge evaluations next to a grid of spacing arm/2 (oracle: exact, model-free)")
-    cases = [("thesis (4.21)-(4.22), default scale", S.InsideCurve(S.test_curve()), S.test_curve(n=200001), 0.1,
-              None, ())]
+    cases = [
+        ("thesis (4.21)-(4.22), default scale", S.InsideCurve(S.test_curve()), S.test_curve(n=200001), 0.1, None, ())
+    ]
     for arm in (0.08, 0.04):
         for c in (0.0, 0.77):
             shape = S.TongueCurve.spikes_and_notches(arm, c)
@@ -54,20 +55,26 @@ def bench_curves() -> None:
             grid = B.grid_search(oracle, *axes)
             err = np.max(S.curve_distance(edge.edge / sc, curve / sc)) / (res * arm)
             gap = max((S.trace_gap(oracle.tongue_points(k), edge.edge) / arm for k in wide), default=float("nan"))
-            print(f"    {name:36s} arm={arm:<5g} res={res:<6g} edge {edge.evaluations:5d} evaluations "
-                  f"(reverse {edge.reverse_events}, backtrack {edge.backtrack_events}); grid {grid.evaluations:6d} "
-                  f"evaluations, agreement {100 * B.grid_agreement(edge, grid):.2f} %; max edge distance "
-                  f"{err:.2f} x res x arm; widest tongue's gap to the trace {gap:.2f} arm; area error "
-                  f"{edge.area() / B.polygon_area(curve) - 1:+.1e}")
+            print(
+                f"    {name:36s} arm={arm:<5g} res={res:<6g} edge {edge.evaluations:5d} evaluations "
+                f"(reverse {edge.reverse_events}, backtrack {edge.backtrack_events}); grid {grid.evaluations:6d} "
+                f"evaluations, agreement {100 * B.grid_agreement(edge, grid):.2f} %; max edge distance "
+                f"{err:.2f} x res x arm; widest tongue's gap to the trace {gap:.2f} arm; area error "
+                f"{edge.area() / B.polygon_area(curve) - 1:+.1e}"
+            )
 
 
 def bench_thin_bands() -> None:
-    print("(e) bands thinner than the arm (basin_shapes.ThinBand, arm 0.15): the set arm out and back (baseline) "
-          "against the band stride protocol")
-    shapes = [("R 300, L 100, w 0.004", S.ThinBand(width=0.004, wobble=0.0, bend_radius=300.0, length=100.0)),
-              ("R 30, L 25, w 0.004 +-50 %", S.ThinBand(width=0.004)),
-              ("R 300, L 100, w 0.008 +-50 %", S.ThinBand(width=0.008, bend_radius=300.0, length=100.0)),
-              ("R 30, L 25, w 0.05 +-50 %", S.ThinBand(width=0.05))]
+    print(
+        "(e) bands thinner than the arm (basin_shapes.ThinBand, arm 0.15): the set arm out and back (baseline) "
+        "against the band stride protocol"
+    )
+    shapes = [
+        ("R 300, L 100, w 0.004", S.ThinBand(width=0.004, wobble=0.0, bend_radius=300.0, length=100.0)),
+        ("R 30, L 25, w 0.004 +-50 %", S.ThinBand(width=0.004)),
+        ("R 300, L 100, w 0.008 +-50 %", S.ThinBand(width=0.008, bend_radius=300.0, length=100.0)),
+        ("R 30, L 25, w 0.05 +-50 %", S.ThinBand(width=0.05)),
+    ]
     for name, shape in shapes:
         s = np.linspace(0.0, shape.length, 400001)
         phi = 0.5 * np.pi - s / shape.bend_radius
@@ -76,16 +83,23 @@ def bench_thin_bands() -> None:
         for res in (1e-3, 1e-4):
             row = []
             for stride in (False, True):
-                settings = B.EdgeSettings(resolution=res, arm_radius=0.15, max_evaluations=60000, max_points=20000,
-                                          protocols=B.protocol_names(using=("band_stride",) if stride else ()))
+                settings = B.EdgeSettings(
+                    resolution=res,
+                    arm_radius=0.15,
+                    max_evaluations=60000,
+                    max_points=20000,
+                    protocols=B.protocol_names(using=("band_stride",) if stride else ()),
+                )
                 t0 = time.perf_counter()
                 edge = B.find_edge(shape, (0.0, 0.0), settings, scale=(1.0, 1.0))
                 wall = time.perf_counter() - t0
                 thin = edge.area() - edge.area(6.0)
-                row.append(f"{'stride' if stride else 'set arm'} {edge.evaluations:5d} evaluations "
-                           f"{len(edge.edge):5d} points ({edge.band_stations} stations, {wall:.2f} s), band area "
-                           f"error {thin / truth - 1:+.2%}, max edge distance "
-                           f"{np.max(shape.edge_distance(edge.edge)) / (res * 0.15):.2f} x res x arm")
+                row.append(
+                    f"{'stride' if stride else 'set arm'} {edge.evaluations:5d} evaluations "
+                    f"{len(edge.edge):5d} points ({edge.band_stations} stations, {wall:.2f} s), band area "
+                    f"error {thin / truth - 1:+.2%}, max edge distance "
+                    f"{np.max(shape.edge_distance(edge.edge)) / (res * 0.15):.2f} x res x arm"
+                )
             print(f"    {name:28s} res={res:<6g} " + " | ".join(row))
 
 
@@ -108,46 +122,69 @@ def main() -> int:
     if args.curves_only:
         return 0
 
-    payload = basin_payload("table5_5", args.com, args.poi, resolution=args.resolution, arm_radius=args.arm_radius,
-                            max_evaluations=30000)
+    payload = basin_payload(
+        "table5_5", args.com, args.poi, resolution=args.resolution, arm_radius=args.arm_radius, max_evaluations=30000
+    )
     t0 = time.perf_counter()
     basin = evaluate_basin(payload)
     basin_wall = time.perf_counter() - t0
     n_eval = basin.get("evaluations", 0)
-    print(f"(a) edge algorithm POI {args.poi} b/l={basin['com_fraction']:.2f} res={args.resolution:g} "
-          f"arm={args.arm_radius:g}: "
-          f"{basin['outcome']} {n_eval} evaluations, {basin.get('edge_points')} edge points, {basin_wall:.1f} s "
-          f"({1e3 * basin_wall / max(n_eval, 1):.1f} ms/evaluation), area {basin.get('area', float('nan')):.5g}, "
-          f"area(|dtheta|<pi/2) {basin.get('area_half_pi', float('nan')):.5g} rad^2/s; reverse "
-          f"{basin.get('reverse_events')}, sweep {basin.get('sweep_events')}, backtrack {basin.get('backtrack_events')}; "
-          f"thesis: 8043 evaluations; goal <= 300 s: {'met' if basin_wall <= 300 else 'MISSED'}")
+    print(
+        f"(a) edge algorithm POI {args.poi} b/l={basin['com_fraction']:.2f} res={args.resolution:g} "
+        f"arm={args.arm_radius:g}: "
+        f"{basin['outcome']} {n_eval} evaluations, {basin.get('edge_points')} edge points, {basin_wall:.1f} s "
+        f"({1e3 * basin_wall / max(n_eval, 1):.1f} ms/evaluation), area {basin.get('area', float('nan')):.5g}, "
+        f"area(|dtheta|<pi/2) {basin.get('area_half_pi', float('nan')):.5g} rad^2/s; reverse "
+        f"{basin.get('reverse_events')}, sweep {basin.get('sweep_events')}, backtrack {basin.get('backtrack_events')}; "
+        f"thesis: 8043 evaluations; goal <= 300 s: {'met' if basin_wall <= 300 else 'MISSED'}"
+    )
     grid_wall = float("nan")
     if not args.skip_grid and basin["outcome"] == "ok":
         grid = run_grid(payload, np.array(basin["edge"]), args.grid)
         grid_wall = grid["wall_s"]
-        print(f"(b) grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations (edge: {n_eval}), {grid_wall:.1f} s "
-              f"({1e3 * grid_wall / grid['evaluations']:.1f} ms/evaluation); agrees with the edge on "
-              f"{100 * grid['agreement']:.2f} % of the points; grid area {grid['area_cells']:.4g} rad^2/s "
-              f"(thesis grid: 6282 points)")
+        print(
+            f"(b) grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations (edge: {n_eval}), {grid_wall:.1f} s "
+            f"({1e3 * grid_wall / grid['evaluations']:.1f} ms/evaluation); agrees with the edge on "
+            f"{100 * grid['agreement']:.2f} % of the points; grid area {grid['area_cells']:.4g} rad^2/s "
+            f"(thesis grid: 6282 points)"
+        )
     speedup = float("nan")
     if not args.skip_sweep:
         from walker_analysis.stability.runner import Task, run_study
-        tasks = [Task(f"poi{k}", basin_payload("table5_5", 0.1422, k, resolution=args.sweep_resolution,
-                                               arm_radius=args.sweep_arm_radius)) for k in args.sweep_pois]
+
+        tasks = [
+            Task(
+                f"poi{k}",
+                basin_payload(
+                    "table5_5", 0.1422, k, resolution=args.sweep_resolution, arm_radius=args.sweep_arm_radius
+                ),
+            )
+            for k in args.sweep_pois
+        ]
         walls = {}
         with tempfile.TemporaryDirectory() as tmp:
             for workers in (1, 2):
                 t0 = time.perf_counter()
-                res = run_study(evaluate_basin, tasks, Path(tmp) / f"w{workers}.jsonl", workers=workers,
-                                progress=False, study="bench_basin")
+                res = run_study(
+                    evaluate_basin,
+                    tasks,
+                    Path(tmp) / f"w{workers}.jsonl",
+                    workers=workers,
+                    progress=False,
+                    study="bench_basin",
+                )
                 walls[workers] = time.perf_counter() - t0
                 evals = sum(r.get("evaluations", 0) for r in res.values())
-                print(f"(c) sweep of {len(tasks)} basins on {workers} worker(s): {walls[workers]:.1f} s, "
-                      f"{evals} evaluations, outcomes {[r['outcome'] for r in res.values()]}")
+                print(
+                    f"(c) sweep of {len(tasks)} basins on {workers} worker(s): {walls[workers]:.1f} s, "
+                    f"{evals} evaluations, outcomes {[r['outcome'] for r in res.values()]}"
+                )
         speedup = walls[1] / walls[2]
         print(f"    speed-up 1 -> 2 workers: {speedup:.2f}x (os.cpu_count() = {os.cpu_count()})")
-    print(f"basin_wall_s={basin_wall:.1f} evaluations={n_eval} grid_wall_s={grid_wall:.1f} "
-          f"speedup_2_workers={speedup:.2f}")
+    print(
+        f"basin_wall_s={basin_wall:.1f} evaluations={n_eval} grid_wall_s={grid_wall:.1f} "
+        f"speedup_2_workers={speedup:.2f}"
+    )
     return 0
 
 

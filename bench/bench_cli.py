@@ -47,8 +47,10 @@ def main() -> int:
             return 1
         best, med = timed([exe, "--help"], args.repeat)
         worst = max(worst, best)
-        print(f"{name + ' --help':32s} {best:6.3f} s ({med:.3f})  goal <= {GOAL_S} s  "
-              f"{'OK' if best <= GOAL_S else 'OVER'}")
+        print(
+            f"{name + ' --help':32s} {best:6.3f} s ({med:.3f})  goal <= {GOAL_S} s  "
+            f"{'OK' if best <= GOAL_S else 'OVER'}"
+        )
     print(f"cli_startup_max_s={worst:.3f} baseline_s={base:.3f} goal_s={GOAL_S}")
     return 0 if worst <= GOAL_S else 1
 

@@ -44,7 +44,7 @@ SHIM = """
 """
 
 
-def busy() -> None:          # one core's worth of load
+def busy() -> None:  # one core's worth of load
     while True:
         pass
 
@@ -52,9 +52,10 @@ def busy() -> None:          # one core's worth of load
 def run(seconds: float, n_busy: int, subscribers: bool, domain: int) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from walker_daq import contract
+
     from walker_msgs.msg import TrialEvent
-    from walker_sim.ros.qos import to_profile
+    from walker_ros import contract
+    from walker_ros.qos import to_profile
 
     loads = [mp.Process(target=busy, daemon=True) for _ in range(n_busy)]
     for p in loads:
@@ -64,40 +65,60 @@ def run(seconds: float, n_busy: int, subscribers: bool, domain: int) -> dict:
         shim.mkdir(parents=True)
         (shim.parent / "__init__.py").write_text("")
         (shim / "__init__.py").write_text(textwrap.dedent(SHIM))
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                   PYTHONPATH=f"{shim.parent.parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+        env = dict(
+            os.environ,
+            ROS_DOMAIN_ID=str(domain),
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            PYTHONPATH=f"{shim.parent.parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+        )
         others = []
         if subscribers:
-            for cmd in (["walker-record", "--ros-args", "-p", f"output:={Path(tmp) / 'bag'}"],
-                        ["walker-analysis"],
-                        ["walker-monitor", "--ros-args", "-p", "plot:=false", "-p", "startup_timeout:=120.0"]):
+            for cmd in (
+                ["walker-record", "--ros-args", "-p", f"output:={Path(tmp) / 'bag'}"],
+                ["walker-analysis"],
+                ["walker-monitor", "--ros-args", "-p", "plot:=false", "-p", "startup_timeout:=120.0"],
+            ):
                 others.append(subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-            time.sleep(4.0)                                   # let them start and subscribe
+            time.sleep(4.0)  # let them start and subscribe
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=domain)
         node = rclpy.create_node("bench_daq_hardware", context=context)
         events: list[tuple[str, str]] = []
         board: dict[str, str] = {}
-        node.create_subscription(TrialEvent, contract.EVENTS.name,
-                                 lambda m: events.append((m.event, contract.parse_event_detail(m.detail)["message"])),
-                                 to_profile(contract.EVENTS))
+        node.create_subscription(
+            TrialEvent,
+            contract.EVENTS.name,
+            lambda m: events.append((m.event, contract.parse_event_detail(m.detail)["message"])),
+            to_profile(contract.EVENTS),
+        )
 
         def diag(msg: DiagnosticArray) -> None:
             for s in msg.status:
                 if s.name == "walker_daq: board":
                     board.update({kv.key: kv.value for kv in s.values})
+
         node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, diag, to_profile(contract.DIAGNOSTICS))
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        cmd = [sys.executable, "-m", "walker_daq.nodes.daq_node", "--ros-args", "-p", "source:=hardware",
-               "-p", f"duration:={seconds}", "-p", f"calibration_file:={Path(tmp) / 'c.yaml'}"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "walker_daq.nodes.daq_node",
+            "--ros-args",
+            "-p",
+            "source:=hardware",
+            "-p",
+            f"duration:={seconds}",
+            "-p",
+            f"calibration_file:={Path(tmp) / 'c.yaml'}",
+        ]
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + seconds + 90
         while time.monotonic() < deadline and not any(e in ("finished", "stopped") for e, _ in events):
             executor.spin_once(timeout_sec=0.05)
             if proc.poll() is not None:
                 break
-        end = time.monotonic() + 1.5                         # the last diagnostics
+        end = time.monotonic() + 1.5  # the last diagnostics
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         for p in [proc, *others]:
@@ -119,13 +140,18 @@ def run(seconds: float, n_busy: int, subscribers: bool, domain: int) -> dict:
     if m is None:
         return {"error": f"no finished event (exit {proc.returncode}); stderr: {stderr[-800:]}"}
     busy_s = float(board.get("publisher_busy_s", "nan"))
-    return {"published": int(m[1]), "lost": int(m[4]), "gaps": int(m[5]),
-            "overflows": int(board.get("buffer_overflows", -1)),
-            "queue_drops": int(board.get("publish_queue_drops", -1)),
-            "queue_max_chunks": int(board.get("publish_queue_max_chunks", -1)),
-            "latency_p50_ms": float(board.get("publish_latency_p50_ms", "nan")),
-            "latency_p99_ms": float(board.get("publish_latency_p99_ms", "nan")),
-            "publisher_busy_share": busy_s / seconds, "reader_blocked_in_publish_share": 0.0}
+    return {
+        "published": int(m[1]),
+        "lost": int(m[4]),
+        "gaps": int(m[5]),
+        "overflows": int(board.get("buffer_overflows", -1)),
+        "queue_drops": int(board.get("publish_queue_drops", -1)),
+        "queue_max_chunks": int(board.get("publish_queue_max_chunks", -1)),
+        "latency_p50_ms": float(board.get("publish_latency_p50_ms", "nan")),
+        "latency_p99_ms": float(board.get("publish_latency_p99_ms", "nan")),
+        "publisher_busy_share": busy_s / seconds,
+        "reader_blocked_in_publish_share": 0.0,
+    }
 
 
 def main() -> int:
@@ -135,21 +161,28 @@ def main() -> int:
     ap.add_argument("--busy", type=int, default=1, help="busy-loop processes beside the graph (2 cores: 1)")
     ap.add_argument("--domain", type=int, default=124, help="ROS_DOMAIN_ID (outside the tests' pool 1..101)")
     args = ap.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
-          f"{platform.python_version()}", flush=True)
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
+        f"{platform.python_version()}",
+        flush=True,
+    )
     base = run(min(args.seconds, 20.0), 0, False, args.domain)
     print("baseline (no subscriber, no load): " + json.dumps(base), flush=True)
     results = []
     for i in range(args.runs):
         r = run(args.seconds, args.busy, True, args.domain)
         results.append(r)
-        print(f"run {i + 1}/{args.runs} (recorder + analysis + monitor, {args.busy} busy): " + json.dumps(r), flush=True)
+        print(
+            f"run {i + 1}/{args.runs} (recorder + analysis + monitor, {args.busy} busy): " + json.dumps(r), flush=True
+        )
     ok = [r for r in results if "error" not in r]
     overflows = sum(r["overflows"] for r in ok)
     lost = sum(r["lost"] for r in ok)
     p99 = max((r["latency_p99_ms"] for r in ok), default=float("nan"))
-    print(f"runs={len(ok)}/{len(results)} seconds={args.seconds:g} overflows={overflows} lost={lost} "
-          f"worst_latency_p99_ms={p99:.1f} baseline_latency_p99_ms={base.get('latency_p99_ms', float('nan')):.1f}")
+    print(
+        f"runs={len(ok)}/{len(results)} seconds={args.seconds:g} overflows={overflows} lost={lost} "
+        f"worst_latency_p99_ms={p99:.1f} baseline_latency_p99_ms={base.get('latency_p99_ms', float('nan')):.1f}"
+    )
     return 0 if ok and len(ok) == len(results) and overflows == 0 and lost == 0 else 1
 
 

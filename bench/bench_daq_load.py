@@ -34,7 +34,7 @@ ACCOUNT = re.compile(r"(\d+) samples published from ([\d.]+) s to ([\d.]+) s, (\
 LOST = re.compile(r"\((\d+) samples lost\)")
 
 
-def busy() -> None:          # one core's worth of load
+def busy() -> None:  # one core's worth of load
     while True:
         pass
 
@@ -43,10 +43,11 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
-    from walker_daq import contract
+
     from walker_daq.rig.acquisition import unbroken_sample_counts
     from walker_msgs.msg import TrialEvent
-    from walker_sim.ros.qos import to_profile
+    from walker_ros import contract
+    from walker_ros.qos import to_profile
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     loads = [mp.Process(target=busy, daemon=True) for _ in range(n_busy)]
@@ -58,24 +59,39 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
     arrivals: list[float] = []
     events: list[tuple[str, str]] = []
     board: dict[str, str] = {}
+
     def on_encoders(msg: JointState) -> None:
         arrivals.append(time.monotonic())
-    node.create_subscription(JointState, contract.ENCODERS.name, on_encoders,
-                             to_profile(contract.ENCODERS, depth=5000))
-    node.create_subscription(TrialEvent, contract.EVENTS.name,
-                             lambda m: events.append((m.event, contract.parse_event_detail(m.detail)["message"])),
-                             to_profile(contract.EVENTS))
+
+    node.create_subscription(JointState, contract.ENCODERS.name, on_encoders, to_profile(contract.ENCODERS, depth=5000))
+    node.create_subscription(
+        TrialEvent,
+        contract.EVENTS.name,
+        lambda m: events.append((m.event, contract.parse_event_detail(m.detail)["message"])),
+        to_profile(contract.EVENTS),
+    )
 
     def diag(msg: DiagnosticArray) -> None:
         for s in msg.status:
             if s.name == "walker_daq: board":
                 board.update({kv.key: kv.value for kv in s.values})
+
     node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, diag, to_profile(contract.DIAGNOSTICS))
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "walker_daq.nodes.daq_node", "--ros-args", "-p", "source:=emulated",
-               "-p", f"duration:={seconds}", "-p", f"calibration_file:={Path(tmp) / 'c.yaml'}"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "walker_daq.nodes.daq_node",
+            "--ros-args",
+            "-p",
+            "source:=emulated",
+            "-p",
+            f"duration:={seconds}",
+            "-p",
+            f"calibration_file:={Path(tmp) / 'c.yaml'}",
+        ]
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + seconds + 90
         while time.monotonic() < deadline and not any(e == "finished" or e == "stopped" for e, _ in events):
@@ -85,11 +101,11 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
                 while time.monotonic() < end:
                     executor.spin_once(timeout_sec=0.05)
                 break
-        end = time.monotonic() + 1.5                         # the last messages and diagnostics
+        end = time.monotonic() + 1.5  # the last messages and diagnostics
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)          # the node stays up after `finished` (services)
+            proc.send_signal(signal.SIGINT)  # the node stays up after `finished` (services)
         proc.wait(timeout=30)
         stderr = proc.stderr.read()
         if proc.returncode not in (0, None):
@@ -109,11 +125,20 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
     expected = unbroken_sample_counts(last - first, 1e-3)
     gap_lost = sum(int(LOST.search(d)[1]) for e, d in events if e == "data_gap" and LOST.search(d))
     span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else math.nan
-    out.update(published=n, lost=lost, gaps=gaps, expected=sorted(expected), accounted=(n + lost in expected),
-               gap_events=sum(1 for e, _ in events if e == "data_gap"), gap_events_lost=gap_lost,
-               publish_rate_hz=n / max(last - first, 1e-9), received_rate_hz=len(arrivals) / span,
-               longest_pause_s=max((b - a for a, b in zip(arrivals, arrivals[1:])), default=math.nan),
-               overflows=board.get("buffer_overflows"), diag_samples_lost=board.get("samples_lost"))
+    out.update(
+        published=n,
+        lost=lost,
+        gaps=gaps,
+        expected=sorted(expected),
+        accounted=(n + lost in expected),
+        gap_events=sum(1 for e, _ in events if e == "data_gap"),
+        gap_events_lost=gap_lost,
+        publish_rate_hz=n / max(last - first, 1e-9),
+        received_rate_hz=len(arrivals) / span,
+        longest_pause_s=max((b - a for a, b in zip(arrivals, arrivals[1:])), default=math.nan),
+        overflows=board.get("buffer_overflows"),
+        diag_samples_lost=board.get("samples_lost"),
+    )
     return out
 
 
@@ -121,8 +146,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=20.0, help="acquisition time per run, s")
     ap.add_argument("--busy", type=int, default=2, help="busy-loop processes in the loaded run")
-    ap.add_argument("--domain", type=int, default=123,
-                    help="ROS_DOMAIN_ID of the runs (default 123: outside the tests' pool 1..101)")
+    ap.add_argument(
+        "--domain",
+        type=int,
+        default=123,
+        help="ROS_DOMAIN_ID of the runs (default 123: outside the tests' pool 1..101)",
+    )
     args = ap.parse_args()
     results = {}
     for label, n in (("idle", 0), ("load", args.busy)):
@@ -130,9 +159,11 @@ def main() -> int:
         results[label] = r
         print(f"{label}: " + json.dumps(r, default=str), flush=True)
     idle, load = results["idle"], results["load"]
-    print(f"load_rate_hz={load.get('publish_rate_hz', math.nan):.1f} load_lost={load.get('lost')} "
-          f"load_accounted={load.get('accounted')} load_received_rate_hz={load.get('received_rate_hz', math.nan):.1f} "
-          f"idle_rate_hz={idle.get('publish_rate_hz', math.nan):.1f} idle_lost={idle.get('lost')}")
+    print(
+        f"load_rate_hz={load.get('publish_rate_hz', math.nan):.1f} load_lost={load.get('lost')} "
+        f"load_accounted={load.get('accounted')} load_received_rate_hz={load.get('received_rate_hz', math.nan):.1f} "
+        f"idle_rate_hz={idle.get('publish_rate_hz', math.nan):.1f} idle_lost={idle.get('lost')}"
+    )
     return 0 if all(r.get("accounted") and r.get("lost") == r.get("gap_events_lost") for r in results.values()) else 1
 
 

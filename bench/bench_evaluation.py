@@ -38,13 +38,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from walker_analysis.stability import basin as B  # noqa: E402
-from walker_analysis.stability.basin import poi as P  # noqa: E402
-from walker_sim.params import load_params  # noqa: E402
-from walker_analysis.testing import basin_shapes as S  # noqa: E402
 from machine_info import describe  # noqa: E402
 
-THESIS_EVALUATIONS = 8043          # figure 5.8
+from walker_analysis.stability import basin as B  # noqa: E402
+from walker_analysis.stability.basin import poi as P  # noqa: E402
+from walker_analysis.testing import basin_shapes as S  # noqa: E402
+from walker_sim.params import load_params  # noqa: E402
+
+THESIS_EVALUATIONS = 8043  # figure 5.8
 
 
 class TimedOracle:
@@ -61,8 +62,9 @@ class TimedOracle:
         return ok
 
 
-def judge(cycle: P.CycleAtPOI, centre: np.ndarray, points: np.ndarray,
-          limits: P.EvaluationLimits) -> tuple[np.ndarray, np.ndarray]:
+def judge(
+    cycle: P.CycleAtPOI, centre: np.ndarray, points: np.ndarray, limits: P.EvaluationLimits
+) -> tuple[np.ndarray, np.ndarray]:
     """Verdicts and wall times [ms] of ``points`` (absolute) under ``limits``."""
     verdicts, wall = [], []
     for n, p in enumerate(points):
@@ -78,15 +80,18 @@ def trace(oracle: P.SectionOracle, resolution: float, arm_radius: float) -> tupl
     """The basin traced with ``oracle``: the edge, the wall time [s] and each evaluation's wall time [ms]."""
     timed = TimedOracle(oracle)
     t0 = time.perf_counter()
-    edge = B.find_edge(timed, oracle.centre, B.EdgeSettings(resolution=resolution, arm_radius=arm_radius,
-                                                            max_evaluations=30000))
+    edge = B.find_edge(
+        timed, oracle.centre, B.EdgeSettings(resolution=resolution, arm_radius=arm_radius, max_evaluations=30000)
+    )
     return edge, time.perf_counter() - t0, 1e3 * np.array(timed.wall)
 
 
 def tracer_points(edge: B.EdgeResult) -> tuple[np.ndarray, np.ndarray]:
     """The points the trace evaluated, and its verdicts on them."""
-    return (np.array(edge.stable_points + edge.unstable_points),
-            np.array([True] * len(edge.stable_points) + [False] * len(edge.unstable_points)))
+    return (
+        np.array(edge.stable_points + edge.unstable_points),
+        np.array([True] * len(edge.stable_points) + [False] * len(edge.unstable_points)),
+    )
 
 
 def uniform_points(edge: B.EdgeResult, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -95,8 +100,14 @@ def uniform_points(edge: B.EdgeResult, rng: np.random.Generator, n: int) -> np.n
     return lo + (hi - lo) * rng.random((n, 2))
 
 
-def judge_tracer_sample(cycle: P.CycleAtPOI, oracle: P.SectionOracle, edge: B.EdgeResult, rng: np.random.Generator,
-                        n: int, baseline: P.EvaluationLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def judge_tracer_sample(
+    cycle: P.CycleAtPOI,
+    oracle: P.SectionOracle,
+    edge: B.EdgeResult,
+    rng: np.random.Generator,
+    n: int,
+    baseline: P.EvaluationLimits,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Up to ``n`` of the points the trace evaluated, drawn without replacement, judged again with ``baseline``:
     (the points, the trace's verdicts on them, the baseline's verdicts, its wall times [ms])."""
     points, verdict = tracer_points(edge)
@@ -105,21 +116,33 @@ def judge_tracer_sample(cycle: P.CycleAtPOI, oracle: P.SectionOracle, edge: B.Ed
     return points[pick], verdict[pick], ref, ref_ms
 
 
-def check_uniform(cycle: P.CycleAtPOI, centre: np.ndarray, edge: B.EdgeResult, rng: np.random.Generator, n: int,
-                  limits: P.EvaluationLimits, baseline: P.EvaluationLimits, cell: float,
-                  label: str) -> tuple[float, np.ndarray]:
+def check_uniform(
+    cycle: P.CycleAtPOI,
+    centre: np.ndarray,
+    edge: B.EdgeResult,
+    rng: np.random.Generator,
+    n: int,
+    limits: P.EvaluationLimits,
+    baseline: P.EvaluationLimits,
+    cell: float,
+    label: str,
+) -> tuple[float, np.ndarray]:
     """``n`` points uniform over the edge's box judged with ``limits`` and ``baseline``: (agreement, the
     disagreements' distances from the edge in cells), reported under ``label``."""
     grid_points = uniform_points(edge, rng, n)
     grid_ref, _ = judge(cycle, centre, grid_points, baseline)
     grid_new, _ = judge(cycle, centre, grid_points, limits)
     grid_cells = disagreement_cells(edge, grid_points, grid_new, grid_ref, cell)
-    return report(f"(d) default oracle vs {label}, {n} points uniform over the bounding box "
-                  f"({100 * np.mean(grid_ref):.1f} % stable)", grid_new, grid_ref, grid_cells), grid_cells
+    return report(
+        f"(d) default oracle vs {label}, {n} points uniform over the bounding box "
+        f"({100 * np.mean(grid_ref):.1f} % stable)",
+        grid_new,
+        grid_ref,
+        grid_cells,
+    ), grid_cells
 
 
-def disagreement_cells(edge: B.EdgeResult, points: np.ndarray, a: np.ndarray, b: np.ndarray,
-                       cell: float) -> np.ndarray:
+def disagreement_cells(edge: B.EdgeResult, points: np.ndarray, a: np.ndarray, b: np.ndarray, cell: float) -> np.ndarray:
     """Distances from the traced edge, in cells, of the points where verdicts a and b differ."""
     bad = points[a != b]
     if not len(bad):
@@ -130,9 +153,16 @@ def disagreement_cells(edge: B.EdgeResult, points: np.ndarray, a: np.ndarray, b:
 
 def report(name: str, a: np.ndarray, b: np.ndarray, cells: np.ndarray) -> float:
     frac = float(np.mean(a == b))
-    print(f"{name}: verdicts agree on {100 * frac:.2f} % of {len(a)} (goal >= 99.9 %), {len(cells)} disagreements"
-          + (f": {int(np.sum(cells <= 1.0))} within one cell of the edge, median {np.median(cells):.2f}, farthest "
-             f"{cells.max():.2f} cells" if len(cells) else ""), flush=True)
+    print(
+        f"{name}: verdicts agree on {100 * frac:.2f} % of {len(a)} (goal >= 99.9 %), {len(cells)} disagreements"
+        + (
+            f": {int(np.sum(cells <= 1.0))} within one cell of the edge, median {np.median(cells):.2f}, farthest "
+            f"{cells.max():.2f} cells"
+            if len(cells)
+            else ""
+        ),
+        flush=True,
+    )
     return frac
 
 
@@ -160,15 +190,18 @@ def main() -> int:
     limits = P.EvaluationLimits(rtol=args.rtol, method=args.method, early_decision=not args.full_length)
     print(f"oracle: {limits}", flush=True)
     t0 = time.perf_counter()
-    oracle = P.SectionOracle(cycle, limits)          # computes the contraction region
+    oracle = P.SectionOracle(cycle, limits)  # computes the contraction region
     setup = time.perf_counter() - t0
     region = cycle.contraction
     print(f"contraction region: {region.to_dict() if region else None} ({setup:.2f} s)", flush=True)
     edge, wall, early_ms = trace(oracle, args.resolution, args.arm_radius)
-    print(f"(a) basin, default oracle: {edge.evaluations} evaluations (thesis: {THESIS_EVALUATIONS}), "
-          f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s (+ {setup:.1f} s region), per "
-          f"evaluation median {np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms; area {edge.area():.4f}, "
-          f"|dtheta| < pi/2: {edge.area(0.5 * math.pi):.4f} rad^2/s; outcomes {dict(oracle.outcomes)}", flush=True)
+    print(
+        f"(a) basin, default oracle: {edge.evaluations} evaluations (thesis: {THESIS_EVALUATIONS}), "
+        f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s (+ {setup:.1f} s region), per "
+        f"evaluation median {np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms; area {edge.area():.4f}, "
+        f"|dtheta| < pi/2: {edge.area(0.5 * math.pi):.4f} rad^2/s; outcomes {dict(oracle.outcomes)}",
+        flush=True,
+    )
 
     plain_ms, plain_wall = np.full(1, math.nan), math.nan
     if region is not None and region.also is not None:
@@ -176,18 +209,24 @@ def main() -> int:
         kept = cycle.contraction
         cycle.contraction = region.also
         plain, plain_wall, plain_ms = trace(P.SectionOracle(cycle, limits), args.resolution, args.arm_radius)
-        print(f"(a') the same basin, the region in the plain modal norm (radius {cycle.contraction.radius:.4f}): "
-              f"{plain.evaluations} evaluations, {plain_wall:.1f} s, per evaluation median {np.median(plain_ms):.2f} "
-              f"ms, mean {np.mean(plain_ms):.2f} ms; area {plain.area():.4f}", flush=True)
+        print(
+            f"(a') the same basin, the region in the plain modal norm (radius {cycle.contraction.radius:.4f}): "
+            f"{plain.evaluations} evaluations, {plain_wall:.1f} s, per evaluation median {np.median(plain_ms):.2f} "
+            f"ms, mean {np.mean(plain_ms):.2f} ms; area {plain.area():.4f}",
+            flush=True,
+        )
         cycle.contraction = kept
 
     c = oracle.centre
     cell = args.resolution * args.arm_radius
     rng = np.random.default_rng(args.seed)
     picked, verdict, ref, ref_ms = judge_tracer_sample(cycle, oracle, edge, rng, args.points, P.REFERENCE_LIMITS)
-    print(f"(b) same-run baseline, the reference evaluation on {len(picked)} of those points: per evaluation median "
-          f"{np.median(ref_ms):.2f} ms, mean {np.mean(ref_ms):.2f} ms (default oracle on all: median "
-          f"{np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms)", flush=True)
+    print(
+        f"(b) same-run baseline, the reference evaluation on {len(picked)} of those points: per evaluation median "
+        f"{np.median(ref_ms):.2f} ms, mean {np.mean(ref_ms):.2f} ms (default oracle on all: median "
+        f"{np.median(early_ms):.2f} ms, mean {np.mean(early_ms):.2f} ms)",
+        flush=True,
+    )
     cells = disagreement_cells(edge, picked, verdict, ref, cell)
     agreement = report("(b) default oracle vs the reference, the tracer's points", verdict, ref, cells)
 
@@ -200,12 +239,14 @@ def main() -> int:
 
     grid, grid_cells = check_uniform(cycle, c, edge, rng, args.grid, limits, P.REFERENCE_LIMITS, cell, "the reference")
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(f"evaluation_median_ms={np.median(early_ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
-          f"evaluation_mean_ms={np.mean(early_ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} "
-          f"evaluations={edge.evaluations} plain_median_ms={np.median(plain_ms):.3f} plain_basin_wall_s={plain_wall:.2f} "
-          f"agreement={agreement:.5f} "
-          f"max_disagreement_cells={cells.max() if len(cells) else 0.0:.3f} converged_agreement={converged:.5f} "
-          f"grid_agreement={grid:.5f} grid_max_disagreement_cells={grid_cells.max() if len(grid_cells) else 0.0:.3f}")
+    print(
+        f"evaluation_median_ms={np.median(early_ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
+        f"evaluation_mean_ms={np.mean(early_ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} "
+        f"evaluations={edge.evaluations} plain_median_ms={np.median(plain_ms):.3f} plain_basin_wall_s={plain_wall:.2f} "
+        f"agreement={agreement:.5f} "
+        f"max_disagreement_cells={cells.max() if len(cells) else 0.0:.3f} converged_agreement={converged:.5f} "
+        f"grid_agreement={grid:.5f} grid_max_disagreement_cells={grid_cells.max() if len(grid_cells) else 0.0:.3f}"
+    )
     return 0
 
 

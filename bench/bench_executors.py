@@ -5,7 +5,7 @@
 A feeder publishes sensor_msgs/Imu at ``--rate`` Hz (RELIABLE, keep last 1000). For each style a fresh
 subscriber process (one subscription that only counts, one 10 Hz timer) spins with that executor; its CPU
 time (user + system, from /proc) over the feed divided by the messages it received is the cost per message.
-Styles: ``events_once`` (rclpy.experimental.EventsExecutor driven by spin_once, what walker_sim.ros.node
+Styles: ``events_once`` (rclpy.experimental.EventsExecutor driven by spin_once, what walker_ros.node
 uses), ``events_spin`` (EventsExecutor.spin()), ``single`` (SingleThreadedExecutor.spin()), ``multi``
 (MultiThreadedExecutor(4).spin()). Last line: ``choice=... us_per_msg=...``.
 """
@@ -67,11 +67,12 @@ def _cpu(pid: int) -> float:
 
 
 def measure(style: str, seconds: float, rate: float) -> tuple[float, int, int]:
+    import tempfile
+
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu
 
-    import tempfile
     log = tempfile.TemporaryFile(mode="w+")
     child = subprocess.Popen([sys.executable, "-c", CHILD, style], stdout=log, text=True)
     while True:
@@ -80,8 +81,11 @@ def measure(style: str, seconds: float, rate: float) -> tuple[float, int, int]:
             break
         time.sleep(0.05)
     node = rclpy.create_node("bench_feeder_" + style)
-    pub = node.create_publisher(Imu, "bench/imu", QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                                                             reliability=ReliabilityPolicy.RELIABLE))
+    pub = node.create_publisher(
+        Imu,
+        "bench/imu",
+        QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+    )
     deadline = time.monotonic() + 20
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -96,18 +100,21 @@ def measure(style: str, seconds: float, rate: float) -> tuple[float, int, int]:
             time.sleep(delay)
         msg.header.stamp.sec = k
         pub.publish(msg)
-    time.sleep(0.5)                          # let the queue drain
+    time.sleep(0.5)  # let the queue drain
     cpu = _cpu(child.pid) - cpu0
     wall = time.monotonic() - wall0
-    child.kill()                             # (EventsExecutor.spin() hangs on shutdown with these wheels)
+    child.kill()  # (EventsExecutor.spin() hangs on shutdown with these wheels)
     child.wait(20)
     log.seek(0)
     line = [x for x in log.read().splitlines() if x.startswith("RESULT")]
     received, ticks = (int(v) for v in line[-1].split()[1:]) if line else (0, 0)
     node.destroy_node()
-    print(f"{style:12s}: {received}/{n} messages, CPU {cpu:.2f} s over {wall:.1f} s = "
-          f"{1e6 * cpu / max(1, received):.0f} us/message ({100 * cpu / wall:.0f} % of a core); "
-          f"10 Hz timer ran {ticks} times (0 = timers never run)", flush=True)
+    print(
+        f"{style:12s}: {received}/{n} messages, CPU {cpu:.2f} s over {wall:.1f} s = "
+        f"{1e6 * cpu / max(1, received):.0f} us/message ({100 * cpu / wall:.0f} % of a core); "
+        f"10 Hz timer ran {ticks} times (0 = timers never run)",
+        flush=True,
+    )
     return cpu / max(1, received), received, ticks
 
 
@@ -120,6 +127,7 @@ def main() -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", "94")
     import rclpy
+
     rclpy.init()
     results = {s: measure(s, args.seconds, args.rate) for s in args.styles.split(",")}
     rclpy.shutdown()

@@ -23,14 +23,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from machine_info import describe  # noqa: E402
 
-from walker_sim.simulation import simulate  # noqa: E402
-
 from walker_analysis.identification.data import DataSettings, load_steps  # noqa: E402
 from walker_analysis.identification.fit import FitSettings, run_fit  # noqa: E402
 from walker_analysis.identification.parameters import DEFAULT_FREE, ParameterMap  # noqa: E402
 from walker_analysis.identification.shooting import ShootingProblem  # noqa: E402
 from walker_analysis.testing.identification_trials import PERTURBATIONS, perturbed, write_trial  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
+from walker_sim.simulation import simulate  # noqa: E402
 
 
 def main() -> None:
@@ -63,20 +62,32 @@ def main() -> None:
         simulate(truth, duration=span, sample_rate=1000.0, rtol=rtol)
         plain[rtol] = time.perf_counter() - t
     n_seg = problem.n_seg
-    print(f"trial: {span:.2f} s fitted, {n_seg} steps, {problem.n_residuals} residuals, {problem.n_vars} variables "
-          f"({problem.n_free} parameters + {problem.n_vars - problem.n_free} segment states)")
-    print(f"fit: {outcome.wall_s:.1f} s wall ({', '.join(f'{k} {v:.1f} s' for k, v in outcome.stage_wall_s.items())}); "
-          f"converged {outcome.converged} ({outcome.message})")
-    print(f"evaluations: {outcome.nfev} residuals, {outcome.njev} Jacobians, {outcome.segment_simulations} segment "
-          f"simulations = {outcome.segment_simulations / n_seg:.0f} whole-trial simulations")
-    print(f"one residual evaluation (the whole trial, every segment): {one_residual:.3f} s; one Jacobian: "
-          f"{one_jacobian:.2f} s; per whole-trial simulation within the fit: "
-          f"{outcome.wall_s / (outcome.segment_simulations / n_seg):.3f} s")
-    print(f"plain simulation of the same {span:.1f} s at 1 kHz: {plain[1e-6]:.3f} s (rtol 1e-6), {plain[1e-8]:.3f} s "
-          f"(rtol 1e-8, the fit's)")
+    print(
+        f"trial: {span:.2f} s fitted, {n_seg} steps, {problem.n_residuals} residuals, {problem.n_vars} variables "
+        f"({problem.n_free} parameters + {problem.n_vars - problem.n_free} segment states)"
+    )
+    print(
+        f"fit: {outcome.wall_s:.1f} s wall ({', '.join(f'{k} {v:.1f} s' for k, v in outcome.stage_wall_s.items())}); "
+        f"converged {outcome.converged} ({outcome.message})"
+    )
+    print(
+        f"evaluations: {outcome.nfev} residuals, {outcome.njev} Jacobians, {outcome.segment_simulations} segment "
+        f"simulations = {outcome.segment_simulations / n_seg:.0f} whole-trial simulations"
+    )
+    print(
+        f"one residual evaluation (the whole trial, every segment): {one_residual:.3f} s; one Jacobian: "
+        f"{one_jacobian:.2f} s; per whole-trial simulation within the fit: "
+        f"{outcome.wall_s / (outcome.segment_simulations / n_seg):.3f} s"
+    )
+    print(
+        f"plain simulation of the same {span:.1f} s at 1 kHz: {plain[1e-6]:.3f} s (rtol 1e-6), {plain[1e-8]:.3f} s "
+        f"(rtol 1e-8, the fit's)"
+    )
     print(f"load average after: {os.getloadavg()[0]:.2f} (1 min)")
-    print(f"fit_wall_s={outcome.wall_s:.1f} goal_s=120 nfev={outcome.nfev} njev={outcome.njev} "
-          f"trial_simulations={outcome.segment_simulations / n_seg:.0f} plain_simulation_s={plain[1e-8]:.3f}")
+    print(
+        f"fit_wall_s={outcome.wall_s:.1f} goal_s=120 nfev={outcome.nfev} njev={outcome.njev} "
+        f"trial_simulations={outcome.segment_simulations / n_seg:.0f} plain_simulation_s={plain[1e-8]:.3f}"
+    )
 
 
 if __name__ == "__main__":

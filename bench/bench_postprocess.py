@@ -17,12 +17,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from walker_daq import contract
-from walker_daq.bags import open_bag
 from walker_analysis.postprocess.process import process_trial
-from walker_analysis.testing.synthetic import Segment, make_messy_trial
 from walker_analysis.postprocess.tables import write_trial_tables
 from walker_analysis.postprocess.trial import load_trial
+from walker_analysis.testing.synthetic import Segment, make_messy_trial
+from walker_daq.bags import open_bag
+from walker_ros import contract
 
 
 def main() -> int:
@@ -56,10 +56,14 @@ def main() -> int:
         rest = time.perf_counter() - t
         total = load + rest
         used = sum(len(r.used) for r in result.used_runs)
-        print(f"load {load:.1f} s + analysis/tables {rest:.1f} s = {total:.1f} s; {len(result.used_runs)} runs, "
-              f"{used} steps used")
-        print(f"duration_s={trial.duration:.0f} decode_s={decode:.1f} process_s={total:.1f} "
-              f"realtime_factor={trial.duration / total:.0f}")
+        print(
+            f"load {load:.1f} s + analysis/tables {rest:.1f} s = {total:.1f} s; {len(result.used_runs)} runs, "
+            f"{used} steps used"
+        )
+        print(
+            f"duration_s={trial.duration:.0f} decode_s={decode:.1f} process_s={total:.1f} "
+            f"realtime_factor={trial.duration / total:.0f}"
+        )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

@@ -30,9 +30,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-from walker_daq import contract as C  # noqa: E402
+from walker_ros import contract as C  # noqa: E402
 
-BENCH_TOPICS = (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE)   # 1 kHz each
+BENCH_TOPICS = (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE)  # 1 kHz each
 TOPICS = [t.bag_name for t in BENCH_TOPICS]
 
 
@@ -41,9 +41,10 @@ def run_publisher(args: argparse.Namespace) -> int:
     import rclpy
     from builtin_interfaces.msg import Time
     from sensor_msgs.msg import Imu, JointState
+
     from walker_msgs.msg import Inclination, ModelState
-    from walker_sim.ros.messages import msg_class
-    from walker_sim.ros.qos import to_profile
+    from walker_ros.messages import msg_class
+    from walker_ros.qos import to_profile
 
     rclpy.init()
     node = rclpy.create_node("bench_publisher")
@@ -91,9 +92,20 @@ def run_publisher(args: argparse.Namespace) -> int:
             msg.header.stamp = stamp
             pub.publish(msg)
     wall = time.monotonic() - start
-    time.sleep(2.0)   # let reliable delivery finish
-    print(json.dumps({"published": n, "per_topic": n, "wall_s": wall, "late_samples": late,
-                      "t0_stamp_ns": t0_stamp, "period_ns": period_ns}), flush=True)
+    time.sleep(2.0)  # let reliable delivery finish
+    print(
+        json.dumps(
+            {
+                "published": n,
+                "per_topic": n,
+                "wall_s": wall,
+                "late_samples": late,
+                "t0_stamp_ns": t0_stamp,
+                "period_ns": period_ns,
+            }
+        ),
+        flush=True,
+    )
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
@@ -122,6 +134,7 @@ def slope_per_hour(samples: list[tuple[float, float]]) -> float:
     if len(samples) < 3:
         return float("nan")
     import numpy as np
+
     t = np.array([s[0] for s in samples])
     r = np.array([s[1] for s in samples])
     return float(np.polyfit(t, r, 1)[0] * 3600.0)
@@ -131,14 +144,16 @@ def writer_only(args: argparse.Namespace) -> int:
     """CPU time of the writer alone (serialised messages given), per compression: what compression costs."""
     sys.path.insert(0, str(ROOT / "test"))
     import bag_helpers as S
+
     from walker_daq.bags.writer import BagWriter
+
     n = int(args.duration * args.rate)
-    block = S.sensor_stream(min(n, 2000), rate=args.rate)       # one block of real messages, written repeatedly
+    block = S.sensor_stream(min(n, 2000), rate=args.rate)  # one block of real messages, written repeatedly
     period = int(round(1e9 / args.rate))
     for comp in ("none", "lz4", "zstd"):
         d = Path(tempfile.mkdtemp(prefix="bench_writer_")) / "bag"
         w = BagWriter(d, compression=comp)
-        for topic, typ, _, _ in block[:len(TOPICS)]:
+        for topic, typ, _, _ in block[: len(TOPICS)]:
             w.add_topic(topic, typ)
         cpu0 = time.process_time()
         for k in range(0, n, len(block) // len(TOPICS)):
@@ -149,9 +164,12 @@ def writer_only(args: argparse.Namespace) -> int:
         cpu = time.process_time() - cpu0
         size = (d / "bag.mcap").stat().st_size
         msgs = w.messages_written
-        print(f"compression={comp} messages={msgs} cpu_s={cpu:.2f} cpu_us_per_msg={1e6 * cpu / msgs:.2f} "
-              f"core_fraction_at_{len(TOPICS)}x{args.rate:g}Hz={cpu / args.duration:.4f} bag_mib={size / 2**20:.1f} "
-              f"mib_per_h={size / 2**20 * 3600 / args.duration:.0f}", flush=True)
+        print(
+            f"compression={comp} messages={msgs} cpu_s={cpu:.2f} cpu_us_per_msg={1e6 * cpu / msgs:.2f} "
+            f"core_fraction_at_{len(TOPICS)}x{args.rate:g}Hz={cpu / args.duration:.4f} bag_mib={size / 2**20:.1f} "
+            f"mib_per_h={size / 2**20 * 3600 / args.duration:.0f}",
+            flush=True,
+        )
         shutil.rmtree(d.parent)
     return 0
 
@@ -162,8 +180,11 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="Hz per topic (1000)")
     ap.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"])
     ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"], help="mcap chunks (zstd)")
-    ap.add_argument("--writer-only", action="store_true",
-                    help="no DDS: CPU seconds of BagWriter for --duration s of the four topics, per compression")
+    ap.add_argument(
+        "--writer-only",
+        action="store_true",
+        help="no DDS: CPU seconds of BagWriter for --duration s of the four topics, per compression",
+    )
     ap.add_argument("--domain", type=int, default=85, help="ROS_DOMAIN_ID (85)")
     ap.add_argument("--out", default="", help="bag directory (default: a temporary one, removed unless --keep)")
     ap.add_argument("--keep", action="store_true", help="keep the bag")
@@ -175,32 +196,60 @@ def main() -> int:
     if args.publisher:
         return run_publisher(args)
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1")
+    env = dict(
+        os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1"
+    )
     env.pop("ROS_STATIC_PEERS", None)
     tmp = Path(tempfile.mkdtemp(prefix="bench_record_"))
     bag = Path(args.out) if args.out else tmp / "bag"
     rec_log = open(tmp / "recorder.log", "w+")
-    recorder = subprocess.Popen([sys.executable, "-m", "walker_daq.nodes.recorder_node", "--ros-args",
-                                 "-p", f"output:={bag}", "-p", f"storage:={args.storage}",
-                                 "-p", f"compression:={args.compression}",
-                                 "-p", "topics:=[" + ",".join(TOPICS) + "]", "-p", "record_walker_types:=false",
-                                 "-p", "sim_node:=''", "-p", "trial_label:=bench"],
-                                env=env, stdout=rec_log, stderr=subprocess.STDOUT, cwd=ROOT)
+    recorder = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "walker_daq.nodes.recorder_node",
+            "--ros-args",
+            "-p",
+            f"output:={bag}",
+            "-p",
+            f"storage:={args.storage}",
+            "-p",
+            f"compression:={args.compression}",
+            "-p",
+            "topics:=[" + ",".join(TOPICS) + "]",
+            "-p",
+            "record_walker_types:=false",
+            "-p",
+            "sim_node:=''",
+            "-p",
+            "trial_label:=bench",
+        ],
+        env=env,
+        stdout=rec_log,
+        stderr=subprocess.STDOUT,
+        cwd=ROOT,
+    )
     time.sleep(1.0)
     if recorder.poll() is not None:
         rec_log.seek(0)
         print(f"recorder exited with {recorder.returncode}:\n{rec_log.read()}", file=sys.stderr)
         return 1
-    publisher = subprocess.Popen([sys.executable, __file__, "--publisher", "--duration", str(args.duration),
-                                  "--rate", str(args.rate)], env=env, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    publisher = subprocess.Popen(
+        [sys.executable, __file__, "--publisher", "--duration", str(args.duration), "--rate", str(args.rate)],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     period = args.sample_period or max(1.0, args.duration / 60.0)
     samples: list[tuple[float, float]] = []
-    cpu0 = proc_cpu_s(recorder.pid)
     t_start = None
-    print(f"bench_record: {args.duration:g} s at {args.rate:g} Hz x {len(TOPICS)} topics, {args.storage}, "
-          f"domain {args.domain}, bag {bag}", flush=True)
-    first = publisher.stdout.readline()
+    print(
+        f"bench_record: {args.duration:g} s at {args.rate:g} Hz x {len(TOPICS)} topics, {args.storage}, "
+        f"domain {args.domain}, bag {bag}",
+        flush=True,
+    )
+    publisher.stdout.readline()  # its first line: publishing has started
     t_start = time.monotonic()
     cpu_start = proc_cpu_s(recorder.pid)
     next_sample = t_start
@@ -209,7 +258,11 @@ def main() -> int:
         if now >= next_sample:
             rss = proc_rss_mib(recorder.pid)
             samples.append((now - t_start, rss))
-            size = sum(f.stat().st_size for f in bag.glob("*") if f.is_file() and not f.name.startswith(".")) if bag.exists() else 0
+            size = (
+                sum(f.stat().st_size for f in bag.glob("*") if f.is_file() and not f.name.startswith("."))
+                if bag.exists()
+                else 0
+            )
             print(f"  t={now - t_start:8.1f} s  recorder RSS {rss:7.1f} MiB  bag {size / 2**20:9.1f} MiB", flush=True)
             next_sample += period
         time.sleep(min(0.2, max(0.01, next_sample - time.monotonic())))
@@ -234,7 +287,8 @@ def main() -> int:
             except (IndexError, ValueError):
                 pass
     # read the bag back
-    from rosbags.rosbag2 import Reader   # plain rosbags: independent of this package's reader
+    from rosbags.rosbag2 import Reader  # plain rosbags: independent of this package's reader
+
     t0, period_ns, n = pub_info["t0_stamp_ns"], pub_info["period_ns"], pub_info["per_topic"]
     t_read = time.monotonic()
     counts = {t: 0 for t in TOPICS}
@@ -255,21 +309,28 @@ def main() -> int:
     size = sum(f.stat().st_size for f in bag.glob("*") if f.is_file())
     published = n * len(TOPICS)
     recorded = sum(counts.values())
-    print(f"recorder exit status {recorder.returncode}; publisher wall {pub_info['wall_s']:.1f} s "
-          f"(late samples {pub_info['late_samples']})")
+    print(
+        f"recorder exit status {recorder.returncode}; publisher wall {pub_info['wall_s']:.1f} s "
+        f"(late samples {pub_info['late_samples']})"
+    )
     for t in TOPICS:
         print(f"  {t:32s} published {n:9d}  recorded {counts[t]:9d}  missing {missing[t]:7d}")
     half = [s for s in samples if s[0] >= samples[-1][0] / 2] if samples else []
     warm = [s for s in samples if s[0] >= min(10.0, args.duration / 4)]
     rss_start = warm[0][1] if warm else float("nan")
     rss_max = max(s[1] for s in samples) if samples else float("nan")
-    print(f"recorder CPU {cpu_rec:.1f} s over {wall_pub:.1f} s ({100 * cpu_rec / max(wall_pub, 1e-9):.0f} % of a core); "
-          f"bag {size / 2**20:.1f} MiB ({size / 2**20 / max(wall_pub, 1e-9):.2f} MiB/s written); "
-          f"read back {recorded} messages in {read_s:.1f} s ({recorded / max(read_s, 1e-9):.0f} msg/s)")
+    print(
+        f"recorder CPU {cpu_rec:.1f} s over {wall_pub:.1f} s ({100 * cpu_rec / max(wall_pub, 1e-9):.0f} % of a core); "
+        f"bag {size / 2**20:.1f} MiB ({size / 2**20 / max(wall_pub, 1e-9):.2f} MiB/s written); "
+        f"read back {recorded} messages in {read_s:.1f} s ({recorded / max(read_s, 1e-9):.0f} msg/s)"
+    )
     print(f"recorder reported messages_lost={reported_lost}; messages outside the expected stamps: {outside}")
-    print(f"published={published} recorded={recorded} missing={sum(missing.values())} reported_lost={reported_lost} "
-          f"rss_start_mib={rss_start:.1f} rss_max_mib={rss_max:.1f} rss_end_mib={rss_end:.1f} "
-          f"rss_slope_mib_per_h={slope_per_hour(half):.2f}", flush=True)
+    print(
+        f"published={published} recorded={recorded} missing={sum(missing.values())} reported_lost={reported_lost} "
+        f"rss_start_mib={rss_start:.1f} rss_max_mib={rss_max:.1f} rss_end_mib={rss_end:.1f} "
+        f"rss_slope_mib_per_h={slope_per_hour(half):.2f}",
+        flush=True,
+    )
     rec_log.close()
     if not args.keep and not args.out:
         shutil.rmtree(tmp, ignore_errors=True)

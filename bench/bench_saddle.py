@@ -31,10 +31,10 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from bench_evaluation import check_uniform, disagreement_cells, judge_tracer_sample, report, trace  # noqa: E402
+from machine_info import describe  # noqa: E402
 
 from walker_analysis.stability.basin import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
-from machine_info import describe  # noqa: E402
 
 
 def main() -> int:
@@ -57,34 +57,45 @@ def main() -> int:
     limits = P.EvaluationLimits()
     full = dataclasses.replace(limits, early_decision=False)
     t0 = time.perf_counter()
-    oracle = P.SectionOracle(cycle, limits)          # the contraction region and the saddle
+    oracle = P.SectionOracle(cycle, limits)  # the contraction region and the saddle
     setup = time.perf_counter() - t0
     saddle = cycle.saddle
-    print(f"oracle: {limits}\n(a) contraction region {cycle.contraction.to_dict() if cycle.contraction else None}; "
-          f"saddle {saddle.to_dict() if saddle else None} ({setup:.2f} s for both)", flush=True)
+    print(
+        f"oracle: {limits}\n(a) contraction region {cycle.contraction.to_dict() if cycle.contraction else None}; "
+        f"saddle {saddle.to_dict() if saddle else None} ({setup:.2f} s for both)",
+        flush=True,
+    )
     if saddle is None:
         print("no period-2 saddle at this walker and POI: nothing to measure", file=sys.stderr)
         return 1
     edge, wall, ms = trace(oracle, args.resolution, args.arm_radius)
-    print(f"(b) basin, default oracle: {edge.evaluations} evaluations, "
-          f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s, per evaluation median "
-          f"{np.median(ms):.2f} ms, mean {np.mean(ms):.2f} ms; area {edge.area() if edge.closed else float('nan'):.4f}"
-          f" rad^2/s; outcomes {dict(oracle.outcomes)}", flush=True)
+    print(
+        f"(b) basin, default oracle: {edge.evaluations} evaluations, "
+        f"{'closed' if edge.closed else 'OPEN: ' + edge.message}, {wall:.1f} s, per evaluation median "
+        f"{np.median(ms):.2f} ms, mean {np.mean(ms):.2f} ms; area {edge.area() if edge.closed else float('nan'):.4f}"
+        f" rad^2/s; outcomes {dict(oracle.outcomes)}",
+        flush=True,
+    )
     c = oracle.centre
     cell = args.resolution * args.arm_radius
     rng = np.random.default_rng(args.seed)
     picked, verdict, ref, ref_ms = judge_tracer_sample(cycle, oracle, edge, rng, args.points, full)
-    print(f"(c) same-run baseline, full length on {len(picked)} of those points: per evaluation median "
-          f"{np.median(ref_ms):.2f} ms, mean {np.mean(ref_ms):.2f} ms (default oracle: median {np.median(ms):.2f} ms, "
-          f"mean {np.mean(ms):.2f} ms)", flush=True)
+    print(
+        f"(c) same-run baseline, full length on {len(picked)} of those points: per evaluation median "
+        f"{np.median(ref_ms):.2f} ms, mean {np.mean(ref_ms):.2f} ms (default oracle: median {np.median(ms):.2f} ms, "
+        f"mean {np.mean(ms):.2f} ms)",
+        flush=True,
+    )
     cells = disagreement_cells(edge, picked, verdict, ref, cell)
     agreement = report("(c) default oracle vs full length, the tracer's points", verdict, ref, cells)
     grid, _ = check_uniform(cycle, c, edge, rng, args.grid, limits, full, cell, "full length")
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(f"saddle_median_ms={np.median(ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
-          f"saddle_mean_ms={np.mean(ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} evaluations={edge.evaluations} "
-          f"agreement={agreement:.5f} max_disagreement_cells={cells.max() if len(cells) else 0.0:.3f} "
-          f"grid_agreement={grid:.5f}")
+    print(
+        f"saddle_median_ms={np.median(ms):.3f} full_median_ms={np.median(ref_ms):.3f} "
+        f"saddle_mean_ms={np.mean(ms):.3f} full_mean_ms={np.mean(ref_ms):.3f} basin_wall_s={wall:.2f} evaluations={edge.evaluations} "
+        f"agreement={agreement:.5f} max_disagreement_cells={cells.max() if len(cells) else 0.0:.3f} "
+        f"grid_agreement={grid:.5f}"
+    )
     return 0
 
 

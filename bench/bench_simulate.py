@@ -19,8 +19,8 @@ import time
 import numpy as np
 
 from walker_sim.params import load_params
-from walker_sim.simulation import Simulator, simulate
 from walker_sim.reference import ReferenceStepper
+from walker_sim.simulation import Simulator, simulate
 
 
 def run_stepper(params, stepper, duration):
@@ -44,8 +44,10 @@ def main() -> int:
     ap.add_argument("--skip-candidates", action="store_true", help="skip the LSODA candidate")
     args = ap.parse_args()
     params = load_params("table5_1")
-    print(f"machine: {os.cpu_count()} cores; one core used; simulated time {args.duration:g} s; "
-          f"params {params.name}, IC (5.1)")
+    print(
+        f"machine: {os.cpu_count()} cores; one core used; simulated time {args.duration:g} s; "
+        f"params {params.name}, IC (5.1)"
+    )
 
     simulate(params, "hunt_crossley", 1.0)  # compile (cached on disk after the first run)
     best = None
@@ -55,31 +57,42 @@ def main() -> int:
         wall = time.perf_counter() - start
         best = wall if best is None else min(best, wall)
     rtf_fast = args.duration / best
-    print(f"fast      Rodas4 compiled loop : {best:8.3f} s wall, rtf {rtf_fast:9.1f}, "
-          f"{fast.integrator_steps} steps, {len(fast.steps)} gait steps")
+    print(
+        f"fast      Rodas4 compiled loop : {best:8.3f} s wall, rtf {rtf_fast:9.1f}, "
+        f"{fast.integrator_steps} steps, {len(fast.steps)} gait steps"
+    )
 
     if not args.skip_candidates:
-        stepper = ReferenceStepper(params, np.array(params.initial_state_hunt_crossley), rtol=1e-6,
-                                   method="LSODA", compiled_rhs=True)
+        stepper = ReferenceStepper(
+            params, np.array(params.initial_state_hunt_crossley), rtol=1e-6, method="LSODA", compiled_rhs=True
+        )
         cand, wall = run_stepper(params, stepper, args.duration)
-        print(f"candidate LSODA + compiled RHS  : {wall:8.3f} s wall, rtf {args.duration / wall:9.1f}, "
-              f"{stepper.integrator_steps} steps, {len(cand.steps)} gait steps")
+        print(
+            f"candidate LSODA + compiled RHS  : {wall:8.3f} s wall, rtf {args.duration / wall:9.1f}, "
+            f"{stepper.integrator_steps} steps, {len(cand.steps)} gait steps"
+        )
 
     stepper = ReferenceStepper(params, np.array(params.initial_state_hunt_crossley), rtol=1e-8)
     ref, wall_ref = run_stepper(params, stepper, args.duration)
     rtf_ref = args.duration / wall_ref
-    print(f"reference BDF + numpy RHS       : {wall_ref:8.3f} s wall, rtf {rtf_ref:9.1f}, "
-          f"{stepper.integrator_steps} steps, {len(ref.steps)} gait steps")
+    print(
+        f"reference BDF + numpy RHS       : {wall_ref:8.3f} s wall, rtf {rtf_ref:9.1f}, "
+        f"{stepper.integrator_steps} steps, {len(ref.steps)} gait steps"
+    )
 
     n = min(len(ref.steps), len(fast.steps))
     a, b = metrics(ref.steps[:n]), metrics(fast.steps[:n])
     rel = np.abs(a - b) / np.abs(a)
     ok = n > 0 and len(ref.steps) == len(fast.steps) and rel.max() < 1e-4
-    print(f"step metrics fast vs reference over {n} steps: max relative difference period {rel[:, 0].max():.2e}, "
-          f"length {rel[:, 1].max():.2e}, hip velocity {rel[:, 2].max():.2e} -> {'OK' if ok else 'MISMATCH'} (goal < 1e-4)")
+    print(
+        f"step metrics fast vs reference over {n} steps: max relative difference period {rel[:, 0].max():.2e}, "
+        f"length {rel[:, 1].max():.2e}, hip velocity {rel[:, 2].max():.2e} -> {'OK' if ok else 'MISMATCH'} (goal < 1e-4)"
+    )
     last = fast.steps[-1]
-    print(f"gait at the end: period {last.step_period:.5f} s, length {last.step_length:.5f} m, "
-          f"hip velocity {last.hip_velocity:.5f} m/s")
+    print(
+        f"gait at the end: period {last.step_period:.5f} s, length {last.step_length:.5f} m, "
+        f"hip velocity {last.hip_velocity:.5f} m/s"
+    )
     print(f"rtf_reference={rtf_ref:.2f} rtf_fast={rtf_fast:.1f} speedup={rtf_fast / rtf_ref:.1f}")
     return 0 if ok else 1
 

@@ -24,9 +24,10 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from machine_info import describe  # noqa: E402
+
 from walker_analysis.stability.basin.study import STUDY, basin_payload, evaluate_basin  # noqa: E402
 from walker_analysis.stability.runner import Task, run_study, to_json  # noqa: E402
-from machine_info import describe  # noqa: E402
 
 
 def timed(label: str, tasks: list[Task], **kwargs) -> tuple[float, dict]:
@@ -36,8 +37,11 @@ def timed(label: str, tasks: list[Task], **kwargs) -> tuple[float, dict]:
         wall = time.perf_counter() - t0
     evaluations = sum(int(r.get("evaluations", 0)) for r in results.values())
     outcomes = sorted(r.get("outcome", "?") for r in results.values())
-    print(f"{label:>26}: {wall:7.1f} s for {len(tasks)} basins, {evaluations} evaluations "
-          f"({60 * len(tasks) / wall:.2f} basins/min; outcomes {outcomes})", flush=True)
+    print(
+        f"{label:>26}: {wall:7.1f} s for {len(tasks)} basins, {evaluations} evaluations "
+        f"({60 * len(tasks) / wall:.2f} basins/min; outcomes {outcomes})",
+        flush=True,
+    )
     return wall, results
 
 
@@ -55,23 +59,34 @@ def main() -> int:
     ap.add_argument("--skip-dask", action="store_true")
     args = ap.parse_args()
     print(f"{describe()}; load average {os.getloadavg()[0]:.1f}", flush=True)
-    tasks = [Task(f"poi{k}/b{b:.4f}", basin_payload("table5_5", b, k, resolution=args.resolution,
-                                                    arm_radius=args.arm_radius))
-             for b in args.com for k in args.pois]
+    tasks = [
+        Task(
+            f"poi{k}/b{b:.4f}", basin_payload("table5_5", b, k, resolution=args.resolution, arm_radius=args.arm_radius)
+        )
+        for b in args.com
+        for k in args.pois
+    ]
     one, _ = timed("(a) 1 worker (in-process)", tasks, workers=1)
     two, pool = timed("(b) local pool, 2 workers", tasks, workers=2)
     dask_s, identical = float("nan"), -1
     if not args.skip_dask:
         from distributed import Client, LocalCluster
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                          host="127.0.0.1") as cluster, Client(cluster) as client:
+
+        with (
+            LocalCluster(
+                n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
+            ) as cluster,
+            Client(cluster) as client,
+        ):
             dask_s, dask = timed("(c) Dask LocalCluster, 2", tasks, scheduler=client)
         identical = int(_comparable(dask) == _comparable(pool))
         print(f"    Dask results identical to the local pool's: {bool(identical)}")
     print(f"speed-up 1 -> 2 workers: {one / two:.2f}x (pool), {one / dask_s:.2f}x (Dask)")
     print(f"load average {os.getloadavg()[0]:.1f}")
-    print(f"sweep_1_worker_s={one:.1f} sweep_2_workers_s={two:.1f} speedup_2_workers={one / two:.2f} "
-          f"dask_2_workers_s={dask_s:.1f} dask_identical={identical} basins_per_min_2_workers={60 * len(tasks) / two:.2f}")
+    print(
+        f"sweep_1_worker_s={one:.1f} sweep_2_workers_s={two:.1f} speedup_2_workers={one / two:.2f} "
+        f"dask_2_workers_s={dask_s:.1f} dask_identical={identical} basins_per_min_2_workers={60 * len(tasks) / two:.2f}"
+    )
     return 0
 
 

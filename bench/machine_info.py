@@ -29,11 +29,13 @@ def describe() -> str:
     parts = [f"machine: {cpu_model()}", f"{os.cpu_count()} cores"]
     try:
         import llvmlite.binding as llvm
+
         parts.append(f"numba target {llvm.get_host_cpu_name()}")
     except ImportError:
         pass
     try:
         from numpy._core._multiarray_umath import __cpu_features__ as features
+
         simd = [name for name in ("AVX512F", "AVX2", "FMA3") if features.get(name)]
         parts.append(f"numpy SIMD {'+'.join(simd) or 'baseline'}")
     except ImportError:

@@ -25,9 +25,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -55,9 +56,12 @@ def summary_basin_sweep(folder: Path) -> list[str]:
     records = {r["key"]: r for r in _read_jsonl(folder / "basin_summary.jsonl")[1:]}
     results = [r["result"] for r in records.values()]
     fractions = sorted({round(100 * r["com_fraction"]) for r in results})
-    lines = ["Area of each basin, |Δθ| < π/2 [rad²/s] (evaluations); `edge_open`: not closed (typed):", "",
-             "| POI | " + " | ".join(f"{f} %" for f in fractions) + " |",
-             "|---|" + "---|" * len(fractions)]
+    lines = [
+        "Area of each basin, |Δθ| < π/2 [rad²/s] (evaluations); `edge_open`: not closed (typed):",
+        "",
+        "| POI | " + " | ".join(f"{f} %" for f in fractions) + " |",
+        "|---|" + "---|" * len(fractions),
+    ]
     for poi in sorted({r["poi"] for r in results}):
         cells = []
         for f in fractions:
@@ -71,9 +75,12 @@ def summary_basin_sweep(folder: Path) -> list[str]:
         lines.append(f"| {poi} | " + " | ".join(cells) + " |")
     closed = sum(r["outcome"] == "ok" for r in results)
     walls = [r["wall_s"] for r in results if "wall_s" in r]
-    lines += ["", f"{closed} of {len(results)} basins closed; {sum(r.get('evaluations', 0) for r in results)} "
-                  f"evaluations in all; wall per basin median {statistics.median(walls):.0f} s, max "
-                  f"{max(walls):.0f} s."]
+    lines += [
+        "",
+        f"{closed} of {len(results)} basins closed; {sum(r.get('evaluations', 0) for r in results)} "
+        f"evaluations in all; wall per basin median {statistics.median(walls):.0f} s, max "
+        f"{max(walls):.0f} s.",
+    ]
     return lines
 
 
@@ -81,47 +88,61 @@ def summary_basin_fig5_8(folder: Path) -> list[str]:
     data = json.loads((folder / "basin.json").read_text())
     r = next(iter(data["results"].values()))
     grid = r.get("grid") or {}
-    return ["| evaluations (thesis: 8043) | edge points | area [rad²/s] | area, \\|Δθ\\| < π/2 | grid | "
-            "grid agrees with the edge | wall, edge / grid |",
-            "|---|---|---|---|---|---|---|",
-            f"| {r['evaluations']} | {r['edge_points']} | {r['area']:.6f} | {r['area_half_pi']:.6f} | "
-            f"{grid.get('evaluations', '—')} points | {100 * grid.get('agreement', math.nan):.2f} % | "
-            f"{r['wall_s']:.1f} s / {grid.get('wall_s', math.nan):.1f} s |"]
+    return [
+        "| evaluations (thesis: 8043) | edge points | area [rad²/s] | area, \\|Δθ\\| < π/2 | grid | "
+        "grid agrees with the edge | wall, edge / grid |",
+        "|---|---|---|---|---|---|---|",
+        f"| {r['evaluations']} | {r['edge_points']} | {r['area']:.6f} | {r['area_half_pi']:.6f} | "
+        f"{grid.get('evaluations', '—')} points | {100 * grid.get('agreement', math.nan):.2f} % | "
+        f"{r['wall_s']:.1f} s / {grid.get('wall_s', math.nan):.1f} s |",
+    ]
 
 
 def summary_lyapunov(folder: Path) -> list[str]:
     d = json.loads((folder / "lyapunov.json").read_text())
-    rows = ["| | " + " | ".join(f"λ{i + 1}" for i in range(len(d["tail_mean_per_s"]))) + " |",
-            "|---|" + "---|" * len(d["tail_mean_per_s"]),
-            "| Benettin, tail mean [1/s] | " + " | ".join(f"{v:.6g}" for v in d["tail_mean_per_s"]) + " |",
-            "| Floquet [1/s] | " + " | ".join(f"{v:.6g}" for v in d["floquet_exponents_per_s"]) + " |",
-            "| relative difference | " + " | ".join("—" if v is None else f"{v:+.2e}"
-                                                   for v in d["relative_difference_to_floquet"]) + " |",
-            "| thesis table 5.4 [1/s] | " + " | ".join(f"{v:.6g}" for v in d["thesis_table_5_4"]) + " |"]
-    return [f"{d['duration_s']:g} s simulated, status {d['status']}, integration {d['wall_time_s']:.0f} s wall.",
-            ""] + rows
+    rows = [
+        "| | " + " | ".join(f"λ{i + 1}" for i in range(len(d["tail_mean_per_s"]))) + " |",
+        "|---|" + "---|" * len(d["tail_mean_per_s"]),
+        "| Benettin, tail mean [1/s] | " + " | ".join(f"{v:.6g}" for v in d["tail_mean_per_s"]) + " |",
+        "| Floquet [1/s] | " + " | ".join(f"{v:.6g}" for v in d["floquet_exponents_per_s"]) + " |",
+        "| relative difference | "
+        + " | ".join("—" if v is None else f"{v:+.2e}" for v in d["relative_difference_to_floquet"])
+        + " |",
+        "| thesis table 5.4 [1/s] | " + " | ".join(f"{v:.6g}" for v in d["thesis_table_5_4"]) + " |",
+    ]
+    return [
+        f"{d['duration_s']:g} s simulated, status {d['status']}, integration {d['wall_time_s']:.0f} s wall.",
+        "",
+    ] + rows
 
 
 def summary_momentum(folder: Path) -> list[str]:
     d = json.loads((folder / "momentum.json").read_text())
-    lines = ["| walker | period [s] | hip velocity [m/s] | mean \\|H\\| [kg m²/s] | max \\|H\\| | "
-             "mean \\|τ\\| [N m] | max \\|τ\\| |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| walker | period [s] | hip velocity [m/s] | mean \\|H\\| [kg m²/s] | max \\|H\\| | "
+        "mean \\|τ\\| [N m] | max \\|τ\\| |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for key, r in d["results"].items():
         if r.get("outcome") != "ok":
             lines.append(f"| {key} | {r.get('outcome')} | | | | | |")
             continue
-        lines.append(f"| {key} | {r['period_s']:.5f} | {r['hip_velocity_m_s']:.4f} | "
-                     f"{r['mean_abs_angular_momentum']:.4f} | {r['max_abs_angular_momentum']:.4f} | "
-                     f"{r['mean_abs_torque']:.4f} | {r['max_abs_torque']:.4f} |")
+        lines.append(
+            f"| {key} | {r['period_s']:.5f} | {r['hip_velocity_m_s']:.4f} | "
+            f"{r['mean_abs_angular_momentum']:.4f} | {r['max_abs_angular_momentum']:.4f} | "
+            f"{r['mean_abs_torque']:.4f} | {r['max_abs_torque']:.4f} |"
+        )
     return lines
 
 
 def summary_impact_model(folder: Path) -> list[str]:
     c = json.loads((folder / "cycle_table5_1.json").read_text())
-    return [f"Cycle at Table 5.1 ({c['impact_variant']} impact map): {c['status']}, period "
-            f"{_fmt(c['step_period_s'], 6)} s, step length {_fmt(c['step_length_m'], 5)} m, hip velocity "
-            f"{_fmt(c['hip_velocity_m_s'], 5)} m/s, fixed point {', '.join(f'{v:.5f}' for v in c['fixed_point'])}. "
-            "The continuation, the validation trials and figure 5.4 are in the files listed."]
+    return [
+        f"Cycle at Table 5.1 ({c['impact_variant']} impact map): {c['status']}, period "
+        f"{_fmt(c['step_period_s'], 6)} s, step length {_fmt(c['step_length_m'], 5)} m, hip velocity "
+        f"{_fmt(c['hip_velocity_m_s'], 5)} m/s, fixed point {', '.join(f'{v:.5f}' for v in c['fixed_point'])}. "
+        "The continuation, the validation trials and figure 5.4 are in the files listed."
+    ]
 
 
 SUMMARIES: dict[str, Callable[[Path], list[str]]] = {
@@ -140,12 +161,19 @@ SUMMARIES: dict[str, Callable[[Path], list[str]]] = {
 def result_md(folder: Path) -> str:
     run = json.loads((folder / "run.json").read_text())
     wall = "not recorded" if run.get("wall_s") is None else f"{run['wall_s']:g} s"
-    lines = [f"# {folder.name}: {run['study']}", "",
-             "Written by `python bench/results.py` (`make results`) from `run.json` and the files here.", "",
-             "| | |", "|---|---|",
-             "| command | " + "<br>".join(f"`{c.format(out='<dir>')}`" for c in run["commands"]) + " |",
-             f"| commit | {run['commit']} |", f"| machine | {run['machine']} |", f"| date | {run['date']} |",
-             f"| wall time | {wall} |"]
+    lines = [
+        f"# {folder.name}: {run['study']}",
+        "",
+        "Written by `python bench/results.py` (`make results`) from `run.json` and the files here.",
+        "",
+        "| | |",
+        "|---|---|",
+        "| command | " + "<br>".join(f"`{c.format(out='<dir>')}`" for c in run["commands"]) + " |",
+        f"| commit | {run['commit']} |",
+        f"| machine | {run['machine']} |",
+        f"| date | {run['date']} |",
+        f"| wall time | {wall} |",
+    ]
     if run.get("note"):
         lines.append(f"| note | {run['note']} |")
     lines += ["", "Files: " + ", ".join(f"[{f}]({f})" for f in run["files"]) + "."]
@@ -158,14 +186,21 @@ def result_md(folder: Path) -> str:
 
 
 def index_md(folders: list[Path]) -> str:
-    lines = ["# Results of the long runs", "",
-             "One folder per study, each with a RESULT.md (command, commit, machine, date, wall time, a summary) "
-             "written by `python bench/results.py` (`make results`), which also reruns a study "
-             "(`make results RESULTS_RUN=<study>`).", "", "| folder | study | commit | date |", "|---|---|---|---|"]
+    lines = [
+        "# Results of the long runs",
+        "",
+        "One folder per study, each with a RESULT.md (command, commit, machine, date, wall time, a summary) "
+        "written by `python bench/results.py` (`make results`), which also reruns a study "
+        "(`make results RESULTS_RUN=<study>`).",
+        "",
+        "| folder | study | commit | date |",
+        "|---|---|---|---|",
+    ]
     for folder in folders:
         run = json.loads((folder / "run.json").read_text())
-        lines.append(f"| [{folder.name}/]({folder.name}/RESULT.md) | {run['study']} | {run['commit']} | "
-                     f"{run['date']} |")
+        lines.append(
+            f"| [{folder.name}/]({folder.name}/RESULT.md) | {run['study']} | {run['commit']} | {run['date']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -196,8 +231,9 @@ def _strip_edges(store: Path, summary: Path) -> None:
 def rerun(name: str) -> None:
     folder = RESULTS / name
     run = json.loads((folder / "run.json").read_text())
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                            text=True, check=True).stdout.strip()
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         for command in run["commands"]:
@@ -217,8 +253,13 @@ def rerun(name: str) -> None:
                 shutil.copy2(Path(tmp, f), folder / f)
             else:
                 missing.append(f)
-    run.update(commit=commit, machine=describe(), date=datetime.now(timezone.utc).date().isoformat(),
-               wall_s=round(wall, 1), note=f"load average {os.getloadavg()[0]:.1f} at the end")
+    run.update(
+        commit=commit,
+        machine=describe(),
+        date=datetime.now(timezone.utc).date().isoformat(),
+        wall_s=round(wall, 1),
+        note=f"load average {os.getloadavg()[0]:.1f} at the end",
+    )
     (folder / "run.json").write_text(json.dumps(run, indent=1) + "\n")
     if missing:
         print(f"results: not written by the command(s), kept as they were: {', '.join(missing)}", file=sys.stderr)

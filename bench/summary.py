@@ -20,11 +20,11 @@ import re
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))   # run as a script or loaded from its file
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # run as a script or loaded from its file
 from machine_info import describe  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -61,6 +61,7 @@ BENCHES = (
 def _f(key: str, fmt: str = "{:.3g}", unit: str = "") -> Callable[[dict], str]:
     def get(v: dict) -> str:
         return fmt.format(float(v[key])) + unit if key in v else "—"
+
     return get
 
 
@@ -70,44 +71,121 @@ def _const(text: str) -> Callable[[dict], str]:
 
 def _saddle_rows(bench: str, where: str, rows: str) -> tuple[Row, Row]:
     """bench_saddle.py's two rows: the per-evaluation cost at the ``where`` edge and the verdicts' agreement."""
-    return (Row(bench, f"per-evaluation cost at the {where} edge, median [ms]", _f("saddle_median_ms", "{:.2f}", " ms"),
-                _f("full_median_ms", "{:.2f}", " ms (full length, 200 steps)"), f"({rows} of goal 1)"),
-            Row(bench, f"verdicts = full length at the {where} edge", _f("agreement", "{:.4f}"),
-                lambda v: (f"farthest {float(v['max_disagreement_cells']):.2f} cells; uniform over the box "
-                           f"{float(v['grid_agreement']):.4f}") if "grid_agreement" in v else "—",
-                ">= 0.999, within 1 cell of the edge"))
+    return (
+        Row(
+            bench,
+            f"per-evaluation cost at the {where} edge, median [ms]",
+            _f("saddle_median_ms", "{:.2f}", " ms"),
+            _f("full_median_ms", "{:.2f}", " ms (full length, 200 steps)"),
+            f"({rows} of goal 1)",
+        ),
+        Row(
+            bench,
+            f"verdicts = full length at the {where} edge",
+            _f("agreement", "{:.4f}"),
+            lambda v: (
+                (
+                    f"farthest {float(v['max_disagreement_cells']):.2f} cells; uniform over the box "
+                    f"{float(v['grid_agreement']):.4f}"
+                )
+                if "grid_agreement" in v
+                else "—"
+            ),
+            ">= 0.999, within 1 cell of the edge",
+        ),
+    )
 
 
 ROWS = (
-    Row("simulate", "simulation, fast path [x real time]", _f("rtf_fast", "{:.0f}", "x"),
-        _f("rtf_reference", "{:.2f}", "x (reference BDF)"), "fast vs reference <= 1e-4 (the bench checks)"),
-    Row("lyapunov", "Lyapunov, 8450 s extrapolated [min]", _f("extrapolated_8450s_min", "{:.1f}", " min"),
-        _f("baseline_8450s_min", "{:.1f}", " min (all ten by Gram-Schmidt)"), "<= 8 min, Floquet within 0.5 %"),
-    Row("evaluation", "one basin, figure 5.8 [s]", _f("basin_wall_s", "{:.1f}", " s"),
-        lambda v: (f"{float(v['evaluations']):.0f} evaluations (thesis 8043); full length "
-                   f"~{float(v['evaluations']) * float(v['full_mean_ms']) / 1e3:.0f} s (est.)"
-                   if "full_mean_ms" in v else f"{v.get('evaluations', '—')} evaluations (thesis 8043)"),
-        "<= 20 s at 1e-4, <= 8043 evaluations"),
-    Row("evaluation", "per-evaluation cost, median [ms]", _f("evaluation_median_ms", "{:.2f}", " ms"),
-        lambda v: (f"{float(v['full_median_ms']):.2f} ms (full length)" if "full_median_ms" in v else "—")
-        + (f"; {float(v['plain_median_ms']):.2f} ms (plain modal norm)"
-           if math.isfinite(float(v.get("plain_median_ms", "nan"))) else ""), "<= 3 ms, same verdicts"),
-    Row("evaluation", "verdicts = reference, the tracer's points", _f("agreement", "{:.4f}"),
-        lambda v: (f"farthest {float(v['max_disagreement_cells']):.2f} cells; reference at rtol 1e-8 vs 1e-6: "
-                   f"{float(v['converged_agreement']):.4f}") if "converged_agreement" in v else "—",
-        ">= 0.999, within 1 cell of the edge"),
-    Row("evaluation", "verdicts = reference, uniform over the box", _f("grid_agreement", "{:.4f}"),
-        lambda v: f"farthest {float(v['grid_max_disagreement_cells']):.2f} cells"
-        if "grid_max_disagreement_cells" in v else "—", ">= 0.999, within 1 cell of the edge"),
+    Row(
+        "simulate",
+        "simulation, fast path [x real time]",
+        _f("rtf_fast", "{:.0f}", "x"),
+        _f("rtf_reference", "{:.2f}", "x (reference BDF)"),
+        "fast vs reference <= 1e-4 (the bench checks)",
+    ),
+    Row(
+        "lyapunov",
+        "Lyapunov, 8450 s extrapolated [min]",
+        _f("extrapolated_8450s_min", "{:.1f}", " min"),
+        _f("baseline_8450s_min", "{:.1f}", " min (all ten by Gram-Schmidt)"),
+        "<= 8 min, Floquet within 0.5 %",
+    ),
+    Row(
+        "evaluation",
+        "one basin, figure 5.8 [s]",
+        _f("basin_wall_s", "{:.1f}", " s"),
+        lambda v: (
+            f"{float(v['evaluations']):.0f} evaluations (thesis 8043); full length "
+            f"~{float(v['evaluations']) * float(v['full_mean_ms']) / 1e3:.0f} s (est.)"
+            if "full_mean_ms" in v
+            else f"{v.get('evaluations', '—')} evaluations (thesis 8043)"
+        ),
+        "<= 20 s at 1e-4, <= 8043 evaluations",
+    ),
+    Row(
+        "evaluation",
+        "per-evaluation cost, median [ms]",
+        _f("evaluation_median_ms", "{:.2f}", " ms"),
+        lambda v: (
+            (f"{float(v['full_median_ms']):.2f} ms (full length)" if "full_median_ms" in v else "—")
+            + (
+                f"; {float(v['plain_median_ms']):.2f} ms (plain modal norm)"
+                if math.isfinite(float(v.get("plain_median_ms", "nan")))
+                else ""
+            )
+        ),
+        "<= 3 ms, same verdicts",
+    ),
+    Row(
+        "evaluation",
+        "verdicts = reference, the tracer's points",
+        _f("agreement", "{:.4f}"),
+        lambda v: (
+            (
+                f"farthest {float(v['max_disagreement_cells']):.2f} cells; reference at rtol 1e-8 vs 1e-6: "
+                f"{float(v['converged_agreement']):.4f}"
+            )
+            if "converged_agreement" in v
+            else "—"
+        ),
+        ">= 0.999, within 1 cell of the edge",
+    ),
+    Row(
+        "evaluation",
+        "verdicts = reference, uniform over the box",
+        _f("grid_agreement", "{:.4f}"),
+        lambda v: (
+            f"farthest {float(v['grid_max_disagreement_cells']):.2f} cells"
+            if "grid_max_disagreement_cells" in v
+            else "—"
+        ),
+        ">= 0.999, within 1 cell of the edge",
+    ),
     *_saddle_rows("saddle", "16 %", "the 16 % row"),
     *_saddle_rows("limp", "50 %", "the 45/50 % rows"),
-    Row("sweep", "sweep throughput, 2 workers [basins/min]", _f("basins_per_min_2_workers", "{:.2f}"),
-        lambda v: (f"1 worker {float(v['sweep_1_worker_s']):.0f} s vs 2: {float(v['sweep_2_workers_s']):.0f} s "
-                   f"({float(v['speedup_2_workers']):.2f}x); Dask {float(v['dask_2_workers_s']):.0f} s, identical "
-                   f"{bool(int(v['dask_identical']) == 1)}") if "sweep_1_worker_s" in v else "—",
-        "full 1e-4 sweep <= 20 min on 2 workers"),
-    Row("cli", "CLI start-up, slowest --help [s]", _f("cli_startup_max_s", "{:.2f}", " s"),
-        _f("baseline_s", "{:.2f}", " s (python -c pass)"), "<= 0.5 s each"),
+    Row(
+        "sweep",
+        "sweep throughput, 2 workers [basins/min]",
+        _f("basins_per_min_2_workers", "{:.2f}"),
+        lambda v: (
+            (
+                f"1 worker {float(v['sweep_1_worker_s']):.0f} s vs 2: {float(v['sweep_2_workers_s']):.0f} s "
+                f"({float(v['speedup_2_workers']):.2f}x); Dask {float(v['dask_2_workers_s']):.0f} s, identical "
+                f"{bool(int(v['dask_identical']) == 1)}"
+            )
+            if "sweep_1_worker_s" in v
+            else "—"
+        ),
+        "full 1e-4 sweep <= 20 min on 2 workers",
+    ),
+    Row(
+        "cli",
+        "CLI start-up, slowest --help [s]",
+        _f("cli_startup_max_s", "{:.2f}", " s"),
+        _f("baseline_s", "{:.2f}", " s (python -c pass)"),
+        "<= 0.5 s each",
+    ),
 )
 
 _KV = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)=([-+0-9.eEinfa]+)")
@@ -171,8 +249,10 @@ def main() -> int:
         rows.append((what, fig, base, row.goal, f"{row.bench}: {status[row.bench]}"))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     print(describe())
-    print(f"load average {load0:.1f} before, {os.getloadavg()[0]:.1f} after, {os.cpu_count()} cores"
-          f"{' (--quick)' if args.quick else ''}")
+    print(
+        f"load average {load0:.1f} before, {os.getloadavg()[0]:.1f} after, {os.cpu_count()} cores"
+        f"{' (--quick)' if args.quick else ''}"
+    )
     for n, r in enumerate(rows):
         print(" | ".join(c.ljust(w) for c, w in zip(r, widths)))
         if n == 0:

@@ -4,6 +4,7 @@ Synthetic sensor messages (serialized with the walker typestore), bags written w
 recorder / replay node command lines, and an in-process rclpy node spinning in a thread (on the test's
 own context and domain id).
 """
+
 import math
 import sys
 import threading
@@ -14,45 +15,67 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-from walker_daq import contract as C  # noqa: E402
+from walker_ros import contract as C  # noqa: E402
 
 # the 1 kHz topics of a simulated trial (bag names) and the types of the topics the bag tests write
 SENSOR_TOPICS = [t.bag_name for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE)]
-TYPES = {t.bag_name: t.msgtype for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE,
-                                         C.EVENTS, C.GROUND_TRUTH_STEPS)}
+TYPES = {
+    t.bag_name: t.msgtype
+    for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE, C.EVENTS, C.GROUND_TRUTH_STEPS)
+}
 
 
 def store():
     from walker_daq.bags.typestore import walker_typestore
+
     return walker_typestore()
 
 
 def sensor_message(ts, topic, k, stamp_ns):
     """Message k of a sensor topic (rosbags object) with header.stamp = stamp_ns; values depend on k."""
     T = ts.types
-    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
-                                                                          nanosec=stamp_ns % 10**9),
-                                      frame_id=C.by_name(topic).frame_id)
+    header = T['std_msgs/msg/Header'](
+        stamp=T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9),
+        frame_id=C.by_name(topic).frame_id,
+    )
     x = math.sin(k * 0.01)
     if topic == C.ENCODERS.bag_name:
-        return T['sensor_msgs/msg/JointState'](header=header, name=['leg1', 'leg2'], position=np.array([x, -x]),
-                                               velocity=np.zeros(0), effort=np.zeros(0))
+        return T['sensor_msgs/msg/JointState'](
+            header=header, name=['leg1', 'leg2'], position=np.array([x, -x]), velocity=np.zeros(0), effort=np.zeros(0)
+        )
     if topic == C.ACCELEROMETER.bag_name:
         V, Q = T['geometry_msgs/msg/Vector3'], T['geometry_msgs/msg/Quaternion']
         cov = np.array([-1.0] + [0.0] * 8)
-        return T['sensor_msgs/msg/Imu'](header=header, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
-                                        orientation_covariance=cov, angular_velocity=V(x=0.0, y=0.0, z=0.0),
-                                        angular_velocity_covariance=cov,
-                                        linear_acceleration=V(x=x, y=9.81, z=0.5 * x),
-                                        linear_acceleration_covariance=np.eye(3).ravel() * 0.0025)
+        return T['sensor_msgs/msg/Imu'](
+            header=header,
+            orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+            orientation_covariance=cov,
+            angular_velocity=V(x=0.0, y=0.0, z=0.0),
+            angular_velocity_covariance=cov,
+            linear_acceleration=V(x=x, y=9.81, z=0.5 * x),
+            linear_acceleration_covariance=np.eye(3).ravel() * 0.0025,
+        )
     if topic == C.INCLINOMETER.bag_name:
         return T['walker_msgs/msg/Inclination'](header=header, angle=0.1 * x, angle_variance=3e-6)
     if topic == C.GROUND_TRUTH_STATE.bag_name:
-        return T['walker_msgs/msg/ModelState'](header=header, model='hunt_crossley', x_hip=0.001 * k, y_hip=0.41,
-                                               theta1=x, theta2=-x, x_hip_dot=0.4, y_hip_dot=0.0, theta1_dot=0.0,
-                                               theta2_dot=0.0, z1=0.0, z2=0.0, normal_force=np.array([60.0, 0.0]),
-                                               friction_force=np.array([1.0, 0.0]), stance_leg=1,
-                                               double_support=False)
+        return T['walker_msgs/msg/ModelState'](
+            header=header,
+            model='hunt_crossley',
+            x_hip=0.001 * k,
+            y_hip=0.41,
+            theta1=x,
+            theta2=-x,
+            x_hip_dot=0.4,
+            y_hip_dot=0.0,
+            theta1_dot=0.0,
+            theta2_dot=0.0,
+            z1=0.0,
+            z2=0.0,
+            normal_force=np.array([60.0, 0.0]),
+            friction_force=np.array([1.0, 0.0]),
+            stance_leg=1,
+            double_support=False,
+        )
     raise KeyError(topic)
 
 
@@ -84,6 +107,7 @@ def write_bag(path, messages, storage='mcap', close=True, metadata=None, **kwarg
     """Write [(topic, msgtype, stamp, data)] with BagWriter; close=False leaves it as a crash would (flushed)."""
     from walker_daq.bags.metadata import CUSTOM_DATA_KEY
     from walker_daq.bags.writer import BagWriter, default_qos
+
     custom = {CUSTOM_DATA_KEY: metadata.to_json()} if metadata is not None else None
     w = BagWriter(path, storage=storage, custom_data=custom, **kwargs)
     for topic, msgtype, stamp, data in messages:
@@ -99,6 +123,7 @@ def write_bag(path, messages, storage='mcap', close=True, metadata=None, **kwarg
 
 def read_all(path, topics=None):
     from walker_daq.bags.reader import open_bag
+
     with open_bag(path) as bag:
         return [(m.topic, m.timestamp, m.data) for m in bag.messages(topics)]
 
@@ -128,6 +153,7 @@ class SpinningNode:
     def __init__(self, context, name, **kwargs):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+
         self.node = rclpy.create_node(name, context=context, **kwargs)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
@@ -167,6 +193,7 @@ class DiagnosticsWatch:
 
     def __init__(self, node, ns=None, name='walker_record: recorder'):
         from diagnostic_msgs.msg import DiagnosticArray
+
         self.name = ('%s/%s' % (ns.strip('/'), name)) if ns else name
         self.statuses = []
         self.stamps = []

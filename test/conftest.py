@@ -23,6 +23,7 @@ WALKER_TEST_DOMAIN_OFFSET), so two test runs on one host rarely share ids.
 Tests should still use unique topic names (``unique_name``) so that a clash
 with another run cannot make them pass or fail.
 """
+
 import itertools
 import os
 import random
@@ -66,8 +67,10 @@ def domain_slice(index, count, offset=0):
     """Domain ids of xdist worker ``index`` of ``count``: disjoint slices of DOMAIN_POOL."""
     size = len(DOMAIN_POOL) // count
     if size < 2:
-        raise pytest.UsageError('too many xdist workers (%d) for distinct ROS domain ids; use -n %d or less'
-                                % (count, len(DOMAIN_POOL) // 2))
+        raise pytest.UsageError(
+            'too many xdist workers (%d) for distinct ROS domain ids; use -n %d or less'
+            % (count, len(DOMAIN_POOL) // 2)
+        )
     return [DOMAIN_POOL[(offset + index * size + j) % len(DOMAIN_POOL)] for j in range(size)]
 
 
@@ -144,8 +147,9 @@ def rclpy_context(ros_domain_id):
     from rclpy.signals import SignalHandlerOptions
 
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=ros_domain_id,
-               signal_handler_options=SignalHandlerOptions.NO)  # leave pytest's Ctrl-C alone
+    rclpy.init(
+        context=context, domain_id=ros_domain_id, signal_handler_options=SignalHandlerOptions.NO
+    )  # leave pytest's Ctrl-C alone
     try:
         yield context
     finally:
@@ -163,28 +167,58 @@ DDS = {
 # Kept here rather than as decorators in modules other people own. The unit layer that is left runs in
 # under a minute (make test-unit).
 SLOW = {
-    'test_continuation_robust.py': '*', 'test_momentum.py': '*', 'test_lyapunov.py': '*', 'test_measured.py': '*',
-    'test_postprocess.py': '*', 'test_postprocess_rig.py': '*', 'test_report.py': '*', 'test_stability_cycle.py': '*',
-    'test_stability_impact.py': '*', 'test_thesis_gait.py': '*', 'test_cli.py': '*', 'test_runner.py': '*',
-    'test_equations_of_motion.py': '*', 'test_launch.py': '*', 'test_cli_interrupt.py': '*',
-    'test_basin.py': {'test_edge_agrees_with_a_900_cell_map', 'test_edge_algorithm_traces_the_thesis_test_curve',
-                      'test_stance_adjustment_keeps_the_contact_forces', 'test_sweep_figures_from_results',
-                      'test_sweep_runs_through_the_runner_and_resumes', 'test_grid_comparison_of_the_basin_command',
-                      'test_first_edge_point_on_the_model', 'test_oracle_outcomes', 'test_cycle_on_the_section',
-                      'test_edge_keeps_every_tongue_as_wide_as_the_arm', 'test_backtracking_protocol_on_a_comb_of_notches',
-                      'test_edge_keeps_tongues_wider_than_the_arm'},
-    'test_bag_corruption.py': {'test_fuzz_damage_is_reported_and_counts_equal_delivered',
-                               'test_postprocess_goes_on_past_damaged_and_unreadable_trials'},
+    'test_continuation_robust.py': '*',
+    'test_momentum.py': '*',
+    'test_lyapunov.py': '*',
+    'test_measured.py': '*',
+    'test_postprocess.py': '*',
+    'test_postprocess_rig.py': '*',
+    'test_report.py': '*',
+    'test_stability_cycle.py': '*',
+    'test_stability_impact.py': '*',
+    'test_thesis_gait.py': '*',
+    'test_cli.py': '*',
+    'test_runner.py': '*',
+    'test_equations_of_motion.py': '*',
+    'test_launch.py': '*',
+    'test_cli_interrupt.py': '*',
+    'test_basin.py': {
+        'test_edge_agrees_with_a_900_cell_map',
+        'test_edge_algorithm_traces_the_thesis_test_curve',
+        'test_stance_adjustment_keeps_the_contact_forces',
+        'test_sweep_figures_from_results',
+        'test_sweep_runs_through_the_runner_and_resumes',
+        'test_grid_comparison_of_the_basin_command',
+        'test_first_edge_point_on_the_model',
+        'test_oracle_outcomes',
+        'test_cycle_on_the_section',
+        'test_edge_keeps_every_tongue_as_wide_as_the_arm',
+        'test_backtracking_protocol_on_a_comb_of_notches',
+        'test_edge_keeps_tongues_wider_than_the_arm',
+    },
+    'test_bag_corruption.py': {
+        'test_fuzz_damage_is_reported_and_counts_equal_delivered',
+        'test_postprocess_goes_on_past_damaged_and_unreadable_trials',
+    },
     'test_daq_accounting.py': {'test_lost_is_expected_minus_delivered_over_many_stalls'},
-    'test_bag_cli.py': {'test_export_npz_and_mat', 'test_import_legacy_mat_both_layouts',
-                        'test_console_scripts_and_ros2_run_executables_are_declared'},
-    'test_bag_io.py': {'test_file_size_limit_in_a_real_process', 'test_truncated_mcap_reads_up_to_the_damage_at_any_offset',
-                       'test_writer_memory_is_bounded', 'test_malformed_sqlite_is_read_with_a_warning_and_salvaged_by_repair'},
+    'test_bag_cli.py': {
+        'test_export_npz_and_mat',
+        'test_import_legacy_mat_both_layouts',
+        'test_console_scripts_and_ros2_run_executables_are_declared',
+    },
+    'test_bag_io.py': {
+        'test_file_size_limit_in_a_real_process',
+        'test_truncated_mcap_reads_up_to_the_damage_at_any_offset',
+        'test_writer_memory_is_bounded',
+        'test_malformed_sqlite_is_read_with_a_warning_and_salvaged_by_repair',
+    },
     'test_bag_replay.py': {'test_publish_table_and_errors'},
-    'test_daq_emulated.py': {'test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install',
-                             'test_stuck_channels_are_reported_and_samples_keep_flowing',
-                             'test_inclinometer_calibration_on_a_standing_walker_reads_half_alpha',
-                             'test_encoder_calibration_with_the_feet_locked'},
+    'test_daq_emulated.py': {
+        'test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install',
+        'test_stuck_channels_are_reported_and_samples_keep_flowing',
+        'test_inclinometer_calibration_on_a_standing_walker_reads_half_alpha',
+        'test_encoder_calibration_with_the_feet_locked',
+    },
     'test_gait_analysis.py': {'test_accuracy_over_100_steps', 'test_other_trials_after_the_start_transient'},
     'test_invariants.py': {'test_energy_is_conserved_in_free_flight'},
 }
@@ -199,8 +233,11 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         module = item.path.name
         name = getattr(item, 'originalname', None) or item.name
-        if DDS_FIXTURES & set(getattr(item, 'fixturenames', ())) or item.get_closest_marker('dds') \
-                or _listed(DDS, module, name):
+        if (
+            DDS_FIXTURES & set(getattr(item, 'fixturenames', ()))
+            or item.get_closest_marker('dds')
+            or _listed(DDS, module, name)
+        ):
             item.add_marker(pytest.mark.dds)
         elif item.get_closest_marker('slow') or _listed(SLOW, module, name):
             item.add_marker(pytest.mark.slow)

@@ -4,6 +4,7 @@ node's accuracy (a helpers module shared by the gait tests; no tests here).
 The accuracy of walker_analysis's live step estimation, measured on simulated trials with noise
 (docs/physics.md, issue 6): heel strike 0.63 ms, step period 0.06 %, step length 0.13 %, hip velocity 0.87 %.
 """
+
 import numpy as np
 import pytest
 
@@ -27,7 +28,7 @@ def match_steps_to_truth(measured, truth):
         assert e.hip_velocity == pytest.approx(g.hip_velocity, rel=VELOCITY_TOL)
         assert e.stance_leg == g.stance_leg
         matched.append(k)
-    assert len(set(matched)) == len(matched)                  # no true step used twice
+    assert len(set(matched)) == len(matched)  # no true step used twice
     return matched
 
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 import os
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Callable, Mapping
 
 import yaml
 
@@ -63,8 +63,12 @@ def params_file_entries(path: Path, node: str) -> tuple[dict, list[str]]:
     return found, problems
 
 
-def check_launch_file(path: Path, declared: Callable[[str, str], set[str] | None],
-                      share_dir: Callable[[str], Path | None], lib_dir: Callable[[str], Path | None]) -> list[str]:
+def check_launch_file(
+    path: Path,
+    declared: Callable[[str, str], set[str] | None],
+    share_dir: Callable[[str], Path | None],
+    lib_dir: Callable[[str], Path | None],
+) -> list[str]:
     """Problems of one launch file. ``declared(pkg, exec)``: the node's declared parameter names (None: unknown
     node); ``share_dir(pkg)`` / ``lib_dir(pkg)``: the package's install folders (None: not in the ament index)."""
     path = Path(path)
@@ -123,8 +127,11 @@ def check_launch_file(path: Path, declared: Callable[[str, str], set[str] | None
                     continue
                 entries, bad = params_file_entries(file, str(name))
                 problems += [f"{where}: {b}" for b in bad]
-                problems += [f"{where}: {file.name} sets {k!r}, which the node does not declare"
-                             for k in entries if k not in known]
+                problems += [
+                    f"{where}: {file.name} sets {k!r}, which the node does not declare"
+                    for k in entries
+                    if k not in known
+                ]
             elif p.get("name") not in known:
                 problems.append(f"{where}: <param name=\"{p.get('name')}\">: the node declares no such parameter")
     return problems

@@ -7,6 +7,7 @@ group, and writes stdout/stderr to temporary files so that a failing test can
 show what the node printed. ``stop()`` sends SIGINT (the way a user stops a
 node with Ctrl-C), waits, and only then kills.
 """
+
 import os
 import signal
 import subprocess
@@ -21,8 +22,13 @@ NODES_DIR = TEST_DIR / 'nodes'
 
 #: Variables a node process needs from the environment (for failure messages).
 ROS_ENV_VARS = (
-    'ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS', 'RMW_IMPLEMENTATION',
-    'AMENT_PREFIX_PATH', 'LD_LIBRARY_PATH', 'PYTHONPATH',
+    'ROS_DOMAIN_ID',
+    'ROS_AUTOMATIC_DISCOVERY_RANGE',
+    'ROS_STATIC_PEERS',
+    'RMW_IMPLEMENTATION',
+    'AMENT_PREFIX_PATH',
+    'LD_LIBRARY_PATH',
+    'PYTHONPATH',
 )
 
 
@@ -53,9 +59,14 @@ class NodeProcess:
         self.returncode = None
         self.killed = False
         self.proc = subprocess.Popen(
-            self.cmd, env=self.env, cwd=str(cwd or REPO_ROOT),
-            stdin=subprocess.DEVNULL, stdout=self._out, stderr=self._err,
-            start_new_session=True)
+            self.cmd,
+            env=self.env,
+            cwd=str(cwd or REPO_ROOT),
+            stdin=subprocess.DEVNULL,
+            stdout=self._out,
+            stderr=self._err,
+            start_new_session=True,
+        )
 
     @property
     def pid(self):
@@ -86,14 +97,15 @@ class NodeProcess:
             if not self.running():
                 if text in reader():
                     return True
-                raise AssertionError('%s exited (rc=%s) before printing %r\n%s'
-                                     % (self.name, self.proc.returncode, text, self.describe()))
+                raise AssertionError(
+                    '%s exited (rc=%s) before printing %r\n%s'
+                    % (self.name, self.proc.returncode, text, self.describe())
+                )
             time.sleep(0.05)
-        raise AssertionError('%s did not print %r within %.0f s\n%s'
-                             % (self.name, text, timeout, self.describe()))
+        raise AssertionError('%s did not print %r within %.0f s\n%s' % (self.name, text, timeout, self.describe()))
 
     def dump_stacks(self, settle=1.0):
-        """Ask a running node for its threads' Python stacks (SIGUSR1, walker_sim.ros.node.enable_stack_dumps).
+        """Ask a running node for its threads' Python stacks (SIGUSR1, walker_ros.node.enable_stack_dumps).
 
         They land in the node's stderr, so describe() shows where a node that did not exit was stuck.
         """
@@ -108,7 +120,7 @@ class NodeProcess:
         except subprocess.TimeoutExpired:
             self.dump_stacks()
             self.stop(timeout=5.0)
-            raise AssertionError('%s did not exit within %.0f s\n%s' % (self.name, timeout, self.describe()))
+            raise AssertionError('%s did not exit within %.0f s\n%s' % (self.name, timeout, self.describe())) from None
 
     def stop(self, timeout=10.0):
         """SIGINT, wait ``timeout`` s, then SIGTERM/SIGKILL the group. Returns the exit code."""
@@ -141,10 +153,20 @@ class NodeProcess:
         """Text for failure messages: command, exit code, ROS env, stdout/stderr tails."""
         rc = self.proc.poll()
         env = ' '.join('%s=%s' % (k, self.env[k]) for k in ROS_ENV_VARS[:4] if k in self.env)
-        return ('--- node %s (pid %s, rc=%s%s)\n    cmd: %s\n    env: %s\n'
-                '--- stdout (tail)\n%s\n--- stderr (tail)\n%s'
-                % (self.name, self.proc.pid, rc, ', killed after SIGINT timeout' if self.killed else '',
-                   ' '.join(self.cmd), env, self.stdout_text()[-tail:], self.stderr_text()[-tail:]))
+        return (
+            '--- node %s (pid %s, rc=%s%s)\n    cmd: %s\n    env: %s\n'
+            '--- stdout (tail)\n%s\n--- stderr (tail)\n%s'
+            % (
+                self.name,
+                self.proc.pid,
+                rc,
+                ', killed after SIGINT timeout' if self.killed else '',
+                ' '.join(self.cmd),
+                env,
+                self.stdout_text()[-tail:],
+                self.stderr_text()[-tail:],
+            )
+        )
 
     def close(self):
         self.stop()
@@ -183,18 +205,23 @@ def python_node(script, *args, **kwargs):
 
 # --------------------------------------------------------------------------- in-process subscribers
 
+
 def spin_until(executor, predicate, timeout, process=None, what='condition'):
     """Spin ``executor`` until ``predicate()`` is true; fail after ``timeout`` s or when ``process`` exits.
     ``what``: the text of the failure, or a callable giving it then (the state that was waited on)."""
     deadline = time.monotonic() + timeout
-    text = lambda: what() if callable(what) else what          # noqa: E731
+    text = lambda: what() if callable(what) else what  # noqa: E731
     while not predicate():
         if time.monotonic() > deadline:
-            raise AssertionError('timed out after %.1f s waiting for %s%s'
-                                 % (timeout, text(), '\n' + process.describe() if process is not None else ''))
+            raise AssertionError(
+                'timed out after %.1f s waiting for %s%s'
+                % (timeout, text(), '\n' + process.describe() if process is not None else '')
+            )
         if process is not None and not process.running():
-            raise AssertionError('%s exited (rc=%s) while waiting for %s\n%s'
-                                 % (process.name, process.proc.returncode, text(), process.describe()))
+            raise AssertionError(
+                '%s exited (rc=%s) while waiting for %s\n%s'
+                % (process.name, process.proc.returncode, text(), process.describe())
+            )
         executor.spin_once(timeout_sec=0.02)
 
 
@@ -227,8 +254,9 @@ class TopicCollector:
 
         self.context = context
         cli_args = ['--ros-args'] + [a for r in remaps for a in ('-r', r)] if remaps else None
-        self.node = rclpy.create_node(name, context=context, parameter_overrides=parameter_overrides or [],
-                                      cli_args=cli_args)
+        self.node = rclpy.create_node(
+            name, context=context, parameter_overrides=parameter_overrides or [], cli_args=cli_args
+        )
         self.executor = make_executor(context)
         self.executor.add_node(self.node)
         self.records = {}
@@ -257,8 +285,9 @@ class TopicCollector:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             if process is not None and not process.running():
-                raise AssertionError('%s exited (rc=%s)\n%s' % (process.name, process.proc.returncode,
-                                                                process.describe()))
+                raise AssertionError(
+                    '%s exited (rc=%s)\n%s' % (process.name, process.proc.returncode, process.describe())
+                )
             self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
 
     def wait_future(self, future, timeout, process=None, what='a response'):

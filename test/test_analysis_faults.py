@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
-
 from gait_truth import sensor_trial
 
 
 @pytest.fixture(scope="module")
 def samples():
     from walker_sim.params import load_params
+
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, "hunt_crossley", 6.0, seed=11, t_offset=50.0)
     return r, t, enc, acc
@@ -23,7 +23,9 @@ class Fed:
 
     def __init__(self, context):
         from rclpy.parameter import Parameter
+
         from walker_analysis.nodes.analysis_node import GaitAnalysisNode
+
         self.node = GaitAnalysisNode(context=context, parameter_overrides=[Parameter("params", value="table5_1")])
         self.steps, self.summaries, self.diagnostics = [], [], []
         self.node.pub_steps.publish = self.steps.append
@@ -33,10 +35,11 @@ class Fed:
     def feed(self, t, enc, acc, names=("leg1", "leg2"), acc_t=None):
         from builtin_interfaces.msg import Time
         from sensor_msgs.msg import Imu, JointState
+
         acc_t = t if acc_t is None else acc_t
         for k in range(t.size):
             sec, ns = divmod(int(round(t[k] * 1e9)), 10**9)
-            m = JointState(name=list(names), position=[float(v) for v in enc[k][:len(names)]])
+            m = JointState(name=list(names), position=[float(v) for v in enc[k][: len(names)]])
             m.header.stamp = Time(sec=sec, nanosec=ns)
             self.node._on_encoders(m)
             sec, ns = divmod(int(round(acc_t[k] * 1e9)), 10**9)
@@ -52,10 +55,18 @@ class Fed:
 
     def all_finite(self):
         fields = ("step_period", "step_length", "hip_velocity", "lead_angle", "trail_angle")
-        sums = ("step_period_mean", "step_period_std", "step_length_mean", "step_length_std", "hip_velocity_mean",
-                "hip_velocity_std", "cadence")
-        return (all(math.isfinite(getattr(m, f)) for m in self.steps for f in fields)
-                and all(math.isfinite(getattr(m, f)) for m in self.summaries for f in sums))
+        sums = (
+            "step_period_mean",
+            "step_period_std",
+            "step_length_mean",
+            "step_length_std",
+            "hip_velocity_mean",
+            "hip_velocity_std",
+            "cadence",
+        )
+        return all(math.isfinite(getattr(m, f)) for m in self.steps for f in fields) and all(
+            math.isfinite(getattr(m, f)) for m in self.summaries for f in sums
+        )
 
 
 @pytest.fixture
@@ -70,6 +81,7 @@ def fed(rclpy_context):
 def test_nan_encoder_positions(fed, samples):
     """Issue 13: NaN encoder positions gave NaN steps and NaN summary means for ~11 steps."""
     from diagnostic_msgs.msg import DiagnosticStatus
+
     r, t, enc, acc = samples
     enc = enc.copy()
     enc[2000:2700, 0] = np.nan
@@ -84,6 +96,7 @@ def test_nan_encoder_positions(fed, samples):
 def test_one_joint_joint_states_are_rejected_and_the_encoders_not_fresh(fed, samples):
     """Issue 13: JointStates with 1 joint were dropped silently while the encoders still counted as fresh."""
     from diagnostic_msgs.msg import DiagnosticStatus
+
     r, t, enc, acc = samples
     fed.feed(t[:1500], enc[:1500], acc[:1500], names=("leg1",))
     level, message, values = fed.status()
@@ -95,6 +108,7 @@ def test_one_joint_joint_states_are_rejected_and_the_encoders_not_fresh(fed, sam
 def test_nan_accelerations_and_backwards_stamps(fed, samples):
     """Issue 13: NaN accelerations and backwards timestamps were not reported."""
     from diagnostic_msgs.msg import DiagnosticStatus
+
     r, t, enc, acc = samples
     acc = acc.copy()
     acc[1000:1005, 1] = np.nan
@@ -111,11 +125,12 @@ def test_a_burst_10_us_apart_makes_no_implausible_step(fed, samples):
     """Issue 13: a burst of samples 10 us apart produced implausible steps (0.13 s, 1.61 m/s) with diagnostics
     OK. The burst: 0.36 s of samples stamped 10 us apart, the stream going on from the burst's end."""
     from diagnostic_msgs.msg import DiagnosticStatus
+
     r, t, enc, acc = samples
     a, n = 2850, 360
     tb = t.copy()
-    tb[a:a + n] = t[a] + np.arange(n) * 1e-5
-    tb[a + n:] = t[a + n:] - (t[a + n] - (tb[a + n - 1] + 1e-3))
+    tb[a : a + n] = t[a] + np.arange(n) * 1e-5
+    tb[a + n :] = t[a + n :] - (t[a + n] - (tb[a + n - 1] + 1e-3))
     fed.feed(tb, enc, acc)
     level, message, values = fed.status()
     assert level == DiagnosticStatus.WARN and "rate implausible" in message

@@ -8,9 +8,9 @@ import sys
 import time
 
 import pytest
-
 from ros_helpers import REPO_ROOT, TopicCollector
-from walker_daq import contract as C
+
+from walker_ros import contract as C
 
 SIM = [sys.executable, "-m", "walker_sim.nodes.sim_node"]
 ANALYSIS = [sys.executable, "-m", "walker_analysis.nodes.analysis_node"]
@@ -39,6 +39,7 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
     in the middle: nothing lost, nothing invented."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     from walker_msgs.msg import GaitStep, GaitSummary, TrialEvent
 
     latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -60,16 +61,23 @@ def test_live_steps_match_the_ground_truth(ros_node, rclpy_context, unique_name)
             collector.spin_for(2.0, sim)
         finally:
             os.kill(analysis.proc.pid, signal.SIGCONT)
-        collector.spin_until(lambda: any(m.event == "finished" for m in collector.messages("events")), 40.0,
-                             sim, "the trial to finish")
+        collector.spin_until(
+            lambda: any(m.event == "finished" for m in collector.messages("events")), 40.0, sim, "the trial to finish"
+        )
         finished = _seconds(next(m for m in collector.messages("events") if m.event == "finished").header.stamp)
         # the analysis node may still be working through its backlog on a loaded machine (CI runs had 15 and 12
         # of 17 steps 1.5-4 s after the trial's end): wait until its diagnostics say it has analysed the trial's
         # samples to the end, then for the last step to arrive
-        collector.spin_until(lambda: _analysed_to(collector) >= finished - 0.01, 60.0, analysis,
-                             lambda: f"the analysis node to reach the trial's end ({finished:.6f} s): "
-                                     f"{collector.count('diag')} diagnostics, the last gait health "
-                                     f"{_gait_health(collector)}")
+        collector.spin_until(
+            lambda: _analysed_to(collector) >= finished - 0.01,
+            60.0,
+            analysis,
+            lambda: (
+                f"the analysis node to reach the trial's end ({finished:.6f} s): "
+                f"{collector.count('diag')} diagnostics, the last gait health "
+                f"{_gait_health(collector)}"
+            ),
+        )
         collector.spin_for(1.0, analysis)
         health = _gait_health(collector)
         steps, truth = collector.messages("steps"), collector.messages("truth")
@@ -110,6 +118,7 @@ def test_data_stopping_is_reported(ros_node, rclpy_context, unique_name):
     waiting and finished are no faults); no step is invented."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     from walker_msgs.msg import GaitStep
 
     latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -119,17 +128,24 @@ def test_data_stopping_is_reported(ros_node, rclpy_context, unique_name):
     analysis = ros_node(ANALYSIS + ["--ros-args", "-p", "params:=table5_1"], name="analysis")
     ros_node(SIM + ["--ros-args", "-p", "duration:=3.0", "-p", "wait_for_subscribers:=1"], name="sim")
     try:
+
         def states():
-            return [({v.key: v.value for v in st.values}.get("state"), st.level) for m in collector.messages("diag")
-                    for st in m.status if st.name.startswith("walker_analysis")]
+            return [
+                ({v.key: v.value for v in st.values}.get("state"), st.level)
+                for m in collector.messages("diag")
+                for st in m.status
+                if st.name.startswith("walker_analysis")
+            ]
 
         collector.spin_until(lambda: collector.count("steps") >= 2, 30.0, analysis, "steps")
-        collector.spin_until(lambda: ("finished", DiagnosticStatus.OK) in states(), 20.0, analysis,
-                             "a 'finished' diagnostic")
+        collector.spin_until(
+            lambda: ("finished", DiagnosticStatus.OK) in states(), 20.0, analysis, "a 'finished' diagnostic"
+        )
         seen = states()
         assert ("live", DiagnosticStatus.OK) in seen
-        assert all(level == DiagnosticStatus.OK for state, level in seen
-                   if state in ("waiting for data", "finished")), seen
+        assert all(
+            level == DiagnosticStatus.OK for state, level in seen if state in ("waiting for data", "finished")
+        ), seen
         n = collector.count("steps")
         collector.spin_for(1.5, analysis)
         assert collector.count("steps") == n
@@ -137,8 +153,9 @@ def test_data_stopping_is_reported(ros_node, rclpy_context, unique_name):
         collector.close()
 
 
-@pytest.mark.parametrize("args,fragment", [(["-p", "params:=nope"], "nope"),
-                                           (["-p", "threshold_ratio:=0.5"], "threshold_ratio")])
+@pytest.mark.parametrize(
+    "args,fragment", [(["-p", "params:=nope"], "nope"), (["-p", "threshold_ratio:=0.5"], "threshold_ratio")]
+)
 def test_bad_parameters_are_refused(ros_node, args, fragment):
     node = ros_node(ANALYSIS + ["--ros-args", *args], name="analysis")
     deadline = time.monotonic() + 20
@@ -153,14 +170,28 @@ def test_main_command_runs_a_monitored_trial(ros_domain_id, tmp_path):
     """`make run`'s trial script: sim + analysis + monitor over DDS, bounded, summary and figure at the end."""
     png = tmp_path / "monitor.png"
     bag = tmp_path / "trials" / "trial"
-    env = dict(os.environ, WALKER_DURATION="6", WALKER_PNG=str(png), WALKER_PLOT="false", WALKER_BAG=str(bag),
-               ROS_DOMAIN_ID=str(ros_domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen(["bash", str(REPO_ROOT / "tools" / "run_trial.sh")], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=REPO_ROOT, start_new_session=True)
+    env = dict(
+        os.environ,
+        WALKER_DURATION="6",
+        WALKER_PNG=str(png),
+        WALKER_PLOT="false",
+        WALKER_BAG=str(bag),
+        ROS_DOMAIN_ID=str(ros_domain_id),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+    )
+    proc = subprocess.Popen(
+        ["bash", str(REPO_ROOT / "tools" / "run_trial.sh")],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO_ROOT,
+        start_new_session=True,
+    )
     try:
         stdout, stderr = proc.communicate(timeout=120)
     finally:
-        if proc.poll() is None:                     # never leave the trial's nodes behind
+        if proc.poll() is None:  # never leave the trial's nodes behind
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert proc.returncode == 0, stdout[-3000:] + stderr[-3000:]
@@ -170,8 +201,10 @@ def test_main_command_runs_a_monitored_trial(ros_domain_id, tmp_path):
     # the trial was recorded, and the offline post-processing reads it as it is
     assert f"trial recorded: {bag}" in stdout, stdout[-3000:] + stderr[-3000:]
     from walker_analysis.postprocess.cli import main as postprocess
+
     assert postprocess(["process", str(bag), "--out", str(tmp_path / "pp"), "-q"]) == 0
     import csv
+
     (row,) = list(csv.DictReader((tmp_path / "pp" / "trials.csv").open()))
     assert row["trial"] == "Table 5.1" and int(row["runs"]) == 1 and int(row["steps"]) >= 4, row
     # the Table 5.1 gait (docs/physics.md: period 0.49075 s, length 0.16613 m) within 0.5 %
@@ -185,6 +218,7 @@ def _trial_with_gap_and_fall():
     sample, one duplicated encoder stamp."""
     import numpy as np
     from gait_truth import sensor_trial
+
     from walker_sim.params import load_params
 
     p = load_params("table5_1")
@@ -195,12 +229,12 @@ def _trial_with_gap_and_fall():
     r2, t2, e2, a2 = sensor_trial(p, "hunt_crossley", 6.0, seed=4, t_offset=still_t[-1] + 1e-3)
     t = np.concatenate([t1, still_t, t2])
     enc, acc = np.vstack([e1, still_e, e2]), np.vstack([a1, still_a, a2])
-    keep = (t < 103.0) | (t > 103.35)                                       # the pause
+    keep = (t < 103.0) | (t > 103.35)  # the pause
     ns = np.round(t[keep] * 1e9).astype(np.int64)
-    t, enc, acc = ns // 10**9 + (ns % 10**9) * 1e-9, enc[keep], acc[keep].copy()   # as walker_sim.ros.stamps reads them
+    t, enc, acc = ns // 10**9 + (ns % 10**9) * 1e-9, enc[keep], acc[keep].copy()  # as walker_ros.stamps reads them
     acc[500, 1] = float("nan")
     enc_t = t.copy()
-    enc_t[700] = enc_t[699]                                                 # a duplicated stamp
+    enc_t[700] = enc_t[699]  # a duplicated stamp
     return p, enc_t, enc, t, acc, len(r1.steps) + len(r2.steps)
 
 
@@ -210,17 +244,18 @@ def test_node_callbacks_and_analyze_arrays_give_identical_steps(rclpy_context):
     the same steps, field by field, and the same rejections."""
     import numpy as np
     from builtin_interfaces.msg import Time
+    from rclpy.parameter import Parameter
     from sensor_msgs.msg import Imu, JointState
+
     from walker_analysis.gait import WalkerGeometry, analyze_arrays
     from walker_analysis.nodes.analysis_node import GaitAnalysisNode
-    from rclpy.parameter import Parameter
 
     p, enc_t, enc, acc_t, acc, n_true = _trial_with_gap_and_fall()
     offline = analyze_arrays(enc_t, enc, acc_t, acc, WalkerGeometry.from_params(p))
     node = GaitAnalysisNode(context=rclpy_context, parameter_overrides=[Parameter("params", value="table5_1")])
     published, logged = [], []
     try:
-        node.pub_steps.publish = published.append        # the callbacks' output, without DDS
+        node.pub_steps.publish = published.append  # the callbacks' output, without DDS
         node.pub_summary.publish = lambda msg: None
         node.pipeline.log = lambda level, message: logged.append(message)
         for k in range(acc_t.size):
@@ -239,7 +274,7 @@ def test_node_callbacks_and_analyze_arrays_give_identical_steps(rclpy_context):
         node._publish_diagnostics()
     finally:
         node.destroy_node()
-    assert any("stopped or fell" in text for text in logged)            # the fall rule fired
+    assert any("stopped or fell" in text for text in logged)  # the fall rule fired
     assert rejected == dict(offline.rejected) == {"accelerometer: non-finite": 1, "encoders: stamp not increasing": 1}
     # the pause and the still period, each counted under its reason, live and offline alike
     assert breaks == dict(offline.breaks) == {"gap": 1, "fall": 1}
@@ -248,14 +283,36 @@ def test_node_callbacks_and_analyze_arrays_give_identical_steps(rclpy_context):
     assert values["breaks: gap"] == "1" and values["breaks: fall"] == "1" and values["breaks: no alpha"] == "0"
     assert "data gaps x1" in status.message and "rejected: " in status.message
     assert float(values["last_sample_stamp_s"]) == pytest.approx(acc_t[-1], abs=1e-6)
-    live = [(s.heel_strike_time.sec + s.heel_strike_time.nanosec * 1e-9, s.step_index, s.stance_leg, s.step_period,
-             s.step_length, s.hip_velocity, s.lead_angle, s.trail_angle) for s in published]
-    off = [(s.heel_strike_time, s.index, s.stance_leg, s.step_period, s.step_length, s.hip_velocity, s.lead_angle,
-            s.trail_angle) for s in offline.steps]
-    assert len(live) == len(off) and n_true - 8 <= len(off) < n_true     # the pause and the fall cost some steps
+    live = [
+        (
+            s.heel_strike_time.sec + s.heel_strike_time.nanosec * 1e-9,
+            s.step_index,
+            s.stance_leg,
+            s.step_period,
+            s.step_length,
+            s.hip_velocity,
+            s.lead_angle,
+            s.trail_angle,
+        )
+        for s in published
+    ]
+    off = [
+        (
+            s.heel_strike_time,
+            s.index,
+            s.stance_leg,
+            s.step_period,
+            s.step_length,
+            s.hip_velocity,
+            s.lead_angle,
+            s.trail_angle,
+        )
+        for s in offline.steps
+    ]
+    assert len(live) == len(off) and n_true - 8 <= len(off) < n_true  # the pause and the fall cost some steps
     for a, b in zip(live, off):
         assert abs(a[0] - b[0]) < 1e-9 and a[1:] == b[1:]
     times = np.array([s.heel_strike_time for s in offline.steps])
     spans = times - np.array([s.step_period for s in offline.steps])
-    assert not np.any((spans < 103.0) & (times > 103.35))                # no step spans the pause
-    assert not np.any((spans < 106.0) & (times > 109.0))                 # nor the still period
+    assert not np.any((spans < 103.0) & (times > 103.35))  # no step spans the pause
+    assert not np.any((spans < 106.0) & (times > 109.0))  # nor the still period

@@ -6,6 +6,7 @@ cannot be whole packages); these tests make sure that every module is in exactly
 new module cannot slip past the contracts, that the ROS contract covers every module below the nodes, and
 that no module imports another module's private names (import-linter has no contract for that).
 """
+
 import ast
 import configparser
 from pathlib import Path
@@ -13,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-ROOT_PACKAGES = ('walker_sim', 'walker_daq', 'walker_analysis')
+ROOT_PACKAGES = ('walker_ros', 'walker_sim', 'walker_daq', 'walker_analysis')
 
 # Private names imported across modules that are allowed for now (each with the issue that removes it): none.
 KNOWN_PRIVATE_IMPORTS: set[tuple[str, str, str]] = set()
@@ -44,8 +45,12 @@ def _module_name(path):
 
 def _modules():
     """{module name: path} of every module of the three packages."""
-    return {_module_name(p): p for pkg in ROOT_PACKAGES for p in sorted((ROOT / pkg).rglob('*.py'))
-            if '__pycache__' not in p.parts}
+    return {
+        _module_name(p): p
+        for pkg in ROOT_PACKAGES
+        for p in sorted((ROOT / pkg).rglob('*.py'))
+        if '__pycache__' not in p.parts
+    }
 
 
 def _covering(module, names):
@@ -54,10 +59,10 @@ def _covering(module, names):
 
 def test_every_module_is_in_exactly_one_layer():
     layers = _layers()
-    assert len(layers) == 4                  # nodes and CLIs, analysis, acquisition and data, physics
+    assert len(layers) == 4  # nodes and CLIs, analysis, acquisition and data, physics
     declared = set().union(*layers)
     modules = _modules()
-    assert declared <= set(modules), sorted(declared - set(modules))        # no stale names in the contract
+    assert declared <= set(modules), sorted(declared - set(modules))  # no stale names in the contract
     outside, twice = [], []
     for name, path in modules.items():
         hits = [i for i, layer in enumerate(layers) if _covering(name, layer)]
@@ -87,23 +92,28 @@ def _private_imports():
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
                 if node.level:
-                    base = package.split('.')[:len(package.split('.')) - (node.level - 1)]
+                    base = package.split('.')[: len(package.split('.')) - (node.level - 1)]
                     target = '.'.join(base + ([node.module] if node.module else []))
                 else:
                     target = node.module or ''
                 for a in node.names:
                     if f'{target}.{a.name}' in modules:
                         aliases[a.asname or a.name] = f'{target}.{a.name}'
-                    elif target in modules and target != me and a.name.startswith('_') \
-                            and not a.name.startswith('__'):
+                    elif target in modules and target != me and a.name.startswith('_') and not a.name.startswith('__'):
                         found.add((me, target, a.name))
             elif isinstance(node, ast.Import):
                 for a in node.names:
                     if a.name in modules and a.asname:
                         aliases[a.asname] = a.name
         for node in ast.walk(tree):
-            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases \
-                    and node.attr.startswith('_') and not node.attr.startswith('__') and aliases[node.value.id] != me:
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in aliases
+                and node.attr.startswith('_')
+                and not node.attr.startswith('__')
+                and aliases[node.value.id] != me
+            ):
                 found.add((me, aliases[node.value.id], node.attr))
     return found
 
@@ -131,9 +141,15 @@ def test_lint_imports_contracts_hold():
     import shutil
     import subprocess
     import sys
+
     exe = shutil.which('lint-imports', path=str(Path(sys.executable).parent)) or shutil.which('lint-imports')
     if exe is None:
         pytest.skip('import-linter is not installed (make setup installs it)')
-    run = subprocess.run([exe, '--no-cache', '--config', str(ROOT / '.importlinter')], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [exe, '--no-cache', '--config', str(ROOT / '.importlinter')],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]

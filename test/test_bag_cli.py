@@ -1,4 +1,5 @@
 """walker-bag: info, export (CSV / npz / MATLAB), import of legacy logs (CSV / MATLAB), repair, errors, progress."""
+
 import csv
 import io
 import json
@@ -16,12 +17,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bag_helpers as S  # noqa: E402
 
-from walker_daq import contract as C  # noqa: E402
-
 from walker_daq.bag_cli import main as cli  # noqa: E402
 from walker_daq.bags.metadata import TrialMetadata  # noqa: E402
 from walker_daq.bags.progress import Progress  # noqa: E402
 from walker_daq.bags.reader import open_bag  # noqa: E402
+from walker_ros import contract as C  # noqa: E402
 
 T0 = 1_700_000_000 * 10**9
 
@@ -59,7 +59,9 @@ def test_info_shows_topics_rates_duration_and_trial(trial, capsys):
 
 
 def test_export_csv(trial, tmp_path, capsys):
-    rc, out, err = run(capsys, 'export', trial, '-o', tmp_path / 'csv', '--topics', C.ENCODERS.name, C.ACCELEROMETER.name)
+    rc, out, err = run(
+        capsys, 'export', trial, '-o', tmp_path / 'csv', '--topics', C.ENCODERS.name, C.ACCELEROMETER.name
+    )
     assert rc == 0, err
     with open(tmp_path / 'csv' / 'walker_encoders.csv') as f:
         rows = list(csv.DictReader(f))
@@ -78,6 +80,7 @@ def test_export_csv(trial, tmp_path, capsys):
 
 def test_export_npz_and_mat(trial, tmp_path, capsys):
     from scipy.io import loadmat
+
     assert run(capsys, 'export', trial, '-o', tmp_path / 'x.npz', '-f', 'npz')[0] == 0
     z = np.load(tmp_path / 'x.npz', allow_pickle=False)
     assert z['walker_encoders.position'].shape == (500, 2)
@@ -105,13 +108,30 @@ time_ms,enc1_deg,enc2_deg,ax_g,ay_g,az_g,incl_deg,motor_temp
 
 def test_import_legacy_csv_with_unit_suffixes(tmp_path, capsys):
     (tmp_path / 'L4.csv').write_text(LEGACY_CSV)
-    rc, out, err = run(capsys, 'import', tmp_path / 'L4.csv', '-o', tmp_path / 'bag', '--label', 'L#4',
-                       '--params', 'trial_L4', '--start-time', '1600000000', '--notes', 'from the 2009 logs')
+    rc, out, err = run(
+        capsys,
+        'import',
+        tmp_path / 'L4.csv',
+        '-o',
+        tmp_path / 'bag',
+        '--label',
+        'L#4',
+        '--params',
+        'trial_L4',
+        '--start-time',
+        '1600000000',
+        '--notes',
+        'from the 2009 logs',
+    )
     assert rc == 0, err
     assert 'ignored columns: motor_temp' in out
     with open_bag(tmp_path / 'bag') as bag:
         assert {t: i.count for t, i in bag.topics.items()} == {
-            C.ENCODERS.bag_name: 4, C.ACCELEROMETER.bag_name: 4, C.INCLINOMETER.bag_name: 3, C.TRIAL_METADATA.bag_name: 1}
+            C.ENCODERS.bag_name: 4,
+            C.ACCELEROMETER.bag_name: 4,
+            C.INCLINOMETER.bag_name: 3,
+            C.TRIAL_METADATA.bag_name: 1,
+        }
         enc = [(m.timestamp, bag.decode(m)) for m in bag.messages([C.ENCODERS.name])]
         acc = [bag.decode(m) for m in bag.messages([C.ACCELEROMETER.name])]
         incl = [bag.decode(m) for m in bag.messages([C.INCLINOMETER.name])]
@@ -129,13 +149,30 @@ def test_import_legacy_csv_with_unit_suffixes(tmp_path, capsys):
 
 def test_import_legacy_mat_both_layouts(tmp_path, capsys):
     from scipy.io import savemat
+
     t = np.arange(0, 0.05, 0.001)
     savemat(str(tmp_path / 'vectors.mat'), {'t': t, 'theta1': np.sin(t), 'theta2': -np.sin(t), 'Inclination': t * 0.1})
-    savemat(str(tmp_path / 'matrix.mat'), {'data': np.column_stack([t * 1000, np.sin(t), -np.sin(t)]),
-                                           'names': np.array(['Time', 'Hip A', 'Hip B'], dtype=object)})
+    savemat(
+        str(tmp_path / 'matrix.mat'),
+        {
+            'data': np.column_stack([t * 1000, np.sin(t), -np.sin(t)]),
+            'names': np.array(['Time', 'Hip A', 'Hip B'], dtype=object),
+        },
+    )
     assert run(capsys, 'import', tmp_path / 'vectors.mat', '-o', tmp_path / 'v')[0] == 0
-    rc, out, err = run(capsys, 'import', tmp_path / 'matrix.mat', '-o', tmp_path / 'm', '--map', 'Time=time:ms',
-                       '--map', 'Hip A=encoder1', '--map', 'Hip B=encoder2')
+    rc, out, err = run(
+        capsys,
+        'import',
+        tmp_path / 'matrix.mat',
+        '-o',
+        tmp_path / 'm',
+        '--map',
+        'Time=time:ms',
+        '--map',
+        'Hip A=encoder1',
+        '--map',
+        'Hip B=encoder2',
+    )
     assert rc == 0, err
     for name in ('v', 'm'):
         with open_bag(tmp_path / name) as bag:
@@ -147,15 +184,20 @@ def test_import_legacy_mat_both_layouts(tmp_path, capsys):
         assert bag.topics[C.INCLINOMETER.bag_name].count == 50
 
 
-@pytest.mark.parametrize('content, problem', [
-    ('t,theta1,theta2\n0,1,2\n0.002,1,2\n0.001,1,2\n', 'timestamps out of order: time column \'t\' does not increase '
-                                                       'at data row 3'),
-    ('theta1,theta2\n1,2\n', 'no time column'),
-    ('t,pressure\n0,1\n', 'no sensor columns recognised'),
-    ('t,theta1\n0,1\n0.001,abc\n', "line 3, column 'theta1': not a number: 'abc'"),
-    ('0,1,2\n3,4,5\n', 'no header row with column names'),
-    ('t,theta1\n0,1,2\n', 'line 2: 3 values, but 2 column names'),
-])
+@pytest.mark.parametrize(
+    'content, problem',
+    [
+        (
+            't,theta1,theta2\n0,1,2\n0.002,1,2\n0.001,1,2\n',
+            'timestamps out of order: time column \'t\' does not increase at data row 3',
+        ),
+        ('theta1,theta2\n1,2\n', 'no time column'),
+        ('t,pressure\n0,1\n', 'no sensor columns recognised'),
+        ('t,theta1\n0,1\n0.001,abc\n', "line 3, column 'theta1': not a number: 'abc'"),
+        ('0,1,2\n3,4,5\n', 'no header row with column names'),
+        ('t,theta1\n0,1,2\n', 'line 2: 3 values, but 2 column names'),
+    ],
+)
 def test_import_errors_name_the_file_and_the_problem(tmp_path, capsys, content, problem):
     (tmp_path / 'bad.csv').write_text(content)
     rc, out, err = run(capsys, 'import', tmp_path / 'bad.csv', '-o', tmp_path / 'bag')
@@ -198,7 +240,7 @@ def test_progress_bar_only_after_a_second():
     for i in range(100):
         p.update(i)
     p.close()
-    assert stream.getvalue() == ''                     # a quick task: no bar
+    assert stream.getvalue() == ''  # a quick task: no bar
     stream = io.StringIO()
     p = Progress('export', 100, force=True, stream=stream, delay=0.0)
     p._last = -10
@@ -211,16 +253,21 @@ def test_progress_bar_only_after_a_second():
 def test_console_scripts_and_ros2_run_executables_are_declared():
     sys.path.insert(0, str(S.ROOT / 'tools'))
     from install_ament_files import setup_kwargs
+
     kwargs = setup_kwargs(S.ROOT)
     scripts = kwargs['entry_points']['console_scripts']
-    for entry in ('walker-record = walker_daq.nodes.recorder_params:main',
-                  'walker-replay = walker_daq.nodes.replay_params:main', 'walker-bag = walker_daq.bag_cli:main'):
+    for entry in (
+        'walker-record = walker_daq.nodes.recorder_params:main',
+        'walker-replay = walker_daq.nodes.replay_params:main',
+        'walker-bag = walker_daq.bag_cli:main',
+    ):
         assert entry in scripts
     lib = dict(kwargs['data_files'])
-    for name in ('record', 'replay', 'bag'):     # under walker_daq, which holds the code; walker_analysis' names warn
+    for name in ('record', 'replay', 'bag'):  # under walker_daq, which holds the code; walker_analysis' names warn
         assert f'scripts/{name}' in lib['lib/walker_daq'] and os.access(S.ROOT / 'scripts' / name, os.X_OK)
         alias = f'scripts/walker_analysis/{name}'
         assert alias in lib['lib/walker_analysis'] and os.access(S.ROOT / alias, os.X_OK)
-    out = subprocess.run([sys.executable, str(S.ROOT / 'scripts' / 'bag'), '--help'], capture_output=True, text=True,
-                         timeout=60)
+    out = subprocess.run(
+        [sys.executable, str(S.ROOT / 'scripts' / 'bag'), '--help'], capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0 and 'info' in out.stdout and 'repair' in out.stdout

@@ -5,6 +5,7 @@ publishes from an in-process rclpy node: the CDR bytes serialized here are publi
 must hold exactly them (plus the padding to a multiple of 4 bytes that DDS adds on the wire), with
 header.stamp as the bag timestamp.
 """
+
 import json
 import os
 import signal
@@ -19,20 +20,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bag_helpers as S  # noqa: E402
 
-from walker_daq import contract as C  # noqa: E402
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata  # noqa: E402
 from walker_daq.bags.reader import open_bag  # noqa: E402
 from walker_daq.bags.repair import repair_bag  # noqa: E402
+from walker_ros import contract as C  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
 
 def make_publishers(node, topics):
     """Publishers of the (bag) topics, relative: in the node's namespace."""
-    from walker_sim.ros.messages import msg_class
-    from walker_sim.ros.qos import to_profile
-    return {t: node.create_publisher(msg_class(S.TYPES[t]), t.lstrip('/'), to_profile(C.by_name(t)))
-            for t in topics}
+    from walker_ros.messages import msg_class
+    from walker_ros.qos import to_profile
+
+    return {t: node.create_publisher(msg_class(S.TYPES[t]), t.lstrip('/'), to_profile(C.by_name(t))) for t in topics}
 
 
 @pytest.fixture
@@ -43,20 +44,36 @@ def ns(unique_name):
 def started_event(ts, stamp):
     T = ts.types
     msg = T['walker_msgs/msg/TrialEvent'](
-        header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=stamp // 10**9,
-                                                                            nanosec=stamp % 10**9), frame_id='ramp'),
-        event='started', step_index=0,
-        detail=C.event_detail('model impact, parameters trial_L2', model='impact', params='trial_L2',
-                                     initial_state=[0.2, -0.2, -1.7, -0.7]))
+        header=T['std_msgs/msg/Header'](
+            stamp=T['builtin_interfaces/msg/Time'](sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id='ramp'
+        ),
+        event='started',
+        step_index=0,
+        detail=C.event_detail(
+            'model impact, parameters trial_L2',
+            model='impact',
+            params='trial_L2',
+            initial_state=[0.2, -0.2, -1.7, -0.7],
+        ),
+    )
     return bytes(ts.serialize_cdr(msg, 'walker_msgs/msg/TrialEvent'))
 
 
 @pytest.mark.parametrize('storage, sig', [('mcap', signal.SIGINT), ('sqlite3', signal.SIGTERM)])
 def test_recorder_records_exact_bytes_and_closes_cleanly(tmp_path, ros_node, rclpy_context, ns, storage, sig):
     bag = tmp_path / 'trial'
-    rec = ros_node(S.recorder_cmd(bag, 'storage:=%s' % storage, "trial_label:='L#4'", 'params:=trial_L4',
-                                  "operator_notes:='slope re-levelled'", 'calibration:=\'{"enc1_offset": 0.0012}\'', ns=ns),
-                   name='recorder')
+    rec = ros_node(
+        S.recorder_cmd(
+            bag,
+            'storage:=%s' % storage,
+            "trial_label:='L#4'",
+            'params:=trial_L4',
+            "operator_notes:='slope re-levelled'",
+            'calibration:=\'{"enc1_offset": 0.0012}\'',
+            ns=ns,
+        ),
+        name='recorder',
+    )
     rec.wait_for_output('recording /diagnostics', timeout=30, stream='stderr')
     ts = S.store()
     host = S.SpinningNode(rclpy_context, 'test_publisher', namespace=ns)
@@ -72,8 +89,11 @@ def test_recorder_records_exact_bytes_and_closes_cleanly(tmp_path, ros_node, rcl
             pubs[topic].publish(data)
             if i % 40 == 39:
                 time.sleep(0.01)
-        S.wait_for(lambda: int(diag.last()[2].get('messages_recorded', 0)) >= len(stream) + 1, 20,
-                   'the recorder to report all messages')
+        S.wait_for(
+            lambda: int(diag.last()[2].get('messages_recorded', 0)) >= len(stream) + 1,
+            20,
+            'the recorder to report all messages',
+        )
         assert diag.last()[2]['messages_lost'] == '0'
         assert diag.last()[0] == 0
     finally:
@@ -110,7 +130,7 @@ class Streamer(threading.Thread):
     def __init__(self, pubs, rate=1000.0):
         super().__init__(daemon=True)
         self.pubs, self.rate, self.stop = pubs, rate, threading.Event()
-        self.sent = []          # stamps
+        self.sent = []  # stamps
         self.ts = S.store()
 
     def run(self):
@@ -123,8 +143,9 @@ class Streamer(threading.Thread):
                 time.sleep(delay)
             stamp = time.time_ns()
             for topic in S.SENSOR_TOPICS:
-                self.pubs[topic].publish(bytes(self.ts.serialize_cdr(S.sensor_message(self.ts, topic, k, stamp),
-                                                                     S.TYPES[topic])))
+                self.pubs[topic].publish(
+                    bytes(self.ts.serialize_cdr(S.sensor_message(self.ts, topic, k, stamp), S.TYPES[topic]))
+                )
             self.sent.append(stamp)
             k += 1
 
@@ -148,8 +169,11 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path, ros_node, rclpy_context
         S.wait_matched(pubs.values())
         streamer = Streamer(pubs)
         streamer.start()
-        S.wait_for(lambda: len([t for t in diag.stamps if t > streamer.sent[0] + 10**9]) >= 2
-                   if streamer.sent else False, 20, 'two recorder reports while streaming')
+        S.wait_for(
+            lambda: len([t for t in diag.stamps if t > streamer.sent[0] + 10**9]) >= 2 if streamer.sent else False,
+            20,
+            'two recorder reports while streaming',
+        )
         time.sleep(1.2)
         kill_ns = time.time_ns()
         os.kill(rec.pid, signal.SIGKILL)
@@ -163,7 +187,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path, ros_node, rclpy_context
     reports = [(t, values) for t, (_, _, values) in zip(diag.stamps, diag.statuses) if t <= kill_ns - 10**9]
     assert reports, 'no recorder report older than 1 s before the kill'
     report_ns, report = reports[-1]
-    with open_bag(bag) as reader:                                    # readable as it is, with a warning
+    with open_bag(bag) as reader:  # readable as it is, with a warning
         assert reader.damaged and reader.warnings
         stamps = {t: [m.timestamp for m in reader.messages([t])] for t in S.SENSOR_TOPICS}
     sent = streamer.sent
@@ -172,29 +196,34 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path, ros_node, rclpy_context
         assert received > 50, 'the recorder was starved: %d messages of %s' % (received, topic)
         assert len(stamps[topic]) >= received, (
             '%s: %d messages in the bag, but %d were received %.2f s before the kill'
-            % (topic, len(stamps[topic]), received, (kill_ns - report_ns) * 1e-9))
+            % (topic, len(stamps[topic]), received, (kill_ns - report_ns) * 1e-9)
+        )
         assert set(stamps[topic]) <= set(sent) and stamps[topic] == sorted(stamps[topic]), topic
         if report['%s%s: lost' % (ns, topic)] == '0':
-            assert stamps[topic][:received] == sent[:received], topic      # in order, no gaps
+            assert stamps[topic][:received] == sent[:received], topic  # in order, no gaps
     lag = (report_ns - sent[min(int(report['%s%s: messages' % (ns, C.ENCODERS.bag_name)]), len(sent)) - 1]) * 1e-9
-    if lag < 0.2:   # the recorder kept up: every message published 1.2 s before the kill is there
+    if lag < 0.2:  # the recorder kept up: every message published 1.2 s before the kill is there
         assert len(stamps[C.ENCODERS.bag_name]) >= len([s for s in sent if s <= kill_ns - 1.2e9])
     repaired = repair_bag(bag)
     assert repaired.repaired and (bag / 'metadata.yaml').exists()
     from rosbags.rosbag2 import Reader
+
     with Reader(bag) as r:
         assert r.message_count == repaired.message_count >= sum(len(v) for v in stamps.values())
     if storage == 'mcap':
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
+
         with open(next(bag.glob('*.mcap')), 'rb') as f:
             n = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
         assert n == repaired.message_count
 
 
-RLIMIT_WRAPPER = ('import resource, runpy, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); '
-                  'resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv.pop(1)),) * 2); '
-                  'sys.argv[0] = "walker-record"; runpy.run_module("walker_daq.nodes.recorder_node", run_name="__main__")')
+RLIMIT_WRAPPER = (
+    'import resource, runpy, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); '
+    'resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv.pop(1)),) * 2); '
+    'sys.argv[0] = "walker-record"; runpy.run_module("walker_daq.nodes.recorder_node", run_name="__main__")'
+)
 
 
 def test_disk_full_stops_recording_but_not_the_node(tmp_path, ros_node, rclpy_context, ns):
@@ -224,7 +253,7 @@ def test_disk_full_stops_recording_but_not_the_node(tmp_path, ros_node, rclpy_co
         host.close()
     err = rec.stderr_text()
     assert 'File too large' in err and str(bag) in err
-    assert rec.stop() == 1                              # exit status 1 after a recording error, on SIGINT
+    assert rec.stop() == 1  # exit status 1 after a recording error, on SIGINT
     with open_bag(bag) as reader:
         n = reader.message_count
         stamps = [m.timestamp for m in reader.messages([C.ENCODERS.bag_name])]
@@ -255,8 +284,11 @@ def test_a_recorder_that_cannot_record_refuses_to_start(tmp_path, ros_node, case
 def test_wrong_topic_type_is_reported(tmp_path, ros_node, rclpy_context, ns):
     """walker/encoders published as std_msgs/String: not recorded, and the recorder says why."""
     from std_msgs.msg import String
+
     bag = tmp_path / 'bag'
-    rec = ros_node(S.recorder_cmd(bag, 'topics:=[%s, %s]' % (C.ENCODERS.name, C.INCLINOMETER.name), ns=ns), name='recorder')
+    rec = ros_node(
+        S.recorder_cmd(bag, 'topics:=[%s, %s]' % (C.ENCODERS.name, C.INCLINOMETER.name), ns=ns), name='recorder'
+    )
     rec.wait_for_output('recording %s%s' % (ns, C.INCLINOMETER.bag_name), timeout=30, stream='stderr')
     host = S.SpinningNode(rclpy_context, 'test_wrong', namespace=ns)
     try:
@@ -267,7 +299,10 @@ def test_wrong_topic_type_is_reported(tmp_path, ros_node, rclpy_context, ns):
         wrong.publish(String(data='x'))
     finally:
         host.close()
-    assert 'recorded as sensor_msgs/msg/JointState' in rec.stderr_text() and ns + C.ENCODERS.bag_name + ' is' in rec.stderr_text()
+    assert (
+        'recorded as sensor_msgs/msg/JointState' in rec.stderr_text()
+        and ns + C.ENCODERS.bag_name + ' is' in rec.stderr_text()
+    )
     assert rec.stop() == 0
     with open_bag(bag) as reader:
         assert reader.topics[C.ENCODERS.bag_name].msgtype == 'sensor_msgs/msg/JointState'
@@ -278,7 +313,8 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
     """A step-metric topic of the analysis node (any walker_msgs type) is found and recorded; the same names
     outside the recorder's namespace (another rig, another test run on the domain) are not mixed in."""
     from walker_msgs.msg import GaitStep, Inclination
-    from walker_sim.ros.qos import to_profile
+    from walker_ros.qos import to_profile
+
     bag = tmp_path / 'bag'
     rec = ros_node(S.recorder_cmd(bag, ns=ns), name='recorder')
     rec.wait_for_output('recording /diagnostics', timeout=30, stream='stderr')
@@ -287,8 +323,7 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
     try:
         diag = S.DiagnosticsWatch(host.node, ns)
         ours = host.node.create_publisher(Inclination, C.INCLINOMETER.name, to_profile(C.INCLINOMETER))
-        foreign = host.node.create_publisher(Inclination, C.INCLINOMETER.bag_name,
-                                             to_profile(C.INCLINOMETER))
+        foreign = host.node.create_publisher(Inclination, C.INCLINOMETER.bag_name, to_profile(C.INCLINOMETER))
         steps = host.node.create_publisher(GaitStep, C.GAIT_STEPS.name, to_profile(C.GAIT_STEPS))
         S.wait_for(lambda: ('recording %s%s' % (ns, C.GAIT_STEPS.bag_name)) in rec.stderr_text(), 20, 'the step topic')
         S.wait_matched([ours, steps])
@@ -300,8 +335,14 @@ def test_walker_topics_are_discovered_in_the_recorders_namespace_only(tmp_path, 
         steps.publish(GaitStep(step_index=7, step_period=0.49))
         # the recorder's own count of what it took (its diagnostics), not a guess of how long that takes
         counts = lambda: diag.last()[2]  # noqa: E731
-        S.wait_for(lambda: counts().get('%s%s: messages' % (ns, C.INCLINOMETER.bag_name)) == str(len(mine))
-                   and counts().get('%s%s: messages' % (ns, C.GAIT_STEPS.bag_name)) == '1', 20, 'the recorder to take them')
+        S.wait_for(
+            lambda: (
+                counts().get('%s%s: messages' % (ns, C.INCLINOMETER.bag_name)) == str(len(mine))
+                and counts().get('%s%s: messages' % (ns, C.GAIT_STEPS.bag_name)) == '1'
+            ),
+            20,
+            'the recorder to take them',
+        )
     finally:
         host.close()
     assert rec.stop() == 0

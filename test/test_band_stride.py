@@ -30,8 +30,13 @@ def _thin_truth(shape: S.ThinBand, x0: float = 6.0, n: int = 400001) -> float:
 
 
 def _trace(shape: S.ThinBand, resolution: float, stride: bool) -> B.EdgeResult:
-    settings = B.EdgeSettings(resolution=resolution, arm_radius=ARM, max_evaluations=60000, max_points=20000,
-                              protocols=B.protocol_names(using=("band_stride",) if stride else ()))
+    settings = B.EdgeSettings(
+        resolution=resolution,
+        arm_radius=ARM,
+        max_evaluations=60000,
+        max_points=20000,
+        protocols=B.protocol_names(using=("band_stride",) if stride else ()),
+    )
     return B.find_edge(shape, (0.0, 0.0), settings, scale=(1.0, 1.0))
 
 
@@ -48,6 +53,7 @@ def test_the_thin_band_shape_is_what_it_says():
 def test_side_offset_finds_the_edge_within_tol_or_says_it_is_too_far():
     def inside(q):
         return q[0] < 0.3
+
     for guess in (0.05, 0.29, 0.31, 0.6):
         s = side_offset(inside, np.zeros(2), np.array([1.0, 0.0]), guess, 0.01, 1e-6, 1.0)
         assert s == pytest.approx(0.3, abs=1e-6)
@@ -62,7 +68,7 @@ def test_a_long_band_thinner_than_the_arm_is_strode_along(resolution):
     traced, strode = _trace(shape, resolution, False), _trace(shape, resolution, True)
     assert traced.closed and strode.closed, (traced.message, strode.message)
     assert traced.band_strides == 0 and strode.band_strides >= 1
-    assert strode.evaluations < 0.5 * traced.evaluations        # measured 0.41x at 1e-3, 0.40x at 1e-4
+    assert strode.evaluations < 0.5 * traced.evaluations  # measured 0.41x at 1e-3, 0.40x at 1e-4
     # every station is an edge point as the arm's are (within resolution x arm) ...
     assert np.max(shape.edge_distance(strode.edge)) <= 1.05 * resolution * ARM
     # ... and the band's area is kept (measured: -0.03 % at 1e-3, +0.01 % at 1e-4; the set arm -0.09 %, -0.01 %)
@@ -77,7 +83,7 @@ def test_a_tight_wobbly_band_keeps_its_area_and_its_edge():
     strode = _trace(shape, 1e-3, True)
     assert strode.closed and strode.band_strides >= 1
     assert np.max(shape.edge_distance(strode.edge)) <= 1.05 * 1e-3 * ARM
-    assert _thin_part(strode) == pytest.approx(_thin_truth(shape), rel=5e-3)     # measured +0.28 %
+    assert _thin_part(strode) == pytest.approx(_thin_truth(shape), rel=5e-3)  # measured +0.28 %
 
 
 def test_a_band_that_widens_past_the_threshold_is_traced_with_the_arm_there():
@@ -92,8 +98,8 @@ def test_a_band_that_widens_past_the_threshold_is_traced_with_the_arm_there():
 
 
 def test_the_trace_takes_over_a_strode_side_only_when_it_walks_back_along_it():
-    inner = [np.array([float(x), 0.0]) for x in range(11)]        # stations 0..10, the stride walked +axis 1
-    back = math.pi                                                 # walking -axis 1
+    inner = [np.array([float(x), 0.0]) for x in range(11)]  # stations 0..10, the stride walked +axis 1
+    back = math.pi  # walking -axis 1
     # within half an arm of the side, walking back: from the last station at least half an arm ahead
     assert splice_index(np.array([5.05, 0.001]), back, inner, ARM) == 4
     assert splice_index(np.array([5.2, -0.05]), back, inner, ARM) == 5

@@ -18,9 +18,9 @@ from walker_analysis.testing import basin_shapes as S
 from walker_sim import hunt_crossley as hc
 from walker_sim.params import load_params
 
-
 # ---------------------------------------------------------------------------------------------------------
 # Algorithm 1 and the edge algorithm, model-free
+
 
 @pytest.mark.parametrize("edge_at, first", [(0.37, 0.1), (0.37, 1.0), (5.0, 0.1)])
 def test_binary_edge_search_brackets_the_edge(edge_at, first):
@@ -29,6 +29,7 @@ def test_binary_edge_search_brackets_the_edge(edge_at, first):
     def stable_at(r):
         calls.append(r)
         return r < edge_at
+
     br = B.binary_edge_search(stable_at, first, 1e-4)
     assert br.stable < edge_at <= br.unstable
     assert 0.5 * (br.unstable - br.stable) <= 1e-4
@@ -73,7 +74,7 @@ def test_edge_agrees_with_a_900_cell_map(test_curve_edge):
 # The tongue curves: closed, simple curves round the origin, x = -cos(phi + c) r, y = sin(phi) r,
 # with narrow outward spikes along the upper half and inward notches along the lower half, of width ~ arm and
 # ~ arm / 2 at half depth (depth 0.3), at several angles, sheared differently by c.
-WIDE = (0, 2, 4, 6)          # the tongues as wide as the arm
+WIDE = (0, 2, 4, 6)  # the tongues as wide as the arm
 
 
 @pytest.mark.parametrize("resolution", [1e-2, 1e-4])
@@ -106,8 +107,9 @@ def test_edge_keeps_every_tongue_as_wide_as_the_arm(resolution, arm, c):
 def test_edge_keeps_tongues_wider_than_the_arm(arm, c):
     # an independent test curve: spikes and notches 0.1-0.3 wide at half depth (1.25-7.5 arms); a tracer without
     # the reverse protocol on sharp turns leaves the 0.1-wide notch 1.09 arms from its trace at c = 0, arm 0.08
-    shape = S.TongueCurve(c, [(0.5, 0.1, 1), (1.5, 0.2, 1), (2.5, 0.3, 1),
-                                 (3.6, 0.1, -1), (4.6, 0.2, -1), (5.6, 0.3, -1)])
+    shape = S.TongueCurve(
+        c, [(0.5, 0.1, 1), (1.5, 0.2, 1), (2.5, 0.3, 1), (3.6, 0.1, -1), (4.6, 0.2, -1), (5.6, 0.3, -1)]
+    )
     edge = B.find_edge(shape, (0.0, 0.0), B.EdgeSettings(resolution=1e-2, arm_radius=arm), scale=(1.0, 1.0))
     assert edge.closed, edge.message
     assert np.max(S.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
@@ -139,7 +141,7 @@ def test_a_lost_edge_is_recovered_or_typed_within_a_bounded_effort():
     assert not B.find_edge(TaperedTongue(1.0), (0.0, 0.0), without, scale=(1.0, 1.0)).closed
     edge = B.find_edge(TaperedTongue(1.0), (0.0, 0.0), settings, scale=(1.0, 1.0))
     assert edge.closed and 1 <= edge.recovery_events <= settings.max_recoveries
-    assert edge.area() == pytest.approx(math.pi + 0.015, abs=5e-3)       # the disc + the tongue's 0.06 / 4
+    assert edge.area() == pytest.approx(math.pi + 0.015, abs=5e-3)  # the disc + the tongue's 0.06 / 4
     # along 0.3 rad it is lost again each time: without the filament cut, a typed "edge lost" after max_recoveries,
     # not the whole budget
     uncut = dataclasses.replace(settings, protocols=B.protocol_names(without=("filament_cut",)))
@@ -177,8 +179,10 @@ def test_backtracking_protocol_on_a_comb_of_notches():
     assert edge.closed, edge.message
     assert np.max(S.curve_distance(edge.edge, shape.curve())) <= 2 * 1e-2 * arm
     # the comb's teeth are narrower than the arm: the trace may cut across them, but not deeper than the comb
-    base = (np.column_stack([-np.cos(np.linspace(0, 2 * math.pi, 2000)), np.sin(np.linspace(0, 2 * math.pi, 2000))])
-            @ shape.shear.T)
+    base = (
+        np.column_stack([-np.cos(np.linspace(0, 2 * math.pi, 2000)), np.sin(np.linspace(0, 2 * math.pi, 2000))])
+        @ shape.shear.T
+    )
     assert S.trace_gap(base, edge.edge) < 0.2
 
 
@@ -196,20 +200,21 @@ def test_tongue_curve_is_what_it_says():
         axis = (tip - base) / np.hypot(*(tip - base))
         assert abs(np.dot(p2 - p1, [-axis[1], axis[0]])) == pytest.approx(width, rel=5e-3)
         assert np.hypot(*(tip - base)) == pytest.approx(0.3 * np.hypot(*(base - 0)), rel=1e-6)
-        assert shape(base + 0.5 * (tip - base)) == (sign > 0)       # half way up: inside a spike, not a notch
+        assert shape(base + 0.5 * (tip - base)) == (sign > 0)  # half way up: inside a spike, not a notch
     with pytest.raises(ValueError, match="c="):
         S.TongueCurve(2.0, [])
 
 
 def test_edge_is_clockwise_from_the_positive_axis_2():
-    edge = B.find_edge(lambda p: math.hypot(p[0] - 1.0, (p[1] - 2.0) / 3.0) < 0.5, (1.0, 2.0),
-                       B.EdgeSettings(resolution=1e-3))
+    edge = B.find_edge(
+        lambda p: math.hypot(p[0] - 1.0, (p[1] - 2.0) / 3.0) < 0.5, (1.0, 2.0), B.EdgeSettings(resolution=1e-3)
+    )
     assert edge.closed
     first = edge.edge[0]
     assert first[0] == pytest.approx(1.0, abs=1e-9) and first[1] == pytest.approx(3.5, rel=2e-3)
     x, y = edge.edge[:, 0] - 1.0, edge.edge[:, 1] - 2.0
     signed = 0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-    assert signed < 0                                    # clockwise
+    assert signed < 0  # clockwise
     assert abs(signed) == pytest.approx(math.pi * 0.5 * 1.5, rel=2e-3)
 
 
@@ -222,13 +227,13 @@ def test_unstable_centre_and_budget_are_typed_results():
 
 def test_next_angle_guess_extrapolates_a_circle():
     arm = 0.08
-    a = math.pi / 2 - arm * np.arange(10)                 # clockwise on the unit circle, one arm apart
+    a = math.pi / 2 - arm * np.arange(10)  # clockwise on the unit circle, one arm apart
     pts = [np.array([math.cos(t), math.sin(t)]) for t in a]
-    exact = a[-1] - 0.5 * math.pi - 0.5 * arm             # the chord to the next point one arm further
+    exact = a[-1] - 0.5 * math.pi - 0.5 * arm  # the chord to the next point one arm further
     previous = math.atan2(*(pts[-1] - pts[-2])[::-1])
-    for n in (3, 4, 10):                                  # a circle arc through the last points: exact
+    for n in (3, 4, 10):  # a circle arc through the last points: exact
         assert B.next_angle_guess(pts[-n:], arm, previous) == pytest.approx(exact, abs=1e-4)
-    assert B.next_angle_guess(pts[-2:], arm, previous) == pytest.approx(previous)   # two points: a line
+    assert B.next_angle_guess(pts[-2:], arm, previous) == pytest.approx(previous)  # two points: a line
     assert B.next_angle_guess(pts[:1], arm, 0.3) == 0.3
     # a corner among the last points (turns of both signs): the straight line, not the corner's turn again
     corner = [np.array([0.0, 0.0]), np.array([arm, 0.0]), np.array([arm, -arm]), np.array([2 * arm, -arm])]
@@ -250,6 +255,7 @@ def test_area_only_within_half_pi_of_the_centre():
 
 # ---------------------------------------------------------------------------------------------------------
 # the walker: state adjustment, cycle on the section, the oracle
+
 
 @pytest.fixture(scope="module")
 def walker():
@@ -277,16 +283,16 @@ def test_section_crossings_are_interpolated():
     t = np.arange(0.01, 1.6, 5e-3)
     samples = np.zeros((t.size, 13))
     samples[:, 0] = t
-    samples[:, 3] = np.sin(2 * np.pi * t)                 # theta1: the swing leg (stance column = 1)
-    samples[:, 7] = 2 * np.pi * np.cos(2 * np.pi * t)     # theta1_dot
+    samples[:, 3] = np.sin(2 * np.pi * t)  # theta1: the swing leg (stance column = 1)
+    samples[:, 7] = 2 * np.pi * np.cos(2 * np.pi * t)  # theta1_dot
     samples[:, 11] = 1.0
-    rising = P.find_crossings(samples, 2)                 # E2: theta_sw = 0 rising
+    rising = P.find_crossings(samples, 2)  # E2: theta_sw = 0 rising
     assert [round(c.time, 9) for c in rising] == [1.0]
     assert rising[0].row[7] == pytest.approx(2 * np.pi, rel=1e-5) and rising[0].stance == 1
-    foremost = P.find_crossings(samples, 4)               # E4: theta_dot_sw = 0 falling, at t = 0.25, 1.25
+    foremost = P.find_crossings(samples, 4)  # E4: theta_dot_sw = 0 falling, at t = 0.25, 1.25
     assert [c.time for c in foremost] == pytest.approx([0.25, 1.25], abs=1e-7)
-    assert P.find_crossings(samples, 3) == []             # no stance-leg motion: the section is not crossed
-    samples[:, 11] = 0.0                                  # now leg 1 is the stance leg: its angle falls at 0.5, 1.5
+    assert P.find_crossings(samples, 3) == []  # no stance-leg motion: the section is not crossed
+    samples[:, 11] = 0.0  # now leg 1 is the stance leg: its angle falls at 0.5, 1.5
     assert [c.time for c in P.find_crossings(samples, 3)] == pytest.approx([0.5, 1.5], abs=1e-7)
 
 
@@ -297,12 +303,13 @@ def test_stance_adjustment_keeps_the_contact_forces(walker, cycles):
     for d_angle, d_rate in ((0.05, 0.0), (0.0, 0.4), (-0.2, -1.0), (0.3, 2.0)):
         q = P.stance_adjusted_state(q0, walker, cyc.stance, d_angle, d_rate)
         st = cyc.stance
-        assert q[2 + st] == pytest.approx(q0[2 + st] + d_angle)                # (4.15)
-        assert q[6 + st] == pytest.approx(q0[6 + st] + d_rate)                 # (4.16)
+        assert q[2 + st] == pytest.approx(q0[2 + st] + d_angle)  # (4.15)
+        assert q[6 + st] == pytest.approx(q0[6 + st] + d_rate)  # (4.16)
         for f in (hc.contact_height, hc.contact_height_rate, hc.slip_velocity):
             assert f(q, p, st) == pytest.approx(f(q0, p, st), abs=1e-12)
         assert hc.contact_forces(q, p, st, cyc.double_support, False) == pytest.approx(
-            hc.contact_forces(q0, p, st, cyc.double_support, False), abs=1e-9)
+            hc.contact_forces(q0, p, st, cyc.double_support, False), abs=1e-9
+        )
         # (4.17)-(4.19) change only y, x_dot, y_dot besides the leg; the other leg and z are untouched
         untouched = [0, 2 + (1 - st), 6 + (1 - st), 8, 9]
         assert np.array_equal(q[untouched], q0[untouched])
@@ -314,7 +321,7 @@ def test_cycle_on_the_section(cycles):
         leg = cyc.stance if role == "stance" else 1 - cyc.stance
         value = cyc.state[(2 if q == "angle" else 6) + leg]
         assert abs(value) < 1e-6, (k, value)
-        assert cyc.drift < 1e-5                                     # on the gait
+        assert cyc.drift < 1e-5  # on the gait
         # the gait is leg-symmetric: the section state is the same whichever leg swings
         assert np.max(np.abs(cyc.section_states[0] - cyc.section_states[1])) < 1e-5
         assert cyc.step_period == pytest.approx(0.4927, abs=2e-3)
@@ -324,14 +331,14 @@ def test_oracle_outcomes(cycles):
     cyc = cycles[1]
     on_cycle = P.evaluate_offset(cyc, 0.0, 0.0)
     assert on_cycle.outcome == "stable" and on_cycle.step == 1 and on_cycle.distance < 1e-6
-    small = P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(early_decision=False))   # full length
+    small = P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(early_decision=False))  # full length
     assert small.stable and small.step > 1 and small.distance <= 1e-3
     fell = P.evaluate_offset(cyc, 0.3, 2.0)
     assert fell.outcome == "fell" and fell.message.startswith(f"fell at step {fell.step}")
     assert P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(sim_time=0.3)).outcome == "sim_time"
     assert P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(wall_time=0.0)).outcome == "wall_time"
     assert P.evaluate_offset(cyc, 0.02, 0.1, P.EvaluationLimits(max_steps=1)).outcome == "not_converged"
-    never = dataclasses.replace(cyc, step_period=0.01)       # a section "never crossed" for 3 periods
+    never = dataclasses.replace(cyc, step_period=0.01)  # a section "never crossed" for 3 periods
     out = P.evaluate_offset(never, 0.0, 0.0)
     assert out.outcome == "no_crossing" and "not crossed" in out.message
 
@@ -354,13 +361,16 @@ def test_no_gait_is_a_clear_error(walker):
 # ---------------------------------------------------------------------------------------------------------
 # commands
 
+
 def test_cli_registers_basin_and_sweep(tmp_path, capsys):
     from walker_analysis.stability.cli import build_parser, main
+
     parser = build_parser()
     args = parser.parse_args(["basin", "--poi", "3", "--resolution", "1e-4", "--grid", "20", "--out", str(tmp_path)])
     assert args.poi == 3 and args.grid == 20 and args.func.__name__ == "run_basin"
-    args = parser.parse_args(["sweep", "--poi", "1", "5", "--com", "0.12", "--scheduler", "tcp://h:8786",
-                              "--out", str(tmp_path)])
+    args = parser.parse_args(
+        ["sweep", "--poi", "1", "5", "--com", "0.12", "--scheduler", "tcp://h:8786", "--out", str(tmp_path)]
+    )
     assert args.poi == [1, 5] and args.scheduler == "tcp://h:8786"
     assert main(["basin", "--poi", "9", "--out", str(tmp_path)]) == 2
     assert "1..8" in capsys.readouterr().err
@@ -368,21 +378,33 @@ def test_cli_registers_basin_and_sweep(tmp_path, capsys):
 
 def test_sweep_figures_from_results(tmp_path):
     from walker_analysis.stability.cli.basin import write_sweep_figures
+
     t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
     results = {}
     for k in (1, 5):
         for frac in (0.3, 0.4):
             edge = np.column_stack([frac * np.cos(-t), np.sin(-t)])
-            results[f"poi{k}/b{frac}"] = {"poi": k, "com_fraction": frac, "outcome": "ok", "edge": edge.tolist(),
-                                          "centre": [0.0, 0.0], "area_half_pi": B.polygon_area(edge)}
+            results[f"poi{k}/b{frac}"] = {
+                "poi": k,
+                "com_fraction": frac,
+                "outcome": "ok",
+                "edge": edge.tolist(),
+                "centre": [0.0, 0.0],
+                "area_half_pi": B.polygon_area(edge),
+            }
     results["poi1/b0.16"] = {"poi": 1, "com_fraction": 0.16, "outcome": "no_gait", "error": "fell"}
     files = {p.name for p in write_sweep_figures(results, tmp_path)}
-    assert {"fig5_9_boa_poi1.png", "fig5_13_boa_poi5.pdf", "fig5_18_boa_area_swing.png",
-            "fig5_19_boa_area_stance.png"} <= files
+    assert {
+        "fig5_9_boa_poi1.png",
+        "fig5_13_boa_poi5.pdf",
+        "fig5_18_boa_area_swing.png",
+        "fig5_19_boa_area_stance.png",
+    } <= files
 
 
 def test_evaluate_basin_reports_no_gait_as_a_typed_result():
     from walker_analysis.stability.basin.study import basin_payload, evaluate_basin
+
     spec = {k: v for k, v in load_params("table5_5").to_dict().items() if k not in ("provenance", "name")}
     spec["ramp_angle"] = 0.0
     out = evaluate_basin(basin_payload(spec, 0.1422, 1))
@@ -392,8 +414,23 @@ def test_evaluate_basin_reports_no_gait_as_a_typed_result():
 
 def test_sweep_runs_through_the_runner_and_resumes(tmp_path, capsys):
     from walker_analysis.stability.cli import main
-    argv = ["sweep", "--poi", "2", "--com", "0.0813", "--resolution", "1e-2", "--arm-radius", "0.3",
-            "--workers", "1", "-q", "--out", str(tmp_path)]
+
+    argv = [
+        "sweep",
+        "--poi",
+        "2",
+        "--com",
+        "0.0813",
+        "--resolution",
+        "1e-2",
+        "--arm-radius",
+        "0.3",
+        "--workers",
+        "1",
+        "-q",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     store = tmp_path / "basin_store.jsonl"
     lines = store.read_text().splitlines()
@@ -402,18 +439,20 @@ def test_sweep_runs_through_the_runner_and_resumes(tmp_path, capsys):
     assert result["outcome"] == "ok" and result["poi"] == 2 and result["area_half_pi"] > 0
     assert (tmp_path / "fig5_10_boa_poi2.png").exists() and (tmp_path / "fig5_18_boa_area_swing.pdf").exists()
     assert "poi2/b0.0813: ok" in capsys.readouterr().out
-    assert main(argv) == 0                                   # resumes: nothing recomputed
+    assert main(argv) == 0  # resumes: nothing recomputed
     assert store.read_text().splitlines() == lines
     changed = argv[:5] + ["--resolution", "1e-3"] + argv[7:]
-    assert main(changed) == 2                                # same key, other settings: a clear error
+    assert main(changed) == 2  # same key, other settings: a clear error
     assert "payload" in capsys.readouterr().err
 
 
 def test_a_store_of_an_older_version_is_refused_in_one_line(tmp_path, capsys):
     from walker_analysis.stability.basin.study import STUDY, VERSION
     from walker_analysis.stability.cli import main
-    (tmp_path / "basin_store.jsonl").write_text(json.dumps({"format": "walker_study/1", "study": STUDY,
-                                                             "version": VERSION - 1}) + "\n")
+
+    (tmp_path / "basin_store.jsonl").write_text(
+        json.dumps({"format": "walker_study/1", "study": STUDY, "version": VERSION - 1}) + "\n"
+    )
     argv = ["sweep", "--poi", "2", "--com", "0.0813", "--workers", "1", "-q", "--out", str(tmp_path)]
     assert main(argv) == 2
     err = capsys.readouterr().err
@@ -422,12 +461,13 @@ def test_a_store_of_an_older_version_is_refused_in_one_line(tmp_path, capsys):
 
 def test_grid_comparison_of_the_basin_command(cycles):
     from walker_analysis.stability.basin.study import basin_payload, run_grid
+
     c = P.SectionOracle(cycles[1]).centre
     square = c + np.array([[-0.01, 0.05], [0.01, 0.05], [0.01, -0.05], [-0.01, -0.05]])
     grid = run_grid(basin_payload("table5_5", 0.1422, 1), square, 4)
-    assert grid["evaluations"] == 16 and np.all(np.array(grid["stable"]) == 1)   # small offsets all converge
+    assert grid["evaluations"] == 16 and np.all(np.array(grid["stable"]) == 1)  # small offsets all converge
     assert grid["axis1"][0] == pytest.approx(c[0] - 0.012) and grid["axis2"][-1] == pytest.approx(c[1] + 0.06)
-    assert grid["agreement"] == pytest.approx(4 / 16)          # only the 4 inner grid points lie inside
+    assert grid["agreement"] == pytest.approx(4 / 16)  # only the 4 inner grid points lie inside
 
 
 def test_a_basin_does_not_depend_on_the_basins_before_it():
@@ -435,6 +475,7 @@ def test_a_basin_does_not_depend_on_the_basins_before_it():
     # worker found before (POI 5 at b/l 30 %, 1e-2, closes after 2709 evaluations alone and runs out of 20000
     # after the 25 % basin when seeded from it, a seed 3e-12 different)
     from walker_analysis.stability.basin.study import basin_payload, evaluate_basin
+
     payload = basin_payload("table5_5", 0.1219, 5, resolution=1e-2, max_evaluations=60)
     alone = evaluate_basin(payload)
     evaluate_basin(basin_payload("table5_5", 0.1016, 1, resolution=1e-2, max_evaluations=10))
@@ -452,6 +493,7 @@ class RecordedVerdicts:
 
     def __init__(self, path):
         from scipy.spatial import cKDTree
+
         data = np.load(path)
         self.stable, self.centre = data["stable"], data["centre"]
         self.tree = cKDTree(data["points"])
@@ -476,12 +518,16 @@ def test_a_band_narrower_than_the_arm_is_followed_out_and_back():
     # the area: the 1e-2 sweep's trace of the same basin (docs/stability_basins.md, 0.197 rad^2/s) within 2 %
     assert edge.area() == pytest.approx(0.197, rel=0.02)
     arm_min = settings.arm_radius * settings.min_arm_fraction
-    for start, end in edge.band_crossings:     # taken only at the finest arm
+    for start, end in edge.band_crossings:  # taken only at the finest arm
         assert np.hypot(*((np.asarray(end) - start) / edge.scale)) == pytest.approx(arm_min, rel=1e-9)
     assert edge.band_area_bound() < 0.01 * edge.area()
     # without it the trace goes elsewhere (the sweeps): it leaves the verdicts recorded for this one
     with pytest.raises(LookupError):
-        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, protocols=B.protocol_names(without=("band_following",))))
+        B.find_edge(
+            recorded,
+            recorded.centre,
+            dataclasses.replace(settings, protocols=B.protocol_names(without=("band_following",))),
+        )
 
 
 def test_a_step_met_again_after_its_backtracking_is_searched_with_half_the_arm():
@@ -489,12 +535,17 @@ def test_a_step_met_again_after_its_backtracking_is_searched_with_half_the_arm()
     # side, was backtracked (2, 4, 8, 16 points dropped, the arm halved and grown back on the way) and crossed
     # again from the same point; without the loop break that cycle goes on until the budget is spent
     recorded = RecordedVerdicts(Path(__file__).parent / "data" / "basin_poi6_b0.1422_1e-4_verdicts_loop.npz")
-    settings = B.EdgeSettings(resolution=1e-4, arm_radius=0.15, max_evaluations=20000,
-                              protocols=B.protocol_names(without=("band_following",)))
+    settings = B.EdgeSettings(
+        resolution=1e-4, arm_radius=0.15, max_evaluations=20000, protocols=B.protocol_names(without=("band_following",))
+    )
     edge = B.find_edge(recorded, recorded.centre, settings)
     assert edge.closed and edge.message == "closed", edge.message
     assert edge.loop_breaks >= 1 and edge.guided_events == 0
     assert edge.area() == pytest.approx(0.197, rel=0.02)
     assert edge.band_area_bound() < 0.01 * edge.area()
     with pytest.raises(LookupError):
-        B.find_edge(recorded, recorded.centre, dataclasses.replace(settings, protocols=B.protocol_names(without=("band_following", "loop_break"))))
+        B.find_edge(
+            recorded,
+            recorded.centre,
+            dataclasses.replace(settings, protocols=B.protocol_names(without=("band_following", "loop_break"))),
+        )

@@ -16,7 +16,7 @@ _PATH = Path(__file__).resolve().parents[1] / "bench" / "summary.py"
 def summary():
     spec = importlib.util.spec_from_file_location("bench_summary", _PATH)
     module = importlib.util.module_from_spec(spec)
-    sys.modules["bench_summary"] = module          # dataclasses look their module up there
+    sys.modules["bench_summary"] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 

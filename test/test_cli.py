@@ -34,13 +34,23 @@ def test_simulate_json(model):
 
 def test_params_by_path_and_initial_state(tmp_path):
     from walker_sim.params import load_params
+
     src = load_params("table5_1")
     path = tmp_path / "mine.yaml"
     import yaml
+
     data = {k: v for k, v in src.to_dict().items() if k not in ("name", "provenance", "label")}
     path.write_text(yaml.safe_dump(data))
-    out = run("simulate", "--params", str(path), "--duration", "3", "--json",
-              "--initial-state", ",".join(str(v) for v in src.initial_state_hunt_crossley))
+    out = run(
+        "simulate",
+        "--params",
+        str(path),
+        "--duration",
+        "3",
+        "--json",
+        "--initial-state",
+        ",".join(str(v) for v in src.initial_state_hunt_crossley),
+    )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["params"] == "mine"
 

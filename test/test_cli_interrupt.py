@@ -6,31 +6,44 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 from walker_sim.longrun import INTERRUPTED, run_cli
 
 
 def test_simulate_duration_is_bounded_like_the_node():
     """`walker simulate --duration 1e9` ran for ever; the node caps its duration at 1e7 s."""
-    r = subprocess.run([sys.executable, "-m", "walker_sim.cli", "simulate", "--duration", "1e9"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "walker_sim.cli", "simulate", "--duration", "1e9"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert r.stderr.strip().splitlines()[-1] == "walker simulate: error: argument --duration: must be in (0, 1e+07] s, got 1e9"
+    assert (
+        r.stderr.strip().splitlines()[-1]
+        == "walker simulate: error: argument --duration: must be in (0, 1e+07] s, got 1e9"
+    )
     for bad in ("nan", "-1", "0", "inf"):
-        r = subprocess.run([sys.executable, "-m", "walker_sim.cli", "simulate", "--duration", bad],
-                           capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [sys.executable, "-m", "walker_sim.cli", "simulate", "--duration", bad],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert r.returncode == 2 and "argument --duration" in r.stderr
 
 
 def test_simulate_shows_progress_and_ctrl_c_prints_the_steps_so_far(tmp_path):
     log = tmp_path / "stderr.txt"
     with open(log, "w") as stderr:
-        proc = subprocess.Popen([sys.executable, "-m", "walker_sim.cli", "simulate", "--duration", "1e6"],
-                                stdout=subprocess.PIPE, stderr=stderr, text=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "walker_sim.cli", "simulate", "--duration", "1e6"],
+            stdout=subprocess.PIPE,
+            stderr=stderr,
+            text=True,
+        )
         try:
             deadline = time.monotonic() + 60
-            while "walker simulate [" not in log.read_text():     # the progress line, once past 3 s
+            while "walker simulate [" not in log.read_text():  # the progress line, once past 3 s
                 assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
                 time.sleep(0.1)
             proc.send_signal(signal.SIGINT)
@@ -45,13 +58,14 @@ def test_simulate_shows_progress_and_ctrl_c_prints_the_steps_so_far(tmp_path):
     lines = out.strip().splitlines()
     assert lines[0].startswith("model hunt_crossley") and " steps; ended: interrupted at t = " in lines[-1]
     n = int(lines[-1].split()[0])
-    assert n > 10 and len(lines) == n + 3                 # header, column names, one line per step, the total
+    assert n > 10 and len(lines) == n + 3  # header, column names, one line per step, the total
 
 
 def _sigint_soon(delay=0.2):
     """Ctrl-C in ``delay`` s, to the main thread itself (a process-directed signal may be taken by another
     thread, and then the main thread's sleep is not cut short)."""
     import threading
+
     threading.Timer(delay, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT)).start()
 
 
@@ -60,13 +74,14 @@ def test_run_cli_polled_interrupt_keeps_the_partial_result(capsys):
 
     def body(interrupt):
         _sigint_soon()
-        for k in range(200):                      # 10 s unless interrupted
+        for k in range(200):  # 10 s unless interrupted
             if interrupt.requested:
                 break
             time.sleep(0.05)
             done.append(k)
         print(f"{len(done)} pieces done")
         return 0
+
     assert run_cli("walker test", body) == INTERRUPTED
     out, err = capsys.readouterr()
     assert 0 < len(done) < 200 and f"{len(done)} pieces done" in out
@@ -84,17 +99,20 @@ def test_run_cli_unpolled_interrupt_is_one_line(capsys):
         _sigint_soon()
         time.sleep(10)
         return 0
+
     try:
         assert run_cli("walker-stability lyapunov", body, polls=False) == INTERRUPTED
     finally:
         signal.signal(signal.SIGINT, previous)
     err = capsys.readouterr().err
-    assert err.strip().splitlines() == ["walker-stability lyapunov: interrupted (Ctrl-C); results so far, if any, "
-                                        "are above"]
+    assert err.strip().splitlines() == [
+        "walker-stability lyapunov: interrupted (Ctrl-C); results so far, if any, are above"
+    ]
 
 
 def test_postprocess_batch_stops_between_trials(tmp_path):
     from walker_analysis.postprocess.batch import process_batch
+
     batch = process_batch([tmp_path / "a", tmp_path / "b"], tmp_path / "out", stop=lambda: True)
     assert not batch.results and [n for n, _ in batch.failures] == ["a", "b"]
     assert all("interrupted" in m for _, m in batch.failures)
@@ -102,4 +120,5 @@ def test_postprocess_batch_stops_between_trials(tmp_path):
 
 def test_trials_stop_between_trials():
     from walker_sim.continuation import trial_gaits
+
     assert trial_gaits("hunt_crossley", stop=lambda: True) == {}

@@ -39,6 +39,7 @@ print(json.dumps({{"help": out.getvalue(), "heavy": [m for m in {heavy!r} if m i
 
 def _probe(module: str, argv: list[str]) -> dict:
     import json
+
     code = _PROBE.format(module=module, argv=argv, heavy=HEAVY)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
@@ -57,6 +58,7 @@ def test_help_still_lists_the_physics_choices() -> None:
     # the choices now come from walker_sim.names; they must be the ones the physics core accepts
     from walker_sim import impact_model, simulation
     from walker_sim.names import IMPACT_VARIANTS, MODELS
+
     assert simulation.MODELS == MODELS and impact_model.IMPACT_VARIANTS == IMPACT_VARIANTS
     text = _probe("walker_sim.cli", ["simulate", "--help"])["help"]
     assert all(m in text for m in MODELS) and all(v in text for v in IMPACT_VARIANTS)

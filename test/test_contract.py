@@ -1,4 +1,4 @@
-"""The topic contract (walker_daq/contract.py) against the table in docs/nodes.md, and its QoS / event helpers."""
+"""The topic contract (walker_ros/contract.py) against the table in docs/nodes.md, and its QoS / event helpers."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from walker_daq import contract as C
+from walker_ros import contract as C
 
-README = Path(__file__).resolve().parents[1] / "docs" / "nodes.md"      # the topic contract table
+README = Path(__file__).resolve().parents[1] / "docs" / "nodes.md"  # the topic contract table
 
 
 def _readme_topic_rows() -> dict[str, dict[str, str]]:
@@ -21,7 +21,7 @@ def _readme_topic_rows() -> dict[str, dict[str, str]]:
     rows = {}
     for ln in lines[2:]:
         cells = [c.strip() for c in ln.strip("|").split("|")]
-        if len(cells) != len(header):       # the services table follows; it has another header
+        if len(cells) != len(header):  # the services table follows; it has another header
             break
         row = dict(zip(header, cells))
         rows[row["topic"].strip("`")] = row
@@ -73,12 +73,17 @@ def test_qos_spec_validates():
 
 
 def test_event_detail_round_trip():
-    detail = C.event_detail("model impact, parameters table5_1", model="impact", params="table5_1",
-                            initial_state=[0.0, 0.41, float("nan")])
+    detail = C.event_detail(
+        "model impact, parameters table5_1", model="impact", params="table5_1", initial_state=[0.0, 0.41, float("nan")]
+    )
     assert json.loads(detail)["model"] == "impact"
     fields = C.parse_event_detail(detail)
-    assert fields == {"message": "model impact, parameters table5_1", "model": "impact", "params": "table5_1",
-                      "initial_state": [0.0, 0.41, None]}
+    assert fields == {
+        "message": "model impact, parameters table5_1",
+        "model": "impact",
+        "params": "table5_1",
+        "initial_state": [0.0, 0.41, None],
+    }
     # free text (old bags, other publishers) is kept as the message
     assert C.parse_event_detail("trial restarted") == {"message": "trial restarted"}
     assert C.parse_event_detail("{not json") == {"message": "{not json"}
@@ -89,11 +94,15 @@ def test_qos_profiles_for_rclpy():
     pytest.importorskip("rclpy")
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    from walker_sim.ros.qos import from_profile, to_profile
+    from walker_ros.qos import from_profile, to_profile
 
     p = to_profile(C.EVENTS)
     assert (p.reliability, p.durability, p.history, p.depth) == (
-        ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, HistoryPolicy.KEEP_LAST, 100)
+        ReliabilityPolicy.RELIABLE,
+        DurabilityPolicy.TRANSIENT_LOCAL,
+        HistoryPolicy.KEEP_LAST,
+        100,
+    )
     assert to_profile(C.ENCODERS, depth=C.ANALYSIS_QUEUE_DEPTH).depth == 10000
     for spec in (C.SENSOR_QOS, C.EVENT_QOS, C.LATCHED_QOS, C.QosSpec(C.BEST_EFFORT, 7)):
         assert from_profile(to_profile(spec)) == spec

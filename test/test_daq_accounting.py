@@ -10,8 +10,8 @@ buffer (2 s) and at arbitrary fractions of a sample period.
 import re
 
 import numpy as np
-
 from test_daq_emulated import CFG, run_engine
+
 from walker_daq.rig.acquisition import slot_index, unbroken_sample_counts
 
 RATE = CFG.board.publish_rate
@@ -33,15 +33,17 @@ def _stalls(durations, every=700):
                 done.append((clock.now(), durations[k]))
                 clock.advance(durations[k])
             publish(samples, base, mask)
+
         engine.listener.on_samples = stalling
         clock.release()
+
     return action, done
 
 
 def _account(engine, rec):
     stamps = rec.table()[:, 2]
     delivered = stamps.size
-    expected = slot_index(stamps[-1] - stamps[0], 1.0 / RATE) + 1     # an unbroken 1 kHz stream's samples
+    expected = slot_index(stamps[-1] - stamps[0], 1.0 / RATE) + 1  # an unbroken 1 kHz stream's samples
     gaps = [e for e in rec.events if e[0] == "data_gap"]
     reported = sum(int(LOST.search(d).group(1)) for _, d, _ in gaps)
     values = dict(engine.board_item().values)

@@ -9,12 +9,18 @@ import pytest
 import yaml
 
 from walker_daq.rig import conversions as cv
-from walker_daq.rig.calibration import (Calibration, CalibrationError, encoder_zero, inclinometer_offset_from,
-                                        inclinometer_zero, load_calibration, save_calibration)
+from walker_daq.rig.calibration import (
+    Calibration,
+    CalibrationError,
+    encoder_zero,
+    inclinometer_offset_from,
+    inclinometer_zero,
+    load_calibration,
+    save_calibration,
+)
 from walker_daq.rig.config import ConfigError, config_from_dict, load_config, load_config_dict
 from walker_daq.rig.health import commensurability
-from walker_daq.rig.monitors import (EncoderStaleMonitor, RailMonitor, StepNoiseMonitor, ThresholdPeakCounter,
-                                     step_noise)
+from walker_daq.rig.monitors import EncoderStaleMonitor, RailMonitor, StepNoiseMonitor, ThresholdPeakCounter, step_noise
 from walker_daq.rig.pwm import PwmDecoder, edges, pwm_levels, window_duty
 
 CFG = load_config()
@@ -23,13 +29,14 @@ RAW = load_config_dict()
 
 # --------------------------------------------------------------------------- encoders
 
+
 def test_counts_to_angle_sign_zero_and_resolution():
     counts = np.array([[7200 + 100, -1800], [100, 0]])
     angles = cv.counts_to_angle(counts, np.array([100, 0]), 7200, np.array([1, -1]))
     assert angles[0, 0] == pytest.approx(2 * math.pi)
-    assert angles[0, 1] == pytest.approx(math.pi / 2)          # sign -1
+    assert angles[0, 1] == pytest.approx(math.pi / 2)  # sign -1
     assert angles[1].tolist() == [0.0, 0.0]
-    assert cv.counts_to_angle(1, 0, 7200) == pytest.approx(math.radians(0.05))   # thesis: 0.05 deg per count
+    assert cv.counts_to_angle(1, 0, 7200) == pytest.approx(math.radians(0.05))  # thesis: 0.05 deg per count
     with pytest.raises(ValueError):
         cv.counts_to_angle(1, 0, 0)
 
@@ -41,12 +48,13 @@ def test_angle_to_counts_is_within_one_count_of_the_angle():
         back = cv.counts_to_angle(cv.angle_to_counts(theta, 7200, sign), 0, 7200, sign)
         err = np.abs(back - theta)
         assert err.max() <= 2 * math.pi / 7200 + 1e-12
-        assert err.max() > 0.5 * 2 * math.pi / 7200            # it really quantises
+        assert err.max() > 0.5 * 2 * math.pi / 7200  # it really quantises
     # an incremental counter reads the floor of the position: just below a count reads the count below
     assert cv.angle_to_counts(np.array([0.0, 1e-12, -1e-6]), 7200).tolist() == [0, 0, -1]
 
 
 # --------------------------------------------------------------------------- accelerometer
+
 
 def test_volts_and_specific_force_round_trip_per_axis():
     offsets, sens = np.array([0.01, -0.02, 0.0]), np.array([0.1, 0.098, 0.102])
@@ -62,11 +70,12 @@ def test_adc_quantisation_lsb_and_rails():
     v = np.array([0.0, 0.3 * lsb, 0.7 * lsb, 12.0, -12.0, 9.9999])
     q = cv.adc_quantize(v, -10.0, 10.0, 14)
     assert q[0] == 0.0 and q[1] == 0.0 and q[2] == pytest.approx(lsb)
-    assert q[3] == pytest.approx(10.0 - lsb) and q[4] == -10.0     # clipped at the rails
+    assert q[3] == pytest.approx(10.0 - lsb) and q[4] == -10.0  # clipped at the rails
     assert np.all(np.abs(q[:3] - v[:3]) <= lsb / 2 + 1e-12)
 
 
 # --------------------------------------------------------------------------- inclinometer map
+
 
 def test_duty_angle_map_is_linear_between_its_points_and_clamps():
     ic = CFG.inclinometer
@@ -88,11 +97,12 @@ def test_block_reduction_and_deinterleave():
     assert cv.block_mean(x, 3).tolist() == [[2.0, 3.0], [8.0, 9.0]]
     with pytest.raises(ValueError):
         cv.block_mean(x, 4)
-    buf = np.array([1, 2, 3, 10, 20, 30, 99])          # sample 0's channels, then sample 1's
+    buf = np.array([1, 2, 3, 10, 20, 30, 99])  # sample 0's channels, then sample 1's
     assert cv.deinterleave(buf, 2, 3).tolist() == [[1, 2, 3], [10, 20, 30]]
 
 
 # --------------------------------------------------------------------------- PWM line
+
 
 def _line(duties, period_samples, phase=0.37, n=None):
     """A PWM line sampled at 1 sample per unit time: period k high for duties[k] of it."""
@@ -107,14 +117,14 @@ def test_pwm_levels_and_edges():
     rising, falling = edges(line, previous=0)
     assert rising.tolist() == [0, 10] and falling.tolist() == [3, 15]
     with pytest.raises(ValueError):
-        pwm_levels(np.arange(30.0), 10.0, 0.0, np.array([0.3, 0.5]), 0)     # period 2 has no duty
+        pwm_levels(np.arange(30.0), 10.0, 0.0, np.array([0.3, 0.5]), 0)  # period 2 has no duty
 
 
 def _feed_and_query(dec, line, chunk, step):
     """Feed ``line`` in chunks, querying the duty every ``step`` samples of each chunk (as the DAQ does)."""
     out = []
     for start in range(0, line.size, chunk):
-        part = line[start:start + chunk]
+        part = line[start : start + chunk]
         dec.feed(part)
         out.append(dec.duty_at(np.arange(start + step - 1, start + part.size, step)))
     return np.concatenate(out)
@@ -123,8 +133,8 @@ def _feed_and_query(dec, line, chunk, step):
 def test_decoder_exact_for_whole_periods_and_nan_until_the_window_is_covered():
     line = pwm_levels(np.arange(1000.0), 100.0, -50.0, np.full(12, 0.25), 0)
     dec = PwmDecoder(window=400, min_span=300)
-    duty = _feed_and_query(dec, line, 100, 50)        # duty at 49, 99, 149, ...
-    assert np.isnan(duty[:7]).all()                   # fewer than 300 samples of complete periods yet
+    duty = _feed_and_query(dec, line, 100, 50)  # duty at 49, 99, 149, ...
+    assert np.isnan(duty[:7]).all()  # fewer than 300 samples of complete periods yet
     assert duty[7:] == pytest.approx(0.25, abs=1e-12)  # from 399: periods 50..350
     periods = dec.pop_periods()
     assert [p.length for p in periods] == [100] * len(periods) and all(p.high == 25 for p in periods)
@@ -140,7 +150,7 @@ def test_decoder_is_independent_of_how_the_line_is_chunked():
     cuts = np.sort(rng.choice(np.arange(1, line.size), 40, replace=False))
     for part in np.split(line, cuts):
         pieces.feed(part)
-    q = np.arange(line.size - 1000, line.size, 37)       # windows ending in the last window fed
+    q = np.arange(line.size - 1000, line.size, 37)  # windows ending in the last window fed
     a, b = whole.duty_at(q), pieces.duty_at(q)
     assert np.isfinite(a).all() and np.array_equal(a, b)
     assert [p.start for p in whole.pop_periods()] == [p.start for p in pieces.pop_periods()]
@@ -159,7 +169,7 @@ def test_decoder_resolution_with_the_rigs_numbers_is_better_than_a_tenth_degree(
         line = _line(np.full(30, duty), period, phase=rng.uniform())
         dec = PwmDecoder(CFG.window_samples, int(CFG.window_samples - 1.5 * period))
         got = _feed_and_query(dec, line, CFG.board.read_chunk, CFG.board.decimation)
-        got = got[CFG.window_samples // CFG.board.decimation + 5:]
+        got = got[CFG.window_samples // CFG.board.decimation + 5 :]
         assert got.size > 300 and np.isfinite(got).all()
         err = cv.duty_to_angle(got, ic.duty_min, ic.duty_max, ic.angle_min, ic.angle_max) - angle
         worst = max(worst, float(np.abs(err).max()))
@@ -180,7 +190,7 @@ def test_window_duty_needs_the_min_span_and_a_stuck_line_gives_nan():
     assert np.isnan(window_duty(starts, highs, ends, np.array([300]), 400, 350))
     dec = PwmDecoder(400, 300)
     dec.feed(_line(np.full(10, 0.4), 100.0))
-    dec.feed(np.ones(800, dtype=np.int8))              # stuck high for 8 periods
+    dec.feed(np.ones(800, dtype=np.int8))  # stuck high for 8 periods
     assert np.isnan(dec.duty_at(np.array([dec.samples - 1])))[0]
     assert dec.samples_since_edge() >= 800 and dec.level == 1
 
@@ -192,6 +202,7 @@ def test_commensurability():
 
 
 # --------------------------------------------------------------------------- configuration
+
 
 def test_bundled_config_is_the_hm2l_rig():
     assert CFG.encoders.counts_per_rev == 7200 and CFG.accelerometer.range_g == 50.0
@@ -211,23 +222,26 @@ def _with(path, value):
     return data
 
 
-@pytest.mark.parametrize("path,value,message", [
-    ("inclinometer.pwm_period_s", KeyError, "missing key"),
-    ("board.sample_rate_hz", -1000.0, "must be > 0"),
-    ("board.publish_rate_hz", 3000.0, "must divide board.sample_rate_hz"),
-    ("board.read_chunk_samples", 410, "multiple of sample_rate/publish_rate"),
-    ("encoders.channels", [1, 1], "two different channels"),
-    ("encoders.channels", [0, -1], "channel numbers must be >= 0"),
-    ("encoders.quadrature", 3, "must be 1, 2 or 4"),
-    ("encoders.signs", [1, 2], "must be 1 or -1"),
-    ("accelerometer.sensitivity_v_per_g", [0.1, 0.0, 0.1], "non-zero"),
-    ("accelerometer.input_range_v", [10.0, -10.0], "min < max"),
-    ("inclinometer.duty_max", 1.2, "between duty_min"),
-    ("inclinometer.decode_window_s", 0.03, "at least 2 PWM periods"),
-    ("reconnect.max_attempts", -1, ">= 0"),
-    ("board.type", "", "non-empty string"),
-    ("encoders.zero_at_start", "yes", "true or false"),
-])
+@pytest.mark.parametrize(
+    "path,value,message",
+    [
+        ("inclinometer.pwm_period_s", KeyError, "missing key"),
+        ("board.sample_rate_hz", -1000.0, "must be > 0"),
+        ("board.publish_rate_hz", 3000.0, "must divide board.sample_rate_hz"),
+        ("board.read_chunk_samples", 410, "multiple of sample_rate/publish_rate"),
+        ("encoders.channels", [1, 1], "two different channels"),
+        ("encoders.channels", [0, -1], "channel numbers must be >= 0"),
+        ("encoders.quadrature", 3, "must be 1, 2 or 4"),
+        ("encoders.signs", [1, 2], "must be 1 or -1"),
+        ("accelerometer.sensitivity_v_per_g", [0.1, 0.0, 0.1], "non-zero"),
+        ("accelerometer.input_range_v", [10.0, -10.0], "min < max"),
+        ("inclinometer.duty_max", 1.2, "between duty_min"),
+        ("inclinometer.decode_window_s", 0.03, "at least 2 PWM periods"),
+        ("reconnect.max_attempts", -1, ">= 0"),
+        ("board.type", "", "non-empty string"),
+        ("encoders.zero_at_start", "yes", "true or false"),
+    ],
+)
 def test_config_errors_name_the_key(path, value, message):
     with pytest.raises(ConfigError) as err:
         config_from_dict(_with(path, value))
@@ -258,6 +272,7 @@ def test_config_refuses_unknown_keys_and_sections_and_accepts_numeric_identifier
 
 # --------------------------------------------------------------------------- calibration arithmetic
 
+
 def test_encoder_zero_takes_the_median_and_refuses_moving_legs():
     counts = np.array([[10, -5], [11, -5], [10, -6], [10, -5]])
     zero = encoder_zero(counts, max_spread=2)
@@ -271,7 +286,7 @@ def test_encoder_zero_takes_the_median_and_refuses_moving_legs():
 def test_inclinometer_zero_makes_a_standing_walker_read_half_alpha():
     rng = np.random.default_rng(0)
     alpha = math.radians(16.0)
-    offset = math.radians(1.5) - math.radians(2.05)          # X3M mounting minus the ramp
+    offset = math.radians(1.5) - math.radians(2.05)  # X3M mounting minus the ramp
     raw = alpha / 2 + offset + rng.normal(0, math.radians(0.05), 2000)
     zero = inclinometer_zero(raw, np.full(2000, alpha), math.radians(0.5))
     assert zero.offset == pytest.approx(offset, abs=math.radians(0.01))
@@ -285,8 +300,11 @@ def test_inclinometer_zero_makes_a_standing_walker_read_half_alpha():
 
 
 def test_calibration_file_round_trip(tmp_path):
-    cal = Calibration(encoder_zero_counts=(3, -4), inclinometer_offset=0.0123,
-                      inclinometer_record={"offset_rad": 0.0123, "std_raw_deg": 0.05})
+    cal = Calibration(
+        encoder_zero_counts=(3, -4),
+        inclinometer_offset=0.0123,
+        inclinometer_record={"offset_rad": 0.0123, "std_raw_deg": 0.05},
+    )
     path = save_calibration(tmp_path / "sub" / "cal.yaml", cal, {"board": {"type": "q8"}})
     data = load_calibration(path)
     assert data["encoders"]["zero_counts"] == [3, -4] and data["board"]["type"] == "q8"
@@ -298,6 +316,7 @@ def test_calibration_file_round_trip(tmp_path):
 
 # --------------------------------------------------------------------------- monitors
 
+
 def test_encoder_stale_monitor_flags_one_frozen_encoder_while_the_other_moves():
     mon = EncoderStaleMonitor(window=100, min_counts=20)
     moving = np.arange(100)
@@ -305,7 +324,7 @@ def test_encoder_stale_monitor_flags_one_frozen_encoder_while_the_other_moves():
     mon.reset()
     assert mon.update(np.column_stack((moving, moving[::-1]))) == [False, False]
     mon.reset()
-    assert mon.update(np.zeros((100, 2))) == [False, False]          # both still: a standing walker
+    assert mon.update(np.zeros((100, 2))) == [False, False]  # both still: a standing walker
 
 
 def test_rail_monitor_needs_the_hold_time():
@@ -313,16 +332,16 @@ def test_rail_monitor_needs_the_hold_time():
     v = np.zeros((40, 2))
     v[:, 1] = 9.999
     assert mon.update(v) == [False, False]
-    assert mon.update(v) == [False, True]            # 80 samples at the rail
+    assert mon.update(v) == [False, True]  # 80 samples at the rail
     v[-1, 1] = 0.0
-    assert mon.update(v) == [False, False]           # left the rail
+    assert mon.update(v) == [False, False]  # left the rail
 
 
 def test_heel_strike_detector_and_step_noise():
     mag = np.full(3000, 9.8)
     for k in (500, 1100, 1700, 2300):
-        mag[k:k + 6] = [20, 40, 55, 40, 20, 12]
-    mag[1105] = 60.0                                 # ringing inside the refractory time: same strike
+        mag[k : k + 6] = [20, 40, 55, 40, 20, 12]
+    mag[1105] = 60.0  # ringing inside the refractory time: same strike
     det = ThresholdPeakCounter(threshold=24.5, refractory=200)
     found = det.update(mag[:1200], 0) + det.update(mag[1200:], 1200)
     assert found == [502, 1102, 1702, 2302] and det.count == 4

@@ -47,8 +47,9 @@ def config(**changes):
 
 def rig_and_api(scenario="walk", faults=(), cfg=CFG, clock=None, **settings):
     clock = clock or VirtualClock()
-    rig = EmulatedRig(cfg, EmulatorSettings(scenario=scenario, faults=parse_faults(list(faults)), **settings),
-                      clock=clock)
+    rig = EmulatedRig(
+        cfg, EmulatorSettings(scenario=scenario, faults=parse_faults(list(faults)), **settings), clock=clock
+    )
     return rig, make_api(rig), clock
 
 
@@ -68,6 +69,7 @@ def code(exc_info):
 
 # =========================================================================== HIL API semantics
 
+
 def test_open_errors_and_close():
     rig, api, _ = rig_and_api()
     with pytest.raises(HILError) as e:
@@ -86,19 +88,22 @@ def test_open_errors_and_close():
     with pytest.raises(HILError) as e:
         board.read_encoder(E_CH, 2, np.zeros(2, dtype=np.int32))
     assert code(e) == -q.QERR_INVALID_BOARD_HANDLE
-    api.HIL("q8_usb", "0").close()                       # free again
+    api.HIL("q8_usb", "0").close()  # free again
     _, absent, _ = rig_and_api(faults=["absent"])
     with pytest.raises(HILError) as e:
         absent.HIL("q8", "0")
     assert code(e) == -q.QERR_BOARD_NOT_FOUND
 
 
-@pytest.mark.parametrize("which,channels,error", [
-    ("analog", [0, 8], q.QERR_INVALID_ANALOG_INPUT_CHANNEL),
-    ("encoder", [0, 8], q.QERR_INVALID_ENCODER_INPUT_CHANNEL),
-    ("digital", [32], q.QERR_INVALID_DIGITAL_INPUT_CHANNEL),
-    ("other", [14000], q.QERR_OTHER_INPUT_CHANNELS_NOT_SUPPORTED),
-])
+@pytest.mark.parametrize(
+    "which,channels,error",
+    [
+        ("analog", [0, 8], q.QERR_INVALID_ANALOG_INPUT_CHANNEL),
+        ("encoder", [0, 8], q.QERR_INVALID_ENCODER_INPUT_CHANNEL),
+        ("digital", [32], q.QERR_INVALID_DIGITAL_INPUT_CHANNEL),
+        ("other", [14000], q.QERR_OTHER_INPUT_CHANNELS_NOT_SUPPORTED),
+    ],
+)
 def test_bad_channels_are_refused_with_their_code(which, channels, error):
     _, api, _ = rig_and_api()
     board = api.HIL("q8", "0")
@@ -116,9 +121,11 @@ def test_task_start_and_read_argument_errors():
     _, api, _ = rig_and_api()
     board = api.HIL("q8", "0")
     task = board.task_create_reader(1000, A_CH, 3, E_CH, 2, D_CH, 1, None, 0)
-    for clock, freq, err in ((api.Clock.HARDWARE_CLOCK_0, 0.0, q.QERR_CLOCK_FREQUENCY_NOT_POSITIVE),
-                             (api.Clock.HARDWARE_CLOCK_0, 1e6, q.QERR_CLOCK_FREQUENCY_TOO_HIGH),
-                             (-1, 1000.0, q.QERR_CLOCK_NOT_SUPPORTED)):
+    for clock, freq, err in (
+        (api.Clock.HARDWARE_CLOCK_0, 0.0, q.QERR_CLOCK_FREQUENCY_NOT_POSITIVE),
+        (api.Clock.HARDWARE_CLOCK_0, 1e6, q.QERR_CLOCK_FREQUENCY_TOO_HIGH),
+        (-1, 1000.0, q.QERR_CLOCK_NOT_SUPPORTED),
+    ):
         with pytest.raises(HILError) as e:
             board.task_start(task, clock, freq, q.TASK_RUN_UNTIL_STOPPED)
         assert code(e) == -err
@@ -135,7 +142,7 @@ def test_task_start_and_read_argument_errors():
         board.task_read(task, 10, None, enc, dig, None)
     assert code(e) == -q.QERR_MISSING_ANALOG_INPUT_BUFFER
     with pytest.raises(TypeError):
-        board.task_read(task, 10, a, enc.astype(np.int64), dig, None)     # encoder buffers are int32
+        board.task_read(task, 10, a, enc.astype(np.int64), dig, None)  # encoder buffers are int32
     with pytest.raises(ValueError):
         board.task_read(task, 10, a[:5], enc, dig, None)
     board.task_delete(task)
@@ -160,7 +167,7 @@ def test_task_read_fills_interleaved_buffers_in_channel_order():
     assert np.array_equal(a1, a0[:, [2, 0, 1]])
     assert np.array_equal(e1, e0[:, ::-1])
     assert np.array_equal(d0, d1)
-    assert a0.std(axis=0).min() > 0                      # real signals, not a constant fill
+    assert a0.std(axis=0).min() > 0  # real signals, not a constant fill
 
 
 def test_task_read_blocks_until_the_samples_exist():
@@ -170,7 +177,7 @@ def test_task_read_blocks_until_the_samples_exist():
     started = clock.now()
     a, enc, dig = buffers(4000)
     read = 0
-    for n in (4000, 400, 400, 400, 400, 400):           # 0.1 s, then 5 x 10 ms of samples at 40 kHz
+    for n in (4000, 400, 400, 400, 400, 400):  # 0.1 s, then 5 x 10 ms of samples at 40 kHz
         board.task_read(task, n, a, enc, dig, None)
         read += n
         # a read returns only once its last sample has been acquired by the hardware clock
@@ -184,8 +191,8 @@ def test_buffer_overflow_error_count_and_restart():
     task = start_task(board, api, buffer=8000)
     a, enc, dig = buffers(400)
     board.task_read(task, 400, a, enc, dig, None)
-    clock.advance(0.5)                                   # 20000 samples arrive unread: the buffer holds 8000
-    for _ in range(2):                                   # every read fails until the task is restarted
+    clock.advance(0.5)  # 20000 samples arrive unread: the buffer holds 8000
+    for _ in range(2):  # every read fails until the task is restarted
         with pytest.raises(HILError) as e:
             board.task_read(task, 400, a, enc, dig, None)
         assert code(e) == -q.QERR_BUFFER_OVERFLOW
@@ -225,7 +232,7 @@ def test_encoder_counter_settings():
     board = api.HIL("q8", "0")
     counts = np.zeros(2, dtype=np.int32)
     board.read_encoder(E_CH, 2, counts)
-    assert counts.tolist() == [0, 0]                     # powered up standing: the counters read 0 here
+    assert counts.tolist() == [0, 0]  # powered up standing: the counters read 0 here
     board.set_encoder_counts(E_CH, 2, np.array([100, -50], dtype=np.int32))
     board.read_encoder(E_CH, 2, counts)
     assert counts.tolist() == [100, -50]
@@ -238,7 +245,7 @@ def test_encoder_counter_settings():
     assert abs(counts[0] - 200) <= 1 and abs(counts[1] + 200) <= 1
     b2.set_encoder_quadrature_mode(E_CH, 2, np.array([api2.EncoderQuadratureMode.X1] * 2, dtype=np.int32))
     b2.read_encoder(E_CH, 2, counts)
-    assert abs(counts[0] - 200) <= 1                     # the value does not jump ...
+    assert abs(counts[0] - 200) <= 1  # the value does not jump ...
     b2.set_encoder_counts(E_CH, 2, np.zeros(2, dtype=np.int32))
     rig2.clock.advance(1.0)
     with pytest.raises(HILError) as e:
@@ -258,12 +265,21 @@ def test_analog_input_ranges_and_rails():
     board.set_analog_input_ranges(A_CH, 3, np.full(3, -5.0), np.full(3, 5.0))
     board.read_analog(A_CH, 3, v)
     lsb = cv.adc_lsb(-5.0, 5.0, 14)
-    assert v[1] == pytest.approx(5.0 - lsb)              # beyond the range: at the rail
+    assert v[1] == pytest.approx(5.0 - lsb)  # beyond the range: at the rail
 
 
 def test_fault_and_scenario_syntax():
-    f = parse_faults(["absent+1.5", "unplug@2.0+0.5", "overflow@1.0", "overflow@3e0", "stuck_encoder:1@1.0",
-                      "stuck_analog:2@0.5", "stuck_digital:0=1@.25"])
+    f = parse_faults(
+        [
+            "absent+1.5",
+            "unplug@2.0+0.5",
+            "overflow@1.0",
+            "overflow@3e0",
+            "stuck_encoder:1@1.0",
+            "stuck_analog:2@0.5",
+            "stuck_digital:0=1@.25",
+        ]
+    )
     assert f.absent_until == 1.5 and (f.unplug_at, f.unplug_for) == (2.0, 0.5) and f.overflow_at == [1.0, 3.0]
     assert f.stuck_encoder == {1: 1.0} and f.stuck_analog == {2: (0.5, 10.0)} and f.stuck_digital == {0: (0.25, 1)}
     assert parse_faults(["unplug@2"]).unplug_for == math.inf and parse_faults(["absent"]).absent_until == math.inf
@@ -278,6 +294,7 @@ def test_fault_and_scenario_syntax():
 
 
 # =========================================================================== sensor physics
+
 
 def test_raw_signals_are_what_the_sensors_would_give_for_the_gait():
     rig, api, _ = rig_and_api(scenario="walk", record_truth=True)
@@ -296,20 +313,20 @@ def test_raw_signals_are_what_the_sensors_would_give_for_the_gait():
     # accelerometer: a straight line in the true specific force (in g) per axis, with the sensor sheet's slope,
     # 0.1 V/g, and offset, 0 V (config/hm2l_q8.yaml), plus white noise and the ADC's quantisation
     force_g = truth["force"][:n] / 9.80665
-    sigma_v = 0.1 * rig.accel_noise / 9.80665                # V of noise per board sample
-    lsb = 20.0 / 2 ** 14                                     # V, a 14-bit ADC over +-10 V
-    over = np.abs(force_g) >= 50.0                           # beyond the +-50 g full scale (the start transient)
+    sigma_v = 0.1 * rig.accel_noise / 9.80665  # V of noise per board sample
+    lsb = 20.0 / 2**14  # V, a 14-bit ADC over +-10 V
+    over = np.abs(force_g) >= 50.0  # beyond the +-50 g full scale (the start transient)
     assert over.any(axis=1).sum() < 10
-    assert np.abs(np.abs(volts[over]) - 5.0).max() < 5 * sigma_v + lsb     # there the sensor reads 0.1 V/g x 50 g
+    assert np.abs(np.abs(volts[over]) - 5.0).max() < 5 * sigma_v + lsb  # there the sensor reads 0.1 V/g x 50 g
     inside = ~over.any(axis=1)
     force_g, v_in = force_g[inside], volts[inside]
     m = force_g.shape[0]
-    assert np.ptp(force_g[:, 0]) > 1.0 and np.ptp(force_g[:, 1]) > 1.0 and not force_g[:, 2].any()   # planar model
+    assert np.ptp(force_g[:, 0]) > 1.0 and np.ptp(force_g[:, 1]) > 1.0 and not force_g[:, 2].any()  # planar model
     for axis in range(3):
         if axis < 2:
             slope, offset = np.polyfit(force_g[:, axis], v_in[:, axis], 1)
             assert slope == pytest.approx(0.1, abs=10 * sigma_v / (np.std(force_g[:, axis]) * math.sqrt(m)) + 1e-4)
-        else:                                              # z: the offset and noise only
+        else:  # z: the offset and noise only
             slope, offset = 0.0, float(v_in[:, axis].mean())
         assert abs(offset) < 10 * sigma_v / math.sqrt(m) + lsb
         resid = v_in[:, axis] - (slope * force_g[:, axis] + offset)
@@ -347,7 +364,7 @@ def test_stuck_channels_on_the_raw_signals():
     counts = cv.deinterleave(enc, n, 2)
     assert len(np.unique(counts[after, 0])) == 1 and len(np.unique(counts[after, 1])) > 20
     assert np.all(cv.deinterleave(a, n, 3)[after, 2] > 9.99)
-    assert np.all(dig[after] == 1) and len(np.unique(dig[:int(0.2 * FS)])) == 2
+    assert np.all(dig[after] == 1) and len(np.unique(dig[: int(0.2 * FS)])) == 2
 
 
 def test_unplug_and_replug():
@@ -358,16 +375,16 @@ def test_unplug_and_replug():
     a, enc, dig = buffers(400)
     for _ in range(int(0.5 * FS / 400)):
         assert board.task_read(task, 400, a, enc, dig, None) == 400
-    with pytest.raises(HILError) as e:                     # the samples after 0.5 s never come
+    with pytest.raises(HILError) as e:  # the samples after 0.5 s never come
         board.task_read(task, 400, a, enc, dig, None)
     assert code(e) == -q.QERR_NO_SUCH_DEVICE and not board.is_valid()
     with pytest.raises(HILError) as e:
         api.HIL("q8", "0")
     assert code(e) == -q.QERR_BOARD_NOT_FOUND
-    clock.advance(0.6)                                     # back at 1.0 s; now 1.1 s
+    clock.advance(0.6)  # back at 1.0 s; now 1.1 s
     board.close()
     again = api.HIL("q8", "0")
-    assert rig.analog_ranges[A_CH[0]] == (-10.0, 10.0)     # a re-plugged board has its default settings
+    assert rig.analog_ranges[A_CH[0]] == (-10.0, 10.0)  # a re-plugged board has its default settings
     counts = np.zeros(2, dtype=np.int32)
     again.read_encoder(E_CH, 2, counts)
     # the counters restarted from 0 where the legs were at the re-plug (1.0 s): the same walker, re-run
@@ -376,18 +393,19 @@ def test_unplug_and_replug():
     cpr = CFG.encoders.counts_per_rev
     expected = cv.angle_to_counts(now, cpr) - cv.angle_to_counts(at_replug, cpr)
     assert np.abs(counts - expected).max() <= 1
-    assert np.abs(now - at_replug).max() > 20 * COUNT      # (the legs did move since)
+    assert np.abs(now - at_replug).max() > 20 * COUNT  # (the legs did move since)
     task = start_task(again, api)
     assert again.task_read(task, 400, a, enc, dig, None) == 400
 
 
 # =========================================================================== engine: raw -> samples
 
+
 class Recorder:
     """An acquisition Listener that keeps what would be published."""
 
     def __init__(self):
-        self.rows = []          # (task, board index, stamp, angles(2), accel(3), incl, incl_raw): columns 0..9
+        self.rows = []  # (task, board index, stamp, angles(2), accel(3), incl, incl_raw): columns 0..9
         self.events = []
         self.faults = 0
         self.task = 0
@@ -397,8 +415,17 @@ class Recorder:
         with self.lock:
             idx = np.nonzero(mask)[0]
             for i in idx:
-                self.rows.append((self.task, int(round(samples.offsets[i] * FS)), base + samples.offsets[i],
-                                  *samples.angles[i], *samples.accel[i], samples.incl[i], samples.incl_raw[i]))
+                self.rows.append(
+                    (
+                        self.task,
+                        int(round(samples.offsets[i] * FS)),
+                        base + samples.offsets[i],
+                        *samples.angles[i],
+                        *samples.accel[i],
+                        samples.incl[i],
+                        samples.incl_raw[i],
+                    )
+                )
 
     def on_event(self, name, detail, stamp):
         with self.lock:
@@ -417,16 +444,34 @@ class Recorder:
         return [e[0] for e in self.events]
 
 
-def run_engine(scenario="locked:0.3,walk", faults=(), until=3.0, cfg=CFG, policy="recover", action=None,
-               calibration=None, hold=math.inf, **settings):
+def run_engine(
+    scenario="locked:0.3,walk",
+    faults=(),
+    until=3.0,
+    cfg=CFG,
+    policy="recover",
+    action=None,
+    calibration=None,
+    hold=math.inf,
+    **settings,
+):
     """Run the engine against an emulated rig on a virtual clock until rig time ``until`` (or it stops);
     ``action(engine, rig, clock)`` runs in the test thread while it acquires (the clock holds at ``hold``
     until the action raises the limit: see VirtualClock.hold_at)."""
-    rig, api, clock = rig_and_api(scenario=scenario, faults=faults, cfg=cfg, record_truth=True,
-                                  clock=VirtualClock(hold=hold), **settings)
+    rig, api, clock = rig_and_api(
+        scenario=scenario, faults=faults, cfg=cfg, record_truth=True, clock=VirtualClock(hold=hold), **settings
+    )
     rec = Recorder()
-    engine = DaqEngine(api, cfg, calibration or Calibration(inclinometer_offset=cfg.inclinometer.zero_offset), rec,
-                       policy=policy, now=clock.now, sleep=clock.advance, source="emulated")
+    engine = DaqEngine(
+        api,
+        cfg,
+        calibration or Calibration(inclinometer_offset=cfg.inclinometer.zero_offset),
+        rec,
+        policy=policy,
+        now=clock.now,
+        sleep=clock.advance,
+        source="emulated",
+    )
     errors = []
 
     def work():
@@ -465,7 +510,7 @@ def truth_window_mean(truth, q_index, task_ident, window):
     first = np.ceil((truth["period_start"] - t0) * FS - 1e-9).astype(int)
     order = np.argsort(first)
     first, angle = first[order], truth["period_angle"][order]
-    nxt = np.append(first[1:], 10 ** 12)
+    nxt = np.append(first[1:], 10**12)
     sel = (first >= max(1, q_index - window + 1)) & (nxt <= q_index)
     return angle[sel].mean() if sel.any() else math.nan
 
@@ -482,7 +527,7 @@ def test_published_samples_match_the_emulated_truth():
     truth = rig.truth_arrays(D)
     key = {(int(t), int(i)): k for k, (t, i) in enumerate(zip(truth["task"], truth["index"]))}
     k = np.array([key[(int(t), int(i))] for t, i in rows[:, :2]])
-    walking = rows[:, 2] - rows[0, 2] > 0.35                        # after the launch from the locked pose
+    walking = rows[:, 2] - rows[0, 2] > 0.35  # after the launch from the locked pose
     # encoders (zeroed at the first open, feet locked at theta = 0)
     err = np.abs(rows[:, 3:5] - truth["theta"][k])
     assert err.max() <= COUNT + 1e-12
@@ -516,11 +561,11 @@ def test_published_samples_match_the_emulated_truth():
     found = [k_ for task_, k_ in engine.health.strikes if task_ == 1]
     found_t = np.array([rig_t[np.searchsorted(rows[:, 1], (j + 1) * D - 1)] for j in found])
     found_t = found_t[found_t > 0.35]
-    assert found_t.size >= 5 and np.all(np.diff(found_t) > 0.2)          # one per strike
-    for t in found_t:                                 # each one 0..15 ms after one of the model's strikes
+    assert found_t.size >= 5 and np.all(np.diff(found_t) > 0.2)  # one per strike
+    for t in found_t:  # each one 0..15 ms after one of the model's strikes
         lag = t - strikes[strikes <= t + 1e-9]
         assert lag.size and 0 <= lag.min() <= 0.015
-    for t_h in strikes[strikes < rig_t[-1] - 0.03]:   # and each of the model's strikes found
+    for t_h in strikes[strikes < rig_t[-1] - 0.03]:  # and each of the model's strikes found
         assert np.any((found_t >= t_h) & (found_t <= t_h + 0.015))
     # and the diagnostics see the X3M's heel-strike noise (thesis 5.3)
     incl_item = [i for i in engine.items() if i.name == "walker_daq: inclinometer"][0]
@@ -565,6 +610,7 @@ def test_standing_walker_inclinometer_decodes_within_a_tenth_degree():
 
 # =========================================================================== engine: faults
 
+
 def test_board_never_found_stops_after_the_attempts():
     cfg = config(reconnect__max_attempts=3)
     engine, _, rec, errors, _ = run_engine(faults=["absent"], cfg=cfg, until=100.0)
@@ -593,14 +639,14 @@ def test_overflow_restarts_the_task_and_reports_the_gap():
     stamps = rec.table()[:, 2]
     steps = np.diff(stamps)
     jumps = np.nonzero(steps > 1.5e-3)[0]
-    assert jumps.size == 1 and np.all(np.abs(np.delete(steps, jumps) - 1e-3) < 1e-9)   # intact before and after
+    assert jumps.size == 1 and np.all(np.abs(np.delete(steps, jumps) - 1e-3) < 1e-9)  # intact before and after
     gap = [e for e in rec.events if e[0] == "data_gap"][0]
     lost = int(round(steps[jumps[0]] / 1e-3)) - 1
     # lost: the overflow's own samples and the restarted task's first decode window (published from its end)
     assert f"({lost} samples lost)" in gap[1] and engine.samples_lost == lost
     assert 0 < lost < 40 + CFG.window_samples / D
     assert stamps[jumps[0]] < 1.0 <= stamps[jumps[0] + 1]
-    assert engine.board_item().level == ERROR                    # held for fault_hold_s
+    assert engine.board_item().level == ERROR  # held for fault_hold_s
 
 
 def test_reader_that_falls_behind_overflows_and_recovers():
@@ -608,16 +654,18 @@ def test_reader_that_falls_behind_overflows_and_recovers():
     stalled = []
 
     def action(engine, rig, clock):
-        assert clock.wait_held()                        # the reader waits at 0.5 s
+        assert clock.wait_held()  # the reader waits at 0.5 s
         stall = engine.listener.on_samples
 
         def slow(samples, base, mask):
             if not stalled:
                 stalled.append(clock.now())
-                clock.advance(2.5)                      # longer than the 2 s task buffer
+                clock.advance(2.5)  # longer than the 2 s task buffer
             stall(samples, base, mask)
+
         engine.listener.on_samples = slow
         clock.release()
+
     engine, _, rec, errors, _ = run_engine(until=4.0, action=action, hold=0.5)
     assert stalled and engine.overflows >= 1 and engine.state == "running"
     assert "data_gap" in rec.names()
@@ -625,18 +673,20 @@ def test_reader_that_falls_behind_overflows_and_recovers():
 
 def test_unplugged_board_is_reopened_and_waits_for_the_encoder_zero():
     def action(engine, rig, clock):
-        assert clock.wait_held() and engine.state == "waiting_for_zero"     # 1.85 s: re-opened (1.75), not zeroed
+        assert clock.wait_held() and engine.state == "waiting_for_zero"  # 1.85 s: re-opened (1.75), not zeroed
         clock.hold_at(2.5)
         with pytest.raises(CalibrationError, match="legs moved"):
-            engine.calibrate_encoders()                         # still walking (to 2.0 s): refused
+            engine.calibrate_encoders()  # still walking (to 2.0 s): refused
         clock.release()
         wait_for(lambda: clock.now() > 2.2, clock)
-        zero = engine.calibrate_encoders()                      # the feet are locked again (scenario)
+        zero = engine.calibrate_encoders()  # the feet are locked again (scenario)
         t_zero = clock.now()
         wait_for(lambda: clock.now() > t_zero + 1.0, clock)
         return zero, t_zero
-    engine, rig, rec, errors, (zero, t_zero) = run_engine(scenario="walk:2.0,locked", faults=["unplug@1.0+0.5"],
-                                                          until=0.0, action=action, hold=1.85)
+
+    engine, rig, rec, errors, (zero, t_zero) = run_engine(
+        scenario="walk:2.0,locked", faults=["unplug@1.0+0.5"], until=0.0, action=action, hold=1.85
+    )
     assert not errors and engine.board_losses == 1 and engine.opens == 2
     names = rec.names()
     assert names.index("fault") < names.index("recovered") < names.index("resumed") < names.index("data_gap")
@@ -646,10 +696,10 @@ def test_unplugged_board_is_reopened_and_waits_for_the_encoder_zero():
     # everything from the first complete decode window up to the unplug
     assert before.sum() == pytest.approx(1000 - rows[0, 1] / D, abs=2)
     assert np.all(np.abs(np.diff(stamps[before]) - 1e-3) < 1e-9)
-    assert not np.any((stamps > 1.0) & (stamps < 2.2))           # not referenced: nothing published
+    assert not np.any((stamps > 1.0) & (stamps < 2.2))  # not referenced: nothing published
     after = rows[stamps > 2.2]
     assert after.shape[0] > 500 and rows[stamps > t_zero].shape[0] > 500
-    assert np.abs(after[:, 3:5]).max() <= COUNT + 1e-12              # legs locked at 0
+    assert np.abs(after[:, 3:5]).max() <= COUNT + 1e-12  # legs locked at 0
     assert zero.spread_counts == (0, 0) and engine.state == "running"
 
 
@@ -662,11 +712,14 @@ def test_unplugged_board_with_stop_policy_stops_cleanly():
     assert engine.board_item().level == ERROR
 
 
-@pytest.mark.parametrize("fault,item,words", [
-    ("stuck_encoder:1@0.5", "walker_daq: encoders", "encoder leg2 stuck"),
-    ("stuck_analog:2@0.5", "walker_daq: accelerometer", "axis z stuck at a rail"),
-    ("stuck_digital:0=0@0.5", "walker_daq: inclinometer", "PWM line stuck low"),
-])
+@pytest.mark.parametrize(
+    "fault,item,words",
+    [
+        ("stuck_encoder:1@0.5", "walker_daq: encoders", "encoder leg2 stuck"),
+        ("stuck_analog:2@0.5", "walker_daq: accelerometer", "axis z stuck at a rail"),
+        ("stuck_digital:0=0@0.5", "walker_daq: inclinometer", "PWM line stuck low"),
+    ],
+)
 def test_stuck_channels_are_reported_and_samples_keep_flowing(fault, item, words):
     engine, _, rec, errors, _ = run_engine(faults=[fault], until=3.0)
     items = {i.name: i for i in engine.items()}
@@ -674,23 +727,31 @@ def test_stuck_channels_are_reported_and_samples_keep_flowing(fault, item, words
     others = [i for name, i in items.items() if name not in (item, "walker_daq: inclinometer", "walker_daq: board")]
     assert all(i.level == OK for i in others)
     rows = rec.table()
-    assert rows[-1, 2] > 2.9                                      # still publishing
+    assert rows[-1, 2] > 2.9  # still publishing
     if "digital" in fault:
-        assert np.isnan(rows[rows[:, 2] > 1.0, 8]).all() and np.isfinite(rows[(rows[:, 2] > 0.3)
-                                                                                & (rows[:, 2] < 0.5), 8]).all()
+        assert (
+            np.isnan(rows[rows[:, 2] > 1.0, 8]).all()
+            and np.isfinite(rows[(rows[:, 2] > 0.3) & (rows[:, 2] < 0.5), 8]).all()
+        )
 
 
-@pytest.mark.parametrize("section_key,value,named", [
-    ("encoders__channels", [0, 9], "encoders.channels"),
-    ("accelerometer__channels", [0, 1, 8], "accelerometer.channels"),
-    ("inclinometer__digital_channel", 40, "inclinometer.digital_channel"),
-    ("board__type", "q9", "board.type"),
-    ("board__sample_rate_hz", 200000.0, "board.sample_rate_hz"),
-    ("accelerometer__input_range_v", [-2.5, 2.5], "accelerometer.input_range_v"),
-])
+@pytest.mark.parametrize(
+    "section_key,value,named",
+    [
+        ("encoders__channels", [0, 9], "encoders.channels"),
+        ("accelerometer__channels", [0, 1, 8], "accelerometer.channels"),
+        ("inclinometer__digital_channel", 40, "inclinometer.digital_channel"),
+        ("board__type", "q9", "board.type"),
+        ("board__sample_rate_hz", 200000.0, "board.sample_rate_hz"),
+        ("accelerometer__input_range_v", [-2.5, 2.5], "accelerometer.input_range_v"),
+    ],
+)
 def test_values_the_board_refuses_name_the_config_key(section_key, value, named):
-    cfg = config(**{section_key: value}) if section_key != "board__sample_rate_hz" else \
-        config(board__sample_rate_hz=value, board__samples_in_buffer=200000, board__read_chunk_samples=2000)
+    cfg = (
+        config(**{section_key: value})
+        if section_key != "board__sample_rate_hz"
+        else config(board__sample_rate_hz=value, board__samples_in_buffer=200000, board__read_chunk_samples=2000)
+    )
     engine, _, rec, errors, _ = run_engine(cfg=cfg, until=100.0)
     assert engine.exit_code == 2 and len(errors) == 1 and isinstance(errors[0], ConfigurationRefused)
     assert errors[0].key == named and str(errors[0]).startswith(named + ":")
@@ -699,26 +760,29 @@ def test_values_the_board_refuses_name_the_config_key(section_key, value, named)
 
 # =========================================================================== engine: calibration (thesis 3.5)
 
+
 def test_encoder_calibration_with_the_feet_locked():
     cfg = config(encoders__zero_at_start=False)
 
     def action(engine, rig, clock):
-        assert clock.wait_held()                                   # at 0.2 s, feet locked
-        assert not engine.calibration.encoders_referenced and not engine.listener.rows   # nothing published yet
+        assert clock.wait_held()  # at 0.2 s, feet locked
+        assert not engine.calibration.encoders_referenced and not engine.listener.rows  # nothing published yet
         clock.hold_at(2.0)
         zero = engine.calibrate_encoders()
         clock.hold_at(3.5)
-        assert clock.wait_held()                                   # walking now
+        assert clock.wait_held()  # walking now
         clock.hold_at(5.0)
         with pytest.raises(CalibrationError, match="legs moved"):
             engine.calibrate_encoders()
         return zero
-    engine, rig, rec, errors, zero = run_engine(scenario="locked:3.0,walk", cfg=cfg, until=0.0, action=action,
-                                                lock_angle=math.radians(3.0), hold=0.2)
+
+    engine, rig, rec, errors, zero = run_engine(
+        scenario="locked:3.0,walk", cfg=cfg, until=0.0, action=action, lock_angle=math.radians(3.0), hold=0.2
+    )
     assert not errors and zero.spread_counts == (0, 0) and zero.samples >= 500
     rows = rec.table()
     locked = rows[rows[:, 2] < 2.9]
-    assert locked.shape[0] > 500 and np.abs(locked[:, 3:5]).max() <= COUNT      # alpha = 0 and each leg reads 0
+    assert locked.shape[0] > 500 and np.abs(locked[:, 3:5]).max() <= COUNT  # alpha = 0 and each leg reads 0
     assert engine.calibration.encoder_record["zero_counts"] == list(zero.zero_counts)
 
 
@@ -727,13 +791,15 @@ def test_inclinometer_calibration_on_a_standing_walker_reads_half_alpha():
     alpha = math.radians(16.0)
 
     def action(engine, rig, clock):
-        wait_for(lambda: clock.now() > 0.7, clock)               # the walker was put down at 0.3 s
+        wait_for(lambda: clock.now() > 0.7, clock)  # the walker was put down at 0.3 s
         zero = engine.calibrate_inclinometer()
         end = clock.now()
         wait_for(lambda: clock.now() > end + 0.6, clock)
         return zero, end
-    engine, rig, rec, errors, (zero, end) = run_engine(scenario="locked:0.3,stand", cfg=cfg, until=0.0,
-                                                       action=action, stand_alpha=alpha)
+
+    engine, rig, rec, errors, (zero, end) = run_engine(
+        scenario="locked:0.3,stand", cfg=cfg, until=0.0, action=action, stand_alpha=alpha
+    )
     assert not errors
     truth_offset = rig.settings.x3m_mount_offset - rig.params.ramp_angle
     # 1 s of standing averages ~41 X3M readings with 0.1 deg noise each: sigma 0.016 deg
@@ -743,8 +809,8 @@ def test_inclinometer_calibration_on_a_standing_walker_reads_half_alpha():
     rows = rec.table()
     after = rows[rows[:, 2] > end + 0.3]
     assert after.shape[0] > 200
-    assert np.degrees(np.mean(after[:, 8]) - alpha / 2) == pytest.approx(0.0, abs=0.07)   # alpha/2 = 8 deg
-    assert np.degrees(np.abs(after[:, 8] - alpha / 2)).max() < 0.25       # (plus the X3M's own noise)
+    assert np.degrees(np.mean(after[:, 8]) - alpha / 2) == pytest.approx(0.0, abs=0.07)  # alpha/2 = 8 deg
+    assert np.degrees(np.abs(after[:, 8] - alpha / 2)).max() < 0.25  # (plus the X3M's own noise)
     record = engine.calibration.inclinometer_record
     assert record["expected_deg"] == pytest.approx(8.0, abs=0.06) and record["stand_duration_s"] == 1.0
 
@@ -756,20 +822,25 @@ def test_inclinometer_calibration_refuses_a_walking_walker_and_unreferenced_enco
         wait_for(lambda: clock.now() > 0.5, clock)
         with pytest.raises(CalibrationError, match="did not stand still"):
             engine.calibrate_inclinometer()
+
     run_engine(scenario="walk", cfg=cfg, until=0.0, action=action)
     cfg2 = config(calibration__stand_duration_s=0.5, encoders__zero_at_start=False)
 
     def action2(engine, rig, clock):
         with pytest.raises(CalibrationError, match="not referenced"):
             engine.calibrate_inclinometer()
+
     run_engine(scenario="stand", cfg=cfg2, until=0.0, action=action2)
 
 
 # =========================================================================== the hardware path's plumbing
 
+
 def test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install():
-    code = ("import sys, walker_daq.nodes.daq_node, walker_daq.rig.acquisition, walker_daq.rig.emulated_hil; "
-            "print('quanser' in sys.modules)")
+    code = (
+        "import sys, walker_daq.nodes.daq_node, walker_daq.rig.acquisition, walker_daq.rig.emulated_hil; "
+        "print('quanser' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == 'False', out.stderr
     with pytest.raises(q.QuanserApiMissing, match="Quanser HIL SDK or QUARC"):

@@ -21,9 +21,9 @@ def _synthetic_samples(dt: float = 0.01, t_end: float = 13.0) -> np.ndarray:
     t = np.arange(0.0, t_end, dt)
     s = np.zeros((len(t), 13))
     s[:, 0] = t
-    s[:, 8] = np.sin(t)                 # _OM2
-    s[:, 2] = np.cos(t)                 # y
-    s[:, 3] = t ** 2                    # theta_1
+    s[:, 8] = np.sin(t)  # _OM2
+    s[:, 2] = np.cos(t)  # y
+    s[:, 3] = t**2  # theta_1
     return s
 
 
@@ -32,8 +32,8 @@ def test_crossings_are_located_and_interpolated_on_a_known_function():
     assert [round(c.time / (2.0 * math.pi), 9) for c in crossings] == [1.0, 2.0]
     for c in crossings:
         assert c.time == pytest.approx(2.0 * math.pi * round(c.time / (2.0 * math.pi)), abs=1e-8)
-        assert c.row[2] == pytest.approx(math.cos(c.time), abs=1e-8)        # cubic interpolation error ~ dt^4
-        assert c.row[3] == pytest.approx(c.time ** 2, abs=1e-9)             # exact for a polynomial of degree <= 3
+        assert c.row[2] == pytest.approx(math.cos(c.time), abs=1e-8)  # cubic interpolation error ~ dt^4
+        assert c.row[3] == pytest.approx(c.time**2, abs=1e-9)  # exact for a polynomial of degree <= 3
         assert c.stance == 0
     assert P.find_crossings(_synthetic_samples(), 1, after=7.0)[0].time == pytest.approx(4.0 * math.pi, abs=1e-8)
 
@@ -53,7 +53,7 @@ def test_contraction_region_of_the_table_5_5_cycle(cycle):
     assert region.steps_to_tolerance(np.zeros(9), 1e-3) == 0
     far = np.zeros(9)
     far[1] = 10.0 * region.radius * region.mode_norm
-    assert region.steps_to_tolerance(far, 1e-3, limit=40) > 40         # outside the region: no decision
+    assert region.steps_to_tolerance(far, 1e-3, limit=40) > 40  # outside the region: no decision
 
 
 def test_early_decision_gives_the_full_length_verdicts(cycle):
@@ -77,15 +77,21 @@ def test_early_decision_gives_the_full_length_verdicts(cycle):
 
 def test_the_payload_holds_every_limit_and_the_reference_is_the_sampled_full_length_one():
     from walker_analysis.stability.basin.study import basin_payload, edge_settings, limits_of
+
     full = basin_payload("table5_5", 0.1422, 1, limits=P.REFERENCE_LIMITS)
     assert set(full["limits"]) == {f.name for f in dataclasses.fields(P.EvaluationLimits)}
     assert limits_of(full) == P.REFERENCE_LIMITS
-    assert (P.REFERENCE_LIMITS.early_decision, P.REFERENCE_LIMITS.method, P.REFERENCE_LIMITS.rtol) == (False, "sampled", 1e-6)
+    assert (P.REFERENCE_LIMITS.early_decision, P.REFERENCE_LIMITS.method, P.REFERENCE_LIMITS.rtol) == (
+        False,
+        "sampled",
+        1e-6,
+    )
     # the default: early decision on compiled crossings, and every protocol of the edge tracer
     early = basin_payload("table5_5", 0.1422, 1)
     assert early["limits"]["early_decision"] is True and early["limits"]["method"] == "section"
     assert limits_of(early) == P.EvaluationLimits()
     from walker_analysis.stability import basin as B
+
     assert edge_settings(early, 60.0).protocols == tuple(B.PROTOCOLS)
 
 
@@ -93,11 +99,13 @@ def test_compiled_section_crossings_are_the_sampled_ones(cycle):
     # the same trajectory (an offset start) through both: every crossing of E1 found by the compiled loop is a
     # crossing of the densely sampled trajectory, at the same time and state, with the event quantity ~0
     start = P.perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.05, 0.3)
-    sampled = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
-                        rtol=1e-10)
+    sampled = Simulator(
+        cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support), rtol=1e-10
+    )
     reference = P.find_crossings(sampled.advance(4.0, np.arange(0.0, 4.0, 2e-4) + 2e-4).samples, 1)
-    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support),
-                    rtol=1e-10)
+    sim = Simulator(
+        cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support), rtol=1e-10
+    )
     rows = []
     while (row := sim.next_section_crossing(1, 4.0)) is not None:
         rows.append(row)
@@ -106,13 +114,16 @@ def test_compiled_section_crossings_are_the_sampled_ones(cycle):
     for row, ref in zip(rows, reference):
         stance = int(row[11])
         assert stance == ref.stance and row[12] == ref.row[12]
-        assert row[7 + (1 - stance)] == pytest.approx(0.0, abs=1e-9)         # theta_dot_sw = 0 on the section
+        assert row[7 + (1 - stance)] == pytest.approx(0.0, abs=1e-9)  # theta_dot_sw = 0 on the section
         assert row[0] == pytest.approx(ref.time, abs=1e-7)
         assert np.max(np.abs(row[1:11] - ref.row[1:11])) < 1e-6
     # a fall ends the search with the reason set, as Simulator.advance does
-    falling = Simulator(cycle.params, "hunt_crossley",
-                        P.perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.3, 2.0),
-                        initial_support=(cycle.stance, cycle.double_support))
+    falling = Simulator(
+        cycle.params,
+        "hunt_crossley",
+        P.perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.3, 2.0),
+        initial_support=(cycle.stance, cycle.double_support),
+    )
     while falling.next_section_crossing(1, 10.0) is not None:
         pass
     assert falling.fell is not None and falling.time < 10.0
@@ -137,8 +148,9 @@ def test_no_falling_trajectory_enters_the_contraction_region(cycle):
     fell = 0
     for k in range(24):
         phi = 2.0 * math.pi * k / 24.0
-        start = P.perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.45 * math.cos(phi),
-                                  3.0 * math.sin(phi))
+        start = P.perturbed_state(
+            cycle.state, cycle.params, cycle.stance, cycle.poi, 0.45 * math.cos(phi), 3.0 * math.sin(phi)
+        )
         sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=(cycle.stance, cycle.double_support))
         norms = []
         while (row := sim.next_section_crossing(1, 6.0)) is not None:
@@ -172,19 +184,19 @@ def test_the_scaled_modal_norm_holds_more_of_the_slow_subspace(cycle):
     assert volume(region) > 2.0 * volume(plain)
     # states on the scaled region's edge in the slow subspace (95 % of its radius), where it reaches beyond the
     # plain region: the full-length evaluation finds every one stable
-    scaled_modes = np.linalg.inv(region.inverse_modes)          # V W^-1: unit scaled coordinates
+    scaled_modes = np.linalg.inv(region.inverse_modes)  # V W^-1: unit scaled coordinates
     j_real = int(np.nonzero(slow & ~dominant)[0][0])
     j_pair = int(np.nonzero(dominant & (region.multipliers.imag > 0))[0][0])
     beyond = 0
     for angle in np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False):
         for tilt in (0.0, 0.5, 1.0):
             along_real = math.cos(0.5 * math.pi * tilt) * (1.0 if angle < np.pi else -1.0)
-            along_pair = 0.5 * math.sin(0.5 * math.pi * tilt) * np.exp(1j * angle)      # and its conjugate
+            along_pair = 0.5 * math.sin(0.5 * math.pi * tilt) * np.exp(1j * angle)  # and its conjugate
             d_free = np.real(scaled_modes[:, j_real] * along_real + 2.0 * scaled_modes[:, j_pair] * along_pair)
             d = P._role_from_free(region.free, d_free)
             d *= 0.95 * region.radius / region.modal_norm(d)
             beyond += plain.modal_norm(d) > plain.radius
-            assert region.steps_to_tolerance(d, 1e-3) <= 200           # inside the union: a bound
+            assert region.steps_to_tolerance(d, 1e-3) <= 200  # inside the union: a bound
             out = P.evaluate_state(cycle, P._state_from_role(cycle, d), P.EvaluationLimits(early_decision=False))
             assert out.stable, (angle, tilt, out)
     assert beyond >= 8
@@ -194,21 +206,30 @@ def _diagonal_region(rho: float = 0.9, remainder: float = 0.0) -> P.ContractionR
     # a linear map with modes e1 (mu = rho, the dominant one) and e2..e8 (mu = 0.1): V = I, |d|_V = |d|_2
     mu = np.array([rho] + [0.1] * 7, dtype=complex)
     levels = np.array([1e-3, 1e-2, 0.1])
-    return P.ContractionRegion(free=(0, 1, 2, 3, 4, 6, 7, 8), inverse_modes=np.eye(8, dtype=complex), mode_norm=1.0,
-                               multipliers=mu, levels=levels, rates=np.full(3, rho + 0.01), samples=3,
-                               dominant=(0,), dominant_bound=1.0, remainders=np.full(3, remainder))
+    return P.ContractionRegion(
+        free=(0, 1, 2, 3, 4, 6, 7, 8),
+        inverse_modes=np.eye(8, dtype=complex),
+        mode_norm=1.0,
+        multipliers=mu,
+        levels=levels,
+        rates=np.full(3, rho + 0.01),
+        samples=3,
+        dominant=(0,),
+        dominant_bound=1.0,
+        remainders=np.full(3, remainder),
+    )
 
 
 def test_the_slowest_mode_bounds_convergence_from_below():
     region = _diagonal_region()
     d = np.zeros(9)
-    d[0] = 0.05                      # the dominant mode only: 0.05 x 0.9^n > 1e-3 for n <= 37, not for n = 38
+    d[0] = 0.05  # the dominant mode only: 0.05 x 0.9^n > 1e-3 for n <= 37, not for n = 38
     assert region.cannot_converge(d, 1e-3, 37)
     assert not region.cannot_converge(d, 1e-3, 38)
-    d[0] = 0.2                       # outside the region: no decision
+    d[0] = 0.2  # outside the region: no decision
     assert not region.cannot_converge(d, 1e-3, 5)
     d = np.zeros(9)
-    d[1] = 0.05                      # all in a fast mode: it may reach the tolerance
+    d[1] = 0.05  # all in a fast mode: it may reach the tolerance
     assert not region.cannot_converge(d, 1e-3, 5)
     # a measured remainder weakens the bound: 0.05 x 0.9^n - remainder terms
     d = np.zeros(9)
@@ -216,4 +237,3 @@ def test_the_slowest_mode_bounds_convergence_from_below():
     assert not _diagonal_region(remainder=2e-3).cannot_converge(d, 1e-3, 20)
     # and the upper bound, for the stable verdict: 0.05 x 0.91^n <= 1e-3 from n = 42
     assert region.steps_to_tolerance(d, 1e-3) == 42
-

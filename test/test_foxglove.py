@@ -25,11 +25,11 @@ import pytest
 websockets = pytest.importorskip("websockets")
 pytest.importorskip("foxglove")
 
-from walker_daq import contract as C  # noqa: E402
+from walker_ros import contract as C  # noqa: E402
 
 FOXGLOVE = [sys.executable, "-m", "walker_analysis.nodes.foxglove_node"]
 SIM = [str(Path(sys.executable).with_name("walker-sim"))]
-SETTLED_PERIOD = 0.49075     # s, settled gait of table5_1 from (5.1) (docs/physics.md)
+SETTLED_PERIOD = 0.49075  # s, settled gait of table5_1 from (5.1) (docs/physics.md)
 
 
 def _server_url(node, timeout=20.0):
@@ -43,10 +43,10 @@ class FoxgloveClient:
 
     def __init__(self, ws):
         self.ws = ws
-        self.channels = {}      # topic -> advertised channel (dict)
-        self.sub_topic = {}     # subscription id -> topic
-        self.messages = {}      # topic -> [(log_time_ns, payload bytes)]
-        self.closed = None      # why the server closed the connection, if it did
+        self.channels = {}  # topic -> advertised channel (dict)
+        self.sub_topic = {}  # subscription id -> topic
+        self.messages = {}  # topic -> [(log_time_ns, payload bytes)]
+        self.closed = None  # why the server closed the connection, if it did
 
     @classmethod
     async def connect(cls, url):
@@ -61,7 +61,7 @@ class FoxgloveClient:
             except asyncio.TimeoutError:
                 break
             except websockets.exceptions.ConnectionClosed as exc:
-                self.closed = exc       # the assertions on what arrived decide
+                self.closed = exc  # the assertions on what arrived decide
                 break
             if isinstance(frame, str):
                 msg = json.loads(frame)
@@ -100,27 +100,67 @@ def _ramp_angle_of_leg(points, ramp_angle):
     (x0, z0), (x1, z1) = [(p.x, p.z) for p in points[:2]]
     c, s = math.cos(ramp_angle), math.sin(ramp_angle)
     dx, dz = x1 - x0, z1 - z0
-    along, normal = dx * c - dz * s, dx * s + dz * c      # world -> ramp frame (inverse of ramp_to_world)
+    along, normal = dx * c - dz * s, dx * s + dz * c  # world -> ramp frame (inverse of ramp_to_world)
     return math.atan2(along, -normal)
 
 
 def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     from rosbags.typesys import Stores, get_typestore  # noqa: F401 - rosbags is what decodes the CDR here
+
     from walker_daq.bags.typestore import walker_typestore
     from walker_sim.params import load_params
 
     store = walker_typestore()
     ramp_angle = load_params("table5_1").ramp_angle
     mcap_path = tmp_path / "view.mcap"
-    fox = ros_node(FOXGLOVE + ["--ros-args", "-p", "port:=0", "-p", "params:=table5_1", "-p", "scene_rate:=20.0",
-                               "-p", f"mcap_output:={mcap_path}"], name="foxglove")
+    fox = ros_node(
+        FOXGLOVE
+        + [
+            "--ros-args",
+            "-p",
+            "port:=0",
+            "-p",
+            "params:=table5_1",
+            "-p",
+            "scene_rate:=20.0",
+            "-p",
+            f"mcap_output:={mcap_path}",
+        ],
+        name="foxglove",
+    )
     url = _server_url(fox)
     # a second view as on the rig: encoders + inclinometer only (what a replayed rig bag carries)
-    rig = ros_node(FOXGLOVE + ["--ros-args", "-p", "port:=0", "-p", "params:=table5_1", "-p", "scene_rate:=20.0",
-                               "-p", f"topics:=[{C.ENCODERS.name},{C.INCLINOMETER.name}]"], name="foxglove_rig")
+    rig = ros_node(
+        FOXGLOVE
+        + [
+            "--ros-args",
+            "-p",
+            "port:=0",
+            "-p",
+            "params:=table5_1",
+            "-p",
+            "scene_rate:=20.0",
+            "-p",
+            f"topics:=[{C.ENCODERS.name},{C.INCLINOMETER.name}]",
+        ],
+        name="foxglove_rig",
+    )
     rig_url = _server_url(rig)
-    sim = ros_node(SIM + ["--ros-args", "-p", "params:=table5_1", "-p", "duration:=10.0", "-p", "rate_factor:=1.5",
-                          "-p", "wait_for_subscribers:=1"], name="sim")
+    sim = ros_node(
+        SIM
+        + [
+            "--ros-args",
+            "-p",
+            "params:=table5_1",
+            "-p",
+            "duration:=10.0",
+            "-p",
+            "rate_factor:=1.5",
+            "-p",
+            "wait_for_subscribers:=1",
+        ],
+        name="sim",
+    )
 
     async def run():
         # a first client that vanishes mid-stream (no close frame): the server must go on
@@ -135,9 +175,11 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         client = await FoxgloveClient.connect(url)
         await client.pump(3.0, until=lambda: C.FOXGLOVE_SCENE in client.channels)
         steps = C.GROUND_TRUTH_STEPS.bag_name
-        for topic, schema in ((C.GROUND_TRUTH_STEPS.bag_name, "walker_msgs/msg/GaitStep"),
-                              (C.ENCODERS.bag_name, "sensor_msgs/msg/JointState"),
-                              (C.GROUND_TRUTH_STATE.bag_name, "walker_msgs/msg/ModelState")):
+        for topic, schema in (
+            (C.GROUND_TRUTH_STEPS.bag_name, "walker_msgs/msg/GaitStep"),
+            (C.ENCODERS.bag_name, "sensor_msgs/msg/JointState"),
+            (C.GROUND_TRUTH_STATE.bag_name, "walker_msgs/msg/ModelState"),
+        ):
             ch = client.channels[topic]
             assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", schema, "ros2msg")
         assert "MSG: std_msgs/Header" in client.channels[steps]["schema"]
@@ -149,7 +191,8 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         # both clients read at once (a client that is not read fills its backlog at the server, which then drops)
         await asyncio.gather(
             client.pump(40.0, until=lambda: client.count(steps) >= 8 and client.count(C.FOXGLOVE_SCENE) >= 20),
-            rig_client.pump(40.0, until=lambda: client.count(steps) >= 8 and rig_client.count(C.FOXGLOVE_SCENE) >= 20))
+            rig_client.pump(40.0, until=lambda: client.count(steps) >= 8 and rig_client.count(C.FOXGLOVE_SCENE) >= 20),
+        )
         assert client.closed is None and rig_client.closed is None, (client.closed, rig_client.closed)
         await client.ws.close()
         await rig_client.ws.close()
@@ -160,12 +203,16 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     assert re.search(r"client \d+ left", fox.stderr_text()), "the vanished client is logged"
 
     # steps: CDR GaitStep with the right period
-    gait_steps = [store.deserialize_cdr(p, "walker_msgs/msg/GaitStep") for _, p in client.messages[
-        C.GROUND_TRUTH_STEPS.bag_name]]
+    gait_steps = [
+        store.deserialize_cdr(p, "walker_msgs/msg/GaitStep") for _, p in client.messages[C.GROUND_TRUTH_STEPS.bag_name]
+    ]
     assert len(gait_steps) >= 8
     times = [s.heel_strike_time.sec + s.heel_strike_time.nanosec * 1e-9 for s in gait_steps]
-    pairs = [(b, tb - ta) for a, b, ta, tb in zip(gait_steps, gait_steps[1:], times, times[1:])
-             if b.step_index == a.step_index + 1]
+    pairs = [
+        (b, tb - ta)
+        for a, b, ta, tb in zip(gait_steps, gait_steps[1:], times, times[1:])
+        if b.step_index == a.step_index + 1
+    ]
     assert len(pairs) >= 6
     for step, between in pairs:
         assert step.step_period == pytest.approx(between, abs=1e-6)
@@ -186,7 +233,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         assert meta["source"] == "ground_truth"
         state = truth.get(int(meta["stamp_ns"]))
         if state is None:
-            continue   # that sample was published before the client subscribed
+            continue  # that sample was published before the client subscribed
         matched += 1
         assert float(meta["theta1"]) == pytest.approx(state.theta1, abs=1e-12)
         assert float(meta["theta2"]) == pytest.approx(state.theta2, abs=1e-12)
@@ -211,7 +258,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
         assert meta["source"] == "sensors"
         ns = int(meta["stamp_ns"])
         k = bisect.bisect_left(stamps, ns)
-        near = min(stamps[max(0, k - 1):k + 1], key=lambda t: abs(t - ns), default=None)
+        near = min(stamps[max(0, k - 1) : k + 1], key=lambda t: abs(t - ns), default=None)
         if near is None or abs(near - ns) > 5_000_000:
             continue
         state, gap = truth[near], abs(near - ns) * 1e-9
@@ -226,6 +273,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     # the same served channels in the mcap file (what the layout reads on a recorded trial)
     assert fox.stop() == 0
     from mcap.reader import make_reader
+
     with open(mcap_path, "rb") as f:
         summary = make_reader(f).get_summary()
     channels = {c.topic: c for c in summary.channels.values()}
@@ -233,8 +281,7 @@ def test_foxglove_serves_steps_and_scene_during_a_trial(ros_node, tmp_path):
     assert schemas[channels[C.GROUND_TRUTH_STEPS.bag_name].schema_id].encoding == "ros2msg"
     assert schemas[channels[C.FOXGLOVE_SCENE].schema_id].name == "foxglove.SceneUpdate"
     counts = summary.statistics.channel_message_counts
-    for topic in (C.GROUND_TRUTH_STEPS.bag_name, C.FOXGLOVE_SCENE, C.FOXGLOVE_SIGNALS,
-                  C.ENCODERS.bag_name):
+    for topic in (C.GROUND_TRUTH_STEPS.bag_name, C.FOXGLOVE_SCENE, C.FOXGLOVE_SIGNALS, C.ENCODERS.bag_name):
         assert counts.get(channels[topic].id, 0) > 0, topic
 
 
@@ -256,8 +303,15 @@ def test_port_in_use_is_logged_and_retried(ros_node):
     assert fox.stop() == 0
 
 
-@pytest.mark.parametrize("arg, field", [("host:=not-an-address", "host"), ("topics:=[walker/encoderz]", "topics"),
-                                        ("scene_source:=truth", "scene_source"), ("params:=no_such_set", "params")])
+@pytest.mark.parametrize(
+    "arg, field",
+    [
+        ("host:=not-an-address", "host"),
+        ("topics:=[walker/encoderz]", "topics"),
+        ("scene_source:=truth", "scene_source"),
+        ("params:=no_such_set", "params"),
+    ],
+)
 def test_bad_input_refuses_to_start(ros_node, arg, field):
     fox = ros_node(FOXGLOVE + ["--ros-args", "-p", arg, "-p", "port:=0"], name="foxglove")
     assert fox.wait(20.0) == 2

@@ -9,15 +9,23 @@ import pytest
 pytest.importorskip("foxglove")
 
 from walker_analysis.visual import layout  # noqa: E402
-from walker_analysis.visual.scene import (SensorPoseEstimator, WalkerScene, contact_point, foot_arc_points,  # noqa: E402
-                                          leg_points, pose_from_ground_truth, ramp_to_world)
-from walker_daq import contract  # noqa: E402
+from walker_analysis.visual.scene import (  # noqa: E402
+    SensorPoseEstimator,
+    WalkerScene,
+    contact_point,
+    foot_arc_points,
+    leg_points,
+    pose_from_ground_truth,
+    ramp_to_world,
+)
+from walker_ros import contract  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 
 
 def test_committed_layout_is_the_generated_one():
-    assert layout.LAYOUT_PATH.read_text(encoding="utf-8") == layout.layout_json(), \
+    assert layout.LAYOUT_PATH.read_text(encoding="utf-8") == layout.layout_json(), (
         "regenerate with: python -m walker_analysis.visual.layout"
+    )
 
 
 def test_layout_reads_only_served_topics():
@@ -57,8 +65,9 @@ def test_arc_foot_geometry(walker):
         cx, cy = contact_point(p, 0.0, 0.5, theta)
         # (2.14) written out independently
         assert cx == pytest.approx(p.leg_length * math.sin(theta) - p.foot_radius * math.sin(theta - p.foot_offset))
-        assert 0.5 - cy == pytest.approx(p.leg_length * math.cos(theta)
-                                         - p.foot_radius * (math.cos(theta - p.foot_offset) - 1.0))
+        assert 0.5 - cy == pytest.approx(
+            p.leg_length * math.cos(theta) - p.foot_radius * (math.cos(theta - p.foot_offset) - 1.0)
+        )
         lowest = arc[np.argmin(arc[:, 1])]
         assert lowest == pytest.approx([cx, cy], abs=1e-4)
 
@@ -76,12 +85,12 @@ def test_sensor_pose_rolls_the_stance_foot(walker):
     est = SensorPoseEstimator(p)
     a = 0.15
     thetas = np.linspace(a, -a, 301)
-    poses = [est.update(k, alpha=th - (-0.5), inclination=th) for k, th in enumerate(thetas)]   # leg 2 far ahead
+    poses = [est.update(k, alpha=th - (-0.5), inclination=th) for k, th in enumerate(thetas)]  # leg 2 far ahead
     assert all(pose.theta2 == pytest.approx(-0.5) for pose in poses)
     assert all(pose.contact1 and not pose.contact2 for pose in poses[1:-1])
     travel = poses[-1].x_hip - poses[0].x_hip
     assert travel == pytest.approx(2 * a * p.foot_radius + 2 * (p.leg_length - p.foot_radius) * math.sin(a), rel=1e-9)
-    for pose in poses:   # the stance foot touches the ramp
+    for pose in poses:  # the stance foot touches the ramp
         assert contact_point(p, pose.x_hip, pose.y_hip, pose.theta1)[1] == pytest.approx(0.0, abs=1e-12)
 
 

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from gait_truth import sensor_trial
 
 from walker_analysis.gait import DetectorConfig, HeelStrikeDetector, StepEstimator, WalkerGeometry, analyze_arrays
-from gait_truth import sensor_trial
 from walker_sim.params import load_params
 
 
@@ -35,8 +35,8 @@ def test_accuracy_over_100_steps(model):
     # every true step is found except possibly the last (its peak needs the confirmation window after it)
     assert len(truth) - 1 <= len(est) <= len(truth)
     pairs = match(est, truth)
-    assert len({id(g) for _, g in pairs}) == len(pairs)                # no step found twice
-    assert pairs[0][1].index == 1                                      # the first step is the first true step
+    assert len({id(g) for _, g in pairs}) == len(pairs)  # no step found twice
+    assert pairs[0][1].index == 1  # the first step is the first true step
     for e, g in pairs:
         assert abs(e.heel_strike_time - g.heel_strike_time) < 0.002
         assert e.step_period == pytest.approx(g.step_period, rel=0.005)
@@ -72,8 +72,9 @@ def test_fall_and_restart_make_no_bogus_step():
     offset = still_t[-1] + 1e-3
     r2, t2, e2, a2 = sensor_trial(p, "hunt_crossley", 6.0, seed=4, t_offset=offset)
     t = np.concatenate([t1, still_t, t2])
-    analysis = analyze_arrays(t, np.vstack([e1, still_e, e2]), t, np.vstack([a1, still_a, a2]),
-                              WalkerGeometry.from_params(p))
+    analysis = analyze_arrays(
+        t, np.vstack([e1, still_e, e2]), t, np.vstack([a1, still_a, a2]), WalkerGeometry.from_params(p)
+    )
     est = analysis.steps
     # the still period is one fall (no strike for fall_timeout s), named as such; the data has no gap
     assert analysis.breaks == {"fall": 1}
@@ -88,12 +89,12 @@ def test_fall_and_restart_make_no_bogus_step():
 def test_a_pause_in_the_data_breaks_the_chain():
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, "hunt_crossley", 12.0, seed=5)
-    keep = (t < 5.0) | (t > 5.6)                  # 0.6 s of data lost (longer than a step)
+    keep = (t < 5.0) | (t > 5.6)  # 0.6 s of data lost (longer than a step)
     analysis = analyze_arrays(t[keep], enc[keep], t[keep], acc[keep], WalkerGeometry.from_params(p))
     est = analysis.steps
-    assert analysis.breaks == {"gap": 1}          # the pause is counted, under its reason
+    assert analysis.breaks == {"gap": 1}  # the pause is counted, under its reason
     for s in est:
-        assert not (s.heel_strike_time - s.step_period < 5.0 < s.heel_strike_time)   # nothing spans the pause
+        assert not (s.heel_strike_time - s.step_period < 5.0 < s.heel_strike_time)  # nothing spans the pause
     pairs = match(est, r.steps)
     for e, g in pairs:
         assert e.step_period == pytest.approx(g.step_period, rel=0.005)
@@ -116,13 +117,13 @@ def test_detector_recovers_a_hertzian_onset():
     events = HeelStrikeDetector(DetectorConfig()).feed(t, s)
     assert len(events) == len(onsets)
     assert np.abs(events[:, 0] - onsets).max() < 2e-4
-    assert np.all(events[:, 1] > onsets)                    # the peaks come later than the touchdowns
+    assert np.all(events[:, 1] > onsets)  # the peaks come later than the touchdowns
 
 
 def test_refractory_period_suppresses_an_echo():
     t = np.arange(0, 3.0, 1e-3)
     s = np.full(t.size, 9.8)
-    for t0 in (1.0, 1.1, 1.6):                              # 1.1: a bounce 100 ms after the strike
+    for t0 in (1.0, 1.1, 1.6):  # 1.1: a bounce 100 ms after the strike
         s[int(t0 * 1000)] = 60.0
     cfg = DetectorConfig(expected_step_period=0.5, refractory_fraction=0.5)
     events = HeelStrikeDetector(cfg).feed(t, s)
@@ -133,12 +134,12 @@ def test_refractory_period_suppresses_an_echo():
 def test_step_estimator_geometry():
     g = WalkerGeometry(0.4143, 0.086, 0.0)
     est = StepEstimator(g)
-    assert est.on_heel_strike(1.0, 0.5) is None              # first strike: only starts the chain
+    assert est.on_heel_strike(1.0, 0.5) is None  # first strike: only starts the chain
     step = est.on_heel_strike(1.5, -0.5)
     assert step.index == 1 and step.stance_leg == 2 and step.step_period == pytest.approx(0.5)
     assert step.lead_angle == pytest.approx(0.25) and step.trail_angle == pytest.approx(-0.25)
     assert step.step_length == pytest.approx(2 * (0.4143 - 0.086) * math.sin(0.25))
-    assert est.on_heel_strike(4.0, 0.5) is None              # 2.5 s > max_step_period: no step
+    assert est.on_heel_strike(4.0, 0.5) is None  # 2.5 s > max_step_period: no step
     with pytest.raises(ValueError, match="foot_radius"):
         WalkerGeometry(0.4, -0.1, 0.0)
     with pytest.raises(ValueError, match="threshold_ratio"):
@@ -198,7 +199,7 @@ def test_pipeline_steps_do_not_depend_on_chunking_or_interleaving():
 def test_pipeline_rejects_bad_samples_and_counts_them():
     """NaN values, a wrong joint count or names, stamps going back, a burst 10 us apart: rejected, counted per
     reason; no NaN reaches a step."""
-    from walker_analysis.gait import GaitPipeline, PipelineConfig
+    from walker_analysis.gait import GaitPipeline
 
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, "hunt_crossley", 6.0, seed=8)
@@ -210,17 +211,21 @@ def test_pipeline_rejects_bad_samples_and_counts_them():
             e[0] = math.nan
         steps += pipeline.add_encoder_sample(float(t[k]), e, ["leg1", "leg2"])
         if k == 900:
-            pipeline.add_encoder_sample(float(t[k]) + 1e-4, e[:1], ["leg1"])              # one joint
-            pipeline.add_encoder_sample(float(t[k]) + 2e-4, e, ["hip", "knee"])          # other joints
+            pipeline.add_encoder_sample(float(t[k]) + 1e-4, e[:1], ["leg1"])  # one joint
+            pipeline.add_encoder_sample(float(t[k]) + 2e-4, e, ["hip", "knee"])  # other joints
         x, y, z = (float(v) for v in acc[k])
         steps += pipeline.add_accel_sample(float(t[k]), x, y if k != 1200 else math.inf, z)
         if k == 2000:
-            pipeline.add_accel_sample(float(t[k]) - 0.5, x, y, z)                        # back in time
-            pipeline.add_accel_sample(float(t[k]) + 1e-5, x, y, z)                       # 10 us later
-    assert dict(pipeline.rejected) == {"encoders: non-finite": len(range(7, t.size, 500)),
-                                       "encoders: joint count": 1, "encoders: joint names": 1,
-                                       "accelerometer: non-finite": 1, "accelerometer: stamp not increasing": 1,
-                                       "accelerometer: rate implausible": 1}
+            pipeline.add_accel_sample(float(t[k]) - 0.5, x, y, z)  # back in time
+            pipeline.add_accel_sample(float(t[k]) + 1e-5, x, y, z)  # 10 us later
+    assert dict(pipeline.rejected) == {
+        "encoders: non-finite": len(range(7, t.size, 500)),
+        "encoders: joint count": 1,
+        "encoders: joint names": 1,
+        "accelerometer: non-finite": 1,
+        "accelerometer: stamp not increasing": 1,
+        "accelerometer: rate implausible": 1,
+    }
     assert steps and all(math.isfinite(v) for s in steps for v in (s.step_length, s.hip_velocity, s.step_period))
     assert len(steps) >= len(r.steps) - 2
 
@@ -229,11 +234,16 @@ def test_a_jump_back_in_time_restarts_the_analysis():
     """The same trial twice with stamps from 0 again (a looped bag): two chains of steps, none spanning the jump."""
     p = load_params("table5_1")
     r, t, enc, acc = sensor_trial(p, "hunt_crossley", 5.0, seed=9)
-    analysis = analyze_arrays(np.concatenate([t, t]), np.vstack([enc, enc]), np.concatenate([t, t]),
-                              np.vstack([acc, acc]), WalkerGeometry.from_params(p))
+    analysis = analyze_arrays(
+        np.concatenate([t, t]),
+        np.vstack([enc, enc]),
+        np.concatenate([t, t]),
+        np.vstack([acc, acc]),
+        WalkerGeometry.from_params(p),
+    )
     half = len(analysis.steps) // 2
     assert len(analysis.steps) == 2 * half and half >= len(r.steps) - 1
     first, second = analysis.steps[:half], analysis.steps[half:]
     assert [s.heel_strike_time for s in first] == [s.heel_strike_time for s in second]
     assert [s.step_length for s in first] == [s.step_length for s in second]
-    assert second[0].index == half + 1                      # the step count goes on
+    assert second[0].index == half + 1  # the step count goes on

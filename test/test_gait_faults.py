@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 import pytest
-
 from gait_truth import sensor_trial
+
 from walker_analysis.gait import GaitPipeline, StepEstimator, WalkerGeometry, analyze_arrays
 from walker_analysis.gait.gait_estimation import StepBounds
 from walker_sim.params import load_params
@@ -41,8 +41,11 @@ def match_steps_to_truth(measured, truth):
 
 
 def _finite_steps(steps):
-    return all(math.isfinite(v) for s in steps for v in (s.step_period, s.step_length, s.hip_velocity,
-                                                         s.lead_angle, s.trail_angle))
+    return all(
+        math.isfinite(v)
+        for s in steps
+        for v in (s.step_period, s.step_length, s.hip_velocity, s.lead_angle, s.trail_angle)
+    )
 
 
 def test_step_bounds_come_from_the_geometry():
@@ -58,11 +61,11 @@ def test_impossible_steps_are_counted_and_not_reported():
     encoder reading past +-pi: both rejected per reason, the step count does not advance; the chain goes on."""
     g = WalkerGeometry.from_params(load_params("table5_1"))
     est = StepEstimator(g)
-    assert est.on_heel_strike(0.0, 0.40) is None                       # starts the chain
+    assert est.on_heel_strike(0.0, 0.40) is None  # starts the chain
     ok = est.on_heel_strike(0.49, -0.40)
     assert ok is not None and ok.index == 1 and 0.3 < ok.hip_velocity < 0.5
-    assert est.on_heel_strike(0.54, 0.40) is None                      # 0.05 s: ~3.4 m/s
-    assert est.on_heel_strike(1.03, -3.3) is None                      # |alpha| > pi
+    assert est.on_heel_strike(0.54, 0.40) is None  # 0.05 s: ~3.4 m/s
+    assert est.on_heel_strike(1.03, -3.3) is None  # |alpha| > pi
     nxt = est.on_heel_strike(1.52, 0.40)
     assert est.rejected == {"steps: hip velocity impossible": 1, "steps: inner-leg angle impossible": 1}
     assert nxt is None or nxt.index == 2
@@ -97,8 +100,8 @@ def test_nan_accelerations_and_backwards_stamps_are_rejected_and_counted(trial):
     acc[1500:1510, 2] = np.inf
     acc[2500, 0] = np.nan
     at = t.copy()
-    at[4000] = at[3990]                                   # back 10 ms
-    at[5000] = at[4999]                                   # duplicated
+    at[4000] = at[3990]  # back 10 ms
+    at[5000] = at[4999]  # duplicated
     analysis = analyze_arrays(t, enc, at, acc, WalkerGeometry.from_params(p))
     assert analysis.rejected == {"accelerometer: non-finite": 11, "accelerometer: stamp not increasing": 2}
     assert int((~analysis.accel_ok).sum()) == 13 and analysis.encoder_ok.all()
@@ -113,8 +116,8 @@ def test_a_burst_of_samples_10_us_apart_makes_no_step(trial):
     p, r, t, enc, acc = trial
     a, n = 2850, 360
     tb = t.copy()
-    tb[a:a + n] = t[a] + np.arange(n) * 1e-5
-    tb[a + n:] = t[a + n:] - (t[a + n] - (tb[a + n - 1] + 1e-3))
+    tb[a : a + n] = t[a] + np.arange(n) * 1e-5
+    tb[a + n :] = t[a + n :] - (t[a + n] - (tb[a + n - 1] + 1e-3))
     analysis = analyze_arrays(tb, enc, tb, acc, WalkerGeometry.from_params(p))
     assert analysis.rejected["accelerometer: rate implausible"] > 250
     assert analysis.rejected["encoders: rate implausible"] > 250
@@ -122,8 +125,11 @@ def test_a_burst_of_samples_10_us_apart_makes_no_step(trial):
     for s in analysis.steps:
         assert not (s.heel_strike_time - s.step_period <= burst[1] and s.heel_strike_time >= burst[0])
     shift = t[a + n] - tb[a + n]
-    truth_after = [dataclasses.replace(s, heel_strike_time=s.heel_strike_time - shift) for s in r.steps
-                   if s.heel_strike_time > t[a + n]]
+    truth_after = [
+        dataclasses.replace(s, heel_strike_time=s.heel_strike_time - shift)
+        for s in r.steps
+        if s.heel_strike_time > t[a + n]
+    ]
     before = [s for s in analysis.steps if s.heel_strike_time < burst[0]]
     after = [s for s in analysis.steps if s.heel_strike_time > burst[1]]
     match_steps_to_truth(before, r.steps)
@@ -142,6 +148,7 @@ def test_post_processing_uses_only_the_accepted_samples(trial):
     """Offline the same rules: a trial with NaN encoder samples processes to finite steps and alpha fits, and
     says what it rejected."""
     from walker_analysis.postprocess.process import accepted_samples
+
     p, r, t, enc, acc = trial
     enc = enc.copy()
     enc[3000:3100, 1] = np.nan
@@ -149,11 +156,12 @@ def test_post_processing_uses_only_the_accepted_samples(trial):
     assert analysis.rejected == {"encoders: non-finite": 100}
 
     @dataclasses.dataclass
-    class Arrays:                      # the fields of TrialData accepted_samples touches
+    class Arrays:  # the fields of TrialData accepted_samples touches
         encoder_times: np.ndarray
         encoder_positions: np.ndarray
         accel_times: np.ndarray
         accel_xyz: np.ndarray
+
     clean = accepted_samples(Arrays(t, enc, t, acc), analysis)
     assert clean.encoder_times.size == t.size - 100 and np.isfinite(clean.encoder_positions).all()
     assert clean.accel_times.size == t.size

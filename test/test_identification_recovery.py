@@ -10,12 +10,11 @@ import math
 
 import pytest
 
-from walker_sim.params import load_params
-
 from walker_analysis.identification.data import DataSettings, load_steps
 from walker_analysis.identification.study import StudySettings, identify
 from walker_analysis.postprocess.validation import model_gait
 from walker_analysis.testing.identification_trials import PERTURBATIONS, perturbed, write_trial
+from walker_sim.params import load_params
 
 pytestmark = pytest.mark.slow
 FIT = DataSettings(duration=6.0)
@@ -58,12 +57,13 @@ def test_a_parameter_the_kinematics_cannot_see_is_not_identifiable(kd_x2):
     """mu_s alone (the rest at the truth): the feet stick, the kinematics cannot see it. (sigma1 alone is seen by
     the encoders, +-3 % at 95 % on this trial: docs/identification.md.)"""
     bag, truth = kd_x2
-    result = identify(bag, StudySettings(start=str(bag) + ".truth.yaml", free=("mu_s",), data=FIT, gait=False,
-                                         profile=("mu_s",)))
+    result = identify(
+        bag, StudySettings(start=str(bag) + ".truth.yaml", free=("mu_s",), data=FIT, gait=False, profile=("mu_s",))
+    )
     (p,) = result.parameters
     assert p.verdict == "not identifiable from these trials", (p.reason, p.ci_jacobian, p.ci_profile)
     lo, hi = p.ci_profile if p.ci_profile is not None else p.ci_jacobian
-    assert not (hi - lo < p.estimate), (lo, hi, p.estimate)      # never a tight interval
+    assert not (hi - lo < p.estimate), (lo, hi, p.estimate)  # never a tight interval
 
 
 def test_the_thesis_procedure_kd_alone_on_L1_predicts_L2(tmp_path):
@@ -78,9 +78,8 @@ def test_the_thesis_procedure_kd_alone_on_L1_predicts_L2(tmp_path):
     (kd,) = fit.parameters
     assert kd.verdict == "identified"
     assert kd.estimate == pytest.approx(true_kd, rel=0.05)
-    predicted = model_gait(load_params("trial_L2").replace(contact_damping=kd.estimate, name="L2_kd"),
-                           "hunt_crossley")
-    measured = load_steps(bags["L2"][0], FIT).measured_gait          # the pipeline's steps of the L#2 trial
+    predicted = model_gait(load_params("trial_L2").replace(contact_damping=kd.estimate, name="L2_kd"), "hunt_crossley")
+    measured = load_steps(bags["L2"][0], FIT).measured_gait  # the pipeline's steps of the L#2 trial
     for key in ("step_period", "step_length", "hip_velocity"):
         assert predicted[key] == pytest.approx(measured[key], rel=0.02), key
 
@@ -91,11 +90,16 @@ def test_ctrl_c_stops_the_fit_and_writes_nothing(kd_x2, tmp_path):
     import sys
     import time
     from pathlib import Path
+
     bag, _ = kd_x2
     exe = Path(sys.executable).with_name("walker-identify")
     out = tmp_path / "out"
-    proc = subprocess.Popen([str(exe), str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "6"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [str(exe), str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "6"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 120
     seen = ""
     while "segment states" not in seen and "joint fit" not in seen:
@@ -112,23 +116,56 @@ def test_ctrl_c_stops_the_fit_and_writes_nothing(kd_x2, tmp_path):
 
 def test_several_bags_fan_out_over_the_study_runner(kd_x2, tmp_path, capsys):
     from walker_analysis.identification.cli import main
+
     bag, _ = kd_x2
     out = tmp_path / "out"
-    args = [str(bag), str(bag), "--out", str(out), "--params", str(bag) + ".truth.yaml", "--free", "kd",
-            "--duration", "3", "--profile", "none", "--no-gait", "--no-figure", "--workers", "1", "-q"]
+    args = [
+        str(bag),
+        str(bag),
+        "--out",
+        str(out),
+        "--params",
+        str(bag) + ".truth.yaml",
+        "--free",
+        "kd",
+        "--duration",
+        "3",
+        "--profile",
+        "none",
+        "--no-gait",
+        "--no-figure",
+        "--workers",
+        "1",
+        "-q",
+    ]
     assert main(args) == 0, capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["truth", "truth_2"]
     store = (out / "identify_store.jsonl").read_text().splitlines()
-    assert len(store) == 3                                   # the header and one line per bag
-    assert main(args) == 0                                   # resumed from the store: nothing refitted
+    assert len(store) == 3  # the header and one line per bag
+    assert main(args) == 0  # resumed from the store: nothing refitted
 
 
 def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(kd_x2, tmp_path, capsys):
     from walker_analysis.identification.cli import main
+
     bag, _ = kd_x2
     out = tmp_path / "out"
-    code = main([str(bag), "--out", str(out), "--params", "trial_L4", "--duration", "3", "--max-nfev", "2",
-                 "--profile", "none", "-q"])
+    code = main(
+        [
+            str(bag),
+            "--out",
+            str(out),
+            "--params",
+            "trial_L4",
+            "--duration",
+            "3",
+            "--max-nfev",
+            "2",
+            "--profile",
+            "none",
+            "-q",
+        ]
+    )
     captured = capsys.readouterr()
     assert code == 1
     assert "NOT converged" in captured.out and "did not converge" in captured.err and "nothing written" in captured.err

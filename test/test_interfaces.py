@@ -7,6 +7,7 @@ in a colcon install (setup.py data_files); `ros2 run` itself exists only where
 ros2cli is installed (real ROS 2 install), so its executable lookup is
 reproduced here with ament_index_python.
 """
+
 import ast
 import json
 import os
@@ -17,65 +18,90 @@ import time
 from pathlib import Path
 
 import pytest
-
 import ros_helpers
 
 REPO = ros_helpers.REPO_ROOT
 MSG_PKG = REPO / 'msg_defs' / 'walker_msgs'
 AMENT_PACKAGES = ('walker_testbed', 'walker_sim', 'walker_daq', 'walker_analysis')
 # the node executables start from their parameter tables' modules (--help without rclpy)
-EXECUTABLES = {('walker_sim', 'sim'): 'walker_sim.nodes.sim_params',
-               ('walker_daq', 'daq'): 'walker_daq.nodes.daq_params',
-               ('walker_analysis', 'monitor'): 'walker_analysis.nodes.monitor_params',
-               ('walker_analysis', 'analysis'): 'walker_analysis.nodes.analysis_params',
-               ('walker_daq', 'record'): 'walker_daq.nodes.recorder_params',
-               ('walker_daq', 'replay'): 'walker_daq.nodes.replay_params',
-               ('walker_daq', 'bag'): 'walker_daq.bag_cli',
-               # the old names, with a deprecation warning
-               ('walker_analysis', 'record'): 'walker_daq.nodes.recorder_params',
-               ('walker_analysis', 'replay'): 'walker_daq.nodes.replay_params',
-               ('walker_analysis', 'bag'): 'walker_daq.bag_cli',
-               ('walker_analysis', 'postprocess'): 'walker_analysis.postprocess.cli',
-               ('walker_analysis', 'stability'): 'walker_analysis.stability.cli',
-               ('walker_analysis', 'identify'): 'walker_analysis.identification.cli'}
-CONSOLE_SCRIPTS = {'walker': 'walker_sim.cli:main',
-                   'walker-sim': 'walker_sim.nodes.sim_params:main',
-                   'walker-monitor': 'walker_analysis.nodes.monitor_params:main',
-                   'walker-daq': 'walker_daq.nodes.daq_params:main',
-                   'walker-calibrate': 'walker_daq.calibrate_cli:main',
-                   'walker-analysis': 'walker_analysis.nodes.analysis_params:main',
-                   'walker-record': 'walker_daq.nodes.recorder_params:main',
-                   'walker-replay': 'walker_daq.nodes.replay_params:main',
-                   'walker-bag': 'walker_daq.bag_cli:main',
-                   'walker-postprocess': 'walker_analysis.postprocess.cli:main',
-                   'walker-stability': 'walker_analysis.stability.cli:main',
-                   'walker-foxglove': 'walker_analysis.nodes.foxglove_params:main',
-                   'walker-identify': 'walker_analysis.identification.cli:main'}
+EXECUTABLES = {
+    ('walker_sim', 'sim'): 'walker_sim.nodes.sim_params',
+    ('walker_daq', 'daq'): 'walker_daq.nodes.daq_params',
+    ('walker_analysis', 'monitor'): 'walker_analysis.nodes.monitor_params',
+    ('walker_analysis', 'analysis'): 'walker_analysis.nodes.analysis_params',
+    ('walker_daq', 'record'): 'walker_daq.nodes.recorder_params',
+    ('walker_daq', 'replay'): 'walker_daq.nodes.replay_params',
+    ('walker_daq', 'bag'): 'walker_daq.bag_cli',
+    # the old names, with a deprecation warning
+    ('walker_analysis', 'record'): 'walker_daq.nodes.recorder_params',
+    ('walker_analysis', 'replay'): 'walker_daq.nodes.replay_params',
+    ('walker_analysis', 'bag'): 'walker_daq.bag_cli',
+    ('walker_analysis', 'postprocess'): 'walker_analysis.postprocess.cli',
+    ('walker_analysis', 'stability'): 'walker_analysis.stability.cli',
+    ('walker_analysis', 'identify'): 'walker_analysis.identification.cli',
+}
+CONSOLE_SCRIPTS = {
+    'walker': 'walker_sim.cli:main',
+    'walker-sim': 'walker_sim.nodes.sim_params:main',
+    'walker-monitor': 'walker_analysis.nodes.monitor_params:main',
+    'walker-daq': 'walker_daq.nodes.daq_params:main',
+    'walker-calibrate': 'walker_daq.calibrate_cli:main',
+    'walker-analysis': 'walker_analysis.nodes.analysis_params:main',
+    'walker-record': 'walker_daq.nodes.recorder_params:main',
+    'walker-replay': 'walker_daq.nodes.replay_params:main',
+    'walker-bag': 'walker_daq.bag_cli:main',
+    'walker-postprocess': 'walker_analysis.postprocess.cli:main',
+    'walker-stability': 'walker_analysis.stability.cli:main',
+    'walker-foxglove': 'walker_analysis.nodes.foxglove_params:main',
+    'walker-identify': 'walker_analysis.identification.cli:main',
+}
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {
     'walker_msgs/msg/GaitStep': {
-        'header': HEADER, 'heel_strike_time': 'builtin_interfaces/Time',
-        'step_index': 'uint32', 'stance_leg': 'uint8', 'step_period': 'double',
-        'step_length': 'double', 'hip_velocity': 'double', 'lead_angle': 'double',
-        'trail_angle': 'double'},
+        'header': HEADER,
+        'heel_strike_time': 'builtin_interfaces/Time',
+        'step_index': 'uint32',
+        'stance_leg': 'uint8',
+        'step_period': 'double',
+        'step_length': 'double',
+        'hip_velocity': 'double',
+        'lead_angle': 'double',
+        'trail_angle': 'double',
+    },
     'walker_msgs/msg/GaitSummary': {
-        'header': HEADER, 'steps_counted': 'uint32', 'window_steps': 'uint32',
-        'step_period_mean': 'double', 'step_period_std': 'double',
-        'step_length_mean': 'double', 'step_length_std': 'double',
-        'hip_velocity_mean': 'double', 'hip_velocity_std': 'double', 'cadence': 'double'},
+        'header': HEADER,
+        'steps_counted': 'uint32',
+        'window_steps': 'uint32',
+        'step_period_mean': 'double',
+        'step_period_std': 'double',
+        'step_length_mean': 'double',
+        'step_length_std': 'double',
+        'hip_velocity_mean': 'double',
+        'hip_velocity_std': 'double',
+        'cadence': 'double',
+    },
     'walker_msgs/msg/ModelState': {
-        'header': HEADER, 'model': 'string', 'x_hip': 'double', 'y_hip': 'double',
-        'theta1': 'double', 'theta2': 'double', 'x_hip_dot': 'double', 'y_hip_dot': 'double',
-        'theta1_dot': 'double', 'theta2_dot': 'double', 'z1': 'double', 'z2': 'double',
-        'normal_force': 'double[2]', 'friction_force': 'double[2]', 'stance_leg': 'uint8',
-        'double_support': 'boolean'},
-    'walker_msgs/msg/Inclination': {
-        'header': HEADER, 'angle': 'double', 'angle_variance': 'double'},
-    'walker_msgs/msg/TrialEvent': {
-        'header': HEADER, 'event': 'string', 'detail': 'string', 'step_index': 'uint32'},
-    'walker_msgs/srv/ResetSimulation_Request': {
-        'initial_state': 'sequence<double>', 'model': 'string'},
+        'header': HEADER,
+        'model': 'string',
+        'x_hip': 'double',
+        'y_hip': 'double',
+        'theta1': 'double',
+        'theta2': 'double',
+        'x_hip_dot': 'double',
+        'y_hip_dot': 'double',
+        'theta1_dot': 'double',
+        'theta2_dot': 'double',
+        'z1': 'double',
+        'z2': 'double',
+        'normal_force': 'double[2]',
+        'friction_force': 'double[2]',
+        'stance_leg': 'uint8',
+        'double_support': 'boolean',
+    },
+    'walker_msgs/msg/Inclination': {'header': HEADER, 'angle': 'double', 'angle_variance': 'double'},
+    'walker_msgs/msg/TrialEvent': {'header': HEADER, 'event': 'string', 'detail': 'string', 'step_index': 'uint32'},
+    'walker_msgs/srv/ResetSimulation_Request': {'initial_state': 'sequence<double>', 'model': 'string'},
     'walker_msgs/srv/ResetSimulation_Response': {'success': 'boolean', 'message': 'string'},
 }
 
@@ -92,6 +118,7 @@ def interface_class(type_name):
 
 
 # --------------------------------------------------------------------------- types
+
 
 @pytest.mark.parametrize('type_name', sorted(EXPECTED_FIELDS))
 def test_interface_fields_and_types(type_name):
@@ -129,8 +156,11 @@ def test_every_field_is_commented(path):
         code = line.split('#', 1)[0].strip()
         if not code or code == '---':
             continue
-        assert '#' in line and line.split('#', 1)[1].strip(), \
-            '%s:%d: field without comment: %r' % (path.name, number, line)
+        assert '#' in line and line.split('#', 1)[1].strip(), '%s:%d: field without comment: %r' % (
+            path.name,
+            number,
+            line,
+        )
 
 
 @pytest.mark.parametrize('path', _interface_files(), ids=lambda p: p.name)
@@ -140,18 +170,23 @@ def test_installed_interface_matches_source(path):
 
     installed = Path(get_package_share_directory('walker_msgs')) / path.parent.name / path.name
     assert installed.is_file(), 'missing %s' % installed
-    assert installed.read_text() == path.read_text(), \
+    assert installed.read_text() == path.read_text(), (
         '%s differs from the source: rebuild walker_msgs (make setup)' % installed
+    )
 
 
 # --------------------------------------------------------------------------- DDS
 
+
 def _qos(depth):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(
+        depth=depth,
+        history=HistoryPolicy.KEEP_LAST,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
 
 
 def _spin_until(executor, predicate, timeout, process=None, what='condition'):
@@ -160,8 +195,9 @@ def _spin_until(executor, predicate, timeout, process=None, what='condition'):
         if time.monotonic() > deadline:
             raise AssertionError('timed out after %.0f s waiting for %s' % (timeout, what))
         if process is not None and not process.running():
-            raise AssertionError('%s exited (rc=%s) while waiting for %s'
-                                 % (process.name, process.proc.returncode, what))
+            raise AssertionError(
+                '%s exited (rc=%s) while waiting for %s' % (process.name, process.proc.returncode, what)
+            )
         executor.spin_once(timeout_sec=0.05)
 
 
@@ -178,11 +214,22 @@ def _receive_from_subprocess(ros_node, context, unique_name, type_name, messages
         node.create_subscription(cls, topic, received.append, _qos(len(messages) + 5), raw=raw)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        pub = ros_node([sys.executable, ros_helpers.NODES_DIR / 'publish_messages.py',
-                        '--type', type_name, '--topic', topic,
-                        '--messages', json.dumps(messages)], name='publish_messages')
-        _spin_until(executor, lambda: len(received) >= len(messages), 30.0, pub,
-                    '%d %s messages' % (len(messages), type_name))
+        pub = ros_node(
+            [
+                sys.executable,
+                ros_helpers.NODES_DIR / 'publish_messages.py',
+                '--type',
+                type_name,
+                '--topic',
+                topic,
+                '--messages',
+                json.dumps(messages),
+            ],
+            name='publish_messages',
+        )
+        _spin_until(
+            executor, lambda: len(received) >= len(messages), 30.0, pub, '%d %s messages' % (len(messages), type_name)
+        )
         # Nothing more may arrive: the publisher sent exactly len(messages).
         pub.wait_for_output('PUBLISHED %d' % len(messages), timeout=10.0)
         end = time.monotonic() + 0.5
@@ -199,36 +246,40 @@ def _receive_from_subprocess(ros_node, context, unique_name, type_name, messages
 def _gait_steps(n):
     steps = []
     for i in range(n):
-        steps.append({
-            'header': {'stamp': {'sec': 1000 + i, 'nanosec': 250_000_000}, 'frame_id': 'ramp'},
-            'heel_strike_time': {'sec': 999 + i, 'nanosec': 123_456_789},
-            'step_index': i if i < n - 1 else 2**32 - 1,
-            'stance_leg': 1 + i % 2,
-            'step_period': 0.5 + 0.01 * i,
-            'step_length': 0.31 + 0.001 * i,
-            'hip_velocity': 0.62 - 0.002 * i,
-            'lead_angle': 0.2 + 1e-3 * i,
-            'trail_angle': -0.2 - 1e-3 * i,
-        })
+        steps.append(
+            {
+                'header': {'stamp': {'sec': 1000 + i, 'nanosec': 250_000_000}, 'frame_id': 'ramp'},
+                'heel_strike_time': {'sec': 999 + i, 'nanosec': 123_456_789},
+                'step_index': i if i < n - 1 else 2**32 - 1,
+                'stance_leg': 1 + i % 2,
+                'step_period': 0.5 + 0.01 * i,
+                'step_length': 0.31 + 0.001 * i,
+                'hip_velocity': 0.62 - 0.002 * i,
+                'lead_angle': 0.2 + 1e-3 * i,
+                'trail_angle': -0.2 - 1e-3 * i,
+            }
+        )
     return steps
 
 
 def _check_gait_step(msg, expected):
     assert msg.header.frame_id == expected['header']['frame_id']
-    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == \
-        (expected['header']['stamp']['sec'], expected['header']['stamp']['nanosec'])
-    assert (msg.heel_strike_time.sec, msg.heel_strike_time.nanosec) == \
-        (expected['heel_strike_time']['sec'], expected['heel_strike_time']['nanosec'])
-    for key in ('step_index', 'stance_leg', 'step_period', 'step_length', 'hip_velocity',
-                'lead_angle', 'trail_angle'):
-        assert getattr(msg, key) == expected[key], key   # exact: doubles travel bit for bit
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (
+        expected['header']['stamp']['sec'],
+        expected['header']['stamp']['nanosec'],
+    )
+    assert (msg.heel_strike_time.sec, msg.heel_strike_time.nanosec) == (
+        expected['heel_strike_time']['sec'],
+        expected['heel_strike_time']['nanosec'],
+    )
+    for key in ('step_index', 'stance_leg', 'step_period', 'step_length', 'hip_velocity', 'lead_angle', 'trail_angle'):
+        assert getattr(msg, key) == expected[key], key  # exact: doubles travel bit for bit
 
 
 @pytest.mark.timeout(120)
 def test_gait_step_round_trip_between_processes(ros_node, rclpy_context, unique_name, ros_domain_id):
     expected = _gait_steps(7)
-    received = _receive_from_subprocess(ros_node, rclpy_context, unique_name,
-                                        'walker_msgs/msg/GaitStep', expected)
+    received = _receive_from_subprocess(ros_node, rclpy_context, unique_name, 'walker_msgs/msg/GaitStep', expected)
     assert len(received) == len(expected)
     for msg, exp in zip(received, expected):
         _check_gait_step(msg, exp)
@@ -237,15 +288,28 @@ def test_gait_step_round_trip_between_processes(ros_node, rclpy_context, unique_
 
 @pytest.mark.timeout(120)
 def test_model_state_round_trip_between_processes(ros_node, rclpy_context, unique_name):
-    expected = [{
-        'header': {'stamp': {'sec': 12, 'nanosec': 5}, 'frame_id': 'ramp'},
-        'model': model, 'x_hip': 0.125 * k, 'y_hip': 0.8, 'theta1': 0.15, 'theta2': -0.15,
-        'x_hip_dot': 0.6, 'y_hip_dot': -0.01, 'theta1_dot': -1.1, 'theta2_dot': 2.3,
-        'z1': 1.5e-6, 'z2': -2.5e-7, 'normal_force': [35.25, 0.0 + k],
-        'friction_force': [-3.5, 0.25], 'stance_leg': 1 + k % 2, 'double_support': bool(k % 2),
-    } for k, model in enumerate(['hunt_crossley', 'impact', 'hunt_crossley'])]
-    received = _receive_from_subprocess(ros_node, rclpy_context, unique_name,
-                                        'walker_msgs/msg/ModelState', expected)
+    expected = [
+        {
+            'header': {'stamp': {'sec': 12, 'nanosec': 5}, 'frame_id': 'ramp'},
+            'model': model,
+            'x_hip': 0.125 * k,
+            'y_hip': 0.8,
+            'theta1': 0.15,
+            'theta2': -0.15,
+            'x_hip_dot': 0.6,
+            'y_hip_dot': -0.01,
+            'theta1_dot': -1.1,
+            'theta2_dot': 2.3,
+            'z1': 1.5e-6,
+            'z2': -2.5e-7,
+            'normal_force': [35.25, 0.0 + k],
+            'friction_force': [-3.5, 0.25],
+            'stance_leg': 1 + k % 2,
+            'double_support': bool(k % 2),
+        }
+        for k, model in enumerate(['hunt_crossley', 'impact', 'hunt_crossley'])
+    ]
+    received = _receive_from_subprocess(ros_node, rclpy_context, unique_name, 'walker_msgs/msg/ModelState', expected)
     assert len(received) == len(expected)
     for msg, exp in zip(received, expected):
         for key, value in exp.items():
@@ -262,16 +326,15 @@ def test_raw_gait_step_bytes_decode_with_rosbags(ros_node, rclpy_context, unique
     """Serialized GaitStep from another process decodes with rclpy and with rosbags
     (typestore built from the .msg file), as the bag tooling will do."""
     from rclpy.serialization import deserialize_message
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     from walker_msgs.msg import GaitStep
 
     expected = _gait_steps(3)
-    raw = _receive_from_subprocess(ros_node, rclpy_context, unique_name,
-                                   'walker_msgs/msg/GaitStep', expected, raw=True)
+    raw = _receive_from_subprocess(ros_node, rclpy_context, unique_name, 'walker_msgs/msg/GaitStep', expected, raw=True)
     assert len(raw) == len(expected) and all(isinstance(r, bytes) for r in raw)
     typestore = get_typestore(Stores.ROS2_KILTED)
-    typestore.register(get_types_from_msg((MSG_PKG / 'msg' / 'GaitStep.msg').read_text(),
-                                          'walker_msgs/msg/GaitStep'))
+    typestore.register(get_types_from_msg((MSG_PKG / 'msg' / 'GaitStep.msg').read_text(), 'walker_msgs/msg/GaitStep'))
     for data, exp in zip(raw, expected):
         _check_gait_step(deserialize_message(data, GaitStep), exp)
         bag_msg = typestore.deserialize_cdr(data, 'walker_msgs/msg/GaitStep')
@@ -285,11 +348,13 @@ def test_raw_gait_step_bytes_decode_with_rosbags(ros_node, rclpy_context, unique
 def test_reset_simulation_service_between_processes(ros_node, rclpy_context, unique_name):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+
     from walker_msgs.srv import ResetSimulation
 
     name = '/%s/reset_simulation' % unique_name
-    server = ros_node([sys.executable, ros_helpers.NODES_DIR / 'reset_service.py',
-                       '--service', name], name='reset_service')
+    server = ros_node(
+        [sys.executable, ros_helpers.NODES_DIR / 'reset_service.py', '--service', name], name='reset_service'
+    )
     node = rclpy.create_node('client_' + unique_name, context=rclpy_context)
     try:
         executor = SingleThreadedExecutor(context=rclpy_context)
@@ -336,6 +401,7 @@ def test_ros_domain_slices_disjoint_across_xdist_workers(count):
 
 # --------------------------------------------------------------------------- packaging
 
+
 def _setup_kwargs():
     sys.path.insert(0, str(REPO / 'tools'))
     try:
@@ -356,9 +422,21 @@ def test_package_manifests():
     assert top.name == 'walker_testbed' and top.package_format == 3
     assert top.get_build_type() == 'ament_python'
     deps = {d.name for d in top.exec_depends}
-    for dep in ('rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs',
-                'rosgraph_msgs', 'std_srvs', 'builtin_interfaces', 'walker_msgs',
-                'python3-numpy', 'python3-scipy', 'python3-matplotlib', 'python3-yaml'):
+    for dep in (
+        'rclpy',
+        'std_msgs',
+        'sensor_msgs',
+        'geometry_msgs',
+        'diagnostic_msgs',
+        'rosgraph_msgs',
+        'std_srvs',
+        'builtin_interfaces',
+        'walker_msgs',
+        'python3-numpy',
+        'python3-scipy',
+        'python3-matplotlib',
+        'python3-yaml',
+    ):
         assert dep in deps, dep
     msgs = _package_xml(MSG_PKG / 'package.xml')
     assert msgs.name == 'walker_msgs' and msgs.package_format == 3
@@ -398,8 +476,7 @@ def test_setup_py_declares_packages_entry_points_and_data_files():
         text = path.read_text()
         assert text.startswith('#!/usr/bin/env python3\n')
         tree = ast.parse(text)
-        imports = [(n.module, [a.name for a in n.names]) for n in ast.walk(tree)
-                   if isinstance(n, ast.ImportFrom)]
+        imports = [(n.module, [a.name for a in n.names]) for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
         assert (module, ['main']) in imports, '%s must call %s.main' % (src, module)
 
 

@@ -14,9 +14,9 @@ def test_energy_is_conserved_in_free_flight():
     q0 = np.array([0.0, 2.0, 0.3, -0.2, 0.4, 0.5, 1.5, -2.0, 1e-6, -1e-6])
     sim = Simulator(p, "hunt_crossley", q0, rtol=1e-9, heel_strike_timeout=10.0)
     adv = sim.advance(0.4, np.linspace(0.0, 0.4, 81))
-    assert adv.fell is None and adv.samples[-1, 2] < 1.5          # it did fall through the air
+    assert adv.fell is None and adv.samples[-1, 2] < 1.5  # it did fall through the air
     energy = np.array([hc.mechanical_energy(row[1:11], pa) for row in adv.samples])
-    kinetic_scale = 0.5 * p.total_mass * 0.5 ** 2
+    kinetic_scale = 0.5 * p.total_mass * 0.5**2
     assert np.abs(energy - energy[0]).max() < 1e-6 * kinetic_scale + 1e-9 * abs(energy[0])
     # while gravity alone acts, the walker does gain kinetic energy (the check is not vacuous)
     assert abs(adv.samples[-1, 6]) > 1.0
@@ -41,7 +41,7 @@ def test_leg_swap_symmetry():
     assert len(a.steps) == len(b.steps) > 10
     for sa, sb in zip(a.steps, b.steps):
         assert sa.stance_leg != sb.stance_leg
-        assert sb.step_period == pytest.approx(sa.step_period, rel=1e-6)   # to the integrator tolerance
+        assert sb.step_period == pytest.approx(sa.step_period, rel=1e-6)  # to the integrator tolerance
         assert sb.step_length == pytest.approx(sa.step_length, rel=1e-6)
     # on the settled gait a left step equals a right step: period one, not a limp
     last = a.steps[-2:]
@@ -64,7 +64,7 @@ def test_single_support_normal_force_settles_near_the_weight(fine_trajectory):
     weight = p.total_mass * p.gravity * np.cos(p.ramp_angle)
     n = forces[:, 0] + forces[:, 1]
     single = ((forces[:, 0] > 0) ^ (forces[:, 1] > 0)) & (t > t[-1] - 4.0)
-    for h in r.heel_strikes:                      # leave out the heel-strike transient (figure 5.2)
+    for h in r.heel_strikes:  # leave out the heel-strike transient (figure 5.2)
         single &= ~((t > h.time - 0.03) & (t < h.time + 0.1))
     assert n[single].mean() == pytest.approx(weight, rel=0.1)
     assert n[single].min() > 0.5 * weight
@@ -108,5 +108,5 @@ def test_with_large_friction_the_foot_only_micro_slips():
     slip = _stance_slip(sticky)
     assert slip[:, 1].max() < sticky.static_friction / sticky.bristle_stiffness
     normal = _stance_slip(load_params("table5_1"))
-    assert normal[:, 0].min() > 3.0 * slip[:, 0].max()     # sliding during the impact with mu = 0.38/0.30
+    assert normal[:, 0].min() > 3.0 * slip[:, 0].max()  # sliding during the impact with mu = 0.38/0.30
     assert normal[:, 0].min() > 1e-4

@@ -98,8 +98,9 @@ def test_checkpoint_of_other_settings_or_format_is_refused(params, cycle, tmp_pa
     ck = tmp_path / "ck.npz"
     ly.lyapunov_spectrum(params, cycle.fixed_point, 1.0, (0, True), checkpoint=ck)
     with pytest.raises(ValueError, match="rtol"):
-        ly.lyapunov_spectrum(params, cycle.fixed_point, 2.0, (0, True), ly.LyapunovSettings(rtol=1e-7),
-                             checkpoint=ck, resume=True)
+        ly.lyapunov_spectrum(
+            params, cycle.fixed_point, 2.0, (0, True), ly.LyapunovSettings(rtol=1e-7), checkpoint=ck, resume=True
+        )
     old = tmp_path / "old.npz"
     np.savez(old, format="walker_lyapunov/0", y=np.zeros(10))
     with pytest.raises(ValueError, match="format"):
@@ -109,8 +110,7 @@ def test_checkpoint_of_other_settings_or_format_is_refused(params, cycle, tmp_pa
 def test_fixed_reorthonormalisation_interval_caps_the_fastest_exponents(params, cycle):
     # the thesis re-orthonormalised at a fixed t_step: a column contracted below eps against the others is
     # rounded away, so nothing below ~ln(eps)/t_step is resolved (-7200 1/s for 5 ms)
-    capped = ly.lyapunov_spectrum(params, cycle.fixed_point, 3.0, (0, True),
-                                  ly.LyapunovSettings(reorth_interval=0.005))
+    capped = ly.lyapunov_spectrum(params, cycle.fixed_point, 3.0, (0, True), ly.LyapunovSettings(reorth_interval=0.005))
     floor = np.log(np.finfo(float).eps) / 0.005
     assert np.all(capped.exponents[-2:] > 1.3 * floor)
     assert np.all(cycle.floquet_exponents[-2:] < 5 * floor)

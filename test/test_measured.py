@@ -1,4 +1,5 @@
 """Data-driven stability from a measured trial (bag) vs the model: return maps, Rosenstein, variability."""
+
 import json
 import math
 
@@ -6,13 +7,20 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from walker_daq.bags.reader import open_bag
-from walker_daq import contract as C
 from walker_analysis.stability import cli
-from walker_analysis.stability.measured import (ROSENSTEIN_RELATIVE_TOLERANCE, Sections, evaluate_measured,
-                                                heel_strike_map, model_floquet_multipliers, multiplier_tolerance,
-                                                return_map_multiplier, rosenstein_lyapunov)
+from walker_analysis.stability.measured import (
+    ROSENSTEIN_RELATIVE_TOLERANCE,
+    Sections,
+    evaluate_measured,
+    heel_strike_map,
+    model_floquet_multipliers,
+    multiplier_tolerance,
+    return_map_multiplier,
+    rosenstein_lyapunov,
+)
 from walker_analysis.stability.seed import seed_from_params, settle
+from walker_daq.bags.reader import open_bag
+from walker_ros import contract as C
 
 STEPS = 160
 
@@ -25,8 +33,9 @@ def gait_seed():
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
     bag = tmp_path_factory.mktemp("measured") / "disturbed"
-    result = evaluate_measured({"params": "table5_1", "bag": str(bag), "steps": STEPS, "kick_std": 0.01,
-                                "seed": 3, "sample_rate": 1000.0})
+    result = evaluate_measured(
+        {"params": "table5_1", "bag": str(bag), "steps": STEPS, "kick_std": 0.01, "seed": 3, "sample_rate": 1000.0}
+    )
     return bag, result
 
 
@@ -35,8 +44,8 @@ def test_model_multiplier_matches_the_decay_of_a_perturbation(gait_seed):
     s = gait_seed
     multipliers = model_floquet_multipliers(s.params, s.state, s.support)
     lam = abs(multipliers[0])
-    assert 0.3 < lam < 0.7                       # a stable gait (Table 5.1 from (5.1))
-    assert abs(multipliers[1]) <= lam and abs(multipliers[3]) < 0.05   # three slow modes, the rest ~0
+    assert 0.3 < lam < 0.7  # a stable gait (Table 5.1 from (5.1))
+    assert abs(multipliers[1]) <= lam and abs(multipliers[3]) < 0.05  # three slow modes, the rest ~0
     # deviation from the unperturbed trajectory (same integrator: the fixed point's own error cancels)
     ref, q = s.state.copy(), s.state.copy()
     q[6:8] *= 1.01
@@ -72,8 +81,14 @@ def test_rosenstein_on_the_lorenz_system():
     # the largest Lyapunov exponent of Lorenz (10, 28, 8/3) is 0.906 1/s
     dt = 0.01
     t = np.arange(0, 220, dt)
-    sol = solve_ivp(lambda _, u: [10 * (u[1] - u[0]), u[0] * (28 - u[2]) - u[1], u[0] * u[1] - 8 / 3 * u[2]],
-                    (0, 220), [1, 1, 1], t_eval=t, rtol=1e-9, atol=1e-9)
+    sol = solve_ivp(
+        lambda _, u: [10 * (u[1] - u[0]), u[0] * (28 - u[2]) - u[1], u[0] * u[1] - 8 / 3 * u[2]],
+        (0, 220),
+        [1, 1, 1],
+        t_eval=t,
+        rtol=1e-9,
+        atol=1e-9,
+    )
     # after the initial transient of the neighbours' orientation (Rosenstein et al. 1993, fig. 3)
     r = rosenstein_lyapunov(sol.y[0][2000:], dt, 1.0, dimension=5, lag_s=0.1, horizon_steps=1.5, fit_start_s=0.75)
     assert r["lyapunov_per_s"] == pytest.approx(0.906, abs=0.15)
@@ -82,10 +97,10 @@ def test_rosenstein_on_the_lorenz_system():
 def test_simulated_trial_from_its_bag_agrees_with_the_model(simulated):
     bag, r = simulated
     assert r["outcome"] == "ok", r
-    with open_bag(bag) as reader:                # the study really started from a bag
+    with open_bag(bag) as reader:  # the study really started from a bag
         meta = reader.trial_metadata()
         assert meta.source == "simulation" and C.ENCODERS.bag_name in reader.topics
-    assert r["variability"]["n_steps"] >= STEPS - 3          # the live node's gait code found the steps
+    assert r["variability"]["n_steps"] >= STEPS - 3  # the live node's gait code found the steps
     m, a = r["model"], r["agreement"]
     lam, lam_measured = m["max_floquet_multiplier"], r["return_map"]["max_multiplier"]
     # stated tolerance: 3 standard errors of the stride-map estimate for this many pairs (~0.27 at 160 steps),
@@ -93,11 +108,11 @@ def test_simulated_trial_from_its_bag_agrees_with_the_model(simulated):
     pairs = r["return_map"]["parities"]["leg1_stance"]["stride_pairs"]
     assert a["multiplier_tolerance"] == pytest.approx(multiplier_tolerance(pairs, lam))
     assert 0.15 <= a["multiplier_tolerance"] < 0.3
-    assert multiplier_tolerance(10_000, lam) == 0.15         # the floor: the estimator's systematic error
+    assert multiplier_tolerance(10_000, lam) == 0.15  # the floor: the estimator's systematic error
     assert abs(lam_measured - lam) <= a["multiplier_tolerance"] and a["multiplier_ok"]
     # Rosenstein on the encoders' alpha vs on the model's exact alpha: within 10 %
     assert abs(a["rosenstein_relative_difference"]) <= ROSENSTEIN_RELATIVE_TOLERANCE and a["rosenstein_ok"]
-    assert r["rosenstein"]["lyapunov_per_s"] > 0       # nearby gait states diverge within a step
+    assert r["rosenstein"]["lyapunov_per_s"] > 0  # nearby gait states diverge within a step
     # step-period variability from the heel-strike detector vs the simulation's truth: within 5 %
     assert abs(a["period_cv_relative_difference"]) <= 0.05
     assert 0.005 < r["variability"]["step_period_cv"] < 0.1
@@ -117,7 +132,7 @@ def test_cli_bag_mode_and_errors(simulated, tmp_path, capsys):
     doc = json.loads((out / "measured.json").read_text())
     (result,) = doc["results"].values()
     assert result["outcome"] == "ok" and math.isfinite(result["return_map"]["max_multiplier"])
-    assert "section_states" not in result                    # bulky arrays stay in the store only
+    assert "section_states" not in result  # bulky arrays stay in the store only
     for suffix in ("return_map", "rosenstein", "steps"):
         assert len(list(out.glob(f"disturbed*_{suffix}.png"))) == 1 and list(out.glob(f"disturbed*_{suffix}.pdf"))
     assert (out / "measured.csv").read_text().count("\n") == 2
@@ -127,7 +142,8 @@ def test_cli_bag_mode_and_errors(simulated, tmp_path, capsys):
     # the store of an older version of the study: a clear error, exit 2
     store = out / "measured_store.jsonl"
     lines = store.read_text().splitlines()
-    store.write_text(json.dumps({"format": "walker_study/0", "study": "measured", "version": 1}) + "\n"
-                     + "\n".join(lines[1:]) + "\n")
+    store.write_text(
+        json.dumps({"format": "walker_study/0", "study": "measured", "version": 1}) + "\n" + "\n".join(lines[1:]) + "\n"
+    )
     assert cli.main(["measured", "--bag", str(bag), "--out", str(out), "--workers", "1", "--no-progress"]) == 2
     assert "another version" in capsys.readouterr().err

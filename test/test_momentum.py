@@ -1,4 +1,5 @@
 """Angular momentum and ground-reaction torque about the CoM (thesis 5.6): invariants, Table 5.7's 0.13, the CLI."""
+
 import json
 import math
 
@@ -6,9 +7,16 @@ import numpy as np
 import pytest
 
 from walker_analysis.stability import cli
-from walker_analysis.stability.momentum.angular import (angular_momentum_about_com, angular_momentum_rate_about_com,
-                                                centre_of_mass, contact_forces_of, evaluate_momentum,
-                                                ground_reaction_torque_about_com, step_momentum, walk_onto_gait)
+from walker_analysis.stability.momentum.angular import (
+    angular_momentum_about_com,
+    angular_momentum_rate_about_com,
+    centre_of_mass,
+    contact_forces_of,
+    evaluate_momentum,
+    ground_reaction_torque_about_com,
+    step_momentum,
+    walk_onto_gait,
+)
 from walker_sim.params import load_params
 
 
@@ -30,14 +38,16 @@ def human():
 def test_dH_dt_equals_ground_reaction_torque_exactly(table5_5_gait, table5_5_step):
     # gravity has no moment about the CoM: dH_com/dt from the equations of motion = torque of the contact forces
     from walker_sim.simulation import Simulator
+
     gait, step = table5_5_gait, table5_5_step
     sim = Simulator(gait.params, "hunt_crossley", gait.state, initial_support=gait.support)
     times = np.concatenate((np.linspace(1e-4, 4e-3, 5), np.linspace(0.01, 0.98 * step.period, 20)))
     rows = sim.advance(step.period * 0.99, times).samples
-    assert rows.shape[0] == 25 and (rows[:, 12] > 0.5).any() and (rows[:, 12] < 0.5).any()   # both support modes
+    assert rows.shape[0] == 25 and (rows[:, 12] > 0.5).any() and (rows[:, 12] < 0.5).any()  # both support modes
     torque = ground_reaction_torque_about_com(rows, gait.params)
-    rate = np.array([angular_momentum_rate_about_com(r[1:11], gait.params, int(r[11]), bool(r[12] > 0.5))
-                     for r in rows])
+    rate = np.array(
+        [angular_momentum_rate_about_com(r[1:11], gait.params, int(r[11]), bool(r[12] > 0.5)) for r in rows]
+    )
     scale = np.max(np.abs(torque))
     assert scale > 1.0
     np.testing.assert_allclose(rate, torque, atol=1e-9 * scale)
@@ -55,7 +65,7 @@ def test_momentum_change_over_a_step_is_the_torque_impulse(table5_5_step):
 
 def test_free_flight_has_no_torque_and_constant_momentum():
     p = load_params("table5_5")
-    Q = np.array([0.0, 1.0, 0.2, -0.1, 0.3, -0.2, 1.5, -0.7, 0.0, 0.0])     # feet 0.5 m above the ramp
+    Q = np.array([0.0, 1.0, 0.2, -0.1, 0.3, -0.2, 1.5, -0.7, 0.0, 0.0])  # feet 0.5 m above the ramp
     rows = np.concatenate(([0.0], Q, [0, 0]))[None, :]
     assert np.all(contact_forces_of(rows, p) == 0.0)
     assert ground_reaction_torque_about_com(rows, p)[0] == 0.0
@@ -74,24 +84,48 @@ def test_human_like_walker_max_normalised_momentum_is_thesis_0_13(human):
     assert human["max_abs_angular_momentum_norm"] == pytest.approx(0.13, abs=0.01)
     p = load_params("table5_7")
     assert human["max_abs_angular_momentum_norm"] == pytest.approx(
-        human["max_abs_angular_momentum"] / (p.leg_length * p.total_mass * human["hip_velocity_m_s"]))
+        human["max_abs_angular_momentum"] / (p.leg_length * p.total_mass * human["hip_velocity_m_s"])
+    )
     assert human["max_abs_torque_norm"] == pytest.approx(
-        human["max_abs_torque"] / (p.leg_length * p.total_mass * p.gravity))
+        human["max_abs_torque"] / (p.leg_length * p.total_mass * p.gravity)
+    )
     assert 0 < human["mean_abs_angular_momentum"] < human["max_abs_angular_momentum"]
     assert len(human["trace"]["t"]) >= 400
 
 
 def test_fallen_walker_is_a_typed_result():
-    result = evaluate_momentum({"params": "table5_5", "overrides": {"ramp_angle": math.radians(12.0)},
-                                "settle_steps": 10, "wall_time_limit": 20.0})
+    result = evaluate_momentum(
+        {
+            "params": "table5_5",
+            "overrides": {"ramp_angle": math.radians(12.0)},
+            "settle_steps": 10,
+            "wall_time_limit": 20.0,
+        }
+    )
     assert result["outcome"] == "fell" and "table5_5" in result["error"]
     assert evaluate_momentum({"params": "no_such_set"})["outcome"] == "bad_input"
 
 
 def test_cli_sweep_writes_results_and_figures_and_resumes(tmp_path, capsys):
     out = tmp_path / "mom"
-    argv = ["momentum", "--com", "0.0813", "0.1422", "0.2032", "--human", "none", "--out", str(out),
-            "--workers", "1", "--no-progress", "--settle-steps", "15", "--sample-rate", "10000"]
+    argv = [
+        "momentum",
+        "--com",
+        "0.0813",
+        "0.1422",
+        "0.2032",
+        "--human",
+        "none",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--no-progress",
+        "--settle-steps",
+        "15",
+        "--sample-rate",
+        "10000",
+    ]
     assert cli.main(argv) == 0
     doc = json.loads((out / "momentum.json").read_text())
     rows = [doc["results"][f"com/b{b}"] for b in ("0.0813", "0.1422", "0.2032")]
@@ -103,7 +137,7 @@ def test_cli_sweep_writes_results_and_figures_and_resumes(tmp_path, capsys):
         assert (out / f"{stem}.png").stat().st_size > 1000 and (out / f"{stem}.pdf").exists()
     assert (out / "momentum.csv").read_text().count("\n") == 4
     store_lines = (out / "momentum_store.jsonl").read_text().count("\n")
-    assert cli.main(argv) == 0                                   # resumed: nothing new evaluated
+    assert cli.main(argv) == 0  # resumed: nothing new evaluated
     assert (out / "momentum_store.jsonl").read_text().count("\n") == store_lines
     # a store from another version of the study: a clear message and exit code 2, never a silent mix
     store = out / "momentum_store.jsonl"

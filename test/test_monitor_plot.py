@@ -29,9 +29,16 @@ def test_figure_shows_every_strike_in_the_window_at_its_peak(trial, tmp_path):
     t, alpha, accel, analysis = trial
     steps = analysis.steps
     strikes = analysis.strikes[:, 0]
-    data = MonitorData(times=t, alpha=alpha, accel=accel, strike_times=strikes,
-                       step_index=[s.index for s in steps], step_period=[s.step_period for s in steps],
-                       step_length=[s.step_length for s in steps], hip_velocity=[s.hip_velocity for s in steps])
+    data = MonitorData(
+        times=t,
+        alpha=alpha,
+        accel=accel,
+        strike_times=strikes,
+        step_index=[s.index for s in steps],
+        step_period=[s.step_period for s in steps],
+        step_length=[s.step_length for s in steps],
+        hip_velocity=[s.hip_velocity for s in steps],
+    )
     fig = MonitorFigure(window=5.0)
     fig.update(data)
     in_window = np.count_nonzero((strikes >= t[-1] - 5.0) & (strikes <= t[-1]))
@@ -45,10 +52,12 @@ def test_figure_shows_every_strike_in_the_window_at_its_peak(trial, tmp_path):
     np.testing.assert_allclose(np.asarray(fig.strike_markers.get_xdata()) + t[-1], fig.strike_times_drawn)
     assert np.max(np.abs(fig.line_alpha.get_ydata())) == pytest.approx(np.degrees(np.abs(alpha[t >= t[-1] - 5]).max()))
     # one point per step in each metric panel
-    for line, values in zip(fig.step_lines, ([s.step_period for s in steps], [s.step_length for s in steps],
-                                             [s.hip_velocity for s in steps])):
+    for line, values in zip(
+        fig.step_lines,
+        ([s.step_period for s in steps], [s.step_length for s in steps], [s.hip_velocity for s in steps]),
+    ):
         assert len(line.get_xdata()) == len(steps)
         np.testing.assert_allclose(line.get_ydata(), values)
-    fig.draw()                                   # the live path (blitting) draws without error headless too
+    fig.draw()  # the live path (blitting) draws without error headless too
     path = fig.save_png(tmp_path / "monitor.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 20_000

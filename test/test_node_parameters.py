@@ -15,14 +15,16 @@ import time
 
 import pytest
 import yaml
-
 from ros_helpers import node_env
 
-NODES = {   # module, node name, arguments that make it start without hardware or data
+NODES = {  # module, node name, arguments that make it start without hardware or data
     "sim": ("walker_sim.nodes.sim_node", "walker_sim", ["-p", "walker.com_distance:=0.2", "-p", "duration:=1000.0"]),
     "daq": ("walker_daq.nodes.daq_node", "walker_daq", ["-p", "source:=emulated"]),
-    "analysis": ("walker_analysis.nodes.analysis_node", "walker_analysis",
-                 ["-r", "__node:=walker_analysis", "-p", "params:=table5_1", "-p", "max_gap:=0.2"]),
+    "analysis": (
+        "walker_analysis.nodes.analysis_node",
+        "walker_analysis",
+        ["-r", "__node:=walker_analysis", "-p", "params:=table5_1", "-p", "max_gap:=0.2"],
+    ),
     "monitor": ("walker_analysis.nodes.console_monitor", "walker_monitor", ["-p", "data_timeout:=1000.0"]),
     "record": ("walker_daq.nodes.recorder_node", "walker_record", []),
     "foxglove": ("walker_analysis.nodes.foxglove_node", "walker_foxglove", ["-p", "port:=0"]),
@@ -30,8 +32,9 @@ NODES = {   # module, node name, arguments that make it start without hardware o
 
 
 def _run(module, *args, timeout=60):
-    return subprocess.run([sys.executable, "-m", module, *args], env=node_env(), capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", module, *args], env=node_env(), capture_output=True, text=True, timeout=timeout
+    )
 
 
 @pytest.mark.parametrize("which", sorted(NODES) + ["replay"])
@@ -55,8 +58,14 @@ def test_a_params_file_that_is_not_one_is_refused(tmp_path, ros_domain_id):
 @pytest.mark.parametrize("which", sorted(NODES))
 def test_an_unknown_parameter_is_refused_at_start(which, ros_domain_id, tmp_path):
     module, _, _ = NODES[which]
-    r = _run(module, "--ros-args", "-p", "walker.legmass:=-1.0", "-p", f"output:={tmp_path / 'bag'}"
-             if which == "record" else "use_sim_time:=false")
+    r = _run(
+        module,
+        "--ros-args",
+        "-p",
+        "walker.legmass:=-1.0",
+        "-p",
+        f"output:={tmp_path / 'bag'}" if which == "record" else "use_sim_time:=false",
+    )
     assert r.returncode == 2, r.stderr
     assert "refusing to start" in r.stderr and "has no parameter 'walker.legmass'" in r.stderr
     if which == "sim":
@@ -66,11 +75,13 @@ def test_an_unknown_parameter_is_refused_at_start(which, ros_domain_id, tmp_path
 
 def _client(context):
     import rclpy.node
+
     return rclpy.node.Node("params_probe", context=context)
 
 
 def _call(node, context, srv_type, name, request, timeout=20.0):
     import rclpy
+
     client = node.create_client(srv_type, name)
     deadline = time.monotonic() + timeout
     while not client.wait_for_service(timeout_sec=0.2):
@@ -96,7 +107,10 @@ def _parameters(node, context, target):
     """name -> python value of every parameter of node ``target``, via ListParameters + GetParameters."""
     from rcl_interfaces.srv import GetParameters, ListParameters
     from rclpy.parameter import parameter_value_to_python
-    names = list(_call(node, context, ListParameters, f"/{target}/list_parameters", ListParameters.Request()).result.names)
+
+    names = list(
+        _call(node, context, ListParameters, f"/{target}/list_parameters", ListParameters.Request()).result.names
+    )
     values = _call(node, context, GetParameters, f"/{target}/get_parameters", GetParameters.Request(names=names)).values
     assert len(values) == len(names), f"GetParameters answered {len(values)} of {len(names)} parameters"
     return {n: parameter_value_to_python(v) for n, v in zip(names, values)}
@@ -122,6 +136,7 @@ def _same(a, b):
 
 def _replay_bag(tmp_path):
     from bag_helpers import sensor_stream, write_bag
+
     path = tmp_path / "replayed"
     write_bag(path, sensor_stream(300))
     return path
@@ -130,8 +145,11 @@ def _replay_bag(tmp_path):
 @pytest.mark.parametrize("which", sorted(NODES) + ["replay"])
 def test_parameters_dump_and_load_round_trip(which, ros_node, rclpy_context, tmp_path):
     if which == "replay":
-        module, target, args = ("walker_daq.nodes.replay_node", "walker_replay",
-                                ["-p", f"bag:={_replay_bag(tmp_path)}", "-p", "loop:=true", "-p", "rate_factor:=0.5"])
+        module, target, args = (
+            "walker_daq.nodes.replay_node",
+            "walker_replay",
+            ["-p", f"bag:={_replay_bag(tmp_path)}", "-p", "loop:=true", "-p", "rate_factor:=0.5"],
+        )
     else:
         module, target, args = NODES[which]
     extra = ["-p", f"output:={tmp_path / 'bag1'}"] if which == "record" else []
@@ -141,14 +159,15 @@ def test_parameters_dump_and_load_round_trip(which, ros_node, rclpy_context, tmp
         before = _parameters(probe, rclpy_context, target)
         first.stop()
         given = dict(a.split(":=", 1) for a in args[1::2] if ":=" in a and not a.startswith("__"))
-        for name, text in given.items():                    # the configuration given is what is dumped
+        for name, text in given.items():  # the configuration given is what is dumped
             assert before[name] == yaml.safe_load(text), (name, before[name], text)
         dump = tmp_path / "dump.yaml"
         dump.write_text(_dump(target, {n: v for n, v in before.items() if n != "output"}))
         extra = ["-p", f"output:={tmp_path / 'bag2'}"] if which == "record" else []
         rename = ["-r", f"__node:={target}"]
-        second = ros_node([sys.executable, "-m", module, "--ros-args", *rename, "--params-file", str(dump), *extra],
-                          name=which + "_2")
+        second = ros_node(
+            [sys.executable, "-m", module, "--ros-args", *rename, "--params-file", str(dump), *extra], name=which + "_2"
+        )
         after = _parameters(probe, rclpy_context, target)
         second.stop()
     finally:
@@ -161,6 +180,7 @@ def test_parameters_dump_and_load_round_trip(which, ros_node, rclpy_context, tmp
 def test_an_unknown_parameter_is_refused_at_run_time(ros_node, rclpy_context):
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
+
     module, target, args = NODES["sim"]
     ros_node([sys.executable, "-m", module, "--ros-args", *args], name="sim")
     probe = _client(rclpy_context)

@@ -1,4 +1,4 @@
-"""How every node starts, refuses and ends (walker_sim/ros/node.py run_node, walker_sim/ros/param_table.py).
+"""How every node starts, refuses and ends (walker_ros/node.py run_node, walker_ros/param_table.py).
 
 * Bad parameters are refused the same way by every node: a wrong type or a value out of range, from the
   command line or from a params file, and a params file with no section for the node (a misspelt node name):
@@ -16,11 +16,9 @@ import re
 import signal
 import sys
 import time
-from pathlib import Path
-
-import pytest
 
 import bag_helpers as S
+import pytest
 from ros_helpers import node_env, start_node
 
 BAD_OUTPUT = ("Traceback", "Failed to publish log message to rosout", "ExternalShutdownException", "RCLError")
@@ -30,14 +28,34 @@ NODES = {
     "sim": ("walker_sim.nodes.sim_node", "walker_sim", [], "rate_factor", "simulating "),
     "daq": ("walker_daq.nodes.daq_node", "walker_daq", ["-p", "source:=emulated"], "duration", "acquiring"),
     "analysis": ("walker_analysis.nodes.analysis_node", "walker_analysis", [], "leg_length", "analysing "),
-    "monitor": ("walker_analysis.nodes.console_monitor", "walker_monitor", ["-p", "startup_timeout:=1000.0"],
-                "print_period", "watching "),
-    "record": ("walker_daq.nodes.recorder_node", "walker_record", ["-p", "sim_node:=''"], "flush_period",
-               "recording to "),
-    "replay": ("walker_daq.nodes.replay_node", "walker_replay", ["-p", "paused:=true", "-p", "exit_on_end:=false"],
-               "rate_factor", "replaying "),
-    "foxglove": ("walker_analysis.nodes.foxglove_node", "walker_foxglove", ["-p", "port:=0"], "scene_rate",
-                 "Foxglove WebSocket server at"),
+    "monitor": (
+        "walker_analysis.nodes.console_monitor",
+        "walker_monitor",
+        ["-p", "startup_timeout:=1000.0"],
+        "print_period",
+        "watching ",
+    ),
+    "record": (
+        "walker_daq.nodes.recorder_node",
+        "walker_record",
+        ["-p", "sim_node:=''"],
+        "flush_period",
+        "recording to ",
+    ),
+    "replay": (
+        "walker_daq.nodes.replay_node",
+        "walker_replay",
+        ["-p", "paused:=true", "-p", "exit_on_end:=false"],
+        "rate_factor",
+        "replaying ",
+    ),
+    "foxglove": (
+        "walker_analysis.nodes.foxglove_node",
+        "walker_foxglove",
+        ["-p", "port:=0"],
+        "scene_rate",
+        "Foxglove WebSocket server at",
+    ),
 }
 
 
@@ -51,14 +69,34 @@ def small_bag(tmp_path_factory):
     t0 = msgs[0][2]
     stamp = T["builtin_interfaces/msg/Time"](sec=t0 // 10**9, nanosec=t0 % 10**9)
     header = T["std_msgs/msg/Header"](stamp=stamp, frame_id="ramp")
-    step = T["walker_msgs/msg/GaitStep"](header=header, heel_strike_time=stamp, step_index=1, stance_leg=1,
-                                         step_period=0.5, step_length=0.16, hip_velocity=0.4, lead_angle=0.1,
-                                         trail_angle=-0.1)
+    step = T["walker_msgs/msg/GaitStep"](
+        header=header,
+        heel_strike_time=stamp,
+        step_index=1,
+        stance_leg=1,
+        step_period=0.5,
+        step_length=0.16,
+        hip_velocity=0.4,
+        lead_angle=0.1,
+        trail_angle=-0.1,
+    )
     diag = T["diagnostic_msgs/msg/DiagnosticArray"](header=header, status=[])
-    msgs.append(("/walker/gait/steps", "walker_msgs/msg/GaitStep", t0 + 1000,
-                 bytes(ts.serialize_cdr(step, "walker_msgs/msg/GaitStep"))))
-    msgs.append(("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", t0 + 2000,
-                 bytes(ts.serialize_cdr(diag, "diagnostic_msgs/msg/DiagnosticArray"))))
+    msgs.append(
+        (
+            "/walker/gait/steps",
+            "walker_msgs/msg/GaitStep",
+            t0 + 1000,
+            bytes(ts.serialize_cdr(step, "walker_msgs/msg/GaitStep")),
+        )
+    )
+    msgs.append(
+        (
+            "/diagnostics",
+            "diagnostic_msgs/msg/DiagnosticArray",
+            t0 + 2000,
+            bytes(ts.serialize_cdr(diag, "diagnostic_msgs/msg/DiagnosticArray")),
+        )
+    )
     msgs.sort(key=lambda m: m[2])
     S.write_bag(path, msgs)
     return path
@@ -99,7 +137,7 @@ def test_bad_parameters_are_refused_the_same_way(which, ros_node, tmp_path, smal
     f.write_text(f"{name}:\n  ros__parameters:\n    {double}: [1.0]\n")
     r = ros_node(_cmd(which, tmp_path, "--params-file", str(f), bag=small_bag), name=which)
     _refusal(r, f"parameter '{double}'", "expected a double", "got double array [1.0]")
-    typo = name[:-2] + name[-1] + name[-2]             # walker_analyis-style misspelling
+    typo = name[:-2] + name[-1] + name[-2]  # walker_analyis-style misspelling
     f.write_text(f"/{typo}:\n  ros__parameters:\n    {double}: 1.0\nother_node:\n  ros__parameters: {{a: 1}}\n")
     r = ros_node(_cmd(which, tmp_path, "--params-file", str(f), bag=small_bag), name=which)
     _refusal(r, f"--params-file {f}: no section for the node /{name}", f"'/{typo}'", "'other_node'")
@@ -118,8 +156,9 @@ def test_an_integer_is_taken_for_a_double_in_a_params_file(ros_node, tmp_path):
 def test_a_remapped_node_name_matches_its_section(ros_node, tmp_path):
     f = tmp_path / "a.yaml"
     f.write_text("/rig7/gait:\n  ros__parameters:\n    leg_length: 0.5\n")
-    node = ros_node(_cmd("analysis", tmp_path, "--params-file", str(f), "-r", "__node:=gait", "-r", "__ns:=/rig7"),
-                    name="analysis")
+    node = ros_node(
+        _cmd("analysis", tmp_path, "--params-file", str(f), "-r", "__node:=gait", "-r", "__ns:=/rig7"), name="analysis"
+    )
     node.wait_for_output("analysing ", timeout=60, stream="stderr")
     assert "leg_length=0.5" in node.stderr_text()
     assert node.stop() == 0
@@ -134,7 +173,7 @@ def _stop_cleanly(proc, sig, limit=2.0, t0=None):
         rc = proc.proc.wait(timeout=20.0)
     except Exception:
         proc.dump_stacks()
-        raise AssertionError(f"{proc.name} did not exit after {sig.name}\n{proc.describe()}")
+        raise AssertionError(f"{proc.name} did not exit after {sig.name}\n{proc.describe()}") from None
     elapsed = time.monotonic() - t0
     text = proc.stdout_text() + proc.stderr_text()
     assert rc == 0, f"{proc.name}: exit {rc} after {sig.name}\n{proc.describe()}"
@@ -143,7 +182,7 @@ def _stop_cleanly(proc, sig, limit=2.0, t0=None):
     return elapsed
 
 
-IDLE_ROUNDS = 3        # per node and signal
+IDLE_ROUNDS = 3  # per node and signal
 
 
 @pytest.mark.slow
@@ -178,31 +217,37 @@ def test_signals_end_every_node_cleanly_during_a_1khz_trial(sig, ros_domain_id, 
         procs["monitor"] = start_node(_cmd("monitor", tmp_path, ns=ns), name="monitor")
         procs["foxglove"] = start_node(_cmd("foxglove", tmp_path, ns=ns), name="foxglove")
         procs["daq"] = start_node(_cmd("daq", tmp_path, ns=ns + "_daq"), name="daq")
-        procs["replay"] = start_node(_cmd("replay", tmp_path, "-p", "paused:=false", "-p", "loop:=true",
-                                          bag=small_bag, ns=ns + "_replay"), name="replay")
+        procs["replay"] = start_node(
+            _cmd("replay", tmp_path, "-p", "paused:=false", "-p", "loop:=true", bag=small_bag, ns=ns + "_replay"),
+            name="replay",
+        )
         for which in ("record", "analysis", "monitor", "foxglove"):
             procs[which].wait_for_output(NODES[which][4], timeout=90, stream="stderr")
         procs["sim"] = start_node(_cmd("sim", tmp_path, "-p", "wait_for_subscribers:=4", ns=ns), name="sim")
         procs["daq"].wait_for_output("acquiring", timeout=90, stream="stderr")
         S.wait_for(lambda: _monitor_trial_time(procs["monitor"]) >= 2.0, 90, "2 s of the trial on the monitor")
-        for which, proc in procs.items():
+        for proc in procs.values():
             assert proc.running(), proc.describe()
         t0 = time.monotonic()
-        for proc in procs.values():          # all at once, as Ctrl-C in a terminal or ros2 launch does
+        for proc in procs.values():  # all at once, as Ctrl-C in a terminal or ros2 launch does
             proc._signal(sig)
         for proc in procs.values():
             _stop_cleanly(proc, sig, t0=t0)
         assert "closed " in procs["record"].stderr_text()
         recorded = S.read_all(tmp_path / "rec", ["/walker/encoders"])
-        assert len(recorded) > 1000            # > 1 s of the 1 kHz trial
+        assert len(recorded) > 1000  # > 1 s of the 1 kHz trial
     finally:
         for proc in procs.values():
             proc.close()
 
 
-@pytest.mark.parametrize("which, args, line", [
-    ("sim", ["-p", "duration:=1", "-p", "real_time:=false"], "finished:"),
-    ("daq", ["-p", "duration:=1.5"], "finished:")])
+@pytest.mark.parametrize(
+    "which, args, line",
+    [
+        ("sim", ["-p", "duration:=1", "-p", "real_time:=false"], "finished:"),
+        ("daq", ["-p", "duration:=1.5"], "finished:"),
+    ],
+)
 def test_a_finite_run_ends_by_itself(which, args, line, ros_node, tmp_path):
     proc = ros_node(_cmd(which, tmp_path, *args), name=which)
     assert proc.wait(90.0) == 0, proc.describe()
@@ -211,8 +256,9 @@ def test_a_finite_run_ends_by_itself(which, args, line, ros_node, tmp_path):
 
 
 def test_exit_on_end_false_lingers(ros_node, tmp_path):
-    proc = ros_node(_cmd("sim", tmp_path, "-p", "duration:=0.5", "-p", "real_time:=false", "-p",
-                         "exit_on_end:=false"), name="sim")
+    proc = ros_node(
+        _cmd("sim", tmp_path, "-p", "duration:=0.5", "-p", "real_time:=false", "-p", "exit_on_end:=false"), name="sim"
+    )
     proc.wait_for_output("finished:", timeout=90, stream="stderr")
     time.sleep(1.5)
     assert proc.running()
@@ -230,8 +276,9 @@ def _publishers(node, topic):
 
 
 @pytest.mark.parametrize("mode", ["omit", "remap"])
-def test_one_publisher_owns_each_gait_topic_in_a_replay_graph(mode, ros_node, rclpy_context, tmp_path, small_bag,
-                                                              unique_name):
+def test_one_publisher_owns_each_gait_topic_in_a_replay_graph(
+    mode, ros_node, rclpy_context, tmp_path, small_bag, unique_name
+):
     ns = f"/{unique_name}"
     ros_node(_cmd("analysis", tmp_path, ns=ns), name="analysis").wait_for_output("analysing ", 60, "stderr")
     replay = ros_node(_cmd("replay", tmp_path, "-p", f"derived_topics:={mode}", bag=small_bag, ns=ns), name="replay")
@@ -278,8 +325,13 @@ def test_a_recorder_started_late_reports_the_missing_start(ros_node, tmp_path, u
     assert rec.stop() == 0
     assert "before the recorder joined" in rec.stderr_text()
     import subprocess
-    info = subprocess.run([sys.executable, "-m", "walker_daq.bag_cli", "info", str(tmp_path / "rec")],
-                          capture_output=True, text=True, timeout=120)
+
+    info = subprocess.run(
+        [sys.executable, "-m", "walker_daq.bag_cli", "info", str(tmp_path / "rec")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert info.returncode == 0, info.stderr
     lines = [ln for ln in info.stdout.splitlines() if "/walker/encoders: the trial's first" in ln]
     assert lines and "are missing: the trial had started before the recording" in lines[0], info.stdout

@@ -1,4 +1,4 @@
-"""The nodes' parameter tables (walker_sim/ros/param_table.py): the shipped params files match them, the docs
+"""The nodes' parameter tables (walker_ros/param_table.py): the shipped params files match them, the docs
 are generated from them, and every console script's ``--help`` answers from them at once.
 
 * every section of every shipped params file (walker_sim/config, walker_daq/config, walker_analysis/config)
@@ -24,8 +24,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from walker_sim.ros.param_table import DOUBLE, INTEGER, STRING, NodeSpec, Param, section_applies
-from walker_sim.ros.params import ParameterProblem
+from walker_ros.param_table import DOUBLE, INTEGER, STRING, NodeSpec, Param, section_applies
+from walker_ros.params import ParameterProblem
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
@@ -33,8 +33,13 @@ sys.path.insert(0, str(ROOT / "tools"))
 import node_parameters_doc  # noqa: E402
 
 SPECS = {spec.name: spec for spec in node_parameters_doc.SPECS}
-CONFIGS = sorted([*ROOT.glob("walker_sim/config/*.yaml"), *ROOT.glob("walker_analysis/config/*.yaml"),
-                  *ROOT.glob("walker_daq/config/*.yaml")])
+CONFIGS = sorted(
+    [
+        *ROOT.glob("walker_sim/config/*.yaml"),
+        *ROOT.glob("walker_analysis/config/*.yaml"),
+        *ROOT.glob("walker_daq/config/*.yaml"),
+    ]
+)
 
 
 def _params_files():
@@ -42,8 +47,11 @@ def _params_files():
     out = []
     for path in CONFIGS:
         data = yaml.safe_load(path.read_text())
-        if isinstance(data, dict) and data and all(isinstance(v, dict) and "ros__parameters" in v
-                                                   for v in data.values()):
+        if (
+            isinstance(data, dict)
+            and data
+            and all(isinstance(v, dict) and "ros__parameters" in v for v in data.values())
+        ):
             out.append(path)
     return out
 
@@ -55,18 +63,21 @@ def test_every_shipped_params_file_is_found():
     names = {p.name for p in PARAMS_FILES}
     assert len([p for p in PARAMS_FILES if p.parent.name == "config" and p.name.startswith("sim_")]) == 10
     assert {"analysis.yaml", "foxglove.yaml", "record.yaml", "daq_hm2l_q8.yaml"} <= names
-    assert "hm2l_q8.yaml" not in names          # the rig configuration, not a params file
+    assert "hm2l_q8.yaml" not in names  # the rig configuration, not a params file
 
 
 @pytest.mark.parametrize("path", PARAMS_FILES, ids=lambda p: p.name)
 def test_shipped_params_file_matches_the_table(path):
     data = yaml.safe_load(path.read_text())
     for key, section in data.items():
-        specs = [s for s in SPECS.values() if section_applies(str(key), f"/{s.name}")
-                 or section_applies(str(key), f"/rig1/{s.name}")]
+        specs = [
+            s
+            for s in SPECS.values()
+            if section_applies(str(key), f"/{s.name}") or section_applies(str(key), f"/rig1/{s.name}")
+        ]
         assert len(specs) == 1, f"{path.name}: section {key!r} applies to {[s.name for s in specs]}"
         values = section["ros__parameters"]
-        converted = specs[0].check_values(values)           # raises ParameterProblem naming the key
+        converted = specs[0].check_values(values)  # raises ParameterProblem naming the key
         for name, value in values.items():
             p = specs[0][name]
             if p.type == DOUBLE:
@@ -89,30 +100,46 @@ def test_tables_agree_with_the_code():
     from walker_daq.nodes import daq_params
     from walker_daq.rig.acquisition import POLICIES
     from walker_sim.params import ARRAY_FIELDS
+
     defaults = DetectorConfig()
     analysis = SPECS["walker_analysis"]
-    for name in ("threshold_ratio", "level_time_constant", "refractory_fraction", "expected_step_period",
-                 "confirm_window", "max_gap"):
+    for name in (
+        "threshold_ratio",
+        "level_time_constant",
+        "refractory_fraction",
+        "expected_step_period",
+        "confirm_window",
+        "max_gap",
+    ):
         assert analysis[name].default == getattr(defaults, name), name
     assert daq_params.POLICIES == POLICIES
     sim = SPECS["walker_sim"]
     assert {p.name for p in sim.params if p.name.startswith("walker.")} == {f"walker.{n}" for n in ARRAY_FIELDS}
-    for spec in SPECS.values():       # one row per parameter, each with a description
+    for spec in SPECS.values():  # one row per parameter, each with a description
         assert all(p.description.strip() for p in spec.params)
 
 
 def test_an_integer_is_taken_for_a_double_and_nothing_else_is_converted():
-    spec = NodeSpec("n", ("n",), "test", (Param("x", DOUBLE, 1.0, "x", unit="m", range=(0.0, 5.0)),
-                                          Param("k", INTEGER, 1, "k", range=(0, 3)),
-                                          Param("s", STRING, "a", "s", choices=("a", "b"))))
+    spec = NodeSpec(
+        "n",
+        ("n",),
+        "test",
+        (
+            Param("x", DOUBLE, 1.0, "x", unit="m", range=(0.0, 5.0)),
+            Param("k", INTEGER, 1, "k", range=(0, 3)),
+            Param("s", STRING, "a", "s", choices=("a", "b")),
+        ),
+    )
     assert spec.check_values({"x": 2}) == {"x": 2.0} and isinstance(spec.check_values({"x": 2})["x"], float)
-    cases = [({"x": "abc"}, "parameter 'x': expected a double (m) in 0 .. 5, got string 'abc'"),
-             ({"x": True}, "parameter 'x': expected a double"),
-             ({"x": 7.0}, "got 7.0 (out of range)"),
-             ({"k": 1.0}, "parameter 'k': expected an integer in 0 .. 3, got double 1.0"),
-             ({"s": 1}, "parameter 's': expected a string, one of a, b, got integer 1"),
-             ({"s": "c"}, "'c' (not one of the choices)"),
-             ({"y": 1.0}, "n has no parameter 'y'")]
+    cases = [
+        ({"x": "abc"}, "parameter 'x': expected a double (m) in 0 .. 5, got string 'abc'"),
+        ({"x": True}, "parameter 'x': expected a double"),
+        ({"x": 7.0}, "got 7.0 (out of range)"),
+        ({"k": 1.0}, "parameter 'k': expected an integer in 0 .. 3, got double 1.0"),
+        ({"s": 1}, "parameter 's': expected a string, one of a, b, got integer 1"),
+        ({"s": "c"}, "'c' (not one of the choices)"),
+        ({"y": 1.0}, "n has no parameter 'y'"),
+    ]
     for values, words in cases:
         with pytest.raises(ParameterProblem, match=re.escape(words)):
             spec.check_values(values)
@@ -124,12 +151,22 @@ def test_a_nan_default_means_unset_and_is_allowed():
     assert p.problem(math.nan) == "" and p.problem(2.0)
 
 
-@pytest.mark.parametrize("key, fq, applies", [
-    ("/**", "/walker_sim", True), ("/**", "/a/b/walker_sim", True), ("/**/walker_sim", "/walker_sim", True),
-    ("/**/walker_sim", "/rig1/walker_sim", True), ("walker_sim", "/walker_sim", True),
-    ("/walker_sim", "/rig1/walker_sim", False), ("/*/walker_sim", "/rig1/walker_sim", True),
-    ("/*/walker_sim", "/walker_sim", False), ("/walker_analyis", "/walker_analysis", False),
-    ("/**/walker_record", "/walker_sim", False), ("/rig1/*", "/rig1/walker_sim", True)])
+@pytest.mark.parametrize(
+    "key, fq, applies",
+    [
+        ("/**", "/walker_sim", True),
+        ("/**", "/a/b/walker_sim", True),
+        ("/**/walker_sim", "/walker_sim", True),
+        ("/**/walker_sim", "/rig1/walker_sim", True),
+        ("walker_sim", "/walker_sim", True),
+        ("/walker_sim", "/rig1/walker_sim", False),
+        ("/*/walker_sim", "/rig1/walker_sim", True),
+        ("/*/walker_sim", "/walker_sim", False),
+        ("/walker_analyis", "/walker_analysis", False),
+        ("/**/walker_record", "/walker_sim", False),
+        ("/rig1/*", "/rig1/walker_sim", True),
+    ],
+)
 def test_params_file_sections_follow_rcls_wildcards(key, fq, applies):
     assert section_applies(key, fq) is applies
 
@@ -154,10 +191,16 @@ NODE_SCRIPTS = {exe: spec for spec in SPECS.values() for exe in spec.executables
 
 def _help(cmd, tmp_path):
     best = None
-    for _ in range(2):             # a second try: the machine's other work can stall one start
+    for _ in range(2):  # a second try: the machine's other work can stall one start
         t0 = time.monotonic()
-        r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=30,
-                           env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+        r = subprocess.run(
+            cmd,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=30,
+            env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+        )
         elapsed = time.monotonic() - t0
         best = (r, elapsed) if best is None or elapsed < best[1] else best
         if elapsed < 1.0:

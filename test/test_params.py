@@ -26,7 +26,9 @@ def test_trials_follow_table_5_3():
         assert p.com_distance == pytest.approx(b[i])
         assert p.radius_of_gyration == pytest.approx(rg[i])
         # Table 5.3 prints b/l
-        assert p.com_distance / p.leg_length == pytest.approx([0.3272, 0.3734, 0.4196, 0.4658, 0.5121, 0.5583][i], abs=2e-4)
+        assert p.com_distance / p.leg_length == pytest.approx(
+            [0.3272, 0.3734, 0.4196, 0.4658, 0.5121, 0.5583][i], abs=2e-4
+        )
     assert load_params("trial_L4").as_array().tolist() == load_params("table5_1").as_array().tolist()
 
 
@@ -47,13 +49,16 @@ def test_human_like_walker_masses():
     assert p.com_distance / p.leg_length == pytest.approx(0.439, rel=1e-4)
 
 
-@pytest.mark.parametrize("field,value,fragment", [
-    ("leg_mass", -1.0, "leg_mass"),
-    ("foot_radius", 0.0, "foot_radius"),
-    ("com_distance", 0.5, "com_distance"),
-    ("coulomb_friction", 0.5, "coulomb_friction"),
-    ("contact_stiffness", float("nan"), "contact_stiffness"),
-])
+@pytest.mark.parametrize(
+    "field,value,fragment",
+    [
+        ("leg_mass", -1.0, "leg_mass"),
+        ("foot_radius", 0.0, "foot_radius"),
+        ("com_distance", 0.5, "com_distance"),
+        ("coulomb_friction", 0.5, "coulomb_friction"),
+        ("contact_stiffness", float("nan"), "contact_stiffness"),
+    ],
+)
 def test_out_of_range_parameters_name_the_field(field, value, fragment):
     with pytest.raises(ParameterError) as info:
         load_params("table5_1", **{field: value})
@@ -67,8 +72,10 @@ def test_unknown_file_and_wrong_state_length(tmp_path):
     with pytest.raises(ParameterError, match="does not exist"):
         load_params(tmp_path / "missing.yaml")
     bad = tmp_path / "bad.yaml"
-    bad.write_text("leg_length: 0.4\nfoot_radius: 0.08\nfoot_offset_deg: 0\nramp_angle_deg: 2\nleg_mass: 5\n"
-                   "hip_mass: 1\ncom_distance: 0.2\nradius_of_gyration: 0.1\ninitial_state_impact: [1, 2, 3]\n")
+    bad.write_text(
+        "leg_length: 0.4\nfoot_radius: 0.08\nfoot_offset_deg: 0\nramp_angle_deg: 2\nleg_mass: 5\n"
+        "hip_mass: 1\ncom_distance: 0.2\nradius_of_gyration: 0.1\ninitial_state_impact: [1, 2, 3]\n"
+    )
     with pytest.raises(ParameterError, match="initial_state_impact: must have 4 elements, got 3"):
         load_params(bad)
     with pytest.raises(ParameterError, match="initial_state: must have 10 elements"):

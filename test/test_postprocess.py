@@ -15,32 +15,35 @@ import numpy as np
 import pytest
 import yaml
 
+# live node accuracy on simulated trials with noise (heel strike s, relative period/length/hip velocity)
+from gait_truth import LENGTH_TOL, PERIOD_TOL, VELOCITY_TOL, match_steps_to_truth  # noqa: E402
+
 from walker_analysis.postprocess import cli
 from walker_analysis.postprocess.fourier import fourier_derivatives
 from walker_analysis.postprocess.process import process_trial
+from walker_analysis.postprocess.sections import Section
 from walker_analysis.postprocess.selection import SelectionError, TrialSelection, load_selection
 from walker_analysis.postprocess.settling import Run, SettlingRule, settle
-from walker_analysis.testing.synthetic import ENCODERS, INCLINOMETER, Segment, make_messy_trial
-from walker_daq import contract as C
 from walker_analysis.postprocess.tables import trial_summary
 from walker_analysis.postprocess.trial import TrialError, load_trial
-from walker_analysis.postprocess.sections import Section
+from walker_analysis.testing.synthetic import ENCODERS, INCLINOMETER, Segment, make_messy_trial
 from walker_daq.bags.metadata import TrialMetadata
+from walker_ros import contract as C
 from walker_sim.gait import StepRecord
 from walker_sim.params import load_params
 from walker_sim.simulation import simulate
-
-# live node accuracy on simulated trials with noise (heel strike s, relative period/length/hip velocity)
-from gait_truth import LENGTH_TOL, PERIOD_TOL, VELOCITY_TOL, match_steps_to_truth  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory):
     root = tmp_path_factory.mktemp("postprocess_bags")
     l4 = make_messy_trial(root / "trial_L4", "trial_L4", seed=0)
-    l5 = make_messy_trial(root / "trial_L5", "trial_L5", seed=5,       # shorter: only for the validation
-                          segments=[Segment("stand", 1.5), Segment("walk", 9.0), Segment("carry", 1.5),
-                                    Segment("walk", 9.0)])
+    l5 = make_messy_trial(
+        root / "trial_L5",
+        "trial_L5",
+        seed=5,  # shorter: only for the validation
+        segments=[Segment("stand", 1.5), Segment("walk", 9.0), Segment("carry", 1.5), Segment("walk", 9.0)],
+    )
     return root, l4, l5
 
 
@@ -70,10 +73,10 @@ def test_finds_exactly_the_usable_runs_and_rejects_the_rest_with_a_reason(bags, 
         assert overlap > 0.8 * (sec.end - sec.start)
     rejected = [s for s in l4_result.sections if not s.usable]
     assert all(s.reason for s in rejected)
-    a, b, _ = walks[2]                                  # the bad push: one step, then it falls
+    a, b, _ = walks[2]  # the bad push: one step, then it falls
     short = [s for s in rejected if s.start <= 0.5 * (a + b) <= s.end]
     assert len(short) == 1 and "< 4 steps" in short[0].reason
-    stand = [s for s in rejected if s.start <= 1.0 <= s.end]   # placed standing at the start
+    stand = [s for s in rejected if s.start <= 1.0 <= s.end]  # placed standing at the start
     assert len(stand) == 1 and "still" in stand[0].reason
     carry = [s for s in rejected if "amplitude" in s.reason]
     assert carry, "the carry back up the ramp (legs swinging ~10 deg) is rejected for its amplitude"
@@ -96,13 +99,15 @@ def test_recovers_the_simulated_gait_within_the_live_node_accuracy(bags, l4_resu
 def test_settling_rule_drops_two_steps_and_the_transient():
     def step(k, period, length):
         return StepRecord(k, float(k), 1 + k % 2, period, length, 0.4, 0.2, -0.2)
+
     periods = [0.60, 0.55, 0.52, 0.505, 0.500, 0.500, 0.501, 0.500, 0.500, 0.46, 0.40]
-    run = Run(1, Section(0, 11, True, "", np.zeros(0), np.zeros(0)),
-              [step(k + 1, p, 0.16) for k, p in enumerate(periods)])
+    run = Run(
+        1, Section(0, 11, True, "", np.zeros(0), np.zeros(0)), [step(k + 1, p, 0.16) for k, p in enumerate(periods)]
+    )
     settle(run, SettlingRule(min_drop=2, tolerance=0.01))
     # 0.52 -> 0.505 changes 2.9 %: step 4 not settled either; 0.505 -> 0.500 is 1.0 %: step 5 on
     assert [s.step_period for s in run.used] == [0.500, 0.500, 0.501, 0.500]
-    assert run.first_used == 4 and run.last_used == 8          # the end: 2 dropped + the 8 % change before 0.46
+    assert run.first_used == 4 and run.last_used == 8  # the end: 2 dropped + the 8 % change before 0.46
     run2 = Run(2, run.section, run.steps[:4])
     settle(run2)
     assert not run2.usable and "no settled step" in run2.reason
@@ -119,11 +124,15 @@ def test_used_steps_follow_the_settling_rule(l4_result):
 
 def test_summary_statistics_are_the_thesis_definitions(bags, l4_result, tmp_path):
     from walker_analysis.postprocess.tables import write_trial_tables
+
     files = write_trial_tables(l4_result, tmp_path / "L4")
     rows = [r for r in _read_csv(files["steps"]) if r["used"] == "1"]
     summary = _read_csv(files["summary"])[0]
-    for m, col in (("step_period", "step_period_s"), ("step_length", "step_length_m"),
-                   ("hip_velocity", "hip_velocity_mps")):
+    for m, col in (
+        ("step_period", "step_period_s"),
+        ("step_length", "step_length_m"),
+        ("hip_velocity", "hip_velocity_mps"),
+    ):
         values = np.array([float(r[col]) for r in rows])
         runs = sorted({r["run"] for r in rows})
         per_run = [np.mean([float(r[col]) for r in rows if r["run"] == k]) for k in runs]
@@ -131,12 +140,12 @@ def test_summary_statistics_are_the_thesis_definitions(bags, l4_result, tmp_path
         assert float(summary[m + "_steps_std"]) == pytest.approx(np.std(values, ddof=1), rel=1e-9)
         assert float(summary[m + "_trial_std"]) == pytest.approx(np.std(per_run, ddof=1), rel=1e-9)
     assert int(summary["runs"]) == 3 and int(summary["steps"]) == len(rows)
-    assert float(summary["b_over_l"]) == pytest.approx(0.4658, abs=1e-4)      # Table 5.3, L#4: 46.58 %
+    assert float(summary["b_over_l"]) == pytest.approx(0.4658, abs=1e-4)  # Table 5.3, L#4: 46.58 %
 
 
 def test_inclinometer_calibrated_to_the_ramp_normal(bags, l4_result):
     cal = l4_result.trial.calibration
-    assert cal is not None and cal.window[0] < 0.5 and cal.window[1] > 2.0        # the first standing section
+    assert cal is not None and cal.window[0] < 0.5 and cal.window[1] > 2.0  # the first standing section
     assert math.degrees(cal.offset) == pytest.approx(math.degrees(bags[1].inclinometer_offset), abs=0.05)
     # standing with delta = 0, the calibrated inclinometer reads alpha / 2 (3.5)
     t = l4_result.trial
@@ -146,16 +155,17 @@ def test_inclinometer_calibrated_to_the_ramp_normal(bags, l4_result):
 
 def test_fourier_fit_is_exact_on_the_fundamental_and_close_on_the_model():
     tt = np.arange(0, 3, 1e-3)
-    w = math.pi / 0.5                                   # alpha's fundamental for a 0.5 s step
+    w = math.pi / 0.5  # alpha's fundamental for a 0.5 s step
     x = 0.3 + 0.5 * np.sin(w * tt + 0.2)
     _, a, ad, add = fourier_derivatives(tt, x, 0.5)
     ok = np.isfinite(ad)
-    assert ok.sum() > 2800 and not ok[:20].any()          # NaN within half a window (T/12 = 42 ms) of the ends
+    assert ok.sum() > 2800 and not ok[:20].any()  # NaN within half a window (T/12 = 42 ms) of the ends
     assert np.allclose(a[ok], x[ok], atol=1e-9)
     assert np.allclose(ad[ok], 0.5 * w * np.cos(w * tt[ok] + 0.2), atol=1e-8)
     assert np.allclose(add[ok], -0.5 * w * w * np.sin(w * tt[ok] + 0.2), atol=1e-6)
     # on the simulated walker through the encoders (0.05 deg counts), away from heel strikes
     from walker_sim.sensors import SensorConfig, SensorModel
+
     p = load_params("trial_L4")
     r = simulate(p, "hunt_crossley", 5.0, sample_rate=1000)
     s = r.samples
@@ -168,13 +178,14 @@ def test_fourier_fit_is_exact_on_the_fundamental_and_close_on_the_model():
     far = (np.min(np.abs(t[:, None] - strikes[None, :]), axis=1) > 0.03) & (t > 1.5) & np.isfinite(ad)
 
     def rms(v):
-        return float(np.sqrt(np.mean(v ** 2)))
+        return float(np.sqrt(np.mean(v**2)))
+
     assert rms(ad[far] - true_ad[far]) < 0.02 * rms(true_ad[far])
     assert rms(add[far] - true_add[far]) < 0.15 * rms(true_add[far])
 
 
 def test_selection_file_overrides_and_round_trips(bags, l4_result, tmp_path):
-    path = l4_result.trial          # the loaded trial (a TrialData is accepted in place of a bag path)
+    path = l4_result.trial  # the loaded trial (a TrialData is accepted in place of a bag path)
     auto = l4_result.selection.to_dict()
     assert len(auto["runs"]) == 3
     out = tmp_path / "sel.yaml"
@@ -184,7 +195,7 @@ def test_selection_file_overrides_and_round_trips(bags, l4_result, tmp_path):
     assert [run.usable for run in r.runs] == [True, False, True]
     assert "selection file" in r.runs[1].reason
     assert r.runs[0].first_used == 4 and len(r.runs[0].steps) - r.runs[0].last_used == 3
-    assert r.runs[2].used == l4_result.runs[2].used                     # the rule still applies to run 3
+    assert r.runs[2].used == l4_result.runs[2].used  # the rule still applies to run 3
     # runs given by hand replace the automatic ones; the written selection reproduces the result
     a0, b0 = auto["runs"][0]
     out.write_text(yaml.safe_dump({"L#4": {"runs": [[a0, b0]], "trim_all": [3, 2]}}), encoding="utf-8")
@@ -206,13 +217,18 @@ def test_process_cli_reports_bad_trials_and_keeps_the_good_ones(bags, tmp_path, 
     wrong = TrialMetadata(trial_label="BADMETA", source="simulation")
     wrong.set_params("trial_L4")
     wrong.trial_label = "BADMETA"
-    wrong.ramp_angle = 0.1                              # disagrees with walker_params (2.05 deg)
+    wrong.ramp_angle = 0.1  # disagrees with walker_params (2.05 deg)
     make_messy_trial(tmp_path / "bad_meta", segments=short, metadata=wrong)
-    make_messy_trial(tmp_path / "standing", segments=[Segment("stand", 2.0), Segment("carry", 2.5)],
-                     label="STAND")
+    make_messy_trial(tmp_path / "standing", segments=[Segment("stand", 2.0), Segment("carry", 2.5)], label="STAND")
     out = tmp_path / "out"
-    bags_in = [tmp_path / "no_accel", l4.path, tmp_path / "no_meta", tmp_path / "bad_meta",
-               tmp_path / "standing", tmp_path / "missing_bag"]
+    bags_in = [
+        tmp_path / "no_accel",
+        l4.path,
+        tmp_path / "no_meta",
+        tmp_path / "bad_meta",
+        tmp_path / "standing",
+        tmp_path / "missing_bag",
+    ]
     rc = cli.main(["process", *map(str, bags_in), "--out", str(out), "--quiet"])
     text = capsys.readouterr().out
     assert rc == 1
@@ -223,15 +239,35 @@ def test_process_cli_reports_bad_trials_and_keeps_the_good_ones(bags, tmp_path, 
     assert "inconsistent" in lines["BADMETA"] and "ramp_angle" in lines["BADMETA"]
     assert "no usable section" in lines["STAND"] and "still" in lines["STAND"]
     assert "missing_bag" in lines and "SKIPPED" in lines["missing_bag"]
-    for f in ("steps.csv", "sections.csv", "summary.csv", "summary.json", "kinematics.csv", "selection.png",
-              "selection.pdf"):
+    for f in (
+        "steps.csv",
+        "sections.csv",
+        "summary.csv",
+        "summary.json",
+        "kinematics.csv",
+        "selection.png",
+        "selection.pdf",
+    ):
         assert (out / "L4" / f).stat().st_size > 0
-    assert (out / "STAND" / "selection.png").exists()       # the figure shows why nothing was usable
+    assert (out / "STAND" / "selection.png").exists()  # the figure shows why nothing was usable
     assert [r["trial"] for r in _read_csv(out / "trials.csv")] == ["L#4"]
     # re-running with the written selection file gives the same steps
     out2 = tmp_path / "out2"
-    assert cli.main(["process", str(l4.path), "--out", str(out2), "--selection", str(out / "selection.yaml"),
-                     "--quiet", "--no-figures"]) == 0
+    assert (
+        cli.main(
+            [
+                "process",
+                str(l4.path),
+                "--out",
+                str(out2),
+                "--selection",
+                str(out / "selection.yaml"),
+                "--quiet",
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     assert _read_csv(out2 / "L4" / "steps.csv") == _read_csv(out / "L4" / "steps.csv")
     capsys.readouterr()
 
@@ -253,7 +289,7 @@ def test_validate_cli_figures_tables_and_model_errors(bags, tmp_path, capsys):
     for name in ("fig5_4", "fig5_5", "fig3_5"):
         assert (out / f"{name}.png").stat().st_size > 10_000 and (out / f"{name}.pdf").stat().st_size > 0
     rows = _read_csv(out / "fig5_4.csv")
-    assert [r["trial"] for r in rows] == ["L#4", "L#5"]                    # sorted by b/l
+    assert [r["trial"] for r in rows] == ["L#4", "L#5"]  # sorted by b/l
     errors = _read_csv(out / "relative_errors.csv")
     assert len(errors) == 6
     for e in errors:
@@ -270,6 +306,6 @@ def test_validate_cli_figures_tables_and_model_errors(bags, tmp_path, capsys):
     assert exp[0, 0] == pytest.approx(0.0, abs=2e-3) and mod[0, 0] == pytest.approx(0.0, abs=2e-3)
     common = np.linspace(0.0, min(exp[-1, 0], mod[-1, 0]), 200)
     e_i, m_i = np.interp(common, exp[:, 0], exp[:, 1]), np.interp(common, mod[:, 0], mod[:, 1])
-    assert np.max(np.abs(e_i - m_i)) < math.radians(1.0)                    # phase-aligned, same trial
+    assert np.max(np.abs(e_i - m_i)) < math.radians(1.0)  # phase-aligned, same trial
     assert (out / "fig3_5_heel_strikes.csv").exists() and len(_read_csv(out / "fig3_5_heel_strikes.csv")) >= 4
     assert "relative error" in text and "L#5" in text

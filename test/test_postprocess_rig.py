@@ -15,16 +15,21 @@ import math
 import numpy as np
 import pytest
 
-from walker_daq.bags.reader import open_bag
-from walker_daq import contract as C
-from walker_analysis.postprocess.process import process_trial
-from walker_analysis.testing.rig_synthetic import (ACCELEROMETER, DEFAULT_SCENARIO, ENCODERS, INCLINOMETER,
-                                                       write_rig_trial)
-from walker_analysis.postprocess.trial import load_trial
-
 # live node accuracy on simulated trials with noise (heel strike s, relative period/length/hip velocity),
 # the same bounds as test_postprocess.py
 from gait_truth import match_steps_to_truth  # noqa: E402
+
+from walker_analysis.postprocess.process import process_trial
+from walker_analysis.postprocess.trial import load_trial
+from walker_analysis.testing.rig_synthetic import (
+    ACCELEROMETER,
+    DEFAULT_SCENARIO,
+    ENCODERS,
+    INCLINOMETER,
+    write_rig_trial,
+)
+from walker_daq.bags.reader import open_bag
+from walker_ros import contract as C
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +57,8 @@ def test_the_bag_is_a_rig_recording(rig_trial):
     assert meta.simulation is None
     assert meta.walker_params["com_distance"] == pytest.approx(rig_trial.params.com_distance)
     assert meta.ramp_angle == pytest.approx(rig_trial.params.ramp_angle)
-    assert meta.calibration["encoders"]["zero_counts"] == [0, 0]          # zeroed with the feet locked
-    assert meta.calibration["inclinometer"]["method"] == "configured"     # not calibrated live
+    assert meta.calibration["encoders"]["zero_counts"] == [0, 0]  # zeroed with the feet locked
+    assert meta.calibration["inclinometer"]["method"] == "configured"  # not calibrated live
     assert set(topics) == {ENCODERS, ACCELEROMETER, INCLINOMETER, C.EVENTS.bag_name, C.TRIAL_METADATA.bag_name}
     n = rig_trial.samples
     assert topics[ENCODERS] == topics[ACCELEROMETER] == topics[INCLINOMETER] == n
@@ -90,7 +95,7 @@ def test_finds_exactly_the_two_long_runs_and_rejects_the_rest_with_a_reason(rig_
         assert len(where) == 1 and not where[0].usable, ph
         if ph.kind == "stand":
             assert "still" in where[0].reason
-    edges = sorted((s.start, s.end) for s in result.sections)           # a partition without overlap
+    edges = sorted((s.start, s.end) for s in result.sections)  # a partition without overlap
     assert all(e0[1] <= e1[0] + 1e-9 for e0, e1 in zip(edges, edges[1:]))
 
 
@@ -116,7 +121,8 @@ def test_inclinometer_calibrated_to_the_ramp_normal(rig_trial, result):
     # the X3M reads leg 1 from the vertical plus its mounting offset: from the ramp normal that is the mount
     # offset minus the ramp angle (the DAQ's configured zero offset is 0)
     assert rig_trial.inclinometer_offset == pytest.approx(
-        rig_trial.inclinometer_mount_offset - rig_trial.params.ramp_angle, abs=1e-12)
+        rig_trial.inclinometer_mount_offset - rig_trial.params.ramp_angle, abs=1e-12
+    )
     assert math.degrees(cal.offset) == pytest.approx(math.degrees(rig_trial.inclinometer_offset), abs=0.1)
     # standing with delta = 0, the calibrated inclinometer reads alpha / 2 = 8 deg (3.5)
     t = result.trial

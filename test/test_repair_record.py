@@ -6,9 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 import bag_helpers as S
+import pytest
 
 from walker_daq.bags.reader import open_bag
 from walker_daq.bags.repair import repair_bag
@@ -17,6 +16,7 @@ from walker_daq.bags.repair import repair_bag
 def _write_in_chunks(path, messages, per_chunk=1000):
     """A bag of many mcap chunks (one flush per ``per_chunk`` messages), as a recorder writes them."""
     from walker_daq.bags.writer import BagWriter, default_qos
+
     w = BagWriter(path, compression="none", flush_period=1e9)
     for i, (topic, msgtype, stamp, data) in enumerate(messages):
         if topic not in w.topics:
@@ -31,7 +31,7 @@ def _damage(bag_dir: Path) -> None:
     f = next(bag_dir.glob("*.mcap"))
     data = bytearray(f.read_bytes())
     mid = len(data) // 2
-    data[mid:mid + 4096] = bytes(b ^ 0xFF for b in data[mid:mid + 4096])
+    data[mid : mid + 4096] = bytes(b ^ 0xFF for b in data[mid : mid + 4096])
     f.write_bytes(bytes(data))
 
 
@@ -47,11 +47,12 @@ def test_repair_keeps_the_record_of_what_it_left_out(tmp_path):
         assert record["messages_lost"] == report.messages_lost and record["spans"] == report.lost
         assert record["repairs"] == 1
         assert all(line.startswith("repaired from a damaged bag, lost: ") for line in b.described_losses())
-    info = subprocess.run([sys.executable, "-m", "walker_daq.bag_cli", "info", str(bag)], capture_output=True,
-                          text=True, timeout=120)
+    info = subprocess.run(
+        [sys.executable, "-m", "walker_daq.bag_cli", "info", str(bag)], capture_output=True, text=True, timeout=120
+    )
     assert info.returncode == 0, info.stderr
     assert f"warning: repaired from a damaged bag: {report.messages_lost} messages lost" in info.stdout
-    _damage(bag)                                     # damaged again: both repairs' losses are kept
+    _damage(bag)  # damaged again: both repairs' losses are kept
     second = repair_bag(bag, quiet=True)
     with open_bag(bag) as b:
         record = b.repair_record()

@@ -13,16 +13,17 @@ import pytest
 from walker_analysis.postprocess import cli
 from walker_analysis.testing.synthetic import Segment, make_messy_trial
 
-pytestmark = pytest.mark.slow   # one validate run per trial (~25 s) and a browser
+pytestmark = pytest.mark.slow  # one validate run per trial (~25 s) and a browser
 CHROMIUM = os.environ.get("WALKER_CHROMIUM", "/usr/bin/chromium")
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     root = tmp_path_factory.mktemp("report")
-    truth = make_messy_trial(root / "trial_L4", "trial_L4", seed=3,
-                             segments=[Segment("stand", 1.5), Segment("walk", 9.0)])
-    (root / "broken").mkdir()                       # not a bag: listed in the index with the reason
+    truth = make_messy_trial(
+        root / "trial_L4", "trial_L4", seed=3, segments=[Segment("stand", 1.5), Segment("walk", 9.0)]
+    )
+    (root / "broken").mkdir()  # not a bag: listed in the index with the reason
     out = root / "out"
     rc = cli.main(["report", str(truth.path), str(root / "broken"), "--out", str(out), "--stability", "-q"])
     return rc, out, truth
@@ -37,8 +38,16 @@ def test_pages_are_self_contained(report):
     for ref in re.findall(r'(?:src|href)="([^"]+)"', text):
         assert ref.startswith("data:image/png;base64,") or ref == "index.html", ref
     assert "<link" not in text and "<script" not in text
-    for heading in ("Metadata", "Figure 3.5", "Selection", "Step table", "Figure 5.5", "Steps Stdv", "Trial Stdv",
-                    "Stability"):
+    for heading in (
+        "Metadata",
+        "Figure 3.5",
+        "Selection",
+        "Step table",
+        "Figure 5.5",
+        "Steps Stdv",
+        "Trial Stdv",
+        "Stability",
+    ):
         assert heading in text
     index = (out / "index.html").read_text(encoding="utf-8")
     assert 'href="trial_L4.html"' in index and "broken" in index
@@ -48,7 +57,7 @@ def test_pages_are_self_contained(report):
     assert "return_map" not in stability and "parities" not in stability and "residual_std" not in stability
     assert "Steps Stdv: the sample standard deviation over those used steps" in text
     assert "A thesis case (trial L#4" in text
-    assert "uncalibrated" not in text                                 # a simulated trial: no calibration warning
+    assert "uncalibrated" not in text  # a simulated trial: no calibration warning
 
 
 def test_report_in_a_browser(report, tmp_path):
@@ -70,12 +79,17 @@ def test_report_in_a_browser(report, tmp_path):
             page.goto((out / "trial_L4.html").as_uri())
             page.wait_for_load_state("load")
             images = page.evaluate("Array.from(document.images).map(i => [i.alt, i.complete, i.naturalWidth])")
-            assert {alt for alt, _, _ in images} == {"figure 3.5", "selection figure", "figure 5.5", "cycle multipliers"}
+            assert {alt for alt, _, _ in images} == {
+                "figure 3.5",
+                "selection figure",
+                "figure 5.5",
+                "cycle multipliers",
+            }
             assert all(done and width > 0 for _, done, width in images), images
             assert page.locator("#steps tbody tr").count() == len(steps)
             assert page.locator("#steps tbody tr.dropped").count() == sum(1 for s in steps if s["used"] == "0")
             assert page.locator("#summary tbody tr").count() == 3
-            assert page.locator("#multipliers tbody tr").count() == 10   # the heel-strike map of the 10 states
+            assert page.locator("#multipliers tbody tr").count() == 10  # the heel-strike map of the 10 states
             assert all(u.startswith(("file:", "data:")) for u in requests), requests
             page.screenshot(path=str(shot))
             page.goto((out / "index.html").as_uri())

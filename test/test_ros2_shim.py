@@ -1,4 +1,4 @@
-"""``ros2`` of the pip-only set-up (walker_sim.ros.ros2_shim, .venv/bin/ros2): ``run`` through the ament index with
+"""``ros2`` of the pip-only set-up (walker_ros.ros2_shim, .venv/bin/ros2): ``run`` through the ament index with
 the arguments passed through, ``pkg prefix``, exit 2 with the project's equivalent for every other verb, and
 no shadowing of a real ROS 2 command line."""
 
@@ -9,12 +9,13 @@ from pathlib import Path
 
 import pytest
 
-SHIM = [sys.executable, "-m", "walker_sim.ros.ros2_shim"]
+SHIM = [sys.executable, "-m", "walker_ros.ros2_shim"]
 
 
 def ros2(*args, env=None):
-    return subprocess.run([*SHIM, *args], capture_output=True, text=True, timeout=60,
-                          env=dict(os.environ, **(env or {})))
+    return subprocess.run(
+        [*SHIM, *args], capture_output=True, text=True, timeout=60, env=dict(os.environ, **(env or {}))
+    )
 
 
 def test_run_execs_the_package_executable_with_its_arguments():
@@ -30,8 +31,10 @@ def test_unknown_package_or_executable_and_pkg_prefix():
     assert out.returncode == 0 and (Path(out.stdout.strip()) / "share" / "walker_sim" / "package.xml").is_file()
 
 
-@pytest.mark.parametrize("verb,words", [("launch", "make run"), ("bag", "walker-bag"), ("topic", "walker-monitor"),
-                                        ("doctor", "ros2 --help")])
+@pytest.mark.parametrize(
+    "verb,words",
+    [("launch", "make run"), ("bag", "walker-bag"), ("topic", "walker-monitor"), ("doctor", "ros2 --help")],
+)
 def test_other_verbs_need_ros2_and_name_the_equivalent(verb, words):
     out = ros2(verb, "anything")
     assert out.returncode == 2 and "needs a ROS 2 install" in out.stderr and words in out.stderr
@@ -60,9 +63,29 @@ def test_ros2_run_under_the_owning_package_and_the_old_name_warns():
 
 
 def test_walker_calibrate_takes_ros_args():
-    out = subprocess.run([sys.executable, "-m", "walker_daq.calibrate_cli", "encoders", "--wait", "0.5",
-                          "--ros-args", "-r", "__ns:=/rig_calibrate_test"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "walker_daq.calibrate_cli",
+            "encoders",
+            "--wait",
+            "0.5",
+            "--ros-args",
+            "-r",
+            "__ns:=/rig_calibrate_test",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 1 and "service walker/calibrate_encoders not available" in out.stderr
-    bad = subprocess.run([sys.executable, "-m", "walker_daq.calibrate_cli", "encoders", "--ros-args", "--bogus"],
-                         capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and bad.stderr.startswith("walker-calibrate: --ros-args:") and "Traceback" not in bad.stderr
+    bad = subprocess.run(
+        [sys.executable, "-m", "walker_daq.calibrate_cli", "encoders", "--ros-args", "--bogus"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert (
+        bad.returncode == 2 and bad.stderr.startswith("walker-calibrate: --ros-args:") and "Traceback" not in bad.stderr
+    )

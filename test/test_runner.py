@@ -1,12 +1,21 @@
 """The study runner: in-process, local process pool and a real dask.distributed LocalCluster; resume; store errors."""
+
 import json
 import math
 import os
 
 import pytest
 
-from walker_analysis.stability.runner import (STORE_FORMAT, StudyStoreError, Task, call_evaluation,
-                                              payload_sha1, read_store, run_study, write_results)
+from walker_analysis.stability.runner import (
+    STORE_FORMAT,
+    StudyStoreError,
+    Task,
+    call_evaluation,
+    payload_sha1,
+    read_store,
+    run_study,
+    write_results,
+)
 
 CALLS: list[str] = []
 
@@ -66,7 +75,7 @@ def test_resume_after_interruption_runs_only_the_missing_tasks(tmp_path):
     assert set(stored) == {t.key for t in tasks}
     CALLS.clear()
     run_study(square, tasks, store, workers=1, progress=False, study="sq")
-    assert CALLS == []                      # everything stored: nothing runs
+    assert CALLS == []  # everything stored: nothing runs
 
 
 def test_store_mismatches_are_clear_errors(tmp_path):
@@ -97,7 +106,7 @@ def test_local_process_pool(tmp_path, capsys):
     store = tmp_path / "pool.jsonl"
     out = run_study(square, _tasks(5), store, workers=2, progress=True, study="pool")
     assert [out[f"t{i:02d}"]["square"] for i in range(5)] == [i * i for i in range(5)]
-    assert all(r["pid"] != os.getpid() for r in out.values())     # ran in worker processes
+    assert all(r["pid"] != os.getpid() for r in out.values())  # ran in worker processes
     err = capsys.readouterr().err
     assert "5/5" in err and "/s" in err and "ETA" in err
 
@@ -111,8 +120,9 @@ def test_non_dict_result_is_an_error_outcome():
 @pytest.fixture(scope="module")
 def dask_cluster():
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
-                                       dashboard_address=None, host="127.0.0.1")
+    cluster = distributed.LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", dashboard_address=None, host="127.0.0.1"
+    )
     client = distributed.Client(cluster)
     yield cluster, client
     client.close()

@@ -12,13 +12,13 @@ import pytest
 from walker_analysis.stability.basin import poi as P
 from walker_analysis.stability.basin import saddle as S
 
-MU, BETA, C = 0.834, 20.0, 0.2     # x -> -MU x - BETA x^3 + y^2, y -> C y + x^2: a subcritical flip
+MU, BETA, C = 0.834, 20.0, 0.2  # x -> -MU x - BETA x^3 + y^2, y -> C y + x^2: a subcritical flip
 X_STAR = math.sqrt((1.0 - MU) / BETA)  # the 2-cycle on y = 0 would be at +-X_STAR (shifted a little by y)
 
 
 def _step(d: np.ndarray) -> np.ndarray:
     x, y = d
-    return np.array([-MU * x - BETA * x ** 3 + y * y, C * y + x * x])
+    return np.array([-MU * x - BETA * x**3 + y * y, C * y + x * x])
 
 
 def section_map(d: np.ndarray, steps: int, rtol: float | None = None, support=None) -> list:
@@ -26,7 +26,7 @@ def section_map(d: np.ndarray, steps: int, rtol: float | None = None, support=No
     for _ in range(steps):
         d = _step(d)
         if abs(d[0]) > 1.0:
-            break                           # "fell"
+            break  # "fell"
         out.append((d, None))
     return out
 
@@ -53,10 +53,12 @@ def test_the_flip_two_cycle_is_found_with_its_multiplier(region):
     # a 2-cycle: F(P0) = P1, F(P1) = P0, on either side of the cycle along the flip mode
     assert np.allclose(_step(p0), p1, atol=1e-7) and np.allclose(_step(p1), p0, atol=1e-7)
     assert p0[0] * p1[0] < 0.0 and abs(p0[0]) == pytest.approx(X_STAR, rel=0.05)
+
     # lambda_u = dF^2/dx along the unstable mode, from the Jacobians written out
     def jac(d):
         x, y = d
         return np.array([[-MU - 3.0 * BETA * x * x, 2.0 * y], [2.0 * x, C]])
+
     exact = float(np.max(np.abs(np.linalg.eigvals(jac(p1) @ jac(p0)))))
     assert region.multiplier == pytest.approx(exact, rel=1e-4)
     assert region.multiplier > 1.0 and region.radius > 0.0 and region.cone >= 1.0
@@ -81,6 +83,7 @@ def test_its_verdicts_are_the_fates(region):
 def _noisy(sigma: float, rng: np.random.Generator):
     """The map with uniform noise of +-sigma added to x at every step (as integration error would be): its section
     map and its fate."""
+
     def noisy_step(d):
         return _step(d) + np.array([rng.uniform(-sigma, sigma), 0.0])
 
@@ -101,6 +104,7 @@ def _noisy(sigma: float, rng: np.random.Generator):
             if np.max(np.abs(d)) < 1e-3:
                 return True
         return False
+
     return noisy_map, noisy_fate
 
 
@@ -126,8 +130,12 @@ def test_the_floor_is_measured_from_the_maps_noise(region):
                 verdict = loud_region.verdict(d)
                 assert verdict is not None and all(noisy_fate(d) == verdict for _ in range(40)), (c, sign)
     # no returns within reach of the linearisation: nothing measured, and the floor falls back to the fixed one
-    away = S.two_step_residual(lambda d, steps, rtol=None, support=None: [(d + 1.0, None)] * steps, region.points,
-                               region.multiplier, np.random.default_rng(1))
+    away = S.two_step_residual(
+        lambda d, steps, rtol=None, support=None: [(d + 1.0, None)] * steps,
+        region.points,
+        region.multiplier,
+        np.random.default_rng(1),
+    )
     assert math.isnan(away)
     sp = region.points[0]
     d = sp.point + floor / 30.0 * sp.unstable
@@ -138,7 +146,8 @@ def test_the_floor_is_measured_from_the_maps_noise(region):
 
 def test_no_saddle_where_the_basin_has_no_such_edge():
     def linear(d, steps, rtol=None, support=None):
-        return [(d * (-0.8) ** (k + 1), None) for k in range(steps)]   # a contraction everywhere: no 2-cycle
+        return [(d * (-0.8) ** (k + 1), None) for k in range(steps)]  # a contraction everywhere: no 2-cycle
+
     seeds = S.seeds_along_mode(linear, np.array([1.0, 0.0]))
     assert seeds == [] and S.saddle_region(linear, lambda d, s: (True, 1), seeds) is None
     # nor a trajectory that waits at one
@@ -164,8 +173,9 @@ def test_a_trajectory_waiting_next_to_the_edge_seeds_the_same_two_cycle(region):
     from_trajectory = S.saddle_region(section_map, fate, [seed])
     assert from_trajectory is not None
     assert from_trajectory.multiplier == pytest.approx(region.multiplier, rel=1e-6)
-    assert {round(float(sp.point[0]), 6) for sp in from_trajectory.points} == \
-        {round(float(sp.point[0]), 6) for sp in region.points}
+    assert {round(float(sp.point[0]), 6) for sp in from_trajectory.points} == {
+        round(float(sp.point[0]), 6) for sp in region.points
+    }
 
 
 def test_a_point_is_decided_only_at_crossings_with_its_support_label():
@@ -173,6 +183,7 @@ def test_a_point_is_decided_only_at_crossings_with_its_support_label():
     # two points of its limping 2-cycle): the 2-cycle's points carry their labels, a verdict needs the label
     def labelled(d, steps, rtol=None, support=None):
         return [(image, bool(image[0] > 0.0)) for image, _ in section_map(d, steps)]
+
     crossings = labelled(np.array([_edge_on_the_x_axis(), 0.0]), 60)
     found = S.saddle_region(labelled, fate, [S.seed_from_crossings(crossings)])
     assert found is not None
@@ -187,13 +198,15 @@ def test_a_point_is_decided_only_at_crossings_with_its_support_label():
 @pytest.fixture(scope="module")
 def cycle_16():
     from walker_sim.params import load_params
+
     base = load_params("table5_5")
-    target = base.replace(com_distance=0.065)             # b/l = 16 %
+    target = base.replace(com_distance=0.065)  # b/l = 16 %
     return P.cycle_at_poi(target, P.point_of_interest(2), *P.gait_state(target, start=base))
 
 
-def _across_the_edge(cycle: P.CycleAtPOI, limits: P.EvaluationLimits, direction: np.ndarray,
-                     fractions: tuple[float, ...]) -> tuple[int, int, int]:
+def _across_the_edge(
+    cycle: P.CycleAtPOI, limits: P.EvaluationLimits, direction: np.ndarray, fractions: tuple[float, ...]
+) -> tuple[int, int, int]:
     """The edge on a ray of offsets from the cycle, bisected with full-length verdicts; then points at
     ``fractions`` of it judged with ``limits`` and at full length, which must agree: (verdicts from the saddle,
     steps with ``limits``, steps at full length)."""
@@ -218,8 +231,9 @@ def test_the_16_percent_edge_is_decided_by_the_saddle_with_the_full_length_verdi
     oracle = P.SectionOracle(cycle_16, limits)
     saddle = cycle_16.saddle
     assert saddle is not None and saddle.multiplier > 1.0 and saddle.branch_steps > 0
-    by_saddle, early_steps, full_steps = _across_the_edge(cycle_16, limits, np.array([0.3, 1.0]),
-                                                          (0.97, 0.99, 0.997, 0.999, 1.001, 1.003, 1.01, 1.03))
+    by_saddle, early_steps, full_steps = _across_the_edge(
+        cycle_16, limits, np.array([0.3, 1.0]), (0.97, 0.99, 0.997, 0.999, 1.001, 1.003, 1.01, 1.03)
+    )
     assert by_saddle >= 4 and early_steps < 0.5 * full_steps
     assert oracle.cycle.saddle is saddle
 
@@ -227,8 +241,9 @@ def test_the_16_percent_edge_is_decided_by_the_saddle_with_the_full_length_verdi
 def test_no_saddle_for_a_short_step_limit_or_a_basin_whose_falls_do_not_wait(cycle_16):
     assert P.saddle_at_cycle(cycle_16, P.EvaluationLimits(max_steps=40)) is None
     from walker_sim.params import load_params
-    walker = load_params("table5_5")                       # b/l = 35 %: complex slowest multipliers, and the
-    cycle = P.cycle_at_poi(walker, P.point_of_interest(1), *P.gait_state(walker))   # falls come within 2-3 steps
+
+    walker = load_params("table5_5")  # b/l = 35 %: complex slowest multipliers, and the
+    cycle = P.cycle_at_poi(walker, P.point_of_interest(1), *P.gait_state(walker))  # falls come within 2-3 steps
     cycle.contraction = P.contraction_region(cycle)
     assert P.saddle_at_cycle(cycle) is None
 
@@ -237,6 +252,7 @@ def _cycle_with_saddle(poi: int, com_distance: float) -> tuple[P.CycleAtPOI, P.E
     """Table 5.5's walker with CoM distance ``com_distance`` [m] at POI ``poi``, its contraction region and saddle
     built (by the default oracle), and the default limits."""
     from walker_sim.params import load_params
+
     base = load_params("table5_5")
     target = base.replace(com_distance=com_distance)
     cycle = P.cycle_at_poi(target, P.point_of_interest(poi), *P.gait_state(target, start=base))
@@ -253,8 +269,9 @@ def test_the_50_percent_edge_is_decided_by_the_limping_saddle_with_the_full_leng
     assert saddle is not None and saddle.multiplier > 1.0
     assert {sp.support for sp in saddle.points} == {True, False}
     assert min(np.linalg.norm(sp.point) for sp in saddle.points) > 0.5
-    by_saddle, early_steps, full_steps = _across_the_edge(cycle, limits, np.array([0.2, 1.0]),
-                                                          (0.99, 0.997, 0.999, 0.9997, 1.0003, 1.001, 1.003, 1.01))
+    by_saddle, early_steps, full_steps = _across_the_edge(
+        cycle, limits, np.array([0.2, 1.0]), (0.99, 0.997, 0.999, 0.9997, 1.0003, 1.001, 1.003, 1.01)
+    )
     assert by_saddle >= 4 and early_steps < 0.7 * full_steps
 
 

@@ -20,7 +20,7 @@ def test_encoder_quantisation():
 def test_still_accelerometer_reads_gravity_in_its_frame():
     p = load_params("table5_1")
     row = np.zeros((3, 13))
-    row[:, 3] = 0.1            # leg 1 tilted forward, nothing moving
+    row[:, 3] = 0.1  # leg 1 tilted forward, nothing moving
     f, _ = specific_force(row, None, 1e-3, 0.1, p.ramp_angle, p.gravity)
     assert np.linalg.norm(f[0]) == pytest.approx(p.gravity)
     # the leg is tilted by theta - gamma from the vertical
@@ -58,7 +58,7 @@ def test_inclinometer_reads_the_leg_angle_when_still_and_is_noisy_when_walking()
     r = simulate(p, "hunt_crossley", 4.0, sample_rate=1000)
     incl = SensorModel(SensorConfig(), p.ramp_angle, p.gravity, 1e-3).read(r.samples)["inclination"]
     error = incl - r.samples[:, 3]
-    assert np.std(error) > math.radians(2)       # unusable under walking vibration (thesis 5.3)
+    assert np.std(error) > math.radians(2)  # unusable under walking vibration (thesis 5.3)
 
 
 def test_bad_sensor_config():

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from walker_analysis.stability.gait_start import trial_start
+from walker_sim.gait_start import trial_start
 from walker_sim.params import load_params
 from walker_sim.simulation import Simulator
 
@@ -38,20 +38,19 @@ def test_the_config_walks_from_its_own_gait(config):
     start = trial_start(params, p["model"])
     if params.initial_state_from or params.initial_state_hunt_crossley is None:
         assert "continuation" in start.source and start.support is not None
-    sim = Simulator(params, p["model"], start.state, impact_variant=p["impact_variant"],
-                    initial_support=start.support)
+    sim = Simulator(params, p["model"], start.state, impact_variant=p["impact_variant"], initial_support=start.support)
     sim.advance(12.0)
     assert sim.fell is None, f"{config.stem}: {sim.fell}"
     periods = np.array([s.step_period for s in sim.steps])
     assert periods.size >= 10
-    assert np.abs(np.diff(periods[-10:])).max() / periods[-1] < 0.01      # settled from the first steps on
+    assert np.abs(np.diff(periods[-10:])).max() / periods[-1] < 0.01  # settled from the first steps on
 
 
 def test_trial_l6_starts_on_its_gait_where_table_5_1_s_state_falls():
     params = load_params("trial_L6")
     borrowed = Simulator(params, "hunt_crossley", params.initial_state_hunt_crossley)
     borrowed.advance(10.0)
-    assert borrowed.fell is not None                                   # (5.1) is not L#6's state
+    assert borrowed.fell is not None  # (5.1) is not L#6's state
     assert "continuation from table5_1" in trial_start(params).source
 
 
@@ -59,9 +58,24 @@ def test_trial_l6_starts_on_its_gait_where_table_5_1_s_state_falls():
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda c: c.stem)
 def test_the_node_walks_with_the_config(config, ros_domain_id):
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen([sys.executable, "-m", "walker_sim.nodes.sim_node", "--ros-args", "--params-file",
-                             str(config), "-p", "real_time:=false", "-p", "duration:=12.0"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "walker_sim.nodes.sim_node",
+            "--ros-args",
+            "--params-file",
+            str(config),
+            "-p",
+            "real_time:=false",
+            "-p",
+            "duration:=12.0",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     lines = []
     try:
         for line in proc.stdout:
@@ -77,4 +91,4 @@ def test_the_node_walks_with_the_config(config, ros_domain_id):
     assert steps and int(steps.group(1)) >= 10, text[-2000:]
     params = load_params(ros_parameters(config)["params"])
     if params.initial_state_from or params.initial_state_hunt_crossley is None:
-        assert "reached by continuation" in text                       # the node says where it started
+        assert "reached by continuation" in text  # the node says where it started

@@ -6,18 +6,19 @@ relative topic names of the contract are checked too), and watches its topics fr
 rclpy Context of this process (``rclpy_context``; ``ros_helpers.TopicCollector``).
 See README.md, "Topic contract".
 """
+
 import math
 import statistics
 import sys
 import time
 
 import pytest
-
 import ros_helpers
-from walker_daq import contract as C
-from walker_daq.contract import parse_event_detail
 
-ENCODER_STEP = 2.0 * math.pi / 7200   # rad per count at the default encoder_counts_per_rev
+from walker_ros import contract as C
+from walker_ros.contract import parse_event_detail
+
+ENCODER_STEP = 2.0 * math.pi / 7200  # rad per count at the default encoder_counts_per_rev
 DIAG_NAME = 'walker_sim: simulation'
 # An initial state of the proposed model off the gait (5.1) with theta1_dot = 5 rad/s instead of
 # 2.8056: `walker simulate --initial-state=0.0,0.4114,-0.1399,0.0512,0.1708,0.0048,5.0,-0.4126,3.0e-6,0.493e-6`
@@ -27,15 +28,23 @@ FALLING_STATE = [0.0, 0.4114, -0.1399, 0.0512, 0.1708, 0.0048, 5.0, -0.4126, 3.0
 
 # --------------------------------------------------------------------------- helpers
 
+
 def _qos(sensor=True, best_effort=False):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     if sensor:  # reliable, volatile like the node's sensor profile (or best effort), but with a long
         # queue: a subscriber starved of CPU for a while catches up instead of losing samples
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
-                          reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=20000,
+            reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
 
 
 def _t(stamp):
@@ -71,8 +80,19 @@ class _Sim:
         'events': ('walker_msgs.msg', 'TrialEvent', C.EVENTS.name, False),
     }
 
-    def __init__(self, ros_node, context, ns, topics, params=(), diagnostics=False, clock=False,
-                 private_globals=False, use_sim_time=False, best_effort=False):
+    def __init__(
+        self,
+        ros_node,
+        context,
+        ns,
+        topics,
+        params=(),
+        diagnostics=False,
+        clock=False,
+        private_globals=False,
+        use_sim_time=False,
+        best_effort=False,
+    ):
         import importlib
 
         from rclpy.parameter import Parameter
@@ -83,13 +103,16 @@ class _Sim:
         self.col = ros_helpers.TopicCollector(context, 'probe_' + ns, overrides, remaps)
         for key in topics:
             module, cls, topic, sensor = self.TOPICS[key]
-            self.col.subscribe(key, getattr(importlib.import_module(module), cls), self.topic(topic),
-                               _qos(sensor, best_effort))
+            self.col.subscribe(
+                key, getattr(importlib.import_module(module), cls), self.topic(topic), _qos(sensor, best_effort)
+            )
         if diagnostics:
             from diagnostic_msgs.msg import DiagnosticArray
+
             self.col.subscribe('diag', DiagnosticArray, C.DIAGNOSTICS.name, 10)
         if clock:
             from rosgraph_msgs.msg import Clock
+
             self.col.subscribe('clock', Clock, C.CLOCK.name, _qos(True, best_effort))
         self.proc = _start_sim(ros_node, ns, *params, remaps=remaps)
 
@@ -120,8 +143,7 @@ class _Sim:
 
     def sim_status(self):
         """The node's diagnostic statuses, in order of arrival."""
-        return [s for m in self.msgs('diag') for s in m.status if s.name == DIAG_NAME
-                and s.hardware_id == 'walker_sim']
+        return [s for m in self.msgs('diag') for s in m.status if s.name == DIAG_NAME and s.hardware_id == 'walker_sim']
 
     def close(self):
         self.col.close()
@@ -194,28 +216,34 @@ def _check_heel_strike_spikes(accel, steps, factor=3.0, half_window=0.020):
     for step in steps:
         t_hs = _t(step.heel_strike_time)
         window = [a for t, a in norms if abs(t - t_hs) <= half_window]
-        if len(window) < 2 * half_window * 1000 * 0.9:   # strike too close to the end of the data
+        if len(window) < 2 * half_window * 1000 * 0.9:  # strike too close to the end of the data
             continue
         checked += 1
-        assert max(window) > factor * median, \
-            'no accelerometer spike at the heel strike of step %d (t=%.4f): max |a| %.1f, median %.1f m/s^2' \
+        assert max(window) > factor * median, (
+            'no accelerometer spike at the heel strike of step %d (t=%.4f): max |a| %.1f, median %.1f m/s^2'
             % (step.step_index, t_hs, max(window), median)
+        )
     assert checked >= 2, 'too few heel strikes inside the accelerometer data (%d)' % checked
     return median
 
 
 # --------------------------------------------------------------------------- a. types, frames, units
 
+
 @pytest.mark.timeout(90)
 def test_topics_types_frames_and_units(sim):
     import numpy as np
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
     from walker_msgs.msg import TrialEvent
 
     s = sim(['encoders', 'accel', 'incl', 'state', 'steps'], ['duration:=60.0'], diagnostics=True)
-    s.until(lambda: s.count('encoders') >= 1500 and s.count('steps') >= 3 and s.sim_status(), 30.0,
-            '1.5 s of samples, 3 steps and a diagnostics status')
+    s.until(
+        lambda: s.count('encoders') >= 1500 and s.count('steps') >= 3 and s.sim_status(),
+        30.0,
+        '1.5 s of samples, 3 steps and a diagnostics status',
+    )
 
     # the graph: every topic of the contract, published by this node, with its type and QoS
     types = dict(s.col.node.get_topic_names_and_types())
@@ -231,8 +259,11 @@ def test_topics_types_frames_and_units(sim):
     }
     for topic, (type_name, durability) in expected.items():
         assert types.get(topic) == [type_name], (topic, types.get(topic))
-        pubs = [p for p in s.col.node.get_publishers_info_by_topic(topic)
-                if p.node_name == 'walker_sim' and p.node_namespace == '/' + s.ns]
+        pubs = [
+            p
+            for p in s.col.node.get_publishers_info_by_topic(topic)
+            if p.node_name == 'walker_sim' and p.node_namespace == '/' + s.ns
+        ]
         assert len(pubs) == 1, (topic, pubs)
         assert pubs[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE, topic
         assert pubs[0].qos_profile.durability == durability, topic
@@ -262,11 +293,11 @@ def test_topics_types_frames_and_units(sim):
     for m in accel:
         assert m.header.frame_id == 'accelerometer'
         assert m.orientation_covariance[0] == -1.0 and m.angular_velocity_covariance[0] == -1.0
-        assert m.linear_acceleration_covariance[0] == pytest.approx(0.05 ** 2)
+        assert m.linear_acceleration_covariance[0] == pytest.approx(0.05**2)
     median = statistics.median(_accel_norm(m) for m in accel)
     assert 8.0 < median < 12.0, 'accelerometer not in m/s^2: median |a| %.3f' % median
     assert max(abs(c) for m in accel for c in (m.linear_acceleration.x, m.linear_acceleration.y)) <= 50 * 9.80665
-    assert statistics.median(m.linear_acceleration.y for m in accel) > 7.0    # y up the leg: gravity reads +g
+    assert statistics.median(m.linear_acceleration.y for m in accel) > 7.0  # y up the leg: gravity reads +g
 
     incl = s.msgs('incl')
     pairs = []
@@ -314,10 +345,11 @@ def test_topics_types_frames_and_units(sim):
 
 # --------------------------------------------------------------------------- b. real-time rate
 
+
 @pytest.mark.timeout(90)
 def test_real_time_rate_and_stamps(sim):
     s = sim(['encoders'], ['duration:=60.0', 'publish_ground_truth:=false'])
-    clock_offset = time.time() - time.monotonic()       # arrival times are time.monotonic()
+    clock_offset = time.time() - time.monotonic()  # arrival times are time.monotonic()
     s.until(lambda: s.count('encoders') > 0, 30.0, 'the first encoder sample')
     first = s.col.arrivals('encoders')[0]
     s.until(lambda: time.monotonic() > first + 4.55, 10.0, 'the end of the window')
@@ -333,9 +365,10 @@ def test_real_time_rate_and_stamps(sim):
         assert idx, 'no samples between %.2f and %.2f s after the first one' % (lo, hi)
         best = min(idx, key=lambda i: arrivals[i] + clock_offset - stamps[i])
         delay = arrivals[best] + clock_offset - stamps[best]
-        assert delay < 0.1, ('between %.2f and %.2f s after the first sample every sample came in '
-                             '>= %.3f s after its stamp: the node (or this process) is starved of CPU'
-                             % (lo, hi, delay))
+        assert delay < 0.1, (
+            'between %.2f and %.2f s after the first sample every sample came in '
+            '>= %.3f s after its stamp: the node (or this process) is starved of CPU' % (lo, hi, delay)
+        )
         return best
 
     i, j = prompt(1.0, 1.75), prompt(3.75, 4.5)
@@ -343,12 +376,15 @@ def test_real_time_rate_and_stamps(sim):
     assert window >= 2.0
     rate = (j - i) / window
     plain = sum(1 for t in arrivals if first + 1.0 <= t < first + 4.0) / 3.0
-    assert rate == pytest.approx(1000.0, rel=0.02), \
+    assert rate == pytest.approx(1000.0, rel=0.02), (
         'encoder rate %.1f Hz over %.2f s of wall time (plain count over 3 s: %.1f Hz)' % (rate, window, plain)
+    )
 
     gaps = [b - a for a, b in zip(stamps, stamps[1:])]
-    assert all(abs(g - 1e-3) < 2e-6 for g in gaps), \
-        'stamps not 1 ms apart: min %.7f max %.7f s' % (min(gaps), max(gaps))
+    assert all(abs(g - 1e-3) < 2e-6 for g in gaps), 'stamps not 1 ms apart: min %.7f max %.7f s' % (
+        min(gaps),
+        max(gaps),
+    )
     # real-time mode stamps the samples in wall-clock (ROS) time, and keeps up with it: the promptest sample at
     # the window's end came in within 0.1 s of its stamp (prompt), and not before it. (The last sample this
     # subscriber has taken says more about its own backlog: a fresh-clone CI run had it 0.59 s behind.)
@@ -358,6 +394,7 @@ def test_real_time_rate_and_stamps(sim):
 
 # --------------------------------------------------------------------------- c. physics over DDS
 
+
 @pytest.mark.timeout(90)
 def test_gait_seen_in_encoders_and_accelerometer(sim):
     # twice real time: 4 s of samples in 2 s (the sample rate, which shapes the spikes, stays 1 kHz)
@@ -365,18 +402,26 @@ def test_gait_seen_in_encoders_and_accelerometer(sim):
 
     def steps_in_data():
         enc = s.msgs('encoders')
-        return [m for m in s.msgs('steps')
-                if enc and _header_t(enc[0]) <= _t(m.heel_strike_time) <= _header_t(enc[-1])]
+        return [m for m in s.msgs('steps') if enc and _header_t(enc[0]) <= _t(m.heel_strike_time) <= _header_t(enc[-1])]
 
     # (the steps topic may be matched later than the sensor topics; it is transient_local)
     try:
-        s.until(lambda: s.count('encoders') >= 4000 and s.count('accel') >= 4000 and len(steps_in_data()) >= 6,
-                30.0, '4 s of samples and the steps in them')
+        s.until(
+            lambda: s.count('encoders') >= 4000 and s.count('accel') >= 4000 and len(steps_in_data()) >= 6,
+            30.0,
+            '4 s of samples and the steps in them',
+        )
     except AssertionError as exc:
         enc = s.msgs('encoders')
-        raise AssertionError('%s\nencoder stamps %.3f .. %.3f, heel strikes %s' % (
-            exc, _header_t(enc[0]) if enc else math.nan, _header_t(enc[-1]) if enc else math.nan,
-            ['%.3f' % _t(m.heel_strike_time) for m in s.msgs('steps')])) from None
+        raise AssertionError(
+            '%s\nencoder stamps %.3f .. %.3f, heel strikes %s'
+            % (
+                exc,
+                _header_t(enc[0]) if enc else math.nan,
+                _header_t(enc[-1]) if enc else math.nan,
+                ['%.3f' % _t(m.heel_strike_time) for m in s.msgs('steps')],
+            )
+        ) from None
     steps = steps_in_data()
     enc = _by_stamp(s.msgs('encoders'))
     times = [_t(m.header.stamp) for m in enc]
@@ -397,6 +442,7 @@ def test_gait_seen_in_encoders_and_accelerometer(sim):
 
 # --------------------------------------------------------------------------- d. as fast as possible
 
+
 @pytest.mark.timeout(90)
 def test_as_fast_as_possible_with_clock(sim):
     from walker_msgs.srv import ResetSimulation
@@ -405,16 +451,30 @@ def test_as_fast_as_possible_with_clock(sim):
     # best effort: the burst of the sensor topics is not slowed down by acknowledgements. 200 Hz: the test is
     # about the clock, not the rate; at 1 kHz publishing alone took most of the 2.4 s allowed below on a loaded
     # machine (a fresh-clone CI run: 2.94 s of wall time for the 3 s trial)
-    s = sim(['encoders', 'events'], ['real_time:=false', 'duration:=%r' % duration, 'publish_ground_truth:=false',
-                                     'sample_rate:=%r' % rate, 'exit_on_end:=false'],   # stays for the reset
-            clock=True, private_globals=True, use_sim_time=True, best_effort=True)
+    s = sim(
+        ['encoders', 'events'],
+        [
+            'real_time:=false',
+            'duration:=%r' % duration,
+            'publish_ground_truth:=false',
+            'sample_rate:=%r' % rate,
+            'exit_on_end:=false',
+        ],  # stays for the reset
+        clock=True,
+        private_globals=True,
+        use_sim_time=True,
+        best_effort=True,
+    )
     client = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
     # The first trial (~0.3 s of wall time) may well be over before discovery has matched the
     # sensor topics; the events are transient_local. Then a reset runs the trial again, now in
     # full view.
-    s.until(lambda: 'finished' in s.events() and client.service_is_ready(), 30.0,
-            'the first trial to finish and the reset service')
-    assert _t(s.event('started').header.stamp) == 0.0          # sim time starts at 0
+    s.until(
+        lambda: 'finished' in s.events() and client.service_is_ready(),
+        30.0,
+        'the first trial to finish and the reset service',
+    )
+    assert _t(s.event('started').header.stamp) == 0.0  # sim time starts at 0
     assert _t(s.event('finished').header.stamp) == pytest.approx(duration, abs=1e-9)
     s.spin(0.3)
     n_enc, n_clock, n_events = s.count('encoders'), s.count('clock'), s.count('events')
@@ -425,10 +485,16 @@ def test_as_fast_as_possible_with_clock(sim):
     def second_trial(key, n, stamp_of):
         return _after_last_restart(s.col.records[key][n:], stamp_of)
 
-    wall = s.col.arrivals('events')[-1] - t0       # reset request .. "finished" event of the second trial
+    wall = s.col.arrivals('events')[-1] - t0  # reset request .. "finished" event of the second trial
     # the end of the burst may still be on its way
-    s.until(lambda: second_trial('encoders', n_enc, _header_t)[0][-1:] == [duration]
-            or time.monotonic() > s.col.arrivals('encoders')[-1] + 0.5, 10.0, 'the end of the second trial')
+    s.until(
+        lambda: (
+            second_trial('encoders', n_enc, _header_t)[0][-1:] == [duration]
+            or time.monotonic() > s.col.arrivals('encoders')[-1] + 0.5
+        ),
+        10.0,
+        'the end of the second trial',
+    )
     stamps, arrivals = second_trial('encoders', n_enc, _header_t)
     # best effort may lose a few samples, even the first or the last ones
     assert stamps[0] < 0.1, 'sim-time stamps do not start near 0: %.4f s' % stamps[0]
@@ -447,15 +513,20 @@ def test_as_fast_as_possible_with_clock(sim):
 
 # --------------------------------------------------------------------------- e. bad input at start
 
+
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize('param,words', [
-    ('params:=nope', ('params', 'nope')),
-    ('walker.leg_mass:=-1.0', ('leg_mass',)),
-    ('walker.com_distance:=0.5', ('com_distance',)),
-    ('walker.foot_radius:=0.0', ('foot_radius',)),
-    ('initial_state:=[1.0,2.0]', ('initial_state',)),
-    ('sample_rate:=-5.0', ('sample_rate',)),
-], ids=['params', 'leg_mass', 'com_distance', 'foot_radius', 'initial_state', 'sample_rate'])
+@pytest.mark.parametrize(
+    'param,words',
+    [
+        ('params:=nope', ('params', 'nope')),
+        ('walker.leg_mass:=-1.0', ('leg_mass',)),
+        ('walker.com_distance:=0.5', ('com_distance',)),
+        ('walker.foot_radius:=0.0', ('foot_radius',)),
+        ('initial_state:=[1.0,2.0]', ('initial_state',)),
+        ('sample_rate:=-5.0', ('sample_rate',)),
+    ],
+    ids=['params', 'leg_mass', 'com_distance', 'foot_radius', 'initial_state', 'sample_rate'],
+)
 def test_bad_parameter_refused_at_start(ros_node, unique_name, param, words):
     proc = _start_sim(ros_node, unique_name, param)
     rc = proc.wait(timeout=30.0)
@@ -479,17 +550,22 @@ def test_sigusr1_prints_the_stacks_and_the_node_goes_on(ros_node, unique_name):
 
 # --------------------------------------------------------------------------- f. bad input at run time
 
+
 @pytest.mark.timeout(90)
 def test_bad_input_refused_at_run_time(sim):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
+
     from walker_msgs.srv import ResetSimulation
 
     s = sim(['encoders', 'accel', 'events'], ['duration:=60.0', 'publish_ground_truth:=false'])
     client = AsyncParameterClient(s.col.node, '/%s/walker_sim' % s.ns)
     reset = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
-    s.until(lambda: client.services_are_ready() and reset.service_is_ready() and s.count('accel') > 0, 30.0,
-            'the parameter and reset services and the first samples')
+    s.until(
+        lambda: client.services_are_ready() and reset.service_is_ready() and s.count('accel') > 0,
+        30.0,
+        'the parameter and reset services and the first samples',
+    )
 
     def set_parameter(name, value):
         future = client.set_parameters([Parameter(name, Parameter.Type.DOUBLE, value)])
@@ -499,9 +575,10 @@ def test_bad_input_refused_at_run_time(sim):
     result = set_parameter('walker.leg_mass', -1.0)
     assert result.successful is False and 'leg_mass' in result.reason, result
     got = s.col.wait_future(client.get_parameters(['walker.leg_mass']), 10.0, s.proc, 'get_parameters')
-    # still unset: NaN, the empty value of a double (walker_sim.ros.params.fill_unset, so that a dump round-trips)
-    assert [(v.type, math.isnan(v.double_value)) for v in got.values] == [(3, True)], \
+    # still unset: NaN, the empty value of a double (walker_ros.params.fill_unset, so that a dump round-trips)
+    assert [(v.type, math.isnan(v.double_value)) for v in got.values] == [(3, True)], (
         'the refused value was stored: %s' % got.values
+    )
     before = s.count('encoders')
     s.until(lambda: s.count('encoders') > before + 300, 10.0, 'samples after the refused parameter')
 
@@ -509,14 +586,20 @@ def test_bad_input_refused_at_run_time(sim):
     assert result.successful is True, result
     n = s.count('accel')
     s.until(lambda: s.count('accel') > n + 300, 10.0, 'samples after the change')
-    assert all(m.linear_acceleration_covariance[0] == pytest.approx(0.2 ** 2) for m in s.msgs('accel')[-100:])
+    assert all(m.linear_acceleration_covariance[0] == pytest.approx(0.2**2) for m in s.msgs('accel')[-100:])
 
     # reset requests that do not fit are refused, and the trial goes on
-    for state, model, word in (([0.1] * 4, '', 'initial_state'),          # hunt_crossley: 10 states
-                               ([0.1] * 10, 'impact', 'initial_state'),   # impact: 4 states
-                               ([], 'bogus', 'model')):
-        r = s.col.wait_future(reset.call_async(ResetSimulation.Request(initial_state=state, model=model)),
-                              10.0, s.proc, 'the reset response')
+    for state, model, word in (
+        ([0.1] * 4, '', 'initial_state'),  # hunt_crossley: 10 states
+        ([0.1] * 10, 'impact', 'initial_state'),  # impact: 4 states
+        ([], 'bogus', 'model'),
+    ):
+        r = s.col.wait_future(
+            reset.call_async(ResetSimulation.Request(initial_state=state, model=model)),
+            10.0,
+            s.proc,
+            'the reset response',
+        )
         assert r.success is False and word in r.message, (state, model, r)
     n = s.count('encoders')
     s.until(lambda: s.count('encoders') > n + 200, 10.0, 'samples after the refused resets')
@@ -525,20 +608,31 @@ def test_bad_input_refused_at_run_time(sim):
 
 # --------------------------------------------------------------------------- g. fall and reset
 
+
 @pytest.mark.timeout(90)
 def test_fall_idle_and_reset(sim):
     from diagnostic_msgs.msg import DiagnosticStatus
+
     from walker_msgs.srv import ResetSimulation
 
     state = '[' + ','.join(repr(v) for v in FALLING_STATE) + ']'
-    s = sim(['encoders', 'steps', 'events'], ['initial_state:=' + state, 'publish_ground_truth:=false'],
-            diagnostics=True, private_globals=True)
+    s = sim(
+        ['encoders', 'steps', 'events'],
+        ['initial_state:=' + state, 'publish_ground_truth:=false'],
+        diagnostics=True,
+        private_globals=True,
+    )
     s.until(lambda: 'fell' in s.events(), 30.0, 'the "fell" event')
     fell = s.event('fell')
-    assert parse_event_detail(fell.detail)['reason'].startswith('fell') and fell.step_index == 0 and s.count('steps') == 0
+    assert (
+        parse_event_detail(fell.detail)['reason'].startswith('fell') and fell.step_index == 0 and s.count('steps') == 0
+    )
     n_diag = s.count('diag')
-    s.until(lambda: any(st.level == DiagnosticStatus.ERROR for st in s.sim_status()[n_diag:]), 5.0,
-            'diagnostics level ERROR')
+    s.until(
+        lambda: any(st.level == DiagnosticStatus.ERROR for st in s.sim_status()[n_diag:]),
+        5.0,
+        'diagnostics level ERROR',
+    )
     message = s.sim_status()[-1].message
     assert message.startswith('fell'), 'diagnostics after the fall: %r' % message
     # idle: no sensor data stamped after the fall (some stamped before may still be in flight)
@@ -549,8 +643,9 @@ def test_fall_idle_and_reset(sim):
 
     client = s.col.node.create_client(ResetSimulation, s.topic(C.RESET.name))
     s.until(client.service_is_ready, 10.0, 'the reset service')
-    bad = s.col.wait_future(client.call_async(ResetSimulation.Request(initial_state=[1.0, 2.0, 3.0])),
-                            10.0, s.proc, 'the reset response')
+    bad = s.col.wait_future(
+        client.call_async(ResetSimulation.Request(initial_state=[1.0, 2.0, 3.0])), 10.0, s.proc, 'the reset response'
+    )
     assert bad.success is False and 'initial_state' in bad.message, bad
     s.spin(0.5)
     assert 'reset' not in s.events(), 'a refused reset restarted the trial'
@@ -560,13 +655,14 @@ def test_fall_idle_and_reset(sim):
     # the node was started with a falling initial_state parameter: reset to (5.1) explicitly (an empty request
     # would restart from the parameter again)
     from walker_sim.params import load_params
+
     ic = list(load_params('table5_1').initial_state_hunt_crossley)
-    ok = s.col.wait_future(client.call_async(ResetSimulation.Request(initial_state=ic)), 10.0, s.proc,
-                           'the reset response')
+    ok = s.col.wait_future(
+        client.call_async(ResetSimulation.Request(initial_state=ic)), 10.0, s.proc, 'the reset response'
+    )
     assert ok.success is True, ok
     s.until(lambda: 'reset' in s.events(), 5.0, 'the "reset" event')
-    s.until(lambda: s.count('steps') >= 2 and s.count('encoders') > n + 1000, 10.0,
-            'samples and steps after the reset')
+    s.until(lambda: s.count('steps') >= 2 and s.count('encoders') > n + 1000, 10.0, 'samples and steps after the reset')
     assert all(_header_t(m) > t_fell for m in s.msgs('encoders')[n:])
     # the step counter restarts with the trial (GaitStep.msg says the first step is 0; the simulator
     # numbers it 1, as `walker simulate` does)
@@ -578,6 +674,7 @@ def test_fall_idle_and_reset(sim):
 
 
 # --------------------------------------------------------------------------- h. impact model
+
 
 @pytest.mark.timeout(90)
 def test_impact_model_over_dds(sim):
@@ -594,7 +691,7 @@ def test_impact_model_over_dds(sim):
     steps = s.msgs('steps')
     for m in steps:
         assert 0.3 < m.step_period < 0.6 and m.stance_leg in (1, 2)
-        assert m.lead_angle == pytest.approx(-m.trail_angle, abs=1e-6)   # level feet at heel strike
+        assert m.lead_angle == pytest.approx(-m.trail_angle, abs=1e-6)  # level feet at heel strike
     for prev, m in zip(steps, steps[1:]):
         assert m.step_index == prev.step_index + 1 and m.stance_leg != prev.stance_leg
     _check_heel_strike_spikes(s.msgs('accel'), steps)

@@ -20,7 +20,7 @@ class FakeSim:
             self.pending.append((names, done))
             return
         if any(n in self.unset for n in names):
-            done([])                                    # GetParameters: no values at all
+            done([])  # GetParameters: no values at all
         else:
             done([self.values[n] for n in names])
 
@@ -39,9 +39,9 @@ def test_one_group_then_optional_names_one_by_one():
     q.ask()
     assert sim.requests == [["params", "model"], ["initial_state"], ["walker.leg_mass"]]
     assert q.poll() == {"params": "table5_1", "model": "impact", "initial_state": None, "walker.leg_mass": 5.0}
-    assert q.poll() is None                              # nothing new
+    assert q.poll() is None  # nothing new
     q.ask()
-    assert len(sim.requests) == 3                        # everything answered: nothing asked again
+    assert len(sim.requests) == 3  # everything answered: nothing asked again
 
 
 def test_a_short_answer_splits_the_group():
@@ -61,13 +61,13 @@ def test_unanswered_requests_are_asked_again_after_the_retry_period_up_to_max_tr
     assert q.poll() is None and q.asked
     clock.t = 3.5
     q.poll()
-    assert not q.asked                                   # due again
+    assert not q.asked  # due again
     q.ask()
     clock.t = 7.0
     q.poll()
-    assert q.asked                                       # max_tries reached: no more questions
+    assert q.asked  # max_tries reached: no more questions
     names, done = sim.pending[0]
-    done(["late"])                                       # a late answer still counts
+    done(["late"])  # a late answer still counts
     assert q.poll() == {"params": "late"}
 
 

@@ -20,7 +20,7 @@ def test_a_falling_walker_ends_with_a_typed_result(p):
     r = simulate(p, "hunt_crossley", 6.0, [0, 0.4114, -0.1399, 0.0512, 0, 0, 0, 0, 0, 0])
     assert r.fell is not None and r.fell.startswith("fell")
     assert r.duration < 6.0 and r.steps == []
-    r = simulate(p, "impact", 5.0, [0.2414, -0.2414, 0.5, 0.0])        # stance leg rotating backwards
+    r = simulate(p, "impact", 5.0, [0.2414, -0.2414, 0.5, 0.0])  # stance leg rotating backwards
     assert r.fell is not None and "fell" in r.fell
 
 
@@ -62,8 +62,9 @@ def test_ground_truth_steps_are_consistent_with_the_state(p):
         q = np.array(step.state)
         lead, trail = q[2 + step.stance_leg - 1], q[2 + (2 - step.stance_leg)]
         assert step.lead_angle == lead and step.trail_angle == trail and lead > 0 > trail
-        assert step.step_length == pytest.approx(gait.step_length(lead, trail, p.leg_length, p.foot_radius,
-                                                                  p.foot_offset), rel=1e-12)
+        assert step.step_length == pytest.approx(
+            gait.step_length(lead, trail, p.leg_length, p.foot_radius, p.foot_offset), rel=1e-12
+        )
         # at touchdown the striking foot is at the ramp and carries no load yet; the other carries the walker
         n_strike, n_other = step.normal_force[step.stance_leg - 1], step.normal_force[2 - step.stance_leg]
         assert n_strike == pytest.approx(0.0, abs=1.0) and n_other > 0.5 * p.total_mass * p.gravity
@@ -75,8 +76,9 @@ def test_ground_truth_steps_are_consistent_with_the_state(p):
     assert last.hip_velocity == pytest.approx((x1 - x0) / last.step_period, rel=1e-3)
     # and the rolling-foot estimate (3.4) from the angles agrees with it to a few per cent (sole compression, slip)
     prev = r.steps[-2]
-    v34 = gait.hip_velocity_rolling(prev.lead_angle, last.trail_angle, last.step_period, p.leg_length,
-                                    p.foot_radius, p.foot_offset)
+    v34 = gait.hip_velocity_rolling(
+        prev.lead_angle, last.trail_angle, last.step_period, p.leg_length, p.foot_radius, p.foot_offset
+    )
     assert v34 == pytest.approx(last.hip_velocity, rel=0.03)
 
 
@@ -84,8 +86,8 @@ def test_advancing_in_small_chunks_gives_the_same_gait(p):
     whole = simulate(p, "hunt_crossley", 3.0)
     sim = Simulator(p, "hunt_crossley")
     times = np.arange(0, 3001) / 1000.0
-    for k in range(0, 3000, 10):                       # the node's 10 ms chunks
-        sim.advance(times[k + 10], times[k + 1:k + 11])
+    for k in range(0, 3000, 10):  # the node's 10 ms chunks
+        sim.advance(times[k + 10], times[k + 1 : k + 11])
     assert len(sim.steps) == len(whole.steps)
     for a, b in zip(sim.steps, whole.steps):
         assert a.step_period == pytest.approx(b.step_period, rel=1e-5)
@@ -107,5 +109,5 @@ def test_gait_functions_reduce_to_half_alpha_for_zero_offset():
     l, rho, d = 0.4143, 0.086, math.radians(8)
     lead, trail = gait.lead_trail_angles(0.4, l, rho, d)
     assert lead - trail == pytest.approx(0.4, abs=1e-12)
-    depth = lambda th: l * math.cos(th) - rho * (math.cos(th - d) - 1)   # noqa: E731
+    depth = lambda th: l * math.cos(th) - rho * (math.cos(th - d) - 1)  # noqa: E731
     assert depth(lead) == pytest.approx(depth(trail), abs=1e-12)

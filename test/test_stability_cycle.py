@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from walker_analysis.stability.cycle import limit_cycle as lc
 from walker_analysis.stability import variational as var
-from walker_daq import contract as C
+from walker_analysis.stability.cycle import limit_cycle as lc
+from walker_ros import contract as C
 from walker_sim import hunt_crossley as hc
 from walker_sim.params import load_params
 from walker_sim.simulation import Simulator
@@ -88,8 +88,7 @@ def test_floquet_exponents(cycle):
 
 def test_exponent_sum_is_the_mean_trace_of_the_jacobian(params, cycle):
     # independent of the variational integrator: tr J averaged over samples of the simulated step (Liouville)
-    sim = Simulator(params, "hunt_crossley", cycle.fixed_point, smooth=True, rtol=1e-10,
-                    initial_support=(0, True))
+    sim = Simulator(params, "hunt_crossley", cycle.fixed_point, smooth=True, rtol=1e-10, initial_support=(0, True))
     times = np.linspace(0.0, cycle.period, 40001)
     rows = sim.advance(cycle.period + 1e-9, times).samples
     p = params.as_array()
@@ -110,7 +109,7 @@ def test_seed_at_a_hand_off_state_finds_the_same_gait(params, cycle):
 
 def test_a_state_that_falls_gives_a_typed_result(params):
     falling = np.array(params.initial_state_hunt_crossley)
-    falling[6] = 12.0                    # swing leg thrown forward far too fast
+    falling[6] = 12.0  # swing leg thrown forward far too fast
     outcome = lc.find_limit_cycle(params, falling)
     assert not outcome.found
     assert outcome.status == "fell"
@@ -119,7 +118,7 @@ def test_a_state_that_falls_gives_a_typed_result(params):
 
 def test_a_section_never_crossed_is_reported(params):
     standing = np.array(params.initial_state_hunt_crossley)
-    standing[2:4] = [0.3, -0.3]          # wide stance at rest: it never takes a step
+    standing[2:4] = [0.3, -0.3]  # wide stance at rest: it never takes a step
     standing[4:8] = 0.0
     standing[1] = params.leg_length * np.cos(0.3) - 0.0005
     outcome = lc.find_limit_cycle(params, standing, settings=lc.CycleSettings(step_time_limit=0.5))
@@ -128,11 +127,17 @@ def test_a_section_never_crossed_is_reported(params):
 
 
 def test_newton_limits_give_typed_results(params):
-    few = lc.find_limit_cycle(params, np.array(params.initial_state_hunt_crossley),
-                              settings=lc.CycleSettings(max_iterations=1, settle_steps=1))
+    few = lc.find_limit_cycle(
+        params,
+        np.array(params.initial_state_hunt_crossley),
+        settings=lc.CycleSettings(max_iterations=1, settle_steps=1),
+    )
     assert few.status == "diverged" and "no gait found near this state" in few.message
-    late = lc.find_limit_cycle(params, np.array(params.initial_state_hunt_crossley),
-                               settings=lc.CycleSettings(wall_time_limit=0.0, settle_steps=1))
+    late = lc.find_limit_cycle(
+        params,
+        np.array(params.initial_state_hunt_crossley),
+        settings=lc.CycleSettings(wall_time_limit=0.0, settle_steps=1),
+    )
     assert late.status == "timeout"
 
 
@@ -149,6 +154,7 @@ def test_product_qr_resolves_a_known_spectrum():
 
 def test_expm_matches_scipy():
     from scipy.linalg import expm
+
     rng = np.random.default_rng(3)
     A = rng.normal(size=(10, 10)) * 3.0
     out = np.empty((10, 10))
@@ -171,9 +177,18 @@ def test_l6_is_near_period_doubling(cycle):
 
 def test_continuation_finds_the_period_doubling_in_b(params, cycle):
     from walker_analysis.stability.continuation.follow import continue_cycle
+
     near = dataclasses.replace(params, com_distance=0.233)
-    res = continue_cycle(near, "b", 0.25, cycle.fixed_point, (0, True), step=0.005, on_section=True,
-                         settings=lc.CycleSettings(rtol=1e-8, rtol_monodromy=1e-9))
+    res = continue_cycle(
+        near,
+        "b",
+        0.25,
+        cycle.fixed_point,
+        (0, True),
+        step=0.005,
+        on_section=True,
+        settings=lc.CycleSettings(rtol=1e-8, rtol_monodromy=1e-9),
+    )
     values = [p.value for p in res.points]
     assert values == pytest.approx([0.233, 0.238, 0.243])
     assert res.points[1].stable and not res.points[2].stable
@@ -186,12 +201,14 @@ def test_continuation_reports_a_lost_gait(params):
     falling = np.array(params.initial_state_hunt_crossley)
     falling[6] = 12.0
     from walker_analysis.stability.continuation.follow import continue_cycle
+
     res = continue_cycle(params, "b", 0.25, falling, step=0.01)
     assert res.gait_lost_at == pytest.approx(params.com_distance) and "gait lost" in res.summary
 
 
 def test_cycle_cli_writes_results_and_types_failures(tmp_path):
     from walker_analysis.stability.cli import main
+
     assert main(["cycle", "--params", "table5_1", "--rtol", "1e-8", "--out", str(tmp_path / "ok")]) == 0
     data = json.loads((tmp_path / "ok" / "cycle.json").read_text())
     assert data["status"] == "converged" and data["stable"]
@@ -200,8 +217,20 @@ def test_cycle_cli_writes_results_and_types_failures(tmp_path):
     assert (tmp_path / "ok" / "cycle_multipliers.png").stat().st_size > 0
     state = list(load_params("table5_1").initial_state_hunt_crossley)
     state[6] = 12.0
-    assert main(["cycle", "--params", "table5_1", "--initial-state", ",".join(map(str, state)),
-                 "--out", str(tmp_path / "fall")]) == 1
+    assert (
+        main(
+            [
+                "cycle",
+                "--params",
+                "table5_1",
+                "--initial-state",
+                ",".join(map(str, state)),
+                "--out",
+                str(tmp_path / "fall"),
+            ]
+        )
+        == 1
+    )
     assert json.loads((tmp_path / "fall" / "cycle.json").read_text())["status"] == "fell"
     assert main(["cycle", "--params", "no_such_set", "--out", str(tmp_path / "bad")]) == 2
     assert main(["cycle", "--params", "table5_1", "--initial-state", "1,2,3", "--out", str(tmp_path / "bad")]) == 2
@@ -209,29 +238,33 @@ def test_cycle_cli_writes_results_and_types_failures(tmp_path):
 
 def test_cycle_from_a_recorded_trial_bag(tmp_path):
     # "I recorded this trial" -> "how stable is this gait" in one command
+    from walker_analysis.stability.cli import main
     from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata
     from walker_daq.bags.writer import BagWriter
-    from walker_analysis.stability.cli import main
+
     meta = TrialMetadata(trial_label="L#4", source="simulation")
     meta.set_params("trial_L4")
-    meta.simulation = {"model": "hunt_crossley",
-                       "initial_state": list(load_params("trial_L4").initial_state_hunt_crossley)}
+    meta.simulation = {
+        "model": "hunt_crossley",
+        "initial_state": list(load_params("trial_L4").initial_state_hunt_crossley),
+    }
     with BagWriter(tmp_path / "trial") as writer:
         writer.add_topic(C.ENCODERS.bag_name, "sensor_msgs/msg/JointState")
         writer.set_custom_data(CUSTOM_DATA_KEY, meta.to_json())
     assert main(["cycle", "--bag", str(tmp_path / "trial"), "--rtol", "1e-8", "--out", str(tmp_path / "out")]) == 0
     data = json.loads((tmp_path / "out" / "cycle.json").read_text())
     assert "L#4" in data["seed"] and data["stable"]
-    assert data["step_period_s"] == pytest.approx(0.49075, abs=2e-5)   # L#4 is the Table 5.1 walker
+    assert data["step_period_s"] == pytest.approx(0.49075, abs=2e-5)  # L#4 is the Table 5.1 walker
 
 
 def test_a_point_of_interest_section_gives_the_same_cycle(params, cycle):
     # multipliers of a periodic orbit do not depend on the section: POI 2 (swing leg vertical, table 4.1)
-    outcome = lc.find_limit_cycle(params, np.array(params.initial_state_hunt_crossley),
-                                  settings=lc.CycleSettings(section="poi2"))
+    outcome = lc.find_limit_cycle(
+        params, np.array(params.initial_state_hunt_crossley), settings=lc.CycleSettings(section="poi2")
+    )
     assert outcome.found, outcome.message
     poi = outcome.cycle
-    assert abs(poi.fixed_point[3]) < 1e-9 and poi.fixed_point[7] > 0      # swing leg (2) vertical, rising
+    assert abs(poi.fixed_point[3]) < 1e-9 and poi.fixed_point[7] > 0  # swing leg (2) vertical, rising
     assert poi.period == pytest.approx(cycle.period, abs=1e-8)
     assert poi.step_length == pytest.approx(cycle.step_length, abs=1e-8)
     assert np.allclose(poi.floquet_exponents[2:8], cycle.floquet_exponents[2:8], rtol=1e-3)

@@ -9,8 +9,14 @@ import pytest
 
 from walker_analysis.stability import cli
 from walker_analysis.stability.continuation.impact import continue_impact_cycle
-from walker_analysis.stability.cycle.impact_cycle import (ImpactCycleSettings, find_impact_cycle, full_state,
-                                                          map_jacobian, poincare_map, to_section)
+from walker_analysis.stability.cycle.impact_cycle import (
+    ImpactCycleSettings,
+    find_impact_cycle,
+    full_state,
+    map_jacobian,
+    poincare_map,
+    to_section,
+)
 from walker_sim.continuation import interpolate_params
 from walker_sim.params import load_params
 
@@ -44,7 +50,7 @@ def test_fixed_point_multipliers_and_gait_at_l4(cycle_l4):
     np.testing.assert_allclose(full_state(load_params("table5_1"), c.fixed_point)[1], -c.fixed_point[0])
     assert c.residual < 1e-10
     mu = c.multipliers
-    assert abs(mu[0].imag) > 0.1 and mu[1] == pytest.approx(np.conj(mu[0]))       # a complex pair
+    assert abs(mu[0].imag) > 0.1 and mu[1] == pytest.approx(np.conj(mu[0]))  # a complex pair
     assert abs(mu[0]) == pytest.approx(0.9592, abs=2e-4)
     assert mu[2].real == pytest.approx(0.2415, abs=2e-4) and mu[2].imag == 0.0
     assert c.stable
@@ -78,8 +84,7 @@ def test_l6_is_stable(cycle_l4):
 
 def test_continuation_past_the_parameter_range_keeps_the_last_good_cycle(cycle_l4):
     """mu_s does not enter the impact model, but mu_s < mu_c = 0.30 is not a walker: the sweep stops there."""
-    res = continue_impact_cycle(load_params("trial_L4"), "mu_s", 0.1, cycle_l4.fixed_point, step=0.05,
-                                on_section=True)
+    res = continue_impact_cycle(load_params("trial_L4"), "mu_s", 0.1, cycle_l4.fixed_point, step=0.05, on_section=True)
     good = [p for p in res.points if p.found]
     assert good and all(p.stable for p in good)
     assert 0.30 <= good[-1].value < 0.31
@@ -106,21 +111,41 @@ def test_cycle_cli_with_the_impact_model(tmp_path, capsys):
     assert (tmp_path / "cycle_multipliers.png").exists()
 
 
-@pytest.mark.parametrize("state, words", [
-    ("0,0.3871,-0.3287,0.3457,0.8049,-0.2150,-2.0694,-1.9460,-2.4e-06,2.6e-06", "got 10"),
-    ("0.1,-0.1,3.0,0.0", "never reaches a heel strike"),
-])
+@pytest.mark.parametrize(
+    "state, words",
+    [
+        ("0,0.3871,-0.3287,0.3457,0.8049,-0.2150,-2.0694,-1.9460,-2.4e-06,2.6e-06", "got 10"),
+        ("0.1,-0.1,3.0,0.0", "never reaches a heel strike"),
+    ],
+)
 def test_cycle_cli_bad_impact_state(tmp_path, capsys, state, words):
-    code, _, err = _run(["cycle", "--model", "impact", "--params", "table5_1", "--initial-state", state,
-                         "--out", str(tmp_path)], capsys)
+    code, _, err = _run(
+        ["cycle", "--model", "impact", "--params", "table5_1", "--initial-state", state, "--out", str(tmp_path)], capsys
+    )
     assert code == 2
     line = err.strip().splitlines()[-1]
     assert line.startswith("walker-stability cycle: --initial-state:") and words in line
 
 
 def test_continuation_cli_with_the_impact_model(tmp_path, capsys):
-    code, out, err = _run(["continuation", "--model", "impact", "--params", "trial_L4", "--parameter", "b",
-                           "--to", "0.2130", "--step", "0.01", "--out", str(tmp_path)], capsys)
+    code, out, err = _run(
+        [
+            "continuation",
+            "--model",
+            "impact",
+            "--params",
+            "trial_L4",
+            "--parameter",
+            "b",
+            "--to",
+            "0.2130",
+            "--step",
+            "0.01",
+            "--out",
+            str(tmp_path),
+        ],
+        capsys,
+    )
     assert code == 0, err
     sweep = json.loads((tmp_path / "continuation.json").read_text())["sweeps"][0]
     values = [p["value"] for p in sweep["points"]]
@@ -128,8 +153,26 @@ def test_continuation_cli_with_the_impact_model(tmp_path, capsys):
     assert all(p["stable"] for p in sweep["points"])
     assert sweep["points"][0]["max_abs_multiplier"] == pytest.approx(0.9592, abs=2e-4)
     assert "stopped: reached the end of the sweep" in out
-    code, _, err = _run(["continuation", "--model", "impact", "--params", "trial_L4", "--initial-state", "1,2,3,4,5,6,7,8,9,10",
-                         "--parameter", "b", "--to", "0.2", "--step", "0.01", "--out", str(tmp_path)], capsys)
+    code, _, err = _run(
+        [
+            "continuation",
+            "--model",
+            "impact",
+            "--params",
+            "trial_L4",
+            "--initial-state",
+            "1,2,3,4,5,6,7,8,9,10",
+            "--parameter",
+            "b",
+            "--to",
+            "0.2",
+            "--step",
+            "0.01",
+            "--out",
+            str(tmp_path),
+        ],
+        capsys,
+    )
     assert code == 2 and "--initial-state" in err and "got 10" in err
     assert math.isfinite(sweep["points"][-1]["period_s"])
 

@@ -1,13 +1,14 @@
 """Seeding a stability study from a trial bag's metadata or from a parameter set (walker_analysis.stability.seed)."""
+
 import math
 
 import numpy as np
 import pytest
 
-from walker_daq import contract as C
+from walker_analysis.stability.seed import SeedError, seed_from_bag, seed_from_params, settle
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY, TrialMetadata
 from walker_daq.bags.writer import BagWriter
-from walker_analysis.stability.seed import SeedError, seed_from_bag, seed_from_params, settle
+from walker_ros import contract as C
 from walker_sim.params import load_params
 
 
@@ -28,11 +29,14 @@ def test_parameter_set_seed_uses_its_thesis_initial_condition():
     assert impact.state.shape == (4,)
 
 
-@pytest.mark.parametrize('kwargs, words', [
-    ({'model': 'rimless'}, 'model must be one of'),
-    ({'state': [0.1, 0.2]}, 'state'),
-    ({'params': 'no_such_set'}, 'no_such_set'),
-])
+@pytest.mark.parametrize(
+    'kwargs, words',
+    [
+        ({'model': 'rimless'}, 'model must be one of'),
+        ({'state': [0.1, 0.2]}, 'state'),
+        ({'params': 'no_such_set'}, 'no_such_set'),
+    ],
+)
 def test_bad_seed_input_names_what_is_wrong(kwargs, words):
     args = {'params': 'table5_1', **kwargs}
     with pytest.raises(SeedError, match=words):
@@ -77,8 +81,8 @@ def test_bag_without_metadata_or_with_inconsistent_metadata_is_refused(tmp_path)
 def test_settle_lands_on_a_heel_strike_and_a_falling_start_is_a_typed_error():
     seed = seed_from_params('table5_1')
     settled = settle(seed, steps=4)
-    assert settled.support is not None and settled.support[1]       # double support at the heel strike
-    assert settled.state[0] == 0.0                                  # translation-invariant x reset
+    assert settled.support is not None and settled.support[1]  # double support at the heel strike
+    assert settled.state[0] == 0.0  # translation-invariant x reset
     # thrown backwards: the walker cannot start walking
     state = seed.state.copy()
     state[6:8] = [+3.0, +3.0]

@@ -16,7 +16,7 @@ import time
 
 CHILD = textwrap.dedent('''
     import sys, threading
-    from walker_sim.ros.node import enable_stack_dumps
+    from walker_ros.node import enable_stack_dumps
     enable_stack_dumps()
 
     def count(n):
@@ -42,8 +42,13 @@ CHILD = textwrap.dedent('''
 
 
 def test_a_burst_of_sigusr1_dumps_every_thread_and_the_process_survives():
-    proc = subprocess.Popen([sys.executable, '-c', CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=dict(os.environ, PYTHONFAULTHANDLER='1'))
+    proc = subprocess.Popen(
+        [sys.executable, '-c', CHILD],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONFAULTHANDLER='1'),
+    )
     try:
         assert proc.stdout.readline().strip() == 'ready'
         for _ in range(30):

@@ -13,7 +13,8 @@ import pytest
 
 from walker_analysis.stability.basin import EdgeSettings, find_edge
 from walker_analysis.stability.basin.journal import JournaledOracle, JournalMismatch
-from walker_analysis.testing.basin_shapes import InsideCurve, test_curve as thesis_curve
+from walker_analysis.testing.basin_shapes import InsideCurve
+from walker_analysis.testing.basin_shapes import test_curve as thesis_curve
 
 STUDY = [sys.executable, "-m", "walker_analysis.stability.cli"]
 
@@ -47,8 +48,7 @@ def test_an_interrupted_lyapunov_run_resumes_to_the_same_exponents(tmp_path):
     assert resume == shlex.join(["walker-stability", *args, "--out", str(tmp_path / "a"), "--resume"])
     done = subprocess.run([*STUDY, *shlex.split(resume)[1:]], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    whole = subprocess.run([*STUDY, *args, "--out", str(tmp_path / "b")], capture_output=True, text=True,
-                           timeout=300)
+    whole = subprocess.run([*STUDY, *args, "--out", str(tmp_path / "b")], capture_output=True, text=True, timeout=300)
     assert whole.returncode == 0, whole.stderr
     a = json.loads((tmp_path / "a" / "lyapunov.json").read_text())
     b = json.loads((tmp_path / "b" / "lyapunov.json").read_text())
@@ -61,8 +61,9 @@ def test_an_interrupted_basin_resumes_to_the_same_edge(tmp_path):
     """The verdicts journal: the resumed trace replays them and goes on to the very edge of an unbroken one."""
     args = ["basin", "--params", "table5_5", "--com", "0.1422", "--poi", "1", "--resolution", "1e-1"]
     out = tmp_path / "a"
-    proc = subprocess.Popen([*STUDY, *args, "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        [*STUDY, *args, "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
     journal = out / "basin_journal.jsonl"
     try:
         deadline = time.monotonic() + 240
@@ -79,9 +80,8 @@ def test_an_interrupted_basin_resumes_to_the_same_edge(tmp_path):
     assert resume == shlex.join(["walker-stability", *args, "--out", str(out), "--resume"])
     done = subprocess.run([*STUDY, *shlex.split(resume)[1:]], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert not journal.exists()                                        # the result is in basin.json now
-    whole = subprocess.run([*STUDY, *args, "--out", str(tmp_path / "b")], capture_output=True, text=True,
-                           timeout=300)
+    assert not journal.exists()  # the result is in basin.json now
+    whole = subprocess.run([*STUDY, *args, "--out", str(tmp_path / "b")], capture_output=True, text=True, timeout=300)
     assert whole.returncode == 0, whole.stderr
     (a,) = json.loads((out / "basin.json").read_text())["results"].values()
     (b,) = json.loads((tmp_path / "b" / "basin.json").read_text())["results"].values()
@@ -94,6 +94,7 @@ class _Counted:
 
     def __init__(self, limit=None):
         from collections import Counter
+
         self.inside, self.outcomes, self.calls, self.limit = InsideCurve(thesis_curve()), Counter(), 0, limit
 
     def __call__(self, point):
@@ -111,7 +112,7 @@ def test_the_journal_replays_a_trace_to_the_same_edge_and_refuses_another(tmp_pa
     whole = find_edge(unbroken, (0.0, 0.0), settings)
     path, payload = tmp_path / "j.jsonl", {"shape": "thesis curve (4.20)"}
     first = _Counted(limit=150)
-    with pytest.raises(KeyboardInterrupt):                          # Ctrl-C in the 151st evaluation
+    with pytest.raises(KeyboardInterrupt):  # Ctrl-C in the 151st evaluation
         find_edge(JournaledOracle(first, path, payload), (0.0, 0.0), settings)
     again = _Counted()
     journaled = JournaledOracle(again, path, payload)
@@ -120,7 +121,6 @@ def test_the_journal_replays_a_trace_to_the_same_edge_and_refuses_another(tmp_pa
     journaled.close()
     assert journaled.replayed == 150 and again.calls == whole.evaluations - 150
     assert np.array_equal(resumed.edge, whole.edge) and resumed.evaluations == whole.evaluations
-    assert again.outcomes == unbroken.outcomes                      # replayed verdicts count their outcome
+    assert again.outcomes == unbroken.outcomes  # replayed verdicts count their outcome
     with pytest.raises(JournalMismatch, match="another basin"):
         JournaledOracle(_Counted(), path, {"shape": "another"})
-

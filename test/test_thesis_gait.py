@@ -13,7 +13,7 @@ from walker_sim.simulation import simulate
 def _settled(steps, by_step=15, tol=1e-4):
     change = relative_step_change(steps)
     # change[k] compares step k+2 with step k+1 (1-based): the change "at step 15" is change[13]
-    return change[by_step - 2:].max() < tol
+    return change[by_step - 2 :].max() < tol
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_proposed_model_from_5_1_settles_into_a_period_one_gait(table5_1):
     assert len(result.steps) >= 50
     assert _settled(result.steps)
     legs = [s.stance_leg for s in result.steps]
-    assert all(a != b for a, b in zip(legs, legs[1:]))            # the legs alternate
+    assert all(a != b for a, b in zip(legs, legs[1:]))  # the legs alternate
     last = result.steps[-1]
     assert 0.3 < last.step_period < 1.0 and 0.1 < last.step_length < 0.3 and last.hip_velocity > 0.2
 
@@ -43,13 +43,13 @@ def test_initial_condition_5_1_lies_on_the_cycle_except_theta1(table5_1):
     theta_stance = s[:, 3 + leg]
     k = np.nonzero((theta_stance[:-1] >= 0.0512) & (theta_stance[1:] < 0.0512))[0][0] + 1
     q = s[k, 1:11].copy()
-    if leg == 0:                                      # relabel: (5.1) has leg 2 in stance
+    if leg == 0:  # relabel: (5.1) has leg 2 in stance
         q = q[[0, 1, 3, 2, 4, 5, 7, 6, 9, 8]]
     ic = np.array(table5_1.initial_state_hunt_crossley)
     for i in (1, 3, 4, 6, 7, 8, 9):
         assert q[i] == pytest.approx(ic[i], rel=0.01), f"state {i}"
-    assert q[5] == pytest.approx(ic[5], abs=2e-4)     # ydot = 0.0048 m/s
-    assert q[2] == pytest.approx(-0.0598, abs=2e-3)   # theta1: the one state (5.1) does not share
+    assert q[5] == pytest.approx(ic[5], abs=2e-4)  # ydot = 0.0048 m/s
+    assert q[2] == pytest.approx(-0.0598, abs=2e-3)  # theta1: the one state (5.1) does not share
 
 
 def test_fast_path_matches_the_reference_path(table5_1):
@@ -101,8 +101,15 @@ def trial_gaits():
         start, state, support = load_params("trial_L4"), None, None
         for label in chain[1:]:
             target = load_params(f"trial_{label}")
-            r = continue_gait(start, target, "hunt_crossley", initial_state=state, initial_support=support,
-                              stages=4 if label != "L6" else 8, steps_per_stage=20)
+            r = continue_gait(
+                start,
+                target,
+                "hunt_crossley",
+                initial_state=state,
+                initial_support=support,
+                stages=4 if label != "L6" else 8,
+                steps_per_stage=20,
+            )
             gaits[label] = r
             start, state, support = target, r.state, r.support
     gaits["L4"] = simulate(load_params("trial_L4"), "hunt_crossley", 20.0)

@@ -15,7 +15,7 @@ from walker_sim.trial_runner import CHUNK_PERIOD, TrialRunner, TrialSettings, fi
 class Sink:
     def __init__(self, clock=None):
         self.samples, self.steps, self.events, self.begins, self.clock = [], [], [], 0, clock
-        self.late = []          # how far behind its due wall time each sample was handed over (virtual clock)
+        self.late = []  # how far behind its due wall time each sample was handed over (virtual clock)
 
     def begin(self, runner):
         self.begins += 1
@@ -46,8 +46,14 @@ class VirtualClock:
 
 
 def settings(**kw):
-    base = dict(params=load_params("table5_1"), model="hunt_crossley", impact_variant="thesis", initial_state=None,
-                sample_rate=1000.0, sensors=SensorConfig(seed=0))
+    base = dict(
+        params=load_params("table5_1"),
+        model="hunt_crossley",
+        impact_variant="thesis",
+        initial_state=None,
+        sample_rate=1000.0,
+        sensors=SensorConfig(seed=0),
+    )
     base.update(kw)
     return TrialSettings(**base)
 
@@ -64,7 +70,7 @@ def test_a_trial_publishes_every_sample_once_then_finishes():
     runner = TrialRunner(settings(), sink, real_time=False, duration=2.0)
     run_to_end(runner)
     times = np.array([t for t, _, _ in sink.samples])
-    assert times.size == 2001 and times[0] == 0.0 and times[-1] == pytest.approx(2.0)       # 0, 1 ms, ..., 2 s
+    assert times.size == 2001 and times[0] == 0.0 and times[-1] == pytest.approx(2.0)  # 0, 1 ms, ..., 2 s
     assert np.allclose(np.diff(times), 1e-3, rtol=0, atol=1e-12)
     assert [e[0] for e in sink.events] == ["started", "finished"]
     started, finished = sink.events[0][2], sink.events[1][2]
@@ -74,7 +80,7 @@ def test_a_trial_publishes_every_sample_once_then_finishes():
     assert finished["steps"] == len(sink.steps) and 3 <= len(sink.steps) <= 4
     assert finished["duration_s"] == pytest.approx(2.0)
     assert runner.published == 2001 and runner.status.startswith("finished: ")
-    assert not runner.run_chunk()                               # over: nothing more until a reset
+    assert not runner.run_chunk()  # over: nothing more until a reset
 
 
 def test_chunks_are_ten_milliseconds_of_samples():
@@ -87,13 +93,14 @@ def test_chunks_are_ten_milliseconds_of_samples():
 def test_real_time_pacing_hands_each_sample_over_at_its_due_time():
     clock = VirtualClock()
     sink = Sink(clock)
-    runner = TrialRunner(settings(), sink, real_time=True, rate_factor=2.0, duration=0.5, clock=clock,
-                         sleep=clock.sleep)
+    runner = TrialRunner(
+        settings(), sink, real_time=True, rate_factor=2.0, duration=0.5, clock=clock, sleep=clock.sleep
+    )
     start = clock.now
     run_to_end(runner)
     assert len(sink.samples) == 501
-    assert min(sink.late) >= 0.0 and max(sink.late) < 1e-9       # never early, never late (virtual time)
-    assert clock.now - start == pytest.approx(0.25)              # 0.5 s of trial at 2 simulated s per wall s
+    assert min(sink.late) >= 0.0 and max(sink.late) < 1e-9  # never early, never late (virtual time)
+    assert clock.now - start == pytest.approx(0.25)  # 0.5 s of trial at 2 simulated s per wall s
 
 
 def test_reset_starts_a_new_trial_at_time_zero():
@@ -133,9 +140,20 @@ def test_stop_ends_the_loop():
 
 
 def test_finish_summary_means_over_the_last_steps():
-    steps = [StepRecord(index=k, heel_strike_time=0.5 * k, stance_leg=1, step_period=p, step_length=0.1 * k,
-                        hip_velocity=0.2, lead_angle=0.2, trail_angle=-0.2)
-             for k, p in enumerate([0.4, 0.5, 0.6], start=1)]
-    assert finish_summary(steps, 1.5, tail=2) == ("3 steps in 1.500 s; last 2: period 0.5500 s, length 0.2500 m, "
-                                                 "hip velocity 0.2000 m/s")
+    steps = [
+        StepRecord(
+            index=k,
+            heel_strike_time=0.5 * k,
+            stance_leg=1,
+            step_period=p,
+            step_length=0.1 * k,
+            hip_velocity=0.2,
+            lead_angle=0.2,
+            trail_angle=-0.2,
+        )
+        for k, p in enumerate([0.4, 0.5, 0.6], start=1)
+    ]
+    assert finish_summary(steps, 1.5, tail=2) == (
+        "3 steps in 1.500 s; last 2: period 0.5500 s, length 0.2500 m, hip velocity 0.2000 m/s"
+    )
     assert finish_summary([], 0.25) == "0 steps in 0.250 s"

@@ -11,6 +11,7 @@ interpreter (like pip does for console scripts).
 
 Usage: install_ament_files.py --prefix PREFIX [--python PYTHON] [--list]
 """
+
 import argparse
 import os
 import runpy
@@ -73,8 +74,7 @@ def install(prefix, python=None, root=ROOT):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--prefix')
-    parser.add_argument('--python', default=None,
-                        help='interpreter to write into the #! line of executables')
+    parser.add_argument('--python', default=None, help='interpreter to write into the #! line of executables')
     parser.add_argument('--list', action='store_true', help='only list the data_files')
     args = parser.parse_args(argv)
     if args.list:

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Write docs/node_parameters.md from the nodes' parameter tables (``--check``: exit 1 when it is not current).
 
-    python tools/node_parameters_doc.py            # rewrite the file
-    python tools/node_parameters_doc.py --check    # what test/test_param_tables.py checks
+python tools/node_parameters_doc.py            # rewrite the file
+python tools/node_parameters_doc.py --check    # what test/test_param_tables.py checks
 """
 
 from __future__ import annotations
@@ -16,11 +16,13 @@ sys.path.insert(0, str(ROOT))
 
 from walker_analysis.nodes import analysis_params, foxglove_params, monitor_params  # noqa: E402
 from walker_daq.nodes import daq_params, recorder_params, replay_params  # noqa: E402
+from walker_ros.param_table import markdown_document  # noqa: E402
 from walker_sim.nodes import sim_params  # noqa: E402
-from walker_sim.ros.param_table import markdown_document  # noqa: E402
 
-SPECS = [m.SPEC for m in (sim_params, daq_params, analysis_params, monitor_params, recorder_params, replay_params,
-                          foxglove_params)]
+SPECS = [
+    m.SPEC
+    for m in (sim_params, daq_params, analysis_params, monitor_params, recorder_params, replay_params, foxglove_params)
+]
 DOC = ROOT / "docs" / "node_parameters.md"
 
 

@@ -31,7 +31,7 @@ from walker_analysis.stability import basin as B  # noqa: E402
 from walker_analysis.stability.basin import poi as P  # noqa: E402
 from walker_sim.params import load_params  # noqa: E402
 
-COM_DISTANCE = 0.1422        # b [m]: b/l = 35 %, Table 5.5's walker
+COM_DISTANCE = 0.1422  # b [m]: b/l = 35 %, Table 5.5's walker
 POI = 6
 SETTINGS = B.EdgeSettings(resolution=1e-4, arm_radius=0.15, max_evaluations=20000)
 
@@ -42,9 +42,12 @@ def record(oracle: P.SectionOracle, settings: B.EdgeSettings, path: Path) -> Non
     points = np.array(edge.stable_points + edge.unstable_points)
     stable = np.array([True] * len(edge.stable_points) + [False] * len(edge.unstable_points))
     np.savez_compressed(path, points=points, stable=stable, centre=np.asarray(oracle.centre))
-    print(f"{path.name}: {edge.evaluations} evaluations, {edge.message}, area {edge.area():.4f} rad^2/s, "
-          f"guided {edge.guided_events}, loop breaks {edge.loop_breaks}, band crossings {len(edge.band_crossings)} "
-          f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    print(
+        f"{path.name}: {edge.evaluations} evaluations, {edge.message}, area {edge.area():.4f} rad^2/s, "
+        f"guided {edge.guided_events}, loop breaks {edge.loop_breaks}, band crossings {len(edge.band_crossings)} "
+        f"({time.perf_counter() - t0:.0f} s)",
+        flush=True,
+    )
 
 
 def main() -> int:
@@ -57,8 +60,11 @@ def main() -> int:
     oracle = P.SectionOracle(P.cycle_at_poi(target, P.point_of_interest(POI), state, support))
     stem = f"basin_poi{POI}_b{COM_DISTANCE:.4f}_1e-4_verdicts"
     record(oracle, SETTINGS, args.out / f"{stem}.npz")
-    record(oracle, dataclasses.replace(SETTINGS, protocols=B.protocol_names(without=("band_following",))),
-           args.out / f"{stem}_loop.npz")
+    record(
+        oracle,
+        dataclasses.replace(SETTINGS, protocols=B.protocol_names(without=("band_following",))),
+        args.out / f"{stem}_loop.npz",
+    )
     return 0
 
 

@@ -31,6 +31,12 @@ set -e
 if [[ $lint_rc -ne 0 ]]; then
   echo "run_tests.sh: import contracts broken (lint-imports, .importlinter): failing" >&2
 fi
+# ruff (lint, format) and mypy: tools/lint.sh (`make lint`); a finding fails a run that pytest passed
+set +e
+"$ROOT/tools/lint.sh"
+style_rc=$?
+set -e
+[[ $style_rc -eq 0 ]] || { echo "run_tests.sh: tools/lint.sh found problems (make lint): failing" >&2; lint_rc=1; }
 # --durations: the slowest tests are listed, so a slow or starved CI run says where its time went
 # shellcheck disable=SC2086
 set +e

@@ -153,10 +153,10 @@ if ! stamp_ok ament_files "$DATA_KEY"; then
 fi
 
 # --- 5b. `ros2` where no ROS 2 command line is installed -----------------------
-# ros2cli is not on PyPI: .venv/bin/ros2 runs walker_sim.ros.ros2_shim (`ros2 run`, `ros2 pkg prefix`; any
+# ros2cli is not on PyPI: .venv/bin/ros2 runs walker_ros.ros2_shim (`ros2 run`, `ros2 pkg prefix`; any
 # other verb exits 2 with the project's equivalent). The shim hands everything to a real ros2 when one is on
 # PATH or importable, so it never shadows a ROS 2 install.
-ROS2_SHIM="$(printf '#!/bin/sh\n# ros2 of the pip-only set-up (tools/setup_env.sh): walker_sim.ros.ros2_shim\nexec "%s" -m walker_sim.ros.ros2_shim "$@"\n' "$VPY")"
+ROS2_SHIM="$(printf '#!/bin/sh\n# ros2 of the pip-only set-up (tools/setup_env.sh): walker_ros.ros2_shim\nexec "%s" -m walker_ros.ros2_shim "$@"\n' "$VPY")"
 if [[ ! -f "$VENV/bin/ros2" || "$(cat "$VENV/bin/ros2")" != "$ROS2_SHIM" ]]; then
   printf '%s\n' "$ROS2_SHIM" >"$VENV/bin/ros2"
   chmod +x "$VENV/bin/ros2"

@@ -45,7 +45,10 @@ def _open(args: argparse.Namespace) -> Any:
     """open_bag with a progress bar for the scan of a damaged (unindexed) file."""
     from .bags.progress import Progress
     from .bags.reader import open_bag
-    bar = Progress("scanning", 1.0, enabled=getattr(args, "progress", None), force=bool(getattr(args, "progress", None)))
+
+    bar = Progress(
+        "scanning", 1.0, enabled=getattr(args, "progress", None), force=bool(getattr(args, "progress", None))
+    )
     try:
         return open_bag(args.bag, progress=lambda done, total: bar.update(done / max(total, 1)))
     finally:
@@ -55,6 +58,7 @@ def _open(args: argparse.Namespace) -> Any:
 def _verify(bag: Any, args: argparse.Namespace) -> None:
     """Every chunk verified before anything is printed: the counts shown are those the readers deliver."""
     from .bags.progress import Progress
+
     with Progress("verifying", 1.0, enabled=args.progress, force=bool(args.progress)) as bar:
         bag.verify(lambda done, total: bar.update(done / max(total, 1)))
 
@@ -68,25 +72,41 @@ def cmd_info(args: argparse.Namespace) -> int:
             return 0
         dur = bag.duration_ns * 1e-9
         print(f"bag:       {bag.path}")
-        print(f"storage:   {bag.storage}, {len(bag.storage_files)} file(s), {_size(bag.storage_files) / 2**20:.2f} MiB"
-              + ("  [DAMAGED: read up to the damage; run `walker-bag repair`]" if bag.damaged else ""))
+        print(
+            f"storage:   {bag.storage}, {len(bag.storage_files)} file(s), {_size(bag.storage_files) / 2**20:.2f} MiB"
+            + ("  [DAMAGED: read up to the damage; run `walker-bag repair`]" if bag.damaged else "")
+        )
         if bag.message_count:
             print(f"duration:  {dur:.3f} s   ({_fmt_time(bag.start_ns)} .. {_fmt_time(bag.end_ns)})")
         else:
             print("duration:  0 s (no messages)")
-        print(f"messages:  {bag.message_count}" + ("   (--no-verify: as the summary claims)" if args.no_verify else "")
-              + ("" if not bag.losses else
-                                                    f"   (lost: {bag.messages_lost if bag.messages_lost is not None else 'an unknown number'}"
-                                                    f" in {len(bag.losses)} damaged span(s), listed below)"))
+        print(
+            f"messages:  {bag.message_count}"
+            + ("   (--no-verify: as the summary claims)" if args.no_verify else "")
+            + (
+                ""
+                if not bag.losses
+                else f"   (lost: {bag.messages_lost if bag.messages_lost is not None else 'an unknown number'}"
+                f" in {len(bag.losses)} damaged span(s), listed below)"
+            )
+        )
         meta = bag.trial_metadata()
         if meta is not None:
             print("trial:")
-            rows = [("label", meta.trial_label), ("source", meta.source), ("parameters", meta.params_name),
-                    ("ramp angle", f"{meta.ramp_angle:.6g} rad ({math.degrees(meta.ramp_angle):.4g} deg)"
-                     if meta.ramp_angle is not None else ""),
-                    ("notes", meta.operator_notes),
-                    ("calibration", json.dumps(meta.calibration) if meta.calibration else ""),
-                    ("imported from", meta.imported_from)]
+            rows = [
+                ("label", meta.trial_label),
+                ("source", meta.source),
+                ("parameters", meta.params_name),
+                (
+                    "ramp angle",
+                    f"{meta.ramp_angle:.6g} rad ({math.degrees(meta.ramp_angle):.4g} deg)"
+                    if meta.ramp_angle is not None
+                    else "",
+                ),
+                ("notes", meta.operator_notes),
+                ("calibration", json.dumps(meta.calibration) if meta.calibration else ""),
+                ("imported from", meta.imported_from),
+            ]
             if meta.simulation:
                 sim = meta.simulation
                 rows.append(("model", str(sim.get("model", ""))))
@@ -104,6 +124,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         else:
             print("trial:     (no trial metadata)")
         from .bags.progress import Progress
+
         with Progress("reading timestamps", bag.message_count, enabled=args.progress, force=bool(args.progress)) as bar:
             spans = bag.topic_spans(bar.update)
         print("topics:    (rate: messages per second between the topic's first and last message)")
@@ -116,18 +137,25 @@ def cmd_info(args: argparse.Namespace) -> int:
         record = bag.repair_record()
         if record:
             n = record.get("messages_lost")
-            print(f"warning: repaired from a damaged bag: {'an unknown number of' if n is None else n} messages "
-                  f"lost in {len(record.get('spans', []))} span(s):")
+            print(
+                f"warning: repaired from a damaged bag: {'an unknown number of' if n is None else n} messages "
+                f"lost in {len(record.get('spans', []))} span(s):"
+            )
             for span in record.get("spans", []):
                 print(f"  {span}")
         lost, missing = bag.recording_losses()
         if lost:
-            print(f"warning: lost while recording: {sum(lost.values())} messages ("
-                  + ", ".join(f"{t} {n}" for t, n in sorted(lost.items())) + ")")
+            print(
+                f"warning: lost while recording: {sum(lost.values())} messages ("
+                + ", ".join(f"{t} {n}" for t, n in sorted(lost.items()))
+                + ")"
+            )
         for t, span in sorted(missing.items()):
-            print(f"warning: {t}: the trial's first {(span['to_ns'] - span['from_ns']) * 1e-9:.3f} s "
-                  f"({span['count']} samples, {_fmt_time(span['from_ns'])} .. {_fmt_time(span['to_ns'])}) are missing: "
-                  f"{span.get('cause', 'not recorded')}")
+            print(
+                f"warning: {t}: the trial's first {(span['to_ns'] - span['from_ns']) * 1e-9:.3f} s "
+                f"({span['count']} samples, {_fmt_time(span['from_ns'])} .. {_fmt_time(span['to_ns'])}) are missing: "
+                f"{span.get('cause', 'not recorded')}"
+            )
         for w in bag.warnings:
             print(f"warning: {w}")
         if bag.unknown_types:
@@ -137,12 +165,16 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     from .bags.convert import export_bag
+
     with _open(args) as bag:
         files = export_bag(bag, args.output, args.format, args.topics or None, progress=args.progress)
-        if bag.losses:       # each damaged span was logged when it was met; the total once more at the end
+        if bag.losses:  # each damaged span was logged when it was met; the total once more at the end
             n = bag.messages_lost
-            print(f"walker-bag export: warning: {bag.path} is damaged: {'an unknown number of' if n is None else n} "
-                  f"messages in {len(bag.losses)} span(s) were skipped, everything else exported", file=sys.stderr)
+            print(
+                f"walker-bag export: warning: {bag.path} is damaged: {'an unknown number of' if n is None else n} "
+                f"messages in {len(bag.losses)} span(s) were skipped, everything else exported",
+                file=sys.stderr,
+            )
     for f in files:
         print(f)
     return 0
@@ -150,6 +182,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_import(args: argparse.Namespace) -> int:
     from .bags.convert import import_legacy
+
     mapping = {}
     for item in args.map or []:
         column, sep, target = item.rpartition("=")
@@ -159,7 +192,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     start = args.start_time
     try:
         float(start)
-        start_s: Any = start                       # kept as text: exact nanoseconds
+        start_s: Any = start  # kept as text: exact nanoseconds
     except ValueError:
         try:
             when = _dt.datetime.fromisoformat(start)
@@ -168,9 +201,17 @@ def cmd_import(args: argparse.Namespace) -> int:
         if when.tzinfo is None:
             when = when.replace(tzinfo=_dt.timezone.utc)
         start_s = repr(when.timestamp())
-    result = import_legacy(args.log, args.output, column_map=mapping, start_time=start_s, storage=args.storage,
-                           trial_label=args.label, params=args.params, operator_notes=args.notes,
-                           progress=args.progress)
+    result = import_legacy(
+        args.log,
+        args.output,
+        column_map=mapping,
+        start_time=start_s,
+        storage=args.storage,
+        trial_label=args.label,
+        params=args.params,
+        operator_notes=args.notes,
+        progress=args.progress,
+    )
     print(f"{result['out']}: {result['rows']} rows -> " + ", ".join(f"{t} {n}" for t, n in result["topics"].items()))
     print("columns: " + ", ".join(f"{k}={v}" for k, v in result["columns"].items()))
     if result["ignored_columns"]:
@@ -181,9 +222,11 @@ def cmd_import(args: argparse.Namespace) -> int:
 def cmd_repair(args: argparse.Namespace) -> int:
     from .bags.progress import Progress
     from .bags.repair import repair_bag
+
     bar = Progress("scan", 1.0, enabled=args.progress, force=bool(args.progress))
-    report = repair_bag(args.bag, progress=lambda pos, size: bar.update(pos / max(size, 1)), dry_run=args.dry_run,
-                        output=args.output)
+    report = repair_bag(
+        args.bag, progress=lambda pos, size: bar.update(pos / max(size, 1)), dry_run=args.dry_run, output=args.output
+    )
     bar.close()
     print(("(dry run) " if args.dry_run else "") + str(report))
     return 0
@@ -191,9 +234,23 @@ def cmd_repair(args: argparse.Namespace) -> int:
 
 def cmd_play(args: argparse.Namespace, ros_args: list[str]) -> int:
     from .nodes.replay_node import main as replay_main
-    p = ["-p", f"bag:={args.bag}", "-p", f"rate_factor:={float(args.rate)}", "-p", f"loop:={str(args.loop).lower()}",
-         "-p", f"start_offset:={float(args.start)}", "-p", f"duration:={float(args.duration)}",
-         "-p", f"paused:={str(args.paused).lower()}", "-p", f"clock:={str(not args.no_clock).lower()}"]
+
+    p = [
+        "-p",
+        f"bag:={args.bag}",
+        "-p",
+        f"rate_factor:={float(args.rate)}",
+        "-p",
+        f"loop:={str(args.loop).lower()}",
+        "-p",
+        f"start_offset:={float(args.start)}",
+        "-p",
+        f"duration:={float(args.duration)}",
+        "-p",
+        f"paused:={str(args.paused).lower()}",
+        "-p",
+        f"clock:={str(not args.no_clock).lower()}",
+    ]
     if args.topics:
         p += ["-p", "topics:=[" + ",".join(args.topics) + "]"]
     return replay_main(["walker-replay", "--ros-args", *p, *ros_args])
@@ -201,6 +258,7 @@ def cmd_play(args: argparse.Namespace, ros_args: list[str]) -> int:
 
 def cmd_record(args: argparse.Namespace, ros_args: list[str]) -> int:
     from walker_daq.nodes.recorder_node import main as record_main
+
     p = ["-p", f"storage:={args.storage}"]
     if args.output:
         p += ["-p", f"output:={args.output}"]
@@ -221,15 +279,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     def progress_opts(p: argparse.ArgumentParser) -> None:
         g = p.add_mutually_exclusive_group()
-        g.add_argument("--progress", action="store_true", default=None, help="show progress even when not on a terminal")
+        g.add_argument(
+            "--progress", action="store_true", default=None, help="show progress even when not on a terminal"
+        )
         g.add_argument("--no-progress", dest="progress", action="store_false", help=argparse.SUPPRESS)  # -q
 
     p = sub.add_parser("info", help="topics, counts, rates, duration, trial metadata")
     p.add_argument("bag")
     p.add_argument("--json", action="store_true", help="machine-readable output")
-    p.add_argument("--no-verify", action="store_true",
-                   help="do not read every chunk first (fast on long bags; the counts are then the summary's, "
-                        "damage inside chunks is not found)")
+    p.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="do not read every chunk first (fast on long bags; the counts are then the summary's, "
+        "damage inside chunks is not found)",
+    )
     progress_opts(p)
     p = sub.add_parser("export", help="topics to CSV, .npz or MATLAB .mat")
     p.add_argument("bag")
@@ -242,10 +305,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("log")
     p.add_argument("-o", "--out", dest="output", help="bag directory to create (required)")
     p.add_argument("--output", dest="output", help=argparse.SUPPRESS)
-    p.add_argument("--map", action="append", metavar="COLUMN=TARGET[:UNIT]",
-                   help="map a column (targets: time, encoder1, encoder2, accel_x/y/z, inclination; "
-                        "units: deg, rad, g, s, ms, us, ns)")
-    p.add_argument("--start-time", default="0", help="epoch seconds or ISO time (UTC unless it has an offset) of t = 0 (default 0)")
+    p.add_argument(
+        "--map",
+        action="append",
+        metavar="COLUMN=TARGET[:UNIT]",
+        help="map a column (targets: time, encoder1, encoder2, accel_x/y/z, inclination; "
+        "units: deg, rad, g, s, ms, us, ns)",
+    )
+    p.add_argument(
+        "--start-time", default="0", help="epoch seconds or ISO time (UTC unless it has an offset) of t = 0 (default 0)"
+    )
     p.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     p.add_argument("--label", default="", help="trial label, e.g. L#4")
     p.add_argument("--params", default="", help="walker parameter set, e.g. trial_L4")
@@ -254,9 +323,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("repair", help="rebuild the index and metadata.yaml of a bag that was not closed")
     p.add_argument("bag")
     p.add_argument("--dry-run", action="store_true", help="only say what would be done")
-    p.add_argument("-o", "--out", dest="output", default=None,
-                   help="repair a copy at this new path (BAG is left as it is; else a rewritten file is kept as "
-                        "FILE.damaged)")
+    p.add_argument(
+        "-o",
+        "--out",
+        dest="output",
+        default=None,
+        help="repair a copy at this new path (BAG is left as it is; else a rewritten file is kept as FILE.damaged)",
+    )
     p.add_argument("--output", dest="output", help=argparse.SUPPRESS)
     progress_opts(p)
     p = sub.add_parser("play", help="replay a bag (walker-replay)")
@@ -266,8 +339,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", type=float, default=0.0, help="start offset, s")
     p.add_argument("--duration", type=float, default=0.0, help="s of bag time to play (0 = all)")
     p.add_argument("-t", "--topics", nargs="+")
-    p.add_argument("--paused", action="store_true", help="start paused (resume: ros2 service call "
-                                                         "/walker_replay/resume std_srvs/srv/Trigger)")
+    p.add_argument(
+        "--paused",
+        action="store_true",
+        help="start paused (resume: ros2 service call /walker_replay/resume std_srvs/srv/Trigger)",
+    )
     p.add_argument("--no-clock", action="store_true", help="do not publish /clock")
     p = sub.add_parser("record", help="record a trial (walker-record)")
     p.add_argument("-o", "--out", dest="output", default="", help="bag directory (default walker_trial_<time>)")
@@ -286,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     ros_args: list[str] = []
     if "--ros-args" in argv:
         i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i + 1:]
+        argv, ros_args = argv[:i], argv[i + 1 :]
     parser = build_parser()
     args = parser.parse_args(argv)
     warn_renamed("walker-bag", argv, {"--output": "-o/--out", "--no-progress": "-q/--quiet"})
@@ -294,21 +370,23 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"{args.command}: the following arguments are required: -o/--out")
     if args.quiet and getattr(args, "progress", None) is None:
         args.progress = False
-    logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING,
-                        format="walker-bag: warning: %(message)s")
+    logging.basicConfig(
+        level=logging.ERROR if args.quiet else logging.WARNING, format="walker-bag: warning: %(message)s"
+    )
     # Ctrl-C: one line and exit 130, no traceback (walker_sim.longrun, as every long command)
     return run_cli(f"walker-bag {args.command}", lambda interrupt: _run(args, ros_args), polls=False)
 
 
 def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
-    from .bags.reader import BagError
+    from walker_sim.errors import WalkerError
+
     try:
         if args.command == "play":
             return cmd_play(args, ros_args)
         if args.command == "record":
             return cmd_record(args, ros_args)
         return {"info": cmd_info, "export": cmd_export, "import": cmd_import, "repair": cmd_repair}[args.command](args)
-    except BagError as exc:
+    except WalkerError as exc:
         print(f"walker-bag {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except (ValueError, OSError) as exc:

@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from walker_daq import contract
+from walker_ros import contract
 
 SERVICES = {"encoders": contract.CALIBRATE_ENCODERS.name, "inclinometer": contract.CALIBRATE_INCLINOMETER.name}
 
@@ -56,15 +56,20 @@ def _call(service: str, timeout: float, wait: float, ros_args: list[str] | None 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args: list[str] = []
-    if "--ros-args" in argv:                        # ROS arguments (remaps, e.g. -r __ns:=/rig1) go to rclpy
+    if "--ros-args" in argv:  # ROS arguments (remaps, e.g. -r __ns:=/rig1) go to rclpy
         i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i + 1:]
-    parser = argparse.ArgumentParser(prog="walker-calibrate", description=__doc__.split("\n\n")[0],
-                                     epilog="ROS arguments after --ros-args (e.g. -r __ns:=/rig1) are passed to "
-                                            "the node that calls the DAQ's service")
+        argv, ros_args = argv[:i], argv[i + 1 :]
+    parser = argparse.ArgumentParser(
+        prog="walker-calibrate",
+        description=__doc__.split("\n\n")[0],
+        epilog="ROS arguments after --ros-args (e.g. -r __ns:=/rig1) are passed to "
+        "the node that calls the DAQ's service",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
-    for name, help_text in (("encoders", "zero the encoders (feet locked together, alpha = 0)"),
-                            ("inclinometer", "zero the inclinometer on a standing walker (reads alpha/2)")):
+    for name, help_text in (
+        ("encoders", "zero the encoders (feet locked together, alpha = 0)"),
+        ("inclinometer", "zero the inclinometer on a standing walker (reads alpha/2)"),
+    ):
         p = sub.add_parser(name, help=help_text)
         p.add_argument("--namespace", default="", help="namespace of the DAQ node's services")
         p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the answer (default 120)")
@@ -75,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.command == "show":
         from .rig.calibration import CalibrationError, load_calibration
+
         try:
             load_calibration(args.file)
         except CalibrationError as exc:

@@ -5,8 +5,8 @@ from one set to another in small stages, each stage starting from a state on the
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -17,12 +17,12 @@ from .simulation import Simulator, simulate
 
 @dataclass
 class ContinuationResult:
-    params: WalkerParams                  # the last parameter set reached
-    state: np.ndarray                     # a state on its gait (see Simulator.handoff)
+    params: WalkerParams  # the last parameter set reached
+    state: np.ndarray  # a state on its gait (see Simulator.handoff)
     support: tuple[int, bool] | None
     stages_done: int
-    fell: str | None                      # None when the target was reached walking
-    simulator: Simulator | None = None    # the last stage's simulator (its steps are on the target gait)
+    fell: str | None  # None when the target was reached walking
+    simulator: Simulator | None = None  # the last stage's simulator (its steps are on the target gait)
 
 
 def interpolate_params(start: WalkerParams, end: WalkerParams, fraction: float) -> WalkerParams:
@@ -32,9 +32,17 @@ def interpolate_params(start: WalkerParams, end: WalkerParams, fraction: float) 
     return dataclasses.replace(start, **changes)
 
 
-def continue_gait(start: WalkerParams, end: WalkerParams, model: str = "hunt_crossley", *,
-                  initial_state: np.ndarray | None = None, initial_support: tuple[int, bool] | None = None,
-                  stages: int = 4, steps_per_stage: int = 20, impact_variant: str = "thesis") -> ContinuationResult:
+def continue_gait(
+    start: WalkerParams,
+    end: WalkerParams,
+    model: str = "hunt_crossley",
+    *,
+    initial_state: np.ndarray | None = None,
+    initial_support: tuple[int, bool] | None = None,
+    stages: int = 4,
+    steps_per_stage: int = 20,
+    impact_variant: str = "thesis",
+) -> ContinuationResult:
     """Walk ``steps_per_stage`` steps at each of ``stages`` parameter sets between ``start`` and ``end``.
 
     Stage 0 runs ``start`` itself from ``initial_state`` (default: its thesis initial condition).
@@ -50,15 +58,25 @@ def continue_gait(start: WalkerParams, end: WalkerParams, model: str = "hunt_cro
             t += 2.0
             sim.advance(t)
         if sim.fell is not None:
-            return ContinuationResult(params, sim.current_sample()[1:11] if model != "impact" else sim.initial_state,
-                                      None, stage, f"stage {stage}/{stages}: {sim.fell}", sim)
+            return ContinuationResult(
+                params,
+                sim.current_sample()[1:11] if model != "impact" else sim.initial_state,
+                None,
+                stage,
+                f"stage {stage}/{stages}: {sim.fell}",
+                sim,
+            )
         state, support = sim.handoff()
     return ContinuationResult(params, state, support, stages, None, sim)
 
 
-def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20,
-                stop: Callable[[], bool] | None = None,
-                done: Callable[[str], None] | None = None) -> dict[str, dict]:
+def trial_gaits(
+    model: str,
+    impact_variant: str = "thesis",
+    steps: int = 20,
+    stop: Callable[[], bool] | None = None,
+    done: Callable[[str], None] | None = None,
+) -> dict[str, dict]:
     """Settled gait of each validation trial L#1-L#6, reached by continuation from L#4 (= Table 5.1 with its
     thesis initial condition), as the thesis did by hand (5.2). Returns label -> :func:`walker_sim.gait.gait_summary`;
     ``stop()`` true: the trials done so far; ``done(label)`` after each trial (progress). ``walker trials``."""
@@ -70,9 +88,16 @@ def trial_gaits(model: str, impact_variant: str = "thesis", steps: int = 20,
             if stop is not None and stop():
                 return dict(sorted(out.items()))
             target = load_params(f"trial_{label}")
-            result = continue_gait(start, target, model, initial_state=state, initial_support=support,
-                                   stages=8 if label in ("L1", "L6") else 4, steps_per_stage=steps,
-                                   impact_variant=impact_variant)
+            result = continue_gait(
+                start,
+                target,
+                model,
+                initial_state=state,
+                initial_support=support,
+                stages=8 if label in ("L1", "L6") else 4,
+                steps_per_stage=steps,
+                impact_variant=impact_variant,
+            )
             out[label] = gait_summary(target, result.simulator.steps if result.simulator else [], result.fell)
             if done is not None:
                 done(label)

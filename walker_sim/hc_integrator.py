@@ -13,26 +13,56 @@ from numba import njit
 
 from . import hunt_crossley as hc
 from . import rodas4 as r4
-# the driver's status codes, control-vector layout and tolerances are this module's interface too
-from .rodas4 import (CTRL_DOUBLE, CTRL_H, CTRL_NREJECT, CTRL_NSTEPS, CTRL_SIZE, CTRL_STANCE, CTRL_T,
-                     STATUS_FELL, STATUS_NOT_FINITE, STATUS_OK, STATUS_STEP_UNDERFLOW, default_atol)
 
-__all__ = ["advance", "advance_to_section", "SECTION_ROW_SIZE", "default_atol", "EV_TIME", "EV_LEG", "EV_STATE",
-           "EV_SIZE", "CTRL_T", "CTRL_H", "CTRL_STANCE", "CTRL_DOUBLE", "CTRL_NSTEPS", "CTRL_NREJECT", "CTRL_SIZE",
-           "STATUS_OK", "STATUS_FELL", "STATUS_STEP_UNDERFLOW", "STATUS_NOT_FINITE"]
+# the driver's status codes, control-vector layout and tolerances are this module's interface too
+from .rodas4 import (
+    CTRL_DOUBLE,
+    CTRL_H,
+    CTRL_NREJECT,
+    CTRL_NSTEPS,
+    CTRL_SIZE,
+    CTRL_STANCE,
+    CTRL_T,
+    STATUS_FELL,
+    STATUS_NOT_FINITE,
+    STATUS_OK,
+    STATUS_STEP_UNDERFLOW,
+    default_atol,
+)
+
+__all__ = [
+    "advance",
+    "advance_to_section",
+    "SECTION_ROW_SIZE",
+    "default_atol",
+    "EV_TIME",
+    "EV_LEG",
+    "EV_STATE",
+    "EV_SIZE",
+    "CTRL_T",
+    "CTRL_H",
+    "CTRL_STANCE",
+    "CTRL_DOUBLE",
+    "CTRL_NSTEPS",
+    "CTRL_NREJECT",
+    "CTRL_SIZE",
+    "STATUS_OK",
+    "STATUS_FELL",
+    "STATUS_STEP_UNDERFLOW",
+    "STATUS_NOT_FINITE",
+]
 
 N = hc.N_STATES
 
 # Layout of a heel-strike event row
 EV_TIME = 0
-EV_LEG = 1           # the leg that struck (0 or 1): it becomes the stance leg
-EV_STATE = 2         # 10 states at the strike follow
+EV_LEG = 1  # the leg that struck (0 or 1): it becomes the stance leg
+EV_STATE = 2  # 10 states at the strike follow
 EV_SIZE = 2 + N
 
 
 @njit(cache=True)
-def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
-            sample_times, samples, events, max_events):
+def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax, sample_times, samples, events, max_events):
     """Integrate from ctrl[CTRL_T] to t_target in place.
 
     y (10,) state, f (10,) its derivative under the current support mode (kept consistent);
@@ -55,8 +85,32 @@ def advance(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax,
         samples[i_sample, 2 + N] = 1.0 if double else 0.0
         i_sample += 1
     while t < t_target:
-        outcome, h, err, last = r4.try_step(y, f, t, h, t_target, True, hmax, p, stance, double, smooth, rtol,
-                                            atol, J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
+        outcome, h, err, last = r4.try_step(
+            y,
+            f,
+            t,
+            h,
+            t_target,
+            True,
+            hmax,
+            p,
+            stance,
+            double,
+            smooth,
+            rtol,
+            atol,
+            J,
+            jwork,
+            W,
+            Winv,
+            work6,
+            K,
+            ystage,
+            fstage,
+            rhs_v,
+            ynew,
+            fnew,
+        )
         if outcome == r4.STEP_REJECTED:
             continue
         if outcome != r4.STEP_ACCEPTED:
@@ -114,8 +168,32 @@ def advance_to_section(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax, sectio
     status = STATUS_OK
     found = False
     while t < t_target:
-        outcome, h, err, last = r4.try_step(y, f, t, h, t_target, True, hmax, p, stance, double, smooth, rtol,
-                                            atol, J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew)
+        outcome, h, err, last = r4.try_step(
+            y,
+            f,
+            t,
+            h,
+            t_target,
+            True,
+            hmax,
+            p,
+            stance,
+            double,
+            smooth,
+            rtol,
+            atol,
+            J,
+            jwork,
+            W,
+            Winv,
+            work6,
+            K,
+            ystage,
+            fstage,
+            rhs_v,
+            ynew,
+            fnew,
+        )
         if outcome == r4.STEP_REJECTED:
             continue
         if outcome != r4.STEP_ACCEPTED:
@@ -124,8 +202,11 @@ def advance_to_section(y, f, ctrl, p, smooth, t_target, rtol, atol, hmax, sectio
         t_new = t + h if not last else t_target
         k, direction = r4.section_index(section, stance)
         if direction * y[k] < 0.0 and direction * ynew[k] >= 0.0:
-            frac = 1.0 if direction * ynew[k] == 0.0 else r4.bisect_crossing(y, f, ynew, fnew, h, p, -1, k,
-                                                                              -direction, tmp)
+            frac = (
+                1.0
+                if direction * ynew[k] == 0.0
+                else r4.bisect_crossing(y, f, ynew, fnew, h, p, -1, k, -direction, tmp)
+            )
             r4.hermite(y, f, ynew, fnew, h, frac, tmp)
             row[0] = t + frac * h
             for i in range(N):

@@ -105,7 +105,7 @@ def contact_enabled(Q, p, leg, stance, double_support):
 def _stribeck(p, v):
     """g(v) of (2.23) (friction coefficient) and its derivative dg/dv."""
     vs = p[_VS]
-    e = math.exp(-(v / vs) ** 2)
+    e = math.exp(-((v / vs) ** 2))
     g = p[_MU_C] + (p[_MU_S] - p[_MU_C]) * e
     dg = (p[_MU_S] - p[_MU_C]) * e * (-2.0 * v / (vs * vs))
     return g, dg
@@ -179,7 +179,7 @@ def _solve_mass_matrix(p, c1, s1, c2, s2, b0, b1, b2, b3):
     d = m * (p[_B] ** 2 + p[_RG] ** 2)
     k = mb * mb / a
     s11 = d - k
-    s12 = -k * (c1 * c2 + s1 * s2)          # cos(th1 - th2)
+    s12 = -k * (c1 * c2 + s1 * s2)  # cos(th1 - th2)
     r1 = b2 - mb * (c1 * b0 + s1 * b1) / a
     r2 = b3 - mb * (c2 * b0 + s2 * b1) / a
     det = s11 * s11 - s12 * s12
@@ -205,8 +205,16 @@ def _foot_kinematics(l, rho, cd, sd, omega, y, xdot, ydot, sin_th, cos_th):
 def _angles(Q, p):
     """(cos, sin) of the ramp angle and of the foot offset (packed, params.DERIVED_FIELDS), then (sin, cos) of
     both leg angles: the trigonometry of one RHS or Jacobian call (the angle sums are expanded from these)."""
-    return (p[_COS_GAMMA], p[_SIN_GAMMA], p[_COS_DELTA], p[_SIN_DELTA],
-            math.sin(Q[2]), math.cos(Q[2]), math.sin(Q[3]), math.cos(Q[3]))
+    return (
+        p[_COS_GAMMA],
+        p[_SIN_GAMMA],
+        p[_COS_DELTA],
+        p[_SIN_DELTA],
+        math.sin(Q[2]),
+        math.cos(Q[2]),
+        math.sin(Q[3]),
+        math.cos(Q[3]),
+    )
 
 
 @njit(cache=True)
@@ -309,7 +317,7 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
         dB[0, iw] += 2.0 * mb * om * sth
         dB[1, it] += mb * om * om * sth
         dB[1, iw] += -2.0 * mb * om * cth
-        dB[2 + leg, it] += -m * g * p[_B] * (cth * cg + sth * sg)      # cos(th - gamma)
+        dB[2 + leg, it] += -m * g * p[_B] * (cth * cg + sth * sg)  # cos(th - gamma)
         cx, cy, height, hrate, v = _foot_kinematics(p[_L], rho, cd, sd, om, Q[1], Q[4], Q[5], sth, cth)
         z = Q[8 + leg]
         gv, dgv = _stribeck(p, v)
@@ -376,8 +384,7 @@ def jacobian_into(Q, p, stance, double_support, smooth, qdd, J, work):
         Ainv[3, c] = w2
     for k in range(N_STATES):
         for r in range(4):
-            J[4 + r, k] = (Ainv[r, 0] * dB[0, k] + Ainv[r, 1] * dB[1, k] + Ainv[r, 2] * dB[2, k]
-                           + Ainv[r, 3] * dB[3, k])
+            J[4 + r, k] = Ainv[r, 0] * dB[0, k] + Ainv[r, 1] * dB[1, k] + Ainv[r, 2] * dB[2, k] + Ainv[r, 3] * dB[3, k]
 
 
 @njit(cache=True)

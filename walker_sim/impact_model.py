@@ -29,13 +29,25 @@ import math
 import numpy as np
 from numba import njit
 
+from .errors import WalkerSimError
 from .hunt_crossley import foot_geometry
 from .params import P
 
 # packed parameter indices (params.P) as module constants: numba compiles them in
-_L, _RHO, _DELTA, _GAMMA, _M_LEG, _M_HIP, _B, _RG, _G = (P[name] for name in (
-    "leg_length", "foot_radius", "foot_offset", "ramp_angle", "leg_mass", "hip_mass", "com_distance",
-    "radius_of_gyration", "gravity"))
+_L, _RHO, _DELTA, _GAMMA, _M_LEG, _M_HIP, _B, _RG, _G = (
+    P[name]
+    for name in (
+        "leg_length",
+        "foot_radius",
+        "foot_offset",
+        "ramp_angle",
+        "leg_mass",
+        "hip_mass",
+        "com_distance",
+        "radius_of_gyration",
+        "gravity",
+    )
+)
 
 from .names import IMPACT_VARIANTS  # noqa: E402,F401  (impact maps; the CLIs read them without numba)
 
@@ -136,9 +148,11 @@ def impact_matrices_derived(q, p):
         hip_v = (J_hip[0, j], J_hip[1, j])
         st_v = (J_st[0, j], J_st[1, j])
         sw_v = (J_sw[0, j], J_sw[1, j])
-        Qm[0, j] = (M * _cross(-Px, -Py, hip_v[0], hip_v[1])
-                    + m * _cross(rst[0] - Px, rst[1] - Py, st_v[0], st_v[1])
-                    + m * _cross(rsw[0] - Px, rsw[1] - Py, sw_v[0], sw_v[1]))
+        Qm[0, j] = (
+            M * _cross(-Px, -Py, hip_v[0], hip_v[1])
+            + m * _cross(rst[0] - Px, rst[1] - Py, st_v[0], st_v[1])
+            + m * _cross(rsw[0] - Px, rsw[1] - Py, sw_v[0], sw_v[1])
+        )
         Qm[1, j] = m * _cross(rst[0], rst[1], st_v[0], st_v[1])
     Qm[0, 0] += inertia
     Qm[0, 1] += inertia
@@ -149,9 +163,11 @@ def impact_matrices_derived(q, p):
         hip_v = (J_hip2[0, j], J_hip2[1, j])
         nst_v = (J_st2[0, j], J_st2[1, j])  # CoM of the new stance leg (= rsw)
         nsw_v = (J_sw2[0, j], J_sw2[1, j])  # CoM of the new swing leg (= rst)
-        Qp[0, j] = (M * _cross(-Px, -Py, hip_v[0], hip_v[1])
-                    + m * _cross(rsw[0] - Px, rsw[1] - Py, nst_v[0], nst_v[1])
-                    + m * _cross(rst[0] - Px, rst[1] - Py, nsw_v[0], nsw_v[1]))
+        Qp[0, j] = (
+            M * _cross(-Px, -Py, hip_v[0], hip_v[1])
+            + m * _cross(rsw[0] - Px, rsw[1] - Py, nst_v[0], nst_v[1])
+            + m * _cross(rst[0] - Px, rst[1] - Py, nsw_v[0], nsw_v[1])
+        )
         Qp[1, j] = m * _cross(rst[0], rst[1], nsw_v[0], nsw_v[1])
     Qp[0, 0] += inertia
     Qp[0, 1] += inertia
@@ -173,10 +189,16 @@ def _q_minus_printed(q, p):
     st, sw = q[0], q[1]
     m, M, l, b, rho, d, c, mt, k = _printed_constants(p)
     Qm = np.zeros((2, 2))
-    Qm[0, 0] = (rho * rho * mt * (1.0 - math.cos(st - d) - math.cos(sw - d) + math.cos(st - sw))
-                + rho * (k * (math.cos(st) + math.cos(sw) - math.cos(st - sw - d) - math.cos(st - sw + d))
-                         + m * b * (math.cos(d) - math.cos(st)))
-                + (2.0 * m * l * c + M * l * l) * math.cos(st - sw) - m * b * c)
+    Qm[0, 0] = (
+        rho * rho * mt * (1.0 - math.cos(st - d) - math.cos(sw - d) + math.cos(st - sw))
+        + rho
+        * (
+            k * (math.cos(st) + math.cos(sw) - math.cos(st - sw - d) - math.cos(st - sw + d))
+            + m * b * (math.cos(d) - math.cos(st))
+        )
+        + (2.0 * m * l * c + M * l * l) * math.cos(st - sw)
+        - m * b * c
+    )
     Qm[0, 1] = m * rho * b * (math.cos(d) - math.cos(sw)) - m * b * c
     Qm[1, 0] = m * rho * b * (math.cos(d) - math.cos(st)) - m * b * c
     Qm[1, 1] = 0.0
@@ -208,10 +230,16 @@ def impact_matrices_thesis(q, p):
     m, M, l, b, rho, d, c, mt, k = _printed_constants(p)
     Qm = _q_minus_printed(q, p)
     Qp = np.zeros((2, 2))
-    A, S = sw, st                      # post-impact stance and swing angles (2.56)
+    A, S = sw, st  # post-impact stance and swing angles (2.56)
     cross = m * rho * b * (math.cos(A - S - d) - math.cos(S))
-    Qp[0, 0] = (2.0 * rho * rho * mt * (1.0 - math.cos(A - d)) + 2.0 * rho * k * (math.cos(A) - math.cos(d))
-                + cross + (m + M) * l * l + m * c * c - m * l * b * math.cos(A - S))
+    Qp[0, 0] = (
+        2.0 * rho * rho * mt * (1.0 - math.cos(A - d))
+        + 2.0 * rho * k * (math.cos(A) - math.cos(d))
+        + cross
+        + (m + M) * l * l
+        + m * c * c
+        - m * l * b * math.cos(A - S)
+    )
     Qp[0, 1] = cross + m * b * b - m * l * b * math.cos(A - S)
     Qp[1, 0] = cross - m * l * b * math.cos(A - S)
     Qp[1, 1] = m * b * b
@@ -244,9 +272,13 @@ def impact_matrices_printed(q, p):
     rg2 = p[_RG] ** 2
     Qm = _q_minus_printed(q, p)
     Qp = np.zeros((2, 2))
-    Qp[0, 0] = (2.0 * rho * rho * mt * (1.0 - math.cos(st - d))
-                - rho * (2.0 * k * (math.cos(st) - math.cos(d)) + m * b * (math.cos(st - sw - d) - math.cos(sw)))
-                + (m + M) * l * l + m * (c * c + rg2) - m * l * b * math.cos(st - sw))
+    Qp[0, 0] = (
+        2.0 * rho * rho * mt * (1.0 - math.cos(st - d))
+        - rho * (2.0 * k * (math.cos(st) - math.cos(d)) + m * b * (math.cos(st - sw - d) - math.cos(sw)))
+        + (m + M) * l * l
+        + m * (c * c + rg2)
+        - m * l * b * math.cos(st - sw)
+    )
     Qp[0, 1] = m * rho * b * (math.cos(st - sw - d) - math.cos(sw)) + m * (b * b + rg2) - m * l * b * math.cos(st - sw)
     Qp[1, 0] = m * rho * b * (math.cos(st - sw - d) - math.cos(sw)) - m * l * b * math.cos(st - sw)
     Qp[1, 1] = m * (b * b + rg2)
@@ -304,8 +336,12 @@ def angular_momentum_about_point(x, p, px, py):
     vsw = J_sw @ qd
     rst = (b * math.sin(th_st), -b * math.cos(th_st))
     rsw = (b * math.sin(th_sw), -b * math.cos(th_sw))
-    return (M * _cross(-px, -py, vh[0], vh[1]) + m * _cross(rst[0] - px, rst[1] - py, vst[0], vst[1])
-            + m * _cross(rsw[0] - px, rsw[1] - py, vsw[0], vsw[1]) + m * p[_RG] ** 2 * (w_st + w_sw))
+    return (
+        M * _cross(-px, -py, vh[0], vh[1])
+        + m * _cross(rst[0] - px, rst[1] - py, vst[0], vst[1])
+        + m * _cross(rsw[0] - px, rsw[1] - py, vsw[0], vsw[1])
+        + m * p[_RG] ** 2 * (w_st + w_sw)
+    )
 
 
 @njit(cache=True)
@@ -334,7 +370,7 @@ def mechanical_energy(x, p):
 
 
 # --- one step of the impact model, for the Poincare map of the stability studies ------------------
-class NoHeelStrike(RuntimeError):
+class NoHeelStrike(WalkerSimError, RuntimeError):
     """A swing phase that ends without a heel strike; ``status`` is "fell" or "no_heel_strike"."""
 
     def __init__(self, status: str, message: str):
@@ -342,8 +378,9 @@ class NoHeelStrike(RuntimeError):
         self.status = status
 
 
-def swing_to_heel_strike(x: np.ndarray, p: np.ndarray, min_inner_leg_angle: float, *, rtol: float = 1e-12,
-                         t_max: float = 3.0) -> tuple[float, np.ndarray]:
+def swing_to_heel_strike(
+    x: np.ndarray, p: np.ndarray, min_inner_leg_angle: float, *, rtol: float = 1e-12, t_max: float = 3.0
+) -> tuple[float, np.ndarray]:
     """Integrate the swing phase (2.45) from ``x`` to the next heel strike: (time [s], pre-impact state).
 
     The strike is the swing foot reaching the ramp (:func:`swing_foot_height` falling through 0) once the
@@ -358,15 +395,18 @@ def swing_to_heel_strike(x: np.ndarray, p: np.ndarray, min_inner_leg_angle: floa
 
     def fall(t: float, y: np.ndarray) -> float:
         return 0.5 * math.pi - abs(y[0])
+
     fall.terminal = True
 
     def clearance(t: float, y: np.ndarray) -> float:
         return y[1] - y[0] - min_inner_leg_angle
+
     clearance.terminal = True
     clearance.direction = 1.0
 
     def touchdown(t: float, y: np.ndarray) -> float:
         return swing_foot_height(y, p)
+
     touchdown.terminal = True
     touchdown.direction = -1.0
 
@@ -388,12 +428,13 @@ def contact_partner_angle(theta: float, p: np.ndarray) -> float:
     """The other leg angle whose foot touches the ramp with the one at ``theta`` (both at the same depth
     below the hip, (3.1)/(3.2)): -theta for delta = 0, rad. ``theta`` must lie beyond the apex of cy."""
     from scipy.optimize import brentq
+
     rho, l, d = p[_RHO], p[_L], p[_DELTA]
-    apex = math.atan2(-rho * math.sin(d), l - rho * math.cos(d))   # cx(apex) = 0, the deepest foot point
+    apex = math.atan2(-rho * math.sin(d), l - rho * math.cos(d))  # cx(apex) = 0, the deepest foot point
     if abs(d) == 0.0:
         return -theta
     depth = foot_geometry(p, theta)[1]
-    mirror = 2.0 * apex - theta                  # the partner of a symmetric foot; cy is monotonic on each side
+    mirror = 2.0 * apex - theta  # the partner of a symmetric foot; cy is monotonic on each side
     reach = 0.5 * abs(theta - apex) + 1e-9
     if theta > apex:
         lo, hi = mirror - reach, apex

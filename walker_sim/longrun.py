@@ -22,14 +22,24 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Mapping, Sequence, TextIO
+from collections.abc import Callable, Mapping, Sequence
+from typing import TextIO
 
-INTERRUPTED = 130          # exit status after Ctrl-C (128 + SIGINT)
+INTERRUPTED = 130  # exit status after Ctrl-C (128 + SIGINT)
 
 
 class Progress:
-    def __init__(self, label: str, total: float | None = None, unit: str = "", *, enabled: bool | None = None,
-                 force: bool = False, stream: TextIO | None = None, delay: float = 1.0):
+    def __init__(
+        self,
+        label: str,
+        total: float | None = None,
+        unit: str = "",
+        *,
+        enabled: bool | None = None,
+        force: bool = False,
+        stream: TextIO | None = None,
+        delay: float = 1.0,
+    ):
         self.label = label
         self.total = total
         self.unit = unit
@@ -79,7 +89,7 @@ class Progress:
                 self.stream.write("\n")
             self.stream.flush()
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -101,7 +111,7 @@ class Interrupt:
         sys.stderr.write("\ninterrupted: finishing the current piece of work (Ctrl-C again to stop at once)\n")
         sys.stderr.flush()
 
-    def __enter__(self) -> "Interrupt":
+    def __enter__(self) -> Interrupt:
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._handler)
             self._installed = True
@@ -139,6 +149,7 @@ def run_cli(prog: str, body: Callable[[Interrupt], int | None], *, polls: bool =
 
 def bounded_float(low: float, high: float, unit: str = "", *, low_open: bool = True) -> Callable[[str], float]:
     """argparse ``type=``: a finite number in (low, high] (or [low, high]); else a one-line error."""
+
     def parse(text: str) -> float:
         try:
             value = float(text)
@@ -147,9 +158,11 @@ def bounded_float(low: float, high: float, unit: str = "", *, low_open: bool = T
         ok = math.isfinite(value) and (value > low if low_open else value >= low) and value <= high
         if not ok:
             bracket = "(" if low_open else "["
-            raise argparse.ArgumentTypeError(f"must be in {bracket}{low:g}, {high:g}]{(' ' + unit) if unit else ''}, "
-                                             f"got {text}")
+            raise argparse.ArgumentTypeError(
+                f"must be in {bracket}{low:g}, {high:g}]{(' ' + unit) if unit else ''}, got {text}"
+            )
         return value
+
     return parse
 
 

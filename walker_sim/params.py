@@ -10,20 +10,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import yaml
 
+from .errors import WalkerSimError
 from .names import MODEL_SPECS, model_spec
 
 GRAVITY = 9.81  # m/s^2, the thesis's value
 
 
-class ParameterError(ValueError):
+class ParameterError(WalkerSimError, ValueError):
     """A parameter is missing, of the wrong type or outside its physical range."""
 
     def __init__(self, field_name: str, message: str):
@@ -71,7 +73,7 @@ class WalkerParams:
     initial_state_hunt_crossley: tuple[float, ...] | None = None
     initial_state_impact: tuple[float, ...] | None = None
     # the parameter set whose gait the initial states above belong to ("" = this one); a trial of a set whose
-    # states are borrowed starts from its own gait instead (walker_analysis.stability.gait_start)
+    # states are borrowed starts from its own gait instead (walker_sim.gait_start)
     initial_state_from: str = ""
     provenance: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
@@ -98,15 +100,14 @@ class WalkerParams:
         """The parameter set's initial state for ``model`` (None: it has none)."""
         return getattr(self, model_spec(model).initial_state_field)
 
-    def replace(self, **changes: Any) -> "WalkerParams":
+    def replace(self, **changes: Any) -> WalkerParams:
         return dataclasses.replace(self, **changes)
 
     def as_array(self) -> np.ndarray:
         """Pack for compiled code: the fields in the order of :data:`ARRAY_FIELDS`, then :data:`DERIVED_FIELDS`."""
         values = [float(getattr(self, f)) for f in ARRAY_FIELDS]
         ramp, offset = float(self.ramp_angle), float(self.foot_offset)
-        return np.array(values + [math.cos(ramp), math.sin(ramp), math.cos(offset), math.sin(offset)],
-                        dtype=np.float64)
+        return np.array(values + [math.cos(ramp), math.sin(ramp), math.cos(offset), math.sin(offset)], dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
         """SI values of every field (angles in rad), JSON/YAML friendly."""
@@ -123,10 +124,24 @@ class WalkerParams:
 
 # Order of the packed parameter vector used by the compiled models.
 ARRAY_FIELDS: tuple[str, ...] = (
-    "leg_length", "foot_radius", "foot_offset", "ramp_angle", "leg_mass", "hip_mass",
-    "com_distance", "radius_of_gyration", "static_friction", "coulomb_friction",
-    "contact_stiffness", "contact_damping", "bristle_stiffness", "bristle_damping",
-    "stribeck_velocity", "min_inner_leg_angle", "sign_smoothing", "gravity",
+    "leg_length",
+    "foot_radius",
+    "foot_offset",
+    "ramp_angle",
+    "leg_mass",
+    "hip_mass",
+    "com_distance",
+    "radius_of_gyration",
+    "static_friction",
+    "coulomb_friction",
+    "contact_stiffness",
+    "contact_damping",
+    "bristle_stiffness",
+    "bristle_damping",
+    "stribeck_velocity",
+    "min_inner_leg_angle",
+    "sign_smoothing",
+    "gravity",
 )
 #: Packed after the fields: the cosines and sines of the two constant angles, which every RHS and Jacobian call
 #: needs (taken once per parameter set here instead of four times per call: ~4 % of an integrator step).
@@ -155,8 +170,18 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "gravity": (0.0, 100.0, False),
 }
 
-STATE_NAMES_HUNT_CROSSLEY = ("x_hip", "y_hip", "theta1", "theta2", "x_hip_dot", "y_hip_dot",
-                             "theta1_dot", "theta2_dot", "z1", "z2")
+STATE_NAMES_HUNT_CROSSLEY = (
+    "x_hip",
+    "y_hip",
+    "theta1",
+    "theta2",
+    "x_hip_dot",
+    "y_hip_dot",
+    "theta1_dot",
+    "theta2_dot",
+    "z1",
+    "z2",
+)
 STATE_NAMES_IMPACT = ("theta_stance", "theta_swing", "theta_stance_dot", "theta_swing_dot")
 
 
@@ -180,11 +205,17 @@ def validate(p: WalkerParams) -> None:
             bracket = "[" if low_inclusive else "("
             raise ParameterError(name, f"{value} is outside the allowed range {bracket}{low}, {high}]")
     if p.com_distance > p.leg_length:
-        raise ParameterError("com_distance", f"b = {p.com_distance} m must not exceed the leg length l = {p.leg_length} m")
+        raise ParameterError(
+            "com_distance", f"b = {p.com_distance} m must not exceed the leg length l = {p.leg_length} m"
+        )
     if p.coulomb_friction > p.static_friction:
-        raise ParameterError("coulomb_friction", f"mu_c = {p.coulomb_friction} must not exceed mu_s = {p.static_friction}")
+        raise ParameterError(
+            "coulomb_friction", f"mu_c = {p.coulomb_friction} must not exceed mu_s = {p.static_friction}"
+        )
     if p.foot_radius > p.leg_length:
-        raise ParameterError("foot_radius", f"rho = {p.foot_radius} m must not exceed the leg length l = {p.leg_length} m")
+        raise ParameterError(
+            "foot_radius", f"rho = {p.foot_radius} m must not exceed the leg length l = {p.leg_length} m"
+        )
     for spec in MODEL_SPECS.values():
         value = getattr(p, spec.initial_state_field)
         if value is not None:
@@ -205,6 +236,7 @@ def check_state(state: Sequence[float] | np.ndarray, expected_length: int, name:
 
 
 # Loading ---------------------------------------------------------------------------------
+
 
 def bundled_names() -> list[str]:
     """Names of the parameter files shipped with the package (e.g. ``table5_1``)."""
@@ -228,8 +260,10 @@ def _read_yaml(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
         resource = resources.files("walker_sim") / "params" / f"{name_or_path}.yaml"
         if not resource.is_file():
             raise ParameterError(
-                "params", f"unknown parameter set {str(name_or_path)!r}; bundled sets: {', '.join(bundled_names())}, "
-                "or give a path to a .yaml file")
+                "params",
+                f"unknown parameter set {str(name_or_path)!r}; bundled sets: {', '.join(bundled_names())}, "
+                "or give a path to a .yaml file",
+            )
         raw = resource.read_text()
         name = str(name_or_path)
     try:
@@ -278,8 +312,11 @@ def params_from_mapping(data: Mapping[str, Any], name: str = "custom") -> Walker
     if "bristle_stiffness" in kwargs and "bristle_damping" not in kwargs:
         kwargs["bristle_damping"] = 2.0 * math.sqrt(kwargs["bristle_stiffness"])  # Table 5.1: sigma_1 = 2 sqrt(sigma_0)
     kwargs["provenance"] = dict(data.get("provenance") or {})
-    missing = [f.name for f in dataclasses.fields(WalkerParams)
-               if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and f.name not in kwargs]
+    missing = [
+        f.name
+        for f in dataclasses.fields(WalkerParams)
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and f.name not in kwargs
+    ]
     if missing:
         raise ParameterError(missing[0], "is required")
     try:

@@ -31,32 +31,48 @@ def reference_rhs(Q: np.ndarray, p: WalkerParams, stance: int, double_support: b
     x, y, th1, th2, xd, yd, w1, w2, z1, z2 = Q
     m, M, b = p.leg_mass, p.hip_mass, p.com_distance
     g, gam = p.gravity, p.ramp_angle
-    A = np.array([
-        [M + 2 * m, 0.0, m * b * math.cos(th1), m * b * math.cos(th2)],
-        [0.0, M + 2 * m, m * b * math.sin(th1), m * b * math.sin(th2)],
-        [m * b * math.cos(th1), m * b * math.sin(th1), m * (b * b + p.radius_of_gyration ** 2), 0.0],
-        [m * b * math.cos(th2), m * b * math.sin(th2), 0.0, m * (b * b + p.radius_of_gyration ** 2)],
-    ])
-    H = np.array([-m * b * (w1 ** 2 * math.sin(th1) + w2 ** 2 * math.sin(th2)),
-                  m * b * (w1 ** 2 * math.cos(th1) + w2 ** 2 * math.cos(th2)), 0.0, 0.0])
-    G = g * np.array([-(M + 2 * m) * math.sin(gam), (M + 2 * m) * math.cos(gam),
-                      m * b * math.sin(th1 - gam), m * b * math.sin(th2 - gam)])
+    A = np.array(
+        [
+            [M + 2 * m, 0.0, m * b * math.cos(th1), m * b * math.cos(th2)],
+            [0.0, M + 2 * m, m * b * math.sin(th1), m * b * math.sin(th2)],
+            [m * b * math.cos(th1), m * b * math.sin(th1), m * (b * b + p.radius_of_gyration**2), 0.0],
+            [m * b * math.cos(th2), m * b * math.sin(th2), 0.0, m * (b * b + p.radius_of_gyration**2)],
+        ]
+    )
+    H = np.array(
+        [
+            -m * b * (w1**2 * math.sin(th1) + w2**2 * math.sin(th2)),
+            m * b * (w1**2 * math.cos(th1) + w2**2 * math.cos(th2)),
+            0.0,
+            0.0,
+        ]
+    )
+    G = g * np.array(
+        [
+            -(M + 2 * m) * math.sin(gam),
+            (M + 2 * m) * math.cos(gam),
+            m * b * math.sin(th1 - gam),
+            m * b * math.sin(th2 - gam),
+        ]
+    )
     F = np.zeros(4)
     zdot = np.zeros(2)
     for leg, (th, w, z) in enumerate(((th1, w1, z1), (th2, w2, z2))):
         cx, cy = _foot(p, th)
-        height = y - cy                       # (2.15)
-        height_rate = yd + w * cx             # (2.16)
-        v = xd + w * cy                       # (2.24)
-        stribeck = p.coulomb_friction + (p.static_friction - p.coulomb_friction) * math.exp(-(v / p.stribeck_velocity) ** 2)
-        zdot[leg] = v - p.bristle_stiffness * abs(v) * z / stribeck     # (2.22)
-        if height < 0.0 and (leg == stance or double_support):     # fig. 2.6
-            h, hd = -height, -height_rate                          # (2.17), (2.18)
-            n = max(0.0, p.contact_stiffness * h ** 1.5 + p.contact_damping * h ** 1.5 * hd)  # (2.19), (2.20)
-            ff = -(p.bristle_stiffness * z + p.bristle_damping * zdot[leg]) * n              # (2.21)
+        height = y - cy  # (2.15)
+        height_rate = yd + w * cx  # (2.16)
+        v = xd + w * cy  # (2.24)
+        stribeck = p.coulomb_friction + (p.static_friction - p.coulomb_friction) * math.exp(
+            -((v / p.stribeck_velocity) ** 2)
+        )
+        zdot[leg] = v - p.bristle_stiffness * abs(v) * z / stribeck  # (2.22)
+        if height < 0.0 and (leg == stance or double_support):  # fig. 2.6
+            h, hd = -height, -height_rate  # (2.17), (2.18)
+            n = max(0.0, p.contact_stiffness * h**1.5 + p.contact_damping * h**1.5 * hd)  # (2.19), (2.20)
+            ff = -(p.bristle_stiffness * z + p.bristle_damping * zdot[leg]) * n  # (2.21)
             F[0] += ff
             F[1] += n
-            F[2 + leg] += ff * cy + n * cx                          # (2.13)
+            F[2 + leg] += ff * cy + n * cx  # (2.13)
     qdd = np.linalg.solve(A, F - H - G)
     return np.concatenate(([xd, yd, w1, w2], qdd, zdot))
 
@@ -69,8 +85,15 @@ class ReferenceStepper:
     may be "LSODA": the bench's intermediate candidate (compiled model, Python solver loop).
     """
 
-    def __init__(self, params: WalkerParams, state: np.ndarray, rtol: float = 1e-8, atol_scale: float = 1.0,
-                 method: str = "BDF", compiled_rhs: bool = False):
+    def __init__(
+        self,
+        params: WalkerParams,
+        state: np.ndarray,
+        rtol: float = 1e-8,
+        atol_scale: float = 1.0,
+        method: str = "BDF",
+        compiled_rhs: bool = False,
+    ):
         self.params = params
         self.method = {"BDF": BDF, "LSODA": LSODA}[method]
         self.compiled_rhs = compiled_rhs
@@ -109,8 +132,9 @@ class ReferenceStepper:
     def advance(self, t_target: float, sample_times: np.ndarray):
         if self._solver is None or self._solver.t_bound < t_target:
             jac = self._jac if self.compiled_rhs else None
-            self._solver = self.method(self._fun, self._t, self._y, t_bound=1e9, rtol=self.rtol, atol=self.atol,
-                                       first_step=1e-6, jac=jac)
+            self._solver = self.method(
+                self._fun, self._t, self._y, t_bound=1e9, rtol=self.rtol, atol=self.atol, first_step=1e-6, jac=jac
+            )
         solver = self._solver
         rows = []
         strikes = []
@@ -118,7 +142,7 @@ class ReferenceStepper:
         fell = None
         while self._t < t_target:
             y0 = solver.y.copy()
-            with np.errstate(over="ignore"):   # scipy's num_jac rescales its factors past overflow harmlessly
+            with np.errstate(over="ignore"):  # scipy's num_jac rescales its factors past overflow harmlessly
                 message = solver.step()
             if solver.status == "failed":
                 fell = f"solver failure: {message}"
@@ -138,8 +162,11 @@ class ReferenceStepper:
                             hi = mid
                     strikes.append(HeelStrike(hi, swing, np.concatenate(([hi], dense(hi), [swing, 1.0]))))
             while i < sample_times.size and sample_times[i] <= min(t1, t_target):
-                rows.append(np.concatenate(([sample_times[i]], dense(sample_times[i]),
-                                            [self.stance, 1.0 if self.double else 0.0])))
+                rows.append(
+                    np.concatenate(
+                        ([sample_times[i]], dense(sample_times[i]), [self.stance, 1.0 if self.double else 0.0])
+                    )
+                )
                 i += 1
             self._t, self._y = t1, solver.y.copy()
             self.stance, self.double = hc.update_support(self._y, self.pa, self.stance, self.double)

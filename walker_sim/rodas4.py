@@ -37,7 +37,7 @@ from . import hunt_crossley as hc
 from .params import P
 
 N = hc.N_STATES
-_LEG_LENGTH = P["leg_length"]      # index into the packed parameter array (compile-time constant)
+_LEG_LENGTH = P["leg_length"]  # index into the packed parameter array (compile-time constant)
 
 # Rodas4 coefficients in the "K-form" used by many Rosenbrock codes:
 #   (I/(h gamma) - J) K_i = f(y + sum_j A_ij K_j) + sum_j C_ij K_j / h,  y1 = y + sum M_i K_i, err = sum E_i K_i
@@ -76,17 +76,17 @@ _E = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
 # Status codes of a driver loop (:func:`walker_sim.hc_integrator.advance`, the variational integrator)
 STATUS_OK = 0
-STATUS_FELL = 1          # hip below half the leg length or a leg beyond +-90 deg
+STATUS_FELL = 1  # hip below half the leg length or a leg beyond +-90 deg
 STATUS_STEP_UNDERFLOW = 2
 STATUS_NOT_FINITE = 3
 
 # Layout of the integrator's control vector (persistent between calls)
-CTRL_T = 0           # current time, s
-CTRL_H = 1           # next step size, s
-CTRL_STANCE = 2      # 0 = leg 1, 1 = leg 2
-CTRL_DOUBLE = 3      # 1.0 when both feet may carry load
-CTRL_NSTEPS = 4      # accepted steps so far
-CTRL_NREJECT = 5     # rejected steps so far
+CTRL_T = 0  # current time, s
+CTRL_H = 1  # next step size, s
+CTRL_STANCE = 2  # 0 = leg 1, 1 = leg 2
+CTRL_DOUBLE = 3  # 1.0 when both feet may carry load
+CTRL_NSTEPS = 4  # accepted steps so far
+CTRL_NREJECT = 5  # rejected steps so far
 CTRL_SIZE = 6
 
 
@@ -250,7 +250,7 @@ def section_index(section, stance):
 @njit(cache=True)
 def step_factor(err):
     """Next step size over this one after an accepted step of error norm ``err`` (order-4 controller)."""
-    return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.25))
+    return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.25))
 
 
 @njit(cache=True)
@@ -273,8 +273,20 @@ def new_workspace():
     Unpack it once per loop and pass the arrays on (:func:`try_step` takes the first eleven): taking them out
     of the tuple per step costs reference counting (measured ~10 % of a simulator step). ``tmp`` is the caller's.
     """
-    return (np.empty((N, N)), np.empty((10, N)), np.empty((6, 6)), np.empty((6, 6)), np.empty(6),
-            np.empty((6, N)), np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N))
+    return (
+        np.empty((N, N)),
+        np.empty((10, N)),
+        np.empty((6, 6)),
+        np.empty((6, 6)),
+        np.empty(6),
+        np.empty((6, N)),
+        np.empty(N),
+        np.empty(N),
+        np.empty(N),
+        np.empty(N),
+        np.empty(N),
+        np.empty(N),
+    )
 
 
 @njit(cache=True, inline="always")
@@ -292,8 +304,32 @@ def store_control(ctrl, t, h, stance, double):
 
 
 @njit(cache=True)
-def try_step(y, f, t, h, t_end, clamp, hmax, p, stance, double, smooth, rtol, atol,
-             J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew, fnew):
+def try_step(
+    y,
+    f,
+    t,
+    h,
+    t_end,
+    clamp,
+    hmax,
+    p,
+    stance,
+    double,
+    smooth,
+    rtol,
+    atol,
+    J,
+    jwork,
+    W,
+    Winv,
+    work6,
+    K,
+    ystage,
+    fstage,
+    rhs_v,
+    ynew,
+    fnew,
+):
     """One Rodas4 step attempt from (t, y, f): returns (outcome, h, err, last); scratch arrays from the workspace.
 
     h is capped at hmax and, when ``clamp``, shortened to end on t_end (then ``last`` is True: the caller
@@ -315,7 +351,7 @@ def try_step(y, f, t, h, t_end, clamp, hmax, p, stance, double, smooth, rtol, at
     hg = h * _GAMMA
     _reduce_w(J, hg, W)
     if not invert_into(W, Winv):
-        return STEP_REJECTED, h * 0.25, -1.0, last     # singular iteration matrix
+        return STEP_REJECTED, h * 0.25, -1.0, last  # singular iteration matrix
     inv_h = 1.0 / h
     for s in range(6):
         if s == 0:
@@ -354,7 +390,7 @@ def try_step(y, f, t, h, t_end, clamp, hmax, p, stance, double, smooth, rtol, at
             return STATUS_NOT_FINITE, h, math.inf, last
         return STEP_REJECTED, h, math.inf, last
     if err > 1.0:
-        return STEP_REJECTED, h * max(0.2, 0.9 * err ** -0.25), err, last
+        return STEP_REJECTED, h * max(0.2, 0.9 * err**-0.25), err, last
     hc.rhs_into(ynew, p, stance, double, smooth, fnew)
     return STEP_ACCEPTED, h, err, last
 

@@ -12,13 +12,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SAMPLE_COLUMNS = ("t", "x_hip", "y_hip", "theta1", "theta2", "x_hip_dot", "y_hip_dot", "theta1_dot",
-                  "theta2_dot", "z1", "z2", "stance", "double_support")
+SAMPLE_COLUMNS = (
+    "t",
+    "x_hip",
+    "y_hip",
+    "theta1",
+    "theta2",
+    "x_hip_dot",
+    "y_hip_dot",
+    "theta1_dot",
+    "theta2_dot",
+    "z1",
+    "z2",
+    "stance",
+    "double_support",
+)
 SAMPLE_WIDTH = len(SAMPLE_COLUMNS)
 
 
 @dataclass
 class HeelStrike:
-    time: float                 # s
-    leg: int                    # 0 or 1: the striking leg
-    sample: np.ndarray          # a SAMPLE_COLUMNS row at the strike (pre-impact for the impact model)
+    time: float  # s
+    leg: int  # 0 or 1: the striking leg
+    sample: np.ndarray  # a SAMPLE_COLUMNS row at the strike (pre-impact for the impact model)

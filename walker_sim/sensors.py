@@ -28,20 +28,27 @@ STANDARD_GRAVITY = 9.80665  # m/s^2, for g units of the accelerometer range
 @dataclass
 class SensorConfig:
     encoder_counts_per_rev: int = 7200
-    encoder_zero_offsets: tuple[float, float] = (0.0, 0.0)   # rad, encoder reading with the feet together
-    accel_mount_distance: float = 0.10                        # m from the hip along leg 1
-    accel_noise_std: float = 0.05                             # m/s^2 per axis (white, per sample)
-    accel_range: float = 50.0 * STANDARD_GRAVITY              # m/s^2, +-50 g
-    accel_lsb: float = 0.0122 * STANDARD_GRAVITY             # m/s^2: 14-bit Q8 ADC over +-10 V at 100 mV/g
-    inclinometer_noise_std: float = math.radians(0.1)         # rad
-    inclinometer_time_constant: float = 0.01                  # s, first-order filter of the X3M output
+    encoder_zero_offsets: tuple[float, float] = (0.0, 0.0)  # rad, encoder reading with the feet together
+    accel_mount_distance: float = 0.10  # m from the hip along leg 1
+    accel_noise_std: float = 0.05  # m/s^2 per axis (white, per sample)
+    accel_range: float = 50.0 * STANDARD_GRAVITY  # m/s^2, +-50 g
+    accel_lsb: float = 0.0122 * STANDARD_GRAVITY  # m/s^2: 14-bit Q8 ADC over +-10 V at 100 mV/g
+    inclinometer_noise_std: float = math.radians(0.1)  # rad
+    inclinometer_time_constant: float = 0.01  # s, first-order filter of the X3M output
     seed: int | None = 0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.encoder_counts_per_rev, int) and self.encoder_counts_per_rev > 0):
-            raise ParameterError("encoder_counts_per_rev", f"must be a positive integer, got {self.encoder_counts_per_rev!r}")
-        for name in ("accel_noise_std", "inclinometer_noise_std", "inclinometer_time_constant", "accel_lsb",
-                     "accel_mount_distance"):
+            raise ParameterError(
+                "encoder_counts_per_rev", f"must be a positive integer, got {self.encoder_counts_per_rev!r}"
+            )
+        for name in (
+            "accel_noise_std",
+            "inclinometer_noise_std",
+            "inclinometer_time_constant",
+            "accel_lsb",
+            "accel_mount_distance",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ParameterError(name, f"must be a finite number >= 0, got {value!r}")
@@ -62,8 +69,14 @@ def mount_point_velocity(samples: np.ndarray, distance: float) -> np.ndarray:
     return np.column_stack((samples[:, 5] + distance * w * np.cos(th), samples[:, 6] + distance * w * np.sin(th)))
 
 
-def specific_force(samples: np.ndarray, previous_velocity: np.ndarray | None, dt: float, distance: float,
-                   ramp_angle: float, gravity: float) -> tuple[np.ndarray, np.ndarray]:
+def specific_force(
+    samples: np.ndarray,
+    previous_velocity: np.ndarray | None,
+    dt: float,
+    distance: float,
+    ramp_angle: float,
+    gravity: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Specific force (n, 3) in the sensor frame of leg 1, and the last mount-point velocity.
 
     ``previous_velocity`` is the mount-point velocity of the sample before the first one (None: take the
@@ -73,10 +86,10 @@ def specific_force(samples: np.ndarray, previous_velocity: np.ndarray | None, dt
     prev = np.vstack(([vel[0] if previous_velocity is None else previous_velocity], vel[:-1]))
     acc = (vel - prev) / dt
     g_vec = gravity * np.array([math.sin(ramp_angle), -math.cos(ramp_angle)])
-    f = acc - g_vec                                 # ramp frame
+    f = acc - g_vec  # ramp frame
     th = samples[:, 3]
-    fx = f[:, 0] * np.cos(th) + f[:, 1] * np.sin(th)     # along (cos th, sin th)
-    fy = -f[:, 0] * np.sin(th) + f[:, 1] * np.cos(th)    # along (-sin th, cos th), up the leg
+    fx = f[:, 0] * np.cos(th) + f[:, 1] * np.sin(th)  # along (cos th, sin th)
+    fy = -f[:, 0] * np.sin(th) + f[:, 1] * np.cos(th)  # along (-sin th, cos th), up the leg
     return np.column_stack((fx, fy, np.zeros_like(fx))), vel[-1]
 
 
@@ -103,10 +116,12 @@ class SensorModel:
         counts = np.empty((n, 2), dtype=np.int64)
         angles = np.empty((n, 2))
         for leg in range(2):
-            counts[:, leg], angles[:, leg] = quantize_encoder(samples[:, 3 + leg], c.encoder_counts_per_rev,
-                                                              c.encoder_zero_offsets[leg])
-        force, self._last_velocity = specific_force(samples, self._last_velocity, self.dt, c.accel_mount_distance,
-                                                    self.ramp_angle, self.gravity)
+            counts[:, leg], angles[:, leg] = quantize_encoder(
+                samples[:, 3 + leg], c.encoder_counts_per_rev, c.encoder_zero_offsets[leg]
+            )
+        force, self._last_velocity = specific_force(
+            samples, self._last_velocity, self.dt, c.accel_mount_distance, self.ramp_angle, self.gravity
+        )
         measured = force + self.rng.normal(0.0, c.accel_noise_std, size=force.shape) if c.accel_noise_std > 0 else force
         if c.accel_lsb > 0:
             measured = np.round(measured / c.accel_lsb) * c.accel_lsb
@@ -123,5 +138,4 @@ class SensorModel:
         self._incl_state = state
         if c.inclinometer_noise_std > 0:
             incl = incl + self.rng.normal(0.0, c.inclinometer_noise_std, size=n)
-        return {"encoder_counts": counts, "encoder_angles": angles, "specific_force": measured,
-                "inclination": incl}
+        return {"encoder_counts": counts, "encoder_angles": angles, "specific_force": measured, "inclination": incl}

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence, cast
+from typing import Any, Protocol, cast
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -22,8 +23,16 @@ from . import impact_model as im
 from .params import ParameterError, WalkerParams, check_model_state
 from .samples import SAMPLE_COLUMNS, SAMPLE_WIDTH, HeelStrike
 
-__all__ = ["MODELS", "SAMPLE_COLUMNS", "SAMPLE_WIDTH", "HeelStrike", "Advance", "SimulationResult", "Simulator",
-           "simulate"]
+__all__ = [
+    "MODELS",
+    "SAMPLE_COLUMNS",
+    "SAMPLE_WIDTH",
+    "HeelStrike",
+    "Advance",
+    "SimulationResult",
+    "Simulator",
+    "simulate",
+]
 
 from .names import MODELS  # noqa: E402  (the CLIs read it without numba)
 
@@ -32,7 +41,7 @@ from .names import MODELS  # noqa: E402  (the CLIs read it without numba)
 class Advance:
     """What one :meth:`Simulator.advance` call produced."""
 
-    samples: np.ndarray                  # (n, SAMPLE_WIDTH)
+    samples: np.ndarray  # (n, SAMPLE_WIDTH)
     steps: list[gait.StepRecord]
     heel_strikes: list[HeelStrike]
     fell: str | None
@@ -43,10 +52,10 @@ class SimulationResult:
     model: str
     params: WalkerParams
     initial_state: np.ndarray
-    duration: float                       # simulated time actually covered, s
+    duration: float  # simulated time actually covered, s
     steps: list[gait.StepRecord]
     fell: str | None
-    samples: np.ndarray | None = None     # when a sample rate was asked for
+    samples: np.ndarray | None = None  # when a sample rate was asked for
     heel_strikes: list[HeelStrike] = field(default_factory=list)
     impact_variant: str | None = None
     integrator_steps: int = 0
@@ -87,18 +96,26 @@ class StepperOptions:
 
     impact_variant: str = "thesis"
     smooth: bool = False
-    rtol: float | None = None            # None: the model's default
+    rtol: float | None = None  # None: the model's default
     atol_scale: float = 1.0
     max_step: float = 0.01
-    integrator: str = "fast"             # "fast" (compiled) or "reference" (scipy BDF, proposed model only)
+    integrator: str = "fast"  # "fast" (compiled) or "reference" (scipy BDF, proposed model only)
     initial_support: tuple[int, bool] | None = None
 
 
 class _HuntCrossleyStepper:
     """The proposed model on the compiled Rodas4 integrator."""
 
-    def __init__(self, params: WalkerParams, state: np.ndarray, smooth: bool, rtol: float,
-                 atol_scale: float, max_step: float, support: tuple[int, bool] | None = None):
+    def __init__(
+        self,
+        params: WalkerParams,
+        state: np.ndarray,
+        smooth: bool,
+        rtol: float,
+        atol_scale: float,
+        max_step: float,
+        support: tuple[int, bool] | None = None,
+    ):
         self.p = params.as_array()
         self.y = np.array(state, dtype=np.float64)
         self.smooth = bool(smooth)
@@ -107,7 +124,9 @@ class _HuntCrossleyStepper:
         self.max_step = float(max_step)
         self.ctrl = np.zeros(integ.CTRL_SIZE)
         self.ctrl[integ.CTRL_H] = 1e-5
-        stance, double = (int(hc.initial_stance(self.y)), False) if support is None else (int(support[0]), bool(support[1]))
+        stance, double = (
+            (int(hc.initial_stance(self.y)), False) if support is None else (int(support[0]), bool(support[1]))
+        )
         self.ctrl[integ.CTRL_STANCE] = stance
         self.ctrl[integ.CTRL_DOUBLE] = 1.0 if double else 0.0
         self.f = hc.rhs(self.y, self.p, stance, double, self.smooth)
@@ -128,12 +147,24 @@ class _HuntCrossleyStepper:
         fell = None
         while True:
             status, n_samples, n_events = integ.advance(
-                self.y, self.f, self.ctrl, self.p, self.smooth, t_target, self.rtol, self.atol,
-                self.max_step, sample_times[written:], samples[written:], self._events, self._events.shape[0])
+                self.y,
+                self.f,
+                self.ctrl,
+                self.p,
+                self.smooth,
+                t_target,
+                self.rtol,
+                self.atol,
+                self.max_step,
+                sample_times[written:],
+                samples[written:],
+                self._events,
+                self._events.shape[0],
+            )
             written += n_samples
             for row in self._events[:n_events]:
                 leg = int(row[integ.EV_LEG])
-                sample = np.concatenate(([row[integ.EV_TIME]], row[integ.EV_STATE:], [leg, 1.0]))
+                sample = np.concatenate(([row[integ.EV_TIME]], row[integ.EV_STATE :], [leg, 1.0]))
                 strikes.append(HeelStrike(float(row[integ.EV_TIME]), leg, sample))
             fell = self._fell_message(status)
             if fell is not None or self.time >= t_target:
@@ -149,14 +180,27 @@ class _HuntCrossleyStepper:
             return f"solver failure: non-finite state at t = {self.time:.6f} s"
         return None
 
-    def advance_to_section(self, t_target: float, section: int,
-                           last_strike: float) -> tuple[np.ndarray | None, float, str | None]:
+    def advance_to_section(
+        self, t_target: float, section: int, last_strike: float
+    ) -> tuple[np.ndarray | None, float, str | None]:
         """To the next crossing of POI event ``section``'s Poincare section (or t_target, or a fall): (its
         SAMPLE_COLUMNS row or None, the time of the last heel strike, the fall's reason or None)."""
         row = np.zeros(integ.SECTION_ROW_SIZE)
         strike = np.array([last_strike])
-        status, found = integ.advance_to_section(self.y, self.f, self.ctrl, self.p, self.smooth, t_target,
-                                                 self.rtol, self.atol, self.max_step, int(section), row, strike)
+        status, found = integ.advance_to_section(
+            self.y,
+            self.f,
+            self.ctrl,
+            self.p,
+            self.smooth,
+            t_target,
+            self.rtol,
+            self.atol,
+            self.max_step,
+            int(section),
+            row,
+            strike,
+        )
         return (row if found else None), float(strike[0]), self._fell_message(status)
 
     def sample_now(self) -> np.ndarray:
@@ -178,10 +222,12 @@ class _ImpactStepper:
         self.variant = variant
         self.rtol = float(rtol)
         self.t = 0.0
-        self.stance = 0          # physical leg of x[0]: leg 1 starts as the stance leg
+        self.stance = 0  # physical leg of x[0]: leg 1 starts as the stance leg
         # the stance foot rolls: its contact point is at roll_origin - rho theta_st (hip starts at x = 0)
-        self.roll_origin = float(gait.foot_contact_offset(self.x[0], params.leg_length, params.foot_radius,
-                                                          params.foot_offset)) + params.foot_radius * self.x[0]
+        self.roll_origin = (
+            float(gait.foot_contact_offset(self.x[0], params.leg_length, params.foot_radius, params.foot_offset))
+            + params.foot_radius * self.x[0]
+        )
         self.steps = 0
         self._map = im.IMPACT_MAPS[variant]
 
@@ -201,8 +247,9 @@ class _ImpactStepper:
         om = np.empty(2)
         th[stance], th[1 - stance] = x[0], x[1]
         om[stance], om[1 - stance] = x[2], x[3]
-        return np.array([t, contact_x - cx, cy, th[0], th[1], -x[2] * cy, -x[2] * cx, om[0], om[1], 0.0, 0.0,
-                         stance, 0.0])
+        return np.array(
+            [t, contact_x - cx, cy, th[0], th[1], -x[2] * cy, -x[2] * cx, om[0], om[1], 0.0, 0.0, stance, 0.0]
+        )
 
     def sample_now(self) -> np.ndarray:
         return self._to_sample(self.t, self.x, self.stance, self.roll_origin)
@@ -225,27 +272,40 @@ class _ImpactStepper:
 
         def touchdown(t: float, x: np.ndarray) -> float:
             return im.swing_foot_height(x, p)
+
         touchdown.terminal = True
         touchdown.direction = -1.0
 
         def fall(t: float, x: np.ndarray) -> float:
             return 0.5 * math.pi - abs(x[0])
+
         fall.terminal = True
 
         fell = None
         guard = 0
         while self.t < t_target and fell is None:
             guard += 1
-            sol = solve_ivp(fun, (self.t, t_target), self.x, method="DOP853", rtol=self.rtol,
-                            atol=self.rtol * 1e-2, events=(touchdown, fall), dense_output=True)
+            sol = solve_ivp(
+                fun,
+                (self.t, t_target),
+                self.x,
+                method="DOP853",
+                rtol=self.rtol,
+                atol=self.rtol * 1e-2,
+                events=(touchdown, fall),
+                dense_output=True,
+            )
             if sol.status < 0:
                 fell = f"solver failure: {sol.message}"
                 break
             self.steps += int(sol.t.size)
             t_end = float(sol.t[-1])
             while i_sample < sample_times.size and sample_times[i_sample] <= t_end:
-                rows.append(self._to_sample(sample_times[i_sample], sol.sol(sample_times[i_sample]),
-                                            self.stance, self.roll_origin))
+                rows.append(
+                    self._to_sample(
+                        sample_times[i_sample], sol.sol(sample_times[i_sample]), self.stance, self.roll_origin
+                    )
+                )
                 i_sample += 1
             x_end = sol.y[:, -1].copy()
             if sol.status == 1 and sol.t_events[1].size:
@@ -259,10 +319,13 @@ class _ImpactStepper:
                     strikes.append(HeelStrike(t_end, 1 - self.stance, pre))
                     old_contact = self.roll_origin - self.params.foot_radius * x_end[0]
                     new_contact = old_contact + float(
-                        gait.foot_contact_offset(x_end[1], self.params.leg_length, self.params.foot_radius,
-                                                 self.params.foot_offset)
-                        - gait.foot_contact_offset(x_end[0], self.params.leg_length, self.params.foot_radius,
-                                                   self.params.foot_offset))
+                        gait.foot_contact_offset(
+                            x_end[1], self.params.leg_length, self.params.foot_radius, self.params.foot_offset
+                        )
+                        - gait.foot_contact_offset(
+                            x_end[0], self.params.leg_length, self.params.foot_radius, self.params.foot_offset
+                        )
+                    )
                     self.x = self._map(x_end, p)
                     self.stance = 1 - self.stance
                     self.roll_origin = new_contact + self.params.foot_radius * self.x[0]
@@ -285,11 +348,13 @@ class _ImpactStepper:
 def _hunt_crossley_stepper(params: WalkerParams, state: np.ndarray, o: StepperOptions) -> Stepper:
     if o.integrator == "reference":
         from .reference import ReferenceStepper
+
         if o.smooth:
             raise ParameterError("smooth", "the reference path implements the exact sign(v) model only")
         return ReferenceStepper(params, state, 1e-8 if o.rtol is None else o.rtol, o.atol_scale)
-    return _HuntCrossleyStepper(params, state, o.smooth, 1e-6 if o.rtol is None else o.rtol, o.atol_scale,
-                                o.max_step, o.initial_support)
+    return _HuntCrossleyStepper(
+        params, state, o.smooth, 1e-6 if o.rtol is None else o.rtol, o.atol_scale, o.max_step, o.initial_support
+    )
 
 
 def _impact_stepper(params: WalkerParams, state: np.ndarray, o: StepperOptions) -> Stepper:
@@ -314,11 +379,21 @@ class Simulator:
     stance leg in single support (2.3.2), right for an initial state just after lift-off like (5.1).
     """
 
-    def __init__(self, params: WalkerParams, model: str = "hunt_crossley",
-                 initial_state: Sequence[float] | np.ndarray | None = None, *,
-                 impact_variant: str = "thesis", smooth: bool = False, rtol: float | None = None,
-                 atol_scale: float = 1.0, max_step: float = 0.01, heel_strike_timeout: float = 3.0,
-                 integrator: str = "fast", initial_support: tuple[int, bool] | None = None):
+    def __init__(
+        self,
+        params: WalkerParams,
+        model: str = "hunt_crossley",
+        initial_state: Sequence[float] | np.ndarray | None = None,
+        *,
+        impact_variant: str = "thesis",
+        smooth: bool = False,
+        rtol: float | None = None,
+        atol_scale: float = 1.0,
+        max_step: float = 0.01,
+        heel_strike_timeout: float = 3.0,
+        integrator: str = "fast",
+        initial_support: tuple[int, bool] | None = None,
+    ):
         if model not in MODELS:
             raise ParameterError("model", f"must be one of {', '.join(MODELS)}, got {model!r}")
         self.params = params
@@ -326,8 +401,10 @@ class Simulator:
         if initial_state is None:
             initial_state = params.initial_state(model)
             if initial_state is None:
-                raise ParameterError("initial_state", f"parameter set {params.name!r} has no default initial state "
-                                                      f"for the {model} model; give one")
+                raise ParameterError(
+                    "initial_state",
+                    f"parameter set {params.name!r} has no default initial state for the {model} model; give one",
+                )
         self.initial_state = check_model_state(initial_state, model)
         if integrator not in ("fast", "reference"):
             raise ParameterError("integrator", f"must be 'fast' or 'reference', got {integrator!r}")
@@ -382,10 +459,18 @@ class Simulator:
         length = float(gait.step_length(lead, trail, p.leg_length, p.foot_radius, p.foot_offset))
         hip_velocity = (s[1] - previous.sample[1]) / period
         forces = self._stepper.forces(s)
-        return gait.StepRecord(index=len(self.steps) + 1, heel_strike_time=strike.time, stance_leg=strike.leg + 1,
-                               step_period=period, step_length=length, hip_velocity=float(hip_velocity),
-                               lead_angle=lead, trail_angle=trail, normal_force=(forces[0], forces[1]),
-                               state=tuple(float(v) for v in s[1:11]))
+        return gait.StepRecord(
+            index=len(self.steps) + 1,
+            heel_strike_time=strike.time,
+            stance_leg=strike.leg + 1,
+            step_period=period,
+            step_length=length,
+            hip_velocity=float(hip_velocity),
+            lead_angle=lead,
+            trail_angle=trail,
+            normal_force=(forces[0], forces[1]),
+            state=tuple(float(v) for v in s[1:11]),
+        )
 
     def _strike_overdue(self) -> bool:
         return self.time >= self._last_strike_time + self.heel_strike_timeout - 1e-12
@@ -405,7 +490,8 @@ class Simulator:
         while self.fell is None and row is None and self.time < t_target:
             deadline = self._last_strike_time + self.heel_strike_timeout
             row, self._last_strike_time, fell = self._stepper.advance_to_section(
-                min(t_target, deadline), section, self._last_strike_time)
+                min(t_target, deadline), section, self._last_strike_time
+            )
             if fell is None and row is None and self._strike_overdue():
                 fell = self._no_strike_message()
             self.fell = fell
@@ -432,18 +518,29 @@ class Simulator:
             fell = self._no_strike_message()
         if fell is None and end < t_target:
             more = self.advance(t_target, times[times > end])
-            return Advance(np.vstack([samples, more.samples]), new_steps + more.steps,
-                           strikes + more.heel_strikes, more.fell)
+            return Advance(
+                np.vstack([samples, more.samples]), new_steps + more.steps, strikes + more.heel_strikes, more.fell
+            )
         self.fell = fell
         return Advance(samples, new_steps, strikes, fell)
 
 
-def simulate(params: WalkerParams, model: str = "hunt_crossley", duration: float = 30.0,
-             initial_state: Sequence[float] | np.ndarray | None = None, *, sample_rate: float | None = None,
-             impact_variant: str = "thesis", smooth: bool = False, rtol: float | None = None,
-             max_steps: int | None = None, wall_time_limit: float | None = None,
-             progress: Callable[[float], None] | None = None, stop: Callable[[], bool] | None = None,
-             **kwargs: Any) -> SimulationResult:
+def simulate(
+    params: WalkerParams,
+    model: str = "hunt_crossley",
+    duration: float = 30.0,
+    initial_state: Sequence[float] | np.ndarray | None = None,
+    *,
+    sample_rate: float | None = None,
+    impact_variant: str = "thesis",
+    smooth: bool = False,
+    rtol: float | None = None,
+    max_steps: int | None = None,
+    wall_time_limit: float | None = None,
+    progress: Callable[[float], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+    **kwargs: Any,
+) -> SimulationResult:
     """Simulate a walking trial of ``duration`` s; optionally sample the kinematics at ``sample_rate`` Hz.
 
     Stops early when the walker falls, after ``max_steps`` steps, past ``wall_time_limit`` s of wall time,
@@ -485,7 +582,16 @@ def simulate(params: WalkerParams, model: str = "hunt_crossley", duration: float
             reason = f"interrupted at t = {sim.time:.3f} s"
             break
     samples = np.vstack(chunks) if chunks else None
-    return SimulationResult(model=model, params=params, initial_state=sim.initial_state, duration=sim.time,
-                            steps=sim.steps, fell=reason, samples=samples, heel_strikes=sim.heel_strikes,
-                            impact_variant=sim.impact_variant, integrator_steps=sim.integrator_steps,
-                            wall_time=time.perf_counter() - start)
+    return SimulationResult(
+        model=model,
+        params=params,
+        initial_state=sim.initial_state,
+        duration=sim.time,
+        steps=sim.steps,
+        fell=reason,
+        samples=samples,
+        heel_strikes=sim.heel_strikes,
+        impact_variant=sim.impact_variant,
+        integrator_steps=sim.integrator_steps,
+        wall_time=time.perf_counter() - start,
+    )

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -32,19 +33,20 @@ OK, ERROR = "ok", "error"
 @dataclass
 class TrialSettings:
     """What a trial is: the walker, the model and the sensors (fixed for the trial)."""
+
     params: WalkerParams
     model: str
     impact_variant: str
     initial_state: np.ndarray | None
-    sample_rate: float                  # Hz
+    sample_rate: float  # Hz
     sensors: SensorConfig
-    heel_strike_timeout: float = 3.0    # s without a heel strike = the walker stopped (fell)
-    initial_support: tuple[int, bool] | None = None   # (stance leg, double support); None: Simulator's default
-    initial_state_source: str = ""      # where the initial state comes from (the started event says it)
+    heel_strike_timeout: float = 3.0  # s without a heel strike = the walker stopped (fell)
+    initial_support: tuple[int, bool] | None = None  # (stance leg, double support); None: Simulator's default
+    initial_state_source: str = ""  # where the initial state comes from (the started event says it)
 
 
 class TrialSink(Protocol):
-    def begin(self, runner: "TrialRunner") -> None:
+    def begin(self, runner: TrialRunner) -> None:
         """The trial's clock starts now (the node takes its stamp origin)."""
 
     def sample(self, row: np.ndarray, readings: dict[str, np.ndarray], i: int) -> None:
@@ -60,37 +62,53 @@ def finish_summary(steps: list[StepRecord], t_sim: float, tail: int = 10) -> str
     """``N steps in T s; last n: period .. s, length .. m, hip velocity .. m/s`` (means over the last steps)."""
     detail = f"{len(steps)} steps in {t_sim:.3f} s"
     if steps:
-        last = steps[-min(tail, len(steps)):]
-        detail += (f"; last {len(last)}: period {np.mean([s.step_period for s in last]):.4f} s, "
-                   f"length {np.mean([s.step_length for s in last]):.4f} m, "
-                   f"hip velocity {np.mean([s.hip_velocity for s in last]):.4f} m/s")
+        last = steps[-min(tail, len(steps)) :]
+        detail += (
+            f"; last {len(last)}: period {np.mean([s.step_period for s in last]):.4f} s, "
+            f"length {np.mean([s.step_length for s in last]):.4f} m, "
+            f"hip velocity {np.mean([s.hip_velocity for s in last]):.4f} m/s"
+        )
     return detail
 
 
 class TrialRunner:
-    def __init__(self, settings: TrialSettings, sink: TrialSink, *, real_time: bool = True, rate_factor: float = 1.0,
-                 duration: float = 0.0, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep):
+    def __init__(
+        self,
+        settings: TrialSettings,
+        sink: TrialSink,
+        *,
+        real_time: bool = True,
+        rate_factor: float = 1.0,
+        duration: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ):
         self.sink = sink
-        self.real_time = real_time          # pace to the wall clock
-        self.rate_factor = rate_factor      # simulated s per wall s
-        self.duration = duration            # s of simulated time per trial, 0 = until stopped
+        self.real_time = real_time  # pace to the wall clock
+        self.rate_factor = rate_factor  # simulated s per wall s
+        self.duration = duration  # s of simulated time per trial, 0 = until stopped
         self.clock = clock
         self.sleep = sleep
-        self.lock = threading.Lock()        # guards the sensors and the reset request against the node's threads
+        self.lock = threading.Lock()  # guards the sensors and the reset request against the node's threads
         self._reset_request: TrialSettings | None = None
-        self.published = 0                  # samples handed to the sink since the runner was made
+        self.published = 0  # samples handed to the sink since the runner was made
         self.setup(settings)
 
     # --- trials -----------------------------------------------------------------------------
     def setup(self, settings: TrialSettings) -> None:
         """A new trial (the first, or a reset): ``started`` event at t_sim = 0."""
         self.settings = settings
-        self.sim = Simulator(settings.params, settings.model, settings.initial_state,
-                             impact_variant=settings.impact_variant, heel_strike_timeout=settings.heel_strike_timeout,
-                             initial_support=settings.initial_support)
-        self.sensors = SensorModel(settings.sensors, settings.params.ramp_angle, settings.params.gravity,
-                                   1.0 / settings.sample_rate)
+        self.sim = Simulator(
+            settings.params,
+            settings.model,
+            settings.initial_state,
+            impact_variant=settings.impact_variant,
+            heel_strike_timeout=settings.heel_strike_timeout,
+            initial_support=settings.initial_support,
+        )
+        self.sensors = SensorModel(
+            settings.sensors, settings.params.ramp_angle, settings.params.gravity, 1.0 / settings.sample_rate
+        )
         self.sample_index = 0
         self.finished = False
         self.status, self.status_level = "walking", OK
@@ -98,11 +116,21 @@ class TrialRunner:
         state = [float(v) for v in self.sim.initial_state]
         support = list(settings.initial_support) if settings.initial_support is not None else None
         source = f" ({settings.initial_state_source})" if settings.initial_state_source else ""
-        self.sink.event("started", f"model {settings.model}, parameters {settings.params.name}, initial state ["
-                        + ", ".join(f"{v:.6g}" for v in state) + "]" + source, 0.0,
-                        model=settings.model, params=settings.params.name, impact_variant=settings.impact_variant,
-                        initial_state=state, initial_support=support,
-                        initial_state_source=settings.initial_state_source, sample_rate_hz=settings.sample_rate)
+        self.sink.event(
+            "started",
+            f"model {settings.model}, parameters {settings.params.name}, initial state ["
+            + ", ".join(f"{v:.6g}" for v in state)
+            + "]"
+            + source,
+            0.0,
+            model=settings.model,
+            params=settings.params.name,
+            impact_variant=settings.impact_variant,
+            initial_state=state,
+            initial_support=support,
+            initial_state_source=settings.initial_state_source,
+            sample_rate_hz=settings.sample_rate,
+        )
 
     def begin(self) -> None:
         """The trial's clock starts now (again after waiting for subscribers)."""

@@ -10,6 +10,7 @@ RELIABLE + TRANSIENT_LOCAL with a history of all messages. It waits for
 "READY" after creating the publisher and "PUBLISHED <n>" when done, and exits
 with status 0 when stopped with SIGINT.
 """
+
 import argparse
 import importlib
 import json
@@ -49,9 +50,12 @@ def main():
     values = json.loads(args.messages)
     rclpy.init()
     node = rclpy.create_node('test_publisher')
-    qos = QoSProfile(depth=max(1, len(values)), history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    qos = QoSProfile(
+        depth=max(1, len(values)),
+        history=HistoryPolicy.KEEP_LAST,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
     pub = node.create_publisher(cls, args.topic, qos)
     print('READY', flush=True)
     try:

@@ -7,11 +7,13 @@ Replies success=True for model "", "hunt_crossley" or "impact" (False
 otherwise) and message "n=<len(initial_state)> sum=<sum> model=<model or keep>".
 Prints "READY" once the service exists; exits with 0 on SIGINT.
 """
+
 import argparse
 import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+
 from walker_msgs.srv import ResetSimulation
 
 MODELS = ('', 'hunt_crossley', 'impact')

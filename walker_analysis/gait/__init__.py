@@ -6,6 +6,23 @@ from .gait_estimation import StepBounds, StepEstimator, WalkerGeometry, accelera
 from .heel_strike import EV_LEVEL, EV_PEAK, EV_PEAK_TIME, EV_SAMPLE, EV_TIME, DetectorConfig, HeelStrikeDetector
 from .pipeline import GaitPipeline, GaitStats, OfflineAnalysis, PipelineConfig, SampleValidator, analyze_arrays
 
-__all__ = ["StepBounds", "StepEstimator", "WalkerGeometry", "acceleration_magnitude", "inner_leg_angle", "EV_LEVEL", "EV_PEAK",
-           "EV_PEAK_TIME", "EV_SAMPLE", "EV_TIME", "DetectorConfig", "HeelStrikeDetector", "GaitPipeline",
-           "GaitStats", "OfflineAnalysis", "PipelineConfig", "SampleValidator", "analyze_arrays"]
+__all__ = [
+    "StepBounds",
+    "StepEstimator",
+    "WalkerGeometry",
+    "acceleration_magnitude",
+    "inner_leg_angle",
+    "EV_LEVEL",
+    "EV_PEAK",
+    "EV_PEAK_TIME",
+    "EV_SAMPLE",
+    "EV_TIME",
+    "DetectorConfig",
+    "HeelStrikeDetector",
+    "GaitPipeline",
+    "GaitStats",
+    "OfflineAnalysis",
+    "PipelineConfig",
+    "SampleValidator",
+    "analyze_arrays",
+]

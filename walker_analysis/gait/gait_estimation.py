@@ -22,15 +22,15 @@ import numpy as np
 
 from walker_sim.gait import StepRecord, hip_velocity_rolling, lead_trail_angles, step_length
 
-STANDARD_GRAVITY = 9.80665      # m/s^2, when the geometry comes without a parameter set
+STANDARD_GRAVITY = 9.80665  # m/s^2, when the geometry comes without a parameter set
 
 
 @dataclass(frozen=True)
 class WalkerGeometry:
-    leg_length: float      # l, m
-    foot_radius: float     # rho, m
-    foot_offset: float     # delta, rad
-    gravity: float = STANDARD_GRAVITY   # g, m/s^2 (only for the step bounds)
+    leg_length: float  # l, m
+    foot_radius: float  # rho, m
+    foot_offset: float  # delta, rad
+    gravity: float = STANDARD_GRAVITY  # g, m/s^2 (only for the step bounds)
 
     def __post_init__(self) -> None:
         if not (self.leg_length > 0 and math.isfinite(self.leg_length)):
@@ -43,7 +43,7 @@ class WalkerGeometry:
             raise ValueError(f"gravity: must be > 0 m/s^2, got {self.gravity}")
 
     @classmethod
-    def from_params(cls, params) -> "WalkerGeometry":
+    def from_params(cls, params) -> WalkerGeometry:
         return cls(params.leg_length, params.foot_radius, params.foot_offset, params.gravity)
 
 
@@ -68,12 +68,13 @@ class StepBounds:
     * step period: 0 < T <= ``max_step_period`` (a longer interval is no step, the chain rule) and, through
       the velocity limit, T >= the hip's travel / sqrt(g l).
     """
-    max_inner_leg_angle: float      # rad
-    max_step_length: float          # m
-    max_hip_velocity: float         # m/s
+
+    max_inner_leg_angle: float  # rad
+    max_step_length: float  # m
+    max_hip_velocity: float  # m/s
 
     @classmethod
-    def from_geometry(cls, g: WalkerGeometry) -> "StepBounds":
+    def from_geometry(cls, g: WalkerGeometry) -> StepBounds:
         alpha = np.linspace(1e-6, math.pi, 4097)
         lead, trail = lead_trail_angles(alpha, g.leg_length, g.foot_radius, g.foot_offset)
         longest = float(np.max(step_length(lead, trail, g.leg_length, g.foot_radius, g.foot_offset)))
@@ -96,13 +97,12 @@ class StepBounds:
 class StepEstimator:
     """Turns (heel-strike time, alpha at that time) into :class:`walker_sim.gait.StepRecord` steps."""
 
-    def __init__(self, geometry: WalkerGeometry, max_step_period: float = 1.5,
-                 rejected: Counter[str] | None = None):
+    def __init__(self, geometry: WalkerGeometry, max_step_period: float = 1.5, rejected: Counter[str] | None = None):
         self.geometry = geometry
         self.max_step_period = max_step_period
         self.steps_counted = 0
-        self.rejected: Counter[str] = Counter() if rejected is None else rejected   # "steps: <reason>" -> count
-        self._previous: tuple[float, float] | None = None   # (time, lead angle) of the last strike
+        self.rejected: Counter[str] = Counter() if rejected is None else rejected  # "steps: <reason>" -> count
+        self._previous: tuple[float, float] | None = None  # (time, lead angle) of the last strike
 
     @property
     def geometry(self) -> WalkerGeometry:
@@ -131,11 +131,17 @@ class StepEstimator:
         if not 0.0 < period <= self.max_step_period:
             return None
         step = StepRecord(
-            index=self.steps_counted + 1, heel_strike_time=time, stance_leg=1 if alpha > 0 else 2,
-            step_period=period, step_length=float(step_length(lead, trail, g.leg_length, g.foot_radius, g.foot_offset)),
-            hip_velocity=float(hip_velocity_rolling(previous[1], trail, period, g.leg_length, g.foot_radius,
-                                                    g.foot_offset)),
-            lead_angle=lead, trail_angle=trail)
+            index=self.steps_counted + 1,
+            heel_strike_time=time,
+            stance_leg=1 if alpha > 0 else 2,
+            step_period=period,
+            step_length=float(step_length(lead, trail, g.leg_length, g.foot_radius, g.foot_offset)),
+            hip_velocity=float(
+                hip_velocity_rolling(previous[1], trail, period, g.leg_length, g.foot_radius, g.foot_offset)
+            ),
+            lead_angle=lead,
+            trail_angle=trail,
+        )
         reason = self.bounds.violation(alpha, step)
         if reason is not None:
             self.rejected[f"steps: {reason}"] += 1

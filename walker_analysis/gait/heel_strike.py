@@ -31,7 +31,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-RING = 1024           # samples kept for the rising-edge fit (enough for confirm_window at 10 kHz)
+RING = 1024  # samples kept for the rising-edge fit (enough for confirm_window at 10 kHz)
 
 # state vector layout
 _LEVEL, _NLEVEL, _INCAND, _PEAKV, _PEAKT, _PEAKN, _REFRACT, _LASTHS, _EXPECT, _COUNT, _LASTT, _HEAD = range(12)
@@ -43,14 +43,14 @@ EV_SIZE = 5
 
 @dataclass
 class DetectorConfig:
-    threshold_ratio: float = 2.0            # candidate when s > ratio x running level
-    level_time_constant: float = 1.0        # s
-    refractory_fraction: float = 0.5        # x expected step period
-    expected_step_period: float = 0.5       # s, before any period was measured
-    confirm_window: float = 0.015           # s
-    onset_low: float = 0.05                 # rising-edge samples used for the fit: between these fractions
-    onset_high: float = 0.7                 #   of the peak height above the level
-    max_gap: float = 0.1                    # s: a longer pause in the data restarts the detector
+    threshold_ratio: float = 2.0  # candidate when s > ratio x running level
+    level_time_constant: float = 1.0  # s
+    refractory_fraction: float = 0.5  # x expected step period
+    expected_step_period: float = 0.5  # s, before any period was measured
+    confirm_window: float = 0.015  # s
+    onset_low: float = 0.05  # rising-edge samples used for the fit: between these fractions
+    onset_high: float = 0.7  #   of the peak height above the level
+    max_gap: float = 0.1  # s: a longer pause in the data restarts the detector
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -73,9 +73,9 @@ def _onset(ring_t, ring_s, head, peak_n, count, level, threshold, peak, low, hig
     The rise is measured from the local signal just before it (the mean over 4-12 ms before the threshold
     crossing), not from the running level: the swing phase leaves the signal above or below its mean.
     """
-    back = count - 1 - peak_n                       # samples after the peak already in the ring
-    ip = (head - 1 - back) % RING                   # ring position of the peak
-    limit = min(peak_n, RING - back - 2)             # how far back the ring goes
+    back = count - 1 - peak_n  # samples after the peak already in the ring
+    ip = (head - 1 - back) % RING  # ring position of the peak
+    limit = min(peak_n, RING - back - 2)  # how far back the ring goes
     # threshold crossing before the peak
     j_cross = 0
     for j in range(1, limit + 1):
@@ -136,7 +136,16 @@ def _onset(ring_t, ring_s, head, peak_n, count, level, threshold, peak, low, hig
 @njit(cache=True)
 def detect(times, signal, state, cfg, ring_t, ring_s, events):
     """Feed samples (times s, signal m/s^2); confirmed strikes are written to ``events``. Returns their number."""
-    ratio, tau, refr_frac, _, confirm, low, high, max_gap = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5], cfg[6], cfg[7]
+    ratio, tau, refr_frac, _, confirm, low, high, max_gap = (
+        cfg[0],
+        cfg[1],
+        cfg[2],
+        cfg[3],
+        cfg[4],
+        cfg[5],
+        cfg[6],
+        cfg[7],
+    )
     n_ev = 0
     for i in range(times.shape[0]):
         t = times[i]
@@ -154,7 +163,7 @@ def detect(times, signal, state, cfg, ring_t, ring_s, events):
         state[_COUNT] = count + 1
         dt = t - state[_LASTT] if count > 0 else 0.0
         state[_LASTT] = t
-        if state[_NLEVEL] < 20.0:                  # start-up: plain mean of the first samples
+        if state[_NLEVEL] < 20.0:  # start-up: plain mean of the first samples
             state[_LEVEL] = (state[_LEVEL] * state[_NLEVEL] + s) / (state[_NLEVEL] + 1.0)
             state[_NLEVEL] += 1.0
             continue
@@ -166,8 +175,18 @@ def detect(times, signal, state, cfg, ring_t, ring_s, events):
                 state[_PEAKT] = t
                 state[_PEAKN] = count
             elif t - state[_PEAKT] >= confirm:
-                t0 = _onset(ring_t, ring_s, int(state[_HEAD]), int(state[_PEAKN]), count + 1, level,
-                            threshold, state[_PEAKV], low, high)
+                t0 = _onset(
+                    ring_t,
+                    ring_s,
+                    int(state[_HEAD]),
+                    int(state[_PEAKN]),
+                    count + 1,
+                    level,
+                    threshold,
+                    state[_PEAKV],
+                    low,
+                    high,
+                )
                 if n_ev < events.shape[0]:
                     events[n_ev, 0] = t0
                     events[n_ev, 1] = state[_PEAKT]

@@ -42,8 +42,8 @@ from __future__ import annotations
 import heapq
 import math
 from collections import Counter, deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -62,27 +62,27 @@ STAMP_ORDER = "stamp not increasing"
 RATE = "rate implausible"
 REASONS = (NON_FINITE, JOINT_COUNT, JOINT_NAMES, STAMP_ORDER, RATE)
 # why the step chain broke (the counter keys of GaitPipeline.breaks): no step spans a break
-GAP = "gap"                  # a pause in the accelerometer stamps (samples lost or the stream paused)
-FALL = "fall"                # no heel strike for fall_timeout s of sample time
-NO_ALPHA = "no alpha"        # no encoder samples around a strike
-TIME_BASE = "time base"      # a rate-implausible stamp between two strikes
-RESTART = "restart"          # a stamp jumped back (bag looped, trial restarted)
+GAP = "gap"  # a pause in the accelerometer stamps (samples lost or the stream paused)
+FALL = "fall"  # no heel strike for fall_timeout s of sample time
+NO_ALPHA = "no alpha"  # no encoder samples around a strike
+TIME_BASE = "time base"  # a rate-implausible stamp between two strikes
+RESTART = "restart"  # a stamp jumped back (bag looped, trial restarted)
 BREAKS = (GAP, FALL, NO_ALPHA, TIME_BASE, RESTART)
 
 
 @dataclass(frozen=True)
 class PipelineConfig:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
-    max_step_period: float = 1.5          # s: a longer interval between strikes is no step
-    fall_timeout: float = 2.0             # s of sample time without a heel strike = stopped or fell
-    time_jump: float = 1.0                # s: a stamp this far back restarts the analysis
-    summary_window: int = 10              # steps in the running summary
-    alpha_capacity: int = 16384           # encoder samples kept (16 s at 1 kHz) to read alpha at a strike
-    min_sample_interval: float = 4e-5     # s: closer stamps are implausible (the sim publishes at most 20 kHz)
+    max_step_period: float = 1.5  # s: a longer interval between strikes is no step
+    fall_timeout: float = 2.0  # s of sample time without a heel strike = stopped or fell
+    time_jump: float = 1.0  # s: a stamp this far back restarts the analysis
+    summary_window: int = 10  # steps in the running summary
+    alpha_capacity: int = 16384  # encoder samples kept (16 s at 1 kHz) to read alpha at a strike
+    min_sample_interval: float = 4e-5  # s: closer stamps are implausible (the sim publishes at most 20 kHz)
     # s of accelerometer time a strike waits for the encoder sample of its instant: as long as the live node's
     # DDS queue (10 s), since a node working through a backlog may take one topic's queue well before the other's
     encoder_wait: float = 10.0
-    joint_names: tuple[str, ...] = ("leg1", "leg2")   # expected encoder joints (leg 1 first)
+    joint_names: tuple[str, ...] = ("leg1", "leg2")  # expected encoder joints (leg 1 first)
 
     def __post_init__(self) -> None:
         for name in ("max_step_period", "fall_timeout", "time_jump", "min_sample_interval", "encoder_wait"):
@@ -98,24 +98,33 @@ class PipelineConfig:
 @dataclass(frozen=True)
 class GaitStats:
     """Running statistics over the last ``window_steps`` steps (population std)."""
+
     steps_counted: int
     window_steps: int
-    step_period_mean: float     # s
+    step_period_mean: float  # s
     step_period_std: float
-    step_length_mean: float     # m
+    step_length_mean: float  # m
     step_length_std: float
-    hip_velocity_mean: float    # m/s
+    hip_velocity_mean: float  # m/s
     hip_velocity_std: float
-    cadence: float              # steps/min
+    cadence: float  # steps/min
 
 
 def gait_stats(steps: Sequence[StepRecord], steps_counted: int) -> GaitStats:
     periods = np.array([s.step_period for s in steps])
     lengths = np.array([s.step_length for s in steps])
     velocities = np.array([s.hip_velocity for s in steps])
-    return GaitStats(steps_counted, len(steps), float(periods.mean()), float(periods.std()),
-                     float(lengths.mean()), float(lengths.std()), float(velocities.mean()),
-                     float(velocities.std()), float(60.0 / periods.mean()))
+    return GaitStats(
+        steps_counted,
+        len(steps),
+        float(periods.mean()),
+        float(periods.std()),
+        float(lengths.mean()),
+        float(lengths.std()),
+        float(velocities.mean()),
+        float(velocities.std()),
+        float(60.0 / periods.mean()),
+    )
 
 
 class SampleValidator:
@@ -131,7 +140,7 @@ class SampleValidator:
         self.rejected: Counter[str] = Counter()
         self.accepted: Counter[str] = Counter()
         self.last: dict[str, float | None] = {ENCODERS: None, ACCELEROMETER: None}
-        self.suspect: list[float] = []      # heap of the stamps rejected as "rate implausible" (time base faults)
+        self.suspect: list[float] = []  # heap of the stamps rejected as "rate implausible" (time base faults)
 
     def reject(self, stream: str, reason: str, n: int = 1, t: float | None = None) -> None:
         self.rejected[f"{stream}: {reason}"] += n
@@ -166,7 +175,7 @@ class SampleValidator:
         finite = np.isfinite(times) & np.isfinite(values).all(axis=1)
         last = self.last[stream]
         jump, gap = self.config.time_jump, self.config.min_sample_interval
-        if n and finite.all():                          # the fast path: an ordinary block
+        if n and finite.all():  # the fast path: an ordinary block
             d = np.diff(times)
             first_ok = last is None or times[0] - last >= gap or times[0] < last - jump
             if first_ok and ((d >= gap) | (d < -jump)).all():
@@ -221,20 +230,20 @@ class _AlphaBuffer:
     def extend(self, times: np.ndarray, alpha: np.ndarray) -> None:
         m = times.shape[0]
         if m >= self.capacity:
-            times, alpha, m = times[-self.capacity:], alpha[-self.capacity:], self.capacity
-        if self.end + m > self.t.shape[0]:              # compact: keep the newest samples at the front
+            times, alpha, m = times[-self.capacity :], alpha[-self.capacity :], self.capacity
+        if self.end + m > self.t.shape[0]:  # compact: keep the newest samples at the front
             keep = min(len(self), self.capacity - m)
-            self.t[:keep] = self.t[self.end - keep:self.end]
-            self.v[:keep] = self.v[self.end - keep:self.end]
+            self.t[:keep] = self.t[self.end - keep : self.end]
+            self.v[:keep] = self.v[self.end - keep : self.end]
             self.start, self.end = 0, keep
-        self.t[self.end:self.end + m] = times
-        self.v[self.end:self.end + m] = alpha
+        self.t[self.end : self.end + m] = times
+        self.v[self.end : self.end + m] = alpha
         self.end += m
         self.start = max(self.start, self.end - self.capacity)
 
     def at(self, t: float, max_gap: float) -> float | None:
         """alpha at ``t`` between the encoder samples around it (None: outside the buffer or across a gap)."""
-        times = self.t[self.start:self.end]
+        times = self.t[self.start : self.end]
         if times.size == 0 or t < times[0] or t > times[-1]:
             return None
         k = int(np.searchsorted(times, t))
@@ -255,8 +264,14 @@ class GaitPipeline:
     accepted-sample masks of the array inputs in :attr:`keep`.
     """
 
-    def __init__(self, geometry: WalkerGeometry, config: PipelineConfig | None = None, *,
-                 log: Callable[[str, str], None] | None = None, keep_strikes: bool = False):
+    def __init__(
+        self,
+        geometry: WalkerGeometry,
+        config: PipelineConfig | None = None,
+        *,
+        log: Callable[[str, str], None] | None = None,
+        keep_strikes: bool = False,
+    ):
         self.config = config or PipelineConfig()
         self.geometry = geometry
         self.log = log or (lambda level, message: None)
@@ -268,12 +283,12 @@ class GaitPipeline:
         self.keep: dict[str, list[np.ndarray]] | None = {ENCODERS: [], ACCELEROMETER: []} if keep_strikes else None
         self.alpha = _AlphaBuffer(self.config.alpha_capacity)
         self.recent: deque[StepRecord] = deque(maxlen=int(self.config.summary_window))
-        self._queue: deque[tuple[float, np.ndarray | None]] = deque()   # (strike t0, event row) / (nan, None) = break
+        self._queue: deque[tuple[float, np.ndarray | None]] = deque()  # (strike t0, event row) / (nan, None) = break
         self.last_accel_time: float | None = None
         self.last_strike_time: float | None = None
         self.fell = False
-        self.breaks: Counter[str] = Counter()    # chain breaks per reason (BREAKS), counted when the rule fires
-        self._encoder_restarts = self._accel_restarts = 0     # jumps back seen in each stream
+        self.breaks: Counter[str] = Counter()  # chain breaks per reason (BREAKS), counted when the rule fires
+        self._encoder_restarts = self._accel_restarts = 0  # jumps back seen in each stream
 
     # --- configuration ------------------------------------------------------------------------------------------
     def reconfigure(self, config: PipelineConfig | None = None, geometry: WalkerGeometry | None = None) -> None:
@@ -322,8 +337,9 @@ class GaitPipeline:
         return steps
 
     # --- inputs -------------------------------------------------------------------------------------------------
-    def add_encoder_sample(self, t: float, positions: Sequence[float],
-                           names: Sequence[str] | None = None) -> list[StepRecord]:
+    def add_encoder_sample(
+        self, t: float, positions: Sequence[float], names: Sequence[str] | None = None
+    ) -> list[StepRecord]:
         """One encoder message (stamp s, positions rad, joint names); the steps it completes."""
         reason = self.validator.check_names(names, len(positions))
         if reason is not None:
@@ -331,7 +347,7 @@ class GaitPipeline:
             return []
         if not self.validator.accept(ENCODERS, t, positions):
             return []
-        steps = []                          # the live path, without array temporaries
+        steps = []  # the live path, without array temporaries
         last = self.alpha.last_time
         if last is not None and t < last - self.config.time_jump:
             steps = self._encoder_restart()
@@ -401,14 +417,18 @@ class GaitPipeline:
             return []
         # split where a rule fires before a sample: a gap (break the chain) or a jump back (restart)
         last = math.nan if self.last_accel_time is None else self.last_accel_time
-        if times.size == 1:                             # the live path, without array temporaries
-            cuts = [0] if (times[0] - last > self.config.detector.max_gap
-                           or times[0] < last - self.config.time_jump) else []
+        if times.size == 1:  # the live path, without array temporaries
+            cuts = (
+                [0]
+                if (times[0] - last > self.config.detector.max_gap or times[0] < last - self.config.time_jump)
+                else []
+            )
         else:
             prev = np.concatenate(([last], times[:-1]))
             with np.errstate(invalid="ignore"):
-                cuts = np.nonzero((times - prev > self.config.detector.max_gap)
-                                  | (times < prev - self.config.time_jump))[0].tolist()
+                cuts = np.nonzero(
+                    (times - prev > self.config.detector.max_gap) | (times < prev - self.config.time_jump)
+                )[0].tolist()
         steps: list[StepRecord] = []
         start = 0
         for c in cuts + [times.size]:
@@ -419,9 +439,9 @@ class GaitPipeline:
                     steps += self.restart("time jumped back (bag looped or trial restarted)")
                     self._accel_restarts += 1
                     if self._encoder_restarts < self._accel_restarts:
-                        self.alpha.clear()      # the encoders still hold the old trial: drop it now
+                        self.alpha.clear()  # the encoders still hold the old trial: drop it now
                 else:
-                    self._queue.append((math.nan, None))        # a pause: no step spans it
+                    self._queue.append((math.nan, None))  # a pause: no step spans it
                     self.breaks[GAP] += 1
             start = c
         return steps + self._drain()
@@ -431,13 +451,13 @@ class GaitPipeline:
         """Detector on a block without gaps or jumps inside, with the fall rule applied at its exact sample."""
         i, n = 0, t.size
         while i < n:
-            snapshot = self.detector.snapshot() if n - i > 1 else None     # never needed for one sample
+            snapshot = self.detector.snapshot() if n - i > 1 else None  # never needed for one sample
             base = self.detector.samples_seen - i
             events = self.detector.feed(t[i:], s[i:])
             f = self._first_fall(t, i, events, base)
             if f is not None and f < n - 1 and snapshot is not None:
-                self.detector.restore(snapshot)             # re-feed up to the fall, which changes the detector
-                events = self.detector.feed(t[i:f + 1], s[i:f + 1])
+                self.detector.restore(snapshot)  # re-feed up to the fall, which changes the detector
+                events = self.detector.feed(t[i : f + 1], s[i : f + 1])
             for row in events:
                 self._strike(row)
             if f is None:
@@ -451,13 +471,13 @@ class GaitPipeline:
         """Index of the first sample (>= i) at which the fall rule fires, given the strikes ``events``."""
         timeout = self.config.fall_timeout
         last, fell, pos = self.last_strike_time, self.fell, i
-        if not events.shape[0]:                         # the common case, one sample in the live path
+        if not events.shape[0]:  # the common case, one sample in the live path
             if last is None or fell:
                 return None
             if t.size - i == 1:
                 return i if t[i] > last + timeout else None
         for row in events:
-            c = int(row[EV_SAMPLE]) - base                 # the confirming sample (its events come first)
+            c = int(row[EV_SAMPLE]) - base  # the confirming sample (its events come first)
             if last is not None and not fell:
                 j = pos + int(np.searchsorted(t[pos:c], last + timeout, side="right"))
                 if j < c:
@@ -509,7 +529,7 @@ class GaitPipeline:
             last_enc = self.alpha.last_time
             waiting = last_enc is None or last_enc < t0
             if waiting and not final and (self.last_accel_time is None or self.last_accel_time <= t0 + wait):
-                break                                   # the encoder sample of that instant may still come
+                break  # the encoder sample of that instant may still come
             self._queue.popleft()
             if self.validator.suspect:
                 self._time_base_check(t0)
@@ -528,11 +548,11 @@ class GaitPipeline:
 @dataclass
 class OfflineAnalysis:
     steps: list[StepRecord]
-    strikes: np.ndarray          # detector event rows (see heel_strike.EV_*)
-    rejected: Counter[str]       # rejected samples per "<stream>: <reason>", impossible steps per "steps: <reason>"
-    encoder_ok: np.ndarray | None = None   # (n,) bool: the encoder samples the pipeline accepted
-    accel_ok: np.ndarray | None = None     # (n,) bool: the accelerometer samples it accepted
-    breaks: Counter[str] = field(default_factory=Counter)   # chain breaks per reason (BREAKS)
+    strikes: np.ndarray  # detector event rows (see heel_strike.EV_*)
+    rejected: Counter[str]  # rejected samples per "<stream>: <reason>", impossible steps per "steps: <reason>"
+    encoder_ok: np.ndarray | None = None  # (n,) bool: the encoder samples the pipeline accepted
+    accel_ok: np.ndarray | None = None  # (n,) bool: the accelerometer samples it accepted
+    breaks: Counter[str] = field(default_factory=Counter)  # chain breaks per reason (BREAKS)
 
 
 def _segments(times: np.ndarray, time_jump: float) -> np.ndarray:
@@ -540,10 +560,17 @@ def _segments(times: np.ndarray, time_jump: float) -> np.ndarray:
     return np.concatenate(([0], np.nonzero(np.diff(times) < -time_jump)[0] + 1, [times.size]))
 
 
-def analyze_arrays(encoder_times: np.ndarray, encoder_positions: np.ndarray, accel_times: np.ndarray,
-                   accel_xyz: np.ndarray, geometry: WalkerGeometry, config: DetectorConfig | None = None,
-                   max_step_period: float = 1.5, chunk: int = 2000,
-                   pipeline_config: PipelineConfig | None = None) -> OfflineAnalysis:
+def analyze_arrays(
+    encoder_times: np.ndarray,
+    encoder_positions: np.ndarray,
+    accel_times: np.ndarray,
+    accel_xyz: np.ndarray,
+    geometry: WalkerGeometry,
+    config: DetectorConfig | None = None,
+    max_step_period: float = 1.5,
+    chunk: int = 2000,
+    pipeline_config: PipelineConfig | None = None,
+) -> OfflineAnalysis:
     """The live node's computation over whole recorded arrays: the same :class:`GaitPipeline`, fed in
     time order (encoder samples up to ``max_gap`` ahead of each accelerometer chunk of ``chunk`` samples), so
     the same validation, gap, fall and time-jump rules give the same steps."""
@@ -558,7 +585,7 @@ def analyze_arrays(encoder_times: np.ndarray, encoder_positions: np.ndarray, acc
     e_seg = _segments(et, pipeline_config.time_jump)
     a_seg = _segments(at, pipeline_config.time_jump)
     steps: list[StepRecord] = []
-    fed = 0                                     # encoder samples fed so far
+    fed = 0  # encoder samples fed so far
     n_seg = a_seg.size - 1
     for k in range(n_seg):
         e_lo, e_hi = (int(e_seg[k]), int(e_seg[k + 1])) if k + 1 < e_seg.size else (et.size, et.size)
@@ -569,11 +596,12 @@ def analyze_arrays(encoder_times: np.ndarray, encoder_positions: np.ndarray, acc
                 steps += pipeline.add_encoders(et[fed:j], eq[fed:j])
                 fed = j
             steps += pipeline.add_accel(at[start:stop], aa[start:stop])
-        end = et.size if k == n_seg - 1 else e_hi      # the rest of this run's encoder samples
+        end = et.size if k == n_seg - 1 else e_hi  # the rest of this run's encoder samples
         if end > fed:
             steps += pipeline.add_encoders(et[fed:end], eq[fed:end])
             fed = end
     strikes = np.array(pipeline.strikes) if pipeline.strikes else np.zeros((0, EV_SIZE))
     ok = {k: np.concatenate(v) if v else np.zeros(0, dtype=bool) for k, v in pipeline.keep.items()}
-    return OfflineAnalysis(steps, strikes, Counter(pipeline.rejected), ok[ENCODERS], ok[ACCELEROMETER],
-                           Counter(pipeline.breaks))
+    return OfflineAnalysis(
+        steps, strikes, Counter(pipeline.rejected), ok[ENCODERS], ok[ACCELEROMETER], Counter(pipeline.breaks)
+    )

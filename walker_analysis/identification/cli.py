@@ -26,8 +26,9 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from walker_sim.longrun import INTERRUPTED, bounded_float, run_cli, warn_renamed
 
@@ -40,27 +41,57 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bags", nargs="+", type=Path, help="trial bag(s) (rig or simulator recordings)")
     p.add_argument("-o", "--out", required=True, type=Path, help="output directory (one folder per trial)")
-    p.add_argument("--params", help="parameter set the fit starts from and holds the fixed parameters of "
-                                    "(name or YAML; default: each bag's own walker_params)")
+    p.add_argument(
+        "--params",
+        help="parameter set the fit starts from and holds the fixed parameters of "
+        "(name or YAML; default: each bag's own walker_params)",
+    )
     p.add_argument("--free", default="kd,ks,mu_s,mu_k,gamma", help="parameters to fit (default %(default)s)")
-    p.add_argument("--duration", type=bounded_float(0.0, 1e5, "s", low_open=False), default=20.0,
-                   help="s of walking used from the start of the run (0: all; default %(default)s)")
-    p.add_argument("--skip-steps", type=int, default=1,
-                   help="steps left out at the start of the run (default 1: the first starts at the release)")
-    p.add_argument("--profile", default="kd,gamma",
-                   help="parameters to profile (comma-separated, 'all' or 'none'; default %(default)s, "
-                        "those of them that are free)")
+    p.add_argument(
+        "--duration",
+        type=bounded_float(0.0, 1e5, "s", low_open=False),
+        default=20.0,
+        help="s of walking used from the start of the run (0: all; default %(default)s)",
+    )
+    p.add_argument(
+        "--skip-steps",
+        type=int,
+        default=1,
+        help="steps left out at the start of the run (default 1: the first starts at the release)",
+    )
+    p.add_argument(
+        "--profile",
+        default="kd,gamma",
+        help="parameters to profile (comma-separated, 'all' or 'none'; default %(default)s, "
+        "those of them that are free)",
+    )
     p.add_argument("--no-accelerometer", action="store_true", help="fit the encoders and heel strikes only")
     p.add_argument("--no-heel-strikes", action="store_true", help="leave the heel-strike times out of the fit")
-    p.add_argument("--strike-sigma", type=bounded_float(0.0, 1.0, "s"), default=1e-3,
-                   help="standard error of a measured heel-strike time, s (default %(default)s)")
-    p.add_argument("--encoder-midpoint", choices=("auto", "on", "off"), default="auto",
-                   help="add half an encoder count (counters floor the angle; auto: on for rig bags)")
-    p.add_argument("--node-offset", type=bounded_float(0.0, 0.9, low_open=False), default=0.2,
-                   help="where a segment starts after its heel strike, x the step period (0: at the heel strike; "
-                        "default %(default)s)")
-    p.add_argument("--rtol", type=bounded_float(0.0, 1e-3), default=1e-8,
-                   help="relative tolerance of the segments' integration (default %(default)s)")
+    p.add_argument(
+        "--strike-sigma",
+        type=bounded_float(0.0, 1.0, "s"),
+        default=1e-3,
+        help="standard error of a measured heel-strike time, s (default %(default)s)",
+    )
+    p.add_argument(
+        "--encoder-midpoint",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="add half an encoder count (counters floor the angle; auto: on for rig bags)",
+    )
+    p.add_argument(
+        "--node-offset",
+        type=bounded_float(0.0, 0.9, low_open=False),
+        default=0.2,
+        help="where a segment starts after its heel strike, x the step period (0: at the heel strike; "
+        "default %(default)s)",
+    )
+    p.add_argument(
+        "--rtol",
+        type=bounded_float(0.0, 1e-3),
+        default=1e-8,
+        help="relative tolerance of the segments' integration (default %(default)s)",
+    )
     p.add_argument("--max-nfev", type=int, default=40, help="least-squares evaluations (default %(default)s)")
     p.add_argument("--no-gait", action="store_true", help="do not simulate the fitted model's settled gait")
     p.add_argument("--no-figure", action="store_true", help="no fit_kinematics.png")
@@ -77,36 +108,56 @@ def _key(text: str) -> str:
 
 def _settings(args: argparse.Namespace) -> Any:
     from walker_sim.params import load_params
+
     from .data import DataSettings
     from .fit import FitSettings
     from .parameters import resolve_names
     from .study import StudySettings
+
     free = resolve_names(args.free.split(","))
     prof = args.profile.strip().lower()
-    profile: tuple[str, ...] = () if prof in ("", "none") else ("all",) if prof == "all" else tuple(
-        n for n in resolve_names(args.profile.split(",")) if n in free)
+    profile: tuple[str, ...] = (
+        ()
+        if prof in ("", "none")
+        else ("all",)
+        if prof == "all"
+        else tuple(n for n in resolve_names(args.profile.split(",")) if n in free)
+    )
     if args.params:
-        load_params(args.params)              # a bad name fails here, before any work
+        load_params(args.params)  # a bad name fails here, before any work
     if args.max_nfev < 1 or args.skip_steps < 0:
         raise ValueError("--max-nfev must be >= 1 and --skip-steps >= 0")
-    return StudySettings(free=free, start=args.params, accelerometer=not args.no_accelerometer,
-                         heel_strikes=not args.no_heel_strikes, strike_sigma=args.strike_sigma, rtol=args.rtol,
-                         profile=profile,
-                         gait=not args.no_gait,
-                         data=DataSettings(duration=args.duration, skip_steps=args.skip_steps,
-                                           encoder_midpoint=args.encoder_midpoint, node_offset=args.node_offset),
-                         fit=FitSettings(max_nfev=args.max_nfev))
+    return StudySettings(
+        free=free,
+        start=args.params,
+        accelerometer=not args.no_accelerometer,
+        heel_strikes=not args.no_heel_strikes,
+        strike_sigma=args.strike_sigma,
+        rtol=args.rtol,
+        profile=profile,
+        gait=not args.no_gait,
+        data=DataSettings(
+            duration=args.duration,
+            skip_steps=args.skip_steps,
+            encoder_midpoint=args.encoder_midpoint,
+            node_offset=args.node_offset,
+        ),
+        fit=FitSettings(max_nfev=args.max_nfev),
+    )
 
 
 def _report(record: dict, trace: Any, args: argparse.Namespace, command: str, used: set[str]) -> bool:
     """Print one fit; write its files when it converged (into a folder named after the trial, made unique
     among ``used``). True when it converged."""
     from .outputs import summary_lines, write_outputs
+
     for line in summary_lines(record):
         print(line)
     if not record["converged"] or record.get("fitted_params") is None:
-        print(f"{PROG}: the fit of {record['trial']} did not converge ({record['message']}); nothing written for it",
-              file=sys.stderr)
+        print(
+            f"{PROG}: the fit of {record['trial']} did not converge ({record['message']}); nothing written for it",
+            file=sys.stderr,
+        )
         return False
     record = dict(record, command=command)
     folder = _key(record["trial"])
@@ -120,18 +171,19 @@ def _report(record: dict, trace: Any, args: argparse.Namespace, command: str, us
 
 
 def _body(args: argparse.Namespace, stop: Any) -> int:
-    from walker_sim.params import ParameterError
+    from walker_sim.errors import WalkerError
+
     from .data import IdentificationInputError
     from .fit import FitInterrupted
-    from .parameters import FreeParameterError
     from .study import bags_payloads, evaluate, identify
+
     command = " ".join([PROG] + sys.argv[1:])
     try:
         settings = _settings(args)
         missing = [str(b) for b in args.bags if not b.exists()]
         if missing:
             raise IdentificationInputError(f"no such bag: {', '.join(missing)}")
-    except (FreeParameterError, ParameterError, ValueError) as exc:
+    except (WalkerError, ValueError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     progress = None if args.no_progress else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr, flush=True))
@@ -145,15 +197,25 @@ def _body(args: argparse.Namespace, stop: Any) -> int:
             print(f"{PROG}: interrupted (Ctrl-C) during the fit; nothing written", file=sys.stderr)
             return INTERRUPTED
         return 0 if _report(result.to_dict(), result.trace, args, command, set()) else 1
-    from walker_analysis.stability.runner import StudyRunError, StudyStoreError, Task, run_study
-    tasks = [Task(f"bag/{_key(b.resolve().name)}-{i}", payload)
-             for i, (b, payload) in enumerate(zip(args.bags, bags_payloads([str(b.resolve()) for b in args.bags],
-                                                                           settings)))]
+    from walker_analysis.stability.runner import Task, run_study
+
+    tasks = [
+        Task(f"bag/{_key(b.resolve().name)}-{i}", payload)
+        for i, (b, payload) in enumerate(zip(args.bags, bags_payloads([str(b.resolve()) for b in args.bags], settings)))
+    ]
     args.out.mkdir(parents=True, exist_ok=True)
     try:
-        results = run_study(evaluate, tasks, args.out / "identify_store.jsonl", scheduler=args.scheduler,
-                            workers=args.workers, progress=not args.no_progress, study=STUDY, version=VERSION)
-    except (StudyStoreError, StudyRunError) as exc:
+        results = run_study(
+            evaluate,
+            tasks,
+            args.out / "identify_store.jsonl",
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            study=STUDY,
+            version=VERSION,
+        )
+    except WalkerError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     code = 0

@@ -25,30 +25,30 @@ from scipy.signal import savgol_filter
 
 from walker_sim.params import WalkerParams
 
-from ..gait import WalkerGeometry
 from ..gait.pipeline import analyze_arrays
 from ..postprocess.sections import find_sections
 from ..postprocess.trial import TrialData, TrialError, load_trial
+from .errors import IdentificationError
 
-ENCODER_COUNTS_PER_REV = 7200       # the HM2L's encoders (thesis 3.4.1): the quantisation step 2 pi / 7200
-FALL_ANGLE = math.radians(45.0)     # rad: a leg this far from the ramp normal has fallen (walking stays < 20 deg)
+ENCODER_COUNTS_PER_REV = 7200  # the HM2L's encoders (thesis 3.4.1): the quantisation step 2 pi / 7200
+FALL_ANGLE = math.radians(45.0)  # rad: a leg this far from the ramp normal has fallen (walking stays < 20 deg)
 MIN_STEPS = 3
 
 
-class IdentificationInputError(ValueError):
+class IdentificationInputError(IdentificationError, ValueError):
     """A trial that cannot be fitted; the message is one line naming the reason."""
 
 
 @dataclass(frozen=True)
 class DataSettings:
-    duration: float = 20.0          # s of walking used (from the first heel strike of the run); <= 0: all
-    skip_steps: int = 1             # steps left out at the start of the run: the first starts at the release,
-                                    # not at a heel strike
+    duration: float = 20.0  # s of walking used (from the first heel strike of the run); <= 0: all
+    skip_steps: int = 1  # steps left out at the start of the run: the first starts at the release,
+    # not at a heel strike
     smoother_window: float = 0.031  # s, Savitzky-Golay window (cubic)
-    impact_guard: float = 0.02      # s either side of a measured heel strike left out of the accelerometer channel
-    accel_mount_distance: float = 0.10   # m from the hip along leg 1 (the rig config's mount_distance_m)
+    impact_guard: float = 0.02  # s either side of a measured heel strike left out of the accelerometer channel
+    accel_mount_distance: float = 0.10  # m from the hip along leg 1 (the rig config's mount_distance_m)
     encoder_midpoint: str = "auto"  # add half a count to the encoder angles: "on", "off", "auto" (on for rig bags)
-    node_offset: float = 0.2        # x the step period: where after its heel strike a segment starts (0: at it)
+    node_offset: float = 0.2  # x the step period: where after its heel strike a segment starts (0: at it)
 
 
 @dataclass
@@ -57,28 +57,28 @@ class StepSegment:
 
     t0: float
     t1: float
-    strike_leg: int                 # 0 or 1: the leg that struck at the segment's heel strike (its stance leg)
-    strike: float                   # s, the measured heel strike the segment starts from
-    next_strike: float              # s, the measured heel strike inside the segment (the model's is compared)
-    support: tuple[int, bool]       # the model's support mode at t0 (stance leg, double support armed)
-    times: np.ndarray               # encoder sample times in [t0, t1), s
-    theta: np.ndarray               # (n, 2) encoder angles, rad
-    accel_index: np.ndarray         # indices into times where the accelerometer channel is used
-    accel: np.ndarray               # (k, 2) specific force x, y at those samples, m/s^2
-    state_guess: np.ndarray         # (10,) the state at t0 from the smoothed encoders (x = 0)
+    strike_leg: int  # 0 or 1: the leg that struck at the segment's heel strike (its stance leg)
+    strike: float  # s, the measured heel strike the segment starts from
+    next_strike: float  # s, the measured heel strike inside the segment (the model's is compared)
+    support: tuple[int, bool]  # the model's support mode at t0 (stance leg, double support armed)
+    times: np.ndarray  # encoder sample times in [t0, t1), s
+    theta: np.ndarray  # (n, 2) encoder angles, rad
+    accel_index: np.ndarray  # indices into times where the accelerometer channel is used
+    accel: np.ndarray  # (k, 2) specific force x, y at those samples, m/s^2
+    state_guess: np.ndarray  # (10,) the state at t0 from the smoothed encoders (x = 0)
 
 
 @dataclass
 class TrialSteps:
     name: str
     path: Path
-    params: WalkerParams            # the trial's walker (its metadata)
+    params: WalkerParams  # the trial's walker (its metadata)
     segments: list[StepSegment]
-    strike_times: np.ndarray        # s, the measured heel strikes t0 of every segment and the last t1
+    strike_times: np.ndarray  # s, the measured heel strikes t0 of every segment and the last t1
     measured_gait: dict[str, float]  # mean step period (s), length (m), hip velocity (m/s) of the steps used
-    noise: dict[str, float]         # per channel: encoder rad, accelerometer m/s^2, heel_strike s
-    sample_period: float            # s
-    smoothed: dict[str, np.ndarray] = field(default_factory=dict)   # t, theta, theta_dot, theta_ddot of the run
+    noise: dict[str, float]  # per channel: encoder rad, accelerometer m/s^2, heel_strike s
+    sample_period: float  # s
+    smoothed: dict[str, np.ndarray] = field(default_factory=dict)  # t, theta, theta_dot, theta_ddot of the run
     warnings: list[str] = field(default_factory=list)
 
 
@@ -127,15 +127,21 @@ def steps_from_trial(trial: TrialData, s: DataSettings) -> TrialSteps:
     if beyond.size:
         raise IdentificationInputError(
             f"trial {name}: the walker falls (a leg {math.degrees(float(np.max(np.abs(eq[beyond[0]])))):.0f} deg "
-            f"from the ramp normal at t = {et[beyond[0]]:.2f} s); fit a bag of a run without a fall")
+            f"from the ramp normal at t = {et[beyond[0]]:.2f} s); fit a bag of a run without a fall"
+        )
     sections = [sec for sec in find_sections(et, trial.alpha) if sec.usable]
     if not sections:
-        raise IdentificationInputError(f"trial {name}: not a walking trial (no section of alpha meets the thesis's "
-                                       "walking criteria: step period 0.3-1 s, swing >= 20 deg, >= 4 steps)")
+        raise IdentificationInputError(
+            f"trial {name}: not a walking trial (no section of alpha meets the thesis's "
+            "walking criteria: step period 0.3-1 s, swing >= 20 deg, >= 4 steps)"
+        )
     run = max(sections, key=lambda sec: sec.end - sec.start)
     analysis = analyze_arrays(et, eq, trial.accel_times, trial.accel_xyz, trial.geometry)
-    steps = [st for st in analysis.steps
-             if run.start - 0.5 <= st.heel_strike_time - st.step_period and st.heel_strike_time <= run.end + 0.5]
+    steps = [
+        st
+        for st in analysis.steps
+        if run.start - 0.5 <= st.heel_strike_time - st.step_period and st.heel_strike_time <= run.end + 0.5
+    ]
     # the longest chain of consecutive steps (each starts at the previous one's heel strike)
     chains: list[list] = []
     for st in steps:
@@ -144,13 +150,14 @@ def steps_from_trial(trial: TrialData, s: DataSettings) -> TrialSteps:
         else:
             chains.append([st])
     chain = max(chains, key=len) if chains else []
-    chain = chain[s.skip_steps:]
+    chain = chain[s.skip_steps :]
     if s.duration > 0 and chain:
         t_first = chain[0].heel_strike_time - chain[0].step_period
         chain = [st for st in chain if st.heel_strike_time <= t_first + s.duration + 1e-9]
     if len(chain) < MIN_STEPS:
-        raise IdentificationInputError(f"trial {name}: {len(chain)} step(s) detected in its walking run, need at "
-                                       f">= {MIN_STEPS}")
+        raise IdentificationInputError(
+            f"trial {name}: {len(chain)} step(s) detected in its walking run, need at >= {MIN_STEPS}"
+        )
     strikes = np.array([chain[0].heel_strike_time - chain[0].step_period] + [st.heel_strike_time for st in chain])
     lo = int(np.searchsorted(et, strikes[0] - 0.1))
     hi = int(np.searchsorted(et, strikes[-1] + s.node_offset * (strikes[-1] - strikes[-2]) + 0.1))
@@ -162,7 +169,7 @@ def steps_from_trial(trial: TrialData, s: DataSettings) -> TrialSteps:
     if midpoint:
         th_run += 0.5 * 2.0 * math.pi / ENCODER_COUNTS_PER_REV
     smooth, vel, acc, dt = _smooth(t_run, th_run, s.smoother_window)
-    away = np.ones(t_run.size, dtype=bool)          # samples clear of the impacts (the smoother lags them)
+    away = np.ones(t_run.size, dtype=bool)  # samples clear of the impacts (the smoother lags them)
     for t in strikes:
         away &= np.abs(t_run - t) > s.impact_guard
     quant = 2.0 * math.pi / ENCODER_COUNTS_PER_REV / math.sqrt(12.0)
@@ -196,13 +203,27 @@ def steps_from_trial(trial: TrialData, s: DataSettings) -> TrialSteps:
         support = (1 - strike_leg, True) if offset == 0 else (strike_leg, False)
         guess = _guess_state(params, theta0, omega0, support[0])
         local_acc = np.nonzero(use_acc[idx])[0]
-        local_acc = local_acc[local_acc > 0]        # the model's mean acceleration needs the sample before
-        segments.append(StepSegment(t0, t1, strike_leg, float(strikes[k]), float(strikes[k + 1]), support,
-                                    t_run[idx], th_run[idx], local_acc,
-                                    acc_run[idx][local_acc], guess))
-    gait = {"step_period": float(np.mean([st.step_period for st in chain])),
-            "step_length": float(np.mean([st.step_length for st in chain])),
-            "hip_velocity": float(np.mean([st.hip_velocity for st in chain]))}
+        local_acc = local_acc[local_acc > 0]  # the model's mean acceleration needs the sample before
+        segments.append(
+            StepSegment(
+                t0,
+                t1,
+                strike_leg,
+                float(strikes[k]),
+                float(strikes[k + 1]),
+                support,
+                t_run[idx],
+                th_run[idx],
+                local_acc,
+                acc_run[idx][local_acc],
+                guess,
+            )
+        )
+    gait = {
+        "step_period": float(np.mean([st.step_period for st in chain])),
+        "step_length": float(np.mean([st.step_length for st in chain])),
+        "hip_velocity": float(np.mean([st.hip_velocity for st in chain])),
+    }
     noise = {"encoders": enc_noise, "accelerometer": acc_noise}
     smoothed = {"t": t_run, "theta": smooth, "theta_dot": vel, "theta_ddot": acc, "theta_raw": th_run}
     return TrialSteps(name, trial.path, params, segments, strikes, gait, noise, dt, smoothed, list(trial.warnings))

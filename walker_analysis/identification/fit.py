@@ -7,10 +7,9 @@ per-step fit that starts the segments on the model's trajectories), then everyth
 
 from __future__ import annotations
 
-import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -27,8 +26,8 @@ class FitInterrupted(Exception):
 
 @dataclass(frozen=True)
 class FitSettings:
-    max_nfev: int = 40              # least_squares evaluations (each with a Jacobian) of the joint stage
-    prefit_nfev: int = 15           # per segment, the state-only stage
+    max_nfev: int = 40  # least_squares evaluations (each with a Jacobian) of the joint stage
+    prefit_nfev: int = 15  # per segment, the state-only stage
     ftol: float = 1e-6
     xtol: float = 1e-6
     gtol: float = 1e-8
@@ -37,9 +36,9 @@ class FitSettings:
 @dataclass
 class FitOutcome:
     x: np.ndarray
-    cost: float                     # 0.5 sum r^2 (weighted)
+    cost: float  # 0.5 sum r^2 (weighted)
     residual: np.ndarray
-    jacobian: object                # scipy sparse, at x
+    jacobian: object  # scipy sparse, at x
     converged: bool
     status: int
     message: str
@@ -67,14 +66,20 @@ def _guard(problem: ShootingProblem, stop: StopCallback | None, progress: Progre
         if stop is not None and stop():
             raise FitInterrupted
         return problem.jacobian(x)
+
     return fun, jac
 
 
-def prefit_states(problem: ShootingProblem, x: np.ndarray, settings: FitSettings,
-                  stop: StopCallback | None = None, progress: ProgressCallback | None = None) -> np.ndarray:
+def prefit_states(
+    problem: ShootingProblem,
+    x: np.ndarray,
+    settings: FitSettings,
+    stop: StopCallback | None = None,
+    progress: ProgressCallback | None = None,
+) -> np.ndarray:
     """Each segment's state fitted to its own measurements (no continuity), the parameters as in x."""
     x = x.copy()
-    p = problem.packed(x[:problem.n_free])
+    p = problem.packed(x[: problem.n_free])
     lo, hi = problem.bounds()
     for k in range(problem.n_seg):
         if stop is not None and stop():
@@ -87,8 +92,15 @@ def prefit_states(problem: ShootingProblem, x: np.ndarray, settings: FitSettings
             return problem.segment_residual(problem.segment_output(p, q, k), k, None)
 
         r0 = fun(x[cols])
-        sol = least_squares(fun, x[cols], method="trf", x_scale=problem.x_scale()[cols], max_nfev=settings.prefit_nfev,
-                            bounds=(lo[cols], hi[cols]), diff_step=1e-7)
+        sol = least_squares(
+            fun,
+            x[cols],
+            method="trf",
+            x_scale=problem.x_scale()[cols],
+            max_nfev=settings.prefit_nfev,
+            bounds=(lo[cols], hi[cols]),
+            diff_step=1e-7,
+        )
         if sol.cost < 0.5 * float(r0 @ r0):
             x[cols] = sol.x
         if progress is not None and (k + 1) % 10 == 0:
@@ -96,9 +108,17 @@ def prefit_states(problem: ShootingProblem, x: np.ndarray, settings: FitSettings
     return x
 
 
-def run_fit(problem: ShootingProblem, x0: np.ndarray, settings: FitSettings | None = None, *,
-            fixed: dict[int, float] | None = None, prefit: bool = True, stop: StopCallback | None = None,
-            progress: ProgressCallback | None = None, final_jacobian: bool = True) -> FitOutcome:
+def run_fit(
+    problem: ShootingProblem,
+    x0: np.ndarray,
+    settings: FitSettings | None = None,
+    *,
+    fixed: dict[int, float] | None = None,
+    prefit: bool = True,
+    stop: StopCallback | None = None,
+    progress: ProgressCallback | None = None,
+    final_jacobian: bool = True,
+) -> FitOutcome:
     """Fit from x0. ``fixed``: {index of a free parameter: u} held at that value (the profile likelihood);
     ``final_jacobian``: the Jacobian at the optimum (for the uncertainty; None without it)."""
     s = settings or FitSettings()
@@ -130,14 +150,35 @@ def run_fit(problem: ShootingProblem, x0: np.ndarray, settings: FitSettings | No
         return jac_all(full(z))[:, free_idx]
 
     t_joint = time.monotonic()
-    sol = least_squares(fun, x[free_idx], jac=jac, bounds=(lo[free_idx], hi[free_idx]), method="trf",
-                        x_scale=problem.x_scale()[free_idx], tr_solver="lsmr", max_nfev=s.max_nfev,
-                        ftol=s.ftol, xtol=s.xtol, gtol=s.gtol)
+    sol = least_squares(
+        fun,
+        x[free_idx],
+        jac=jac,
+        bounds=(lo[free_idx], hi[free_idx]),
+        method="trf",
+        x_scale=problem.x_scale()[free_idx],
+        tr_solver="lsmr",
+        max_nfev=s.max_nfev,
+        ftol=s.ftol,
+        xtol=s.xtol,
+        gtol=s.gtol,
+    )
     stages["joint fit"] = time.monotonic() - t_joint
     x_opt = full(sol.x)
     r = problem.residual(x_opt)
     J = problem.jacobian(x_opt) if final_jacobian else None
     converged = sol.status > 0
-    return FitOutcome(x_opt, 0.5 * float(r @ r), r, J, converged, int(sol.status), str(sol.message),
-                      int(sol.nfev), int(sol.njev or 0), problem.evaluations - sims0, time.monotonic() - t_start,
-                      stages)
+    return FitOutcome(
+        x_opt,
+        0.5 * float(r @ r),
+        r,
+        J,
+        converged,
+        int(sol.status),
+        str(sol.message),
+        int(sol.nfev),
+        int(sol.njev or 0),
+        problem.evaluations - sims0,
+        time.monotonic() - t_start,
+        stages,
+    )

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -36,15 +37,18 @@ def sim_params_yaml(record: Mapping[str, Any]) -> str:
     fitted = record["fitted_params"]
     base = record.get("start_params") or "table5_1"
     base = base if base in bundled_names() else "table5_1"
-    lines = [f"# Walker parameters identified by walker-identify from trial {record['trial']} ({record['bag']}).",
-             "#   walker-sim --ros-args --params-file identified_params.yaml",
-             "#   ros2 run walker_sim sim --ros-args --params-file identified_params.yaml",
-             "# Every model parameter is given (SI units, rad); the base set only supplies the initial state (5.1).",
-             "# Fitted (free) parameters and their verdicts:"]
+    lines = [
+        f"# Walker parameters identified by walker-identify from trial {record['trial']} ({record['bag']}).",
+        "#   walker-sim --ros-args --params-file identified_params.yaml",
+        "#   ros2 run walker_sim sim --ros-args --params-file identified_params.yaml",
+        "# Every model parameter is given (SI units, rad); the base set only supplies the initial state (5.1).",
+        "# Fitted (free) parameters and their verdicts:",
+    ]
     for p in record["parameters"]:
         lo, hi = p["ci95_profile"] or p["ci95_jacobian"]
-        lines.append(f"#   {p['symbol']:>6} = {p['estimate']:.6g} {p['unit']}  95 % [{_fmt(lo)}, {_fmt(hi)}]  "
-                     f"{p['verdict']}")
+        lines.append(
+            f"#   {p['symbol']:>6} = {p['estimate']:.6g} {p['unit']}  95 % [{_fmt(lo)}, {_fmt(hi)}]  {p['verdict']}"
+        )
     kept = {p["name"]: p["start"] for p in record["parameters"] if p["verdict"] != "identified" and "name" in p}
     if kept:
         lines.append("# Not identifiable from these trials, so kept at the start value: " + ", ".join(sorted(kept)))
@@ -60,8 +64,9 @@ def _fmt(v: Any) -> str:
     return "nan" if v is None else f"{float(v):.4g}"
 
 
-def write_outputs(record: Mapping[str, Any], trace: Mapping[str, Any] | None, out: Path,
-                  figure: bool = True) -> list[Path]:
+def write_outputs(
+    record: Mapping[str, Any], trace: Mapping[str, Any] | None, out: Path, figure: bool = True
+) -> list[Path]:
     """Write the three files of a converged fit into ``out``; returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -81,8 +86,10 @@ def write_outputs(record: Mapping[str, Any], trace: Mapping[str, Any] | None, ou
 def kinematics_figure(trace: Mapping[str, Any], path: Path, title: str, steps: int = 4) -> Path:
     """Fig. 5.5 style: alpha, alpha_dot, alpha_ddot measured vs fitted over ``steps`` steps, and the residuals."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     t = np.asarray(trace["t"])
     th_m = np.asarray(trace["theta_measured"])
     th_f = np.asarray(trace["theta_model"])
@@ -126,18 +133,22 @@ def kinematics_figure(trace: Mapping[str, Any], path: Path, title: str, steps: i
 
 def summary_lines(record: Mapping[str, Any]) -> list[str]:
     """The human-readable report of one fit (what the CLI prints)."""
-    out = [f"trial {record['trial']}: {record['segments']} steps, "
-           f"{'converged' if record['converged'] else 'NOT converged'} ({record['message']})",
-           f"  reduced chi-square {record['reduced_chi2']:.3f}, encoder residual lag-1 autocorrelation "
-           f"{record['residual_autocorrelation']:.2f} (variance factor {record['variance_factor']:.2f}); "
-           f"wall {record['wall_s']:.1f} s, "
-           f"{record['evaluations']['segment_simulations']} segment simulations",
-           "  parameter          estimate        start           95 % CI                       verdict"]
+    out = [
+        f"trial {record['trial']}: {record['segments']} steps, "
+        f"{'converged' if record['converged'] else 'NOT converged'} ({record['message']})",
+        f"  reduced chi-square {record['reduced_chi2']:.3f}, encoder residual lag-1 autocorrelation "
+        f"{record['residual_autocorrelation']:.2f} (variance factor {record['variance_factor']:.2f}); "
+        f"wall {record['wall_s']:.1f} s, "
+        f"{record['evaluations']['segment_simulations']} segment simulations",
+        "  parameter          estimate        start           95 % CI                       verdict",
+    ]
     for p in record["parameters"]:
         lo, hi = p["ci95_profile"] or p["ci95_jacobian"]
         src = "profile" if p["ci95_profile"] else "Jacobian"
-        out.append(f"  {p['symbol']:<8} {p['estimate']:>14.6g} {p['start']:>14.6g}   [{_fmt(lo):>10}, {_fmt(hi):>10}] "
-                   f"({src})  {p['verdict']}")
+        out.append(
+            f"  {p['symbol']:<8} {p['estimate']:>14.6g} {p['start']:>14.6g}   [{_fmt(lo):>10}, {_fmt(hi):>10}] "
+            f"({src})  {p['verdict']}"
+        )
         if p["verdict"] != "identified":
             out.append(f"           reason: {p['reason']}")
     names = [SYMBOLS.get(p["name"], p["name"]) for p in record["parameters"]]
@@ -145,8 +156,10 @@ def summary_lines(record: Mapping[str, Any]) -> list[str]:
     for n, row in zip(names, record["correlation"]):
         out.append(f"  {n:>11}  " + "  ".join(f"{_fmt(v):>7}" for v in row))
     for ch, c in record["channels"].items():
-        out.append(f"  residual {ch:<14} rms {c['rms']:.3g} {c['unit']} ({c['rms_normalised']:.2f} x noise "
-                   f"{c['noise']:.3g}), max {c['max_abs']:.3g}")
+        out.append(
+            f"  residual {ch:<14} rms {c['rms']:.3g} {c['unit']} ({c['rms_normalised']:.2f} x noise "
+            f"{c['noise']:.3g}), max {c['max_abs']:.3g}"
+        )
     mg, fg = record["measured_gait"], record.get("fitted_gait")
     for k, unit in (("step_period", "s"), ("step_length", "m"), ("hip_velocity", "m/s")):
         f = fg.get(k) if fg else None

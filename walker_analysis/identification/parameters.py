@@ -8,41 +8,71 @@ bounds in u that keep the model physical (e.g. a factor of 10 either way of the 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
 from walker_sim.params import ARRAY_FIELDS, P, WalkerParams, parameter_ranges
 
+from .errors import IdentificationError
+
 #: Short names (the thesis's symbols) accepted for the parameters, e.g. ``--free kd,ks,mu_s,mu_k,gamma``.
 ALIASES: dict[str, str] = {
-    "kd": "contact_damping", "ks": "contact_stiffness", "mu_s": "static_friction", "mu_k": "coulomb_friction",
-    "mu_c": "coulomb_friction", "gamma": "ramp_angle", "sigma0": "bristle_stiffness",
-    "sigma1": "bristle_damping", "vs": "stribeck_velocity", "b": "com_distance", "rg": "radius_of_gyration",
-    "m": "leg_mass", "M": "hip_mass", "rho": "foot_radius", "l": "leg_length", "delta": "foot_offset",
+    "kd": "contact_damping",
+    "ks": "contact_stiffness",
+    "mu_s": "static_friction",
+    "mu_k": "coulomb_friction",
+    "mu_c": "coulomb_friction",
+    "gamma": "ramp_angle",
+    "sigma0": "bristle_stiffness",
+    "sigma1": "bristle_damping",
+    "vs": "stribeck_velocity",
+    "b": "com_distance",
+    "rg": "radius_of_gyration",
+    "m": "leg_mass",
+    "M": "hip_mass",
+    "rho": "foot_radius",
+    "l": "leg_length",
+    "delta": "foot_offset",
 }
 SYMBOLS: dict[str, str] = {}
 for _short, _field in ALIASES.items():
     SYMBOLS.setdefault(_field, _short)
 
 #: The default free set of the study: the contact and friction parameters and the ramp angle.
-DEFAULT_FREE: tuple[str, ...] = ("contact_damping", "contact_stiffness", "static_friction", "coulomb_friction",
-                                 "ramp_angle")
+DEFAULT_FREE: tuple[str, ...] = (
+    "contact_damping",
+    "contact_stiffness",
+    "static_friction",
+    "coulomb_friction",
+    "ramp_angle",
+)
 #: Fitted on a linear scale (u = change / scale) rather than a log one: angles, which may be zero or negative.
 LINEAR_SCALE: dict[str, float] = {"ramp_angle": math.radians(1.0), "foot_offset": math.radians(1.0)}
-LOG_BOUND = math.log(10.0)          # positive parameters: within a factor of 10 of the start
-LINEAR_BOUND = 3.0                  # angles: within 3 scale units (3 deg) of the start
+LOG_BOUND = math.log(10.0)  # positive parameters: within a factor of 10 of the start
+LINEAR_BOUND = 3.0  # angles: within 3 scale units (3 deg) of the start
 #: SI unit of each freeable field, for the reports.
 UNITS: dict[str, str] = {
-    "contact_damping": "N s/m^2.5", "contact_stiffness": "N/m^1.5", "static_friction": "-",
-    "coulomb_friction": "-", "ramp_angle": "rad", "bristle_stiffness": "1/m", "bristle_damping": "s/m",
-    "stribeck_velocity": "m/s", "com_distance": "m", "radius_of_gyration": "m", "leg_mass": "kg",
-    "hip_mass": "kg", "foot_radius": "m", "leg_length": "m", "foot_offset": "rad",
+    "contact_damping": "N s/m^2.5",
+    "contact_stiffness": "N/m^1.5",
+    "static_friction": "-",
+    "coulomb_friction": "-",
+    "ramp_angle": "rad",
+    "bristle_stiffness": "1/m",
+    "bristle_damping": "s/m",
+    "stribeck_velocity": "m/s",
+    "com_distance": "m",
+    "radius_of_gyration": "m",
+    "leg_mass": "kg",
+    "hip_mass": "kg",
+    "foot_radius": "m",
+    "leg_length": "m",
+    "foot_offset": "rad",
 }
 
 
-class FreeParameterError(ValueError):
+class FreeParameterError(IdentificationError, ValueError):
     """An unknown or unfreeable parameter name."""
 
 

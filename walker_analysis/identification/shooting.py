@@ -38,7 +38,7 @@ from walker_sim.sensors import mount_point_velocity
 from .data import TrialSteps
 from .parameters import ParameterMap
 
-STATE_INDEX = np.array([1, 2, 3, 4, 5, 6, 7, 8, 9])   # y, theta1, theta2, xdot, ydot, theta1dot, theta2dot, z1, z2
+STATE_INDEX = np.array([1, 2, 3, 4, 5, 6, 7, 8, 9])  # y, theta1, theta2, xdot, ydot, theta1dot, theta2dot, z1, z2
 STATE_NAMES = ("y", "theta1", "theta2", "xdot", "ydot", "theta1_dot", "theta2_dot", "z1", "z2")
 NS = STATE_INDEX.size
 #: Continuity penalty scale per state (m, rad, rad, m/s, m/s, rad/s, rad/s, m, m): a tenth of what one encoder
@@ -51,22 +51,29 @@ PARAM_STEP = 1e-3
 #: sliding steady state of a friction coefficient of 1 (sigma_0 = 1e5 1/m), so that no trial point explodes.
 STATE_LOW = np.array([0.0, -1.2, -1.2, -5.0, -5.0, -20.0, -20.0, -2e-5, -2e-5])
 STATE_HIGH = np.array([5.0, 1.2, 1.2, 5.0, 5.0, 20.0, 20.0, 2e-5, 2e-5])
-STRIKE_MARGIN = 0.25                 # x the segment's length: how far past t_{k+1} the next touchdown is looked for
-FAILED_RESIDUAL = 1e3                # residual of every entry of a segment whose integration failed
+STRIKE_MARGIN = 0.25  # x the segment's length: how far past t_{k+1} the next touchdown is looked for
+FAILED_RESIDUAL = 1e3  # residual of every entry of a segment whose integration failed
 RTOL = 1e-8
 
 
 @dataclass
 class SegmentOutput:
-    theta: np.ndarray          # (n, 2) at the segment's sample times
-    force: np.ndarray          # (k, 2) specific force at the accelerometer samples
-    end_state: np.ndarray      # (NS,) at t1
-    strike_time: float         # s, the model's next touchdown (nan: none within the margin)
+    theta: np.ndarray  # (n, 2) at the segment's sample times
+    force: np.ndarray  # (k, 2) specific force at the accelerometer samples
+    end_state: np.ndarray  # (NS,) at t1
+    strike_time: float  # s, the model's next touchdown (nan: none within the margin)
     ok: bool
 
 
-def simulate_segment(p: np.ndarray, state: np.ndarray, support: tuple[int, bool], t0: float, t1: float,
-                     times: np.ndarray, rtol: float = RTOL) -> tuple[np.ndarray, float, bool]:
+def simulate_segment(
+    p: np.ndarray,
+    state: np.ndarray,
+    support: tuple[int, bool],
+    t0: float,
+    t1: float,
+    times: np.ndarray,
+    rtol: float = RTOL,
+) -> tuple[np.ndarray, float, bool]:
     """Rows [t, Q(10), stance, double] of the model at ``times`` (in [t0, t1)) and at t1 (last row), the time of
     its first heel strike after t0 (nan when none comes before t1 + STRIKE_MARGIN (t1 - t0)), and success."""
     stance, double = int(support[0]), bool(support[1])
@@ -86,9 +93,21 @@ def simulate_segment(p: np.ndarray, state: np.ndarray, support: tuple[int, bool]
     for _ in range(8):
         target = t1 if written < sample_times.size else t_limit
         want = 1 if math.isnan(strike) else 0
-        status, n_samples, n_events = integ.advance(y, f, ctrl, p, False, target, rtol, atol, 0.01,
-                                                    sample_times[written:], samples[written:], events,
-                                                    want if want else 1)
+        status, n_samples, n_events = integ.advance(
+            y,
+            f,
+            ctrl,
+            p,
+            False,
+            target,
+            rtol,
+            atol,
+            0.01,
+            sample_times[written:],
+            samples[written:],
+            events,
+            want if want else 1,
+        )
         written += n_samples
         if n_events and math.isnan(strike):
             strike = float(events[0, integ.EV_TIME])
@@ -103,7 +122,7 @@ def specific_force_xy(rows: np.ndarray, distance: float, ramp_angle: float, grav
     """(n - 1, 2) specific force on leg 1's mount point between consecutive rows (walker_sim.sensors'
     accelerometer: mean acceleration over the interval minus gravity, in the leg frame)."""
     vel = mount_point_velocity(rows, distance)
-    with np.errstate(divide="ignore", invalid="ignore"):      # rows of a failed integration: NaN, rejected
+    with np.errstate(divide="ignore", invalid="ignore"):  # rows of a failed integration: NaN, rejected
         acc = np.diff(vel, axis=0) / np.diff(rows[:, 0])[:, None]
     f = acc - gravity * np.array([math.sin(ramp_angle), -math.cos(ramp_angle)])
     th = rows[1:, 3]
@@ -113,12 +132,20 @@ def specific_force_xy(rows: np.ndarray, distance: float, ramp_angle: float, grav
 class ShootingProblem:
     """Residual and Jacobian of the fit over the segments of one trial (or several, concatenated)."""
 
-    def __init__(self, trial: TrialSteps, pmap: ParameterMap, *, accelerometer: bool = True,
-                 heel_strikes: bool = True, strike_sigma: float = 1e-3, accel_mount_distance: float = 0.10,
-                 rtol: float = RTOL):
+    def __init__(
+        self,
+        trial: TrialSteps,
+        pmap: ParameterMap,
+        *,
+        accelerometer: bool = True,
+        heel_strikes: bool = True,
+        strike_sigma: float = 1e-3,
+        accel_mount_distance: float = 0.10,
+        rtol: float = RTOL,
+    ):
         self.trial = trial
         self.pmap = pmap
-        self.base = pmap.start.as_array()      # the start parameter set (geometry, masses, fixed parameters)
+        self.base = pmap.start.as_array()  # the start parameter set (geometry, masses, fixed parameters)
         self.segments = trial.segments
         self.n_seg = len(self.segments)
         self.use_accel = bool(accelerometer) and math.isfinite(trial.noise.get("accelerometer", math.nan))
@@ -132,8 +159,12 @@ class ShootingProblem:
         self.n_vars = self.n_free + NS * self.n_seg
         # residual layout per segment: [encoders 2n | accel 2k | strike 1 | continuity NS (not the last)]
         self.blocks: list[slice] = []
-        self.channel_rows: dict[str, list[np.ndarray]] = {"encoders": [], "accelerometer": [], "heel_strike": [],
-                                                          "continuity": []}
+        self.channel_rows: dict[str, list[np.ndarray]] = {
+            "encoders": [],
+            "accelerometer": [],
+            "heel_strike": [],
+            "continuity": [],
+        }
         row = 0
         for k, seg in enumerate(self.segments):
             start = row
@@ -152,22 +183,22 @@ class ShootingProblem:
                 row += NS
             self.blocks.append(slice(start, row))
         self.n_residuals = row
-        self.evaluations = 0            # segment simulations
+        self.evaluations = 0  # segment simulations
         self._cache: tuple[bytes, np.ndarray] | None = None
 
     # --- variables ------------------------------------------------------------------------------
     def initial_vector(self, u0: np.ndarray | None = None) -> np.ndarray:
         x = np.zeros(self.n_vars)
-        x[:self.n_free] = 0.0 if u0 is None else u0
+        x[: self.n_free] = 0.0 if u0 is None else u0
         for k, seg in enumerate(self.segments):
-            x[self.n_free + NS * k:self.n_free + NS * k + NS] = seg.state_guess[STATE_INDEX]
+            x[self.n_free + NS * k : self.n_free + NS * k + NS] = seg.state_guess[STATE_INDEX]
         return x
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo = np.concatenate((self.pmap.bounds()[0], np.tile(STATE_LOW, self.n_seg)))
         hi = np.concatenate((self.pmap.bounds()[1], np.tile(STATE_HIGH, self.n_seg)))
-        lo[self.n_free:] = np.minimum(lo[self.n_free:], self._guesses() - 1e-12)
-        hi[self.n_free:] = np.maximum(hi[self.n_free:], self._guesses() + 1e-12)
+        lo[self.n_free :] = np.minimum(lo[self.n_free :], self._guesses() - 1e-12)
+        hi[self.n_free :] = np.maximum(hi[self.n_free :], self._guesses() + 1e-12)
         return lo, hi
 
     def _guesses(self) -> np.ndarray:
@@ -179,7 +210,7 @@ class ShootingProblem:
 
     def state(self, x: np.ndarray, k: int) -> np.ndarray:
         q = np.zeros(10)
-        q[STATE_INDEX] = x[self.n_free + NS * k:self.n_free + NS * k + NS]
+        q[STATE_INDEX] = x[self.n_free + NS * k : self.n_free + NS * k + NS]
         return q
 
     def packed(self, u: np.ndarray) -> np.ndarray:
@@ -219,7 +250,7 @@ class ShootingProblem:
         key = x.tobytes()
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1].copy()
-        p = self.packed(x[:self.n_free])
+        p = self.packed(x[: self.n_free])
         r = np.empty(self.n_residuals)
         for k in range(self.n_seg):
             out = self.segment_output(p, self.state(x, k), k)
@@ -231,7 +262,7 @@ class ShootingProblem:
     def jacobian(self, x: np.ndarray) -> sp.csr_matrix:
         """Forward differences, segment by segment (see the module docstring)."""
         r0 = self.residual(x)
-        u = x[:self.n_free]
+        u = x[: self.n_free]
         p0 = self.packed(u)
         p_steps = []
         for i in range(self.n_free):
@@ -266,6 +297,7 @@ class ShootingProblem:
                 rows.append(cont)
                 cols.append(self.n_free + NS * (k + 1) + np.arange(NS))
                 vals.append(-1.0 / CONTINUITY_SIGMA)
-        J = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(self.n_residuals, self.n_vars))
+        J = sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(self.n_residuals, self.n_vars)
+        )
         return J

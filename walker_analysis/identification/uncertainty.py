@@ -16,28 +16,28 @@ per parameter.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
 
 SINGULAR_RATIO = 1e-9
 SINGULAR_COMPONENT = 0.2
-CHI2_95 = 3.841458820694124       # chi-square, 1 degree of freedom, 95 %
+CHI2_95 = 3.841458820694124  # chi-square, 1 degree of freedom, 95 %
 Z_95 = 1.959963984540054
 
 
 @dataclass
 class ParameterUncertainty:
     name: str
-    estimate: float                 # SI
-    start: float                    # SI
-    u: float                        # fitted scaled value
-    sigma_u: float                  # Jacobian standard error of u (inf: not seen by the data)
-    ci_jacobian: tuple[float, float]   # SI, 95 %
+    estimate: float  # SI
+    start: float  # SI
+    u: float  # fitted scaled value
+    sigma_u: float  # Jacobian standard error of u (inf: not seen by the data)
+    ci_jacobian: tuple[float, float]  # SI, 95 %
     ci_profile: tuple[float, float] | None = None
-    profile: list[tuple[float, float]] = field(default_factory=list)   # (SI value, delta chi-square)
+    profile: list[tuple[float, float]] = field(default_factory=list)  # (SI value, delta chi-square)
     at_bound: bool = False
     verdict: str = ""
     reason: str = ""
@@ -117,13 +117,15 @@ def verdict(p: ParameterUncertainty, singular_reason: str | None) -> tuple[str, 
     if p.at_bound:
         return "not identifiable from these trials", "the estimate is at its bound (the data push it out of range)"
     if p.ci_profile is not None and not (math.isfinite(p.ci_profile[0]) or math.isfinite(p.ci_profile[1])):
-        return "not identifiable from these trials", ("flat profile: the cost changes by less than the 95 % "
-                                                      "threshold over the whole range tried")
+        return "not identifiable from these trials", (
+            "flat profile: the cost changes by less than the 95 % threshold over the whole range tried"
+        )
     if not math.isfinite(width) or width > abs(p.estimate):
         source = "profile" if p.ci_profile is not None else "Jacobian"
-        return "not identifiable from these trials", (f"the 95 % interval ({source}) [{lo:.4g}, {hi:.4g}] is wider "
-                                                      f"than the value {p.estimate:.4g}")
+        return "not identifiable from these trials", (
+            f"the 95 % interval ({source}) [{lo:.4g}, {hi:.4g}] is wider than the value {p.estimate:.4g}"
+        )
     return "identified", f"95 % interval [{lo:.4g}, {hi:.4g}]"
 
 
-ProfileFit = Callable[[int, float], float]     # (index of the free parameter, u held) -> cost of the refit
+ProfileFit = Callable[[int, float], float]  # (index of the free parameter, u held) -> cost of the refit

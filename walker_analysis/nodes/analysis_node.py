@@ -15,17 +15,16 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from collections import deque
 from typing import Any
 
 import numpy as np
 
-from walker_daq import contract
-from walker_sim.ros.node import exit_now, run_node
-from walker_sim.ros.qos import to_profile
-from walker_sim.ros.stamps import to_seconds, to_stamp
+from walker_ros import contract
+from walker_ros.node import exit_now, run_node
+from walker_ros.qos import to_profile
+from walker_ros.stamps import to_seconds, to_stamp
 
 from ..gait.gait_estimation import WalkerGeometry
 from ..gait.heel_strike import DetectorConfig, warm_up
@@ -39,14 +38,17 @@ try:
     from rclpy.node import Node
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
+
     from walker_msgs.msg import GaitStep, GaitSummary, TrialEvent
 except ImportError as exc:  # pragma: no cover
-    raise SystemExit(f"walker_analysis.nodes.analysis_node needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` "
-                     "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
+    raise SystemExit(
+        f"walker_analysis.nodes.analysis_node needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` "
+        "and `source .venv/walker_env.sh`, or source your ROS 2 workspace."
+    ) from exc
 
 # 10 s of samples queue on the reader side, so a node starved of CPU for a while catches up instead of losing data
 SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.ANALYSIS_QUEUE_DEPTH)
-REJECT_HOLD = 10.0    # s (node clock): diagnostics stay WARN this long after the last rejected sample or step
+REJECT_HOLD = 10.0  # s (node clock): diagnostics stay WARN this long after the last rejected sample or step
 
 
 WAITING, LIVE, STALE, FINISHED = "waiting for data", "live", "stale", "finished"
@@ -73,7 +75,7 @@ class _RecentGrowth:
     def __init__(self, hold: float) -> None:
         self.hold = hold
         self.count = 0
-        self.grew_at: float | None = None       # node clock when the count last grew
+        self.grew_at: float | None = None  # node clock when the count last grew
 
     def update(self, count: int, now: float) -> bool:
         if count != self.count:
@@ -83,29 +85,36 @@ class _RecentGrowth:
 
 class GaitAnalysisNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("walker_analysis", **node_kwargs)     # node_kwargs: e.g. context, parameter_overrides
-        SPEC.declare(self)          # the table: types, ranges, unknown names refused
+        super().__init__("walker_analysis", **node_kwargs)  # node_kwargs: e.g. context, parameter_overrides
+        SPEC.declare(self)  # the table: types, ranges, unknown names refused
         self.geometry = self._geometry()
         self.pipeline = GaitPipeline(self.geometry, self._pipeline_config(), log=self._log)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         latched = to_profile(contract.GAIT_STEPS)
         self.pub_steps = self.create_publisher(GaitStep, contract.GAIT_STEPS.name, latched)
-        self.pub_summary = self.create_publisher(GaitSummary, contract.GAIT_SUMMARY.name, to_profile(contract.GAIT_SUMMARY))
-        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name, to_profile(contract.DIAGNOSTICS))
-        warm_up(self.pipeline.config.detector)   # compiled before subscribing: the first sample is processed at once
+        self.pub_summary = self.create_publisher(
+            GaitSummary, contract.GAIT_SUMMARY.name, to_profile(contract.GAIT_SUMMARY)
+        )
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, contract.DIAGNOSTICS.name, to_profile(contract.DIAGNOSTICS)
+        )
+        warm_up(self.pipeline.config.detector)  # compiled before subscribing: the first sample is processed at once
         self.create_subscription(JointState, contract.ENCODERS.name, self._on_encoders, SENSOR_QOS)
         self.create_subscription(Imu, contract.ACCELEROMETER.name, self._on_accel, SENSOR_QOS)
-        self.create_subscription(String, contract.TRIAL_METADATA.name, self._on_metadata,
-                                 to_profile(contract.TRIAL_METADATA))
+        self.create_subscription(
+            String, contract.TRIAL_METADATA.name, self._on_metadata, to_profile(contract.TRIAL_METADATA)
+        )
         self.create_subscription(TrialEvent, contract.EVENTS.name, self._on_event, to_profile(contract.EVENTS))
-        self.trial_ended = ""            # the last finished/fell event's name, "" while a trial runs
+        self.trial_ended = ""  # the last finished/fell event's name, "" while a trial runs
         self.last_msg_wall = {"encoders": None, "accelerometer": None}
-        self.latencies: deque[float] = deque(maxlen=10000)   # s, confirming sample received -> step published
-        self._rejections = _RecentGrowth(REJECT_HOLD)    # rejected samples and steps
-        self._gaps = _RecentGrowth(REJECT_HOLD)          # data gaps (chain breaks)
+        self.latencies: deque[float] = deque(maxlen=10000)  # s, confirming sample received -> step published
+        self._rejections = _RecentGrowth(REJECT_HOLD)  # rejected samples and steps
+        self._gaps = _RecentGrowth(REJECT_HOLD)  # data gaps (chain breaks)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.get_logger().info(f"analysing {self.resolve_topic_name(contract.ENCODERS.name)} and "
-                               f"{self.resolve_topic_name(contract.ACCELEROMETER.name)}; geometry {self.geometry}")
+        self.get_logger().info(
+            f"analysing {self.resolve_topic_name(contract.ENCODERS.name)} and "
+            f"{self.resolve_topic_name(contract.ACCELEROMETER.name)}; geometry {self.geometry}"
+        )
 
     # --- configuration ----------------------------------------------------------------------
     def _geometry(self, overrides: dict[str, Any] | None = None) -> WalkerGeometry:
@@ -113,18 +122,27 @@ class GaitAnalysisNode(Node):
         name = v("params")
         if name:
             from walker_sim.params import load_params
+
             return WalkerGeometry.from_params(load_params(name))
         return WalkerGeometry(float(v("leg_length")), float(v("foot_radius")), float(v("foot_offset")))
 
     def _pipeline_config(self, overrides: dict[str, Any] | None = None) -> PipelineConfig:
         v = lambda n: (overrides or {}).get(n, self.get_parameter(n).value)  # noqa: E731
         f = lambda n: float(v(n))  # noqa: E731
-        detector = DetectorConfig(threshold_ratio=f("threshold_ratio"), level_time_constant=f("level_time_constant"),
-                                  refractory_fraction=f("refractory_fraction"),
-                                  expected_step_period=f("expected_step_period"),
-                                  confirm_window=f("confirm_window"), max_gap=f("max_gap"))
-        return PipelineConfig(detector=detector, max_step_period=f("max_step_period"), fall_timeout=f("fall_timeout"),
-                              summary_window=max(1, int(v("summary_window"))))
+        detector = DetectorConfig(
+            threshold_ratio=f("threshold_ratio"),
+            level_time_constant=f("level_time_constant"),
+            refractory_fraction=f("refractory_fraction"),
+            expected_step_period=f("expected_step_period"),
+            confirm_window=f("confirm_window"),
+            max_gap=f("max_gap"),
+        )
+        return PipelineConfig(
+            detector=detector,
+            max_step_period=f("max_step_period"),
+            fall_timeout=f("fall_timeout"),
+            summary_window=max(1, int(v("summary_window"))),
+        )
 
     def _on_set_parameters(self, changes: list[Any]) -> SetParametersResult:
         overrides = {p.name: p.value for p in changes}
@@ -141,11 +159,12 @@ class GaitAnalysisNode(Node):
         """A replayed trial carries its walker: take the geometry from the bag's trial metadata."""
         try:
             meta = json.loads(msg.data)
-            walker = meta.get("walker_params") or meta.get("walker") or {}   # the recorder's walker_trial/1 key
+            walker = meta.get("walker_params") or meta.get("walker") or {}  # the recorder's walker_trial/1 key
             if isinstance(walker, dict) and "leg_length" in walker:
-                geometry = WalkerGeometry(float(walker["leg_length"]), float(walker["foot_radius"]),
-                                          float(walker.get("foot_offset", 0.0)))
-                if geometry != self.geometry:          # logged once per change, not per metadata message
+                geometry = WalkerGeometry(
+                    float(walker["leg_length"]), float(walker["foot_radius"]), float(walker.get("foot_offset", 0.0))
+                )
+                if geometry != self.geometry:  # logged once per change, not per metadata message
                     self.geometry = geometry
                     self.pipeline.reconfigure(geometry=self.geometry)
                     self.get_logger().info(f"geometry from trial metadata: {self.geometry}")
@@ -190,9 +209,16 @@ class GaitAnalysisNode(Node):
             if not _finite(step.step_period, step.step_length, step.hip_velocity, step.lead_angle, step.trail_angle):
                 self.pipeline.rejected["steps: non-finite"] += 1
                 continue
-            msg = GaitStep(heel_strike_time=to_stamp(step.heel_strike_time), step_index=step.index,
-                           stance_leg=step.stance_leg, step_period=step.step_period, step_length=step.step_length,
-                           hip_velocity=step.hip_velocity, lead_angle=step.lead_angle, trail_angle=step.trail_angle)
+            msg = GaitStep(
+                heel_strike_time=to_stamp(step.heel_strike_time),
+                step_index=step.index,
+                stance_leg=step.stance_leg,
+                step_period=step.step_period,
+                step_length=step.step_length,
+                hip_velocity=step.hip_velocity,
+                lead_angle=step.lead_angle,
+                trail_angle=step.trail_angle,
+            )
             msg.header.stamp = msg.heel_strike_time
             msg.header.frame_id = contract.GAIT_STEPS.frame_id
             self.pub_steps.publish(msg)
@@ -200,14 +226,27 @@ class GaitAnalysisNode(Node):
             self._publish_summary(self.pipeline.summary(step.index), msg.header.stamp)
 
     def _publish_summary(self, stats: GaitStats, stamp: Any) -> None:
-        if not _finite(stats.step_period_mean, stats.step_period_std, stats.step_length_mean, stats.step_length_std,
-                       stats.hip_velocity_mean, stats.hip_velocity_std, stats.cadence):
+        if not _finite(
+            stats.step_period_mean,
+            stats.step_period_std,
+            stats.step_length_mean,
+            stats.step_length_std,
+            stats.hip_velocity_mean,
+            stats.hip_velocity_std,
+            stats.cadence,
+        ):
             return
-        msg = GaitSummary(steps_counted=stats.steps_counted, window_steps=stats.window_steps,
-                          step_period_mean=stats.step_period_mean, step_period_std=stats.step_period_std,
-                          step_length_mean=stats.step_length_mean, step_length_std=stats.step_length_std,
-                          hip_velocity_mean=stats.hip_velocity_mean, hip_velocity_std=stats.hip_velocity_std,
-                          cadence=stats.cadence)
+        msg = GaitSummary(
+            steps_counted=stats.steps_counted,
+            window_steps=stats.window_steps,
+            step_period_mean=stats.step_period_mean,
+            step_period_std=stats.step_period_std,
+            step_length_mean=stats.step_length_mean,
+            step_length_std=stats.step_length_std,
+            hip_velocity_mean=stats.hip_velocity_mean,
+            hip_velocity_std=stats.hip_velocity_std,
+            cadence=stats.cadence,
+        )
         msg.header.stamp = stamp
         msg.header.frame_id = contract.GAIT_SUMMARY.frame_id
         self.pub_summary.publish(msg)
@@ -230,7 +269,7 @@ class GaitAnalysisNode(Node):
             message = f"finished: {self.trial_ended}"
         elif state == STALE:
             level, message = DiagnosticStatus.WARN, "stale: no sensor data for over " + f"{stale:g} s"
-        elif missing:       # one stream stopped while the other goes on: a sensor or its link failed
+        elif missing:  # one stream stopped while the other goes on: a sensor or its link failed
             level, message = DiagnosticStatus.ERROR, "signal missing or stale: " + ", ".join(missing)
         elif self.pipeline.fell:
             level, message = DiagnosticStatus.WARN, "walker stopped or fell: no heel strike"
@@ -238,18 +277,21 @@ class GaitAnalysisNode(Node):
             level, message = DiagnosticStatus.WARN, "rejected input" if recent else "data gap"
         elif self.pipeline.last_strike_time is None:
             message = "no heel strike yet"
-        if recent:      # whatever else is wrong, name every rejection reason with its count (totals)
+        if recent:  # whatever else is wrong, name every rejection reason with its count (totals)
             message += "; rejected: " + ", ".join(f"{reason} x{n}" for reason, n in sorted(rejected.items()))
         if gap_recent:  # samples lost on the way or the source paused: the steps around a gap are not measured
             message += f"; data gaps x{breaks[GAP]} (no step spans one)"
         lat = np.array(self.latencies) * 1e3 if self.latencies else np.zeros(1)
-        status = DiagnosticStatus(level=level, name="walker_analysis: gait", hardware_id="walker_analysis",
-                                  message=message)
-        status.values = [KeyValue(key="state", value=state),
-                         KeyValue(key="steps", value=str(self.pipeline.steps_counted)),
-                         KeyValue(key="signal_level_m_s2", value=f"{self.pipeline.signal_level:.3f}"),
-                         KeyValue(key="latency_p50_ms", value=f"{np.percentile(lat, 50):.3f}"),
-                         KeyValue(key="latency_p99_ms", value=f"{np.percentile(lat, 99):.3f}")]
+        status = DiagnosticStatus(
+            level=level, name="walker_analysis: gait", hardware_id="walker_analysis", message=message
+        )
+        status.values = [
+            KeyValue(key="state", value=state),
+            KeyValue(key="steps", value=str(self.pipeline.steps_counted)),
+            KeyValue(key="signal_level_m_s2", value=f"{self.pipeline.signal_level:.3f}"),
+            KeyValue(key="latency_p50_ms", value=f"{np.percentile(lat, 50):.3f}"),
+            KeyValue(key="latency_p99_ms", value=f"{np.percentile(lat, 99):.3f}"),
+        ]
         for k, age in ages.items():
             status.values.append(KeyValue(key=f"{k}_age_s", value="never" if age is None else f"{age:.3f}"))
         # how far the analysis has got in sample time, and how far that is behind the node's clock (a backlog)
@@ -268,8 +310,9 @@ class GaitAnalysisNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     # bad geometry or parameter file: refuse with the reason (ParameterError is a ValueError)
-    return run_node(GaitAnalysisNode, "walker_analysis", argv, spec=SPEC,
-                    refuse=(ValueError, InvalidParameterValueException))
+    return run_node(
+        GaitAnalysisNode, "walker_analysis", argv, spec=SPEC, refuse=(ValueError, InvalidParameterValueException)
+    )
 
 
 if __name__ == "__main__":

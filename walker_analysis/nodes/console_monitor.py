@@ -18,17 +18,16 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from collections import deque
 from typing import Any
 
 import numpy as np
 
-from walker_daq import contract
-from walker_sim.ros.node import exit_now, run_node
-from walker_sim.ros.qos import to_profile
-from walker_sim.ros.stamps import to_seconds as _seconds
+from walker_ros import contract
+from walker_ros.node import exit_now, run_node
+from walker_ros.qos import to_profile
+from walker_ros.stamps import to_seconds as _seconds
 
 from .monitor_params import SPEC
 
@@ -39,15 +38,22 @@ try:
     from rclpy.node import Node
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import Trigger
+
     from walker_msgs.msg import GaitStep, GaitSummary, Inclination, TrialEvent
 except ImportError as exc:  # pragma: no cover
-    raise SystemExit(f"walker-monitor needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` and "
-                     "`source .venv/walker_env.sh`, or source your ROS 2 workspace.")
+    raise SystemExit(
+        f"walker-monitor needs ROS 2 (rclpy) and walker_msgs: {exc}. Run `make setup` and "
+        "`source .venv/walker_env.sh`, or source your ROS 2 workspace."
+    ) from exc
 
-SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.DISPLAY_QUEUE_DEPTH)   # a display: the present
+SENSOR_QOS = to_profile(contract.SENSOR_QOS, depth=contract.DISPLAY_QUEUE_DEPTH)  # a display: the present
 EVENT_QOS = to_profile(contract.EVENT_QOS)
-LEVELS = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR",
-          DiagnosticStatus.STALE: "STALE"}
+LEVELS = {
+    DiagnosticStatus.OK: "OK",
+    DiagnosticStatus.WARN: "WARN",
+    DiagnosticStatus.ERROR: "ERROR",
+    DiagnosticStatus.STALE: "STALE",
+}
 
 
 class _Ring:
@@ -66,7 +72,7 @@ class _Ring:
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         if self.n <= self.t.size:
-            return self.t[:self.n].copy(), self.v[:self.n].copy()
+            return self.t[: self.n].copy(), self.v[: self.n].copy()
         i = self.n % self.t.size
         return np.concatenate((self.t[i:], self.t[:i])), np.concatenate((self.v[i:], self.v[:i]))
 
@@ -74,7 +80,7 @@ class _Ring:
 class ConsoleMonitor(Node):
     def __init__(self) -> None:
         super().__init__("walker_monitor")
-        SPEC.declare(self)          # the table: types, ranges, unknown names refused
+        SPEC.declare(self)  # the table: types, ranges, unknown names refused
         self.duration = float(self.get_parameter("duration").value)
         self.create_subscription(JointState, contract.ENCODERS.name, self._on_encoders, SENSOR_QOS)
         self.create_subscription(Imu, contract.ACCELEROMETER.name, self._on_accel, SENSOR_QOS)
@@ -83,8 +89,9 @@ class ConsoleMonitor(Node):
         self.create_subscription(GaitStep, str(self.get_parameter("truth_topic").value), self._on_truth, EVENT_QOS)
         self.create_subscription(GaitSummary, contract.GAIT_SUMMARY.name, self._on_summary, EVENT_QOS)
         self.create_subscription(TrialEvent, contract.EVENTS.name, self._on_event, EVENT_QOS)
-        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self._on_diag,
-                                 to_profile(contract.DIAGNOSTICS))
+        self.create_subscription(
+            DiagnosticArray, contract.DIAGNOSTICS.name, self._on_diag, to_profile(contract.DIAGNOSTICS)
+        )
         self.create_service(Trigger, contract.MONITOR_SAVE_PNG.name, self._on_save_png)
         size = int(float(self.get_parameter("window").value) * 2000) + 10
         self.alpha_ring = _Ring(size)
@@ -108,8 +115,10 @@ class ConsoleMonitor(Node):
         self.done = False
         self.figure = None
         self.create_timer(float(self.get_parameter("print_period").value), self._print_status)
-        self.get_logger().info("watching " + (f"{self.duration:g} s of trial" if self.duration > 0
-                                              else "until the trial's finished/fell event"))
+        self.get_logger().info(
+            "watching "
+            + (f"{self.duration:g} s of trial" if self.duration > 0 else "until the trial's finished/fell event")
+        )
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_encoders(self, msg: JointState) -> None:
@@ -145,7 +154,7 @@ class ConsoleMonitor(Node):
         self.summary_msg = msg
 
     def _on_event(self, msg: TrialEvent) -> None:
-        text = contract.parse_event_detail(msg.detail).get("message", "")   # detail: JSON (message + fields)
+        text = contract.parse_event_detail(msg.detail).get("message", "")  # detail: JSON (message + fields)
         if msg.event == "fell":
             self.fell = text or "fell"
             print(f"*** WALKER FELL: {self.fell}", flush=True)
@@ -160,8 +169,12 @@ class ConsoleMonitor(Node):
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             self.health[status.name] = f"{LEVELS.get(status.level, status.level)} {status.message}"
-            if "fell" in status.message and status.level >= DiagnosticStatus.WARN and self.fell is None \
-                    and status.name.startswith("walker_analysis"):
+            if (
+                "fell" in status.message
+                and status.level >= DiagnosticStatus.WARN
+                and self.fell is None
+                and status.name.startswith("walker_analysis")
+            ):
                 print(f"*** WALKER STOPPED/FELL (analysis): {status.message}", flush=True)
 
     def _on_save_png(self, request: Any, response: Any) -> Any:
@@ -186,13 +199,14 @@ class ConsoleMonitor(Node):
     def _strike_rate(self) -> float:
         if len(self.steps) < 2:
             return 0.0
-        recent = self.steps[-min(len(self.steps), 10):]
+        recent = self.steps[-min(len(self.steps), 10) :]
         span = _seconds(recent[-1].heel_strike_time) - _seconds(recent[0].heel_strike_time)
         return (len(recent) - 1) / span if span > 0 else 0.0
 
     def _print_status(self) -> None:
-        if self.last_arrival is not None and \
-                time.monotonic() - self.last_arrival > float(self.get_parameter("data_timeout").value):
+        if self.last_arrival is not None and time.monotonic() - self.last_arrival > float(
+            self.get_parameter("data_timeout").value
+        ):
             print("sensor data stopped: ending the monitor", flush=True)
             self.done = True
         if self.samples == 0:
@@ -201,9 +215,11 @@ class ConsoleMonitor(Node):
                 self.done = True
             return
         t = (self.last_stamp or 0.0) - (self.first_stamp or 0.0)
-        line = (f"t={t:7.2f} s {self._rate():6.0f} Hz  alpha={math.degrees(self.alpha):6.1f} deg  "
-                f"|a|={self.accel:5.1f} m/s2  incl={math.degrees(self.incl):5.1f} deg  steps={len(self.steps):3d} "
-                f"strikes/s={self._strike_rate():4.2f}")
+        line = (
+            f"t={t:7.2f} s {self._rate():6.0f} Hz  alpha={math.degrees(self.alpha):6.1f} deg  "
+            f"|a|={self.accel:5.1f} m/s2  incl={math.degrees(self.incl):5.1f} deg  steps={len(self.steps):3d} "
+            f"strikes/s={self._strike_rate():4.2f}"
+        )
         if self.steps:
             s = self.steps[-1]
             line += f" | last T={s.step_period:.4f} s L={s.step_length:.4f} m v={s.hip_velocity:.4f} m/s"
@@ -212,9 +228,11 @@ class ConsoleMonitor(Node):
                 line += f" (true {truth.step_period:.4f} {truth.step_length:.4f} {truth.hip_velocity:.4f})"
         if self.summary_msg is not None:
             m = self.summary_msg
-            line += (f" | mean T={m.step_period_mean:.4f}+-{m.step_period_std:.4f} L={m.step_length_mean:.4f}"
-                     f"+-{m.step_length_std:.4f} v={m.hip_velocity_mean:.4f}+-{m.hip_velocity_std:.4f} "
-                     f"cadence={m.cadence:.1f}/min")
+            line += (
+                f" | mean T={m.step_period_mean:.4f}+-{m.step_period_std:.4f} L={m.step_length_mean:.4f}"
+                f"+-{m.step_length_std:.4f} v={m.hip_velocity_mean:.4f}+-{m.hip_velocity_std:.4f} "
+                f"cadence={m.cadence:.1f}/min"
+            )
         print(line + f" | {self._health_text()}", flush=True)
 
     def _truth_for(self, step: GaitStep) -> GaitStep | None:
@@ -227,31 +245,43 @@ class ConsoleMonitor(Node):
 
     def plot_data(self):
         from .monitor_plot import MonitorData, status_line
+
         t_a, alpha = self.alpha_ring.arrays()
         t_acc, accel = self.accel_ring.arrays()
         n = min(t_a.size, t_acc.size)
         steps = self.steps
-        t0 = self.first_stamp or 0.0          # plot trial time, not the epoch
-        return MonitorData(times=(t_acc[-n:] if n else t_acc) - t0,
-                           alpha=np.interp(t_acc[-n:], t_a, alpha) if n else alpha,
-                           accel=accel[-n:] if n else accel,
-                           strike_times=[_seconds(s.heel_strike_time) - t0 for s in steps],
-                           step_index=[s.step_index for s in steps], step_period=[s.step_period for s in steps],
-                           step_length=[s.step_length for s in steps], hip_velocity=[s.hip_velocity for s in steps],
-                           title="walker trial" + (" - WALKER FELL" if self.fell else ""),
-                           status=status_line(len(steps), [s.step_period for s in steps],
-                                              [s.step_length for s in steps], [s.hip_velocity for s in steps],
-                                              self._health_text()))
+        t0 = self.first_stamp or 0.0  # plot trial time, not the epoch
+        return MonitorData(
+            times=(t_acc[-n:] if n else t_acc) - t0,
+            alpha=np.interp(t_acc[-n:], t_a, alpha) if n else alpha,
+            accel=accel[-n:] if n else accel,
+            strike_times=[_seconds(s.heel_strike_time) - t0 for s in steps],
+            step_index=[s.step_index for s in steps],
+            step_period=[s.step_period for s in steps],
+            step_length=[s.step_length for s in steps],
+            hip_velocity=[s.hip_velocity for s in steps],
+            title="walker trial" + (" - WALKER FELL" if self.fell else ""),
+            status=status_line(
+                len(steps),
+                [s.step_period for s in steps],
+                [s.step_length for s in steps],
+                [s.hip_velocity for s in steps],
+                self._health_text(),
+            ),
+        )
 
     def ensure_figure(self, interactive: bool):
         if self.figure is None:
             import matplotlib
+
             if not interactive:
                 matplotlib.use("Agg")
             from .monitor_plot import MonitorFigure
+
             self.figure = MonitorFigure(window=float(self.get_parameter("window").value))
             if interactive:
                 import matplotlib.pyplot as plt
+
                 plt.ion()
                 plt.show(block=False)
         return self.figure
@@ -271,7 +301,7 @@ class ConsoleMonitor(Node):
         n = len(self.steps)
         lines = [f"summary: {self.samples} sensor samples, {n} measured steps"]
         if n:
-            tail = self.steps[-min(n, 10):]
+            tail = self.steps[-min(n, 10) :]
             for name, unit in (("step_period", "s"), ("step_length", "m"), ("hip_velocity", "m/s")):
                 values = np.array([getattr(s, name) for s in tail])
                 lines.append(f"  {name:13s} {values.mean():.5f} +- {values.std():.5f} {unit} (last {len(tail)} steps)")
@@ -284,8 +314,7 @@ def _watch(node: ConsoleMonitor) -> None:
     """The main thread's part (callbacks spin in their own thread): the live plot, until the monitor is done."""
     plot = bool(node.get_parameter("plot").value)
     if plot and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        print("plot:=true but no display: drawing headless (use save_png_at_end or the save_png service)",
-              flush=True)
+        print("plot:=true but no display: drawing headless (use save_png_at_end or the save_png service)", flush=True)
         plot = False
     period = 1.0 / float(node.get_parameter("plot_rate").value)
     try:

@@ -36,7 +36,6 @@ import importlib
 import ipaddress
 import json
 import math
-import sys
 import threading
 import time
 from collections import deque
@@ -45,12 +44,14 @@ from typing import Any
 
 try:
     import rclpy
-    import rclpy.executors
+    import rclpy.executors  # noqa: F401  (the executors the node spins on; checked here with the others)
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
 except ImportError as exc:  # pragma: no cover
-    raise SystemExit(f"walker-foxglove needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`.")
+    raise SystemExit(
+        f"walker-foxglove needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`."
+    ) from exc
 
 try:
     import foxglove
@@ -58,15 +59,15 @@ try:
     from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
     from foxglove.messages import FrameTransforms
 except ImportError as exc:  # pragma: no cover
-    raise SystemExit(f"walker-foxglove needs the foxglove-sdk package: {exc}. Run `make setup`.")
+    raise SystemExit(f"walker-foxglove needs the foxglove-sdk package: {exc}. Run `make setup`.") from exc
 
-from walker_daq.bags.typestore import shared_typestore
 from walker_analysis.visual import layout
 from walker_analysis.visual.scene import SensorPoseEstimator, WalkerScene, pose_from_ground_truth
-from walker_daq import contract
+from walker_daq.bags.typestore import shared_typestore
+from walker_ros import contract
+from walker_ros.node import exit_now, run_node
+from walker_ros.qos import to_profile
 from walker_sim.params import ParameterError, load_params, params_from_mapping
-from walker_sim.ros.qos import to_profile
-from walker_sim.ros.node import exit_now, run_node
 
 from .foxglove_params import SPEC
 
@@ -74,20 +75,30 @@ NODE_NAME = "walker_foxglove"
 SCENE_TOPIC, TF_TOPIC, SIGNALS_TOPIC = layout.SCENE, layout.TF, layout.SIGNALS
 HEEL_STRIKES_TOPIC, TRUE_HEEL_STRIKES_TOPIC = layout.HEEL_STRIKES, layout.TRUE_HEEL_STRIKES
 DEFAULT_TOPICS = [t.name for t in contract.TOPICS if t is not contract.CLOCK]
-GROUND_TRUTH_FRESH_S = 0.5     # wall s: an older ground truth no longer drives the scene (auto)
-ACCEL_HISTORY = 2000           # |a| samples kept (2 s at 1 kHz) to read the peak at a heel strike
+GROUND_TRUTH_FRESH_S = 0.5  # wall s: an older ground truth no longer drives the scene (auto)
+ACCEL_HISTORY = 2000  # |a| samples kept (2 s at 1 kHz) to read the peak at a heel strike
 STRIKE_WINDOW_NS = 30_000_000  # +-30 ms around a heel strike for its |a| peak
 
 _STAMP_SCHEMA = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
-SIGNALS_SCHEMA = {"type": "object", "properties": {
-    "header": {"type": "object", "properties": {"stamp": _STAMP_SCHEMA}},
-    "alpha": {"type": "number", "description": "inner-leg angle encoder leg1 - leg2, rad"},
-    "accel_norm": {"type": "number", "description": "|a| peak since the previous sample, m/s^2"},
-    "inclination": {"type": "number", "description": "leg 1 from the ramp normal, rad"}}}
-STRIKE_SCHEMA = {"type": "object", "properties": {
-    "header": {"type": "object", "properties": {"stamp": _STAMP_SCHEMA}},
-    "step_index": {"type": "integer"}, "stance_leg": {"type": "integer"},
-    "alpha": {"type": "number", "description": "rad"}, "accel_norm": {"type": "number", "description": "m/s^2"}}}
+SIGNALS_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "header": {"type": "object", "properties": {"stamp": _STAMP_SCHEMA}},
+        "alpha": {"type": "number", "description": "inner-leg angle encoder leg1 - leg2, rad"},
+        "accel_norm": {"type": "number", "description": "|a| peak since the previous sample, m/s^2"},
+        "inclination": {"type": "number", "description": "leg 1 from the ramp normal, rad"},
+    },
+}
+STRIKE_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "header": {"type": "object", "properties": {"stamp": _STAMP_SCHEMA}},
+        "step_index": {"type": "integer"},
+        "stance_leg": {"type": "integer"},
+        "alpha": {"type": "number", "description": "rad"},
+        "accel_norm": {"type": "number", "description": "m/s^2"},
+    },
+}
 
 
 def _stamp_json(ns: int) -> dict[str, int]:
@@ -118,7 +129,9 @@ def check_host(host: str) -> str:
     try:
         ipaddress.ip_address(host)
     except ValueError:
-        raise ValueError(f"host: {host!r} is not an IP address (e.g. 127.0.0.1, or 0.0.0.0 for every interface)") from None
+        raise ValueError(
+            f"host: {host!r} is not an IP address (e.g. 127.0.0.1, or 0.0.0.0 for every interface)"
+        ) from None
     return host
 
 
@@ -132,15 +145,17 @@ def exposure_warning(host: str) -> str:
     if is_loopback(host):
         return ""
     where = "every network interface" if ipaddress.ip_address(host).is_unspecified else f"the address {host}"
-    return (f"host {host}: the Foxglove bridge listens on {where}, with no authentication and no encryption: "
-            f"anyone who can reach this machine on the network sees the trial live. Prefer host 127.0.0.1 and an "
-            f"SSH tunnel (ssh -L 8765:127.0.0.1:8765 <this machine>)")
+    return (
+        f"host {host}: the Foxglove bridge listens on {where}, with no authentication and no encryption: "
+        f"anyone who can reach this machine on the network sees the trial live. Prefer host 127.0.0.1 and an "
+        f"SSH tunnel (ssh -L 8765:127.0.0.1:8765 <this machine>)"
+    )
 
 
 class _Listener(foxglove.ServerListener):
     """Logs clients' subscriptions; a client whose last subscription ends has left (or unsubscribed)."""
 
-    def __init__(self, node: "FoxgloveNode") -> None:
+    def __init__(self, node: FoxgloveNode) -> None:
         self.node = node
         self.subscriptions: dict[int, set[str]] = {}
         self.lock = threading.Lock()
@@ -164,8 +179,10 @@ class _Listener(foxglove.ServerListener):
             remaining = len(self.subscriptions)
         if gone:
             self.node.clients_left += 1
-            self.node.get_logger().info(f"client {client.id} left: no subscriptions (disconnected or unsubscribed "
-                                        f"from {channel.topic} last); still serving {remaining} client(s)")
+            self.node.get_logger().info(
+                f"client {client.id} left: no subscriptions (disconnected or unsubscribed "
+                f"from {channel.topic} last); still serving {remaining} client(s)"
+            )
 
     @property
     def clients(self) -> int:
@@ -176,7 +193,7 @@ class _Listener(foxglove.ServerListener):
 class FoxgloveNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        SPEC.declare(self)          # the table: types, ranges, unknown names refused
+        SPEC.declare(self)  # the table: types, ranges, unknown names refused
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.host = check_host(str(g("host")))
         exposure = exposure_warning(self.host)
@@ -231,13 +248,14 @@ class FoxgloveNode(Node):
         self.ch_true_strikes = Channel(TRUE_HEEL_STRIKES_TOPIC, schema=STRIKE_SCHEMA, context=self.fg_context)
 
         self.channels: dict[str, Any] = {}
-        self.gt_topic: str | None = None     # the ground-truth state topic, when it is bridged
+        self.gt_topic: str | None = None  # the ground-truth state topic, when it is bridged
         wanted = [t for t in g("topics") if str(t).strip()] or DEFAULT_TOPICS
         for name in wanted:
             self._bridge(str(name).strip())
 
-        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
-                                              to_profile(contract.DIAGNOSTICS))
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, contract.DIAGNOSTICS.name, to_profile(contract.DIAGNOSTICS)
+        )
         self.create_timer(1.0 / float(g("scene_rate")), self._publish_scene)
         self.create_timer(1.0, self._tick)
         self._try_bind()
@@ -250,20 +268,30 @@ class FoxgloveNode(Node):
 
     def _try_bind(self) -> None:
         try:
-            self.server = foxglove.start_server(name=NODE_NAME, host=self.host, port=self.port, context=self.fg_context,
-                                                server_listener=self.listener, supported_encodings=["cdr", "json"])
+            self.server = foxglove.start_server(
+                name=NODE_NAME,
+                host=self.host,
+                port=self.port,
+                context=self.fg_context,
+                server_listener=self.listener,
+                supported_encodings=["cdr", "json"],
+            )
         except RuntimeError as exc:
             self._bind_failures += 1
             self.bind_error = str(exc)
             self._next_bind = time.monotonic() + self.retry_period
             if self._bind_failures == 1 or self._bind_failures % 30 == 0:
-                self.get_logger().error(f"port {self.port} on {self.host} is in use or not available ({exc}); "
-                                        f"retrying every {self.retry_period:g} s (another port: -p port:=N)")
+                self.get_logger().error(
+                    f"port {self.port} on {self.host} is in use or not available ({exc}); "
+                    f"retrying every {self.retry_period:g} s (another port: -p port:=N)"
+                )
             return
         self.bind_error = ""
-        self.get_logger().info(f"Foxglove WebSocket server at {self.url} (Foxglove: Open connection -> "
-                               f"Foxglove WebSocket -> {self.url}; layout: share/walker_analysis/foxglove/"
-                               "walker_layout.json)")
+        self.get_logger().info(
+            f"Foxglove WebSocket server at {self.url} (Foxglove: Open connection -> "
+            f"Foxglove WebSocket -> {self.url}; layout: share/walker_analysis/foxglove/"
+            "walker_layout.json)"
+        )
 
     def _tick(self) -> None:
         if self.server is None and time.monotonic() >= self._next_bind:
@@ -274,8 +302,9 @@ class FoxgloveNode(Node):
     def _bridge(self, name: str) -> None:
         spec = contract.by_name(name)
         if spec is None:
-            raise ValueError(f"topics: {name} is not a contract topic (known: "
-                             f"{', '.join(t.name for t in contract.TOPICS)})")
+            raise ValueError(
+                f"topics: {name} is not a contract topic (known: {', '.join(t.name for t in contract.TOPICS)})"
+            )
         topic = self.resolve_topic_name(spec.name)
         try:
             cls = msg_class(spec.msgtype)
@@ -287,12 +316,16 @@ class FoxgloveNode(Node):
         if spec is contract.GROUND_TRUTH_STATE:
             self.gt_topic = topic
         self.channels[topic] = channel
-        handler = {contract.ENCODERS.name: self._on_encoders, contract.ACCELEROMETER.name: self._on_accel,
-                   contract.INCLINOMETER.name: self._on_inclination,
-                   contract.GROUND_TRUTH_STATE.name: self._on_state, contract.GAIT_STEPS.name: lambda m: self._on_strike(m, "measured"),
-                   contract.GROUND_TRUTH_STEPS.name: lambda m: self._on_strike(m, "true"),
-                   contract.TRIAL_METADATA.name: self._on_metadata, contract.EVENTS.name: self._on_event,
-                   }.get(spec.name)
+        handler = {
+            contract.ENCODERS.name: self._on_encoders,
+            contract.ACCELEROMETER.name: self._on_accel,
+            contract.INCLINOMETER.name: self._on_inclination,
+            contract.GROUND_TRUTH_STATE.name: self._on_state,
+            contract.GAIT_STEPS.name: lambda m: self._on_strike(m, "measured"),
+            contract.GROUND_TRUTH_STEPS.name: lambda m: self._on_strike(m, "true"),
+            contract.TRIAL_METADATA.name: self._on_metadata,
+            contract.EVENTS.name: self._on_event,
+        }.get(spec.name)
         decode_cls = cls
 
         def callback(data: bytes) -> None:
@@ -319,8 +352,10 @@ class FoxgloveNode(Node):
         self.walker = params
         self.scene = WalkerScene(params, self.scene.heel_strikes.maxlen or 0)
         self.estimator = SensorPoseEstimator(params)
-        self.get_logger().info(f"scene geometry from {why}: l={params.leg_length:g} m, rho={params.foot_radius:g} m, "
-                               f"delta={params.foot_offset:g} rad, ramp {params.ramp_angle:g} rad")
+        self.get_logger().info(
+            f"scene geometry from {why}: l={params.leg_length:g} m, rho={params.foot_radius:g} m, "
+            f"delta={params.foot_offset:g} rad, ramp {params.ramp_angle:g} rad"
+        )
 
     def _on_metadata(self, msg: Any) -> None:
         if self._params_fixed:
@@ -339,7 +374,7 @@ class FoxgloveNode(Node):
                 try:
                     self._set_walker(load_params(detail["params"]), f"the simulator's parameter set {detail['params']}")
                 except (ParameterError, FileNotFoundError, OSError):
-                    pass   # a path only the simulator's machine has: keep the geometry
+                    pass  # a path only the simulator's machine has: keep the geometry
 
     # -- sensor and state messages -------------------------------------------------------------------------
     def _on_encoders(self, msg: Any) -> None:
@@ -370,18 +405,28 @@ class FoxgloveNode(Node):
             return
         self._last_signal_ns = ns
         if self.ch_signals.has_sinks():
-            self.ch_signals.log({"header": {"stamp": _stamp_json(ns)}, "alpha": self.alpha,
-                                 "accel_norm": self._accel_peak,
-                                 "inclination": self.inclination if self.inclination is not None else math.nan},
-                                log_time=self._now_ns())
+            self.ch_signals.log(
+                {
+                    "header": {"stamp": _stamp_json(ns)},
+                    "alpha": self.alpha,
+                    "accel_norm": self._accel_peak,
+                    "inclination": self.inclination if self.inclination is not None else math.nan,
+                },
+                log_time=self._now_ns(),
+            )
         self._accel_peak = 0.0
 
     def _strike_json(self, msg: Any) -> dict[str, Any]:
         ns = _msg_ns(msg.heel_strike_time)
         near = [v for t, v in self.accel_hist if abs(t - ns) <= STRIKE_WINDOW_NS]
         alpha = min(self.alpha_hist, key=lambda tv: abs(tv[0] - ns))[1] if self.alpha_hist else math.nan
-        return {"header": {"stamp": _stamp_json(ns)}, "step_index": int(msg.step_index),
-                "stance_leg": int(msg.stance_leg), "alpha": alpha, "accel_norm": max(near) if near else math.nan}
+        return {
+            "header": {"stamp": _stamp_json(ns)},
+            "step_index": int(msg.step_index),
+            "stance_leg": int(msg.stance_leg),
+            "alpha": alpha,
+            "accel_norm": max(near) if near else math.nan,
+        }
 
     def _on_strike(self, msg: Any, kind: str) -> None:
         """A measured (walker/gait/steps) or true (walker/ground_truth/steps) heel strike: scene marker, JSON."""
@@ -422,10 +467,13 @@ class FoxgloveNode(Node):
             level, message = DiagnosticStatus.OK, f"serving {self.url}"
         status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: foxglove", hardware_id=NODE_NAME, message=message)
         pose = self._pose()
-        status.values = [KeyValue(key="url", value=self.url), KeyValue(key="clients", value=str(self.listener.clients)),
-                         KeyValue(key="clients_left", value=str(self.clients_left)),
-                         KeyValue(key="messages_served", value=str(self.messages_served)),
-                         KeyValue(key="scene_source", value="none" if pose is None else pose.source)]
+        status.values = [
+            KeyValue(key="url", value=self.url),
+            KeyValue(key="clients", value=str(self.listener.clients)),
+            KeyValue(key="clients_left", value=str(self.clients_left)),
+            KeyValue(key="messages_served", value=str(self.messages_served)),
+            KeyValue(key="scene_source", value="none" if pose is None else pose.source),
+        ]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)

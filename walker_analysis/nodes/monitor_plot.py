@@ -8,23 +8,23 @@ the live monitor, the headless PNG export and the tests draw the same figure.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 
 @dataclass
 class MonitorData:
-    times: np.ndarray                      # s, sensor sample times
-    alpha: np.ndarray                      # rad, inner-leg angle
-    accel: np.ndarray                      # m/s^2, |specific force|
-    strike_times: Sequence[float] = ()     # s, detected heel strikes
+    times: np.ndarray  # s, sensor sample times
+    alpha: np.ndarray  # rad, inner-leg angle
+    accel: np.ndarray  # m/s^2, |specific force|
+    strike_times: Sequence[float] = ()  # s, detected heel strikes
     step_index: Sequence[int] = ()
-    step_period: Sequence[float] = ()      # s
-    step_length: Sequence[float] = ()      # m
-    hip_velocity: Sequence[float] = ()     # m/s
+    step_period: Sequence[float] = ()  # s
+    step_length: Sequence[float] = ()  # m
+    hip_velocity: Sequence[float] = ()  # m/s
     title: str = ""
     status: str = ""
 
@@ -36,6 +36,7 @@ class MonitorFigure:
 
     def __init__(self, window: float = 5.0, figure=None):
         import matplotlib.pyplot as plt
+
         self.window = window
         self.fig = figure or plt.figure(figsize=(11, 7))
         gs = self.fig.add_gridspec(2, 3, height_ratios=[1.3, 1.0], hspace=0.45, wspace=0.35)
@@ -44,8 +45,7 @@ class MonitorFigure:
         self.ax_steps = [self.fig.add_subplot(gs[1, i]) for i in range(3)]
         (self.line_alpha,) = self.ax_alpha.plot([], [], color="tab:blue", lw=1.2, label="alpha")
         (self.line_accel,) = self.ax_accel.plot([], [], color="tab:red", lw=0.8, alpha=0.7, label="|a|")
-        (self.strike_markers,) = self.ax_accel.plot([], [], "s", color="darkred", ms=6, mfc="none",
-                                                    label="heel strike")
+        (self.strike_markers,) = self.ax_accel.plot([], [], "s", color="darkred", ms=6, mfc="none", label="heel strike")
         self.ax_alpha.set_xlabel("time before now [s]")
         self.ax_alpha.set_xlim(-window, 0.0)
         self.ax_alpha.set_ylim(-30.0, 30.0)
@@ -60,8 +60,9 @@ class MonitorFigure:
         self.ax_alpha.set_ylabel("inner-leg angle alpha [deg]", color="tab:blue")
         self.ax_accel.set_ylabel("|acceleration| [m/s$^2$]", color="tab:red")
         self.step_lines = []
-        for ax, (label, unit) in zip(self.ax_steps, (("step period", "s"), ("step length", "m"),
-                                                     ("hip velocity", "m/s"))):
+        for ax, (label, unit) in zip(
+            self.ax_steps, (("step period", "s"), ("step length", "m"), ("hip velocity", "m/s"))
+        ):
             (line,) = ax.plot([], [], "o-", ms=3, lw=1)
             ax.set_xlabel("step index")
             ax.set_ylabel(f"{label} [{unit}]")
@@ -99,8 +100,9 @@ class MonitorFigure:
                 self._full_redraw = True
         if len(data.step_index) != self._n_steps:
             self._n_steps = len(data.step_index)
-            for line, ax, values in zip(self.step_lines, self.ax_steps,
-                                        (data.step_period, data.step_length, data.hip_velocity)):
+            for line, ax, values in zip(
+                self.step_lines, self.ax_steps, (data.step_period, data.step_length, data.hip_velocity)
+            ):
                 line.set_data(np.asarray(data.step_index, dtype=float), np.asarray(values, dtype=float))
                 if len(values):
                     ax.relim()
@@ -133,7 +135,7 @@ class MonitorFigure:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         for artist in (self.line_alpha, self.line_accel, self.strike_markers):
-            artist.set_animated(False)          # savefig draws only non-animated artists
+            artist.set_animated(False)  # savefig draws only non-animated artists
         try:
             self.fig.savefig(path, dpi=dpi)
         finally:
@@ -143,12 +145,15 @@ class MonitorFigure:
         return path
 
 
-def status_line(steps: int, period: Sequence[float], length: Sequence[float], velocity: Sequence[float],
-                health: str) -> str:
+def status_line(
+    steps: int, period: Sequence[float], length: Sequence[float], velocity: Sequence[float], health: str
+) -> str:
     if not steps:
         return f"steps 0   {health}"
     tail = slice(-min(10, len(period)), None)
     p, l, v = (np.asarray(x)[tail] for x in (period, length, velocity))
-    return (f"steps {steps}   period {p.mean():.4f}+-{p.std():.4f} s   length {l.mean():.4f}+-{l.std():.4f} m   "
-            f"hip velocity {v.mean():.4f}+-{v.std():.4f} m/s   cadence {60.0 / p.mean() if p.mean() > 0 else math.nan:.1f}"
-            f" steps/min   {health}")
+    return (
+        f"steps {steps}   period {p.mean():.4f}+-{p.std():.4f} s   length {l.mean():.4f}+-{l.std():.4f} m   "
+        f"hip velocity {v.mean():.4f}+-{v.std():.4f} m/s   cadence {60.0 / p.mean() if p.mean() > 0 else math.nan:.1f}"
+        f" steps/min   {health}"
+    )

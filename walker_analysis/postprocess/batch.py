@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
 
 from walker_daq.bags.labels import slug
 from walker_daq.bags.reader import BagError
+
 from .process import TrialResult, process_trial
 from .sections import SectionCriteria
 from .selection import TrialSelection, save_selection
@@ -18,11 +19,11 @@ from .trial import TrialError
 
 @dataclass
 class BatchResult:
-    results: list[TrialResult] = field(default_factory=list)   # trials with usable data
-    failures: list[tuple[str, str]] = field(default_factory=list)   # (trial or bag, message)
-    damaged: list[tuple[str, str]] = field(default_factory=list)    # (trial, message): processed without the
+    results: list[TrialResult] = field(default_factory=list)  # trials with usable data
+    failures: list[tuple[str, str]] = field(default_factory=list)  # (trial or bag, message)
+    damaged: list[tuple[str, str]] = field(default_factory=list)  # (trial, message): processed without the
     # messages of its bag's damaged spans (file, bytes, topics, time span, count in the message)
-    outputs: dict[str, Path] = field(default_factory=dict)     # trial -> its output directory
+    outputs: dict[str, Path] = field(default_factory=dict)  # trial -> its output directory
 
 
 def safe_name(name: str) -> str:
@@ -30,15 +31,23 @@ def safe_name(name: str) -> str:
     return slug(name)
 
 
-def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str, TrialSelection] | None = None, *,
-                  criteria: SectionCriteria | None = None, rule: SettlingRule | None = None,
-                  progress: Callable[[str], None] | None = None, figures: bool = True,
-                  stop: Callable[[], bool] | None = None) -> BatchResult:
+def process_batch(
+    bags: Sequence[Path | str],
+    out: Path,
+    selections: Mapping[str, TrialSelection] | None = None,
+    *,
+    criteria: SectionCriteria | None = None,
+    rule: SettlingRule | None = None,
+    progress: Callable[[str], None] | None = None,
+    figures: bool = True,
+    stop: Callable[[], bool] | None = None,
+) -> BatchResult:
     """Process every bag into ``out/<trial>/`` (tables, selection figure); ``out/trials.csv`` summarises them
     and ``out/selection.yaml`` holds the selection used (edit it and pass it back with ``--selection``).
     ``stop()`` true before a trial (Ctrl-C): the rest are skipped as "interrupted", the tables written for
     the trials done."""
     from .figures import selection_figure
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     selections = dict(selections or {})
@@ -54,6 +63,7 @@ def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str
             progress(f"[{k}/{len(bags)}] {bag}")
         try:
             from .trial import load_trial
+
             trial = load_trial(bag, progress)
             sel = selections.get(trial.name, selections.get(bag.name))
             result = process_trial(trial, sel, criteria=criteria, rule=rule, progress=progress)
@@ -73,13 +83,14 @@ def process_batch(bags: Sequence[Path | str], out: Path, selections: Mapping[str
                 progress(f"  skipped: trial {bag.name}: {type(exc).__name__}: {exc}")
             continue
         if trial.damage:
-            message = (f"trial {trial.name}: its bag is damaged, processed without what was lost: "
-                       + "; ".join(trial.damage))
+            message = f"trial {trial.name}: its bag is damaged, processed without what was lost: " + "; ".join(
+                trial.damage
+            )
             batch.damaged.append((trial.name, message))
             if progress:
                 progress(f"  damaged: {message}")
         name = safe_name(result.name)
-        if name in seen:                  # two bags of the same trial label
+        if name in seen:  # two bags of the same trial label
             name = f"{name}_{safe_name(bag.name)}"
         seen.add(name)
         trial_out = out / name

@@ -12,16 +12,16 @@ usable or bad arguments.
 
 from __future__ import annotations
 
-from walker_sim.names import IMPACT_VARIANTS
-
 import argparse
 import math
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 from walker_sim.longrun import Interrupt, run_cli
+from walker_sim.names import IMPACT_VARIANTS
 
 if TYPE_CHECKING:
     from .batch import BatchResult
@@ -35,23 +35,30 @@ def _progress(quiet: bool):
     def report(text: str) -> None:
         if not quiet:
             print(f"[{time.monotonic() - start:6.1f} s] {text}", file=sys.stderr, flush=True)
+
     return report
 
 
 def _table(batch: BatchResult) -> str:
     from .tables import trial_summary
-    lines = [f"{'trial':8s} {'b/l':>6s} {'runs':>4s} {'steps':>5s} {'period [s]':>17s} {'length [m]':>17s} "
-             f"{'v_hip [m/s]':>17s}",
-             f"{'':8s} {'':6s} {'':4s} {'':5s} {'mean (steps std)':>17s} {'mean (steps std)':>17s} "
-             f"{'mean (steps std)':>17s}"]
+
+    lines = [
+        f"{'trial':8s} {'b/l':>6s} {'runs':>4s} {'steps':>5s} {'period [s]':>17s} {'length [m]':>17s} "
+        f"{'v_hip [m/s]':>17s}",
+        f"{'':8s} {'':6s} {'':4s} {'':5s} {'mean (steps std)':>17s} {'mean (steps std)':>17s} "
+        f"{'mean (steps std)':>17s}",
+    ]
     for r in batch.results:
         s = trial_summary(r)
 
-        def cell(m: str) -> str:
+        def cell(m: str, s: dict = s) -> str:
             std = s[m + "_steps_std"]
             return f"{s[m]:.4f} ({std:.4f})" if math.isfinite(std) else f"{s[m]:.4f} (-)"
-        lines.append(f"{r.name:8s} {s['b_over_l']:6.3f} {s['runs']:4d} {s['steps']:5d} {cell('step_period'):>17s} "
-                     f"{cell('step_length'):>17s} {cell('hip_velocity'):>17s}")
+
+        lines.append(
+            f"{r.name:8s} {s['b_over_l']:6.3f} {s['runs']:4d} {s['steps']:5d} {cell('step_period'):>17s} "
+            f"{cell('step_length'):>17s} {cell('hip_velocity'):>17s}"
+        )
     for name, message in batch.failures:
         lines.append(f"{name:8s} SKIPPED: {message}")
     for name, message in batch.damaged:
@@ -68,13 +75,25 @@ def _status(batch: BatchResult) -> int:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("bags", nargs="+", type=Path, help="trial bags (directories, .mcap or .db3 files)")
     p.add_argument("--out", "-o", type=Path, required=True, help="output directory (created)")
-    p.add_argument("--selection", type=Path, default=None,
-                   help="selection file (YAML/JSON) overriding the automatic runs / dropped steps; "
-                        "DIR/selection.yaml of a previous run is one")
-    p.add_argument("--settle-tolerance", type=float, default=None,         # None: SettlingRule's
-                   help="settling rule: largest step-to-step change of period and length, fraction (default 0.01)")
-    p.add_argument("--min-drop", type=int, default=None,
-                   help="steps always dropped at each end of a run (default 2, as the thesis)")
+    p.add_argument(
+        "--selection",
+        type=Path,
+        default=None,
+        help="selection file (YAML/JSON) overriding the automatic runs / dropped steps; "
+        "DIR/selection.yaml of a previous run is one",
+    )
+    p.add_argument(
+        "--settle-tolerance",
+        type=float,
+        default=None,  # None: SettlingRule's
+        help="settling rule: largest step-to-step change of period and length, fraction (default 0.01)",
+    )
+    p.add_argument(
+        "--min-drop",
+        type=int,
+        default=None,
+        help="steps always dropped at each end of a run (default 2, as the thesis)",
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
 
 
@@ -86,26 +105,49 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--no-figures", action="store_true", help="tables only")
     va = sub.add_parser("validate", help="trials vs both models: figures 5.4, 5.5, 3.5, relative errors (5.4)")
     _common(va)
-    va.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
-                    help="impact map of the impact model (default thesis: point-mass legs in the impact, "
-                         "docs/physics.md)")
+    va.add_argument(
+        "--impact-variant",
+        default="thesis",
+        choices=IMPACT_VARIANTS,
+        help="impact map of the impact model (default thesis: point-mass legs in the impact, docs/physics.md)",
+    )
     va.add_argument("--kinematics-trial", default=None, help="trial label for figures 5.5/3.5 (default L#4)")
     rp = sub.add_parser("report", help="one self-contained HTML page per trial and index.html (report.py)")
     _common(rp)
     rp.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS)
-    rp.add_argument("--stability", action="store_true", help="add the limit cycle's multipliers and the "
-                                                             "data-driven stability of each trial")
-    rp.add_argument("--fit", nargs="+", type=Path, default=[],
-                    help="walker-identify results (identification.json or its folder): a section on the fit in "
-                         "the trial's page")
+    rp.add_argument(
+        "--stability",
+        action="store_true",
+        help="add the limit cycle's multipliers and the data-driven stability of each trial",
+    )
+    rp.add_argument(
+        "--fit",
+        nargs="+",
+        type=Path,
+        default=[],
+        help="walker-identify results (identification.json or its folder): a section on the fit in the trial's page",
+    )
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     # Ctrl-C: `process` finishes the trial at hand and writes the tables of those done; the others stop at once
-    return run_cli(f"walker-postprocess {args.command}", lambda interrupt: _main(args, interrupt),
-                   polls=args.command == "process")
+    return run_cli(
+        f"walker-postprocess {args.command}",
+        lambda interrupt: _checked(args, interrupt),
+        polls=args.command == "process",
+    )
+
+
+def _checked(args: argparse.Namespace, interrupt: Interrupt) -> int:
+    from walker_sim.errors import WalkerError
+
+    try:
+        return _main(args, interrupt)
+    except WalkerError as exc:  # any package's refusal: one line, exit 2
+        print(f"walker-postprocess {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def _main(args: argparse.Namespace, interrupt: Interrupt) -> int:
@@ -113,6 +155,7 @@ def _main(args: argparse.Namespace, interrupt: Interrupt) -> int:
     from .selection import SelectionError, load_selection
     from .settling import SettlingRule
     from .tables import trial_summary
+
     if args.settle_tolerance is None:
         args.settle_tolerance = SettlingRule.tolerance
     if args.min_drop is None:
@@ -129,28 +172,56 @@ def _main(args: argparse.Namespace, interrupt: Interrupt) -> int:
     progress = _progress(args.quiet)
     if args.command == "process":
         from .batch import process_batch
-        batch = process_batch(args.bags, args.out, selections, rule=rule, criteria=SectionCriteria(),
-                              progress=progress, figures=not args.no_figures, stop=interrupt)
+
+        batch = process_batch(
+            args.bags,
+            args.out,
+            selections,
+            rule=rule,
+            criteria=SectionCriteria(),
+            progress=progress,
+            figures=not args.no_figures,
+            stop=interrupt,
+        )
         print(_table(batch))
-        print(f"outputs in {args.out}/ (trials.csv, selection.yaml, <trial>/steps.csv, sections.csv, summary.*, "
-              f"kinematics.csv, selection.png)")
+        print(
+            f"outputs in {args.out}/ (trials.csv, selection.yaml, <trial>/steps.csv, sections.csv, summary.*, "
+            f"kinematics.csv, selection.png)"
+        )
         return _status(batch)
     if args.command == "report":
         from .report import read_fit, write_reports
+
         try:
             fits = [read_fit(p) for p in args.fit]
         except ValueError as exc:
             print(f"walker-postprocess: {exc}", file=sys.stderr)
             return 2
-        pages = write_reports(args.bags, args.out, selections, stability=args.stability, rule=rule,
-                              impact_variant=args.impact_variant, progress=progress, fits=fits)
+        pages = write_reports(
+            args.bags,
+            args.out,
+            selections,
+            stability=args.stability,
+            rule=rule,
+            impact_variant=args.impact_variant,
+            progress=progress,
+            fits=fits,
+        )
         for t in pages.trials:
             print(f"{t.name}: {t.page}" if t.page else f"{t.name}: SKIPPED: {t.problem}")
         print(f"index: {pages.index}")
         return 2 if not pages.pages else (1 if len(pages.pages) < len(pages.trials) else 0)
     from .validation import run_validation
-    report = run_validation(args.bags, args.out, selections, impact_variant=args.impact_variant,
-                            kinematics_trial=args.kinematics_trial, rule=rule, progress=progress)
+
+    report = run_validation(
+        args.bags,
+        args.out,
+        selections,
+        impact_variant=args.impact_variant,
+        kinematics_trial=args.kinematics_trial,
+        rule=rule,
+        progress=progress,
+    )
     print(_table(report.batch))
     if report.gaits:
         print("\nrelative error of the models (model - experiment) / experiment, %:")

@@ -4,8 +4,9 @@ as CSV by the caller (validation.py / cli.py)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import matplotlib
 
@@ -39,14 +40,28 @@ def selection_figure(result: TrialResult, path_png: Path) -> Path:
         if not s.usable:
             reasons.append(s.reason)
             ax1.axvspan(s.start, s.end, color="0.85", lw=0)
-            ax1.text(0.5 * (s.start + s.end), 0.97, f"x{len(reasons)}", transform=ax1.get_xaxis_transform(),
-                     ha="center", va="top", fontsize=7, color="0.3")
+            ax1.text(
+                0.5 * (s.start + s.end),
+                0.97,
+                f"x{len(reasons)}",
+                transform=ax1.get_xaxis_transform(),
+                ha="center",
+                va="top",
+                fontsize=7,
+                color="0.3",
+            )
     for run in result.runs:
         colour = "tab:green" if run.usable else "tab:red"
         ax1.axvspan(run.section.start, run.section.end, color=colour, alpha=0.15, lw=0)
-        ax1.text(0.5 * (run.section.start + run.section.end), 0.03, f"run {run.number}" +
-                 (f": {len(run.used)} steps" if run.usable else ": rejected"),
-                 transform=ax1.get_xaxis_transform(), ha="center", fontsize=8, color=colour)
+        ax1.text(
+            0.5 * (run.section.start + run.section.end),
+            0.03,
+            f"run {run.number}" + (f": {len(run.used)} steps" if run.usable else ": rejected"),
+            transform=ax1.get_xaxis_transform(),
+            ha="center",
+            fontsize=8,
+            color=colour,
+        )
         for k, s in enumerate(run.steps):
             used = run.first_used <= k < run.last_used
             ax1.axvline(s.heel_strike_time, color="tab:green" if used else "tab:orange", lw=0.5, alpha=0.7)
@@ -61,14 +76,28 @@ def selection_figure(result: TrialResult, path_png: Path) -> Path:
     ax2.set_ylabel("|a| [m/s²]")
     ax2.set_xlabel("time [s]")
     if reasons:
-        fig.text(0.01, 0.005, "\n".join(f"x{k + 1}: {r}" for k, r in enumerate(reasons)), fontsize=6,
-                 va="bottom", family="monospace")
+        fig.text(
+            0.01,
+            0.005,
+            "\n".join(f"x{k + 1}: {r}" for k, r in enumerate(reasons)),
+            fontsize=6,
+            va="bottom",
+            family="monospace",
+        )
         fig.subplots_adjust(bottom=0.1 + 0.018 * len(reasons), hspace=0.08)
     return _save(fig, path_png)
 
 
-def figure_3_5(t: np.ndarray, alpha: np.ndarray, accel_t: np.ndarray, accel: np.ndarray, strike_t: np.ndarray,
-               strike_a: np.ndarray, trial: str, path_png: Path) -> Path:
+def figure_3_5(
+    t: np.ndarray,
+    alpha: np.ndarray,
+    accel_t: np.ndarray,
+    accel: np.ndarray,
+    strike_t: np.ndarray,
+    strike_a: np.ndarray,
+    trial: str,
+    path_png: Path,
+) -> Path:
     """Figure 3.5: raw alpha and acceleration magnitude with the detected heel strikes (peaks, squares)."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     ax1.plot(t, np.degrees(alpha), lw=0.8, color="k")
@@ -84,21 +113,38 @@ def figure_3_5(t: np.ndarray, alpha: np.ndarray, accel_t: np.ndarray, accel: np.
     return _save(fig, path_png)
 
 
-def figure_5_4(b_over_l: np.ndarray, experiment: Mapping[str, np.ndarray],
-               models: Mapping[str, Mapping[str, np.ndarray]],
-               path_png: Path) -> Path:
+def figure_5_4(
+    b_over_l: np.ndarray,
+    experiment: Mapping[str, np.ndarray],
+    models: Mapping[str, Mapping[str, np.ndarray]],
+    path_png: Path,
+) -> Path:
     """Figure 5.4 a-c: step length, period, hip velocity against b/l: experiment (mean, Steps Stdv and Trial
     Stdv bars), each model (mean +- step std where given)."""
     order = ("step_length", "step_period", "hip_velocity")
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
     x = 100 * np.asarray(b_over_l)
-    dx = 0.02 * max(float(np.ptp(x)), 5.0)          # Trial Stdv bars beside the Steps Stdv bars
+    dx = 0.02 * max(float(np.ptp(x)), 5.0)  # Trial Stdv bars beside the Steps Stdv bars
     styles = {"proposed": ("tab:blue", "o-"), "impact": ("tab:orange", "^--")}
     for ax, m, letter in zip(axes, order, "abc"):
-        ax.errorbar(x, experiment[m], yerr=experiment[m + "_steps_std"], fmt="ks", capsize=4, ms=5,
-                    label="experiment ± Steps Stdv")
-        ax.errorbar(x + dx, experiment[m], yerr=experiment[m + "_trial_std"], fmt="none", ecolor="0.5",
-                    capsize=2, label="experiment ± Trial Stdv")
+        ax.errorbar(
+            x,
+            experiment[m],
+            yerr=experiment[m + "_steps_std"],
+            fmt="ks",
+            capsize=4,
+            ms=5,
+            label="experiment ± Steps Stdv",
+        )
+        ax.errorbar(
+            x + dx,
+            experiment[m],
+            yerr=experiment[m + "_trial_std"],
+            fmt="none",
+            ecolor="0.5",
+            capsize=2,
+            label="experiment ± Trial Stdv",
+        )
         for name, data in models.items():
             colour, fmt = styles.get(name, ("tab:green", "d-"))
             std = data.get(m + "_std")

@@ -22,11 +22,12 @@ import math
 
 import numpy as np
 
-WINDOW_FRACTION = 1.0 / 6.0         # of the step period
+WINDOW_FRACTION = 1.0 / 6.0  # of the step period
 
 
-def fourier_filters(step_period: float, sample_period: float,
-                    window_fraction: float = WINDOW_FRACTION) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fourier_filters(
+    step_period: float, sample_period: float, window_fraction: float = WINDOW_FRACTION
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Weights (odd length m) giving alpha, alpha_dot (per s), alpha_ddot (per s^2) at the window centre."""
     if not (step_period > 0 and sample_period > 0 and math.isfinite(step_period)):
         raise ValueError(f"step_period and sample_period must be > 0 s, got {step_period}, {sample_period}")
@@ -34,13 +35,13 @@ def fourier_filters(step_period: float, sample_period: float,
     tau = np.arange(-half, half + 1) * sample_period
     w = math.pi / step_period
     design = np.column_stack((np.ones_like(tau), np.cos(w * tau), np.sin(w * tau)))
-    coef = np.linalg.pinv(design)                      # (3, m): [a0, a1, b1] = coef @ samples
+    coef = np.linalg.pinv(design)  # (3, m): [a0, a1, b1] = coef @ samples
     return coef[0] + coef[1], w * coef[2], -w * w * coef[1]
 
 
-def fourier_derivatives(times: np.ndarray, alpha: np.ndarray, step_period: float,
-                        window_fraction: float = WINDOW_FRACTION
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def fourier_derivatives(
+    times: np.ndarray, alpha: np.ndarray, step_period: float, window_fraction: float = WINDOW_FRACTION
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, alpha, alpha_dot, alpha_ddot) on a uniform grid at the median sample period of ``times`` (s, rad,
     rad/s, rad/s^2); alpha is interpolated onto it when the samples are not uniform."""
     times = np.asarray(times, dtype=np.float64)
@@ -50,14 +51,15 @@ def fourier_derivatives(times: np.ndarray, alpha: np.ndarray, step_period: float
         return times, nan, nan.copy(), nan.copy()
     dt = float(np.median(np.diff(times)))
     grid = times[0] + np.arange(int(math.floor((times[-1] - times[0]) / dt + 1e-9)) + 1) * dt
-    values = alpha if grid.size == times.size and np.allclose(grid, times, atol=1e-3 * dt) else \
-        np.interp(grid, times, alpha)
+    values = (
+        alpha if grid.size == times.size and np.allclose(grid, times, atol=1e-3 * dt) else np.interp(grid, times, alpha)
+    )
     filters = fourier_filters(step_period, dt, window_fraction)
     m = filters[0].size
     out = []
     for f in filters:
         full = np.full(grid.size, np.nan)
         if grid.size >= m:
-            full[m // 2: grid.size - m // 2] = np.correlate(values, f, mode="valid")
+            full[m // 2 : grid.size - m // 2] = np.correlate(values, f, mode="valid")
         out.append(full)
     return grid, out[0], out[1], out[2]

@@ -5,16 +5,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from walker_sim.gait import StepRecord
 
-from ..gait import OfflineAnalysis, analyze_arrays
-from ..gait import DetectorConfig
+from ..gait import DetectorConfig, OfflineAnalysis, analyze_arrays
 from .fourier import fourier_derivatives
 from .sections import Section, SectionCriteria, find_sections
 from .selection import TrialSelection
@@ -24,11 +23,11 @@ from .trial import TrialData, TrialError, load_trial
 
 @dataclass
 class Kinematics:
-    run: np.ndarray            # run number of each sample
-    t: np.ndarray              # s
-    alpha: np.ndarray          # rad
-    alpha_dot: np.ndarray      # rad/s
-    alpha_ddot: np.ndarray     # rad/s^2
+    run: np.ndarray  # run number of each sample
+    t: np.ndarray  # s
+    alpha: np.ndarray  # rad
+    alpha_dot: np.ndarray  # rad/s
+    alpha_ddot: np.ndarray  # rad/s^2
 
 
 @dataclass
@@ -38,7 +37,7 @@ class TrialResult:
     runs: list[Run]
     analysis: OfflineAnalysis
     kinematics: Kinematics
-    selection: TrialSelection                 # what was used (automatic or from the file), re-usable
+    selection: TrialSelection  # what was used (automatic or from the file), re-usable
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -64,13 +63,20 @@ class TrialResult:
 
 def _manual_section(t0: float, t1: float, trial: TrialData, criteria: SectionCriteria) -> Section:
     from .sections import alpha_extrema
+
     sel = (trial.encoder_times >= t0) & (trial.encoder_times <= t1)
     pt, pv = alpha_extrema(trial.encoder_times[sel], trial.alpha[sel], criteria.extremum_prominence)
     return Section(t0, t1, True, "", pt, pv)
 
 
-def select_runs(trial: TrialData, sections: list[Section], steps: list[StepRecord], selection: TrialSelection | None,
-                rule: SettlingRule, criteria: SectionCriteria) -> tuple[list[Run], TrialSelection]:
+def select_runs(
+    trial: TrialData,
+    sections: list[Section],
+    steps: list[StepRecord],
+    selection: TrialSelection | None,
+    rule: SettlingRule,
+    criteria: SectionCriteria,
+) -> tuple[list[Run], TrialSelection]:
     """Runs with their used steps: automatic sections + settling rule, or as the selection file says."""
     sel = selection or TrialSelection()
     if sel.runs is not None:
@@ -79,8 +85,11 @@ def select_runs(trial: TrialData, sections: list[Section], steps: list[StepRecor
         chosen = [s for s in sections if s.usable]
     unknown = sorted(n for n in set(sel.exclude_runs) | set(sel.trim) if not 1 <= n <= len(chosen))
     if unknown:
-        raise TrialError(trial.name, f"selection file names run(s) {', '.join(map(str, unknown))}, but the trial has "
-                                     f"{len(chosen)} run(s)", trial.path)
+        raise TrialError(
+            trial.name,
+            f"selection file names run(s) {', '.join(map(str, unknown))}, but the trial has {len(chosen)} run(s)",
+            trial.path,
+        )
     runs: list[Run] = []
     used = TrialSelection(runs=[(s.start, s.end) for s in chosen])
     for k, s in enumerate(chosen, start=1):
@@ -112,7 +121,7 @@ def run_kinematics(trial: TrialData, runs: list[Run]) -> Kinematics:
         t0 = used[0].heel_strike_time - used[0].step_period
         t1 = used[-1].heel_strike_time
         period = float(np.mean([s.step_period for s in used]))
-        margin = 0.1 * period                       # keeps the fit's half window inside the data
+        margin = 0.1 * period  # keeps the fit's half window inside the data
         sel = (trial.encoder_times >= t0 - margin) & (trial.encoder_times <= t1 + margin)
         t, a, ad, add = fourier_derivatives(trial.encoder_times[sel], trial.alpha[sel], period)
         keep = (t >= t0) & (t <= t1)
@@ -129,15 +138,24 @@ def accepted_samples(trial: TrialData, analysis: OfflineAnalysis) -> TrialData:
     enc, acc = analysis.encoder_ok, analysis.accel_ok
     if enc is None or acc is None or (enc.all() and acc.all()):
         return trial
-    return dataclasses.replace(trial, encoder_times=trial.encoder_times[enc],
-                               encoder_positions=trial.encoder_positions[enc], accel_times=trial.accel_times[acc],
-                               accel_xyz=trial.accel_xyz[acc])
+    return dataclasses.replace(
+        trial,
+        encoder_times=trial.encoder_times[enc],
+        encoder_positions=trial.encoder_positions[enc],
+        accel_times=trial.accel_times[acc],
+        accel_xyz=trial.accel_xyz[acc],
+    )
 
 
-def process_trial(trial: TrialData | Path | str, selection: TrialSelection | None = None, *,
-                  criteria: SectionCriteria | None = None, rule: SettlingRule | None = None,
-                  detector: DetectorConfig | None = None,
-                  progress: Callable[[str], None] | None = None) -> TrialResult:
+def process_trial(
+    trial: TrialData | Path | str,
+    selection: TrialSelection | None = None,
+    *,
+    criteria: SectionCriteria | None = None,
+    rule: SettlingRule | None = None,
+    detector: DetectorConfig | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> TrialResult:
     """Post-process one trial (TrialError when it cannot be loaded; a result with ``usable`` False when it
     has no usable run -- ``problem()`` says why)."""
     if not isinstance(trial, TrialData):
@@ -146,18 +164,23 @@ def process_trial(trial: TrialData | Path | str, selection: TrialSelection | Non
     rule = rule or SettlingRule()
     if progress:
         progress(f"{trial.name}: {trial.duration:.1f} s; finding runs and heel strikes")
-    analysis = analyze_arrays(trial.encoder_times, trial.encoder_positions, trial.accel_times, trial.accel_xyz,
-                              trial.geometry, detector)
+    analysis = analyze_arrays(
+        trial.encoder_times, trial.encoder_positions, trial.accel_times, trial.accel_xyz, trial.geometry, detector
+    )
     notes = []
     if analysis.rejected:
         # the live node's validation (one pipeline): the sections and the alpha fits use the accepted samples only
         trial = accepted_samples(trial, analysis)
-        notes.append("rejected (gait pipeline): " + ", ".join(f"{reason} x{n}"
-                                                             for reason, n in sorted(analysis.rejected.items())))
+        notes.append(
+            "rejected (gait pipeline): "
+            + ", ".join(f"{reason} x{n}" for reason, n in sorted(analysis.rejected.items()))
+        )
     sections = find_sections(trial.encoder_times, trial.alpha, criteria)
     runs, used = select_runs(trial, sections, analysis.steps, selection, rule, criteria)
     kin = run_kinematics(trial, runs)
     if trial.calibration is not None and math.isfinite(trial.calibration.window[0]):
-        notes.append(f"inclinometer offset {math.degrees(trial.calibration.offset):+.2f} deg (standing "
-                     f"{trial.calibration.window[0]:.1f}-{trial.calibration.window[1]:.1f} s)")
+        notes.append(
+            f"inclinometer offset {math.degrees(trial.calibration.offset):+.2f} deg (standing "
+            f"{trial.calibration.window[0]:.1f}-{trial.calibration.window[1]:.1f} s)"
+        )
     return TrialResult(trial, sections, runs, analysis, kin, used, notes)

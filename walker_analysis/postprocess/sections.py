@@ -25,22 +25,22 @@ from scipy.signal import find_peaks
 
 @dataclass(frozen=True)
 class SectionCriteria:
-    min_period: float = 0.3                     # s, between opposite extrema (a)
-    max_period: float = 1.0                     # s (a)
-    min_amplitude: float = math.radians(20.0)   # rad, half swing (b)
-    min_peaks: int = 4                          # (c)
-    extremum_prominence: float = math.radians(5.0)   # rad: smaller wiggles are not extrema (noise, vibration)
-    still_range: float = math.radians(1.0)      # rad: alpha range below which a section is "still"
+    min_period: float = 0.3  # s, between opposite extrema (a)
+    max_period: float = 1.0  # s (a)
+    min_amplitude: float = math.radians(20.0)  # rad, half swing (b)
+    min_peaks: int = 4  # (c)
+    extremum_prominence: float = math.radians(5.0)  # rad: smaller wiggles are not extrema (noise, vibration)
+    still_range: float = math.radians(1.0)  # rad: alpha range below which a section is "still"
 
 
 @dataclass
 class Section:
-    start: float              # s
-    end: float                # s
+    start: float  # s
+    end: float  # s
     usable: bool
-    reason: str               # why rejected ("" for a usable run)
-    peak_times: np.ndarray    # s, the extrema of alpha in it
-    peak_values: np.ndarray   # rad
+    reason: str  # why rejected ("" for a usable run)
+    peak_times: np.ndarray  # s, the extrema of alpha in it
+    peak_values: np.ndarray  # rad
 
     @property
     def peaks(self) -> int:
@@ -88,8 +88,9 @@ def _good_swings(pt: np.ndarray, pv: np.ndarray, c: SectionCriteria) -> np.ndarr
     return (half >= c.min_period) & (half <= c.max_period) & (amp >= c.min_amplitude)
 
 
-def _reason(times: np.ndarray, alpha: np.ndarray, t0: float, t1: float, pt: np.ndarray, pv: np.ndarray,
-            c: SectionCriteria) -> str:
+def _reason(
+    times: np.ndarray, alpha: np.ndarray, t0: float, t1: float, pt: np.ndarray, pv: np.ndarray, c: SectionCriteria
+) -> str:
     """Why a section is not a usable run."""
     sel = (times >= t0) & (times <= t1)
     a = alpha[sel]
@@ -105,8 +106,10 @@ def _reason(times: np.ndarray, alpha: np.ndarray, t0: float, t1: float, pt: np.n
     if amp.max() < c.min_amplitude:
         return f"alpha amplitude at most {math.degrees(amp.max()):.1f} deg < {math.degrees(c.min_amplitude):.0f} deg"
     fastest = half[amp >= c.min_amplitude].min()
-    return (f"alpha swings of >= {math.degrees(c.min_amplitude):.0f} deg take {fastest:.2f} s "
-            f"or more, outside {c.min_period}-{c.max_period} s")
+    return (
+        f"alpha swings of >= {math.degrees(c.min_amplitude):.0f} deg take {fastest:.2f} s "
+        f"or more, outside {c.min_period}-{c.max_period} s"
+    )
 
 
 def find_sections(times: np.ndarray, alpha: np.ndarray, criteria: SectionCriteria | None = None) -> list[Section]:
@@ -116,6 +119,7 @@ def find_sections(times: np.ndarray, alpha: np.ndarray, criteria: SectionCriteri
     short runs are reported separately, each with its reason.
     """
     from .trial import still_windows
+
     c = criteria or SectionCriteria()
     times = np.asarray(times, dtype=np.float64)
     alpha = np.asarray(alpha, dtype=np.float64)
@@ -131,7 +135,7 @@ def find_sections(times: np.ndarray, alpha: np.ndarray, criteria: SectionCriteri
         j = i
         while j < good.size and good[j]:
             j += 1
-        if j - i + 1 >= c.min_peaks:         # extrema i..j
+        if j - i + 1 >= c.min_peaks:  # extrema i..j
             pad = 0.5 * float(np.mean(half[i:j]))
             runs.append((float(pt[i]) - pad, float(pt[j]) + pad, i, j))
         i = j
@@ -147,24 +151,30 @@ def find_sections(times: np.ndarray, alpha: np.ndarray, criteria: SectionCriteri
         for a, b in zip(edges[:-1], edges[1:]):
             if b - a > 0.05:
                 psel = (pt >= a) & (pt <= b)
-                sections.append(Section(a, b, False, _reason(times, alpha, a, b, pt[psel], pv[psel], c),
-                                        pt[psel], pv[psel]))
+                sections.append(
+                    Section(a, b, False, _reason(times, alpha, a, b, pt[psel], pv[psel], c), pt[psel], pv[psel])
+                )
 
     for start, end, i, j in runs:
         start, end = max(start, cursor), min(end, float(times[-1]))
         if start - cursor > 0.05:
             reject(cursor, start)
-        sections.append(Section(start, end, True, "", pt[i:j + 1], pv[i:j + 1]))
+        sections.append(Section(start, end, True, "", pt[i : j + 1], pv[i : j + 1]))
         cursor = end
     if float(times[-1]) - cursor > 0.05:
         reject(cursor, float(times[-1]))
     merged: list[Section] = []
-    for sec in sections:          # neighbours rejected for the same reason are one section
+    for sec in sections:  # neighbours rejected for the same reason are one section
         last = merged[-1] if merged else None
         if last is not None and not last.usable and not sec.usable and last.reason == sec.reason:
-            merged[-1] = Section(last.start, sec.end, False, last.reason,
-                                 np.concatenate((last.peak_times, sec.peak_times)),
-                                 np.concatenate((last.peak_values, sec.peak_values)))
+            merged[-1] = Section(
+                last.start,
+                sec.end,
+                False,
+                last.reason,
+                np.concatenate((last.peak_times, sec.peak_times)),
+                np.concatenate((last.peak_values, sec.peak_values)),
+            )
         else:
             merged.append(sec)
     return merged

@@ -16,20 +16,23 @@ trial in this format (runs and the steps the settling rule dropped): edit it and
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
+from .errors import PostprocessError
 
-class SelectionError(ValueError):
+
+class SelectionError(PostprocessError, ValueError):
     pass
 
 
 @dataclass
 class TrialSelection:
-    runs: list[tuple[float, float]] | None = None         # s; None: automatic
+    runs: list[tuple[float, float]] | None = None  # s; None: automatic
     exclude_runs: list[int] = field(default_factory=list)  # 1-based run numbers
     trim: dict[int, tuple[int, int]] = field(default_factory=dict)
     trim_all: tuple[int, int] | None = None
@@ -65,8 +68,10 @@ def parse_trial_selection(data: Mapping[str, Any], trial: str) -> TrialSelection
         raise SelectionError(f"selection of {trial}: expected a mapping, got {data!r}")
     unknown = set(data) - {"runs", "exclude_runs", "trim", "trim_all"}
     if unknown:
-        raise SelectionError(f"selection of {trial}: unknown key(s) {', '.join(sorted(map(str, unknown)))} "
-                             "(known: runs, exclude_runs, trim, trim_all)")
+        raise SelectionError(
+            f"selection of {trial}: unknown key(s) {', '.join(sorted(map(str, unknown)))} "
+            "(known: runs, exclude_runs, trim, trim_all)"
+        )
     sel = TrialSelection()
     if data.get("runs") is not None:
         sel.runs = []
@@ -110,7 +115,9 @@ def load_selection(path: Path | str) -> dict[str, TrialSelection]:
 
 
 def save_selection(path: Path | str, selections: Mapping[str, TrialSelection]) -> None:
-    header = ("# walker-postprocess selection file (see walker_analysis/postprocess/README.md).\n"
-              "# runs: [start, end] s; trim: run -> [steps dropped at the start, at the end]\n")
+    header = (
+        "# walker-postprocess selection file (see walker_analysis/postprocess/README.md).\n"
+        "# runs: [start, end] s; trim: run -> [steps dropped at the start, at the end]\n"
+    )
     body = yaml.safe_dump({k: v.to_dict() for k, v in selections.items()}, sort_keys=False, default_flow_style=None)
     Path(path).write_text(header + body, encoding="utf-8")

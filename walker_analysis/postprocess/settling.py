@@ -28,24 +28,24 @@ from .sections import Section
 
 @dataclass(frozen=True)
 class SettlingRule:
-    min_drop: int = 2            # steps always dropped at each end of a run
-    tolerance: float = 0.01      # largest relative step-to-step change of period and length of a settled step
+    min_drop: int = 2  # steps always dropped at each end of a run
+    tolerance: float = 0.01  # largest relative step-to-step change of period and length of a settled step
 
 
 @dataclass
 class Run:
-    number: int                           # 1-based, in time order among the usable sections
+    number: int  # 1-based, in time order among the usable sections
     section: Section
-    steps: list[StepRecord]               # every step inside the section
-    first_used: int = 0                   # steps[first_used:last_used] are used
+    steps: list[StepRecord]  # every step inside the section
+    first_used: int = 0  # steps[first_used:last_used] are used
     last_used: int = 0
-    rule: str = ""                        # "settling rule" or "selection file: drop a, b"
-    reason: str = ""                      # why no step is used ("" when some are)
+    rule: str = ""  # "settling rule" or "selection file: drop a, b"
+    reason: str = ""  # why no step is used ("" when some are)
     notes: list[str] = field(default_factory=list)
 
     @property
     def used(self) -> list[StepRecord]:
-        return self.steps[self.first_used:self.last_used]
+        return self.steps[self.first_used : self.last_used]
 
     @property
     def usable(self) -> bool:
@@ -54,8 +54,9 @@ class Run:
 
 def steps_in_section(steps: list[StepRecord], section: Section) -> list[StepRecord]:
     """Steps whose start (previous heel strike) and end (heel strike) lie in the section."""
-    return [s for s in steps if section.start <= s.heel_strike_time - s.step_period
-            and s.heel_strike_time <= section.end]
+    return [
+        s for s in steps if section.start <= s.heel_strike_time - s.step_period and s.heel_strike_time <= section.end
+    ]
 
 
 def relative_changes(steps: list[StepRecord]) -> np.ndarray:
@@ -81,11 +82,14 @@ def settle(run: Run, rule: SettlingRule | None = None) -> Run:
     while last - 1 > first and last < n and change[last] > rule.tolerance:
         last -= 1
     run.first_used, run.last_used = first, max(first, last)
-    run.rule = f"settling rule: >= {rule.min_drop} steps dropped at each end, then until the step-to-step " \
-               f"change of period and length is <= {100 * rule.tolerance:g} %"
+    run.rule = (
+        f"settling rule: >= {rule.min_drop} steps dropped at each end, then until the step-to-step "
+        f"change of period and length is <= {100 * rule.tolerance:g} %"
+    )
     if not run.used:
-        run.reason = (f"no settled step left: {n} steps in the run, {rule.min_drop} dropped at each end"
-                      + (", the rest had not settled" if n > 2 * rule.min_drop else ""))
+        run.reason = f"no settled step left: {n} steps in the run, {rule.min_drop} dropped at each end" + (
+            ", the rest had not settled" if n > 2 * rule.min_drop else ""
+        )
     return run
 
 

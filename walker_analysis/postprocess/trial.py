@@ -9,31 +9,32 @@ missing, so a batch can report it and go on.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
-from walker_sim.gait import lead_trail_angles
-from walker_sim.params import ParameterError, WalkerParams, params_from_mapping, validate
-
-from walker_daq import contract
 from walker_daq.bags.labels import clip
 from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata
 from walker_daq.bags.reader import BagError, open_bag
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriter, default_qos
-from ..gait import WalkerGeometry, inner_leg_angle
+from walker_ros import contract
+from walker_sim.gait import lead_trail_angles
+from walker_sim.params import ParameterError, WalkerParams, params_from_mapping, validate
 
-ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
+from ..gait import WalkerGeometry, inner_leg_angle
+from .errors import PostprocessError
+
+ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)  # as stored in a bag
 REQUIRED_TOPICS = {ENCODERS: "sensor_msgs/msg/JointState", ACCELEROMETER: "sensor_msgs/msg/Imu"}
 OPTIONAL_TOPICS = {INCLINOMETER: "walker_msgs/msg/Inclination"}
 MIN_SAMPLES = 100
-EPOCH_S = 1_700_000_000          # start of a written trial bag, s since the epoch (any fixed value)
+EPOCH_S = 1_700_000_000  # start of a written trial bag, s since the epoch (any fixed value)
 
 
-class TrialError(Exception):
+class TrialError(PostprocessError):
     """A trial that cannot be processed; the message names the trial and the problem."""
 
     def __init__(self, trial: str, problem: str, path: Path | str | None = None):
@@ -46,28 +47,28 @@ class TrialError(Exception):
 
 @dataclass
 class InclinometerCalibration:
-    offset: float                # rad, subtracted from the raw reading
+    offset: float  # rad, subtracted from the raw reading
     window: tuple[float, float]  # s, the still standing section used (nan, nan: none found)
     note: str = ""
 
 
 @dataclass
 class TrialData:
-    name: str                          # trial label, else the bag's directory name
+    name: str  # trial label, else the bag's directory name
     path: Path
     metadata: TrialMetadata
     params: WalkerParams
     geometry: WalkerGeometry
-    start_ns: int                      # epoch ns of t = 0
-    encoder_times: np.ndarray          # s
-    encoder_positions: np.ndarray      # (n, 2) rad, legs 1 and 2 from the encoders' zero (feet together)
-    accel_times: np.ndarray            # s
-    accel_xyz: np.ndarray              # (n, 3) m/s^2, specific force
-    incl_times: np.ndarray             # s (empty when the bag has no inclinometer)
-    incl_raw: np.ndarray               # rad, as recorded
+    start_ns: int  # epoch ns of t = 0
+    encoder_times: np.ndarray  # s
+    encoder_positions: np.ndarray  # (n, 2) rad, legs 1 and 2 from the encoders' zero (feet together)
+    accel_times: np.ndarray  # s
+    accel_xyz: np.ndarray  # (n, 3) m/s^2, specific force
+    incl_times: np.ndarray  # s (empty when the bag has no inclinometer)
+    incl_raw: np.ndarray  # rad, as recorded
     calibration: InclinometerCalibration | None = None
     warnings: list[str] = field(default_factory=list)
-    damage: list[str] = field(default_factory=list)   # the bag's damaged spans that were skipped (messages lost)
+    damage: list[str] = field(default_factory=list)  # the bag's damaged spans that were skipped (messages lost)
 
     @property
     def alpha(self) -> np.ndarray:
@@ -88,19 +89,28 @@ class TrialData:
 def trial_params(meta: TrialMetadata, name: str) -> WalkerParams:
     """The walker parameters of a trial from its metadata; TrialError when missing or inconsistent."""
     if not meta.walker_params:
-        raise TrialError(name, "trial metadata has no walker_params (the walker geometry and mass properties: "
-                               "record with a parameter set, or `walker-bag import --params`)")
+        raise TrialError(
+            name,
+            "trial metadata has no walker_params (the walker geometry and mass properties: "
+            "record with a parameter set, or `walker-bag import --params`)",
+        )
     try:
         params = params_from_mapping(dict(meta.walker_params), meta.params_name or "trial")
         validate(params)
     except (ParameterError, TypeError, ValueError) as exc:
         raise TrialError(name, f"trial metadata walker_params are invalid: {exc}") from None
     if meta.ramp_angle is not None and not math.isclose(float(meta.ramp_angle), params.ramp_angle, abs_tol=1e-9):
-        raise TrialError(name, f"trial metadata inconsistent: ramp_angle {meta.ramp_angle!r} rad but walker_params "
-                               f"ramp_angle {params.ramp_angle!r} rad")
+        raise TrialError(
+            name,
+            f"trial metadata inconsistent: ramp_angle {meta.ramp_angle!r} rad but walker_params "
+            f"ramp_angle {params.ramp_angle!r} rad",
+        )
     if not 0.0 < params.com_distance < params.leg_length:
-        raise TrialError(name, f"trial metadata inconsistent: centre of mass b = {params.com_distance} m is not "
-                               f"inside the leg (0, l = {params.leg_length} m)")
+        raise TrialError(
+            name,
+            f"trial metadata inconsistent: centre of mass b = {params.com_distance} m is not "
+            f"inside the leg (0, l = {params.leg_length} m)",
+        )
     return params
 
 
@@ -125,14 +135,23 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
     with bag:
         meta = bag.trial_metadata()
         if meta is None:
-            raise TrialError(name, "no trial metadata (neither a walker/trial_metadata message nor metadata.yaml "
-                                   "custom_data['walker_trial'])")
-        name = clip(meta.trial_label) or name          # a label in logs and messages: <= 200 characters
-        missing = [f"{t.lstrip('/')} ({typ})" for t, typ in REQUIRED_TOPICS.items()
-                   if t not in bag.topics or not bag.topics[t].count]
+            raise TrialError(
+                name,
+                "no trial metadata (neither a walker/trial_metadata message nor metadata.yaml "
+                "custom_data['walker_trial'])",
+            )
+        name = clip(meta.trial_label) or name  # a label in logs and messages: <= 200 characters
+        missing = [
+            f"{t.lstrip('/')} ({typ})"
+            for t, typ in REQUIRED_TOPICS.items()
+            if t not in bag.topics or not bag.topics[t].count
+        ]
         if missing:
-            raise TrialError(name, f"missing topic(s) {', '.join(missing)}; the bag has "
-                                   f"{', '.join(sorted(t.lstrip('/') for t in bag.topics)) or 'no topics'}")
+            raise TrialError(
+                name,
+                f"missing topic(s) {', '.join(missing)}; the bag has "
+                f"{', '.join(sorted(t.lstrip('/') for t in bag.topics)) or 'no topics'}",
+            )
         for t, typ in {**REQUIRED_TOPICS, **OPTIONAL_TOPICS}.items():
             if t in bag.topics and bag.topics[t].msgtype != typ:
                 raise TrialError(name, f"topic {t.lstrip('/')} has type {bag.topics[t].msgtype}, expected {typ}")
@@ -142,22 +161,26 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
         if progress:
             progress(f"{name}: reading {total:,} messages from {path}")
         if meta.trial_label and params.label and meta.trial_label != params.label:
-            warnings_meta = [f"trial {name}: label {clip(meta.trial_label)!r} but walker_params are those of "
-                             f"{params.label!r} ({params.name})"]
+            warnings_meta = [
+                f"trial {name}: label {clip(meta.trial_label)!r} but walker_params are those of "
+                f"{params.label!r} ({params.name})"
+            ]
         else:
             warnings_meta = []
-        _, missing = bag.recording_losses()        # the recorder joined after the trial had started
+        _, missing = bag.recording_losses()  # the recorder joined after the trial had started
         for topic, span in sorted(missing.items()):
-            warnings_meta.append(f"trial {name}: {topic}: the first {(span['to_ns'] - span['from_ns']) * 1e-9:.3f} s "
-                                 f"of the trial ({span['count']} samples) are missing: "
-                                 f"{span.get('cause', 'not recorded')}")
+            warnings_meta.append(
+                f"trial {name}: {topic}: the first {(span['to_ns'] - span['from_ns']) * 1e-9:.3f} s "
+                f"of the trial ({span['count']} samples) are missing: "
+                f"{span.get('cause', 'not recorded')}"
+            )
         enc_t, enc_p, acc_t, acc_v, inc_t, inc_v = [], [], [], [], [], []
         report_every = max(500_000, total // 10)
         for k, (m, msg) in enumerate(bag.decoded(topics)):
             if progress and k and k % report_every == 0:
                 progress(f"{name}: {100 * k / total:.0f} % read")
             stamp = msg.header.stamp
-            ns = stamp.sec * 1_000_000_000 + stamp.nanosec or m.timestamp   # bag time when unstamped
+            ns = stamp.sec * 1_000_000_000 + stamp.nanosec or m.timestamp  # bag time when unstamped
             if m.topic == ENCODERS:
                 pos = msg.position
                 if len(pos) < 2:
@@ -172,10 +195,13 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
                 inc_t.append(ns)
                 inc_v.append(msg.angle)
         warnings = list(bag.warnings) + warnings_meta
-        damage = bag.described_losses()       # now, and what a repair left out before
+        damage = bag.described_losses()  # now, and what a repair left out before
     if len(enc_t) < MIN_SAMPLES or len(acc_t) < MIN_SAMPLES:
-        raise TrialError(name, f"too little data: {len(enc_t)} encoder and {len(acc_t)} accelerometer samples "
-                               f"with two leg angles / three axes (need >= {MIN_SAMPLES})")
+        raise TrialError(
+            name,
+            f"too little data: {len(enc_t)} encoder and {len(acc_t)} accelerometer samples "
+            f"with two leg angles / three axes (need >= {MIN_SAMPLES})",
+        )
     start_ns = min(enc_t[0], acc_t[0])
 
     def seconds(v: list[int]) -> np.ndarray:
@@ -186,10 +212,22 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
         if np.any(np.diff(times) <= 0):
             order_problem = int(np.argmax(np.diff(times) <= 0))
             raise TrialError(name, f"walker/{label}: sample times do not increase at sample {order_problem + 1}")
-    trial = TrialData(name, path, meta, params, WalkerGeometry.from_params(params), start_ns, enc_times,
-                      np.asarray(enc_p, dtype=np.float64), acc_times, np.asarray(acc_v, dtype=np.float64),
-                      seconds(inc_t),
-                      np.asarray(inc_v, dtype=np.float64), warnings=warnings, damage=damage)
+    trial = TrialData(
+        name,
+        path,
+        meta,
+        params,
+        WalkerGeometry.from_params(params),
+        start_ns,
+        enc_times,
+        np.asarray(enc_p, dtype=np.float64),
+        acc_times,
+        np.asarray(acc_v, dtype=np.float64),
+        seconds(inc_t),
+        np.asarray(inc_v, dtype=np.float64),
+        warnings=warnings,
+        damage=damage,
+    )
     if not inc_t:
         trial.warnings.append(f"trial {name}: no walker/inclinometer data: inclinometer not calibrated")
     else:
@@ -199,17 +237,18 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
     return trial
 
 
-def still_windows(times: np.ndarray, alpha: np.ndarray, min_duration: float = 1.0,
-                  max_alpha_std: float = math.radians(0.1)) -> list[tuple[float, float]]:
+def still_windows(
+    times: np.ndarray, alpha: np.ndarray, min_duration: float = 1.0, max_alpha_std: float = math.radians(0.1)
+) -> list[tuple[float, float]]:
     """Sections (s) of at least ``min_duration`` where alpha stays within a few encoder counts (walker still)."""
     if times.size < 3:
         return []
     dt = float(np.median(np.diff(times)))
-    n = max(3, int(round(0.25 / dt)))                 # 0.25 s blocks
+    n = max(3, int(round(0.25 / dt)))  # 0.25 s blocks
     blocks = times.size // n
     if blocks == 0:
         return []
-    a = alpha[:blocks * n].reshape(blocks, n)
+    a = alpha[: blocks * n].reshape(blocks, n)
     still = a.std(axis=1) < max_alpha_std
     out, k = [], 0
     while k < blocks:
@@ -232,8 +271,9 @@ def calibrate_inclinometer(trial: TrialData) -> InclinometerCalibration:
     alpha by (3.1)/(3.2) (alpha/2 with delta = 0); the offset is the median of reading minus that angle."""
     windows = still_windows(trial.encoder_times, trial.alpha)
     if not windows:
-        return InclinometerCalibration(0.0, (math.nan, math.nan),
-                                       "no still standing section (>= 1 s): inclinometer left uncalibrated")
+        return InclinometerCalibration(
+            0.0, (math.nan, math.nan), "no still standing section (>= 1 s): inclinometer left uncalibrated"
+        )
     t0, t1 = windows[0]
     enc = (trial.encoder_times >= t0) & (trial.encoder_times <= t1)
     alpha = float(np.median(trial.alpha[enc]))
@@ -248,9 +288,15 @@ def calibrate_inclinometer(trial: TrialData) -> InclinometerCalibration:
     return InclinometerCalibration(float(np.median(trial.incl_raw[inc]) - leg1), (t0, t1))
 
 
-def write_trial_bag(path: Path | str, times: np.ndarray, encoder_angles: np.ndarray, specific_force: np.ndarray,
-                    inclination: np.ndarray, metadata: TrialMetadata | None,
-                    topics: Sequence[str] = (ENCODERS, ACCELEROMETER, INCLINOMETER)) -> Path:
+def write_trial_bag(
+    path: Path | str,
+    times: np.ndarray,
+    encoder_angles: np.ndarray,
+    specific_force: np.ndarray,
+    inclination: np.ndarray,
+    metadata: TrialMetadata | None,
+    topics: Sequence[str] = (ENCODERS, ACCELEROMETER, INCLINOMETER),
+) -> Path:
     """Write sensor arrays (times in s from the bag start at :data:`EPOCH_S`, SI units) as a trial bag with the
     contract's topics and ``metadata`` (none when None): what :func:`load_trial` reads. For simulated trials
     (the measured-stability study's disturbed trials, the test data of :mod:`walker_analysis.testing`)."""
@@ -267,30 +313,45 @@ def write_trial_bag(path: Path | str, times: np.ndarray, encoder_angles: np.ndar
         if metadata is not None:
             latched = default_qos(transient_local=True, depth=1)
             writer.add_topic("/" + METADATA_TOPIC, "std_msgs/msg/String", qos=latched)
-            writer.write("/" + METADATA_TOPIC, int(stamps[0]),
-                         bytes(store.serialize_cdr(T["std_msgs/msg/String"](data=metadata.to_json()),
-                                                   "std_msgs/msg/String")))
-        types = {ENCODERS: "sensor_msgs/msg/JointState", ACCELEROMETER: "sensor_msgs/msg/Imu",
-                 INCLINOMETER: "walker_msgs/msg/Inclination"}
+            writer.write(
+                "/" + METADATA_TOPIC,
+                int(stamps[0]),
+                bytes(store.serialize_cdr(T["std_msgs/msg/String"](data=metadata.to_json()), "std_msgs/msg/String")),
+            )
+        types = {
+            ENCODERS: "sensor_msgs/msg/JointState",
+            ACCELEROMETER: "sensor_msgs/msg/Imu",
+            INCLINOMETER: "walker_msgs/msg/Inclination",
+        }
         for topic in topics:
             writer.add_topic(topic, types[topic], qos=default_qos())
         for i, st in enumerate(stamps.tolist()):
             stamp = Time(sec=st // 1_000_000_000, nanosec=st % 1_000_000_000)
             if ENCODERS in topics:
-                msg = JointState(header=Header(stamp=stamp, frame_id="hip"), name=["leg1", "leg2"],
-                                 position=encoder_angles[i], velocity=empty, effort=empty)
+                msg = JointState(
+                    header=Header(stamp=stamp, frame_id="hip"),
+                    name=["leg1", "leg2"],
+                    position=encoder_angles[i],
+                    velocity=empty,
+                    effort=empty,
+                )
                 writer.write(ENCODERS, st, bytes(store.serialize_cdr(msg, types[ENCODERS])))
             if ACCELEROMETER in topics:
                 f = specific_force[i]
-                msg = Imu(header=Header(stamp=stamp, frame_id="accelerometer"),
-                          orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=not_measured,
-                          angular_velocity=Vec3(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=not_measured,
-                          linear_acceleration=Vec3(x=float(f[0]), y=float(f[1]), z=float(f[2])),
-                          linear_acceleration_covariance=zeros9)
+                msg = Imu(
+                    header=Header(stamp=stamp, frame_id="accelerometer"),
+                    orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0),
+                    orientation_covariance=not_measured,
+                    angular_velocity=Vec3(x=0.0, y=0.0, z=0.0),
+                    angular_velocity_covariance=not_measured,
+                    linear_acceleration=Vec3(x=float(f[0]), y=float(f[1]), z=float(f[2])),
+                    linear_acceleration_covariance=zeros9,
+                )
                 writer.write(ACCELEROMETER, st, bytes(store.serialize_cdr(msg, types[ACCELEROMETER])))
             if INCLINOMETER in topics:
-                msg = Incl(header=Header(stamp=stamp, frame_id="inclinometer"), angle=float(inclination[i]),
-                           angle_variance=0.0)
+                msg = Incl(
+                    header=Header(stamp=stamp, frame_id="inclinometer"), angle=float(inclination[i]), angle_variance=0.0
+                )
                 writer.write(INCLINOMETER, st, bytes(store.serialize_cdr(msg, types[INCLINOMETER])))
         writer.close()
     except BaseException:

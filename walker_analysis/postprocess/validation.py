@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +47,7 @@ def _bundled_trial_gaits(model: str, impact_variant: str) -> dict[str, dict]:
 
 
 def bundled_trial_label(params: WalkerParams) -> str | None:
-    """"L4" when ``params`` are the bundled trial_L4 set (same model numbers), else None."""
+    """ "L4" when ``params`` are the bundled trial_L4 set (same model numbers), else None."""
     for k in range(1, 7):
         q = load_params(f"trial_L{k}")
         if np.allclose(q.as_array(), params.as_array(), rtol=1e-12, atol=0.0):
@@ -67,8 +68,9 @@ def model_gait(params: WalkerParams, model: str, impact_variant: str = "thesis")
         row = gait_summary(params, direct.steps, None)
         row["source"] = "direct simulation from (5.1)/(5.2)"
         return row
-    result = continue_gait(load_params("trial_L4"), params, model, stages=8, steps_per_stage=SETTLE_STEPS,
-                           impact_variant=impact_variant)
+    result = continue_gait(
+        load_params("trial_L4"), params, model, stages=8, steps_per_stage=SETTLE_STEPS, impact_variant=impact_variant
+    )
     row = gait_summary(params, result.simulator.steps if result.simulator else [], result.fell)
     row["source"] = "continuation from L#4 (a direct start fell)"
     return row
@@ -112,8 +114,15 @@ def experiment_kinematics(result: TrialResult, steps: int = 4) -> dict[str, np.n
     t1 = used[k0 + n].heel_strike_time if k0 + n < len(used) else t0 + used[k0].step_period
     kin = result.kinematics
     sel = (kin.run == run.number) & (kin.t >= t0) & (kin.t <= t1)
-    return {"t": kin.t[sel] - t0, "alpha": kin.alpha[sel], "alpha_dot": kin.alpha_dot[sel],
-            "alpha_ddot": kin.alpha_ddot[sel], "steps": n, "run": run.number, "t0": t0}
+    return {
+        "t": kin.t[sel] - t0,
+        "alpha": kin.alpha[sel],
+        "alpha_dot": kin.alpha_dot[sel],
+        "alpha_ddot": kin.alpha_ddot[sel],
+        "steps": n,
+        "run": run.number,
+        "t0": t0,
+    }
 
 
 def relative_error_rows(results: Sequence[TrialResult], gaits: Mapping[str, Mapping[str, dict]]) -> list[dict]:
@@ -122,9 +131,14 @@ def relative_error_rows(results: Sequence[TrialResult], gaits: Mapping[str, Mapp
     for r in results:
         s = trial_summary(r)
         for m in MEASURES:
-            row: dict[str, Any] = {"trial": r.name, "b_over_l": s["b_over_l"], "measure": m,
-                                   "experiment": s[m], "steps_std": s[m + "_steps_std"],
-                                   "trial_std": s[m + "_trial_std"]}
+            row: dict[str, Any] = {
+                "trial": r.name,
+                "b_over_l": s["b_over_l"],
+                "measure": m,
+                "experiment": s[m],
+                "steps_std": s[m + "_steps_std"],
+                "trial_std": s[m + "_trial_std"],
+            }
             for name, _ in MODELS:
                 g = gaits[r.name][name]
                 row[name] = g[m]
@@ -136,19 +150,26 @@ def relative_error_rows(results: Sequence[TrialResult], gaits: Mapping[str, Mapp
 @dataclass
 class ValidationReport:
     batch: BatchResult
-    gaits: dict[str, dict[str, dict]] = field(default_factory=dict)   # trial -> model -> gait row
+    gaits: dict[str, dict[str, dict]] = field(default_factory=dict)  # trial -> model -> gait row
     files: dict[str, Path] = field(default_factory=dict)
     kinematics_trial: str = ""
 
 
-def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[str, TrialSelection] | None = None, *,
-                   impact_variant: str = "thesis", kinematics_trial: str | None = None,
-                   rule: SettlingRule | None = None, progress: Callable[[str], None] | None = None) -> ValidationReport:
+def run_validation(
+    bags: Sequence[Path | str],
+    out: Path,
+    selections: Mapping[str, TrialSelection] | None = None,
+    *,
+    impact_variant: str = "thesis",
+    kinematics_trial: str | None = None,
+    rule: SettlingRule | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> ValidationReport:
     """Process the trials, simulate both models at each trial's parameters, write figures 5.4/5.5/3.5 (PNG,
     PDF, CSV) and relative_errors.csv into ``out``."""
+    from ..gait import EV_PEAK, EV_PEAK_TIME, acceleration_magnitude
     from .figures import figure_3_5, figure_5_4, figure_5_5
-    from ..gait import acceleration_magnitude
-    from ..gait import EV_PEAK, EV_PEAK_TIME
+
     out = Path(out)
     batch = process_batch(bags, out, selections, rule=rule, progress=progress)
     report = ValidationReport(batch)
@@ -157,8 +178,10 @@ def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[st
         return report
     for r in results:
         if progress:
-            progress(f"{r.name}: simulating both models at b/l = "
-                     f"{r.trial.params.com_distance / r.trial.params.leg_length:.4f}")
+            progress(
+                f"{r.name}: simulating both models at b/l = "
+                f"{r.trial.params.com_distance / r.trial.params.leg_length:.4f}"
+            )
         report.gaits[r.name] = {name: model_gait(r.trial.params, model, impact_variant) for name, model in MODELS}
     # figure 5.4 + its data
     rows54 = []
@@ -166,8 +189,13 @@ def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[st
         s = trial_summary(r)
         row = {"trial": r.name, "b_over_l": s["b_over_l"], "runs": s["runs"], "steps": s["steps"]}
         for m in MEASURES:
-            row.update({f"experiment_{m}": s[m], f"experiment_{m}_steps_std": s[m + "_steps_std"],
-                        f"experiment_{m}_trial_std": s[m + "_trial_std"]})
+            row.update(
+                {
+                    f"experiment_{m}": s[m],
+                    f"experiment_{m}_steps_std": s[m + "_steps_std"],
+                    f"experiment_{m}_trial_std": s[m + "_trial_std"],
+                }
+            )
         for name, _ in MODELS:
             g = report.gaits[r.name][name]
             for m in MEASURES:
@@ -175,18 +203,25 @@ def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[st
                 row[f"{name}_{m}_std"] = g[m + "_std"]
             row[f"{name}_status"] = g["fell"] or "walking"
             row[f"{name}_source"] = g.get("source", "")
-        row["impact_variant"] = impact_variant          # which impact map (docs/physics.md)
+        row["impact_variant"] = impact_variant  # which impact map (docs/physics.md)
         rows54.append(row)
     report.files["fig5_4_csv"] = write_csv(out / "fig5_4.csv", rows54)
     x = np.array([r["b_over_l"] for r in rows54])
-    exp = {k[len("experiment_"):]: np.array([r[k] for r in rows54], dtype=float)
-           for k in rows54[0] if k.startswith("experiment_")}
-    models = {name: {k[len(name) + 1:]: np.array([r[k] for r in rows54], dtype=float) for k in rows54[0]
-                     if k.startswith(name + "_") and not k.endswith(("_status", "_source", "_variant"))}
-              for name, _ in MODELS}
+    exp = {
+        k[len("experiment_") :]: np.array([r[k] for r in rows54], dtype=float)
+        for k in rows54[0]
+        if k.startswith("experiment_")
+    }
+    models = {
+        name: {
+            k[len(name) + 1 :]: np.array([r[k] for r in rows54], dtype=float)
+            for k in rows54[0]
+            if k.startswith(name + "_") and not k.endswith(("_status", "_source", "_variant"))
+        }
+        for name, _ in MODELS
+    }
     report.files["fig5_4"] = figure_5_4(x, exp, models, out / "fig5_4.png")
-    report.files["relative_errors"] = write_csv(out / "relative_errors.csv",
-                                                relative_error_rows(results, report.gaits))
+    report.files["relative_errors"] = write_csv(out / "relative_errors.csv", relative_error_rows(results, report.gaits))
     # figure 5.5 and 3.5 for one trial (L#4 as in the thesis, when present)
     names = {r.name: r for r in results}
     chosen = names.get(kinematics_trial or "L#4")
@@ -200,10 +235,14 @@ def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[st
     ek = experiment_kinematics(chosen)
     mk = model_kinematics(chosen.trial.params, steps=int(ek["steps"]))
     report.files["fig5_5"] = figure_5_5(ek, mk, chosen.name, out / "fig5_5.png")
-    rows55 = [{"source": "experiment", "t_s": t, "alpha_rad": a, "alpha_dot_radps": ad, "alpha_ddot_radps2": add}
-              for t, a, ad, add in zip(ek["t"], ek["alpha"], ek["alpha_dot"], ek["alpha_ddot"])]
-    rows55 += [{"source": "proposed model", "t_s": t, "alpha_rad": a, "alpha_dot_radps": ad, "alpha_ddot_radps2": add}
-               for t, a, ad, add in zip(mk["t"], mk["alpha"], mk["alpha_dot"], mk["alpha_ddot"])]
+    rows55 = [
+        {"source": "experiment", "t_s": t, "alpha_rad": a, "alpha_dot_radps": ad, "alpha_ddot_radps2": add}
+        for t, a, ad, add in zip(ek["t"], ek["alpha"], ek["alpha_dot"], ek["alpha_ddot"])
+    ]
+    rows55 += [
+        {"source": "proposed model", "t_s": t, "alpha_rad": a, "alpha_dot_radps": ad, "alpha_ddot_radps2": add}
+        for t, a, ad, add in zip(mk["t"], mk["alpha"], mk["alpha_dot"], mk["alpha_ddot"])
+    ]
     report.files["fig5_5_csv"] = write_csv(out / "fig5_5.csv", rows55)
     trial = chosen.trial
     run = max(chosen.used_runs, key=lambda r: len(r.used))
@@ -214,14 +253,26 @@ def run_validation(bags: Sequence[Path | str], out: Path, selections: Mapping[st
     strikes = chosen.analysis.strikes
     ss = (strikes[:, EV_PEAK_TIME] >= t0) & (strikes[:, EV_PEAK_TIME] <= t1) if strikes.size else np.zeros(0, bool)
     mag = acceleration_magnitude(trial.accel_xyz[acs])
-    report.files["fig3_5"] = figure_3_5(trial.encoder_times[es], trial.alpha[es], trial.accel_times[acs], mag,
-                                        strikes[ss, EV_PEAK_TIME], strikes[ss, EV_PEAK], chosen.name,
-                                        out / "fig3_5.png")
-    write_csv(out / "fig3_5_alpha.csv", ({"t_s": t, "alpha_rad": a} for t, a in
-                                         zip(trial.encoder_times[es], trial.alpha[es])))
-    write_csv(out / "fig3_5_acceleration.csv", ({"t_s": t, "accel_magnitude_mps2": a} for t, a in
-                                                zip(trial.accel_times[acs], mag)))
-    write_csv(out / "fig3_5_heel_strikes.csv",
-              ({"touchdown_t_s": row[0], "peak_t_s": row[EV_PEAK_TIME], "peak_mps2": row[EV_PEAK]}
-               for row in strikes[ss]), ("touchdown_t_s", "peak_t_s", "peak_mps2"))
+    report.files["fig3_5"] = figure_3_5(
+        trial.encoder_times[es],
+        trial.alpha[es],
+        trial.accel_times[acs],
+        mag,
+        strikes[ss, EV_PEAK_TIME],
+        strikes[ss, EV_PEAK],
+        chosen.name,
+        out / "fig3_5.png",
+    )
+    write_csv(
+        out / "fig3_5_alpha.csv", ({"t_s": t, "alpha_rad": a} for t, a in zip(trial.encoder_times[es], trial.alpha[es]))
+    )
+    write_csv(
+        out / "fig3_5_acceleration.csv",
+        ({"t_s": t, "accel_magnitude_mps2": a} for t, a in zip(trial.accel_times[acs], mag)),
+    )
+    write_csv(
+        out / "fig3_5_heel_strikes.csv",
+        ({"touchdown_t_s": row[0], "peak_t_s": row[EV_PEAK_TIME], "peak_mps2": row[EV_PEAK]} for row in strikes[ss]),
+        ("touchdown_t_s", "peak_t_s", "peak_mps2"),
+    )
     return report

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from walker_sim.errors import WalkerError
 
-class WalkerStabilityError(Exception):
+
+class WalkerStabilityError(WalkerError):
     """A stability study cannot run on its input (bad parameters, no gait, an unusable store or trial)."""

@@ -27,10 +27,11 @@ import socket
 import sys
 import time
 import traceback
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -52,8 +53,8 @@ class StudyRunError(WalkerStabilityError, RuntimeError):
 
 @dataclass(frozen=True)
 class Task:
-    key: str                 # unique within a study, e.g. "poi3/b0.120/arm017/r0.0123"
-    payload: dict            # JSON-able arguments of the evaluation
+    key: str  # unique within a study, e.g. "poi3/b0.120/arm017/r0.0123"
+    payload: dict  # JSON-able arguments of the evaluation
 
 
 @dataclass(frozen=True)
@@ -61,13 +62,14 @@ class StoredResult:
     key: str
     payload_sha1: str
     result: dict
-    wall_s: float            # wall time of the evaluation [s]
-    worker: str              # host:pid or the Dask worker's address
-    finished: str            # ISO 8601 UTC time the task finished
+    wall_s: float  # wall time of the evaluation [s]
+    worker: str  # host:pid or the Dask worker's address
+    finished: str  # ISO 8601 UTC time the task finished
 
 
 # ---------------------------------------------------------------------------------------------------------
 # JSON helpers
+
 
 def _json_default(obj: Any) -> Any:
     # numpy scalars/arrays are common in results; store them as plain JSON numbers/lists
@@ -94,6 +96,7 @@ def payload_sha1(payload: Mapping[str, Any]) -> str:
 # ---------------------------------------------------------------------------------------------------------
 # the store
 
+
 def read_store(store: str | Path) -> tuple[dict[str, Any] | None, dict[str, StoredResult]]:
     """The header and the finished tasks of a store (``(None, {})`` for a missing or empty file).
 
@@ -115,19 +118,26 @@ def read_store(store: str | Path) -> tuple[dict[str, Any] | None, dict[str, Stor
             entry = json.loads(line)
         except json.JSONDecodeError as exc:
             if last:
-                break                     # interrupted while writing this line: the task runs again
-            raise StudyStoreError(f"{path}:{number}: not a JSON line ({exc}): the store is corrupt; "
-                                  f"remove it to start the study again") from exc
+                break  # interrupted while writing this line: the task runs again
+            raise StudyStoreError(
+                f"{path}:{number}: not a JSON line ({exc}): the store is corrupt; remove it to start the study again"
+            ) from exc
         if header is None:
             header = _check_header_line(path, entry)
             continue
         try:
-            rec = StoredResult(str(entry["key"]), str(entry["payload_sha1"]), dict(entry["result"]),
-                               float(entry.get("wall_s", math.nan)), str(entry.get("worker", "")),
-                               str(entry.get("finished", "")))
+            rec = StoredResult(
+                str(entry["key"]),
+                str(entry["payload_sha1"]),
+                dict(entry["result"]),
+                float(entry.get("wall_s", math.nan)),
+                str(entry.get("worker", "")),
+                str(entry.get("finished", "")),
+            )
         except (KeyError, TypeError, ValueError) as exc:
-            raise StudyStoreError(f"{path}:{number}: not a task record (needs key, payload_sha1, result): "
-                                  f"{exc!r}") from exc
+            raise StudyStoreError(
+                f"{path}:{number}: not a task record (needs key, payload_sha1, result): {exc!r}"
+            ) from exc
         if rec.key in records and records[rec.key].payload_sha1 != rec.payload_sha1:
             raise StudyStoreError(f"{path}:{number}: key {rec.key!r} is stored twice with different payloads")
         records[rec.key] = rec
@@ -136,11 +146,14 @@ def read_store(store: str | Path) -> tuple[dict[str, Any] | None, dict[str, Stor
 
 def _check_header_line(path: Path, entry: Any) -> dict[str, Any]:
     if not isinstance(entry, dict) or "format" not in entry:
-        raise StudyStoreError(f"{path}: first line is not a study header with a 'format' key; "
-                              f"not a {STORE_FORMAT} store")
+        raise StudyStoreError(
+            f"{path}: first line is not a study header with a 'format' key; not a {STORE_FORMAT} store"
+        )
     if entry["format"] != STORE_FORMAT:
-        raise StudyStoreError(f"{path}: store format {entry['format']!r} is not {STORE_FORMAT!r} (a store written "
-                              f"by another version of walker_analysis): rerun the study into a new store")
+        raise StudyStoreError(
+            f"{path}: store format {entry['format']!r} is not {STORE_FORMAT!r} (a store written "
+            f"by another version of walker_analysis): rerun the study into a new store"
+        )
     return entry
 
 
@@ -149,7 +162,8 @@ def _check_header(path: Path, header: Mapping[str, Any], study: str, version: in
         raise StudyStoreError(
             f"{path}: store holds study {header.get('study')!r} version {header.get('version')!r}, this is study "
             f"{study!r} version {version}: results of another study or an older version are not mixed in; "
-            f"use another store (--out) or remove this one")
+            f"use another store (--out) or remove this one"
+        )
 
 
 def _open_for_append(path: Path, header_needed: bool, study: str, version: int) -> TextIO:
@@ -162,8 +176,7 @@ def _open_for_append(path: Path, header_needed: bool, study: str, version: int) 
                 fh.truncate(data.rfind(b"\n") + 1)
     fh = open(path, "a", encoding="utf-8")
     if header_needed:
-        fh.write(to_json({"format": STORE_FORMAT, "study": study, "version": version,
-                          "created": _now()}) + "\n")
+        fh.write(to_json({"format": STORE_FORMAT, "study": study, "version": version, "created": _now()}) + "\n")
         _sync(fh)
     return fh
 
@@ -180,9 +193,11 @@ def _now() -> str:
 # ---------------------------------------------------------------------------------------------------------
 # one evaluation (runs in the worker)
 
+
 def _worker_name() -> str:
     try:
         from distributed import get_worker
+
         return str(get_worker().address)
     except (ImportError, ValueError):
         return f"{socket.gethostname()}:{os.getpid()}"
@@ -198,15 +213,19 @@ def call_evaluation(evaluate: Evaluate, payload: dict) -> tuple[dict, float, str
         result = evaluate(payload)
         if not isinstance(result, dict):
             raise TypeError(f"evaluate returned {type(result).__name__}, not a dict")
-        to_json(result)                      # not JSON-able: an error here rather than when storing
-    except Exception as exc:                 # noqa: BLE001 - an evaluation's failure is data, the study goes on
-        result = {"outcome": "error", "error": f"{type(exc).__name__}: {exc}",
-                  "traceback": traceback.format_exc(limit=8)}
+        to_json(result)  # not JSON-able: an error here rather than when storing
+    except Exception as exc:  # noqa: BLE001 - an evaluation's failure is data, the study goes on
+        result = {
+            "outcome": "error",
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=8),
+        }
     return result, time.perf_counter() - start, _worker_name()
 
 
 # ---------------------------------------------------------------------------------------------------------
 # progress
+
 
 class _Progress:
     """A line per ~1 s on stderr: a bar, done/total, rate and ETA (or a user callback per finished task)."""
@@ -235,21 +254,23 @@ class _Progress:
         eta = f"{left / rate:.0f} s" if rate > 0 else "?"
         width = 24
         filled = int(width * done / self.total) if self.total else width
-        sys.stderr.write(f"{self.study}: [{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} "
-                         f"({self.already} stored before) {rate:.2f}/s ETA {eta} elapsed {elapsed:.0f} s\n")
+        sys.stderr.write(
+            f"{self.study}: [{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} "
+            f"({self.already} stored before) {rate:.2f}/s ETA {eta} elapsed {elapsed:.0f} s\n"
+        )
         sys.stderr.flush()
 
 
 # ---------------------------------------------------------------------------------------------------------
 # executors: each yields (task, result, wall_s, worker) as tasks finish
 
+
 def _run_in_process(evaluate: Evaluate, tasks: Sequence[Task]) -> Iterator[tuple[Task, dict, float, str]]:
     for task in tasks:
         yield (task, *call_evaluation(evaluate, task.payload))
 
 
-def _run_local_pool(evaluate: Evaluate, tasks: Sequence[Task], workers: int
-                    ) -> Iterator[tuple[Task, dict, float, str]]:
+def _run_local_pool(evaluate: Evaluate, tasks: Sequence[Task], workers: int) -> Iterator[tuple[Task, dict, float, str]]:
     # forkserver: workers start from a clean process, not a fork of a parent that may hold threads (Dask, BLAS);
     # the server preloads the physics core and the evaluation's module once, so workers fork with them imported
     context = multiprocessing.get_context("forkserver")
@@ -264,14 +285,14 @@ def _run_local_pool(evaluate: Evaluate, tasks: Sequence[Task], workers: int
             try:
                 yield (futures[future], *future.result())
             except cf.process.BrokenProcessPool as exc:
-                raise StudyRunError(f"a worker process died ({exc}); the finished evaluations are stored: "
-                                    f"run the study again to resume") from exc
+                raise StudyRunError(
+                    f"a worker process died ({exc}); the finished evaluations are stored: run the study again to resume"
+                ) from exc
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _run_dask(evaluate: Evaluate, tasks: Sequence[Task], scheduler: Any
-              ) -> Iterator[tuple[Task, dict, float, str]]:
+def _run_dask(evaluate: Evaluate, tasks: Sequence[Task], scheduler: Any) -> Iterator[tuple[Task, dict, float, str]]:
     try:
         import distributed
     except ImportError as exc:
@@ -290,9 +311,8 @@ def _run_dask(evaluate: Evaluate, tasks: Sequence[Task], scheduler: Any
             task = futures[future]
             try:
                 yield (task, *future.result())
-            except Exception as exc:      # noqa: BLE001 - a lost worker: not stored, the resume retries it
-                yield task, {"outcome": "error", "error": f"{type(exc).__name__}: {exc}", "stored": False}, \
-                    math.nan, ""
+            except Exception as exc:  # noqa: BLE001 - a lost worker: not stored, the resume retries it
+                yield task, {"outcome": "error", "error": f"{type(exc).__name__}: {exc}", "stored": False}, math.nan, ""
     finally:
         client.cancel(list(futures))
         if own_client:
@@ -301,10 +321,18 @@ def _run_dask(evaluate: Evaluate, tasks: Sequence[Task], scheduler: Any
 
 # ---------------------------------------------------------------------------------------------------------
 
-def run_study(evaluate: Evaluate, tasks: Sequence[Task], store: str | Path, *,
-              scheduler: Any = None, workers: int | None = None,
-              progress: bool | ProgressCallback = True, study: str = "", version: int = 1
-              ) -> dict[str, dict]:
+
+def run_study(
+    evaluate: Evaluate,
+    tasks: Sequence[Task],
+    store: str | Path,
+    *,
+    scheduler: Any = None,
+    workers: int | None = None,
+    progress: bool | ProgressCallback = True,
+    study: str = "",
+    version: int = 1,
+) -> dict[str, dict]:
     """Run evaluate(task.payload) for every task not yet in `store`; return {key: result} for all tasks.
 
     ``evaluate`` is a picklable module-level function returning a JSON-able dict; it enforces its own
@@ -334,8 +362,10 @@ def run_study(evaluate: Evaluate, tasks: Sequence[Task], store: str | Path, *,
         _check_header(path, header, study, version)
     for key, rec in stored.items():
         if key in digests and rec.payload_sha1 != digests[key]:
-            raise StudyStoreError(f"{path}: task {key!r} is stored with another payload (sha1 {rec.payload_sha1[:10]} "
-                                  f"vs {digests[key][:10]}): the study's settings changed; use another store")
+            raise StudyStoreError(
+                f"{path}: task {key!r} is stored with another payload (sha1 {rec.payload_sha1[:10]} "
+                f"vs {digests[key][:10]}): the study's settings changed; use another store"
+            )
 
     results: dict[str, dict] = {k: stored[k].result for k in keys if k in stored}
     pending = [t for t in tasks if t.key not in stored]
@@ -349,13 +379,27 @@ def run_study(evaluate: Evaluate, tasks: Sequence[Task], store: str | Path, *,
             finished = _run_dask(evaluate, pending, scheduler)
         else:
             n = workers or os.cpu_count() or 1
-            finished = (_run_in_process(evaluate, pending) if n == 1 or len(pending) == 1
-                        else _run_local_pool(evaluate, pending, min(n, len(pending))))
+            finished = (
+                _run_in_process(evaluate, pending)
+                if n == 1 or len(pending) == 1
+                else _run_local_pool(evaluate, pending, min(n, len(pending)))
+            )
         for task, result, wall_s, worker in finished:
             results[task.key] = result
             if result.get("stored") is not False:
-                fh.write(to_json({"key": task.key, "payload_sha1": digests[task.key], "result": result,
-                                  "wall_s": wall_s, "worker": worker, "finished": _now()}) + "\n")
+                fh.write(
+                    to_json(
+                        {
+                            "key": task.key,
+                            "payload_sha1": digests[task.key],
+                            "result": result,
+                            "wall_s": wall_s,
+                            "worker": worker,
+                            "finished": _now(),
+                        }
+                    )
+                    + "\n"
+                )
                 _sync(fh)
             meter.update(len(results))
         meter.update(len(results), final=True)
@@ -366,6 +410,7 @@ def run_study(evaluate: Evaluate, tasks: Sequence[Task], store: str | Path, *,
 
 # ---------------------------------------------------------------------------------------------------------
 # export
+
 
 def flatten_result(result: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """Nested dicts as ``a.b`` columns; lists of up to 12 scalars as ``a[0]``...; longer lists are left out."""
@@ -382,8 +427,12 @@ def flatten_result(result: Mapping[str, Any], prefix: str = "") -> dict[str, Any
     return row
 
 
-def write_results(results: Mapping[str, Mapping[str, Any]], json_path: str | Path,
-                  csv_path: str | Path | None = None, extra: Mapping[str, Any] | None = None) -> None:
+def write_results(
+    results: Mapping[str, Mapping[str, Any]],
+    json_path: str | Path,
+    csv_path: str | Path | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> None:
     """Write ``{key: result}`` as JSON (``{"results": ..., **extra}``) and optionally a flat CSV (one row/key)."""
     json_path = Path(json_path)
     json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -9,9 +9,10 @@ shooting, Benettin, the basin's centre); :func:`settle` walks it onto the gait f
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -29,11 +30,11 @@ class SeedError(WalkerStabilityError, ValueError):
 @dataclass(frozen=True)
 class StudySeed:
     params: WalkerParams
-    model: str                                   # "hunt_crossley" | "impact"
-    state: np.ndarray                            # (10,) proposed model (ramp frame, SI) or (4,) impact model
-    support: tuple[int, bool] | None = None      # (stance leg 0/1, double support) for the proposed model
-    label: str = ""                              # trial label or parameter-set name, for reports
-    origin: str = ""                             # where the seed came from (bag path, parameter file)
+    model: str  # "hunt_crossley" | "impact"
+    state: np.ndarray  # (10,) proposed model (ramp frame, SI) or (4,) impact model
+    support: tuple[int, bool] | None = None  # (stance leg 0/1, double support) for the proposed model
+    label: str = ""  # trial label or parameter-set name, for reports
+    origin: str = ""  # where the seed came from (bag path, parameter file)
     notes: tuple[str, ...] = field(default=())
 
     def describe(self) -> str:
@@ -43,22 +44,25 @@ class StudySeed:
 def _default_state(params: WalkerParams, model: str) -> np.ndarray:
     state = params.initial_state(model)
     if state is None:
-        raise SeedError(f"parameter set {params.name!r} has no initial condition for the {model} model: "
-                        f"give one (--initial-state)")
+        raise SeedError(
+            f"parameter set {params.name!r} has no initial condition for the {model} model: give one (--initial-state)"
+        )
     return np.array(state, dtype=float)
 
 
-def seed_from_params(params: WalkerParams | str | Path, model: str = "hunt_crossley",
-                     state: Sequence[float] | np.ndarray | None = None,
-                     support: tuple[int, bool] | None = None) -> StudySeed:
+def seed_from_params(
+    params: WalkerParams | str | Path,
+    model: str = "hunt_crossley",
+    state: Sequence[float] | np.ndarray | None = None,
+    support: tuple[int, bool] | None = None,
+) -> StudySeed:
     """A seed from a parameter set (bundled name, YAML path or WalkerParams) and an optional state."""
     if model not in MODELS:
         raise SeedError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
     origin = str(params) if not isinstance(params, WalkerParams) else f"parameter set {params.name}"
     try:
         p = params if isinstance(params, WalkerParams) else load_params(params)
-        x = (_default_state(p, model) if state is None or len(state) == 0 else
-             check_model_state(state, model, "state"))
+        x = _default_state(p, model) if state is None or len(state) == 0 else check_model_state(state, model, "state")
     except (ParameterError, FileNotFoundError) as exc:
         raise SeedError(f"{origin}: {exc}") from exc
     return StudySeed(p, model, np.asarray(x, dtype=float), support, p.label or p.name, origin)
@@ -70,19 +74,21 @@ def seed_from_bag(path: str | Path, model: str | None = None) -> StudySeed:
     A rig trial has no model state: its parameter set's thesis initial condition is used, noted in ``notes``.
     """
     from walker_daq.bags.reader import BagError, open_bag
+
     try:
         with open_bag(path) as reader:
             meta = reader.trial_metadata()
     except BagError as exc:
         raise SeedError(str(exc)) from exc
     if meta is None:
-        raise SeedError(f"{path}: the bag has no trial metadata (walker/trial_metadata or metadata.yaml "
-                        f"custom_data walker_trial): give the parameters directly (--params)")
+        raise SeedError(
+            f"{path}: the bag has no trial metadata (walker/trial_metadata or metadata.yaml "
+            f"custom_data walker_trial): give the parameters directly (--params)"
+        )
     if not meta.walker_params:
         raise SeedError(f"{path}: trial metadata has no walker_params")
     try:
-        params = params_from_mapping(_mapping_without_extras(meta.walker_params),
-                                     meta.params_name or "trial")
+        params = params_from_mapping(_mapping_without_extras(meta.walker_params), meta.params_name or "trial")
     except ParameterError as exc:
         raise SeedError(f"{path}: trial metadata walker_params: {exc}") from exc
     sim: dict[str, Any] = dict(meta.simulation or {})
@@ -92,19 +98,29 @@ def seed_from_bag(path: str | Path, model: str | None = None) -> StudySeed:
     notes: list[str] = []
     state = sim.get("initial_state") if sim.get("model", chosen) == chosen else None
     if state is not None and len(state) != model_spec(chosen).state_size:
-        raise SeedError(f"{path}: trial metadata simulation.initial_state has {len(state)} values, "
-                        f"the {chosen} model needs {model_spec(chosen).state_size}")
+        raise SeedError(
+            f"{path}: trial metadata simulation.initial_state has {len(state)} values, "
+            f"the {chosen} model needs {model_spec(chosen).state_size}"
+        )
     if state is None:
         notes.append("no simulated initial state in the trial: started from the parameter set's initial condition")
         state = _default_state(params, chosen)
     ramp = meta.ramp_angle
     if ramp is not None and not math.isclose(float(ramp), params.ramp_angle, rel_tol=1e-9, abs_tol=1e-12):
-        raise SeedError(f"{path}: trial metadata ramp_angle {ramp} rad disagrees with walker_params "
-                        f"ramp_angle {params.ramp_angle} rad")
+        raise SeedError(
+            f"{path}: trial metadata ramp_angle {ramp} rad disagrees with walker_params "
+            f"ramp_angle {params.ramp_angle} rad"
+        )
     support = sim.get("initial_support") if sim.get("model", chosen) == chosen else None
-    return StudySeed(params, chosen, np.array(state, dtype=float),
-                     (int(support[0]), bool(support[1])) if support else None, meta.trial_label or params.name,
-                     str(path), tuple(notes))
+    return StudySeed(
+        params,
+        chosen,
+        np.array(state, dtype=float),
+        (int(support[0]), bool(support[1])) if support else None,
+        meta.trial_label or params.name,
+        str(path),
+        tuple(notes),
+    )
 
 
 def _mapping_without_extras(walker_params: dict[str, Any]) -> dict[str, Any]:
@@ -127,5 +143,6 @@ def settle(seed: StudySeed, steps: int = 20, time_limit: float = 60.0) -> StudyS
     if len(sim.steps) < steps:
         raise SeedError(f"{seed.describe()}: only {len(sim.steps)} steps in {time_limit:g} s of settling")
     state, support = sim.handoff()
-    return StudySeed(seed.params, seed.model, state, support, seed.label, seed.origin,
-                     seed.notes + (f"settled for {steps} steps",))
+    return StudySeed(
+        seed.params, seed.model, state, support, seed.label, seed.origin, seed.notes + (f"settled for {steps} steps",)
+    )

@@ -32,20 +32,20 @@ import math
 import numpy as np
 from numba import njit
 
-from walker_sim import rodas4 as r4
 from walker_sim import hunt_crossley as hc
+from walker_sim import rodas4 as r4
 
 N = hc.N_STATES
 
-MODE_STATE = 0        # state only
-MODE_PHI = 1          # Phi <- expm(Omega) Phi, and each step's Omega stored (for product QR)
-MODE_BENETTIN = 2     # Q <- pieces of expm(Omega) Q with Gram-Schmidt after each (4.4)-(4.9)
+MODE_STATE = 0  # state only
+MODE_PHI = 1  # Phi <- expm(Omega) Phi, and each step's Omega stored (for product QR)
+MODE_BENETTIN = 2  # Q <- pieces of expm(Omega) Q with Gram-Schmidt after each (4.4)-(4.9)
 
 # Accumulator layout (persistent between calls)
-ACC_TRACE = 0         # integral of tr J dt
-ACC_PIECES = 1        # Gram-Schmidt re-orthonormalisations done
-ACC_T_REORTH = 2      # time of the last re-orthonormalisation (fixed-interval Benettin)
-ACC_OMEGAS = 3        # Omega matrices stored so far
+ACC_TRACE = 0  # integral of tr J dt
+ACC_PIECES = 1  # Gram-Schmidt re-orthonormalisations done
+ACC_T_REORTH = 2  # time of the last re-orthonormalisation (fixed-interval Benettin)
+ACC_OMEGAS = 3  # Omega matrices stored so far
 ACC_SIZE = 4
 
 #: e-folds by which one piece may spread its columns before Gram-Schmidt (precision ~ eps e^spread)
@@ -108,9 +108,24 @@ def _even_odd_part(out, c6, c4, c2, c0, A6, A4, A2, add):
 #: Pade [13/13] coefficients and the 1-norm up to which it is accurate to double precision without scaling
 #: (Higham, "The scaling and squaring method for the matrix exponential revisited", SIAM J. Matrix Anal.
 #: Appl. 26, 2005, table 2.3 and algorithm 2.3; scipy.linalg.expm and MATLAB's expm use the same)
-_PADE13 = np.array([64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
-                    129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
-                    40840800.0, 960960.0, 16380.0, 182.0, 1.0])
+_PADE13 = np.array(
+    [
+        64764752532480000.0,
+        32382376266240000.0,
+        7771770303897600.0,
+        1187353796428800.0,
+        129060195264000.0,
+        10559470521600.0,
+        670442572800.0,
+        33522128640.0,
+        1323241920.0,
+        40840800.0,
+        960960.0,
+        16380.0,
+        182.0,
+        1.0,
+    ]
+)
 _THETA13 = 5.371920351148152
 
 
@@ -154,7 +169,7 @@ def expm_into(A, out, work):
     _even_odd_part(T, b[13], b[11], b[9], 0.0, A6, A4, A2, False)
     _matmul(A6, T, U)
     _even_odd_part(U, b[7], b[5], b[3], b[1], A6, A4, A2, True)
-    _matmul(As, U, T)                     # T = U, the odd part
+    _matmul(As, U, T)  # T = U, the odd part
     _even_odd_part(U, b[12], b[10], b[8], 0.0, A6, A4, A2, False)
     _matmul(A6, U, V)
     _even_odd_part(V, b[6], b[4], b[2], b[0], A6, A4, A2, True)
@@ -184,10 +199,10 @@ def expm_into(A, out, work):
             uik = As[i, k]
             for j in range(n):
                 out[i, j] -= uik * out[k, j]
-        d = As[i, i]                  # divide, not times 1/d: e_x (J's zero column 0) must stay exact
+        d = As[i, i]  # divide, not times 1/d: e_x (J's zero column 0) must stay exact
         for j in range(n):
             out[i, j] /= d
-    for q in range(s):           # ping-pong between out and T; an odd count ends with one copy
+    for q in range(s):  # ping-pong between out and T; an odd count ends with one copy
         if q % 2 == 0:
             _matmul(out, out, T)
         else:
@@ -325,7 +340,7 @@ def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, 
         for i in range(N):
             acc[i] = 0.0
         for piece in range(k):
-            if piece % 2 == 0:            # ping-pong between Q and V
+            if piece % 2 == 0:  # ping-pong between Q and V
                 _matmul(Q, Ow, V, rows)
                 _gram_schmidt_rows(V, lognorm, rows)
             else:
@@ -342,7 +357,7 @@ def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, 
                 ok = False
                 break
         if ok:
-            if k % 2 == 0:                # the rows ended in Q: gather them in V
+            if k % 2 == 0:  # the rows ended in Q: gather them in V
                 for i in range(rows):
                     for j in range(N):
                         V[i, j] = Q[i, j]
@@ -376,9 +391,28 @@ def apply_in_pieces(Om, Q, logsum, k_hint, E, V, expm_work, lognorm, Ow, Qsave, 
 
 
 @njit(cache=True)
-def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, stop_at_strike, mode,
-                        Phi, omegas, logsum, reorth_interval, ignore_strike_leg, section=0, require_stance=-1,
-                        columns=N):
+def advance_variational(
+    y,
+    f,
+    ctrl,
+    acc,
+    p,
+    smooth,
+    t_target,
+    rtol,
+    atol,
+    hmax,
+    stop_at_strike,
+    mode,
+    Phi,
+    omegas,
+    logsum,
+    reorth_interval,
+    ignore_strike_leg,
+    section=0,
+    require_stance=-1,
+    columns=N,
+):
     """Integrate state (and Phi / the Benettin basis) from ctrl[CTRL_T] to t_target, in place.
 
     mode MODE_PHI: Phi <- expm(Omega_n) Phi each accepted step, Omega_n stored in ``omegas`` rows
@@ -400,7 +434,7 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
     Om = np.empty((N, N))
     E = np.empty((N, N))
     V = np.empty((N, N))
-    ew = np.empty((7, N, N))            # expm_workspace()
+    ew = np.empty((7, N, N))  # expm_workspace()
     Ow = np.empty((N, N))
     Qsave = np.empty((N, N))
     accp = np.empty(N)
@@ -412,9 +446,32 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
     k_hint = 1
     while t < t_target:
         # landing: retaking a step shortened to end on the section, so no clamp to t_target
-        outcome, h, err, last = r4.try_step(y, f, t, h, t_target, not landing, hmax, p, stance, double, smooth,
-                                            rtol, atol, J, jwork, W, Winv, work6, K, ystage, fstage, rhs_v, ynew,
-                                            fnew)
+        outcome, h, err, last = r4.try_step(
+            y,
+            f,
+            t,
+            h,
+            t_target,
+            not landing,
+            hmax,
+            p,
+            stance,
+            double,
+            smooth,
+            rtol,
+            atol,
+            J,
+            jwork,
+            W,
+            Winv,
+            work6,
+            K,
+            ystage,
+            fstage,
+            rhs_v,
+            ynew,
+            fnew,
+        )
         if outcome == r4.STEP_REJECTED:
             landing = False
             continue
@@ -449,8 +506,9 @@ def advance_variational(y, f, ctrl, acc, p, smooth, t_target, rtol, atol, hmax, 
                             omegas[n_om, i, j] = Om[i, j]
                     acc[ACC_OMEGAS] += 1.0
             elif reorth_interval <= 0.0:
-                k_used, k_hint = apply_in_pieces(Om, Phi, logsum, k_hint, E, V, ew, lognorm, Ow, Qsave, accp,
-                                                 columns, tr)
+                k_used, k_hint = apply_in_pieces(
+                    Om, Phi, logsum, k_hint, E, V, ew, lognorm, Ow, Qsave, accp, columns, tr
+                )
                 acc[ACC_PIECES] += k_used
             else:
                 expm_into(Om, E, ew)
@@ -488,7 +546,7 @@ def product_qr_cycles(omegas, n_omegas, permutation, Q, cycles, per_cycle_logs):
     """
     E = np.empty((N, N))
     V = np.empty((N, N))
-    ew = np.empty((7, N, N))            # expm_workspace()
+    ew = np.empty((7, N, N))  # expm_workspace()
     Ow = np.empty((N, N))
     Qsave = np.empty((N, N))
     accp = np.empty(N)
@@ -523,8 +581,14 @@ def section_gradient(state: np.ndarray, p: np.ndarray, swing_leg: int) -> np.nda
     return grad
 
 
-def project_onto_section(state: np.ndarray, field: np.ndarray, phi: np.ndarray, p: np.ndarray,
-                         swing_leg: int, section: int = SECTION_HEEL_STRIKE) -> tuple[np.ndarray, np.ndarray, float]:
+def project_onto_section(
+    state: np.ndarray,
+    field: np.ndarray,
+    phi: np.ndarray,
+    p: np.ndarray,
+    swing_leg: int,
+    section: int = SECTION_HEEL_STRIKE,
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Land a state near the section exactly on it and give the Poincare map's Jacobian.
 
     The time to the section varies with the initial state: dP = (I - f grad_g^T / (grad_g . f)) Phi

@@ -9,7 +9,7 @@ trace against them (:func:`curve_distance`, :func:`trace_gap`).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -25,7 +25,7 @@ def test_curve(c: float = 0.77, d: float = 15.0, n: int = 20001) -> np.ndarray:
     phi = np.linspace(0.0, 2.0 * math.pi, n)
     s = np.sin(0.5 * phi)
     x = -np.cos(phi + c)
-    y = -np.sin(phi) * s * (d + np.sign(np.sin(phi)) * s ** 5 * (d - 1.0))
+    y = -np.sin(phi) * s * (d + np.sign(np.sin(phi)) * s**5 * (d - 1.0))
     return np.column_stack([x, y])
 
 
@@ -65,7 +65,7 @@ class TongueCurve:
         self._angular_width = self.width_k * stretch / math.cos(c) / (1.0 + 0.5 * self.sign_k * depth)
 
     @classmethod
-    def spikes_and_notches(cls, arm: float, c: float) -> "TongueCurve":
+    def spikes_and_notches(cls, arm: float, c: float) -> TongueCurve:
         """The tests' curve: 4 spikes on the upper half and 4 notches on the lower, alternately ``arm`` and
         ``arm / 2`` wide (tongues 0, 2, 4, 6 are the ``arm``-wide ones), depth 0.3."""
         spikes = [(0.45, arm, 1), (1.15, arm / 2, 1), (1.9, arm, 1), (2.6, arm / 2, 1)]
@@ -75,7 +75,7 @@ class TongueCurve:
     def radius(self, phi: np.ndarray | float) -> np.ndarray:
         phi = np.asarray(phi, dtype=float)
         flat = phi.reshape(-1)
-        if flat.size <= 64:        # the oracle's single points: all tongues at once
+        if flat.size <= 64:  # the oracle's single points: all tongues at once
             d = (flat[:, None] - self.phi_k + math.pi) % (2.0 * math.pi) - math.pi
             bumps = self.sign_k * self.depth * np.exp(-math.log(2.0) * (2.0 * d / self._angular_width) ** 4)
             return (1.0 + bumps.sum(axis=1)).reshape(phi.shape)
@@ -84,9 +84,12 @@ class TongueCurve:
         sorted_phi = flat[order]
         for phi_k, w, sign in zip(self.phi_k, self._angular_width, self.sign_k):
             # only the points within 2 widths (the profile is < 1e-77 beyond), wrapped
-            idx = np.concatenate([order[np.searchsorted(sorted_phi, centre - 2 * w):
-                                        np.searchsorted(sorted_phi, centre + 2 * w)]
-                                  for centre in (phi_k - 2 * math.pi, phi_k, phi_k + 2 * math.pi)])
+            idx = np.concatenate(
+                [
+                    order[np.searchsorted(sorted_phi, centre - 2 * w) : np.searchsorted(sorted_phi, centre + 2 * w)]
+                    for centre in (phi_k - 2 * math.pi, phi_k, phi_k + 2 * math.pi)
+                ]
+            )
             d = (flat[idx] - phi_k + math.pi) % (2.0 * math.pi) - math.pi
             r[idx] += sign * self.depth * np.exp(-math.log(2.0) * (2.0 * d / w) ** 4)
         return r.reshape(phi.shape)
@@ -118,6 +121,7 @@ def curve_distance(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
     """Distance of each point to a densely sampled curve (a polyline, same units): to the segments next to the
     nearest vertex."""
     from scipy.spatial import cKDTree
+
     curve = np.asarray(curve, dtype=float)
     q = np.atleast_2d(points)
     _, i = cKDTree(curve).query(q)
@@ -140,7 +144,7 @@ def trace_gap(points: np.ndarray, edge: np.ndarray) -> float:
     length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
     gap = 0.0
     for k in range(0, len(q), 256):
-        d = q[k:k + 256, None, :] - a
+        d = q[k : k + 256, None, :] - a
         t = np.clip(np.einsum("kij,ij->ki", d, ab) / length2, 0.0, 1.0)
         gap = max(gap, float(np.sqrt(((d - t[..., None] * ab) ** 2).sum(axis=2)).min(axis=1).max()))
     return gap
@@ -154,8 +158,17 @@ class ThinBand:
     the core (where the arm follows it in) to a sliver thinner than the finest arm. The oracle is exact;
     :meth:`area` integrates the union's area in polar coordinates about the bend's centre."""
 
-    def __init__(self, width: float = 0.004, length: float = 25.0, bend_radius: float = 30.0, start: float = 0.5,
-                 wobble: float = 0.5, period: float = 10.0, flare: float = 1.0, decay: float = 1.5):
+    def __init__(
+        self,
+        width: float = 0.004,
+        length: float = 25.0,
+        bend_radius: float = 30.0,
+        start: float = 0.5,
+        wobble: float = 0.5,
+        period: float = 10.0,
+        flare: float = 1.0,
+        decay: float = 1.5,
+    ):
         self.width, self.length, self.bend_radius = float(width), float(length), float(bend_radius)
         self.start, self.wobble, self.period = float(start), float(wobble), float(period)
         self.flare, self.decay = float(flare), float(decay)
@@ -163,8 +176,9 @@ class ThinBand:
 
     def band_width(self, s: np.ndarray | float) -> np.ndarray:
         s = np.asarray(s, dtype=float)
-        return (self.width * (1.0 + self.wobble * np.sin(2.0 * math.pi * s / self.period))
-                + self.flare * np.exp(-s / self.decay))
+        return self.width * (1.0 + self.wobble * np.sin(2.0 * math.pi * s / self.period)) + self.flare * np.exp(
+            -s / self.decay
+        )
 
     def _arc(self, point: np.ndarray) -> tuple[float, float]:
         """(arc length s along the band, distance from the bend centre) of a point."""
@@ -185,12 +199,12 @@ class ThinBand:
         half = 0.5 * self.band_width(s)
         lo, hi = self.bend_radius - half, self.bend_radius + half
         cu = self.bend_centre[0] * np.cos(phi) + self.bend_centre[1] * np.sin(phi)
-        disc = cu ** 2 - (self.bend_centre @ self.bend_centre - 1.0)
+        disc = cu**2 - (self.bend_centre @ self.bend_centre - 1.0)
         root = np.sqrt(np.maximum(disc, 0.0))
         r_in, r_out = np.where(disc > 0, -cu - root, 0.0), np.where(disc > 0, -cu + root, 0.0)
         o_lo, o_hi = np.maximum(lo, r_in), np.minimum(hi, r_out)
-        overlap = np.where(o_hi > o_lo, 0.5 * (o_hi ** 2 - o_lo ** 2), 0.0)
-        f = 0.5 * (hi ** 2 - lo ** 2) - overlap
+        overlap = np.where(o_hi > o_lo, 0.5 * (o_hi**2 - o_lo**2), 0.0)
+        f = 0.5 * (hi**2 - lo**2) - overlap
         return float(math.pi + np.sum(0.5 * (f[1:] + f[:-1]) * np.abs(np.diff(phi))))
 
     def edge_distance(self, points: np.ndarray) -> np.ndarray:
@@ -203,7 +217,7 @@ class ThinBand:
             half = 0.5 * float(self.band_width(min(max(s, 0.0), self.length)))
             if 0.0 <= s <= self.length:
                 d = min(d, abs(abs(r - self.bend_radius) - half))
-            if abs(r - self.bend_radius) <= half:          # the square end
+            if abs(r - self.bend_radius) <= half:  # the square end
                 d = min(d, abs(s - self.length))
             out.append(d)
         return np.array(out)

@@ -15,22 +15,27 @@ from typing import Any
 
 import yaml
 
+from walker_sim.gait_start import walk_onto_gait
 from walker_sim.params import WalkerParams, load_params
 
-from ..stability.momentum.angular import walk_onto_gait
 from .rig_synthetic import RigTrialTruth, write_rig_trial
 
 #: The perturbations of the recovery study: (name, {field: factor}, ramp angle change in rad).
 PERTURBATIONS: dict[str, tuple[dict[str, float], float]] = {
-    "kd_x0.5": ({"contact_damping": 0.5, "contact_stiffness": 1.5, "static_friction": 0.8,
-                 "coulomb_friction": 0.8}, math.radians(0.3)),
-    "kd_x2": ({"contact_damping": 2.0, "contact_stiffness": 1.5, "static_friction": 0.8,
-               "coulomb_friction": 0.8}, math.radians(0.3)),
+    "kd_x0.5": (
+        {"contact_damping": 0.5, "contact_stiffness": 1.5, "static_friction": 0.8, "coulomb_friction": 0.8},
+        math.radians(0.3),
+    ),
+    "kd_x2": (
+        {"contact_damping": 2.0, "contact_stiffness": 1.5, "static_friction": 0.8, "coulomb_friction": 0.8},
+        math.radians(0.3),
+    ),
 }
 
 
-def perturbed(base: str | WalkerParams, factors: dict[str, float], ramp_change: float = 0.0,
-              name: str = "truth") -> WalkerParams:
+def perturbed(
+    base: str | WalkerParams, factors: dict[str, float], ramp_change: float = 0.0, name: str = "truth"
+) -> WalkerParams:
     """``base`` with each field of ``factors`` multiplied and the ramp angle changed by ``ramp_change`` rad."""
     p = base if isinstance(base, WalkerParams) else load_params(base)
     changes: dict[str, Any] = {f: float(getattr(p, f)) * k for f, k in factors.items()}
@@ -45,8 +50,9 @@ def write_params_yaml(params: WalkerParams, path: Path) -> Path:
     return path
 
 
-def write_trial(path: Path | str, params: WalkerParams, walk: float = 20.0, seed: int = 0,
-                start_from: WalkerParams | None = None) -> RigTrialTruth:
+def write_trial(
+    path: Path | str, params: WalkerParams, walk: float = 20.0, seed: int = 0, start_from: WalkerParams | None = None
+) -> RigTrialTruth:
     """Record ``walk`` s of walking of ``params`` through the emulated rig into the bag ``path``; the true
     parameters are also written next to it as ``<path>.truth.yaml``. ``start_from``: a walker whose own initial
     state walks; ``params`` then walks from a heel strike on its gait, reached by continuation (5.2) from it
@@ -57,5 +63,12 @@ def write_trial(path: Path | str, params: WalkerParams, walk: float = 20.0, seed
     if start_from is not None:
         gait = walk_onto_gait(params, start_from)
         state, support = tuple(float(v) for v in gait.state), tuple(gait.support)
-    return write_rig_trial(path, scenario=f"locked:1,stand:2,walk:{walk:g}", params=str(yaml_path), seed=seed,
-                           label=params.label or None, initial_state=state, initial_support=support)
+    return write_rig_trial(
+        path,
+        scenario=f"locked:1,stand:2,walk:{walk:g}",
+        params=str(yaml_path),
+        seed=seed,
+        label=params.label or None,
+        initial_state=state,
+        initial_support=support,
+    )

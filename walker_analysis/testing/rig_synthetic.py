@@ -28,25 +28,24 @@ from pathlib import Path
 
 import numpy as np
 
-from walker_daq import contract
-from walker_daq.rig.acquisition import DaqEngine
-from walker_daq.rig.calibration import Calibration, calibration_to_dict
-from walker_daq.rig.config import DaqConfig, load_config
-from walker_daq.rig.converter import Samples
-from walker_daq.rig.clocks import VirtualClock
-from walker_daq.rig.emulated_hil import make_api
-from walker_daq.rig.emulated_rig import EmulatedRig, EmulatorSettings
-from walker_daq.rig.scenario import parse_scenario
-from walker_sim.gait import StepRecord
-from walker_sim.params import WalkerParams
-
 from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata, software_info
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriter, default_qos
+from walker_daq.rig.acquisition import DaqEngine
+from walker_daq.rig.calibration import Calibration, calibration_to_dict
+from walker_daq.rig.clocks import VirtualClock
+from walker_daq.rig.config import DaqConfig, load_config
+from walker_daq.rig.converter import Samples
+from walker_daq.rig.emulated_hil import make_api
+from walker_daq.rig.emulated_rig import EmulatedRig, EmulatorSettings
+from walker_daq.rig.scenario import parse_scenario
+from walker_ros import contract
+from walker_sim.gait import StepRecord
+from walker_sim.params import WalkerParams
 
-ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
+ENCODERS, ACCELEROMETER, INCLINOMETER = (t.bag_name for t in contract.SENSOR_TOPICS)  # as stored in a bag
 EVENTS = contract.EVENTS.bag_name
-EPOCH_NS = 1_700_000_000 * 1_000_000_000     # rig time 0 as a wall-clock stamp (any fixed value)
+EPOCH_NS = 1_700_000_000 * 1_000_000_000  # rig time 0 as a wall-clock stamp (any fixed value)
 
 # Placed with the feet locked (the encoders' zero), standing (the inclinometer calibration), a good run, put
 # back standing, a bad push (1.3 s: about two steps, too few to use), standing, a good run: 28.3 s.
@@ -55,10 +54,10 @@ DEFAULT_SCENARIO = "locked:1,stand:4,walk:9,stand:2,walk:1.3,stand:2,walk:9"
 
 @dataclass(frozen=True)
 class PhaseSpan:
-    kind: str                # locked | stand | walk
-    start: float             # s, trial time
-    end: float               # s, trial time (clipped to the recording)
-    index: int               # position in the scenario
+    kind: str  # locked | stand | walk
+    start: float  # s, trial time
+    end: float  # s, trial time (clipped to the recording)
+    index: int  # position in the scenario
 
 
 @dataclass
@@ -66,8 +65,8 @@ class WalkTruth:
     """One walk phase: what its simulator did."""
 
     span: PhaseSpan
-    steps: list[StepRecord]            # complete steps, heel_strike_time in trial s, ending inside the span
-    fell: bool                         # the walker fell (or stopped) before the phase ended
+    steps: list[StepRecord]  # complete steps, heel_strike_time in trial s, ending inside the span
+    fell: bool  # the walker fell (or stopped) before the phase ended
 
 
 @dataclass
@@ -77,14 +76,14 @@ class RigTrialTruth:
     scenario: str
     phases: list[PhaseSpan]
     walks: list[WalkTruth]
-    heel_strike_times: np.ndarray      # s, trial time, every heel strike of the rig's simulators
-    heel_strike_legs: np.ndarray       # 0 / 1
-    inclinometer_mount_offset: float   # rad, X3M axis vs leg 1 (EmulatorSettings.x3m_mount_offset)
-    inclinometer_offset: float         # rad, recorded reading minus leg 1's angle from the ramp normal
-    time_origin: float                 # s, rig time of trial time 0 (the first published sample)
-    duration: float                    # s, trial time of the last published sample
-    samples: int                       # published samples (per sensor topic)
-    events: list[tuple[str, str, float]] = field(default_factory=list)   # (name, detail, trial s)
+    heel_strike_times: np.ndarray  # s, trial time, every heel strike of the rig's simulators
+    heel_strike_legs: np.ndarray  # 0 / 1
+    inclinometer_mount_offset: float  # rad, X3M axis vs leg 1 (EmulatorSettings.x3m_mount_offset)
+    inclinometer_offset: float  # rad, recorded reading minus leg 1's angle from the ramp normal
+    time_origin: float  # s, rig time of trial time 0 (the first published sample)
+    duration: float  # s, trial time of the last published sample
+    samples: int  # published samples (per sensor topic)
+    events: list[tuple[str, str, float]] = field(default_factory=list)  # (name, detail, trial s)
 
     @property
     def truth_steps(self) -> list[StepRecord]:
@@ -94,10 +93,11 @@ class RigTrialTruth:
 class _BagRecorder:
     """The engine's Listener: the DAQ node's messages, written to a bag with the recorder's conventions."""
 
-    def __init__(self, writer: BagWriter, config: DaqConfig, end_time: float, meta: TrialMetadata,
-                 calibration: Calibration):
+    def __init__(
+        self, writer: BagWriter, config: DaqConfig, end_time: float, meta: TrialMetadata, calibration: Calibration
+    ):
         self.writer = writer
-        self.end_time = end_time            # rig s: nothing after this is recorded; the engine stops there
+        self.end_time = end_time  # rig s: nothing after this is recorded; the engine stops there
         self.meta = meta
         self.calibration = calibration
         self.engine: DaqEngine | None = None
@@ -109,18 +109,17 @@ class _BagRecorder:
         T = store.types
         self.T = T
         ac, ic = config.accelerometer, config.inclinometer
-        self.accel_var = ac.noise_std ** 2          # as daq_node: the Imu covariance is diag(noise^2)
-        self.incl_var = ic.noise_std ** 2
+        self.accel_var = ac.noise_std**2  # as daq_node: the Imu covariance is diag(noise^2)
+        self.incl_var = ic.noise_std**2
         self.empty = np.zeros(0)
-        self.not_measured = np.array([-1.0] + [0.0] * 8)        # REP 145: orientation, rates not measured
+        self.not_measured = np.array([-1.0] + [0.0] * 8)  # REP 145: orientation, rates not measured
         self.accel_cov = np.array([self.accel_var, 0, 0, 0, self.accel_var, 0, 0, 0, self.accel_var], float)
-        sensor_qos = default_qos()                  # RELIABLE, KEEP_LAST 1000, as the node publishes
+        sensor_qos = default_qos()  # RELIABLE, KEEP_LAST 1000, as the node publishes
         writer.add_topic(ENCODERS, "sensor_msgs/msg/JointState", qos=sensor_qos)
         writer.add_topic(ACCELEROMETER, "sensor_msgs/msg/Imu", qos=sensor_qos)
         writer.add_topic(INCLINOMETER, "walker_msgs/msg/Inclination", qos=sensor_qos)
         writer.add_topic(EVENTS, "walker_msgs/msg/TrialEvent", qos=default_qos(transient_local=True, depth=100))
-        writer.add_topic("/" + METADATA_TOPIC, "std_msgs/msg/String",
-                         qos=default_qos(transient_local=True, depth=1))
+        writer.add_topic("/" + METADATA_TOPIC, "std_msgs/msg/String", qos=default_qos(transient_local=True, depth=1))
         self._meta_written = False
 
     @staticmethod
@@ -163,22 +162,44 @@ class _BagRecorder:
                 self.first_stamp = t
             a = samples.accel[i]
             angle = float(samples.incl[i])
-            self._write(ENCODERS, ns, T["sensor_msgs/msg/JointState"](
-                header=self._header(ns, "hip"), name=["leg1", "leg2"],
-                position=np.asarray(samples.angles[i], dtype=np.float64), velocity=self.empty, effort=self.empty),
-                "sensor_msgs/msg/JointState")
+            self._write(
+                ENCODERS,
+                ns,
+                T["sensor_msgs/msg/JointState"](
+                    header=self._header(ns, "hip"),
+                    name=["leg1", "leg2"],
+                    position=np.asarray(samples.angles[i], dtype=np.float64),
+                    velocity=self.empty,
+                    effort=self.empty,
+                ),
+                "sensor_msgs/msg/JointState",
+            )
             V3 = T["geometry_msgs/msg/Vector3"]
-            self._write(ACCELEROMETER, ns, T["sensor_msgs/msg/Imu"](
-                header=self._header(ns, "accelerometer"),
-                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-                orientation_covariance=self.not_measured, angular_velocity=V3(x=0.0, y=0.0, z=0.0),
-                angular_velocity_covariance=self.not_measured,
-                linear_acceleration=V3(x=float(a[0]), y=float(a[1]), z=float(a[2])),
-                linear_acceleration_covariance=self.accel_cov), "sensor_msgs/msg/Imu")
+            self._write(
+                ACCELEROMETER,
+                ns,
+                T["sensor_msgs/msg/Imu"](
+                    header=self._header(ns, "accelerometer"),
+                    orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                    orientation_covariance=self.not_measured,
+                    angular_velocity=V3(x=0.0, y=0.0, z=0.0),
+                    angular_velocity_covariance=self.not_measured,
+                    linear_acceleration=V3(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                    linear_acceleration_covariance=self.accel_cov,
+                ),
+                "sensor_msgs/msg/Imu",
+            )
             # NaN with infinite variance where the PWM line cannot be decoded (the first decode window)
-            self._write(INCLINOMETER, ns, T["walker_msgs/msg/Inclination"](
-                header=self._header(ns, "inclinometer"), angle=angle,
-                angle_variance=self.incl_var if math.isfinite(angle) else math.inf), "walker_msgs/msg/Inclination")
+            self._write(
+                INCLINOMETER,
+                ns,
+                T["walker_msgs/msg/Inclination"](
+                    header=self._header(ns, "inclinometer"),
+                    angle=angle,
+                    angle_variance=self.incl_var if math.isfinite(angle) else math.inf,
+                ),
+                "walker_msgs/msg/Inclination",
+            )
             self.samples += 1
         if idx.size and base + float(samples.offsets[idx[-1]]) >= self.end_time - 1e-9 and self.engine is not None:
             self.engine.stop()
@@ -187,9 +208,14 @@ class _BagRecorder:
         self.events.append((name, detail, stamp))
         ns = self._ns(stamp)
         step = int(self.engine.heel_strikes) if self.engine is not None else 0
-        self._write(EVENTS, ns, self.T["walker_msgs/msg/TrialEvent"](
-            header=self._header(ns, "ramp"), event=name, detail=detail, step_index=step),
-            "walker_msgs/msg/TrialEvent")
+        self._write(
+            EVENTS,
+            ns,
+            self.T["walker_msgs/msg/TrialEvent"](
+                header=self._header(ns, "ramp"), event=name, detail=detail, step_index=step
+            ),
+            "walker_msgs/msg/TrialEvent",
+        )
 
     def on_fault(self) -> None:
         pass
@@ -206,11 +232,19 @@ def _phase_spans(scenario: str, end: float) -> list[tuple[str, float, float, int
     return spans
 
 
-def write_rig_trial(path: Path | str, scenario: str = DEFAULT_SCENARIO, params: str = "trial_L4", seed: int = 0,
-                    duration: float | None = None, *, label: str | None = None,
-                    config: DaqConfig | None = None, x3m_mount_offset: float = math.radians(1.5),
-                    initial_state: tuple[float, ...] | None = None,
-                    initial_support: tuple[int, bool] | None = None) -> RigTrialTruth:
+def write_rig_trial(
+    path: Path | str,
+    scenario: str = DEFAULT_SCENARIO,
+    params: str = "trial_L4",
+    seed: int = 0,
+    duration: float | None = None,
+    *,
+    label: str | None = None,
+    config: DaqConfig | None = None,
+    x3m_mount_offset: float = math.radians(1.5),
+    initial_state: tuple[float, ...] | None = None,
+    initial_support: tuple[int, bool] | None = None,
+) -> RigTrialTruth:
     """Record ``scenario`` through the emulated rig and the DAQ engine into the bag ``path`` (must not exist).
 
     ``duration``: rig seconds to record (default: the scenario's total; required when its last phase has no
@@ -226,27 +260,45 @@ def write_rig_trial(path: Path | str, scenario: str = DEFAULT_SCENARIO, params: 
     clock = VirtualClock()
     # record_truth off: the per-board-sample truth (40 kHz) is not needed; the heel strikes and steps come
     # from the rig's simulators, which keep them anyway
-    rig = EmulatedRig(cfg, EmulatorSettings(scenario=scenario, params=params, seed=seed, record_truth=False,
-                                            x3m_mount_offset=x3m_mount_offset, initial_state=initial_state,
-                                            initial_support=initial_support), clock=clock)
+    rig = EmulatedRig(
+        cfg,
+        EmulatorSettings(
+            scenario=scenario,
+            params=params,
+            seed=seed,
+            record_truth=False,
+            x3m_mount_offset=x3m_mount_offset,
+            initial_state=initial_state,
+            initial_support=initial_support,
+        ),
+        clock=clock,
+    )
     p = rig.params
-    meta = TrialMetadata(trial_label=label or p.label, source="rig", software=software_info(),
-                         operator_notes=f"recorded through the emulated Q8 (walker_daq.rig), scenario "
-                                        f"{scenario}")
+    meta = TrialMetadata(
+        trial_label=label or p.label,
+        source="rig",
+        software=software_info(),
+        operator_notes=f"recorded through the emulated Q8 (walker_daq.rig), scenario {scenario}",
+    )
     meta.set_params(params)
     if label:
         meta.trial_label = label
-    meta.recorder = {"node": "/walker_record", "timestamps": "header", "storage": "mcap",
-                     "topics": sorted([ENCODERS, ACCELEROMETER, INCLINOMETER, EVENTS, "/" + METADATA_TOPIC])}
+    meta.recorder = {
+        "node": "/walker_record",
+        "timestamps": "header",
+        "storage": "mcap",
+        "topics": sorted([ENCODERS, ACCELEROMETER, INCLINOMETER, EVENTS, "/" + METADATA_TOPIC]),
+    }
     # the DAQ starts with the configured inclinometer zero (not calibrated live): the post-processing does it
     calibration = Calibration(inclinometer_offset=cfg.inclinometer.zero_offset)
     writer = BagWriter(path, typestore=walker_typestore())
     try:
         rec = _BagRecorder(writer, cfg, end, meta, calibration)
-        engine = DaqEngine(make_api(rig), cfg, calibration, rec, policy="stop", now=clock.now, sleep=clock.advance,
-                           source="emulated")
+        engine = DaqEngine(
+            make_api(rig), cfg, calibration, rec, policy="stop", now=clock.now, sleep=clock.advance, source="emulated"
+        )
         rec.engine = engine
-        engine.run()                     # in this thread: the virtual clock jumps; the recorder stops it at `end`
+        engine.run()  # in this thread: the virtual clock jumps; the recorder stops it at `end`
         if engine.exit_code or rec.first_stamp is None:
             raise RuntimeError(f"the emulated acquisition failed: {engine.message}; events {rec.events}")
         writer.close()
@@ -272,6 +324,18 @@ def write_rig_trial(path: Path | str, scenario: str = DEFAULT_SCENARIO, params: 
     # ramp_angle from it) plus its mounting offset, and the DAQ subtracted its configured zero offset
     # (inclinometer.sign +1, as configured: leg 1's angle and the X3M's increase together)
     offset = cfg.inclinometer.sign * (x3m_mount_offset - p.ramp_angle) - calibration.inclinometer_offset
-    return RigTrialTruth(Path(path), p, scenario, spans, walks, hs_t[keep], truth["heel_strike_leg"][keep],
-                         x3m_mount_offset, float(offset), t0, last - t0, rec.samples,
-                         [(n, d, s - t0) for n, d, s in rec.events])
+    return RigTrialTruth(
+        Path(path),
+        p,
+        scenario,
+        spans,
+        walks,
+        hs_t[keep],
+        truth["heel_strike_leg"][keep],
+        x3m_mount_offset,
+        float(offset),
+        t0,
+        last - t0,
+        rec.samples,
+        [(n, d, s - t0) for n, d, s in rec.events],
+    )

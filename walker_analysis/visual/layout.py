@@ -20,7 +20,7 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
-from walker_daq import contract as C
+from walker_ros import contract as C
 
 LAYOUT_PATH = Path(__file__).resolve().parents[1] / "foxglove" / "walker_layout.json"
 
@@ -38,53 +38,119 @@ MEASURED, TRUE = "#1f77b4", "#7f3fbf"
 
 
 def _time_series(value: str, label: str, color: str, *, points: bool = False) -> fl.PlotSeries:
-    return fl.PlotSeries(value=value, label=label, color=color, timestamp_method="headerStamp",
-                         show_line=not points, line_size=1.0 if not points else None)
+    return fl.PlotSeries(
+        value=value,
+        label=label,
+        color=color,
+        timestamp_method="headerStamp",
+        show_line=not points,
+        line_size=1.0 if not points else None,
+    )
 
 
 def _per_step(field: str, label: str) -> fl.PlotPanel:
-    return fl.PlotPanel(title=f"{label} vs step index", config=fl.PlotConfig(
-        x_axis_val="custom", x_axis_label="step index", y_axis_label=label, show_legend=True,
-        legend_display="floating", paths=[
-            fl.PlotSeries(value=f"{STEPS}.{field}", x_value_path=f"{STEPS}.step_index", label="measured",
-                          color=MEASURED, show_line=True),
-            fl.PlotSeries(value=f"{TRUE_STEPS}.{field}", x_value_path=f"{TRUE_STEPS}.step_index", label="true",
-                          color=TRUE, show_line=True, line_style="dashed"),
-        ]))
+    return fl.PlotPanel(
+        title=f"{label} vs step index",
+        config=fl.PlotConfig(
+            x_axis_val="custom",
+            x_axis_label="step index",
+            y_axis_label=label,
+            show_legend=True,
+            legend_display="floating",
+            paths=[
+                fl.PlotSeries(
+                    value=f"{STEPS}.{field}",
+                    x_value_path=f"{STEPS}.step_index",
+                    label="measured",
+                    color=MEASURED,
+                    show_line=True,
+                ),
+                fl.PlotSeries(
+                    value=f"{TRUE_STEPS}.{field}",
+                    x_value_path=f"{TRUE_STEPS}.step_index",
+                    label="true",
+                    color=TRUE,
+                    show_line=True,
+                    line_style="dashed",
+                ),
+            ],
+        ),
+    )
 
 
 def build_layout() -> fl.Layout:
-    alpha = fl.PlotPanel(title="alpha (rad) with heel strikes", config=fl.PlotConfig(
-        x_axis_val="timestamp", time_window_mode="sliding", following_view_width=5.0, show_legend=True,
-        legend_display="floating", y_axis_label="alpha, rad", paths=[
-            _time_series(f"{SIGNALS}.alpha", "alpha = encoder leg1 - leg2", MEASURED),
-            _time_series(f"{HEEL_STRIKES}.alpha", "heel strike (measured)", "#2ca02c", points=True),
-            _time_series(f"{TRUE_HEEL_STRIKES}.alpha", "heel strike (true)", TRUE, points=True),
-        ]))
-    accel = fl.PlotPanel(title="|a| (m/s^2) with heel strikes", config=fl.PlotConfig(
-        x_axis_val="timestamp", time_window_mode="sliding", following_view_width=5.0, show_legend=True,
-        legend_display="floating", y_axis_label="|a|, m/s^2", paths=[
-            _time_series(f"{SIGNALS}.accel_norm", "|a| (peak per sample sent)", "#d62728"),
-            _time_series(f"{HEEL_STRIKES}.accel_norm", "heel strike (measured)", "#2ca02c", points=True),
-            _time_series(f"{TRUE_HEEL_STRIKES}.accel_norm", "heel strike (true)", TRUE, points=True),
-        ]))
-    scene = fl.ThreeDeePanel(title="walker (3-D)", config=fl.ThreeDeeConfig(
-        follow_tf="walker_hip", follow_mode="follow-position",
-        camera_state=fl.ThreeDeeCameraState(distance=1.6, perspective=True, phi=80.0, theta_offset=-90.0,
-                                            target_offset=(0.0, 0.0, 0.0)),
-        topics={SCENE: fl.BaseRendererSceneUpdateTopicSettings(visible=True)}))
-    diagnostics = fl.DiagnosticsSummaryPanel(title="diagnostics", config=fl.DiagnosticsSummaryConfig(
-        topic_to_render=DIAGNOSTICS, sort_by_level=True))
-    left = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(content=alpha), fl.SplitItem(content=accel),
-        fl.SplitItem(content=fl.SplitContainer(direction="row", items=[
-            fl.SplitItem(content=_per_step("step_period", "step period, s")),
-            fl.SplitItem(content=_per_step("step_length", "step length, m")),
-            fl.SplitItem(content=_per_step("hip_velocity", "hip velocity, m/s"))]))])
-    right = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(proportion=2, content=scene), fl.SplitItem(proportion=1, content=diagnostics)])
-    return fl.Layout(content=fl.SplitContainer(direction="row", items=[
-        fl.SplitItem(proportion=3, content=left), fl.SplitItem(proportion=2, content=right)]))
+    alpha = fl.PlotPanel(
+        title="alpha (rad) with heel strikes",
+        config=fl.PlotConfig(
+            x_axis_val="timestamp",
+            time_window_mode="sliding",
+            following_view_width=5.0,
+            show_legend=True,
+            legend_display="floating",
+            y_axis_label="alpha, rad",
+            paths=[
+                _time_series(f"{SIGNALS}.alpha", "alpha = encoder leg1 - leg2", MEASURED),
+                _time_series(f"{HEEL_STRIKES}.alpha", "heel strike (measured)", "#2ca02c", points=True),
+                _time_series(f"{TRUE_HEEL_STRIKES}.alpha", "heel strike (true)", TRUE, points=True),
+            ],
+        ),
+    )
+    accel = fl.PlotPanel(
+        title="|a| (m/s^2) with heel strikes",
+        config=fl.PlotConfig(
+            x_axis_val="timestamp",
+            time_window_mode="sliding",
+            following_view_width=5.0,
+            show_legend=True,
+            legend_display="floating",
+            y_axis_label="|a|, m/s^2",
+            paths=[
+                _time_series(f"{SIGNALS}.accel_norm", "|a| (peak per sample sent)", "#d62728"),
+                _time_series(f"{HEEL_STRIKES}.accel_norm", "heel strike (measured)", "#2ca02c", points=True),
+                _time_series(f"{TRUE_HEEL_STRIKES}.accel_norm", "heel strike (true)", TRUE, points=True),
+            ],
+        ),
+    )
+    scene = fl.ThreeDeePanel(
+        title="walker (3-D)",
+        config=fl.ThreeDeeConfig(
+            follow_tf="walker_hip",
+            follow_mode="follow-position",
+            camera_state=fl.ThreeDeeCameraState(
+                distance=1.6, perspective=True, phi=80.0, theta_offset=-90.0, target_offset=(0.0, 0.0, 0.0)
+            ),
+            topics={SCENE: fl.BaseRendererSceneUpdateTopicSettings(visible=True)},
+        ),
+    )
+    diagnostics = fl.DiagnosticsSummaryPanel(
+        title="diagnostics", config=fl.DiagnosticsSummaryConfig(topic_to_render=DIAGNOSTICS, sort_by_level=True)
+    )
+    left = fl.SplitContainer(
+        direction="column",
+        items=[
+            fl.SplitItem(content=alpha),
+            fl.SplitItem(content=accel),
+            fl.SplitItem(
+                content=fl.SplitContainer(
+                    direction="row",
+                    items=[
+                        fl.SplitItem(content=_per_step("step_period", "step period, s")),
+                        fl.SplitItem(content=_per_step("step_length", "step length, m")),
+                        fl.SplitItem(content=_per_step("hip_velocity", "hip velocity, m/s")),
+                    ],
+                )
+            ),
+        ],
+    )
+    right = fl.SplitContainer(
+        direction="column",
+        items=[fl.SplitItem(proportion=2, content=scene), fl.SplitItem(proportion=1, content=diagnostics)],
+    )
+    return fl.Layout(
+        content=fl.SplitContainer(
+            direction="row", items=[fl.SplitItem(proportion=3, content=left), fl.SplitItem(proportion=2, content=right)]
+        )
+    )
 
 
 def layout_json() -> str:

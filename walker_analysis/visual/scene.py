@@ -29,14 +29,24 @@ import numpy as np
 from walker_sim.hunt_crossley import foot_geometry
 from walker_sim.params import WalkerParams
 
-__all__ = ["WalkerPose", "SensorPoseEstimator", "WalkerScene", "pose_from_ground_truth", "ramp_to_world",
-           "leg_points", "foot_arc_points", "contact_point", "SCENE_FRAME", "HIP_FRAME"]
+__all__ = [
+    "WalkerPose",
+    "SensorPoseEstimator",
+    "WalkerScene",
+    "pose_from_ground_truth",
+    "ramp_to_world",
+    "leg_points",
+    "foot_arc_points",
+    "contact_point",
+    "SCENE_FRAME",
+    "HIP_FRAME",
+]
 
 SCENE_FRAME = "world"
 HIP_FRAME = "walker_hip"
-LEG_SPACING = 0.06            # m between the two legs' planes (for the picture only: the model is planar)
-FOOT_ARC_HALF_ANGLE = 0.6     # rad of the arc foot drawn either side of the leg end
-DOUBLE_SUPPORT_GAP = 0.002    # m: both contact points this close to the ramp count as double support (sensors)
+LEG_SPACING = 0.06  # m between the two legs' planes (for the picture only: the model is planar)
+FOOT_ARC_HALF_ANGLE = 0.6  # rad of the arc foot drawn either side of the leg end
+DOUBLE_SUPPORT_GAP = 0.002  # m: both contact points this close to the ramp count as double support (sensors)
 
 
 @dataclass(frozen=True)
@@ -50,7 +60,7 @@ class WalkerPose:
     theta2: float
     contact1: bool
     contact2: bool
-    source: str          # "ground_truth" or "sensors"
+    source: str  # "ground_truth" or "sensors"
 
 
 def ramp_to_world(x: np.ndarray | float, y: np.ndarray | float, ramp_angle: float) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +77,9 @@ def contact_point(p: WalkerParams, x_hip: float, y_hip: float, theta: float) -> 
     return x_hip + cx, y_hip - cy
 
 
-def leg_points(p: WalkerParams, x_hip: float, y_hip: float, theta: float) -> tuple[tuple[float, float], tuple[float, float]]:
+def leg_points(
+    p: WalkerParams, x_hip: float, y_hip: float, theta: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
     """Hip and leg end (where the arc foot is attached) in the ramp frame, m."""
     return (x_hip, y_hip), (x_hip + p.leg_length * math.sin(theta), y_hip - p.leg_length * math.cos(theta))
 
@@ -91,8 +103,16 @@ def pose_from_ground_truth(stamp_ns: int, state: object) -> WalkerPose:
         stance = int(getattr(state, "stance_leg", 0))
         both = bool(getattr(state, "double_support", False))
         c1, c2 = both or stance == 1, both or stance == 2
-    return WalkerPose(int(stamp_ns), float(state.x_hip), float(state.y_hip), float(state.theta1),
-                      float(state.theta2), c1, c2, "ground_truth")
+    return WalkerPose(
+        int(stamp_ns),
+        float(state.x_hip),
+        float(state.y_hip),
+        float(state.theta1),
+        float(state.theta2),
+        c1,
+        c2,
+        "ground_truth",
+    )
 
 
 class SensorPoseEstimator:
@@ -124,15 +144,16 @@ class SensorPoseEstimator:
         if self._stance is None:
             self._contact_x = self._x_hip + cx_s
         elif stance != self._stance:
-            self._contact_x = self._x_hip + cx_s      # the new stance foot touches where it is
+            self._contact_x = self._x_hip + cx_s  # the new stance foot touches where it is
         else:
-            self._contact_x -= self.p.foot_radius * (th_s - self._last_theta)   # rolling without slipping
+            self._contact_x -= self.p.foot_radius * (th_s - self._last_theta)  # rolling without slipping
         self._stance, self._last_theta = stance, th_s
         self._x_hip = self._contact_x - cx_s
         y_hip = max(cy1, cy2)
         both = abs(cy1 - cy2) < DOUBLE_SUPPORT_GAP
-        return WalkerPose(int(stamp_ns), self._x_hip, y_hip, th1, th2, both or stance == 1, both or stance == 2,
-                          "sensors")
+        return WalkerPose(
+            int(stamp_ns), self._x_hip, y_hip, th1, th2, both or stance == 1, both or stance == 2, "sensors"
+        )
 
 
 class WalkerScene:
@@ -140,7 +161,7 @@ class WalkerScene:
 
     def __init__(self, p: WalkerParams, max_heel_strikes: int = 20) -> None:
         self.p = p
-        self.heel_strikes: deque[tuple[float, str]] = deque(maxlen=max_heel_strikes)   # (x on the ramp, kind)
+        self.heel_strikes: deque[tuple[float, str]] = deque(maxlen=max_heel_strikes)  # (x on the ramp, kind)
 
     def add_heel_strike(self, pose: WalkerPose, stance_leg: int, kind: str = "measured") -> float:
         """Mark a heel strike at the contact point of ``stance_leg`` (1/2) in ``pose``; returns its x, m."""
@@ -157,9 +178,23 @@ class WalkerScene:
         """The scene of ``pose``: entities ``ramp``, ``walker`` (legs, feet, hip, contact points) and
         ``heel_strikes``; the walker entity's metadata carries the pose (stamp_ns, x_hip, y_hip, theta1,
         theta2 in SI units) so a client can read it without parsing the geometry."""
-        from foxglove.messages import (Color, CubePrimitive, KeyValuePair, LinePrimitive, LinePrimitiveLineType,
-                                       Point3, Pose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
-                                       TextPrimitive, Timestamp, Vector3)
+        from foxglove.messages import (
+            Color,
+            CubePrimitive,
+            KeyValuePair,
+            LinePrimitive,
+            LinePrimitiveLineType,
+            Point3,
+            Pose,
+            Quaternion,
+            SceneEntity,
+            SceneUpdate,
+            SpherePrimitive,
+            TextPrimitive,
+            Timestamp,
+            Vector3,
+        )
+
         p = self.p
         gam = p.ramp_angle
         stamp = Timestamp(pose.stamp_ns // 1_000_000_000, pose.stamp_ns % 1_000_000_000)
@@ -171,56 +206,126 @@ class WalkerScene:
 
         def at(x: float, y: float, lateral: float = 0.0) -> Pose:
             X, Z = ramp_to_world(x, y, gam)
-            return Pose(position=Vector3(x=float(X), y=float(lateral), z=float(Z)),
-                        orientation=Quaternion(x=0.0, y=math.sin(gam / 2), z=0.0, w=math.cos(gam / 2)))
+            return Pose(
+                position=Vector3(x=float(X), y=float(lateral), z=float(Z)),
+                orientation=Quaternion(x=0.0, y=math.sin(gam / 2), z=0.0, w=math.cos(gam / 2)),
+            )
 
         # ramp: a 4 m slab under the walker (re-centred on whole metres, so it seems to stay put)
         length, thickness = 4.0, 0.02
         x_c = math.floor(pose.x_hip) + 0.5
-        ramp = SceneEntity(timestamp=stamp, frame_id=SCENE_FRAME, id="ramp", cubes=[CubePrimitive(
-            pose=at(x_c, -thickness / 2), size=Vector3(x=length, y=0.5, z=thickness),
-            color=Color(r=0.55, g=0.55, b=0.6, a=1.0))],
-            lines=[LinePrimitive(type=LinePrimitiveLineType.LineList, pose=identity, thickness=0.003,
-                                 points=[q for k in range(-2, 3) for q in (world(x_c + k, 0.0005, -0.25),
-                                                                           world(x_c + k, 0.0005, 0.25))],
-                                 color=Color(r=0.2, g=0.2, b=0.2, a=1.0))])
+        ramp = SceneEntity(
+            timestamp=stamp,
+            frame_id=SCENE_FRAME,
+            id="ramp",
+            cubes=[
+                CubePrimitive(
+                    pose=at(x_c, -thickness / 2),
+                    size=Vector3(x=length, y=0.5, z=thickness),
+                    color=Color(r=0.55, g=0.55, b=0.6, a=1.0),
+                )
+            ],
+            lines=[
+                LinePrimitive(
+                    type=LinePrimitiveLineType.LineList,
+                    pose=identity,
+                    thickness=0.003,
+                    points=[
+                        q for k in range(-2, 3) for q in (world(x_c + k, 0.0005, -0.25), world(x_c + k, 0.0005, 0.25))
+                    ],
+                    color=Color(r=0.2, g=0.2, b=0.2, a=1.0),
+                )
+            ],
+        )
 
         legs, spheres = [], []
         colours = (Color(r=0.1, g=0.4, b=0.9, a=1.0), Color(r=0.9, g=0.5, b=0.1, a=1.0))
         for k, (theta, touching) in enumerate(((pose.theta1, pose.contact1), (pose.theta2, pose.contact2))):
             lateral = LEG_SPACING / 2 if k == 0 else -LEG_SPACING / 2
             hip, end = leg_points(p, pose.x_hip, pose.y_hip, theta)
-            legs.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=identity, thickness=0.012,
-                                      points=[world(*hip, lateral), world(*end, lateral)], color=colours[k]))
+            legs.append(
+                LinePrimitive(
+                    type=LinePrimitiveLineType.LineStrip,
+                    pose=identity,
+                    thickness=0.012,
+                    points=[world(*hip, lateral), world(*end, lateral)],
+                    color=colours[k],
+                )
+            )
             arc = foot_arc_points(p, pose.x_hip, pose.y_hip, theta)
-            legs.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=identity, thickness=0.008,
-                                      points=[world(ax, ay, lateral) for ax, ay in arc], color=colours[k]))
+            legs.append(
+                LinePrimitive(
+                    type=LinePrimitiveLineType.LineStrip,
+                    pose=identity,
+                    thickness=0.008,
+                    points=[world(ax, ay, lateral) for ax, ay in arc],
+                    color=colours[k],
+                )
+            )
             if touching:
                 cx, cy = contact_point(p, pose.x_hip, pose.y_hip, theta)
-                spheres.append(SpherePrimitive(pose=at(cx, cy, lateral), size=Vector3(x=0.015, y=0.015, z=0.015),
-                                               color=Color(r=0.9, g=0.1, b=0.1, a=1.0)))
-        spheres.append(SpherePrimitive(pose=at(pose.x_hip, pose.y_hip), size=Vector3(x=0.05, y=0.05, z=0.05),
-                                       color=Color(r=0.2, g=0.2, b=0.2, a=1.0)))
-        meta = [KeyValuePair(key=k, value=repr(v)) for k, v in (
-            ("stamp_ns", pose.stamp_ns), ("x_hip", pose.x_hip), ("y_hip", pose.y_hip), ("theta1", pose.theta1),
-            ("theta2", pose.theta2))] + [KeyValuePair(key="source", value=pose.source)]
-        texts = [TextPrimitive(pose=at(pose.x_hip, pose.y_hip + 0.12), billboard=True, font_size=14.0,
-                               scale_invariant=True, color=Color(r=0.0, g=0.0, b=0.0, a=1.0),
-                               text=label or pose.source)]
-        walker = SceneEntity(timestamp=stamp, frame_id=SCENE_FRAME, id="walker", lines=legs, spheres=spheres,
-                             texts=texts, metadata=meta)
+                spheres.append(
+                    SpherePrimitive(
+                        pose=at(cx, cy, lateral),
+                        size=Vector3(x=0.015, y=0.015, z=0.015),
+                        color=Color(r=0.9, g=0.1, b=0.1, a=1.0),
+                    )
+                )
+        spheres.append(
+            SpherePrimitive(
+                pose=at(pose.x_hip, pose.y_hip),
+                size=Vector3(x=0.05, y=0.05, z=0.05),
+                color=Color(r=0.2, g=0.2, b=0.2, a=1.0),
+            )
+        )
+        meta = [
+            KeyValuePair(key=k, value=repr(v))
+            for k, v in (
+                ("stamp_ns", pose.stamp_ns),
+                ("x_hip", pose.x_hip),
+                ("y_hip", pose.y_hip),
+                ("theta1", pose.theta1),
+                ("theta2", pose.theta2),
+            )
+        ] + [KeyValuePair(key="source", value=pose.source)]
+        texts = [
+            TextPrimitive(
+                pose=at(pose.x_hip, pose.y_hip + 0.12),
+                billboard=True,
+                font_size=14.0,
+                scale_invariant=True,
+                color=Color(r=0.0, g=0.0, b=0.0, a=1.0),
+                text=label or pose.source,
+            )
+        ]
+        walker = SceneEntity(
+            timestamp=stamp, frame_id=SCENE_FRAME, id="walker", lines=legs, spheres=spheres, texts=texts, metadata=meta
+        )
         strike_colours = {"measured": Color(r=0.1, g=0.7, b=0.2, a=1.0), "true": Color(r=0.5, g=0.1, b=0.7, a=1.0)}
-        strikes = SceneEntity(timestamp=stamp, frame_id=SCENE_FRAME, id="heel_strikes", cubes=[
-            CubePrimitive(pose=at(x, 0.003, 0.1 if kind == "measured" else -0.1),
-                          size=Vector3(x=0.01, y=0.04, z=0.006), color=strike_colours.get(kind, strike_colours["measured"]))
-            for x, kind in self.heel_strikes])
+        strikes = SceneEntity(
+            timestamp=stamp,
+            frame_id=SCENE_FRAME,
+            id="heel_strikes",
+            cubes=[
+                CubePrimitive(
+                    pose=at(x, 0.003, 0.1 if kind == "measured" else -0.1),
+                    size=Vector3(x=0.01, y=0.04, z=0.006),
+                    color=strike_colours.get(kind, strike_colours["measured"]),
+                )
+                for x, kind in self.heel_strikes
+            ],
+        )
         return SceneUpdate(entities=[ramp, walker, strikes])
 
     def hip_transform(self, pose: WalkerPose):
         """``world`` -> ``walker_hip`` (a frame for the 3-D panel to follow)."""
         from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
+
         X, Z = ramp_to_world(pose.x_hip, pose.y_hip, self.p.ramp_angle)
-        return FrameTransform(timestamp=Timestamp(pose.stamp_ns // 1_000_000_000, pose.stamp_ns % 1_000_000_000),
-                              parent_frame_id=SCENE_FRAME, child_frame_id=HIP_FRAME,
-                              translation=Vector3(x=float(X), y=0.0, z=float(Z)),
-                              rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+        return FrameTransform(
+            timestamp=Timestamp(pose.stamp_ns // 1_000_000_000, pose.stamp_ns % 1_000_000_000),
+            parent_frame_id=SCENE_FRAME,
+            child_frame_id=HIP_FRAME,
+            translation=Vector3(x=float(X), y=0.0, z=float(Z)),
+            rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+        )

@@ -22,5 +22,15 @@ from .reader import BagError, BagMessage, BagReader, TopicInfo, open_bag
 from .replay import BagReplayer, ReplayStats
 from .writer import BagWriteError, BagWriter
 
-__all__ = ["BagError", "BagMessage", "BagReader", "BagReplayer", "BagWriteError", "BagWriter", "ReplayStats",
-           "TopicInfo", "TrialMetadata", "open_bag"]
+__all__ = [
+    "BagError",
+    "BagMessage",
+    "BagReader",
+    "BagReplayer",
+    "BagWriteError",
+    "BagWriter",
+    "ReplayStats",
+    "TopicInfo",
+    "TrialMetadata",
+    "open_bag",
+]

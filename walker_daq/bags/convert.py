@@ -25,12 +25,13 @@ import io
 import json
 import math
 import re
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
-from walker_daq import contract as C
+from walker_ros import contract as C
 
 from .metadata import TrialMetadata, now_iso, software_info
 from .progress import Progress
@@ -118,7 +119,7 @@ class _Table:
                 col = self.columns[k] = [None] * self.n
             col.append(v)
         self.n += 1
-        for k, col in self.columns.items():
+        for col in self.columns.values():
             if len(col) < self.n:
                 col.append(None)
 
@@ -149,8 +150,13 @@ class _Table:
         return np.array(["" if v is None else str(v) for v in values], dtype=object)
 
 
-def export_bag(bag: Path | str | BagReader, out: Path | str, fmt: str = "csv", topics: Iterable[str] | None = None,
-               progress: bool | None = None) -> list[Path]:
+def export_bag(
+    bag: Path | str | BagReader,
+    out: Path | str,
+    fmt: str = "csv",
+    topics: Iterable[str] | None = None,
+    progress: bool | None = None,
+) -> list[Path]:
     """Export ``topics`` (None = all decodable ones) of a bag. Returns the files written."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
@@ -159,8 +165,11 @@ def export_bag(bag: Path | str | BagReader, out: Path | str, fmt: str = "csv", t
         chosen = reader._select(topics)
         undecodable = [t for t in chosen if reader.topics[t].msgtype not in reader.typestore.fielddefs]
         if undecodable and topics is not None:
-            raise BagError(reader.path, f"cannot export {', '.join(undecodable)}: unknown message type(s) "
-                                        f"{', '.join(sorted({reader.topics[t].msgtype for t in undecodable}))}")
+            raise BagError(
+                reader.path,
+                f"cannot export {', '.join(undecodable)}: unknown message type(s) "
+                f"{', '.join(sorted({reader.topics[t].msgtype for t in undecodable}))}",
+            )
         chosen = [t for t in chosen if t not in undecodable]
         out = Path(out)
         t0 = reader.start_ns
@@ -183,19 +192,26 @@ def export_bag(bag: Path | str | BagReader, out: Path | str, fmt: str = "csv", t
                 out = out.with_suffix(f".{fmt}") if out.suffix in (".npz", ".mat", "") else Path(f"{out}.{fmt}")
             out.parent.mkdir(parents=True, exist_ok=True)
             if fmt == "npz":
-                flat = {f"{topic_file_name(t)}.{k}": (v.astype(str) if v.dtype == object else v)
-                        for t, cols in arrays.items() for k, v in cols.items()}
+                flat = {
+                    f"{topic_file_name(t)}.{k}": (v.astype(str) if v.dtype == object else v)
+                    for t, cols in arrays.items()
+                    for k, v in cols.items()
+                }
                 flat["trial_metadata"] = np.array(meta_json)
                 np.savez_compressed(out, **flat)
             else:
                 from scipy.io import savemat
+
                 mdict: dict[str, Any] = {}
                 for t, cols in arrays.items():
                     struct: dict[str, Any] = {}
                     for k, v in cols.items():
                         name = matlab_name(k.replace(".", "_"))
-                        struct[name] = v.reshape(-1, 1) if v.ndim == 1 and v.dtype != object else \
-                            (np.array(v, dtype=object).reshape(-1, 1) if v.dtype == object else v)
+                        struct[name] = (
+                            v.reshape(-1, 1)
+                            if v.ndim == 1 and v.dtype != object
+                            else (np.array(v, dtype=object).reshape(-1, 1) if v.dtype == object else v)
+                        )
                     mdict[matlab_name(topic_file_name(t))] = struct
                 mdict["trial_metadata"] = meta_json
                 mdict["bag_start_ns"] = np.int64(t0)
@@ -208,8 +224,9 @@ def export_bag(bag: Path | str | BagReader, out: Path | str, fmt: str = "csv", t
             reader.close()
 
 
-def _export_csv(reader: BagReader, chosen: list[str], out: Path, t0: int, bar: Progress,
-                meta: TrialMetadata | None) -> list[Path]:
+def _export_csv(
+    reader: BagReader, chosen: list[str], out: Path, t0: int, bar: Progress, meta: TrialMetadata | None
+) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Any] = {}
     writers: dict[str, tuple[csv.writer, list[str]]] = {}
@@ -230,8 +247,10 @@ def _export_csv(reader: BagReader, chosen: list[str], out: Path, t0: int, bar: P
             w, header = writers[m.topic]
             if len(row) != len(header) and m.topic not in extra_warned and set(row) - set(header):
                 extra_warned.add(m.topic)
-                reader.warnings.append(f"{m.topic}: messages with more fields than the first one (variable-length "
-                                       f"arrays): the extra columns are dropped in the CSV; use npz or mat")
+                reader.warnings.append(
+                    f"{m.topic}: messages with more fields than the first one (variable-length "
+                    f"arrays): the extra columns are dropped in the CSV; use npz or mat"
+                )
             w.writerow([_csv_value(row.get(k)) for k in header])
             bar.advance()
     finally:
@@ -264,8 +283,16 @@ COLUMN_NAMES: dict[str, list[str]] = {
     "accel_z": ["az", "a_z", "accel_z", "acc_z", "accz", "acceleration_z"],
     "inclination": ["inclination", "inclinometer", "incl", "tilt", "inclination_angle"],
 }
-UNIT_SUFFIXES = {"deg": math.pi / 180.0, "rad": 1.0, "g": STANDARD_GRAVITY, "mps2": 1.0, "ms": 1e-3, "us": 1e-6,
-                 "ns": 1e-9, "s": 1.0}
+UNIT_SUFFIXES = {
+    "deg": math.pi / 180.0,
+    "rad": 1.0,
+    "g": STANDARD_GRAVITY,
+    "mps2": 1.0,
+    "ms": 1e-3,
+    "us": 1e-6,
+    "ns": 1e-9,
+    "s": 1.0,
+}
 
 
 def _norm(name: str) -> str:
@@ -350,16 +377,20 @@ def _is_number(s: str) -> bool:
 
 def _read_mat(path: Path) -> dict[str, np.ndarray]:
     from scipy.io import loadmat
+
     try:
         data = loadmat(str(path), squeeze_me=True, struct_as_record=False)
     except NotImplementedError:
-        raise BagError(path, "MATLAB v7.3 (HDF5) files are not supported: save with -v7 in MATLAB, or export CSV") \
-            from None
+        raise BagError(
+            path, "MATLAB v7.3 (HDF5) files are not supported: save with -v7 in MATLAB, or export CSV"
+        ) from None
     except Exception as exc:  # noqa: BLE001 - scipy raises ValueError/TypeError/... for non-MAT input
         raise BagError(path, f"not a readable MATLAB .mat file ({exc})") from None
     variables = {k: v for k, v in data.items() if not k.startswith("__")}
     # a matrix + a list of names
-    names_var = next((variables[k] for k in ("names", "columns", "header", "labels", "colnames") if k in variables), None)
+    names_var = next(
+        (variables[k] for k in ("names", "columns", "header", "labels", "colnames") if k in variables), None
+    )
     matrix_var = next((variables[k] for k in ("data", "log", "values", "matrix") if k in variables), None)
     if names_var is not None and matrix_var is not None and np.ndim(matrix_var) == 2:
         names = [str(n).strip() for n in np.atleast_1d(names_var)]
@@ -389,14 +420,24 @@ def _vector(v: Any) -> np.ndarray | None:
     return None
 
 
-def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[str, str] | None = None,
-                  start_time: float | str = 0.0, storage: str = "mcap", trial_label: str = "", params: str = "",
-                  operator_notes: str = "", progress: bool | None = None) -> dict[str, Any]:
+def import_legacy(
+    source: Path | str,
+    out: Path | str,
+    *,
+    column_map: Mapping[str, str] | None = None,
+    start_time: float | str = 0.0,
+    storage: str = "mcap",
+    trial_label: str = "",
+    params: str = "",
+    operator_notes: str = "",
+    progress: bool | None = None,
+) -> dict[str, Any]:
     """Convert a legacy trial log into a bag at ``out``. Returns a summary (rows, topics, mapping, ignored columns).
 
     ``start_time``: epoch seconds of the log's t = 0 (bag timestamps = start_time + t).
     """
     from .writer import BagWriter
+
     source = Path(source)
     cols = read_legacy(source)
     try:
@@ -404,8 +445,11 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
     except ValueError as exc:
         raise BagError(source, str(exc)) from None
     if "time" not in mapping:
-        raise BagError(source, f"no time column (looked for {', '.join(COLUMN_NAMES['time'])}; "
-                               f"columns: {', '.join(cols)}); map one with --map NAME=time")
+        raise BagError(
+            source,
+            f"no time column (looked for {', '.join(COLUMN_NAMES['time'])}; "
+            f"columns: {', '.join(cols)}); map one with --map NAME=time",
+        )
     sensors = [t for t in mapping if t != "time"]
     if not sensors:
         raise BagError(source, f"no sensor columns recognised (columns: {', '.join(cols)}); map them with --map")
@@ -416,25 +460,40 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         i = int(bad[0])
-        raise BagError(source, f"timestamps out of order: time column {tcol!r} does not increase at data row {i + 2} "
-                               f"({t[i + 1]!r} s after {t[i]!r} s)")
+        raise BagError(
+            source,
+            f"timestamps out of order: time column {tcol!r} does not increase at data row {i + 2} "
+            f"({t[i + 1]!r} s after {t[i]!r} s)",
+        )
     from decimal import Decimal
-    start_ns = int(Decimal(str(start_time)) * 10**9)          # exact: float64 has ~256 ns resolution at 1.6e18 ns
+
+    start_ns = int(Decimal(str(start_time)) * 10**9)  # exact: float64 has ~256 ns resolution at 1.6e18 ns
     stamps = start_ns + np.round(t * 1e9).astype(np.int64)
     value = {k: cols[c] * s for k, (c, s) in mapping.items() if k != "time"}
     used = {c for c, _ in mapping.values()}
     ignored = [c for c in cols if c not in used]
 
-    meta = TrialMetadata(trial_label=trial_label, source="import", operator_notes=operator_notes,
-                         software=software_info(), imported_from=str(source.resolve()),
-                         extra={"import": {"columns": {k: c for k, (c, _) in mapping.items()},
-                                           "ignored_columns": ignored, "imported": now_iso(),
-                                           "start_time": start_time}})
+    meta = TrialMetadata(
+        trial_label=trial_label,
+        source="import",
+        operator_notes=operator_notes,
+        software=software_info(),
+        imported_from=str(source.resolve()),
+        extra={
+            "import": {
+                "columns": {k: c for k, (c, _) in mapping.items()},
+                "ignored_columns": ignored,
+                "imported": now_iso(),
+                "start_time": start_time,
+            }
+        },
+    )
     if params:
         meta.set_params(params)
         if trial_label:
             meta.trial_label = trial_label
     from .typestore import walker_typestore
+
     store = walker_typestore()
     T = store.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
@@ -447,8 +506,11 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
     has_incl = "inclination" in value
     try:
         writer.add_topic(meta_topic.bag_name, meta_topic.msgtype, qos=meta_topic.qos)
-        writer.write(meta_topic.bag_name, int(stamps[0]),
-                     bytes(store.serialize_cdr(T[meta_topic.msgtype](data=meta.to_json()), meta_topic.msgtype)))
+        writer.write(
+            meta_topic.bag_name,
+            int(stamps[0]),
+            bytes(store.serialize_cdr(T[meta_topic.msgtype](data=meta.to_json()), meta_topic.msgtype)),
+        )
         for topic, present in ((enc, has_enc), (acc, has_acc), (inc, has_incl)):
             if present:
                 writer.add_topic(topic.bag_name, topic.msgtype, qos=topic.qos)
@@ -465,23 +527,31 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
                 st = int(stamps[i])
                 stamp = Time(sec=st // 1_000_000_000, nanosec=st % 1_000_000_000)
                 if has_enc and not (math.isnan(e1[i]) and math.isnan(e2[i])):
-                    msg = T[enc.msgtype](header=Header(stamp=stamp, frame_id=enc.frame_id),
-                                                          name=["leg1", "leg2"], position=np.array([e1[i], e2[i]]),
-                                                          velocity=empty, effort=empty)
+                    msg = T[enc.msgtype](
+                        header=Header(stamp=stamp, frame_id=enc.frame_id),
+                        name=["leg1", "leg2"],
+                        position=np.array([e1[i], e2[i]]),
+                        velocity=empty,
+                        effort=empty,
+                    )
                     writer.write(enc.bag_name, st, bytes(store.serialize_cdr(msg, enc.msgtype)))
                     counts[enc.bag_name] += 1
                 if has_acc and not (math.isnan(ax[i]) and math.isnan(ay[i]) and math.isnan(az[i])):
                     msg = T[acc.msgtype](
                         header=Header(stamp=stamp, frame_id=acc.frame_id),
-                        orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=not_measured,
-                        angular_velocity=Vec3(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=not_measured,
+                        orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0),
+                        orientation_covariance=not_measured,
+                        angular_velocity=Vec3(x=0.0, y=0.0, z=0.0),
+                        angular_velocity_covariance=not_measured,
                         linear_acceleration=Vec3(x=float(ax[i]), y=float(ay[i]), z=float(az[i])),
-                        linear_acceleration_covariance=zeros9)
+                        linear_acceleration_covariance=zeros9,
+                    )
                     writer.write(acc.bag_name, st, bytes(store.serialize_cdr(msg, acc.msgtype)))
                     counts[acc.bag_name] += 1
                 if has_incl and not math.isnan(incl[i]):
-                    msg = T[inc.msgtype](header=Header(stamp=stamp, frame_id=inc.frame_id),
-                                         angle=float(incl[i]), angle_variance=0.0)
+                    msg = T[inc.msgtype](
+                        header=Header(stamp=stamp, frame_id=inc.frame_id), angle=float(incl[i]), angle_variance=0.0
+                    )
                     writer.write(inc.bag_name, st, bytes(store.serialize_cdr(msg, inc.msgtype)))
                     counts[inc.bag_name] += 1
                 if i % 1000 == 0:
@@ -491,7 +561,13 @@ def import_legacy(source: Path | str, out: Path | str, *, column_map: Mapping[st
     except BaseException:
         writer.abort()
         import shutil
-        shutil.rmtree(out, ignore_errors=True)   # a half-imported bag is of no use
+
+        shutil.rmtree(out, ignore_errors=True)  # a half-imported bag is of no use
         raise
-    return {"rows": n, "topics": {k: v for k, v in counts.items() if v}, "columns": {k: c for k, (c, _) in mapping.items()},
-            "ignored_columns": ignored, "out": str(out)}
+    return {
+        "rows": n,
+        "topics": {k: v for k, v in counts.items() if v},
+        "columns": {k: c for k, (c, _) in mapping.items()},
+        "ignored_columns": ignored,
+        "out": str(out),
+    }

@@ -11,8 +11,8 @@ from __future__ import annotations
 import hashlib
 import re
 
-SLUG_MAX = 100          # characters of a file-name component from a label (the hash comes on top)
-CLIP_MAX = 200          # characters of a label in a log line or a message
+SLUG_MAX = 100  # characters of a file-name component from a label (the hash comes on top)
+CLIP_MAX = 200  # characters of a label in a log line or a message
 
 
 def slug(text: str, limit: int = SLUG_MAX, fallback: str = "trial") -> str:

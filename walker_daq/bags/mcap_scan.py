@@ -19,37 +19,40 @@ import heapq
 import os
 import struct
 import zlib
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Iterable, Iterator
+from typing import Any, BinaryIO
+
+from ..errors import WalkerDaqError
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 1, 2, 3, 4, 5, 6, 7
 OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX, OP_STATISTICS, OP_METADATA = 8, 9, 10, 11, 12
 OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 13, 14, 15
-MAX_RECORD = 1 << 34   # larger length fields are corruption
+MAX_RECORD = 1 << 34  # larger length fields are corruption
 
 
-class McapError(ValueError):
+class McapError(WalkerDaqError, ValueError):
     """The file is not an mcap file, or not a usable one (the message names the file)."""
 
 
 @dataclass
 class Chunk:
-    offset: int                 # file offset of the chunk record (its opcode byte)
-    length: int                 # whole record length (opcode + length field + body)
+    offset: int  # file offset of the chunk record (its opcode byte)
+    length: int  # whole record length (opcode + length field + body)
     start_time: int
     end_time: int
     uncompressed_size: int
-    crc: int                    # CRC32 of the uncompressed records (0: none; -1: not read yet)
+    crc: int  # CRC32 of the uncompressed records (0: none; -1: not read yet)
     compression: str
     compressed_size: int
-    data_offset: int            # file offset of the compressed bytes
-    counts: dict[int, int] = field(default_factory=dict)          # channel id -> messages
-    index_offsets: dict[int, int] = field(default_factory=dict)   # channel id -> message index record offset
-    index_length: int = 0       # bytes of the message index records after the chunk
-    indexed: bool = False       # message indexes complete
+    data_offset: int  # file offset of the compressed bytes
+    counts: dict[int, int] = field(default_factory=dict)  # channel id -> messages
+    index_offsets: dict[int, int] = field(default_factory=dict)  # channel id -> message index record offset
+    index_length: int = 0  # bytes of the message index records after the chunk
+    indexed: bool = False  # message indexes complete
 
 
 @dataclass
@@ -58,20 +61,20 @@ class Scan:
     size: int
     profile: str = ""
     library: str = ""
-    schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)       # id -> (name, encoding, data)
+    schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)  # id -> (name, encoding, data)
     channels: dict[int, tuple[int, str, str, dict[str, str]]] = field(default_factory=dict)
     # ^ id -> (schema id, topic, message encoding, metadata)
     chunks: list[Chunk] = field(default_factory=list)
-    loose: list[tuple[int, int, int, int]] = field(default_factory=list)   # unchunked: (log_time, offset, length, cid)
+    loose: list[tuple[int, int, int, int]] = field(default_factory=list)  # unchunked: (log_time, offset, length, cid)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    good_end: int = 0           # end of the last complete record of the data section
-    complete: bool = False      # data-end record found (the writer finished the data section)
-    problem: str = ""           # why the scan stopped before the end of the file ("" = clean)
-    losses: list["Loss"] = field(default_factory=list)     # spans skipped while scanning (damage, tail)
-    duplicates: list[str] = field(default_factory=list)    # repeated chunks that were skipped
-    data_crc: int = 0           # the data-end record's data section CRC (0: none written)
+    good_end: int = 0  # end of the last complete record of the data section
+    complete: bool = False  # data-end record found (the writer finished the data section)
+    problem: str = ""  # why the scan stopped before the end of the file ("" = clean)
+    losses: list[Loss] = field(default_factory=list)  # spans skipped while scanning (damage, tail)
+    duplicates: list[str] = field(default_factory=list)  # repeated chunks that were skipped
+    data_crc: int = 0  # the data-end record's data section CRC (0: none written)
     data_end: int | None = None  # offset of the data-end record
-    stat_counts: dict[int, int] | None = None   # the statistics record's per-channel counts (summary only)
+    stat_counts: dict[int, int] | None = None  # the statistics record's per-channel counts (summary only)
     stat_times: tuple[int, int] | None = None
 
     @property
@@ -122,14 +125,14 @@ def _str(b: bytes, o: int) -> tuple[str, int]:
     n = _u32(b, o)
     if o + 4 + n > len(b):
         raise struct.error("string exceeds record")
-    return b[o + 4:o + 4 + n].decode("utf-8"), o + 4 + n
+    return b[o + 4 : o + 4 + n].decode("utf-8"), o + 4 + n
 
 
 def _bytes32(b: bytes, o: int) -> tuple[bytes, int]:
     n = _u32(b, o)
     if o + 4 + n > len(b):
         raise struct.error("byte array exceeds record")
-    return b[o + 4:o + 4 + n], o + 4 + n
+    return b[o + 4 : o + 4 + n], o + 4 + n
 
 
 def _map(b: bytes, o: int) -> tuple[dict[str, str], int]:
@@ -162,7 +165,7 @@ def parse_channel(body: bytes) -> tuple[int, tuple[int, str, str, dict[str, str]
     return cid, (sid, topic, enc, meta)
 
 
-def _add_definition(result: "Scan", op: int, body: bytes) -> bool:
+def _add_definition(result: Scan, op: int, body: bytes) -> bool:
     """A schema or channel record into ``result``; False for any other record."""
     if op == OP_SCHEMA:
         sid, schema = parse_schema(body)
@@ -186,6 +189,7 @@ def decompress(data: bytes, compression: str, size: int) -> bytes:
         return zstd.decompress(data)
     if compression == "lz4":
         import lz4.frame
+
         return lz4.frame.decompress(data)
     raise McapError(f"unsupported chunk compression {compression!r}")
 
@@ -199,7 +203,7 @@ def iter_records(buf: bytes) -> Iterator[tuple[int, int, bytes]]:
         op, length = buf[o], _u64(buf, o + 1)
         if o + 9 + length > n:
             raise McapError(f"record at chunk offset {o} exceeds the chunk")
-        yield op, o, buf[o + 9:o + 9 + length]
+        yield op, o, buf[o + 9 : o + 9 + length]
         o += 9 + length
 
 
@@ -211,12 +215,13 @@ class ChunkDamage(McapError):
 @dataclass
 class Loss:
     """A span of a file that was skipped: ``[start, end)`` bytes, why, and what it held where known."""
+
     file: Path
     start: int
     end: int
     reason: str
-    counts: dict[int, int] | None = None     # channel id -> messages lost (None: not known)
-    start_time: int | None = None            # ns, log time span of the lost messages (None: not known)
+    counts: dict[int, int] | None = None  # channel id -> messages lost (None: not known)
+    start_time: int | None = None  # ns, log time span of the lost messages (None: not known)
     end_time: int | None = None
 
     @property
@@ -251,7 +256,7 @@ def _plausible_chunk(buf: bytes, o: int, pos: int, size: int) -> int:
     n = _u32(buf, o + 9 + 28)
     if n > 8 or len(buf) - o < 9 + 32 + n + 8:
         return 0
-    comp = bytes(buf[o + 9 + 32:o + 9 + 32 + n])
+    comp = bytes(buf[o + 9 + 32 : o + 9 + 32 + n])
     csize = _u64(buf, o + 9 + 32 + n)
     if comp.decode("latin-1") not in _COMPRESSIONS or 8 + 8 + 8 + 4 + 4 + n + 8 + csize != length:
         return 0
@@ -282,7 +287,7 @@ def _find_next_record(f: BinaryIO, start: int, size: int) -> int | None:
             if i == i15 and pos + i + 13 <= size:
                 return pos + i
             if i == i6:
-                if len(buf) - i < 64 and pos + i + 64 <= size:   # header crosses the block: re-read from here
+                if len(buf) - i < 64 and pos + i + 64 <= size:  # header crosses the block: re-read from here
                     f.seek(pos + i)
                     tmp = f.read(64 + 16)
                     if _plausible_chunk(tmp, 0, pos + i, size):
@@ -303,8 +308,7 @@ def scan(path: Path | str, progress: Callable[[int], None] | None = None) -> Sca
     with open(path, "rb") as f:
         magic = f.read(8)
         if magic != MAGIC:
-            raise McapError(f"{path}: not an mcap file (bad magic {magic[:8]!r})" if magic
-                            else f"{path}: empty file")
+            raise McapError(f"{path}: not an mcap file (bad magic {magic[:8]!r})" if magic else f"{path}: empty file")
         head = f.read(9)
         if len(head) < 9 or head[0] != OP_HEADER or _u64(head, 1) > min(size, 1 << 20):
             raise McapError(f"{path}: mcap header record missing or truncated")
@@ -331,9 +335,11 @@ def scan(path: Path | str, progress: Callable[[int], None] | None = None) -> Sca
             else:
                 op, length = head[0], _u64(head, 1)
                 if op == 0 or length > MAX_RECORD or pos + 9 + length > size:
-                    problem = (f"record at byte {pos} (opcode 0x{op:02x}, length {length}) is truncated"
-                               if op != 0 and pos + 9 + length > size and length <= MAX_RECORD
-                               else f"invalid record at byte {pos} (opcode 0x{op:02x}, length {length})")
+                    problem = (
+                        f"record at byte {pos} (opcode 0x{op:02x}, length {length}) is truncated"
+                        if op != 0 and pos + 9 + length > size and length <= MAX_RECORD
+                        else f"invalid record at byte {pos} (opcode 0x{op:02x}, length {length})"
+                    )
             if not problem:
                 end = pos + 9 + length
                 try:
@@ -349,8 +355,9 @@ def scan(path: Path | str, progress: Callable[[int], None] | None = None) -> Sca
                         key = (start_t, end_t, usize, crc, comp, csize)
                         twin = seen.get(key)
                         if twin is not None and _same_data(f, twin, chunk):
-                            result.duplicates.append(f"{path}: the chunk at byte {pos} repeats the chunk at byte "
-                                                     f"{twin.offset}: skipped")
+                            result.duplicates.append(
+                                f"{path}: the chunk at byte {pos} repeats the chunk at byte {twin.offset}: skipped"
+                            )
                             last_chunk = None
                         else:
                             seen[key] = chunk
@@ -384,12 +391,17 @@ def scan(path: Path | str, progress: Callable[[int], None] | None = None) -> Sca
                             result.data_end = pos
                         result.good_end = pos
                         break
-                    elif op in (OP_CHUNK_INDEX, OP_STATISTICS, OP_SUMMARY_OFFSET, OP_METADATA_INDEX,
-                                OP_ATTACHMENT_INDEX):
+                    elif op in (
+                        OP_CHUNK_INDEX,
+                        OP_STATISTICS,
+                        OP_SUMMARY_OFFSET,
+                        OP_METADATA_INDEX,
+                        OP_ATTACHMENT_INDEX,
+                    ):
                         # summary records without a data-end record: the data section ended here
                         result.good_end = pos
                         break
-                    elif op in (OP_HEADER, OP_ATTACHMENT) or op >= 0x80:   # attachments, user records
+                    elif op in (OP_HEADER, OP_ATTACHMENT) or op >= 0x80:  # attachments, user records
                         last_chunk = None
                     else:
                         raise struct.error(f"unknown opcode 0x{op:02x}")
@@ -397,13 +409,13 @@ def scan(path: Path | str, progress: Callable[[int], None] | None = None) -> Sca
                     problem = f"malformed record at byte {pos} (opcode 0x{op:02x}): {exc}"
             if problem:
                 nxt = _find_next_record(f, pos + 1, size)
-                if nxt is None:       # nothing usable after: the (truncated or damaged) tail is cut
+                if nxt is None:  # nothing usable after: the (truncated or damaged) tail is cut
                     result.problem = problem
                     if size > pos:
                         result.losses.append(Loss(path, pos, size, problem))
                     break
                 result.losses.append(Loss(path, pos, nxt, problem))
-                if last_chunk is not None:    # its message indexes may be part of the damage: count its content
+                if last_chunk is not None:  # its message indexes may be part of the damage: count its content
                     last_chunk.index_offsets, last_chunk.counts, last_chunk.index_length = {}, {}, 0
                 last_chunk = None
                 pos = nxt
@@ -415,14 +427,17 @@ def scan(path: Path | str, progress: Callable[[int], None] | None = None) -> Sca
         kept = []
         for i, chunk in enumerate(result.chunks):
             expected_end = chunk.offset + chunk.length + chunk.index_length
-            chunk.indexed = bool(chunk.index_offsets) and expected_end <= result.good_end \
+            chunk.indexed = (
+                bool(chunk.index_offsets)
+                and expected_end <= result.good_end
                 and (result.complete or i < len(result.chunks) - 1)
+            )
             # rosbags (like most writers) puts schema and channel records inside chunks: read a chunk's
             # records only when it is unindexed or carries a channel not seen yet (cheap otherwise)
             if not chunk.indexed or not chunk.counts or set(chunk.counts) - set(result.channels):
                 try:
                     _index_chunk(f, chunk, result, recount=not chunk.indexed)
-                except (McapError, struct.error) as exc:   # unreadable chunk: skip it, keep the rest
+                except (McapError, struct.error) as exc:  # unreadable chunk: skip it, keep the rest
                     result.losses.append(_chunk_loss(path, chunk, f"chunk unreadable: {exc}"))
                     continue
             kept.append(chunk)
@@ -468,8 +483,11 @@ def read_summary(path: Path | str) -> tuple[Scan | None, str]:
             return None, "no footer (the file was not closed)"
         summary_start, summary_offset_start, summary_crc = struct.unpack_from("<QQI", foot, 9)
         footer_pos = size - 8 - 29
-        if summary_start == 0 or not 8 < summary_start <= footer_pos \
-                or not (summary_offset_start == 0 or summary_start <= summary_offset_start <= footer_pos):
+        if (
+            summary_start == 0
+            or not 8 < summary_start <= footer_pos
+            or not (summary_offset_start == 0 or summary_start <= summary_offset_start <= footer_pos)
+        ):
             return None, "footer without a usable summary"
         f.seek(summary_start)
         summary = f.read(footer_pos - summary_start)
@@ -501,9 +519,21 @@ def read_summary(path: Path | str) -> tuple[Scan | None, str]:
                     csize, usize = struct.unpack_from("<QQ", body, o)
                     if not 8 < off < off + length <= summary_start or comp not in _COMPRESSIONS:
                         raise struct.error(f"chunk index entry at byte {off} outside the data section")
-                    chunk = Chunk(off, length, start_t, end_t, usize, -1, comp, csize,
-                                  off + 9 + 8 + 8 + 8 + 4 + 4 + len(comp) + 8, {}, index_offsets, index_length,
-                                  indexed=True)
+                    chunk = Chunk(
+                        off,
+                        length,
+                        start_t,
+                        end_t,
+                        usize,
+                        -1,
+                        comp,
+                        csize,
+                        off + 9 + 8 + 8 + 8 + 4 + 4 + len(comp) + 8,
+                        {},
+                        index_offsets,
+                        index_length,
+                        indexed=True,
+                    )
                     result.chunks.append(chunk)
                 elif op == OP_STATISTICS:
                     n = _u32(body, 42)
@@ -536,7 +566,7 @@ def read_summary(path: Path | str) -> tuple[Scan | None, str]:
         except (struct.error, UnicodeDecodeError, McapError, IndexError) as exc:
             return None, f"summary unreadable ({exc})"
         result.stat_counts = stats
-        if stats is None:      # no statistics record: the counts from the message indexes
+        if stats is None:  # no statistics record: the counts from the message indexes
             for chunk in result.chunks:
                 counts = _index_counts(f, chunk)
                 if counts is None:
@@ -598,9 +628,13 @@ def load_chunk(f: BinaryIO, chunk: Chunk, channels: dict[int, Any] | None = None
         start_t, end_t, usize, crc = struct.unpack_from("<QQQI", hdr, 9)
         comp, o = _str(hdr, 9 + 28)
         csize = _u64(hdr, o)
-        if (start_t, end_t, usize, comp, csize) != (chunk.start_time, chunk.end_time, chunk.uncompressed_size,
-                                                    chunk.compression, chunk.compressed_size) \
-                or (chunk.crc >= 0 and crc != chunk.crc):
+        if (start_t, end_t, usize, comp, csize) != (
+            chunk.start_time,
+            chunk.end_time,
+            chunk.uncompressed_size,
+            chunk.compression,
+            chunk.compressed_size,
+        ) or (chunk.crc >= 0 and crc != chunk.crc):
             raise ChunkDamage("chunk header does not match the chunk index")
         f.seek(chunk.data_offset)
         data = f.read(csize)
@@ -636,10 +670,11 @@ def load_chunk(f: BinaryIO, chunk: Chunk, channels: dict[int, Any] | None = None
             elif op not in (OP_SCHEMA, OP_CHANNEL):
                 raise ChunkDamage(f"record of opcode 0x{op:02x} inside a chunk")
         if not crc and not chunk.counts and chunk.index_offsets:
-            chunk.counts = _index_counts(f, chunk) or {}     # no CRC: the message index is the check
+            chunk.counts = _index_counts(f, chunk) or {}  # no CRC: the message index is the check
         if chunk.indexed and chunk.counts and counts != {c: n for c, n in chunk.counts.items() if n}:
-            raise ChunkDamage(f"the chunk holds {sum(counts.values())} messages, its message index "
-                              f"{sum(chunk.counts.values())}")
+            raise ChunkDamage(
+                f"the chunk holds {sum(counts.values())} messages, its message index {sum(chunk.counts.values())}"
+            )
     except ChunkDamage:
         raise
     except (McapError, struct.error, UnicodeDecodeError) as exc:
@@ -676,16 +711,21 @@ def read_chunk_records(f: BinaryIO, chunk: Chunk) -> bytes:
     return raw
 
 
-def iter_messages(scan_: Scan, wanted: Iterable[int] | None = None, start: int | None = None,
-                  stop: int | None = None,
-                  on_damage: Callable[[Chunk, str], None] | None = None) -> Iterator[tuple[int, int, bytes]]:
+def iter_messages(
+    scan_: Scan,
+    wanted: Iterable[int] | None = None,
+    start: int | None = None,
+    stop: int | None = None,
+    on_damage: Callable[[Chunk, str], None] | None = None,
+) -> Iterator[tuple[int, int, bytes]]:
     """(log_time, channel id, data) of a scanned file in time order; chunks are read lazily and verified
     (:func:`load_chunk`); a damaged chunk is skipped and passed to ``on_damage(chunk, reason)``."""
     wanted_set = set(wanted) if wanted is not None else None
     f = open(scan_.path, "rb")
     try:
+
         def chunk_source(seq: int, chunk: Chunk) -> Iterator[tuple[int, int, int, int, bytes]]:
-            yield chunk.start_time, 0, seq, -1, b""          # sentinel: load only when its time comes
+            yield chunk.start_time, 0, seq, -1, b""  # sentinel: load only when its time comes
             try:
                 msgs = load_chunk(f, chunk, scan_.channels)
             except ChunkDamage as exc:
@@ -693,8 +733,11 @@ def iter_messages(scan_: Scan, wanted: Iterable[int] | None = None, start: int |
                     on_damage(chunk, str(exc))
                 return
             for t, cid, data in msgs:
-                if (wanted_set is None or cid in wanted_set) and (start is None or t >= start) \
-                        and (stop is None or t < stop):
+                if (
+                    (wanted_set is None or cid in wanted_set)
+                    and (start is None or t >= start)
+                    and (stop is None or t < stop)
+                ):
                     yield t, 1, seq, cid, data
 
         sources: list[Iterator[Any]] = []
@@ -715,13 +758,18 @@ def iter_messages(scan_: Scan, wanted: Iterable[int] | None = None, start: int |
                     yield t, cid, data
             return
         if scan_.loose:
+
             def loose_source() -> Iterator[tuple[int, int, int, int, bytes]]:
                 for t, off, length, cid in sorted(scan_.loose):
-                    if (wanted_set is None or cid in wanted_set) and (start is None or t >= start) \
-                            and (stop is None or t < stop):
+                    if (
+                        (wanted_set is None or cid in wanted_set)
+                        and (start is None or t >= start)
+                        and (stop is None or t < stop)
+                    ):
                         f.seek(off + 9)
                         body = f.read(length - 9)
                         yield t, 1, len(scan_.chunks), cid, body[22:]
+
             sources.append(loose_source())
         for t, kind, _seq, cid, data in heapq.merge(*sources, key=lambda m: (m[0], m[1], m[2])):
             if kind:
@@ -808,10 +856,18 @@ def _message_index_records(f: BinaryIO, chunk: Chunk, base: int, into: Chunk | N
     return out.getvalue()
 
 
-def write_tail(f: BinaryIO, *, schemas: dict[int, tuple[str, str, bytes]],
-               channels: dict[int, tuple[int, str, str, dict[str, str]]], chunks: list[Chunk],
-               counts: dict[int, int], start_time: int, end_time: int,
-               metadata: dict[str, dict[str, str]], data_crc: int | None) -> None:
+def write_tail(
+    f: BinaryIO,
+    *,
+    schemas: dict[int, tuple[str, str, bytes]],
+    channels: dict[int, tuple[int, str, str, dict[str, str]]],
+    chunks: list[Chunk],
+    counts: dict[int, int],
+    start_time: int,
+    end_time: int,
+    metadata: dict[str, dict[str, str]],
+    data_crc: int | None,
+) -> None:
     """Write, at ``f``'s position (the end of the data records), the metadata records, the data-end record
     with the data section CRC, the summary (schemas, channels, chunk indexes, metadata indexes, statistics,
     summary offsets), the footer with the summary CRC, and the closing magic.
@@ -863,8 +919,9 @@ def write_tail(f: BinaryIO, *, schemas: dict[int, tuple[str, str, bytes]],
     group(OP_METADATA_INDEX, meta_index)
     stats = BytesIO()
     n_chunks = sum(1 for _ in chunks)
-    stats.write(struct.pack("<QHIIII", sum(counts.values()), len(schemas), len(channels), 0, len(meta_entries),
-                            n_chunks))
+    stats.write(
+        struct.pack("<QHIIII", sum(counts.values()), len(schemas), len(channels), 0, len(meta_entries), n_chunks)
+    )
     stats.write(struct.pack("<QQ", start_time, end_time))
     cm = b"".join(struct.pack("<HQ", cid, n) for cid, n in sorted(counts.items()))
     stats.write(struct.pack("<I", len(cm)))
@@ -916,16 +973,25 @@ def write_summary(scan_: Scan, metadata: dict[str, dict[str, str]] | None = None
         f.flush()
         data_crc = crc_of(path, f.tell())
         f.seek(0, os.SEEK_END)
-        write_tail(f, schemas=scan_.schemas, channels=scan_.channels, chunks=scan_.chunks, counts=scan_.counts,
-                   start_time=scan_.start_time, end_time=scan_.end_time,
-                   metadata=metadata if metadata is not None else scan_.metadata, data_crc=data_crc)
+        write_tail(
+            f,
+            schemas=scan_.schemas,
+            channels=scan_.channels,
+            chunks=scan_.chunks,
+            counts=scan_.counts,
+            start_time=scan_.start_time,
+            end_time=scan_.end_time,
+            metadata=metadata if metadata is not None else scan_.metadata,
+            data_crc=data_crc,
+        )
         f.flush()
         os.fsync(f.fileno())
     return cut
 
 
-def write_salvaged(scan_: Scan, dst: Path, metadata: dict[str, dict[str, str]],
-                   progress: Callable[[int], None] | None = None) -> tuple[int, list[tuple[Chunk, str]]]:
+def write_salvaged(
+    scan_: Scan, dst: Path, metadata: dict[str, dict[str, str]], progress: Callable[[int], None] | None = None
+) -> tuple[int, list[tuple[Chunk, str]]]:
     """Write a new, complete mcap file ``dst`` from the verified chunks of ``scan_``.
 
     The header, the schema and channel records (top level, so that they survive the loss of the chunk
@@ -962,9 +1028,17 @@ def write_salvaged(scan_: Scan, dst: Path, metadata: dict[str, dict[str, str]],
                 continue
             src.seek(chunk.offset)
             record = src.read(chunk.length)
-            new = Chunk(out.tell(), chunk.length, chunk.start_time, chunk.end_time, chunk.uncompressed_size,
-                        chunk.crc, chunk.compression, chunk.compressed_size,
-                        out.tell() + (chunk.data_offset - chunk.offset))
+            new = Chunk(
+                out.tell(),
+                chunk.length,
+                chunk.start_time,
+                chunk.end_time,
+                chunk.uncompressed_size,
+                chunk.crc,
+                chunk.compression,
+                chunk.compressed_size,
+                out.tell() + (chunk.data_offset - chunk.offset),
+            )
             put(record)
             put(_message_index_records(src, chunk, out.tell(), into=new))
             kept.append(new)
@@ -978,9 +1052,17 @@ def write_salvaged(scan_: Scan, dst: Path, metadata: dict[str, dict[str, str]],
             counts[cid] = counts.get(cid, 0) + 1
             t0, t1 = min(t0, t), max(t1, t)
             written += 1
-        write_tail(out, schemas=scan_.schemas, channels=scan_.channels, chunks=kept,
-                   counts={**{c: 0 for c in scan_.channels}, **counts}, start_time=t0 if written else 0,
-                   end_time=t1 if written else 0, metadata=metadata, data_crc=crc)
+        write_tail(
+            out,
+            schemas=scan_.schemas,
+            channels=scan_.channels,
+            chunks=kept,
+            counts={**{c: 0 for c in scan_.channels}, **counts},
+            start_time=t0 if written else 0,
+            end_time=t1 if written else 0,
+            metadata=metadata,
+            data_crc=crc,
+        )
         out.flush()
         os.fsync(out.fileno())
     return written, dropped

@@ -34,19 +34,20 @@ import functools
 import json
 import platform
 import subprocess
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as _im
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
-from walker_daq.contract import TRIAL_METADATA, parse_event_detail
+from walker_ros.contract import TRIAL_METADATA, parse_event_detail
 
 FORMAT = "walker_trial/1"
 CUSTOM_DATA_KEY = "walker_trial"
-TOPIC_STATS_KEY = "walker_topic_stats"   # {topic: {first_ns, last_ns, count, lost}} written by the recorder
-REPAIR_KEY = "walker_repair"   # {"from": "a damaged bag", "messages_lost": N | null, "spans": [lines]}: what
+TOPIC_STATS_KEY = "walker_topic_stats"  # {topic: {first_ns, last_ns, count, lost}} written by the recorder
+REPAIR_KEY = "walker_repair"  # {"from": "a damaged bag", "messages_lost": N | null, "spans": [lines]}: what
 #   walker-bag repair left out (every repair of the bag, oldest first)
-MISSING_START_KEY = "walker_missing_start"   # {topic: {from_ns, to_ns, count, cause}}: a trial's start the recorder
+MISSING_START_KEY = "walker_missing_start"  # {topic: {from_ns, to_ns, count, cause}}: a trial's start the recorder
 #   did not see (it joined after the trial's started event)
 METADATA_TOPIC = TRIAL_METADATA.name
 METADATA_TYPE = TRIAL_METADATA.msgtype
@@ -76,7 +77,7 @@ class TrialMetadata:
         return json.dumps(self.to_dict(), sort_keys=True, allow_nan=True)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "TrialMetadata":
+    def from_dict(cls, data: Mapping[str, Any]) -> TrialMetadata:
         known = set(cls.__dataclass_fields__)
         kwargs = {k: v for k, v in data.items() if k in known}
         extra = dict(kwargs.get("extra") or {})
@@ -85,7 +86,7 @@ class TrialMetadata:
         return cls(**kwargs)
 
     @classmethod
-    def from_json(cls, text: str) -> "TrialMetadata":
+    def from_json(cls, text: str) -> TrialMetadata:
         data = json.loads(text)
         if not isinstance(data, dict):
             raise ValueError("trial metadata is not a JSON object")
@@ -94,6 +95,7 @@ class TrialMetadata:
     def set_params(self, name_or_path: str, **overrides: Any) -> None:
         """Fill params_name, walker_params and ramp_angle from a walker_sim parameter set."""
         from walker_sim.params import load_params
+
         params = load_params(name_or_path, **overrides)
         self.params_name = params.name
         self.walker_params = params.to_dict()
@@ -124,11 +126,19 @@ def _version(dist: str) -> str:
 @functools.lru_cache(maxsize=1)
 def software_info() -> dict[str, str]:
     """Versions of this software (walker_testbed + git commit when run from a checkout) and its stack."""
-    info = {"walker_testbed": _version("walker_testbed"), "rosbags": _version("rosbags"),
-            "python": platform.python_version(), "ros_distro": "kilted"}
+    info = {
+        "walker_testbed": _version("walker_testbed"),
+        "rosbags": _version("rosbags"),
+        "python": platform.python_version(),
+        "ros_distro": "kilted",
+    }
     try:
-        out = subprocess.run(["git", "-C", str(REPO_ROOT), "describe", "--always", "--dirty", "--abbrev=12"],
-                             capture_output=True, text=True, timeout=5)
+        out = subprocess.run(
+            ["git", "-C", str(REPO_ROOT), "describe", "--always", "--dirty", "--abbrev=12"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
         if out.returncode == 0 and out.stdout.strip():
             info["git_commit"] = out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
@@ -143,7 +153,7 @@ def now_iso() -> str:
 def parse_started_detail(detail: str) -> dict[str, Any]:
     """Model, parameter set and initial state from the simulator's ``started`` TrialEvent detail.
 
-    The detail is the contract's JSON object (:func:`walker_daq.contract.event_detail`) with the fields
+    The detail is the contract's JSON object (:func:`walker_ros.contract.event_detail`) with the fields
     ``model``, ``params`` and ``initial_state`` (rad, m, rad/s, m/s; full precision), and where the simulator
     gives them ``initial_support`` ([stance leg, double support]) and ``initial_state_source``. Returns {} when the
     event does not carry them (another publisher, a bag recorded before the details were structured).
@@ -173,6 +183,7 @@ def parse_calibration(text: str) -> dict[str, Any]:
     if len(text) < 4096 and "\n" not in text and not text.startswith("{") and path.is_file():
         source, text = str(path), path.read_text(encoding="utf-8")
     import yaml
+
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -22,27 +22,43 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
-from .metadata import (CUSTOM_DATA_KEY, METADATA_TOPIC, MISSING_START_KEY, REPAIR_KEY, TOPIC_STATS_KEY,
-                       TrialMetadata)
-from .storage import (BagError, BagMessage, Storage, TopicInfo, load_yaml, normalize_topic,  # noqa: F401
-                      normalize_type, storage_files_in)
+from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, MISSING_START_KEY, REPAIR_KEY, TOPIC_STATS_KEY, TrialMetadata
+from .storage import (  # noqa: F401
+    BagError,
+    BagMessage,
+    Storage,
+    TopicInfo,
+    load_yaml,
+    normalize_topic,
+    normalize_type,
+    storage_files_in,
+)
 from .storage_mcap import McapStorage
 from .storage_rosbags import OPEN_ERRORS, RosbagsStorage
 from .storage_sqlite3 import Sqlite3Storage
 from .typestore import register_bag_types, walker_typestore
 
-__all__ = ["BagError", "BagMessage", "BagReader", "TopicInfo", "dumps_summary", "normalize_topic", "normalize_type",
-           "open_bag"]
+__all__ = [
+    "BagError",
+    "BagMessage",
+    "BagReader",
+    "TopicInfo",
+    "dumps_summary",
+    "normalize_topic",
+    "normalize_type",
+    "open_bag",
+]
 
 log = logging.getLogger("walker_daq.bags")
 
 
 @dataclass
-class _Conn:        # connection-like object for register_bag_types
+class _Conn:  # connection-like object for register_bag_types
     msgtype: str
     msgdef: Any
 
@@ -63,7 +79,7 @@ class BagReader:
 
     def __init__(self, path: Path | str, typestore: Any = None, progress: Any = None):
         self.path = Path(path)
-        self._progress = progress          # callable(bytes_scanned, file_size) while scanning a damaged mcap
+        self._progress = progress  # callable(bytes_scanned, file_size) while scanning a damaged mcap
         self.typestore = typestore if typestore is not None else walker_typestore()
         self.warnings: list[str] = []
         self.damaged = False
@@ -71,7 +87,7 @@ class BagReader:
         if not self.path.exists():
             raise BagError(self.path, "does not exist")
         self._verified_spans: dict[str, tuple[int, int, int]] | None = None
-        self.on_loss: Any = None           # callable(text) for each damaged span met while reading
+        self.on_loss: Any = None  # callable(text) for each damaged span met while reading
         self._storage: Storage = self._open()
         st = self._storage
         self.damaged = self.damaged or bool(getattr(st, "damaged", False))
@@ -81,8 +97,12 @@ class BagReader:
         self.custom_data, self.ros_distro = st.custom_data, st.ros_distro
         self.start_ns, self.end_ns, self.message_count = st.start_ns, st.end_ns, st.message_count
         self.unknown_types = register_bag_types(
-            self.typestore, [_Conn(t.msgtype, _Def(t.msgdef, _Fmt("MSG" if t.msgdef_format == "ros2msg" else "IDL")))
-                             for t in self.topics.values()])
+            self.typestore,
+            [
+                _Conn(t.msgtype, _Def(t.msgdef, _Fmt("MSG" if t.msgdef_format == "ros2msg" else "IDL")))
+                for t in self.topics.values()
+            ],
+        )
         for w in self.warnings:
             log.warning(w)
 
@@ -159,7 +179,7 @@ class BagReader:
         counts = [loss.message_count for loss in self.losses]
         return None if any(c is None for c in counts) else sum(counts)
 
-    def verify(self, progress: Any = None) -> "BagReader":
+    def verify(self, progress: Any = None) -> BagReader:
         """Read and verify every chunk once (CRCs, structure, indexes). Afterwards ``topics[*].count``,
         ``message_count``, ``start_ns``/``end_ns`` are what :meth:`messages` delivers, ``losses``/``warnings``
         say what was skipped, and ``damaged`` is set when anything was. ``progress(done, total)``: bytes.
@@ -198,8 +218,9 @@ class BagReader:
             chosen.append(name)
         return chosen
 
-    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
-                 stop_ns: int | None = None) -> Iterator[BagMessage]:
+    def messages(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[BagMessage]:
         """Messages of ``topics`` (None = all) with start_ns <= timestamp < stop_ns, in timestamp order."""
         chosen = self._select(topics)
         yield from self._storage.messages({t: self.topics[t].msgtype for t in chosen}, start_ns, stop_ns)
@@ -216,8 +237,9 @@ class BagReader:
             where = f" on {message.topic} at {message.timestamp} ns" if isinstance(message, BagMessage) else ""
             raise BagError(self.path, f"cannot decode a {typ} message{where}: {exc}") from None
 
-    def decoded(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
-                stop_ns: int | None = None) -> Iterator[tuple[BagMessage, Any]]:
+    def decoded(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[BagMessage, Any]]:
         """(message, decoded) in time order; undecodable messages are skipped (counted, warned once per topic)."""
         warned: set[str] = set()
         for m in self.messages(topics, start_ns, stop_ns):
@@ -324,7 +346,7 @@ class BagReader:
     def close(self) -> None:
         self._storage.close()
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -341,18 +363,40 @@ class BagReader:
             return (k - 1) / ((b - a) * 1e-9) if k > 2 and b > a else 0.0
 
         return {
-            "path": str(self.path), "storage": self.storage, "files": [str(f) for f in self.storage_files],
-            "damaged": self.damaged, "warnings": list(self.warnings),
-            "losses": [{"file": str(x.file), "bytes": [x.start, x.end], "reason": x.reason,
-                        "messages": x.message_count, "start_ns": x.start_time, "end_ns": x.end_time,
-                        "topics": self._loss_topics(x)} for x in self.losses],
+            "path": str(self.path),
+            "storage": self.storage,
+            "files": [str(f) for f in self.storage_files],
+            "damaged": self.damaged,
+            "warnings": list(self.warnings),
+            "losses": [
+                {
+                    "file": str(x.file),
+                    "bytes": [x.start, x.end],
+                    "reason": x.reason,
+                    "messages": x.message_count,
+                    "start_ns": x.start_time,
+                    "end_ns": x.end_time,
+                    "topics": self._loss_topics(x),
+                }
+                for x in self.losses
+            ],
             "messages_lost": self.messages_lost,
-            "start_ns": self.start_ns, "end_ns": self.end_ns, "duration_s": dur, "message_count": self.message_count,
-            "topics": {t.name: {"type": t.msgtype, "count": t.count,
-                                "rate_hz": rate(t.name, t.count),
-                                "first_ns": spans.get(t.name, (0, 0, 0))[0], "last_ns": spans.get(t.name, (0, 0, 0))[1],
-                                "type_hash": t.digest, "qos": [q.durability.name.lower() for q in t.qos]}
-                       for t in self.topics.values()},
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": dur,
+            "message_count": self.message_count,
+            "topics": {
+                t.name: {
+                    "type": t.msgtype,
+                    "count": t.count,
+                    "rate_hz": rate(t.name, t.count),
+                    "first_ns": spans.get(t.name, (0, 0, 0))[0],
+                    "last_ns": spans.get(t.name, (0, 0, 0))[1],
+                    "type_hash": t.digest,
+                    "qos": [q.durability.name.lower() for q in t.qos],
+                }
+                for t in self.topics.values()
+            },
             "trial_metadata": meta.to_dict() if meta else None,
             "unknown_types": list(self.unknown_types),
         }

@@ -30,20 +30,29 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
-from walker_daq.contract import EVENTS, TRIAL_METADATA, QosSpec, bag_name, parse_event_detail
+from walker_ros.contract import EVENTS, TRIAL_METADATA, QosSpec, bag_name, parse_event_detail
 
 from .labels import slug
-from .metadata import (CUSTOM_DATA_KEY, MISSING_START_KEY, TOPIC_STATS_KEY, TrialMetadata, now_iso,
-                       parse_calibration, parse_started_detail, software_info)
+from .metadata import (
+    CUSTOM_DATA_KEY,
+    MISSING_START_KEY,
+    TOPIC_STATS_KEY,
+    TrialMetadata,
+    now_iso,
+    parse_calibration,
+    parse_started_detail,
+    software_info,
+)
 from .writer import BagWriteError, BagWriter
 
-CLOCK_SKEW_LIMIT_NS = 600 * 10**9   # header stamps this far from the recorder clock: another time base
-PENDING_LIMIT_S = 1.0               # s receive-stamped messages wait for a header stamp to fix the time base
-TIME_BACK_WARN_NS = 10**9           # a topic whose stamps go back by more than this gets one warning
+CLOCK_SKEW_LIMIT_NS = 600 * 10**9  # header stamps this far from the recorder clock: another time base
+PENDING_LIMIT_S = 1.0  # s receive-stamped messages wait for a header stamp to fix the time base
+TIME_BACK_WARN_NS = 10**9  # a topic whose stamps go back by more than this gets one warning
 
 _METADATA_TOPIC = TRIAL_METADATA.bag_name
 _OPERATOR_FIELDS = ("trial_label", "source", "operator_notes", "calibration")
@@ -69,11 +78,11 @@ class TopicStats:
     count: int = 0
     bytes: int = 0
     errors: int = 0
-    seq_lost: int = 0        # gaps in the publishers' sequence numbers
-    event_lost: int = 0      # the middleware's message-lost events (the same losses, where it reports them)
+    seq_lost: int = 0  # gaps in the publishers' sequence numbers
+    event_lost: int = 0  # the middleware's message-lost events (the same losses, where it reports them)
     header_stamped: bool = False
     latched: bool = False
-    missing_start: int = 0   # samples of the trial published before the recorder joined (see missing_start_spans)
+    missing_start: int = 0  # samples of the trial published before the recorder joined (see missing_start_spans)
     last_seq: dict[bytes, int] = field(default_factory=dict)
 
     @property
@@ -102,16 +111,29 @@ def default_output(label: str, now: _dt.datetime | None = None) -> str:
     return f"walker_{clean}_{(now or _dt.datetime.now()).strftime('%Y%m%d-%H%M%S')}"
 
 
-def initial_metadata(*, trial_label: str = "", source: str = "", operator_notes: str = "", calibration: str = "",
-                     params: str = "", ramp_angle: float = math.nan, metadata_json: str = "",
-                     recorder: Mapping[str, Any] | None = None) -> tuple[TrialMetadata, set[str]]:
+def initial_metadata(
+    *,
+    trial_label: str = "",
+    source: str = "",
+    operator_notes: str = "",
+    calibration: str = "",
+    params: str = "",
+    ramp_angle: float = math.nan,
+    metadata_json: str = "",
+    recorder: Mapping[str, Any] | None = None,
+) -> tuple[TrialMetadata, set[str]]:
     """The trial metadata from the recorder's parameters, and the names of the fields the operator set.
 
     ``ramp_angle`` rad (NaN: from the parameter set); ``metadata_json``: a JSON object of further fields.
     Raises ValueError (naming the parameter) for bad input.
     """
-    meta = TrialMetadata(trial_label=trial_label, source=source, operator_notes=operator_notes,
-                         calibration=parse_calibration(calibration), software=software_info())
+    meta = TrialMetadata(
+        trial_label=trial_label,
+        source=source,
+        operator_notes=operator_notes,
+        calibration=parse_calibration(calibration),
+        software=software_info(),
+    )
     if params:
         meta.set_params(params)
         if trial_label:
@@ -131,8 +153,9 @@ def initial_metadata(*, trial_label: str = "", source: str = "", operator_notes:
                 setattr(meta, key, getattr(known, key))
         meta.extra.update(known.extra)
     meta.recorder = dict(recorder or {})
-    user_set = {name for name, value in zip(_OPERATOR_FIELDS, (trial_label, source, operator_notes, calibration))
-                if value}
+    user_set = {
+        name for name, value in zip(_OPERATOR_FIELDS, (trial_label, source, operator_notes, calibration)) if value
+    }
     if params:
         user_set |= {"params_name", "walker_params"}
     if not math.isnan(ramp_angle):
@@ -150,10 +173,19 @@ class RecordingSession:
     ``log``: a logger with ``info``/``warning``/``error`` (rclpy's or :mod:`logging`'s).
     """
 
-    def __init__(self, writer: BagWriter, meta: TrialMetadata, *, clock_ns: Callable[[], int],
-                 user_set: set[str] | None = None, header_time_base: bool = True, log: Any = None,
-                 on_metadata: Callable[[str], None] | None = None, on_fail: Callable[[str], None] | None = None,
-                 monotonic: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        writer: BagWriter,
+        meta: TrialMetadata,
+        *,
+        clock_ns: Callable[[], int],
+        user_set: set[str] | None = None,
+        header_time_base: bool = True,
+        log: Any = None,
+        on_metadata: Callable[[str], None] | None = None,
+        on_fail: Callable[[str], None] | None = None,
+        monotonic: Callable[[], float] = time.monotonic,
+    ):
         self.writer = writer
         self.meta = meta
         self.typestore = writer.typestore
@@ -165,21 +197,21 @@ class RecordingSession:
         self._on_metadata = on_metadata
         self._on_fail = on_fail
         self._lock = threading.RLock()
-        self.state = "recording"          # recording | error | closed
+        self.state = "recording"  # recording | error | closed
         self.error = ""
-        self.stats: dict[str, TopicStats] = {}    # by the caller's key (the node: the topic's graph name)
-        self.spans: dict[str, list[int]] = {}     # bag topic -> [first, last, count] of the bag timestamps
+        self.stats: dict[str, TopicStats] = {}  # by the caller's key (the node: the topic's graph name)
+        self.spans: dict[str, list[int]] = {}  # bag topic -> [first, last, count] of the bag timestamps
         self.header_time_base = header_time_base
         self._clock_offset_ns: int | None = None if header_time_base else 0
-        self._pending: list[tuple[str, int, bytes]] = []   # receive-stamped messages before the time base
+        self._pending: list[tuple[str, int, bytes]] = []  # receive-stamped messages before the time base
         self._pending_since = 0.0
         self._metadata_written = False
         self._metadata_dirty = False
         self._last_meta_json = ""
         self._last_bag_ns = 0
         self._time_went_back: set[str] = set()
-        self.trial_start_ns: int | None = None    # header stamp of the first started event seen
-        self.trial_rate_hz: float | None = None   # its sample_rate_hz, when it says
+        self.trial_start_ns: int | None = None  # header stamp of the first started event seen
+        self.trial_rate_hz: float | None = None  # its sample_rate_hz, when it says
         self.missing_start: dict[str, dict[str, Any]] = {}
         self._missing_logged: set[str] = set()
         writer.set_custom_data(CUSTOM_DATA_KEY, meta.to_json())
@@ -197,8 +229,9 @@ class RecordingSession:
         fields = self.typestore.fielddefs.get(msgtype, ((), ()))[1]
         return bool(fields) and fields[0][0] == "header"
 
-    def add_topic(self, key: str, name: str, msgtype: str, qos: QosSpec, *,
-                  header_stamped: bool = False) -> TopicStats | None:
+    def add_topic(
+        self, key: str, name: str, msgtype: str, qos: QosSpec, *, header_stamped: bool = False
+    ) -> TopicStats | None:
         """Record a topic: ``key`` the caller's name for it, ``name`` its name in the bag, ``qos`` the offered
         profile stored in the bag. ``header_stamped``: stamp with header.stamp (when the type has a header and
         the session uses the header time base, i.e. not ``timestamps:=receive``).
@@ -209,9 +242,12 @@ class RecordingSession:
             except BagWriteError as exc:
                 self.fail(str(exc))
                 return None
-            stats = self.stats[key] = TopicStats(msgtype, bag_name(name), latched=qos.latched,
-                                                 header_stamped=header_stamped and self.header_time_base
-                                                 and self.has_header(msgtype))
+            stats = self.stats[key] = TopicStats(
+                msgtype,
+                bag_name(name),
+                latched=qos.latched,
+                header_stamped=header_stamped and self.header_time_base and self.has_header(msgtype),
+            )
             return stats
 
     # --- messages --------------------------------------------------------------------------------
@@ -249,7 +285,8 @@ class RecordingSession:
             self.log.warning(
                 f"header stamps are {offset * 1e-9:.0f} s away from the recorder clock (a simulation with "
                 "real_time:=false? then run the recorder with use_sim_time:=true): receive-stamped topics "
-                "are shifted into the header time base")
+                "are shifted into the header time base"
+            )
         self._clock_offset_ns = offset
         pending, self._pending = self._pending, []
         for key, t, data in pending:
@@ -263,13 +300,19 @@ class RecordingSession:
             self._write_metadata(stamp)
         name = stats.bag_name
         span = self.spans.get(name)
-        if span is not None and stamp < span[1] - TIME_BACK_WARN_NS and name not in self._time_went_back \
-                and not stats.latched:
+        if (
+            span is not None
+            and stamp < span[1] - TIME_BACK_WARN_NS
+            and name not in self._time_went_back
+            and not stats.latched
+        ):
             # (per topic: time bases of different topics may differ; latched topics deliver old messages
             # to a late joiner by design)
             self._time_went_back.add(name)
-            self.log.warning(f"{name}: time went back by {(span[1] - stamp) * 1e-9:.3f} s "
-                             "(trial reset, or a clock jump); the bag holds out-of-order timestamps")
+            self.log.warning(
+                f"{name}: time went back by {(span[1] - stamp) * 1e-9:.3f} s "
+                "(trial reset, or a clock jump); the bag holds out-of-order timestamps"
+            )
         self._last_bag_ns = max(self._last_bag_ns, stamp)
         if span is None:
             self.spans[name] = [stamp, stamp, 1]
@@ -342,13 +385,19 @@ class RecordingSession:
             if gap <= 1.5 * period_ns:
                 continue
             stats.missing_start = int(round(gap / period_ns))
-            self.missing_start[stats.bag_name] = {"from_ns": t0, "to_ns": first, "count": stats.missing_start,
-                                                  "cause": "the trial had started before the recording (the recorder joined late)"}
+            self.missing_start[stats.bag_name] = {
+                "from_ns": t0,
+                "to_ns": first,
+                "count": stats.missing_start,
+                "cause": "the trial had started before the recording (the recorder joined late)",
+            }
             if stats.bag_name not in self._missing_logged:
                 self._missing_logged.add(stats.bag_name)
-                self.log.warning(f"{stats.bag_name}: the first {gap * 1e-9:.3f} s of the trial (about "
-                                 f"{stats.missing_start} samples) are not in the recording: the trial had started "
-                                 "before the recorder joined; counted as lost")
+                self.log.warning(
+                    f"{stats.bag_name}: the first {gap * 1e-9:.3f} s of the trial (about "
+                    f"{stats.missing_start} samples) are not in the recording: the trial had started "
+                    "before the recorder joined; counted as lost"
+                )
         return self.missing_start
 
     def adopt_started_event(self, detail: str) -> bool:
@@ -375,16 +424,25 @@ class RecordingSession:
 
     def adopt_sim_parameters(self, params: Mapping[str, Any]) -> bool:
         """The simulator's parameters (name -> value; ``walker.<field>`` = parameter-set overrides)."""
-        # unset on the simulator: no answer (None), or its empty value (NaN, [] -- walker_sim.ros.params.fill_unset)
-        params = {n: v for n, v in params.items()
-                  if v is not None and not (isinstance(v, float) and math.isnan(v))
-                  and not (hasattr(v, "__len__") and not isinstance(v, str) and len(v) == 0)}
+        # unset on the simulator: no answer (None), or its empty value (NaN, [] -- walker_ros.params.fill_unset)
+        params = {
+            n: v
+            for n, v in params.items()
+            if v is not None
+            and not (isinstance(v, float) and math.isnan(v))
+            and not (hasattr(v, "__len__") and not isinstance(v, str) and len(v) == 0)
+        }
         if not params:
             return False
         overrides = {n[7:]: float(v) for n, v in params.items() if n.startswith("walker.")}
         sim = dict(self.meta.simulation or {})
-        sim.update({n: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v)
-                    for n, v in params.items() if not n.startswith("walker.")})
+        sim.update(
+            {
+                n: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v)
+                for n, v in params.items()
+                if not n.startswith("walker.")
+            }
+        )
         if overrides:
             sim["walker_overrides"] = overrides
         if "initial_state" not in params and "initial_state" not in sim and self.meta.walker_params:
@@ -432,7 +490,7 @@ class RecordingSession:
                 return
             self.update_missing_start()
             if self._pending and self._monotonic() - self._pending_since > PENDING_LIMIT_S:
-                self._set_time_base(self._clock_ns())   # no header-stamped data: the recorder clock it is
+                self._set_time_base(self._clock_ns())  # no header-stamped data: the recorder clock it is
             if self._metadata_dirty and self._metadata_written:
                 self._write_metadata()
             try:
@@ -461,8 +519,9 @@ class RecordingSession:
     def topic_stats(self) -> dict[str, dict[str, int]]:
         """bag topic -> {first_ns, last_ns, count, lost} (``metadata.yaml`` custom_data ``walker_topic_stats``)."""
         lost = {s.bag_name: s.lost for s in self.stats.values()}
-        return {t: {"first_ns": a, "last_ns": b, "count": n, "lost": lost.get(t, 0)}
-                for t, (a, b, n) in self.spans.items()}
+        return {
+            t: {"first_ns": a, "last_ns": b, "count": n, "lost": lost.get(t, 0)} for t, (a, b, n) in self.spans.items()
+        }
 
     def close(self) -> Path | None:
         """Write what is pending and close the bag; returns its path (None when it was closed before).
@@ -475,9 +534,9 @@ class RecordingSession:
             if w.closed:
                 return None
             if not self.meta.source:
-                self.meta.source = "rig"        # no simulator and no upstream recording seen
+                self.meta.source = "rig"  # no simulator and no upstream recording seen
             if self.state == "recording" and self._metadata_written and self.meta.to_json() != self._last_meta_json:
-                self._write_metadata()           # the final state of the metadata, also on the topic
+                self._write_metadata()  # the final state of the metadata, also on the topic
             if self.state == "recording":
                 self.state = "closed"
             w.set_custom_data(CUSTOM_DATA_KEY, self.meta.to_json())

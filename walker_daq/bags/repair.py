@@ -19,10 +19,11 @@ import json
 import os
 import shutil
 import sqlite3
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from io import StringIO
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader
@@ -46,9 +47,9 @@ class RepairReport:
     actions: list[str] = field(default_factory=list)
     message_count: int = 0
     bytes_cut: int = 0
-    lost: list[str] = field(default_factory=list)        # one line per damaged span (file, bytes, topics, time)
-    messages_lost: int | None = 0                         # None: damage of unknown extent
-    backup: Path | None = None                            # the original file, kept when it was rewritten
+    lost: list[str] = field(default_factory=list)  # one line per damaged span (file, bytes, topics, time)
+    messages_lost: int | None = 0  # None: damage of unknown extent
+    backup: Path | None = None  # the original file, kept when it was rewritten
 
     @property
     def repaired(self) -> bool:
@@ -76,8 +77,10 @@ def repair_record(previous: str | None, report: RepairReport) -> str:
     spans = list(record.get("spans") or []) + list(report.lost)
     before = record.get("messages_lost", 0) if record else 0
     total = None if before is None or report.messages_lost is None else int(before) + int(report.messages_lost)
-    return json.dumps({"from": "a damaged bag", "repairs": int(record.get("repairs", 0)) + 1,
-                       "messages_lost": total, "spans": spans}, sort_keys=True)
+    return json.dumps(
+        {"from": "a damaged bag", "repairs": int(record.get("repairs", 0)) + 1, "messages_lost": total, "spans": spans},
+        sort_keys=True,
+    )
 
 
 def _yaml_text(data: Any) -> str:
@@ -99,22 +102,43 @@ class _Topic:
     msgdef: str = ""
 
 
-def _bag_info(storage: str, file_name: str, topics: list[_Topic], start: int, end: int,
-              custom: dict[str, str]) -> dict[str, Any]:
+def _bag_info(
+    storage: str, file_name: str, topics: list[_Topic], start: int, end: int, custom: dict[str, str]
+) -> dict[str, Any]:
     count = sum(t.count for t in topics)
     duration = max(0, end - start) if count else 0
     return {
-        "version": 9, "storage_identifier": storage, "relative_file_paths": [file_name],
-        "duration": {"nanoseconds": duration}, "starting_time": {"nanoseconds_since_epoch": start if count else 0},
+        "version": 9,
+        "storage_identifier": storage,
+        "relative_file_paths": [file_name],
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start if count else 0},
         "message_count": count,
         "topics_with_message_count": [
-            {"topic_metadata": {"name": t.name, "type": t.msgtype, "serialization_format": t.fmt,
-                                "offered_qos_profiles": dump_qos_v9(t.qos), "type_description_hash": t.digest},
-             "message_count": t.count} for t in topics],
-        "compression_format": "", "compression_mode": "",
-        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start if count else 0},
-                   "duration": {"nanoseconds": duration}, "message_count": count}],
-        "custom_data": custom or None, "ros_distro": "rosbags",
+            {
+                "topic_metadata": {
+                    "name": t.name,
+                    "type": t.msgtype,
+                    "serialization_format": t.fmt,
+                    "offered_qos_profiles": dump_qos_v9(t.qos),
+                    "type_description_hash": t.digest,
+                },
+                "message_count": t.count,
+            }
+            for t in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "files": [
+            {
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": start if count else 0},
+                "duration": {"nanoseconds": duration},
+                "message_count": count,
+            }
+        ],
+        "custom_data": custom or None,
+        "ros_distro": "rosbags",
     }
 
 
@@ -155,8 +179,14 @@ def _intact(path: Path) -> bool:
     return all(mcap_scan.read_summary(f)[0] is not None for f in path.glob("*.mcap"))
 
 
-def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int, int], None] | None = None,
-               dry_run: bool = False, output: Path | str | None = None) -> RepairReport:
+def repair_bag(
+    path: Path | str,
+    *,
+    quiet: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    dry_run: bool = False,
+    output: Path | str | None = None,
+) -> RepairReport:
     """Repair the bag at ``path`` (bag directory, or a single .mcap/.db3 file). See the module docstring.
 
     ``output``: repair a copy at this new path and leave ``path`` as it is."""
@@ -169,7 +199,7 @@ def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int
             raise BagError(output, "exists already (repair --output writes a new bag)")
         if path.is_dir():
             shutil.copytree(path, output)
-            for f in output.iterdir():           # a rosbag2 bag's files are named after its directory
+            for f in output.iterdir():  # a rosbag2 bag's files are named after its directory
                 if f.suffix in (".mcap", ".db3") and f.stem == path.name:
                     f.rename(output / f"{output.name}{f.suffix}")
         else:
@@ -182,8 +212,11 @@ def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int
         if not files:
             raise BagError(path, "not a rosbag2 bag (no .mcap or .db3 file)")
         if len(files) > 1:
-            raise BagError(path, f"{len(files)} storage files ({', '.join(f.name for f in files)}): "
-                                 "repair handles single-file bags only")
+            raise BagError(
+                path,
+                f"{len(files)} storage files ({', '.join(f.name for f in files)}): "
+                "repair handles single-file bags only",
+            )
         storage_file = files[0]
         meta_ok = (path / "metadata.yaml").is_file() and _intact(path)
         if meta_ok and not reserve.exists() and storage_file.suffix != ".mcap":
@@ -199,15 +232,22 @@ def repair_bag(path: Path | str, *, quiet: bool = False, progress: Callable[[int
             raise BagError(path, "not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 file)")
         storage_file = path
     if storage_file.suffix == ".mcap":
-        _repair_mcap(storage_file, report, progress, dry_run, write_yaml=path.is_dir(),
-                     yaml_ok=path.is_dir() and meta_ok)
+        _repair_mcap(
+            storage_file, report, progress, dry_run, write_yaml=path.is_dir(), yaml_ok=path.is_dir() and meta_ok
+        )
     else:
         _repair_sqlite(storage_file, report, dry_run, write_yaml=path.is_dir())
     return report
 
 
-def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], None] | None, dry_run: bool,
-                 write_yaml: bool, yaml_ok: bool = False) -> None:
+def _repair_mcap(
+    f: Path,
+    report: RepairReport,
+    progress: Callable[[int, int], None] | None,
+    dry_run: bool,
+    write_yaml: bool,
+    yaml_ok: bool = False,
+) -> None:
     """Verify every chunk (as the readers do); then, as needed: rewrite the file around damage (original kept),
     or cut a crash's incomplete tail and append the summary, or only rebuild metadata.yaml."""
     report.storage = "mcap"
@@ -258,16 +298,28 @@ def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], N
             rosbag2_meta = {}
     if not isinstance(rosbag2_meta, dict):
         rosbag2_meta = {}
-    hashes = {e.get("topic_metadata", {}).get("name"): e.get("topic_metadata", {}).get("type_description_hash", "")
-              for e in rosbag2_meta.get("topics_with_message_count") or [] if isinstance(e, dict)}
+    hashes = {
+        e.get("topic_metadata", {}).get("name"): e.get("topic_metadata", {}).get("type_description_hash", "")
+        for e in rosbag2_meta.get("topics_with_message_count") or []
+        if isinstance(e, dict)
+    }
     for cid, (sid, topic, enc, meta) in sorted(s.channels.items()):
         name, _senc, data = s.schemas.get(sid, ("", "", b""))
         try:
             qos = parse_qos(meta.get("offered_qos_profiles", "")) if meta.get("offered_qos_profiles") else []
         except Exception:  # noqa: BLE001
             qos = []
-        topics.append(_Topic(topic, name, enc, qos, hashes.get(topic, "") or "", delivered.get(cid, 0),
-                             data.decode("utf-8", "replace")))
+        topics.append(
+            _Topic(
+                topic,
+                name,
+                enc,
+                qos,
+                hashes.get(topic, "") or "",
+                delivered.get(cid, 0),
+                data.decode("utf-8", "replace"),
+            )
+        )
     _digests(topics)
     custom = dict(rosbag2_meta.get("custom_data") or {})
     meta_cids = [cid for cid, c in s.channels.items() if c[1] == "/" + METADATA_TOPIC]
@@ -278,24 +330,31 @@ def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], N
     report.message_count = sum(delivered.values())
     if rewrite and losses:
         custom[REPAIR_KEY] = repair_record(custom.get(REPAIR_KEY), report)
-    info = _bag_info("mcap", f.name, topics, t0 if report.message_count else 0, t1 if report.message_count else 0,
-                     custom)
-    meta_records = {**{k: v for k, v in s.metadata.items() if k != "rosbag2"},
-                    "rosbag2": {"serialized_metadata": _yaml_text(info).strip()}}
+    info = _bag_info(
+        "mcap", f.name, topics, t0 if report.message_count else 0, t1 if report.message_count else 0, custom
+    )
+    meta_records = {
+        **{k: v for k, v in s.metadata.items() if k != "rosbag2"},
+        "rosbag2": {"serialized_metadata": _yaml_text(info).strip()},
+    }
     if rewrite:
-        what = [f"{len(damaged)} damaged chunk(s)" if damaged else "",
-                f"{len([x for x in s.losses if x.end < size or x is not s.losses[-1]])} unreadable span(s)"
-                if not tail_only else "",
-                f"{len(s.duplicates)} repeated chunk(s)" if s.duplicates else "",
-                "a data section CRC mismatch" if crc_bad else ""]
+        what = [
+            f"{len(damaged)} damaged chunk(s)" if damaged else "",
+            f"{len([x for x in s.losses if x.end < size or x is not s.losses[-1]])} unreadable span(s)"
+            if not tail_only
+            else "",
+            f"{len(s.duplicates)} repeated chunk(s)" if s.duplicates else "",
+            "a data section CRC mismatch" if crc_bad else "",
+        ]
         found = ", ".join(w for w in what if w)
         backup = f.with_name(f.name + ".damaged")
         if not dry_run:
             tmp = f.with_name(f.name + ".salvage")
             if tmp.exists():
                 tmp.unlink()
-            written, _dropped = mcap_scan.write_salvaged(s, tmp, meta_records,
-                                                         (lambda pos: progress(pos, size)) if progress else None)
+            written, _dropped = mcap_scan.write_salvaged(
+                s, tmp, meta_records, (lambda pos: progress(pos, size)) if progress else None
+            )
             report.message_count = written
             n = 1
             while backup.exists():
@@ -303,13 +362,15 @@ def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], N
             os.replace(f, backup)
             os.replace(tmp, f)
             report.backup = backup
-        report.actions.append(f"found {found}: wrote {f.name} anew from the {len(s.chunks) - len(damaged)} good "
-                              f"chunks ({report.message_count} messages)")
+        report.actions.append(
+            f"found {found}: wrote {f.name} anew from the {len(s.chunks) - len(damaged)} good "
+            f"chunks ({report.message_count} messages)"
+        )
     elif not s.complete or s.problem or not yaml_ok and mcap_scan.read_summary(f)[0] is None:
         lost = s.size - s.good_end
         if s.problem:
             report.actions.append(f"{s.problem}: cut {lost} bytes")
-            if lost and not dry_run:      # keep the bytes cut (a half-written record) next to the bag
+            if lost and not dry_run:  # keep the bytes cut (a half-written record) next to the bag
                 with open(f, "rb") as src, open(f.with_name(f.name + ".cut"), "wb") as dst:
                     src.seek(s.good_end)
                     shutil.copyfileobj(src, dst)
@@ -318,7 +379,9 @@ def _repair_mcap(f: Path, report: RepairReport, progress: Callable[[int, int], N
             report.bytes_cut = mcap_scan.write_summary(s, meta_records)
         else:
             report.bytes_cut = lost
-        report.actions.append(f"rebuilt the mcap summary of {f.name} ({len(s.chunks)} chunks, {s.message_count} messages)")
+        report.actions.append(
+            f"rebuilt the mcap summary of {f.name} ({len(s.chunks)} chunks, {s.message_count} messages)"
+        )
     if write_yaml and (report.actions or not yaml_ok):
         if not dry_run:
             _write_yaml(f.parent, info)
@@ -338,7 +401,7 @@ def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: boo
         report.actions.append("rolled back the unfinished transaction (hot journal)")
     try:
         con = sqlite3.connect(str(f) if not dry_run else f"file:{f}?mode=ro", uri=dry_run)
-        con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()     # (rolls back a hot journal)
+        con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()  # (rolls back a hot journal)
     except sqlite3.DatabaseError as exc:
         raise BagError(f, f"not a readable sqlite3 database ({exc})") from None
     try:
@@ -359,10 +422,18 @@ def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: boo
         cols = [r[1] for r in con.execute("PRAGMA table_info(topics)")]
         defs = {}
         if "message_definitions" in tables:
-            defs = {typ: (text, digest) for typ, text, digest in con.execute(
-                "SELECT topic_type, encoded_message_definition, type_description_hash FROM message_definitions")}
-        stats = {tid: (n, t0, t1) for tid, n, t0, t1 in con.execute(
-            "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages GROUP BY topic_id")}
+            defs = {
+                typ: (text, digest)
+                for typ, text, digest in con.execute(
+                    "SELECT topic_type, encoded_message_definition, type_description_hash FROM message_definitions"
+                )
+            }
+        stats = {
+            tid: (n, t0, t1)
+            for tid, n, t0, t1 in con.execute(
+                "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages GROUP BY topic_id"
+            )
+        }
         topics = []
         ids = {}
         for row in con.execute("SELECT * FROM topics ORDER BY id"):
@@ -372,8 +443,17 @@ def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: boo
                 qos = parse_qos(r.get("offered_qos_profiles") or "")
             except Exception:  # noqa: BLE001
                 qos = []
-            topics.append(_Topic(r["name"], r["type"], r.get("serialization_format") or "cdr", qos,
-                                 r.get("type_description_hash") or digest or "", stats.get(r["id"], (0,))[0], text))
+            topics.append(
+                _Topic(
+                    r["name"],
+                    r["type"],
+                    r.get("serialization_format") or "cdr",
+                    qos,
+                    r.get("type_description_hash") or digest or "",
+                    stats.get(r["id"], (0,))[0],
+                    text,
+                )
+            )
             ids[r["name"]] = r["id"]
         _digests(topics)
         starts = [v[1] for v in stats.values() if v[0]]
@@ -386,8 +466,10 @@ def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: boo
                 except Exception:  # noqa: BLE001
                     pass
         if "/" + METADATA_TOPIC in ids:
-            rows = con.execute("SELECT data FROM messages WHERE topic_id = ? ORDER BY timestamp DESC, id DESC LIMIT 1",
-                               (ids["/" + METADATA_TOPIC],)).fetchall()
+            rows = con.execute(
+                "SELECT data FROM messages WHERE topic_id = ? ORDER BY timestamp DESC, id DESC LIMIT 1",
+                (ids["/" + METADATA_TOPIC],),
+            ).fetchall()
             trial = _trial_json([bytes(r[0]) for r in rows])
             if trial:
                 custom[CUSTOM_DATA_KEY] = trial
@@ -430,14 +512,16 @@ def _salvage_sqlite(f: Path, report: RepairReport) -> None:
         batch = 2000
         for lo in range(1, top + 1, batch):
             try:
-                rows = src.execute("SELECT id, topic_id, timestamp, data FROM messages WHERE id BETWEEN ? AND ?",
-                                   (lo, lo + batch - 1)).fetchall()
+                rows = src.execute(
+                    "SELECT id, topic_id, timestamp, data FROM messages WHERE id BETWEEN ? AND ?", (lo, lo + batch - 1)
+                ).fetchall()
             except sqlite3.DatabaseError:
                 rows = []
                 for i in range(lo, lo + batch):
                     try:
-                        rows += src.execute("SELECT id, topic_id, timestamp, data FROM messages WHERE id = ?",
-                                            (i,)).fetchall()
+                        rows += src.execute(
+                            "SELECT id, topic_id, timestamp, data FROM messages WHERE id = ?", (i,)
+                        ).fetchall()
                     except sqlite3.DatabaseError:
                         continue
             dst.executemany(ins, rows)
@@ -451,5 +535,6 @@ def _salvage_sqlite(f: Path, report: RepairReport) -> None:
     finally:
         src.close()
         dst.close()
-    report.actions.append(f"malformed database: copied {copied} readable messages into a new {f.name} "
-                          f"(original kept as {corrupt.name})")
+    report.actions.append(
+        f"malformed database: copied {copied} readable messages into a new {f.name} (original kept as {corrupt.name})"
+    )

@@ -41,9 +41,10 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 from .reader import BagError, BagReader, TopicInfo, normalize_topic, normalize_type, open_bag
 
@@ -53,12 +54,12 @@ PublishFn = Callable[[str, bytes], None]
 @dataclass
 class ReplayStats:
     published: dict[str, int] = field(default_factory=dict)
-    loops: int = 0                  # completed passes through the selection
+    loops: int = 0  # completed passes through the selection
     clock_published: int = 0
-    max_late_s: float = 0.0         # largest delay of a message behind its due wall time
-    late_messages: int = 0          # published more than 5 ms late
-    position_ns: int = 0            # bag time of the message being / last published
-    wall_s: float = 0.0             # wall time of playback, pauses excluded
+    max_late_s: float = 0.0  # largest delay of a message behind its due wall time
+    late_messages: int = 0  # published more than 5 ms late
+    position_ns: int = 0  # bag time of the message being / last published
+    wall_s: float = 0.0  # wall time of playback, pauses excluded
     error: BaseException | None = None
     finished: bool = False
 
@@ -70,23 +71,33 @@ class ReplayStats:
 class BagReplayer:
     """Paced playback of a bag in a thread. See the module docstring."""
 
-    def __init__(self, path: Path | str | BagReader, topics: Iterable[str] | None = None, rate_factor: float = 1.0,
-                 loop: bool = False, start_offset: float = 0.0, duration: float | None = None,
-                 clock_period: float = 0.001, exclude_topics: Iterable[str] = (),
-                 expected_types: Mapping[str, str] | None = None):
+    def __init__(
+        self,
+        path: Path | str | BagReader,
+        topics: Iterable[str] | None = None,
+        rate_factor: float = 1.0,
+        loop: bool = False,
+        start_offset: float = 0.0,
+        duration: float | None = None,
+        clock_period: float = 0.001,
+        exclude_topics: Iterable[str] = (),
+        expected_types: Mapping[str, str] | None = None,
+    ):
         self._thread: threading.Thread | None = None
         self._own_reader = not isinstance(path, BagReader)
         self.reader = open_bag(path) if self._own_reader else path
         self.path = self.reader.path
         try:
-            selected = self.reader._select(topics)   # raises BagError naming missing topics
+            selected = self.reader._select(topics)  # raises BagError naming missing topics
             excluded = {normalize_topic(t) for t in exclude_topics}
             self.topics: dict[str, TopicInfo] = {t: self.reader.topics[t] for t in selected if t not in excluded}
             for topic, msgtype in (expected_types or {}).items():
                 info = self.reader.topics.get(normalize_topic(topic))
                 if info is not None and info.msgtype != normalize_type(msgtype):
-                    raise BagError(self.path, f"topic {info.name} has type {info.msgtype} in the bag, "
-                                              f"expected {normalize_type(msgtype)}")
+                    raise BagError(
+                        self.path,
+                        f"topic {info.name} has type {info.msgtype} in the bag, expected {normalize_type(msgtype)}",
+                    )
             if start_offset < 0:
                 raise ValueError(f"start_offset must be >= 0, got {start_offset}")
             if duration is not None and duration < 0:
@@ -185,16 +196,20 @@ class BagReplayer:
             raise self.stats.error
         return done
 
-    def __enter__(self) -> "BagReplayer":
+    def __enter__(self) -> BagReplayer:
         return self
 
     def __exit__(self, *exc: Any) -> None:
         self.stop()
 
     # --- playback --------------------------------------------------------------------------------
-    def start(self, publish: PublishFn | Mapping[str, Callable[[bytes], None]],
-              clock: Callable[[int], None] | None = None, on_finished: Callable[[ReplayStats], None] | None = None,
-              paused: bool = False) -> None:
+    def start(
+        self,
+        publish: PublishFn | Mapping[str, Callable[[bytes], None]],
+        clock: Callable[[int], None] | None = None,
+        on_finished: Callable[[ReplayStats], None] | None = None,
+        paused: bool = False,
+    ) -> None:
         """Start playback in a daemon thread (returns at once)."""
         if self._thread is not None:
             raise RuntimeError("BagReplayer.start() was called already")
@@ -207,12 +222,14 @@ class BagReplayer:
             publish_fn = publish
         if paused:
             self.pause()
-        self._thread = threading.Thread(target=self._run, args=(publish_fn, clock, on_finished),
-                                        name="walker_bag_replay", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=(publish_fn, clock, on_finished), name="walker_bag_replay", daemon=True
+        )
         self._thread.start()
 
-    def run(self, publish: PublishFn | Mapping[str, Callable[[bytes], None]],
-            clock: Callable[[int], None] | None = None) -> ReplayStats:
+    def run(
+        self, publish: PublishFn | Mapping[str, Callable[[bytes], None]], clock: Callable[[int], None] | None = None
+    ) -> ReplayStats:
         """Play in the calling thread until the end; returns the stats (re-raises callback errors)."""
         self.start(publish, clock)
         self.wait(raise_errors=True)
@@ -245,8 +262,9 @@ class BagReplayer:
                 self._held = False
             return time.monotonic() - t0
 
-    def _run(self, publish: PublishFn, clock: Callable[[int], None] | None,
-             on_finished: Callable[[ReplayStats], None] | None) -> None:
+    def _run(
+        self, publish: PublishFn, clock: Callable[[int], None] | None, on_finished: Callable[[ReplayStats], None] | None
+    ) -> None:
         stats = self.stats
         wall_start = time.monotonic()
         try:
@@ -335,11 +353,13 @@ class BagReplayer:
             publish(msg.topic, msg.data)
             stats.published[msg.topic] = stats.published.get(msg.topic, 0) + 1
         if clock is not None and base_bag is not None and last_clock != stats.position_ns and not self._stop:
-            clock(stats.position_ns)          # end of the pass: the clock stands at the last message
+            clock(stats.position_ns)  # end of the pass: the clock stands at the last message
             stats.clock_published += 1
 
 
-def replay_to_list(path: Path | str, topics: Iterable[str] | None = None, **kwargs: Any) -> list[tuple[str, int, bytes]]:
+def replay_to_list(
+    path: Path | str, topics: Iterable[str] | None = None, **kwargs: Any
+) -> list[tuple[str, int, bytes]]:
     """Play a bag as fast as possible into a list of (topic, timestamp, data) -- for tests and tools."""
     out: list[tuple[str, int, bytes]] = []
     replayer = BagReplayer(path, topics, rate_factor=0, **kwargs)

@@ -11,12 +11,28 @@ applied as it comes (:meth:`SimParameterQuery.poll`).
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 #: the simulator parameters that are always set (one request)
-SIM_PARAMETERS = ("params", "model", "impact_variant", "initial_state", "sample_rate", "real_time", "rate_factor",
-                  "duration", "seed", "publish_ground_truth", "encoder_counts_per_rev", "accel_noise_std",
-                  "accel_range_g", "accel_mount_distance", "inclinometer_noise_std_deg", "heel_strike_timeout")
+SIM_PARAMETERS = (
+    "params",
+    "model",
+    "impact_variant",
+    "initial_state",
+    "sample_rate",
+    "real_time",
+    "rate_factor",
+    "duration",
+    "seed",
+    "publish_ground_truth",
+    "encoder_counts_per_rev",
+    "accel_noise_std",
+    "accel_range_g",
+    "accel_mount_distance",
+    "inclinometer_noise_std_deg",
+    "heel_strike_timeout",
+)
 
 #: send(names, done): ask for ``names``; ``done(values)`` later with the answer's values (None: no answer)
 Send = Callable[[list[str], Callable[["list[Any] | None"], None]], None]
@@ -25,12 +41,21 @@ Send = Callable[[list[str], Callable[["list[Any] | None"], None]], None]
 def optional_parameters() -> list[str]:
     """Parameters the simulator may leave unset: its initial state and the walker.* overrides."""
     from walker_sim.params import ARRAY_FIELDS
+
     return ["initial_state"] + [f"walker.{n}" for n in ARRAY_FIELDS]
 
 
 class SimParameterQuery:
-    def __init__(self, send: Send, *, names: Sequence[str] = SIM_PARAMETERS, optional: Sequence[str] | None = None,
-                 retry_s: float = 3.0, max_tries: int = 10, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        send: Send,
+        *,
+        names: Sequence[str] = SIM_PARAMETERS,
+        optional: Sequence[str] | None = None,
+        retry_s: float = 3.0,
+        max_tries: int = 10,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.send = send
         self.optional = list(optional_parameters() if optional is None else optional)
         self.names = [n for n in names if n not in self.optional] + self.optional
@@ -43,9 +68,9 @@ class SimParameterQuery:
         """A new trial (started / reset event): ask everything again."""
         self.tries = 0
         self.asked = False
-        self.answered: dict[str, Any] = {}       # name -> value (None: unset on the simulator)
+        self.answered: dict[str, Any] = {}  # name -> value (None: unset on the simulator)
         self.applied = 0
-        self.single: set[str] = set()            # names to ask one by one
+        self.single: set[str] = set()  # names to ask one by one
         self._query: dict[str, Any] | None = None
 
     def ask(self) -> None:
@@ -69,9 +94,9 @@ class SimParameterQuery:
                     self.answered[name] = value
                     query["new"] += 1
             elif len(names) == 1:
-                self.answered[names[0]] = None   # unset on the simulator
+                self.answered[names[0]] = None  # unset on the simulator
             else:
-                self.single.update(names)        # one of them unset: ask one by one
+                self.single.update(names)  # one of them unset: ask one by one
 
         for names in requests:
             self.send(names, lambda values, names=names: done(names, values))
@@ -89,5 +114,5 @@ class SimParameterQuery:
             return changed
         self._query = None
         if query["pending"] and self.tries < self.max_tries:
-            self.asked = False                   # ask the rest again (late answers still count)
+            self.asked = False  # ask the rest again (late answers still count)
         return changed

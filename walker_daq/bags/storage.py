@@ -12,14 +12,17 @@ messages of the topics asked for in timestamp order.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, NamedTuple
+from typing import Any, NamedTuple
 
 from rosbags.interfaces import Qos
 
+from ..errors import WalkerDaqError
 
-class BagError(Exception):
+
+class BagError(WalkerDaqError):
     """A bag cannot be read (or not as asked). The message names the file and the problem."""
 
     def __init__(self, path: Path | str, problem: str):
@@ -31,8 +34,8 @@ class BagError(Exception):
 class BagMessage(NamedTuple):
     topic: str
     msgtype: str
-    timestamp: int     # bag timestamp, ns
-    data: bytes        # serialized (CDR) message
+    timestamp: int  # bag timestamp, ns
+    data: bytes  # serialized (CDR) message
 
 
 @dataclass
@@ -67,7 +70,7 @@ class Storage:
 
     def __init__(self, warnings: list[str]):
         self.warnings = warnings
-        self.storage = ""                 # "mcap" | "sqlite3"
+        self.storage = ""  # "mcap" | "sqlite3"
         self.storage_files: list[Path] = []
         self.topics: dict[str, TopicInfo] = {}
         self.custom_data: dict[str, str] = {}
@@ -76,8 +79,9 @@ class Storage:
         self.message_count = 0
         self.ros_distro = ""
 
-    def messages(self, types: dict[str, str], start_ns: int | None,
-                 stop_ns: int | None) -> Iterator[BagMessage]:   # pragma: no cover - interface
+    def messages(
+        self, types: dict[str, str], start_ns: int | None, stop_ns: int | None
+    ) -> Iterator[BagMessage]:  # pragma: no cover - interface
         """Messages of the topics in ``types`` (bag topic -> message type), start_ns <= t < stop_ns, in time order."""
         raise NotImplementedError
 
@@ -87,4 +91,5 @@ class Storage:
 
 def load_yaml(text: str) -> Any:
     from ruamel.yaml import YAML
+
     return YAML(typ="safe").load(text)

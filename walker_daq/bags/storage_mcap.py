@@ -11,8 +11,9 @@ the messages the readers deliver.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import parse_qos
@@ -48,8 +49,14 @@ class McapStorage(Storage):
     """``files``: the bag's mcap files; ``info_text``: its metadata.yaml (or None); ``progress(bytes, size)``
     while scanning a file without summary; ``typestore``: for the RIHS01 hashes the file lacks."""
 
-    def __init__(self, files: list[Path], warnings: list[str], typestore: Any,
-                 progress: Callable[[int, int], None] | None = None, info_text: str | None = None):
+    def __init__(
+        self,
+        files: list[Path],
+        warnings: list[str],
+        typestore: Any,
+        progress: Callable[[int, int], None] | None = None,
+        info_text: str | None = None,
+    ):
         super().__init__(warnings)
         self.storage = "mcap"
         self.storage_files = list(files)
@@ -74,12 +81,23 @@ class McapStorage(Storage):
                         qos = []
                 if topic in self.topics:
                     if self.topics[topic].msgtype != normalize_type(name):
-                        raise BagError(s.path, f"topic {topic} is recorded with two types "
-                                               f"({self.topics[topic].msgtype} and {normalize_type(name)})")
+                        raise BagError(
+                            s.path,
+                            f"topic {topic} is recorded with two types "
+                            f"({self.topics[topic].msgtype} and {normalize_type(name)})",
+                        )
                     self.topics[topic].count += counts.get(cid, 0)
                     continue
-                self.topics[topic] = TopicInfo(topic, normalize_type(name), counts.get(cid, 0), qos,
-                                               data.decode("utf-8", "replace"), senc or "ros2msg", "", enc)
+                self.topics[topic] = TopicInfo(
+                    topic,
+                    normalize_type(name),
+                    counts.get(cid, 0),
+                    qos,
+                    data.decode("utf-8", "replace"),
+                    senc or "ros2msg",
+                    "",
+                    enc,
+                )
         self.message_count = sum(s.message_count for s in self.scans)
         times = [(s.start_time, s.end_time) for s in self.scans if s.message_count]
         self.start_ns, self.end_ns = (min(a for a, _ in times), max(b for _, b in times)) if times else (0, 0)
@@ -104,8 +122,10 @@ class McapStorage(Storage):
                 size = f.stat().st_size
                 s = mcap_scan.scan(f, (lambda pos: progress(pos, size)) if progress else None)
                 if why not in ("no footer (the file was not closed)",) or s.complete:
-                    self._damage(f"{f}: cannot be read as a complete bag ({why}): read by scanning its data "
-                                 "section (`walker-bag repair` rebuilds the summary)")
+                    self._damage(
+                        f"{f}: cannot be read as a complete bag ({why}): read by scanning its data "
+                        "section (`walker-bag repair` rebuilds the summary)"
+                    )
         except mcap_scan.McapError as exc:
             raise BagError(f, str(exc).split(": ", 1)[-1]) from None
         except OSError as exc:
@@ -114,8 +134,10 @@ class McapStorage(Storage):
             raise BagError(f, f"mcap profile {s.profile!r} is not ros2 (not a ROS 2 bag)")
         if s.problem:
             lost = max(0, f.stat().st_size - s.good_end)
-            self._damage(f"{f}: {s.problem}: the last {lost} bytes are skipped, everything before is read"
-                         + (" (the file grows: still being recorded?)" if f.stat().st_size > s.size else ""))
+            self._damage(
+                f"{f}: {s.problem}: the last {lost} bytes are skipped, everything before is read"
+                + (" (the file grows: still being recorded?)" if f.stat().st_size > s.size else "")
+            )
         elif not s.complete:
             self._damage(f"{f}: not closed (no summary): reading the {s.message_count} messages written before")
         for text in s.duplicates:
@@ -145,21 +167,30 @@ class McapStorage(Storage):
             with open(s.path, "rb") as f:
                 loss = mcap_scan.damaged_chunk_loss(f, s.path, chunk, reason)
             self._lost(k, loss)
+
         return report
 
     def messages(self, types: dict[str, str], start_ns: int | None, stop_ns: int | None) -> Iterator[BagMessage]:
         import heapq
+
         sources = []
         for k, s in enumerate(self.scans):
             cid_topic = self._cid_topic[k]
             wanted = [cid for cid, topic in cid_topic.items() if topic in types]
             if not wanted:
                 continue
-            sources.append(((t, k, cid_topic[cid], data) for t, cid, data in
-                            mcap_scan.iter_messages(s, wanted, start_ns, stop_ns, self._on_damage(k))))
+            sources.append(
+                (
+                    (t, k, cid_topic[cid], data)
+                    for t, cid, data in mcap_scan.iter_messages(s, wanted, start_ns, stop_ns, self._on_damage(k))
+                )
+            )
         try:
-            for t, _k, topic, data in heapq.merge(*sources, key=lambda m: (m[0], m[1])) if len(sources) > 1 \
-                    else (sources[0] if sources else ()):
+            for t, _k, topic, data in (
+                heapq.merge(*sources, key=lambda m: (m[0], m[1]))
+                if len(sources) > 1
+                else (sources[0] if sources else ())
+            ):
                 yield BagMessage(topic, types[topic], t, data)
         except OSError as exc:
             raise BagError(self.storage_files[0], exc.strerror or str(exc)) from None
@@ -192,10 +223,12 @@ class McapStorage(Storage):
                 for t, _off, _len, cid in s.loose:
                     sp = spans.setdefault(cid_topic[cid], [t, t, 0])
                     sp[0], sp[1], sp[2] = min(sp[0], t), max(sp[1], t), sp[2] + 1
-            ok = mcap_scan.data_crc_matches(s, (lambda pos: progress(done + pos, total)) if progress else None)
+            ok = mcap_scan.data_crc_matches(s, (lambda pos: progress(done + pos, total)) if progress else None)  # noqa: B023
             if ok is False:
-                self._damage(f"{s.path}: data section CRC mismatch: bytes outside the chunks (message indexes, "
-                             "schema or metadata records) are damaged; the chunks were verified one by one")
+                self._damage(
+                    f"{s.path}: data section CRC mismatch: bytes outside the chunks (message indexes, "
+                    "schema or metadata records) are damaged; the chunks were verified one by one"
+                )
             done += s.size
         for name, t in self.topics.items():
             t.count = spans.get(name, (0, 0, 0))[2]
@@ -207,4 +240,4 @@ class McapStorage(Storage):
         return {t: (a, b, n) for t, (a, b, n) in spans.items()}
 
 
-McapScanStorage = McapStorage   # the name of the scanner-only back-end before every mcap file came here
+McapScanStorage = McapStorage  # the name of the scanner-only back-end before every mcap file came here

@@ -3,8 +3,8 @@ split files, compression)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 from rosbags.rosbag2 import Reader, ReaderError
 
@@ -36,10 +36,8 @@ class RosbagsStorage(Storage):
         reader = self.reader
         if p.is_dir():
             info = (load_yaml((p / "metadata.yaml").read_text()) or {}).get("rosbag2_bagfile_information", {})
-            self.storage = str(info.get("storage_identifier", "")) or \
-                ("mcap" if any(p.glob("*.mcap")) else "sqlite3")
-            self.storage_files = [p / Path(f).name for f in info.get("relative_file_paths", [])] \
-                or storage_files_in(p)
+            self.storage = str(info.get("storage_identifier", "")) or ("mcap" if any(p.glob("*.mcap")) else "sqlite3")
+            self.storage_files = [p / Path(f).name for f in info.get("relative_file_paths", [])] or storage_files_in(p)
         else:
             self.storage = "mcap" if p.suffix == ".mcap" else "sqlite3"
             self.storage_files = [p]
@@ -53,10 +51,16 @@ class RosbagsStorage(Storage):
             fmt = getattr(conn.msgdef.format, "name", "MSG")
             info = self.topics.get(conn.topic)
             if info is None:
-                self.topics[conn.topic] = TopicInfo(conn.topic, normalize_type(conn.msgtype), conn.msgcount,
-                                                    list(conn.ext.offered_qos_profiles), conn.msgdef.data,
-                                                    "ros2msg" if fmt == "MSG" else "ros2idl", conn.digest,
-                                                    conn.ext.serialization_format)
+                self.topics[conn.topic] = TopicInfo(
+                    conn.topic,
+                    normalize_type(conn.msgtype),
+                    conn.msgcount,
+                    list(conn.ext.offered_qos_profiles),
+                    conn.msgdef.data,
+                    "ros2msg" if fmt == "MSG" else "ros2idl",
+                    conn.digest,
+                    conn.ext.serialization_format,
+                )
             elif info.msgtype != normalize_type(conn.msgtype):
                 raise BagError(p, f"topic {conn.topic} is recorded with two types ({info.msgtype} and {conn.msgtype})")
             else:
@@ -86,4 +90,3 @@ class RosbagsStorage(Storage):
             except Exception:  # noqa: BLE001 - best effort: the storage may be damaged
                 pass
             self.reader = None
-

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import logging
 import sqlite3
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from rosbags.rosbag2.metadata import parse_qos
 
@@ -24,7 +25,7 @@ class Sqlite3Storage(Storage):
         self.storage = "sqlite3"
         self.storage_files = [f]
         self.db = f
-        self.ids: dict[str, list[int]] = {}     # bag topic -> topic ids
+        self.ids: dict[str, list[int]] = {}  # bag topic -> topic ids
         self._tmp: Any = None
         journal = f.with_name(f.name + "-journal")
         if journal.is_file() and journal.stat().st_size > 0:
@@ -41,13 +42,16 @@ class Sqlite3Storage(Storage):
     def _rolled_back_copy(self, f: Path, journal: Path) -> Path:
         import shutil
         import tempfile
+
         self._tmp = tempfile.TemporaryDirectory(prefix="walker_bag_")
         copy = Path(self._tmp.name) / f.name
         shutil.copy2(f, copy)
         shutil.copy2(journal, copy.with_name(copy.name + "-journal"))
         sqlite3.connect(str(copy)).execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
-        self.warnings.append(f"{f}: unfinished transaction (hot journal): reading the committed data; "
-                             "`walker-bag repair` makes the roll-back permanent")
+        self.warnings.append(
+            f"{f}: unfinished transaction (hot journal): reading the committed data; "
+            "`walker-bag repair` makes the roll-back permanent"
+        )
         return copy
 
     def _describe(self, f: Path, con: sqlite3.Connection) -> None:
@@ -58,8 +62,9 @@ class Sqlite3Storage(Storage):
         defs: dict[str, tuple[str, str, str]] = {}
         if "message_definitions" in tables:
             for typ, enc, text, digest in con.execute(
-                    "SELECT topic_type, encoding, encoded_message_definition, type_description_hash "
-                    "FROM message_definitions"):
+                "SELECT topic_type, encoding, encoded_message_definition, type_description_hash "
+                "FROM message_definitions"
+            ):
                 defs[typ] = (enc, text, digest)
         for row in con.execute("SELECT * FROM topics").fetchall():
             r = dict(zip(cols, row))
@@ -69,13 +74,21 @@ class Sqlite3Storage(Storage):
                 qos = parse_qos(r.get("offered_qos_profiles") or "")
             except Exception:  # noqa: BLE001
                 pass
-            self.topics[r["name"]] = TopicInfo(r["name"], normalize_type(r["type"]), 0, qos, text, enc or "ros2msg",
-                                               r.get("type_description_hash") or digest,
-                                               r.get("serialization_format") or "cdr")
+            self.topics[r["name"]] = TopicInfo(
+                r["name"],
+                normalize_type(r["type"]),
+                0,
+                qos,
+                text,
+                enc or "ros2msg",
+                r.get("type_description_hash") or digest,
+                r.get("serialization_format") or "cdr",
+            )
             self.ids.setdefault(r["name"], []).append(r["id"])
         try:
             for tid, n, t0, t1 in con.execute(
-                    "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages GROUP BY topic_id"):
+                "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages GROUP BY topic_id"
+            ):
                 for t in self.topics.values():
                     if tid in self.ids[t.name]:
                         t.count += n

@@ -13,8 +13,8 @@ import functools
 import os
 import re
 import threading
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -29,6 +29,7 @@ def walker_msg_dir() -> Path:
     """Directory of the walker_msgs ``.msg`` files: the installed package, else the source tree."""
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
         try:
             installed = Path(get_package_share_directory("walker_msgs")) / "msg"
             if any(installed.glob("*.msg")):
@@ -39,8 +40,10 @@ def walker_msg_dir() -> Path:
         pass
     if any(SOURCE_MSG_DIR.glob("*.msg")):
         return SOURCE_MSG_DIR
-    raise FileNotFoundError("walker_msgs message definitions not found (neither an installed share/walker_msgs/msg "
-                            f"on AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r} nor {SOURCE_MSG_DIR})")
+    raise FileNotFoundError(
+        "walker_msgs message definitions not found (neither an installed share/walker_msgs/msg "
+        f"on AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r} nor {SOURCE_MSG_DIR})"
+    )
 
 
 def msg_types_from_dir(directory: Path, package: str) -> dict:

@@ -36,9 +36,10 @@ import threading
 import time
 import zlib
 from collections import defaultdict
+from collections.abc import Callable, Mapping, Sequence
 from io import BytesIO
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Writer, WriterError
@@ -46,8 +47,9 @@ from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
-from walker_daq.contract import QosSpec
+from walker_ros.contract import QosSpec
 
+from ..errors import WalkerDaqError
 from . import mcap_scan
 from .repair import RESERVE_NAME, repair_bag
 from .typestore import walker_typestore
@@ -57,11 +59,11 @@ STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 # its measured cost: README.md of this package, bench/bench_record.py --compression.
 COMPRESSIONS = ("none", "zstd", "lz4")
 DEFAULT_COMPRESSION = "zstd"
-ZSTD_LEVEL = 1       # zstd's fastest regular level: most of the size gain at the least CPU
+ZSTD_LEVEL = 1  # zstd's fastest regular level: most of the size gain at the least CPU
 RESERVE_BYTES = 4 << 20
 
 
-class BagWriteError(RuntimeError):
+class BagWriteError(WalkerDaqError, RuntimeError):
     """Writing the bag failed (disk full, I/O error, unwritable path, ...). ``str()`` names the file."""
 
     def __init__(self, path: Path | str, reason: str, errno_: int | None = None):
@@ -109,6 +111,7 @@ def _compressor(name: str) -> Callable[[bytes], bytes]:
         return lambda data: zstd.compress(data, ZSTD_LEVEL)
     if name == "lz4":
         import lz4.frame
+
         return lz4.frame.compress
     return lambda data: data
 
@@ -123,7 +126,7 @@ class _FlushingMcap(McapWriter):
     def __init__(self, path: Path, compression: Any) -> None:
         super().__init__(path, compression)
         self.bio.flush()
-        self.bio = _CrcFile(self.bio, zlib.crc32(self.path.read_bytes()))   # magic + header, written by rosbags
+        self.bio = _CrcFile(self.bio, zlib.crc32(self.path.read_bytes()))  # magic + header, written by rosbags
         self.set_compression("none")
         self._chunk_index: list[mcap_scan.Chunk] = []
         self._channel_meta: dict[int, dict[str, str]] = {}
@@ -142,19 +145,24 @@ class _FlushingMcap(McapWriter):
         raw = self.chunk.bio.getvalue()
         comp = self.compression
         data = self.compressor(raw) if comp else raw
-        if comp and len(data) >= len(raw):     # as mcap's writers: no gain, stored uncompressed
+        if comp and len(data) >= len(raw):  # as mcap's writers: no gain, stored uncompressed
             comp, data = "", raw
         crc = zlib.crc32(raw)
         start_t, end_t = self.chunk.message_start_time, self.chunk.message_end_time
-        header = struct.pack("<QQQI", start_t, end_t, len(raw), crc) + struct.pack("<I", len(comp)) \
-            + comp.encode() + struct.pack("<Q", len(data))
+        header = (
+            struct.pack("<QQQI", start_t, end_t, len(raw), crc)
+            + struct.pack("<I", len(comp))
+            + comp.encode()
+            + struct.pack("<Q", len(data))
+        )
         offset = self.bio.tell()
         self.bio.write(struct.pack("<BQ", 0x06, len(header) + len(data)))
         self.bio.write(header)
         self.bio.write(data)
         end = self.bio.tell()
-        chunk = mcap_scan.Chunk(offset, end - offset, start_t, end_t, len(raw), crc, comp, len(data),
-                                offset + 9 + len(header))
+        chunk = mcap_scan.Chunk(
+            offset, end - offset, start_t, end_t, len(raw), crc, comp, len(data), offset + 9 + len(header)
+        )
         for cid, msgs in self.chunk.msgs.items():
             chunk.index_offsets[cid] = self.bio.tell()
             chunk.counts[cid] = len(msgs)
@@ -170,26 +178,37 @@ class _FlushingMcap(McapWriter):
         if self.chunk.bio.tell():
             self.close_chunk()
         sids = {sc.name: sc.id for sc in self.schemas}
-        schemas = {sc.id: (sc.name, sc.encoding, sc.data.encode() if isinstance(sc.data, str) else bytes(sc.data))
-                   for sc in self.schemas}
-        channels = {ch.id: (sids[ch.schema], ch.topic, ch.message_encoding, self._channel_meta.get(ch.id, {}))
-                    for ch in self.channels}
+        schemas = {
+            sc.id: (sc.name, sc.encoding, sc.data.encode() if isinstance(sc.data, str) else bytes(sc.data))
+            for sc in self.schemas
+        }
+        channels = {
+            ch.id: (sids[ch.schema], ch.topic, ch.message_encoding, self._channel_meta.get(ch.id, {}))
+            for ch in self.channels
+        }
         count = sum(self.channel_stats.values())
-        mcap_scan.write_tail(self.bio, schemas=schemas, channels=channels, chunks=self._chunk_index,
-                             counts=dict(self.channel_stats), start_time=self.message_start_time if count else 0,
-                             end_time=self.message_end_time if count else 0,
-                             metadata={"rosbag2": {"serialized_metadata": metadata}}, data_crc=self.bio.crc)
+        mcap_scan.write_tail(
+            self.bio,
+            schemas=schemas,
+            channels=channels,
+            chunks=self._chunk_index,
+            counts=dict(self.channel_stats),
+            start_time=self.message_start_time if count else 0,
+            end_time=self.message_end_time if count else 0,
+            metadata={"rosbag2": {"serialized_metadata": metadata}},
+            data_crc=self.bio.crc,
+        )
         self.bio.close()
 
     def flush(self) -> None:
-        if self.chunk.msgs:   # (schema/channel records alone stay pending until the first message)
+        if self.chunk.msgs:  # (schema/channel records alone stay pending until the first message)
             self.close_chunk()
         self.bio.flush()
 
     def abort(self) -> None:
         try:
             self.bio.close()
-        except OSError:   # the buffer could not be written: drop it, the fd is closed anyway
+        except OSError:  # the buffer could not be written: drop it, the fd is closed anyway
             pass
 
 
@@ -202,9 +221,13 @@ class _FlushingSqlite(Sqlite3Writer):
 
 # The subclasses use rosbags 0.11.x internals (McapWriter.close_chunk/.chunk/.bio, Sqlite3Writer.conn):
 # fail loudly at import time if a rosbags upgrade removed them, instead of silently losing crash safety.
-if not callable(getattr(McapWriter, "close_chunk", None)) or not hasattr(McapWriter, "add_connection"):  # pragma: no cover
-    raise ImportError("walker_daq.bags.writer: the installed rosbags lacks McapWriter.close_chunk "
-                      "(tested with rosbags 0.11.9); pin rosbags as in requirements.txt")
+if not callable(getattr(McapWriter, "close_chunk", None)) or not hasattr(
+    McapWriter, "add_connection"
+):  # pragma: no cover
+    raise ImportError(
+        "walker_daq.bags.writer: the installed rosbags lacks McapWriter.close_chunk "
+        "(tested with rosbags 0.11.9); pin rosbags as in requirements.txt"
+    )
 
 
 class _Writer(Writer):
@@ -218,10 +241,17 @@ def qos_from_profile(profile: Any) -> Qos:
     never = QosTime(0, 0)
     if isinstance(profile, QosSpec):
         # as rclpy's QoSProfile of the same spec: deadline/lifespan/lease "never", liveliness system default
-        return Qos(QosHistory.KEEP_LAST if profile.history == "keep_last" else QosHistory.KEEP_ALL, profile.depth,
-                   QosReliability.RELIABLE if profile.reliability == "reliable" else QosReliability.BEST_EFFORT,
-                   QosDurability.TRANSIENT_LOCAL if profile.latched else QosDurability.VOLATILE,
-                   never, never, QosLiveliness.SYSTEM_DEFAULT, never, False)
+        return Qos(
+            QosHistory.KEEP_LAST if profile.history == "keep_last" else QosHistory.KEEP_ALL,
+            profile.depth,
+            QosReliability.RELIABLE if profile.reliability == "reliable" else QosReliability.BEST_EFFORT,
+            QosDurability.TRANSIENT_LOCAL if profile.latched else QosDurability.VOLATILE,
+            never,
+            never,
+            QosLiveliness.SYSTEM_DEFAULT,
+            never,
+            False,
+        )
 
     def dur(d: Any) -> QosTime:
         ns = int(getattr(d, "nanoseconds", 0) or 0)
@@ -231,16 +261,32 @@ def qos_from_profile(profile: Any) -> Qos:
     rel = int(getattr(profile.reliability, "value", profile.reliability))
     durab = int(getattr(profile.durability, "value", profile.durability))
     live = int(getattr(profile.liveliness, "value", profile.liveliness))
-    return Qos(QosHistory(hist), int(profile.depth), QosReliability(rel), QosDurability(durab),
-               dur(profile.deadline), dur(profile.lifespan), QosLiveliness(live), dur(profile.liveliness_lease_duration),
-               bool(profile.avoid_ros_namespace_conventions))
+    return Qos(
+        QosHistory(hist),
+        int(profile.depth),
+        QosReliability(rel),
+        QosDurability(durab),
+        dur(profile.deadline),
+        dur(profile.lifespan),
+        QosLiveliness(live),
+        dur(profile.liveliness_lease_duration),
+        bool(profile.avoid_ros_namespace_conventions),
+    )
 
 
 def default_qos(reliable: bool = True, transient_local: bool = False, depth: int = 1000) -> Qos:
     never = QosTime(0, 0)
-    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
-               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
-               never, never, QosLiveliness.AUTOMATIC, never, False)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+        QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+        never,
+        never,
+        QosLiveliness.AUTOMATIC,
+        never,
+        False,
+    )
 
 
 class BagWriter:
@@ -255,9 +301,18 @@ class BagWriter:
     write and by :meth:`flush_if_due`; call that from a timer when messages may stop arriving).
     """
 
-    def __init__(self, path: Path | str, *, storage: str = "mcap", typestore: Any = None, flush_period: float = 0.5,
-                 custom_data: Mapping[str, str] | None = None, version: int = 9, reserve_bytes: int = RESERVE_BYTES,
-                 compression: str = DEFAULT_COMPRESSION):
+    def __init__(
+        self,
+        path: Path | str,
+        *,
+        storage: str = "mcap",
+        typestore: Any = None,
+        flush_period: float = 0.5,
+        custom_data: Mapping[str, str] | None = None,
+        version: int = 9,
+        reserve_bytes: int = RESERVE_BYTES,
+        compression: str = DEFAULT_COMPRESSION,
+    ):
         if storage not in STORAGES:
             raise ValueError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
         if compression not in COMPRESSIONS:
@@ -269,8 +324,9 @@ class BagWriter:
         self.flush_period = float(flush_period)
         self._lock = threading.RLock()
         self._conns: dict[str, Connection] = {}
-        self._writer = _Writer(self.path, version=version, storage_plugin=STORAGES[storage]) \
-            if not self.path.exists() else None
+        self._writer = (
+            _Writer(self.path, version=version, storage_plugin=STORAGES[storage]) if not self.path.exists() else None
+        )
         if self._writer is None:
             raise BagWriteError(self.path, "exists already (a bag is never overwritten)", errno.EEXIST)
         for key, value in (custom_data or {}).items():
@@ -278,13 +334,14 @@ class BagWriter:
         try:
             self._writer.open()
         except (OSError, WriterError) as exc:
-            raise BagWriteError(self.path, f"cannot create the bag: {_reason(exc)}",
-                                getattr(exc, "errno", None)) from exc
+            raise BagWriteError(
+                self.path, f"cannot create the bag: {_reason(exc)}", getattr(exc, "errno", None)
+            ) from exc
         if storage == "mcap":
             self._writer.storage.set_compression(self.compression)
         self._reserve = self.path / RESERVE_NAME
         if reserve_bytes > 0:
-            try:   # room to close the bag cleanly when the disk fills up
+            try:  # room to close the bag cleanly when the disk fills up
                 with open(self._reserve, "wb") as f:
                     f.truncate(0)
                     f.write(b"\0" * reserve_bytes)
@@ -312,15 +369,17 @@ class BagWriter:
         with self._lock:
             self._writer.set_custom_data(key, value)
 
-    def add_topic(self, topic: str, msgtype: str, qos: Any = None, *, msgdef: str | None = None,
-                  rihs01: str | None = None) -> Connection:
+    def add_topic(
+        self, topic: str, msgtype: str, qos: Any = None, *, msgdef: str | None = None, rihs01: str | None = None
+    ) -> Connection:
         """Register ``topic`` of ``msgtype`` (e.g. ``sensor_msgs/msg/Imu``); idempotent for the same type."""
         with self._lock:
             self._check()
             if topic in self._conns:
                 if self._conns[topic].msgtype != msgtype:
-                    raise ValueError(f"{self.path}: topic {topic} already has type {self._conns[topic].msgtype}, "
-                                     f"not {msgtype}")
+                    raise ValueError(
+                        f"{self.path}: topic {topic} already has type {self._conns[topic].msgtype}, not {msgtype}"
+                    )
                 return self._conns[topic]
             profiles: Sequence[Qos] = [qos_from_profile(qos)] if qos is not None else []
             kwargs: dict[str, Any] = {"offered_qos_profiles": profiles}
@@ -328,8 +387,10 @@ class BagWriter:
                 kwargs.update(msgdef=msgdef, rihs01=rihs01)
             else:
                 if msgtype not in self.typestore.fielddefs:
-                    raise ValueError(f"{self.path}: unknown message type {msgtype!r} for topic {topic} "
-                                     "(not in the ROS 2 Kilted + walker_msgs typestore)")
+                    raise ValueError(
+                        f"{self.path}: unknown message type {msgtype!r} for topic {topic} "
+                        "(not in the ROS 2 Kilted + walker_msgs typestore)"
+                    )
                 kwargs["typestore"] = self.typestore
             try:
                 conn = self._writer.add_connection(topic, msgtype, **kwargs)
@@ -413,8 +474,12 @@ class BagWriter:
 
     def _fail(self, exc: BaseException) -> None:
         """A storage error: keep what was written readable, then raise BagWriteError."""
-        error = BagWriteError(self.path, f"writing {self.storage_file.name} failed: {_reason(exc)}; recording stopped, "
-                                         "the data written before stays readable", getattr(exc, "errno", None))
+        error = BagWriteError(
+            self.path,
+            f"writing {self.storage_file.name} failed: {_reason(exc)}; recording stopped, "
+            "the data written before stays readable",
+            getattr(exc, "errno", None),
+        )
         self.failed = error
         try:
             self._writer.abort()
@@ -422,14 +487,14 @@ class BagWriter:
             pass
         self.closed = True
         self._remove_reserve()
-        try:   # truncate the half-written tail, write the summary and metadata.yaml
+        try:  # truncate the half-written tail, write the summary and metadata.yaml
             repair_bag(self.path, quiet=True)
         except Exception as repair_exc:  # noqa: BLE001
             error.reason += f" (closing it failed too: {repair_exc}; run `walker-bag repair {self.path}` later)"
             error.args = (f"{self.path}: {error.reason}",)
         raise error from exc
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, exc_type: Any, *exc: Any) -> None:

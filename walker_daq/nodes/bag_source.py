@@ -2,7 +2,7 @@
 
 Playback is the replay engine of the bags package (:class:`walker_daq.bags.replay.BagReplayer`), imported
 when a bag source is made: without rosbags :func:`replay_engine` raises :class:`ReplayUnavailable`. The three
-sensor topics of the contract (:data:`walker_daq.contract.SENSOR_TOPICS`; those the bag has) are published
+sensor topics of the contract (:data:`walker_ros.contract.SENSOR_TOPICS`; those the bag has) are published
 on the DAQ node's own publishers with the recorded spacing (``rate_factor`` bag seconds per wall second).
 "As if live": with ``restamp`` (default) every header stamp is shifted by the same amount so that the first
 message carries the time playback started (the relative timing, and everything else in the messages, is
@@ -14,17 +14,19 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-from walker_daq import contract
+from walker_daq.errors import WalkerDaqError
 from walker_daq.rig.calibration import CalibrationError
 from walker_daq.rig.health import ERROR, OK, WARN, DiagItem
+from walker_ros import contract
 
-SENSOR_TOPICS = tuple(t.bag_name for t in contract.SENSOR_TOPICS)   # as stored in a bag
+SENSOR_TOPICS = tuple(t.bag_name for t in contract.SENSOR_TOPICS)  # as stored in a bag
 NOT_AVAILABLE = "not available: the bag reader (walker_daq.bags, rosbags) cannot be imported"
 
 
-class ReplayUnavailable(RuntimeError):
+class ReplayUnavailable(WalkerDaqError, RuntimeError):
     pass
 
 
@@ -41,10 +43,21 @@ def replay_engine() -> tuple[Any, Any, type]:
 class BagSource:
     """Same interface as the parts of DaqEngine the node uses (run, stop, items, exit_code, calibrate_*)."""
 
-    def __init__(self, path: str, publishers: dict[str, Any], message_types: dict[str, type], *,
-                 now: Callable[[], float], on_event: Callable[[str, str, float], None],
-                 log: Callable[[str, str], None], rate_factor: float = 1.0, loop: bool = False,
-                 restamp: bool = True, duration: float = 0.0, wait_for_subscribers: float = 0.0):
+    def __init__(
+        self,
+        path: str,
+        publishers: dict[str, Any],
+        message_types: dict[str, type],
+        *,
+        now: Callable[[], float],
+        on_event: Callable[[str, str, float], None],
+        log: Callable[[str, str], None],
+        rate_factor: float = 1.0,
+        loop: bool = False,
+        restamp: bool = True,
+        duration: float = 0.0,
+        wait_for_subscribers: float = 0.0,
+    ):
         open_bag, BagReplayer, BagError = replay_engine()
         self.path = path
         self.now = now
@@ -67,15 +80,22 @@ class BagSource:
             raise ValueError(str(exc)) from exc
         for text in self.reader.warnings:
             log("warn", text)
-        self.reader.on_loss = lambda text: log("warn", text)    # a damaged chunk met during playback: skipped
+        self.reader.on_loss = lambda text: log("warn", text)  # a damaged chunk met during playback: skipped
         self.topics = [t for t in SENSOR_TOPICS if t in self.reader.topics]
         if not self.topics:
             self.reader.close()
-            raise ValueError(f"{path}: no sensor topics ({', '.join(SENSOR_TOPICS)}); it has "
-                             f"{', '.join(sorted(self.reader.topics)) or 'none'}")
+            raise ValueError(
+                f"{path}: no sensor topics ({', '.join(SENSOR_TOPICS)}); it has "
+                f"{', '.join(sorted(self.reader.topics)) or 'none'}"
+            )
         try:
-            self.replayer = BagReplayer(self.reader, topics=self.topics, rate_factor=rate_factor, loop=loop,
-                                        duration=duration if duration > 0 else None)
+            self.replayer = BagReplayer(
+                self.reader,
+                topics=self.topics,
+                rate_factor=rate_factor,
+                loop=loop,
+                duration=duration if duration > 0 else None,
+            )
         except (BagError, ValueError) as exc:
             self.reader.close()
             raise ValueError(str(exc)) from exc
@@ -107,7 +127,7 @@ class BagSource:
         deadline = time.monotonic() + self.wait_for_subscribers
         while time.monotonic() < deadline and not self.stop_event.is_set():
             if all(self.publishers[t].get_subscription_count() > 0 for t in self.topics):
-                self.stop_event.wait(0.2)            # let the matched readers settle
+                self.stop_event.wait(0.2)  # let the matched readers settle
                 return
             self.stop_event.wait(0.05)
         self.log("warn", f"playing without subscribers on some topics after {self.wait_for_subscribers:g} s")
@@ -116,8 +136,12 @@ class BagSource:
         self._wait_for_subscribers()
         counts = {t: self.reader.topics[t].count for t in self.topics}
         self.state, self.message = "running", f"replaying {self.path}"
-        self.on_event("started", f"source bag {self.path}: {', '.join(f'{t} ({n})' for t, n in counts.items())}, "
-                                 f"rate factor {self.replayer.rate_factor:g}, restamp {self.restamp}", self.now())
+        self.on_event(
+            "started",
+            f"source bag {self.path}: {', '.join(f'{t} ({n})' for t, n in counts.items())}, "
+            f"rate factor {self.replayer.rate_factor:g}, restamp {self.restamp}",
+            self.now(),
+        )
         self.replayer.start({t: (lambda data, t=t: self._publish(t, data)) for t in self.topics})
         while not self.stop_event.is_set():
             if self.replayer.wait(0.1):
@@ -142,8 +166,10 @@ class BagSource:
         if not losses:
             return ""
         n = self.reader.messages_lost
-        return (f"; the bag is damaged: {'an unknown number of' if n is None else n} messages in {len(losses)} "
-                f"span(s) skipped (logged)")
+        return (
+            f"; the bag is damaged: {'an unknown number of' if n is None else n} messages in {len(losses)} "
+            f"span(s) skipped (logged)"
+        )
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -151,10 +177,16 @@ class BagSource:
     def items(self) -> list[DiagItem]:
         stats = self.replayer.stats
         level = ERROR if self.state == "stopped" else (WARN if self.reader.losses else OK)
-        values = [("source", "bag"), ("bag", str(self.path)), ("state", self.state),
-                  ("published", str(stats.total)), ("loops", str(stats.loops)),
-                  ("max_late_s", f"{stats.max_late_s:.4f}"), ("late_messages", str(stats.late_messages)),
-                  ("restamp", str(self.restamp))]
+        values = [
+            ("source", "bag"),
+            ("bag", str(self.path)),
+            ("state", self.state),
+            ("published", str(stats.total)),
+            ("loops", str(stats.loops)),
+            ("max_late_s", f"{stats.max_late_s:.4f}"),
+            ("late_messages", str(stats.late_messages)),
+            ("restamp", str(self.restamp)),
+        ]
         values += [(f"published{t.replace('/', '_')}", str(n)) for t, n in stats.published.items()]
         return [DiagItem("walker_daq: board", level, self.message, values)]
 
@@ -163,4 +195,3 @@ class BagSource:
 
     def calibrate_inclinometer(self) -> Any:
         raise CalibrationError("not available with source bag: a replayed trial keeps its recorded calibration")
-

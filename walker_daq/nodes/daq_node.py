@@ -4,7 +4,7 @@ A thin node around :class:`walker_daq.rig.acquisition.DaqEngine`: the rig's Quan
 Quanser's HIL Python API, imported only then), the emulated board driven by the walker model
 (``source:=emulated``) or a recorded trial bag (``source:=bag``, :mod:`walker_daq.nodes.bag_source`). It publishes
 exactly what the simulator node (:mod:`walker_sim.nodes.sim_node`) publishes for the sensors, as the topic
-contract (:mod:`walker_daq.contract`) defines them:
+contract (:mod:`walker_ros.contract`) defines them:
 
 * ``walker/encoders`` sensor_msgs/JointState, names ``leg1``, ``leg2``, positions rad, frame ``hip``;
 * ``walker/accelerometer`` sensor_msgs/Imu, specific force m/s^2 in the sensor frame ``accelerometer``,
@@ -43,50 +43,72 @@ from typing import Any
 import numpy as np
 import yaml
 
-from walker_daq import contract
+from walker_daq.errors import WalkerDaqError
+from walker_daq.nodes.daq_params import SPEC
 from walker_daq.rig import hil_api
 from walker_daq.rig.acquisition import POLICIES, ConfigurationRefused, DaqEngine
-from walker_daq.rig.calibration import (Calibration, CalibrationError, calibration_to_dict, inclinometer_offset_from,
-                                        load_calibration, save_calibration)
+from walker_daq.rig.calibration import (
+    Calibration,
+    CalibrationError,
+    calibration_to_dict,
+    inclinometer_offset_from,
+    load_calibration,
+    save_calibration,
+)
 from walker_daq.rig.config import ConfigError, DaqConfig, default_config_path, load_config
 from walker_daq.rig.converter import Samples
 from walker_daq.rig.health import DiagItem
-from walker_daq.nodes.daq_params import SPEC
-from walker_sim.ros.node import exit_now, run_node
-from walker_sim.ros.params import ParameterProblem
-from walker_sim.ros.qos import to_profile
-from walker_sim.ros.stamps import to_stamp as stamp
+from walker_ros import contract
+from walker_ros.node import exit_now, run_node
+from walker_ros.params import ParameterProblem
+from walker_ros.qos import to_profile
+from walker_ros.stamps import to_stamp as stamp
 
 try:  # ROS is optional for the rest of the package; this module needs it.
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import SetParametersResult
-    from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
-                                  ParameterUninitializedException)
+    from rclpy.exceptions import (
+        InvalidParameterTypeException,
+        InvalidParameterValueException,
+        ParameterUninitializedException,
+    )
     from rclpy.node import Node
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import Trigger
+
     from walker_msgs.msg import Inclination, TrialEvent
 except ImportError as exc:  # pragma: no cover - exercised only without the ROS set-up
-    raise SystemExit(f"walker_daq.nodes.daq_node needs ROS 2 (rclpy), std_srvs and walker_msgs: {exc}. Run `make setup` "
-                     "and `source .venv/walker_env.sh`, or source your ROS 2 workspace.")
+    raise SystemExit(
+        f"walker_daq.nodes.daq_node needs ROS 2 (rclpy), std_srvs and walker_msgs: {exc}. Run `make setup` "
+        "and `source .venv/walker_env.sh`, or source your ROS 2 workspace."
+    ) from exc
 
 SENSOR_QOS = to_profile(contract.SENSOR_QOS)
 EVENT_QOS = to_profile(contract.EVENT_QOS)
 SOURCES = ("hardware", "emulated", "bag")
 # parameters read once at start
-STRUCTURAL = {"source", "config", "fault_policy", "bag", "bag_rate_factor", "bag_loop", "bag_restamp",
-              "bag_wait_for_subscribers",
-              "calibration_file", "load_calibration"}
+STRUCTURAL = {
+    "source",
+    "config",
+    "fault_policy",
+    "bag",
+    "bag_rate_factor",
+    "bag_loop",
+    "bag_restamp",
+    "bag_wait_for_subscribers",
+    "calibration_file",
+    "load_calibration",
+}
 
 
-class StartupRefused(Exception):
+class StartupRefused(WalkerDaqError):
     """The node refuses to start; the message names the parameter (or configuration key)."""
 
 
 class DaqNode(Node):
     def __init__(self) -> None:
         super().__init__("walker_daq")
-        SPEC.declare(self)               # the table: types, ranges, choices, unknown names refused; unset -> []
+        SPEC.declare(self)  # the table: types, ranges, choices, unknown names refused; unset -> []
         self.source = self._choice("source", SOURCES)
         self.policy = self._choice("fault_policy", POLICIES)
         config_path = str(self.get_parameter("config").value) or str(default_config_path())
@@ -103,8 +125,9 @@ class DaqNode(Node):
         self.pub_accel = self.create_publisher(Imu, contract.ACCELEROMETER.name, SENSOR_QOS)
         self.pub_incl = self.create_publisher(Inclination, contract.INCLINOMETER.name, SENSOR_QOS)
         self.pub_events = self.create_publisher(TrialEvent, contract.EVENTS.name, EVENT_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
-                                              to_profile(contract.DIAGNOSTICS))
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, contract.DIAGNOSTICS.name, to_profile(contract.DIAGNOSTICS)
+        )
         self._pub_lock = threading.Lock()
         # (a calibration holds the node's one executor thread while it collects samples; the acquisition runs on
         # in the worker thread, and a fault is published from there at once)
@@ -112,22 +135,34 @@ class DaqNode(Node):
         self.create_service(Trigger, contract.CALIBRATE_INCLINOMETER.name, self._on_calibrate_inclinometer)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         ac = self.config.accelerometer
-        self._accel_var = ac.noise_std ** 2
-        self._incl_var = self.config.inclinometer.noise_std ** 2
+        self._accel_var = ac.noise_std**2
+        self._incl_var = self.config.inclinometer.noise_std**2
         self._msgs = self._messages()
         duration = float(self.get_parameter("duration").value)
         if self.source == "bag":
             self.engine: Any = self._bag_source(duration)
         else:
-            self.engine = DaqEngine(self.api, self.config, self.calibration, self, policy=self.policy,
-                                    duration=duration, now=self._now, log=self._log, source=self.source)
+            self.engine = DaqEngine(
+                self.api,
+                self.config,
+                self.calibration,
+                self,
+                policy=self.policy,
+                duration=duration,
+                now=self._now,
+                log=self._log,
+                source=self.source,
+            )
         self.create_timer(self.config.diagnostics.period, self.publish_diagnostics)
         self.done = threading.Event()
         self._worker = threading.Thread(target=self._run, name="walker_daq_worker", daemon=True)
         self._worker.start()
-        self.get_logger().info(f"acquiring from the {self.source} source"
-                               + (f" for {duration:g} s" if duration > 0 else "") + f" ({self.config.board.type} "
-                               f"at {self.config.board.publish_rate:g} Hz)")
+        self.get_logger().info(
+            f"acquiring from the {self.source} source"
+            + (f" for {duration:g} s" if duration > 0 else "")
+            + f" ({self.config.board.type} "
+            f"at {self.config.board.publish_rate:g} Hz)"
+        )
 
     # --- parameters -------------------------------------------------------------------------
     def _value(self, name: str) -> Any:
@@ -145,16 +180,18 @@ class DaqNode(Node):
     def _on_set_parameters(self, changes: list[Any]) -> SetParametersResult:
         for p in changes:
             if p.name in STRUCTURAL or p.name.startswith("emulated."):
-                return SetParametersResult(successful=False,
-                                           reason=f"parameter '{p.name}' is read at start only: restart the node")
+                return SetParametersResult(
+                    successful=False, reason=f"parameter '{p.name}' is read at start only: restart the node"
+                )
             if p.name == "duration":
                 try:
                     value = float(p.value)
                 except (TypeError, ValueError):
                     return SetParametersResult(successful=False, reason="parameter 'duration': must be a number")
                 if not (math.isfinite(value) and value >= 0):
-                    return SetParametersResult(successful=False,
-                                               reason=f"parameter 'duration': must be >= 0 s, got {value}")
+                    return SetParametersResult(
+                        successful=False, reason=f"parameter 'duration': must be >= 0 s, got {value}"
+                    )
                 self.engine.duration = value
         return SetParametersResult(successful=True)
 
@@ -175,18 +212,34 @@ class DaqNode(Node):
         bag = str(self._value("bag") or "")
         if not bag:
             raise StartupRefused("parameter 'bag': source:=bag needs -p bag:=<bag directory or file>")
-        pubs = {contract.ENCODERS.bag_name: self.pub_encoders, contract.ACCELEROMETER.bag_name: self.pub_accel,
-                contract.INCLINOMETER.bag_name: self.pub_incl}
-        types = {contract.ENCODERS.bag_name: JointState, contract.ACCELEROMETER.bag_name: Imu,
-                 contract.INCLINOMETER.bag_name: Inclination}
+        pubs = {
+            contract.ENCODERS.bag_name: self.pub_encoders,
+            contract.ACCELEROMETER.bag_name: self.pub_accel,
+            contract.INCLINOMETER.bag_name: self.pub_incl,
+        }
+        types = {
+            contract.ENCODERS.bag_name: JointState,
+            contract.ACCELEROMETER.bag_name: Imu,
+            contract.INCLINOMETER.bag_name: Inclination,
+        }
         try:
-            return BagSource(bag, pubs, types, now=self._now, on_event=self.on_event, log=self._log,
-                             rate_factor=float(self._value("bag_rate_factor")), loop=bool(self._value("bag_loop")),
-                             restamp=bool(self._value("bag_restamp")), duration=duration,
-                             wait_for_subscribers=float(self._value("bag_wait_for_subscribers")))
+            return BagSource(
+                bag,
+                pubs,
+                types,
+                now=self._now,
+                on_event=self.on_event,
+                log=self._log,
+                rate_factor=float(self._value("bag_rate_factor")),
+                loop=bool(self._value("bag_loop")),
+                restamp=bool(self._value("bag_restamp")),
+                duration=duration,
+                wait_for_subscribers=float(self._value("bag_wait_for_subscribers")),
+            )
         except ReplayUnavailable as exc:
-            raise StartupRefused(f"parameter 'source': 'bag' is {exc}; use source:=hardware or "
-                                 "source:=emulated") from exc
+            raise StartupRefused(
+                f"parameter 'source': 'bag' is {exc}; use source:=hardware or source:=emulated"
+            ) from exc
         except ValueError as exc:
             raise StartupRefused(f"parameter 'bag': {exc}") from exc
 
@@ -211,12 +264,17 @@ class DaqNode(Node):
             raise StartupRefused(f"parameter 'emulated.model': must be one of {', '.join(MODELS)}, got {model!r}")
         seed = int(self._value("emulated.seed"))
         self.truth_log = str(self._value("emulated.truth_log") or "")
-        settings = EmulatorSettings(scenario=scenario, params=str(self._value("emulated.params")), model=model,
-                                    seed=None if seed < 0 else seed,
-                                    stand_alpha=math.radians(float(self._value("emulated.stand_alpha_deg"))),
-                                    x3m_mount_offset=math.radians(float(self._value("emulated.x3m_mount_offset_deg"))),
-                                    x3m_period_error_ppm=float(self._value("emulated.x3m_period_error_ppm")),
-                                    faults=faults, record_truth=bool(self.truth_log))
+        settings = EmulatorSettings(
+            scenario=scenario,
+            params=str(self._value("emulated.params")),
+            model=model,
+            seed=None if seed < 0 else seed,
+            stand_alpha=math.radians(float(self._value("emulated.stand_alpha_deg"))),
+            x3m_mount_offset=math.radians(float(self._value("emulated.x3m_mount_offset_deg"))),
+            x3m_period_error_ppm=float(self._value("emulated.x3m_period_error_ppm")),
+            faults=faults,
+            record_truth=bool(self.truth_log),
+        )
         try:
             self.rig = EmulatedRig(self.config, settings)
         except (ParameterError, ValueError) as exc:
@@ -253,7 +311,7 @@ class DaqNode(Node):
         try:
             self._publish_samples(samples, base, mask)
         except Exception:  # noqa: BLE001
-            if not self.context.ok():           # SIGINT shut the context down under the worker: just stop
+            if not self.context.ok():  # SIGINT shut the context down under the worker: just stop
                 self.engine.stop()
                 return
             raise
@@ -266,7 +324,7 @@ class DaqNode(Node):
         imu.header.frame_id = contract.ACCELEROMETER.frame_id
         var = self._accel_var
         imu.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
-        imu.orientation_covariance[0] = -1.0        # REP 145: not measured
+        imu.orientation_covariance[0] = -1.0  # REP 145: not measured
         imu.angular_velocity_covariance[0] = -1.0
         incl = Inclination()
         incl.header.frame_id = contract.INCLINOMETER.frame_id
@@ -301,9 +359,12 @@ class DaqNode(Node):
         if not self.context.ok():
             return
         engine = getattr(self, "engine", None)
-        # detail on the wire: JSON {"message": detail} (walker_daq.contract), as every node's events
-        msg = TrialEvent(event=name, detail=contract.event_detail(detail),
-                         step_index=int(engine.heel_strikes) if engine is not None else 0)
+        # detail on the wire: JSON {"message": detail} (walker_ros.contract), as every node's events
+        msg = TrialEvent(
+            event=name,
+            detail=contract.event_detail(detail),
+            step_index=int(engine.heel_strikes) if engine is not None else 0,
+        )
         msg.header.stamp = stamp(stamp_s)
         msg.header.frame_id = contract.EVENTS.frame_id
         self._publish(self.pub_events, msg)
@@ -335,14 +396,20 @@ class DaqNode(Node):
     # --- diagnostics ------------------------------------------------------------------------
     def _calibration_item(self) -> DiagItem:
         cal = self.calibration
-        values = [("file", self.calibration_file or "none"),
-                  ("encoder_zero_counts", str(list(cal.encoder_zero_counts)) if cal.encoder_zero_counts else "none"),
-                  ("inclinometer_offset_deg", f"{math.degrees(cal.inclinometer_offset):.4f}")]
+        values = [
+            ("file", self.calibration_file or "none"),
+            ("encoder_zero_counts", str(list(cal.encoder_zero_counts)) if cal.encoder_zero_counts else "none"),
+            ("inclinometer_offset_deg", f"{math.degrees(cal.inclinometer_offset):.4f}"),
+        ]
         for k in ("mean_raw_deg", "std_raw_deg", "mean_alpha_deg", "expected_deg", "stand_duration_s"):
             if k in cal.inclinometer_record:
                 values.append((f"inclinometer_{k}", f"{cal.inclinometer_record[k]:.4f}"))
-        return DiagItem("walker_daq: calibration", 0, "ok" if cal.inclinometer_record else
-                        "inclinometer offset as configured (not calibrated in this run)", values)
+        return DiagItem(
+            "walker_daq: calibration",
+            0,
+            "ok" if cal.inclinometer_record else "inclinometer offset as configured (not calibrated in this run)",
+            values,
+        )
 
     def publish_diagnostics(self) -> None:
         if not self.context.ok():
@@ -356,16 +423,24 @@ class DaqNode(Node):
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         for item in items:
-            st = DiagnosticStatus(level=bytes([item.level]), name=item.name, message=item.message,
-                                  hardware_id=f"{self.source}:{b.type}:{b.identifier}")
+            st = DiagnosticStatus(
+                level=bytes([item.level]),
+                name=item.name,
+                message=item.message,
+                hardware_id=f"{self.source}:{b.type}:{b.identifier}",
+            )
             st.values = [KeyValue(key=k, value=v) for k, v in item.values]
             msg.status.append(st)
         self._publish(self.pub_diag, msg)
 
     # --- calibration services ---------------------------------------------------------------
     def _store(self, what: str) -> str:
-        extra = {"board": {"type": self.config.board.type, "identifier": self.config.board.identifier},
-                 "source": self.source, "config": self.config.source, "updated": what}
+        extra = {
+            "board": {"type": self.config.board.type, "identifier": self.config.board.identifier},
+            "source": self.source,
+            "config": self.config.source,
+            "updated": what,
+        }
         text = yaml.safe_dump(calibration_to_dict(self.calibration, extra), sort_keys=False)
         where = ""
         if self.calibration_file:
@@ -387,8 +462,10 @@ class DaqNode(Node):
             return response
         where = self._store("encoders")
         response.success = True
-        response.message = (f"encoders zeroed (feet locked, alpha = 0): zero counts {list(zero.zero_counts)}, spread "
-                            f"{list(zero.spread_counts)} counts over {zero.samples} samples{where}")
+        response.message = (
+            f"encoders zeroed (feet locked, alpha = 0): zero counts {list(zero.zero_counts)}, spread "
+            f"{list(zero.spread_counts)} counts over {zero.samples} samples{where}"
+        )
         return response
 
     def _on_calibrate_inclinometer(self, request: Any, response: Any) -> Any:
@@ -401,10 +478,12 @@ class DaqNode(Node):
         where = self._store("inclinometer")
         d = math.degrees
         response.success = True
-        response.message = (f"inclinometer zeroed to the ramp normal: offset {d(zero.offset):.4f} deg; over "
-                            f"{self.config.calibration.stand_duration:g} s standing the raw reading was "
-                            f"{d(zero.mean_raw):.4f} +- {d(zero.std_raw):.4f} deg (mean +- std, {zero.samples} "
-                            f"samples), alpha/2 = {d(zero.expected):.4f} deg{where}")
+        response.message = (
+            f"inclinometer zeroed to the ramp normal: offset {d(zero.offset):.4f} deg; over "
+            f"{self.config.calibration.stand_duration:g} s standing the raw reading was "
+            f"{d(zero.mean_raw):.4f} +- {d(zero.std_raw):.4f} deg (mean +- std, {zero.samples} "
+            f"samples), alpha/2 = {d(zero.expected):.4f} deg{where}"
+        )
         return response
 
     # --- shutdown ---------------------------------------------------------------------------
@@ -436,9 +515,9 @@ def _describe(exc: BaseException) -> str:
 def _finish(node: DaqNode) -> int:
     """After the acquisition stopped by itself (fault policy stop, duration): its status, the last diagnostics."""
     if not node.done.is_set():
-        return 0                      # stopped with SIGINT
+        return 0  # stopped with SIGINT
     node.publish_diagnostics()
-    time.sleep(0.5)                   # let the last diagnostics and events go out
+    time.sleep(0.5)  # let the last diagnostics and events go out
     return int(node.engine.exit_code)
 
 
@@ -450,10 +529,16 @@ GIL_SWITCH_INTERVAL_S = 2e-4
 
 def main(argv: list[str] | None = None) -> int:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    return run_node(DaqNode, "walker_daq", argv, spec=SPEC,
-                    refuse=(StartupRefused, ParameterProblem, InvalidParameterValueException,
-                            InvalidParameterTypeException),
-                    describe=_describe, until=lambda node: node.done.is_set(), finish=_finish)
+    return run_node(
+        DaqNode,
+        "walker_daq",
+        argv,
+        spec=SPEC,
+        refuse=(StartupRefused, ParameterProblem, InvalidParameterValueException, InvalidParameterTypeException),
+        describe=_describe,
+        until=lambda node: node.done.is_set(),
+        finish=_finish,
+    )
 
 
 if __name__ == "__main__":

@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 import uuid
 from pathlib import Path
@@ -52,33 +51,45 @@ try:
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.srv import GetParameters
+    from rclpy.clock import Clock, ClockType
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.node import Node
     from rclpy.parameter import parameter_value_to_python
-    from rclpy.clock import Clock, ClockType
     from rclpy.task import Future
     from std_msgs.msg import String
 except ImportError as exc:  # pragma: no cover
-    raise SystemExit(f"walker-record needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`.")
+    raise SystemExit(
+        f"walker-record needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`."
+    ) from exc
 
-from walker_daq import contract as C
 from walker_daq.bags.metadata import CUSTOM_DATA_KEY
-from walker_daq.bags.recording import (RecordingSession, TopicStats, default_output, initial_metadata,
-                                       recorder_info)
+from walker_daq.bags.recording import RecordingSession, TopicStats, default_output, initial_metadata, recorder_info
 from walker_daq.bags.sim_query import SimParameterQuery
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriteError, BagWriter
+from walker_daq.errors import WalkerDaqError
 from walker_daq.nodes.recorder_params import SPEC
-from walker_sim.ros.messages import msg_class
-from walker_sim.ros.node import exit_now, run_node
-from walker_sim.ros.qos import from_profile, to_profile
+from walker_ros import contract as C
+from walker_ros.messages import msg_class
+from walker_ros.node import exit_now, run_node
+from walker_ros.qos import from_profile, to_profile
 
-DEFAULT_TOPICS = [t.name for t in (C.ENCODERS, C.ACCELEROMETER, C.INCLINOMETER, C.GROUND_TRUTH_STATE,
-                                   C.GROUND_TRUTH_STEPS, C.EVENTS, C.DIAGNOSTICS)]
-BATCH_WAIT = 0.004   # s to let messages queue up after a callback that recorded (see _subscribe)
+DEFAULT_TOPICS = [
+    t.name
+    for t in (
+        C.ENCODERS,
+        C.ACCELEROMETER,
+        C.INCLINOMETER,
+        C.GROUND_TRUTH_STATE,
+        C.GROUND_TRUTH_STEPS,
+        C.EVENTS,
+        C.DIAGNOSTICS,
+    )
+]
+BATCH_WAIT = 0.004  # s to let messages queue up after a callback that recorded (see _subscribe)
 
 
-class CannotRecord(ValueError):
+class CannotRecord(WalkerDaqError, ValueError):
     """The bag cannot be created (the output exists, or cannot be made): the recorder refuses to start."""
 
 
@@ -92,9 +103,9 @@ def _float_param(value: Any) -> float:
 class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("walker_record", **kwargs)
-        SPEC.declare(self)          # the table: types, ranges, choices, unknown names refused
+        SPEC.declare(self)  # the table: types, ranges, choices, unknown names refused
         self._bag_names: dict[str, str] = {}
-        self._bag_owner: dict[str, str] = {}     # bag topic name -> the graph topic recorded under it
+        self._bag_owner: dict[str, str] = {}  # bag topic name -> the graph topic recorded under it
         self._draining: list[tuple[Any, str, TopicStats]] = []
         self._draining_now = False
         # housekeeping runs on the steady clock: with use_sim_time a paused or absent /clock must not stop
@@ -113,27 +124,43 @@ class RecorderNode(Node):
         self._type_mismatch: set[str] = set()
         self.problems: list[str] = []
         self.meta, user_set = initial_metadata(
-            trial_label=str(p("trial_label")), source=str(p("source")), operator_notes=str(p("operator_notes")),
-            calibration=str(p("calibration")), params=str(p("params")), ramp_angle=_float_param(p("ramp_angle")),
+            trial_label=str(p("trial_label")),
+            source=str(p("source")),
+            operator_notes=str(p("operator_notes")),
+            calibration=str(p("calibration")),
+            params=str(p("params")),
+            ramp_angle=_float_param(p("ramp_angle")),
             metadata_json=str(p("metadata_json")),
-            recorder=recorder_info(self.get_fully_qualified_name(), self.instance, mode))
+            recorder=recorder_info(self.get_fully_qualified_name(), self.instance, mode),
+        )
         self.output = Path(p("output") or default_output(self.meta.trial_label))
         self.session: RecordingSession | None = None
         self._start_error = ""
         self.pub_meta = self.create_publisher(String, C.TRIAL_METADATA.name, to_profile(C.TRIAL_METADATA))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS.name, to_profile(C.DIAGNOSTICS))
         try:
-            writer = BagWriter(self.output, storage=str(p("storage")), compression=str(p("compression")),
-                               typestore=self.typestore,
-                               flush_period=float(p("flush_period")),
-                               custom_data={CUSTOM_DATA_KEY: self.meta.to_json()})
+            writer = BagWriter(
+                self.output,
+                storage=str(p("storage")),
+                compression=str(p("compression")),
+                typestore=self.typestore,
+                flush_period=float(p("flush_period")),
+                custom_data={CUSTOM_DATA_KEY: self.meta.to_json()},
+            )
         except (BagWriteError, ValueError, OSError) as exc:
             # a recorder that cannot record refuses to start (exit 2): a launched trial must not run unrecorded
             raise CannotRecord(f"cannot record: {exc}") from None
         else:
-            self.session = RecordingSession(writer, self.meta, clock_ns=self._now_ns, user_set=user_set,
-                                            header_time_base=mode == "header", log=self.get_logger(),
-                                            on_metadata=self._publish_metadata, on_fail=self._on_fail)
+            self.session = RecordingSession(
+                writer,
+                self.meta,
+                clock_ns=self._now_ns,
+                user_set=user_set,
+                header_time_base=mode == "header",
+                log=self.get_logger(),
+                on_metadata=self._publish_metadata,
+                on_fail=self._on_fail,
+            )
             self.get_logger().info(f"recording to {self.output} ({writer.storage})")
         self._wanted = self._topic_specs([t for t in p("topics") if t.strip()] or DEFAULT_TOPICS)
         self._record_walker_types = bool(p("record_walker_types"))
@@ -144,7 +171,9 @@ class RecorderNode(Node):
             self._discover()
             self.create_timer(0.5, self._discover, clock=self._wall)
             self.create_timer(min(0.25, float(p("flush_period"))), self._tick, clock=self._wall)
-        self.create_subscription(String, C.TRIAL_METADATA.name, self._on_upstream_metadata, to_profile(C.TRIAL_METADATA))
+        self.create_subscription(
+            String, C.TRIAL_METADATA.name, self._on_upstream_metadata, to_profile(C.TRIAL_METADATA)
+        )
         self._sim_client = None
         if p("sim_node"):
             name = str(p("sim_node")).strip("/")
@@ -189,7 +218,7 @@ class RecorderNode(Node):
         name = self._bag_names.get(fq)
         if name is None:
             ns = self.get_namespace()
-            name = self._bag_names[fq] = fq[len(ns):] if ns != "/" and fq.startswith(ns + "/") else fq
+            name = self._bag_names[fq] = fq[len(ns) :] if ns != "/" and fq.startswith(ns + "/") else fq
         return name
 
     def _topic_specs(self, entries: list[str]) -> dict[str, str]:
@@ -201,7 +230,7 @@ class RecorderNode(Node):
             name, _, msgtype = entry.partition(":")
             topic = self._fq(name)
             known = C.by_name(self._bag(topic))
-            specs[topic] = msgtype.strip() or (known.msgtype if known else "")   # "" = type from discovery
+            specs[topic] = msgtype.strip() or (known.msgtype if known else "")  # "" = type from discovery
         return specs
 
     # --- subscriptions -------------------------------------------------------------------------
@@ -211,7 +240,7 @@ class RecorderNode(Node):
             return
         name = self._bag(topic)
         if name == C.TRIAL_METADATA.bag_name:
-            return   # the recorder writes the trial metadata itself
+            return  # the recorder writes the trial metadata itself
         try:
             cls = msg_class(msgtype)
         except (ImportError, AttributeError, ValueError):
@@ -250,9 +279,14 @@ class RecorderNode(Node):
             stats.event_lost += int(getattr(event, "total_count_change", 0))
 
         # (no default event handlers: each one is another wait-set entry on every executor iteration)
-        sub = self.create_subscription(cls, topic, callback, to_profile(offered, depth=max(offered.depth, self.queue_depth)),
-                                       raw=True, event_callbacks=SubscriptionEventCallbacks(
-                                           message_lost=lost, use_default_callbacks=False))
+        sub = self.create_subscription(
+            cls,
+            topic,
+            callback,
+            to_profile(offered, depth=max(offered.depth, self.queue_depth)),
+            raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=lost, use_default_callbacks=False),
+        )
         self._draining.append((sub, topic, stats))
         self._subs[topic] = sub
         self.get_logger().info(f"recording {topic} ({msgtype})")
@@ -305,16 +339,22 @@ class RecorderNode(Node):
                 wrong = sorted({i.topic_type for i in self.get_publishers_info_by_topic(topic)} - {expected})
                 if wrong:
                     self._type_mismatch.add(topic)
-                    text = (f"{topic} is published as {', '.join(wrong)}, but recorded as {expected}: those messages "
-                            f"are not recorded (topics:=['{topic}:TYPE'] records another type)")
+                    text = (
+                        f"{topic} is published as {', '.join(wrong)}, but recorded as {expected}: those messages "
+                        f"are not recorded (topics:=['{topic}:TYPE'] records another type)"
+                    )
                     self.get_logger().error(text)
                     self.problems.append(text)
             if topic in self._subs or not types:
                 continue
             ns = self.get_namespace()
-            mine = ns == "/" or topic.startswith(ns + "/")     # auto-discovery stays in the recorder's namespace
-            if topic in missing or (self._record_walker_types and mine and types[0].startswith("walker_msgs/msg/")
-                                    and self._bag(topic) != C.TRIAL_METADATA.bag_name):
+            mine = ns == "/" or topic.startswith(ns + "/")  # auto-discovery stays in the recorder's namespace
+            if topic in missing or (
+                self._record_walker_types
+                and mine
+                and types[0].startswith("walker_msgs/msg/")
+                and self._bag(topic) != C.TRIAL_METADATA.bag_name
+            ):
                 self._subscribe(topic, types[0], self._qos_from_publishers(topic))
 
     def _qos_from_publishers(self, topic: str) -> C.QosSpec:
@@ -325,8 +365,9 @@ class RecorderNode(Node):
             return known.qos if known else C.SENSOR_QOS
         reliable = all(q.reliability == C.RELIABLE for q in offered)
         latched = all(q.latched for q in offered)
-        return C.QosSpec(C.RELIABLE if reliable else C.BEST_EFFORT, C.SENSOR_QOS.depth,
-                         C.TRANSIENT_LOCAL if latched else C.VOLATILE)
+        return C.QosSpec(
+            C.RELIABLE if reliable else C.BEST_EFFORT, C.SENSOR_QOS.depth, C.TRANSIENT_LOCAL if latched else C.VOLATILE
+        )
 
     # --- messages ------------------------------------------------------------------------------
     def _now_ns(self) -> int:
@@ -370,7 +411,7 @@ class RecorderNode(Node):
         if not data:
             return None
         for endpoint in self.get_publishers_info_by_topic(topic):
-            if bytes(endpoint.endpoint_gid)[:len(data)] == data:
+            if bytes(endpoint.endpoint_gid)[: len(data)] == data:
                 return endpoint.node_name
         return None
 
@@ -392,7 +433,7 @@ class RecorderNode(Node):
         if upstream.get("recorder", {}).get("instance") == self.instance:
             return
         if self._publisher_node(self.resolve_topic_name(C.TRIAL_METADATA.name), info) == self.get_name():
-            return      # a live recorder (same node name), not a replay
+            return  # a live recorder (same node name), not a replay
         self.session.adopt_upstream(upstream)
 
     # --- housekeeping ---------------------------------------------------------------------------
@@ -421,14 +462,22 @@ class RecorderNode(Node):
         level = DiagnosticStatus.ERROR if self.state == "error" else DiagnosticStatus.OK
         if self.problems and level == DiagnosticStatus.OK:
             level, message = DiagnosticStatus.WARN, f"{message}; {self.problems[-1]}"
-        status = DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name().lstrip('/')}: recorder",
-                                  hardware_id="walker_record",
-                                  message=message)
-        values = [("state", self.state), ("output", str(self.output)), ("storage", w.storage if w else ""),
-                  ("messages_recorded", str(self.messages_recorded)), ("messages_lost", str(self.messages_lost)),
-                  ("messages_written", str(w.messages_written if w else 0)),
-                  ("bytes_written", str(w.bytes_written if w else 0)),
-                  ("mean_message_rate_hz", f"{self.messages_recorded / elapsed:.1f}")]
+        status = DiagnosticStatus(
+            level=level,
+            name=f"{self.get_fully_qualified_name().lstrip('/')}: recorder",
+            hardware_id="walker_record",
+            message=message,
+        )
+        values = [
+            ("state", self.state),
+            ("output", str(self.output)),
+            ("storage", w.storage if w else ""),
+            ("messages_recorded", str(self.messages_recorded)),
+            ("messages_lost", str(self.messages_lost)),
+            ("messages_written", str(w.messages_written if w else 0)),
+            ("bytes_written", str(w.bytes_written if w else 0)),
+            ("mean_message_rate_hz", f"{self.messages_recorded / elapsed:.1f}"),
+        ]
         for topic, s in sorted(self.stats.items()):
             values.append((f"{topic}: messages", str(s.count)))
             values.append((f"{topic}: lost", str(s.lost)))
@@ -458,21 +507,29 @@ class RecorderNode(Node):
             log.error(str(exc))
             return
         if closed is not None:
-            log.info(f"closed {self.output}: {self.session.writer.messages_written} messages, "
-                     f"{self.messages_lost} lost")
+            log.info(
+                f"closed {self.output}: {self.session.writer.messages_written} messages, {self.messages_lost} lost"
+            )
 
 
 def _finish(node: RecorderNode) -> int:
     node.close()
-    return 1 if node.state == "error" else 0        # exit status 1 after a recording error
+    return 1 if node.state == "error" else 0  # exit status 1 after a recording error
 
 
 def main(argv: list[str] | None = None) -> int:
     # SingleThreadedExecutor, not run_node's default EventsExecutor: the callbacks take the MessageInfo (loss
     # counting by sequence number, the upstream metadata's publisher), which that executor cannot pass here
-    return run_node(RecorderNode, "walker_record", argv, spec=SPEC, refuse=(ValueError, OSError),
-                    until=lambda node: node.done.done(), finish=_finish,
-                    executor=rclpy.executors.SingleThreadedExecutor)
+    return run_node(
+        RecorderNode,
+        "walker_record",
+        argv,
+        spec=SPEC,
+        refuse=(ValueError, OSError),
+        until=lambda node: node.done.done(),
+        finish=_finish,
+        executor=rclpy.executors.SingleThreadedExecutor,
+    )
 
 
 if __name__ == "__main__":

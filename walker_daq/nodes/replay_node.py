@@ -27,35 +27,36 @@ The node is a thin wrapper around :class:`walker_daq.bags.replay.BagReplayer`; o
 
 from __future__ import annotations
 
-import sys
 import time
 from typing import Any
 
 try:
     import rclpy
     import rclpy.task
-    from rclpy.duration import Duration
     from builtin_interfaces.msg import Time as TimeMsg
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import SetParametersResult
-    from rclpy.clock import Clock as RosClock, ClockType
+    from rclpy.clock import Clock as RosClock
+    from rclpy.clock import ClockType
+    from rclpy.duration import Duration
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import SetBool, Trigger
 except ImportError as exc:  # pragma: no cover
-    raise SystemExit(f"walker-replay needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`.")
+    raise SystemExit(
+        f"walker-replay needs ROS 2 (rclpy): {exc}. Run `make setup` and `source .venv/walker_env.sh`."
+    ) from exc
 
-from walker_daq import contract as C
 from walker_daq.bags.reader import BagError, TopicInfo, open_bag
+from walker_daq.bags.replay import BagReplayer, ReplayStats
 from walker_daq.bags.storage import normalize_topic
 from walker_daq.nodes.replay_params import REPLAY_NAMESPACE, SPEC
-from walker_daq.bags.replay import BagReplayer, ReplayStats
-from walker_sim.ros.messages import msg_class
-from walker_sim.ros.node import exit_now, run_node
-from walker_sim.ros.qos import to_profile
+from walker_ros import contract as C
+from walker_ros.messages import msg_class
+from walker_ros.node import exit_now, run_node
+from walker_ros.qos import to_profile
 
-
-PAUSE_WAIT = 0.5    # s a pause service waits for playback to hold
+PAUSE_WAIT = 0.5  # s a pause service waits for playback to hold
 
 
 def qos_for(info: TopicInfo) -> C.QosSpec:
@@ -68,8 +69,11 @@ def qos_for(info: TopicInfo) -> C.QosSpec:
     durab = getattr(q.durability, "name", "VOLATILE").upper()
     rel = getattr(q.reliability, "name", "RELIABLE").upper()
     depth = int(q.depth) if int(q.depth) > 0 else C.SENSOR_QOS.depth
-    return C.QosSpec(C.BEST_EFFORT if rel == "BEST_EFFORT" else C.RELIABLE, max(depth, 10),
-                     C.TRANSIENT_LOCAL if durab == "TRANSIENT_LOCAL" else C.VOLATILE)
+    return C.QosSpec(
+        C.BEST_EFFORT if rel == "BEST_EFFORT" else C.RELIABLE,
+        max(depth, 10),
+        C.TRANSIENT_LOCAL if durab == "TRANSIENT_LOCAL" else C.VOLATILE,
+    )
 
 
 def is_derived(topic: str) -> bool:
@@ -86,8 +90,7 @@ def replay_name(topic: str) -> str:
     return f"{REPLAY_NAMESPACE}/{topic.lstrip('/')}" if is_derived(topic) else topic
 
 
-def make_publishers(node: Node, topics: dict[str, TopicInfo], logger: Any = None,
-                    rename: Any = None) -> dict[str, Any]:
+def make_publishers(node: Node, topics: dict[str, TopicInfo], logger: Any = None, rename: Any = None) -> dict[str, Any]:
     """rclpy publishers for the recorded topics (those whose message type is installed); ``rename(topic)``:
     the name to publish a topic under (default: the recorded name)."""
     pubs = {}
@@ -111,8 +114,8 @@ def to_time_msg(ns: int) -> TimeMsg:
 class ReplayNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("walker_replay", **kwargs)
-        self._wall = RosClock(clock_type=ClockType.STEADY_TIME)   # timers independent of use_sim_time
-        SPEC.declare(self)          # the table: types, ranges, unknown names refused
+        self._wall = RosClock(clock_type=ClockType.STEADY_TIME)  # timers independent of use_sim_time
+        SPEC.declare(self)  # the table: types, ranges, unknown names refused
         p = lambda n: self.get_parameter(n).value  # noqa: E731
         if not p("bag"):
             raise ValueError("parameter 'bag' is required (-p bag:=path/to/bag)")
@@ -121,18 +124,22 @@ class ReplayNode(Node):
         reader = open_bag(str(p("bag")))
         self.derived_mode = str(p("derived_topics"))
         derived = [t for t in reader.topics if is_derived(t)]
-        if self.derived_mode == "omit":       # topics:= names them explicitly: then they are played
+        if self.derived_mode == "omit":  # topics:= names them explicitly: then they are played
             wanted_norm = {normalize_topic(t) for t in wanted}
             omitted = sorted(t for t in derived if t not in wanted_norm)
         else:
             omitted = []
         try:
-            self.replayer = BagReplayer(reader, topics=wanted or None,
-                                        rate_factor=float(p("rate_factor")), loop=bool(p("loop")),
-                                        start_offset=float(p("start_offset")),
-                                        duration=duration if duration > 0 else None,
-                                        clock_period=float(p("clock_period")),
-                                        exclude_topics=[t for t in p("exclude_topics") if t] + omitted)
+            self.replayer = BagReplayer(
+                reader,
+                topics=wanted or None,
+                rate_factor=float(p("rate_factor")),
+                loop=bool(p("loop")),
+                start_offset=float(p("start_offset")),
+                duration=duration if duration > 0 else None,
+                clock_period=float(p("clock_period")),
+                exclude_topics=[t for t in p("exclude_topics") if t] + omitted,
+            )
         except BaseException:
             reader.close()
             raise
@@ -140,11 +147,13 @@ class ReplayNode(Node):
         for w in self.replayer.reader.warnings:
             self.get_logger().warning(w)
         if omitted:
-            self.get_logger().info(f"not replaying the derived topics {', '.join(omitted)} (derived_topics:=omit: "
-                                   "the live nodes publish them; remap publishes them under "
-                                   f"/{REPLAY_NAMESPACE}/)")
+            self.get_logger().info(
+                f"not replaying the derived topics {', '.join(omitted)} (derived_topics:=omit: "
+                "the live nodes publish them; remap publishes them under "
+                f"/{REPLAY_NAMESPACE}/)"
+            )
         if p("paused"):
-            self.replayer.pause()      # now: a resume that comes before playback starts must not be lost
+            self.replayer.pause()  # now: a resume that comes before playback starts must not be lost
         rename = replay_name if self.derived_mode == "remap" else None
         self.pubs = make_publishers(self, self.replayer.topics, self.get_logger(), rename=rename)
         self.pub_clock = self.create_publisher(Clock, C.CLOCK.name, to_profile(C.CLOCK)) if p("clock") else None
@@ -159,13 +168,16 @@ class ReplayNode(Node):
         self._wait_deadline = time.monotonic() + float(p("wait_for_subscribers"))
         self.get_logger().info(
             f"replaying {self.replayer.path}: {', '.join(self.pubs)} at "
-            f"{'max speed' if self.replayer.as_fast_as_possible else f'{self.replayer.rate_factor:g}x'}")
+            f"{'max speed' if self.replayer.as_fast_as_possible else f'{self.replayer.rate_factor:g}x'}"
+        )
         self._start_timer = self.create_timer(0.05, self._maybe_start, clock=self._wall)
 
     def _maybe_start(self) -> None:
         if self._started:
             return
-        if time.monotonic() < self._wait_deadline and any(pub.get_subscription_count() < 1 for pub in self.pubs.values()):
+        if time.monotonic() < self._wait_deadline and any(
+            pub.get_subscription_count() < 1 for pub in self.pubs.values()
+        ):
             return
         self._started = True
         self._start_timer.cancel()
@@ -189,8 +201,10 @@ class ReplayNode(Node):
         if stats.error is not None:
             self.get_logger().error(f"replay failed: {stats.error}")
         else:
-            self.get_logger().info(f"replay finished: {stats.total} messages, {stats.loops} pass(es), "
-                                   f"max lateness {stats.max_late_s * 1e3:.1f} ms")
+            self.get_logger().info(
+                f"replay finished: {stats.total} messages, {stats.loops} pass(es), "
+                f"max lateness {stats.max_late_s * 1e3:.1f} ms"
+            )
         if not self.finished.done():
             self.finished.set_result(stats)
 
@@ -229,16 +243,36 @@ class ReplayNode(Node):
     def _diagnostics(self) -> None:
         r = self.replayer
         s = r.stats
-        state = ("error" if s.error else "finished" if s.finished else "paused" if r.paused
-                 else "playing" if self._started else "waiting for subscribers")
-        status = DiagnosticStatus(level=DiagnosticStatus.ERROR if s.error else DiagnosticStatus.OK,
-                                  name=f"{self.get_fully_qualified_name().lstrip('/')}: replay", hardware_id="walker_replay",
-                                  message=f"{state}: {r.path}" if not s.error else str(s.error))
-        status.values = [KeyValue(key=k, value=v) for k, v in (
-            ("state", state), ("bag", str(r.path)), ("messages_published", str(s.total)), ("loops", str(s.loops)),
-            ("position_s", f"{(s.position_ns - r.first_ns) * 1e-9:.3f}" if s.position_ns else "0"),
-            ("rate_factor", "max" if r.as_fast_as_possible else f"{r.rate_factor:g}"),
-            ("late_messages", str(s.late_messages)), ("max_late_ms", f"{s.max_late_s * 1e3:.1f}"))]
+        state = (
+            "error"
+            if s.error
+            else "finished"
+            if s.finished
+            else "paused"
+            if r.paused
+            else "playing"
+            if self._started
+            else "waiting for subscribers"
+        )
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.ERROR if s.error else DiagnosticStatus.OK,
+            name=f"{self.get_fully_qualified_name().lstrip('/')}: replay",
+            hardware_id="walker_replay",
+            message=f"{state}: {r.path}" if not s.error else str(s.error),
+        )
+        status.values = [
+            KeyValue(key=k, value=v)
+            for k, v in (
+                ("state", state),
+                ("bag", str(r.path)),
+                ("messages_published", str(s.total)),
+                ("loops", str(s.loops)),
+                ("position_s", f"{(s.position_ns - r.first_ns) * 1e-9:.3f}" if s.position_ns else "0"),
+                ("rate_factor", "max" if r.as_fast_as_possible else f"{r.rate_factor:g}"),
+                ("late_messages", str(s.late_messages)),
+                ("max_late_ms", f"{s.max_late_s * 1e3:.1f}"),
+            )
+        ]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)
@@ -251,18 +285,24 @@ class ReplayNode(Node):
 def _finish(node: ReplayNode) -> int:
     """After the end of playback (exit_on_end): let reliable subscribers get the last messages; 1 after an error."""
     if not node.finished.done() or not node.get_parameter("exit_on_end").value:
-        return 0                      # stopped by SIGINT/SIGTERM
+        return 0  # stopped by SIGINT/SIGTERM
     stats = node.finished.result()
     for pub in [*node.pubs.values(), *([node.pub_clock] if node.pub_clock else [])]:
-        pub.wait_for_all_acked(Duration(seconds=2.0))   # reliable subscribers get the last messages
-    time.sleep(0.1)                                      # (best-effort ones, e.g. /clock of TimeSource)
+        pub.wait_for_all_acked(Duration(seconds=2.0))  # reliable subscribers get the last messages
+    time.sleep(0.1)  # (best-effort ones, e.g. /clock of TimeSource)
     return 1 if stats is not None and stats.error is not None else 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(ReplayNode, "walker_replay", argv, spec=SPEC, refuse=(ValueError, BagError),
-                    until=lambda node: bool(node.get_parameter("exit_on_end").value) and node.finished.done(),
-                    finish=_finish)
+    return run_node(
+        ReplayNode,
+        "walker_replay",
+        argv,
+        spec=SPEC,
+        refuse=(ValueError, BagError),
+        until=lambda node: bool(node.get_parameter("exit_on_end").value) and node.finished.done(),
+        finish=_finish,
+    )
 
 
 if __name__ == "__main__":

@@ -51,17 +51,27 @@ from __future__ import annotations
 
 import math
 import queue
-from collections import deque
 import threading
 import time
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
+from ..errors import WalkerDaqError
 from . import hil_api as q
-from .calibration import (Calibration, CalibrationError, EncoderZero, InclinometerZero, encoder_record, encoder_zero,
-                          inclinometer_record, inclinometer_zero)
+from .calibration import (
+    Calibration,
+    CalibrationError,
+    EncoderZero,
+    InclinometerZero,
+    encoder_record,
+    encoder_zero,
+    inclinometer_record,
+    inclinometer_zero,
+)
 from .config import DaqConfig
 from .converter import Converter, Samples
 from .health import ERROR, OK, WARN, DiagItem, Health
@@ -97,7 +107,7 @@ def unbroken_sample_counts(span: float, period: float, stamp_error: float = 2e-6
     return frozenset({below + 1, below + 2})
 
 
-class ConfigurationRefused(Exception):
+class ConfigurationRefused(WalkerDaqError):
     """The board refused a configured value: ``key`` names the configuration key."""
 
     def __init__(self, key: str, message: str):
@@ -122,7 +132,7 @@ class Listener(Protocol):
 
 @dataclass
 class _Collector:
-    samples: int                         # published-rate samples wanted
+    samples: int  # published-rate samples wanted
     counts: list
     raw: list
     alpha: list
@@ -139,21 +149,21 @@ class _Chunk:
     """One read's samples on their way from the reader to the publisher."""
 
     samples: Samples
-    base: float                 # s, the task's sample-0 stamp
-    mask: np.ndarray            # samples to publish
-    gap_reason: str | None      # why samples before this chunk are missing (None: none are)
-    read_at: float              # time.monotonic() when its task_read returned
+    base: float  # s, the task's sample-0 stamp
+    mask: np.ndarray  # samples to publish
+    gap_reason: str | None  # why samples before this chunk are missing (None: none are)
+    read_at: float  # time.monotonic() when its task_read returned
 
 
 @dataclass
 class PublishStats:
     """The publisher's timing: latency from the read's return to the chunk's last publish, and time in publish."""
 
-    latencies: deque[float] = field(default_factory=lambda: deque(maxlen=6000))   # s, the last chunks
-    publish_time: float = 0.0                                # s spent inside listener.on_samples
+    latencies: deque[float] = field(default_factory=lambda: deque(maxlen=6000))  # s, the last chunks
+    publish_time: float = 0.0  # s spent inside listener.on_samples
     chunks: int = 0
-    dropped_chunks: int = 0                                  # chunks the full queue refused
-    max_queued: int = 0                                      # the deepest the queue has been, chunks
+    dropped_chunks: int = 0  # chunks the full queue refused
+    max_queued: int = 0  # the deepest the queue has been, chunks
 
 
 class _CheckedBoard:
@@ -177,14 +187,25 @@ class _CheckedBoard:
                 raise
             except Exception as exc:  # noqa: BLE001 - mapped to one type the engine handles
                 raise q.HilCallFailed(name, exc) from exc
+
         return call
 
 
 class DaqEngine:
-    def __init__(self, api: q.HilApi, config: DaqConfig, calibration: Calibration, listener: Listener, *,
-                 policy: str = "recover", duration: float = 0.0, now: Callable[[], float] = time.time,
-                 log: Callable[[str, str], None] | None = None, source: str = "hardware",
-                 sleep: Callable[[float], None] | None = None):
+    def __init__(
+        self,
+        api: q.HilApi,
+        config: DaqConfig,
+        calibration: Calibration,
+        listener: Listener,
+        *,
+        policy: str = "recover",
+        duration: float = 0.0,
+        now: Callable[[], float] = time.time,
+        log: Callable[[str, str], None] | None = None,
+        source: str = "hardware",
+        sleep: Callable[[float], None] | None = None,
+    ):
         if policy not in POLICIES:
             raise ValueError(f"fault_policy must be one of {', '.join(POLICIES)}, got {policy!r}")
         self.api = api
@@ -197,7 +218,7 @@ class DaqEngine:
         self.source = source
         self._log = log or (lambda level, msg: None)
         self.stop_event = threading.Event()
-        self._sleep = sleep or self.stop_event.wait      # back-off waits (a virtual clock's advance in tests)
+        self._sleep = sleep or self.stop_event.wait  # back-off waits (a virtual clock's advance in tests)
         self.lock = threading.RLock()
         self.converter = Converter(config, calibration)
         self.health = Health(config)
@@ -221,14 +242,14 @@ class DaqEngine:
         self.first_task_wall: float | None = None
         self._gap_reason: str | None = None
         self._base = 0.0
-        self._base_before = 0.0              # s, the clock just before task_start: sample 0 is not earlier
-        self._base_fixed = True              # the task's stamps are fixed (no task yet: nothing to fix)
-        self._base_tight = False             # a read that waited for its samples has bounded the base
-        self._pending: list[_Chunk] = []     # the task's chunks waiting for the base to be fixed
-        self._start_event: tuple[str, str] | None = None   # the task's started/resumed event, until then
-        self._zero_reads = 0                 # consecutive tasks that ended without a sample
-        self._read_since: float | None = None    # time.monotonic() at the start of the read in progress
-        self._end: tuple[str, str] | None = None     # (event, detail) announced once the publisher drained
+        self._base_before = 0.0  # s, the clock just before task_start: sample 0 is not earlier
+        self._base_fixed = True  # the task's stamps are fixed (no task yet: nothing to fix)
+        self._base_tight = False  # a read that waited for its samples has bounded the base
+        self._pending: list[_Chunk] = []  # the task's chunks waiting for the base to be fixed
+        self._start_event: tuple[str, str] | None = None  # the task's started/resumed event, until then
+        self._zero_reads = 0  # consecutive tasks that ended without a sample
+        self._read_since: float | None = None  # time.monotonic() at the start of the read in progress
+        self._end: tuple[str, str] | None = None  # (event, detail) announced once the publisher drained
         self._collectors: list[_Collector] = []
         c = config.board
         # chunks and the tasks' started/resumed events, in order; the bound is on chunks (an event never waits)
@@ -236,7 +257,7 @@ class DaqEngine:
         self._queue_chunks = max(2, math.ceil(c.publish_queue * c.sample_rate / c.read_chunk))
         self._reader_done = threading.Event()
         self.stats = PublishStats()
-        self.reader_lag = 0.0                # s the reader is behind the board at its last read
+        self.reader_lag = 0.0  # s the reader is behind the board at its last read
         self._a_ch = np.array(config.accelerometer.channels, dtype=np.uint32)
         self._e_ch = np.array(config.encoders.channels, dtype=np.uint32)
         self._d_ch = np.array([config.inclinometer.channel], dtype=np.uint32)
@@ -273,8 +294,9 @@ class DaqEngine:
     def _configure(self, board: Any) -> None:
         cfg = self.config
         try:
-            board.set_encoder_quadrature_mode(self._e_ch, 2, np.array([self.api.quadrature(cfg.encoders.quadrature)] * 2,
-                                                                      dtype=np.int32))
+            board.set_encoder_quadrature_mode(
+                self._e_ch, 2, np.array([self.api.quadrature(cfg.encoders.quadrature)] * 2, dtype=np.int32)
+            )
         except q_errors(self.api) as exc:
             self._refuse_if_config(exc, "encoders.quadrature")
             raise
@@ -296,9 +318,10 @@ class DaqEngine:
         number = q.error_number(exc)
         if number in q.CHANNEL_ERRORS or number in self.api.not_supported:
             what = "not supported by the board" if number in self.api.not_supported else "refused by the board"
-            raise ConfigurationRefused(q.CHANNEL_ERRORS.get(number, default_key),
-                                       f"{what} ({self.config.board.type} {self.config.board.identifier}): "
-                                       f"{q.error_text(exc)}") from exc
+            raise ConfigurationRefused(
+                q.CHANNEL_ERRORS.get(number, default_key),
+                f"{what} ({self.config.board.type} {self.config.board.identifier}): {q.error_text(exc)}",
+            ) from exc
 
     def _open(self) -> None:
         cfg = self.config
@@ -320,8 +343,11 @@ class DaqEngine:
                 self.calibration.encoder_record = rec
             elif not first and self.calibration.encoders_referenced:
                 self.calibration.encoder_zero_counts = None
-                self.log("error", "the re-opened board's encoder counters no longer hold the zero: lock the feet "
-                                  "together and call walker/calibrate_encoders (nothing is published until then)")
+                self.log(
+                    "error",
+                    "the re-opened board's encoder counters no longer hold the zero: lock the feet "
+                    "together and call walker/calibrate_encoders (nothing is published until then)",
+                )
         except BaseException:
             try:
                 board.close()
@@ -340,8 +366,11 @@ class DaqEngine:
             try:
                 self._open()
                 if attempts or reopening:
-                    self.log("info", f"board {self.config.board.type} {self.config.board.identifier} opened "
-                                     f"after {attempts + 1} attempt(s)")
+                    self.log(
+                        "info",
+                        f"board {self.config.board.type} {self.config.board.identifier} opened "
+                        f"after {attempts + 1} attempt(s)",
+                    )
                     self.listener.on_event("recovered", f"board opened after {attempts + 1} attempt(s)", self.now())
                 return True
             except (ConfigurationRefused, q.HilCallFailed):
@@ -349,18 +378,26 @@ class DaqEngine:
             except q_errors(self.api) as exc:
                 number = q.error_number(exc)
                 if number == q.QERR_UNRECOGNIZED_BOARD_TYPE:
-                    raise ConfigurationRefused("board.type", f"{self.config.board.type!r}: {q.error_text(exc)}") from exc
+                    raise ConfigurationRefused(
+                        "board.type", f"{self.config.board.type!r}: {q.error_text(exc)}"
+                    ) from exc
                 attempts += 1
                 self.open_failures += 1
-                self._set_state("reopening" if reopening else "opening",
-                                f"cannot open board {self.config.board.type} {self.config.board.identifier}: "
-                                f"{q.error_text(exc)}")
-                self._fault("board_not_found", f"cannot open board {self.config.board.type} "
-                                               f"{self.config.board.identifier}: {q.error_text(exc)} (attempt "
-                                               f"{attempts}{'/' + str(r.max_attempts) if r.max_attempts else ''})")
+                self._set_state(
+                    "reopening" if reopening else "opening",
+                    f"cannot open board {self.config.board.type} {self.config.board.identifier}: {q.error_text(exc)}",
+                )
+                self._fault(
+                    "board_not_found",
+                    f"cannot open board {self.config.board.type} "
+                    f"{self.config.board.identifier}: {q.error_text(exc)} (attempt "
+                    f"{attempts}{'/' + str(r.max_attempts) if r.max_attempts else ''})",
+                )
                 if r.max_attempts and attempts >= r.max_attempts:
-                    self._stop(f"board {self.config.board.type} {self.config.board.identifier} not found after "
-                               f"{attempts} attempts")
+                    self._stop(
+                        f"board {self.config.board.type} {self.config.board.identifier} not found after "
+                        f"{attempts} attempts"
+                    )
                     return False
                 self._sleep(delay)
                 delay = min(2.0 * delay, r.max_backoff)
@@ -387,7 +424,7 @@ class DaqEngine:
         b = cfg.board
         board = self.board
         if not self._base_fixed:
-            self._fix_base()                     # the previous task's start and chunks, on its own base
+            self._fix_base()  # the previous task's start and chunks, on its own base
         try:
             task = board.task_create_reader(b.samples_in_buffer, self._a_ch, 3, self._e_ch, 2, self._d_ch, 1, None, 0)
         except q_errors(self.api) as exc:
@@ -417,13 +454,17 @@ class DaqEngine:
         self.converter.reset()
         self.health.reset_task()
         name = "started" if self.tasks == 1 else "resumed"
-        detail = (f"source {self.source}, board {b.type} {b.identifier}, {b.sample_rate:g} Hz sampled, "
-                  f"{b.publish_rate:g} Hz published, task {self.tasks}; publishing from the first complete "
-                  f"{cfg.inclinometer.decode_window:g} s PWM decode window")
-        self._start_event = (name, detail)      # announced with the base, once it is fixed (_fix_base)
+        detail = (
+            f"source {self.source}, board {b.type} {b.identifier}, {b.sample_rate:g} Hz sampled, "
+            f"{b.publish_rate:g} Hz published, task {self.tasks}; publishing from the first complete "
+            f"{cfg.inclinometer.decode_window:g} s PWM decode window"
+        )
+        self._start_event = (name, detail)  # announced with the base, once it is fixed (_fix_base)
         referenced = self.calibration.encoders_referenced
-        self._set_state("running" if referenced else "waiting_for_zero",
-                        "acquiring" if referenced else "acquiring; encoders not referenced")
+        self._set_state(
+            "running" if referenced else "waiting_for_zero",
+            "acquiring" if referenced else "acquiring; encoders not referenced",
+        )
 
     # --- the loop -----------------------------------------------------------------------------
     def run(self) -> None:
@@ -436,8 +477,11 @@ class DaqEngine:
             self._stop(f"refused at start: {exc}", code=EXIT_REFUSED)
             raise
         except q.HilCallFailed as exc:
-            self._stop(f"HIL call failed outside the HIL error contract ({exc}): the installed Quanser layer and "
-                       "this DAQ disagree on the API", code=EXIT_HIL_CALL)
+            self._stop(
+                f"HIL call failed outside the HIL error contract ({exc}): the installed Quanser layer and "
+                "this DAQ disagree on the API",
+                code=EXIT_HIL_CALL,
+            )
         except Exception as exc:  # noqa: BLE001 - a bug must not leave a silent zombie node
             self._stop(f"internal error: {exc!r}", code=EXIT_FAULT)
             raise
@@ -460,7 +504,7 @@ class DaqEngine:
         detail = f"{message}; {self.accounting()}"
         self.log("info" if name == "finished" else "error", f"{name}: {detail}")
         self.listener.on_event(name, detail, self.now())
-        self.listener.on_fault()                 # (publish the final diagnostics now)
+        self.listener.on_fault()  # (publish the final diagnostics now)
 
     def _loop(self) -> None:
         while not self.stop_event.is_set():
@@ -487,8 +531,11 @@ class DaqEngine:
                 elif not self._board_lost(exc):
                     return
                 continue
-            if self.duration > 0 and self.first_task_wall is not None and \
-                    time.monotonic() - self.first_task_wall >= self.duration:
+            if (
+                self.duration > 0
+                and self.first_task_wall is not None
+                and time.monotonic() - self.first_task_wall >= self.duration
+            ):
                 self._finish()
                 return
 
@@ -502,7 +549,7 @@ class DaqEngine:
         finally:
             self._read_since = None
         returned = self.now()
-        whole = (max(0, min(got, n)) // d) * d        # a short read's samples up to its last whole block
+        whole = (max(0, min(got, n)) // d) * d  # a short read's samples up to its last whole block
         if whole:
             # a read that waited returned as its last sample arrived: a tight bound on sample 0's time
             waited = returned - called > 0.25 * n / b.sample_rate
@@ -512,8 +559,9 @@ class DaqEngine:
             held = (self.converter.index + whole) / b.sample_rate
             if not self._base_fixed and (self._base_tight or held >= BASE_HOLD_S):
                 self._fix_base()
-            self._take(self._abuf[:3 * whole].reshape(whole, 3), self._ebuf[:2 * whole].reshape(whole, 2),
-                       self._dbuf[:whole])
+            self._take(
+                self._abuf[: 3 * whole].reshape(whole, 3), self._ebuf[: 2 * whole].reshape(whole, 2), self._dbuf[:whole]
+            )
         if got < n:
             self._short_read(got, n)
 
@@ -549,7 +597,7 @@ class DaqEngine:
         if self._start_event is not None:
             name, detail = self._start_event
             self._start_event = None
-            self._queue.put_nowait((name, detail, self._base))     # after the previous task's last samples
+            self._queue.put_nowait((name, detail, self._base))  # after the previous task's last samples
         self._flush_pending()
 
     def _flush_pending(self) -> None:
@@ -561,8 +609,9 @@ class DaqEngine:
     def _enqueue(self, chunk: _Chunk) -> None:
         if self._queue.qsize() >= self._queue_chunks:
             self.stats.dropped_chunks += 1
-            self._gap_reason = self._gap_reason or ("publish queue full (the publisher fell "
-                                                    f"{self.config.board.publish_queue:g} s behind the board)")
+            self._gap_reason = self._gap_reason or (
+                f"publish queue full (the publisher fell {self.config.board.publish_queue:g} s behind the board)"
+            )
             return
         chunk.gap_reason = self._gap_reason
         self._queue.put_nowait(chunk)
@@ -579,8 +628,9 @@ class DaqEngine:
             valid = False
         reason = f"task_read returned {got} of {wanted} samples"
         if not valid or self._zero_reads >= 2:
-            raise _ShortRead(reason + (": the board is no longer valid" if not valid else
-                                       ": the restarted task ended at once"))
+            raise _ShortRead(
+                reason + (": the board is no longer valid" if not valid else ": the restarted task ended at once")
+            )
         for call in (self.board.task_stop, self.board.task_delete):
             try:
                 call(self.task)
@@ -607,7 +657,7 @@ class DaqEngine:
                     continue
                 self._publish(chunk)
                 if self.reader_lag > READER_LAG_YIELD_S:
-                    time.sleep(PUBLISHER_YIELD_S)    # the board's buffer is the hard limit: let the reader run
+                    time.sleep(PUBLISHER_YIELD_S)  # the board's buffer is the hard limit: let the reader run
             except Exception as exc:  # noqa: BLE001 - a publisher that dies would lose every later sample
                 self.log("error", f"publishing failed: {exc!r}")
                 self._stop(f"internal error while publishing: {exc!r}", code=EXIT_FAULT)
@@ -627,8 +677,10 @@ class DaqEngine:
             lost = max(0, index - self.published - self.samples_lost)
             self.samples_lost += lost
             self.gaps += 1
-            detail = (f"no samples from {self.last_stamp + period:.6f} s to {stamps[0] - period:.6f} s "
-                      f"({lost} samples lost): {chunk.gap_reason}")
+            detail = (
+                f"no samples from {self.last_stamp + period:.6f} s to {stamps[0] - period:.6f} s "
+                f"({lost} samples lost): {chunk.gap_reason}"
+            )
             self.log("warn", f"data gap: {detail}")
             self.listener.on_event("data_gap", detail, float(stamps[0]))
         started = time.monotonic()
@@ -658,8 +710,11 @@ class DaqEngine:
         self.task = None
         self._gap_reason = self._gap_reason or "task buffer overflow"
         self._fail_collectors("task buffer overflow")
-        self._fault("overflow", f"reader task buffer overflow ({q.error_text(exc)}; task_get_buffer_overflows = "
-                                f"{count}): restarting the task")
+        self._fault(
+            "overflow",
+            f"reader task buffer overflow ({q.error_text(exc)}; task_get_buffer_overflows = "
+            f"{count}): restarting the task",
+        )
 
     def _board_lost(self, exc: BaseException) -> bool:
         """Handle a lost board; True to go on (re-open), False when the engine stopped."""
@@ -667,8 +722,9 @@ class DaqEngine:
         self._close()
         self._gap_reason = self._gap_reason or "board lost"
         self._fail_collectors("board lost")
-        self._fault("board_lost", f"board {self.config.board.type} {self.config.board.identifier} lost: "
-                                  f"{q.error_text(exc)}")
+        self._fault(
+            "board_lost", f"board {self.config.board.type} {self.config.board.identifier} lost: {q.error_text(exc)}"
+        )
         if self.policy == "stop":
             self._stop(f"board lost ({q.error_text(exc)}); fault_policy is 'stop'")
             return False
@@ -679,8 +735,10 @@ class DaqEngine:
         """What was published and lost: published + lost samples cover first..last at the publish rate."""
         if self.first_stamp is None:
             return "nothing published"
-        return (f"{self.published} samples published from {self.first_stamp:.6f} s to {self.last_stamp:.6f} s, "
-                f"{self.samples_lost} lost in {self.gaps} reported gaps")
+        return (
+            f"{self.published} samples published from {self.first_stamp:.6f} s to {self.last_stamp:.6f} s, "
+            f"{self.samples_lost} lost in {self.gaps} reported gaps"
+        )
 
     def _finish(self) -> None:
         """The duration is over: the ``finished`` event (with the account) follows once the publisher drained."""
@@ -738,8 +796,9 @@ class DaqEngine:
         b = self.config.board
         with self.lock:
             self.calibration.encoder_zero_counts = zero.zero_counts
-            self.calibration.encoder_record = encoder_record(zero, self.config.encoders.counts_per_rev,
-                                                             f"{b.type} {b.identifier}")
+            self.calibration.encoder_record = encoder_record(
+                zero, self.config.encoders.counts_per_rev, f"{b.type} {b.identifier}"
+            )
         self.log("info", f"encoders zeroed at counts {list(zero.zero_counts)} (spread {list(zero.spread_counts)})")
         return zero
 
@@ -755,8 +814,11 @@ class DaqEngine:
             self.calibration.inclinometer_offset = zero.offset
             self.calibration.inclinometer_record = inclinometer_record(zero, cal.stand_duration)
         d = math.degrees
-        self.log("info", f"inclinometer zeroed: offset {d(zero.offset):.4f} deg (raw mean {d(zero.mean_raw):.4f} deg, "
-                         f"std {d(zero.std_raw):.4f} deg; alpha/2 = {d(zero.expected):.4f} deg)")
+        self.log(
+            "info",
+            f"inclinometer zeroed: offset {d(zero.offset):.4f} deg (raw mean {d(zero.mean_raw):.4f} deg, "
+            f"std {d(zero.std_raw):.4f} deg; alpha/2 = {d(zero.expected):.4f} deg)",
+        )
         return zero
 
     # --- diagnostics ---------------------------------------------------------------------------
@@ -768,34 +830,51 @@ class DaqEngine:
         hold = self.config.diagnostics.fault_hold
         board_rate = self.health.board_rate.rate()
         publish_rate = self.health.publish_rate.rate()
-        values = [("source", self.source), ("board", f"{b.type} {b.identifier}"), ("state", state),
-                  ("sample_rate_hz", f"{b.sample_rate:g}"), ("board_samples_per_s", f"{board_rate:.1f}"),
-                  ("publish_rate_hz", f"{b.publish_rate:g}"), ("published_per_s", f"{publish_rate:.1f}"),
-                  ("samples_published", str(self.published)), ("buffer_overflows", str(self.overflows)),
-                  ("board_losses", str(self.board_losses)), ("open_failures", str(self.open_failures)),
-                  ("gaps", str(self.gaps)), ("samples_lost", str(self.samples_lost)),
-                  ("tasks_started", str(self.tasks)), ("fault_policy", self.policy),
-                  ("last_fault", self.last_fault or "none"),
-                  ("last_fault_age_s", f"{age:.1f}" if math.isfinite(age) else "none")]
+        values = [
+            ("source", self.source),
+            ("board", f"{b.type} {b.identifier}"),
+            ("state", state),
+            ("sample_rate_hz", f"{b.sample_rate:g}"),
+            ("board_samples_per_s", f"{board_rate:.1f}"),
+            ("publish_rate_hz", f"{b.publish_rate:g}"),
+            ("published_per_s", f"{publish_rate:.1f}"),
+            ("samples_published", str(self.published)),
+            ("buffer_overflows", str(self.overflows)),
+            ("board_losses", str(self.board_losses)),
+            ("open_failures", str(self.open_failures)),
+            ("gaps", str(self.gaps)),
+            ("samples_lost", str(self.samples_lost)),
+            ("tasks_started", str(self.tasks)),
+            ("fault_policy", self.policy),
+            ("last_fault", self.last_fault or "none"),
+            ("last_fault_age_s", f"{age:.1f}" if math.isfinite(age) else "none"),
+        ]
         read_since = self._read_since
         blocked = time.monotonic() - read_since if read_since is not None else 0.0
         read_period = b.read_chunk / b.sample_rate
-        values += [("read_blocked_s", f"{blocked:.3f}"), ("publish_queue_chunks", str(self._queue.qsize())),
-                   ("publish_queue_max_chunks", str(self.stats.max_queued)),
-                   ("publish_queue_drops", str(self.stats.dropped_chunks))]
+        values += [
+            ("read_blocked_s", f"{blocked:.3f}"),
+            ("publish_queue_chunks", str(self._queue.qsize())),
+            ("publish_queue_max_chunks", str(self.stats.max_queued)),
+            ("publish_queue_drops", str(self.stats.dropped_chunks)),
+        ]
         latencies = np.array(self.stats.latencies) if self.stats.latencies else np.zeros(1)
-        values += [("publish_latency_p50_ms", f"{1e3 * np.percentile(latencies, 50):.2f}"),
-                   ("publish_latency_p99_ms", f"{1e3 * np.percentile(latencies, 99):.2f}"),
-                   ("publisher_busy_s", f"{self.stats.publish_time:.3f}"),
-                   ("reader_lag_s", f"{self.reader_lag:.3f}")]
+        values += [
+            ("publish_latency_p50_ms", f"{1e3 * np.percentile(latencies, 50):.2f}"),
+            ("publish_latency_p99_ms", f"{1e3 * np.percentile(latencies, 99):.2f}"),
+            ("publisher_busy_s", f"{self.stats.publish_time:.3f}"),
+            ("reader_lag_s", f"{self.reader_lag:.3f}"),
+        ]
         acquiring = state in ("running", "waiting_for_zero") and self.first_task_wall is not None
         warmed_up = acquiring and time.monotonic() - self.first_task_wall > 3.0
         if state in ("stopped", "opening", "reopening", "waiting_for_zero"):
             level = ERROR
         elif acquiring and blocked > b.read_timeout:
             level = ERROR
-            message = (f"board not responding: task_read has not returned for {blocked:.1f} s (read period "
-                       f"{read_period * 1e3:g} ms, timeout {b.read_timeout:g} s)")
+            message = (
+                f"board not responding: task_read has not returned for {blocked:.1f} s (read period "
+                f"{read_period * 1e3:g} ms, timeout {b.read_timeout:g} s)"
+            )
         elif age < hold:
             level = ERROR
             message = f"{message} (fault {age:.1f} s ago: {self.last_fault})"

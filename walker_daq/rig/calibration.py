@@ -23,28 +23,30 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ..errors import WalkerDaqError
+
 FORMAT = "walker_daq_calibration/1"
 
 
-class CalibrationError(ValueError):
+class CalibrationError(WalkerDaqError, ValueError):
     """The calibration condition does not hold (legs moving, walker not standing still, no data)."""
 
 
 @dataclass(frozen=True)
 class EncoderZero:
-    zero_counts: tuple[int, int]        # counts read with the feet locked together
-    spread_counts: tuple[int, int]      # max - min of each encoder over the window
+    zero_counts: tuple[int, int]  # counts read with the feet locked together
+    spread_counts: tuple[int, int]  # max - min of each encoder over the window
     samples: int
 
 
 @dataclass(frozen=True)
 class InclinometerZero:
-    offset: float                       # rad: subtract from the raw reading
-    mean_raw: float                     # rad, raw inclinometer (sign applied, no offset) over the stand
-    std_raw: float                      # rad
-    mean_alpha: float                   # rad, inner-leg angle over the stand
-    std_alpha: float                    # rad
-    expected: float                     # rad, alpha/2: what the calibrated inclinometer reads standing
+    offset: float  # rad: subtract from the raw reading
+    mean_raw: float  # rad, raw inclinometer (sign applied, no offset) over the stand
+    std_raw: float  # rad
+    mean_alpha: float  # rad, inner-leg angle over the stand
+    std_alpha: float  # rad
+    expected: float  # rad, alpha/2: what the calibrated inclinometer reads standing
     samples: int
 
 
@@ -58,8 +60,10 @@ def encoder_zero(counts: np.ndarray, max_spread: int) -> EncoderZero:
         raise CalibrationError(f"no encoder samples to zero from (got shape {c.shape})")
     spread = c.max(axis=0) - c.min(axis=0)
     if (spread > max_spread).any():
-        raise CalibrationError(f"the legs moved during zeroing (encoder spread {spread.tolist()} counts > "
-                               f"{max_spread}): lock the feet together and try again")
+        raise CalibrationError(
+            f"the legs moved during zeroing (encoder spread {spread.tolist()} counts > "
+            f"{max_spread}): lock the feet together and try again"
+        )
     zero = np.round(np.median(c, axis=0)).astype(np.int64)
     return EncoderZero((int(zero[0]), int(zero[1])), (int(spread[0]), int(spread[1])), int(c.shape[0]))
 
@@ -79,20 +83,28 @@ def inclinometer_zero(raw_angle: np.ndarray, alpha: np.ndarray, max_alpha_spread
         raise CalibrationError(f"not enough readings over the stand ({raw.size} inclinometer, {a.size} encoder)")
     a_spread = float(a.max() - a.min())
     if a_spread > max_alpha_spread:
-        raise CalibrationError(f"the walker did not stand still: alpha varied by {math.degrees(a_spread):.3f} deg "
-                               f"(> {math.degrees(max_alpha_spread):.3f} deg)")
+        raise CalibrationError(
+            f"the walker did not stand still: alpha varied by {math.degrees(a_spread):.3f} deg "
+            f"(> {math.degrees(max_alpha_spread):.3f} deg)"
+        )
     mean_raw, mean_alpha = float(raw.mean()), float(a.mean())
-    return InclinometerZero(offset=mean_raw - 0.5 * mean_alpha, mean_raw=mean_raw, std_raw=float(raw.std()),
-                            mean_alpha=mean_alpha, std_alpha=float(a.std()), expected=0.5 * mean_alpha,
-                            samples=int(raw.size))
+    return InclinometerZero(
+        offset=mean_raw - 0.5 * mean_alpha,
+        mean_raw=mean_raw,
+        std_raw=float(raw.std()),
+        mean_alpha=mean_alpha,
+        std_alpha=float(a.std()),
+        expected=0.5 * mean_alpha,
+        samples=int(raw.size),
+    )
 
 
 @dataclass
 class Calibration:
     """What the DAQ applies, and where it came from."""
 
-    encoder_zero_counts: tuple[int, int] | None = None   # None: encoders not referenced
-    inclinometer_offset: float = 0.0                     # rad
+    encoder_zero_counts: tuple[int, int] | None = None  # None: encoders not referenced
+    inclinometer_offset: float = 0.0  # rad
     encoder_record: dict[str, Any] = field(default_factory=dict)
     inclinometer_record: dict[str, Any] = field(default_factory=dict)
 
@@ -106,28 +118,49 @@ def _utc() -> str:
 
 
 def encoder_record(zero: EncoderZero, counts_per_rev: int, board: str) -> dict[str, Any]:
-    return {"zero_counts": list(zero.zero_counts), "spread_counts": list(zero.spread_counts),
-            "samples": zero.samples, "counts_per_rev": counts_per_rev, "board": board, "time_utc": _utc(),
-            "method": "feet locked together (alpha = 0), thesis 3.5"}
+    return {
+        "zero_counts": list(zero.zero_counts),
+        "spread_counts": list(zero.spread_counts),
+        "samples": zero.samples,
+        "counts_per_rev": counts_per_rev,
+        "board": board,
+        "time_utc": _utc(),
+        "method": "feet locked together (alpha = 0), thesis 3.5",
+    }
 
 
 def inclinometer_record(zero: InclinometerZero, duration: float) -> dict[str, Any]:
     d = math.degrees
-    return {"offset_rad": zero.offset, "offset_deg": d(zero.offset), "mean_raw_deg": d(zero.mean_raw),
-            "std_raw_deg": d(zero.std_raw), "mean_alpha_deg": d(zero.mean_alpha), "std_alpha_deg": d(zero.std_alpha),
-            "expected_deg": d(zero.expected), "samples": zero.samples, "stand_duration_s": duration,
-            "time_utc": _utc(), "method": "standing walker, delta = 0: inclinometer = alpha/2, thesis 3.5"}
+    return {
+        "offset_rad": zero.offset,
+        "offset_deg": d(zero.offset),
+        "mean_raw_deg": d(zero.mean_raw),
+        "std_raw_deg": d(zero.std_raw),
+        "mean_alpha_deg": d(zero.mean_alpha),
+        "std_alpha_deg": d(zero.std_alpha),
+        "expected_deg": d(zero.expected),
+        "samples": zero.samples,
+        "stand_duration_s": duration,
+        "time_utc": _utc(),
+        "method": "standing walker, delta = 0: inclinometer = alpha/2, thesis 3.5",
+    }
 
 
 def calibration_to_dict(cal: Calibration, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    data: dict[str, Any] = {"format": FORMAT, "written_utc": _utc(),
-                            "encoders": dict(cal.encoder_record) if cal.encoder_record else None,
-                            "inclinometer": dict(cal.inclinometer_record) if cal.inclinometer_record else None}
+    data: dict[str, Any] = {
+        "format": FORMAT,
+        "written_utc": _utc(),
+        "encoders": dict(cal.encoder_record) if cal.encoder_record else None,
+        "inclinometer": dict(cal.inclinometer_record) if cal.inclinometer_record else None,
+    }
     if cal.encoder_zero_counts is not None and data["encoders"] is None:
         data["encoders"] = {"zero_counts": list(cal.encoder_zero_counts)}
     if data["inclinometer"] is None:
-        data["inclinometer"] = {"offset_rad": cal.inclinometer_offset,
-                                "offset_deg": math.degrees(cal.inclinometer_offset), "method": "configured"}
+        data["inclinometer"] = {
+            "offset_rad": cal.inclinometer_offset,
+            "offset_deg": math.degrees(cal.inclinometer_offset),
+            "method": "configured",
+        }
     if extra:
         data.update(extra)
     return data

@@ -10,6 +10,7 @@ import math
 import threading
 import time
 
+
 # --- clocks --------------------------------------------------------------------------------------
 class RealClock:
     """Seconds since the first reading (the DAQ's first open of the board), paced by the wall clock."""

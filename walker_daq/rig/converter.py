@@ -29,18 +29,18 @@ from .pwm import PwmDecoder
 class Samples:
     """Published samples of one chunk (n = chunk / decimation)."""
 
-    first_block: int            # index (in the task) of the first published sample
-    offsets: np.ndarray         # (n,) s from the task's sample 0
-    counts: np.ndarray          # (n, 2) raw encoder counts (int64)
-    angles: np.ndarray          # (n, 2) leg angles, rad (NaN: not referenced)
-    volts: np.ndarray           # (n, 3) accelerometer volts, block means
-    accel: np.ndarray           # (n, 3) specific force, m/s^2
-    incl_raw: np.ndarray        # (n,) inclinometer, rad, sign applied, no offset (NaN: not decodable)
-    incl: np.ndarray            # (n,) inclinometer, rad, calibrated
-    ready: np.ndarray           # (n,) bool: the decoder has produced a reading since the task started
-    period_ends: np.ndarray     # sample indices (board) of the PWM periods completed in the chunk
-    period_angles: np.ndarray   # their per-period angles, rad (sign applied, no offset)
-    referenced: bool = True     # the encoder zero was known when the chunk was converted
+    first_block: int  # index (in the task) of the first published sample
+    offsets: np.ndarray  # (n,) s from the task's sample 0
+    counts: np.ndarray  # (n, 2) raw encoder counts (int64)
+    angles: np.ndarray  # (n, 2) leg angles, rad (NaN: not referenced)
+    volts: np.ndarray  # (n, 3) accelerometer volts, block means
+    accel: np.ndarray  # (n, 3) specific force, m/s^2
+    incl_raw: np.ndarray  # (n,) inclinometer, rad, sign applied, no offset (NaN: not decodable)
+    incl: np.ndarray  # (n,) inclinometer, rad, calibrated
+    ready: np.ndarray  # (n,) bool: the decoder has produced a reading since the task started
+    period_ends: np.ndarray  # sample indices (board) of the PWM periods completed in the chunk
+    period_angles: np.ndarray  # their per-period angles, rad (sign applied, no offset)
+    referenced: bool = True  # the encoder zero was known when the chunk was converted
 
     def __len__(self) -> int:
         return int(self.offsets.size)
@@ -58,7 +58,7 @@ class Converter:
 
     def reset(self) -> None:
         self.decoder.reset()
-        self.index = 0              # board samples converted in this task
+        self.index = 0  # board samples converted in this task
         self.ready = False
 
     def _angle(self, duty: np.ndarray) -> np.ndarray:
@@ -73,7 +73,7 @@ class Converter:
         n = int(np.asarray(levels).shape[0])
         ec, ac = cfg.encoders, cfg.accelerometer
         last_counts = cv.block_last(np.asarray(counts, dtype=np.int64), d)
-        zero = self.calibration.encoder_zero_counts      # read once: a calibration may set it meanwhile
+        zero = self.calibration.encoder_zero_counts  # read once: a calibration may set it meanwhile
         if zero is None:
             angles = np.full(last_counts.shape, np.nan)
         else:
@@ -90,8 +90,19 @@ class Converter:
         periods = self.decoder.pop_periods()
         ends = np.array([p.end for p in periods], dtype=np.int64)
         p_angles = self._angle(np.array([p.duty for p in periods])) if periods else np.zeros(0)
-        out = Samples(first_block=self.index // d, offsets=query / cfg.board.sample_rate, counts=last_counts,
-                      angles=angles, volts=vmean, accel=accel, incl_raw=raw, incl=incl, ready=ready,
-                      period_ends=ends, period_angles=p_angles, referenced=zero is not None)
+        out = Samples(
+            first_block=self.index // d,
+            offsets=query / cfg.board.sample_rate,
+            counts=last_counts,
+            angles=angles,
+            volts=vmean,
+            accel=accel,
+            incl_raw=raw,
+            incl=incl,
+            ready=ready,
+            period_ends=ends,
+            period_angles=p_angles,
+            referenced=zero is not None,
+        )
         self.index += n
         return out

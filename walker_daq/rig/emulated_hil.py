@@ -23,8 +23,21 @@ from . import hil_api as q
 from .emulated_rig import EmulatedRig, ReaderTask
 from .hil_types import to_c
 from .pwm import period_index
-from .q8 import (ANALOG_RANGES, BOARD_TYPES, MAX_CLOCK_FREQUENCY, NUM_ANALOG_INPUTS, NUM_DIGITAL_CHANNELS, NUM_ENCODER_INPUTS,
-                 RUN_UNTIL_STOPPED, BufferOverflowMode, Clock, EncoderQuadratureMode, HILError, fail)
+from .q8 import (
+    ANALOG_RANGES,
+    BOARD_TYPES,
+    MAX_CLOCK_FREQUENCY,
+    NUM_ANALOG_INPUTS,
+    NUM_DIGITAL_CHANNELS,
+    NUM_ENCODER_INPUTS,
+    RUN_UNTIL_STOPPED,
+    BufferOverflowMode,
+    Clock,
+    EncoderQuadratureMode,
+    HILError,
+    fail,
+)
+
 
 # --- the HIL handle ------------------------------------------------------------------------------
 def _channels(channels: Any, num: int, limit: int, error: int) -> np.ndarray:
@@ -49,8 +62,10 @@ def _buffer(buffer: Any, dtype: Any, size: int, missing: int, what: str) -> np.n
     if buffer is None:
         fail(missing)
     if not isinstance(buffer, np.ndarray) or buffer.dtype != np.dtype(dtype):
-        raise TypeError(f"the {what} buffer must be a numpy array of {np.dtype(dtype).name}, "
-                        f"got {type(buffer).__name__} {getattr(buffer, 'dtype', '')}")
+        raise TypeError(
+            f"the {what} buffer must be a numpy array of {np.dtype(dtype).name}, "
+            f"got {type(buffer).__name__} {getattr(buffer, 'dtype', '')}"
+        )
     if buffer.size < size:
         raise ValueError(f"the {what} buffer holds {buffer.size} values, {size} needed")
     return buffer
@@ -126,7 +141,7 @@ class EmulatedHIL:
         with rig.lock:
             t = self._check()
             ch = _channels(channels, num_channels, NUM_ENCODER_INPUTS, q.QERR_INVALID_ENCODER_INPUT_CHANNEL)
-            values = np.asarray(buffer, dtype=np.int64).ravel()[:ch.size]
+            values = np.asarray(buffer, dtype=np.int64).ravel()[: ch.size]
             pose = rig.pose(t)
             raw = rig.raw_counts(pose[None, :])[0]
             for c, v in zip(ch, values):
@@ -139,7 +154,7 @@ class EmulatedHIL:
         with rig.lock:
             t = self._check()
             ch = _channels(channels, num_channels, NUM_ENCODER_INPUTS, q.QERR_INVALID_ENCODER_INPUT_CHANNEL)
-            values = [int(m) for m in np.asarray(modes).ravel()[:ch.size]]
+            values = [int(m) for m in np.asarray(modes).ravel()[: ch.size]]
             if any(m not in (1, 2, 4) for m in values):
                 fail(q.QERR_INVALID_ENCODER_QUADRATURE_MODE)
             pose = rig.pose(t)
@@ -147,7 +162,7 @@ class EmulatedHIL:
             for c, m in zip(ch, values):
                 rig.quadrature[c] = m
             after_raw = rig.raw_counts(pose[None, :])[0]
-            for c in ch:                       # the counter value does not jump; it counts at the new rate
+            for c in ch:  # the counter value does not jump; it counts at the new rate
                 rig.encoder_reference[c] = after_raw[c] - before[c]
 
     def set_analog_input_ranges(self, channels: Any, num_channels: int, minimums: Any, maximums: Any) -> None:
@@ -164,17 +179,21 @@ class EmulatedHIL:
                     fail(q.QERR_INVALID_ANALOG_INPUT_RANGE)
                 rig.analog_ranges[c] = pair
 
-    def set_digital_directions(self, input_channels: Any, num_input_channels: int, output_channels: Any,
-                               num_output_channels: int) -> None:
-        num_input_channels, num_output_channels = to_c("set_digital_directions", num_input_channels,
-                                                       num_output_channels)
+    def set_digital_directions(
+        self, input_channels: Any, num_input_channels: int, output_channels: Any, num_output_channels: int
+    ) -> None:
+        num_input_channels, num_output_channels = to_c(
+            "set_digital_directions", num_input_channels, num_output_channels
+        )
         rig = self._rig
         with rig.lock:
             self._check()
-            ins = _channels(input_channels, num_input_channels, NUM_DIGITAL_CHANNELS,
-                            q.QERR_INVALID_DIGITAL_INPUT_CHANNEL)
-            outs = _channels(output_channels, num_output_channels, NUM_DIGITAL_CHANNELS,
-                             q.QERR_INVALID_DIGITAL_OUTPUT_CHANNEL)
+            ins = _channels(
+                input_channels, num_input_channels, NUM_DIGITAL_CHANNELS, q.QERR_INVALID_DIGITAL_INPUT_CHANNEL
+            )
+            outs = _channels(
+                output_channels, num_output_channels, NUM_DIGITAL_CHANNELS, q.QERR_INVALID_DIGITAL_OUTPUT_CHANNEL
+            )
             if set(ins.tolist()) & set(outs.tolist()):
                 fail(q.QERR_CONFLICTING_DIGITAL_DIRECTIONS)
             rig.digital_outputs = (rig.digital_outputs - set(ins.tolist())) | set(outs.tolist())
@@ -194,7 +213,7 @@ class EmulatedHIL:
             out = _buffer(buffer, np.int32, ch.size, q.QERR_MISSING_ENCODER_INPUT_BUFFER, "encoder")
             if out is not None:
                 _, counts = self._now_sample(t)
-                out[:ch.size] = counts[ch]
+                out[: ch.size] = counts[ch]
 
     def read_analog(self, channels: Any, num_channels: int, buffer: Any) -> None:
         (num_channels,) = to_c("read_analog", num_channels)
@@ -206,8 +225,9 @@ class EmulatedHIL:
             if out is not None:
                 pose = rig.pose(t)
                 rows = np.vstack((pose, pose))
-                force, _ = specific_force(rows, None, 1.0, rig.config.accelerometer.mount_distance,
-                                          rig.params.ramp_angle, rig.params.gravity)
+                force, _ = specific_force(
+                    rows, None, 1.0, rig.config.accelerometer.mount_distance, rig.params.ramp_angle, rig.params.gravity
+                )
                 volts = rig.accel_volts(force[-1:])[0]
                 for i, c in enumerate(ch):
                     axis = [k for k, a in enumerate(rig.config.accelerometer.channels) if a == c]
@@ -225,7 +245,7 @@ class EmulatedHIL:
             ch = _channels(channels, num_channels, NUM_DIGITAL_CHANNELS, q.QERR_INVALID_DIGITAL_INPUT_CHANNEL)
             out = _buffer(buffer, np.int8, ch.size, q.QERR_MISSING_DIGITAL_INPUT_BUFFER, "digital")
             if out is not None:
-                out[:ch.size] = 0
+                out[: ch.size] = 0
                 for i, c in enumerate(ch):
                     if int(c) in rig.faults.stuck_digital and t >= rig.faults.stuck_digital[int(c)][0]:
                         out[i] = 1 if rig.faults.stuck_digital[int(c)][1] else 0
@@ -241,12 +261,32 @@ class EmulatedHIL:
             fail(q.QERR_INVALID_TASK_HANDLE)
         return task
 
-    def task_create_reader(self, samples_in_task_buffer: int, analog_channels: Any, num_analog_channels: int,
-                           encoder_channels: Any, num_encoder_channels: int, digital_channels: Any,
-                           num_digital_channels: int, other_channels: Any, num_other_channels: int) -> ReaderTask:
-        (samples_in_task_buffer, num_analog_channels, num_encoder_channels, num_digital_channels,
-         num_other_channels) = to_c("task_create_reader", samples_in_task_buffer, num_analog_channels,
-                                    num_encoder_channels, num_digital_channels, num_other_channels)
+    def task_create_reader(
+        self,
+        samples_in_task_buffer: int,
+        analog_channels: Any,
+        num_analog_channels: int,
+        encoder_channels: Any,
+        num_encoder_channels: int,
+        digital_channels: Any,
+        num_digital_channels: int,
+        other_channels: Any,
+        num_other_channels: int,
+    ) -> ReaderTask:
+        (
+            samples_in_task_buffer,
+            num_analog_channels,
+            num_encoder_channels,
+            num_digital_channels,
+            num_other_channels,
+        ) = to_c(
+            "task_create_reader",
+            samples_in_task_buffer,
+            num_analog_channels,
+            num_encoder_channels,
+            num_digital_channels,
+            num_other_channels,
+        )
         rig = self._rig
         with rig.lock:
             self._check()
@@ -255,10 +295,12 @@ class EmulatedHIL:
             if num_other_channels:
                 fail(q.QERR_OTHER_INPUT_CHANNELS_NOT_SUPPORTED)
             a = _channels(analog_channels, num_analog_channels, NUM_ANALOG_INPUTS, q.QERR_INVALID_ANALOG_INPUT_CHANNEL)
-            e = _channels(encoder_channels, num_encoder_channels, NUM_ENCODER_INPUTS,
-                          q.QERR_INVALID_ENCODER_INPUT_CHANNEL)
-            d = _channels(digital_channels, num_digital_channels, NUM_DIGITAL_CHANNELS,
-                          q.QERR_INVALID_DIGITAL_INPUT_CHANNEL)
+            e = _channels(
+                encoder_channels, num_encoder_channels, NUM_ENCODER_INPUTS, q.QERR_INVALID_ENCODER_INPUT_CHANNEL
+            )
+            d = _channels(
+                digital_channels, num_digital_channels, NUM_DIGITAL_CHANNELS, q.QERR_INVALID_DIGITAL_INPUT_CHANNEL
+            )
             rig.task_ids += 1
             task = ReaderTask(rig.task_ids, int(samples_in_task_buffer), a, e, d)
             self._tasks.append(task)
@@ -288,7 +330,7 @@ class EmulatedHIL:
                 fail(q.QERR_INVALID_NUMBER_OF_SAMPLES)
             if rig.task is not None and rig.task.running and rig.task is not t:
                 fail(q.QERR_HARDWARE_CLOCK_IN_USE)
-            if rig.settings.task_start_latency > 0:     # the driver programs the board before sample 0
+            if rig.settings.task_start_latency > 0:  # the driver programs the board before sample 0
                 rig.clock.sleep_until(now + rig.settings.task_start_latency)
                 now = rig.now()
             t.frequency = float(frequency)
@@ -304,8 +346,15 @@ class EmulatedHIL:
             if rig.settings.record_truth:
                 rig.truth["tasks"].append((t.ident, now, t.frequency))
 
-    def task_read(self, task: Any, num_samples: int, analog_buffer: Any, encoder_buffer: Any, digital_buffer: Any,
-                  other_buffer: Any) -> int:
+    def task_read(
+        self,
+        task: Any,
+        num_samples: int,
+        analog_buffer: Any,
+        encoder_buffer: Any,
+        digital_buffer: Any,
+        other_buffer: Any,
+    ) -> int:
         (num_samples,) = to_c("task_read", num_samples)
         rig = self._rig
         with rig.lock:
@@ -317,10 +366,10 @@ class EmulatedHIL:
             if n > t.samples_in_buffer:
                 fail(q.QERR_TOO_MANY_SAMPLES_FOR_BUFFER)
             a_out = _buffer(analog_buffer, np.float64, n * t.analog.size, q.QERR_MISSING_ANALOG_INPUT_BUFFER, "analog")
-            e_out = _buffer(encoder_buffer, np.int32, n * t.encoder.size, q.QERR_MISSING_ENCODER_INPUT_BUFFER,
-                            "encoder")
-            d_out = _buffer(digital_buffer, np.int8, n * t.digital.size, q.QERR_MISSING_DIGITAL_INPUT_BUFFER,
-                            "digital")
+            e_out = _buffer(
+                encoder_buffer, np.int32, n * t.encoder.size, q.QERR_MISSING_ENCODER_INPUT_BUFFER, "encoder"
+            )
+            d_out = _buffer(digital_buffer, np.int8, n * t.digital.size, q.QERR_MISSING_DIGITAL_INPUT_BUFFER, "digital")
             if not t.running:
                 fail(q.QERR_INVALID_TASK_HANDLE)
             if t.num_samples != RUN_UNTIL_STOPPED:
@@ -338,24 +387,26 @@ class EmulatedHIL:
             rig.sync(now)
             if t.overflowed:
                 fail(q.QERR_BUFFER_OVERFLOW)
-            if t.generated - t.consumed < n:     # only when unplugged at the end of the wait
+            if t.generated - t.consumed < n:  # only when unplugged at the end of the wait
                 self._check()
                 fail(q.QERR_NO_SUCH_DEVICE)
             self._pop(t, n, a_out, e_out, d_out)
             return n
 
     @staticmethod
-    def _pop(t: ReaderTask, n: int, a_out: np.ndarray | None, e_out: np.ndarray | None, d_out: np.ndarray | None) -> None:
+    def _pop(
+        t: ReaderTask, n: int, a_out: np.ndarray | None, e_out: np.ndarray | None, d_out: np.ndarray | None
+    ) -> None:
         done = 0
         while done < n:
             first, a, e, d = t.pending[0]
             take = min(n - done, a.shape[0])
             if a_out is not None:
-                a_out[done * t.analog.size:(done + take) * t.analog.size] = a[:take].ravel()
+                a_out[done * t.analog.size : (done + take) * t.analog.size] = a[:take].ravel()
             if e_out is not None:
-                e_out[done * t.encoder.size:(done + take) * t.encoder.size] = e[:take].ravel()
+                e_out[done * t.encoder.size : (done + take) * t.encoder.size] = e[:take].ravel()
             if d_out is not None:
-                d_out[done * t.digital.size:(done + take) * t.digital.size] = d[:take].ravel()
+                d_out[done * t.digital.size : (done + take) * t.digital.size] = d[:take].ravel()
             if take == a.shape[0]:
                 t.pending.pop(0)
             else:
@@ -396,5 +447,10 @@ class EmulatedHIL:
 def make_api(rig: EmulatedRig) -> q.HilApi:
     """A HilApi whose ``HIL(card_type, card_identifier)`` opens ``rig``'s emulated Q8."""
     bound = type("HIL", (EmulatedHIL,), {"_default_rig": rig})
-    return q.HilApi(HIL=bound, HILError=HILError, Clock=Clock, EncoderQuadratureMode=EncoderQuadratureMode,
-                    name="walker_daq.rig.emulated_hil")
+    return q.HilApi(
+        HIL=bound,
+        HILError=HILError,
+        Clock=Clock,
+        EncoderQuadratureMode=EncoderQuadratureMode,
+        name="walker_daq.rig.emulated_hil",
+    )

@@ -53,30 +53,38 @@ from . import conversions as cv
 from .clocks import RealClock
 from .config import DaqConfig
 from .pwm import period_index, pwm_levels
-from .q8 import (DEFAULT_RANGE, GENERATE_CHUNK, NUM_ANALOG_INPUTS, NUM_ENCODER_INPUTS, RUN_UNTIL_STOPPED,
-                 UNCONNECTED_NOISE_V, BufferOverflowMode)
+from .q8 import (
+    DEFAULT_RANGE,
+    GENERATE_CHUNK,
+    NUM_ANALOG_INPUTS,
+    NUM_ENCODER_INPUTS,
+    RUN_UNTIL_STOPPED,
+    UNCONNECTED_NOISE_V,
+    BufferOverflowMode,
+)
 from .scenario import Faults, Phase, parse_scenario
+
 
 @dataclass
 class EmulatorSettings:
     """The emulated world's own numbers (the rig's config, DaqConfig, gives the wiring and sensor constants)."""
 
     scenario: str = "walk"
-    params: str = "table5_1"            # walker_sim parameter set (or YAML path) of the walking walker
+    params: str = "table5_1"  # walker_sim parameter set (or YAML path) of the walking walker
     model: str = "hunt_crossley"
     seed: int | None = 0
-    stand_alpha: float = math.radians(16.0)      # rad, inner-leg angle of the standing walker
-    lock_angle: float = 0.0                      # rad, both legs' angle with the feet locked together
+    stand_alpha: float = math.radians(16.0)  # rad, inner-leg angle of the standing walker
+    lock_angle: float = 0.0  # rad, both legs' angle with the feet locked together
     x3m_mount_offset: float = math.radians(1.5)  # rad, X3M axis vs leg 1 (removed by the calibration)
-    x3m_period_error_ppm: float = 37.0           # the X3M's oscillator vs the nominal PWM period
-    x3m_time_constant: float = 0.01              # s, X3M output filter (as walker_sim.sensors)
-    x3m_noise_std: float | None = None           # rad per latched value; None: config inclinometer.noise_std
+    x3m_period_error_ppm: float = 37.0  # the X3M's oscillator vs the nominal PWM period
+    x3m_time_constant: float = 0.01  # s, X3M output filter (as walker_sim.sensors)
+    x3m_noise_std: float | None = None  # rad per latched value; None: config inclinometer.noise_std
     accel_noise_std_per_sample: float | None = None  # m/s^2 per board sample; None: from the config's noise
     faults: Faults = field(default_factory=Faults)
     record_truth: bool = False
-    task_start_latency: float = 0.0              # s from the task_start call to the task's sample 0 (a driver
-                                                 # programming the board); the DAQ's stamps must not see it
-    initial_state: tuple[float, ...] | None = None   # where each walk starts (None: the parameter set's own)
+    task_start_latency: float = 0.0  # s from the task_start call to the task's sample 0 (a driver
+    # programming the board); the DAQ's stamps must not see it
+    initial_state: tuple[float, ...] | None = None  # where each walk starts (None: the parameter set's own)
     initial_support: tuple[int, bool] | None = None  # its (stance leg, double support); None: Simulator's default
 
 
@@ -86,9 +94,9 @@ def first_order_lowpass(x: np.ndarray, a: float, y_prev: float) -> np.ndarray:
     out = np.empty_like(x)
     b = 1.0 - a
     for start in range(0, x.size, 1024):
-        block = x[start:start + 1024]
-        decay = b ** np.arange(block.size)             # b^k; 1/b^k stays well inside float range per block
-        out[start:start + block.size] = decay * (b * y_prev + a * np.cumsum(block / decay))
+        block = x[start : start + 1024]
+        decay = b ** np.arange(block.size)  # b^k; 1/b^k stays well inside float range per block
+        out[start : start + block.size] = decay * (b * y_prev + a * np.cumsum(block / decay))
         y_prev = float(out[start + block.size - 1])
     return out
 
@@ -97,9 +105,16 @@ def first_order_lowpass(x: np.ndarray, a: float, y_prev: float) -> np.ndarray:
 class Motion:
     """The walker's kinematics as SAMPLE_COLUMNS rows at increasing times, phase by phase."""
 
-    def __init__(self, phases: list[Phase], params: WalkerParams, model: str, stand_alpha: float,
-                 lock_angle: float, initial_state: tuple[float, ...] | None = None,
-                 initial_support: tuple[int, bool] | None = None):
+    def __init__(
+        self,
+        phases: list[Phase],
+        params: WalkerParams,
+        model: str,
+        stand_alpha: float,
+        lock_angle: float,
+        initial_state: tuple[float, ...] | None = None,
+        initial_support: tuple[int, bool] | None = None,
+    ):
         self.phases = phases
         self.params = params
         self.model = model
@@ -114,7 +129,7 @@ class Motion:
             Simulator(params, model).advance(2e-3, np.array([0.0, 1e-3, 2e-3]))
         self._last_row: np.ndarray | None = None
         self._last_time = -math.inf
-        self.heel_strikes: list[tuple[float, int]] = []   # (rig time, leg 0/1)
+        self.heel_strikes: list[tuple[float, int]] = []  # (rig time, leg 0/1)
 
     def _simulator(self) -> Simulator:
         return Simulator(self.params, self.model, self.initial_state, initial_support=self.initial_support)
@@ -142,7 +157,7 @@ class Motion:
             rows = adv.samples
             for strike in adv.heel_strikes:
                 self.heel_strikes.append((strike.time + self.starts[k], strike.leg))
-        if rows.shape[0] < times.size:       # fell (or stopped): lies still where it ended
+        if rows.shape[0] < times.size:  # fell (or stopped): lies still where it ended
             last = rows[-1] if rows.shape[0] else sim.current_sample()
             rest = np.tile(last, (times.size - rows.shape[0], 1))
             rest[:, 5:9] = 0.0
@@ -189,15 +204,15 @@ class ReaderTask:
     digital: np.ndarray
     frequency: float = 0.0
     num_samples: int = RUN_UNTIL_STOPPED
-    start_time: float = math.nan     # rig time of sample 0
+    start_time: float = math.nan  # rig time of sample 0
     running: bool = False
     deleted: bool = False
-    generated: int = 0               # samples produced so far
-    consumed: int = 0                # samples read so far
+    generated: int = 0  # samples produced so far
+    consumed: int = 0  # samples read so far
     overflows: int = 0
     overflowed: bool = False
     mode: int = BufferOverflowMode.ERROR_ON_OVERFLOW
-    pending: list = field(default_factory=list)   # produced, unread chunks: (first index, analog, enc, dig)
+    pending: list = field(default_factory=list)  # produced, unread chunks: (first index, analog, enc, dig)
 
 
 class EmulatedRig:
@@ -210,8 +225,15 @@ class EmulatedRig:
         s = self.settings
         self.faults = s.faults
         self.params = load_params(s.params)
-        self.motion = Motion(parse_scenario(s.scenario), self.params, s.model, s.stand_alpha, s.lock_angle,
-                             s.initial_state, s.initial_support)
+        self.motion = Motion(
+            parse_scenario(s.scenario),
+            self.params,
+            s.model,
+            s.stand_alpha,
+            s.lock_angle,
+            s.initial_state,
+            s.initial_support,
+        )
         self.rng = np.random.default_rng(s.seed)
         self.lock = threading.RLock()
         ic = config.inclinometer
@@ -225,7 +247,7 @@ class EmulatedRig:
             self.accel_noise = s.accel_noise_std_per_sample
         self.encoder_lines = config.encoders.counts_per_rev // config.encoders.quadrature
         # board state: reset at power-up / re-plug
-        self.session = 0                 # increments at every (re-)plug: handles of an old session are dead
+        self.session = 0  # increments at every (re-)plug: handles of an old session are dead
         self._plugged_session_time = 0.0
         self._reset_board_state(0.0)
         self.handles_open = 0
@@ -233,10 +255,17 @@ class EmulatedRig:
         self.task_ids = 0
         self.last_velocity: np.ndarray | None = None
         self.x3m_state: float | None = None
-        self.latched: dict[int, float] = {}      # PWM period -> duty
+        self.latched: dict[int, float] = {}  # PWM period -> duty
         self.stuck_encoder_value: dict[int, int] = {}
-        self.truth: dict[str, list] = {"t": [], "task": [], "index": [], "theta": [], "force": [],
-                                       "periods": [], "tasks": []}
+        self.truth: dict[str, list] = {
+            "t": [],
+            "task": [],
+            "index": [],
+            "theta": [],
+            "force": [],
+            "periods": [],
+            "tasks": [],
+        }
         self._replugged = False
         self._fired_overflows: set[float] = set()
 
@@ -247,7 +276,7 @@ class EmulatedRig:
         self.digital_outputs: set[int] = set()
         self.encoder_reference = np.zeros(NUM_ENCODER_INPUTS, dtype=np.int64)
         pose = self.motion.rows(np.array([t]))[0]
-        self.encoder_reference = self.raw_counts(pose[None, :])[0]      # counters read 0 here
+        self.encoder_reference = self.raw_counts(pose[None, :])[0]  # counters read 0 here
 
     def _wiring_theta(self, rows: np.ndarray) -> np.ndarray:
         """(n, NUM_ENCODER_INPUTS) angle seen by each encoder input (0 where nothing is connected)."""
@@ -297,7 +326,8 @@ class EmulatedRig:
         volts = cv.specific_force_to_volts(f, np.array(ac.offsets), np.array(ac.sensitivity))
         if self.accel_noise > 0:
             volts = volts + self.rng.normal(0.0, 1.0, size=volts.shape) * (
-                np.abs(np.array(ac.sensitivity)) * self.accel_noise / cv.STANDARD_GRAVITY)
+                np.abs(np.array(ac.sensitivity)) * self.accel_noise / cv.STANDARD_GRAVITY
+            )
         return volts
 
     def _x3m_duties(self, force: np.ndarray, times: np.ndarray, task: ReaderTask) -> tuple[np.ndarray, int]:
@@ -320,8 +350,7 @@ class EmulatedRig:
             if kk not in self.latched:
                 first = int(np.searchsorted(k, kk))
                 angle = float(filt[first]) + (self.rng.normal(0.0, self.x3m_noise) if self.x3m_noise > 0 else 0.0)
-                duty = float(cv.angle_to_duty(ic.sign * angle, ic.duty_min, ic.duty_max, ic.angle_min,
-                                              ic.angle_max))
+                duty = float(cv.angle_to_duty(ic.sign * angle, ic.duty_min, ic.duty_max, ic.angle_min, ic.angle_max))
                 self.latched[kk] = duty
                 if self.settings.record_truth:
                     self.truth["periods"].append((task.ident, kk, self.x3m_origin + kk * self.x3m_period, angle, duty))
@@ -336,9 +365,14 @@ class EmulatedRig:
         times = task.start_time + j / task.frequency
         rows = self.motion.rows(times)
         dt = 1.0 / task.frequency
-        force, self.last_velocity = specific_force(rows, self.last_velocity, dt,
-                                                    self.config.accelerometer.mount_distance,
-                                                    self.params.ramp_angle, self.params.gravity)
+        force, self.last_velocity = specific_force(
+            rows,
+            self.last_velocity,
+            dt,
+            self.config.accelerometer.mount_distance,
+            self.params.ramp_angle,
+            self.params.gravity,
+        )
         # analog inputs
         analog = np.zeros((count, task.analog.size))
         volts = self.accel_volts(force)
@@ -377,7 +411,7 @@ class EmulatedRig:
         task.overflows += 1
         if task.mode == BufferOverflowMode.ERROR_ON_OVERFLOW:
             task.overflowed = True
-        else:                                   # drop the oldest samples
+        else:  # drop the oldest samples
             self._drop(task, task.generated - task.consumed - task.samples_in_buffer)
 
     def _drop(self, task: ReaderTask, n: int) -> None:
@@ -397,18 +431,18 @@ class EmulatedRig:
         if task is None or not task.running:
             return
         end_time = t
-        if task.start_time < self.faults.unplug_at <= t:      # the board went away under the task
+        if task.start_time < self.faults.unplug_at <= t:  # the board went away under the task
             end_time = self.faults.unplug_at - 1e-12
         target = int(math.floor((end_time - task.start_time) * task.frequency + 1e-9)) + 1
         if task.num_samples != RUN_UNTIL_STOPPED:
             target = min(target, task.num_samples)
         if task.overflowed:
-            return                              # the task stopped acquiring: it must be stopped and restarted
+            return  # the task stopped acquiring: it must be stopped and restarted
         for t_over in sorted(self.faults.overflow_at):
             if t_over in self._fired_overflows:
                 continue
             k_over = int(math.ceil((t_over - task.start_time) * task.frequency - 1e-9))
-            if task.generated <= k_over < target:       # the buffer overflows as sample k_over arrives
+            if task.generated <= k_over < target:  # the buffer overflows as sample k_over arrives
                 self._fired_overflows.add(t_over)
                 while task.generated < k_over:
                     self._generate(task, min(GENERATE_CHUNK, k_over - task.generated))
@@ -446,19 +480,32 @@ class EmulatedRig:
                 keep = (index + 1) % decimation == 0
                 ends = np.nonzero(keep)[0]
                 starts = ends - (decimation - 1)
-                valid = (starts >= 0) & (task[np.maximum(starts, 0)] == task[ends]) & \
-                        (index[np.maximum(starts, 0)] == index[ends] - (decimation - 1))
+                valid = (
+                    (starts >= 0)
+                    & (task[np.maximum(starts, 0)] == task[ends])
+                    & (index[np.maximum(starts, 0)] == index[ends] - (decimation - 1))
+                )
                 ends, starts = ends[valid], starts[valid]
                 csum = np.vstack((np.zeros((1, 3)), np.cumsum(force, axis=0)))
                 force = (csum[ends + 1] - csum[starts]) / decimation
                 t, task, index, theta = t[ends], task[ends], index[ends], theta[ends]
             out.update(t=t, task=task, index=index, theta=theta, force=force)
         else:
-            out.update(t=np.zeros(0), task=np.zeros(0, np.int64), index=np.zeros(0, np.int64),
-                       theta=np.zeros((0, 2)), force=np.zeros((0, 3)))
+            out.update(
+                t=np.zeros(0),
+                task=np.zeros(0, np.int64),
+                index=np.zeros(0, np.int64),
+                theta=np.zeros((0, 2)),
+                force=np.zeros((0, 3)),
+            )
         periods = np.array(tr["periods"], dtype=np.float64).reshape(-1, 5)
-        out.update(period_task=periods[:, 0].astype(np.int64), period_index=periods[:, 1].astype(np.int64),
-                   period_start=periods[:, 2], period_angle=periods[:, 3], period_duty=periods[:, 4])
+        out.update(
+            period_task=periods[:, 0].astype(np.int64),
+            period_index=periods[:, 1].astype(np.int64),
+            period_start=periods[:, 2],
+            period_angle=periods[:, 3],
+            period_duty=periods[:, 4],
+        )
         hs = np.array(self.motion.heel_strikes, dtype=np.float64).reshape(-1, 2)
         out.update(heel_strike_time=hs[:, 0], heel_strike_leg=hs[:, 1].astype(np.int64))
         tasks = np.array(tr["tasks"], dtype=np.float64).reshape(-1, 3)

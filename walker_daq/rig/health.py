@@ -18,7 +18,7 @@ from .converter import Samples
 from .monitors import EncoderStaleMonitor, RailMonitor, RateMonitor, StepNoiseMonitor, ThresholdPeakCounter
 from .pwm import PwmDecoder
 
-OK, WARN, ERROR, STALE = 0, 1, 2, 3       # diagnostic_msgs/DiagnosticStatus levels
+OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 LEGS = ("leg1", "leg2")
 AXES = ("x", "y", "z")
 
@@ -42,8 +42,9 @@ class Health:
     def __init__(self, config: DaqConfig):
         self.config = config
         b, d = config.board, config.diagnostics
-        self.encoders = EncoderStaleMonitor(int(round(d.stale_encoder_window * b.publish_rate)),
-                                            d.stale_encoder_min_counts)
+        self.encoders = EncoderStaleMonitor(
+            int(round(d.stale_encoder_window * b.publish_rate)), d.stale_encoder_min_counts
+        )
         lo, hi = config.accelerometer.input_range
         self.rails = RailMonitor(lo, hi, d.rail_margin, int(round(d.rail_hold * b.sample_rate)), 3)
         self.heel = ThresholdPeakCounter(d.heel_strike_threshold, int(round(d.heel_strike_refractory * b.publish_rate)))
@@ -51,7 +52,7 @@ class Health:
         self.board_rate = RateMonitor()
         self.publish_rate = RateMonitor()
         self.pwm_stale_samples = d.pwm_stale_periods * config.pwm_period_samples()
-        self.pwm_period = math.nan     # board samples, the decoder's mean period (copied by the reader thread)
+        self.pwm_period = math.nan  # board samples, the decoder's mean period (copied by the reader thread)
         self.pwm_stuck = False
         self.pwm_level = 0
         self.last_angles = np.full(2, np.nan)
@@ -59,7 +60,7 @@ class Health:
         self.last_incl = math.nan
         self.heel_strikes = 0
         self.task = 0
-        self.strikes: deque[tuple[int, int]] = deque(maxlen=1000)   # (task, published-sample index) of recent strikes
+        self.strikes: deque[tuple[int, int]] = deque(maxlen=1000)  # (task, published-sample index) of recent strikes
 
     def reset_task(self) -> None:
         """A new reader task: sample indices start again (the stale-line and step state restart)."""
@@ -79,8 +80,9 @@ class Health:
         self.rails.update(board_volts)
         # the diagnostics run in another thread than the reader: they read copies, never the decoder itself
         self.pwm_period = decoder.mean_period()
-        self.pwm_stuck = decoder.samples >= self.pwm_stale_samples and \
-            decoder.samples_since_edge() >= self.pwm_stale_samples
+        self.pwm_stuck = (
+            decoder.samples >= self.pwm_stale_samples and decoder.samples_since_edge() >= self.pwm_stale_samples
+        )
         self.pwm_level = int(decoder.level or 0)
         d = self.config.board.decimation
         for end, angle in zip(samples.period_ends, samples.period_angles):
@@ -104,18 +106,30 @@ class Health:
         out = []
         # encoders
         stuck = [LEGS[i] for i in range(2) if self.encoders.stuck[i]]
-        values = [("referenced", str(referenced)), ("zero_counts", str(list(zero_counts) if zero_counts else None)),
-                  ("counts", str(self.last_counts.tolist())),
-                  ("angles_deg", str([round(deg(a), 3) if math.isfinite(a) else None for a in self.last_angles])),
-                  ("stuck", ", ".join(stuck) or "none")]
+        values = [
+            ("referenced", str(referenced)),
+            ("zero_counts", str(list(zero_counts) if zero_counts else None)),
+            ("counts", str(self.last_counts.tolist())),
+            ("angles_deg", str([round(deg(a), 3) if math.isfinite(a) else None for a in self.last_angles])),
+            ("stuck", ", ".join(stuck) or "none"),
+        ]
         if stuck:
             other = LEGS[1 - LEGS.index(stuck[0])] if len(stuck) == 1 else "the other"
-            msg = (f"encoder {', '.join(stuck)} stuck: no count change in {cfg.diagnostics.stale_encoder_window:g} s "
-                   f"while {other} moved")
+            msg = (
+                f"encoder {', '.join(stuck)} stuck: no count change in {cfg.diagnostics.stale_encoder_window:g} s "
+                f"while {other} moved"
+            )
             out.append(DiagItem("walker_daq: encoders", ERROR, msg, values))
         elif not referenced:
-            out.append(DiagItem("walker_daq: encoders", ERROR, "encoders not referenced: lock the feet together and "
-                                "call walker/calibrate_encoders (nothing is published until then)", values))
+            out.append(
+                DiagItem(
+                    "walker_daq: encoders",
+                    ERROR,
+                    "encoders not referenced: lock the feet together and "
+                    "call walker/calibrate_encoders (nothing is published until then)",
+                    values,
+                )
+            )
         else:
             out.append(DiagItem("walker_daq: encoders", OK, "ok", values))
         # accelerometer
@@ -125,40 +139,72 @@ class Health:
         values.append(("heel_strikes", str(self.heel_strikes)))
         if railed:
             lo, hi = cfg.accelerometer.input_range
-            out.append(DiagItem("walker_daq: accelerometer", ERROR,
-                                f"accelerometer axis {', '.join(railed)} stuck at a rail of [{lo:g}, {hi:g}] V", values))
+            out.append(
+                DiagItem(
+                    "walker_daq: accelerometer",
+                    ERROR,
+                    f"accelerometer axis {', '.join(railed)} stuck at a rail of [{lo:g}, {hi:g}] V",
+                    values,
+                )
+            )
         else:
             out.append(DiagItem("walker_daq: accelerometer", OK, "ok", values))
         # inclinometer
         period = self.pwm_period / cfg.board.sample_rate
         comm = commensurability(cfg.pwm_period_samples())
-        values = [("pwm_period_s", f"{period:.6f}"), ("pwm_period_nominal_s", f"{cfg.inclinometer.pwm_period:.6f}"),
-                  ("pwm_period_samples_nominal", f"{cfg.pwm_period_samples():.3f}"),
-                  ("decode_window_s", f"{cfg.inclinometer.decode_window:g}"),
-                  ("decode_resolution_deg", f"{deg(cfg.decode_resolution()):.4f}"),
-                  ("angle_deg", f"{deg(self.last_incl):.3f}" if math.isfinite(self.last_incl) else "nan"),
-                  ("noise_last_step_deg", f"{deg(self.noise.last):.3f}"),
-                  ("noise_mean_deg", f"{deg(self.noise.mean):.3f}"),
-                  ("noise_steps", str(len(self.noise.noise))),
-                  ("line_stuck", str(self.pwm_stuck))]
+        values = [
+            ("pwm_period_s", f"{period:.6f}"),
+            ("pwm_period_nominal_s", f"{cfg.inclinometer.pwm_period:.6f}"),
+            ("pwm_period_samples_nominal", f"{cfg.pwm_period_samples():.3f}"),
+            ("decode_window_s", f"{cfg.inclinometer.decode_window:g}"),
+            ("decode_resolution_deg", f"{deg(cfg.decode_resolution()):.4f}"),
+            ("angle_deg", f"{deg(self.last_incl):.3f}" if math.isfinite(self.last_incl) else "nan"),
+            ("noise_last_step_deg", f"{deg(self.noise.last):.3f}"),
+            ("noise_mean_deg", f"{deg(self.noise.mean):.3f}"),
+            ("noise_steps", str(len(self.noise.noise))),
+            ("line_stuck", str(self.pwm_stuck)),
+        ]
         if self.pwm_stuck:
-            out.append(DiagItem("walker_daq: inclinometer", ERROR,
-                                f"inclinometer PWM line stuck {'high' if self.pwm_level else 'low'}: no edge for "
-                                f"{cfg.diagnostics.pwm_stale_periods:g} periods (published angle is NaN)", values))
+            out.append(
+                DiagItem(
+                    "walker_daq: inclinometer",
+                    ERROR,
+                    f"inclinometer PWM line stuck {'high' if self.pwm_level else 'low'}: no edge for "
+                    f"{cfg.diagnostics.pwm_stale_periods:g} periods (published angle is NaN)",
+                    values,
+                )
+            )
         elif math.isfinite(period) and abs(period / cfg.inclinometer.pwm_period - 1.0) > 0.02:
-            out.append(DiagItem("walker_daq: inclinometer", WARN,
-                                f"PWM period {period * 1e3:.3f} ms differs from the configured "
-                                f"{cfg.inclinometer.pwm_period * 1e3:.3f} ms by more than 2 %", values))
+            out.append(
+                DiagItem(
+                    "walker_daq: inclinometer",
+                    WARN,
+                    f"PWM period {period * 1e3:.3f} ms differs from the configured "
+                    f"{cfg.inclinometer.pwm_period * 1e3:.3f} ms by more than 2 %",
+                    values,
+                )
+            )
         elif not self.noise.usable_now:
-            out.append(DiagItem("walker_daq: inclinometer", WARN,
-                                f"inclinometer noise {deg(self.noise.last):.2f} deg over the last step (> "
-                                f"{deg(cfg.diagnostics.inclinometer_usable_noise):g} deg): unusable under heel-strike "
-                                "vibration", values))
+            out.append(
+                DiagItem(
+                    "walker_daq: inclinometer",
+                    WARN,
+                    f"inclinometer noise {deg(self.noise.last):.2f} deg over the last step (> "
+                    f"{deg(cfg.diagnostics.inclinometer_usable_noise):g} deg): unusable under heel-strike "
+                    "vibration",
+                    values,
+                )
+            )
         elif comm < 0.1:
-            out.append(DiagItem("walker_daq: inclinometer", WARN,
-                                f"PWM period is {cfg.pwm_period_samples():.3f} board samples, nearly a whole number: "
-                                "the decoder's quantisation errors do not average out (change board.sample_rate_hz)",
-                                values))
+            out.append(
+                DiagItem(
+                    "walker_daq: inclinometer",
+                    WARN,
+                    f"PWM period is {cfg.pwm_period_samples():.3f} board samples, nearly a whole number: "
+                    "the decoder's quantisation errors do not average out (change board.sample_rate_hz)",
+                    values,
+                )
+            )
         else:
             out.append(DiagItem("walker_daq: inclinometer", OK, "ok", values))
         return out

@@ -45,6 +45,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from ..errors import WalkerDaqError
+
 # QUARC error numbers (quanser.common / QERR_* of the HIL C API) that the DAQ and the emulated board use.
 QERR_CLOCK_FREQUENCY_NOT_POSITIVE = 149
 QERR_CLOCK_FREQUENCY_TOO_HIGH = 150
@@ -79,7 +81,7 @@ ERROR_MESSAGES = {
     QERR_BOARD_NOT_FOUND: "The specified board could not be found.",
     QERR_BOARD_IN_USE: "The board is in use by another process.",
     QERR_BUFFER_OVERFLOW: "For a read operation, the buffer has overflowed: the sampling frequency is too fast "
-                          "for the rate at which data is being read from the buffer.",
+    "for the rate at which data is being read from the buffer.",
     QERR_INVALID_BOARD_HANDLE: "An invalid board handle was used.",
     QERR_INVALID_TASK_HANDLE: "An invalid task handle was used.",
     QERR_INVALID_ANALOG_INPUT_CHANNEL: "One of the analog input channels is invalid.",
@@ -100,7 +102,7 @@ ERROR_MESSAGES = {
     QERR_INVALID_ANALOG_INPUT_RANGE: "The analog input range is not supported.",
     QERR_INVALID_ENCODER_QUADRATURE_MODE: "The encoder quadrature mode is invalid.",
     QERR_HIL_SET_ANALOG_INPUT_RANGES_NOT_SUPPORTED: "The hil_set_analog_input_ranges function is not supported by "
-                                                    "this board.",
+    "this board.",
     QERR_NO_SUCH_DEVICE: "No such device: the board was removed or disconnected.",
 }
 
@@ -117,22 +119,24 @@ CHANNEL_ERRORS = {
 
 #: "not supported" errors of the calls the DAQ makes (QERR numbers): the board or its driver lacks the
 #: feature, so retrying cannot help -- the start is refused at once, naming the configuration key.
-NOT_SUPPORTED = frozenset({
-    6,        # QERR_NOT_SUPPORTED
-    94,       # QERR_FUNCTION_NOT_SUPPORTED
-    119,      # QERR_ANALOG_INPUT_CHANNELS_NOT_SUPPORTED
-    122,      # QERR_ENCODER_INPUT_CHANNELS_NOT_SUPPORTED
-    125,      # QERR_DIGITAL_INPUT_CHANNELS_NOT_SUPPORTED
-    QERR_OTHER_INPUT_CHANNELS_NOT_SUPPORTED,
-    QERR_CLOCK_NOT_SUPPORTED,
-    434,      # QERR_ENCODER_QUADRATURE_MODE_NOT_SUPPORTED
-    QERR_HIL_SET_ANALOG_INPUT_RANGES_NOT_SUPPORTED,
-    464,      # QERR_HIL_SET_DIGITAL_DIRECTIONS_NOT_SUPPORTED
-    465,      # QERR_HIL_SET_ENCODER_COUNTS_NOT_SUPPORTED
-    467,      # QERR_HIL_SET_ENCODER_QUADRATURE_MODE_NOT_SUPPORTED
-    482,      # QERR_HIL_TASK_CREATE_READER_NOT_SUPPORTED
-    487,      # QERR_HIL_TASK_READ_NOT_SUPPORTED
-})
+NOT_SUPPORTED = frozenset(
+    {
+        6,  # QERR_NOT_SUPPORTED
+        94,  # QERR_FUNCTION_NOT_SUPPORTED
+        119,  # QERR_ANALOG_INPUT_CHANNELS_NOT_SUPPORTED
+        122,  # QERR_ENCODER_INPUT_CHANNELS_NOT_SUPPORTED
+        125,  # QERR_DIGITAL_INPUT_CHANNELS_NOT_SUPPORTED
+        QERR_OTHER_INPUT_CHANNELS_NOT_SUPPORTED,
+        QERR_CLOCK_NOT_SUPPORTED,
+        434,  # QERR_ENCODER_QUADRATURE_MODE_NOT_SUPPORTED
+        QERR_HIL_SET_ANALOG_INPUT_RANGES_NOT_SUPPORTED,
+        464,  # QERR_HIL_SET_DIGITAL_DIRECTIONS_NOT_SUPPORTED
+        465,  # QERR_HIL_SET_ENCODER_COUNTS_NOT_SUPPORTED
+        467,  # QERR_HIL_SET_ENCODER_QUADRATURE_MODE_NOT_SUPPORTED
+        482,  # QERR_HIL_TASK_CREATE_READER_NOT_SUPPORTED
+        487,  # QERR_HIL_TASK_READ_NOT_SUPPORTED
+    }
+)
 
 #: ``num_samples`` of a reader task that runs until ``task_stop``: (t_uint32) -1, the C API's INFINITE. It is
 #: valid for the ``t_uint32`` of every layer version (a negative value raises OverflowError in the layer).
@@ -143,17 +147,31 @@ TASK_RUN_UNTIL_STOPPED = 0xFFFF_FFFF
 #: the shared libraries the Python layer loads (``ffi.dlopen``) at import, as Linux names them
 SHARED_LIBRARIES = ("libhil.so", "libquanser_runtime.so", "libquanser_common.so")
 
-INSTALL_HINT = ("source 'hardware' needs Quanser's HIL Python API (`quanser.hardware`), which is not on PyPI: "
-                "install the Quanser HIL SDK or QUARC with its Python API (e.g. `python -m pip install "
-                "<QUARC or SDK>/python/quanser_api-*.whl` into this environment), the `cffi` package it is built "
-                "on (`python -m pip install cffi`), and make its shared libraries (" + ", ".join(SHARED_LIBRARIES)
-                + ") loadable (the SDK's lib folder on LD_LIBRARY_PATH or in ldconfig); or run with "
-                "`-p source:=emulated` to use the emulated board")
+INSTALL_HINT = (
+    "source 'hardware' needs Quanser's HIL Python API (`quanser.hardware`), which is not on PyPI: "
+    "install the Quanser HIL SDK or QUARC with its Python API (e.g. `python -m pip install "
+    "<QUARC or SDK>/python/quanser_api-*.whl` into this environment), the `cffi` package it is built "
+    "on (`python -m pip install cffi`), and make its shared libraries ("
+    + ", ".join(SHARED_LIBRARIES)
+    + ") loadable (the SDK's lib folder on LD_LIBRARY_PATH or in ldconfig); or run with "
+    "`-p source:=emulated` to use the emulated board"
+)
 
 #: what the DAQ calls on a board handle; a layer without one of them is refused at load
-BOARD_METHODS = ("close", "is_valid", "set_encoder_counts", "set_encoder_quadrature_mode", "set_analog_input_ranges",
-                 "set_digital_directions", "task_create_reader", "task_start", "task_read", "task_stop",
-                 "task_delete", "task_get_buffer_overflows")
+BOARD_METHODS = (
+    "close",
+    "is_valid",
+    "set_encoder_counts",
+    "set_encoder_quadrature_mode",
+    "set_analog_input_ranges",
+    "set_digital_directions",
+    "task_create_reader",
+    "task_start",
+    "task_read",
+    "task_stop",
+    "task_delete",
+    "task_get_buffer_overflows",
+)
 
 
 def error_number(exc: BaseException) -> int:
@@ -169,7 +187,7 @@ def error_text(exc: BaseException) -> str:
     """``get_error_message()`` of a HILError with its number, for logs."""
     try:
         message = exc.get_error_message()  # type: ignore[attr-defined]
-    except Exception:                      # noqa: BLE001 - any failure: fall back to str()
+    except Exception:  # noqa: BLE001 - any failure: fall back to str()
         message = str(exc)
     if isinstance(message, bytes):
         message = message.decode("utf-8", "replace")
@@ -181,11 +199,11 @@ def is_overflow(exc: BaseException) -> bool:
     return error_number(exc) == QERR_BUFFER_OVERFLOW
 
 
-class QuanserApiMissing(RuntimeError):
+class QuanserApiMissing(WalkerDaqError, RuntimeError):
     """``quanser.hardware`` could not be imported or lacks what the DAQ calls."""
 
 
-class HilCallFailed(RuntimeError):
+class HilCallFailed(WalkerDaqError, RuntimeError):
     """A HIL call raised something that is not a ``HILError`` (the layer's own argument check, a library that
     went away, an API that differs from the one documented above): ``call`` names the call."""
 
@@ -199,19 +217,20 @@ class HilCallFailed(RuntimeError):
 class HilApi:
     """The names the DAQ takes from a HIL module: the real ``quanser.hardware`` or the emulated board."""
 
-    HIL: Any                      # callable(card_type, card_identifier) -> board
-    HILError: type                # exception class
-    Clock: Any                    # .HARDWARE_CLOCK_0, .HARDWARE_CLOCK_1
-    EncoderQuadratureMode: Any    # .X1, .X2, .X4
+    HIL: Any  # callable(card_type, card_identifier) -> board
+    HILError: type  # exception class
+    Clock: Any  # .HARDWARE_CLOCK_0, .HARDWARE_CLOCK_1
+    EncoderQuadratureMode: Any  # .X1, .X2, .X4
     name: str = "quanser.hardware"
-    not_supported: frozenset[int] = NOT_SUPPORTED   # QERR numbers that refuse the start at once
+    not_supported: frozenset[int] = NOT_SUPPORTED  # QERR numbers that refuse the start at once
 
     def clock(self, number: int) -> Any:
         return self.Clock.HARDWARE_CLOCK_1 if number == 1 else self.Clock.HARDWARE_CLOCK_0
 
     def quadrature(self, factor: int) -> Any:
-        return {1: self.EncoderQuadratureMode.X1, 2: self.EncoderQuadratureMode.X2,
-                4: self.EncoderQuadratureMode.X4}[factor]
+        return {1: self.EncoderQuadratureMode.X1, 2: self.EncoderQuadratureMode.X2, 4: self.EncoderQuadratureMode.X4}[
+            factor
+        ]
 
 
 def _not_supported_of_layer() -> frozenset[int]:
@@ -236,7 +255,7 @@ def load_quanser_api() -> HilApi:
         from quanser.hardware import HIL, Clock, EncoderQuadratureMode, HILError  # type: ignore[import-not-found]
     except ImportError as exc:
         raise QuanserApiMissing(f"{INSTALL_HINT} (import failed: {exc})") from exc
-    except OSError as exc:                   # ffi.dlopen: a shared library not found or not loadable
+    except OSError as exc:  # ffi.dlopen: a shared library not found or not loadable
         raise QuanserApiMissing(f"{INSTALL_HINT} (a shared library could not be loaded: {exc})") from exc
     except Exception as exc:  # noqa: BLE001 - a broken install (cffi errors, ...) is refused the same way
         raise QuanserApiMissing(f"{INSTALL_HINT} (import failed: {type(exc).__name__}: {exc})") from exc
@@ -245,5 +264,11 @@ def load_quanser_api() -> HilApi:
     missing += [f"EncoderQuadratureMode.{m}" for m in ("X1", "X2", "X4") if not hasattr(EncoderQuadratureMode, m)]
     if missing:
         raise QuanserApiMissing(f"the installed quanser.hardware lacks {', '.join(missing)}: {INSTALL_HINT}")
-    return HilApi(HIL=HIL, HILError=HILError, Clock=Clock, EncoderQuadratureMode=EncoderQuadratureMode,
-                  name="quanser.hardware", not_supported=NOT_SUPPORTED | _not_supported_of_layer())
+    return HilApi(
+        HIL=HIL,
+        HILError=HILError,
+        Clock=Clock,
+        EncoderQuadratureMode=EncoderQuadratureMode,
+        name="quanser.hardware",
+        not_supported=NOT_SUPPORTED | _not_supported_of_layer(),
+    )

@@ -37,9 +37,13 @@ PROTOTYPES: dict[str, tuple[tuple[str, str], ...]] = {
     "read_encoder": (("num_channels", "t_uint32"),),
     "read_analog": (("num_channels", "t_uint32"),),
     "read_digital": (("num_channels", "t_uint32"),),
-    "task_create_reader": (("samples_in_task_buffer", "t_uint32"), ("num_analog_channels", "t_uint32"),
-                           ("num_encoder_channels", "t_uint32"), ("num_digital_channels", "t_uint32"),
-                           ("num_other_channels", "t_uint32")),
+    "task_create_reader": (
+        ("samples_in_task_buffer", "t_uint32"),
+        ("num_analog_channels", "t_uint32"),
+        ("num_encoder_channels", "t_uint32"),
+        ("num_digital_channels", "t_uint32"),
+        ("num_other_channels", "t_uint32"),
+    ),
     "task_start": (("clock", "t_clock"), ("frequency", "t_double"), ("num_samples", "t_uint32")),
     "task_read": (("num_samples", "t_uint32"),),
 }

@@ -29,7 +29,7 @@ class EncoderStaleMonitor:
     def __init__(self, window: int, min_counts: int):
         self.window = int(window)
         self.min_counts = int(min_counts)
-        self._chunks: deque[tuple[int, np.ndarray, np.ndarray]] = deque()   # (samples, min, max) per leg
+        self._chunks: deque[tuple[int, np.ndarray, np.ndarray]] = deque()  # (samples, min, max) per leg
         self._samples = 0
         self.stuck = [False, False]
 
@@ -62,7 +62,7 @@ class RailMonitor:
         self.hold = max(1, int(hold))
         self._run = np.zeros(channels, dtype=np.int64)
         self.stuck = [False] * channels
-        self.level = [0.0] * channels      # volts of the last sample
+        self.level = [0.0] * channels  # volts of the last sample
 
     def reset(self) -> None:
         self._run[:] = 0
@@ -76,8 +76,8 @@ class RailMonitor:
         for ch in range(v.shape[1]):
             col = at_rail[:, ch]
             if col.all():
-                self._run[ch] += col.size                # still at the rail
-            else:                                        # the trailing run at the rail
+                self._run[ch] += col.size  # still at the rail
+            else:  # the trailing run at the rail
                 self._run[ch] = col.size - 1 - int(np.nonzero(~col)[0][-1])
             self.stuck[ch] = bool(self._run[ch] >= self.hold)
             self.level[ch] = float(v[-1, ch])
@@ -95,12 +95,12 @@ class ThresholdPeakCounter:
         self._in_peak = False
         self._peak_value = 0.0
         self._peak_index = -1
-        self._last = -(10 ** 12)
+        self._last = -(10**12)
         self.count = 0
 
     def reset(self) -> None:
         self._in_peak = False
-        self._last = -(10 ** 12)
+        self._last = -(10**12)
 
     def update(self, magnitude: np.ndarray, first_index: int) -> list[int]:
         found = []
@@ -133,7 +133,7 @@ def step_noise(angles: np.ndarray) -> float:
     if a.size < 4:
         return math.nan
     d2 = a[2:] - 2.0 * a[1:-1] + a[:-2]
-    return float(math.sqrt(np.mean(d2 ** 2) / 6.0))
+    return float(math.sqrt(np.mean(d2**2) / 6.0))
 
 
 class StepNoiseMonitor:
@@ -141,7 +141,7 @@ class StepNoiseMonitor:
 
     def __init__(self, usable: float, history: int = 50):
         self.usable = float(usable)
-        self._angles: list[tuple[int, float]] = []      # (sample index of the period end, angle)
+        self._angles: list[tuple[int, float]] = []  # (sample index of the period end, angle)
         self.noise: deque[float] = deque(maxlen=history)
         self._last_strike: int | None = None
 

@@ -35,8 +35,9 @@ def pwm_levels(times: np.ndarray, period: float, origin: float, duties: np.ndarr
     phase = x - k
     idx = k - first_period
     if idx.size and (idx.min() < 0 or idx.max() >= len(duties)):
-        raise ValueError(f"duties cover periods {first_period}..{first_period + len(duties) - 1}, "
-                         f"times need {k.min()}..{k.max()}")
+        raise ValueError(
+            f"duties cover periods {first_period}..{first_period + len(duties) - 1}, times need {k.min()}..{k.max()}"
+        )
     return (phase < np.asarray(duties)[idx]).astype(np.int8)
 
 
@@ -58,8 +59,9 @@ def edges(levels: np.ndarray, previous: int | None = None) -> tuple[np.ndarray, 
     return np.nonzero(d > 0)[0].astype(np.int64), np.nonzero(d < 0)[0].astype(np.int64)
 
 
-def window_duty(starts: np.ndarray, highs: np.ndarray, ends: np.ndarray, query: np.ndarray, window: int,
-                min_span: int) -> np.ndarray:
+def window_duty(
+    starts: np.ndarray, highs: np.ndarray, ends: np.ndarray, query: np.ndarray, window: int, min_span: int
+) -> np.ndarray:
     """Duty cycle over the complete periods inside each window ``(q - window, q]`` of sample indices.
 
     ``starts``/``highs``/``ends`` describe consecutive complete periods (ends[k] == starts[k + 1]), sorted.
@@ -72,8 +74,8 @@ def window_duty(starts: np.ndarray, highs: np.ndarray, ends: np.ndarray, query: 
     s = np.asarray(starts, dtype=np.int64)
     e = np.asarray(ends, dtype=np.int64)
     cum = np.concatenate(([0], np.cumsum(np.asarray(highs, dtype=np.int64))))
-    j = np.searchsorted(e, q, side="right")                 # periods 0..j-1 end at or before q
-    i0 = np.searchsorted(s, q - window + 1, side="left")    # periods i0.. start inside the window
+    j = np.searchsorted(e, q, side="right")  # periods 0..j-1 end at or before q
+    i0 = np.searchsorted(s, q - window + 1, side="left")  # periods i0.. start inside the window
     ok = j > i0
     if not ok.any():
         return out
@@ -87,9 +89,9 @@ def window_duty(starts: np.ndarray, highs: np.ndarray, ends: np.ndarray, query: 
 
 @dataclass(frozen=True)
 class PwmPeriod:
-    start: int      # sample index of the rising edge
-    high: int       # high samples
-    end: int        # sample index of the next rising edge
+    start: int  # sample index of the rising edge
+    high: int  # high samples
+    end: int  # sample index of the next rising edge
 
     @property
     def length(self) -> int:
@@ -117,9 +119,9 @@ class PwmDecoder:
 
     def reset(self) -> None:
         """Forget everything (a new task: sample indices start at 0 again)."""
-        self.samples = 0                     # samples fed so far
-        self.level: int | None = None        # level of the last fed sample
-        self.last_edge: int | None = None    # index of the last edge seen
+        self.samples = 0  # samples fed so far
+        self.level: int | None = None  # level of the last fed sample
+        self.last_edge: int | None = None  # index of the last edge seen
         self._rise: int | None = None
         self._fall: int | None = None
         self._starts: list[int] = []
@@ -161,14 +163,20 @@ class PwmDecoder:
         if self._ends and self._ends[0] < keep_from:
             k = int(np.searchsorted(np.asarray(self._ends), keep_from))
             del self._starts[:k], self._highs[:k], self._ends[:k]
-        if len(self._new) > 100000:          # nobody pops: bound the memory
+        if len(self._new) > 100000:  # nobody pops: bound the memory
             del self._new[:-1000]
 
     def duty_at(self, indices: np.ndarray) -> np.ndarray:
         """Windowed duty cycle at sample ``indices`` (NaN where not decodable). Only windows ending within
         the last ``window`` samples fed are answered reliably: older periods are dropped."""
-        return window_duty(np.asarray(self._starts), np.asarray(self._highs), np.asarray(self._ends),
-                           np.asarray(indices), self.window, self.min_span)
+        return window_duty(
+            np.asarray(self._starts),
+            np.asarray(self._highs),
+            np.asarray(self._ends),
+            np.asarray(indices),
+            self.window,
+            self.min_span,
+        )
 
     def pop_periods(self) -> list[PwmPeriod]:
         new, self._new = self._new, []

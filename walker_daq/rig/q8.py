@@ -17,11 +17,11 @@ BOARD_TYPES = ("q8", "q8_usb")
 NUM_ANALOG_INPUTS = 8
 NUM_ENCODER_INPUTS = 8
 NUM_DIGITAL_CHANNELS = 32
-MAX_CLOCK_FREQUENCY = 100_000.0     # Hz, ASSUMED
+MAX_CLOCK_FREQUENCY = 100_000.0  # Hz, ASSUMED
 ANALOG_RANGES = ((-10.0, 10.0), (-5.0, 5.0), (0.0, 10.0), (0.0, 5.0))
 DEFAULT_RANGE = (-10.0, 10.0)
-UNCONNECTED_NOISE_V = 1e-3          # V rms on an analog input with nothing connected
-GENERATE_CHUNK = 4096               # samples generated per step
+UNCONNECTED_NOISE_V = 1e-3  # V rms on an analog input with nothing connected
+GENERATE_CHUNK = 4096  # samples generated per step
 
 
 # --- the HIL names -------------------------------------------------------------------------------

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 # --- scenario and faults -------------------------------------------------------------------------
 PHASE_KINDS = ("walk", "stand", "locked")
@@ -16,8 +16,8 @@ PHASE_KINDS = ("walk", "stand", "locked")
 
 @dataclass(frozen=True)
 class Phase:
-    kind: str                   # walk, stand (double support, legs at +-alpha/2), locked (feet together)
-    duration: float             # s (inf for the last phase)
+    kind: str  # walk, stand (double support, legs at +-alpha/2), locked (feet together)
+    duration: float  # s (inf for the last phase)
 
 
 def parse_scenario(text: str) -> list[Phase]:
@@ -50,21 +50,23 @@ def parse_scenario(text: str) -> list[Phase]:
 class Faults:
     """Fault schedule of the rig, in rig-clock seconds."""
 
-    absent_until: float = 0.0                       # open() fails with BOARD_NOT_FOUND before this (inf: never found)
-    unplug_at: float = math.inf                     # the board disappears at this time ...
-    unplug_for: float = math.inf                    # ... for this long (inf: for good)
-    overflow_at: list[float] = field(default_factory=list)   # a running task's buffer overflows at these times
-    stuck_encoder: dict[int, float] = field(default_factory=dict)            # channel -> from time
+    absent_until: float = 0.0  # open() fails with BOARD_NOT_FOUND before this (inf: never found)
+    unplug_at: float = math.inf  # the board disappears at this time ...
+    unplug_for: float = math.inf  # ... for this long (inf: for good)
+    overflow_at: list[float] = field(default_factory=list)  # a running task's buffer overflows at these times
+    stuck_encoder: dict[int, float] = field(default_factory=dict)  # channel -> from time
     stuck_analog: dict[int, tuple[float, float]] = field(default_factory=dict)  # channel -> (from, volts)
-    stuck_digital: dict[int, tuple[float, int]] = field(default_factory=dict)   # channel -> (from, level)
+    stuck_digital: dict[int, tuple[float, int]] = field(default_factory=dict)  # channel -> (from, level)
 
     def unplugged(self, t: float) -> bool:
         return self.unplug_at <= t < self.unplug_at + self.unplug_for
 
 
 _NUMBER = r"-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_FAULT_RE = re.compile(rf"^(?P<kind>[a-z_]+)(?::(?P<channel>\d+)(?:=(?P<value>{_NUMBER}))?)?"
-                       rf"(?:@(?P<at>{_NUMBER}))?(?:\+(?P<duration>{_NUMBER}))?$")
+_FAULT_RE = re.compile(
+    rf"^(?P<kind>[a-z_]+)(?::(?P<channel>\d+)(?:=(?P<value>{_NUMBER}))?)?"
+    rf"(?:@(?P<at>{_NUMBER}))?(?:\+(?P<duration>{_NUMBER}))?$"
+)
 FAULT_KINDS = ("absent", "unplug", "overflow", "stuck_encoder", "stuck_analog", "stuck_digital")
 
 
@@ -82,8 +84,10 @@ def parse_faults(tokens: Sequence[str]) -> Faults:
             continue
         m = _FAULT_RE.match(token)
         if m is None or m["kind"] not in FAULT_KINDS:
-            raise ValueError(f"fault {token!r}: not one of absent[+d], unplug@t[+d], overflow@t, "
-                             "stuck_encoder:c@t, stuck_analog:c[=volts]@t, stuck_digital:c[=level]@t")
+            raise ValueError(
+                f"fault {token!r}: not one of absent[+d], unplug@t[+d], overflow@t, "
+                "stuck_encoder:c@t, stuck_analog:c[=volts]@t, stuck_digital:c[=level]@t"
+            )
         kind = m["kind"]
         needs_channel = kind.startswith("stuck_")
         if needs_channel != (m["channel"] is not None):

@@ -26,6 +26,21 @@ from .search import EdgeBracket, binary_edge_search
 from .settings import EdgeSettings
 from .tracer import EdgeTracer, find_edge, next_angle_guess
 
-__all__ = ["PROTOCOLS", "BasinSearchError", "EdgeBracket", "EdgeResult", "EdgeSettings", "EdgeTracer",
-           "GridResult", "Protocol", "StableOracle", "binary_edge_search", "find_edge", "grid_agreement",
-           "grid_search", "next_angle_guess", "polygon_area", "protocol_names"]
+__all__ = [
+    "PROTOCOLS",
+    "BasinSearchError",
+    "EdgeBracket",
+    "EdgeResult",
+    "EdgeSettings",
+    "EdgeTracer",
+    "GridResult",
+    "Protocol",
+    "StableOracle",
+    "binary_edge_search",
+    "find_edge",
+    "grid_agreement",
+    "grid_search",
+    "next_angle_guess",
+    "polygon_area",
+    "protocol_names",
+]

@@ -8,7 +8,7 @@ kernels) by CPU, so a trace replays identically on any machine only without them
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from matplotlib.path import Path as MplPath
@@ -39,6 +39,7 @@ def crosses_path(a: np.ndarray, b: np.ndarray, path: np.ndarray) -> bool:
 
     def orient(p, q, r):
         return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+
     o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
     return bool(np.any((o1 * o2 < 0) & (o3 * o4 < 0)))
 
@@ -93,8 +94,9 @@ def closed_path(vertices: np.ndarray) -> MplPath:
     return MplPath(np.vstack([v, v[:1]]), closed=True)
 
 
-def polygon_area(edge: np.ndarray, centre: Sequence[float] | None = None,
-                 max_axis1_offset: float | None = None) -> float:
+def polygon_area(
+    edge: np.ndarray, centre: Sequence[float] | None = None, max_axis1_offset: float | None = None
+) -> float:
     """Area of a closed polygon (shoelace); optionally clipped to |axis 1 - centre[0]| < max_axis1_offset
     (5.5.2 counts only the part of the BoA with an angular offset below pi/2)."""
     pts = np.asarray(edge, dtype=float)

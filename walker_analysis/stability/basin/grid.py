@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -13,9 +14,9 @@ from .result import EdgeResult
 
 @dataclass
 class GridResult:
-    axis1: np.ndarray            # (n1,) grid values
-    axis2: np.ndarray            # (n2,)
-    stable: np.ndarray           # (n2, n1) bool
+    axis1: np.ndarray  # (n1,) grid values
+    axis2: np.ndarray  # (n2,)
+    stable: np.ndarray  # (n2, n1) bool
     evaluations: int
 
     def points(self) -> np.ndarray:
@@ -23,12 +24,20 @@ class GridResult:
         return np.column_stack([g1.ravel(), g2.ravel()])
 
     def to_dict(self) -> dict[str, Any]:
-        return {"axis1": self.axis1.tolist(), "axis2": self.axis2.tolist(),
-                "stable": self.stable.astype(int).tolist(), "evaluations": self.evaluations}
+        return {
+            "axis1": self.axis1.tolist(),
+            "axis2": self.axis2.tolist(),
+            "stable": self.stable.astype(int).tolist(),
+            "evaluations": self.evaluations,
+        }
 
 
-def grid_search(stable: StableOracle, axis1: Sequence[float], axis2: Sequence[float],
-                progress: Callable[[int, int], None] | None = None) -> GridResult:
+def grid_search(
+    stable: StableOracle,
+    axis1: Sequence[float],
+    axis2: Sequence[float],
+    progress: Callable[[int, int], None] | None = None,
+) -> GridResult:
     """The simple grid search of 4.3.1: every (axis 1, axis 2) combination tested."""
     a1, a2 = np.asarray(axis1, dtype=float), np.asarray(axis2, dtype=float)
     out = np.zeros((a2.size, a1.size), dtype=bool)

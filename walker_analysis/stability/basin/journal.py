@@ -10,9 +10,10 @@ interrupt is dropped.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +42,7 @@ class JournaledOracle:
     def __post_init__(self) -> None:
         self.path = Path(self.path)
         if self.outcomes is None:
-            self.outcomes = getattr(self.oracle, "outcomes")
+            self.outcomes = self.oracle.outcomes
         header = {"format": FORMAT, "payload": json.loads(json.dumps(self.payload, default=str))}
         if self.path.is_file():
             lines = self.path.read_text(encoding="utf-8").splitlines()
@@ -50,13 +51,15 @@ class JournaledOracle:
             except ValueError:
                 first = None
             if first != header:
-                raise JournalMismatch(f"{self.path}: the journal belongs to another basin (payload or version "
-                                      "differ): remove it or give another --out")
+                raise JournalMismatch(
+                    f"{self.path}: the journal belongs to another basin (payload or version "
+                    "differ): remove it or give another --out"
+                )
             for line in lines[1:]:
                 try:
                     self._recorded.append(json.loads(line))
                 except ValueError:
-                    break                       # the line the interrupt cut
+                    break  # the line the interrupt cut
             self._fh = open(self.path, "w", encoding="utf-8")
             self._fh.write(json.dumps(header) + "\n")
             for entry in self._recorded:
@@ -75,9 +78,11 @@ class JournaledOracle:
         if self.replayed < len(self._recorded):
             x, y, stable, outcome = self._recorded[self.replayed]
             if (x, y) != (float(point[0]), float(point[1])):
-                raise JournalMismatch(f"{self.path}: evaluation {self.replayed + 1} asks for ({float(point[0])!r}, "
-                                      f"{float(point[1])!r}), the journal has ({x!r}, {y!r}): the code changed "
-                                      "since it was written; remove it")
+                raise JournalMismatch(
+                    f"{self.path}: evaluation {self.replayed + 1} asks for ({float(point[0])!r}, "
+                    f"{float(point[1])!r}), the journal has ({x!r}, {y!r}): the code changed "
+                    "since it was written; remove it"
+                )
             self.replayed += 1
             self.outcomes[outcome] += 1
             return bool(stable)

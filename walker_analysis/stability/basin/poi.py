@@ -25,9 +25,10 @@ import dataclasses
 import math
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -42,8 +43,12 @@ if TYPE_CHECKING:
     from ..continuation import follow as C
 
 #: the four events of a step: (quantity, leg role, crossing direction)
-EVENTS = {1: ("velocity", "swing", +1), 2: ("angle", "swing", +1), 3: ("angle", "stance", -1),
-          4: ("velocity", "swing", -1)}
+EVENTS = {
+    1: ("velocity", "swing", +1),
+    2: ("angle", "swing", +1),
+    3: ("angle", "stance", -1),
+    4: ("velocity", "swing", -1),
+}
 POINTS_OF_INTEREST = tuple(range(1, 9))
 
 # SAMPLE_COLUMNS indices
@@ -56,16 +61,18 @@ class POIError(WalkerStabilityError, ValueError):
 
 @dataclass(frozen=True)
 class PointOfInterest:
-    index: int                  # 1..8
-    event: int                  # 1..4: E_k above
-    perturbed_leg: str          # "swing" | "stance"
+    index: int  # 1..8
+    event: int  # 1..4: E_k above
+    perturbed_leg: str  # "swing" | "stance"
 
     @property
     def description(self) -> str:
         q, role, direction = EVENTS[self.event]
         what = {"velocity": "theta_dot", "angle": "theta"}[q]
-        return (f"POI {self.index}: {what}_{'sw' if role == 'swing' else 'st'} = 0 "
-                f"({'rising' if direction > 0 else 'falling'}), {self.perturbed_leg} leg offset")
+        return (
+            f"POI {self.index}: {what}_{'sw' if role == 'swing' else 'st'} = 0 "
+            f"({'rising' if direction > 0 else 'falling'}), {self.perturbed_leg} leg offset"
+        )
 
 
 def point_of_interest(index: int) -> PointOfInterest:
@@ -77,8 +84,10 @@ def point_of_interest(index: int) -> PointOfInterest:
 # ---------------------------------------------------------------------------------------------------------
 # the state adjustment
 
-def stance_adjusted_state(state: np.ndarray, params: WalkerParams, stance_leg: int,
-                          angle_offset: float, velocity_offset: float) -> np.ndarray:
+
+def stance_adjusted_state(
+    state: np.ndarray, params: WalkerParams, stance_leg: int, angle_offset: float, velocity_offset: float
+) -> np.ndarray:
     """(4.15)-(4.19): offset the stance leg's angle (rad) and velocity (rad/s) and change y, x_dot, y_dot so
     that the stance foot's penetration (2.15), its rate (2.16) and its slip velocity (2.24) -- hence its
     normal and friction forces -- stay as they were. ``stance_leg`` is 0 or 1."""
@@ -86,18 +95,24 @@ def stance_adjusted_state(state: np.ndarray, params: WalkerParams, stance_leg: i
     q = np.array(state, dtype=float)
     i_th, i_om = 2 + stance_leg, 6 + stance_leg
     th, om = q[i_th], q[i_om]
-    th_new, om_new = th + angle_offset, om + velocity_offset          # (4.15), (4.16)
+    th_new, om_new = th + angle_offset, om + velocity_offset  # (4.15), (4.16)
     cx, cy = hc.foot_geometry(p, th)
     cx_new, cy_new = hc.foot_geometry(p, th_new)
-    q[1] = q[1] - cy + cy_new                                         # (4.17): same penetration y - cy
-    q[4] = q[4] + om * cy - om_new * cy_new                           # (4.18): same slip x_dot + om cy
-    q[5] = q[5] + om * cx - om_new * cx_new                           # (4.19): same rate y_dot + om cx
+    q[1] = q[1] - cy + cy_new  # (4.17): same penetration y - cy
+    q[4] = q[4] + om * cy - om_new * cy_new  # (4.18): same slip x_dot + om cy
+    q[5] = q[5] + om * cx - om_new * cx_new  # (4.19): same rate y_dot + om cx
     q[i_th], q[i_om] = th_new, om_new
     return q
 
 
-def perturbed_state(state: np.ndarray, params: WalkerParams, stance_leg: int, poi: PointOfInterest,
-                    angle_offset: float, velocity_offset: float) -> np.ndarray:
+def perturbed_state(
+    state: np.ndarray,
+    params: WalkerParams,
+    stance_leg: int,
+    poi: PointOfInterest,
+    angle_offset: float,
+    velocity_offset: float,
+) -> np.ndarray:
     """The POI's state with its leg's angle/velocity offset (the swing leg directly, the stance leg by 4.15-4.19)."""
     if poi.perturbed_leg == "stance":
         return stance_adjusted_state(state, params, stance_leg, angle_offset, velocity_offset)
@@ -111,11 +126,23 @@ def perturbed_state(state: np.ndarray, params: WalkerParams, stance_leg: int, po
 # ---------------------------------------------------------------------------------------------------------
 # section crossings
 
+
 def _role_state(row: np.ndarray, stance: int) -> np.ndarray:
     """All states but x, by role: y, th_sw, th_st, xd, yd, om_sw, om_st, z_sw, z_st."""
     sw = 1 - stance
-    return np.array([row[_Y], row[_TH1 + sw], row[_TH1 + stance], row[_XD], row[_YD], row[_OM1 + sw],
-                     row[_OM1 + stance], row[_Z1 + sw], row[_Z1 + stance]])
+    return np.array(
+        [
+            row[_Y],
+            row[_TH1 + sw],
+            row[_TH1 + stance],
+            row[_XD],
+            row[_YD],
+            row[_OM1 + sw],
+            row[_OM1 + stance],
+            row[_Z1 + sw],
+            row[_Z1 + stance],
+        ]
+    )
 
 
 def _event_value(rows: np.ndarray, event: int) -> np.ndarray:
@@ -129,8 +156,8 @@ def _event_value(rows: np.ndarray, event: int) -> np.ndarray:
 @dataclass(frozen=True)
 class Crossing:
     time: float
-    stance: int                 # the stance leg (0/1) at the crossing
-    row: np.ndarray             # SAMPLE_COLUMNS row interpolated onto the section
+    stance: int  # the stance leg (0/1) at the crossing
+    row: np.ndarray  # SAMPLE_COLUMNS row interpolated onto the section
 
 
 def _lagrange_weights(t: np.ndarray, tc: float) -> np.ndarray:
@@ -150,6 +177,7 @@ def find_crossings(samples: np.ndarray, event: int, after: float = -math.inf) ->
     method to 1e-15 s), then every column is interpolated there with the same Lagrange weights (one small
     matrix product instead of a polynomial fit per column: the evaluation's hot path)."""
     from scipy.optimize import brentq
+
     if len(samples) < 4:
         return []
     _, _, direction = EVENTS[event]
@@ -161,16 +189,16 @@ def find_crossings(samples: np.ndarray, event: int, after: float = -math.inf) ->
     out = []
     for i in idx:
         j0 = min(max(i - 1, 0), len(samples) - 4)
-        window = samples[j0:j0 + 4]
+        window = samples[j0 : j0 + 4]
         if np.any(window[:, _STANCE] != samples[i, _STANCE]) or np.any(window[:, _DOUBLE] != window[0, _DOUBLE]):
-            j0, window = i, samples[i:i + 2]          # next to a support change: linear
+            j0, window = i, samples[i : i + 2]  # next to a support change: linear
         t = window[:, _T] - window[0, _T]
-        gw = g[j0:j0 + len(window)]
+        gw = g[j0 : j0 + len(window)]
         a, b = samples[i, _T] - window[0, _T], samples[i + 1, _T] - window[0, _T]
         if g[i + 1] == 0.0:
             tc = float(b)
         else:
-            tc = float(brentq(lambda s: float(_lagrange_weights(t, s) @ gw), a, b, xtol=1e-15))
+            tc = float(brentq(lambda s: float(_lagrange_weights(t, s) @ gw), a, b, xtol=1e-15))  # noqa: B023 (solved in this iteration)
         if tc + window[0, _T] <= after:
             continue
         row = _lagrange_weights(t, tc) @ window
@@ -182,27 +210,40 @@ def find_crossings(samples: np.ndarray, event: int, after: float = -math.inf) ->
 # ---------------------------------------------------------------------------------------------------------
 # the cycle at a POI
 
+
 @dataclass
 class CycleAtPOI:
     params: WalkerParams
     poi: PointOfInterest
-    state: np.ndarray                       # (10,) the cycle's state on the section (x = 0), to perturb
-    stance: int                             # its stance leg
-    double_support: bool                    # the support state machine's flag there
-    section_states: dict[int, np.ndarray]   # swing leg (0/1) -> role state (9,) on the section
-    step_period: float                      # s
-    drift: float                            # max change of the section state over the last two strides
-    contraction: "ContractionRegion | None" = None   # early stable decision, see contraction_region
-    saddle: "SaddleRegion | None" = None             # early verdict next to a period-2 saddle, see saddle_at_cycle
+    state: np.ndarray  # (10,) the cycle's state on the section (x = 0), to perturb
+    stance: int  # its stance leg
+    double_support: bool  # the support state machine's flag there
+    section_states: dict[int, np.ndarray]  # swing leg (0/1) -> role state (9,) on the section
+    step_period: float  # s
+    drift: float  # max change of the section state over the last two strides
+    contraction: ContractionRegion | None = None  # early stable decision, see contraction_region
+    saddle: SaddleRegion | None = None  # early verdict next to a period-2 saddle, see saddle_at_cycle
 
     def to_dict(self) -> dict[str, Any]:
-        return {"poi": self.poi.index, "state": self.state.tolist(), "stance": self.stance,
-                "section_states": {str(k): v.tolist() for k, v in self.section_states.items()},
-                "step_period": self.step_period, "drift": self.drift, "com_distance": self.params.com_distance}
+        return {
+            "poi": self.poi.index,
+            "state": self.state.tolist(),
+            "stance": self.stance,
+            "section_states": {str(k): v.tolist() for k, v in self.section_states.items()},
+            "step_period": self.step_period,
+            "drift": self.drift,
+            "com_distance": self.params.com_distance,
+        }
 
 
-def cycle_at_poi(params: WalkerParams, poi: PointOfInterest, gait_state: np.ndarray,
-                 gait_support: tuple[int, bool] | None, sample_dt: float = 5e-4, strides: int = 3) -> CycleAtPOI:
+def cycle_at_poi(
+    params: WalkerParams,
+    poi: PointOfInterest,
+    gait_state: np.ndarray,
+    gait_support: tuple[int, bool] | None,
+    sample_dt: float = 5e-4,
+    strides: int = 3,
+) -> CycleAtPOI:
     """Sample the gait (a state on it, e.g. from :func:`walker_analysis.stability.seed.settle`) on the POI's
     section for a few strides; the last crossing of each swing leg is the cycle's state there."""
     sim = Simulator(params, "hunt_crossley", gait_state, initial_support=gait_support)
@@ -220,8 +261,9 @@ def cycle_at_poi(params: WalkerParams, poi: PointOfInterest, gait_state: np.ndar
     last = crossings[-1]
     section = {1 - c.stance: _role_state(c.row, c.stance) for c in crossings[-2:]}
     same_leg = [c for c in crossings if c.stance == last.stance]
-    drift = float(np.max(np.abs(_role_state(same_leg[-1].row, last.stance)
-                                - _role_state(same_leg[-2].row, last.stance))))
+    drift = float(
+        np.max(np.abs(_role_state(same_leg[-1].row, last.stance) - _role_state(same_leg[-2].row, last.stance)))
+    )
     state = last.row[1:11].copy()
     state[0] = 0.0
     period = float(np.mean(np.diff([c.time for c in crossings])))
@@ -231,22 +273,23 @@ def cycle_at_poi(params: WalkerParams, poi: PointOfInterest, gait_state: np.ndar
 # ---------------------------------------------------------------------------------------------------------
 # the stability oracle
 
+
 @dataclass(frozen=True)
 class EvaluationLimits:
-    tolerance: float = 1e-3          # 5.5.2: all states but x within 1e-3 of the cycle
-    max_steps: int = 200             # section crossings before "not converged" counts as unstable (5.5.2 has
+    tolerance: float = 1e-3  # 5.5.2: all states but x within 1e-3 of the cycle
+    max_steps: int = 200  # section crossings before "not converged" counts as unstable (5.5.2 has
     #                                  no limit; 40 steps cut the 16 % basins at the contour "within 1e-3 by
     #                                  step 40")
-    sim_time: float = 200.0          # simulated-time limit, s
-    wall_time: float = 10.0          # wall-time limit, s
-    sample_dt: float = 5e-4          # sampling for the section crossings, s ("sampled" method)
-    no_crossing_steps: float = 3.0   # no crossing within this many cycle periods -> "no_crossing"
-    early_decision: bool = True      # stable as soon as the section state is inside the cycle's contraction
+    sim_time: float = 200.0  # simulated-time limit, s
+    wall_time: float = 10.0  # wall-time limit, s
+    sample_dt: float = 5e-4  # sampling for the section crossings, s ("sampled" method)
+    no_crossing_steps: float = 3.0  # no crossing within this many cycle periods -> "no_crossing"
+    early_decision: bool = True  # stable as soon as the section state is inside the cycle's contraction
     #                                  region and provably reaches `tolerance` within `max_steps`
-    method: str = "section"          # "section": crossings located inside the compiled integrator loop;
+    method: str = "section"  # "section": crossings located inside the compiled integrator loop;
     #                                  "sampled": samples every sample_dt, crossings by cubic interpolation of
     #                                  them (the reference evaluation)
-    rtol: float = 1e-6               # the integrator's relative tolerance (the simulator's default)
+    rtol: float = 1e-6  # the integrator's relative tolerance (the simulator's default)
 
     def __post_init__(self) -> None:
         if self.method not in EVALUATION_METHODS:
@@ -263,9 +306,9 @@ REFERENCE_LIMITS = EvaluationLimits(early_decision=False, method="sampled", rtol
 
 @dataclass(frozen=True)
 class Outcome:
-    outcome: str                     # "stable" | "fell" | "not_converged" | "no_crossing" | "sim_time" | "wall_time"
-    step: int                        # section crossings (steps) done
-    distance: float                  # last max |state - cycle| on the section (nan if none)
+    outcome: str  # "stable" | "fell" | "not_converged" | "no_crossing" | "sim_time" | "wall_time"
+    step: int  # section crossings (steps) done
+    distance: float  # last max |state - cycle| on the section (nan if none)
     message: str = ""
 
     @property
@@ -308,18 +351,18 @@ class ContractionRegion:
     dominant_bound x tolerance the tolerance cannot be reached: the early "not converged" verdict for slow cycles.
     """
 
-    free: tuple[int, ...]                  # role-state indices on the section (all but the event's quantity)
-    inverse_modes: np.ndarray              # W V^-1, (8, 8) complex
-    mode_norm: float                       # |V W^-1|_2
-    multipliers: np.ndarray                # eigenvalues of J (complex)
-    levels: np.ndarray                     # e_j: sampled |d_k|_V, increasing, up to radius
-    rates: np.ndarray                      # rate(e_j), nondecreasing, < 1
-    samples: int                           # section pairs measured
-    dominant: tuple[int, ...] = ()         # the modes with |mu| = rho
-    dominant_bound: float = math.inf       # |V^-1 [dominant rows]| as a map from the inf-norm to the 2-norm
-    remainders: np.ndarray = field(default_factory=lambda: np.zeros(0))   # rem(e_j), nondecreasing
-    mode_weights: np.ndarray | None = None   # the modes' coordinate scales W, folded into inverse_modes (W V^-1)
-    also: ContractionRegion | None = None    # the plain modal norm's region, used as well (a union of the two)
+    free: tuple[int, ...]  # role-state indices on the section (all but the event's quantity)
+    inverse_modes: np.ndarray  # W V^-1, (8, 8) complex
+    mode_norm: float  # |V W^-1|_2
+    multipliers: np.ndarray  # eigenvalues of J (complex)
+    levels: np.ndarray  # e_j: sampled |d_k|_V, increasing, up to radius
+    rates: np.ndarray  # rate(e_j), nondecreasing, < 1
+    samples: int  # section pairs measured
+    dominant: tuple[int, ...] = ()  # the modes with |mu| = rho
+    dominant_bound: float = math.inf  # |V^-1 [dominant rows]| as a map from the inf-norm to the 2-norm
+    remainders: np.ndarray = field(default_factory=lambda: np.zeros(0))  # rem(e_j), nondecreasing
+    mode_weights: np.ndarray | None = None  # the modes' coordinate scales W, folded into inverse_modes (W V^-1)
+    also: ContractionRegion | None = None  # the plain modal norm's region, used as well (a union of the two)
 
     @property
     def radius(self) -> float:
@@ -365,8 +408,13 @@ class ContractionRegion:
         j = min(bisect.bisect_left(self._level_list, e), len(self._level_list) - 1)
         return self._rate_list[j], j
 
-    def steps_to_tolerance(self, deviation: np.ndarray, tolerance: float, limit: int = 1000,
-                           coordinates: tuple[np.ndarray, ...] | None = None) -> int:
+    def steps_to_tolerance(
+        self,
+        deviation: np.ndarray,
+        tolerance: float,
+        limit: int = 1000,
+        coordinates: tuple[np.ndarray, ...] | None = None,
+    ) -> int:
         """Steps after which |d|_inf <= tolerance is guaranteed by the measured rates; > limit outside the region
         (and outside ``also``, whose bound holds as well: a state inside either stays inside it).
         ``coordinates``: :meth:`coordinates` of ``deviation``, when the caller has them."""
@@ -386,8 +434,9 @@ class ContractionRegion:
                 return limit + 1
         return n
 
-    def cannot_converge(self, deviation: np.ndarray, tolerance: float, steps: int,
-                        coordinates: tuple[np.ndarray, ...] | None = None) -> bool:
+    def cannot_converge(
+        self, deviation: np.ndarray, tolerance: float, steps: int, coordinates: tuple[np.ndarray, ...] | None = None
+    ) -> bool:
         """True when |d|_inf > tolerance is guaranteed at each of the next ``steps`` crossings (inside the region,
         or inside ``also``). ``coordinates``: :meth:`coordinates` of ``deviation``, when the caller has them."""
         y = self.coordinates(deviation) if coordinates is None else coordinates
@@ -408,11 +457,15 @@ class ContractionRegion:
         return True
 
     def to_dict(self) -> dict[str, Any]:
-        return {"max_multiplier": self.rho, "radius": self.radius,
-                "rate_at_radius": float(self.rates[-1]) if len(self.rates) else math.nan,
-                "mode_norm": self.mode_norm, "samples": self.samples,
-                "mode_scale": float(np.min(self.mode_weights)) if self.mode_weights is not None else 1.0,
-                **({"plain_radius": self.also.radius} if self.also is not None else {})}
+        return {
+            "max_multiplier": self.rho,
+            "radius": self.radius,
+            "rate_at_radius": float(self.rates[-1]) if len(self.rates) else math.nan,
+            "mode_norm": self.mode_norm,
+            "samples": self.samples,
+            "mode_scale": float(np.min(self.mode_weights)) if self.mode_weights is not None else 1.0,
+            **({"plain_radius": self.also.radius} if self.also is not None else {}),
+        }
 
 
 def _state_from_role(cycle: CycleAtPOI, deviation: np.ndarray) -> np.ndarray:
@@ -434,27 +487,28 @@ def _support(cycle: CycleAtPOI, double_support: bool | None) -> tuple[int, bool]
     return cycle.stance, cycle.double_support if double_support is None else bool(double_support)
 
 
-def _section_crossings(cycle: CycleAtPOI, start: np.ndarray, steps: int, limits: EvaluationLimits,
-                       double_support: bool | None = None) -> list[tuple[np.ndarray, bool]]:
+def _section_crossings(
+    cycle: CycleAtPOI, start: np.ndarray, steps: int, limits: EvaluationLimits, double_support: bool | None = None
+) -> list[tuple[np.ndarray, bool]]:
     """(role-state deviation from the cycle, double-support flag) at the first ``steps`` section crossings from
     ``start`` (x = 0, the cycle's stance leg, ``double_support`` or the cycle's flag), integrated as the
     evaluation is (``limits.rtol``, compiled crossings)."""
-    sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=_support(cycle, double_support),
-                    rtol=limits.rtol)
+    sim = Simulator(
+        cycle.params, "hunt_crossley", start, initial_support=_support(cycle, double_support), rtol=limits.rtol
+    )
     out: list[tuple[np.ndarray, bool]] = []
     t_end = (steps + 2) * cycle.step_period
     while len(out) < steps:
         row = sim.next_section_crossing(cycle.poi.event, t_end)
         if row is None:
             break
-        if row[_T] < 0.5 * cycle.step_period:          # a crossing at the start itself is not a step
+        if row[_T] < 0.5 * cycle.step_period:  # a crossing at the start itself is not a step
             continue
         out.append((section_deviation(cycle, row, int(row[_STANCE])), _flag(row)))
     return out
 
 
-def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int,
-                        limits: EvaluationLimits) -> list[np.ndarray]:
+def _section_deviations(cycle: CycleAtPOI, start: np.ndarray, steps: int, limits: EvaluationLimits) -> list[np.ndarray]:
     """Role-state deviations from the cycle at the first ``steps`` section crossings from ``start``."""
     return [d for d, _ in _section_crossings(cycle, start, steps, limits)]
 
@@ -476,12 +530,20 @@ def _slow_basis(mu: np.ndarray, modes: np.ndarray, cut: float) -> np.ndarray:
 MODE_SCALES = (1.0, 0.5, 0.3, 0.2)
 
 
-def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimits(), *,
-                       fd_step: float = 1e-5, calibration: int = 16, directions: int = 48,
-                       radii: tuple[float, ...] = tuple(np.geomspace(1e-3, 0.3, 10)), slow_cut: float = 0.05,
-                       safety: float = 1.25, margin: float = 0.01,
-                       mode_scales: tuple[float, ...] = MODE_SCALES,
-                       shell_directions: int = 96) -> ContractionRegion | None:
+def contraction_region(
+    cycle: CycleAtPOI,
+    limits: EvaluationLimits = EvaluationLimits(),
+    *,
+    fd_step: float = 1e-5,
+    calibration: int = 16,
+    directions: int = 48,
+    radii: tuple[float, ...] = tuple(np.geomspace(1e-3, 0.3, 10)),
+    slow_cut: float = 0.05,
+    safety: float = 1.25,
+    margin: float = 0.01,
+    mode_scales: tuple[float, ...] = MODE_SCALES,
+    shell_directions: int = 96,
+) -> ContractionRegion | None:
     """The cycle's contraction region (see :class:`ContractionRegion`), or None where none is established.
 
     J by central differences of the one-step map (16 one-step simulations at rtol <= 1e-9). The rates come from
@@ -531,8 +593,8 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     inverse = np.linalg.inv(modes)
     dominant = tuple(int(j) for j in np.nonzero(np.abs(mu) >= rho * (1.0 - 1e-6))[0])
     slow = np.abs(mu) >= slow_cut
-    scaled = slow & (np.abs(mu) < rho * (1.0 - 1e-6))          # the non-dominant slow modes
-    sequences: list[tuple[np.ndarray, bool]] = []              # modal coordinates z_0..z_n, and "ended early"
+    scaled = slow & (np.abs(mu) < rho * (1.0 - 1e-6))  # the non-dominant slow modes
+    sequences: list[tuple[np.ndarray, bool]] = []  # modal coordinates z_0..z_n, and "ended early"
 
     def measure(start: np.ndarray, steps: int, first: np.ndarray | None = None) -> tuple[np.ndarray, bool] | None:
         devs = _section_deviations(cycle, start, steps, limits)
@@ -558,14 +620,24 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     for k in range(calibration):
         size = 10.0 ** (-3.0 + 2.5 * k / max(1, calibration - 1))
         phi = 2.0 * math.pi * k * 0.618034
-        measure(perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi,
-                                size * 0.3 * math.cos(phi), size * 3.0 * math.sin(phi)), 12)
+        measure(
+            perturbed_state(
+                cycle.state,
+                cycle.params,
+                cycle.stance,
+                cycle.poi,
+                size * 0.3 * math.cos(phi),
+                size * 3.0 * math.sin(phi),
+            ),
+            12,
+        )
     if not sequences:
         return None
 
     def region(weights: np.ndarray, cap: float = math.inf) -> ContractionRegion | None:
-        return _region_from(sequences, free, inverse, modes, mu, weights, dominant, limits.tolerance, safety, margin,
-                            cap)
+        return _region_from(
+            sequences, free, inverse, modes, mu, weights, dominant, limits.tolerance, safety, margin, cap
+        )
 
     def volume(r: ContractionRegion | None, weights: np.ndarray) -> float:
         return 0.0 if r is None else r.radius ** int(np.sum(slow)) / float(np.prod(weights[slow]))
@@ -577,8 +649,18 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
     if trials:
         weights, candidate = max(trials, key=lambda t: volume(t[1], t[0]))
         if candidate is not None and volume(candidate, weights) > volume(best, plain):
-            cap = _probe_shell(cycle, free, modes, mu, slow, weights, candidate.radius, measure,
-                               rho + (1.0 - margin - rho) / safety, shell_directions)
+            cap = _probe_shell(
+                cycle,
+                free,
+                modes,
+                mu,
+                slow,
+                weights,
+                candidate.radius,
+                measure,
+                rho + (1.0 - margin - rho) / safety,
+                shell_directions,
+            )
             again = region(weights, cap)
             if again is not None:
                 best = dataclasses.replace(again, also=best)
@@ -592,10 +674,18 @@ def contraction_region(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationL
 SHELL_FRACTIONS = (0.6, 0.65, 0.7, 0.75, 0.8, 0.9, 1.0, 1.1)
 
 
-def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], modes: np.ndarray, mu: np.ndarray, slow: np.ndarray,
-                 weights: np.ndarray, candidate: float,
-                 measure: Callable[[np.ndarray, int, np.ndarray], tuple[np.ndarray, bool] | None],
-                 ratio_limit: float, directions: int) -> float:
+def _probe_shell(
+    cycle: CycleAtPOI,
+    free: tuple[int, ...],
+    modes: np.ndarray,
+    mu: np.ndarray,
+    slow: np.ndarray,
+    weights: np.ndarray,
+    candidate: float,
+    measure: Callable[[np.ndarray, int, np.ndarray], tuple[np.ndarray, bool] | None],
+    ratio_limit: float,
+    directions: int,
+) -> float:
     """The scaled region's cap: ``directions`` directions uniform over the unit sphere of the slow modes' scaled
     coordinates (|W z|_2 = 1, real states), each probed outwards at SHELL_FRACTIONS x ``candidate`` (two steps
     each, as the first probes) until a probe falls, stops crossing, or has a step ratio >= ``ratio_limit``
@@ -604,8 +694,11 @@ def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], modes: np.ndarray, mu
     may not reach past the last one that passed."""
     rng = np.random.default_rng(20261218)
     slow_index = [int(j) for j in np.nonzero(slow)[0]]
-    pairs = {j: int(np.argmin(np.abs(mu - np.conj(mu[j])) + (np.arange(len(mu)) == j))) for j in slow_index
-             if mu[j].imag > 1e-12}
+    pairs = {
+        j: int(np.argmin(np.abs(mu - np.conj(mu[j])) + (np.arange(len(mu)) == j)))
+        for j in slow_index
+        if mu[j].imag > 1e-12
+    }
     units = []
     for _ in range(directions):
         z = np.zeros(len(mu), dtype=complex)
@@ -616,7 +709,7 @@ def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], modes: np.ndarray, mu
             elif abs(mu[j].imag) <= 1e-12:
                 z[j] = rng.standard_normal()
         z /= float(np.linalg.norm(weights * z))
-        units.append(np.real(modes @ z))                  # |W V^-1 d| = 1
+        units.append(np.real(modes @ z))  # |W V^-1 d| = 1
     # outwards one radius at a time over all directions: the first radius at which any direction fails ends
     # it (the same cap as each direction's own last pass, with fewer probes)
     cap = 0.0
@@ -633,25 +726,40 @@ def _probe_shell(cycle: CycleAtPOI, free: tuple[int, ...], modes: np.ndarray, mu
     return math.inf
 
 
-def _region_from(sequences: list[tuple[np.ndarray, bool]], free: tuple[int, ...], inverse: np.ndarray,
-                 modes: np.ndarray, mu: np.ndarray, weights: np.ndarray, dominant: tuple[int, ...],
-                 tolerance: float, safety: float, margin: float, cap: float = math.inf) -> ContractionRegion | None:
+def _region_from(
+    sequences: list[tuple[np.ndarray, bool]],
+    free: tuple[int, ...],
+    inverse: np.ndarray,
+    modes: np.ndarray,
+    mu: np.ndarray,
+    weights: np.ndarray,
+    dominant: tuple[int, ...],
+    tolerance: float,
+    safety: float,
+    margin: float,
+    cap: float = math.inf,
+) -> ContractionRegion | None:
     """The region measured in the modal norm with coordinates scaled by ``weights`` (|d| = |W V^-1 d|_2):
     the consecutive pairs of every probe sequence, a fall or stop as rate infinity at its last level; no level
     above ``cap``."""
     rho = float(np.max(np.abs(mu)))
-    mode_norm = float(np.linalg.norm(modes / weights[None, :], 2))        # |V W^-1|_2
+    mode_norm = float(np.linalg.norm(modes / weights[None, :], 2))  # |V W^-1|_2
     floor = 0.1 * tolerance / mode_norm
     mu_d = mu[list(dominant)]
-    pairs: list[tuple[float, float, float]] = []          # (|d_k|, ratio, dominant-mode remainder)
+    pairs: list[tuple[float, float, float]] = []  # (|d_k|, ratio, dominant-mode remainder)
     for zs, ended in sequences:
         norms = np.linalg.norm(zs * weights[None, :], axis=1)
         for k in range(len(zs) - 1):
             if norms[k] >= floor:
-                pairs.append((float(norms[k]), float(norms[k + 1] / norms[k]),
-                              float(np.linalg.norm(zs[k + 1][list(dominant)] - mu_d * zs[k][list(dominant)]))))
+                pairs.append(
+                    (
+                        float(norms[k]),
+                        float(norms[k + 1] / norms[k]),
+                        float(np.linalg.norm(zs[k + 1][list(dominant)] - mu_d * zs[k][list(dominant)])),
+                    )
+                )
         if ended:
-            pairs.append((float(norms[-1]), math.inf, math.inf))      # fell or stopped crossing
+            pairs.append((float(norms[-1]), math.inf, math.inf))  # fell or stopped crossing
     if not pairs:
         return None
     pairs.sort()
@@ -659,14 +767,24 @@ def _region_from(sequences: list[tuple[np.ndarray, bool]], free: tuple[int, ...]
     excess = np.maximum.accumulate(np.array([r for _, r, _ in pairs])) - rho
     rates = rho + safety * np.maximum(excess, 0.0) + margin
     remainders = safety * np.maximum.accumulate(np.array([m for _, _, m in pairs]))
-    inside = int(np.searchsorted(rates, 1.0))          # rates nondecreasing: the first >= 1 ends the region
+    inside = int(np.searchsorted(rates, 1.0))  # rates nondecreasing: the first >= 1 ends the region
     inside = min(inside, int(np.searchsorted(levels, cap, side="right")))
     if inside == 0:
         return None
-    rows = np.abs(inverse[list(dominant)])              # the dominant modes keep scale 1
-    return ContractionRegion(free, weights[:, None] * inverse, mode_norm, mu, levels[:inside], rates[:inside],
-                             len(pairs), dominant, float(np.sqrt(np.sum(np.sum(rows, axis=1) ** 2))),
-                             remainders[:inside], weights)
+    rows = np.abs(inverse[list(dominant)])  # the dominant modes keep scale 1
+    return ContractionRegion(
+        free,
+        weights[:, None] * inverse,
+        mode_norm,
+        mu,
+        levels[:inside],
+        rates[:inside],
+        len(pairs),
+        dominant,
+        float(np.sqrt(np.sum(np.sum(rows, axis=1) ** 2))),
+        remainders[:inside],
+        weights,
+    )
 
 
 #: a real multiplier below this (a flip mode this slow) may have the basin bounded by a period-2 saddle
@@ -690,7 +808,7 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
     repeating every second step (:func:`walker_analysis.stability.basin.saddle.seed_from_crossings`)."""
     region = cycle.contraction
     if region is None or limits.max_steps < 100:
-        return None                   # the verdict is "the gait eventually": not for a short step limit
+        return None  # the verdict is "the gait eventually": not for a short step limit
     free = region.free
     plain = dataclasses.replace(limits, early_decision=True)
     section_map = _free_section_map(cycle, free, plain)
@@ -702,7 +820,7 @@ def saddle_at_cycle(cycle: CycleAtPOI, limits: EvaluationLimits = EvaluationLimi
     j = int(np.argmax(np.abs(region.multipliers)))
     mu = region.multipliers[j]
     if abs(mu.imag) <= 1e-9 and mu.real <= FLIP_MULTIPLIER:
-        unscaled = region.also if region.also is not None else region   # V^-1 as before the scaling
+        unscaled = region.also if region.also is not None else region  # V^-1 as before the scaling
         modes = np.linalg.inv(unscaled.inverse_modes)
         mode = modes[:, j].real / float(np.linalg.norm(modes[:, j].real))
         found = saddle_region(section_map, fate, seeds_along_mode(section_map, mode, cycle.double_support))
@@ -716,8 +834,10 @@ def _waiting_seed(cycle: CycleAtPOI, limits: EvaluationLimits) -> tuple[np.ndarr
     """(role-state deviation, flag) where the trajectory just inside the edge on the +velocity ray comes
     closest to a 2-cycle; None when the ray has no edge within 64 rad/s or the trajectory does not wait."""
     from .search import binary_edge_search
-    bracket = binary_edge_search(lambda v: evaluate_offset(cycle, 0.0, v, limits).stable, 1e-2, EDGE_BRACKET,
-                                 max_step=64.0)
+
+    bracket = binary_edge_search(
+        lambda v: evaluate_offset(cycle, 0.0, v, limits).stable, 1e-2, EDGE_BRACKET, max_step=64.0
+    )
     if bracket is None:
         return None
     start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, 0.0, bracket.stable)
@@ -728,11 +848,14 @@ def _free_section_map(cycle: CycleAtPOI, free: tuple[int, ...], limits: Evaluati
     """The step map on the section's free coordinates (:data:`walker_analysis.stability.basin.saddle.SectionMap`):
     (d, steps, rtol or None for ``limits.rtol``, double-support flag of d) -> [(deviation, flag)] at the next
     ``steps`` crossings."""
-    def section_map(d: np.ndarray, steps: int, rtol: float | None,
-                    double_support: bool) -> list[tuple[np.ndarray, bool]]:
+
+    def section_map(
+        d: np.ndarray, steps: int, rtol: float | None, double_support: bool
+    ) -> list[tuple[np.ndarray, bool]]:
         lim = limits if rtol is None else dataclasses.replace(limits, rtol=rtol)
         start = _state_from_role(cycle, _role_from_free(free, d))
         return [(dev[list(free)], flag) for dev, flag in _section_crossings(cycle, start, steps, lim, double_support)]
+
     return section_map
 
 
@@ -749,8 +872,9 @@ def section_deviation(cycle: CycleAtPOI, row: np.ndarray, stance: int) -> np.nda
     return _role_state(row, stance) - ref
 
 
-def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray, stance: int,
-                    steps: int) -> tuple[Outcome | None, float]:
+def _judge_crossing(
+    cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray, stance: int, steps: int
+) -> tuple[Outcome | None, float]:
     """The verdict at the ``steps``-th section crossing (SAMPLE_COLUMNS row), or None to go on; and the distance."""
     deviation = section_deviation(cycle, row, stance)
     distance = float(np.abs(deviation).max())
@@ -761,29 +885,47 @@ def _judge_crossing(cycle: CycleAtPOI, limits: EvaluationLimits, row: np.ndarray
         coordinates = region.coordinates(deviation)
         more = region.steps_to_tolerance(deviation, limits.tolerance, limits.max_steps - steps, coordinates)
         if steps + more <= limits.max_steps and (row[_T] + more * cycle.step_period) < limits.sim_time:
-            return Outcome("stable", steps, distance, f"inside the contraction region: within {limits.tolerance:g} "
-                                                      f"by step {steps + more} at the latest"), distance
-        if steps < limits.max_steps and region.cannot_converge(deviation, limits.tolerance, limits.max_steps - steps,
-                                                               coordinates):
-            return Outcome("not_converged", steps, distance,
-                           f"inside the contraction region but the slowest mode (|mu| {region.rho:.3f}) cannot reach "
-                           f"{limits.tolerance:g} by step {limits.max_steps}"), distance
+            return Outcome(
+                "stable",
+                steps,
+                distance,
+                f"inside the contraction region: within {limits.tolerance:g} by step {steps + more} at the latest",
+            ), distance
+        if steps < limits.max_steps and region.cannot_converge(
+            deviation, limits.tolerance, limits.max_steps - steps, coordinates
+        ):
+            return Outcome(
+                "not_converged",
+                steps,
+                distance,
+                f"inside the contraction region but the slowest mode (|mu| {region.rho:.3f}) cannot reach "
+                f"{limits.tolerance:g} by step {limits.max_steps}",
+            ), distance
     saddle = cycle.saddle if region is not None else None
     if saddle is not None:
         d = deviation[list(region.free)]
         flag = _flag(row)
         side = saddle.verdict(d, flag)
         if side is False:
-            return Outcome("fell", steps, distance, "cannot recover: beyond the period-2 saddle's stable manifold "
-                                                    f"(the basin's edge) at step {steps}"), distance
+            return Outcome(
+                "fell",
+                steps,
+                distance,
+                f"cannot recover: beyond the period-2 saddle's stable manifold (the basin's edge) at step {steps}",
+            ), distance
         if side is True:
             more = saddle.steps_to_leave(d, flag) + saddle.branch_steps
             if steps + more <= limits.max_steps and (row[_T] + more * cycle.step_period) < limits.sim_time:
-                return Outcome("stable", steps, distance, "on the gait's side of the period-2 saddle's stable "
-                                                          f"manifold at step {steps}"), distance
+                return Outcome(
+                    "stable",
+                    steps,
+                    distance,
+                    f"on the gait's side of the period-2 saddle's stable manifold at step {steps}",
+                ), distance
     if steps >= limits.max_steps:
-        return Outcome("not_converged", steps, distance,
-                       f"still {distance:.2e} from the cycle after {steps} steps"), distance
+        return Outcome(
+            "not_converged", steps, distance, f"still {distance:.2e} from the cycle after {steps} steps"
+        ), distance
     return None, distance
 
 
@@ -791,16 +933,27 @@ def _wall_time(limits: EvaluationLimits, steps: int, distance: float) -> Outcome
     return Outcome("wall_time", steps, distance, f"wall-time limit {limits.wall_time:g} s reached")
 
 
-def _stopped(cycle: CycleAtPOI, sim: Simulator, limits: EvaluationLimits, steps: int, distance: float,
-             last_cross_t: float, wall0: float) -> Outcome | None:
+def _stopped(
+    cycle: CycleAtPOI,
+    sim: Simulator,
+    limits: EvaluationLimits,
+    steps: int,
+    distance: float,
+    last_cross_t: float,
+    wall0: float,
+) -> Outcome | None:
     """The unstable verdict when the simulation cannot go on to another crossing (both methods), else None:
     a fall, no crossing for ``no_crossing_steps`` periods, the simulated- or the wall-time limit."""
     t = sim.time
     if sim.fell is not None:
         return Outcome("fell", steps, distance, f"fell at step {steps}: {sim.fell}")
     if t - last_cross_t >= limits.no_crossing_steps * cycle.step_period - 1e-12:
-        return Outcome("no_crossing", steps, distance,
-                       f"the section was not crossed for {t - last_cross_t:.2f} s (after step {steps})")
+        return Outcome(
+            "no_crossing",
+            steps,
+            distance,
+            f"the section was not crossed for {t - last_cross_t:.2f} s (after step {steps})",
+        )
     if t >= limits.sim_time:
         return Outcome("sim_time", steps, distance, f"simulated-time limit {limits.sim_time:g} s reached")
     if time.perf_counter() - wall0 > limits.wall_time:
@@ -808,21 +961,27 @@ def _stopped(cycle: CycleAtPOI, sim: Simulator, limits: EvaluationLimits, steps:
     return None
 
 
-def evaluate_offset(cycle: CycleAtPOI, angle_offset: float, velocity_offset: float,
-                    limits: EvaluationLimits = EvaluationLimits()) -> Outcome:
+def evaluate_offset(
+    cycle: CycleAtPOI, angle_offset: float, velocity_offset: float, limits: EvaluationLimits = EvaluationLimits()
+) -> Outcome:
     """Simulate from the cycle's POI state with the leg offset by (rad, rad/s) and judge it on the section."""
     start = perturbed_state(cycle.state, cycle.params, cycle.stance, cycle.poi, angle_offset, velocity_offset)
     return evaluate_state(cycle, start, limits)
 
 
-def evaluate_state(cycle: CycleAtPOI, start: np.ndarray, limits: EvaluationLimits = EvaluationLimits(),
-                   double_support: bool | None = None) -> Outcome:
+def evaluate_state(
+    cycle: CycleAtPOI,
+    start: np.ndarray,
+    limits: EvaluationLimits = EvaluationLimits(),
+    double_support: bool | None = None,
+) -> Outcome:
     """Simulate from ``start`` (a state on the POI's section, with the cycle's stance leg and ``double_support``
     or the cycle's flag) and judge it there."""
     wall0 = time.perf_counter()
     try:
-        sim = Simulator(cycle.params, "hunt_crossley", start, initial_support=_support(cycle, double_support),
-                        rtol=limits.rtol)
+        sim = Simulator(
+            cycle.params, "hunt_crossley", start, initial_support=_support(cycle, double_support), rtol=limits.rtol
+        )
     except ValueError as exc:
         return Outcome("fell", 0, math.nan, f"bad initial state: {exc}")
     if limits.method == "sampled":
@@ -832,7 +991,7 @@ def evaluate_state(cycle: CycleAtPOI, start: np.ndarray, limits: EvaluationLimit
     while True:
         row = sim.next_section_crossing(cycle.poi.event, min(last_cross_t + no_crossing, limits.sim_time))
         if row is not None:
-            if row[_T] <= last_cross_t + 1e-9:          # on the section at the start: not a step
+            if row[_T] <= last_cross_t + 1e-9:  # on the section at the start: not a step
                 continue
             last_cross_t = float(row[_T])
             steps += 1
@@ -900,9 +1059,17 @@ class SectionOracle:
 # ---------------------------------------------------------------------------------------------------------
 # onto the gait of a walker
 
-def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_state: np.ndarray | None = None,
-               start_support: tuple[int, bool] | None = None, *, settle_steps: int = 30,
-               stages: int = 8, cache: C.GaitCache | None = None) -> tuple[np.ndarray, tuple[int, bool]]:
+
+def gait_state(
+    target: WalkerParams,
+    start: WalkerParams | None = None,
+    start_state: np.ndarray | None = None,
+    start_support: tuple[int, bool] | None = None,
+    *,
+    settle_steps: int = 30,
+    stages: int = 8,
+    cache: C.GaitCache | None = None,
+) -> tuple[np.ndarray, tuple[int, bool]]:
     """A heel-strike state on ``target``'s gait (as Simulator.handoff gives it).
 
     The target itself (no ``start``, or an equal one): walked from ``start_state`` (default: its own initial
@@ -942,23 +1109,31 @@ def gait_state(target: WalkerParams, start: WalkerParams | None = None, start_st
             reasons.append(f"Newton continuation: {exc}")
     if state is None:
         state, support = _settled(base, start_state, start_support, settle_steps)
-    result = continue_gait(base, target, initial_state=state, initial_support=support,
-                           stages=stages, steps_per_stage=settle_steps)
+    result = continue_gait(
+        base, target, initial_state=state, initial_support=support, stages=stages, steps_per_stage=settle_steps
+    )
     if result.fell is not None or result.support is None:
         reasons.append(f"walking in {stages} stages: {result.fell}")
-        raise POIError(f"no gait at {target.name} (b = {target.com_distance:g} m) by continuation from "
-                       f"b = {base.com_distance:g} m: " + "; ".join(reasons))
+        raise POIError(
+            f"no gait at {target.name} (b = {target.com_distance:g} m) by continuation from "
+            f"b = {base.com_distance:g} m: " + "; ".join(reasons)
+        )
     return result.state, result.support
 
 
-def _settled(base: WalkerParams, start_state: np.ndarray | None, start_support: tuple[int, bool] | None,
-             settle_steps: int) -> tuple[np.ndarray, tuple[int, bool]]:
+def _settled(
+    base: WalkerParams, start_state: np.ndarray | None, start_support: tuple[int, bool] | None, settle_steps: int
+) -> tuple[np.ndarray, tuple[int, bool]]:
     from walker_sim.params import load_params
 
     from ..seed import SeedError, seed_from_params, settle
+
     if start_state is None:
-        start_state = (base.initial_state_hunt_crossley if base.initial_state_hunt_crossley is not None
-                       else load_params("table5_1").initial_state_hunt_crossley)
+        start_state = (
+            base.initial_state_hunt_crossley
+            if base.initial_state_hunt_crossley is not None
+            else load_params("table5_1").initial_state_hunt_crossley
+        )
     try:
         seed = settle(seed_from_params(base, state=start_state, support=start_support), steps=settle_steps)
     except SeedError as exc:

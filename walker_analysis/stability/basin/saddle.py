@@ -39,8 +39,9 @@ the support label is opaque here.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Hashable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -58,11 +59,11 @@ Seed = tuple[np.ndarray, Hashable]
 class SaddlePoint:
     """One point P of the 2-cycle with the unstable eigenvector of DF^2(P)."""
 
-    point: np.ndarray              # (n,) free-coordinate deviation of P from the cycle
-    unstable: np.ndarray           # v_u, unit eigenvector of DF^2(P) for lambda_u
-    left: np.ndarray               # w_u, the left eigenvector with w_u . v_u = 1 (c_u = w_u . e)
-    stable_sign: float             # sign of c_u on the side whose states go to the gait
-    support: Hashable = None       # the support label of P (a crossing with another label is not near P)
+    point: np.ndarray  # (n,) free-coordinate deviation of P from the cycle
+    unstable: np.ndarray  # v_u, unit eigenvector of DF^2(P) for lambda_u
+    left: np.ndarray  # w_u, the left eigenvector with w_u . v_u = 1 (c_u = w_u . e)
+    stable_sign: float  # sign of c_u on the side whose states go to the gait
+    support: Hashable = None  # the support label of P (a crossing with another label is not near P)
 
     def coordinates(self, d: np.ndarray) -> tuple[float, float, float]:
         """(|e|_2, c_u, |c_s|_2) of d: e = d - P = c_u v_u + e_s, e_s in DF^2's stable subspace."""
@@ -76,14 +77,14 @@ class SaddleRegion:
     """The period-2 saddle's neighbourhoods and the measured margin of the side-of-the-edge verdict."""
 
     points: tuple[SaddlePoint, SaddlePoint]
-    multiplier: float              # lambda_u of F^2 (the smaller of the two points' estimates: the slower exit)
-    radius: float                  # |e|_2 up to which the verdict holds
-    cone: float                    # |c_u| >= cone |c_s|_2
-    floor: float                   # |c_u| >= floor
-    branch_steps: int              # steps the gait's branch took from the saddle to its verdict
-    probes: int                    # probe states followed to their end
-    wrong: int                     # probes inside radius the criterion got wrong (all with |c_u| < cone |c_s|)
-    noise: float = math.nan        # the largest measured two-step residual in c_u (:func:`two_step_residual`)
+    multiplier: float  # lambda_u of F^2 (the smaller of the two points' estimates: the slower exit)
+    radius: float  # |e|_2 up to which the verdict holds
+    cone: float  # |c_u| >= cone |c_s|_2
+    floor: float  # |c_u| >= floor
+    branch_steps: int  # steps the gait's branch took from the saddle to its verdict
+    probes: int  # probe states followed to their end
+    wrong: int  # probes inside radius the criterion got wrong (all with |c_u| < cone |c_s|)
+    noise: float = math.nan  # the largest measured two-step residual in c_u (:func:`two_step_residual`)
 
     def verdict(self, d: np.ndarray, support: Hashable = None) -> bool | None:
         """True: goes to the gait; False: falls; None: not decided here. ``d``: free-coordinate deviation,
@@ -102,10 +103,17 @@ class SaddleRegion:
         return 2 * int(math.ceil(math.log(max(1.0, self.radius / cu)) / math.log(self.multiplier))) + 2
 
     def to_dict(self) -> dict[str, Any]:
-        out = {"multiplier": float(self.multiplier), "radius": float(self.radius), "cone": float(self.cone),
-               "floor": float(self.floor), "noise": float(self.noise),
-               "branch_steps": self.branch_steps, "probes": self.probes, "wrong": self.wrong,
-               "distance_from_cycle": [float(np.linalg.norm(sp.point)) for sp in self.points]}
+        out = {
+            "multiplier": float(self.multiplier),
+            "radius": float(self.radius),
+            "cone": float(self.cone),
+            "floor": float(self.floor),
+            "noise": float(self.noise),
+            "branch_steps": self.branch_steps,
+            "probes": self.probes,
+            "wrong": self.wrong,
+            "distance_from_cycle": [float(np.linalg.norm(sp.point)) for sp in self.points],
+        }
         if any(sp.support != self.points[0].support for sp in self.points):
             out["supports"] = [str(sp.support) for sp in self.points]
         return out
@@ -126,8 +134,7 @@ FD_STEP = 1e-5
 UNMEASURED_FLOOR = 1e-4
 
 
-def central_jacobian(func: Callable[[np.ndarray], "np.ndarray | None"], x: np.ndarray,
-                     step: float) -> np.ndarray | None:
+def central_jacobian(func: Callable[[np.ndarray], np.ndarray | None], x: np.ndarray, step: float) -> np.ndarray | None:
     """d func / dx by central differences of size ``step``; None when ``func`` has no value at a shifted point."""
     n = len(x)
     columns = []
@@ -141,15 +148,23 @@ def central_jacobian(func: Callable[[np.ndarray], "np.ndarray | None"], x: np.nd
     return np.array(columns).T
 
 
-def _jacobian(section_map: SectionMap, d: np.ndarray, fd_step: float, rtol: float,
-              support: Hashable) -> np.ndarray | None:
+def _jacobian(
+    section_map: SectionMap, d: np.ndarray, fd_step: float, rtol: float, support: Hashable
+) -> np.ndarray | None:
     """DF^2(d)."""
     return central_jacobian(lambda x: _two_steps(section_map, x, rtol, support), d, fd_step)
 
 
-def find_two_cycle(section_map: SectionMap, seed: np.ndarray, support: Hashable = None, *, rtol: float = TIGHT_RTOL,
-                   fd_step: float = FD_STEP, iterations: int = 8,
-                   tolerance: float = 1e-8) -> tuple[np.ndarray, np.ndarray] | None:
+def find_two_cycle(
+    section_map: SectionMap,
+    seed: np.ndarray,
+    support: Hashable = None,
+    *,
+    rtol: float = TIGHT_RTOL,
+    fd_step: float = FD_STEP,
+    iterations: int = 8,
+    tolerance: float = 1e-8,
+) -> tuple[np.ndarray, np.ndarray] | None:
     """Newton's method on F^2(d) - d from ``seed`` (support label ``support``): (P, DF^2(P)), or None when it
     does not converge."""
     d = np.array(seed, dtype=float)
@@ -184,8 +199,12 @@ def _unstable_mode(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | No
     return v, w, float(mu[u].real)
 
 
-def seeds_along_mode(section_map: SectionMap, mode: np.ndarray, support: Hashable = None,
-                     sizes: Sequence[float] = tuple(np.geomspace(5e-3, 0.5, 28))) -> list[Seed]:
+def seeds_along_mode(
+    section_map: SectionMap,
+    mode: np.ndarray,
+    support: Hashable = None,
+    sizes: Sequence[float] = tuple(np.geomspace(5e-3, 0.5, 28)),
+) -> list[Seed]:
     """First guesses of the 2-cycle on the flip mode, one per side: the smallest size s at which the 2-step map
     no longer shrinks s v (|F^2(s v)| >= s; mu^2 < 1 near the cycle), linearly interpolated. Near the 2-cycle
     the map's image has left the mode's line (the section's nonlinearity), so the norm is compared, not the
@@ -210,8 +229,7 @@ def seeds_along_mode(section_map: SectionMap, mode: np.ndarray, support: Hashabl
     return seeds
 
 
-def seed_from_crossings(crossings: Sequence[Seed], *, separation: float = 100.0,
-                        closest: float = 0.05) -> Seed | None:
+def seed_from_crossings(crossings: Sequence[Seed], *, separation: float = 100.0, closest: float = 0.05) -> Seed | None:
     """A first guess of a period-2 orbit from the crossings [(d, support label)] of a trajectory that waits
     next to it: the crossing k with the smallest |d_k - d_(k-2)|_inf among those with the support label of
     k - 2, at most ``closest`` and below |d_k - d_(k-1)|_inf / ``separation`` (two distinct points, not the
@@ -227,10 +245,20 @@ def seed_from_crossings(crossings: Sequence[Seed], *, separation: float = 100.0,
     return best
 
 
-def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
-                  branch_size: float = 1e-3, radii: Sequence[float] = tuple(np.geomspace(2e-3, 4e-2, 6)),
-                  directions: int = 16, safety: float = 2.0, max_cone: float = 4.0, floor: float | None = None,
-                  noise_safety: float = 5.0, seed: int = 20261217) -> SaddleRegion | None:
+def saddle_region(
+    section_map: SectionMap,
+    fate: Fate,
+    seeds: Sequence[Seed],
+    *,
+    branch_size: float = 1e-3,
+    radii: Sequence[float] = tuple(np.geomspace(2e-3, 4e-2, 6)),
+    directions: int = 16,
+    safety: float = 2.0,
+    max_cone: float = 4.0,
+    floor: float | None = None,
+    noise_safety: float = 5.0,
+    seed: int = 20261217,
+) -> SaddleRegion | None:
     """Find the period-2 saddle from the first of ``seeds`` [(d, support label)] (:func:`seeds_along_mode`,
     :func:`seed_from_crossings`) that Newton's method takes to a 2-cycle, its two branches' fates and the
     measured margin; None where there is no such saddle or its branches do not split into the gait and a fall.
@@ -262,7 +290,7 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
         lam = min(lam, lam_p)
         plus, minus = fate(p + branch_size * v, label), fate(p - branch_size * v, label)
         if plus[0] == minus[0]:
-            return None               # both branches to the gait or both falling: not the basin's edge
+            return None  # both branches to the gait or both falling: not the basin's edge
         branch_steps = max(branch_steps, plus[1] if plus[0] else minus[1])
         points.append(SaddlePoint(p, v, w, 1.0 if plus[0] else -1.0, label))
     noise = two_step_residual(section_map, points, lam, np.random.default_rng(seed + 1))
@@ -270,7 +298,7 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
         floor = measured_floor(noise, lam, noise_safety) if math.isfinite(noise) else UNMEASURED_FLOOR
     # the measured margin: probes at each radius in directions spread over the section
     rng = np.random.default_rng(seed)
-    records = []                      # (|e|, |c_u| / |c_s|, |c_u|, predicted right)
+    records = []  # (|e|, |c_u| / |c_s|, |c_u|, predicted right)
     for sp in points:
         for r in radii:
             for _ in range(directions):
@@ -296,9 +324,17 @@ def saddle_region(section_map: SectionMap, fate: Fate, seeds: Sequence[Seed], *,
     return SaddleRegion((points[0], points[1]), lam, radius, cone, floor, branch_steps, len(records), wrong, noise)
 
 
-def two_step_residual(section_map: SectionMap, points: Sequence[SaddlePoint], multiplier: float,
-                      rng: np.random.Generator, *, starts: int = 16, size: float = 1e-5, crossings: int = 12,
-                      linear: float = 1e-4) -> float:
+def two_step_residual(
+    section_map: SectionMap,
+    points: Sequence[SaddlePoint],
+    multiplier: float,
+    rng: np.random.Generator,
+    *,
+    starts: int = 16,
+    size: float = 1e-5,
+    crossings: int = 12,
+    linear: float = 1e-4,
+) -> float:
     """The largest |c_u(k+2) - lambda_u c_u(k)| over trajectories of the evaluation's map (its rtol) started
     ``size`` from each saddle point in random directions, at consecutive returns to the same point within
     ``linear`` of it: the integration error per two steps in the unstable coordinate, plus the offset of the
@@ -312,7 +348,7 @@ def two_step_residual(section_map: SectionMap, points: Sequence[SaddlePoint], mu
         for _ in range(starts):
             e = rng.standard_normal(n)
             d0 = sp.point + e * (size / float(np.linalg.norm(e)))
-            track = list(section_map(d0, crossings, None, sp.support))   # (not d0: a built state, not a crossing)
+            track = list(section_map(d0, crossings, None, sp.support))  # (not d0: a built state, not a crossing)
             for (a, label), (b, label2) in zip(track, track[2:]):
                 for q in points:
                     if q.support != label or label2 != label:

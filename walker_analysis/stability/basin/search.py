@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 
 @dataclass(frozen=True)
 class EdgeBracket:
-    stable: float          # the closest stable parameter value found
-    unstable: float        # the closest unstable one
+    stable: float  # the closest stable parameter value found
+    unstable: float  # the closest unstable one
     evaluations: int
 
     @property
@@ -18,9 +18,16 @@ class EdgeBracket:
         return 0.5 * (self.stable + self.unstable)
 
 
-def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, step_min: float, *,
-                       start: float = 0.0, start_is_stable: bool = True, max_step: float = math.inf,
-                       max_evaluations: int = 200) -> EdgeBracket | None:
+def binary_edge_search(
+    stable_at: Callable[[float], bool],
+    initial_step: float,
+    step_min: float,
+    *,
+    start: float = 0.0,
+    start_is_stable: bool = True,
+    max_step: float = math.inf,
+    max_evaluations: int = 200,
+) -> EdgeBracket | None:
     """Algorithm 1 (thesis 4.3.1): the edge between ``start`` and ``start + s`` along a 1-D parameter.
 
     The first guess is ``start + initial_step`` (its sign is the search direction). Until a crossover the
@@ -63,8 +70,14 @@ def binary_edge_search(stable_at: Callable[[float], bool], initial_step: float, 
     return EdgeBracket(s, u, n)
 
 
-def sweep_clockwise(stable_at: Callable[[float], bool], previous: float, step: float,
-                    tol: float, start: float | None = None, span: float | None = None) -> EdgeBracket | None:
+def sweep_clockwise(
+    stable_at: Callable[[float], bool],
+    previous: float,
+    step: float,
+    tol: float,
+    start: float | None = None,
+    span: float | None = None,
+) -> EdgeBracket | None:
     """The arm swept from previous + (pi - step) clockwise to previous - (pi - step) in ``step`` increments
     (or from ``start`` over ``span`` rad); the first unstable -> stable change (the outermost edge) is refined
     by bisection to ``tol``."""
@@ -72,7 +85,7 @@ def sweep_clockwise(stable_at: Callable[[float], bool], previous: float, step: f
         start = previous + math.pi - step
     if span is None:
         span = 2.0 * (math.pi - step)
-    n = int(math.floor(span / step + 1e-9)) + 1      # + 1e-9: a span of whole steps ends on its last step
+    n = int(math.floor(span / step + 1e-9)) + 1  # + 1e-9: a span of whole steps ends on its last step
     last_unstable = None
     count = 0
     for j in range(n):

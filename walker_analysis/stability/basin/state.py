@@ -18,17 +18,18 @@ COARSEST_STEP = math.pi / 16.0
 @dataclass
 class TraceState:
     """Everything a step of the trace reads and changes, in the plane scaled by the first edge distances."""
+
     oracle: CountingOracle
     settings: EdgeSettings
     result: EdgeResult
-    points: list[np.ndarray] = field(default_factory=list)   # the path so far, clockwise
-    arm: float = 0.0                 # the arm radius of the next step
-    step0: float = COARSEST_STEP     # Algorithm 1's first angular offset, matched to the last guess's error
-    previous: float = 0.0            # the last segment's direction [rad] (clockwise along the top: +axis 1)
-    winding: float = 0.0             # clockwise angle swept about the centre [rad]
-    clean: int = 0                   # steps since the last reverse/backtracking event or arm growth
-    since_backtrack: int = 0         # steps since the last backtracking, recovery or cut
-    backtracked: set[tuple[float, float, float, float]] = field(default_factory=set)   # (point, new point)
+    points: list[np.ndarray] = field(default_factory=list)  # the path so far, clockwise
+    arm: float = 0.0  # the arm radius of the next step
+    step0: float = COARSEST_STEP  # Algorithm 1's first angular offset, matched to the last guess's error
+    previous: float = 0.0  # the last segment's direction [rad] (clockwise along the top: +axis 1)
+    winding: float = 0.0  # clockwise angle swept about the centre [rad]
+    clean: int = 0  # steps since the last reverse/backtracking event or arm growth
+    since_backtrack: int = 0  # steps since the last backtracking, recovery or cut
+    backtracked: set[tuple[float, float, float, float]] = field(default_factory=set)  # (point, new point)
     #                                  of every backtracked step
 
     @property

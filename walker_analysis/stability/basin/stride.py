@@ -18,8 +18,8 @@ it (each side within a twentieth of the band's width, at least 8 ``tol``), the b
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -29,19 +29,21 @@ PlaneOracle = Callable[[np.ndarray], bool]
 @dataclass
 class BandStride:
     """The stations of one stride along a band, in the tracer's scaled plane."""
-    outer: list[np.ndarray] = field(default_factory=list)   # the traced side, stations 1.. in walking order
-    inner: list[np.ndarray] = field(default_factory=list)   # the other side, stations 0.. in walking order
-    widths: list[float] = field(default_factory=list)       # band width at stations 0..
-    ended: str = ""            # why the stride stopped: "tip" (no band ahead), "wide", "bend", "crossing", "layer"
-    evaluations: int = 0       # oracle calls of the stride
-    rejected: dict[str, int] = field(default_factory=dict)   # stations tried and not taken, by reason
+
+    outer: list[np.ndarray] = field(default_factory=list)  # the traced side, stations 1.. in walking order
+    inner: list[np.ndarray] = field(default_factory=list)  # the other side, stations 0.. in walking order
+    widths: list[float] = field(default_factory=list)  # band width at stations 0..
+    ended: str = ""  # why the stride stopped: "tip" (no band ahead), "wide", "bend", "crossing", "layer"
+    evaluations: int = 0  # oracle calls of the stride
+    rejected: dict[str, int] = field(default_factory=dict)  # stations tried and not taken, by reason
 
     def __len__(self) -> int:
         return len(self.outer)
 
 
-def side_offset(stable: PlaneOracle, centre: np.ndarray, direction: np.ndarray, guess: float, step: float,
-                tol: float, limit: float) -> float | None:
+def side_offset(
+    stable: PlaneOracle, centre: np.ndarray, direction: np.ndarray, guess: float, step: float, tol: float, limit: float
+) -> float | None:
     """The distance from ``centre`` (stable) along the unit ``direction`` to the edge, within ``tol``: first at
     ``guess``, then outwards or inwards by ``step`` doubling until the kind changes, then bisection. None when
     the edge is farther than ``limit`` (the band is not thin there).
@@ -91,10 +93,22 @@ def right_normal(heading: float) -> np.ndarray:
     return np.array([math.sin(heading), -math.cos(heading)])
 
 
-def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, heading: float, *, thin: float,
-                tol: float, first_stride: float, min_stride: float, max_stride: float,
-                crosses: Callable[[np.ndarray, np.ndarray], bool], curvature: float = 0.0,
-                isolation: float = 0.0, max_stations: int = 100000) -> BandStride:
+def stride_band(
+    stable: PlaneOracle,
+    outer0: np.ndarray,
+    inner0: np.ndarray,
+    heading: float,
+    *,
+    thin: float,
+    tol: float,
+    first_stride: float,
+    min_stride: float,
+    max_stride: float,
+    crosses: Callable[[np.ndarray, np.ndarray], bool],
+    curvature: float = 0.0,
+    isolation: float = 0.0,
+    max_stations: int = 100000,
+) -> BandStride:
     """Stride along a band from its cross-section ``outer0`` (on the traced edge) -> ``inner0`` (its other
     side, to the right of ``heading``, the direction the trace walks).
 
@@ -109,8 +123,9 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
     each side unstable (no second band alongside: there the stride ends, "layer"). Otherwise the stride halves,
     and below ``min_stride`` the stride ends (``BandStride.ended``); a band that widens past ``thin`` ends it at
     once."""
-    band = BandStride(inner=[np.asarray(inner0, dtype=float)],
-                      widths=[float(np.hypot(*(np.asarray(inner0) - np.asarray(outer0))))])
+    band = BandStride(
+        inner=[np.asarray(inner0, dtype=float)], widths=[float(np.hypot(*(np.asarray(inner0) - np.asarray(outer0))))]
+    )
     oracle = stable
 
     def stable(point: np.ndarray) -> bool:
@@ -122,13 +137,13 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
     headings = [heading]
     lengths = [first_stride]
     stride = first_stride
-    errors = [0.05 * band.widths[0], 0.05 * band.widths[0]]      # last discrepancy per side (outer, inner)
+    errors = [0.05 * band.widths[0], 0.05 * band.widths[0]]  # last discrepancy per side (outer, inner)
     while len(band) < max_stations:
         if stride < min_stride:
             break
         k = len(centres) - 1
         # predicted heading: the last segment's, turned by its curvature over half this and half that segment
-        kappa = curvature            # the traced side's until two segments of the centre line give their own
+        kappa = curvature  # the traced side's until two segments of the centre line give their own
         if k >= 2:
             kappa = math.remainder(headings[-1] - headings[-2], 2.0 * math.pi) / (0.5 * (lengths[-1] + lengths[-2]))
         width = band.widths[-1]
@@ -176,7 +191,7 @@ def stride_band(stable: PlaneOracle, outer0: np.ndarray, inner0: np.ndarray, hea
         if reason:
             band.ended = reason
             band.rejected[reason] = band.rejected.get(reason, 0) + 1
-            if reason in ("wide", "layer"):    # the band widens here, or has a neighbour: the arm traces it
+            if reason in ("wide", "layer"):  # the band widens here, or has a neighbour: the arm traces it
                 break
             stride *= 0.5
             continue

@@ -10,8 +10,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -20,14 +21,14 @@ from walker_sim.params import WalkerParams, load_params, params_from_mapping
 from ..continuation.follow import GaitCache
 from . import poi as P
 from .grid import grid_agreement, grid_search
+from .journal import JournaledOracle
 from .protocols import PROTOCOLS
 from .result import EdgeResult
 from .settings import EdgeSettings
-from .journal import JournaledOracle
 from .tracer import find_edge
 
 STUDY = "basin"
-VERSION = 4          # the store's format: a payload holds every evaluation limit, and every protocol is on
+VERSION = 4  # the store's format: a payload holds every evaluation limit, and every protocol is on
 
 
 def params_of(payload: Mapping[str, Any]) -> WalkerParams:
@@ -37,18 +38,34 @@ def params_of(payload: Mapping[str, Any]) -> WalkerParams:
     return params_from_mapping(spec, spec.get("name", "custom")) if isinstance(spec, Mapping) else load_params(spec)
 
 
-def basin_payload(params: str | Mapping[str, Any], com_distance: float, poi: int, *, resolution: float = 1e-2,
-                  arm_radius: float = 0.15, max_evaluations: int = 25000, wall_time_limit: float = 1800.0,
-                  limits: P.EvaluationLimits | None = None, max_points: int = 6500) -> dict[str, Any]:
+def basin_payload(
+    params: str | Mapping[str, Any],
+    com_distance: float,
+    poi: int,
+    *,
+    resolution: float = 1e-2,
+    arm_radius: float = 0.15,
+    max_evaluations: int = 25000,
+    wall_time_limit: float = 1800.0,
+    limits: P.EvaluationLimits | None = None,
+    max_points: int = 6500,
+) -> dict[str, Any]:
     """The JSON-able arguments of :func:`evaluate_basin` (limits: default P.EvaluationLimits()). The budget of
     25 000 evaluations and 6500 edge points fits POI 5 at b/l 16 %, a basin ~400 first edge distances long
     (5237 points and 21 189 evaluations)."""
     if limits is None:
         limits = P.EvaluationLimits()
-    return {"params": params, "com_distance": float(com_distance), "poi": int(poi), "resolution": float(resolution),
-            "arm_radius": float(arm_radius), "max_evaluations": int(max_evaluations),
-            "wall_time_limit": float(wall_time_limit), "limits": dataclasses.asdict(limits),
-            "max_points": int(max_points)}
+    return {
+        "params": params,
+        "com_distance": float(com_distance),
+        "poi": int(poi),
+        "resolution": float(resolution),
+        "arm_radius": float(arm_radius),
+        "max_evaluations": int(max_evaluations),
+        "wall_time_limit": float(wall_time_limit),
+        "limits": dataclasses.asdict(limits),
+        "max_points": int(max_points),
+    }
 
 
 def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
@@ -58,9 +75,14 @@ def limits_of(payload: Mapping[str, Any]) -> P.EvaluationLimits:
 
 def edge_settings(payload: Mapping[str, Any], wall_time_limit: float) -> EdgeSettings:
     """The edge algorithm's settings of a payload: every protocol on (basin.PROTOCOLS)."""
-    return EdgeSettings(resolution=float(payload["resolution"]), arm_radius=float(payload["arm_radius"]),
-                        max_evaluations=int(payload["max_evaluations"]), max_points=int(payload["max_points"]),
-                        wall_time_limit=wall_time_limit, protocols=tuple(PROTOCOLS))
+    return EdgeSettings(
+        resolution=float(payload["resolution"]),
+        arm_radius=float(payload["arm_radius"]),
+        max_evaluations=int(payload["max_evaluations"]),
+        max_points=int(payload["max_points"]),
+        wall_time_limit=wall_time_limit,
+        protocols=tuple(PROTOCOLS),
+    )
 
 
 def evaluate_basin(payload: dict, journal: Path | None = None) -> dict:
@@ -76,8 +98,12 @@ def evaluate_basin(payload: dict, journal: Path | None = None) -> dict:
     target = base.replace(com_distance=float(payload["com_distance"]))
     poi = P.point_of_interest(int(payload["poi"]))
     limits = limits_of(payload)
-    head = {"poi": poi.index, "com_distance": target.com_distance,
-            "com_fraction": target.com_distance / target.leg_length, "poi_description": poi.description}
+    head = {
+        "poi": poi.index,
+        "com_distance": target.com_distance,
+        "com_fraction": target.com_distance / target.leg_length,
+        "poi_description": poi.description,
+    }
     # the gait from the parameter set's own, never from a neighbour another basin of this worker found first: a
     # seed 3e-12 different changes the integrator's step sequence and so verdicts at the edge (one payload gave
     # 3236 and 4972 evaluations so); every basin's result depends on its payload only
@@ -99,18 +125,26 @@ def evaluate_basin(payload: dict, journal: Path | None = None) -> dict:
     finally:
         if isinstance(stable, JournaledOracle):
             stable.close()
-    return {**head, "outcome": "ok" if edge.closed else "edge_open", **edge.to_dict(),
-            "edge_points": len(edge.edge), "area": edge.area() if edge.closed else math.nan,
-            "area_half_pi": edge.area(0.5 * math.pi) if edge.closed else math.nan,
-            "cut_area_bound": edge.cut_area_bound(), "band_area_bound": edge.band_area_bound(),
-            "outcomes": dict(oracle.outcomes), "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
-            "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
-            "saddle": cycle.saddle.to_dict() if cycle.saddle is not None else None,
-            "wall_s": time.perf_counter() - wall0}
+    return {
+        **head,
+        "outcome": "ok" if edge.closed else "edge_open",
+        **edge.to_dict(),
+        "edge_points": len(edge.edge),
+        "area": edge.area() if edge.closed else math.nan,
+        "area_half_pi": edge.area(0.5 * math.pi) if edge.closed else math.nan,
+        "cut_area_bound": edge.cut_area_bound(),
+        "band_area_bound": edge.band_area_bound(),
+        "outcomes": dict(oracle.outcomes),
+        "cycle": {"step_period": cycle.step_period, "drift": cycle.drift},
+        "contraction": cycle.contraction.to_dict() if cycle.contraction is not None else None,
+        "saddle": cycle.saddle.to_dict() if cycle.saddle is not None else None,
+        "wall_s": time.perf_counter() - wall0,
+    }
 
 
-def run_grid(payload: Mapping[str, Any], edge: np.ndarray, n: int,
-             progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+def run_grid(
+    payload: Mapping[str, Any], edge: np.ndarray, n: int, progress: Callable[[int, int], None] | None = None
+) -> dict[str, Any]:
     """An n x n grid search over the edge's bounding box (+10 %), compared with the edge (figure 5.8)."""
     base = params_of(payload)
     target = base.replace(com_distance=float(payload["com_distance"]))
@@ -121,9 +155,17 @@ def run_grid(payload: Mapping[str, Any], edge: np.ndarray, n: int,
     lo, hi = edge.min(axis=0), edge.max(axis=0)
     pad = 0.1 * (hi - lo)
     t0 = time.perf_counter()
-    grid = grid_search(oracle, np.linspace(lo[0] - pad[0], hi[0] + pad[0], n),
-                       np.linspace(lo[1] - pad[1], hi[1] + pad[1], n), progress=progress)
+    grid = grid_search(
+        oracle,
+        np.linspace(lo[0] - pad[0], hi[0] + pad[0], n),
+        np.linspace(lo[1] - pad[1], hi[1] + pad[1], n),
+        progress=progress,
+    )
     wall = time.perf_counter() - t0
     edge_result = EdgeResult(oracle.centre, edge, np.ones(2), 0, True)
-    return {**grid.to_dict(), "wall_s": wall, "agreement": grid_agreement(edge_result, grid),
-            "area_cells": float(grid.stable.mean() * (hi - lo + 2 * pad).prod())}
+    return {
+        **grid.to_dict(),
+        "wall_s": wall,
+        "agreement": grid_agreement(edge_result, grid),
+        "area_cells": float(grid.stable.mean() * (hi - lo + 2 * pad).prod()),
+    }

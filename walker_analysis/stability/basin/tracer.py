@@ -21,8 +21,8 @@ of the walker's basin (rad and rad/s) differ in size by ~10x and one arm radius 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -48,7 +48,7 @@ def next_angle_guess(points: Sequence[np.ndarray], arm: float, previous_angle: f
     tongue's corners were off by more than a radian. An unreasonable guess (turning > 90 degrees from
     ``previous_angle``, or not finite) falls back to ``previous_angle``.
     """
-    pts = np.asarray(points[-(max_points + 2):], dtype=float)
+    pts = np.asarray(points[-(max_points + 2) :], dtype=float)
     if len(pts) < 2:
         return previous_angle
     d = np.diff(pts, axis=0)
@@ -72,11 +72,12 @@ def next_angle_guess(points: Sequence[np.ndarray], arm: float, previous_angle: f
 def radial_edge(oracle: CountingOracle, ray: np.ndarray, settings: EdgeSettings) -> float:
     """Step 1: Algorithm 1 along a ray from the centre, to a relative error resolution x arm of the edge
     distance (in the scaled plane the first edge point is then as accurate as the arm's: resolution x arm)."""
+
     def at(r: float) -> bool:
         return oracle(r * ray)
+
     tol = settings.resolution * settings.arm_radius
-    bracket = binary_edge_search(at, settings.first_step, settings.first_step * tol, max_step=1e6,
-                                 max_evaluations=80)
+    bracket = binary_edge_search(at, settings.first_step, settings.first_step * tol, max_step=1e6, max_evaluations=80)
     if bracket is None:
         raise BasinSearchError(f"no basin edge along {ray.tolist()} from the centre")
     s, u = bracket.stable, bracket.unstable
@@ -89,8 +90,15 @@ def radial_edge(oracle: CountingOracle, ray: np.ndarray, settings: EdgeSettings)
     return 0.5 * (s + u)
 
 
-def arm_search(oracle: CountingOracle, p: np.ndarray, arm: float, guess: float, previous: float,
-               first_step: float, settings: EdgeSettings) -> EdgeBracket | None:
+def arm_search(
+    oracle: CountingOracle,
+    p: np.ndarray,
+    arm: float,
+    guess: float,
+    previous: float,
+    first_step: float,
+    settings: EdgeSettings,
+) -> EdgeBracket | None:
     """Step 2's binary search in the arm angle (Algorithm 1 in angle) from ``guess``: an unstable guess turns the
     arm clockwise (towards the basin), a stable one counterclockwise, the offset doubling from ``first_step``
     until the kind changes, then bisection to +-resolution rad. None: no edge within ``max_turn`` of the
@@ -99,10 +107,17 @@ def arm_search(oracle: CountingOracle, p: np.ndarray, arm: float, guess: float, 
 
     def stable_at(angle: float) -> bool:
         return oracle(p + arm * direction(angle))
+
     guess_stable = stable_at(guess)
-    bracket = binary_edge_search(stable_at, first_step if guess_stable else -first_step, settings.resolution,
-                                 start=guess, start_is_stable=guess_stable,
-                                 max_step=max_turn + abs(wrap(guess - previous)), max_evaluations=200)
+    bracket = binary_edge_search(
+        stable_at,
+        first_step if guess_stable else -first_step,
+        settings.resolution,
+        start=guess,
+        start_is_stable=guess_stable,
+        max_step=max_turn + abs(wrap(guess - previous)),
+        max_evaluations=200,
+    )
     if bracket is None or abs(wrap(bracket.edge - previous)) > max_turn:
         return None
     return bracket
@@ -111,8 +126,9 @@ def arm_search(oracle: CountingOracle, p: np.ndarray, arm: float, guess: float, 
 @dataclass
 class EdgeTracer(TraceState):
     """One trace of one edge: :meth:`trace` fills ``result``."""
+
     protocols: list[Protocol] = field(default_factory=list)
-    first: np.ndarray = field(default_factory=lambda: np.zeros(2))   # the first edge point (scaled plane)
+    first: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the first edge point (scaled plane)
 
     def trace(self, scale: Sequence[float] | None) -> None:
         """Trace the edge into ``result`` (raises BasinSearchError when it cannot be closed)."""
@@ -138,7 +154,7 @@ class EdgeTracer(TraceState):
             r2 = radial_edge(oracle, up, self.settings)
             r1 = radial_edge(oracle, np.array([1.0, 0.0]), self.settings)
             oracle.scale = np.array([r1, r2])
-            self.first = np.array([0.0, 1.0])          # the +axis 2 edge point, in the scaled plane
+            self.first = np.array([0.0, 1.0])  # the +axis 2 edge point, in the scaled plane
         else:
             oracle.scale = np.asarray(scale, dtype=float)
             self.first = radial_edge(oracle, up, self.settings) * up
@@ -154,6 +170,7 @@ class EdgeTracer(TraceState):
         # a cut or band crossing whose point a later backtracking or recovery dropped is not part of the edge
         def kept(point: list[float]) -> bool:
             return bool(np.any(np.all(np.isclose(result.edge, point, rtol=0.0, atol=1e-15), axis=1)))
+
         result.cuts = [c for c in result.cuts if kept(c[1])]
         result.band_crossings = [c for c in result.band_crossings if kept(c[1])]
 
@@ -163,8 +180,9 @@ class EdgeTracer(TraceState):
         if any(protocol.refine(self, bracket) for protocol in self.protocols):
             return None
         if bracket is None:
-            bracket = next((b for b in (protocol.find_lost(self) for protocol in self.protocols) if b is not None),
-                           None)
+            bracket = next(
+                (b for b in (protocol.find_lost(self) for protocol in self.protocols) if b is not None), None
+            )
         if bracket is not None:
             return Found(bracket)
         self.result.sweep_events += 1
@@ -172,8 +190,12 @@ class EdgeTracer(TraceState):
         # lies inside it; the sweep again with 1/2 and 1/4 of that arm, the step taken at the arm that found it
         p = self.points[-1]
         for _ in range(3):
-            bracket = sweep_clockwise(lambda a, r=self.arm: self.oracle(p + r * direction(a)), self.previous,
-                                      math.pi / 32.0, self.settings.resolution)
+            bracket = sweep_clockwise(
+                lambda a, r=self.arm: self.oracle(p + r * direction(a)),
+                self.previous,
+                math.pi / 32.0,
+                self.settings.resolution,
+            )
             if bracket is not None:
                 return Found(bracket)
             self.arm *= 0.5
@@ -183,8 +205,10 @@ class EdgeTracer(TraceState):
                 return None
             if isinstance(outcome, Found):
                 return outcome
-        raise BasinSearchError(f"edge lost at point {len(self.points)}: no edge in any direction "
-                               f"at arm radius {2.0 * self.arm:.3g} and above")
+        raise BasinSearchError(
+            f"edge lost at point {len(self.points)}: no edge in any direction "
+            f"at arm radius {2.0 * self.arm:.3g} and above"
+        )
 
     def _step(self) -> bool:
         """One step of the arm. True: the edge closed."""
@@ -202,17 +226,24 @@ class EdgeTracer(TraceState):
         angle = bracket.edge
         # the next search starts with an offset matched to how far this guess was off (Algorithm 1 doubles it
         # back when that was too optimistic): few evaluations where the edge is smooth
-        self.step0 = (COARSEST_STEP if cut_arm else
-                      min(COARSEST_STEP, max(2.0 * settings.resolution, 2.0 * abs(wrap(angle - guess)))))
+        self.step0 = (
+            COARSEST_STEP
+            if cut_arm
+            else min(COARSEST_STEP, max(2.0 * settings.resolution, 2.0 * abs(wrap(angle - guess))))
+        )
         new = p + self.arm * direction(angle)
-        if cut_arm:             # kept only if its point survives (see _finish)
+        if cut_arm:  # kept only if its point survives (see _finish)
             self.result.cuts.append((self.oracle.to_oracle_units(p), self.oracle.to_oracle_units(new), cut_arm))
         # closing: the path has gone round the centre and reaches the first point again
         step_winding = wrap(math.atan2(p[1], p[0]) - math.atan2(new[1], new[0]))
-        if not any(protocol.holds_open(self) for protocol in self.protocols) and (
-                self.winding + step_winding > 1.5 * math.pi) and (
+        if (
+            not any(protocol.holds_open(self) for protocol in self.protocols)
+            and (self.winding + step_winding > 1.5 * math.pi)
+            and (
                 math.hypot(*(new - self.first)) <= 1.5 * self.arm
-                or (len(points) > 2 and segments_cross(p, new, points[0], points[1]))):
+                or (len(points) > 2 and segments_cross(p, new, points[0], points[1]))
+            )
+        ):
             points.append(new)
             self.result.closed = True
             return True
@@ -230,7 +261,7 @@ class EdgeTracer(TraceState):
         self.previous = angle
         self.clean += 1
         self.since_backtrack += 1
-        if self.clean >= 2 and self.arm < self.arm0:          # the edge is followed again: coarser steps back
+        if self.clean >= 2 and self.arm < self.arm0:  # the edge is followed again: coarser steps back
             self.arm = min(self.arm0, self.arm * 2.0)
             self.clean = 0
         for protocol in self.protocols:
@@ -238,8 +269,12 @@ class EdgeTracer(TraceState):
         return False
 
 
-def find_edge(stable: StableOracle, centre: Sequence[float], settings: EdgeSettings = EdgeSettings(),
-              scale: Sequence[float] | None = None) -> EdgeResult:
+def find_edge(
+    stable: StableOracle,
+    centre: Sequence[float],
+    settings: EdgeSettings = EdgeSettings(),
+    scale: Sequence[float] | None = None,
+) -> EdgeResult:
     """Trace the edge of the (non-riddled) basin around ``centre`` clockwise (thesis 4.3.1, steps 1-2).
 
     ``stable`` takes a point (axis 1, axis 2) and says whether it reaches the attractor. ``scale``: the

@@ -1,5 +1,6 @@
 """What the ``walker-stability`` subcommands share: the seed options, JSON output, figure files and the
 continuation sweeps' output (both models)."""
+
 from __future__ import annotations
 
 import argparse
@@ -22,16 +23,20 @@ def add_seed_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--bag", help="a trial bag: its trial metadata seeds the study")
     src.add_argument("--params", help="parameter set: bundled name (e.g. table5_1) or a YAML file")
-    p.add_argument("--initial-state", dest="state",
-                   help="initial state, 10 comma-separated SI values (x,y,th1,th2,xd,yd,w1,w2,z1,z2); "
-                        "default: the trial's or parameter set's initial condition")
-    p.add_argument("--state", dest="state", help=argparse.SUPPRESS)            # renamed: --initial-state
+    p.add_argument(
+        "--initial-state",
+        dest="state",
+        help="initial state, 10 comma-separated SI values (x,y,th1,th2,xd,yd,w1,w2,z1,z2); "
+        "default: the trial's or parameter set's initial condition",
+    )
+    p.add_argument("--state", dest="state", help=argparse.SUPPRESS)  # renamed: --initial-state
     p.add_argument("-o", "--out", required=True, type=Path, help="output directory")
 
 
 def seed_from_args(args: argparse.Namespace) -> StudySeed:
     """The study's seed (proposed Hunt-Crossley model: the one with variational equations and contact forces)."""
     from ..seed import SeedError, seed_from_bag, seed_from_params
+
     if args.bag:
         if args.state:
             raise SeedError("--initial-state goes with --params (a bag brings its own state)")
@@ -64,6 +69,7 @@ def write_cycle_outcome(out: Path, data: dict[str, Any], outcome: Any) -> Any:
 
 def _json_default(obj: Any) -> Any:
     import numpy as np
+
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, (np.floating, np.integer)):
@@ -76,8 +82,10 @@ def _json_default(obj: Any) -> Any:
 def pyplot() -> Any:
     """matplotlib.pyplot on the Agg backend (the studies draw files, never windows)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -95,10 +103,14 @@ def save_figure(fig: Any, out: Path, stem: str, dpi: int = 150) -> list[Path]:
 
 def point_printer(parameter: str) -> Any:
     """A progress callback printing each continuation point on stderr."""
+
     def say(pt: Any) -> None:
-        print(f"  {parameter} = {pt.value:.6g}: {pt.status}"
-              + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),
-              file=sys.stderr)
+        print(
+            f"  {parameter} = {pt.value:.6g}: {pt.status}"
+            + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),
+            file=sys.stderr,
+        )
+
     return say
 
 
@@ -118,15 +130,18 @@ def write_sweeps(out: Any, header: dict[str, Any], results: list[Any], parameter
 def plot_continuation(results: list[Any], out: Any, parameter: str) -> None:
     """continuation.png/.pdf: period, step length, hip velocity and max |mu| along the sweeps."""
     import numpy as np
+
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for res in results:
         pts = [p for p in res.points if p.found]
         v = np.array([p.value for p in pts])
-        for ax, key, label in ((axes[0, 0], "period", "step period [s]"),
-                               (axes[0, 1], "step_length", "step length [m]"),
-                               (axes[1, 0], "hip_velocity", "hip velocity [m/s]"),
-                               (axes[1, 1], "max_multiplier", "max |μ| (nontrivial)")):
+        for ax, key, label in (
+            (axes[0, 0], "period", "step period [s]"),
+            (axes[0, 1], "step_length", "step length [m]"),
+            (axes[1, 0], "hip_velocity", "hip velocity [m/s]"),
+            (axes[1, 1], "max_multiplier", "max |μ| (nontrivial)"),
+        ):
             ax.plot(v, [getattr(p, key) for p in pts], "o-", ms=3, color="C0")
             ax.set_ylabel(label)
         for p in res.points:
@@ -136,8 +151,7 @@ def plot_continuation(results: list[Any], out: Any, parameter: str) -> None:
     axes[1, 1].axhline(1.0, color="k", lw=0.8)
     for ax in axes[1]:
         ax.set_xlabel(parameter)
-    fig.suptitle(" | ".join(r.summary.split("; ")[1] if "; " in r.summary else r.summary for r in results),
-                 fontsize=8)
+    fig.suptitle(" | ".join(r.summary.split("; ")[1] if "; " in r.summary else r.summary for r in results), fontsize=8)
     fig.tight_layout()
     save_figure(fig, out, "continuation")
 
@@ -145,6 +159,7 @@ def plot_continuation(results: list[Any], out: Any, parameter: str) -> None:
 def resume_command(study: str, argv: list[str] | None = None) -> str:
     """The command line that continues an interrupted study: this one with ``--resume``."""
     import shlex
+
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == study:
         args = args[1:]

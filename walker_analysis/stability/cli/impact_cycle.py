@@ -6,6 +6,7 @@ default the parameter set's (5.2)) or 3 values of the post-impact section [theta
 theta_sw_dot]. A 4-value state is first walked ``--settle-steps`` heel strikes (at least one) onto the
 section; a state that never gets there is bad input (exit 2). Exit 1 when Newton finds no gait.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,20 +33,30 @@ if TYPE_CHECKING:
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """``--model`` and ``--impact-variant`` (for the cycle and continuation subcommands)."""
-    p.add_argument("--model", default="hunt_crossley", choices=MODELS,
-                   help="proposed model (default) or the impact model of 2.4 (3-D post-impact Poincare map; "
-                        "--initial-state then takes its 4 values, or 3 on the post-impact section)")
-    p.add_argument("--impact-variant", default="thesis", choices=IMPACT_VARIANTS,
-                   help="impact map of the impact model (default thesis: point-mass legs in the impact)")
+    p.add_argument(
+        "--model",
+        default="hunt_crossley",
+        choices=MODELS,
+        help="proposed model (default) or the impact model of 2.4 (3-D post-impact Poincare map; "
+        "--initial-state then takes its 4 values, or 3 on the post-impact section)",
+    )
+    p.add_argument(
+        "--impact-variant",
+        default="thesis",
+        choices=IMPACT_VARIANTS,
+        help="impact map of the impact model (default thesis: point-mass legs in the impact)",
+    )
 
 
 def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarray]:
     """The seed and its post-impact section state z; SeedError naming the field on bad input."""
     import numpy as np
+
     from walker_sim import impact_model as im
 
     from ..cycle.impact_cycle import SECTION_NAMES, to_section
     from ..seed import SeedError, seed_from_bag, seed_from_params
+
     if args.bag:
         if args.state:
             raise SeedError("--initial-state goes with --params (a bag brings its own state)")
@@ -59,9 +70,11 @@ def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarra
             except ValueError as exc:
                 raise SeedError(f"--initial-state: {exc}") from exc
             if len(values) not in (3, 4):
-                raise SeedError(f"--initial-state: the impact model takes 4 values (theta_st, theta_sw, theta_st_dot, "
-                                f"theta_sw_dot) or 3 of its post-impact section ({', '.join(SECTION_NAMES)}), "
-                                f"got {len(values)}")
+                raise SeedError(
+                    f"--initial-state: the impact model takes 4 values (theta_st, theta_sw, theta_st_dot, "
+                    f"theta_sw_dot) or 3 of its post-impact section ({', '.join(SECTION_NAMES)}), "
+                    f"got {len(values)}"
+                )
         if values is not None and len(values) == 3:
             if not all(math.isfinite(v) for v in values):
                 raise SeedError("--initial-state: must contain only finite numbers")
@@ -78,6 +91,7 @@ def _seed(args: argparse.Namespace, settings: Any) -> tuple[StudySeed, np.ndarra
 
 def plot_multipliers(mu: np.ndarray, period: float, out: Path) -> list[Path]:
     import numpy as np
+
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.6, 4.4))
     th = np.linspace(0, 2 * np.pi, 400)
@@ -94,8 +108,10 @@ def plot_multipliers(mu: np.ndarray, period: float, out: Path) -> list[Path]:
 
 def run_cycle(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from ..seed import SeedError
+
     from ..cycle.impact_cycle import ImpactCycleSettings, find_impact_cycle
+    from ..seed import SeedError
+
     settings = ImpactCycleSettings(variant=args.impact_variant, wall_time_limit=args.wall_time_limit)
     try:
         if args.section != "heel_strike":
@@ -106,10 +122,16 @@ def run_cycle(args: argparse.Namespace) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"cycle: {seed.describe()}, {args.impact_variant} impact map", file=sys.stderr)
-    outcome = find_impact_cycle(seed.params, z, settings, on_section=True,
-                                progress=lambda msg: print(f"  {msg}", file=sys.stderr))
-    data: dict[str, Any] = {"format": "walker_impact_cycle/1", "seed": seed.describe(),
-                            "seed_notes": list(seed.notes), "status": outcome.status, "message": outcome.message}
+    outcome = find_impact_cycle(
+        seed.params, z, settings, on_section=True, progress=lambda msg: print(f"  {msg}", file=sys.stderr)
+    )
+    data: dict[str, Any] = {
+        "format": "walker_impact_cycle/1",
+        "seed": seed.describe(),
+        "seed_notes": list(seed.notes),
+        "status": outcome.status,
+        "message": outcome.message,
+    }
     c = write_cycle_outcome(args.out, data, outcome)
     if c is None:
         return 1
@@ -119,18 +141,22 @@ def run_cycle(args: argparse.Namespace) -> int:
         for i, (mu, lam) in enumerate(zip(c.multipliers, c.exponents)):
             w.writerow([i + 1, mu.real, mu.imag, abs(mu), lam])
     plot_multipliers(c.multipliers, c.period, args.out)
-    print(f"{outcome.message}; fixed point [{', '.join(f'{v:.5f}' for v in c.fixed_point)}]; "
-          f"|mu| {', '.join(f'{abs(v):.4f}' for v in c.multipliers)}; stable: {c.stable}; "
-          f"T {c.period:.4f} s, L {c.step_length:.4f} m, v {c.hip_velocity:.4f} m/s")
+    print(
+        f"{outcome.message}; fixed point [{', '.join(f'{v:.5f}' for v in c.fixed_point)}]; "
+        f"|mu| {', '.join(f'{abs(v):.4f}' for v in c.multipliers)}; stable: {c.stable}; "
+        f"T {c.period:.4f} s, L {c.step_length:.4f} m, v {c.hip_velocity:.4f} m/s"
+    )
     return 0
 
 
 def run_continuation(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from ..seed import SeedError
+
     from ..continuation.follow import parameter_field
     from ..continuation.impact import continue_impact_cycle
     from ..cycle.impact_cycle import ImpactCycleSettings
+    from ..seed import SeedError
+
     settings = ImpactCycleSettings(variant=args.impact_variant, wall_time_limit=args.wall_time_limit)
     args.settle_steps = 1
     try:
@@ -143,11 +169,30 @@ def run_continuation(args: argparse.Namespace) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     ends = [args.to] + ([args.from_] if args.from_ is not None else [])
-    results = [continue_impact_cycle(seed.params, args.parameter, end, z, step=args.step, settings=settings,
-                                     on_section=True, stop_when_lost=not args.past_instability,
-                                     progress=point_printer(args.parameter))
-               for end in ends]
-    write_sweeps(args.out, {"format": "walker_continuation/1", "model": "impact",
-                            "impact_variant": args.impact_variant, "seed": seed.describe(), "field": name},
-                 results, args.parameter)
+    results = [
+        continue_impact_cycle(
+            seed.params,
+            args.parameter,
+            end,
+            z,
+            step=args.step,
+            settings=settings,
+            on_section=True,
+            stop_when_lost=not args.past_instability,
+            progress=point_printer(args.parameter),
+        )
+        for end in ends
+    ]
+    write_sweeps(
+        args.out,
+        {
+            "format": "walker_continuation/1",
+            "model": "impact",
+            "impact_variant": args.impact_variant,
+            "seed": seed.describe(),
+            "field": name,
+        },
+        results,
+        args.parameter,
+    )
     return 0

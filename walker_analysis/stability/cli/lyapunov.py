@@ -7,6 +7,7 @@ Gram-Schmidt. Checkpoints to --out/lyapunov_checkpoint.npz (--resume continues i
 the Floquet exponents of the limit cycle), ``lyapunov_running.csv`` and the figures ``fig5_6_lyapunov``
 (running exponents, two close views) and ``fig5_7_lyapunov_relative_error`` (.png/.pdf).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,15 +27,26 @@ from .common import add_seed_arguments, pyplot, resume_command, save_figure, see
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("lyapunov", help="Lyapunov spectrum by Benettin's method (4.2)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "lyapunov",
+        help="Lyapunov spectrum by Benettin's method (4.2)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_seed_arguments(p)
     p.add_argument("--duration", type=float, default=8450.0, help="simulated s (default 8450, table 5.4)")
-    p.add_argument("--reorth-interval", type=float, default=0.0,
-                   help="fixed Gram-Schmidt interval [s] like the thesis's t_step (default 0: adaptive)")
-    p.add_argument("--all-by-gram-schmidt", action="store_true",
-                   help="resolve all ten exponents by Gram-Schmidt pieces (slower); default: the tenth by "
-                        "Liouville's formula, mean tr J minus the other nine")
+    p.add_argument(
+        "--reorth-interval",
+        type=float,
+        default=0.0,
+        help="fixed Gram-Schmidt interval [s] like the thesis's t_step (default 0: adaptive)",
+    )
+    p.add_argument(
+        "--all-by-gram-schmidt",
+        action="store_true",
+        help="resolve all ten exponents by Gram-Schmidt pieces (slower); default: the tenth by "
+        "Liouville's formula, mean tr J minus the other nine",
+    )
     p.add_argument("--rtol", type=float, default=1e-8)
     p.add_argument("--record-interval", type=float, default=1.0, help="s between saved running exponents")
     p.add_argument("--settle-steps", type=int, default=20)
@@ -46,6 +58,7 @@ def register(subparsers: Any) -> None:
 
 def plot(run: Any, out: Any, reference: np.ndarray) -> None:
     import numpy as np
+
     plt = pyplot()
     t, lam = run.times, run.running
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -77,16 +90,21 @@ def plot(run: Any, out: Any, reference: np.ndarray) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
     from walker_sim.params import ParameterError
-    from ..seed import SeedError
+
     from ..cycle.limit_cycle import CycleError, CycleSettings, find_limit_cycle, to_section
     from ..lyapunov.benettin import THESIS_TABLE_5_4, LyapunovSettings, lyapunov_spectrum
+    from ..seed import SeedError
+
     try:
         seed = seed_from_args(args)
-        settings = LyapunovSettings(rtol=args.rtol, reorth_interval=args.reorth_interval,
-                                    liouville_last=not args.all_by_gram_schmidt,
-                                    record_interval=args.record_interval, wall_time_limit=args.wall_time_limit)
+        settings = LyapunovSettings(
+            rtol=args.rtol,
+            reorth_interval=args.reorth_interval,
+            liouville_last=not args.all_by_gram_schmidt,
+            record_interval=args.record_interval,
+            wall_time_limit=args.wall_time_limit,
+        )
         if not args.duration > 0:
             raise ValueError(f"--duration must be positive, got {args.duration}")
     except (SeedError, ParameterError, ValueError) as exc:
@@ -106,21 +124,42 @@ def run(args: argparse.Namespace) -> int:
         if time.perf_counter() - last[0] > 10.0:
             last[0] = time.perf_counter()
             print(f"  t = {t:.0f} s: " + ", ".join(f"{v:.4g}" for v in lam), file=sys.stderr)
-    print(f"integrating {args.duration:g} s from t = 0{' (or the checkpoint)' if args.resume else ''}; Ctrl-C "
-          f"writes {checkpoint} and stops", file=sys.stderr, flush=True)
+
+    print(
+        f"integrating {args.duration:g} s from t = 0{' (or the checkpoint)' if args.resume else ''}; Ctrl-C "
+        f"writes {checkpoint} and stops",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         with Interrupt() as interrupt:
-            res = lyapunov_spectrum(seed.params, start, args.duration, (0, True), settings, checkpoint=checkpoint,
-                                    resume=args.resume, progress=progress, stop=interrupt)
+            res = lyapunov_spectrum(
+                seed.params,
+                start,
+                args.duration,
+                (0, True),
+                settings,
+                checkpoint=checkpoint,
+                resume=args.resume,
+                progress=progress,
+                stop=interrupt,
+            )
     except ValueError as exc:
         print(f"walker-stability lyapunov: {exc}", file=sys.stderr)
         return 2
     if res.status == "interrupted":
-        print(f"walker-stability lyapunov: {res.message}; checkpoint {checkpoint}; continue with:\n  "
-              f"{resume_command('lyapunov')}", file=sys.stderr)
+        print(
+            f"walker-stability lyapunov: {res.message}; checkpoint {checkpoint}; continue with:\n  "
+            f"{resume_command('lyapunov')}",
+            file=sys.stderr,
+        )
         return INTERRUPTED
-    data: dict[str, Any] = {"format": "walker_lyapunov_result/1", "seed": seed.describe(), **res.to_dict(),
-                            "thesis_table_5_4": THESIS_TABLE_5_4.tolist()}
+    data: dict[str, Any] = {
+        "format": "walker_lyapunov_result/1",
+        "seed": seed.describe(),
+        **res.to_dict(),
+        "thesis_table_5_4": THESIS_TABLE_5_4.tolist(),
+    }
     reference = res.exponents
     if args.floquet:
         outcome = find_limit_cycle(seed.params, seed.state, seed.support)
@@ -129,7 +168,8 @@ def run(args: argparse.Namespace) -> int:
             reference = fl
             data["floquet_exponents_per_s"] = fl.tolist()
             data["relative_difference_to_floquet"] = [
-                (float(l / f - 1.0) if abs(f) > 0.01 else None) for l, f in zip(res.tail_mean, fl)]
+                (float(l / f - 1.0) if abs(f) > 0.01 else None) for l, f in zip(res.tail_mean, fl)
+            ]
             data["neutral_abs_per_s"] = [float(abs(l)) for l, f in zip(res.tail_mean, fl) if abs(f) <= 0.01]
         else:
             data["floquet"] = outcome.message
@@ -141,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
             w.writerow([f"{t:.6g}"] + [f"{v:.10g}" for v in row])
     if res.running.shape[0]:
         plot(res, args.out, reference)
-    print(f"{res.message} ({res.status}); wall {res.wall_time_total:.1f} s; exponents [1/s]: "
-          + ", ".join(f"{v:.5g}" for v in res.tail_mean))
+    print(
+        f"{res.message} ({res.status}); wall {res.wall_time_total:.1f} s; exponents [1/s]: "
+        + ", ".join(f"{v:.5g}" for v in res.tail_mean)
+    )
     return 0 if res.status in ("done", "wall_time") else 1

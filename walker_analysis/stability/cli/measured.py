@@ -8,13 +8,15 @@ of alpha(t); for simulated trials (or --model-reference with a bag) the model-ba
 agree within the stated tolerances. Writes ``measured_store.jsonl`` (resumable), ``measured.json``,
 ``measured.csv`` and per trial ``<trial>_return_map``, ``<trial>_rosenstein``, ``<trial>_steps`` (.png/.pdf).
 """
+
 from __future__ import annotations
 
 import argparse
 import re
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from ..runner import Task
@@ -28,18 +30,29 @@ VERSION = 1
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("measured", help="data-driven stability of measured trials (return maps, Rosenstein)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "measured",
+        help="data-driven stability of measured trials (return maps, Rosenstein)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--bag", nargs="+", type=Path, help="trial bag(s), one evaluation each")
     src.add_argument("--params", help="simulate disturbed trials of this parameter set (name or YAML)")
     p.add_argument("--trials", type=int, default=2, help="--params: number of simulated trials (seeds 0..n-1)")
     p.add_argument("--steps", type=int, default=300, help="--params: steps per simulated trial")
-    p.add_argument("--kick-std", type=float, default=0.01,
-                   help="--params: relative velocity kick at each heel strike (std, default 0.01)")
+    p.add_argument(
+        "--kick-std",
+        type=float,
+        default=0.01,
+        help="--params: relative velocity kick at each heel strike (std, default 0.01)",
+    )
     p.add_argument("--sample-rate", type=float, default=1000.0, help="--params: sensor sample rate (Hz)")
-    p.add_argument("--model-reference", action="store_true",
-                   help="--bag: also compute the model's Floquet multipliers from the bag's walker")
+    p.add_argument(
+        "--model-reference",
+        action="store_true",
+        help="--bag: also compute the model's Floquet multipliers from the bag's walker",
+    )
     p.add_argument("-o", "--out", required=True, type=Path, help="output directory")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default a local process pool")
     p.add_argument("--workers", type=int, help="local pool size (default all cores; 1 = in-process)")
@@ -54,34 +67,59 @@ def _key(text: str) -> str:
 
 def _tasks(args: argparse.Namespace) -> list[Task]:
     from walker_sim.params import load_params
+
     from ..runner import Task
+
     if args.bag:
         missing = [str(b) for b in args.bag if not b.exists()]
         if missing:
             raise FileNotFoundError(f"no such bag: {', '.join(missing)}")
-        return [Task(f"bag/{_key(b.resolve().name)}-{i}", {"bag": str(b.resolve()),
-                                                         "model_reference": bool(args.model_reference)})
-                for i, b in enumerate(args.bag)]
-    load_params(args.params)             # a bad name fails here, before any work
+        return [
+            Task(
+                f"bag/{_key(b.resolve().name)}-{i}",
+                {"bag": str(b.resolve()), "model_reference": bool(args.model_reference)},
+            )
+            for i, b in enumerate(args.bag)
+        ]
+    load_params(args.params)  # a bad name fails here, before any work
     if args.trials < 1 or args.steps < 20:
         raise ValueError("--trials must be >= 1 and --steps >= 20")
     bags = (args.out / "bags").resolve()
-    return [Task(f"sim/{_key(Path(args.params).stem)}/seed{s}",
-                 {"params": args.params, "bag": str(bags / f"{_key(Path(args.params).stem)}_seed{s}"),
-                  "steps": args.steps, "kick_std": args.kick_std, "seed": s, "sample_rate": args.sample_rate})
-            for s in range(args.trials)]
+    return [
+        Task(
+            f"sim/{_key(Path(args.params).stem)}/seed{s}",
+            {
+                "params": args.params,
+                "bag": str(bags / f"{_key(Path(args.params).stem)}_seed{s}"),
+                "steps": args.steps,
+                "kick_std": args.kick_std,
+                "seed": s,
+                "sample_rate": args.sample_rate,
+            },
+        )
+        for s in range(args.trials)
+    ]
 
 
 def run(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from ..runner import StudyRunError, StudyStoreError, run_study, write_results
+
     from ..measured import evaluate_measured
+    from ..runner import StudyRunError, StudyStoreError, run_study, write_results
+
     try:
         tasks = _tasks(args)
         args.out.mkdir(parents=True, exist_ok=True)
-        results = run_study(evaluate_measured, tasks, args.out / "measured_store.jsonl",
-                            scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress,
-                            study=STUDY, version=VERSION)
+        results = run_study(
+            evaluate_measured,
+            tasks,
+            args.out / "measured_store.jsonl",
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            study=STUDY,
+            version=VERSION,
+        )
     except (StudyStoreError, ParameterError, FileNotFoundError, ValueError) as exc:
         print(f"walker-stability measured: {exc}", file=sys.stderr)
         return 2
@@ -92,19 +130,23 @@ def run(args: argparse.Namespace) -> int:
     slim = {k: {kk: vv for kk, vv in r.items() if kk not in bulky} for k, r in results.items()}
     for r in slim.values():
         if "rosenstein" in r:
-            r["rosenstein"] = {k: v for k, v in r["rosenstein"].items()
-                               if k not in ("divergence_time_s", "mean_log_divergence")}
-    write_results(slim, args.out / "measured.json", args.out / "measured.csv",
-                  extra={"study": STUDY, "version": VERSION})
+            r["rosenstein"] = {
+                k: v for k, v in r["rosenstein"].items() if k not in ("divergence_time_s", "mean_log_divergence")
+            }
+    write_results(
+        slim, args.out / "measured.json", args.out / "measured.csv", extra={"study": STUDY, "version": VERSION}
+    )
     write_figures(results, args.out)
     for key, r in results.items():
         if r.get("outcome") != "ok":
             print(f"{key}: {r.get('outcome')}: {r.get('error', '')}")
             continue
         v, m = r["variability"], r.get("model", {})
-        line = (f"{key}: {v['n_steps']} steps, period {v['step_period_mean_s']:.4f} s cv {v['step_period_cv']:.4f}; "
-                f"max multiplier (return map) {r['return_map']['max_multiplier']:.3f}; "
-                f"Rosenstein {r['rosenstein']['lyapunov_per_s']:.3f} 1/s")
+        line = (
+            f"{key}: {v['n_steps']} steps, period {v['step_period_mean_s']:.4f} s cv {v['step_period_cv']:.4f}; "
+            f"max multiplier (return map) {r['return_map']['max_multiplier']:.3f}; "
+            f"Rosenstein {r['rosenstein']['lyapunov_per_s']:.3f} 1/s"
+        )
         if "max_floquet_multiplier" in m:
             line += f"; model multiplier {m['max_floquet_multiplier']:.3f}"
         agree = r.get("agreement")

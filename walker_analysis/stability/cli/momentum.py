@@ -6,12 +6,14 @@ each) and the human-like walker of Table 5.7 (figures 5.22/5.23). Writes to --ou
 ``fig5_20_momentum_vs_com``, ``fig5_21_momentum_vs_com_normalised``, ``fig5_22_momentum_over_step``,
 ``fig5_23_torque_over_step`` (.png and .pdf).
 """
+
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from ..runner import Task
@@ -25,17 +27,29 @@ VERSION = 1
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("momentum", help="angular momentum and ground-reaction torque about the CoM (5.6)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "momentum",
+        help="angular momentum and ground-reaction torque about the CoM (5.6)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--params", default="table5_5",
-                     help="parameter set (bundled name or YAML) of the CoM sweep (default table5_5)")
+    src.add_argument(
+        "--params", default="table5_5", help="parameter set (bundled name or YAML) of the CoM sweep (default table5_5)"
+    )
     src.add_argument("--bag", help="a trial bag: its walker (trial metadata) instead of --params")
-    p.add_argument("--com", type=float, nargs="*", metavar="B_M",
-                   help="CoM distances b [m] to sweep (default: the set's basin_com_distances, Table 5.6; "
-                        "else its own b)")
-    p.add_argument("--human", default="table5_7",
-                   help="the human-like walker of figures 5.22/5.23 (default table5_7; 'none' to skip)")
+    p.add_argument(
+        "--com",
+        type=float,
+        nargs="*",
+        metavar="B_M",
+        help="CoM distances b [m] to sweep (default: the set's basin_com_distances, Table 5.6; else its own b)",
+    )
+    p.add_argument(
+        "--human",
+        default="table5_7",
+        help="the human-like walker of figures 5.22/5.23 (default table5_7; 'none' to skip)",
+    )
     p.add_argument("--sample-rate", type=float, default=20000.0, help="samples per second over the step (Hz)")
     p.add_argument("--settle-steps", type=int, default=30, help="steps walked on the gait before sampling")
     p.add_argument("--wall-time-limit", type=float, default=120.0, help="per evaluation [s]")
@@ -49,11 +63,17 @@ def register(subparsers: Any) -> None:
 
 def _tasks(args: argparse.Namespace) -> list[Task]:
     from walker_sim.params import basin_com_distances, load_params
+
     from ..runner import Task
-    common = {"sample_rate": args.sample_rate, "settle_steps": args.settle_steps,
-              "wall_time_limit": args.wall_time_limit}
+
+    common = {
+        "sample_rate": args.sample_rate,
+        "settle_steps": args.settle_steps,
+        "wall_time_limit": args.wall_time_limit,
+    }
     if args.bag:
         from ..seed import seed_from_bag
+
         params = seed_from_bag(args.bag).params
         spec: Any = {k: v for k, v in params.to_dict().items() if k != "provenance"}
         sweep = list(args.com) if args.com else [params.com_distance]
@@ -61,41 +81,54 @@ def _tasks(args: argparse.Namespace) -> list[Task]:
         params = load_params(args.params)
         spec = args.params
         sweep = list(args.com) if args.com else (basin_com_distances(args.params) or [params.com_distance])
-    tasks = [Task(f"com/b{b:.4f}", {"params": spec, "overrides": {"com_distance": float(b)}, **common})
-             for b in sweep]
+    tasks = [Task(f"com/b{b:.4f}", {"params": spec, "overrides": {"com_distance": float(b)}, **common}) for b in sweep]
     if args.human.lower() != "none":
-        load_params(args.human)          # a bad name fails here, before any work
+        load_params(args.human)  # a bad name fails here, before any work
         tasks.append(Task(f"human/{Path(args.human).stem}", {"params": args.human, **common}))
     return tasks
 
 
 def run(args: argparse.Namespace) -> int:
     from walker_sim.params import ParameterError
-    from ..runner import StudyRunError, StudyStoreError, run_study, write_results
+
     from ..momentum.angular import evaluate_momentum
+    from ..runner import StudyRunError, StudyStoreError, run_study, write_results
     from ..seed import SeedError
+
     try:
         tasks = _tasks(args)
         args.out.mkdir(parents=True, exist_ok=True)
-        results = run_study(evaluate_momentum, tasks, args.out / "momentum_store.jsonl",
-                            scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress,
-                            study=STUDY, version=VERSION)
+        results = run_study(
+            evaluate_momentum,
+            tasks,
+            args.out / "momentum_store.jsonl",
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            study=STUDY,
+            version=VERSION,
+        )
     except (StudyStoreError, SeedError, ParameterError, FileNotFoundError, ValueError) as exc:
         print(f"walker-stability momentum: {exc}", file=sys.stderr)
         return 2
     except StudyRunError as exc:
         print(f"walker-stability momentum: {exc}", file=sys.stderr)
         return 1
-    write_results({k: {kk: vv for kk, vv in r.items() if kk != "trace"} for k, r in results.items()},
-                  args.out / "momentum.json", args.out / "momentum.csv",
-                  extra={"study": STUDY, "version": VERSION})
+    write_results(
+        {k: {kk: vv for kk, vv in r.items() if kk != "trace"} for k, r in results.items()},
+        args.out / "momentum.json",
+        args.out / "momentum.csv",
+        extra={"study": STUDY, "version": VERSION},
+    )
     write_figures(results, args.out)
     for key, r in results.items():
         if r.get("outcome") == "ok":
-            print(f"{key}: b/l={r['com_fraction']:.3f} mean|H|={r['mean_abs_angular_momentum']:.4f} kg m^2/s "
-                  f"max|H|={r['max_abs_angular_momentum']:.4f} (norm {r['max_abs_angular_momentum_norm']:.4f}) "
-                  f"mean|tau|={r['mean_abs_torque']:.3f} N m max|tau|={r['max_abs_torque']:.3f} "
-                  f"(norm {r['max_abs_torque_norm']:.4f})")
+            print(
+                f"{key}: b/l={r['com_fraction']:.3f} mean|H|={r['mean_abs_angular_momentum']:.4f} kg m^2/s "
+                f"max|H|={r['max_abs_angular_momentum']:.4f} (norm {r['max_abs_angular_momentum_norm']:.4f}) "
+                f"mean|tau|={r['mean_abs_torque']:.3f} N m max|tau|={r['max_abs_torque']:.3f} "
+                f"(norm {r['max_abs_torque_norm']:.4f})"
+            )
         else:
             print(f"{key}: {r.get('outcome')}: {r.get('error', '')}")
     return 0
@@ -110,15 +143,21 @@ def write_figures(results: Mapping[str, Mapping[str, Any]], out: Path) -> list[P
     def save(fig: Any, stem: str) -> None:
         written.extend(save_figure(fig, out, stem, dpi=120))
 
-    sweep = sorted((r for k, r in results.items() if k.startswith("com/") and r.get("outcome") == "ok"),
-                   key=lambda r: r["com_fraction"])
+    sweep = sorted(
+        (r for k, r in results.items() if k.startswith("com/") and r.get("outcome") == "ok"),
+        key=lambda r: r["com_fraction"],
+    )
     if sweep:
         frac = [100 * r["com_fraction"] for r in sweep]
-        for stem, suffix, units in (("fig5_20_momentum_vs_com", "", ("kg m$^2$/s", "N m")),
-                                    ("fig5_21_momentum_vs_com_normalised", "_norm", ("-", "-"))):
+        for stem, suffix, units in (
+            ("fig5_20_momentum_vs_com", "", ("kg m$^2$/s", "N m")),
+            ("fig5_21_momentum_vs_com_normalised", "_norm", ("-", "-")),
+        ):
             fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
-            for ax, qty, unit, title in ((axes[0], "angular_momentum", units[0], "angular momentum about the CoM"),
-                                         (axes[1], "torque", units[1], "ground-reaction torque about the CoM")):
+            for ax, qty, unit, title in (
+                (axes[0], "angular_momentum", units[0], "angular momentum about the CoM"),
+                (axes[1], "torque", units[1], "ground-reaction torque about the CoM"),
+            ):
                 ax.plot(frac, [r[f"mean_abs_{qty}{suffix}"] for r in sweep], "o-", label="mean |.| (5.4)")
                 ax.plot(frac, [r[f"max_abs_{qty}{suffix}"] for r in sweep], "s--", label="max |.|")
                 ax.set_xlabel("CoM b/l [%]")
@@ -134,15 +173,17 @@ def write_figures(results: Mapping[str, Mapping[str, Any]], out: Path) -> list[P
         tr = r["trace"]
         h_scale = r["max_abs_angular_momentum"] / r["max_abs_angular_momentum_norm"]
         tau_scale = r["max_abs_torque"] / r["max_abs_torque_norm"]
-        for stem, qty, scale, label in (("fig5_22_momentum_over_step", "angular_momentum", h_scale,
-                                         "H / (l (2m+M) v_hip)"),
-                                        ("fig5_23_torque_over_step", "torque", tau_scale, "tau / (l (2m+M) g)")):
+        for stem, qty, scale, label in (
+            ("fig5_22_momentum_over_step", "angular_momentum", h_scale, "H / (l (2m+M) v_hip)"),
+            ("fig5_23_torque_over_step", "torque", tau_scale, "tau / (l (2m+M) g)"),
+        ):
             fig, ax = plt.subplots(figsize=(6, 3.6))
             ax.plot(tr["t"], [v / scale for v in tr[qty]])
             ax.set_xlabel("time from heel strike [s]")
             ax.set_ylabel(label)
-            ax.set_title(f"human-like walker (Table 5.7), one step: max |.| = "
-                         f"{r[f'max_abs_{qty}_norm']:.3f}", fontsize=9)
+            ax.set_title(
+                f"human-like walker (Table 5.7), one step: max |.| = {r[f'max_abs_{qty}_norm']:.3f}", fontsize=9
+            )
             ax.grid(True, alpha=0.3)
             fig.tight_layout()
             save(fig, stem)

@@ -20,8 +20,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -31,33 +32,46 @@ from ..cycle import limit_cycle as lc
 from ..errors import WalkerStabilityError
 
 #: Short names accepted for the swept parameter (thesis symbols)
-ALIASES = {"b": "com_distance", "r_g": "radius_of_gyration", "rg": "radius_of_gyration", "gamma": "ramp_angle",
-           "M": "hip_mass", "m": "leg_mass", "l": "leg_length", "rho": "foot_radius", "mu_s": "static_friction",
-           "mu_c": "coulomb_friction", "k_s": "contact_stiffness", "k_d": "contact_damping"}
+ALIASES = {
+    "b": "com_distance",
+    "r_g": "radius_of_gyration",
+    "rg": "radius_of_gyration",
+    "gamma": "ramp_angle",
+    "M": "hip_mass",
+    "m": "leg_mass",
+    "l": "leg_length",
+    "rho": "foot_radius",
+    "mu_s": "static_friction",
+    "mu_c": "coulomb_friction",
+    "k_s": "contact_stiffness",
+    "k_d": "contact_damping",
+}
 
 
 def parameter_field(name: str) -> str:
     """The WalkerParams field of a parameter name or alias (SI units: m, kg, rad...)."""
     fieldname = ALIASES.get(name, name)
     if fieldname not in ARRAY_FIELDS:
-        raise ParameterError("parameter", f"unknown parameter {name!r}: one of {', '.join(sorted(ALIASES))} "
-                                          f"or a field of {', '.join(ARRAY_FIELDS)}")
+        raise ParameterError(
+            "parameter",
+            f"unknown parameter {name!r}: one of {', '.join(sorted(ALIASES))} or a field of {', '.join(ARRAY_FIELDS)}",
+        )
     return fieldname
 
 
 @dataclass
 class ContinuationPoint:
-    value: float                          # the swept parameter, SI
-    status: str                           # CycleOutcome.status
+    value: float  # the swept parameter, SI
+    status: str  # CycleOutcome.status
     message: str
-    period: float = math.nan             # s
-    step_length: float = math.nan        # m
-    hip_velocity: float = math.nan       # m/s
-    max_multiplier: float = math.nan     # largest |mu| of the nontrivial Poincare multipliers
+    period: float = math.nan  # s
+    step_length: float = math.nan  # m
+    hip_velocity: float = math.nan  # m/s
+    max_multiplier: float = math.nan  # largest |mu| of the nontrivial Poincare multipliers
     critical_multiplier: complex = complex(math.nan, math.nan)
-    exponents: list[float] = field(default_factory=list)     # 1/s
+    exponents: list[float] = field(default_factory=list)  # 1/s
     fixed_point: list[float] = field(default_factory=list)
-    cycle: lc.LimitCycle | None = field(default=None, repr=False)   # the converged cycle itself
+    cycle: lc.LimitCycle | None = field(default=None, repr=False)  # the converged cycle itself
 
     @property
     def found(self) -> bool:
@@ -68,20 +82,27 @@ class ContinuationPoint:
         return self.found and self.max_multiplier < 1.0
 
     def to_row(self) -> dict[str, Any]:
-        return {"value": self.value, "status": self.status, "stable": self.stable, "period_s": self.period,
-                "step_length_m": self.step_length, "hip_velocity_m_s": self.hip_velocity,
-                "max_abs_multiplier": self.max_multiplier, "critical_multiplier_re": self.critical_multiplier.real,
-                "critical_multiplier_im": self.critical_multiplier.imag}
+        return {
+            "value": self.value,
+            "status": self.status,
+            "stable": self.stable,
+            "period_s": self.period,
+            "step_length_m": self.step_length,
+            "hip_velocity_m_s": self.hip_velocity,
+            "max_abs_multiplier": self.max_multiplier,
+            "critical_multiplier_re": self.critical_multiplier.real,
+            "critical_multiplier_im": self.critical_multiplier.imag,
+        }
 
 
 @dataclass
 class ContinuationResult:
     parameter: str
     points: list[ContinuationPoint]
-    stability_lost_at: float | None       # first value (in sweep order) whose gait is unstable
-    gait_lost_at: float | None            # first value without a gait
+    stability_lost_at: float | None  # first value (in sweep order) whose gait is unstable
+    gait_lost_at: float | None  # first value without a gait
     summary: str
-    stop_reason: str = ""                 # why the sweep ended (reached the end, stability lost, no gait, range)
+    stop_reason: str = ""  # why the sweep ended (reached the end, stability lost, no gait, range)
 
     @property
     def last_good(self) -> ContinuationPoint | None:
@@ -95,12 +116,19 @@ class ContinuationResult:
 
     def to_dict(self) -> dict[str, Any]:
         rng = self.stable_range()
-        return {"parameter": self.parameter, "stability_lost_at": self.stability_lost_at,
-                "gait_lost_at": self.gait_lost_at, "stable_range": list(rng) if rng else None,
-                "summary": self.summary, "stop_reason": self.stop_reason,
-                "last_good_value": self.last_good.value if self.last_good else None,
-                "points": [dict(p.to_row(), message=p.message, exponents_per_s=p.exponents,
-                                fixed_point=p.fixed_point) for p in self.points]}
+        return {
+            "parameter": self.parameter,
+            "stability_lost_at": self.stability_lost_at,
+            "gait_lost_at": self.gait_lost_at,
+            "stable_range": list(rng) if rng else None,
+            "summary": self.summary,
+            "stop_reason": self.stop_reason,
+            "last_good_value": self.last_good.value if self.last_good else None,
+            "points": [
+                dict(p.to_row(), message=p.message, exponents_per_s=p.exponents, fixed_point=p.fixed_point)
+                for p in self.points
+            ],
+        }
 
 
 def _point(value: float, outcome: lc.CycleOutcome) -> ContinuationPoint:
@@ -109,9 +137,19 @@ def _point(value: float, outcome: lc.CycleOutcome) -> ContinuationPoint:
         return ContinuationPoint(value, outcome.status, outcome.message)
     mu = lc.nontrivial_multipliers(c.poincare_multipliers)
     k = int(np.argmax(np.abs(mu)))
-    return ContinuationPoint(value, outcome.status, outcome.message, c.period, c.step_length, c.hip_velocity,
-                             float(np.abs(mu[k])), complex(mu[k]), c.floquet_exponents.tolist(),
-                             c.fixed_point.tolist(), c)
+    return ContinuationPoint(
+        value,
+        outcome.status,
+        outcome.message,
+        c.period,
+        c.step_length,
+        c.hip_velocity,
+        float(np.abs(mu[k])),
+        complex(mu[k]),
+        c.floquet_exponents.tolist(),
+        c.fixed_point.tolist(),
+        c,
+    )
 
 
 def _kind(mu: complex) -> str:
@@ -124,12 +162,23 @@ def _kind(mu: complex) -> str:
 JUMP_STATES = (2, 3, 6, 7)
 
 
-def continue_cycle(params: WalkerParams, parameter: str, stop: float, state: np.ndarray,
-                   support: tuple[int, bool] | None = None, *, step: float, min_step: float | None = None,
-                   max_step: float | None = None, max_jump: float = 0.1,
-                   settings: lc.CycleSettings = lc.CycleSettings(rtol_monodromy=1e-10),
-                   on_section: bool = False, stop_when_lost: bool = True, wall_time_limit: float | None = None,
-                   progress: Callable[[ContinuationPoint], None] | None = None) -> ContinuationResult:
+def continue_cycle(
+    params: WalkerParams,
+    parameter: str,
+    stop: float,
+    state: np.ndarray,
+    support: tuple[int, bool] | None = None,
+    *,
+    step: float,
+    min_step: float | None = None,
+    max_step: float | None = None,
+    max_jump: float = 0.1,
+    settings: lc.CycleSettings = lc.CycleSettings(rtol_monodromy=1e-10),
+    on_section: bool = False,
+    stop_when_lost: bool = True,
+    wall_time_limit: float | None = None,
+    progress: Callable[[ContinuationPoint], None] | None = None,
+) -> ContinuationResult:
     """Sweep ``parameter`` from its value in ``params`` to ``stop``, first step ``step`` (SI units).
 
     The first cycle is searched from ``state`` (walked ``settings.settle_steps`` steps first unless
@@ -178,20 +227,24 @@ def continue_cycle(params: WalkerParams, parameter: str, stop: float, state: np.
         value = stop if direction * (last + direction * h - stop) >= 0 else last + direction * h
         if time.monotonic() >= deadline:
             record(ContinuationPoint(value, "timeout", f"wall-time limit of {wall_time_limit:g} s for the sweep"))
-            stop_reason = (f"stopped at {parameter} = {value:g}: wall-time limit of {wall_time_limit:g} s reached; "
-                           f"the last good cycle is at {parameter} = {last:g}")
+            stop_reason = (
+                f"stopped at {parameter} = {value:g}: wall-time limit of {wall_time_limit:g} s reached; "
+                f"the last good cycle is at {parameter} = {last:g}"
+            )
             gait_lost = value
             break
         point = _try_point(params, name, value, history, limited(), max_jump)
         if not point.found:
             if abs(value - last) > min_step * (1 + 1e-9) and time.monotonic() < deadline:
-                h = 0.5 * abs(value - last)         # retry closer to the last good cycle
+                h = 0.5 * abs(value - last)  # retry closer to the last good cycle
                 continue
             record(point)
             good = points[-2] if len(points) >= 2 else None
-            stop_reason = (f"stopped at {parameter} = {value:g} ({point.status}): {point.message}; "
-                           f"the last good cycle is at {parameter} = {last:g}"
-                           + (f" (T = {good.period:.5f} s)" if good is not None and good.found else ""))
+            stop_reason = (
+                f"stopped at {parameter} = {value:g} ({point.status}): {point.message}; "
+                f"the last good cycle is at {parameter} = {last:g}"
+                + (f" (T = {good.period:.5f} s)" if good is not None and good.found else "")
+            )
             if point.status != "out_of_range":
                 gait_lost = value
             break
@@ -206,33 +259,42 @@ def continue_cycle(params: WalkerParams, parameter: str, stop: float, state: np.
     return ContinuationResult(parameter, points, stability_lost, gait_lost, summary, stop_reason)
 
 
-def _try_point(params: WalkerParams, name: str, value: float, history: list[tuple[float, np.ndarray]],
-               settings: lc.CycleSettings, max_jump: float) -> ContinuationPoint:
+def _try_point(
+    params: WalkerParams,
+    name: str,
+    value: float,
+    history: list[tuple[float, np.ndarray]],
+    settings: lc.CycleSettings,
+    max_jump: float,
+) -> ContinuationPoint:
     """The cycle at ``value`` predicted from ``history``; a typed failure (out_of_range, branch_jump, ...)."""
     try:
         p = dataclasses.replace(params, **{name: value})
     except ParameterError as exc:
         return ContinuationPoint(value, "out_of_range", f"outside the parameter's range: {exc}")
     guesses = [history[-1][1].copy()]
-    if len(history) >= 2:      # secant predictor first, the last cycle as it is if that fails
+    if len(history) >= 2:  # secant predictor first, the last cycle as it is if that fails
         (v0, u0), (v1, u1) = history[-2], history[-1]
         guesses.insert(0, u1 + (u1 - u0) * (value - v1) / (v1 - v0))
     point = ContinuationPoint(value, "diverged", "no gait found")
     for guess in guesses:
         point = _point(value, lc.find_limit_cycle(p, guess, (0, True), settings, on_section=True))
         if point.found:
-            jump = float(np.max(np.abs(np.asarray(point.fixed_point)[list(JUMP_STATES)]
-                                       - guess[list(JUMP_STATES)])))
+            jump = float(np.max(np.abs(np.asarray(point.fixed_point)[list(JUMP_STATES)] - guess[list(JUMP_STATES)])))
             if jump <= max_jump:
                 return point
-            point = ContinuationPoint(value, "branch_jump",
-                                      f"the cycle found is {jump:.3g} (rad, rad/s) from the prediction, more than "
-                                      f"{max_jump:g}: another branch (or a fold of this one)")
+            point = ContinuationPoint(
+                value,
+                "branch_jump",
+                f"the cycle found is {jump:.3g} (rad, rad/s) from the prediction, more than "
+                f"{max_jump:g}: another branch (or a fold of this one)",
+            )
     return point
 
 
 # ---------------------------------------------------------------------------------------------------------
 # onto a walker's gait from the nearest gait already found
+
 
 class GaitCache:
     """Gaits found so far: (parameter array, fixed point on the heel-strike section), the newest ``limit``.
@@ -251,7 +313,7 @@ class GaitCache:
     def remember(self, params: WalkerParams, fixed_point: np.ndarray) -> None:
         """Keep a converged cycle (canonical heel-strike state) for :meth:`nearest`."""
         self._found.append((params.as_array(), np.array(fixed_point, dtype=float)))
-        del self._found[:-self.limit]
+        del self._found[: -self.limit]
 
     def nearest(self, target: WalkerParams, parameter: str) -> tuple[float, np.ndarray] | None:
         """The kept gait of a walker equal to ``target`` in every field but ``parameter`` whose value is the
@@ -284,10 +346,17 @@ class GaitNotFound(WalkerStabilityError, RuntimeError):
         self.result = result
 
 
-def gait_by_continuation(target: WalkerParams, base: WalkerParams, base_state: np.ndarray | None = None,
-                         base_support: tuple[int, bool] | None = None, *, step: float | None = None,
-                         settings: lc.CycleSettings = lc.CycleSettings(rtol_monodromy=1e-9),
-                         wall_time_limit: float | None = 300.0, cache: GaitCache | None = None) -> lc.LimitCycle:
+def gait_by_continuation(
+    target: WalkerParams,
+    base: WalkerParams,
+    base_state: np.ndarray | None = None,
+    base_support: tuple[int, bool] | None = None,
+    *,
+    step: float | None = None,
+    settings: lc.CycleSettings = lc.CycleSettings(rtol_monodromy=1e-9),
+    wall_time_limit: float | None = 300.0,
+    cache: GaitCache | None = None,
+) -> lc.LimitCycle:
     """The gait of ``target`` by continuation in the one parameter where it differs from ``base``.
 
     Starts from the nearest gait in ``cache`` (a neighbour already found; None: an empty cache) or else from
@@ -311,30 +380,53 @@ def gait_by_continuation(target: WalkerParams, base: WalkerParams, base_state: n
     scale = max(abs(here), abs(goal))
     distance = abs(goal - here)
     h = step if step is not None else max(min(distance, 0.1 * scale), 1e-12)
-    result = continue_cycle(start, name, goal, state, sup, step=h, max_step=max(h, 0.25 * scale),
-                            min_step=h / 64.0, settings=settings, on_section=on_section, stop_when_lost=False,
-                            wall_time_limit=wall_time_limit)
+    result = continue_cycle(
+        start,
+        name,
+        goal,
+        state,
+        sup,
+        step=h,
+        max_step=max(h, 0.25 * scale),
+        min_step=h / 64.0,
+        settings=settings,
+        on_section=on_section,
+        stop_when_lost=False,
+        wall_time_limit=wall_time_limit,
+    )
     for p in result.points:
         if p.found:
             cache.remember(dataclasses.replace(start, **{name: p.value}), np.array(p.fixed_point))
     last = result.points[-1]
     if not (last.found and math.isclose(last.value, goal, rel_tol=1e-12, abs_tol=1e-15)):
-        raise GaitNotFound(f"no gait of {target.name} at {name} = {goal:g} by continuation from "
-                           f"{name} = {float(getattr(start, name)):g}: {result.stop_reason}", result)
+        raise GaitNotFound(
+            f"no gait of {target.name} at {name} = {goal:g} by continuation from "
+            f"{name} = {float(getattr(start, name)):g}: {result.stop_reason}",
+            result,
+        )
     assert last.cycle is not None
     return last.cycle
 
 
-def _summary(parameter: str, start: float, stop: float, points: list[ContinuationPoint],
-             stability_lost: float | None, gait_lost: float | None, stop_reason: str = "") -> str:
+def _summary(
+    parameter: str,
+    start: float,
+    stop: float,
+    points: list[ContinuationPoint],
+    stability_lost: float | None,
+    gait_lost: float | None,
+    stop_reason: str = "",
+) -> str:
     stable = [p.value for p in points if p.stable]
     parts = [f"{parameter} from {start:g} towards {stop:g}: {len(points)} points"]
     if stable:
         parts.append(f"stable gait for {parameter} in [{min(stable):g}, {max(stable):g}]")
     if stability_lost is not None:
         p = next(p for p in points if p.value == stability_lost)
-        parts.append(f"stability lost at {parameter} = {stability_lost:g}: multiplier {p.critical_multiplier:.4f} "
-                     f"left the unit circle {_kind(p.critical_multiplier)}")
+        parts.append(
+            f"stability lost at {parameter} = {stability_lost:g}: multiplier {p.critical_multiplier:.4f} "
+            f"left the unit circle {_kind(p.critical_multiplier)}"
+        )
     if gait_lost is not None:
         p = points[-1]
         parts.append(f"gait lost at {parameter} = {gait_lost:g}: {p.message}")

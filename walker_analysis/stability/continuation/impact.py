@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -28,14 +28,33 @@ def _point(value: float, outcome: ImpactCycleOutcome) -> ContinuationPoint:
     c = outcome.cycle
     if c is None:
         return ContinuationPoint(value, outcome.status, outcome.message)
-    return ContinuationPoint(value, outcome.status, outcome.message, c.period, c.step_length, c.hip_velocity,
-                             c.max_multiplier, complex(c.multipliers[0]), c.exponents.tolist(), c.fixed_point.tolist())
+    return ContinuationPoint(
+        value,
+        outcome.status,
+        outcome.message,
+        c.period,
+        c.step_length,
+        c.hip_velocity,
+        c.max_multiplier,
+        complex(c.multipliers[0]),
+        c.exponents.tolist(),
+        c.fixed_point.tolist(),
+    )
 
 
-def continue_impact_cycle(params: WalkerParams, parameter: str, stop: float, state: np.ndarray, *, step: float,
-                          min_step: float | None = None, settings: ImpactCycleSettings = ImpactCycleSettings(),
-                          on_section: bool = False, stop_when_lost: bool = True,
-                          progress: Callable[[ContinuationPoint], None] | None = None) -> ContinuationResult:
+def continue_impact_cycle(
+    params: WalkerParams,
+    parameter: str,
+    stop: float,
+    state: np.ndarray,
+    *,
+    step: float,
+    min_step: float | None = None,
+    settings: ImpactCycleSettings = ImpactCycleSettings(),
+    on_section: bool = False,
+    stop_when_lost: bool = True,
+    progress: Callable[[ContinuationPoint], None] | None = None,
+) -> ContinuationResult:
     """Follow the impact model's gait while ``parameter`` moves from its value in ``params`` to ``stop`` (SI).
 
     Natural continuation: each cycle from a secant prediction of the last two; a failed point is retried with
@@ -58,7 +77,7 @@ def continue_impact_cycle(params: WalkerParams, parameter: str, stop: float, sta
         try:
             p = dataclasses.replace(params, **{name: value})
         except ParameterError as exc:
-            if history and h > min_step * (1 + 1e-9):     # approach the edge of the range
+            if history and h > min_step * (1 + 1e-9):  # approach the edge of the range
                 value -= direction * h
                 h *= 0.5
                 value += direction * h
@@ -103,20 +122,23 @@ def continue_impact_cycle(params: WalkerParams, parameter: str, stop: float, sta
         if direction * (value - stop) > 0:
             value = stop
     good = [pt for pt in points if pt.found]
-    parts = [f"impact model ({settings.variant} map): {parameter} from {start:g} towards {stop:g}: "
-             f"{len(points)} points"]
+    parts = [
+        f"impact model ({settings.variant} map): {parameter} from {start:g} towards {stop:g}: {len(points)} points"
+    ]
     stable = [pt.value for pt in good if pt.stable]
     if stable:
         parts.append(f"stable gait for {parameter} in [{min(stable):g}, {max(stable):g}]")
     if good:
         last = good[-1]
-        parts.append(f"last cycle found at {parameter} = {last.value:g} ({'stable' if last.stable else 'unstable'}, "
-                     f"T = {last.period:.5f} s, max |mu| = {last.max_multiplier:.4f})")
+        parts.append(
+            f"last cycle found at {parameter} = {last.value:g} ({'stable' if last.stable else 'unstable'}, "
+            f"T = {last.period:.5f} s, max |mu| = {last.max_multiplier:.4f})"
+        )
     if stability_lost is not None and not stop_when_lost:
         lost = next(pt for pt in points if pt.value == stability_lost)
         parts.append(f"stability lost at {parameter} = {stability_lost:g} ({_crossing(lost.critical_multiplier)})")
     parts.append(f"stopped: {why}")
     result = ContinuationResult(parameter, points, stability_lost, gait_lost, "; ".join(parts))
-    if hasattr(result, "stop_reason"):      # the field the proposed model's continuation reports it in
+    if hasattr(result, "stop_reason"):  # the field the proposed model's continuation reports it in
         result.stop_reason = why
     return result

@@ -1,2 +1,1 @@
-"""The Lyapunov spectrum by Benettin's method with checkpoints (thesis 4.2, 5.5.1): ``benettin``.
-"""
+"""The Lyapunov spectrum by Benettin's method with checkpoints (thesis 4.2, 5.5.1): ``benettin``."""

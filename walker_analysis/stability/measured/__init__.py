@@ -28,14 +28,40 @@ concern:
 from .floquet import heel_strike_map, model_floquet_multipliers
 from .return_map import Sections, midswing_sections, return_map_multiplier
 from .rosenstein import delay_embed, rosenstein_lyapunov
-from .study import (MULTIPLIER_TOLERANCE_FLOOR, ROSENSTEIN_RELATIVE_TOLERANCE, ROSENSTEIN_SAMPLE_PERIOD_S, agreement,
-                    analyse_trial, evaluate_measured, multiplier_tolerance)
+from .study import (
+    MULTIPLIER_TOLERANCE_FLOOR,
+    ROSENSTEIN_RELATIVE_TOLERANCE,
+    ROSENSTEIN_SAMPLE_PERIOD_S,
+    agreement,
+    analyse_trial,
+    evaluate_measured,
+    multiplier_tolerance,
+)
 from .synthesis import DisturbedTrial, sensor_readings, simulate_disturbed_trial, write_disturbed_trial_bag
 from .trial import MeasuredTrial, MeasuredTrialError, load_measured_trial
 from .variability import step_variability
 
-__all__ = ["DisturbedTrial", "MULTIPLIER_TOLERANCE_FLOOR", "MeasuredTrial", "MeasuredTrialError",
-           "ROSENSTEIN_RELATIVE_TOLERANCE", "ROSENSTEIN_SAMPLE_PERIOD_S", "Sections", "agreement", "analyse_trial",
-           "delay_embed", "evaluate_measured", "heel_strike_map", "load_measured_trial", "midswing_sections",
-           "model_floquet_multipliers", "multiplier_tolerance", "return_map_multiplier", "rosenstein_lyapunov",
-           "sensor_readings", "simulate_disturbed_trial", "step_variability", "write_disturbed_trial_bag"]
+__all__ = [
+    "DisturbedTrial",
+    "MULTIPLIER_TOLERANCE_FLOOR",
+    "MeasuredTrial",
+    "MeasuredTrialError",
+    "ROSENSTEIN_RELATIVE_TOLERANCE",
+    "ROSENSTEIN_SAMPLE_PERIOD_S",
+    "Sections",
+    "agreement",
+    "analyse_trial",
+    "delay_embed",
+    "evaluate_measured",
+    "heel_strike_map",
+    "load_measured_trial",
+    "midswing_sections",
+    "model_floquet_multipliers",
+    "multiplier_tolerance",
+    "return_map_multiplier",
+    "rosenstein_lyapunov",
+    "sensor_readings",
+    "simulate_disturbed_trial",
+    "step_variability",
+    "write_disturbed_trial_bag",
+]

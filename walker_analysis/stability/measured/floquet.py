@@ -12,8 +12,9 @@ from walker_sim.simulation import Simulator
 from .trial import MeasuredTrialError
 
 
-def heel_strike_map(params: WalkerParams, state: np.ndarray, support: tuple[int, bool],
-                    rtol: float = 1e-9) -> np.ndarray:
+def heel_strike_map(
+    params: WalkerParams, state: np.ndarray, support: tuple[int, bool], rtol: float = 1e-9
+) -> np.ndarray:
     """One step of the proposed model's heel-strike Poincare map: the next heel-strike state (x reset to 0)."""
     sim = Simulator(params, "hunt_crossley", state, initial_support=support, rtol=rtol)
     t = 0.0
@@ -39,8 +40,9 @@ def _foot_depth(params: WalkerParams, theta: float) -> float:
     return float(hc.foot_geometry(params.as_array(), float(theta))[1])
 
 
-def model_floquet_multipliers(params: WalkerParams, state: np.ndarray, support: tuple[int, bool],
-                              relative_step: float = 1e-4) -> np.ndarray:
+def model_floquet_multipliers(
+    params: WalkerParams, state: np.ndarray, support: tuple[int, bool], relative_step: float = 1e-4
+) -> np.ndarray:
     """Floquet multipliers of the gait from the central-difference Jacobian of the heel-strike map.
 
     ``state`` is a heel-strike state on the gait (Simulator.handoff: the striking foot just touches). The map
@@ -52,7 +54,7 @@ def model_floquet_multipliers(params: WalkerParams, state: np.ndarray, support: 
     """
     base = np.array(state, dtype=float)
     lead = 1 - int(support[0])
-    height = base[1] - _foot_depth(params, base[2 + lead])      # contact height of the striking foot, m
+    height = base[1] - _foot_depth(params, base[2 + lead])  # contact height of the striking foot, m
 
     def on_surface(u: np.ndarray) -> np.ndarray:
         q = base.copy()
@@ -72,4 +74,3 @@ def model_floquet_multipliers(params: WalkerParams, state: np.ndarray, support: 
         J[:, j] = (fp[2:8] - fm[2:8]) / (2 * h)
     eig = np.linalg.eigvals(J)
     return eig[np.argsort(-np.abs(eig))]
-

@@ -10,8 +10,9 @@ of the step map's (a symmetric gait): lambda_max = sqrt(max |eig B|).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -20,13 +21,19 @@ from .trial import MeasuredTrialError
 
 @dataclass(frozen=True)
 class Sections:
-    times: np.ndarray          # s, alpha = 0 crossings
-    states: np.ndarray         # (n, 3): phi [rad], |alpha'| [rad/s], phi' [rad/s]
-    direction: np.ndarray      # +1 alpha rising (leg 1 swings forward), -1 falling
+    times: np.ndarray  # s, alpha = 0 crossings
+    states: np.ndarray  # (n, 3): phi [rad], |alpha'| [rad/s], phi' [rad/s]
+    direction: np.ndarray  # +1 alpha rising (leg 1 swings forward), -1 falling
 
 
-def midswing_sections(times: np.ndarray, alpha: np.ndarray, incl_times: np.ndarray, inclination: np.ndarray,
-                      smooth_window_s: float = 0.04, min_gap_s: float = 0.15) -> Sections:
+def midswing_sections(
+    times: np.ndarray,
+    alpha: np.ndarray,
+    incl_times: np.ndarray,
+    inclination: np.ndarray,
+    smooth_window_s: float = 0.04,
+    min_gap_s: float = 0.15,
+) -> Sections:
     """alpha = 0 crossings (linear interpolation) with phi and |alpha'| there.
 
     alpha' is the slope of a least-squares line over ``smooth_window_s`` around the crossing (the encoders are
@@ -35,7 +42,7 @@ def midswing_sections(times: np.ndarray, alpha: np.ndarray, incl_times: np.ndarr
     """
     a = np.asarray(alpha, dtype=float)
     t = np.asarray(times, dtype=float)
-    positive = a >= 0.0                      # (quantised encoders often read exactly 0)
+    positive = a >= 0.0  # (quantised encoders often read exactly 0)
     idx = np.nonzero(positive[:-1] != positive[1:])[0]
     keep: list[int] = []
     for i in idx:
@@ -61,8 +68,10 @@ def _chains(sections: Sections, max_gap_s: float) -> list[np.ndarray]:
     """Index runs of consecutive sections (alternating direction, no gap) - one per uninterrupted walk."""
     runs, current = [], [0] if sections.times.size else []
     for k in range(1, sections.times.size):
-        ok = (sections.times[k] - sections.times[k - 1] <= max_gap_s
-              and sections.direction[k] != sections.direction[k - 1])
+        ok = (
+            sections.times[k] - sections.times[k - 1] <= max_gap_s
+            and sections.direction[k] != sections.direction[k - 1]
+        )
         if ok:
             current.append(k)
         else:
@@ -86,8 +95,9 @@ def _stride_map_eigenvalues(X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, f
     return np.linalg.eigvals(coef[:-1].T), float(resid.std())
 
 
-def return_map_multiplier(sections: Sections, skip_sections: int = 10, max_gap_s: float = 1.5,
-                          coordinates: Sequence[int] = (0, 1, 2)) -> dict[str, Any]:
+def return_map_multiplier(
+    sections: Sections, skip_sections: int = 10, max_gap_s: float = 1.5, coordinates: Sequence[int] = (0, 1, 2)
+) -> dict[str, Any]:
     """Maximum Floquet multiplier |lambda| of the step map from least-squares stride maps of the sections.
 
     x_{k+2} = B x_k + c over the pairs of each parity (leg 1 swinging / in stance at mid-swing: the
@@ -114,11 +124,14 @@ def return_map_multiplier(sections: Sections, skip_sections: int = 10, max_gap_s
         lam = math.sqrt(float(np.max(np.abs(eig))))
         estimates.append(lam)
         per_parity["leg1_swing" if d > 0 else "leg1_stance"] = {
-            "max_multiplier": lam, "stride_eigenvalues": [[float(e.real), float(e.imag)] for e in eig],
-            "stride_pairs": n, "residual_std": resid}
+            "max_multiplier": lam,
+            "stride_eigenvalues": [[float(e.real), float(e.imag)] for e in eig],
+            "stride_pairs": n,
+            "residual_std": resid,
+        }
     if not estimates:
         n = sum(sum(x.shape[0] for x in X) for X, _ in pairs.values())
-        raise MeasuredTrialError(f"the return map needs >= 8 stride pairs of one parity after the transient, "
-                                 f"the trial has {n} in all")
+        raise MeasuredTrialError(
+            f"the return map needs >= 8 stride pairs of one parity after the transient, the trial has {n} in all"
+        )
     return {"max_multiplier": float(np.mean(estimates)), "parities": per_parity}
-

@@ -16,12 +16,19 @@ def delay_embed(x: np.ndarray, dimension: int, lag: int) -> np.ndarray:
     n = x.size - (dimension - 1) * lag
     if n <= 0:
         raise MeasuredTrialError(f"series of {x.size} samples too short for dimension {dimension}, lag {lag}")
-    return np.column_stack([x[i * lag:i * lag + n] for i in range(dimension)])
+    return np.column_stack([x[i * lag : i * lag + n] for i in range(dimension)])
 
 
-def rosenstein_lyapunov(x: np.ndarray, dt: float, mean_period_s: float, *, dimension: int = 5,
-                        lag_s: float | None = None, horizon_steps: float = 0.5, fit_start_s: float = 0.0
-                        ) -> dict[str, Any]:
+def rosenstein_lyapunov(
+    x: np.ndarray,
+    dt: float,
+    mean_period_s: float,
+    *,
+    dimension: int = 5,
+    lag_s: float | None = None,
+    horizon_steps: float = 0.5,
+    fit_start_s: float = 0.0,
+) -> dict[str, Any]:
     """Maximum finite-time Lyapunov exponent [1/s] of a series by Rosenstein's method.
 
     Embedding: ``dimension`` delays of ``lag_s`` (default a quarter of the mean step period). Each point's
@@ -51,7 +58,7 @@ def rosenstein_lyapunov(x: np.ndarray, dt: float, mean_period_s: float, *, dimen
         # few close neighbours outside the exclusion window in the k nearest: a full search for the rest
         for i in np.nonzero(~valid)[0]:
             d = np.linalg.norm(Y[:m] - Y[i], axis=1)
-            d[max(0, i - exclusion):i + exclusion + 1] = np.inf
+            d[max(0, i - exclusion) : i + exclusion + 1] = np.inf
             chosen[i] = int(np.argmin(d))
         valid = np.isfinite(chosen)
     a, b = idx[valid], chosen[valid]
@@ -62,7 +69,12 @@ def rosenstein_lyapunov(x: np.ndarray, dt: float, mean_period_s: float, *, dimen
         logd[s] = np.mean(np.log(d[d > 0]))
     first = min(int(round(fit_start_s / dt)), horizon - 2)
     slope = np.polyfit(steps[first:] * dt, logd[first:], 1)[0]
-    return {"lyapunov_per_s": float(slope), "lyapunov_per_step": float(slope * mean_period_s),
-            "divergence_time_s": (steps * dt).tolist(), "mean_log_divergence": logd.tolist(),
-            "pairs": int(valid.sum()), "dimension": dimension, "lag_s": lag * dt}
-
+    return {
+        "lyapunov_per_s": float(slope),
+        "lyapunov_per_step": float(slope * mean_period_s),
+        "divergence_time_s": (steps * dt).tolist(),
+        "mean_log_divergence": logd.tolist(),
+        "pairs": int(valid.sum()),
+        "dimension": dimension,
+        "lag_s": lag * dt,
+    }

@@ -18,17 +18,25 @@ from walker_sim.simulation import Simulator
 
 @dataclass(frozen=True)
 class DisturbedTrial:
-    rows: np.ndarray                  # SAMPLE_COLUMNS rows at the sample rate (the model's truth)
+    rows: np.ndarray  # SAMPLE_COLUMNS rows at the sample rate (the model's truth)
     steps: list[StepRecord]
     fell: str | None
 
 
-def simulate_disturbed_trial(params: WalkerParams, state: np.ndarray, support: tuple[int, bool] | None,
-                             n_steps: int, kick_std: float, sample_rate: float = 1000.0, seed: int = 0,
-                             wall_time_limit: float = 120.0) -> DisturbedTrial:
+def simulate_disturbed_trial(
+    params: WalkerParams,
+    state: np.ndarray,
+    support: tuple[int, bool] | None,
+    n_steps: int,
+    kick_std: float,
+    sample_rate: float = 1000.0,
+    seed: int = 0,
+    wall_time_limit: float = 120.0,
+) -> DisturbedTrial:
     """Walk ``n_steps`` steps from a heel-strike state; at each heel strike the hip velocity and the leg rates
     are multiplied by (1 + N(0, kick_std)) each (process noise: a rough ramp). Samples every 1/sample_rate s."""
     import time as _time
+
     rng = np.random.default_rng(seed)
     dt = 1.0 / sample_rate
     deadline = _time.monotonic() + wall_time_limit
@@ -60,11 +68,18 @@ def simulate_disturbed_trial(params: WalkerParams, state: np.ndarray, support: t
             break
         strike = sim.heel_strikes[0]
         period = strike.time
-        steps.append(StepRecord(index=len(steps) + 1, heel_strike_time=t0 + period, stance_leg=strike.leg + 1,
-                                step_period=period, step_length=math.nan,
-                                hip_velocity=float((strike.sample[1] - q[0]) / period),
-                                lead_angle=float(strike.sample[3 + strike.leg]),
-                                trail_angle=float(strike.sample[3 + 1 - strike.leg])))
+        steps.append(
+            StepRecord(
+                index=len(steps) + 1,
+                heel_strike_time=t0 + period,
+                stance_leg=strike.leg + 1,
+                step_period=period,
+                step_length=math.nan,
+                hip_velocity=float((strike.sample[1] - q[0]) / period),
+                lead_angle=float(strike.sample[3 + strike.leg]),
+                trail_angle=float(strike.sample[3 + 1 - strike.leg]),
+            )
+        )
         x_offset += float(strike.sample[1] - q[0])
         q, sup = sim.handoff()
         q[4:8] *= 1.0 + kick_std * rng.standard_normal(4)
@@ -73,24 +88,39 @@ def simulate_disturbed_trial(params: WalkerParams, state: np.ndarray, support: t
     return DisturbedTrial(out, steps, fell)
 
 
-def sensor_readings(rows: np.ndarray, params: WalkerParams, sample_rate: float, config: SensorConfig | None = None
-                    ) -> dict[str, np.ndarray]:
+def sensor_readings(
+    rows: np.ndarray, params: WalkerParams, sample_rate: float, config: SensorConfig | None = None
+) -> dict[str, np.ndarray]:
     """The rig's sensors on the model's samples (encoder quantisation, accelerometer noise, X3M inclinometer)."""
     model = SensorModel(config or SensorConfig(), params.ramp_angle, params.gravity, 1.0 / sample_rate)
     return model.read(rows)
 
 
-def write_disturbed_trial_bag(path: str | Path, trial: DisturbedTrial, params: WalkerParams, sample_rate: float,
-                              sensor_config: SensorConfig | None = None, label: str = "disturbed",
-                              simulation: dict[str, Any] | None = None) -> Path:
+def write_disturbed_trial_bag(
+    path: str | Path,
+    trial: DisturbedTrial,
+    params: WalkerParams,
+    sample_rate: float,
+    sensor_config: SensorConfig | None = None,
+    label: str = "disturbed",
+    simulation: dict[str, Any] | None = None,
+) -> Path:
     """The trial's sensor readings as a trial bag with trial metadata (source: simulation)."""
     from walker_daq.bags.metadata import TrialMetadata, software_info
-    from ...postprocess.trial import write_trial_bag
-    out = sensor_readings(trial.rows, params, sample_rate, sensor_config)
-    meta = TrialMetadata(trial_label=label, source="simulation", software=software_info(),
-                         params_name=params.name, walker_params=params.to_dict(), ramp_angle=float(params.ramp_angle),
-                         operator_notes="disturbed gait for the data-driven stability study (stability.measured)",
-                         simulation=dict(simulation or {}, model="hunt_crossley", sample_rate=sample_rate))
-    return write_trial_bag(path, trial.rows[:, 0], out["encoder_angles"], out["specific_force"],
-                           out["inclination"], meta)
 
+    from ...postprocess.trial import write_trial_bag
+
+    out = sensor_readings(trial.rows, params, sample_rate, sensor_config)
+    meta = TrialMetadata(
+        trial_label=label,
+        source="simulation",
+        software=software_info(),
+        params_name=params.name,
+        walker_params=params.to_dict(),
+        ramp_angle=float(params.ramp_angle),
+        operator_notes="disturbed gait for the data-driven stability study (stability.measured)",
+        simulation=dict(simulation or {}, model="hunt_crossley", sample_rate=sample_rate),
+    )
+    return write_trial_bag(
+        path, trial.rows[:, 0], out["encoder_angles"], out["specific_force"], out["inclination"], meta
+    )

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -24,4 +24,3 @@ def step_variability(steps: Sequence[StepRecord]) -> dict[str, float]:
         out[f"{name}_std_{unit}"] = std
         out[f"{name}_cv"] = std / abs(mean) if mean else math.nan
     return out
-

@@ -12,7 +12,8 @@ sagittal plane: counter-clockwise positive, the sense of a growing leg angle). B
   tau / (l (2m+M) g), v_hip the step's average hip velocity.
 
 A walker without a thesis initial condition (Tables 5.5-5.7) is walked onto its gait from the Table 5.1 gait by
-:func:`walk_onto_gait`: parameter continuation (5.2) with adaptive stages and the state rescaled to the leg length.
+:func:`walker_sim.gait_start.walk_onto_gait`: parameter continuation (5.2) with adaptive stages and the state
+rescaled to the leg length.
 """
 
 from __future__ import annotations
@@ -20,29 +21,26 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from walker_sim import hunt_crossley as hc
-from walker_sim.continuation import interpolate_params
+from walker_sim.gait_start import GaitNotReached, GaitState, walk, walk_onto_gait
 from walker_sim.params import WalkerParams, load_params, params_from_mapping
 from walker_sim.simulation import Simulator
 
-from ..errors import WalkerStabilityError
 from ..runner import Task
 
 if TYPE_CHECKING:
     from ..continuation import follow as C
 
 
-class GaitNotReached(WalkerStabilityError, RuntimeError):
-    """The continuation onto a walker's gait failed (the walker fell at the smallest stage)."""
-
-
 # ---------------------------------------------------------------------------------------------------------
 # kinematics and the two quantities (pure, vectorised over sample rows)
+
 
 def _states(samples: np.ndarray) -> np.ndarray:
     """Q (n, 10) from SAMPLE_COLUMNS rows (n, 13) or states (n, 10)."""
@@ -54,12 +52,22 @@ def body_positions_velocities(Q: np.ndarray, params: WalkerParams) -> tuple[np.n
     """Positions and velocities (n, 3, 2) of hip, leg 1 CoM, leg 2 CoM [m, m/s] and their masses (3,) [kg]."""
     b = params.com_distance
     x, y, th1, th2, xd, yd, w1, w2 = (Q[:, i] for i in range(8))
-    pos = np.stack([np.stack([x, y], -1),
-                    np.stack([x + b * np.sin(th1), y - b * np.cos(th1)], -1),
-                    np.stack([x + b * np.sin(th2), y - b * np.cos(th2)], -1)], axis=1)
-    vel = np.stack([np.stack([xd, yd], -1),
-                    np.stack([xd + b * np.cos(th1) * w1, yd + b * np.sin(th1) * w1], -1),
-                    np.stack([xd + b * np.cos(th2) * w2, yd + b * np.sin(th2) * w2], -1)], axis=1)
+    pos = np.stack(
+        [
+            np.stack([x, y], -1),
+            np.stack([x + b * np.sin(th1), y - b * np.cos(th1)], -1),
+            np.stack([x + b * np.sin(th2), y - b * np.cos(th2)], -1),
+        ],
+        axis=1,
+    )
+    vel = np.stack(
+        [
+            np.stack([xd, yd], -1),
+            np.stack([xd + b * np.cos(th1) * w1, yd + b * np.sin(th1) * w1], -1),
+            np.stack([xd + b * np.cos(th2) * w2, yd + b * np.sin(th2) * w2], -1),
+        ],
+        axis=1,
+    )
     masses = np.array([params.hip_mass, params.leg_mass, params.leg_mass])
     return pos, vel, masses
 
@@ -81,7 +89,7 @@ def angular_momentum_about_com(samples: np.ndarray, params: WalkerParams) -> np.
     pos, vel, masses = body_positions_velocities(Q, params)
     rc, vc = centre_of_mass(Q, params)
     orbital = np.einsum("j,nj->n", masses, _cross(pos - rc[:, None, :], vel - vc[:, None, :]))
-    return orbital + params.leg_mass * params.radius_of_gyration ** 2 * (Q[:, 6] + Q[:, 7])
+    return orbital + params.leg_mass * params.radius_of_gyration**2 * (Q[:, 6] + Q[:, 7])
 
 
 def contact_forces_of(samples: np.ndarray, params: WalkerParams, smooth: bool = False) -> np.ndarray:
@@ -102,8 +110,9 @@ def contact_points(samples: np.ndarray, params: WalkerParams) -> np.ndarray:
     return np.stack(pts, axis=1)
 
 
-def ground_reaction_torque_about_com(samples: np.ndarray, params: WalkerParams,
-                                     forces: np.ndarray | None = None, smooth: bool = False) -> np.ndarray:
+def ground_reaction_torque_about_com(
+    samples: np.ndarray, params: WalkerParams, forces: np.ndarray | None = None, smooth: bool = False
+) -> np.ndarray:
     """Torque of the ground reactions about the whole-walker CoM (n,), N m (5.6.1)."""
     f = contact_forces_of(samples, params, smooth) if forces is None else np.atleast_2d(forces)
     rc, _ = centre_of_mass(samples, params)
@@ -112,8 +121,9 @@ def ground_reaction_torque_about_com(samples: np.ndarray, params: WalkerParams,
     return _cross(arm, force).sum(axis=1)
 
 
-def angular_momentum_rate_about_com(Q: np.ndarray, params: WalkerParams, stance: int, double_support: bool,
-                                    smooth: bool = False) -> float:
+def angular_momentum_rate_about_com(
+    Q: np.ndarray, params: WalkerParams, stance: int, double_support: bool, smooth: bool = False
+) -> float:
     """dH_com/dt [N m] from the equations of motion (2.25)-(2.29) at one state (for the invariant check).
 
     dH_com/dt = sum_i m_i (r_i - r_c) x a_i + m r_g^2 (th1'' + th2'') (the v_c terms cancel).
@@ -125,13 +135,17 @@ def angular_momentum_rate_about_com(Q: np.ndarray, params: WalkerParams, stance:
     acc = []
     for th, w, wd in ((th1, Q[6], d[6]), (th2, Q[7], d[7])):
         # leg CoM acceleration: hip + b (cos th th'' - sin th th'^2, sin th th'' + cos th th'^2)
-        acc.append((d[4] + b * (math.cos(th) * wd - math.sin(th) * w * w),
-                    d[5] + b * (math.sin(th) * wd + math.cos(th) * w * w)))
+        acc.append(
+            (
+                d[4] + b * (math.cos(th) * wd - math.sin(th) * w * w),
+                d[5] + b * (math.sin(th) * wd + math.cos(th) * w * w),
+            )
+        )
     pos, _, masses = body_positions_velocities(Q[None, :], params)
     rc, _ = centre_of_mass(Q[None, :], params)
     a = np.array([(d[4], d[5]), acc[0], acc[1]])
     rel = pos[0] - rc[0]
-    return float(np.dot(masses, _cross(rel, a)) + params.leg_mass * params.radius_of_gyration ** 2 * (d[6] + d[7]))
+    return float(np.dot(masses, _cross(rel, a)) + params.leg_mass * params.radius_of_gyration**2 * (d[6] + d[7]))
 
 
 def mean_absolute(t: np.ndarray, f: np.ndarray) -> float:
@@ -143,84 +157,15 @@ def mean_absolute(t: np.ndarray, f: np.ndarray) -> float:
 # ---------------------------------------------------------------------------------------------------------
 # onto the gait
 
-def rescale_state(state: np.ndarray, old: WalkerParams, new: WalkerParams, stance: int) -> np.ndarray:
-    """Carry a heel-strike state to a walker of another size: same angles and stance-foot penetration,
-    velocities scaled by sqrt(l_new/l_old) (Froude similarity), angular rates by its inverse."""
-    q = np.array(state, dtype=float)
-    th = q[2 + stance]
-    depth_old = hc.foot_geometry(old.as_array(), th)[1]      # c_y of (2.14)
-    depth_new = hc.foot_geometry(new.as_array(), th)[1]
-    q[1] += depth_new - depth_old
-    s = math.sqrt(new.leg_length / old.leg_length)
-    q[4:6] *= s
-    q[6:8] /= s
-    return q
 
-
-def _walk(params: WalkerParams, state: np.ndarray, support: tuple[int, bool] | None, steps: int,
-          time_limit: float) -> Simulator:
-    sim = Simulator(params, "hunt_crossley", state, initial_support=support)
-    t = 0.0
-    while len(sim.steps) < steps and sim.fell is None and t < time_limit:
-        t += 2.0
-        sim.advance(t)
-    return sim
-
-
-@dataclass(frozen=True)
-class GaitState:
-    params: WalkerParams
-    state: np.ndarray                  # the state at a heel strike on the gait (Simulator.handoff)
-    support: tuple[int, bool]
-    stages: int                        # continuation stages walked
-    step_change: float                 # relative step-to-step change of the period at the end
-
-
-def walk_onto_gait(target: WalkerParams, start: WalkerParams | None = None,
-                   state: np.ndarray | None = None, support: tuple[int, bool] | None = None, *,
-                   steps_per_stage: int = 10, settle_steps: int = 30, first_fraction: float = 0.25,
-                   min_fraction: float = 1.0 / 512, wall_time_limit: float = 120.0) -> GaitState:
-    """A heel-strike state on ``target``'s gait, by continuation (5.2) from ``start`` (default: Table 5.1 from
-    (5.1)). Each stage moves the parameters a fraction of the way (halved after a fall, grown by 1.5 after a
-    success) and rescales the state (:func:`rescale_state`). Raises GaitNotReached with the fraction reached.
-    """
-    deadline = time.monotonic() + wall_time_limit
-    start = start or load_params("table5_1")
-    sim = _walk(start, state if state is not None else np.array(start.initial_state_hunt_crossley),
-                support, steps_per_stage, 60.0)
-    if sim.fell is not None:
-        raise GaitNotReached(f"{start.name}: the start walker does not walk: {sim.fell}")
-    q, sup = sim.handoff()
-    current, fraction, step, stages = start, 0.0, first_fraction, 0
-    while fraction < 1.0:
-        if time.monotonic() > deadline:
-            raise GaitNotReached(f"wall-time limit {wall_time_limit:g} s at fraction {fraction:.4f} to {target.name}")
-        trial_fraction = min(1.0, fraction + step)
-        trial = interpolate_params(start, target, trial_fraction)
-        if trial_fraction >= 1.0:
-            trial = target
-        sim = _walk(trial, rescale_state(q, current, trial, sup[0]), sup, steps_per_stage, 60.0)
-        stages += 1
-        if sim.fell is None and len(sim.steps) >= steps_per_stage:
-            q, sup = sim.handoff()
-            current, fraction, step = trial, trial_fraction, step * 1.5
-        else:
-            step /= 2.0
-            if step < min_fraction:
-                raise GaitNotReached(f"continuation {start.name} -> {target.name} stuck at fraction "
-                                     f"{fraction:.4f}: {sim.fell or 'too few steps'}")
-    sim = _walk(target, q, sup, settle_steps, max(120.0, 3.0 * settle_steps))
-    if sim.fell is not None or len(sim.steps) < settle_steps:
-        raise GaitNotReached(f"{target.name}: fell while settling on the gait: "
-                             f"{sim.fell or f'only {len(sim.steps)} steps'}")
-    periods = [s.step_period for s in sim.steps[-3:]]
-    q, sup = sim.handoff()
-    return GaitState(target, q, sup, stages, abs(periods[-1] - periods[-2]) / periods[-1])
-
-
-def onto_gait_from_neighbour(target: WalkerParams, base: WalkerParams, *, settle_steps: int = 30,
-                             wall_time_limit: float = 120.0, cache: C.GaitCache | None = None
-                             ) -> tuple[GaitState, str]:
+def onto_gait_from_neighbour(
+    target: WalkerParams,
+    base: WalkerParams,
+    *,
+    settle_steps: int = 30,
+    wall_time_limit: float = 120.0,
+    cache: C.GaitCache | None = None,
+) -> tuple[GaitState, str]:
     """A heel-strike state on ``target``'s gait when it differs from ``base`` in one parameter (a CoM position
     of Table 5.6): the limit cycle by Newton continuation from the nearest gait in ``cache`` (None: an empty
     one), else from ``base``'s gait (:func:`walk_onto_gait`), then ``settle_steps`` steps walked on it. Falls back to
@@ -228,6 +173,7 @@ def onto_gait_from_neighbour(target: WalkerParams, base: WalkerParams, *, settle
     """
     from ..continuation import follow as C
     from ..cycle.limit_cycle import nontrivial_multipliers
+
     if cache is None:
         cache = C.GaitCache()
     try:
@@ -236,20 +182,23 @@ def onto_gait_from_neighbour(target: WalkerParams, base: WalkerParams, *, settle
         if cache.nearest(target, name or "com_distance") is None:
             g = walk_onto_gait(base, settle_steps=10, wall_time_limit=wall_time_limit)
             state, support = g.state, g.support
-        cycle = C.gait_by_continuation(target, base, state, support, wall_time_limit=wall_time_limit,
-                                       cache=cache)
+        cycle = C.gait_by_continuation(target, base, state, support, wall_time_limit=wall_time_limit, cache=cache)
     except (C.GaitNotFound, GaitNotReached, ValueError) as exc:
         reason = f"Newton continuation from {base.name}: {exc}"
     else:
-        sim = _walk(target, cycle.fixed_point, (0, True), settle_steps, max(120.0, 3.0 * settle_steps))
+        sim = walk(target, cycle.fixed_point, (0, True), settle_steps, max(120.0, 3.0 * settle_steps))
         if sim.fell is None and len(sim.steps) >= settle_steps:
             periods = [s.step_period for s in sim.steps[-3:]]
             q, sup = sim.handoff()
-            return (GaitState(target, q, sup, 0, abs(periods[-1] - periods[-2]) / periods[-1]),
-                    f"Newton continuation in {name} from the nearest gait found (period {cycle.period:.5f} s, "
-                    f"max |mu| {float(np.max(np.abs(nontrivial_multipliers(cycle.poincare_multipliers)))):.4f})")
-        reason = (f"{target.name}: the continued cycle (period {cycle.period:.5f} s) fell while settling: "
-                  f"{sim.fell or f'only {len(sim.steps)} steps'}")
+            return (
+                GaitState(target, q, sup, 0, abs(periods[-1] - periods[-2]) / periods[-1]),
+                f"Newton continuation in {name} from the nearest gait found (period {cycle.period:.5f} s, "
+                f"max |mu| {float(np.max(np.abs(nontrivial_multipliers(cycle.poincare_multipliers)))):.4f})",
+            )
+        reason = (
+            f"{target.name}: the continued cycle (period {cycle.period:.5f} s) fell while settling: "
+            f"{sim.fell or f'only {len(sim.steps)} steps'}"
+        )
     try:
         g = walk_onto_gait(target, settle_steps=settle_steps, wall_time_limit=wall_time_limit)
     except GaitNotReached as exc:
@@ -260,17 +209,18 @@ def onto_gait_from_neighbour(target: WalkerParams, base: WalkerParams, *, settle
 # ---------------------------------------------------------------------------------------------------------
 # one step
 
+
 @dataclass(frozen=True)
 class StepMomentum:
     """H_com and tau_com sampled over one step (heel strike to heel strike) on the gait."""
 
     params: WalkerParams
-    time: np.ndarray                   # s from the first heel strike
-    angular_momentum: np.ndarray       # H_com, kg m^2/s
-    torque: np.ndarray                 # tau_com, N m
-    com: np.ndarray                    # (n, 2) CoM position, m
-    period: float                      # step period T, s
-    hip_velocity: float                # average hip velocity over the step, m/s
+    time: np.ndarray  # s from the first heel strike
+    angular_momentum: np.ndarray  # H_com, kg m^2/s
+    torque: np.ndarray  # tau_com, N m
+    com: np.ndarray  # (n, 2) CoM position, m
+    period: float  # step period T, s
+    hip_velocity: float  # average hip velocity over the step, m/s
 
     @property
     def momentum_scale(self) -> float:
@@ -284,13 +234,16 @@ class StepMomentum:
 
     def summary(self) -> dict[str, float]:
         """Mean absolute (5.4) and maximum absolute H and tau, raw [SI] and normalised [-]."""
-        out = {"period_s": self.period, "hip_velocity_m_s": self.hip_velocity,
-               "com_distance_m": self.params.com_distance,
-               "com_fraction": self.params.com_distance / self.params.leg_length,
-               "mean_abs_angular_momentum": mean_absolute(self.time, self.angular_momentum),
-               "max_abs_angular_momentum": float(np.max(np.abs(self.angular_momentum))),
-               "mean_abs_torque": mean_absolute(self.time, self.torque),
-               "max_abs_torque": float(np.max(np.abs(self.torque)))}
+        out = {
+            "period_s": self.period,
+            "hip_velocity_m_s": self.hip_velocity,
+            "com_distance_m": self.params.com_distance,
+            "com_fraction": self.params.com_distance / self.params.leg_length,
+            "mean_abs_angular_momentum": mean_absolute(self.time, self.angular_momentum),
+            "max_abs_angular_momentum": float(np.max(np.abs(self.angular_momentum))),
+            "mean_abs_torque": mean_absolute(self.time, self.torque),
+            "max_abs_torque": float(np.max(np.abs(self.torque))),
+        }
         for name in ("mean_abs_angular_momentum", "max_abs_angular_momentum"):
             out[name + "_norm"] = out[name] / self.momentum_scale
         for name in ("mean_abs_torque", "max_abs_torque"):
@@ -318,13 +271,20 @@ def step_momentum(gait_state: GaitState, sample_rate: float = 20000.0) -> StepMo
     forces = contact_forces_of(rows, gait_state.params)
     rc, _ = centre_of_mass(rows, gait_state.params)
     period = float(strike.time)
-    return StepMomentum(gait_state.params, rows[:, 0].copy(), angular_momentum_about_com(rows, gait_state.params),
-                        ground_reaction_torque_about_com(rows, gait_state.params, forces), rc,
-                        period, float((strike.sample[1] - rows[0, 1]) / period))
+    return StepMomentum(
+        gait_state.params,
+        rows[:, 0].copy(),
+        angular_momentum_about_com(rows, gait_state.params),
+        ground_reaction_torque_about_com(rows, gait_state.params, forces),
+        rc,
+        period,
+        float((strike.sample[1] - rows[0, 1]) / period),
+    )
 
 
 # ---------------------------------------------------------------------------------------------------------
 # the study: one evaluation per walker (e.g. per CoM position of Table 5.6)
+
 
 def params_from_payload(payload: Mapping[str, Any]) -> WalkerParams:
     """``payload["params"]``: a bundled name / YAML path or a mapping; ``payload["overrides"]``: field changes."""
@@ -350,8 +310,9 @@ def evaluate_momentum(payload: dict) -> dict:
     base = params_from_payload({"params": payload["params"]}) if payload.get("overrides") else None
     try:
         if base is not None and not np.array_equal(base.as_array(), params.as_array()):
-            gait_state, method = onto_gait_from_neighbour(params, base, settle_steps=settle_steps,
-                                                          wall_time_limit=wall_time_limit)
+            gait_state, method = onto_gait_from_neighbour(
+                params, base, settle_steps=settle_steps, wall_time_limit=wall_time_limit
+            )
         else:
             gait_state = walk_onto_gait(params, settle_steps=settle_steps, wall_time_limit=wall_time_limit)
             method = f"walked by continuation from table5_1 in {gait_state.stages} stages"
@@ -360,10 +321,19 @@ def evaluate_momentum(payload: dict) -> dict:
     step = step_momentum(gait_state, float(payload.get("sample_rate", 20000.0)))
     n = int(payload.get("trace_points", 400))
     idx = _trace_indices(step, n)
-    return {"outcome": "ok", **step.summary(), "continuation_stages": gait_state.stages, "gait_method": method,
-            "step_change": gait_state.step_change, "wall_s": time.perf_counter() - start,
-            "trace": {"t": step.time[idx].tolist(), "angular_momentum": step.angular_momentum[idx].tolist(),
-                      "torque": step.torque[idx].tolist()}}
+    return {
+        "outcome": "ok",
+        **step.summary(),
+        "continuation_stages": gait_state.stages,
+        "gait_method": method,
+        "step_change": gait_state.step_change,
+        "wall_s": time.perf_counter() - start,
+        "trace": {
+            "t": step.time[idx].tolist(),
+            "angular_momentum": step.angular_momentum[idx].tolist(),
+            "torque": step.torque[idx].tolist(),
+        },
+    }
 
 
 def _trace_indices(step: StepMomentum, n: int) -> np.ndarray:
@@ -374,11 +344,25 @@ def _trace_indices(step: StepMomentum, n: int) -> np.ndarray:
     return np.array(sorted(idx))
 
 
-def com_sweep_tasks(params: str | Mapping[str, Any], com_distances: Sequence[float], *,
-                    sample_rate: float = 20000.0, settle_steps: int = 30, wall_time_limit: float = 120.0
-                    ) -> list[Task]:
+def com_sweep_tasks(
+    params: str | Mapping[str, Any],
+    com_distances: Sequence[float],
+    *,
+    sample_rate: float = 20000.0,
+    settle_steps: int = 30,
+    wall_time_limit: float = 120.0,
+) -> list[Task]:
     """One task per CoM position b [m] (figures 5.20/5.21: Table 5.5 with Table 5.6's b)."""
-    return [Task(f"b{b:.4f}", {"params": params, "overrides": {"com_distance": float(b)},
-                               "sample_rate": sample_rate, "settle_steps": settle_steps,
-                               "wall_time_limit": wall_time_limit})
-            for b in com_distances]
+    return [
+        Task(
+            f"b{b:.4f}",
+            {
+                "params": params,
+                "overrides": {"com_distance": float(b)},
+                "sample_rate": sample_rate,
+                "settle_steps": settle_steps,
+                "wall_time_limit": wall_time_limit,
+            },
+        )
+        for b in com_distances
+    ]

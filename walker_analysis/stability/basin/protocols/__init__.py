@@ -34,8 +34,7 @@ def protocol_names(*, without: tuple[str, ...] = (), using: tuple[str, ...] = ()
     unknown = sorted((set(without) | set(using)) - set(PROTOCOLS))
     if unknown:
         raise ValueError(f"unknown edge protocols {unknown} (known: {', '.join(PROTOCOLS)})")
-    return tuple(name for name, cls in PROTOCOLS.items()
-                 if (cls.default or name in using) and name not in without)
+    return tuple(name for name, cls in PROTOCOLS.items() if (cls.default or name in using) and name not in without)
 
 
 def make_protocols(settings: EdgeSettings) -> list[Protocol]:

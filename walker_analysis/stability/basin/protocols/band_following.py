@@ -7,7 +7,7 @@ Algorithm 1 from the first stable one (``EdgeResult.guided_events``)."""
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from ..geometry import circle_crossings, direction, wrap
 from ..search import EdgeBracket, binary_edge_search
@@ -16,8 +16,14 @@ from ..state import TraceState
 from .base import Protocol
 
 
-def path_guided_search(stable_at: Callable[[float], bool], points: list, arm: float, previous: float,
-                       settings: EdgeSettings, doublings: int = 10) -> EdgeBracket | None:
+def path_guided_search(
+    stable_at: Callable[[float], bool],
+    points: list,
+    arm: float,
+    previous: float,
+    settings: EdgeSettings,
+    doublings: int = 10,
+) -> EdgeBracket | None:
     """A lost edge looked for next to the path already traced: the crossings of the path with the arm's circle
     ahead (within a right angle of ``previous``, nearest first), directions at resolution x 2^k on both sides of
     each, then Algorithm 1 counterclockwise from the first stable one."""
@@ -28,10 +34,11 @@ def path_guided_search(stable_at: Callable[[float], bool], points: list, arm: fl
     for phi in sorted(ahead, key=lambda a: abs(wrap(a - previous)))[:4]:
         for k in range(doublings):
             for side in (1.0, -1.0):
-                alpha = phi + side * tol * 2.0 ** k
+                alpha = phi + side * tol * 2.0**k
                 if stable_at(alpha):
-                    bracket = binary_edge_search(stable_at, tol, tol, start=alpha, start_is_stable=True,
-                                                 max_step=max_turn, max_evaluations=200)
+                    bracket = binary_edge_search(
+                        stable_at, tol, tol, start=alpha, start_is_stable=True, max_step=max_turn, max_evaluations=200
+                    )
                     if bracket is not None and abs(wrap(bracket.edge - previous)) <= max_turn:
                         return bracket
                     return None
@@ -43,7 +50,8 @@ class BandFollowing(Protocol):
         if len(t.points) <= 3:
             return None
         p, arm = t.points[-1], t.arm
-        bracket = path_guided_search(lambda a, r=arm: t.oracle(p + r * direction(a)), t.points, arm, t.previous,
-                                     self.settings)
+        bracket = path_guided_search(
+            lambda a, r=arm: t.oracle(p + r * direction(a)), t.points, arm, t.previous, self.settings
+        )
         t.result.guided_events += bracket is not None
         return bracket

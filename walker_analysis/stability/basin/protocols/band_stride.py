@@ -36,7 +36,7 @@ def enter_band(oracle: CountingOracle, points: list, settings: EdgeSettings) -> 
     arm0 = settings.arm_radius
     p = points[-1]
     along = math.atan2(*(p - points[-2])[::-1])
-    normal = right_normal(along)                                     # into the basin (clockwise trace)
+    normal = right_normal(along)  # into the basin (clockwise trace)
     thin = settings.band_thin * arm0
     tol = settings.resolution * arm0
     far = p + thin * normal
@@ -49,15 +49,26 @@ def enter_band(oracle: CountingOracle, points: list, settings: EdgeSettings) -> 
     if oracle(p - 0.5 * arm0 * normal) or oracle(p + (width + 0.5 * arm0) * normal):
         return None
     # the traced side's curvature over its last straight steps: the first stations' turn
-    back = np.asarray(points[-settings.band_probe_every - 1:])
+    back = np.asarray(points[-settings.band_probe_every - 1 :])
     headings = np.unwrap(np.arctan2(*np.diff(back, axis=0).T[::-1]))
     length = float(np.sum(np.hypot(*np.diff(back, axis=0).T)))
-    curvature = float(headings[-1] - headings[0]) / (length - 0.5 * (math.hypot(*(back[1] - back[0]))
-                                                                    + math.hypot(*(back[-1] - back[-2]))))
-    return stride_band(oracle, p, p + width * normal, along, thin=thin, tol=tol, first_stride=2.0 * arm0,
-                       min_stride=arm0, max_stride=settings.band_max_stride * arm0,
-                       crosses=lambda a, b: crosses_path(a, b, np.asarray(points)), curvature=curvature,
-                       isolation=0.5 * arm0)
+    curvature = float(headings[-1] - headings[0]) / (
+        length - 0.5 * (math.hypot(*(back[1] - back[0])) + math.hypot(*(back[-1] - back[-2])))
+    )
+    return stride_band(
+        oracle,
+        p,
+        p + width * normal,
+        along,
+        thin=thin,
+        tol=tol,
+        first_stride=2.0 * arm0,
+        min_stride=arm0,
+        max_stride=settings.band_max_stride * arm0,
+        crosses=lambda a, b: crosses_path(a, b, np.asarray(points)),
+        curvature=curvature,
+        isolation=0.5 * arm0,
+    )
 
 
 def splice_index(p: np.ndarray, walking: float, inner: list, arm: float) -> int | None:
@@ -88,10 +99,10 @@ class BandStrideProtocol(Protocol):
 
     def __init__(self, settings: EdgeSettings) -> None:
         super().__init__(settings)
-        self.straight = 0                            # set-arm steps in a row turning less than a degree
-        self.since_probe = 0                         # steps since the last probe for a thin band
-        self.probe_gap = settings.band_probe_every   # ... doubling (up to 8x) after each probe that found none
-        self.pending: list[tuple[int, list]] = []    # strode bands whose other side the trace has not reached:
+        self.straight = 0  # set-arm steps in a row turning less than a degree
+        self.since_probe = 0  # steps since the last probe for a thin band
+        self.probe_gap = settings.band_probe_every  # ... doubling (up to 8x) after each probe that found none
+        self.pending: list[tuple[int, list]] = []  # strode bands whose other side the trace has not reached:
         #                                              (len(points) at the stride's start, the side's stations)
 
     def holds_open(self, t: TraceState) -> bool:
@@ -100,11 +111,11 @@ class BandStrideProtocol(Protocol):
     def before_step(self, t: TraceState) -> bool:
         points, pending = t.points, self.pending
         while pending and len(points) <= pending[-1][0]:
-            pending.pop()                            # a backtracking or recovery dropped the stride's start
+            pending.pop()  # a backtracking or recovery dropped the stride's start
         if pending and len(points) < pending[-1][0] + len(pending[-1][1]) - 1:
             # ... or some of its stations: only the other sides of those kept wait (the rest is traced again)
             start, inner = pending[-1]
-            pending[-1] = (start, inner[:len(points) - start + 1])
+            pending[-1] = (start, inner[: len(points) - start + 1])
         if pending:
             j = splice_index(points[-1], t.previous, pending[-1][1], t.arm0)
             if j is not None:
@@ -131,8 +142,9 @@ class BandStrideProtocol(Protocol):
             # see (its pi/32 steps): the arm would lose it and cut it anyway. Its end is cut across at the last
             # station, a filament cut (its chord the band's width: the half disc of that width bounds what it
             # adds; the sliver beyond is left out, as the filament cut leaves it)
-            t.result.cuts.append((t.oracle.to_oracle_units(band.outer[-1]),
-                                  t.oracle.to_oracle_units(band.inner[-1]), band.widths[-1]))
+            t.result.cuts.append(
+                (t.oracle.to_oracle_units(band.outer[-1]), t.oracle.to_oracle_units(band.inner[-1]), band.widths[-1])
+            )
             t.winding += append_points(t.points, band.inner[::-1])
         else:
             self.pending.append((start, band.inner))

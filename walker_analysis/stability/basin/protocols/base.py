@@ -19,20 +19,22 @@ from ..state import TraceState
 
 
 class Act(enum.Enum):
-    RETRY = "retry"      # the protocol changed the state: the step is searched again
-    TAKE = "take"        # the step is taken as it is
+    RETRY = "retry"  # the protocol changed the state: the step is searched again
+    TAKE = "take"  # the step is taken as it is
 
 
 @dataclass(frozen=True)
 class Found:
     """A lost edge's next point: the bracket of its angle from the (new) last point, and the arm of a filament
     cut (0: not a cut)."""
+
     bracket: EdgeBracket
     cut_arm: float = 0.0
 
 
 class Protocol:
     """A strategy of the edge tracer, one per module; state of its own in its fields."""
+
     #: on unless the settings name the protocols in use
     default: ClassVar[bool] = True
 

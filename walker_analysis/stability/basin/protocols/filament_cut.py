@@ -17,8 +17,9 @@ from ..state import TraceState
 from .base import Act, Found, Protocol
 
 
-def cut_filament(oracle: CountingOracle, points: list, arm_min: float, arm_max: float,
-                 settings: EdgeSettings) -> tuple[int, float, EdgeBracket] | None:
+def cut_filament(
+    oracle: CountingOracle, points: list, arm_min: float, arm_max: float, settings: EdgeSettings
+) -> tuple[int, float, EdgeBracket] | None:
     """A lost edge's filament cut at its base: (points to drop, arm, bracket of the next point's angle from the
     new last point), or None when no base on the path has an edge on its right."""
     step = math.pi / 32.0
@@ -28,8 +29,14 @@ def cut_filament(oracle: CountingOracle, points: list, arm_min: float, arm_max: 
         line = math.atan2(*(base - points[-2 - back])[::-1])
         arm = arm_min
         while arm <= arm_max * (1.0 + 1e-12):
-            bracket = sweep_clockwise(lambda a, r=arm, q=base: oracle(q + r * direction(a)), line, step,
-                                      settings.resolution, start=line - step, span=math.pi - 2.0 * step)
+            bracket = sweep_clockwise(
+                lambda a, r=arm, q=base: oracle(q + r * direction(a)),
+                line,
+                step,
+                settings.resolution,
+                start=line - step,
+                span=math.pi - 2.0 * step,
+            )
             if bracket is not None:
                 return back, arm, bracket
             arm *= 2.0

@@ -15,7 +15,7 @@ from .base import Act, Found, Protocol
 class Recover(Protocol):
     def __init__(self, settings: EdgeSettings) -> None:
         super().__init__(settings)
-        self.in_a_row = 0        # recoveries since the last 8 clean steps
+        self.in_a_row = 0  # recoveries since the last 8 clean steps
 
     def lost(self, t: TraceState) -> Act | Found | None:
         if len(t.points) <= 2 or t.result.recovery_events >= self.settings.max_recoveries:

@@ -1,10 +1,10 @@
-"""The topic contract's QoS specs (plain data, :mod:`walker_daq.contract`) as rclpy ``QoSProfile``."""
+"""The topic contract's QoS specs (plain data, :mod:`walker_ros.contract`) as rclpy ``QoSProfile``."""
 
 from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from walker_daq.contract import QosSpec, Topic
+from .contract import QosSpec, Topic
 
 _RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
@@ -15,8 +15,12 @@ def to_profile(spec: QosSpec | Topic, depth: int | None = None) -> QoSProfile:
     """rclpy profile of a contract QoS spec (or of a topic's spec); ``depth`` overrides the history depth."""
     if isinstance(spec, Topic):
         spec = spec.qos
-    return QoSProfile(history=_HISTORY[spec.history], depth=int(depth if depth is not None else spec.depth),
-                      reliability=_RELIABILITY[spec.reliability], durability=_DURABILITY[spec.durability])
+    return QoSProfile(
+        history=_HISTORY[spec.history],
+        depth=int(depth if depth is not None else spec.depth),
+        reliability=_RELIABILITY[spec.reliability],
+        durability=_DURABILITY[spec.durability],
+    )
 
 
 def from_profile(profile: QoSProfile) -> QosSpec:

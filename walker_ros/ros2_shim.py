@@ -16,8 +16,8 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 EQUIVALENTS = {
     "launch": "`make run` (tools/run_trial.sh: sim + analysis + monitor + recorder) or the walker-* nodes by hand",
@@ -41,8 +41,12 @@ def _other_ros2() -> str | None:
     for folder in os.environ.get("PATH", "").split(os.pathsep):
         candidate = Path(folder or ".") / "ros2"
         try:
-            if candidate.is_file() and os.access(candidate, os.X_OK) and candidate.resolve() != me \
-                    and b"walker_sim.ros.ros2_shim" not in candidate.read_bytes()[:4096]:
+            if (
+                candidate.is_file()
+                and os.access(candidate, os.X_OK)
+                and candidate.resolve() != me
+                and b"walker_ros.ros2_shim" not in candidate.read_bytes()[:4096]
+            ):
                 return str(candidate)
         except OSError:
             continue
@@ -51,6 +55,7 @@ def _other_ros2() -> str | None:
 
 def _prefix(package: str) -> Path | None:
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
     try:
         return Path(get_package_prefix(package))
     except (PackageNotFoundError, ValueError):
@@ -64,6 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.execv(other, [other, *args])
     if importlib.util.find_spec("ros2cli") is not None:
         from ros2cli.cli import main as ros2cli_main  # type: ignore[import-not-found]
+
         return int(ros2cli_main() or 0)
     if not args or args[0] in ("-h", "--help"):
         print(USAGE, end="")
@@ -76,14 +82,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         package, executable, passed = rest[0], rest[1], rest[2:]
         prefix = _prefix(package)
         if prefix is None:
-            print(f"Package '{package}' not found (ament index: AMENT_PREFIX_PATH="
-                  f"{os.environ.get('AMENT_PREFIX_PATH', '')!r}; source .venv/walker_env.sh)", file=sys.stderr)
+            print(
+                f"Package '{package}' not found (ament index: AMENT_PREFIX_PATH="
+                f"{os.environ.get('AMENT_PREFIX_PATH', '')!r}; source .venv/walker_env.sh)",
+                file=sys.stderr,
+            )
             return 1
         path = prefix / "lib" / package / executable
         if not (path.is_file() and os.access(path, os.X_OK)):
             found = sorted(p.name for p in (prefix / "lib" / package).glob("*") if os.access(p, os.X_OK))
-            print(f"No executable '{executable}' in package '{package}' (has: {', '.join(found) or 'none'})",
-                  file=sys.stderr)
+            print(
+                f"No executable '{executable}' in package '{package}' (has: {', '.join(found) or 'none'})",
+                file=sys.stderr,
+            )
             return 1
         os.execv(str(path), [str(path), *passed])
     if verb == "pkg" and rest[:1] == ["prefix"] and len(rest) == 2:
@@ -94,8 +105,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(prefix)
         return 0
     hint = EQUIVALENTS.get(verb, "see `ros2 --help`")
-    print(f"ros2 {verb}: needs a ROS 2 install (ros2cli), which the pip-only set-up does not have; here use "
-          f"{hint}", file=sys.stderr)
+    print(
+        f"ros2 {verb}: needs a ROS 2 install (ros2cli), which the pip-only set-up does not have; here use {hint}",
+        file=sys.stderr,
+    )
     return 2
 
 

@@ -21,33 +21,34 @@ import os
 import signal
 import sys
 import threading
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import rclpy
 import rclpy.executors
 import rclpy.logging
 import rclpy.signals
 
-from .params import ParameterProblem, check_overrides, check_params_files, fill_unset, guard_undeclared, params_files
 from .param_table import parse_help_request
+from .params import ParameterProblem, check_overrides, check_params_files, fill_unset, guard_undeclared, params_files
 from .process_exit import exit_now  # noqa: F401 - the nodes' __main__ ends with it
 
 if TYPE_CHECKING:
     from .param_table import NodeSpec
 
-SPIN_PERIOD = 0.05          # s: spin_once timeout, how soon the loop notices `until` or a shutdown
+SPIN_PERIOD = 0.05  # s: spin_once timeout, how soon the loop notices `until` or a shutdown
 
 
 def make_executor() -> Any:
     try:
         from rclpy.experimental import EventsExecutor
+
         return EventsExecutor()
     except ImportError:  # pragma: no cover - older rclpy
         return rclpy.executors.SingleThreadedExecutor()
 
 
-def spin(node: Any, until: Callable[[], bool] | None = None, executor: Any = None,
-         period: float = SPIN_PERIOD) -> None:
+def spin(node: Any, until: Callable[[], bool] | None = None, executor: Any = None, period: float = SPIN_PERIOD) -> None:
     """Spin ``node`` until rclpy shuts down (SIGINT/SIGTERM) or ``until()`` is true."""
     executor = executor or make_executor()
     executor.add_node(node)
@@ -55,7 +56,7 @@ def spin(node: Any, until: Callable[[], bool] | None = None, executor: Any = Non
         while rclpy.ok(context=node.context) and not (until is not None and until()):
             executor.spin_once(timeout_sec=period)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass                                    # the context went down: the end of spinning, not an error
+        pass  # the context went down: the end of spinning, not an error
     finally:
         try:
             executor.remove_node(node)
@@ -69,13 +70,16 @@ _STACK_SIGNAL_THREAD: threading.Thread | None = None
 def format_stacks() -> str:
     """Every thread's Python stack, most recent call last, as ``traceback`` prints it (under the GIL)."""
     import traceback
+
     names = {thread.ident: thread.name for thread in threading.enumerate()}
     current = threading.get_ident()
     parts = []
     for ident, frame in sys._current_frames().items():
         label = 'Current thread' if ident == current else 'Thread'
-        parts.append('%s 0x%016x (%s), most recent call last:\n%s'
-                     % (label, ident, names.get(ident, '?'), ''.join(traceback.format_stack(frame))))
+        parts.append(
+            '%s 0x%016x (%s), most recent call last:\n%s'
+            % (label, ident, names.get(ident, '?'), ''.join(traceback.format_stack(frame)))
+        )
     return '\n'.join(parts)
 
 
@@ -103,14 +107,15 @@ def enable_stack_dumps() -> None:
     global _STACK_SIGNAL_THREAD
     import os
     import signal
+
     if _STACK_SIGNAL_THREAD is not None or not hasattr(signal, 'SIGUSR1'):
-        return                                      # pragma: no cover - Windows has no SIGUSR1
+        return  # pragma: no cover - Windows has no SIGUSR1
     read_end, write_end = os.pipe()
-    os.set_blocking(write_end, False)               # set_wakeup_fd wants a write that never blocks
+    os.set_blocking(write_end, False)  # set_wakeup_fd wants a write that never blocks
     try:
         signal.signal(signal.SIGUSR1, lambda *_: None)
         signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
-    except ValueError:                              # pragma: no cover - not the main thread
+    except ValueError:  # pragma: no cover - not the main thread
         os.close(read_end)
         os.close(write_end)
         return
@@ -118,9 +123,9 @@ def enable_stack_dumps() -> None:
     def dump_on_signal() -> None:
         while True:
             received = os.read(read_end, 64)
-            if not received:                        # pragma: no cover - the pipe was closed
+            if not received:  # pragma: no cover - the pipe was closed
                 return
-            if signal.SIGUSR1 in received:          # SIGINT/SIGTERM bytes land here as well
+            if signal.SIGUSR1 in received:  # SIGINT/SIGTERM bytes land here as well
                 _dump_stacks_to_stderr()
 
     _STACK_SIGNAL_THREAD = threading.Thread(target=dump_on_signal, name='stack-dumps', daemon=True)
@@ -143,7 +148,7 @@ class StopSignals:
             try:
                 previous = signal.signal(sig, self._on_signal)
                 self._previous.setdefault(sig, previous)
-            except ValueError:                  # pragma: no cover - not the main thread (tests calling main())
+            except ValueError:  # pragma: no cover - not the main thread (tests calling main())
                 pass
 
     def restore(self) -> None:
@@ -153,7 +158,7 @@ class StopSignals:
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         if self.stop.is_set():
-            os._exit(128 + signum)              # the second Ctrl-C: do not wait for the clean stop
+            os._exit(128 + signum)  # the second Ctrl-C: do not wait for the clean stop
         self.signal = signum
         self.stop.set()
 
@@ -168,8 +173,11 @@ def _remapped_name(args: Sequence[str], default_name: str) -> str:
         elif a == "--":
             in_ros = False
         elif in_ros and a in ("-r", "--remap") and i + 1 < len(args):
-            rule = args[i + 1].split(":", 1)[1] if args[i + 1].count(":=") == 1 and \
-                args[i + 1].index(":") < args[i + 1].index(":=") else args[i + 1]
+            rule = (
+                args[i + 1].split(":", 1)[1]
+                if args[i + 1].count(":=") == 1 and args[i + 1].index(":") < args[i + 1].index(":=")
+                else args[i + 1]
+            )
             key, _, value = rule.partition(":=")
             if key == "__node" or key == "__name":
                 name = value
@@ -180,28 +188,36 @@ def _remapped_name(args: Sequence[str], default_name: str) -> str:
     return (ns.rstrip("/") or "") + "/" + name
 
 
-def check_params_file_sections(args: Sequence[str], spec: "NodeSpec") -> None:
+def check_params_file_sections(args: Sequence[str], spec: NodeSpec) -> None:
     """ParameterProblem when a ``--params-file`` has no section that applies to this node (its name, after the
     remaps, or a wildcard): the node would silently run on its defaults."""
     import yaml
+
     fq = _remapped_name(args, spec.name)
     for path in params_files(args):
         with open(path, encoding="utf-8") as f:
             data = yaml.safe_load(f) or {}
         if not spec.applicable_sections(data, fq):
             names = ", ".join(repr(str(k)) for k in data) or "none"
-            raise ParameterProblem(f"--params-file {path}: no section for the node {fq} (its sections: {names}; "
-                                   f"use '{spec.name}:', '/**/{spec.name}:' or '/**:')")
+            raise ParameterProblem(
+                f"--params-file {path}: no section for the node {fq} (its sections: {names}; "
+                f"use '{spec.name}:', '/**/{spec.name}:' or '/**:')"
+            )
 
 
-def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None = None, *,
-             spec: "NodeSpec | None" = None,
-             refuse: tuple[type[BaseException], ...] = (ValueError,),
-             describe: Callable[[BaseException], str] = str,
-             until: Callable[[Any], bool] | None = None,
-             foreground: Callable[[Any], None] | None = None,
-             finish: Callable[[Any], int | None] | None = None,
-             executor: Callable[[], Any] = make_executor) -> int:
+def run_node(
+    factory: Callable[[], Any],
+    name: str,
+    argv: Sequence[str] | None = None,
+    *,
+    spec: NodeSpec | None = None,
+    refuse: tuple[type[BaseException], ...] = (ValueError,),
+    describe: Callable[[BaseException], str] = str,
+    until: Callable[[Any], bool] | None = None,
+    foreground: Callable[[Any], None] | None = None,
+    finish: Callable[[Any], int | None] | None = None,
+    executor: Callable[[], Any] = make_executor,
+) -> int:
     """Run one node process; returns its exit status (for ``sys.exit``).
 
     * ``--help`` / ``-h`` (outside ``--ros-args``): the usage and the parameter table of ``spec``, status 0;
@@ -210,8 +226,8 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
       ``refusing to start: <describe(exc)>`` (fatal, on the logger ``name``) and status 2. So is, for every
       node, a ``--params-file`` that is missing, not a parameter file, or has no section for this node, a
       parameter the node does not declare (named with the closest declared name;
-      :mod:`walker_sim.ros.params`), and a value of the wrong type or out of range (the node's table,
-      :mod:`walker_sim.ros.param_table`). Setting an undeclared parameter at run time is refused the same
+      :mod:`walker_ros.params`), and a value of the wrong type or out of range (the node's table,
+      :mod:`walker_ros.param_table`). Setting an undeclared parameter at run time is refused the same
       way, and parameters declared without a value get the empty value of their type, so that
       ``ros2 param dump`` -> ``--params-file`` round-trips.
     * The node spins on :func:`make_executor` until SIGINT/SIGTERM or ``until(node)``. ``executor``: another
@@ -238,7 +254,7 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
         if spec is not None:
             check_params_file_sections(args, spec)
         rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    except (ParameterProblem, RuntimeError) as exc:       # rclpy's RCLError is a RuntimeError
+    except (ParameterProblem, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         rclpy.logging.get_logger(name).fatal(f"refusing to start: {text}")
         rclpy.try_shutdown()
@@ -264,20 +280,22 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
         signals.restore()
         return 2
     signals.install()
-    node._walker_started = True                   # start-only parameters are refused from now on
+    node._walker_started = True  # start-only parameters are refused from now on
     node.stopping = signals.stop
     node.stopped_by_signal = False
     code: int | None = 0
     stop = threading.Event()
-    done = (lambda: stop.is_set() or signals.stop.is_set() or until(node)) if until is not None \
+    done = (
+        (lambda: stop.is_set() or signals.stop.is_set() or until(node))
+        if until is not None
         else (lambda: stop.is_set() or signals.stop.is_set())
+    )
     try:
         try:
             if foreground is None:
                 spin(node, done, executor())
             else:
-                spinner = threading.Thread(target=spin, args=(node, done, executor()), name=f"{name}_spin",
-                                           daemon=True)
+                spinner = threading.Thread(target=spin, args=(node, done, executor()), name=f"{name}_spin", daemon=True)
                 spinner.start()
                 try:
                     foreground(node)
@@ -299,4 +317,3 @@ def run_node(factory: Callable[[], Any], name: str, argv: Sequence[str] | None =
             rclpy.try_shutdown()
             # (the handlers stay: a signal while the interpreter exits must not turn a clean end into -15)
     return int(code or 0)
-

@@ -1,4 +1,4 @@
-"""Parameters every node handles the same way (used by :func:`walker_sim.ros.node.run_node`).
+"""Parameters every node handles the same way (used by :func:`walker_ros.node.run_node`).
 
 * :func:`check_params_files`: ``--ros-args --params-file PATH`` must name a readable YAML mapping, checked
   before ``rclpy.init`` (which otherwise dies with an RCLError traceback): ``refusing to start`` and exit 2.
@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import difflib
 import math
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
-IGNORED_PREFIXES = ("qos_overrides.",)      # rclpy's QoS override parameters, declared by publishers on demand
+IGNORED_PREFIXES = ("qos_overrides.",)  # rclpy's QoS override parameters, declared by publishers on demand
 
 
 class ParameterProblem(ValueError):
@@ -62,6 +63,7 @@ def check_params_files(args: Sequence[str]) -> None:
     """ParameterProblem naming the file and what is wrong with it (missing, unreadable, not YAML, not a
     mapping of node names to ``ros__parameters``)."""
     import yaml
+
     for path in params_files(args):
         p = Path(path)
         try:
@@ -76,14 +78,15 @@ def check_params_files(args: Sequence[str]) -> None:
             mark = getattr(exc, "problem_mark", None)
             where = f" at line {mark.line + 1}" if mark is not None else ""
             raise ParameterProblem(f"--params-file {path}: not valid YAML{where}") from None
-        if not isinstance(data, dict) or not all(isinstance(v, dict) and "ros__parameters" in v
-                                                 for v in data.values()):
-            raise ParameterProblem(f"--params-file {path}: expected '<node name>: {{ros__parameters: {{...}}}}' "
-                                   "entries (as `ros2 param dump` writes)")
+        if not isinstance(data, dict) or not all(isinstance(v, dict) and "ros__parameters" in v for v in data.values()):
+            raise ParameterProblem(
+                f"--params-file {path}: expected '<node name>: {{ros__parameters: {{...}}}}' "
+                "entries (as `ros2 param dump` writes)"
+            )
 
 
 def _declared(node: Any) -> set[str]:
-    return set(node._parameters)        # rclpy keeps no public list of the declared names
+    return set(node._parameters)  # rclpy keeps no public list of the declared names
 
 
 def check_overrides(node: Any) -> None:
@@ -121,9 +124,17 @@ def guard_undeclared(node: Any) -> None:
 def empty_value(type_: Any) -> Any:
     """The "unset" value of a parameter type: NaN, [], "" (None: the type has none)."""
     from rclpy.parameter import Parameter
+
     t = Parameter.Type
-    return {t.DOUBLE: math.nan, t.STRING: "", t.DOUBLE_ARRAY: [], t.INTEGER_ARRAY: [], t.BOOL_ARRAY: [],
-            t.STRING_ARRAY: [], t.BYTE_ARRAY: []}.get(type_)
+    return {
+        t.DOUBLE: math.nan,
+        t.STRING: "",
+        t.DOUBLE_ARRAY: [],
+        t.INTEGER_ARRAY: [],
+        t.BOOL_ARRAY: [],
+        t.STRING_ARRAY: [],
+        t.BYTE_ARRAY: [],
+    }.get(type_)
 
 
 def is_unset(value: Any) -> bool:
@@ -157,6 +168,7 @@ def fill_unset(node: Any) -> list[str]:
     """
     from rclpy.exceptions import ParameterUninitializedException
     from rclpy.parameter import Parameter
+
     filled = []
     for name in sorted(_declared(node)):
         try:

@@ -5,8 +5,8 @@ From the one table come
 * the declare calls (:meth:`NodeSpec.declare`: type, default, description, range in the descriptor);
 * the validation of what the command line and the params files give, before anything is declared
   (:meth:`NodeSpec.check_overrides`): a wrong type, a value out of range or not among the choices, or a name
-  the node does not have is a :class:`~walker_sim.ros.params.ParameterProblem`, which
-  :func:`walker_sim.ros.node.run_node` turns into ``refusing to start: parameter 'NAME': expected ...`` and
+  the node does not have is a :class:`~walker_ros.params.ParameterProblem`, which
+  :func:`walker_ros.node.run_node` turns into ``refusing to start: parameter 'NAME': expected ...`` and
   exit status 2;
 * the run-time rules (:meth:`NodeSpec.guard_changes`): the same type and range checks, and a parameter that
   applies only at start is refused while the node runs ("read at start only: restart the node");
@@ -28,8 +28,9 @@ from __future__ import annotations
 import math
 import re
 import textwrap
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 from .params import ParameterProblem, unknown_message
 
@@ -38,8 +39,8 @@ DOUBLE_ARRAY, INTEGER_ARRAY, STRING_ARRAY = "double[]", "integer[]", "string[]"
 TYPES = (DOUBLE, INTEGER, BOOL, STRING, DOUBLE_ARRAY, INTEGER_ARRAY, STRING_ARRAY)
 
 # when a change of the parameter takes effect
-START = "start"            # read once at start: a change at run time is refused (restart the node)
-AT_ONCE = "at once"        # ros2 param set applies at once
+START = "start"  # read once at start: a change at run time is refused (restart the node)
+AT_ONCE = "at once"  # ros2 param set applies at once
 NEXT_RESET = "next reset"  # accepted at run time, used from the next reset (the sim's walker/reset service)
 APPLIES = (START, AT_ONCE, NEXT_RESET)
 
@@ -47,8 +48,15 @@ APPLIES = (START, AT_ONCE, NEXT_RESET)
 RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
 IGNORED_PREFIXES = ("qos_overrides.",)
 
-_ARTICLE = {DOUBLE: "a double", INTEGER: "an integer", BOOL: "a bool (true/false)", STRING: "a string",
-            DOUBLE_ARRAY: "a double array", INTEGER_ARRAY: "an integer array", STRING_ARRAY: "a string array"}
+_ARTICLE = {
+    DOUBLE: "a double",
+    INTEGER: "an integer",
+    BOOL: "a bool (true/false)",
+    STRING: "a string",
+    DOUBLE_ARRAY: "a double array",
+    INTEGER_ARRAY: "an integer array",
+    STRING_ARRAY: "a string array",
+}
 
 
 @dataclass(frozen=True)
@@ -59,9 +67,9 @@ class Param:
     type: str
     default: Any
     description: str
-    unit: str = ""                                  # SI unit of a number ("" for none)
-    range: tuple[float, float] | None = None        # inclusive bounds of a number (each element of an array)
-    choices: tuple[str, ...] = ()                   # allowed values of a string
+    unit: str = ""  # SI unit of a number ("" for none)
+    range: tuple[float, float] | None = None  # inclusive bounds of a number (each element of an array)
+    choices: tuple[str, ...] = ()  # allowed values of a string
     applies: str = START
 
     def __post_init__(self) -> None:
@@ -94,8 +102,11 @@ class Param:
         """``value`` as this parameter's type (an int for a double: a float); raises ParameterProblem."""
         if self.type == DOUBLE and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
-        elif self.type == DOUBLE_ARRAY and isinstance(value, (list, tuple)) \
-                and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+        elif (
+            self.type == DOUBLE_ARRAY
+            and isinstance(value, (list, tuple))
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+        ):
             value = [float(v) for v in value]
         problem = self.problem(value)
         if problem:
@@ -126,8 +137,13 @@ class Param:
         if isinstance(self.default, str):
             return f'"{self.default}"' if self.default == "" else self.default
         if isinstance(self.default, float):
-            return "NaN" if math.isnan(self.default) else f"{self.default:g}" if abs(self.default) < 1e6 \
+            return (
+                "NaN"
+                if math.isnan(self.default)
+                else f"{self.default:g}"
+                if abs(self.default) < 1e6
                 else f"{self.default:.6g}"
+            )
         if isinstance(self.default, (list, tuple)):
             return "[" + ", ".join(str(v) if v != "" else '""' for v in self.default) + "]"
         return str(self.default)
@@ -149,8 +165,11 @@ def _is_type(type_: str, value: Any) -> bool:
         return isinstance(value, str)
     if not isinstance(value, (list, tuple)):
         return False
-    element = {DOUBLE_ARRAY: lambda v: number(v, False), INTEGER_ARRAY: lambda v: number(v, True),
-               STRING_ARRAY: lambda v: isinstance(v, str)}[type_]
+    element = {
+        DOUBLE_ARRAY: lambda v: number(v, False),
+        INTEGER_ARRAY: lambda v: number(v, True),
+        STRING_ARRAY: lambda v: isinstance(v, str),
+    }[type_]
     return all(element(v) for v in value)
 
 
@@ -183,11 +202,11 @@ def _short(value: Any, limit: int = 60) -> str:
 class NodeSpec:
     """A node: its default name, executables, one-line summary and parameter table."""
 
-    name: str                                   # default node name (walker_sim)
-    executables: tuple[str, ...]                # console script and ros2 run name (walker-sim, sim)
+    name: str  # default node name (walker_sim)
+    executables: tuple[str, ...]  # console script and ros2 run name (walker-sim, sim)
     summary: str
     params: tuple[Param, ...]
-    notes: str = ""                             # one paragraph after the table in --help and the docs
+    notes: str = ""  # one paragraph after the table in --help and the docs
     by_name: dict[str, Param] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -204,8 +223,11 @@ class NodeSpec:
     def check_values(self, values: Mapping[str, Any], node_name: str | None = None) -> dict[str, Any]:
         """The given values converted to their declared types; ParameterProblem for an unknown name, a
         wrong type or a value out of range (the first problem, by name)."""
-        unknown = sorted(n for n in values if n not in self.by_name and n not in RCLPY_PARAMETERS
-                         and not n.startswith(IGNORED_PREFIXES))
+        unknown = sorted(
+            n
+            for n in values
+            if n not in self.by_name and n not in RCLPY_PARAMETERS and not n.startswith(IGNORED_PREFIXES)
+        )
         if unknown:
             raise ParameterProblem(unknown_message(node_name or self.name, unknown, self.by_name))
         return {n: (self.by_name[n].convert(v) if n in self.by_name else v) for n, v in sorted(values.items())}
@@ -214,6 +236,7 @@ class NodeSpec:
         """Check and convert (int -> double) the command line's and the params files' values for ``node``,
         in place, before they are declared."""
         from rclpy.parameter import Parameter
+
         overrides = getattr(node, "_parameter_overrides", None)
         if overrides is None:
             return
@@ -227,6 +250,7 @@ class NodeSpec:
         """Check the overrides, declare every parameter of the table on ``node``, give the unset ones their
         empty value, and install the run-time checks. Call it first in the node's ``__init__``."""
         from .params import declared
+
         self.check_overrides(node)
         for p in self.params:
             if p.default is None:
@@ -238,11 +262,13 @@ class NodeSpec:
 
     def descriptor(self, p: Param) -> Any:
         from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
         d = ParameterDescriptor(description=self.describe(p), read_only=False)
         if p.range is not None and not p.unset_allowed:
             if p.type in (DOUBLE, DOUBLE_ARRAY):
-                d.floating_point_range = [FloatingPointRange(from_value=float(p.range[0]),
-                                                             to_value=float(p.range[1]), step=0.0)]
+                d.floating_point_range = [
+                    FloatingPointRange(from_value=float(p.range[0]), to_value=float(p.range[1]), step=0.0)
+                ]
             elif p.type in (INTEGER, INTEGER_ARRAY):
                 d.integer_range = [IntegerRange(from_value=int(p.range[0]), to_value=int(p.range[1]), step=1)]
         return d
@@ -273,7 +299,7 @@ class NodeSpec:
                     try:
                         value = p.convert(prm.value)
                     except ParameterProblem:
-                        value = prm.value              # refused by on_set with the reason
+                        value = prm.value  # refused by on_set with the reason
                     if value is not prm.value:
                         prm = Parameter(p.name, _rclpy_type(p.type), value)
                 out.append(prm)
@@ -285,8 +311,9 @@ class NodeSpec:
                 if p is None or prm.type_ == Parameter.Type.NOT_SET:
                     continue
                 if p.applies == START and getattr(node, "_walker_started", False):
-                    return SetParametersResult(successful=False,
-                                               reason=f"parameter '{p.name}' is read at start only: restart the node")
+                    return SetParametersResult(
+                        successful=False, reason=f"parameter '{p.name}' is read at start only: restart the node"
+                    )
                 if isinstance(prm.value, float) and math.isnan(prm.value) and p.unset_allowed:
                     continue
                 try:
@@ -305,9 +332,14 @@ class NodeSpec:
 
     # --- documentation -------------------------------------------------------------------------------
     def help_text(self, prog: str) -> str:
-        lines = [f"usage: {prog} [--help] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE ...] "
-                 f"[-r __ns:=/NS] [-r __node:=NAME]]", "", f"{self.summary}", "",
-                 f"ROS 2 node {self.name}; parameters (-p NAME:=VALUE; an integer is taken for a double):"]
+        lines = [
+            f"usage: {prog} [--help] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE ...] "
+            f"[-r __ns:=/NS] [-r __node:=NAME]]",
+            "",
+            f"{self.summary}",
+            "",
+            f"ROS 2 node {self.name}; parameters (-p NAME:=VALUE; an integer is taken for a double):",
+        ]
         width = max(len(p.name) for p in self.params) if self.params else 10
         for p in self.params:
             head = f"  {p.name:<{width}}  {p.type:<9} default {p.default_text()}"
@@ -323,23 +355,43 @@ class NodeSpec:
                 extra.append(f"applies {p.applies}")
             body = p.description + (f" ({'; '.join(extra)})" if extra else "")
             lines.extend(textwrap.wrap(body, 100, initial_indent="      ", subsequent_indent="      "))
-        lines += ["", "Bad parameters (wrong type, out of range, unknown name, a params file with no section for "
-                  "this node) refuse the start with exit status 2. Parameters marked 'applies at once' or "
-                  "'applies next reset' can be changed at run time (ros2 param set); the others are read at "
-                  "start only."]
+        lines += [
+            "",
+            "Bad parameters (wrong type, out of range, unknown name, a params file with no section for "
+            "this node) refuse the start with exit status 2. Parameters marked 'applies at once' or "
+            "'applies next reset' can be changed at run time (ros2 param set); the others are read at "
+            "start only.",
+        ]
         if self.notes:
             lines += [""] + textwrap.wrap(self.notes, 100)
         return "\n".join(lines) + "\n"
 
     def markdown(self) -> str:
-        out = [f"## {self.name} (`{'`, `'.join(self.executables)}`)", "", self.summary, "",
-               "| parameter | type | default | unit | range / choices | applies | description |",
-               "|---|---|---|---|---|---|---|"]
+        out = [
+            f"## {self.name} (`{'`, `'.join(self.executables)}`)",
+            "",
+            self.summary,
+            "",
+            "| parameter | type | default | unit | range / choices | applies | description |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for p in self.params:
-            bounds = (f"{_num(p.range[0])} .. {_num(p.range[1])}" if p.range is not None
-                      else ", ".join(p.choices) if p.choices else "")
-            cells = [f"`{p.name}`", p.type, f"`{p.default_text()}`", p.unit, bounds, p.applies,
-                     p.description.replace("|", "\\|")]
+            bounds = (
+                f"{_num(p.range[0])} .. {_num(p.range[1])}"
+                if p.range is not None
+                else ", ".join(p.choices)
+                if p.choices
+                else ""
+            )
+            cells = [
+                f"`{p.name}`",
+                p.type,
+                f"`{p.default_text()}`",
+                p.unit,
+                bounds,
+                p.applies,
+                p.description.replace("|", "\\|"),
+            ]
             out.append("| " + " | ".join(cells) + " |")
         if self.notes:
             out += ["", self.notes]
@@ -363,33 +415,48 @@ def section_applies(key: str, fq_name: str) -> bool:
 
 def _rclpy_type(type_: str) -> Any:
     from rclpy.parameter import Parameter
+
     t = Parameter.Type
-    return {DOUBLE: t.DOUBLE, INTEGER: t.INTEGER, BOOL: t.BOOL, STRING: t.STRING, DOUBLE_ARRAY: t.DOUBLE_ARRAY,
-            INTEGER_ARRAY: t.INTEGER_ARRAY, STRING_ARRAY: t.STRING_ARRAY}[type_]
+    return {
+        DOUBLE: t.DOUBLE,
+        INTEGER: t.INTEGER,
+        BOOL: t.BOOL,
+        STRING: t.STRING,
+        DOUBLE_ARRAY: t.DOUBLE_ARRAY,
+        INTEGER_ARRAY: t.INTEGER_ARRAY,
+        STRING_ARRAY: t.STRING_ARRAY,
+    }[type_]
 
 
 def markdown_document(specs: Iterable[NodeSpec]) -> str:
     """``docs/node_parameters.md``: every node's table (written by tools/node_parameters_doc.py)."""
-    parts = ["# Node parameters", "",
-             "Generated from the nodes' parameter tables (`walker_sim/ros/param_table.py`, one `NodeSpec` per "
-             "node) by `python tools/node_parameters_doc.py`; `test/test_param_tables.py` checks that this file "
-             "is current and that every shipped params file matches the tables.", "",
-             "Set a parameter with `--ros-args -p NAME:=VALUE` or a params file (`--params-file FILE`, "
-             "`NODE_NAME: {ros__parameters: {...}}`, as `ros2 param dump` writes; `/**/walker_sim` = any "
-             "namespace). An integer is taken for a double (`duration:=2` is 2.0 s); every other type mismatch, "
-             "a value out of range, an unknown name and a params file with no section for the node refuse the "
-             "start (`refusing to start: ...`, exit status 2). *applies*: `start` = read once at start (a change "
-             "at run time is refused), `at once` = `ros2 param set` takes effect at once, `next reset` = from the "
-             "simulator's next reset.", "",
-             "Every node, the same way (`walker_sim/ros/node.py`, `run_node`):", "",
-             "* `--help` (also `ros2 run <pkg> <exe> --help`) prints the usage and this table and exits 0, "
-             "without starting ROS or writing anything.",
-             "* SIGINT (Ctrl-C) and SIGTERM stop the node within about a second, exit status 0: the spin loop "
-             "ends, the node's last messages and log lines go out while the ROS context is still valid, then it "
-             "is shut down. A second signal ends the process at once.",
-             "* A finite run ends by itself: the simulator and the DAQ node with `duration` > 0, the replay at the "
-             "end of the bag, exit 0 (`exit_on_end:=false`: they stay up until stopped).",
-             "* Every node logs one line when it starts.", ""]
+    parts = [
+        "# Node parameters",
+        "",
+        "Generated from the nodes' parameter tables (`walker_ros/param_table.py`, one `NodeSpec` per "
+        "node) by `python tools/node_parameters_doc.py`; `test/test_param_tables.py` checks that this file "
+        "is current and that every shipped params file matches the tables.",
+        "",
+        "Set a parameter with `--ros-args -p NAME:=VALUE` or a params file (`--params-file FILE`, "
+        "`NODE_NAME: {ros__parameters: {...}}`, as `ros2 param dump` writes; `/**/walker_sim` = any "
+        "namespace). An integer is taken for a double (`duration:=2` is 2.0 s); every other type mismatch, "
+        "a value out of range, an unknown name and a params file with no section for the node refuse the "
+        "start (`refusing to start: ...`, exit status 2). *applies*: `start` = read once at start (a change "
+        "at run time is refused), `at once` = `ros2 param set` takes effect at once, `next reset` = from the "
+        "simulator's next reset.",
+        "",
+        "Every node, the same way (`walker_ros/node.py`, `run_node`):",
+        "",
+        "* `--help` (also `ros2 run <pkg> <exe> --help`) prints the usage and this table and exits 0, "
+        "without starting ROS or writing anything.",
+        "* SIGINT (Ctrl-C) and SIGTERM stop the node within about a second, exit status 0: the spin loop "
+        "ends, the node's last messages and log lines go out while the ROS context is still valid, then it "
+        "is shut down. A second signal ends the process at once.",
+        "* A finite run ends by itself: the simulator and the DAQ node with `duration` > 0, the replay at the "
+        "end of the bag, exit 0 (`exit_on_end:=false`: they stay up until stopped).",
+        "* Every node logs one line when it starts.",
+        "",
+    ]
     for spec in specs:
         parts.append(spec.markdown())
     return "\n".join(parts)
@@ -414,6 +481,7 @@ def launch(spec: NodeSpec, module: str, argv: Sequence[str] | None = None) -> in
     import importlib
     import os
     import sys
+
     args = list(argv) if argv is not None else list(sys.argv)
     if parse_help_request(args):
         sys.stdout.write(spec.help_text(os.path.basename(args[0]) if args else spec.name))
@@ -421,5 +489,6 @@ def launch(spec: NodeSpec, module: str, argv: Sequence[str] | None = None) -> in
         return 0
     code = int(importlib.import_module(module).main(args) or 0)
     from .process_exit import exit_now
+
     exit_now(code)
-    return code                                   # pragma: no cover - exit_now does not return
+    return code  # pragma: no cover - exit_now does not return

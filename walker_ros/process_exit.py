@@ -1,4 +1,4 @@
-"""How a node process ends: :func:`exit_now` (used by :func:`walker_sim.ros.param_table.launch` and the node
+"""How a node process ends: :func:`exit_now` (used by :func:`walker_ros.param_table.launch` and the node
 modules' ``__main__``)."""
 
 from __future__ import annotations
@@ -12,10 +12,11 @@ def exit_now(code: int) -> None:
     owns in ``shutdown()``, and the interpreter's own teardown of the numba/LLVM, DDS and numpy modules took
     about 1 s more (measured on the 2-core VM), too long for a Ctrl-C under ``ros2 launch``."""
     import logging
+
     logging.shutdown()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except (OSError, ValueError):         # pragma: no cover - closed
+        except (OSError, ValueError):  # pragma: no cover - closed
             pass
     os._exit(int(code))
