@@ -11,8 +11,8 @@
 * ``rclpy_context``: an rclpy Context of the test's own, on its domain id.
 * Markers (pytest.ini): every test is ``unit``, ``dds`` or ``slow``. ``dds``: it uses one of the DDS
   fixtures (``ros_node``, ``rclpy_context``, ``ros_domain_id``) or says ``@pytest.mark.dds``; ``slow``: it says
-  ``@pytest.mark.slow`` or is listed in SLOW below (measured: over ~5 s on the 2-core CI machine); the rest is
-  ``unit``. ``make test-unit`` runs ``-m unit`` (under a minute), ``make test`` everything.
+  ``@pytest.mark.slow`` (or its module's ``pytestmark``); the rest is ``unit``, and a unit test whose set-up or
+  call takes over 2 s (UNIT_LIMIT_S) fails. ``make test-unit`` runs ``-m unit``, ``make test`` everything.
 
 Domain ids: the pool 0..101 without 0 (everybody's default) and 17 (the
 default of `make run`) is cut into one slice per xdist worker
@@ -157,91 +157,16 @@ def rclpy_context(ros_domain_id):
 
 
 DDS_FIXTURES = frozenset({'ros_node', 'rclpy_context', 'ros_domain_id'})
-# Tests whose (module-scope) fixtures start ROS nodes without the fixtures above: module -> test names.
-DDS = {
-    'test_bag_replay.py': {'test_simulated_trial_is_self_describing'},
-}
-# Tests without DDS that are not fast: over ~1.3 s each, or behind a module fixture of several seconds
-# (pytest --durations=80 -m unit on the 2-core machine with other work running, load 9-12, 2026-12-17: 418
-# tests in 1075 s before this list; 329 in 119 s wall / 48 s CPU after its first version). module -> test function names, or '*' for the whole module (numerical studies).
-# Kept here rather than as decorators in modules other people own. The unit layer that is left runs in
-# under a minute (make test-unit).
-SLOW = {
-    'test_continuation_robust.py': '*',
-    'test_momentum.py': '*',
-    'test_lyapunov.py': '*',
-    'test_measured.py': '*',
-    'test_postprocess.py': '*',
-    'test_postprocess_rig.py': '*',
-    'test_report.py': '*',
-    'test_stability_cycle.py': '*',
-    'test_stability_impact.py': '*',
-    'test_thesis_gait.py': '*',
-    'test_cli.py': '*',
-    'test_runner.py': '*',
-    'test_equations_of_motion.py': '*',
-    'test_launch.py': '*',
-    'test_cli_interrupt.py': '*',
-    'test_basin.py': {
-        'test_edge_agrees_with_a_900_cell_map',
-        'test_edge_algorithm_traces_the_thesis_test_curve',
-        'test_stance_adjustment_keeps_the_contact_forces',
-        'test_sweep_figures_from_results',
-        'test_sweep_runs_through_the_runner_and_resumes',
-        'test_grid_comparison_of_the_basin_command',
-        'test_first_edge_point_on_the_model',
-        'test_oracle_outcomes',
-        'test_cycle_on_the_section',
-        'test_edge_keeps_every_tongue_as_wide_as_the_arm',
-        'test_backtracking_protocol_on_a_comb_of_notches',
-        'test_edge_keeps_tongues_wider_than_the_arm',
-    },
-    'test_bag_corruption.py': {
-        'test_fuzz_damage_is_reported_and_counts_equal_delivered',
-        'test_postprocess_goes_on_past_damaged_and_unreadable_trials',
-    },
-    'test_daq_accounting.py': {'test_lost_is_expected_minus_delivered_over_many_stalls'},
-    'test_bag_cli.py': {
-        'test_export_npz_and_mat',
-        'test_import_legacy_mat_both_layouts',
-        'test_console_scripts_and_ros2_run_executables_are_declared',
-    },
-    'test_bag_io.py': {
-        'test_file_size_limit_in_a_real_process',
-        'test_truncated_mcap_reads_up_to_the_damage_at_any_offset',
-        'test_writer_memory_is_bounded',
-        'test_malformed_sqlite_is_read_with_a_warning_and_salvaged_by_repair',
-    },
-    'test_bag_replay.py': {'test_publish_table_and_errors'},
-    'test_daq_emulated.py': {
-        'test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install',
-        'test_stuck_channels_are_reported_and_samples_keep_flowing',
-        'test_inclinometer_calibration_on_a_standing_walker_reads_half_alpha',
-        'test_encoder_calibration_with_the_feet_locked',
-    },
-    'test_gait_analysis.py': {'test_accuracy_over_100_steps', 'test_other_trials_after_the_start_transient'},
-    'test_invariants.py': {'test_energy_is_conserved_in_free_flight'},
-}
-
-
-def _listed(table, module, name):
-    entry = table.get(module, ())
-    return entry == '*' or name in entry
+# A unit test (and its set-up) must take at most this long, wall time; over it, the test fails and says to mark
+# it slow or make it faster. WALKER_UNIT_LIMIT_S overrides it (e.g. on a much slower machine).
+UNIT_LIMIT_S = float(os.environ.get('WALKER_UNIT_LIMIT_S', '2.0'))
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        module = item.path.name
-        name = getattr(item, 'originalname', None) or item.name
-        if (
-            DDS_FIXTURES & set(getattr(item, 'fixturenames', ()))
-            or item.get_closest_marker('dds')
-            or _listed(DDS, module, name)
-        ):
+        if DDS_FIXTURES & set(getattr(item, 'fixturenames', ())) or item.get_closest_marker('dds'):
             item.add_marker(pytest.mark.dds)
-        elif item.get_closest_marker('slow') or _listed(SLOW, module, name):
-            item.add_marker(pytest.mark.slow)
-        else:
+        elif not item.get_closest_marker('slow'):
             item.add_marker(pytest.mark.unit)
 
 
@@ -249,6 +174,17 @@ def pytest_collection_modifyitems(config, items):
 def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
+    if (
+        call.when in ('setup', 'call')
+        and report.passed
+        and item.get_closest_marker('unit')
+        and call.duration > UNIT_LIMIT_S
+    ):
+        report.outcome = 'failed'
+        report.longrepr = (
+            f'unit test {call.when} took {call.duration:.2f} s, over the unit layer\'s {UNIT_LIMIT_S:g} s '
+            '(WALKER_UNIT_LIMIT_S): make it faster, or mark it @pytest.mark.slow (pytestmark for a module)'
+        )
     nodes = getattr(item, '_walker_nodes', None)
     if nodes and report.failed:
         for node in nodes:

@@ -2,7 +2,7 @@
 node's accuracy (a helpers module shared by the gait tests; no tests here).
 
 The accuracy of walker_analysis's live step estimation, measured on simulated trials with noise
-(docs/physics.md, issue 6): heel strike 0.63 ms, step period 0.06 %, step length 0.13 %, hip velocity 0.87 %.
+(docs/physics.md): heel strike 0.63 ms, step period 0.06 %, step length 0.13 %, hip velocity 0.87 %.
 """
 
 import numpy as np

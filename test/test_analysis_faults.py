@@ -1,4 +1,4 @@
-"""Issue 13, section 2, through the live node's callbacks (no spinning: the node's own context, outputs
+"""Bad samples never become steps, through the live node's callbacks (no spinning: the node's own context, outputs
 captured): bad samples are rejected and counted, /diagnostics names the reason and the count, no NaN or inf in
 any published message."""
 
@@ -79,7 +79,7 @@ def fed(rclpy_context):
 
 
 def test_nan_encoder_positions(fed, samples):
-    """Issue 13: NaN encoder positions gave NaN steps and NaN summary means for ~11 steps."""
+    """NaN encoder positions give no NaN steps and no NaN summary means."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
     r, t, enc, acc = samples
@@ -94,7 +94,7 @@ def test_nan_encoder_positions(fed, samples):
 
 
 def test_one_joint_joint_states_are_rejected_and_the_encoders_not_fresh(fed, samples):
-    """Issue 13: JointStates with 1 joint were dropped silently while the encoders still counted as fresh."""
+    """JointStates with 1 joint are reported, and the encoders do not count as fresh."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
     r, t, enc, acc = samples
@@ -106,7 +106,7 @@ def test_one_joint_joint_states_are_rejected_and_the_encoders_not_fresh(fed, sam
 
 
 def test_nan_accelerations_and_backwards_stamps(fed, samples):
-    """Issue 13: NaN accelerations and backwards timestamps were not reported."""
+    """NaN accelerations and backwards timestamps are reported."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
     r, t, enc, acc = samples
@@ -122,7 +122,7 @@ def test_nan_accelerations_and_backwards_stamps(fed, samples):
 
 
 def test_a_burst_10_us_apart_makes_no_implausible_step(fed, samples):
-    """Issue 13: a burst of samples 10 us apart produced implausible steps (0.13 s, 1.61 m/s) with diagnostics
+    """A burst of samples 10 us apart gives no implausible steps (0.13 s, 1.61 m/s) with diagnostics
     OK. The burst: 0.36 s of samples stamped 10 us apart, the stream going on from the burst's end."""
     from diagnostic_msgs.msg import DiagnosticStatus
 

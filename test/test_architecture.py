@@ -118,6 +118,7 @@ def _private_imports():
     return found
 
 
+@pytest.mark.slow
 def test_no_private_names_imported_across_modules():
     found = _private_imports()
     new = sorted(found - KNOWN_PRIVATE_IMPORTS)
@@ -136,6 +137,7 @@ def test_the_private_name_check_sees_an_import(tmp_path, monkeypatch):
     assert _private_imports() == {('walker_sim.b', 'walker_sim.a', '_Y')}
 
 
+@pytest.mark.slow
 def test_lint_imports_contracts_hold():
     """The same check as tools/run_tests.sh, so a plain pytest run sees a broken contract too."""
     import shutil

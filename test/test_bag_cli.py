@@ -78,6 +78,7 @@ def test_export_csv(trial, tmp_path, capsys):
     assert not (tmp_path / 'csv' / 'walker_inclinometer.csv').exists()
 
 
+@pytest.mark.slow
 def test_export_npz_and_mat(trial, tmp_path, capsys):
     from scipy.io import loadmat
 
@@ -147,6 +148,7 @@ def test_import_legacy_csv_with_unit_suffixes(tmp_path, capsys):
     assert meta.extra['import']['columns']['encoder1'] == 'enc1_deg'
 
 
+@pytest.mark.slow
 def test_import_legacy_mat_both_layouts(tmp_path, capsys):
     from scipy.io import savemat
 
@@ -250,6 +252,7 @@ def test_progress_bar_only_after_a_second():
     assert text.startswith('export [###############---------------]  50.0%') and 'eta' in text
 
 
+@pytest.mark.slow
 def test_console_scripts_and_ros2_run_executables_are_declared():
     sys.path.insert(0, str(S.ROOT / 'tools'))
     from install_ament_files import setup_kwargs

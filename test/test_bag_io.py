@@ -64,6 +64,7 @@ def stream():
 
 
 # --- round trips and interoperability ------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_round_trip_is_byte_identical_in_every_reader(tmp_path, stream, storage):
     meta = TrialMetadata(trial_label='L#4', source='simulation', operator_notes='round trip')
@@ -219,6 +220,7 @@ def closed_mcap(tmp_path_factory):
     return d, msgs
 
 
+@pytest.mark.slow
 def test_truncated_mcap_reads_up_to_the_damage_at_any_offset(tmp_path, closed_mcap):
     bag, msgs = closed_mcap
     src = bag / 'bag.mcap'
@@ -432,6 +434,7 @@ def test_disk_full_stops_with_a_clear_error_and_keeps_the_bag(tmp_path, stream, 
     assert not (tmp_path / 'bag' / '.space_reserve').exists()
 
 
+@pytest.mark.slow
 def test_file_size_limit_in_a_real_process(tmp_path):
     """RLIMIT_FSIZE: the kernel refuses writes past 1.5 MiB (EFBIG), as a full disk refuses them (ENOSPC)."""
     script = textwrap.dedent(
@@ -494,6 +497,7 @@ def test_metadata_json_round_trip_keeps_unknown_fields():
     assert again.extra == {'future_field': 3}
 
 
+@pytest.mark.slow
 def test_writer_memory_is_bounded(tmp_path):
     """Write-through: 24 MB of messages, but the writer never holds more than about a chunk (1 MiB)."""
     import tracemalloc
@@ -515,6 +519,7 @@ def test_writer_memory_is_bounded(tmp_path):
         assert bag.message_count == 20000
 
 
+@pytest.mark.slow
 def test_malformed_sqlite_is_read_with_a_warning_and_salvaged_by_repair(tmp_path):
     """A destroyed page of the messages: reading stops at it (warning naming the file), repair copies every
     readable row."""

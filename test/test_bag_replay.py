@@ -169,6 +169,7 @@ def test_replay_offers_the_recorded_qos():
     assert qos_for(TopicInfo('/other', 'std_msgs/msg/String')) == C.SENSOR_QOS
 
 
+@pytest.mark.slow
 def test_publish_table_and_errors(one_second):
     path, msgs = one_second
     got = []
@@ -287,6 +288,7 @@ def sim_bag(tmp_path_factory):
     return bag
 
 
+@pytest.mark.dds
 def test_simulated_trial_is_self_describing(sim_bag):
     import json
 

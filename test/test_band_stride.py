@@ -60,6 +60,7 @@ def test_side_offset_finds_the_edge_within_tol_or_says_it_is_too_far():
     assert side_offset(inside, np.zeros(2), np.array([1.0, 0.0]), 0.1, 0.01, 1e-6, 0.2) is None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("resolution", [1e-3, 1e-4])
 def test_a_long_band_thinner_than_the_arm_is_strode_along(resolution):
     # like the stance-leg filaments of b/l 16 %: 100 long, a bend radius of 300, narrowing from the core to 0.004
@@ -86,6 +87,7 @@ def test_a_tight_wobbly_band_keeps_its_area_and_its_edge():
     assert _thin_part(strode) == pytest.approx(_thin_truth(shape), rel=5e-3)  # measured +0.28 %
 
 
+@pytest.mark.slow
 def test_a_band_that_widens_past_the_threshold_is_traced_with_the_arm_there():
     # 0.004 ... 0.012 wide: above the finest arm (0.0094) for part of each period the stride ends ("wide") and the
     # arm traces that part (from the last station), and further on the band is strode again. Nothing is gained

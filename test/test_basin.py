@@ -51,6 +51,7 @@ def test_curve_edge():
     return curve, B.find_edge(S.InsideCurve(curve), (0.0, 0.0), B.EdgeSettings(resolution=1e-2))
 
 
+@pytest.mark.slow
 def test_edge_algorithm_traces_the_thesis_test_curve(test_curve_edge):
     curve, edge = test_curve_edge
     assert edge.closed, edge.message
@@ -64,6 +65,7 @@ def test_edge_algorithm_traces_the_thesis_test_curve(test_curve_edge):
     assert abs(edge.evaluations - 872) < 0.5 * 872
 
 
+@pytest.mark.slow
 def test_edge_agrees_with_a_900_cell_map(test_curve_edge):
     curve, edge = test_curve_edge
     grid = B.grid_search(S.InsideCurve(curve), np.linspace(-1.05, 1.05, 30), np.linspace(-17.0, 10.0, 30))
@@ -77,6 +79,7 @@ def test_edge_agrees_with_a_900_cell_map(test_curve_edge):
 WIDE = (0, 2, 4, 6)  # the tongues as wide as the arm
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("resolution", [1e-2, 1e-4])
 @pytest.mark.parametrize("arm", [0.08, 0.04])
 @pytest.mark.parametrize("c", [0.0, 0.5, 0.77])
@@ -102,6 +105,7 @@ def test_edge_keeps_every_tongue_as_wide_as_the_arm(resolution, arm, c):
     assert edge.area() == pytest.approx(B.polygon_area(curve), rel=2e-2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arm", [0.08, 0.04])
 @pytest.mark.parametrize("c", [0.0, 0.77])
 def test_edge_keeps_tongues_wider_than_the_arm(arm, c):
@@ -168,6 +172,7 @@ def test_a_filament_thinner_than_the_sweep_is_cut_and_the_edge_closes():
     assert np.mean(ok) > 0.9
 
 
+@pytest.mark.slow
 def test_backtracking_protocol_on_a_comb_of_notches():
     # a comb of notches 1/8 arm wide, 1/2 arm apart all round: the arm jumps between the teeth and its path
     # crosses itself; the backtracking protocol drops points and shortens the arm, and the edge still closes
@@ -296,6 +301,7 @@ def test_section_crossings_are_interpolated():
     assert [c.time for c in P.find_crossings(samples, 3)] == pytest.approx([0.5, 1.5], abs=1e-7)
 
 
+@pytest.mark.slow
 def test_stance_adjustment_keeps_the_contact_forces(walker, cycles):
     cyc = cycles[5]
     p = walker.as_array()
@@ -315,6 +321,7 @@ def test_stance_adjustment_keeps_the_contact_forces(walker, cycles):
         assert np.array_equal(q[untouched], q0[untouched])
 
 
+@pytest.mark.slow
 def test_cycle_on_the_section(cycles):
     for k, cyc in cycles.items():
         q, role, direction = P.EVENTS[cyc.poi.event]
@@ -327,6 +334,7 @@ def test_cycle_on_the_section(cycles):
         assert cyc.step_period == pytest.approx(0.4927, abs=2e-3)
 
 
+@pytest.mark.slow
 def test_oracle_outcomes(cycles):
     cyc = cycles[1]
     on_cycle = P.evaluate_offset(cyc, 0.0, 0.0)
@@ -343,6 +351,7 @@ def test_oracle_outcomes(cycles):
     assert out.outcome == "no_crossing" and "not crossed" in out.message
 
 
+@pytest.mark.slow
 def test_first_edge_point_on_the_model(cycles):
     # step 1 of the edge algorithm on the walker: just inside stable, just outside unstable
     oracle = P.SectionOracle(cycles[3])
@@ -376,6 +385,7 @@ def test_cli_registers_basin_and_sweep(tmp_path, capsys):
     assert "1..8" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sweep_figures_from_results(tmp_path):
     from walker_analysis.stability.cli.basin import write_sweep_figures
 
@@ -412,6 +422,7 @@ def test_evaluate_basin_reports_no_gait_as_a_typed_result():
     json.dumps(out)
 
 
+@pytest.mark.slow
 def test_sweep_runs_through_the_runner_and_resumes(tmp_path, capsys):
     from walker_analysis.stability.cli import main
 
@@ -459,6 +470,7 @@ def test_a_store_of_an_older_version_is_refused_in_one_line(tmp_path, capsys):
     assert err.count("\n") == 1 and f"version {VERSION - 1}" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_grid_comparison_of_the_basin_command(cycles):
     from walker_analysis.stability.basin.study import basin_payload, run_grid
 
@@ -470,6 +482,7 @@ def test_grid_comparison_of_the_basin_command(cycles):
     assert grid["agreement"] == pytest.approx(4 / 16)  # only the 4 inner grid points lie inside
 
 
+@pytest.mark.slow
 def test_a_basin_does_not_depend_on_the_basins_before_it():
     # the sweep's workers run basins one after another: the gait of one must not be seeded by a neighbour the
     # worker found before (POI 5 at b/l 30 %, 1e-2, closes after 2709 evaluations alone and runs out of 20000

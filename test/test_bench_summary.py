@@ -1,4 +1,4 @@
-"""bench/summary.py (issue 14, goal 7): it reads each bench's last key=value line and prints one table."""
+"""bench/summary.py: it reads each bench's last key=value line and prints one table."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def test_unknown_bench_name_is_refused(summary, monkeypatch, capsys):
 
 
 def test_the_machine_line_names_the_cpu_and_the_compile_target(summary):
-    # basin figures at the edge depend on the CPU (docs/stability_basins.md, tenth round): each bench prints it
+    # basin figures at the edge depend on the CPU (docs/stability_basins.md, "Known limits"): each bench prints it
     line = summary.describe()
     assert line.startswith("machine: ") and f"{os.cpu_count()} cores" in line
     assert "numba target " in line and "numpy SIMD " in line

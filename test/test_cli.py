@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
 WALKER = shutil.which("walker")
 
 

@@ -1,4 +1,4 @@
-"""Issue 13, section 3: long commands are bounded, show progress on stderr and end cleanly on Ctrl-C (exit 130,
+"""Long commands are bounded, show progress on stderr and end cleanly on Ctrl-C (exit 130,
 the results so far, no traceback) -- one helper, walker_sim.longrun, for every long CLI."""
 
 import signal
@@ -6,7 +6,11 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from walker_sim.longrun import INTERRUPTED, run_cli
+
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
 
 
 def test_simulate_duration_is_bounded_like_the_node():

@@ -1,4 +1,4 @@
-"""The command lines start without the physics core: ``--help`` imports neither numba nor matplotlib (issue 14).
+"""The command lines start without the physics core: ``--help`` imports neither numba nor matplotlib.
 
 Each check runs in a fresh interpreter (the test process has long imported both), builds the console script's
 parser and prints its help, then reports which heavy modules got imported.

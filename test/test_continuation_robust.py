@@ -1,4 +1,4 @@
-"""Issue 11, 2: the b/l = 16 % gait of the Table 5.5 walker (b = 0.065 m) exists, and the studies find it by
+"""The b/l = 16 % gait of the Table 5.5 walker (b = 0.065 m) exists, and the studies find it by
 continuation from a neighbouring CoM position; continuation with step-size control stops with the last good
 cycle and says why.
 
@@ -16,6 +16,8 @@ from walker_analysis.stability.continuation import follow as C
 from walker_analysis.stability.cycle import limit_cycle as lc
 from walker_sim.params import load_params
 from walker_sim.simulation import Simulator
+
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
 
 #: the issue's state on the heel-strike section at b = 0.065 m (canonical: leg 1 stance, leg 2 striking)
 STATE_16 = np.array(

@@ -1,4 +1,4 @@
-"""Issue 13, section 3: the DAQ accounts for every sample it does not deliver -- exactly.
+"""The DAQ accounts for every sample it does not deliver -- exactly.
 
 Under load the emulated DAQ logged ``reader task buffer overflow (HIL error 111)`` and ``data gap (2633 samples
 lost)``. Whether it keeps up or not, lost = expected - delivered must hold exactly, in the engine's counters, its
@@ -10,6 +10,7 @@ buffer (2 s) and at arbitrary fractions of a sample period.
 import re
 
 import numpy as np
+import pytest
 from test_daq_emulated import CFG, run_engine
 
 from walker_daq.rig.acquisition import slot_index, unbroken_sample_counts
@@ -50,6 +51,7 @@ def _account(engine, rec):
     return stamps, delivered, expected, gaps, reported, values
 
 
+@pytest.mark.slow
 def test_lost_is_expected_minus_delivered_over_many_stalls():
     """Four stalls longer than the buffer (each an overflow, a task restart and a gap), each restart 0.375 of a
     period off the old grid, plus one shorter stall that the buffer absorbs (no loss). Rounding each gap on
@@ -73,6 +75,7 @@ def test_lost_is_expected_minus_delivered_over_many_stalls():
     assert stamps[jumps[0]] > done[1][0] - 0.1
 
 
+@pytest.mark.slow
 def test_a_stall_shorter_than_the_buffer_loses_nothing():
     action, done = _stalls([1.5, 1.2])
     engine, rig, rec, errors, _ = run_engine(until=6.0, action=action, hold=0.5)

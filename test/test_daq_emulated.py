@@ -515,6 +515,7 @@ def truth_window_mean(truth, q_index, task_ident, window):
     return angle[sel].mean() if sel.any() else math.nan
 
 
+@pytest.mark.slow
 def test_published_samples_match_the_emulated_truth():
     """Encoders within one count, accelerometer within its noise, inclinometer decode within 0.1 deg, heel-
     strike spikes exactly where the model has heel strikes; 1 kHz stamps without a gap."""
@@ -712,6 +713,7 @@ def test_unplugged_board_with_stop_policy_stops_cleanly():
     assert engine.board_item().level == ERROR
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "fault,item,words",
     [
@@ -761,6 +763,7 @@ def test_values_the_board_refuses_name_the_config_key(section_key, value, named)
 # =========================================================================== engine: calibration (thesis 3.5)
 
 
+@pytest.mark.slow
 def test_encoder_calibration_with_the_feet_locked():
     cfg = config(encoders__zero_at_start=False)
 
@@ -786,6 +789,7 @@ def test_encoder_calibration_with_the_feet_locked():
     assert engine.calibration.encoder_record["zero_counts"] == list(zero.zero_counts)
 
 
+@pytest.mark.slow
 def test_inclinometer_calibration_on_a_standing_walker_reads_half_alpha():
     cfg = config(calibration__stand_duration_s=1.0)
     alpha = math.radians(16.0)
@@ -836,6 +840,7 @@ def test_inclinometer_calibration_refuses_a_walking_walker_and_unreferenced_enco
 # =========================================================================== the hardware path's plumbing
 
 
+@pytest.mark.slow
 def test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install():
     code = (
         "import sys, walker_daq.nodes.daq_node, walker_daq.rig.acquisition, walker_daq.rig.emulated_hil; "

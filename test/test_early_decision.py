@@ -44,6 +44,7 @@ def cycle():
     return P.cycle_at_poi(walker, P.point_of_interest(1), *P.gait_state(walker))
 
 
+@pytest.mark.slow
 def test_contraction_region_of_the_table_5_5_cycle(cycle):
     region = P.contraction_region(cycle)
     assert region is not None
@@ -56,6 +57,7 @@ def test_contraction_region_of_the_table_5_5_cycle(cycle):
     assert region.steps_to_tolerance(far, 1e-3, limit=40) > 40  # outside the region: no decision
 
 
+@pytest.mark.slow
 def test_early_decision_gives_the_full_length_verdicts(cycle):
     # offsets from deep inside the basin to beyond its edge (POI 1: about +-0.3 rad, +-1.5 rad/s)
     early_limits, full_limits = P.EvaluationLimits(), P.EvaluationLimits(early_decision=False)
@@ -138,6 +140,7 @@ def test_section_and_sampled_evaluations_agree_away_from_the_edge(cycle):
             assert section.distance == pytest.approx(sampled.distance, abs=1e-5)
 
 
+@pytest.mark.slow
 def test_no_falling_trajectory_enters_the_contraction_region(cycle):
     # the region is a measured margin: trajectories started beyond the basin's edge (they fall) must never have a
     # section state inside it, or the early decision would call them stable
@@ -162,8 +165,9 @@ def test_no_falling_trajectory_enters_the_contraction_region(cycle):
     assert fell >= 8
 
 
+@pytest.mark.slow
 def test_the_scaled_modal_norm_holds_more_of_the_slow_subspace(cycle):
-    # issue 14, eighth round: the scale of each mode's coordinate is free; the region's norm scales the
+    # the scale of each mode's coordinate is free; the region's norm scales the
     # non-dominant slow mode (Table 5.5's cycle: a complex dominant pair |mu| 0.43 and a real mode 0.32)
     region = cycle.contraction or P.contraction_region(cycle)
     plain = P.contraction_region(cycle, mode_scales=(1.0,))

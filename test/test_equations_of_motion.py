@@ -11,6 +11,8 @@ from walker_sim import hunt_crossley as hc
 from walker_sim.params import load_params
 from walker_sim.reference import reference_rhs
 
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
 
 @pytest.fixture(scope="module")
 def lagrangian_eom():

@@ -23,6 +23,7 @@ def match(estimated, truth, t_offset=0.0):
     return pairs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["hunt_crossley", "impact"])
 def test_accuracy_over_100_steps(model):
     p = load_params("table5_1")
@@ -45,6 +46,7 @@ def test_accuracy_over_100_steps(model):
         assert e.stance_leg == g.stance_leg
 
 
+@pytest.mark.slow
 def test_other_trials_after_the_start_transient():
     """L#2 and L#5 from (5.1) take ~10 steps to settle, sliding meanwhile: (3.4) assumes a rolling foot, so the
     hip velocity is checked on the settled gait; the strike times and lengths on every step."""

@@ -1,4 +1,4 @@
-"""Issue 13, section 2, without ROS: bad samples never become steps, in the pipeline the live node and the
+"""Without ROS: bad samples never become steps, in the pipeline the live node and the
 offline tools share (GaitPipeline / analyze_arrays / post-processing).
 
 Independent numbers: the Table 5.1 walker (l = 0.4143 m, rho = 0.086 m, delta = 0, g = 9.81 m/s^2) can make no
@@ -72,7 +72,7 @@ def test_impossible_steps_are_counted_and_not_reported():
 
 
 def test_nan_encoder_positions_never_reach_a_step_or_the_summary(trial):
-    """Issue 13: NaN encoder positions gave NaN step_length/hip_velocity and NaN summary means for ~11 steps.
+    """NaN encoder positions give no NaN step_length/hip_velocity and no NaN summary means.
     One second of NaN leg-1 positions: rejected and counted; every step and every summary finite; the steps
     that are made match the ground truth."""
     p, r, t, enc, acc = trial
@@ -110,7 +110,7 @@ def test_nan_accelerations_and_backwards_stamps_are_rejected_and_counted(trial):
 
 
 def test_a_burst_of_samples_10_us_apart_makes_no_step(trial):
-    """Issue 13: a burst of samples 10 us apart (0.36 s of data stamped within 3.6 ms, the stream going on from
+    """A burst of samples 10 us apart (0.36 s of data stamped within 3.6 ms, the stream going on from
     there) produced an implausible step across it with diagnostics OK. Now: the burst's samples are rejected as
     rate implausible, no step spans the burst, and every step reported is a true step."""
     p, r, t, enc, acc = trial

@@ -57,6 +57,7 @@ def test_swing_dynamics_match_the_printed_equations(offset_deg):
         np.testing.assert_allclose(G_d, G_p, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_swing_phase_conserves_energy():
     from scipy.integrate import solve_ivp
 
@@ -76,6 +77,7 @@ def _pre_impact(p):
     return np.array([s[3 + 1 - leg], s[3 + leg], s[7 + 1 - leg], s[7 + leg]])
 
 
+@pytest.mark.slow
 def test_derived_map_conserves_angular_momentum_about_the_new_contact():
     p = load_params("table5_1")
     pa = p.as_array()
@@ -139,7 +141,7 @@ def test_printed_as_read_map_differs_in_the_rho_sign_of_q_plus_11():
 
 
 def test_thesis_map_returns_5_2_from_its_first_heel_strike():
-    """Issue 11's independent implementation: (5.2) -> first impact [0.24137, -1.73123, -0.73194]; (5.2) reads
+    """An independent implementation of the thesis map: (5.2) -> first impact [0.24137, -1.73123, -0.73194]; (5.2) reads
     [0.2414, -1.7314, -0.7318]."""
     p = load_params("table5_1")
     pa = p.as_array()

@@ -8,6 +8,7 @@ from walker_sim.params import load_params
 from walker_sim.simulation import Simulator, simulate
 
 
+@pytest.mark.slow
 def test_energy_is_conserved_in_free_flight():
     p = load_params("table5_1")
     pa = p.as_array()

@@ -1,4 +1,4 @@
-"""Launch files, parameter files and node names (issue 15, sections 1 and 2).
+"""Launch files, parameter files and node names.
 
 launch_ros does not install from PyPI here, so the launch files are checked statically
 (test/launch_check.py) against the ament index (installed ``lib/<pkg>/<exec>``) and against the parameters the
@@ -24,7 +24,7 @@ import conftest  # noqa: E402
 import ros_helpers  # noqa: E402
 from launch_check import check_launch_file, node_name_rule, params_file_entries  # noqa: E402
 
-pytestmark = pytest.mark.dds  # starts every node (its own DDS domain)
+pytestmark = [pytest.mark.slow, pytest.mark.dds]
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / "walker_analysis" / "launch").glob("*.launch.xml"))
 CONFIG_SOURCES = {

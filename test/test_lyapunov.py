@@ -1,4 +1,4 @@
-"""Benettin's Lyapunov spectrum (thesis 4.2; issue 8, item 3): against the Floquet exponents of the same
+"""Benettin's Lyapunov spectrum (thesis 4.2): against the Floquet exponents of the same
 gait, Liouville's trace identity, checkpoint/resume, and the cap a long fixed re-orthonormalisation interval
 puts on the most negative exponents."""
 
@@ -10,6 +10,8 @@ import pytest
 from walker_analysis.stability.cycle import limit_cycle as lc
 from walker_analysis.stability.lyapunov import benettin as ly
 from walker_sim.params import load_params
+
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
 
 
 @pytest.fixture(scope="module")

@@ -22,6 +22,8 @@ from walker_analysis.stability.seed import seed_from_params, settle
 from walker_daq.bags.reader import open_bag
 from walker_ros import contract as C
 
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
 STEPS = 160
 
 

@@ -19,6 +19,8 @@ from walker_analysis.stability.momentum.angular import (
 )
 from walker_sim.params import load_params
 
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
 
 @pytest.fixture(scope="module")
 def table5_5_gait():
@@ -99,7 +101,7 @@ def test_fallen_walker_is_a_typed_result():
             "params": "table5_5",
             "overrides": {"ramp_angle": math.radians(12.0)},
             "settle_steps": 10,
-            "wall_time_limit": 20.0,
+            "wall_time_limit": 3.0,  # the continuation gives up at this limit: the same typed result, sooner
         }
     )
     assert result["outcome"] == "fell" and "table5_5" in result["error"]

@@ -1,4 +1,4 @@
-"""Issue 13, section 3: every node's parameters fail cleanly and round-trip.
+"""Every node's parameters fail cleanly and round-trip.
 
 * ``--ros-args --params-file /missing.yaml``: one line "refusing to start", exit 2 (was an RCLError traceback);
 * an unknown parameter (``-p walker.legmass:=-1.0``) is refused at start and at run time, naming it and the

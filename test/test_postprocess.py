@@ -33,6 +33,8 @@ from walker_sim.gait import StepRecord
 from walker_sim.params import load_params
 from walker_sim.simulation import simulate
 
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
 
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory):

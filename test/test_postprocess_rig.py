@@ -1,4 +1,4 @@
-"""Post-processing (thesis 3.6) of a trial recorded through the emulated rig (issue 7 test data).
+"""Post-processing (thesis 3.6) of a trial recorded through the emulated rig.
 
 The bag is made by walker_analysis.testing.rig_synthetic: the walker model through the emulated Q8
 (7200-count encoders, accelerometer volts with noise through the 14-bit ADC at 40 kHz, the X3M's PWM line
@@ -30,6 +30,8 @@ from walker_analysis.testing.rig_synthetic import (
 )
 from walker_daq.bags.reader import open_bag
 from walker_ros import contract as C
+
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
 
 
 @pytest.fixture(scope="module")

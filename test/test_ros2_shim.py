@@ -62,6 +62,7 @@ def test_ros2_run_under_the_owning_package_and_the_old_name_warns():
     assert old.returncode == 0 and "deprecated, use ros2 run walker_daq record" in old.stderr
 
 
+@pytest.mark.slow
 def test_walker_calibrate_takes_ros_args():
     out = subprocess.run(
         [

@@ -17,6 +17,8 @@ from walker_analysis.stability.runner import (
     write_results,
 )
 
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
 CALLS: list[str] = []
 
 

@@ -1,4 +1,4 @@
-"""The period-2 saddle's early verdict (issue 14, sixth round): on a map whose basin is bounded by a flip's
+"""The period-2 saddle's early verdict: on a map whose basin is bounded by a flip's
 2-cycle, known in closed form, and on the walker at b/l = 16 %, against the full-length verdicts."""
 
 from __future__ import annotations
@@ -226,6 +226,7 @@ def _across_the_edge(
     return by_saddle, early_steps, full_steps
 
 
+@pytest.mark.slow
 def test_the_16_percent_edge_is_decided_by_the_saddle_with_the_full_length_verdicts(cycle_16):
     limits = P.EvaluationLimits()
     oracle = P.SectionOracle(cycle_16, limits)
@@ -238,6 +239,7 @@ def test_the_16_percent_edge_is_decided_by_the_saddle_with_the_full_length_verdi
     assert oracle.cycle.saddle is saddle
 
 
+@pytest.mark.slow
 def test_no_saddle_for_a_short_step_limit_or_a_basin_whose_falls_do_not_wait(cycle_16):
     assert P.saddle_at_cycle(cycle_16, P.EvaluationLimits(max_steps=40)) is None
     from walker_sim.params import load_params
@@ -261,6 +263,7 @@ def _cycle_with_saddle(poi: int, com_distance: float) -> tuple[P.CycleAtPOI, P.E
     return cycle, limits
 
 
+@pytest.mark.slow
 def test_the_50_percent_edge_is_decided_by_the_limping_saddle_with_the_full_length_verdicts():
     # b/l = 50 %, POI 3: the cycle's slowest mode is not a flip (0.47); trajectories next to the edge wait at a
     # period-2 limping gait ~1.1 from the cycle whose two crossings have different double-support flags
@@ -275,6 +278,7 @@ def test_the_50_percent_edge_is_decided_by_the_limping_saddle_with_the_full_leng
     assert by_saddle >= 4 and early_steps < 0.7 * full_steps
 
 
+@pytest.mark.slow
 def test_the_verdict_stays_within_half_the_two_cycles_distance_from_the_cycle():
     # POI 1 at b/l = 16 %: the 2-cycle is 0.0099 from the cycle. With the radius 0.04 the probes allowed, the rule
     # called these offsets stable at step 2-3 (as it did 66 of 300 trace points at 1e-4, and the basin's area came

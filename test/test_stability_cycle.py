@@ -1,4 +1,4 @@
-"""Limit cycle by Newton shooting + Floquet multipliers from the variational equations (issue 8, item 1),
+"""Limit cycle by Newton shooting + Floquet multipliers from the variational equations,
 continuation of the gait (item 2) and the study CLIs."""
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from walker_ros import contract as C
 from walker_sim import hunt_crossley as hc
 from walker_sim.params import load_params
 from walker_sim.simulation import Simulator
+
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
 
 
 @pytest.fixture(scope="module")
@@ -270,7 +272,7 @@ def test_a_point_of_interest_section_gives_the_same_cycle(params, cycle):
     assert np.allclose(poi.floquet_exponents[2:8], cycle.floquet_exponents[2:8], rtol=1e-3)
     mu_poi = np.sort(np.abs(lc.nontrivial_multipliers(poi.poincare_multipliers)))[::-1][:3]
     mu_hs = np.sort(np.abs(lc.nontrivial_multipliers(cycle.poincare_multipliers)))[::-1][:3]
-    # the POI 2 section's multipliers are good to ~3e-3 only (issue 14, tenth round): tightening rtol 1e-9 -> 1e-10
+    # the POI 2 section's multipliers are good to ~3e-3 only: tightening rtol 1e-9 -> 1e-10
     # moves its pair 0.42995 -> 0.42884 and the heel strike's 0.429423 -> 0.429412; an AVX2 machine put the two
     # sections 1.23e-3 apart at the defaults (the earlier one within 1e-3). The invariant, to that accuracy:
     assert np.allclose(mu_poi, mu_hs, rtol=5e-3)

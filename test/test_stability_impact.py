@@ -1,4 +1,4 @@
-"""The impact model in the stability studies (issue 11): its 3-D post-impact Poincare map, the fixed point and
+"""The impact model in the stability studies: its 3-D post-impact Poincare map, the fixed point and
 multipliers against the independent implementation's numbers, L#6, and the CLIs with bad input."""
 
 import json
@@ -20,7 +20,9 @@ from walker_analysis.stability.cycle.impact_cycle import (
 from walker_sim.continuation import interpolate_params
 from walker_sim.params import load_params
 
-#: issue 11, from an independent implementation of the thesis map (point-mass legs in the impact)
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
+#: from an independent implementation of the thesis map (point-mass legs in the impact)
 FIXED_POINT = (0.24136, -1.73142, -0.73271)
 FIRST_IMPACT = (0.24137, -1.73123, -0.73194)
 

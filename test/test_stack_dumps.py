@@ -14,6 +14,8 @@ import sys
 import textwrap
 import time
 
+import pytest
+
 CHILD = textwrap.dedent('''
     import sys, threading
     from walker_ros.node import enable_stack_dumps
@@ -41,6 +43,7 @@ CHILD = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.slow
 def test_a_burst_of_sigusr1_dumps_every_thread_and_the_process_survives():
     proc = subprocess.Popen(
         [sys.executable, '-c', CHILD],

@@ -1,4 +1,4 @@
-"""Issue 14, goal 6: a reduced basin sweep (resolution 1e-2) through a dask.distributed LocalCluster of 2 worker
+"""A reduced basin sweep (resolution 1e-2) through a dask.distributed LocalCluster of 2 worker
 processes gives the same results as the local process pool (the evaluation is deterministic: same points, same
 verdicts, same edge); the store written through Dask resumes like the pool's."""
 

@@ -9,6 +9,8 @@ from walker_sim.gait import relative_step_change
 from walker_sim.params import load_params
 from walker_sim.simulation import simulate
 
+pytestmark = pytest.mark.slow  # a numerical study or CLI runs of several seconds each
+
 
 def _settled(steps, by_step=15, tol=1e-4):
     change = relative_step_change(steps)
@@ -83,7 +85,7 @@ def test_impact_model_from_5_2_settles(table5_1, variant):
 
 def test_impact_variants_settle_on_different_gaits(table5_1):
     """Only the thesis map (point-mass legs in the impact) has (5.2) on its gait: T 0.4614 s, L 0.1569 m,
-    v 0.4301 m/s (issue 11's independent numbers)."""
+    v 0.4301 m/s (an independent implementation's numbers)."""
     last = {v: simulate(table5_1, "impact", 40.0, impact_variant=v).steps[-1] for v in ("thesis", "derived", "printed")}
     assert last["thesis"].lead_angle == pytest.approx(0.2414, abs=1e-4)
     assert last["thesis"].step_period == pytest.approx(0.4614, abs=1e-4)
