@@ -175,6 +175,24 @@ class SpinningNode:
         self.node.destroy_node()
 
 
+class VirtualClock:
+    """The replay engine's pacing clock in virtual time (walker_daq.bags.replay.PacingClock): a wait jumps to
+    the time waited for, so playback runs at once and every message is released at its exact virtual time.
+    Time passes otherwise only by ``advance(dt)`` (a test holding playback paused, a slow publisher)."""
+
+    def __init__(self, start=1000.0):
+        self.t = float(start)
+
+    def now(self):
+        return self.t
+
+    def wait_until(self, cond, t):
+        self.t = max(self.t, float(t))
+
+    def advance(self, dt):
+        self.t += float(dt)
+
+
 def wait_for(predicate, timeout, what, interval=0.05):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

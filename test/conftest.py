@@ -212,7 +212,6 @@ SLOW = {
         'test_writer_memory_is_bounded',
         'test_malformed_sqlite_is_read_with_a_warning_and_salvaged_by_repair',
     },
-    'test_bag_replay.py': {'test_publish_table_and_errors'},
     'test_daq_emulated.py': {
         'test_quanser_api_is_imported_lazily_and_its_absence_says_what_to_install',
         'test_stuck_channels_are_reported_and_samples_keep_flowing',

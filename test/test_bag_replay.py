@@ -1,12 +1,15 @@
-"""Replay: the engine (timing, rate, offset/duration, loop, pause, clock, errors) and the replay node over
-DDS: a simulated trial recorded, replayed and recorded again gives identical bytes and timestamps, a
-``use_sim_time`` consumer of the replay sees exactly the offline data (so its analysis equals the
-offline analysis), and bags of other writers (mcap_ros2, stock rosbags sqlite3) replay too.
+"""Replay: the engine (timing, rate, offset/duration, loop, pause, clock, errors) and the DAQ's bag source,
+paced on a virtual clock and checked in virtual time; the replay node over DDS (wiring, no timing): a
+simulated trial recorded, replayed and recorded again gives identical bytes and timestamps, a
+``use_sim_time`` consumer of the replay sees exactly the offline data (so its analysis equals the offline
+analysis), the pause/resume services and run-time rate reach the engine, and bags of other writers
+(mcap_ros2, stock rosbags sqlite3) replay too.
 """
 
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,7 +23,7 @@ import conftest  # noqa: E402
 import ros_helpers  # noqa: E402
 
 from walker_daq.bags.reader import BagError, open_bag  # noqa: E402
-from walker_daq.bags.replay import BagReplayer, replay_to_list  # noqa: E402
+from walker_daq.bags.replay import EARLY_S, LATE_S, BagReplayer, MonotonicClock, replay_to_list  # noqa: E402
 from walker_ros import contract as C  # noqa: E402
 
 T0 = 1_700_000_000 * 10**9
@@ -39,34 +42,65 @@ def expected(msgs, start=None, stop=None):
     return [(t, s, d) for t, _, s, d in msgs if (start is None or s >= start) and (stop is None or s < stop)]
 
 
-# --- engine -------------------------------------------------------------------------------------------
+# --- engine: pacing on a virtual clock (bag_helpers.VirtualClock: a wait jumps, nothing sleeps) --------------
+EXACT = 1e-9  # s: float rounding of the virtual times
+
+
+class Played:
+    """A replayer on a virtual clock and what it released: ``times`` (virtual s), ``stamps`` (bag ns), ``data``;
+    ``on_message(played, i)`` runs in the replay thread after message i."""
+
+    def __init__(self, path, rate, topics=(C.ENCODERS.name,), on_message=None, **kwargs):
+        self.clock = S.VirtualClock()
+        self.start = self.clock.now()
+        self.times, self.stamps, self.data = [], [], []
+        self.on_message = on_message
+        self.r = BagReplayer(path, topics=topics, rate_factor=rate, pacing_clock=self.clock, **kwargs)
+
+    def publish(self, topic, data):
+        self.times.append(self.clock.now())
+        self.stamps.append(self.r.stats.position_ns)
+        self.data.append(data)
+        if self.on_message is not None:
+            self.on_message(self, len(self.times) - 1)
+
+    def run(self):
+        with self.r:
+            self.r.run(self.publish)
+        return self
+
+    def lag(self, rate, first_ns=T0, start=None):
+        """Release time minus due time (start + bag offset / rate) of each message (s)."""
+        start = self.start if start is None else start
+        return np.array(self.times) - start - (np.array(self.stamps) - first_ns) * 1e-9 / rate
+
+
 def test_as_fast_as_possible_plays_everything_in_order(one_second):
     path, msgs = one_second
-    t = time.monotonic()
     assert replay_to_list(path) == expected(msgs)
-    assert time.monotonic() - t < 5.0
+    p = Played(path, 0, topics=None).run()
+    assert len(p.times) == len(msgs) and set(p.times) == {p.start}  # nothing waited for
+    assert p.r.stats.wall_s == 0.0
 
 
-@pytest.mark.parametrize('rate, duration', [(1.0, 0.5), (4.0, 1.0), (0.5, 0.2)])
-def test_rate_factor_scales_the_recorded_timing(one_second, rate, duration):
+@pytest.mark.parametrize('rate', [0.1, 0.5, 1.0, 4.0])
+def test_message_k_is_released_at_its_bag_offset_over_the_rate(one_second, rate):
     path, _ = one_second
-    walls, bags = [], []
+    p = Played(path, rate, topics=None, duration=0.5).run()
+    assert len(p.times) == 4 * 500  # four topics at 1 kHz, 0.5 s of the bag
+    assert np.abs(p.lag(rate)).max() < EXACT  # each message at its due time: none early, none late
+    span = 0.499 / rate  # first to last message
+    assert p.clock.now() - p.start == pytest.approx(span, abs=EXACT)
+    assert p.r.stats.wall_s == pytest.approx(span, abs=EXACT)
+    assert p.r.stats.max_late_s < EXACT and p.r.stats.late_messages == 0
 
-    def publish(topic, data):
-        walls.append(time.monotonic())
-        bags.append(r.stats.position_ns)
 
-    with BagReplayer(path, topics=[C.ENCODERS.name], rate_factor=rate, duration=duration) as r:
-        t0 = time.monotonic()
-        r.run(publish)
-        wall = time.monotonic() - t0
-    assert len(bags) == int(duration * 1000)
-    span = (bags[-1] - bags[0]) * 1e-9 / rate
-    assert span * 0.95 - 0.02 <= wall <= span + 0.5
-    # each message at its due time: wall offset vs scaled bag offset (median, robust to a loaded machine)
-    lag = np.array(walls) - walls[0] - (np.array(bags) - bags[0]) * 1e-9 / rate
-    assert np.median(np.abs(lag)) < 0.01
-    assert lag.min() > -0.002  # never early
+def test_a_message_due_within_early_s_goes_out_without_waiting(one_second):
+    """At 10x the 1 kHz messages are 0.1 ms apart: those due within EARLY_S (0.2 ms) go out together, at most
+    that early, never late."""
+    path, _ = one_second
+    d = Played(path, 10.0, duration=0.1).run().lag(10.0)
+    assert len(d) == 100 and d.max() < EXACT and -EARLY_S - EXACT < d.min() < -0.5 * EARLY_S
 
 
 def test_start_offset_and_duration_select_a_window(one_second):
@@ -74,54 +108,140 @@ def test_start_offset_and_duration_select_a_window(one_second):
     got = replay_to_list(path, start_offset=0.25, duration=0.1)
     assert got == expected(msgs, T0 + 250_000_000, T0 + 350_000_000)
     assert len(got) == 400
+    p = Played(path, 2.0, start_offset=0.25, duration=0.1).run()
+    assert len(p.times) == 100 and p.stamps[0] == T0 + 250_000_000
+    assert np.abs(p.lag(2.0, first_ns=T0 + 250_000_000)).max() < EXACT  # the times count from the window
 
 
-def test_loop_starts_again(one_second):
+def test_loop_plays_each_pass_with_the_recorded_spacing(one_second):
+    """Each pass starts when the one before ended (at its last message) and keeps the recorded spacing, also
+    after a rate change at the end of a pass."""
     path, msgs = one_second
-    seen = []
-    r = BagReplayer(path, topics=[C.INCLINOMETER.bag_name], rate_factor=0, loop=True, duration=0.05)
-    r.start(lambda topic, data: seen.append(data))
-    S.wait_for(lambda: r.stats.loops >= 3, 10, 'three passes')
-    r.stop()
     one_pass = [d for t, _, s, d in msgs if t == C.INCLINOMETER.bag_name and s < T0 + 50_000_000]
-    assert seen[: 3 * len(one_pass)] == one_pass * 3
-    assert r.stats.finished and not r.running
+    n = len(one_pass)
+
+    def control(p, i):
+        if i == n - 1:
+            p.r.set_rate_factor(2.0)  # from the second pass on
+        if p.r.stats.loops == 3:
+            p.r.stop()
+
+    p = Played(path, 1.0, topics=[C.INCLINOMETER.bag_name], loop=True, duration=0.05, on_message=control).run()
+    assert n == 50 and p.data == one_pass * 3 + one_pass[:1]  # stopped at the first message of the fourth pass
+    assert p.r.stats.loops == 3 and p.r.stats.finished and not p.r.running
+    t = np.array(p.times) - p.start
+    bag = (np.array(p.stamps) - T0) * 1e-9  # 0 ... 0.049 s in each pass
+    assert np.abs(t[:n] - bag[:n]).max() < EXACT
+    assert np.abs(t[n : 2 * n] - 0.049 - bag[n : 2 * n] / 2.0).max() < EXACT
+    assert np.abs(t[2 * n : 3 * n] - 0.049 - 0.0245 - bag[2 * n : 3 * n] / 2.0).max() < EXACT
+    assert t[3 * n] == pytest.approx(0.049 + 2 * 0.0245, abs=EXACT)
 
 
-def test_pause_holds_playback_and_resume_continues(one_second):
+def test_pause_holds_playback_and_resume_continues_where_it_held(one_second):
     path, _ = one_second
-    pause_s = 0.4  # how long the test keeps playback paused
-    r = BagReplayer(path, topics=[C.ENCODERS.name], rate_factor=1.0, duration=0.6)
-    times = []
-    r.start(lambda topic, data: times.append(time.monotonic()))
-    S.wait_for(lambda: len(times) > 50, 10, 'playback to run')
-    r.pause()
-    S.wait_for(lambda: r.pause_held, 5, 'the replay thread to hold')
-    n = len(times)
-    paused_at = time.monotonic()
-    time.sleep(pause_s)
-    assert len(times) == n and r.paused and r.pause_held
-    r.resume()
-    assert r.wait(5)
-    assert len(times) == 600 and r.stats.error is None
-    assert times[n] - paused_at >= pause_s  # nothing during the pause
-    assert times[-1] - times[0] >= 0.6 + pause_s - 0.05  # the pause is not made up by playing faster
+    paused = threading.Event()
+
+    def pause_after_100(p, i):
+        if i == 99:
+            p.r.pause()
+            paused.set()
+
+    p = Played(path, 1.0, duration=0.3, on_message=pause_after_100)
+    r = p.r
+    r.start(p.publish)
+    try:
+        assert paused.wait(10)
+        assert r.pause(wait=10) and r.pause_held and r.paused
+        p.clock.advance(5.0)  # 5 s go by paused
+        assert len(p.times) == 100 and r.pause_held
+        r.resume()
+        assert r.wait(10, raise_errors=True)
+    finally:
+        r.stop()
+    lag = p.lag(1.0)
+    assert len(lag) == 300 and np.abs(lag[:100]).max() < EXACT
+    assert np.abs(lag[100:] - 5.0).max() < EXACT  # nothing during the pause, and it is not made up by hurrying
+    assert r.stats.wall_s == pytest.approx(0.299, abs=EXACT)  # pauses excluded
 
 
-def test_rate_change_and_stop_take_effect_at_once(one_second):
+def test_started_paused_nothing_is_published_until_resume(one_second):
     path, _ = one_second
-    r = BagReplayer(path, topics=[C.ENCODERS.name], rate_factor=0.1)
-    walls = []
-    r.start(lambda topic, data: walls.append(time.monotonic()))
-    S.wait_for(lambda: len(walls) > 20, 10, '21 messages at 0.1x')
-    assert walls[20] - walls[0] >= 20 * 0.010 - 0.004  # 0.1x: 1 ms of the bag in 10 ms, never early
-    r.set_rate_factor(0)  # as fast as possible
-    assert r.wait(5) and len(walls) == 1000
-    r2 = BagReplayer(path, rate_factor=0.01)
-    r2.start(lambda topic, data: None)
-    t = time.monotonic()
-    r2.stop()
-    assert time.monotonic() - t < 1.0 and r2.stats.finished
+    p = Played(path, 2.0, duration=0.1)
+    r = p.r
+    r.start(p.publish, paused=True)
+    try:
+        assert r.pause(wait=10) and r.pause_held and p.times == []
+        p.clock.advance(3.0)
+        r.resume()
+        assert r.wait(10, raise_errors=True)
+    finally:
+        r.stop()
+    assert len(p.times) == 100 and np.abs(p.lag(2.0) - 3.0).max() < EXACT  # the first message at the resume
+
+
+def test_a_rate_change_applies_from_the_message_being_played(one_second):
+    path, _ = one_second
+
+    def change(p, i):
+        if i == 19:
+            p.r.set_rate_factor(2.0)
+        elif i == 499:
+            p.r.set_rate_factor(0)  # as fast as possible
+
+    p = Played(path, 0.1, on_message=change).run()
+    t = np.array(p.times) - p.start
+    bag = (np.array(p.stamps) - T0) * 1e-9
+    assert len(t) == 1000
+    assert np.abs(t[:20] - bag[:20] / 0.1).max() < EXACT  # 0.1x: 1 ms of the bag in 10 ms
+    assert np.abs(t[20:500] - t[19] - (bag[20:500] - bag[19]) / 2.0).max() < EXACT  # 2x from message 19 on
+    assert np.all(t[500:] == t[499])  # then all at once
+
+
+def test_stop_ends_playback_at_once(one_second):
+    path, _ = one_second
+
+    def stop_at_10(p, i):
+        if i == 10:
+            p.r.stop()
+
+    p = Played(path, 1.0, on_message=stop_at_10).run()
+    assert len(p.times) == 11 and p.r.stats.finished and not p.r.running
+    assert p.clock.now() == p.times[-1]  # nothing waited for after the stop
+
+
+def test_a_slow_publisher_makes_messages_late_and_playback_catches_up(one_second):
+    path, _ = one_second
+
+    def slow_at_100(p, i):
+        if i == 100:
+            p.clock.advance(0.0105)  # this publish takes 10.5 ms
+
+    p = Played(path, 1.0, duration=0.2, on_message=slow_at_100).run()
+    lag = p.lag(1.0)
+    assert len(lag) == 200  # late, not dropped
+    assert np.abs(lag[:101]).max() < EXACT and np.abs(lag[111:]).max() < EXACT  # on time before and after
+    assert lag[101:111] == pytest.approx(0.0105 - 0.001 * np.arange(1, 11), abs=EXACT)  # sent at once, catching up
+    assert p.r.stats.max_late_s == pytest.approx(0.0095, abs=EXACT)
+    assert p.r.stats.late_messages == 5  # 9.5, 8.5, 7.5, 6.5 and 5.5 ms > LATE_S
+    assert LATE_S == 0.005
+
+
+def test_wall_clock_waits_are_cut_short_by_pause_and_stop(one_second):
+    """The default pacing clock: a pause, then a stop, wake the replay thread waiting for a message due 10 s
+    later (the hand-overs are bounded by 5 s; nothing is timed)."""
+    path, _ = one_second
+    first = threading.Event()
+    r = BagReplayer(path, topics=[C.ENCODERS.name], rate_factor=1e-4)  # 1 ms of the bag in 10 s
+    assert isinstance(r.pacing_clock, MonotonicClock)
+    r.start(lambda topic, data: first.set())
+    try:
+        assert first.wait(10)
+        assert r.pause(wait=5) and r.pause_held
+        r.resume()
+        r.stop(timeout=5)
+        assert not r.running and r.stats.finished and r.stats.total == 1
+    finally:
+        r.stop()
 
 
 def test_clock_follows_the_recorded_time(one_second):
@@ -143,14 +263,19 @@ def test_clock_follows_the_recorded_time(one_second):
             assert last_clock is not None and t - 10**6 < last_clock <= t  # the clock never runs ahead
 
 
-def test_clock_ticks_during_gaps(tmp_path):
+@pytest.mark.parametrize('rate', [1.0, 0.5])
+def test_clock_ticks_every_clock_period_during_gaps(tmp_path, rate):
     msgs = S.sensor_stream(2, t0_ns=T0, rate=5.0, topics=[C.ENCODERS.bag_name])  # 200 ms apart
     S.write_bag(tmp_path / 'bag', msgs)
-    clocks = []
-    with BagReplayer(tmp_path / 'bag', rate_factor=1.0, clock_period=0.02) as r:
-        r.run(lambda topic, data: None, clock=clocks.append)
-    assert 8 <= len(clocks) <= 12 and clocks == sorted(clocks)
-    assert clocks[0] == T0 and clocks[-1] == T0 + 200_000_000
+    clock = S.VirtualClock()
+    ticks = []
+    with BagReplayer(tmp_path / 'bag', rate_factor=rate, clock_period=0.02, pacing_clock=clock) as r:
+        r.run(lambda topic, data: None, clock=lambda ns: ticks.append((clock.now(), ns)))
+    at = np.array([w for w, _ in ticks]) - 1000.0
+    ns = np.array([n for _, n in ticks])
+    assert list(ns) == [T0 + k * 20_000_000 for k in range(11)]  # every 20 ms of the bag, from message to message
+    assert np.abs(at - (ns - T0) * 1e-9 / rate).max() < EXACT  # each when the bag time it carries is due
+    assert r.stats.clock_published == 11
 
 
 def test_replay_offers_the_recorded_qos():
@@ -172,7 +297,7 @@ def test_replay_offers_the_recorded_qos():
 def test_publish_table_and_errors(one_second):
     path, msgs = one_second
     got = []
-    with BagReplayer(path) as r:
+    with BagReplayer(path, pacing_clock=S.VirtualClock()) as r:
         r.run({C.ACCELEROMETER.name: got.append})
         assert set(r.stats.published) == {C.ACCELEROMETER.bag_name}
     assert got == [d for t, _, _, d in msgs if t == C.ACCELEROMETER.bag_name]
@@ -194,7 +319,7 @@ def test_publish_table_and_errors(one_second):
     def boom(topic, data):
         raise RuntimeError('publisher gone')
 
-    r = BagReplayer(path)
+    r = BagReplayer(path, pacing_clock=S.VirtualClock())
     r.start(boom)
     assert r.wait(5)
     with pytest.raises(RuntimeError, match='publisher gone'):
@@ -221,6 +346,43 @@ def test_damaged_bag_plays_up_to_the_damage(tmp_path, one_second):
         and got == [d for _, _, _, d in msgs][: len(got)]
         or sorted(got) == sorted(d for _, _, _, d in msgs[: len(got)])
     )
+
+
+def test_the_daq_bag_source_plays_at_the_recorded_spacing(one_second):
+    """walker-daq source:=bag (BagSource, the DAQ node's engine): its sensor topics, each message at its bag
+    offset over rate_factor on the pacing clock, then the finished event."""
+    from walker_daq.nodes.bag_source import SENSOR_TOPICS, BagSource
+
+    path, msgs = one_second
+    clock = S.VirtualClock()
+    released = {t: [] for t in SENSOR_TOPICS}
+    events = []
+
+    class Publisher:
+        def __init__(self, topic):
+            self.topic = topic
+
+        def publish(self, data):
+            released[self.topic].append((clock.now(), data))
+
+    source = BagSource(
+        str(path),
+        {t: Publisher(t) for t in SENSOR_TOPICS},
+        {},
+        now=clock.now,
+        on_event=lambda kind, text, t: events.append(kind),
+        log=lambda level, text: None,
+        rate_factor=2.0,
+        restamp=False,
+        duration=0.5,
+        pacing_clock=clock,
+    )
+    source.run()
+    assert events == ['started', 'finished'] and source.exit_code == 0
+    for topic in SENSOR_TOPICS:
+        assert [d for _, d in released[topic]] == [d for t, _, s, d in msgs if t == topic][:500]
+        at = np.array([w for w, _ in released[topic]]) - 1000.0
+        assert np.abs(at - np.arange(500) * 1e-3 / 2.0).max() < EXACT
 
 
 # --- over DDS: a simulated trial ------------------------------------------------------------------------
@@ -449,8 +611,13 @@ def test_replay_gives_a_sim_time_consumer_the_offline_data(sim_bag, ros_node, rc
 
 
 def test_replay_node_pause_resume_services(tmp_path, ros_node, rclpy_context, one_second, ns):
+    """The node's controls reach the engine (whose timing is tested above, in virtual time): started paused it
+    publishes nothing, ~/resume plays, ~/pause answers once playback holds (the node's count after it is what
+    the subscriber gets), rate_factor set at run time and ~/set_paused false play the rest."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
     from sensor_msgs.msg import JointState
-    from std_srvs.srv import Trigger
+    from std_srvs.srv import SetBool, Trigger
 
     path, _ = one_second
     host = S.SpinningNode(rclpy_context, 'controller', namespace=ns)
@@ -463,7 +630,7 @@ def test_replay_node_pause_resume_services(tmp_path, ros_node, rclpy_context, on
             S.replay_cmd(
                 path,
                 'paused:=true',
-                'rate_factor:=0.5',
+                'rate_factor:=0.02',  # 1000 messages in 50 s: the pause comes long before the end
                 'topics:=[%s]' % C.ENCODERS.name,
                 'wait_for_subscribers:=20.0',
                 ns=ns,
@@ -473,20 +640,31 @@ def test_replay_node_pause_resume_services(tmp_path, ros_node, rclpy_context, on
         play.wait_for_output('replaying', timeout=30, stream='stderr')
         resume = node.create_client(Trigger, 'walker_replay/resume')
         pause = node.create_client(Trigger, 'walker_replay/pause')
-        assert resume.wait_for_service(timeout_sec=20) and pause.wait_for_service(timeout_sec=20)
+        set_paused = node.create_client(SetBool, 'walker_replay/set_paused')
+        set_params = node.create_client(SetParameters, 'walker_replay/set_parameters')
+        for client in (resume, pause, set_paused, set_params):
+            assert client.wait_for_service(timeout_sec=20), client.srv_name
         # the node's own count (its diagnostics, 1 Hz): nothing published while it starts paused
         S.wait_for(lambda: replay.last()[2].get('state') == 'paused', 10, 'the replay to report paused')
         assert replay.last()[2]['messages_published'] == '0' and got == []
         assert resume.call(Trigger.Request(), timeout_sec=10).message == 'playing'
-        S.wait_for(lambda: len(got) > 50, 10, 'messages after resume')
+        S.wait_for(lambda: len(got) >= 3, 20, 'messages after resume')
         assert pause.call(Trigger.Request(), timeout_sec=10).message == 'paused'  # answered once it holds
-        reports = len(replay.statuses)
-        S.wait_for(lambda: len(replay.statuses) > reports, 10, 'a report after the pause')
-        n = int(replay.last()[2]['messages_published'])
-        S.wait_for(lambda: len(got) == n, 10, 'the messages published before the pause')
-        time.sleep(0.4)  # stay paused: nothing more may come
-        assert len(got) == n < 1000 and replay.last()[2]['messages_published'] == str(n)
-        resume.call(Trigger.Request(), timeout_sec=10)
+
+        def held():  # the node's count in its first report of the pause (those of the start say 0)
+            counts = [int(v['messages_published']) for _, _, v in replay.statuses if v.get('state') == 'paused']
+            return next((c for c in counts if c > 0), None)
+
+        S.wait_for(lambda: held() is not None, 10, 'a report after the pause')
+        n = held()
+        S.wait_for(lambda: len(got) >= n, 10, 'the messages published before the pause')
+        assert len(got) == n < 1000
+        as_fast_as_possible = Parameter(
+            name='rate_factor', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.0)
+        )
+        answer = set_params.call(SetParameters.Request(parameters=[as_fast_as_possible]), timeout_sec=10)
+        assert answer.results[0].successful
+        assert set_paused.call(SetBool.Request(data=False), timeout_sec=10).message == 'playing'
         play.wait_for_output('replay finished', timeout=30, stream='stderr')
         S.wait_for(lambda: len(got) == 1000, 10, 'all messages')
     finally:

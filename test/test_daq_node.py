@@ -722,7 +722,8 @@ def test_bad_parameters_are_refused_at_start(ros_node, tmp_path):
 
 
 def test_bag_source_plays_a_recorded_trial_as_if_live(ros_node, rclpy_context, tmp_path, unique_name):
-    """``-p source:=bag -p bag:=<path>``: the bag's sensor topics at the recorded spacing, restamped to now."""
+    """``-p source:=bag -p bag:=<path>``: the bag's sensor topics, every message, restamped to now with the
+    recorded spacing (the pacing is the replay engine's, tested in virtual time in test_bag_replay.py)."""
     pytest.importorskip('walker_daq.bags.replay', reason='the bag issue has not built its replay engine')
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu, JointState
@@ -763,7 +764,7 @@ def test_bag_source_plays_a_recorded_trial_as_if_live(ros_node, rclpy_context, t
         ns=unique_name,
     )
     watch.spin_until(lambda: any(e == 'finished' for e, _, _ in watch.events()), START_TIMEOUT, node, 'the bag')
-    watch.spin_for(0.3)
+    watch.spin_until(lambda: len(watch.got['enc']) >= n, 20, node, 'every encoder message')
     enc = watch.msgs('enc')
     got = {round(m.position[0] * 1000) for m in enc}
     assert got == set(range(n))  # all of it: playback waited for this process
@@ -771,8 +772,6 @@ def test_bag_source_plays_a_recorded_trial_as_if_live(ros_node, rclpy_context, t
     stamps = np.array([_t(m.header.stamp) for m in enc])
     assert np.diff(stamps) / np.diff(k) == pytest.approx(np.full(len(k) - 1, 1e-3), abs=1e-6)  # recorded spacing
     assert abs(stamps[0] - time.time()) < 60.0  # restamped: "as if live"
-    arrivals = [t for t, _ in watch.got['enc']]
-    assert 0.3 < (arrivals[-1] - arrivals[0]) / ((k[-1] - k[0]) * 1e-3) < 3.0  # paced, not dumped
     imu = watch.msgs('imu')
     assert {round(m.linear_acceleration.y - 9.81) for m in imu} <= set(range(n))
     assert watch.msgs('incl')[-1].angle == pytest.approx(0.0001 * round(watch.msgs('incl')[-1].angle / 0.0001))

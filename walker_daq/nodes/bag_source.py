@@ -7,7 +7,8 @@ on the DAQ node's own publishers with the recorded spacing (``rate_factor`` bag 
 "As if live": with ``restamp`` (default) every header stamp is shifted by the same amount so that the first
 message carries the time playback started (the relative timing, and everything else in the messages, is
 exactly as recorded); without it the recorded bytes are published unchanged. ``wait_for_subscribers`` (s)
-holds playback until every played topic has a subscriber.
+holds playback until every played topic has a subscriber. ``pacing_clock`` paces playback
+(:class:`walker_daq.bags.replay.PacingClock`; the wall clock by default).
 """
 
 from __future__ import annotations
@@ -15,12 +16,15 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from walker_daq.errors import WalkerDaqError
 from walker_daq.rig.calibration import CalibrationError
 from walker_daq.rig.health import ERROR, OK, WARN, DiagItem
 from walker_ros import contract
+
+if TYPE_CHECKING:
+    from walker_daq.bags.replay import PacingClock
 
 SENSOR_TOPICS = tuple(t.bag_name for t in contract.SENSOR_TOPICS)  # as stored in a bag
 NOT_AVAILABLE = "not available: the bag reader (walker_daq.bags, rosbags) cannot be imported"
@@ -57,6 +61,7 @@ class BagSource:
         restamp: bool = True,
         duration: float = 0.0,
         wait_for_subscribers: float = 0.0,
+        pacing_clock: PacingClock | None = None,
     ):
         open_bag, BagReplayer, BagError = replay_engine()
         self.path = path
@@ -95,6 +100,7 @@ class BagSource:
                 rate_factor=rate_factor,
                 loop=loop,
                 duration=duration if duration > 0 else None,
+                pacing_clock=pacing_clock,  # None: the wall clock
             )
         except (BagError, ValueError) as exc:
             self.reader.close()

@@ -48,7 +48,7 @@ except ImportError as exc:  # pragma: no cover
     ) from exc
 
 from walker_daq.bags.reader import BagError, TopicInfo, open_bag
-from walker_daq.bags.replay import BagReplayer, ReplayStats
+from walker_daq.bags.replay import BagReplayer, MonotonicClock, ReplayStats
 from walker_daq.bags.storage import normalize_topic
 from walker_daq.nodes.replay_params import REPLAY_NAMESPACE, SPEC
 from walker_ros import contract as C
@@ -139,6 +139,7 @@ class ReplayNode(Node):
                 duration=duration if duration > 0 else None,
                 clock_period=float(p("clock_period")),
                 exclude_topics=[t for t in p("exclude_topics") if t] + omitted,
+                pacing_clock=MonotonicClock(),  # paced by the wall clock, whatever use_sim_time says
             )
         except BaseException:
             reader.close()
