@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, cast
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from . import gait
 from . import hc_integrator as integ
@@ -258,6 +257,8 @@ class _ImpactStepper:
         return (math.nan, math.nan, math.nan, math.nan)
 
     def advance(self, t_target: float, sample_times: np.ndarray) -> tuple[np.ndarray, list[HeelStrike], str | None]:
+        from scipy.integrate import solve_ivp  # here: scipy.integrate costs 0.5 s at import, the fast path none
+
         p = self.p
         alpha0 = self.params.min_inner_leg_angle
         rows: list[np.ndarray] = []
