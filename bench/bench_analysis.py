@@ -20,6 +20,7 @@ import os
 import subprocess
 import sys
 import time
+from typing import Any
 
 from walker_analysis.gait import DetectorConfig, WalkerGeometry, acceleration_magnitude, analyze_arrays
 from walker_ros import contract as C
@@ -31,6 +32,7 @@ from walker_sim.simulation import simulate
 def sensor_trial(seconds: float):
     p = load_params("table5_1")
     r = simulate(p, "hunt_crossley", seconds, sample_rate=1000)
+    assert r.samples is not None  # sample_rate given
     out = SensorModel(SensorConfig(seed=11), p.ramp_angle, p.gravity, 1e-3).read(r.samples)
     return p, r, r.samples[:, 0], out["encoder_angles"], out["specific_force"]
 
@@ -110,7 +112,8 @@ def live(seconds: float) -> None:
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     pub_enc = node.create_publisher(JointState, C.ENCODERS.name, qos)
     pub_acc = node.create_publisher(Imu, C.ACCELEROMETER.name, qos)
-    steps, diags = [], []
+    steps: list[Any] = []
+    diags: list[Any] = []
     node.create_subscription(GaitStep, C.GAIT_STEPS.name, lambda m: steps.append(m), 100)
     node.create_subscription(
         DiagnosticArray,

@@ -15,6 +15,7 @@ import argparse
 import os
 import sys
 import time
+from typing import Any
 
 
 def main() -> int:
@@ -35,10 +36,11 @@ def main() -> int:
     try:
         from walker_analysis.nodes.analysis_node import GaitAnalysisNode
     except ImportError:  # a checkout without the nodes/ folder
-        from walker_analysis.analysis_node import GaitAnalysisNode
+        from walker_analysis.analysis_node import GaitAnalysisNode  # type: ignore[no-redef]  # the older layout
 
     p = load_params("table5_1")
     r = simulate(p, "hunt_crossley", args.seconds, sample_rate=1000)
+    assert r.samples is not None  # sample_rate given
     out = SensorModel(SensorConfig(seed=0), p.ramp_angle, p.gravity, 1e-3).read(r.samples)
     t, enc, acc = r.samples[:, 0] + 1000.0, out["encoder_angles"], out["specific_force"]
     msgs = []
@@ -54,9 +56,9 @@ def main() -> int:
     try:
         node = GaitAnalysisNode()
         node.set_parameters([Parameter("params", value="table5_1")])
-        steps = []
-        node.pub_steps.publish = steps.append
-        node.pub_summary.publish = lambda msg: None
+        steps: list[Any] = []
+        node.pub_steps.publish = steps.append  # type: ignore[method-assign, assignment]  # this instance's only
+        node.pub_summary.publish = lambda msg: None  # type: ignore[method-assign]  # this instance's only
         for m, a in msgs[:2000]:  # warm-up (compiled code, caches)
             node._on_encoders(m)
             node._on_accel(a)

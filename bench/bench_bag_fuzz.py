@@ -48,7 +48,9 @@ def main() -> int:
         stream = S.sensor_stream(args.samples)
         bag = T._write(root / "bag", stream, compression=args.compression)
         data = (bag / "bag.mcap").read_bytes()
-        chunks = mcap_scan.read_summary(bag / "bag.mcap")[0].chunks
+        summary, why = mcap_scan.read_summary(bag / "bag.mcap")
+        assert summary is not None, why  # written just now, with its summary
+        chunks = summary.chunks
         header_end = 8 + 9 + struct.unpack_from("<Q", data, 9)[0]
         expected = T._expected(stream)
         for seed in range(args.seeds):

@@ -27,6 +27,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +40,8 @@ from walker_analysis.testing import basin_shapes as S  # noqa: E402
 
 def bench_curves() -> None:
     print("(d) test curves: edge evaluations next to a grid of spacing arm/2 (oracle: exact, model-free)")
-    cases = [
+    # (name, oracle (a test curve; tongue_points where ``wide`` names tongues), curve, arm, scale, wide)
+    cases: list[tuple[str, Any, np.ndarray, float, tuple[float, float] | None, tuple[int, ...]]] = [
         ("thesis (4.21)-(4.22), default scale", S.InsideCurve(S.test_curve()), S.test_curve(n=200001), 0.1, None, ())
     ]
     for arm in (0.08, 0.04):
@@ -52,7 +54,7 @@ def bench_curves() -> None:
             sc = edge.scale
             lo, hi = curve.min(axis=0), curve.max(axis=0)
             axes = [np.arange(lo[i], hi[i] + 0.5 * arm * sc[i], 0.5 * arm * sc[i]) for i in (0, 1)]
-            grid = B.grid_search(oracle, *axes)
+            grid = B.grid_search(oracle, axes[0], axes[1])
             err = np.max(S.curve_distance(edge.edge / sc, curve / sc)) / (res * arm)
             gap = max((S.trace_gap(oracle.tongue_points(k), edge.edge) / arm for k in wide), default=float("nan"))
             print(

@@ -30,6 +30,7 @@ import tempfile
 import textwrap
 import time
 from pathlib import Path
+from typing import Any
 
 ACCOUNT = re.compile(r"(\d+) samples published from ([\d.]+) s to ([\d.]+) s, (\d+) lost in (\d+) reported gaps")
 
@@ -71,7 +72,7 @@ def run(seconds: float, n_busy: int, subscribers: bool, domain: int) -> dict:
             ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
             PYTHONPATH=f"{shim.parent.parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
         )
-        others = []
+        others: list[subprocess.Popen[Any]] = []
         if subscribers:
             for cmd in (
                 ["walker-record", "--ros-args", "-p", f"output:={Path(tmp) / 'bag'}"],
@@ -121,14 +122,14 @@ def run(seconds: float, n_busy: int, subscribers: bool, domain: int) -> dict:
         end = time.monotonic() + 1.5  # the last diagnostics
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
-        for p in [proc, *others]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in [proc, *others]:
+        for child in [proc, *others]:
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+        for child in [proc, *others]:
             try:
-                p.wait(timeout=30)
+                child.wait(timeout=30)
             except subprocess.TimeoutExpired:
-                p.kill()
+                child.kill()
         stderr = proc.stderr.read() if proc.stderr else ""
         executor.shutdown()
         node.destroy_node()

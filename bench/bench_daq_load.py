@@ -107,6 +107,7 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)  # the node stays up after `finished` (services)
         proc.wait(timeout=30)
+        assert proc.stderr is not None  # stderr=PIPE
         stderr = proc.stderr.read()
         if proc.returncode not in (0, None):
             print(f"walker-daq exit status {proc.returncode}; stderr tail:\n{stderr[-1500:]}", file=sys.stderr)
@@ -123,7 +124,7 @@ def run(seconds: float, n_busy: int, domain: int) -> dict:
         return out
     n, first, last, lost, gaps = int(m[1]), float(m[2]), float(m[3]), int(m[4]), int(m[5])
     expected = unbroken_sample_counts(last - first, 1e-3)
-    gap_lost = sum(int(LOST.search(d)[1]) for e, d in events if e == "data_gap" and LOST.search(d))
+    gap_lost = sum(int(hit[1]) for e, d in events if e == "data_gap" and (hit := LOST.search(d)) is not None)
     span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else math.nan
     out.update(
         published=n,

@@ -44,6 +44,8 @@ def main() -> int:
     outcome = lc.find_limit_cycle(params, ic)
     cycle_s = time.perf_counter() - t0
     c = outcome.cycle
+    if c is None:
+        raise SystemExit(f"bench_lyapunov: no limit cycle for {params.name}: {outcome.message}")
     print(
         f"(c) cycle + all multipliers: {cycle_s:.2f} s wall ({len(c.newton) - 1} Newton steps); "
         f"exponents " + ", ".join(f"{v:.5g}" for v in c.floquet_exponents)

@@ -241,6 +241,7 @@ def main() -> int:
         text=True,
         cwd=ROOT,
     )
+    assert publisher.stdout is not None  # stdout=PIPE
     period = args.sample_period or max(1.0, args.duration / 60.0)
     samples: list[tuple[float, float]] = []
     t_start = None

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -155,7 +156,8 @@ def thesis_procedure(tmp: Path, out: Path, walk: float, duration: float, command
     # the true kd: 0.8 x Table 5.2's; every trial walks from its own gait, reached from L#4's by continuation in
     # b/l (5.2), as the HM2L walked at all six CoM positions (at 0.6 x, the L#6 walker's gait is not reached)
     kd_factor = 0.8
-    measured, b_over_l = {}, {}
+    measured: dict[str, Mapping[str, float | None]] = {}  # None: the trial refused
+    b_over_l = {}
     l4 = perturbed("trial_L4", {"contact_damping": kd_factor}, name="L4")
     for k in range(1, 7):
         label = f"L{k}"

@@ -59,8 +59,8 @@ def part_graph() -> tuple[dict[str, int], Counter]:
     sys.path.insert(0, str(ROOT))
     graph = grimp.build_graph(*ROOT_PACKAGES, cache_dir=None)
     layer_of_module = {}
-    for i, layer in enumerate(contract_layers()):
-        for m in layer:
+    for i, members in enumerate(contract_layers()):
+        for m in members:
             layer_of_module[m] = i
 
     def layer(module: str) -> int | None:

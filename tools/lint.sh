@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# ruff (lint + format check, ruff.toml) over the repository; `make lint`, and run by
-# tools/run_tests.sh. Exit 0 when both are clean. WALKER_LINT_FIX=1: let ruff fix and format in place.
+# ruff (lint + format check, ruff.toml) and mypy (mypy.ini) over the repository; `make lint`, and run by
+# tools/run_tests.sh. Exit 0 when all are clean. WALKER_LINT_FIX=1: let ruff fix and format in place (mypy
+# only checks).
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${WALKER_VENV:-$ROOT/.venv}/bin"
@@ -13,4 +14,5 @@ else
   "$BIN/ruff" check . || rc=1
   "$BIN/ruff" format --check . || rc=1
 fi
+"$BIN/mypy" || rc=1
 exit $rc

@@ -18,6 +18,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from walker_ros import contract
 
@@ -26,6 +27,7 @@ SERVICES = {"encoders": contract.CALIBRATE_ENCODERS.name, "inclinometer": contra
 
 def _call(service: str, timeout: float, wait: float, ros_args: list[str] | None = None) -> tuple[bool, str]:
     import rclpy
+    from rclpy.client import Client
     from rclpy.node import Node
     from std_srvs.srv import Trigger
 
@@ -35,7 +37,7 @@ def _call(service: str, timeout: float, wait: float, ros_args: list[str] | None 
         raise ValueError(f"--ros-args: {exc}") from None
     node = Node("walker_calibrate")
     try:
-        client = node.create_client(Trigger, service)
+        client: Client[Any, Any] = node.create_client(Trigger, service)
         if not client.wait_for_service(timeout_sec=wait):
             return False, f"service {service} not available after {wait:g} s: is the DAQ node (walker-daq) running?"
         future = client.call_async(Trigger.Request())

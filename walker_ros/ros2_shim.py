@@ -68,7 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if other is not None:
         os.execv(other, [other, *args])
     if importlib.util.find_spec("ros2cli") is not None:
-        from ros2cli.cli import main as ros2cli_main  # type: ignore[import-not-found]
+        from ros2cli.cli import main as ros2cli_main
 
         return int(ros2cli_main() or 0)
     if not args or args[0] in ("-h", "--help"):

@@ -11,9 +11,13 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from .longrun import Interrupt, Progress, bounded_float, run_cli
 from .names import IMPACT_VARIANTS, MODELS
+
+if TYPE_CHECKING:
+    import numpy as np
 
 # .params (numpy, yaml) and .simulation (numba, scipy) are imported where they are used: --help stays cheap
 
@@ -39,6 +43,7 @@ def _cmd_simulate(args: argparse.Namespace, interrupt: Interrupt) -> int:
 
     params = load_params(args.params)
     support = None
+    state: Sequence[float] | np.ndarray
     if args.initial_state:
         state = _parse_state(args.initial_state)
     else:  # the parameter set's own gait, as the simulator node starts

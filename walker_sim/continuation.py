@@ -67,6 +67,7 @@ def continue_gait(
                 sim,
             )
         state, support = sim.handoff()
+    assert state is not None  # handed off by the last stage (stages >= 0)
     return ContinuationResult(params, state, support, stages, None, sim)
 
 

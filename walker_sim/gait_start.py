@@ -57,6 +57,13 @@ def walk(
     return sim
 
 
+def _handoff(sim: Simulator) -> tuple[np.ndarray, tuple[int, bool]]:
+    """``sim.handoff()`` of a proposed-model walk (:func:`walk`), which always has its support mode."""
+    q, sup = sim.handoff()
+    assert sup is not None  # only the impact model hands off without one
+    return q, sup
+
+
 @dataclass(frozen=True)
 class GaitState:
     params: WalkerParams
@@ -93,7 +100,7 @@ def walk_onto_gait(
     )
     if sim.fell is not None:
         raise GaitNotReached(f"{start.name}: the start walker does not walk: {sim.fell}")
-    q, sup = sim.handoff()
+    q, sup = _handoff(sim)
     current, fraction, step, stages = start, 0.0, first_fraction, 0
     while fraction < 1.0:
         if time.monotonic() > deadline:
@@ -105,7 +112,7 @@ def walk_onto_gait(
         sim = walk(trial, rescale_state(q, current, trial, sup[0]), sup, steps_per_stage, 60.0)
         stages += 1
         if sim.fell is None and len(sim.steps) >= steps_per_stage:
-            q, sup = sim.handoff()
+            q, sup = _handoff(sim)
             current, fraction, step = trial, trial_fraction, step * 1.5
         else:
             step /= 2.0
@@ -120,7 +127,7 @@ def walk_onto_gait(
             f"{target.name}: fell while settling on the gait: {sim.fell or f'only {len(sim.steps)} steps'}"
         )
     periods = [s.step_period for s in sim.steps[-3:]]
-    q, sup = sim.handoff()
+    q, sup = _handoff(sim)
     return GaitState(target, q, sup, stages, abs(periods[-1] - periods[-2]) / periods[-1])
 
 
@@ -164,7 +171,7 @@ def trial_start(
         ) from exc
     found = TrialStart(
         np.array(gait.state, dtype=float),
-        tuple(gait.support),
+        gait.support,
         f"a heel strike on the gait of {params.name}, reached by continuation from "
         f"{start.name if start else 'table5_1'} (5.2) in {gait.stages} stages and settled for 30 steps",
     )

@@ -396,19 +396,19 @@ def swing_to_heel_strike(
     def fall(t: float, y: np.ndarray) -> float:
         return 0.5 * math.pi - abs(y[0])
 
-    fall.terminal = True
+    fall.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads it off the function
 
     def clearance(t: float, y: np.ndarray) -> float:
         return y[1] - y[0] - min_inner_leg_angle
 
-    clearance.terminal = True
-    clearance.direction = 1.0
+    clearance.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads it off the function
+    clearance.direction = 1.0  # type: ignore[attr-defined]  # solve_ivp reads it off the function
 
     def touchdown(t: float, y: np.ndarray) -> float:
         return swing_foot_height(y, p)
 
-    touchdown.terminal = True
-    touchdown.direction = -1.0
+    touchdown.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads it off the function
+    touchdown.direction = -1.0  # type: ignore[attr-defined]  # solve_ivp reads it off the function
 
     y = np.array(x, dtype=np.float64)
     t = 0.0

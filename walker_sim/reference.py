@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.integrate import BDF, LSODA
+from scipy.integrate import BDF, LSODA, OdeSolver
 
 from . import hunt_crossley as hc
 from .params import WalkerParams
@@ -104,7 +104,7 @@ class ReferenceStepper:
         self.atol = atol_scale * np.array([1e-9, 1e-9, 1e-9, 1e-9, 1e-8, 1e-8, 1e-8, 1e-8, 1e-13, 1e-13])
         self._t = 0.0
         self._y = np.array(state, dtype=np.float64)
-        self._solver = None
+        self._solver: OdeSolver | None = None
         self.steps = 0
 
     @property

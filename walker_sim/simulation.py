@@ -273,13 +273,13 @@ class _ImpactStepper:
         def touchdown(t: float, x: np.ndarray) -> float:
             return im.swing_foot_height(x, p)
 
-        touchdown.terminal = True
-        touchdown.direction = -1.0
+        touchdown.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads it off the function
+        touchdown.direction = -1.0  # type: ignore[attr-defined]  # solve_ivp reads it off the function
 
         def fall(t: float, x: np.ndarray) -> float:
             return 0.5 * math.pi - abs(x[0])
 
-        fall.terminal = True
+        fall.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads it off the function
 
         fell = None
         guard = 0

@@ -178,7 +178,7 @@ class TrialRunner:
         samples = advance.samples
         self.sample_index = k0 + samples.shape[0]
         with self.lock:
-            readings = self.sensors.read(samples) if samples.shape[0] else None
+            readings = self.sensors.read(samples) if samples.shape[0] else {}
         for i in range(samples.shape[0]):
             if stop is not None and stop.is_set():
                 return True

@@ -379,7 +379,7 @@ class GaitPipeline:
             jumps = np.concatenate(([0], jumps))
         steps: list[StepRecord] = []
         start = 0
-        for j in list(jumps) + [times.size]:
+        for j in jumps.tolist() + [times.size]:
             if j > start:
                 self.alpha.extend(times[start:j], alpha[start:j])
                 steps += self._drain()
@@ -435,7 +435,7 @@ class GaitPipeline:
             if c > start:
                 steps += self._feed(times[start:c], magnitude[start:c])
             if c < times.size:
-                if times[c] < (self.last_accel_time if c == 0 else times[c - 1]) - self.config.time_jump:
+                if times[c] < (last if c == 0 else times[c - 1]) - self.config.time_jump:
                     steps += self.restart("time jumped back (bag looped or trial restarted)")
                     self._accel_restarts += 1
                     if self._encoder_restarts < self._accel_restarts:
@@ -498,6 +498,7 @@ class GaitPipeline:
         self._queue.append((t0, row))
 
     def _fall(self, t: float) -> None:
+        assert self.last_strike_time is not None  # _first_fall fires only after a strike
         self.fell = True
         self.log("warn", f"walker stopped or fell: no heel strike for {t - self.last_strike_time:.2f} s")
         self._queue.append((math.nan, None))
@@ -601,6 +602,7 @@ def analyze_arrays(
             steps += pipeline.add_encoders(et[fed:end], eq[fed:end])
             fed = end
     strikes = np.array(pipeline.strikes) if pipeline.strikes else np.zeros((0, EV_SIZE))
+    assert pipeline.keep is not None  # keep_strikes=True
     ok = {k: np.concatenate(v) if v else np.zeros(0, dtype=bool) for k, v in pipeline.keep.items()}
     return OfflineAnalysis(
         steps, strikes, Counter(pipeline.rejected), ok[ENCODERS], ok[ACCELEROMETER], Counter(pipeline.breaks)

@@ -228,7 +228,7 @@ class ShootingProblem:
             ramp = p[P["ramp_angle"]]
             f_all = specific_force_xy(rows[:n], self.mount, ramp, p[P["gravity"]])
             force = f_all[seg.accel_index - 1]
-        return SegmentOutput(theta, force, rows[n, 1 + STATE_INDEX], strike, ok and np.all(np.isfinite(rows)))
+        return SegmentOutput(theta, force, rows[n, 1 + STATE_INDEX], strike, ok and bool(np.all(np.isfinite(rows))))
 
     def segment_residual(self, out: SegmentOutput, k: int, q_next: np.ndarray | None) -> np.ndarray:
         seg = self.segments[k]

@@ -149,7 +149,7 @@ def _gait(params: WalkerParams) -> dict[str, Any]:
     return {k: row.get(k) for k in GAIT_KEYS + ("fell", "source")}
 
 
-def _channels(problem: ShootingProblem, r: np.ndarray) -> dict[str, dict[str, float]]:
+def _channels(problem: ShootingProblem, r: np.ndarray) -> dict[str, dict[str, Any]]:
     sig = {"encoders": problem.sigma_enc, "accelerometer": problem.sigma_acc, "heel_strike": problem.sigma_strike}
     unit = {"encoders": "rad", "accelerometer": "m/s^2", "heel_strike": "s"}
     out = {}

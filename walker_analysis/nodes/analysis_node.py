@@ -106,7 +106,7 @@ class GaitAnalysisNode(Node):
         )
         self.create_subscription(TrialEvent, contract.EVENTS.name, self._on_event, to_profile(contract.EVENTS))
         self.trial_ended = ""  # the last finished/fell event's name, "" while a trial runs
-        self.last_msg_wall = {"encoders": None, "accelerometer": None}
+        self.last_msg_wall: dict[str, float | None] = {"encoders": None, "accelerometer": None}
         self.latencies: deque[float] = deque(maxlen=10000)  # s, confirming sample received -> step published
         self._rejections = _RecentGrowth(REJECT_HOLD)  # rejected samples and steps
         self._gaps = _RecentGrowth(REJECT_HOLD)  # data gaps (chain breaks)
@@ -223,7 +223,9 @@ class GaitAnalysisNode(Node):
             msg.header.frame_id = contract.GAIT_STEPS.frame_id
             self.pub_steps.publish(msg)
             self.latencies.append(time.perf_counter() - received)
-            self._publish_summary(self.pipeline.summary(step.index), msg.header.stamp)
+            stats = self.pipeline.summary(step.index)
+            if stats is not None:  # None when the window has already moved past this step
+                self._publish_summary(stats, msg.header.stamp)
 
     def _publish_summary(self, stats: GaitStats, stamp: Any) -> None:
         if not _finite(
@@ -257,7 +259,7 @@ class GaitAnalysisNode(Node):
         stale = float(self.get_parameter("stale_timeout").value)
         level, message = DiagnosticStatus.OK, "walking"
         ages = {k: (None if v is None else now - v) for k, v in self.last_msg_wall.items()}
-        missing = [k for k in ("encoders", "accelerometer") if ages[k] is None or ages[k] > stale]
+        missing = [k for k in ("encoders", "accelerometer") if (age := ages[k]) is None or age > stale]
         rejected = self.pipeline.rejected
         recent = self._rejections.update(sum(rejected.values()), now)
         breaks = self.pipeline.breaks

@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 from collections import deque
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from walker_ros.qos import to_profile
 from walker_ros.stamps import to_seconds as _seconds
 
 from .monitor_params import SPEC
+
+if TYPE_CHECKING:
+    from .monitor_plot import MonitorFigure
 
 try:
     import rclpy
@@ -78,6 +82,9 @@ class _Ring:
 
 
 class ConsoleMonitor(Node):
+    stopping: threading.Event  # set by walker_ros.node.run_node
+    stopped_by_signal: bool  # set by walker_ros.node.run_node
+
     def __init__(self) -> None:
         super().__init__("walker_monitor")
         SPEC.declare(self)  # the table: types, ranges, unknown names refused
@@ -113,7 +120,7 @@ class ConsoleMonitor(Node):
         self.started_wall = time.monotonic()
         self.last_arrival: float | None = None
         self.done = False
-        self.figure = None
+        self.figure: MonitorFigure | None = None
         self.create_timer(float(self.get_parameter("print_period").value), self._print_status)
         self.get_logger().info(
             "watching "

@@ -62,7 +62,7 @@ except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-foxglove needs the foxglove-sdk package: {exc}. Run `make setup`.") from exc
 
 from walker_analysis.visual import layout
-from walker_analysis.visual.scene import SensorPoseEstimator, WalkerScene, pose_from_ground_truth
+from walker_analysis.visual.scene import SensorPoseEstimator, WalkerPose, WalkerScene, pose_from_ground_truth
 from walker_daq.bags.typestore import shared_typestore
 from walker_ros import contract
 from walker_ros.node import exit_now, run_node
@@ -233,9 +233,9 @@ class FoxgloveNode(Node):
         # state for the scene and the derived signals
         self.alpha: float | None = None
         self.inclination: float | None = None
-        self.gt_pose = None
+        self.gt_pose: WalkerPose | None = None
         self.gt_wall = -math.inf
-        self.sensor_pose = None
+        self.sensor_pose: WalkerPose | None = None
         self.accel_hist: deque[tuple[int, float]] = deque(maxlen=ACCEL_HISTORY)
         self.alpha_hist: deque[tuple[int, float]] = deque(maxlen=ACCEL_HISTORY)
         self._accel_peak = 0.0

@@ -11,8 +11,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 @dataclass
@@ -34,7 +38,7 @@ class MonitorFigure:
     newest sample (fixed [-window, 0]) and its y limits only widen, so :meth:`draw` can blit the moving lines over
     a cached background; the whole figure is redrawn only when limits or the step panels change (<= 2 Hz)."""
 
-    def __init__(self, window: float = 5.0, figure=None):
+    def __init__(self, window: float = 5.0, figure: Figure | None = None):
         import matplotlib.pyplot as plt
 
         self.window = window
@@ -55,7 +59,7 @@ class MonitorFigure:
         self._background = None
         self._full_redraw = True
         self._n_steps = -1
-        self._title = None
+        self._title: str | None = None
         self.t_end = 0.0
         self.ax_alpha.set_ylabel("inner-leg angle alpha [deg]", color="tab:blue")
         self.ax_accel.set_ylabel("|acceleration| [m/s$^2$]", color="tab:red")
@@ -116,7 +120,7 @@ class MonitorFigure:
 
     def draw(self) -> None:
         """Render: blit the moving lines, or redraw everything when something static changed."""
-        canvas = self.fig.canvas
+        canvas: Any = self.fig.canvas  # copy_from_bbox, restore_region: the blitting backends' (Agg), not the base's
         if self._full_redraw or self._background is None:
             canvas.draw()
             self._background = canvas.copy_from_bbox(self.ax_alpha.bbox)
@@ -129,7 +133,7 @@ class MonitorFigure:
 
     @property
     def strike_marker_count(self) -> int:
-        return len(self.strike_markers.get_xdata())
+        return len(np.asarray(self.strike_markers.get_xdata()))
 
     def save_png(self, path: str | Path, dpi: int = 100) -> Path:
         path = Path(path)

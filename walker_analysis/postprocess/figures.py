@@ -62,9 +62,9 @@ def selection_figure(result: TrialResult, path_png: Path) -> Path:
             fontsize=8,
             color=colour,
         )
-        for k, s in enumerate(run.steps):
+        for k, step in enumerate(run.steps):
             used = run.first_used <= k < run.last_used
-            ax1.axvline(s.heel_strike_time, color="tab:green" if used else "tab:orange", lw=0.5, alpha=0.7)
+            ax1.axvline(step.heel_strike_time, color="tab:green" if used else "tab:orange", lw=0.5, alpha=0.7)
     ax1.set_ylabel("inner-leg angle α [deg]")
     ax1.set_title(f"trial {result.name}: selection (green: used steps, orange: dropped, grey: rejected)")
     mag = acceleration_magnitude(trial.accel_xyz)

@@ -336,7 +336,7 @@ def read_fit(path: Path | str) -> dict[str, Any]:
 
 
 def _ci(p: Mapping[str, Any]) -> str:
-    lo, hi = p.get("ci95_profile") or p.get("ci95_jacobian")
+    lo, hi = p.get("ci95_profile") or p["ci95_jacobian"]  # (a record always has the Jacobian's)
     src = "profile" if p.get("ci95_profile") else "Jacobian"
     return f"[{_fmt_value(lo)}, {_fmt_value(hi)}] ({src})"
 

@@ -167,8 +167,8 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
             ]
         else:
             warnings_meta = []
-        _, missing = bag.recording_losses()  # the recorder joined after the trial had started
-        for topic, span in sorted(missing.items()):
+        _, missing_start = bag.recording_losses()  # the recorder joined after the trial had started
+        for topic, span in sorted(missing_start.items()):
             warnings_meta.append(
                 f"trial {name}: {topic}: the first {(span['to_ns'] - span['from_ns']) * 1e-9:.3f} s "
                 f"of the trial ({span['count']} samples) are missing: "

@@ -90,6 +90,7 @@ def model_kinematics(params: WalkerParams, steps: int = 4, sample_rate: float = 
         sim = Simulator(params, "hunt_crossley", cont.state, initial_support=cont.support)
         adv = sim.advance(8.0, np.arange(0.0, 8.0, 1.0 / sample_rate))
         samples, strikes = adv.samples, sim.heel_strikes
+    assert samples is not None  # simulate() with a sample_rate
     leg1 = [s.time for s in strikes if s.leg == 0]
     t_end = float(samples[-1, 0])
     period = float(np.median(np.diff([s.time for s in strikes]))) if len(strikes) > 2 else 0.5

@@ -172,8 +172,8 @@ def _open_for_append(path: Path, header_needed: bool, study: str, version: int) 
         # drop a last line cut off by an interruption so that appended lines start on a fresh line
         data = path.read_bytes()
         if not data.endswith(b"\n"):
-            with open(path, "r+b") as fh:
-                fh.truncate(data.rfind(b"\n") + 1)
+            with open(path, "r+b") as raw:
+                raw.truncate(data.rfind(b"\n") + 1)
     fh = open(path, "a", encoding="utf-8")
     if header_needed:
         fh.write(to_json({"format": STORE_FORMAT, "study": study, "version": version, "created": _now()}) + "\n")
@@ -310,7 +310,8 @@ def _run_dask(evaluate: Evaluate, tasks: Sequence[Task], scheduler: Any) -> Iter
         for future in distributed.as_completed(futures):
             task = futures[future]
             try:
-                yield (task, *future.result())
+                result: tuple[dict, float, str] = future.result()  # call_evaluation's
+                yield (task, *result)
             except Exception as exc:  # noqa: BLE001 - a lost worker: not stored, the resume retries it
                 yield task, {"outcome": "error", "error": f"{type(exc).__name__}: {exc}", "stored": False}, math.nan, ""
     finally:

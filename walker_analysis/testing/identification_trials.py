@@ -62,7 +62,7 @@ def write_trial(
     state, support = None, None
     if start_from is not None:
         gait = walk_onto_gait(params, start_from)
-        state, support = tuple(float(v) for v in gait.state), tuple(gait.support)
+        state, support = tuple(float(v) for v in gait.state), gait.support
     return write_rig_trial(
         path,
         scenario=f"locked:1,stand:2,walk:{walk:g}",

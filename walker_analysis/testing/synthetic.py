@@ -214,6 +214,7 @@ def make_messy_trial(
         acc.append(out["specific_force"])
         incl.append(out["inclination"])
     times = np.concatenate([r[:, 0] for r in rows_all])
+    meta: TrialMetadata | None
     if metadata is True:
         meta = TrialMetadata(
             trial_label=label or p.label,

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -93,7 +94,7 @@ def foot_arc_points(p: WalkerParams, x_hip: float, y_hip: float, theta: float, n
     return centre + p.foot_radius * np.column_stack([np.sin(phi), -np.cos(phi)])
 
 
-def pose_from_ground_truth(stamp_ns: int, state: object) -> WalkerPose:
+def pose_from_ground_truth(stamp_ns: int, state: Any) -> WalkerPose:
     """Pose from a ``walker_msgs/ModelState`` (any object with its fields): contact where the normal force
     is positive; the impact model (forces NaN) touches with its stance foot, both in double support."""
     forces = list(getattr(state, "normal_force", [math.nan, math.nan]))

@@ -27,7 +27,7 @@ import math
 import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +36,9 @@ from walker_ros import contract as C
 from .metadata import TrialMetadata, now_iso, software_info
 from .progress import Progress
 from .reader import BagError, BagReader, open_bag
+
+if TYPE_CHECKING:
+    from _csv import Writer as CsvWriter  # what csv.writer() returns
 
 FORMATS = ("csv", "npz", "mat")
 STANDARD_GRAVITY = 9.80665
@@ -198,7 +201,7 @@ def export_bag(
                     for k, v in cols.items()
                 }
                 flat["trial_metadata"] = np.array(meta_json)
-                np.savez_compressed(out, **flat)
+                np.savez_compressed(out, **flat)  # type: ignore[arg-type]  # array names; none is allow_pickle
             else:
                 from scipy.io import savemat
 
@@ -229,7 +232,7 @@ def _export_csv(
 ) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Any] = {}
-    writers: dict[str, tuple[csv.writer, list[str]]] = {}
+    writers: dict[str, tuple[CsvWriter, list[str]]] = {}
     extra_warned: set[str] = set()
     written: list[Path] = []
     try:

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Protocol
 
 from ..errors import WalkerDaqError
 
@@ -32,6 +32,14 @@ OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_IN
 OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX, OP_STATISTICS, OP_METADATA = 8, 9, 10, 11, 12
 OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 13, 14, 15
 MAX_RECORD = 1 << 34  # larger length fields are corruption
+
+
+class TailFile(Protocol):
+    """What :func:`write_tail` writes to: a binary file, or the recorder's CRC-counting one."""
+
+    def write(self, data: bytes, /) -> int: ...
+
+    def tell(self) -> int: ...
 
 
 class McapError(WalkerDaqError, ValueError):
@@ -183,9 +191,9 @@ def decompress(data: bytes, compression: str, size: int) -> bytes:
         return data
     if compression == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]  # Python >= 3.14
+            from compression import zstd  # Python >= 3.14
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]
+            from backports import zstd
         return zstd.decompress(data)
     if compression == "lz4":
         import lz4.frame
@@ -857,7 +865,7 @@ def _message_index_records(f: BinaryIO, chunk: Chunk, base: int, into: Chunk | N
 
 
 def write_tail(
-    f: BinaryIO,
+    f: TailFile,
     *,
     schemas: dict[int, tuple[str, str, bytes]],
     channels: dict[int, tuple[int, str, str, dict[str, str]]],

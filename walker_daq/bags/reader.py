@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -220,7 +220,7 @@ class BagReader:
 
     def messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
-    ) -> Iterator[BagMessage]:
+    ) -> Generator[BagMessage, None, None]:
         """Messages of ``topics`` (None = all) with start_ns <= timestamp < stop_ns, in timestamp order."""
         chosen = self._select(topics)
         yield from self._storage.messages({t: self.topics[t].msgtype for t in chosen}, start_ns, stop_ns)
@@ -286,16 +286,16 @@ class BagReader:
                     return spans
             except (ValueError, KeyError, TypeError):
                 pass
-        spans: dict[str, list[int]] = {}
+        counted: dict[str, list[int]] = {}
         for i, m in enumerate(self.messages()):
-            s = spans.get(m.topic)
+            s = counted.get(m.topic)
             if s is None:
-                spans[m.topic] = [m.timestamp, m.timestamp, 1]
+                counted[m.topic] = [m.timestamp, m.timestamp, 1]
             else:
                 s[0], s[1], s[2] = min(s[0], m.timestamp), max(s[1], m.timestamp), s[2] + 1
             if progress is not None and i % 10000 == 0:
                 progress(i)
-        return {t: (a, b, n) for t, (a, b, n) in spans.items()}
+        return {t: (a, b, n) for t, (a, b, n) in counted.items()}
 
     def recording_losses(self) -> tuple[dict[str, int], dict[str, dict[str, Any]]]:
         """What the recorder counted as lost while recording: topic -> messages (sequence gaps, the trial's start
@@ -329,6 +329,8 @@ class BagReader:
     def describe_losses(self) -> list[str]:
         """One line per damaged span skipped so far: file, byte range, reason, messages per topic, time span."""
         st = self._storage
+        if not isinstance(st, McapStorage):  # the only storage that skips damage
+            return []
         out = []
         for loss in self.losses:
             k = next((i for i, sc in enumerate(st.scans) if sc.path == loss.file), 0)

@@ -24,16 +24,17 @@ service, diagnostics) stays in the node. The session is thread-safe (one lock).
 
 from __future__ import annotations
 
+import builtins
 import datetime as _dt
 import json
 import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from walker_ros.contract import EVENTS, TRIAL_METADATA, QosSpec, bag_name, parse_event_detail
 
@@ -63,7 +64,7 @@ def header_stamp_ns(data: bytes) -> int | None:
     if len(data) < 12:
         return None
     little = data[1] & 1
-    order = "little" if little else "big"
+    order: Literal["little", "big"] = "little" if little else "big"
     sec = int.from_bytes(data[4:8], order, signed=True)
     nsec = int.from_bytes(data[8:12], order, signed=False)
     if nsec >= 1_000_000_000:
@@ -83,13 +84,13 @@ class TopicStats:
     header_stamped: bool = False
     latched: bool = False
     missing_start: int = 0  # samples of the trial published before the recorder joined (see missing_start_spans)
-    last_seq: dict[bytes, int] = field(default_factory=dict)
+    last_seq: dict[builtins.bytes, int] = field(default_factory=dict)  # (builtins: the field above is "bytes")
 
     @property
     def lost(self) -> int:
         return max(self.seq_lost, self.event_lost) + self.missing_start
 
-    def count_message(self, data: bytes, info: Mapping[str, Any] | None) -> None:
+    def count_message(self, data: builtins.bytes, info: Mapping[str, Any] | None) -> None:
         """Count one message; ``info``: rclpy's message info (publication sequence number, publisher gid)."""
         self.count += 1
         self.bytes += len(data)
@@ -226,7 +227,7 @@ class RecordingSession:
         return str(self.meta.recorder.get("instance", ""))
 
     def has_header(self, msgtype: str) -> bool:
-        fields = self.typestore.fielddefs.get(msgtype, ((), ()))[1]
+        fields: Sequence[Any] = self.typestore.fielddefs.get(msgtype, ((), ()))[1]
         return bool(fields) and fields[0][0] == "header"
 
     def add_topic(
@@ -355,7 +356,7 @@ class RecordingSession:
 
     def _on_event(self, data: bytes) -> Any:
         try:
-            msg = self.typestore.deserialize_cdr(data, EVENTS.msgtype)
+            msg: Any = self.typestore.deserialize_cdr(data, EVENTS.msgtype)
         except Exception:  # noqa: BLE001 - not ours to judge: it is recorded as it came
             return None
         if msg.event == "started" and self.trial_start_ns is None:

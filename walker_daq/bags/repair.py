@@ -164,7 +164,8 @@ def _trial_json(messages: list[bytes]) -> str | None:
         return None
     store = walker_typestore()
     try:
-        return store.deserialize_cdr(messages[-1], "std_msgs/msg/String").data
+        msg: Any = store.deserialize_cdr(messages[-1], "std_msgs/msg/String")
+        return msg.data
     except Exception:  # noqa: BLE001
         return None
 
@@ -287,7 +288,7 @@ def _repair_mcap(
     for x in losses if rewrite else []:
         report.lost.append(x.describe(names))
     counted = [x.message_count for x in losses] if rewrite else []
-    report.messages_lost = None if any(c is None for c in counted) else sum(counted)
+    report.messages_lost = None if any(c is None for c in counted) else sum(c for c in counted if c is not None)
     topics: list[_Topic] = []
     rosbag2_meta: dict[str, Any] = {}
     text = s.metadata.get("rosbag2", {}).get("serialized_metadata")

@@ -85,7 +85,7 @@ class BagReplayer:
     ):
         self._thread: threading.Thread | None = None
         self._own_reader = not isinstance(path, BagReader)
-        self.reader = open_bag(path) if self._own_reader else path
+        self.reader = path if isinstance(path, BagReader) else open_bag(path)
         self.path = self.reader.path
         try:
             selected = self.reader._select(topics)  # raises BagError naming missing topics
@@ -123,7 +123,7 @@ class BagReplayer:
         self._cond = threading.Condition()
         self._paused = False
         self._stop = False
-        self._thread: threading.Thread | None = None
+        self._thread = None
         self._done = threading.Event()
         self._held = False
         self._pause_started: float | None = None

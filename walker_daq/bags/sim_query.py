@@ -10,6 +10,7 @@ applied as it comes (:meth:`SimParameterQuery.poll`).
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -99,7 +100,7 @@ class SimParameterQuery:
                 self.single.update(names)  # one of them unset: ask one by one
 
         for names in requests:
-            self.send(names, lambda values, names=names: done(names, values))
+            self.send(names, functools.partial(done, names))
 
     def poll(self) -> dict[str, Any] | None:
         """(periodically) The answers so far when more came in since the last poll (to apply), else None; after

@@ -230,8 +230,8 @@ class McapStorage(Storage):
                     "schema or metadata records) are damaged; the chunks were verified one by one"
                 )
             done += s.size
-        for name, t in self.topics.items():
-            t.count = spans.get(name, (0, 0, 0))[2]
+        for name, info in self.topics.items():
+            info.count = spans.get(name, (0, 0, 0))[2]
         self.message_count = sum(t.count for t in self.topics.values())
         firsts = [v[0] for v in spans.values()]
         lasts = [v[1] for v in spans.values()]

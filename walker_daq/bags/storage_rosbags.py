@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+from rosbags.interfaces import ConnectionExtRosbag2
 from rosbags.rosbag2 import Reader, ReaderError
 
 from . import mcap_scan
@@ -24,7 +25,7 @@ class RosbagsStorage(Storage):
         self.path = p
         reader = Reader(p)
         reader.open()
-        self.reader = reader
+        self.reader: Reader | None = reader
         self.conns: dict[str, list] = {}
         try:
             self._describe(p)
@@ -34,6 +35,7 @@ class RosbagsStorage(Storage):
 
     def _describe(self, p: Path) -> None:
         reader = self.reader
+        assert reader is not None  # described right after opening
         if p.is_dir():
             info = (load_yaml((p / "metadata.yaml").read_text()) or {}).get("rosbag2_bagfile_information", {})
             self.storage = str(info.get("storage_identifier", "")) or ("mcap" if any(p.glob("*.mcap")) else "sqlite3")
@@ -49,17 +51,19 @@ class RosbagsStorage(Storage):
         for conn in reader.connections:
             self.conns.setdefault(conn.topic, []).append(conn)
             fmt = getattr(conn.msgdef.format, "name", "MSG")
+            ext = conn.ext
+            assert isinstance(ext, ConnectionExtRosbag2)  # rosbag2's Reader: rosbag2 connections
             info = self.topics.get(conn.topic)
             if info is None:
                 self.topics[conn.topic] = TopicInfo(
                     conn.topic,
                     normalize_type(conn.msgtype),
                     conn.msgcount,
-                    list(conn.ext.offered_qos_profiles),
+                    list(ext.offered_qos_profiles),
                     conn.msgdef.data,
                     "ros2msg" if fmt == "MSG" else "ros2idl",
                     conn.digest,
-                    conn.ext.serialization_format,
+                    ext.serialization_format,
                 )
             elif info.msgtype != normalize_type(conn.msgtype):
                 raise BagError(p, f"topic {conn.topic} is recorded with two types ({info.msgtype} and {conn.msgtype})")

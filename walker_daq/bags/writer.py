@@ -39,7 +39,7 @@ from collections import defaultdict
 from collections.abc import Callable, Mapping, Sequence
 from io import BytesIO
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, NoReturn, cast
 
 from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Writer, WriterError
@@ -105,9 +105,9 @@ class _CrcFile:
 def _compressor(name: str) -> Callable[[bytes], bytes]:
     if name == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]  # Python >= 3.14
+            from compression import zstd  # Python >= 3.14
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]
+            from backports import zstd
         return lambda data: zstd.compress(data, ZSTD_LEVEL)
     if name == "lz4":
         import lz4.frame
@@ -122,6 +122,9 @@ class _FlushingMcap(McapWriter):
 
     rosbags writes CRC 0 ("none") everywhere and compresses only with zstd (its STORAGE mode): the chunk
     record, the summary and the footer are written here instead (:func:`mcap_scan.write_tail`)."""
+
+    # the file behind a running CRC: McapWriter only writes, tells, flushes and closes it
+    bio: _CrcFile  # type: ignore[assignment]  # McapWriter declares a BufferedWriter
 
     def __init__(self, path: Path, compression: Any) -> None:
         super().__init__(path, compression)
@@ -309,7 +312,7 @@ class BagWriter:
         typestore: Any = None,
         flush_period: float = 0.5,
         custom_data: Mapping[str, str] | None = None,
-        version: int = 9,
+        version: Literal[8, 9] = 9,
         reserve_bytes: int = RESERVE_BYTES,
         compression: str = DEFAULT_COMPRESSION,
     ):
@@ -324,11 +327,9 @@ class BagWriter:
         self.flush_period = float(flush_period)
         self._lock = threading.RLock()
         self._conns: dict[str, Connection] = {}
-        self._writer = (
-            _Writer(self.path, version=version, storage_plugin=STORAGES[storage]) if not self.path.exists() else None
-        )
-        if self._writer is None:
+        if self.path.exists():
             raise BagWriteError(self.path, "exists already (a bag is never overwritten)", errno.EEXIST)
+        self._writer = _Writer(self.path, version=version, storage_plugin=STORAGES[storage])
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(key, value)
         try:
@@ -338,7 +339,7 @@ class BagWriter:
                 self.path, f"cannot create the bag: {_reason(exc)}", getattr(exc, "errno", None)
             ) from exc
         if storage == "mcap":
-            self._writer.storage.set_compression(self.compression)
+            cast(_FlushingMcap, self._writer.storage).set_compression(self.compression)
         self._reserve = self.path / RESERVE_NAME
         if reserve_bytes > 0:
             try:  # room to close the bag cleanly when the disk fills up
@@ -432,7 +433,7 @@ class BagWriter:
                 self.flush()
 
     def _flush_locked(self) -> None:
-        self._writer.storage.flush()
+        cast("_FlushingMcap | _FlushingSqlite", self._writer.storage).flush()  # open (STORAGE_PLUGINS)
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
@@ -472,7 +473,7 @@ class BagWriter:
         except OSError:
             pass
 
-    def _fail(self, exc: BaseException) -> None:
+    def _fail(self, exc: BaseException) -> NoReturn:
         """A storage error: keep what was written readable, then raise BagWriteError."""
         error = BagWriteError(
             self.path,

@@ -30,7 +30,7 @@ class ReplayUnavailable(WalkerDaqError, RuntimeError):
     pass
 
 
-def replay_engine() -> tuple[Any, Any, type]:
+def replay_engine() -> tuple[Any, Any, type[Exception]]:
     """(open_bag, BagReplayer, BagError) of walker_daq.bags, or ReplayUnavailable."""
     try:
         from walker_daq.bags.reader import BagError, open_bag
@@ -111,7 +111,7 @@ class BagSource:
             return
         from rclpy.serialization import deserialize_message
 
-        msg = deserialize_message(data, self.message_types[topic])
+        msg: Any = deserialize_message(data, self.message_types[topic])
         t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if self._offset_ns is None:
             self._offset_ns = int(round(self.now() * 1e9)) - t_ns

@@ -142,6 +142,7 @@ class DaqNode(Node):
         if self.source == "bag":
             self.engine: Any = self._bag_source(duration)
         else:
+            assert self.api is not None  # _api() gives one for every source but "bag"
             self.engine = DaqEngine(
                 self.api,
                 self.config,
@@ -196,7 +197,7 @@ class DaqNode(Node):
         return SetParametersResult(successful=True)
 
     # --- sources ----------------------------------------------------------------------------
-    def _api(self) -> hil_api.HilApi:
+    def _api(self) -> hil_api.HilApi | None:
         if self.source == "hardware":
             try:
                 return hil_api.load_quanser_api()
@@ -490,7 +491,7 @@ class DaqNode(Node):
     def shutdown(self) -> None:
         self.engine.stop()
         self._worker.join(timeout=5.0)
-        if self.rig is not None and getattr(self, "truth_log", ""):
+        if self.rig is not None and getattr(self, "truth_log", None):
             try:
                 self.rig.save_truth(self.truth_log, self.config.board.decimation)
             except OSError as exc:

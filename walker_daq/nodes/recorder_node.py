@@ -51,6 +51,7 @@ try:
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.srv import GetParameters
+    from rclpy.client import Client
     from rclpy.clock import Clock, ClockType
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.node import Node
@@ -174,7 +175,7 @@ class RecorderNode(Node):
         self.create_subscription(
             String, C.TRIAL_METADATA.name, self._on_upstream_metadata, to_profile(C.TRIAL_METADATA)
         )
-        self._sim_client = None
+        self._sim_client: Client[Any, Any] | None = None
         if p("sim_node"):
             name = str(p("sim_node")).strip("/")
             # (relative: the simulator in the recorder's namespace)
@@ -183,7 +184,7 @@ class RecorderNode(Node):
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
         self._publish_metadata(self.meta.to_json())
         duration = float(p("duration"))
-        self.done = Future()
+        self.done: Future[bool] = Future()
         if duration > 0:
             self.create_timer(duration, self._on_duration, clock=self._wall)
 
@@ -395,6 +396,9 @@ class RecorderNode(Node):
             self._sim.ask()
 
     def _send_sim_request(self, names: list[str], done: Any) -> None:
+        client = self._sim_client
+        assert client is not None  # asked only with a client (_ask_sim)
+
         def answered(future: Any) -> None:
             try:
                 values = [parameter_value_to_python(v) for v in future.result().values]
@@ -402,7 +406,7 @@ class RecorderNode(Node):
                 values = None
             done(values)
 
-        self._sim_client.call_async(GetParameters.Request(names=names)).add_done_callback(answered)
+        client.call_async(GetParameters.Request(names=names)).add_done_callback(answered)
 
     def _publisher_node(self, topic: str, info: Any) -> str | None:
         """Name of the node that published a message (from its publisher GID), None if unknown."""
@@ -416,6 +420,7 @@ class RecorderNode(Node):
         return None
 
     def _on_sim_parameters(self, params: dict[str, Any]) -> None:
+        assert self._sim_client is not None  # polled only with a client (_tick)
         if self.session is not None and self.session.adopt_sim_parameters(params):
             self.get_logger().info(f"trial metadata: parameters of the simulator {self._sim_client.srv_name[:-15]}")
 

@@ -163,7 +163,7 @@ class ReplayNode(Node):
         self.create_service(SetBool, "~/set_paused", self._srv_set_paused)
         self.add_on_set_parameters_callback(self._on_parameters)
         self.create_timer(1.0, self._diagnostics, clock=self._wall)
-        self.finished = rclpy.task.Future()
+        self.finished: rclpy.task.Future[ReplayStats] = rclpy.task.Future()
         self._started = False
         self._wait_deadline = time.monotonic() + float(p("wait_for_subscribers"))
         self.get_logger().info(

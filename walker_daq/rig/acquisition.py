@@ -170,7 +170,7 @@ class _CheckedBoard:
     """A board handle whose calls raise the layer's ``HILError`` or :class:`~walker_daq.rig.hil_api.HilCallFailed`,
     nothing else, so that every failure of a HIL call takes one of the two paths of the fault policy."""
 
-    def __init__(self, board: Any, hil_error: type):
+    def __init__(self, board: Any, hil_error: type[Exception]):
         self._board = board
         self._hil_error = hil_error
 
@@ -866,7 +866,7 @@ class DaqEngine:
             ("reader_lag_s", f"{self.reader_lag:.3f}"),
         ]
         acquiring = state in ("running", "waiting_for_zero") and self.first_task_wall is not None
-        warmed_up = acquiring and time.monotonic() - self.first_task_wall > 3.0
+        warmed_up = acquiring and self.first_task_wall is not None and time.monotonic() - self.first_task_wall > 3.0
         if state in ("stopped", "opening", "reopening", "waiting_for_zero"):
             level = ERROR
         elif acquiring and blocked > b.read_timeout:
@@ -898,6 +898,6 @@ class DaqEngine:
         return items
 
 
-def q_errors(api: q.HilApi) -> tuple[type, ...]:
+def q_errors(api: q.HilApi) -> tuple[type[Exception], ...]:
     """The exception classes that mean a HIL error for ``api``."""
     return (api.HILError,)

@@ -64,7 +64,8 @@ def encoder_zero(counts: np.ndarray, max_spread: int) -> EncoderZero:
             f"the legs moved during zeroing (encoder spread {spread.tolist()} counts > "
             f"{max_spread}): lock the feet together and try again"
         )
-    zero = np.round(np.median(c, axis=0)).astype(np.int64)
+    median: np.ndarray = np.median(c, axis=0)  # (numpy's stub: Any, which np.round takes for a scalar)
+    zero = np.round(median).astype(np.int64)
     return EncoderZero((int(zero[0]), int(zero[1])), (int(spread[0]), int(spread[1])), int(c.shape[0]))
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 STANDARD_GRAVITY = 9.80665  # m/s^2 per g, for the accelerometer's V/g sensitivity
 TWO_PI = 2.0 * math.pi
@@ -68,7 +69,7 @@ def adc_lsb(v_min: float, v_max: float, bits: int) -> float:
     return (v_max - v_min) / (2**bits)
 
 
-def adc_quantize(volts: np.ndarray, v_min: float, v_max: float, bits: int) -> np.ndarray:
+def adc_quantize(volts: npt.ArrayLike, v_min: float, v_max: float, bits: int) -> np.ndarray:
     """What the ADC reports for ``volts``: the nearest code (clipped to the range) in V.
 
     Codes run from ``v_min`` to ``v_max - lsb``, so an input beyond the range reads at a rail.

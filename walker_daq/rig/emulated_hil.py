@@ -77,9 +77,10 @@ class EmulatedHIL:
     _default_rig: EmulatedRig | None = None
 
     def __init__(self, card_type: str | None = None, card_identifier: str = "0", *, rig: EmulatedRig | None = None):
-        self._rig = rig or self._default_rig
-        if self._rig is None:
+        bound = rig or self._default_rig
+        if bound is None:
             raise ValueError("EmulatedHIL needs a rig (use make_api(rig).HIL)")
+        self._rig: EmulatedRig = bound
         self._session: int | None = None
         self._tasks: list[ReaderTask] = []
         if card_type is not None:

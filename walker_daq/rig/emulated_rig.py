@@ -518,4 +518,4 @@ class EmulatedRig:
     def save_truth(self, path: str, decimation: int = 1) -> None:
         with self.lock:
             arrays = self.truth_arrays(decimation)
-        np.savez_compressed(path, **arrays)
+        np.savez_compressed(path, **arrays)  # type: ignore[arg-type]  # array names; none is allow_pickle

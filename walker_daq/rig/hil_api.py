@@ -186,7 +186,7 @@ def error_number(exc: BaseException) -> int:
 def error_text(exc: BaseException) -> str:
     """``get_error_message()`` of a HILError with its number, for logs."""
     try:
-        message = exc.get_error_message()  # type: ignore[attr-defined]
+        message = exc.get_error_message()  # type: ignore[attr-defined]  # a HILError's, else the fallback below
     except Exception:  # noqa: BLE001 - any failure: fall back to str()
         message = str(exc)
     if isinstance(message, bytes):
@@ -218,7 +218,7 @@ class HilApi:
     """The names the DAQ takes from a HIL module: the real ``quanser.hardware`` or the emulated board."""
 
     HIL: Any  # callable(card_type, card_identifier) -> board
-    HILError: type  # exception class
+    HILError: type[Exception]  # exception class
     Clock: Any  # .HARDWARE_CLOCK_0, .HARDWARE_CLOCK_1
     EncoderQuadratureMode: Any  # .X1, .X2, .X4
     name: str = "quanser.hardware"
@@ -237,7 +237,7 @@ def _not_supported_of_layer() -> frozenset[int]:
     """The layer's own "not supported" error numbers (``quanser.common.ErrorCode`` names ending in
     NOT_SUPPORTED), where it has that table."""
     try:
-        from quanser.common import ErrorCode  # type: ignore[import-not-found]
+        from quanser.common import ErrorCode
     except Exception:  # noqa: BLE001 - optional: the built-in set stands
         return frozenset()
     numbers = set()
@@ -252,7 +252,7 @@ def load_quanser_api() -> HilApi:
     """Import Quanser's ``quanser.hardware`` lazily; :class:`QuanserApiMissing` (with what to install) when the
     package, ``cffi`` or a shared library is missing, or the layer lacks a name the DAQ calls."""
     try:
-        from quanser.hardware import HIL, Clock, EncoderQuadratureMode, HILError  # type: ignore[import-not-found]
+        from quanser.hardware import HIL, Clock, EncoderQuadratureMode, HILError
     except ImportError as exc:
         raise QuanserApiMissing(f"{INSTALL_HINT} (import failed: {exc})") from exc
     except OSError as exc:  # ffi.dlopen: a shared library not found or not loadable

@@ -103,7 +103,7 @@ class ThresholdPeakCounter:
         self._last = -(10**12)
 
     def update(self, magnitude: np.ndarray, first_index: int) -> list[int]:
-        found = []
+        found: list[int] = []
         mag = np.asarray(magnitude, dtype=np.float64)
         above = mag > self.threshold
         if not above.any() and not self._in_peak:

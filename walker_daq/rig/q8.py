@@ -11,6 +11,8 @@ reader task at a time (this emulation's simplification).
 
 from __future__ import annotations
 
+from typing import NoReturn
+
 from . import hil_api as q
 
 BOARD_TYPES = ("q8", "q8_usb")
@@ -36,7 +38,7 @@ class HILError(Exception):
         return q.ERROR_MESSAGES.get(abs(self.error_code), f"HIL error {self.error_code}")
 
 
-def fail(number: int) -> None:
+def fail(number: int) -> NoReturn:
     """Raise the HILError of QERR ``number`` (the Q8's negative error code)."""
     raise HILError(-abs(number))
 

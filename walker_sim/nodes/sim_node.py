@@ -57,6 +57,8 @@ EVENT_QOS = to_profile(contract.EVENT_QOS)
 
 
 class SimNode(Node):
+    stopped_by_signal: bool  # set by walker_ros.node.run_node
+
     def __init__(self) -> None:
         super().__init__("walker_sim")
         SPEC.declare(self)  # the table: types, ranges, unknown names refused; unset -> NaN / []

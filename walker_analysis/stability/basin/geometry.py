@@ -95,7 +95,7 @@ def closed_path(vertices: np.ndarray) -> MplPath:
 
 
 def polygon_area(
-    edge: np.ndarray, centre: Sequence[float] | None = None, max_axis1_offset: float | None = None
+    edge: np.ndarray, centre: Sequence[float] | np.ndarray | None = None, max_axis1_offset: float | None = None
 ) -> float:
     """Area of a closed polygon (shoelace); optionally clipped to |axis 1 - centre[0]| < max_axis1_offset
     (5.5.2 counts only the part of the BoA with an angular offset below pi/2)."""
@@ -107,7 +107,7 @@ def polygon_area(
         big = 1e12
         box = Bbox([[c1 - max_axis1_offset, -big], [c1 + max_axis1_offset, big]])
         clipped = closed_path(pts).clip_to_bbox(box, inside=True)
-        pts = clipped.vertices
+        pts = np.asarray(clipped.vertices)
         if len(pts) < 3:
             return 0.0
     x, y = pts[:, 0], pts[:, 1]

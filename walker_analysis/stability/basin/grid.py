@@ -34,8 +34,8 @@ class GridResult:
 
 def grid_search(
     stable: StableOracle,
-    axis1: Sequence[float],
-    axis2: Sequence[float],
+    axis1: Sequence[float] | np.ndarray,
+    axis2: Sequence[float] | np.ndarray,
     progress: Callable[[int, int], None] | None = None,
 ) -> GridResult:
     """The simple grid search of 4.3.1: every (axis 1, axis 2) combination tested."""

@@ -10,10 +10,11 @@ interrupt is dropped.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping
+from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -26,12 +27,20 @@ class JournalMismatch(WalkerStabilityError):
     """The journal belongs to another payload, or the trace asked for another point than it recorded."""
 
 
+class CountingOracle(Protocol):
+    """A plane oracle that counts its verdicts by outcome, as :class:`.poi.SectionOracle` does."""
+
+    outcomes: Counter[str]
+
+    def __call__(self, point: np.ndarray, /) -> bool: ...
+
+
 @dataclass
 class JournaledOracle:
     """``oracle(point)`` with every answer appended to ``path``; answers already there are replayed first.
     ``outcomes`` is the wrapped oracle's outcome counter (replayed verdicts count their recorded outcome)."""
 
-    oracle: Callable[[np.ndarray], bool]
+    oracle: CountingOracle
     path: Path
     payload: Mapping[str, Any]
     outcomes: Any = None

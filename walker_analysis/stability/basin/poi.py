@@ -25,7 +25,7 @@ import dataclasses
 import math
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
@@ -187,7 +187,7 @@ def find_crossings(samples: np.ndarray, event: int, after: float = -math.inf) ->
     same = samples[1:, _STANCE] == samples[:-1, _STANCE]
     idx = np.nonzero((g[:-1] < 0) & (g[1:] >= 0) & same)[0]
     out = []
-    for i in idx:
+    for i in idx.tolist():
         j0 = min(max(i - 1, 0), len(samples) - 4)
         window = samples[j0 : j0 + 4]
         if np.any(window[:, _STANCE] != samples[i, _STANCE]) or np.any(window[:, _DOUBLE] != window[0, _DOUBLE]):
@@ -902,7 +902,7 @@ def _judge_crossing(
                 f"{limits.tolerance:g} by step {limits.max_steps}",
             ), distance
     saddle = cycle.saddle if region is not None else None
-    if saddle is not None:
+    if saddle is not None and region is not None:  # (a saddle only with its region)
         d = deviation[list(region.free)]
         flag = _flag(row)
         side = saddle.verdict(d, flag)
@@ -1122,7 +1122,10 @@ def gait_state(
 
 
 def _settled(
-    base: WalkerParams, start_state: np.ndarray | None, start_support: tuple[int, bool] | None, settle_steps: int
+    base: WalkerParams,
+    start_state: Sequence[float] | np.ndarray | None,
+    start_support: tuple[int, bool] | None,
+    settle_steps: int,
 ) -> tuple[np.ndarray, tuple[int, bool]]:
     from walker_sim.params import load_params
 

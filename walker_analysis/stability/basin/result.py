@@ -66,5 +66,6 @@ class EdgeResult:
     def to_dict(self) -> dict[str, Any]:
         """The fields (``dataclasses.asdict``) as JSON-able values, without the oracle's verdicts."""
         skip = [f.name for f in dataclasses.fields(self) if not f.metadata.get("serialise", True)]
-        out = dataclasses.asdict(dataclasses.replace(self, **{name: [] for name in skip}))
+        emptied: dict[str, Any] = {name: [] for name in skip}
+        out = dataclasses.asdict(dataclasses.replace(self, **emptied))
         return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in out.items() if k not in skip}

@@ -45,14 +45,16 @@ from typing import Any
 
 import numpy as np
 
+# A support label is the caller's (the walker's: its double-support flag), handed back to its callbacks: Any, so
+# that a callback may take its own label type.
 #: (d (the free section coordinates, a deviation from the cycle), steps, rtol (None: the evaluation's), support
 #: label of d) -> [(deviation, support label)] at the next ``steps`` crossings (fewer when the walker fell or
 #: stopped crossing)
-SectionMap = Callable[[np.ndarray, int, "float | None", Hashable], list]
+SectionMap = Callable[[np.ndarray, int, "float | None", Any], list]
 #: (d, support label) -> (stable, steps to the verdict), judged as the evaluation judges it (early decisions included)
-Fate = Callable[[np.ndarray, Hashable], "tuple[bool, int]"]
+Fate = Callable[[np.ndarray, Any], "tuple[bool, int]"]
 #: a state on the section: (d, its support label)
-Seed = tuple[np.ndarray, Hashable]
+Seed = tuple[np.ndarray, Any]
 
 
 @dataclass(frozen=True)

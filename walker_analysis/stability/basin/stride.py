@@ -128,9 +128,11 @@ def stride_band(
     )
     oracle = stable
 
-    def stable(point: np.ndarray) -> bool:
+    def counted(point: np.ndarray) -> bool:
         band.evaluations += 1
         return oracle(point)
+
+    stable = counted
 
     outer0 = np.asarray(outer0, dtype=float)
     centres = [0.5 * (outer0 + band.inner[0])]

@@ -191,7 +191,7 @@ class EdgeTracer(TraceState):
         p = self.points[-1]
         for _ in range(3):
             bracket = sweep_clockwise(
-                lambda a, r=self.arm: self.oracle(p + r * direction(a)),
+                lambda a: self.oracle(p + self.arm * direction(a)),
                 self.previous,
                 math.pi / 32.0,
                 self.settings.resolution,
@@ -271,7 +271,7 @@ class EdgeTracer(TraceState):
 
 def find_edge(
     stable: StableOracle,
-    centre: Sequence[float],
+    centre: Sequence[float] | np.ndarray,
     settings: EdgeSettings = EdgeSettings(),
     scale: Sequence[float] | None = None,
 ) -> EdgeResult:

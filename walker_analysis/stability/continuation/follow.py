@@ -269,7 +269,7 @@ def _try_point(
 ) -> ContinuationPoint:
     """The cycle at ``value`` predicted from ``history``; a typed failure (out_of_range, branch_jump, ...)."""
     try:
-        p = dataclasses.replace(params, **{name: value})
+        p = params.replace(**{name: value})
     except ParameterError as exc:
         return ContinuationPoint(value, "out_of_range", f"outside the parameter's range: {exc}")
     guesses = [history[-1][1].copy()]
@@ -369,9 +369,10 @@ def gait_by_continuation(
     name = differing_field(base, target) or "com_distance"
     goal = float(getattr(target, name))
     near = cache.nearest(target, name)
+    sup: tuple[int, bool] | None
     if near is not None:
         value, fp = near
-        start, state, sup, on_section = dataclasses.replace(target, **{name: value}), fp, (0, True), True
+        start, state, sup, on_section = target.replace(**{name: value}), fp, (0, True), True
     else:
         if base_state is None:
             raise GaitNotFound(f"no gait of {base.name} to start from: give a state on it")
@@ -396,7 +397,7 @@ def gait_by_continuation(
     )
     for p in result.points:
         if p.found:
-            cache.remember(dataclasses.replace(start, **{name: p.value}), np.array(p.fixed_point))
+            cache.remember(start.replace(**{name: p.value}), np.array(p.fixed_point))
     last = result.points[-1]
     if not (last.found and math.isclose(last.value, goal, rel_tol=1e-12, abs_tol=1e-15)):
         raise GaitNotFound(

@@ -3,7 +3,6 @@ fixed point of :mod:`walker_analysis.stability.cycle.impact_cycle` followed step
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 
@@ -75,7 +74,7 @@ def continue_impact_cycle(
     why = "reached the end of the sweep"
     while True:
         try:
-            p = dataclasses.replace(params, **{name: value})
+            p = params.replace(**{name: value})
         except ParameterError as exc:
             if history and h > min_step * (1 + 1e-9):  # approach the edge of the range
                 value -= direction * h

@@ -290,8 +290,8 @@ class LimitCycle:
     newton: list[NewtonIterate]
     residual: float
     wall_time: float  # s
-    monodromy: np.ndarray = field(repr=False, default=None)
-    dG: np.ndarray = field(repr=False, default=None)
+    monodromy: np.ndarray | None = field(repr=False, default=None)
+    dG: np.ndarray | None = field(repr=False, default=None)
     section: str = "heel_strike"
     double_support_at_section: bool = True
 
@@ -446,6 +446,7 @@ def find_limit_cycle(
                     f"no gait found near this state: wall-time limit of "
                     f"{settings.wall_time_limit:g} s reached (residual {res:.2e})",
                 )
+            assert m.dG is not None  # step_map with_variational
             A = m.dG[REDUCED, REDUCED] - np.eye(N - 1)
             delta = np.linalg.lstsq(A, -r, rcond=None)[0]
             scale = 1.0
@@ -488,6 +489,7 @@ def find_limit_cycle(
         m = step_map(params, u, dataclasses.replace(settings, rtol=settings.rtol_monodromy), double=m.end_double)
     except CycleError as exc:
         return CycleOutcome(exc.status, f"the converged gait failed to re-evaluate: {exc}")
+    assert m.dG is not None and m.monodromy is not None and m.omegas is not None  # step_map with_variational
     mu_p = np.linalg.eigvals(m.dG)
     mu_p = mu_p[np.argsort(-np.abs(mu_p))]
     mu_f, lam, lam_qr = floquet_exponents(m.monodromy, m.omegas, m.period, settings)

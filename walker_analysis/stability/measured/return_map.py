@@ -45,7 +45,7 @@ def midswing_sections(
     positive = a >= 0.0  # (quantised encoders often read exactly 0)
     idx = np.nonzero(positive[:-1] != positive[1:])[0]
     keep: list[int] = []
-    for i in idx:
+    for i in idx.tolist():
         if not keep or t[i] - t[keep[-1]] > min_gap_s:
             keep.append(int(i))
     rows, tc, dirs = [], [], []

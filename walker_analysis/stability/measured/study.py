@@ -89,15 +89,18 @@ def evaluate_measured(payload: dict) -> dict:
                 "lyapunov_per_s"
             ]
             model["step_period_cv_truth"] = float(np.std([s.step_period for s in trial.steps], ddof=1) / period)
+            assert seed.support is not None  # settled on the proposed model (seed_from_params' default)
             multipliers = model_floquet_multipliers(seed.params, seed.state, seed.support)
             model["floquet_multipliers_abs"] = np.abs(multipliers).tolist()
             model["max_floquet_multiplier"] = float(np.abs(multipliers[0]))
         measured = load_measured_trial(bag)
         result = analyse_trial(measured)
         if "params" not in payload and payload.get("model_reference"):
-            from ..seed import seed_from_bag, settle
+            from ..seed import SeedError, seed_from_bag, settle
 
             seed = settle(seed_from_bag(bag), steps=40)
+            if seed.support is None:
+                raise SeedError(f"{bag}: the model reference needs the proposed model, the bag's is {seed.model}")
             multipliers = model_floquet_multipliers(seed.params, seed.state, seed.support)
             model["floquet_multipliers_abs"] = np.abs(multipliers).tolist()
             model["max_floquet_multiplier"] = float(np.abs(multipliers[0]))

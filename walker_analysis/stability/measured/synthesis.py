@@ -40,6 +40,7 @@ def simulate_disturbed_trial(
     rng = np.random.default_rng(seed)
     dt = 1.0 / sample_rate
     deadline = _time.monotonic() + wall_time_limit
+    steps: list[StepRecord]
     rows, steps, t0, fell = [], [], 0.0, None
     q, sup = np.array(state, dtype=float), support
     x_offset = 0.0

@@ -190,6 +190,7 @@ def onto_gait_from_neighbour(
         if sim.fell is None and len(sim.steps) >= settle_steps:
             periods = [s.step_period for s in sim.steps[-3:]]
             q, sup = sim.handoff()
+            assert sup is not None  # walk() walks the proposed model, which hands off with its support
             return (
                 GaitState(target, q, sup, 0, abs(periods[-1] - periods[-2]) / periods[-1]),
                 f"Newton continuation in {name} from the nearest gait found (period {cycle.period:.5f} s, "

@@ -51,7 +51,7 @@ class BandFollowing(Protocol):
             return None
         p, arm = t.points[-1], t.arm
         bracket = path_guided_search(
-            lambda a, r=arm: t.oracle(p + r * direction(a)), t.points, arm, t.previous, self.settings
+            lambda a: t.oracle(p + arm * direction(a)), t.points, arm, t.previous, self.settings
         )
         t.result.guided_events += bracket is not None
         return bracket

@@ -30,7 +30,7 @@ def cut_filament(
         arm = arm_min
         while arm <= arm_max * (1.0 + 1e-12):
             bracket = sweep_clockwise(
-                lambda a, r=arm, q=base: oracle(q + r * direction(a)),
+                lambda a: oracle(base + arm * direction(a)),  # noqa: B023 - swept here, within the iteration
                 line,
                 step,
                 settings.resolution,
