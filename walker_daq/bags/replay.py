@@ -123,7 +123,7 @@ class BagReplayer:
         self._thread: threading.Thread | None = None
         self.pacing_clock: PacingClock = pacing_clock if pacing_clock is not None else MonotonicClock()
         self._own_reader = not isinstance(path, BagReader)
-        self.reader = open_bag(path) if self._own_reader else path
+        self.reader = path if isinstance(path, BagReader) else open_bag(path)
         self.path = self.reader.path
         try:
             selected = self.reader._select(topics)  # raises BagError naming missing topics
