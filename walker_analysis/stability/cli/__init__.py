@@ -27,6 +27,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(f"{__package__}.{name}").register(sub)
+    for study in sub.choices.values():  # one quiet option for every study
+        if "no_progress" not in {a.dest for a in study._actions}:
+            study.add_argument(
+                "-q", "--quiet", dest="no_progress", action="store_true", help="no progress lines on stderr"
+            )
     return parser
 
 

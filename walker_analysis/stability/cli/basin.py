@@ -180,7 +180,9 @@ def run_basin(args: argparse.Namespace) -> int:
     print(_summary(f"poi{args.poi}/b{com:.4f}", result))
     grid = None
     if args.grid and result.get("outcome") == "ok":
-        grid = run_grid(payload, np.array(result["edge"]), args.grid, progress=_grid_progress)
+        grid = run_grid(
+            payload, np.array(result["edge"]), args.grid, progress=None if args.no_progress else _grid_progress
+        )
         result["grid"] = grid
         print(
             f"grid {args.grid}x{args.grid}: {grid['evaluations']} evaluations (edge: {result['evaluations']}), "

@@ -101,10 +101,12 @@ def save_figure(fig: Any, out: Path, stem: str, dpi: int = 150) -> list[Path]:
 # continuation sweeps: written by `continuation` for both models (cli/impact_cycle.py for the impact model)
 
 
-def point_printer(parameter: str) -> Any:
-    """A progress callback printing each continuation point on stderr."""
+def point_printer(parameter: str, quiet: bool = False) -> Any:
+    """A progress callback printing each continuation point on stderr (nothing when ``quiet``)."""
 
     def say(pt: Any) -> None:
+        if quiet:
+            return
         print(
             f"  {parameter} = {pt.value:.6g}: {pt.status}"
             + (f", T = {pt.period:.5f} s, max|mu| = {pt.max_multiplier:.4f}" if pt.found else f" ({pt.message})"),

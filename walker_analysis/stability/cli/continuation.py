@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     settings = CycleSettings(rtol_monodromy=1e-10, wall_time_limit=args.wall_time_limit)
 
-    say = point_printer(args.parameter)
+    say = point_printer(args.parameter, args.no_progress)
     ends = [args.to] + ([args.from_] if args.from_ is not None else [])
     results = [
         continue_cycle(

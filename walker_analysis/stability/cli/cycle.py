@@ -125,7 +125,11 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"cycle: {seed.describe()}", file=sys.stderr)
     outcome = find_limit_cycle(
-        seed.params, seed.state, seed.support, settings, progress=lambda msg: print(f"  {msg}", file=sys.stderr)
+        seed.params,
+        seed.state,
+        seed.support,
+        settings,
+        progress=lambda msg: args.no_progress or print(f"  {msg}", file=sys.stderr),
     )
     data: dict[str, Any] = {
         "format": "walker_cycle/1",

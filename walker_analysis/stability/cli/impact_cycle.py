@@ -123,7 +123,11 @@ def run_cycle(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"cycle: {seed.describe()}, {args.impact_variant} impact map", file=sys.stderr)
     outcome = find_impact_cycle(
-        seed.params, z, settings, on_section=True, progress=lambda msg: print(f"  {msg}", file=sys.stderr)
+        seed.params,
+        z,
+        settings,
+        on_section=True,
+        progress=lambda msg: args.no_progress or print(f"  {msg}", file=sys.stderr),
     )
     data: dict[str, Any] = {
         "format": "walker_impact_cycle/1",
@@ -179,7 +183,7 @@ def run_continuation(args: argparse.Namespace) -> int:
             settings=settings,
             on_section=True,
             stop_when_lost=not args.past_instability,
-            progress=point_printer(args.parameter),
+            progress=point_printer(args.parameter, args.no_progress),
         )
         for end in ends
     ]

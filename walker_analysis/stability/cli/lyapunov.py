@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     last = [time.perf_counter()]
 
     def progress(t: float, lam: np.ndarray) -> None:
-        if time.perf_counter() - last[0] > 10.0:
+        if not args.no_progress and time.perf_counter() - last[0] > 10.0:
             last[0] = time.perf_counter()
             print(f"  t = {t:.0f} s: " + ", ".join(f"{v:.4g}" for v in lam), file=sys.stderr)
 
