@@ -121,6 +121,79 @@ def write_bag(path, messages, storage='mcap', close=True, metadata=None, **kwarg
     return w
 
 
+def trial_stream(stream):
+    """The sensor stream after a walker/trial_metadata message (params trial_L4): a trial post-processing loads."""
+    from walker_daq.bags.metadata import METADATA_TOPIC, METADATA_TYPE, TrialMetadata
+
+    meta = TrialMetadata(trial_label="fuzz", source="simulation")
+    meta.set_params("trial_L4")
+    ts = store()
+    data = bytes(ts.serialize_cdr(ts.types[METADATA_TYPE](data=meta.to_json()), METADATA_TYPE))
+    return meta, [("/" + METADATA_TOPIC, METADATA_TYPE, stream[0][2], data)] + list(stream)
+
+
+def check_repair_record(d, before, name, capsys, out_dir, cli_path=False):
+    """repair -> info -> process: the repaired bag's record lists every lost span (topic, count, time range,
+    cause), never 0 lost when messages are missing; info says "repaired from a damaged bag" with the spans;
+    process carries the DAMAGED note with them. ``before``: the messages of the undamaged bag. Returns the
+    messages of the repaired bag."""
+    from walker_analysis.postprocess import cli as pp_cli
+    from walker_analysis.postprocess.batch import process_batch
+    from walker_daq import bag_cli
+    from walker_daq.bags.reader import open_bag
+
+    with open_bag(d) as bag:
+        bag.verify()
+        counts = {t: i.count for t, i in bag.topics.items()}
+        after = [(m.topic, m.timestamp, m.data) for m in bag.messages()]
+        assert not bag.damaged and sum(counts.values()) == len(after), (name, bag.warnings)
+        record, topics = bag.repair_record(), set(bag.topics)
+    missing = sorted(set(before) - set(after), key=lambda m: m[1])
+    if not missing:
+        assert record is None or record["messages_lost"] in (0, None), (name, record)
+    else:
+        assert record is not None, f"{name}: {len(missing)} messages missing, no record of them"
+        assert record["from"] == "a damaged bag" and record["repairs"] == 1, name
+        assert record["messages_lost"] is None or record["messages_lost"] == len(missing), (name, record)
+        spans = record["spans"]
+        assert spans and all(sp["cause"] and sp["where"] and sp["text"] for sp in spans), (name, spans)
+        assert all(sp["count"] is None or sp["count"] > 0 for sp in spans), (name, spans)
+        assert all(set(sp["topics"]) <= topics and sum(sp["topics"].values()) <= (sp["count"] or 2**62) for sp in spans)
+        per_topic = {}
+        for topic, _, _ in missing:
+            per_topic[topic] = per_topic.get(topic, 0) + 1
+        named = {t: sum(sp["topics"].get(t, 0) for sp in spans) for t in topics}
+        assert all(n <= per_topic.get(t, 0) for t, n in named.items()), (name, named, per_topic)
+        if record["messages_lost"] is not None and all(sum(sp["topics"].values()) == sp["count"] for sp in spans):
+            assert {t: n for t, n in named.items() if n} == per_topic, name  # every topic known
+
+        def covers(sp, t):
+            a, b = sp["from_ns"], sp["to_ns"]
+            return (a is None or a <= t) and (b is None or t <= b)
+
+        stray = [m for m in missing if not any(covers(sp, m[1]) for sp in spans)]
+        assert not stray, f"{name}: lost at {stray[0][1]} ns, outside every span's time range: {spans}"
+    assert bag_cli.main(["info", str(d)]) == 0
+    out = capsys.readouterr().out
+    if record is None:
+        assert "repaired from a damaged bag" not in out, name
+    else:
+        n = record["messages_lost"]
+        assert f"warning: repaired from a damaged bag: {'an unknown number of' if n is None else n} messages" in out
+        assert all(sp["text"] in out for sp in record["spans"]), name
+    pp = out_dir / f"pp_{d.name}"
+    if cli_path:
+        pp_cli.main(["process", str(d), "--out", str(pp), "--no-figures", "-q"])
+        notes = [ln for ln in capsys.readouterr().out.splitlines() if " DAMAGED: " in ln]
+    else:
+        notes = [message for _, message in process_batch([d], pp, figures=False).damaged]
+    if record is None:
+        assert not notes, (name, notes)
+    else:
+        assert len(notes) == 1 and all(sp["text"] in notes[0] for sp in record["spans"]), (name, notes)
+    return after
+
+
 def read_all(path, topics=None):
     from walker_daq.bags.reader import open_bag
 

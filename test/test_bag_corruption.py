@@ -26,7 +26,7 @@ from walker_daq.bags.repair import repair_bag  # noqa: E402
 N_SAMPLES = 600  # x 4 topics at 1 kHz; a flush every 50 samples: 12 chunks
 
 
-def _write(path, msgs, plain_rosbags=False, compression="zstd"):
+def _write(path, msgs, plain_rosbags=False, compression="zstd", custom_data=None):
     if plain_rosbags:  # the recorder before issue 13: rosbags' writer, no CRCs, uncompressed
         from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -44,7 +44,7 @@ def _write(path, msgs, plain_rosbags=False, compression="zstd"):
         return path
     from walker_daq.bags.writer import BagWriter
 
-    w = BagWriter(path, flush_period=1e9, compression=compression)
+    w = BagWriter(path, flush_period=1e9, compression=compression, custom_data=custom_data)
     for i, (topic, typ, stamp, data) in enumerate(msgs):
         if topic not in w.topics:
             w.add_topic(topic, typ)
@@ -222,38 +222,62 @@ def _cases(data, chunks, rng):
     )
 
 
-@pytest.mark.slow  # 4-7 s each on the 2-core machine (make test runs them; make test-unit does not)
+@pytest.fixture(scope="module")
+def trial_bag(tmp_path_factory, stream):
+    """crc_bag with the trial metadata (the topic's message first; metadata.yaml and the mcap metadata record)."""
+    from walker_daq.bags.metadata import CUSTOM_DATA_KEY
+
+    meta, msgs = S.trial_stream(stream)
+    path = _write(tmp_path_factory.mktemp("trial") / "bag", msgs, custom_data={CUSTOM_DATA_KEY: meta.to_json()})
+    return path, msgs
+
+
+@pytest.mark.slow  # 6-8 s each on the 2-core machine (make test runs them; make test-unit does not)
 @pytest.mark.parametrize("seed", [1, 2])
-def test_fuzz_damage_is_reported_and_counts_equal_delivered(tmp_path, stream, crc_bag, seed):
-    data = bytes((crc_bag / "bag.mcap").read_bytes())
-    s = mcap_scan.read_summary(crc_bag / "bag.mcap")[0]
+def test_fuzz_damage_is_reported_and_counts_equal_delivered(tmp_path, capsys, trial_bag, seed):
+    """Every case: the invariant of the damaged bag; then repair -> info -> process keep the record of what was
+    lost. Two cases run the commands' own main() (walker-bag repair, walker-postprocess process)."""
+    src, msgs = trial_bag
+    before = _expected(msgs)
+    data = bytes((src / "bag.mcap").read_bytes())
+    s = mcap_scan.read_summary(src / "bag.mcap")[0]
     header_end = 8 + 9 + struct.unpack_from("<Q", data, 9)[0]
-    for k, (name, mutate) in enumerate(_cases(data, s.chunks, random.Random(seed))):
+    cases = list(_cases(data, s.chunks, random.Random(seed)))
+    for k, (name, mutate) in enumerate(cases):
         d = tmp_path / f"case{k}"
         d.mkdir()
         damaged = bytes(mutate(data))
         (d / "bag.mcap").write_bytes(damaged)
         first = next((i for i in range(min(len(data), len(damaged))) if data[i] != damaged[i]), len(damaged))
         try:
-            bag, got = _check_invariant(d, stream, name)
+            bag, got = _check_invariant(d, msgs, name)
         except BagError as exc:  # only a destroyed mcap header may make the file unreadable
             assert first < header_end or len(damaged) < header_end, (name, exc)
             assert str(d) in str(exc)
             continue
+        cli_path = k in (0, len(cases) // 2)  # a truncation, a bit flip
         try:
-            report = repair_bag(d)
+            if cli_path:
+                assert bag_cli.main(["repair", str(d)]) == 0, name
+                capsys.readouterr()
+            else:
+                report = repair_bag(d)
         except BagError as exc:
             pytest.fail(f"{name}: repair: {exc}")
-        _, after, _ = _read_verified(d)
-        assert report.message_count == len(after), name
+        after = S.check_repair_record(d, before, name, capsys, tmp_path, cli_path)
+        if cli_path:
+            assert not repair_bag(d).repaired, name  # the record is kept, nothing left to repair
+        else:
+            assert report.message_count == len(after), name
         assert set(after) >= set(got) or len(after) >= len(got), name
 
 
 # --- batch post-processing past a bad trial ------------------------------------------------------------------
-@pytest.mark.slow  # ~10 s: a simulated trial is built
+@pytest.mark.slow  # ~20 s: a simulated trial is built, processed and reported
 def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys):
     """`walker-postprocess process GOOD CORRUPT BROKEN --out pp`: the tables are written for the trials that can
-    be read, the damaged one is processed without its lost chunk and named, exit status 1 (some skipped)."""
+    be read, the damaged one is processed without its lost chunk and named, exit status 1 (some skipped);
+    `report CORRUPT` shows the DAMAGED note on the trial's page, in the index and in its output."""
     from walker_analysis.postprocess import cli
     from walker_analysis.testing.synthetic import Segment, make_messy_trial
 
@@ -288,6 +312,13 @@ def test_postprocess_goes_on_past_damaged_and_unreadable_trials(tmp_path, capsys
         rows = list(csv.DictReader(f))
     assert len(rows) == 2
     assert (tmp_path / "pp" / "selection.yaml").is_file()
+    assert cli.main(["report", str(corrupt), "--out", str(tmp_path / "report"), "-q"]) == 0
+    out = capsys.readouterr().out
+    span = f"bytes {victim.offset}..{victim.offset + victim.length} skipped"
+    assert [ln for ln in out.splitlines() if " DAMAGED: " in ln and span in ln], out
+    pages = [f for f in (tmp_path / "report").glob("*.html") if f.name != "index.html"]
+    assert len(pages) == 1 and "DAMAGED" in pages[0].read_text() and span in pages[0].read_text(), pages
+    assert "DAMAGED" in (tmp_path / "report" / "index.html").read_text()
     from walker_analysis.stability.seed import seed_from_bag  # stability seeding reads the damaged bag too
 
     assert seed_from_bag(corrupt).params.name == seed_from_bag(good).params.name

@@ -530,7 +530,8 @@ def test_malformed_sqlite_is_read_with_a_warning_and_salvaged_by_repair(tmp_path
         assert any('b.db3: damaged database' in w and 'malformed' in w for w in bag.warnings)
     assert set(got) <= set(expected(stream))
     report = repair_bag(tmp_path / 'b')
-    assert 'malformed database: copied' in str(report) and (tmp_path / 'b' / 'b.db3.corrupt').exists()
+    assert 'found malformed database' in str(report) and (tmp_path / 'b' / 'b.db3.corrupt').exists()
+    assert report.messages_lost == len(stream) - report.message_count > 0  # each lost row counted
     salvaged = S.read_all(tmp_path / 'b')
     assert set(salvaged) <= set(expected(stream)) and len(salvaged) >= 0.9 * len(stream)
     assert salvaged == sorted(salvaged, key=lambda m: m[1])

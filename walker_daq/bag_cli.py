@@ -136,13 +136,15 @@ def cmd_info(args: argparse.Namespace) -> int:
             print(f"  {t.name:{width}s}  {t.msgtype:{twidth}s}  {t.count:9d} msgs {rate}")
         record = bag.repair_record()
         if record:
+            from .bags.lost_spans import span_text
+
             n = record.get("messages_lost")
             print(
                 f"warning: repaired from a damaged bag: {'an unknown number of' if n is None else n} messages "
                 f"lost in {len(record.get('spans', []))} span(s):"
             )
             for span in record.get("spans", []):
-                print(f"  {span}")
+                print(f"  {span_text(span)}")
         lost, missing = bag.recording_losses()
         if lost:
             print(

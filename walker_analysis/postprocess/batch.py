@@ -31,6 +31,12 @@ def safe_name(name: str) -> str:
     return slug(name)
 
 
+def damage_message(trial: str, damage: Sequence[str], processed: bool) -> str:
+    """The DAMAGED note of a trial: every lost span of its bag (file, bytes or rows, topics, time span, count)."""
+    how = "processed without what was lost" if processed else "not processed"
+    return f"trial {trial}: its bag is damaged, {how}: " + "; ".join(damage)
+
+
 def process_batch(
     bags: Sequence[Path | str],
     out: Path,
@@ -61,6 +67,7 @@ def process_batch(
             continue
         if progress:
             progress(f"[{k}/{len(bags)}] {bag}")
+        trial = None
         try:
             from .trial import load_trial
 
@@ -71,6 +78,9 @@ def process_batch(
             batch.failures.append((exc.trial, str(exc)))
             if progress:
                 progress(f"  skipped: {exc}")
+            damage = exc.damage or (trial.damage if trial is not None else [])
+            if damage:  # the damage may be why: the lost spans, with the trial
+                batch.damaged.append((exc.trial, damage_message(exc.trial, damage, processed=False)))
             continue
         except (BagError, OSError) as exc:
             batch.failures.append((bag.name, f"trial {bag.name}: {exc}"))
@@ -81,11 +91,11 @@ def process_batch(
             batch.failures.append((bag.name, f"trial {bag.name}: cannot be processed ({type(exc).__name__}: {exc})"))
             if progress:
                 progress(f"  skipped: trial {bag.name}: {type(exc).__name__}: {exc}")
+            if trial is not None and trial.damage:
+                batch.damaged.append((trial.name, damage_message(trial.name, trial.damage, processed=False)))
             continue
         if trial.damage:
-            message = f"trial {trial.name}: its bag is damaged, processed without what was lost: " + "; ".join(
-                trial.damage
-            )
+            message = damage_message(trial.name, trial.damage, processed=True)
             batch.damaged.append((trial.name, message))
             if progress:
                 progress(f"  damaged: {message}")

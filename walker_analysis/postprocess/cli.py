@@ -209,6 +209,8 @@ def _main(args: argparse.Namespace, interrupt: Interrupt) -> int:
         )
         for t in pages.trials:
             print(f"{t.name}: {t.page}" if t.page else f"{t.name}: SKIPPED: {t.problem}")
+            if t.page and t.damaged:
+                print(f"{t.name}: DAMAGED: {t.damaged}")
         print(f"index: {pages.index}")
         return 2 if not pages.pages else (1 if len(pages.pages) < len(pages.trials) else 0)
     from .validation import run_validation

@@ -68,6 +68,7 @@ class TrialReport:
     gaits: dict[str, dict] = field(default_factory=dict)
     problem: str = ""
     stability: dict[str, Any] | None = None
+    damaged: str = ""  # the DAMAGED note: the bag's lost spans (batch.damage_message)
 
 
 @dataclass
@@ -425,6 +426,17 @@ def _page(title: str, body: str) -> str:
     )
 
 
+def _damage_html(damage: Sequence[str]) -> str:
+    """The DAMAGED note of a trial page: every lost span of the bag (empty: the bag is whole)."""
+    if not damage:
+        return ""
+    items = "".join(f"<li>{html.escape(line)}</li>" for line in damage)
+    return (
+        "<p class=verdict><b class=bad>DAMAGED</b>: the bag is damaged; the trial is processed without what "
+        f"was lost ({len(damage)} span(s)):</p><ul id=damage>{items}</ul>"
+    )
+
+
 def trial_page(
     result: Any,
     data_dir: Path,
@@ -438,6 +450,7 @@ def trial_page(
     steps = step_rows(result)
     body = [
         f"<h1>Trial {html.escape(result.name)}</h1><p class=note><a href=index.html>all trials</a></p>",
+        _damage_html(result.trial.damage),
         "<h2>Metadata</h2>",
         _table(
             ["field", "value"],
@@ -524,6 +537,8 @@ def index_page(trials: Sequence[TrialReport]) -> str:
     rows = []
     for t in trials:
         link = f'<a href="{html.escape(t.page.name)}">{html.escape(t.name)}</a>' if t.page else html.escape(t.name)
+        if t.damaged:
+            link += f' <span class=bad title="{html.escape(t.damaged)}">DAMAGED</span>'
         if t.problem:
             rows.append(
                 [link, html.escape(str(t.bag)), f'<span class=bad>{html.escape(t.problem)}</span>', "", "", "", ""]
@@ -572,9 +587,10 @@ def write_reports(
         used_names.add(name)
         data_dir = out / "data" / name
         val = run_validation([bag], data_dir, selections, impact_variant=impact_variant, rule=rule, progress=progress)
+        damaged = "; ".join(msg for _, msg in val.batch.damaged)
         if not val.batch.results:
-            problem = "; ".join(msg for _, msg in val.batch.failures) or "not usable"
-            batch.trials.append(TrialReport(bag.name, bag, None, problem=problem))
+            problem = "; ".join(msg for _, msg in val.batch.failures + val.batch.damaged) or "not usable"
+            batch.trials.append(TrialReport(bag.name, bag, None, problem=problem, damaged=damaged))
             continue
         result = val.batch.results[0]
         gaits = val.gaits.get(result.name, {})
@@ -606,6 +622,8 @@ def write_reports(
         )
         page = out / f"{name}.html"
         page.write_text(trial_page(result, data_dir, fig55, gaits, st, notes, fit), encoding="utf-8")
-        batch.trials.append(TrialReport(result.name, bag, page, trial_summary(result), dict(gaits), stability=st))
+        batch.trials.append(
+            TrialReport(result.name, bag, page, trial_summary(result), dict(gaits), stability=st, damaged=damaged)
+        )
     batch.index.write_text(index_page(batch.trials), encoding="utf-8")
     return batch

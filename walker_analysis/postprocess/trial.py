@@ -8,8 +8,9 @@ missing, so a batch can report it and go on.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from walker_daq.bags.labels import clip
 from walker_daq.bags.metadata import METADATA_TOPIC, TrialMetadata
-from walker_daq.bags.reader import BagError, open_bag
+from walker_daq.bags.reader import BagError, BagReader, open_bag
 from walker_daq.bags.typestore import walker_typestore
 from walker_daq.bags.writer import BagWriter, default_qos
 from walker_ros import contract
@@ -37,12 +38,13 @@ EPOCH_S = 1_700_000_000  # start of a written trial bag, s since the epoch (any 
 class TrialError(PostprocessError):
     """A trial that cannot be processed; the message names the trial and the problem."""
 
-    def __init__(self, trial: str, problem: str, path: Path | str | None = None):
+    def __init__(self, trial: str, problem: str, path: Path | str | None = None, damage: Sequence[str] = ()) -> None:
         where = f" ({path})" if path is not None and Path(path).name != trial else ""
         super().__init__(f"trial {trial}{where}: {problem}")
         self.trial = trial
         self.problem = problem
         self.path = path
+        self.damage = list(damage)  # the bag's lost spans (BagReader.described_losses): they may be why
 
 
 @dataclass
@@ -123,7 +125,18 @@ def load_trial(path: Path | str, progress: Callable[[str], None] | None = None) 
     except TrialError as exc:
         if exc.path is not None:
             raise
-        raise TrialError(exc.trial, exc.problem, path) from None
+        raise TrialError(exc.trial, exc.problem, path, exc.damage) from None
+
+
+@contextlib.contextmanager
+def _noting_damage(bag: BagReader) -> Iterator[BagReader]:
+    """``with bag``, and a TrialError raised inside carries the bag's lost spans."""
+    with bag:
+        try:
+            yield bag
+        except TrialError as exc:
+            exc.damage = exc.damage or bag.described_losses()
+            raise
 
 
 def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData:
@@ -132,7 +145,7 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
         bag = open_bag(path)
     except BagError as exc:
         raise TrialError(name, f"cannot read the bag: {exc.problem}") from None
-    with bag:
+    with _noting_damage(bag):
         meta = bag.trial_metadata()
         if meta is None:
             raise TrialError(
@@ -201,6 +214,7 @@ def _load_trial(path: Path, progress: Callable[[str], None] | None) -> TrialData
             name,
             f"too little data: {len(enc_t)} encoder and {len(acc_t)} accelerometer samples "
             f"with two leg angles / three axes (need >= {MIN_SAMPLES})",
+            damage=damage,
         )
     start_ns = min(enc_t[0], acc_t[0])
 

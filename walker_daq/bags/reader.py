@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .lost_spans import span_text
 from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, MISSING_START_KEY, REPAIR_KEY, TOPIC_STATS_KEY, TrialMetadata
 from .storage import (  # noqa: F401
     BagError,
@@ -311,8 +312,8 @@ class BagReader:
         return lost, missing if isinstance(missing, dict) else {}
 
     def repair_record(self) -> dict[str, Any] | None:
-        """What ``walker-bag repair`` left out of this bag ({messages_lost, spans, repairs}), None if never
-        repaired from damage."""
+        """What ``walker-bag repair`` left out of this bag ({messages_lost, spans, repairs}; see
+        :mod:`walker_daq.bags.lost_spans`), None if never repaired from damage."""
         try:
             record = json.loads(self.custom_data.get(REPAIR_KEY) or "null")
         except (ValueError, TypeError):
@@ -323,7 +324,7 @@ class BagReader:
         """Every loss the bag knows of: the damage met now (:meth:`describe_losses`) and what earlier repairs
         left out (``repaired: ...``)."""
         record = self.repair_record()
-        earlier = [f"repaired from a damaged bag, lost: {span}" for span in (record or {}).get("spans", [])]
+        earlier = [f"repaired from a damaged bag, lost: {span_text(span)}" for span in (record or {}).get("spans", [])]
         return earlier + self.describe_losses()
 
     def describe_losses(self) -> list[str]:
@@ -381,6 +382,7 @@ class BagReader:
                 for x in self.losses
             ],
             "messages_lost": self.messages_lost,
+            "repair": self.repair_record(),  # what earlier repairs left out (None: never repaired from damage)
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
             "duration_s": dur,

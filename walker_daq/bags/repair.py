@@ -5,17 +5,17 @@
   and a data-end record, the rosbag2 metadata record, the summary and the footer are appended
   (the equivalent of ``ros2 bag reindex`` plus mcap's ``recover``).
 * **sqlite3**: the database is opened read-write, so SQLite rolls back a half-written transaction
-  from its hot journal; an integrity check follows (a malformed database is copied row by row into a
-  new file as far as it is readable, the original kept as ``*.db3.corrupt``).
+  from its hot journal; then every row is read and deserialized (:mod:`.sqlite_salvage`): a damaged file
+  is written anew from its good rows, the original kept as ``*.db3.corrupt``.
 * Then ``metadata.yaml`` is rebuilt from the storage: topics, types, QoS, RIHS01 type hashes, counts,
-  times, and ``custom_data`` (the trial metadata of the ``walker/trial_metadata`` topic).
+  times, and ``custom_data`` (the old metadata.yaml's, the trial metadata of the ``walker/trial_metadata``
+  topic, and the record of what this and earlier repairs left out, :mod:`.lost_spans`).
 
 An intact bag is left untouched (``RepairReport.actions`` is empty).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import sqlite3
@@ -30,9 +30,11 @@ from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from ruamel.yaml import YAML
 
-from . import mcap_scan
+from . import mcap_scan, sqlite_salvage
+from .lost_spans import LostSpan, merged_record, total_lost
 from .metadata import CUSTOM_DATA_KEY, METADATA_TOPIC, REPAIR_KEY
 from .storage import BagError
+from .storage_sqlite3 import hot_journal
 from .typestore import register_bag_types, walker_typestore
 
 # The writer's disk-space reserve (BagWriter, released when the disk fills up); a bag that was not closed
@@ -47,40 +49,33 @@ class RepairReport:
     actions: list[str] = field(default_factory=list)
     message_count: int = 0
     bytes_cut: int = 0
-    lost: list[str] = field(default_factory=list)  # one line per damaged span (file, bytes, topics, time)
-    messages_lost: int | None = 0  # None: damage of unknown extent
+    spans: list[LostSpan] = field(default_factory=list)  # what this repair left out (the bag's record gets them)
     backup: Path | None = None  # the original file, kept when it was rewritten
 
     @property
     def repaired(self) -> bool:
         return bool(self.actions)
 
+    @property
+    def lost(self) -> list[str]:
+        """One line per lost span: where, why, messages per topic, time span."""
+        return [s.text() for s in self.spans]
+
+    @property
+    def messages_lost(self) -> int | None:
+        """Messages this repair left out (None: damage of unknown extent)."""
+        return total_lost(self.spans)
+
     def __str__(self) -> str:
         if not self.actions:
             return f"{self.path}: intact ({self.storage}, {self.message_count} messages): nothing to repair"
         text = f"{self.path}: repaired ({self.storage}, {self.message_count} messages): " + "; ".join(self.actions)
-        if self.lost:
+        if self.spans:
             n = "an unknown number of" if self.messages_lost is None else str(self.messages_lost)
             text += f"\nlost {n} messages:\n" + "\n".join(f"  {line}" for line in self.lost)
         if self.backup is not None:
             text += f"\nthe original is kept as {self.backup}"
         return text
-
-
-def repair_record(previous: str | None, report: RepairReport) -> str:
-    """The bag's record of what repairs left out (custom_data ``walker_repair``, JSON): the earlier repairs'
-    and this one's lost spans, so that a repaired bag never reads as undamaged with 0 lost."""
-    try:
-        record = json.loads(previous) if previous else {}
-    except ValueError:
-        record = {}
-    spans = list(record.get("spans") or []) + list(report.lost)
-    before = record.get("messages_lost", 0) if record else 0
-    total = None if before is None or report.messages_lost is None else int(before) + int(report.messages_lost)
-    return json.dumps(
-        {"from": "a damaged bag", "repairs": int(record.get("repairs", 0)) + 1, "messages_lost": total, "spans": spans},
-        sort_keys=True,
-    )
 
 
 def _yaml_text(data: Any) -> str:
@@ -219,25 +214,68 @@ def repair_bag(
             )
         storage_file = files[0]
         meta_ok = (path / "metadata.yaml").is_file() and _intact(path)
-        if meta_ok and not reserve.exists() and storage_file.suffix != ".mcap":
-            report.storage = "sqlite3"
-            with Reader(path) as r:
-                report.message_count = r.message_count
-            return report
+        previous = _previous_info(path)
         if reserve.exists() and not dry_run:
             reserve.unlink()
             report.actions.append(f"removed the stale {RESERVE_NAME}")
     else:
         if path.suffix not in (".mcap", ".db3"):
             raise BagError(path, "not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 file)")
-        storage_file = path
+        storage_file, meta_ok, previous = path, False, {}
     if storage_file.suffix == ".mcap":
         _repair_mcap(
-            storage_file, report, progress, dry_run, write_yaml=path.is_dir(), yaml_ok=path.is_dir() and meta_ok
+            storage_file,
+            report,
+            progress,
+            dry_run,
+            write_yaml=path.is_dir(),
+            yaml_ok=path.is_dir() and meta_ok,
+            previous=previous,
         )
     else:
-        _repair_sqlite(storage_file, report, dry_run, write_yaml=path.is_dir())
+        _repair_sqlite(storage_file, report, dry_run, write_yaml=path.is_dir(), yaml_ok=meta_ok, previous=previous)
     return report
+
+
+def _previous_info(bag_dir: Path) -> dict[str, Any]:
+    """The bag's metadata.yaml as it is before the repair (``rosbag2_bagfile_information``; {} if unreadable):
+    its counts say what a damaged file lost, its custom_data is kept."""
+    try:
+        info = (YAML(typ="safe").load((bag_dir / "metadata.yaml").read_text(encoding="utf-8")) or {}).get(
+            "rosbag2_bagfile_information"
+        )
+    except Exception:  # noqa: BLE001 - missing or damaged: nothing to go by
+        return {}
+    return info if isinstance(info, dict) else {}
+
+
+def _previous_custom(previous: dict[str, Any]) -> dict[str, str]:
+    custom = previous.get("custom_data")
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
+
+
+def _start(loss: mcap_scan.Loss) -> int:
+    return loss.start
+
+
+def _mcap_span(loss: mcap_scan.Loss, names: dict[int, str], read: list[tuple[int, int, int]], size: int) -> LostSpan:
+    """The record of one skipped span of an mcap file. Where its messages' times are unknown (the bytes are
+    unreadable), the bounds: the last message read before it and the first after it; at the file's end the
+    span runs on (a file cut inside a record lost what followed the cut as well)."""
+    tail = loss.end >= size
+    span = LostSpan(
+        f"{loss.file}: bytes {loss.start}..{loss.end} skipped",
+        loss.reason + ("; the file ends inside it: what followed is not in the file" if tail else ""),
+        None if tail else loss.message_count,
+        {names.get(c, f"channel {c}"): n for c, n in (loss.counts or {}).items() if n},
+    )
+    if loss.start_time is not None and loss.end_time is not None and not tail:
+        span.from_ns, span.to_ns = loss.start_time, loss.end_time
+    else:
+        span.times = "bounds"
+        span.from_ns = max((last for off, _first, last in read if off < loss.start), default=None)
+        span.to_ns = None if tail else min((first for off, first, _last in read if off >= loss.end), default=None)
+    return span
 
 
 def _repair_mcap(
@@ -247,6 +285,7 @@ def _repair_mcap(
     dry_run: bool,
     write_yaml: bool,
     yaml_ok: bool = False,
+    previous: dict[str, Any] | None = None,
 ) -> None:
     """Verify every chunk (as the readers do); then, as needed: rewrite the file around damage (original kept),
     or cut a crash's incomplete tail and append the summary, or only rebuild metadata.yaml."""
@@ -264,6 +303,7 @@ def _repair_mcap(
     # the same verification as the readers' (mcap_scan.load_chunk): what fails here is what they skip
     damaged: list[tuple[mcap_scan.Chunk, str]] = []
     delivered: dict[int, int] = {}
+    read: list[tuple[int, int, int]] = []  # (file offset, first, last log time ns) of every chunk read
     t0, t1 = 2**63 - 1, 0
     with open(f, "rb") as fh:
         for chunk in s.chunks:
@@ -277,17 +317,18 @@ def _repair_mcap(
             for t, cid, _ in msgs:
                 delivered[cid] = delivered.get(cid, 0) + 1
                 t0, t1 = min(t0, t), max(t1, t)
+            if msgs:
+                read.append((chunk.offset, min(m[0] for m in msgs), max(m[0] for m in msgs)))
         losses = list(s.losses) + [mcap_scan.damaged_chunk_loss(fh, f, c, why) for c, why in damaged]
-    for t, _off, _len, cid in s.loose:
+    for t, off, _len, cid in s.loose:
         delivered[cid] = delivered.get(cid, 0) + 1
         t0, t1 = min(t0, t), max(t1, t)
+        read.append((off, t, t))
     tail_only = all(x.end >= size and x is s.losses[-1] for x in s.losses)
     crc_bad = mcap_scan.data_crc_matches(s) is False
     rewrite = bool(damaged) or not tail_only or bool(s.duplicates) or crc_bad
-    for x in losses if rewrite else []:
-        report.lost.append(x.describe(names))
-    counted = [x.message_count for x in losses] if rewrite else []
-    report.messages_lost = None if any(c is None for c in counted) else sum(counted)
+    # what is left out: every damaged span; a file cut inside a record also loses whatever followed the cut
+    report.spans = [_mcap_span(x, names, read, size) for x in sorted(losses if rewrite else s.losses, key=_start)]
     topics: list[_Topic] = []
     rosbag2_meta: dict[str, Any] = {}
     text = s.metadata.get("rosbag2", {}).get("serialized_metadata")
@@ -321,15 +362,15 @@ def _repair_mcap(
             )
         )
     _digests(topics)
-    custom = dict(rosbag2_meta.get("custom_data") or {})
+    custom = {**_previous_custom(previous or {}), **dict(rosbag2_meta.get("custom_data") or {})}
     meta_cids = [cid for cid, c in s.channels.items() if c[1] == "/" + METADATA_TOPIC]
     if meta_cids:
         trial = _trial_json([d for _, _, d in mcap_scan.iter_messages(s, meta_cids)])
         if trial:
             custom[CUSTOM_DATA_KEY] = trial
     report.message_count = sum(delivered.values())
-    if rewrite and losses:
-        custom[REPAIR_KEY] = repair_record(custom.get(REPAIR_KEY), report)
+    if report.spans:
+        custom[REPAIR_KEY] = merged_record(custom.get(REPAIR_KEY), report.spans)
     info = _bag_info(
         "mcap", f.name, topics, t0 if report.message_count else 0, t1 if report.message_count else 0, custom
     )
@@ -394,31 +435,117 @@ def _write_yaml(bag_dir: Path, info: dict[str, Any]) -> None:
     os.replace(tmp, bag_dir / "metadata.yaml")
 
 
-def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: bool) -> None:
+def _repair_sqlite(
+    f: Path,
+    report: RepairReport,
+    dry_run: bool,
+    write_yaml: bool,
+    yaml_ok: bool = False,
+    previous: dict[str, Any] | None = None,
+) -> None:
+    """Roll back a hot journal; read and check every row (:mod:`.sqlite_salvage`); a damaged file is written
+    anew from its good rows (original kept as ``*.db3.corrupt``) and what was lost goes into the record."""
     report.storage = "sqlite3"
+    previous = previous or {}
     journal = f.with_name(f.name + "-journal")
-    if journal.exists():
-        report.actions.append("rolled back the unfinished transaction (hot journal)")
+    work = f
+    tmp: Any = None
+    hot = hot_journal(f)
+    if hot:
+        report.actions.append(
+            ("would roll back" if dry_run else "rolled back") + " the unfinished transaction (hot journal)"
+        )
+    elif journal.is_file():  # a transaction that had not changed the file yet: nothing to roll back
+        if not dry_run:
+            journal.unlink()
+        report.actions.append(f"removed {journal.name} (a transaction that had not written to the file)")
+    page = sqlite_salvage.page_size(f)
+    if (hot and dry_run) or (page and f.stat().st_size % page):
+        # on a copy, the bag left as it is: the dry run's roll-back; and a file cut inside a page loses that
+        # page (SQLite would read its missing part as zeros, and a row of zeros can deserialize)
+        import tempfile
+
+        tmp = tempfile.TemporaryDirectory(prefix="walker_repair_")
+        work = Path(tmp.name) / f.name
+        with open(f, "rb") as src, open(work, "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        if page:
+            os.truncate(work, f.stat().st_size // page * page)
+        if hot:
+            shutil.copy2(journal, work.with_name(work.name + "-journal"))
     try:
-        con = sqlite3.connect(str(f) if not dry_run else f"file:{f}?mode=ro", uri=dry_run)
-        con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()  # (rolls back a hot journal)
+        _repair_sqlite_file(f, work, report, dry_run, write_yaml, yaml_ok, previous)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def _repair_sqlite_file(
+    f: Path,
+    work: Path,
+    report: RepairReport,
+    dry_run: bool,
+    write_yaml: bool,
+    yaml_ok: bool,
+    previous: dict[str, Any],
+) -> None:
+    """Repair ``f`` from ``work`` (``f`` itself, or a copy of it)."""
+    journal = f.with_name(f.name + "-journal")
+    try:
+        rw = sqlite_salvage.connect(work, readonly=False)  # opening rolls back a hot journal
+        try:
+            tables = {r[0] for r in rw.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        finally:
+            rw.close()
     except sqlite3.DatabaseError as exc:
-        raise BagError(f, f"not a readable sqlite3 database ({exc})") from None
+        raise BagError(f, f"not a readable sqlite3 database ({exc}): repair cannot salvage it") from None
+    if not {"topics", "messages"} <= tables:
+        raise BagError(f, "not a rosbag2 sqlite3 file (no topics/messages tables)")
+    con = sqlite_salvage.connect(work)
     try:
-        ok = con.execute("PRAGMA quick_check").fetchone()[0] == "ok"
-    except sqlite3.DatabaseError:
-        ok = False
-    if not ok:
-        con.close()
-        if dry_run:
-            report.actions.append("the database is malformed: would copy the readable rows into a new file")
+        found = sqlite_salvage.inspect(con, work, sqlite_salvage.Expected.from_info(previous))
+        for span in found.spans:
+            span.where = span.where.replace(str(work), str(f), 1)
+        report.spans = found.spans
+        if found.damaged and dry_run:
+            report.actions.append(
+                f"found {', '.join(found.problems)}: would write {f.name} anew from its {found.rows} good messages"
+            )
+            report.message_count = found.rows
             return
-        _salvage_sqlite(f, report)
-        con = sqlite3.connect(str(f))
+        if found.damaged:
+            salvage = f.with_name(f.name + ".salvage")
+            if salvage.exists():
+                salvage.unlink()
+            written = sqlite_salvage.copy_rows(con, f, salvage, found)
+    finally:
+        con.close()
+    if found.damaged:
+        backup, n = f.with_name(f.name + ".corrupt"), 1
+        while backup.exists():
+            backup, n = f.with_name(f"{f.name}.corrupt.{n}"), n + 1
+        os.replace(f, backup)
+        if journal.exists():  # rolled back on a copy: the journal belongs to the original
+            os.replace(journal, backup.with_name(backup.name + "-journal"))
+        os.replace(salvage, f)
+        report.backup = backup
+        report.actions.append(
+            f"found {', '.join(found.problems)}: wrote {f.name} anew from its {written} good messages"
+        )
+    info = _sqlite_info(f, previous, report)
+    if found.damaged:
+        sqlite_salvage.set_metadata(f, _yaml_text(info).strip())
+    if write_yaml and (report.actions or not yaml_ok):
+        if not dry_run:
+            _write_yaml(f.parent, info)
+        report.actions.append("rebuilt metadata.yaml")
+
+
+def _sqlite_info(f: Path, previous: dict[str, Any], report: RepairReport) -> dict[str, Any]:
+    """metadata.yaml's information from a sound sqlite3 file, with the custom_data kept and the record."""
+    con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
     try:
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-        if not {"topics", "messages"} <= tables:
-            raise BagError(f, "not a rosbag2 sqlite3 file (no topics/messages tables)")
         cols = [r[1] for r in con.execute("PRAGMA table_info(topics)")]
         defs = {}
         if "message_definitions" in tables:
@@ -465,6 +592,7 @@ def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: boo
                     custom.update((YAML(typ="safe").load(text) or {}).get("custom_data") or {})
                 except Exception:  # noqa: BLE001
                     pass
+        custom.update(_previous_custom(previous))  # metadata.yaml: at least as new as the file's own copy
         if "/" + METADATA_TOPIC in ids:
             rows = con.execute(
                 "SELECT data FROM messages WHERE topic_id = ? ORDER BY timestamp DESC, id DESC LIMIT 1",
@@ -476,65 +604,6 @@ def _repair_sqlite(f: Path, report: RepairReport, dry_run: bool, write_yaml: boo
     finally:
         con.close()
     report.message_count = sum(t.count for t in topics)
-    if write_yaml:
-        info = _bag_info("sqlite3", f.name, topics, min(starts) if starts else 0, max(ends) if ends else 0, custom)
-        if not dry_run:
-            _write_yaml(f.parent, info)
-        report.actions.append("rebuilt metadata.yaml")
-
-
-def _salvage_sqlite(f: Path, report: RepairReport) -> None:
-    """Copy what can be read of a malformed database into a fresh one; keep the original."""
-    corrupt = f.with_name(f.name + ".corrupt")
-    shutil.move(str(f), str(corrupt))
-    src = sqlite3.connect(str(corrupt))
-    dst = sqlite3.connect(str(f))
-    copied = 0
-    try:
-        for (sql,) in src.execute("SELECT sql FROM sqlite_master WHERE type IN ('table','index') AND sql IS NOT NULL"):
-            dst.execute(sql)
-        for table in ("schema", "metadata", "topics", "message_definitions"):
-            try:
-                rows = src.execute(f"SELECT * FROM {table}").fetchall()
-            except sqlite3.DatabaseError:
-                continue
-            if rows:
-                dst.executemany(f"INSERT INTO {table} VALUES ({','.join('?' * len(rows[0]))})", rows)
-        # the rows of the messages table, as far as they can be read: rowid ranges (one row at a time
-        # where a range fails), then a pass through the timestamp index for rows the table pages lost
-        ins = "INSERT OR IGNORE INTO messages (id, topic_id, timestamp, data) VALUES (?,?,?,?)"
-        top = 0
-        for q in ("SELECT MAX(id) FROM messages", "SELECT id FROM messages ORDER BY timestamp DESC LIMIT 1"):
-            try:
-                top = max(top, src.execute(q).fetchone()[0] or 0)
-            except sqlite3.DatabaseError:
-                pass
-        batch = 2000
-        for lo in range(1, top + 1, batch):
-            try:
-                rows = src.execute(
-                    "SELECT id, topic_id, timestamp, data FROM messages WHERE id BETWEEN ? AND ?", (lo, lo + batch - 1)
-                ).fetchall()
-            except sqlite3.DatabaseError:
-                rows = []
-                for i in range(lo, lo + batch):
-                    try:
-                        rows += src.execute(
-                            "SELECT id, topic_id, timestamp, data FROM messages WHERE id = ?", (i,)
-                        ).fetchall()
-                    except sqlite3.DatabaseError:
-                        continue
-            dst.executemany(ins, rows)
-        try:
-            for row in src.execute("SELECT id, topic_id, timestamp, data FROM messages ORDER BY timestamp"):
-                dst.execute(ins, row)
-        except sqlite3.DatabaseError:
-            pass
-        copied = dst.execute("SELECT COUNT(*) FROM messages").fetchone()[0]
-        dst.commit()
-    finally:
-        src.close()
-        dst.close()
-    report.actions.append(
-        f"malformed database: copied {copied} readable messages into a new {f.name} (original kept as {corrupt.name})"
-    )
+    if report.spans:
+        custom[REPAIR_KEY] = merged_record(custom.get(REPAIR_KEY), report.spans)
+    return _bag_info("sqlite3", f.name, topics, min(starts) if starts else 0, max(ends) if ends else 0, custom)

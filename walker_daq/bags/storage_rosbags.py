@@ -11,6 +11,7 @@ from rosbags.rosbag2 import Reader, ReaderError
 from . import mcap_scan
 from .storage import BagError, BagMessage, Storage, TopicInfo, load_yaml, normalize_type, storage_files_in
 from .storage_mcap import apply_serialized_metadata
+from .storage_sqlite3 import file_custom_data
 
 # what rosbags raises for a bag it cannot read as complete (the reader then tries the tolerant back-ends)
 OPEN_ERRORS = (ReaderError, OSError, KeyError, ValueError, AssertionError)
@@ -65,6 +66,8 @@ class RosbagsStorage(Storage):
                 raise BagError(p, f"topic {conn.topic} is recorded with two types ({info.msgtype} and {conn.msgtype})")
             else:
                 info.count += conn.msgcount
+        if self.storage == "sqlite3" and not self.custom_data and not p.is_dir():
+            self.custom_data.update(file_custom_data(p))  # a .db3 file read without metadata.yaml
         if self.storage == "mcap" and not self.custom_data:
             # an mcap file read without metadata.yaml: rosbag2 stores custom_data in a metadata record
             for f in self.storage_files[:1]:

@@ -19,6 +19,45 @@ from .storage import BagError, BagMessage, Storage, TopicInfo, load_yaml, normal
 log = logging.getLogger("walker_daq.bags")
 
 
+JOURNAL_MAGIC = bytes.fromhex("d9d505f920a163d7")  # a rollback journal's header, written once it is synced
+
+
+def hot_journal(f: Path) -> bool:
+    """Whether ``f`` has a hot journal: a transaction that changed the file and must be rolled back. (A journal
+    whose header is not written yet changed nothing: SQLite ignores it.)"""
+    journal = f.with_name(f.name + "-journal")
+    try:
+        with open(journal, "rb") as fh:
+            return fh.read(8) == JOURNAL_MAGIC
+    except OSError:
+        return False
+
+
+def _custom_data(con: sqlite3.Connection) -> dict[str, str]:
+    out: dict[str, str] = {}
+    try:
+        for (text,) in con.execute("SELECT metadata FROM metadata"):
+            try:
+                out.update((load_yaml(text) or {}).get("custom_data") or {})
+            except Exception:  # noqa: BLE001 - a damaged copy: the next row, or nothing
+                pass
+    except sqlite3.DatabaseError:
+        pass
+    return out
+
+
+def file_custom_data(f: Path) -> dict[str, str]:
+    """custom_data of the file's own copy of the bag's metadata (table ``metadata``; {} when it has none)."""
+    try:
+        con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+    except sqlite3.DatabaseError:
+        return {}
+    try:
+        return _custom_data(con)
+    finally:
+        con.close()
+
+
 class Sqlite3Storage(Storage):
     def __init__(self, f: Path, warnings: list[str]):
         super().__init__(warnings)
@@ -28,10 +67,11 @@ class Sqlite3Storage(Storage):
         self.ids: dict[str, list[int]] = {}  # bag topic -> topic ids
         self._tmp: Any = None
         journal = f.with_name(f.name + "-journal")
-        if journal.is_file() and journal.stat().st_size > 0:
+        if hot_journal(f):
             f = self.db = self._rolled_back_copy(f, journal)
         try:
             con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+            con.execute("PRAGMA writable_schema=ON")  # a file cut short: read the pages that are there
             try:
                 self._describe(f, con)
             finally:
@@ -98,17 +138,14 @@ class Sqlite3Storage(Storage):
         except sqlite3.DatabaseError as exc:
             self.warnings.append(f"{f}: damaged database ({exc}): counts unknown; run walker-bag repair")
         if "metadata" in tables:
-            for (text,) in con.execute("SELECT metadata FROM metadata"):
-                try:
-                    self.custom_data.update((load_yaml(text) or {}).get("custom_data") or {})
-                except Exception:  # noqa: BLE001
-                    pass
+            self.custom_data.update(_custom_data(con))
 
     def messages(self, types: dict[str, str], start_ns: int | None, stop_ns: int | None) -> Iterator[BagMessage]:
         ids = {i: t for t in types for i in self.ids.get(t, [])}
         if not ids:
             return
         con = sqlite3.connect(f"file:{self.db}?mode=ro", uri=True)
+        con.execute("PRAGMA writable_schema=ON")
         try:
             q = f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({','.join('?' * len(ids))})"
             args: list[Any] = list(ids)
