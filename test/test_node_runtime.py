@@ -5,7 +5,8 @@
   one ``refusing to start`` line naming the key and the expected type (or the file's sections), exit 2, no
   traceback. An integer where a double is declared is taken (``leg_length: 1``).
 * SIGINT and SIGTERM end every node within 2 s with exit status 0, no traceback and no "Failed to publish log
-  message to rosout" line: idle (several times per node and signal) and under a 1 kHz trial.
+  message to rosout" line: 10 times idle and 10 times under a 1 kHz trial per node, 5 of each by each signal.
+* A stopped node leaves the graph at once (its process keeps its DDS participant to the end).
 * Finite runs end: the sim and the DAQ with a finite duration exit 0 by themselves.
 * A replay next to the live analysis: one publisher owns walker/gait/steps (the analysis); the bag's derived
   topics are left out, or published under /replay/ with derived_topics:=remap.
@@ -19,7 +20,7 @@ import time
 
 import bag_helpers as S
 import pytest
-from ros_helpers import node_env, start_node
+from ros_helpers import start_node
 
 BAD_OUTPUT = ("Traceback", "Failed to publish log message to rosout", "ExternalShutdownException", "RCLError")
 
@@ -164,81 +165,142 @@ def test_a_remapped_node_name_matches_its_section(ros_node, tmp_path):
     assert node.stop() == 0
 
 
-def _stop_cleanly(proc, sig, limit=2.0, t0=None):
-    """Signal ``proc`` (unless ``t0``: signalled then) and check it ends cleanly within ``limit`` s."""
-    if t0 is None:
-        t0 = time.monotonic()
-        proc._signal(sig)
-    try:
-        rc = proc.proc.wait(timeout=20.0)
-    except Exception:
+def _exits(procs, t0, wait_s=20.0):
+    """{key: seconds from ``t0`` to the exit of ``procs[key]``} (polled together, so one node that hangs does
+    not delay the others' times); a process still running after ``wait_s`` is missing."""
+    ends, deadline = {}, t0 + wait_s
+    while len(ends) < len(procs) and time.monotonic() < deadline:
+        for key, proc in procs.items():
+            if key not in ends and proc.proc.poll() is not None:
+                ends[key] = time.monotonic() - t0
+        time.sleep(0.005)
+    return ends
+
+
+def _ended_cleanly(proc, sig, elapsed, limit=2.0):
+    """'' when ``proc`` exited with status 0 within ``limit`` s of ``sig`` and printed no traceback, else why not."""
+    if elapsed is None:
         proc.dump_stacks()
-        raise AssertionError(f"{proc.name} did not exit after {sig.name}\n{proc.describe()}") from None
-    elapsed = time.monotonic() - t0
+        return f"{proc.name} did not exit after {sig.name}\n{proc.describe()}"
     text = proc.stdout_text() + proc.stderr_text()
-    assert rc == 0, f"{proc.name}: exit {rc} after {sig.name}\n{proc.describe()}"
-    assert elapsed < limit, f"{proc.name}: {elapsed:.2f} s to exit after {sig.name}"
-    assert not any(b in text for b in BAD_OUTPUT), proc.describe()
-    return elapsed
+    if proc.proc.returncode != 0:
+        return f"{proc.name}: exit {proc.proc.returncode} after {sig.name}\n{proc.describe()}"
+    if elapsed >= limit:
+        return f"{proc.name}: {elapsed:.2f} s to exit after {sig.name}"
+    if any(b in text for b in BAD_OUTPUT):
+        return f"{proc.name}: an error in its output after {sig.name}\n{proc.describe()}"
+    return ""
 
 
-IDLE_ROUNDS = 3  # per node and signal
+SIGNAL_ROUNDS = 10  # per node: idle and under a 1 kHz trial, each SIGINT and SIGTERM in turn (5 + 5)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("which", sorted(NODES))
-def test_sigint_and_sigterm_end_an_idle_node_cleanly(which, ros_domain_id, tmp_path, small_bag):
-    started_line = NODES[which][4]
-    times = []
-    for i in range(IDLE_ROUNDS):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            out = tmp_path / f"run{i}{sig.name}"
-            out.mkdir()
-            proc = start_node(_cmd(which, out, bag=small_bag), name=which, env=node_env())
-            try:
-                proc.wait_for_output(started_line, timeout=60, stream="stderr")
-                time.sleep(0.3)
-                times.append(_stop_cleanly(proc, sig))
-            finally:
-                proc.close()
-    assert len(times) == 2 * IDLE_ROUNDS
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_signals_end_every_node_cleanly_during_a_1khz_trial(sig, ros_domain_id, tmp_path, small_bag, unique_name):
-    """sim (1 kHz, real time) -> analysis, monitor, recorder, Foxglove; the emulated DAQ and a looping replay in
-    other namespaces; all get the signal 3 s into the trial."""
-    ns = f"/{unique_name}"
+def _idle_set(k, tmp_path, small_bag, ns):
+    """Every node alone in a namespace of its own: the sim waiting for a subscriber, the replay paused."""
     procs = {}
+    for which in sorted(NODES):
+        out = tmp_path / f"idle{k}_{which}"
+        out.mkdir()
+        extra = ["-p", "wait_for_subscribers:=1", "-p", "wait_timeout:=600.0"] if which == "sim" else []
+        procs[which] = start_node(_cmd(which, out, *extra, bag=small_bag, ns=f"{ns}_idle_{which}"), name=which)
+    return procs
+
+
+def _busy_set(k, tmp_path, small_bag, ns):
+    """The sim's real-time 1 kHz trial to the analysis, monitor, recorder and Foxglove bridge; the emulated DAQ
+    and a looping replay (1 kHz) in namespaces of their own. The sim starts once its 4 subscribers match."""
+    out = tmp_path / f"busy{k}"
+    out.mkdir()
+    procs = {w: start_node(_cmd(w, out, ns=ns), name=w) for w in ("record", "analysis", "monitor", "foxglove")}
+    procs["sim"] = start_node(_cmd("sim", out, "-p", "wait_for_subscribers:=4", ns=ns), name="sim")
+    return procs, out
+
+
+def _busy_sources(procs, out, small_bag, ns):
+    """The DAQ and the replay of the busy set, started once the rest is up (they publish from the start)."""
+    procs["daq"] = start_node(_cmd("daq", out, ns=ns + "_daq"), name="daq")
+    procs["replay"] = start_node(
+        _cmd("replay", out, "-p", "paused:=false", "-p", "loop:=true", bag=small_bag, ns=ns + "_replay"), name="replay"
+    )
+
+
+@pytest.mark.slow
+def test_sigint_and_sigterm_end_every_node_idle_and_busy(ros_domain_id, tmp_path, small_bag, unique_name):
+    """10 rounds. A round starts every node twice at once: idle, and busy with a 1 kHz trial; once the trial
+    has run 0.5 s (the monitor's trial time), every node gets SIGINT or SIGTERM at the same moment, the signal
+    alternating by node and round, so that each node ends 5 times by each signal idle and 5 times busy. Each
+    must exit with status 0 within 2 s, with no traceback; the recorder keeps what it received."""
+    order = sorted(NODES)
+    ends = {}  # (node, "idle" | "busy", signal name) -> [s from the signal to the exit]
+    for k in range(SIGNAL_ROUNDS):
+        ns = f"/{unique_name}_{k}"
+        idle = _idle_set(k, tmp_path, small_bag, ns)
+        busy, out = _busy_set(k, tmp_path, small_bag, ns)
+        try:
+            for which in ("record", "analysis", "monitor", "foxglove", "sim"):
+                busy[which].wait_for_output(NODES[which][4], timeout=120, stream="stderr")
+            _busy_sources(busy, out, small_bag, ns)
+            for which, proc in idle.items():
+                proc.wait_for_output(NODES[which][4], timeout=120, stream="stderr")
+            for which in ("daq", "replay"):
+                busy[which].wait_for_output(NODES[which][4], timeout=120, stream="stderr")
+            S.wait_for(lambda: _monitor_trial_time(busy["monitor"]) >= 0.5, 120, "0.5 s of the trial on the monitor")
+            signals = {}
+            for i, which in enumerate(order):
+                signals[("idle", which)] = signal.SIGINT if (i + k) % 2 == 0 else signal.SIGTERM
+                signals[("busy", which)] = signal.SIGTERM if (i + k) % 2 == 0 else signal.SIGINT
+            procs = {("idle", w): p for w, p in idle.items()} | {("busy", w): p for w, p in busy.items()}
+            for proc in procs.values():
+                assert proc.running(), proc.describe()
+            t0 = time.monotonic()
+            for key, proc in procs.items():  # all at once, as Ctrl-C in a terminal or ros2 launch does
+                proc._signal(signals[key])
+            exits = _exits(procs, t0)
+            problems = []
+            for (state, which), proc in procs.items():
+                sig = signals[state, which]
+                why = _ended_cleanly(proc, sig, exits.get((state, which)))
+                if why:
+                    problems.append(f"round {k}, {state}: {why}")
+                else:
+                    ends.setdefault((which, state, sig.name), []).append(exits[state, which])
+            assert not problems, "\n".join(problems)
+            assert "closed " in busy["record"].stderr_text()
+            assert len(S.read_all(out / "rec", ["/walker/encoders"])) > 250  # the trial's first 0.5 s at 1 kHz
+        finally:
+            for proc in [*idle.values(), *busy.values()]:
+                proc.close()
+    for which in order:
+        for state in ("idle", "busy"):
+            assert sum(len(ends.get((which, state, sig), [])) for sig in ("SIGINT", "SIGTERM")) == SIGNAL_ROUNDS
+            assert len(ends[which, state, "SIGINT"]) == len(ends[which, state, "SIGTERM"]) == SIGNAL_ROUNDS // 2
+    slowest = {key: max(v) for key, v in ends.items()}
+    print(
+        "slowest exit after the signal (s):",
+        ", ".join(f"{w} {st} {sig} {t:.2f}" for (w, st, sig), t in sorted(slowest.items())),
+    )
+
+
+def test_a_stopped_node_leaves_the_graph_at_once(ros_node, rclpy_context, tmp_path, unique_name):
+    """The process keeps its DDS participant to its end (walker_ros.node.keep_participant), but the node and its
+    publishers leave the graph as the node stops: other nodes unmatch them at once, not after a lease."""
+    ns = f"/{unique_name}"
+    analysis = ros_node(_cmd("analysis", tmp_path, ns=ns), name="analysis")
+    analysis.wait_for_output("analysing ", timeout=60, stream="stderr")
+    host = S.SpinningNode(rclpy_context, "graph_probe", namespace=ns)
     try:
-        procs["record"] = start_node(_cmd("record", tmp_path, ns=ns), name="record")
-        procs["analysis"] = start_node(_cmd("analysis", tmp_path, ns=ns), name="analysis")
-        procs["monitor"] = start_node(_cmd("monitor", tmp_path, ns=ns), name="monitor")
-        procs["foxglove"] = start_node(_cmd("foxglove", tmp_path, ns=ns), name="foxglove")
-        procs["daq"] = start_node(_cmd("daq", tmp_path, ns=ns + "_daq"), name="daq")
-        procs["replay"] = start_node(
-            _cmd("replay", tmp_path, "-p", "paused:=false", "-p", "loop:=true", bag=small_bag, ns=ns + "_replay"),
-            name="replay",
+        S.wait_for(lambda: _publishers(host.node, f"{ns}/walker/gait/steps"), 20, "the analysis' steps publisher")
+        assert analysis.stop() == 0  # (waits below: 10 s, half a participant's 20 s lease)
+        S.wait_for(lambda: not _publishers(host.node, f"{ns}/walker/gait/steps"), 10, "the publisher to go")
+        S.wait_for(
+            lambda: (
+                "walker_analysis" not in [n for n, space in host.node.get_node_names_and_namespaces() if space == ns]
+            ),
+            10,
+            "the node to leave the graph",
         )
-        for which in ("record", "analysis", "monitor", "foxglove"):
-            procs[which].wait_for_output(NODES[which][4], timeout=90, stream="stderr")
-        procs["sim"] = start_node(_cmd("sim", tmp_path, "-p", "wait_for_subscribers:=4", ns=ns), name="sim")
-        procs["daq"].wait_for_output("acquiring", timeout=90, stream="stderr")
-        S.wait_for(lambda: _monitor_trial_time(procs["monitor"]) >= 2.0, 90, "2 s of the trial on the monitor")
-        for proc in procs.values():
-            assert proc.running(), proc.describe()
-        t0 = time.monotonic()
-        for proc in procs.values():  # all at once, as Ctrl-C in a terminal or ros2 launch does
-            proc._signal(sig)
-        for proc in procs.values():
-            _stop_cleanly(proc, sig, t0=t0)
-        assert "closed " in procs["record"].stderr_text()
-        recorded = S.read_all(tmp_path / "rec", ["/walker/encoders"])
-        assert len(recorded) > 1000  # > 1 s of the 1 kHz trial
     finally:
-        for proc in procs.values():
-            proc.close()
+        host.close()
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,18 @@ once, are not installed). The spin loop ends within :data:`SPIN_PERIOD`, the nod
 "Failed to publish log message to rosout" or invalid-context error follows), then the node is destroyed and
 rclpy shut down; the exit status is 0. A second signal during that stops the process at once.
 ``kill -USR1 <pid>`` prints every thread's Python stack (:func:`enable_stack_dumps`).
+
+The process's DDS participant is not deleted: :func:`keep_participant` holds it with a hidden node of its own,
+and it ends with the process. Destroying the node still deletes every publisher, subscription and service
+(the other nodes unmatch them at once, and the graph loses the node); only the participant itself is left to
+the others' discovery, which drops it after its lease. Deleting it hung nodes for good (2 of about 1300 stops
+with every node of a graph stopping together, as ``ros2 launch`` on Ctrl-C does; ``gdb`` showed
+``DomainParticipant::set_listener`` under ``rcl_node_fini``): Fast DDS 3.2 waits for a discovery callback in
+flight (a remote endpoint going away) while spinning on the mutex that callback needs. The GIL is held there,
+so no Python code runs, not even the stack dump; after a signal the teardown therefore runs with the default
+SIGINT/SIGTERM action, and a second signal ends the process from the kernel. (Deleting a subscription can hang
+in another Fast DDS deadlock, a receive thread that removes a remote writer against the event thread: once
+in 1120 such stops.)
 """
 
 from __future__ import annotations
@@ -132,6 +144,24 @@ def enable_stack_dumps() -> None:
     _STACK_SIGNAL_THREAD.start()
 
 
+_KEEPERS: list[Any] = []  # the participant keepers (run_node), referenced to the process's end
+
+
+def keep_participant(context: Any = None) -> Any:
+    """A hidden node with nothing in it (no remaps, parameters, services or rosout), never destroyed: the
+    context's DDS participant lives as long as the process (see the module docstring)."""
+    from rclpy.parameter import Parameter
+
+    return rclpy.create_node(
+        f"_walker_participant_{os.getpid()}",
+        context=context,
+        use_global_arguments=False,
+        enable_rosout=False,
+        start_parameter_services=False,
+        parameter_overrides=[Parameter("start_type_description_service", value=False)],
+    )
+
+
 class StopSignals:
     """SIGINT/SIGTERM set :attr:`stop` (the spin loop and the node's foreground work watch it); a second
     signal ends the process at once (status 130 / 143)."""
@@ -155,6 +185,14 @@ class StopSignals:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
+
+    def default(self) -> None:
+        """The default action for SIGINT and SIGTERM: the kernel ends the process (status 128 + signal)."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, signal.SIG_DFL)
+            except ValueError:  # pragma: no cover - not the main thread
+                pass
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         if self.stop.is_set():
@@ -254,6 +292,7 @@ def run_node(
         if spec is not None:
             check_params_file_sections(args, spec)
         rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        _KEEPERS.append(keep_participant())
     except (ParameterProblem, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         rclpy.logging.get_logger(name).fatal(f"refusing to start: {text}")
@@ -313,7 +352,9 @@ def run_node(
             if callable(getattr(node, "shutdown", None)):
                 node.shutdown()
         finally:
+            if signals.stop.is_set():  # a second signal ends the process from C now, even inside a DDS call
+                signals.default()  # that holds the GIL (the Python handler could not run there)
             node.destroy_node()
             rclpy.try_shutdown()
-            # (the handlers stay: a signal while the interpreter exits must not turn a clean end into -15)
+            # (else the handlers stay: a signal while the interpreter exits must not turn a clean end into -15)
     return int(code or 0)
