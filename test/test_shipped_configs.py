@@ -1,5 +1,6 @@
 """Every simulator params file the project ships (share/walker_sim/config/*.yaml) walks: from its own gait, for
-at least 10 steps that settle (step period step to step within 1 %), in the physics alone and in the node."""
+at least 10 steps that settle (step period step to step within 1 %), in the physics alone and in the node; and
+the emulated rig's walker starts on the same gait."""
 
 import os
 import re
@@ -92,3 +93,18 @@ def test_the_node_walks_with_the_config(config, ros_domain_id):
     params = load_params(ros_parameters(config)["params"])
     if params.initial_state_from or params.initial_state_hunt_crossley is None:
         assert "reached by continuation" in text  # the node says where it started
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["hm2l", "table5_5", "table5_7", "trial_L6"])
+def test_the_emulated_rig_walks_every_parameter_set_from_its_gait(name, tmp_path):
+    """trial.launch.xml source:=rig daq_source:=emulated params:=<set>: the emulated Q8's walker starts where the
+    simulator starts the set (walker_sim.gait_start.trial_start), so the sets without a thesis initial state
+    walk there too, and L#6 does not fall from Table 5.1's state."""
+    from walker_analysis.testing.rig_synthetic import write_rig_trial
+
+    truth = write_rig_trial(tmp_path / name, scenario="locked:0.5,walk:10", params=name)
+    (walk,) = truth.walks
+    assert not walk.fell and len(walk.steps) >= 10, (name, len(walk.steps))
+    periods = np.array([s.step_period for s in walk.steps])
+    assert np.abs(np.diff(periods[-8:])).max() / periods[-1] < 0.01  # on its gait from the first steps

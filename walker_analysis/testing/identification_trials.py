@@ -4,7 +4,8 @@ data; no production module imports it).
 The walker is simulated with the true parameters and recorded through the emulated Q8 and the DAQ engine
 (:func:`walker_analysis.testing.rig_synthetic.write_rig_trial`: 7200-count encoders, the accelerometer's volts
 with the rig config's noise through the 14-bit ADC), placed with the feet locked (the encoders' zero), standing,
-then walking from the parameter set's initial state (5.1) or, with ``start_from``, from its own gait.
+then walking where the simulator starts it (the parameter set's own initial state (5.1), else a heel strike
+on its gait) or, with ``start_from``, from its gait reached by continuation from that walker's.
 """
 
 from __future__ import annotations

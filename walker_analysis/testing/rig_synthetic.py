@@ -249,7 +249,8 @@ def write_rig_trial(
 
     ``duration``: rig seconds to record (default: the scenario's total; required when its last phase has no
     duration). ``params``: walker_sim parameter set of the walker (also written to the metadata);
-    ``initial_state``/``initial_support``: where its walks start (default: the parameter set's initial state).
+    ``initial_state``/``initial_support``: where its walks start (default: where the simulator starts the
+    parameter set, on its own gait: walker_sim.gait_start.trial_start).
     """
     cfg = config or load_config()
     phases = parse_scenario(scenario)

@@ -162,6 +162,12 @@ class DaqNode(Node):
             + (f" for {duration:g} s" if duration > 0 else "")
             + f" ({self.config.board.type} "
             f"at {self.config.board.publish_rate:g} Hz)"
+            + (
+                f"; emulated walker {self.rig.params.name}, scenario {self.rig.settings.scenario}, walking from "
+                f"{self.rig.start_source}"
+                if self.source == "emulated" and self.rig is not None
+                else ""
+            )
         )
 
     # --- parameters -------------------------------------------------------------------------

@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from walker_sim.gait_start import trial_start
 from walker_sim.params import WalkerParams, load_params
 from walker_sim.sensors import specific_force
 from walker_sim.simulation import SAMPLE_WIDTH, Simulator
@@ -84,8 +85,10 @@ class EmulatorSettings:
     record_truth: bool = False
     task_start_latency: float = 0.0  # s from the task_start call to the task's sample 0 (a driver
     # programming the board); the DAQ's stamps must not see it
-    initial_state: tuple[float, ...] | None = None  # where each walk starts (None: the parameter set's own)
-    initial_support: tuple[int, bool] | None = None  # its (stance leg, double support); None: Simulator's default
+    # where each walk starts; None: where the simulator starts a trial of the parameter set, on its own gait
+    # (walker_sim.gait_start.trial_start: its thesis initial state, else a heel strike on its limit cycle)
+    initial_state: tuple[float, ...] | None = None
+    initial_support: tuple[int, bool] | None = None  # its (stance leg, double support), with initial_state
 
 
 def first_order_lowpass(x: np.ndarray, a: float, y_prev: float) -> np.ndarray:
@@ -126,7 +129,7 @@ class Motion:
         self.initial_state, self.initial_support = initial_state, initial_support
         self._sims: dict[int, Simulator] = {k: self._simulator() for k, p in enumerate(phases) if p.kind == "walk"}
         if self._sims:
-            Simulator(params, model).advance(2e-3, np.array([0.0, 1e-3, 2e-3]))
+            self._simulator().advance(2e-3, np.array([0.0, 1e-3, 2e-3]))
         self._last_row: np.ndarray | None = None
         self._last_time = -math.inf
         self.heel_strikes: list[tuple[float, int]] = []  # (rig time, leg 0/1)
@@ -225,15 +228,13 @@ class EmulatedRig:
         s = self.settings
         self.faults = s.faults
         self.params = load_params(s.params)
-        self.motion = Motion(
-            parse_scenario(s.scenario),
-            self.params,
-            s.model,
-            s.stand_alpha,
-            s.lock_angle,
-            s.initial_state,
-            s.initial_support,
-        )
+        phases = parse_scenario(s.scenario)
+        state, support = s.initial_state, s.initial_support
+        self.start_source = "the given initial state"
+        if state is None and any(p.kind == "walk" for p in phases):
+            start = trial_start(self.params, s.model)  # the sim node's start: every parameter set walks
+            state, support, self.start_source = tuple(float(v) for v in start.state), start.support, start.source
+        self.motion = Motion(phases, self.params, s.model, s.stand_alpha, s.lock_angle, state, support)
         self.rng = np.random.default_rng(s.seed)
         self.lock = threading.RLock()
         ic = config.inclinometer
