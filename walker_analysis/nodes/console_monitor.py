@@ -10,8 +10,9 @@
   (:mod:`walker_analysis.nodes.monitor_plot`).
 * Headless: the same figure saved as PNG at the end (``png_path``; ``save_png_at_end:=true``) or on demand
   (service walker/monitor/save_png, std_srvs/Trigger).
-Bounded: it exits after ``duration`` s of trial time (0 = until a "finished" or "fell" event) and prints a
-summary. Exit status 0 when steps were seen and the walker did not fall, 1 otherwise.
+Bounded: it exits after ``duration`` s of trial time (0 = until a "finished" or "fell" event; after
+"finished", once the samples up to the trial's end are shown) and prints a summary. Exit status 0 when steps
+were seen and the walker did not fall, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ LEVELS = {
     DiagnosticStatus.ERROR: "ERROR",
     DiagnosticStatus.STALE: "STALE",
 }
+FINISH_SLACK_S = 2e-3  # a sample this close to the finished event's stamp is the trial's last one
+FINISH_DRAIN_S = 2.0  # s without a sample after the finished event: none are left on the way
 
 
 class _Ring:
@@ -109,6 +112,8 @@ class ConsoleMonitor(Node):
         self.summary_msg: GaitSummary | None = None
         self.fell: str | None = None
         self.finished: str | None = None
+        # stamp of the trial's end (its finished event): the samples up to it are still shown, then it ends
+        self.finish_stamp: float | None = None
         self.health: dict[str, str] = {}
         self.started_wall = time.monotonic()
         self.last_arrival: float | None = None
@@ -133,6 +138,8 @@ class ConsoleMonitor(Node):
             self.alpha = msg.position[0] - msg.position[1]
             self.alpha_ring.append(t, self.alpha)
         if self.duration > 0 and t - self.first_stamp >= self.duration - 1e-9:
+            self.done = True
+        if self.finish_stamp is not None and t >= self.finish_stamp - FINISH_SLACK_S:
             self.done = True
 
     def _on_accel(self, msg: Imu) -> None:
@@ -160,9 +167,12 @@ class ConsoleMonitor(Node):
             print(f"*** WALKER FELL: {self.fell}", flush=True)
             self.done = True
         elif msg.event == "finished":
-            # the trial is over: stop even if fewer samples than `duration` arrived (a lossy link, a short trial)
+            # the trial is over: stop once its last samples are shown (the event overtakes a backlog of them),
+            # even if fewer than `duration` arrived (a lossy link, a short trial)
             self.finished = text
-            self.done = True
+            self.finish_stamp = _seconds(msg.header.stamp)
+            if self.last_stamp is None or self.last_stamp >= self.finish_stamp - FINISH_SLACK_S:
+                self.done = True
         elif msg.event in ("started", "reset"):
             print(f"[event] {msg.event}: {text}", flush=True)
 
@@ -204,6 +214,10 @@ class ConsoleMonitor(Node):
         return (len(recent) - 1) / span if span > 0 else 0.0
 
     def _print_status(self) -> None:
+        if self.finished is not None and not self.done:
+            quiet = time.monotonic() - (self.last_arrival or self.started_wall)
+            if quiet > FINISH_DRAIN_S:  # the trial has finished and no samples are left on the way
+                self.done = True
         if self.last_arrival is not None and time.monotonic() - self.last_arrival > float(
             self.get_parameter("data_timeout").value
         ):
@@ -300,6 +314,8 @@ class ConsoleMonitor(Node):
     def summary(self) -> str:
         n = len(self.steps)
         lines = [f"summary: {self.samples} sensor samples, {n} measured steps"]
+        if not n and self.samples:  # the steps are the live analysis's: sensor data alone has none
+            lines[0] += f" (nothing on {contract.GAIT_STEPS.name}: is walker-analysis running?)"
         if n:
             tail = self.steps[-min(n, 10) :]
             for name, unit in (("step_period", "s"), ("step_length", "m"), ("hip_velocity", "m/s")):
