@@ -45,7 +45,11 @@ targets=(test)
 for arg in "$@"; do
   if [[ "$arg" != -* && -e "${arg%%::*}" ]]; then targets=(); break; fi
 done
-python -m pytest -q "${targets[@]}" -p no:cacheprovider --durations=15 ${WALKER_PYTEST_ARGS:-} "$@"
+# two pytest-xdist workers unless told otherwise (-n in the arguments or WALKER_PYTEST_ARGS): the DDS tests wait
+# on discovery and node start-up more than they compute, so two workers halve the run on the 2-core machine
+workers=(-n 2)
+[[ " ${WALKER_PYTEST_ARGS:-} $* " == *" -n"* || " ${WALKER_PYTEST_ARGS:-} $* " == *" --numprocesses"* ]] && workers=()
+python -m pytest -q "${targets[@]}" -p no:cacheprovider --durations=15 "${workers[@]}" ${WALKER_PYTEST_ARGS:-} "$@"
 rc=$?
 set -e
 if [[ $rc -eq 5 ]]; then
