@@ -265,7 +265,7 @@ def trial(ros_node, rclpy_context, tmp_path, unique_name):
                     'source:=emulated',
                     f'emulated.truth_log:={truth_path}',
                     f'calibration_file:={tmp_path / "cal.yaml"}',
-                    'duration:=3.5',
+                    'duration:=5.0',  # the watch joins up to ~2 s late on a loaded machine; > 1.5 s of it is checked
                     'exit_on_end:=false',
                     console=True,
                     ns=ns,
