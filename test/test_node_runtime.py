@@ -336,3 +336,19 @@ def test_a_recorder_started_late_reports_the_missing_start(ros_node, tmp_path, u
     lines = [ln for ln in info.stdout.splitlines() if "/walker/encoders: the trial's first" in ln]
     assert lines and "are missing: the trial had started before the recording" in lines[0], info.stdout
     assert "lost while recording:" in info.stdout
+
+
+@pytest.mark.parametrize("which", ["record", "monitor", "analysis"])
+def test_a_ctrl_c_delivered_twice_is_one_clean_stop(which, ros_node, tmp_path):
+    """Ctrl-C in the terminal of `ros2 launch` reaches each node twice within milliseconds (the terminal signals
+    the whole process group, and launch passes the signal on): one clean stop, exit 0, the bag closed."""
+    proc = ros_node(_cmd(which, tmp_path), name=which)
+    proc.wait_for_output(NODES[which][4], timeout=90, stream="stderr")
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    proc._signal(signal.SIGINT)
+    time.sleep(0.01)  # the two copies come milliseconds apart (one signal, if the handler has not run yet)
+    proc._signal(signal.SIGINT)
+    _stop_cleanly(proc, signal.SIGINT, t0=t0)
+    if which == "record":
+        assert "closed " in proc.stderr_text() and (tmp_path / "rec" / "metadata.yaml").is_file(), proc.describe()

@@ -11,7 +11,9 @@ Signals: SIGINT and SIGTERM only ask the node to stop (rclpy's own handlers, whi
 once, are not installed). The spin loop ends within :data:`SPIN_PERIOD`, the node's ``finish`` and
 ``shutdown()`` run while the context is still valid (so their last messages and log lines go out, and no
 "Failed to publish log message to rosout" or invalid-context error follows), then the node is destroyed and
-rclpy shut down; the exit status is 0. A second signal during that stops the process at once.
+rclpy shut down; the exit status is 0. A second signal during that stops the process at once, unless it
+comes within :data:`SAME_SIGNAL_S` of the first: that is the same Ctrl-C delivered twice (a terminal signals
+its whole foreground process group, and ``ros2 launch``, in that group, passes the signal on to its nodes).
 ``kill -USR1 <pid>`` prints every thread's Python stack (:func:`enable_stack_dumps`).
 """
 
@@ -21,6 +23,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -37,6 +40,7 @@ if TYPE_CHECKING:
     from .param_table import NodeSpec
 
 SPIN_PERIOD = 0.05  # s: spin_once timeout, how soon the loop notices `until` or a shutdown
+SAME_SIGNAL_S = 1.0  # s: a second signal sooner than this after the first is the same Ctrl-C, delivered twice
 
 
 def make_executor() -> Any:
@@ -134,11 +138,12 @@ def enable_stack_dumps() -> None:
 
 class StopSignals:
     """SIGINT/SIGTERM set :attr:`stop` (the spin loop and the node's foreground work watch it); a second
-    signal ends the process at once (status 130 / 143)."""
+    signal, SAME_SIGNAL_S or more after the first, ends the process at once (status 130 / 143)."""
 
     def __init__(self) -> None:
         self.stop = threading.Event()
         self.signal: int | None = None
+        self._first = 0.0  # time.monotonic() of the first signal
         self._previous: dict[int, Any] = {}
 
     def install(self) -> None:
@@ -157,8 +162,12 @@ class StopSignals:
         self._previous.clear()
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
+        now = time.monotonic()
         if self.stop.is_set():
+            if now - self._first < SAME_SIGNAL_S:
+                return  # the terminal's Ctrl-C and ros2 launch's copy of it: one request to stop
             os._exit(128 + signum)  # the second Ctrl-C: do not wait for the clean stop
+        self._first = now
         self.signal = signum
         self.stop.set()
 
