@@ -411,6 +411,7 @@ def test_a_ctrl_c_delivered_twice_is_one_clean_stop(which, ros_node, tmp_path):
     proc._signal(signal.SIGINT)
     time.sleep(0.01)  # the two copies come milliseconds apart (one signal, if the handler has not run yet)
     proc._signal(signal.SIGINT)
-    _stop_cleanly(proc, signal.SIGINT, t0=t0)
+    why = _ended_cleanly(proc, signal.SIGINT, _exits({which: proc}, t0).get(which))
+    assert not why, why
     if which == "record":
         assert "closed " in proc.stderr_text() and (tmp_path / "rec" / "metadata.yaml").is_file(), proc.describe()
