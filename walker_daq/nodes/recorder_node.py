@@ -501,9 +501,24 @@ class RecorderNode(Node):
         """(run_node, before the node is destroyed) close the bag, whatever ended the spinning."""
         self.close()
 
+    TAIL_DRAIN_S = 0.5  # s: at most this long taking what the topics still hold when recording stops
+
+    def _drain_tail(self) -> None:
+        """Record what was received but not yet taken when the spinning stopped (a signal, the duration): take
+        until two passes 20 ms apart find nothing, for at most TAIL_DRAIN_S (publishers may still be going)."""
+        deadline, idle = time.monotonic() + self.TAIL_DRAIN_S, 0
+        while idle < 2 and time.monotonic() < deadline:
+            before = self.messages_recorded
+            self._drain_all()
+            idle = idle + 1 if self.messages_recorded == before else 0
+            if idle:
+                time.sleep(0.02)
+
     def close(self) -> None:
         if self.session is None:
             return
+        if self.session.recording:
+            self._drain_tail()
         # (not the node's logger: after SIGINT the context is gone and /rosout with it)
         log = rclpy.logging.get_logger("walker_record")
         try:
