@@ -52,7 +52,7 @@ if TYPE_CHECKING:
     from .param_table import NodeSpec
 
 SPIN_PERIOD = 0.05  # s: spin_once timeout, how soon the loop notices `until` or a shutdown
-SAME_SIGNAL_S = 1.0  # s: a second signal sooner than this after the first is the same Ctrl-C, delivered twice
+SAME_SIGNAL_S = 0.3  # s: a second signal sooner than this after the first is the same Ctrl-C, delivered twice
 
 
 def make_executor() -> Any:
@@ -190,6 +190,12 @@ class StopSignals:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
+
+    def wait_out_duplicates(self) -> None:
+        """Sleep until SAME_SIGNAL_S after the first signal (its duplicate is still ignored meanwhile)."""
+        remaining = self._first + SAME_SIGNAL_S - time.monotonic()
+        if self._first and remaining > 0:
+            time.sleep(remaining)
 
     def default(self) -> None:
         """The default action for SIGINT and SIGTERM: the kernel ends the process (status 128 + signal)."""
@@ -362,6 +368,7 @@ def run_node(
                 node.shutdown()
         finally:
             if signals.stop.is_set():  # a second signal ends the process from C now, even inside a DDS call
+                signals.wait_out_duplicates()  # (but not the first one's duplicate, ms behind it)
                 signals.default()  # that holds the GIL (the Python handler could not run there)
             node.destroy_node()
             rclpy.try_shutdown()

@@ -451,7 +451,7 @@ def markdown_document(specs: Iterable[NodeSpec]) -> str:
         "without starting ROS or writing anything.",
         "* SIGINT (Ctrl-C) and SIGTERM stop the node within about a second, exit status 0: the spin loop "
         "ends, the node's last messages and log lines go out while the ROS context is still valid, then it "
-        "is shut down. A second signal ends the process at once; one within a second of the first is the "
+        "is shut down. A second signal ends the process at once; one within 0.3 s of the first is the "
         "same Ctrl-C reaching the node twice (a terminal signals `ros2 launch` and its nodes, and launch "
         "passes it on) and is one request to stop.",
         "* A finite run ends by itself: the simulator and the DAQ node with `duration` > 0, the replay at the "
