@@ -431,13 +431,14 @@ def test_replay_into_live_analysis(lab, tmp_path, ros_node, rclpy_context):
         replay = start(ros_node, "walker-replay --ros-args -p bag:=trials/L4 &", folder)
         probe.wait("/walker/encoders", 200, 60, replay)
         analysis = start(ros_node, "walker-analysis", folder)
-        probe.wait("/walker/gait/steps", 4, 60, analysis)
+        probe.wait("/walker/gait/steps", 5, 60, analysis)
         stop_cleanly(analysis)
         stop_cleanly(replay)
     finally:
         probe.close()
-    periods = [m.step_period for m in probe.got["/walker/gait/steps"]]
-    assert all(0.45 < p < 0.55 for p in periods), periods  # L#4 walks at T = 0.49 s
+    # (the first step: from the analysis's first heel strike, which it may take mid-step as it joins the replay)
+    periods = [m.step_period for m in probe.got["/walker/gait/steps"]][1:]
+    assert len(periods) >= 4 and all(0.45 < p < 0.55 for p in periods), periods  # L#4 walks at T = 0.49 s
 
 
 @pytest.mark.slow
