@@ -1,4 +1,4 @@
-"""Bags: corruption is detected, reported and contained (issue 13, section 1).
+"""Bags: corruption is detected, reported and contained.
 
 The bags are written with the project's writer (BagWriter: chunk, data and summary CRCs, zstd), and, for the
 defects the issue found, with plain rosbags as the recorder wrote them before (uncompressed, every CRC 0).
@@ -27,7 +27,7 @@ N_SAMPLES = 600  # x 4 topics at 1 kHz; a flush every 50 samples: 12 chunks
 
 
 def _write(path, msgs, plain_rosbags=False, compression="zstd", custom_data=None):
-    if plain_rosbags:  # the recorder before issue 13: rosbags' writer, no CRCs, uncompressed
+    if plain_rosbags:  # a plain rosbags writer (other tools' bags): no CRCs, uncompressed
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         from walker_daq.bags.typestore import walker_typestore

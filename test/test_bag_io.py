@@ -276,7 +276,7 @@ def _without_summary(bag):
 
 @pytest.mark.parametrize('damage', ['opcode', 'length'])
 def test_corrupted_record_skips_that_chunk_with_a_warning(tmp_path, closed_mcap, damage):
-    """The scanner resynchronises on the next well-formed chunk: only the damaged chunk is lost (issue 13)."""
+    """The scanner resynchronises on the next well-formed chunk: only the damaged chunk is lost."""
     bag, msgs = closed_mcap
     data, scan = _without_summary(bag)
     victim = scan.chunks[12]

@@ -27,11 +27,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(f"{__package__}.{name}").register(sub)
-    for study in sub.choices.values():  # one quiet option for every study
-        if "no_progress" not in {a.dest for a in study._actions}:
+    for study in sub.choices.values():  # one quiet option for every study (kept where a study declares it)
+        try:
             study.add_argument(
                 "-q", "--quiet", dest="no_progress", action="store_true", help="no progress lines on stderr"
             )
+        except argparse.ArgumentError:
+            pass
     return parser
 
 
