@@ -57,7 +57,10 @@ def _qos(events=False):
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    # as deep as the recorder's queue: a watch starved of CPU for a second (the other test worker) keeps every sample
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=C.RECORDER_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE
+    )
 
 
 def _t(stamp):

@@ -436,7 +436,7 @@ def test_replay_into_live_analysis(lab, tmp_path, ros_node, rclpy_context):
         stop_cleanly(replay)
     finally:
         probe.close()
-    # (the first step: from the analysis's first heel strike, which it may take mid-step as it joins the replay)
+    # (the first step seen may be the walk's first, out of the stand: 0.32 s in this bag's offline analysis)
     periods = [m.step_period for m in probe.got["/walker/gait/steps"]][1:]
     assert len(periods) >= 4 and all(0.45 < p < 0.55 for p in periods), periods  # L#4 walks at T = 0.49 s
 
