@@ -26,7 +26,9 @@ flight (a remote endpoint going away) while spinning on the mutex that callback 
 so no Python code runs, not even the stack dump; after a signal the teardown therefore runs with the default
 SIGINT/SIGTERM action, and a second signal ends the process from the kernel. (Deleting a subscription can hang
 in another Fast DDS deadlock, a receive thread that removes a remote writer against the event thread: once
-in 1120 such stops.)
+in 1120 such stops. :func:`~walker_ros.process_exit.exit_deadline` bounds the teardown at
+:data:`~walker_ros.process_exit.TEARDOWN_DEADLINE_S`: then the process ends with its status and one line
+saying so, after everything the node owns was closed.)
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ import rclpy.signals
 
 from .param_table import parse_help_request
 from .params import ParameterProblem, check_overrides, check_params_files, fill_unset, guard_undeclared, params_files
-from .process_exit import exit_now  # noqa: F401 - the nodes' __main__ ends with it
+from .process_exit import exit_deadline, exit_now  # noqa: F401 - (exit_now: the nodes' __main__ ends with it)
 
 if TYPE_CHECKING:
     from .param_table import NodeSpec
@@ -370,7 +372,9 @@ def run_node(
             if signals.stop.is_set():  # a second signal ends the process from C now, even inside a DDS call
                 signals.wait_out_duplicates()  # (but not the first one's duplicate, ms behind it)
                 signals.default()  # that holds the GIL (the Python handler could not run there)
-            node.destroy_node()
-            rclpy.try_shutdown()
+            failing = sys.exc_info()[0] is not None
+            with exit_deadline(1 if failing else int(code or 0), f"[{name}] DDS teardown"):
+                node.destroy_node()
+                rclpy.try_shutdown()
             # (else the handlers stay: a signal while the interpreter exits must not turn a clean end into -15)
     return int(code or 0)
