@@ -22,6 +22,8 @@ import bag_helpers as S
 import pytest
 from ros_helpers import start_node
 
+from walker_ros import contract as C
+
 BAD_OUTPUT = ("Traceback", "Failed to publish log message to rosout", "ExternalShutdownException", "RCLError")
 
 # node -> (module, node name, args that start it without hardware, a double parameter, a line it logs once up)
@@ -360,6 +362,45 @@ def test_one_publisher_owns_each_gait_topic_in_a_replay_graph(
             assert "not replaying the derived topics /diagnostics, /walker/gait/steps" in replay.stderr_text()
     finally:
         host.close()
+
+
+def test_a_replay_waits_for_the_sensor_topics_only(ros_node, rclpy_context, tmp_path, small_bag, unique_name):
+    """wait_for_subscribers holds playback until each sensor topic has a subscriber: the derived topics it
+    publishes under /replay/ (derived_topics:=remap) have none here, and playback still starts at once; a
+    sensor topic with no subscriber at the deadline is named in a warning."""
+    from sensor_msgs.msg import Imu, JointState
+
+    from walker_msgs.msg import Inclination
+
+    ns = f"/{unique_name}"
+    host = S.SpinningNode(rclpy_context, "sensor_probe", namespace=ns)
+    got = []
+    try:
+        for cls, topic in ((JointState, C.ENCODERS), (Imu, C.ACCELEROMETER), (Inclination, C.INCLINOMETER)):
+            host.node.create_subscription(cls, topic.name, got.append, 5000)
+        waiting = ["-p", "paused:=false", "-p", "derived_topics:=remap", "-p", "wait_for_subscribers:=120.0"]
+        waiting += ["-p", "exit_on_end:=true"]
+        replay = ros_node(_cmd("replay", tmp_path, *waiting, bag=small_bag, ns=ns), name="replay")
+        replay.wait_for_output("replay finished", timeout=60, stream="stderr")  # (not after the 120 s bound)
+        S.wait_for(lambda: len(got) == 1500, 10, "every sensor sample")
+        assert replay.wait(timeout=20) == 0 and "no subscriber" not in replay.stderr_text()
+    finally:
+        host.close()
+    alone = ros_node(
+        _cmd(
+            "replay",
+            tmp_path,
+            "-p",
+            "paused:=false",
+            "-p",
+            "wait_for_subscribers:=1.0",
+            bag=small_bag,
+            ns=ns + "_alone",
+        )
+    )
+    alone.wait_for_output("replay finished", timeout=60, stream="stderr")
+    warning = [ln for ln in alone.stderr_text().splitlines() if "no subscriber" in ln]
+    assert len(warning) == 1 and "/walker/encoders" in warning[0] and "/walker/inclinometer" in warning[0], warning
 
 
 @pytest.mark.parametrize("host, warns", [("0.0.0.0", True), ("127.0.0.1", False)])

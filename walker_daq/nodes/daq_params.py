@@ -77,7 +77,7 @@ SPEC = NodeSpec(
             "bag_wait_for_subscribers",
             DOUBLE,
             0.0,
-            "source bag: hold playback until every topic has a subscriber, at most this long (0 = start at once)",
+            "source bag: hold playback until every sensor topic has a subscriber, at most this long (0 = start at once)",
             unit="s",
             range=(0.0, 3600.0),
         ),

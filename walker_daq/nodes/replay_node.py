@@ -166,7 +166,11 @@ class ReplayNode(Node):
         self.create_timer(1.0, self._diagnostics, clock=self._wall)
         self.finished: rclpy.task.Future[ReplayStats] = rclpy.task.Future()
         self._started = False
-        self._wait_deadline = time.monotonic() + float(p("wait_for_subscribers"))
+        # the sensor samples are what a late subscriber loses (volatile); the events and metadata are latched
+        self._wait_s = float(p("wait_for_subscribers"))
+        self._wait_deadline = time.monotonic() + self._wait_s
+        sensors = {C.bag_name(t.name) for t in C.SENSOR_TOPICS}
+        self._awaited = [t for t in self.pubs if self._wait_s > 0 and normalize_topic(t) in sensors]
         self.get_logger().info(
             f"replaying {self.replayer.path}: {', '.join(self.pubs)} at "
             f"{'max speed' if self.replayer.as_fast_as_possible else f'{self.replayer.rate_factor:g}x'}"
@@ -176,12 +180,15 @@ class ReplayNode(Node):
     def _maybe_start(self) -> None:
         if self._started:
             return
-        if time.monotonic() < self._wait_deadline and any(
-            pub.get_subscription_count() < 1 for pub in self.pubs.values()
-        ):
+        unheard = [topic for topic in self._awaited if self.pubs[topic].get_subscription_count() < 1]
+        if unheard and time.monotonic() < self._wait_deadline:
             return
         self._started = True
         self._start_timer.cancel()
+        if unheard:
+            self.get_logger().warning(
+                f"playing with no subscriber on {', '.join(unheard)} after {self._wait_s:g} s of waiting"
+            )
         pubs = self.pubs
 
         def publish(topic: str, data: bytes) -> None:
