@@ -371,6 +371,7 @@ def test_hardware_daq_refuses_without_the_board(tmp_path, ros_node):
 
 
 def test_rig_calibrate_and_record(tmp_path, ros_node, rclpy_context):
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
     folder = prepare(tmp_path)
@@ -378,7 +379,18 @@ def test_rig_calibrate_and_record(tmp_path, ros_node, rclpy_context):
     rig["calibration"]["stand_duration_s"] = 1.0
     config = folder / "hm2l_q8_short_stand.yaml"
     config.write_text(yaml.safe_dump(rig))
-    probe = Counter(rclpy_context, {"/walker/encoders": JointState})
+    probe = Counter(rclpy_context, {"/walker/encoders": JointState, "/diagnostics": DiagnosticArray})
+
+    def recorded() -> int:  # encoder samples in the bag: the recorder's own count (its diagnostics, 1 Hz)
+        counts = [
+            int(kv.value)
+            for m in probe.got["/diagnostics"]
+            for st in m.status
+            if st.name.endswith(": recorder")
+            for kv in st.values
+            if kv.key == "/walker/encoders: messages"
+        ]
+        return counts[-1] if counts else 0
 
     def rig_time() -> float:  # s since the first sample (the scenario starts at the board's open)
         msgs = probe.got["/walker/encoders"]
@@ -399,8 +411,8 @@ def test_rig_calibrate_and_record(tmp_path, ros_node, rclpy_context):
         bag_helpers.wait_for(lambda: rig_time() > 25.2, 30, "the walker walking")  # walking (25 s ..)
         rec = start(ros_node, "walker-record --ros-args -p output:=trials/L4 -p trial_label:=L#4", folder)
         rec.wait_for_output("recording /walker/encoders", timeout=60, stream="stderr")
-        walked = rig_time()
-        bag_helpers.wait_for(lambda: rig_time() > walked + 3.0, 30, "3 s of walking")
+        # (its subscriptions match the DAQ's publishers a moment after that line: seconds on a loaded machine)
+        bag_helpers.wait_for(lambda: recorded() > 3000, 60, "3 s of walking in the bag")
         stop_cleanly(rec)
     finally:
         probe.close()
@@ -410,7 +422,7 @@ def test_rig_calibrate_and_record(tmp_path, ros_node, rclpy_context):
         t["topic_metadata"]["name"]: t["message_count"]
         for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]
     }
-    assert counts["/walker/encoders"] > 1000 and counts["/walker/accelerometer"] > 1000, counts  # of 3 s walking
+    assert counts["/walker/encoders"] > 3000 and counts["/walker/accelerometer"] > 3000, counts  # of 3 s walking
 
 
 @pytest.mark.slow
