@@ -55,6 +55,16 @@ def test_a_real_ros2_on_path_or_ros2cli_takes_over(tmp_path):
     assert out.returncode == 0 and out.stdout.strip() == "ros2cli topic list"
 
 
+def test_a_ros2_on_path_that_cannot_run_is_named_and_passed_over(tmp_path):
+    broken = tmp_path / "bin" / "ros2"  # an entry script whose interpreter is gone (a removed environment)
+    broken.parent.mkdir()
+    broken.write_text("#!/no/such/venv/bin/python\nprint('never')\n")
+    broken.chmod(0o755)
+    out = ros2("launch", "x", env={"PATH": f"{broken.parent}{os.pathsep}{os.environ['PATH']}"})
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    assert f"ros2: {broken} does not run" in out.stderr and "needs a ROS 2 install" in out.stderr
+
+
 def test_ros2_run_under_the_owning_package_and_the_old_name_warns():
     new = ros2("run", "walker_daq", "record", "--help")
     assert new.returncode == 0 and "walker_record" in new.stdout and "deprecated" not in new.stderr

@@ -66,7 +66,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     other = _other_ros2()
     if other is not None:
-        os.execv(other, [other, *args])
+        try:
+            os.execv(other, [other, *args])
+        except OSError as exc:  # (e.g. its interpreter is gone: a removed virtual environment)
+            print(f"ros2: {other} does not run ({exc.strerror}); not using it", file=sys.stderr)
     if importlib.util.find_spec("ros2cli") is not None:
         from ros2cli.cli import main as ros2cli_main
 
