@@ -685,6 +685,35 @@ def test_board_unplugged_with_stop_policy_stops_cleanly(ros_node, rclpy_context,
     assert 'board q8 0 lost' in node.stderr_text() + node.stdout_text()
 
 
+def test_a_late_subscriber_gets_the_trial_from_its_first_sample(ros_node, rclpy_context, tmp_path, unique_name):
+    """wait_for_subscribers:=1: the acquisition waits for a subscriber that comes 3 s after the node; it gets every
+    sample from the first one published (the node's own account), none missing at the start."""
+    node = daq(
+        ros_node,
+        'source:=emulated',
+        'duration:=1.0',
+        'wait_for_subscribers:=1',
+        'wait_timeout:=120.0',
+        f'calibration_file:={tmp_path / "c.yaml"}',
+        ns=unique_name,
+    )
+    node.wait_for_output('acquiring', timeout=START_TIMEOUT, stream='stderr')
+    time.sleep(3.0)  # no subscriber yet: nothing is acquired
+    assert node.running(), node.describe()
+    watch = Watch(rclpy_context, 'watch_late', unique_name)
+    try:
+        watch.spin_until(lambda: node.proc.poll() is not None, START_TIMEOUT, None, 'the node to finish')
+        watch.spin_for(0.3)
+        assert node.proc.returncode == 0, node.describe()
+        n, first, last, lost, gaps = source_accounting(watch.events(), 'finished')
+        for key in ('enc', 'imu', 'incl'):
+            stamps = np.array([_t(m.header.stamp) for m in watch.msgs(key)])
+            assert stamps.size == n and stamps[0] == pytest.approx(first, abs=1e-6), (key, stamps.size, n)
+        assert 'acquiring without' not in node.stderr_text()
+    finally:
+        watch.close()
+
+
 # --------------------------------------------------------------------------- refused at start
 
 

@@ -32,6 +32,9 @@
     <param from="$(find-pkg-share walker_daq)/config/daq_hm2l_q8.yaml"/>
     <param name="source" value="$(var daq_source)"/>
     <param name="emulated.params" value="$(var params)"/>
+    <!-- the acquisition starts once the analysis, and the monitor, recorder, view if run, have subscribed -->
+    <param name="wait_for_subscribers"
+           value="$(eval &quot;1 + ('$(var monitor)' == 'true') + ('$(var record)' == 'true') + ('$(var foxglove)' == 'true')&quot;)"/>
   </node>
   <node pkg="walker_daq" exec="daq" name="walker_daq" if="$(equals $(var source) bag)">
     <param from="$(find-pkg-share walker_daq)/config/daq_hm2l_q8.yaml"/>

@@ -96,6 +96,8 @@ STRUCTURAL = {
     "bag_loop",
     "bag_restamp",
     "bag_wait_for_subscribers",
+    "wait_for_subscribers",
+    "wait_timeout",
     "calibration_file",
     "load_calibration",
 }
@@ -388,8 +390,27 @@ class DaqNode(Node):
     def on_fault(self) -> None:
         self.publish_diagnostics()
 
+    def _wait_for_subscribers(self) -> None:
+        """Hold the acquisition's start (the board's open) until ``wait_for_subscribers`` nodes subscribe to the
+        encoders and the accelerometer, at most ``wait_timeout`` s, as the simulator does: volatile samples
+        published before a subscriber matched never reach it."""
+        wanted = int(self._value("wait_for_subscribers"))
+        if wanted <= 0:
+            return
+        stop = self.engine.stop_event
+        deadline = time.monotonic() + float(self._value("wait_timeout"))
+        while not stop.is_set():
+            if min(self.pub_encoders.get_subscription_count(), self.pub_accel.get_subscription_count()) >= wanted:
+                stop.wait(1.0)  # let the matching finish in both directions
+                return
+            if time.monotonic() >= deadline:
+                self.get_logger().warning(f"acquiring without the {wanted} subscriber(s) waited for")
+                return
+            stop.wait(0.05)
+
     def _run(self) -> None:
         try:
+            self._wait_for_subscribers()
             self.engine.run()
         except ConfigurationRefused as exc:
             self.get_logger().fatal(f"refusing to start: {exc}")

@@ -74,6 +74,16 @@ SPEC = NodeSpec(
             "source bag: shift the header stamps so that the trial plays as if live (false: recorded bytes)",
         ),
         Param(
+            "wait_for_subscribers",
+            INTEGER,
+            0,
+            "before the acquisition starts (the board's open), wait until this many nodes subscribe to the "
+            "encoders and the accelerometer (0 = start at once), so they get the trial from its first sample",
+            unit="nodes",
+            range=(0, 100),
+        ),
+        Param("wait_timeout", DOUBLE, 30.0, "longest wait for those subscribers", unit="s", range=(0.0, 3600.0)),
+        Param(
             "bag_wait_for_subscribers",
             DOUBLE,
             0.0,
