@@ -309,3 +309,29 @@ def test_a_recorder_that_joined_late_counts_the_missing_start(tmp_path, late_ms)
         assert any(level == 'warning' and 'before the recorder joined' in text for level, text in log.lines)
     else:
         assert lost == {} and missing == {}
+
+
+@pytest.mark.parametrize('late_ms', [0, 500])
+def test_the_rig_stream_starts_at_its_first_sample_event(tmp_path, late_ms):
+    """The DAQ's started event is stamped with the board's sample 0, but it publishes from its first complete
+    PWM decode window on (0.23 s later), which its first_sample event marks: only samples after that one and
+    before the first recorded count as a missing start."""
+    ts = S.store()
+    s, log, _, _ = session(tmp_path, FakeClock(T0))
+    detail = C.event_detail('source emulated, board q8 0', sample_rate_hz=1000.0, first_sample_event=True)
+    first = T0 + 230_000_000
+    s.on_message(C.EVENTS.bag_name, event_bytes(ts, T0, 'started', detail))
+    start = first + late_ms * 1_000_000
+    stream = S.sensor_stream(200, t0_ns=start, topics=[C.ENCODERS.bag_name], ts=ts)
+    s.on_message(C.EVENTS.bag_name, event_bytes(ts, first, 'first_sample', 'first sample published'))
+    for topic, _, _stamp, data in stream:
+        s.on_message(topic, data)
+    s.close()
+    assert s.messages_lost == late_ms
+    with open_bag(tmp_path / 'bag') as bag:
+        lost, missing = bag.recording_losses()
+    if late_ms:
+        assert (missing[C.ENCODERS.bag_name]['from_ns'], missing[C.ENCODERS.bag_name]['count']) == (first, late_ms)
+    else:
+        assert lost == {} and missing == {}
+        assert not any('before the recorder joined' in text for _, text in log.lines)

@@ -274,6 +274,7 @@ EVENT_NAMES = (
     "resumed",
     "calibrated",
     "stopped",
+    "first_sample",  # the rig's first published sample (stamp): it starts streaming after its started event
 )
 
 _BY_BAG_NAME = {t.bag_name: t for t in TOPICS}

@@ -211,7 +211,9 @@ class RecordingSession:
         self._last_meta_json = ""
         self._last_bag_ns = 0
         self._time_went_back: set[str] = set()
-        self.trial_start_ns: int | None = None  # header stamp of the first started event seen
+        # header stamp of the trial's first sample: its started event's, or the rig's first_sample event's
+        self.trial_start_ns: int | None = None
+        self._started_seen = False
         self.trial_rate_hz: float | None = None  # its sample_rate_hz, when it says
         self.missing_start: dict[str, dict[str, Any]] = {}
         self._missing_logged: set[str] = set()
@@ -359,10 +361,17 @@ class RecordingSession:
             msg: Any = self.typestore.deserialize_cdr(data, EVENTS.msgtype)
         except Exception:  # noqa: BLE001 - not ours to judge: it is recorded as it came
             return None
-        if msg.event == "started" and self.trial_start_ns is None:
-            self.trial_start_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-            rate = parse_event_detail(msg.detail).get("sample_rate_hz")
+        stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        if msg.event == "started" and not self._started_seen:
+            self._started_seen = True
+            fields = parse_event_detail(msg.detail)
+            rate = fields.get("sample_rate_hz")
             self.trial_rate_hz = float(rate) if isinstance(rate, (int, float)) and rate > 0 else None
+            # (the rig streams from its first_sample event on: the samples before it were never published)
+            if not fields.get("first_sample_event") and self.trial_start_ns is None:
+                self.trial_start_ns = stamp_ns
+        if msg.event == "first_sample" and self.trial_start_ns is None:
+            self.trial_start_ns = stamp_ns
         if msg.event in ("started", "reset"):
             self.adopt_started_event(msg.detail)
         return msg

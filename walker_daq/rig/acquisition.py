@@ -60,6 +60,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from walker_ros.contract import event_detail
+
 from ..errors import WalkerDaqError
 from . import hil_api as q
 from .calibration import (
@@ -454,10 +456,14 @@ class DaqEngine:
         self.converter.reset()
         self.health.reset_task()
         name = "started" if self.tasks == 1 else "resumed"
-        detail = (
+        # (first_sample_event: the stream starts later than this stamp, at the "first_sample" event: a subscriber
+        # judges a missing start from that one)
+        detail = event_detail(
             f"source {self.source}, board {b.type} {b.identifier}, {b.sample_rate:g} Hz sampled, "
             f"{b.publish_rate:g} Hz published, task {self.tasks}; publishing from the first complete "
-            f"{cfg.inclinometer.decode_window:g} s PWM decode window"
+            f"{cfg.inclinometer.decode_window:g} s PWM decode window",
+            sample_rate_hz=b.publish_rate,
+            first_sample_event=True,
         )
         self._start_event = (name, detail)  # announced with the base, once it is fixed (_fix_base)
         referenced = self.calibration.encoders_referenced
@@ -683,6 +689,8 @@ class DaqEngine:
             )
             self.log("warn", f"data gap: {detail}")
             self.listener.on_event("data_gap", detail, float(stamps[0]))
+        if self.first_stamp is None:
+            self.listener.on_event("first_sample", f"first sample published: {stamps[0]:.6f} s", float(stamps[0]))
         started = time.monotonic()
         self.listener.on_samples(samples, chunk.base, mask)
         done = time.monotonic()
