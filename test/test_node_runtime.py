@@ -364,25 +364,25 @@ def test_one_publisher_owns_each_gait_topic_in_a_replay_graph(
         host.close()
 
 
-def test_a_replay_waits_for_the_sensor_topics_only(ros_node, rclpy_context, tmp_path, small_bag, unique_name):
-    """wait_for_subscribers holds playback until each sensor topic has a subscriber: the derived topics it
-    publishes under /replay/ (derived_topics:=remap) have none here, and playback still starts at once; a
-    sensor topic with no subscriber at the deadline is named in a warning."""
+def test_a_replay_waits_for_the_encoders_and_the_accelerometer_only(
+    ros_node, rclpy_context, tmp_path, small_bag, unique_name
+):
+    """wait_for_subscribers holds playback until the encoders and the accelerometer have a subscriber: the
+    derived topics it publishes under /replay/ (derived_topics:=remap) have none here, nor has the inclinometer,
+    and playback still starts at once; such a topic with no subscriber at the deadline is named in a warning."""
     from sensor_msgs.msg import Imu, JointState
-
-    from walker_msgs.msg import Inclination
 
     ns = f"/{unique_name}"
     host = S.SpinningNode(rclpy_context, "sensor_probe", namespace=ns)
     got = []
     try:
-        for cls, topic in ((JointState, C.ENCODERS), (Imu, C.ACCELEROMETER), (Inclination, C.INCLINOMETER)):
+        for cls, topic in ((JointState, C.ENCODERS), (Imu, C.ACCELEROMETER)):
             host.node.create_subscription(cls, topic.name, got.append, 5000)
         waiting = ["-p", "paused:=false", "-p", "derived_topics:=remap", "-p", "wait_for_subscribers:=120.0"]
         waiting += ["-p", "exit_on_end:=true"]
         replay = ros_node(_cmd("replay", tmp_path, *waiting, bag=small_bag, ns=ns), name="replay")
         replay.wait_for_output("replay finished", timeout=60, stream="stderr")  # (not after the 120 s bound)
-        S.wait_for(lambda: len(got) == 1500, 10, "every sensor sample")
+        S.wait_for(lambda: len(got) == 1000, 10, "every sample of the two topics")
         assert replay.wait(timeout=20) == 0 and "no subscriber" not in replay.stderr_text()
     finally:
         host.close()
@@ -400,7 +400,8 @@ def test_a_replay_waits_for_the_sensor_topics_only(ros_node, rclpy_context, tmp_
     )
     alone.wait_for_output("replay finished", timeout=60, stream="stderr")
     warning = [ln for ln in alone.stderr_text().splitlines() if "no subscriber" in ln]
-    assert len(warning) == 1 and "/walker/encoders" in warning[0] and "/walker/inclinometer" in warning[0], warning
+    assert len(warning) == 1 and "/walker/encoders" in warning[0] and "/walker/accelerometer" in warning[0], warning
+    assert "inclinometer" not in warning[0]
 
 
 @pytest.mark.parametrize("host, warns", [("0.0.0.0", True), ("127.0.0.1", False)])

@@ -16,10 +16,12 @@ SIGINT (exit 0); one that needs a second command runs with it; ``source:=hardwar
 
 from __future__ import annotations
 
+import fcntl
 import inspect
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -235,24 +237,38 @@ def stop_cleanly(proc: ros_helpers.NodeProcess) -> None:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """A lab folder: ``.venv`` and the trials ``trials/L1`` .. ``trials/L6`` recorded through the emulated Q8."""
+    """A lab folder: ``.venv`` and the trials ``trials/L1`` .. ``trials/L6`` recorded through the emulated Q8 (built
+    once per run: the pytest-xdist workers of a run share one copy, the first one builds it under a lock)."""
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # (popen-gwN are in the run's folder)
+    trials = shared / "lab_trials"
+    with open(shared / "lab_trials.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (trials / "complete").is_file():
+            _record_lab_trials(trials)
+            (trials / "complete").write_text("")
+    root = prepare(tmp_path_factory.mktemp("lab"))
+    (root / "trials").symlink_to(trials)
+    return root
+
+
+def _record_lab_trials(trials: Path) -> None:
     from walker_analysis.testing.rig_synthetic import write_rig_trial
     from walker_sim.gait_start import trial_start
     from walker_sim.params import load_params
 
-    root = prepare(tmp_path_factory.mktemp("lab"))
+    shutil.rmtree(trials, ignore_errors=True)  # (a worker that died mid-way)
     for k in range(1, 7):
         gait = trial_start(load_params(f"trial_L{k}"))
         walk = L4_WALK_S if k == 4 else OTHER_WALK_S
         write_rig_trial(
-            root / "trials" / f"L{k}",
+            trials / f"L{k}",
             scenario=f"locked:1,stand:2,walk:{walk:g}",
             params=f"trial_L{k}",
             seed=k,
             initial_state=tuple(float(v) for v in gait.state),
             initial_support=gait.support,
         )
-    return root
 
 
 def workdir(lab: Path, tmp_path: Path) -> Path:

@@ -453,7 +453,8 @@ def markdown_document(specs: Iterable[NodeSpec]) -> str:
         "ends, the node's last messages and log lines go out while the ROS context is still valid, then it "
         "is shut down. A second signal ends the process at once; one within 0.3 s of the first is the "
         "same Ctrl-C reaching the node twice (a terminal signals `ros2 launch` and its nodes, and launch "
-        "passes it on) and is one request to stop.",
+        "passes it on) and is one request to stop. The DDS teardown at the end is bounded at 1 s (a Fast DDS "
+        "deadlock, docs/faults.md): then one line says so and the process ends with its status.",
         "* A finite run ends by itself: the simulator and the DAQ node with `duration` > 0, the replay at the "
         "end of the bag, exit 0 (`exit_on_end:=false`: they stay up until stopped).",
         "* Every node logs one line when it starts.",

@@ -166,10 +166,11 @@ class ReplayNode(Node):
         self.create_timer(1.0, self._diagnostics, clock=self._wall)
         self.finished: rclpy.task.Future[ReplayStats] = rclpy.task.Future()
         self._started = False
-        # the sensor samples are what a late subscriber loses (volatile); the events and metadata are latched
+        # the samples of the encoders and the accelerometer (what the gait analysis takes, as the simulator and the
+        # DAQ wait for) are what a late subscriber loses (volatile); the events and metadata are latched
         self._wait_s = float(p("wait_for_subscribers"))
         self._wait_deadline = time.monotonic() + self._wait_s
-        sensors = {C.bag_name(t.name) for t in C.SENSOR_TOPICS}
+        sensors = {C.bag_name(t.name) for t in (C.ENCODERS, C.ACCELEROMETER)}
         self._awaited = [t for t in self.pubs if self._wait_s > 0 and normalize_topic(t) in sensors]
         self.get_logger().info(
             f"replaying {self.replayer.path}: {', '.join(self.pubs)} at "

@@ -45,7 +45,7 @@ SPEC = NodeSpec(
             "wait_for_subscribers",
             DOUBLE,
             0.0,
-            "before playing, wait at most this long for a subscriber on each sensor topic (0 = don't)",
+            "before playing, wait at most this long for a subscriber on the encoders and on the accelerometer (0 = don't)",
             unit="s",
             range=(0.0, 3600.0),
         ),
