@@ -706,6 +706,10 @@ def test_a_late_subscriber_gets_the_trial_from_its_first_sample(ros_node, rclpy_
         watch.spin_for(0.3)
         assert node.proc.returncode == 0, node.describe()
         n, first, last, lost, gaps = source_accounting(watch.events(), 'finished')
+        # its stream starts at its first_sample event (the started event is stamped with the board's sample 0)
+        [started] = [m for m in watch.msgs('events') if m.event == 'started']
+        assert C.parse_event_detail(started.detail)['first_sample_event'] is True
+        assert [s for e, _, s in watch.events() if e == 'first_sample'] == [pytest.approx(first, abs=1e-6)]
         for key in ('enc', 'imu', 'incl'):
             stamps = np.array([_t(m.header.stamp) for m in watch.msgs(key)])
             assert stamps.size == n and stamps[0] == pytest.approx(first, abs=1e-6), (key, stamps.size, n)

@@ -368,10 +368,12 @@ class DaqNode(Node):
         if not self.context.ok():
             return
         engine = getattr(self, "engine", None)
-        # detail on the wire: JSON {"message": detail} (walker_ros.contract), as every node's events
+        # detail on the wire: JSON {"message": ..., fields} (walker_ros.contract), as every node's events; the
+        # engine's details are free text or that JSON already
+        fields = contract.parse_event_detail(detail)
         msg = TrialEvent(
             event=name,
-            detail=contract.event_detail(detail),
+            detail=contract.event_detail(str(fields.pop("message")), **fields),
             step_index=int(engine.heel_strikes) if engine is not None else 0,
         )
         msg.header.stamp = stamp(stamp_s)
