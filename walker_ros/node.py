@@ -82,6 +82,25 @@ def spin(node: Any, until: Callable[[], bool] | None = None, executor: Any = Non
             pass
 
 
+def wait_for_subscribers(
+    publishers: Sequence[Any], wanted: int, timeout_s: float, stop: threading.Event, settle_s: float = 1.0
+) -> bool:
+    """Block until each of ``publishers`` has ``wanted`` matched subscriptions (then ``settle_s`` more, for the
+    matching to finish in both directions), at most ``timeout_s``, or until ``stop`` is set. True when they came.
+
+    How a trial source (the simulator, the DAQ) holds its start for its consumers: volatile samples published
+    before a subscriber matched never reach it."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        if min(pub.get_subscription_count() for pub in publishers) >= wanted:
+            stop.wait(settle_s)
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        stop.wait(0.05)
+    return False
+
+
 _STACK_SIGNAL_THREAD: threading.Thread | None = None
 
 

@@ -59,7 +59,7 @@ def _flush() -> None:
 def _libc() -> ctypes.CDLL | None:
     for name in (None, ctypes.util.find_library("rt")):  # glibc >= 2.34 has the timers in libc itself
         try:
-            lib = ctypes.CDLL(name, use_errno=True)
+            lib = ctypes.CDLL(name)
             if all(hasattr(lib, f) for f in ("timer_create", "timer_settime", "timer_delete", "_exit", "warnx")):
                 return lib
         except OSError:  # pragma: no cover

@@ -59,7 +59,7 @@ from walker_daq.rig.config import ConfigError, DaqConfig, default_config_path, l
 from walker_daq.rig.converter import Samples
 from walker_daq.rig.health import DiagItem
 from walker_ros import contract
-from walker_ros.node import exit_now, run_node
+from walker_ros.node import exit_now, run_node, wait_for_subscribers
 from walker_ros.params import ParameterProblem
 from walker_ros.qos import to_profile
 from walker_ros.stamps import to_stamp as stamp
@@ -394,21 +394,16 @@ class DaqNode(Node):
 
     def _wait_for_subscribers(self) -> None:
         """Hold the acquisition's start (the board's open) until ``wait_for_subscribers`` nodes subscribe to the
-        encoders and the accelerometer, at most ``wait_timeout`` s, as the simulator does: volatile samples
-        published before a subscriber matched never reach it."""
+        encoders and the accelerometer, at most ``wait_timeout`` s, as the simulator does."""
         wanted = int(self._value("wait_for_subscribers"))
         if wanted <= 0:
             return
         stop = self.engine.stop_event
-        deadline = time.monotonic() + float(self._value("wait_timeout"))
-        while not stop.is_set():
-            if min(self.pub_encoders.get_subscription_count(), self.pub_accel.get_subscription_count()) >= wanted:
-                stop.wait(1.0)  # let the matching finish in both directions
-                return
-            if time.monotonic() >= deadline:
-                self.get_logger().warning(f"acquiring without the {wanted} subscriber(s) waited for")
-                return
-            stop.wait(0.05)
+        came = wait_for_subscribers(
+            (self.pub_encoders, self.pub_accel), wanted, float(self._value("wait_timeout")), stop
+        )
+        if not came and not stop.is_set():
+            self.get_logger().warning(f"acquiring without the {wanted} subscriber(s) waited for")
 
     def _run(self) -> None:
         try:

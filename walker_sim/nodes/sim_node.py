@@ -17,7 +17,7 @@ import numpy as np
 
 from walker_ros import contract
 from walker_ros.contract import event_detail
-from walker_ros.node import exit_now, run_node
+from walker_ros.node import exit_now, run_node, wait_for_subscribers
 from walker_ros.params import ParameterProblem, is_unset
 from walker_ros.qos import to_profile
 from walker_ros.stamps import to_stamp
@@ -250,15 +250,10 @@ class SimNode(Node):
         wanted = int(self.get_parameter("wait_for_subscribers").value)
         if wanted <= 0:
             return
-        deadline = time.monotonic() + float(self.get_parameter("wait_timeout").value)
-        while not self._stop.is_set() and time.monotonic() < deadline:
-            if min(self.pub_encoders.get_subscription_count(), self.pub_accel.get_subscription_count()) >= wanted:
-                time.sleep(1.0)  # let the matching finish in both directions
-                break
-            time.sleep(0.05)
-        else:
-            if not self._stop.is_set():
-                self.get_logger().warning(f"starting without the {wanted} subscriber(s) waited for")
+        timeout_s = float(self.get_parameter("wait_timeout").value)
+        came = wait_for_subscribers((self.pub_encoders, self.pub_accel), wanted, timeout_s, self._stop)
+        if not came and not self._stop.is_set():
+            self.get_logger().warning(f"starting without the {wanted} subscriber(s) waited for")
 
     def sample(self, row: np.ndarray, readings: dict[str, np.ndarray], i: int) -> None:
         runner = self.runner
