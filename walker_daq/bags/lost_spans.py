@@ -17,7 +17,7 @@ message's own time may lie a little outside its bounds.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 
@@ -56,16 +56,7 @@ class LostSpan:
         return ""
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "text": self.text(),
-            "where": self.where,
-            "cause": self.cause,
-            "count": self.count,
-            "topics": dict(self.topics),
-            "from_ns": self.from_ns,
-            "to_ns": self.to_ns,
-            "times": self.times,
-        }
+        return {"text": self.text(), **asdict(self)}
 
 
 def total_lost(spans: list[LostSpan]) -> int | None:

@@ -19,9 +19,11 @@ from __future__ import annotations
 import os
 import shutil
 import sqlite3
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from io import StringIO
+from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
@@ -255,10 +257,6 @@ def _previous_custom(previous: dict[str, Any]) -> dict[str, str]:
     return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
 
 
-def _start(loss: mcap_scan.Loss) -> int:
-    return loss.start
-
-
 def _mcap_span(loss: mcap_scan.Loss, names: dict[int, str], read: list[tuple[int, int, int]], size: int) -> LostSpan:
     """The record of one skipped span of an mcap file. Where its messages' times are unknown (the bytes are
     unreadable), the bounds: the last message read before it and the first after it; at the file's end the
@@ -329,7 +327,9 @@ def _repair_mcap(
     crc_bad = mcap_scan.data_crc_matches(s) is False
     rewrite = bool(damaged) or not tail_only or bool(s.duplicates) or crc_bad
     # what is left out: every damaged span; a file cut inside a record also loses whatever followed the cut
-    report.spans = [_mcap_span(x, names, read, size) for x in sorted(losses if rewrite else s.losses, key=_start)]
+    report.spans = [
+        _mcap_span(x, names, read, size) for x in sorted(losses if rewrite else s.losses, key=attrgetter("start"))
+    ]
     topics: list[_Topic] = []
     rosbag2_meta: dict[str, Any] = {}
     text = s.metadata.get("rosbag2", {}).get("serialized_metadata")
@@ -464,8 +464,6 @@ def _repair_sqlite(
     if (hot and dry_run) or (page and f.stat().st_size % page):
         # on a copy, the bag left as it is: the dry run's roll-back; and a file cut inside a page loses that
         # page (SQLite would read its missing part as zeros, and a row of zeros can deserialize)
-        import tempfile
-
         tmp = tempfile.TemporaryDirectory(prefix="walker_repair_")
         work = Path(tmp.name) / f.name
         with open(f, "rb") as src, open(work, "wb") as dst:
