@@ -244,6 +244,17 @@ def test_wall_clock_waits_are_cut_short_by_pause_and_stop(one_second):
         r.stop()
 
 
+def assert_clock_within_a_period_behind(events, period_ns=10**6):
+    """Each message of ``events`` [('clock' | 'msg', ns)] goes out with /clock at most one period behind its
+    stamp, and never ahead of it."""
+    last_clock = None
+    for kind, t in events:
+        if kind == 'clock':
+            last_clock = t
+        else:
+            assert last_clock is not None and t - period_ns < last_clock <= t
+
+
 def test_clock_follows_the_recorded_time(one_second):
     path, _ = one_second
     events = []
@@ -255,12 +266,7 @@ def test_clock_follows_the_recorded_time(one_second):
     clocks = [t for kind, t in events if kind == 'clock']
     assert clocks == sorted(clocks) and clocks[0] == T0
     assert len(clocks) == 200  # one per ms of bag time (clock_period 1 ms)
-    last_clock = None
-    for kind, t in events:
-        if kind == 'clock':
-            last_clock = t
-        else:
-            assert last_clock is not None and t - 10**6 < last_clock <= t  # the clock never runs ahead
+    assert_clock_within_a_period_behind(events)
 
 
 @pytest.mark.parametrize('rate', [1.0, 0.5])
@@ -721,3 +727,29 @@ def test_bags_of_other_tools_replay(tmp_path, ros_node, rclpy_context, ns):
         for topic in S.SENSOR_TOPICS:
             sent = [d + b'\0' * (-len(d) % 4) for t, _, _, d in msgs if t == topic]
             assert got[topic] == sent, (source.name, topic)
+
+
+class PreemptedClock(S.VirtualClock):
+    """A loaded machine: each reading of the pacing clock comes 0-10 ms after the one before it."""
+
+    def __init__(self):
+        super().__init__()
+        self.rng = np.random.default_rng(7)
+
+    def now(self):
+        self.t += self.rng.uniform(0.0, 0.010)
+        return self.t
+
+
+def test_clock_never_runs_back_when_the_replay_thread_is_preempted(tmp_path):
+    msgs = S.sensor_stream(50, t0_ns=T0, rate=5.0, topics=[C.ENCODERS.bag_name])  # 200 ms apart
+    S.write_bag(tmp_path / 'bag', msgs)
+    events = []
+    with BagReplayer(tmp_path / 'bag', clock_period=0.001, pacing_clock=PreemptedClock()) as r:
+        r.run(
+            lambda topic, data: events.append(('msg', r.stats.position_ns)),
+            clock=lambda ns: events.append(('clock', ns)),
+        )
+    clocks = [t for kind, t in events if kind == 'clock']
+    assert len(clocks) > 5 and clocks == sorted(clocks) and len(set(clocks)) == len(clocks)
+    assert_clock_within_a_period_behind(events)

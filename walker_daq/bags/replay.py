@@ -374,8 +374,13 @@ class BagReplayer:
                 if clock is not None and self.clock_period_ns:
                     # keep /clock ticking during long gaps
                     step = self.clock_period_ns / (self.rate_factor * 1e9)
-                    while due - now() > step and not self._paused and not self._stop and not self._rebase:
-                        now_bag = base_bag + round((now() - base_wall) * self.rate_factor * 1e9)
+                    while not self._paused and not self._stop and not self._rebase:
+                        # one reading for the test and the tick: a thread preempted between two readings
+                        # would tick past the message it waits for, and /clock would then run back to it
+                        wall = now()
+                        if due - wall <= step:
+                            break
+                        now_bag = min(base_bag + round((wall - base_wall) * self.rate_factor * 1e9), t - 1)
                         if last_clock is None or now_bag - last_clock >= self.clock_period_ns:
                             clock(now_bag)
                             stats.clock_published += 1
@@ -387,7 +392,7 @@ class BagReplayer:
                     break
                 if self._stop:
                     return
-            if clock is not None and (last_clock is None or t - last_clock >= self.clock_period_ns or t < last_clock):
+            if clock is not None and (last_clock is None or t - last_clock >= self.clock_period_ns):
                 clock(t)
                 stats.clock_published += 1
                 last_clock = t
