@@ -115,6 +115,14 @@ def ros_domain_id():
 
 
 @pytest.fixture
+def another_domain_id(ros_domain_id):
+    """Factory: ``another_domain_id()`` -> a further ROS_DOMAIN_ID of this worker's, free while the test runs.
+    Nodes that have no business with each other run on different domains, so that none of them spends CPU on
+    discovering the others (every participant of a domain processes every other's endpoints)."""
+    return lambda: next(_domain_cycle)
+
+
+@pytest.fixture
 def unique_name(request):
     """A name unique to this test run, usable as a ROS topic/node name component."""
     return 't%s_%s' % (os.getpid(), uuid.uuid4().hex[:10])

@@ -197,20 +197,24 @@ def _ended_cleanly(proc, sig, elapsed, limit=2.0):
 SIGNAL_ROUNDS = 10  # per node: idle and under a 1 kHz trial, each SIGINT and SIGTERM in turn (5 + 5)
 
 
-def _idle_set(k, tmp_path, small_bag, ns):
-    """Every node alone in a namespace of its own: the sim waiting for a subscriber, the replay paused."""
+def _idle_set(k, tmp_path, small_bag, ns, domain_id):
+    """Every node alone on a domain of its own: the sim and the DAQ waiting for a subscriber, the replay paused."""
     procs = {}
     for which in sorted(NODES):
         out = tmp_path / f"idle{k}_{which}"
         out.mkdir()
-        extra = ["-p", "wait_for_subscribers:=1", "-p", "wait_timeout:=600.0"] if which == "sim" else []
-        procs[which] = start_node(_cmd(which, out, *extra, bag=small_bag, ns=f"{ns}_idle_{which}"), name=which)
+        extra = ["-p", "wait_for_subscribers:=1", "-p", "wait_timeout:=600.0"] if which in ("sim", "daq") else []
+        procs[which] = start_node(
+            _cmd(which, out, *extra, bag=small_bag, ns=f"{ns}_idle_{which}"),
+            name=which,
+            extra_env={"ROS_DOMAIN_ID": str(domain_id())},
+        )
     return procs
 
 
 def _busy_set(k, tmp_path, small_bag, ns):
     """The sim's real-time 1 kHz trial to the analysis, monitor, recorder and Foxglove bridge; the emulated DAQ
-    and a looping replay (1 kHz) in namespaces of their own. The sim starts once its 4 subscribers match."""
+    and a looping replay (1 kHz) on domains of their own. The sim starts once its 4 subscribers match."""
     out = tmp_path / f"busy{k}"
     out.mkdir()
     procs = {w: start_node(_cmd(w, out, ns=ns), name=w) for w in ("record", "analysis", "monitor", "foxglove")}
@@ -218,16 +222,21 @@ def _busy_set(k, tmp_path, small_bag, ns):
     return procs, out
 
 
-def _busy_sources(procs, out, small_bag, ns):
-    """The DAQ and the replay of the busy set, started once the rest is up (they publish from the start)."""
-    procs["daq"] = start_node(_cmd("daq", out, ns=ns + "_daq"), name="daq")
+def _busy_sources(procs, out, small_bag, ns, domain_id):
+    """The DAQ and the replay of the busy set, each on a domain of its own, started once the rest is up (they
+    publish from the start)."""
+    procs["daq"] = start_node(
+        _cmd("daq", out, ns=ns + "_daq"), name="daq", extra_env={"ROS_DOMAIN_ID": str(domain_id())}
+    )
     procs["replay"] = start_node(
-        _cmd("replay", out, "-p", "paused:=false", "-p", "loop:=true", bag=small_bag, ns=ns + "_replay"), name="replay"
+        _cmd("replay", out, "-p", "paused:=false", "-p", "loop:=true", bag=small_bag, ns=ns + "_replay"),
+        name="replay",
+        extra_env={"ROS_DOMAIN_ID": str(domain_id())},
     )
 
 
 @pytest.mark.slow
-def test_sigint_and_sigterm_end_every_node_idle_and_busy(ros_domain_id, tmp_path, small_bag, unique_name):
+def test_sigint_and_sigterm_end_every_node_idle_and_busy(another_domain_id, tmp_path, small_bag, unique_name):
     """10 rounds. A round starts every node twice at once: idle, and busy with a 1 kHz trial; once the trial
     has run 0.5 s (the monitor's trial time), every node gets SIGINT or SIGTERM at the same moment, the signal
     alternating by node and round, so that each node ends 5 times by each signal idle and 5 times busy. Each
@@ -236,12 +245,12 @@ def test_sigint_and_sigterm_end_every_node_idle_and_busy(ros_domain_id, tmp_path
     ends = {}  # (node, "idle" | "busy", signal name) -> [s from the signal to the exit]
     for k in range(SIGNAL_ROUNDS):
         ns = f"/{unique_name}_{k}"
-        idle = _idle_set(k, tmp_path, small_bag, ns)
+        idle = _idle_set(k, tmp_path, small_bag, ns, another_domain_id)
         busy, out = _busy_set(k, tmp_path, small_bag, ns)
         try:
             for which in ("record", "analysis", "monitor", "foxglove", "sim"):
                 busy[which].wait_for_output(NODES[which][4], timeout=120, stream="stderr")
-            _busy_sources(busy, out, small_bag, ns)
+            _busy_sources(busy, out, small_bag, ns, another_domain_id)
             for which, proc in idle.items():
                 proc.wait_for_output(NODES[which][4], timeout=120, stream="stderr")
             for which in ("daq", "replay"):

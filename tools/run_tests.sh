@@ -45,9 +45,10 @@ targets=(test)
 for arg in "$@"; do
   if [[ "$arg" != -* && -e "${arg%%::*}" ]]; then targets=(); break; fi
 done
-# two pytest-xdist workers unless told otherwise (-n in the arguments or WALKER_PYTEST_ARGS): the DDS tests wait
-# on discovery and node start-up more than they compute, so two workers halve the run on the 2-core machine
-workers=(-n 2)
+# three pytest-xdist workers unless told otherwise (-n in the arguments or WALKER_PYTEST_ARGS): many tests wait on
+# discovery, node start-up and real-time trials, and the third worker computes while they wait (2-core machine:
+# docs/setup.md has the figures for two and three workers)
+workers=(-n 3)
 [[ " ${WALKER_PYTEST_ARGS:-} $* " == *" -n"* || " ${WALKER_PYTEST_ARGS:-} $* " == *" --numprocesses"* ]] && workers=()
 python -m pytest -q "${targets[@]}" -p no:cacheprovider --durations=15 "${workers[@]}" ${WALKER_PYTEST_ARGS:-} "$@"
 rc=$?
