@@ -186,6 +186,11 @@ export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 # Keep DDS discovery on this host unless the caller chose otherwise.
 : "\${ROS_AUTOMATIC_DISCOVERY_RANGE:=LOCALHOST}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE
+# One BLAS thread per process unless the caller chose otherwise: the models' matrices are 10 x 10 and the
+# studies run in parallel as processes, while each OpenBLAS thread spins when it starts (0.1-0.2 CPU-s of
+# every node's and tool's start on 2 cores).
+: "\${OPENBLAS_NUM_THREADS:=1}"
+export OPENBLAS_NUM_THREADS
 case ":\${PYTHONPATH:-}:" in
   *"/opt/ros/"*) echo "walker_env.sh: warning: PYTHONPATH contains a system ROS install (/opt/ros); do not mix it with the pip set-up" >&2 ;;
 esac
