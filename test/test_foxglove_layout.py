@@ -11,7 +11,9 @@ pytest.importorskip("foxglove")
 from walker_analysis.visual import layout  # noqa: E402
 from walker_analysis.visual.scene import (  # noqa: E402
     SensorPoseEstimator,
+    WalkerPose,
     WalkerScene,
+    choose_pose,
     contact_point,
     foot_arc_points,
     leg_points,
@@ -109,3 +111,17 @@ def test_scene_update_from_ground_truth(walker):
     impact.normal_force = [math.nan, math.nan]
     impact.stance_leg = 2
     assert pose_from_ground_truth(0, impact).contact2 and not pose_from_ground_truth(0, impact).contact1
+
+
+def test_the_scene_keeps_the_ground_truth_after_a_simulated_trial_ends():
+    """auto: the ground truth while fresh or published; once it stops it stays the scene (a finished simulated
+    trial), unless the sensors go on without it (a rig after the simulator); no ground truth: the sensors."""
+    truth = WalkerPose(1, 0.0, 0.4, 0.1, -0.1, True, False, "ground_truth")
+    sensed = WalkerPose(2, 0.0, 0.4, 0.1, -0.1, True, False, "sensors")
+    fresh = 0.5
+    assert choose_pose(truth, 0.1, 0, sensed, 0.0, fresh) is truth  # fresh
+    assert choose_pose(truth, 3.0, 1, sensed, 2.9, fresh) is truth  # stale, but a simulator publishes it
+    assert choose_pose(None, math.inf, 1, sensed, math.inf, fresh) is None  # a ground truth on its way
+    assert choose_pose(truth, 3.0, 0, sensed, 0.001, fresh) is truth  # the trial has ended: both stopped
+    assert choose_pose(truth, 3.0, 0, sensed, 2.9, fresh) is sensed  # the sensors went on without it
+    assert choose_pose(None, math.inf, 0, sensed, math.inf, fresh) is sensed  # the rig: no ground truth

@@ -62,7 +62,13 @@ except ImportError as exc:  # pragma: no cover
     raise SystemExit(f"walker-foxglove needs the foxglove-sdk package: {exc}. Run `make setup`.") from exc
 
 from walker_analysis.visual import layout
-from walker_analysis.visual.scene import SensorPoseEstimator, WalkerPose, WalkerScene, pose_from_ground_truth
+from walker_analysis.visual.scene import (
+    SensorPoseEstimator,
+    WalkerPose,
+    WalkerScene,
+    choose_pose,
+    pose_from_ground_truth,
+)
 from walker_daq.bags.typestore import shared_typestore
 from walker_ros import contract
 from walker_ros.node import exit_now, run_node
@@ -236,6 +242,7 @@ class FoxgloveNode(Node):
         self.gt_pose: WalkerPose | None = None
         self.gt_wall = -math.inf
         self.sensor_pose: WalkerPose | None = None
+        self.sensor_wall = -math.inf
         self.accel_hist: deque[tuple[int, float]] = deque(maxlen=ACCEL_HISTORY)
         self.alpha_hist: deque[tuple[int, float]] = deque(maxlen=ACCEL_HISTORY)
         self._accel_peak = 0.0
@@ -385,6 +392,7 @@ class FoxgloveNode(Node):
         self.alpha_hist.append((ns, self.alpha))
         if self.inclination is not None:
             self.sensor_pose = self.estimator.update(ns, self.alpha, self.inclination)
+            self.sensor_wall = time.monotonic()
         self._maybe_signal(ns)
 
     def _on_accel(self, msg: Any) -> None:
@@ -443,13 +451,14 @@ class FoxgloveNode(Node):
             return self.gt_pose
         if self.scene_source == "sensors":
             return self.sensor_pose
-        # auto: the ground truth while a simulator publishes it (or it is fresh: a replayed simulated trial),
-        # else the sensors; never the sensors while a ground truth is on its way (the scene would jump)
-        if self.gt_pose is not None and time.monotonic() - self.gt_wall < GROUND_TRUTH_FRESH_S:
-            return self.gt_pose
-        if self.gt_topic is not None and self.count_publishers(self.gt_topic) > 0:
-            return self.gt_pose
-        return self.sensor_pose
+        return choose_pose(
+            self.gt_pose,
+            time.monotonic() - self.gt_wall,
+            self.count_publishers(self.gt_topic) if self.gt_topic is not None else 0,
+            self.sensor_pose,
+            self.sensor_wall - self.gt_wall,
+            GROUND_TRUTH_FRESH_S,
+        )
 
     def _publish_scene(self) -> None:
         pose = self._pose()

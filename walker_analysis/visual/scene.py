@@ -35,6 +35,7 @@ __all__ = [
     "SensorPoseEstimator",
     "WalkerScene",
     "pose_from_ground_truth",
+    "choose_pose",
     "ramp_to_world",
     "leg_points",
     "foot_arc_points",
@@ -114,6 +115,31 @@ def pose_from_ground_truth(stamp_ns: int, state: Any) -> WalkerPose:
         c2,
         "ground_truth",
     )
+
+
+def choose_pose(
+    gt_pose: WalkerPose | None,
+    gt_age_s: float,
+    gt_publishers: int,
+    sensor_pose: WalkerPose | None,
+    sensors_after_gt_s: float,
+    fresh_s: float,
+) -> WalkerPose | None:
+    """The pose that drives the scene when its source is ``auto``.
+
+    The ground truth while it is fresh (``gt_age_s`` < ``fresh_s``: wall s since its last message, e.g. a
+    replayed simulated trial) or while a simulator publishes it (``gt_publishers``); never the sensors while a
+    ground truth is on its way, so the scene does not jump. After the ground truth has stopped it stays, unless
+    the sensors go on without it (``sensors_after_gt_s``: wall s from the last ground truth to the last sensor
+    pose, at least ``fresh_s``: a rig after a simulated trial). Else the sensors' estimate (None: no pose yet).
+    """
+    if gt_pose is not None and gt_age_s < fresh_s:
+        return gt_pose
+    if gt_publishers > 0:
+        return gt_pose
+    if gt_pose is not None and sensors_after_gt_s < fresh_s:
+        return gt_pose
+    return sensor_pose
 
 
 class SensorPoseEstimator:
