@@ -27,6 +27,7 @@ with another run cannot make them pass or fail.
 import itertools
 import os
 import random
+import signal
 import sys
 import uuid
 import zlib
@@ -41,6 +42,12 @@ import ros_helpers  # noqa: E402
 # Before anything in the test modules can initialise rclpy.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
+
+# Ctrl-C as a terminal gives it. A run started in the background by a non-interactive shell inherits SIGINT
+# ignored (bash does that to asynchronous commands without job control); the commands a test starts inherit
+# SIG_IGN too, Python keeps it, and a test that stops one with SIGINT waits for a process that never stops.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 DOMAIN_ID_MAX = 101
 DOMAIN_POOL = [d for d in range(DOMAIN_ID_MAX + 1) if d not in (0, 17)]

@@ -93,21 +93,14 @@ def test_run_cli_polled_interrupt_keeps_the_partial_result(capsys):
 
 
 def test_run_cli_unpolled_interrupt_is_one_line(capsys):
-    # An unpolled body relies on Python's own Ctrl-C handler (KeyboardInterrupt), which a command started from a
-    # terminal has. A test run started in the background by a non-interactive shell inherits SIGINT ignored (bash
-    # does that to asynchronous commands without job control) and Python keeps SIG_IGN: a fresh-clone run started
-    # so slept through the signal. So the handler a terminal gives is installed for this test.
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-
+    # an unpolled body relies on Python's own Ctrl-C handler (KeyboardInterrupt): test/conftest.py makes sure the
+    # test process has it, as a command started from a terminal does
     def body(interrupt):
         _sigint_soon()
         time.sleep(10)
         return 0
 
-    try:
-        assert run_cli("walker-stability lyapunov", body, polls=False) == INTERRUPTED
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    assert run_cli("walker-stability lyapunov", body, polls=False) == INTERRUPTED
     err = capsys.readouterr().err
     assert err.strip().splitlines() == [
         "walker-stability lyapunov: interrupted (Ctrl-C); results so far, if any, are above"
