@@ -27,6 +27,7 @@ with another run cannot make them pass or fail.
 import itertools
 import os
 import random
+import resource
 import signal
 import sys
 import uuid
@@ -172,9 +173,32 @@ def rclpy_context(ros_domain_id):
 
 
 DDS_FIXTURES = frozenset({'ros_node', 'rclpy_context', 'ros_domain_id'})
-# A unit test (and its set-up) must take at most this long, wall time; over it, the test fails and says to mark
-# it slow or make it faster. WALKER_UNIT_LIMIT_S overrides it (e.g. on a much slower machine).
+# A unit test (and its set-up) must take at most this long; over it, the test fails and says to mark it slow or
+# make it faster. Wall time when the unit layer runs on its own (`make test-unit`, -m unit); in a full run the
+# DDS tests beside it take the cores, so there it is the CPU time of the test process and the commands it ran.
+# WALKER_UNIT_LIMIT_S overrides it (e.g. on a much slower machine).
 UNIT_LIMIT_S = float(os.environ.get('WALKER_UNIT_LIMIT_S', '2.0'))
+_CPU_S = pytest.StashKey[dict]()
+
+
+def _cpu_s():
+    """CPU seconds of this process and of its children that have ended."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_setup(item):
+    start = _cpu_s()
+    yield
+    item.stash.setdefault(_CPU_S, {})['setup'] = _cpu_s() - start
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    start = _cpu_s()
+    yield
+    item.stash.setdefault(_CPU_S, {})['call'] = _cpu_s() - start
 
 
 def pytest_collection_modifyitems(config, items):
@@ -189,17 +213,16 @@ def pytest_collection_modifyitems(config, items):
 def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
-    if (
-        call.when in ('setup', 'call')
-        and report.passed
-        and item.get_closest_marker('unit')
-        and call.duration > UNIT_LIMIT_S
-    ):
-        report.outcome = 'failed'
-        report.longrepr = (
-            f'unit test {call.when} took {call.duration:.2f} s, over the unit layer\'s {UNIT_LIMIT_S:g} s '
-            '(WALKER_UNIT_LIMIT_S): make it faster, or mark it @pytest.mark.slow (pytestmark for a module)'
-        )
+    if call.when in ('setup', 'call') and report.passed and item.get_closest_marker('unit'):
+        alone = item.config.getoption('markexpr', '') == 'unit'
+        spent = call.duration if alone else item.stash.get(_CPU_S, {}).get(call.when, 0.0)
+        if spent > UNIT_LIMIT_S:
+            report.outcome = 'failed'
+            report.longrepr = (
+                f'unit test {call.when} took {spent:.2f} s{"" if alone else " of CPU"}, over the unit layer\'s '
+                f'{UNIT_LIMIT_S:g} s (WALKER_UNIT_LIMIT_S): make it faster, or mark it @pytest.mark.slow '
+                '(pytestmark for a module)'
+            )
     nodes = getattr(item, '_walker_nodes', None)
     if nodes and report.failed:
         for node in nodes:
