@@ -79,7 +79,7 @@ RUNS: dict[str, Run] = {
     "walker-daq --ros-args -p source:=hardware &": Run("test_hardware_daq_refuses_without_the_board"),
     "walker-daq --ros-args -p source:=emulated &": Run(
         "test_rig_calibrate_and_record",
-        append="-p emulated.scenario:=locked:15,stand:10,walk -p config:={config}",
+        append="-p emulated.scenario:=locked:15,stand:20,walk -p config:={config}",
         why="the emulated walker placed as the calibrations' comments say (feet locked, standing, then "
         "walking); calibration.stand_duration_s 1 s instead of the thesis's 20 s (a copy of the rig config)",
     ),
@@ -419,12 +419,12 @@ def test_rig_calibrate_and_record(tmp_path, ros_node, rclpy_context):
         enc = run_foreground("walker-calibrate encoders", folder, timeout=60)
         assert enc.returncode == 0 and rig_time() < 15.0, (rig_time(), enc.stdout, enc.stderr)
         assert "zero counts" in enc.stdout, enc.stdout
-        bag_helpers.wait_for(lambda: rig_time() > 15.3, 30, "the walker standing")  # standing (15 .. 25 s)
+        bag_helpers.wait_for(lambda: rig_time() > 15.3, 30, "the walker standing")  # standing (15 .. 35 s)
         inc = run_foreground("walker-calibrate inclinometer", folder, timeout=60)
-        assert inc.returncode == 0 and rig_time() < 25.0, (rig_time(), inc.stdout, inc.stderr)
+        assert inc.returncode == 0 and rig_time() < 35.0, (rig_time(), inc.stdout, inc.stderr)
         assert "offset" in inc.stdout, inc.stdout
         assert (folder / "walker_daq_calibration.yaml").is_file()
-        bag_helpers.wait_for(lambda: rig_time() > 25.2, 30, "the walker walking")  # walking (25 s ..)
+        bag_helpers.wait_for(lambda: rig_time() > 35.2, 30, "the walker walking")  # walking (35 s ..)
         rec = start(ros_node, "walker-record --ros-args -p output:=trials/L4 -p trial_label:=L#4", folder)
         rec.wait_for_output("recording /walker/encoders", timeout=60, stream="stderr")
         # (its subscriptions match the DAQ's publishers a moment after that line: seconds on a loaded machine)
