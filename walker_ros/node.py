@@ -101,6 +101,20 @@ def wait_for_subscribers(
     return False
 
 
+def wait_for_delivery(publishers: Sequence[Any], timeout_s: float = 2.0) -> None:
+    """Block until every reliable subscriber of ``publishers`` has acknowledged what they published, at most
+    ``timeout_s`` in all: how a node that ends by itself lets its last samples, events and diagnostics arrive
+    (the samples a writer still holds are gone with its participant)."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    for pub in publishers:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return
+        pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+
+
 _STACK_SIGNAL_THREAD: threading.Thread | None = None
 
 

@@ -59,7 +59,7 @@ from walker_daq.rig.config import ConfigError, DaqConfig, default_config_path, l
 from walker_daq.rig.converter import Samples
 from walker_daq.rig.health import DiagItem
 from walker_ros import contract
-from walker_ros.node import exit_now, run_node, wait_for_subscribers
+from walker_ros.node import exit_now, run_node, wait_for_delivery, wait_for_subscribers
 from walker_ros.params import ParameterProblem
 from walker_ros.qos import to_profile
 from walker_ros.stamps import to_stamp as stamp
@@ -537,12 +537,19 @@ def _describe(exc: BaseException) -> str:
     return str(exc)
 
 
+FINISH_DELIVERY_S = 3.0  # s at most for the last messages to be acknowledged after a stop by itself
+
+
 def _finish(node: DaqNode) -> int:
     """After the acquisition stopped by itself (fault policy stop, duration): its status, the last diagnostics."""
     if not node.done.is_set():
         return 0  # stopped with SIGINT
     node.publish_diagnostics()
-    time.sleep(0.5)  # let the last diagnostics and events go out
+    # the reliable subscribers get the last samples, events and diagnostics before the node goes
+    wait_for_delivery(
+        (node.pub_events, node.pub_diag, node.pub_encoders, node.pub_accel, node.pub_incl), FINISH_DELIVERY_S
+    )
+    time.sleep(0.1)  # (best-effort ones)
     return int(node.engine.exit_code)
 
 

@@ -38,7 +38,6 @@ try:
     from rcl_interfaces.msg import SetParametersResult
     from rclpy.clock import Clock as RosClock
     from rclpy.clock import ClockType
-    from rclpy.duration import Duration
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import SetBool, Trigger
@@ -53,7 +52,7 @@ from walker_daq.bags.storage import normalize_topic
 from walker_daq.nodes.replay_params import REPLAY_NAMESPACE, SPEC
 from walker_ros import contract as C
 from walker_ros.messages import msg_class
-from walker_ros.node import exit_now, run_node
+from walker_ros.node import exit_now, run_node, wait_for_delivery
 from walker_ros.qos import to_profile
 
 PAUSE_WAIT = 0.5  # s a pause service waits for playback to hold
@@ -296,8 +295,7 @@ def _finish(node: ReplayNode) -> int:
     if not node.finished.done() or not node.get_parameter("exit_on_end").value:
         return 0  # stopped by SIGINT/SIGTERM
     stats = node.finished.result()
-    for pub in [*node.pubs.values(), *([node.pub_clock] if node.pub_clock else [])]:
-        pub.wait_for_all_acked(Duration(seconds=2.0))  # reliable subscribers get the last messages
+    wait_for_delivery([*node.pubs.values(), *([node.pub_clock] if node.pub_clock else [])], 3.0)
     time.sleep(0.1)  # (best-effort ones, e.g. /clock of TimeSource)
     return 1 if stats is not None and stats.error is not None else 0
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from walker_ros import contract
 from walker_ros.contract import event_detail
-from walker_ros.node import exit_now, run_node, wait_for_subscribers
+from walker_ros.node import exit_now, run_node, wait_for_delivery, wait_for_subscribers
 from walker_ros.params import ParameterProblem, is_unset
 from walker_ros.qos import to_profile
 from walker_ros.stamps import to_stamp
@@ -34,7 +34,6 @@ try:  # ROS is optional for the rest of the package; this module needs it.
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rcl_interfaces.msg import SetParametersResult
-    from rclpy.duration import Duration
     from rclpy.exceptions import (
         InvalidParameterTypeException,
         InvalidParameterValueException,
@@ -346,6 +345,9 @@ class SimNode(Node):
         self._worker.join(timeout=2.0)
 
 
+FINISH_DELIVERY_S = 3.0  # s at most for the last messages to be acknowledged after a finite trial
+
+
 def _finish(node: SimNode) -> int:
     """After a finite trial ended (exit_on_end): the last diagnostics, and the reliable subscribers get the
     last samples, steps and events before the node goes."""
@@ -353,8 +355,18 @@ def _finish(node: SimNode) -> int:
         return 0
     node._stop.set()
     node._publish_diagnostics()
-    for pub in (node.pub_encoders, node.pub_accel, node.pub_incl, node.pub_state, node.pub_steps, node.pub_events):
-        pub.wait_for_all_acked(Duration(seconds=2.0))
+    wait_for_delivery(
+        (
+            node.pub_events,
+            node.pub_diag,
+            node.pub_steps,
+            node.pub_encoders,
+            node.pub_accel,
+            node.pub_incl,
+            node.pub_state,
+        ),
+        FINISH_DELIVERY_S,
+    )
     return 0
 
 
