@@ -466,3 +466,23 @@ def test_a_ctrl_c_delivered_twice_is_one_clean_stop(which, ros_node, tmp_path):
     assert not why, why
     if which == "record":
         assert "closed " in proc.stderr_text() and (tmp_path / "rec" / "metadata.yaml").is_file(), proc.describe()
+
+
+def test_wait_for_delivery_shares_one_deadline_over_its_publishers():
+    """A node that ends by itself waits for its last messages' acknowledgements, 3 s at most in all: a subscriber
+    that never acknowledges costs the deadline once, not once per publisher."""
+    from walker_ros import node as runtime
+
+    waits = []
+
+    class Unacked:  # a publisher whose reliable subscriber never acknowledges
+        def wait_for_all_acked(self, timeout):
+            waits.append(timeout.nanoseconds * 1e-9)
+            time.sleep(timeout.nanoseconds * 1e-9)
+            return False
+
+    start = time.monotonic()
+    runtime.wait_for_delivery([Unacked(), Unacked(), Unacked()], timeout_s=0.3)
+    elapsed = time.monotonic() - start
+    assert 0.3 + runtime.BEST_EFFORT_GRACE_S <= elapsed < 0.8, elapsed  # (a deadline per publisher: 1.0 s)
+    assert waits[0] == pytest.approx(0.3, abs=0.01) and sum(waits) < 0.35, waits

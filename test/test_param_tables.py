@@ -192,8 +192,8 @@ NODE_SCRIPTS = {exe: spec for spec in SPECS.values() for exe in spec.executables
 
 def _help(cmd, tmp_path):
     """(result, CPU seconds of the process, wall seconds). "Within 1 s" is taken as the process's own CPU time,
-    which the other test worker's load does not change (on the 2-core machine under two workers the wall time
-    can pass 1 s where it is 0.2-0.3 s idle); the wall time only has to show that nothing waits or hangs."""
+    which the other test workers' load does not change (on the 2-core machine beside them the wall time can
+    pass 1 s where it is 0.2-0.3 s idle); the wall time only has to show that nothing waits or hangs."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
     r = subprocess.run(

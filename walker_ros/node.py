@@ -101,18 +101,24 @@ def wait_for_subscribers(
     return False
 
 
-def wait_for_delivery(publishers: Sequence[Any], timeout_s: float = 2.0) -> None:
+DELIVERY_TIMEOUT_S = 3.0  # s at most for a node that ends by itself to get its last messages acknowledged
+BEST_EFFORT_GRACE_S = 0.1  # s more for best-effort subscribers, which acknowledge nothing
+
+
+def wait_for_delivery(publishers: Sequence[Any], timeout_s: float = DELIVERY_TIMEOUT_S) -> None:
     """Block until every reliable subscriber of ``publishers`` has acknowledged what they published, at most
-    ``timeout_s`` in all: how a node that ends by itself lets its last samples, events and diagnostics arrive
-    (the samples a writer still holds are gone with its participant)."""
+    ``timeout_s`` in all, then ``BEST_EFFORT_GRACE_S`` for the best-effort ones: how a node that ends by itself
+    lets its last samples, events and diagnostics arrive (the samples a writer still holds are gone with its
+    participant)."""
     from rclpy.duration import Duration
 
     deadline = time.monotonic() + timeout_s
     for pub in publishers:
         left = deadline - time.monotonic()
         if left <= 0:
-            return
+            break
         pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+    time.sleep(BEST_EFFORT_GRACE_S)
 
 
 _STACK_SIGNAL_THREAD: threading.Thread | None = None

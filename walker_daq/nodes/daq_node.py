@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -537,19 +536,13 @@ def _describe(exc: BaseException) -> str:
     return str(exc)
 
 
-FINISH_DELIVERY_S = 3.0  # s at most for the last messages to be acknowledged after a stop by itself
-
-
 def _finish(node: DaqNode) -> int:
     """After the acquisition stopped by itself (fault policy stop, duration): its status, the last diagnostics."""
     if not node.done.is_set():
         return 0  # stopped with SIGINT
     node.publish_diagnostics()
     # the reliable subscribers get the last samples, events and diagnostics before the node goes
-    wait_for_delivery(
-        (node.pub_events, node.pub_diag, node.pub_encoders, node.pub_accel, node.pub_incl), FINISH_DELIVERY_S
-    )
-    time.sleep(0.1)  # (best-effort ones)
+    wait_for_delivery((node.pub_events, node.pub_diag, node.pub_encoders, node.pub_accel, node.pub_incl))
     return int(node.engine.exit_code)
 
 

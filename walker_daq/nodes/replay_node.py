@@ -295,8 +295,7 @@ def _finish(node: ReplayNode) -> int:
     if not node.finished.done() or not node.get_parameter("exit_on_end").value:
         return 0  # stopped by SIGINT/SIGTERM
     stats = node.finished.result()
-    wait_for_delivery([*node.pubs.values(), *([node.pub_clock] if node.pub_clock else [])], 3.0)
-    time.sleep(0.1)  # (best-effort ones, e.g. /clock of TimeSource)
+    wait_for_delivery([*node.pubs.values(), *([node.pub_clock] if node.pub_clock else [])])
     return 1 if stats is not None and stats.error is not None else 0
 
 

@@ -345,9 +345,6 @@ class SimNode(Node):
         self._worker.join(timeout=2.0)
 
 
-FINISH_DELIVERY_S = 3.0  # s at most for the last messages to be acknowledged after a finite trial
-
-
 def _finish(node: SimNode) -> int:
     """After a finite trial ended (exit_on_end): the last diagnostics, and the reliable subscribers get the
     last samples, steps and events before the node goes."""
@@ -364,8 +361,7 @@ def _finish(node: SimNode) -> int:
             node.pub_accel,
             node.pub_incl,
             node.pub_state,
-        ),
-        FINISH_DELIVERY_S,
+        )
     )
     return 0
 
